@@ -1,0 +1,63 @@
+cmake_minimum_required(VERSION 3.18)
+project(episodic VERSION 0.1.0 LANGUAGES C CXX)
+
+# episodic: an episodic memory for robots that watch video.
+# Components live in src/<name>/, each one library target; apps/ holds main()s.
+# The dependency direction is stated in README.md (codemap).
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(EPISODIC_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(EPISODIC_BUILD_BENCH "Build the benchmarks in bench/" ON)
+
+find_package(Threads REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video features2d)
+find_package(SQLite3 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+# Debian's libtorch-dev ships TorchConfig.cmake; a user build of libtorch
+# (CUDA) is found with -DCMAKE_PREFIX_PATH=/path/to/libtorch.
+find_package(Torch REQUIRED)
+
+if(EPISODIC_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+endif()
+
+# episodic_add_test(NAME SOURCES... [LIBS ...] [LABELS ...])
+# Every test is labelled; `ctest -LE slow` is the default run.
+function(episodic_add_test name)
+  if(NOT EPISODIC_BUILD_TESTS)
+    return()
+  endif()
+  cmake_parse_arguments(T "" "" "SOURCES;LIBS;LABELS" ${ARGN})
+  add_executable(${name} ${T_SOURCES})
+  target_link_libraries(${name} PRIVATE ${T_LIBS} GTest::gtest GTest::gtest_main)
+  if(NOT T_LABELS)
+    set(T_LABELS fast)
+  endif()
+  gtest_discover_tests(${name}
+    WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
+    PROPERTIES LABELS "${T_LABELS}"
+    DISCOVERY_TIMEOUT 120)
+endfunction()
+
+add_subdirectory(src/util)
+add_subdirectory(src/video)
+add_subdirectory(src/data)
+add_subdirectory(src/model)
+add_subdirectory(src/train)
+add_subdirectory(src/memory)
+add_subdirectory(src/eval)
+add_subdirectory(src/robot)
+add_subdirectory(apps/episodic)
+if(EPISODIC_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

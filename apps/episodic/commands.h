@@ -1,0 +1,19 @@
+// episodic/apps/episodic/commands.h — the subcommands of the `episodic` tool.
+//
+// Each command group lives in its own cmd_<group>.cc and registers itself on
+// the app. Callbacks throw episodic::Error for bad input; main() turns that
+// into one line `episodic <cmd>: error: <message>` and exit code 1.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+namespace episodic::cli {
+
+/// Options shared by every command (set before any callback runs).
+struct GlobalOptions {
+  int threads = 0;  ///< libtorch intra-op threads; 0 = number of cores
+};
+const GlobalOptions& global_options();
+
+void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cache
+}  // namespace episodic::cli

@@ -1,0 +1,99 @@
+// episodic/model/composite_model.h — the composite ConvLSTM network of
+// "Deep Episodic Memory" (Rothfuss et al. 2018): one encoder, two decoders.
+//
+// Usage:
+//   episodic::ModelOptions opt = episodic::preset("cpu-64");
+//   episodic::CompositeModel model(opt);
+//   model->eval();                                  // deterministic latents
+//   torch::Tensor v = model->encode(frames_in);     // [B, latent_dim]
+//   auto out = model->forward(frames_in);           // latent, recon, pred
+//   auto loss = episodic::composite_loss(out, frames_in, frames_future, {});
+//
+// Shapes: frames are [B, T, C, H, W] float32 in [0,1]; T = opt.frames_in for
+// the encoder and both decoders emit opt.frames_in / opt.frames_out frames.
+// In eval() mode the network is deterministic (no dropout, no latent noise).
+// Spec: ../shared/spec/model.md; docs/model.md.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+#include <vector>
+
+namespace episodic {
+
+/// Hyper-parameters of one network. Presets are data (see preset()); every
+/// checkpoint stores these. Field defaults are the paper network (paper-128).
+struct ModelOptions {
+  TORCH_ARG(std::string, name) = "paper-128";
+  TORCH_ARG(int64_t, channels) = 3;       ///< C of the input frames
+  TORCH_ARG(int64_t, image_size) = 128;   ///< H = W
+  TORCH_ARG(int64_t, frames_in) = 5;      ///< frames read by the encoder / reconstructed
+  TORCH_ARG(int64_t, frames_out) = 5;     ///< frames predicted
+  /// Per stage (conv block + ConvLSTM): channels and kernel size, bottom-up.
+  TORCH_ARG(std::vector<int64_t>, stage_channels) = std::vector<int64_t>{32, 32, 32, 64, 64};
+  TORCH_ARG(std::vector<int64_t>, stage_kernels) = std::vector<int64_t>{5, 5, 3, 3, 3};
+  TORCH_ARG(int64_t, fc_units) = 1000;    ///< fc-LSTM units; latent = 2 * fc_units
+  TORCH_ARG(double, encoder_dropout) = 0.1;
+  TORCH_ARG(double, decoder_dropout) = 0.15;
+  TORCH_ARG(double, latent_noise) = 0.1;  ///< σ of N(0,σ²) added to V in training
+  TORCH_ARG(double, layer_norm_eps) = 1e-12;
+  /// Output activation: "sigmoid" on [0,1] targets (default) or "relu" (compat).
+  TORCH_ARG(std::string, output_activation) = "sigmoid";
+
+  int64_t latent_dim() const { return 2 * fc_units(); }
+};
+
+/// Named presets: "paper-128", "cpu-64", "tiny" (and any added later).
+/// Throws episodic::Error listing the known names for an unknown one.
+ModelOptions preset(const std::string& name);
+std::vector<std::string> preset_names();
+
+struct ModelOutput {
+  torch::Tensor latent;  ///< [B, latent_dim], V = [c ; h], before the training noise
+  torch::Tensor recon;   ///< [B, frames_in, C, H, W]
+  torch::Tensor pred;    ///< [B, frames_out, C, H, W]
+};
+
+class CompositeModelImpl : public torch::nn::Module {
+ public:
+  explicit CompositeModelImpl(const ModelOptions& options);
+
+  /// frames: [B, frames_in, C, H, W] float32 in [0,1] → latent [B, latent_dim].
+  torch::Tensor encode(const torch::Tensor& frames);
+  /// latent: [B, latent_dim] → [B, frames_in, C, H, W] reconstruction.
+  torch::Tensor decode_reconstruction(const torch::Tensor& latent);
+  /// latent: [B, latent_dim] → [B, frames_out, C, H, W] prediction.
+  torch::Tensor decode_prediction(const torch::Tensor& latent);
+  /// Encoder, noise on V (training only), both decoders.
+  ModelOutput forward(const torch::Tensor& frames_in);
+
+  const ModelOptions& options() const { return options_; }
+
+ private:
+  ModelOptions options_;
+  // Implementation-defined submodules.
+};
+TORCH_MODULE(CompositeModel);
+
+struct LossOptions {
+  TORCH_ARG(double, eta) = 0.4;  ///< weight of the gradient difference loss
+};
+
+struct LossParts {
+  torch::Tensor total;  ///< loss_recon + loss_pred (scalar, differentiable)
+  torch::Tensor recon;  ///< reconstruction part (scalar)
+  torch::Tensor pred;   ///< prediction part (scalar)
+};
+
+/// L = (1-η)·MSE + η·GDL per frame, combined over the frames of both decoders
+/// (docs/model.md says whether summed or averaged).
+/// target_in: [B, frames_in, C, H, W]; target_future: [B, frames_out, C, H, W].
+LossParts composite_loss(const ModelOutput& out, const torch::Tensor& target_in,
+                         const torch::Tensor& target_future, const LossOptions& opt);
+
+/// Hash of the hyper-parameters and all weights: identifies a trained model
+/// (stored with every memory). 16 hex characters.
+std::string model_fingerprint(CompositeModel& model);
+
+}  // namespace episodic

@@ -1,0 +1,6 @@
+# util: errors, atomic files, progress. Depends on nothing in the project.
+add_library(episodic_util STATIC file_util.cc progress.cc)
+target_include_directories(episodic_util PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(episodic_util PUBLIC Threads::Threads)
+
+episodic_add_test(util_test SOURCES util_test.cc LIBS episodic_util)
