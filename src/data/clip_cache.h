@@ -6,14 +6,20 @@
 //   episodic::ClipCache cache = episodic::ClipCache::open("cache/synth-64");
 //   episodic::Clip c = cache.read(i);  const episodic::ClipInfo& info = cache.info(i);
 //
-// The format (magic, version, header, index, uint8 frames) is specified in
-// docs/formats.md. Files are written under temporary names and renamed.
+// A cache is a folder: index.json (settings, classes, one record per clip with
+// its shard, slot and checksum, the unusable clips with their reasons) and
+// shard-NNNNN.bin files (a 64-byte header — magic, version, frame count, size,
+// channel order — then clips of frames*height*width*3 bytes each, [T,H,W,3]
+// RGB). The format is specified in docs/cache-format.md. The whole folder is
+// built under a temporary name and renamed, so a cache is either complete or
+// absent. Shards are memory-mapped: read() is a memcpy.
 // Thread-safety: a ClipCache may be read from several threads at once.
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -31,10 +37,12 @@ struct CacheOptions {
 };
 
 /// Decodes every usable clip of `list` once (in parallel, with a progress bar)
-/// into the cache folder `out`. Clips that fail to decode are recorded as
-/// unusable in the cache's index (by id, with the reason). Re-running with the
-/// same list and options is a no-op; different options → Error (use a new
-/// folder). Returns the number of clips stored.
+/// into the cache folder `out`, in list order. Clips that fail to decode are
+/// recorded as unusable in the cache's index (by id, with the reason), as are
+/// the list's own unusable clips. Re-running with the same list and options
+/// is a no-op; other options or another list → Error naming both settings
+/// (use a new folder); an existing non-cache folder that is not empty →
+/// Error. Returns the number of clips stored.
 int64_t build_cache(const ClipList& list, const std::filesystem::path& out,
                     const CacheOptions& opt);
 
@@ -50,16 +58,24 @@ class ClipCache {
   const std::vector<std::string>& classes() const;
   const std::vector<UnusableClip>& unusable() const;
   const CacheOptions& options() const;
-  /// The i-th clip, [frames, height, width, 3] RGB.
+  /// The i-th clip, [frames, height, width, 3] RGB (source_frame_index is
+  /// not stored and reads as -1).
   Clip read(size_t i) const;
   /// Copies clip i into `dst` (frames*height*width*3 bytes), no allocation.
   void read_into(size_t i, uint8_t* dst) const;
+  /// The clip with this id, if stored.
+  std::optional<size_t> find(const std::string& id) const;
+  /// Recomputes every clip's checksum; throws Error naming the shard and clip
+  /// on a mismatch (open() checks sizes and headers only, to stay fast).
+  void verify() const;
+  const std::filesystem::path& dir() const;
 
   ClipCache(ClipCache&&) noexcept;
   ClipCache& operator=(ClipCache&&) noexcept;
   ~ClipCache();
 
  private:
+  friend int64_t build_cache(const ClipList&, const std::filesystem::path&, const CacheOptions&);
   struct Impl;
   explicit ClipCache(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;

@@ -6,10 +6,17 @@
 //   for (const auto& c : list.clips) ... c.id, c.source, c.label, c.split
 //   for (const auto& u : list.unusable) ... u.id, u.reason
 //
-// Layouts (../shared/spec/datasets.md; docs/datasets.md): 20bn-v1, 20bn-v2,
-// activitynet, folder-per-class, csv manifest, unlabelled folder, and a single
-// video file / frame folder / image. An unusable clip is listed in `unusable`
-// with its reason and never shifts the label of another clip.
+// Layouts (docs/datasets.md): 20bn-v1, 20bn-v2, activitynet, folders (one
+// folder per class), csv manifest, unlabelled folder, and a single video file
+// or frame folder ("file"). An unusable clip is listed in `unusable` with its
+// reason and never shifts the label of another clip: label indices come from
+// the layout's class list (label file, taxonomy, sorted folder or label
+// names), never from the clips that happen to be usable.
+//
+// Without probe_sources only the index files and the existence of each
+// source are checked (fast, no decoding); with it every source is decoded
+// once (in parallel, with a progress bar) and clips that fail to decode or
+// are too short move to `unusable`.
 #pragma once
 
 #include <filesystem>
@@ -46,7 +53,8 @@ struct ClipList {
 };
 
 struct DatasetOptions {
-  /// "auto", "20bn-v1", "20bn-v2", "activitynet", "folders", "csv", "unlabelled".
+  /// "auto", "20bn-v1", "20bn-v2", "activitynet", "folders", "csv",
+  /// "unlabelled" or "file" (dataset_formats()).
   std::string format = "auto";
   /// ActivityNet: "leaf" class or parent "category" from the taxonomy.
   std::string activitynet_level = "leaf";
@@ -55,7 +63,26 @@ struct DatasetOptions {
   bool probe_sources = false;
   /// Frames a clip must have to be usable (with probe_sources).
   int min_frames = 10;
+  /// Decoding threads for probe_sources; 0 = number of cores.
+  int threads = 0;
 };
+
+/// The accepted values of DatasetOptions::format, "auto" first.
+const std::vector<std::string>& dataset_formats();
+
+/// The layout of `root` by its index files and folder structure: a
+/// something-something-v2-labels.json (in root or root/labels) → "20bn-v2";
+/// -v1-labels.csv → "20bn-v1"; a .json with "database" (the path itself or
+/// in root) → "activitynet"; a .csv whose first line starts with "path,label"
+/// (or a .csv path) → "csv"; a folder of images or a video path → "file";
+/// clips directly in root → "unlabelled"; sub-folders holding clips →
+/// "folders". Throws Error when nothing matches.
+std::string detect_dataset_format(const std::filesystem::path& root);
+
+/// Decodes every clip of `list` once and moves the ones that fail (with the
+/// reason read_clips gives) from clips to unusable. `min_frames` frames must
+/// be present (in the segment, when there is one).
+void probe_sources(ClipList& list, int min_frames, int threads = 0);
 
 /// Detects (or uses the forced) layout under `root` and lists its clips.
 /// Throws episodic::Error for an unreadable root or a malformed index file

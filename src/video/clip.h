@@ -45,16 +45,48 @@ struct SampleOptions {
   /// Crop the largest centred square before resizing (the original did this
   /// for 20BN). Default off: the whole frame is resized.
   bool center_crop = false;
-  /// Optional segment in seconds; frames are sampled inside it only.
+  /// Optional segment in seconds; frames are sampled inside it only (frames
+  /// whose timestamp t satisfies start_s <= t < end_s). An end past the end
+  /// of the video is clamped.
   std::optional<double> start_s, end_s;
+  /// Frame rate assumed for a folder of frames when a segment is given (a
+  /// folder has no timestamps; 20BN v1 is 12 fps).
+  double frame_folder_fps = 12.0;
+};
+
+/// The frame indices (0-based, into the `available` frames of a clip or
+/// segment) that sampling picks: `n` equally spaced indices from the first to
+/// the last frame, idx_i = round(i * (available - 1) / (n - 1)); for n = 1 the
+/// middle frame. Precondition: 1 <= n <= available.
+std::vector<int> sample_frame_indices(int available, int n);
+
+/// The outcome of one sampling request of read_clips: a clip, or the reason
+/// it cannot be sampled.
+struct ClipResult {
+  std::optional<Clip> clip;
+  /// Why there is no clip: "missing file", "fails to decode: ...", "fewer
+  /// frames than needed: has 7, needs 10", "empty frame folder", "unreadable
+  /// image '00003.jpg'", "segment [a, b] s lies outside the video (duration d s)".
+  std::string reason;
 };
 
 /// Reads a video file (mp4/webm/avi/mkv/mov) or a folder of jpg/png frames
 /// (sorted numerically) and samples `opt.frames` frames equally spaced.
-/// Decodes the source at most once. Throws episodic::Error naming the source
+/// Decodes the source once: decoded frames are counted as they come (the
+/// frame count a container reports is only used as a hint, it is often
+/// wrong) and only candidate frames are kept, resized to the output size.
+/// A second pass happens only for a long video whose reported frame count is
+/// off by more than a quarter (docs/datasets.md, "Frame sampling"). Throws episodic::Error naming the source
 /// and the problem (missing, fails to decode, fewer frames than needed, empty
 /// folder, unreadable image).
 Clip read_clip(const std::filesystem::path& source, const SampleOptions& opt);
+
+/// Samples several requests (typically several segments of one long video,
+/// each with its own options) from one source in a single decoding pass.
+/// Never throws for a bad source: each result carries the clip or the reason.
+/// Throws episodic::Error only for invalid options (frames < 1, size < 1).
+std::vector<ClipResult> read_clips(const std::filesystem::path& source,
+                                   const std::vector<SampleOptions>& requests);
 
 /// Reads one still image and repeats it `opt.frames` times (the paper's
 /// static-scene query). Throws episodic::Error naming the file.

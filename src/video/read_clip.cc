@@ -1,0 +1,451 @@
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <mutex>
+#include <cstdlib>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+#include <set>
+#include <sstream>
+
+#include "util/error.h"
+#include "video/clip.h"
+
+namespace episodic {
+namespace fs = std::filesystem;
+
+namespace {
+
+// Bytes of resized frames a request may hold before it keeps only the frames
+// that some frame count near the container's estimate would pick.
+constexpr size_t kKeepAllBudgetBytes = size_t{64} << 20;
+
+std::string lower(std::string s) {
+  for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+bool is_video_ext(const std::string& ext) {
+  static const std::set<std::string> kVideo = {".mp4", ".webm", ".avi", ".mkv", ".mov",
+                                               ".m4v", ".mpg", ".mpeg", ".ogv", ".flv"};
+  return kVideo.count(lower(ext)) > 0;
+}
+
+void check_options(const SampleOptions& o) {
+  if (o.frames < 1) throw Error("sampling needs at least 1 frame, got frames=" + std::to_string(o.frames));
+  if (o.height < 1 || o.width < 1)
+    throw Error("sampling needs a positive output size, got " + std::to_string(o.width) + "x" +
+                std::to_string(o.height));
+  if (o.start_s && o.end_s && *o.end_s <= *o.start_s) {
+    std::ostringstream os;
+    os << "segment end " << *o.end_s << " s is not after its start " << *o.start_s << " s";
+    throw Error(os.str());
+  }
+}
+
+// Centre crop (optional) + resize of a BGR frame; result is BGR at the output size.
+cv::Mat fit(const cv::Mat& bgr, const SampleOptions& o) {
+  cv::Mat src = bgr;
+  if (o.center_crop) {
+    int side = std::min(bgr.cols, bgr.rows);
+    src = bgr(cv::Rect((bgr.cols - side) / 2, (bgr.rows - side) / 2, side, side));
+  }
+  cv::Mat out;
+  if (src.cols == o.width && src.rows == o.height) {
+    out = src.clone();
+  } else {
+    bool shrink = src.cols >= o.width && src.rows >= o.height;
+    cv::resize(src, out, cv::Size(o.width, o.height), 0, 0,
+               shrink ? cv::INTER_AREA : cv::INTER_LINEAR);
+  }
+  return out;
+}
+
+Clip make_clip(const SampleOptions& o) {
+  Clip c;
+  c.frames = o.frames;
+  c.height = o.height;
+  c.width = o.width;
+  c.rgb.assign(c.frame_bytes() * o.frames, 0);
+  c.source_frame_index.assign(o.frames, -1);
+  return c;
+}
+
+void put_frame(Clip& c, int t, const cv::Mat& bgr_fitted) {
+  cv::Mat dst(c.height, c.width, CV_8UC3, c.frame(t));
+  cv::cvtColor(bgr_fitted, dst, cv::COLOR_BGR2RGB);
+}
+
+std::string too_few(int have, int need, const SampleOptions& o) {
+  std::ostringstream os;
+  os << "fewer frames than needed: has " << have << ", needs " << need;
+  if (o.start_s || o.end_s)
+    os << " (in segment [" << o.start_s.value_or(0.0) << ", "
+       << (o.end_s ? std::to_string(*o.end_s) : std::string("end")) << "] s)";
+  return os.str();
+}
+
+// ---------------------------------------------------------------- frame folders
+
+std::vector<fs::path> list_images(const fs::path& dir) {
+  struct Item {
+    bool has_number;
+    unsigned long long number;
+    std::string name;
+    fs::path path;
+  };
+  std::vector<Item> items;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    if (!e.is_regular_file() || !is_image_file(e.path())) continue;
+    std::string stem = e.path().stem().string();
+    // The last run of digits in the name orders the frames (00002 < 00010).
+    int end = static_cast<int>(stem.size()) - 1;
+    while (end >= 0 && !std::isdigit(static_cast<unsigned char>(stem[end]))) --end;
+    Item it{false, 0, e.path().filename().string(), e.path()};
+    if (end >= 0) {
+      int begin = end;
+      while (begin > 0 && std::isdigit(static_cast<unsigned char>(stem[begin - 1]))) --begin;
+      std::string digits = stem.substr(begin, std::min(end - begin + 1, 18));
+      it.has_number = true;
+      it.number = std::stoull(digits);
+    }
+    items.push_back(std::move(it));
+  }
+  std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
+    if (a.has_number != b.has_number) return a.has_number;
+    if (a.number != b.number) return a.number < b.number;
+    return a.name < b.name;
+  });
+  std::vector<fs::path> out;
+  out.reserve(items.size());
+  for (auto& it : items) out.push_back(std::move(it.path));
+  return out;
+}
+
+ClipResult sample_folder(const std::vector<fs::path>& images, const SampleOptions& o) {
+  ClipResult r;
+  int first = 0, count = static_cast<int>(images.size());
+  if (o.start_s || o.end_s) {
+    double fps = o.frame_folder_fps > 0 ? o.frame_folder_fps : 12.0;
+    int a = static_cast<int>(std::ceil(o.start_s.value_or(0.0) * fps - 1e-9));
+    int b = o.end_s ? static_cast<int>(std::ceil(*o.end_s * fps - 1e-9)) : count;
+    a = std::max(a, 0);
+    b = std::min(b, count);
+    first = a;
+    count = std::max(0, b - a);
+  }
+  if (count < o.frames) {
+    r.reason = too_few(count, o.frames, o);
+    return r;
+  }
+  Clip c = make_clip(o);
+  auto idx = sample_frame_indices(count, o.frames);
+  for (int t = 0; t < o.frames; ++t) {
+    const fs::path& p = images[first + idx[t]];
+    cv::Mat img = cv::imread(p.string(), cv::IMREAD_COLOR);
+    if (img.empty()) {
+      r.reason = "unreadable image '" + p.filename().string() + "'";
+      return r;
+    }
+    put_frame(c, t, fit(img, o));
+    c.source_frame_index[t] = first + idx[t];
+  }
+  r.clip = std::move(c);
+  return r;
+}
+
+// ---------------------------------------------------------------- video files
+
+// One sampling request during a decoding pass.
+struct Request {
+  SampleOptions opt;
+  double start = 0, end = std::numeric_limits<double>::infinity();
+  int first_abs = -1;   // absolute index of the segment's first frame
+  int count = 0;        // frames seen inside the segment
+  bool keep_all = true; // still keeping every frame (under the budget)
+  size_t budget_frames = 0;
+  // Candidate intervals [lo_i, hi_i] per output frame for counts near the estimate.
+  std::vector<std::pair<int, int>> windows;
+  std::map<int, cv::Mat> kept;  // segment-relative index -> fitted BGR frame
+  std::set<int> exact;          // second pass: exactly these
+  ClipResult result;
+  bool done = false;
+
+  bool candidate(int k) const {
+    for (const auto& w : windows)
+      if (k >= w.first && k <= w.second) return true;
+    return false;
+  }
+  bool wants(int k) const {
+    if (!exact.empty()) return exact.count(k) > 0;
+    return keep_all || candidate(k);
+  }
+};
+
+// Candidate intervals for every count N in [lo, hi]: idx_i(N) is monotone in N
+// and moves by at most one per step, so each output frame's candidates form
+// one interval.
+std::vector<std::pair<int, int>> windows_for(int lo, int hi, int n) {
+  std::vector<std::pair<int, int>> w;
+  if (hi < n || lo > hi) return w;
+  lo = std::max(lo, n);
+  auto a = sample_frame_indices(lo, n), b = sample_frame_indices(hi, n);
+  for (int i = 0; i < n; ++i) w.emplace_back(a[i], b[i]);
+  return w;
+}
+
+void setup_windows(Request& r, double fps, double est_total, double duration) {
+  const int n = r.opt.frames;
+  size_t frame_bytes = static_cast<size_t>(r.opt.height) * r.opt.width * 3;
+  r.budget_frames = std::max<size_t>(kKeepAllBudgetBytes / std::max<size_t>(frame_bytes, 1),
+                                     static_cast<size_t>(4 * n));
+  double est = 0;
+  if (r.start > 0 || std::isfinite(r.end)) {
+    if (fps > 0) {
+      double e = std::isfinite(r.end) ? r.end : duration;
+      if (duration > 0) e = std::min(e, duration);
+      est = std::max(0.0, (e - r.start) * fps);
+    }
+  } else {
+    est = est_total;
+  }
+  if (!(est > 0) || !std::isfinite(est)) return;  // no hint: keep-all, then a second pass
+  // The window around the estimate: +-25 %, narrowed so that the candidates
+  // (about n/2 per counted frame of width) fit in the budget.
+  double half = std::max(0.25 * est, 2.0);
+  half = std::min(half, std::max(2.0, static_cast<double>(r.budget_frames) / n));
+  int lo = static_cast<int>(std::floor(est - half));
+  int hi = static_cast<int>(std::ceil(est + half));
+  r.windows = windows_for(lo, hi, n);
+}
+
+void finish_request(Request& r, const fs::path& source) {
+  (void)source;
+  const int n = r.opt.frames;
+  if (r.count == 0 && (r.start > 0 || std::isfinite(r.end))) {
+    std::ostringstream os;
+    os << "segment [" << r.start << ", " << r.end << "] s has no frames (outside the video?)";
+    r.result.reason = os.str();
+    r.done = true;
+    return;
+  }
+  if (r.count < n) {
+    r.result.reason = too_few(r.count, n, r.opt);
+    r.done = true;
+    return;
+  }
+  auto idx = sample_frame_indices(r.count, n);
+  for (int k : idx)
+    if (!r.kept.count(k)) {
+      r.exact.insert(idx.begin(), idx.end());
+      r.kept.clear();
+      return;  // needs the second pass
+    }
+  Clip c = make_clip(r.opt);
+  for (int t = 0; t < n; ++t) {
+    put_frame(c, t, r.kept.at(idx[t]));
+    c.source_frame_index[t] = r.first_abs + idx[t];
+  }
+  r.kept.clear();
+  r.result.clip = std::move(c);
+  r.done = true;
+}
+
+// One sequential decoding pass serving every request that is not done.
+// Returns false (with `why`) when the file cannot be opened at all.
+bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_pass,
+                 std::string& why) {
+  // FFmpeg's own messages about a damaged file duplicate the reason returned
+  // here; keep them off the terminal unless the user asked for a log level.
+  static std::once_flag quiet_ffmpeg;
+  std::call_once(quiet_ffmpeg, [] { ::setenv("OPENCV_FFMPEG_LOGLEVEL", "0", 0); });
+  cv::VideoCapture cap;
+  try {
+    cap.open(source.string(), cv::CAP_FFMPEG);
+  } catch (const cv::Exception& e) {
+    why = std::string("fails to decode: ") + e.what();
+    return false;
+  }
+  if (!cap.isOpened()) {
+    why = "fails to decode: not a video that FFmpeg can open";
+    return false;
+  }
+  const double fps = cap.get(cv::CAP_PROP_FPS);
+  const double est_total = cap.get(cv::CAP_PROP_FRAME_COUNT);
+  const double duration = (fps > 0 && est_total > 0) ? est_total / fps : 0;
+  double stop_at = 0;
+  bool any_whole = false;
+  for (auto& r : reqs) {
+    if (r.done) continue;
+    if (first_pass) setup_windows(r, fps, est_total, duration);
+    r.count = 0;
+    r.first_abs = -1;
+    if (std::isfinite(r.end)) stop_at = std::max(stop_at, r.end);
+    else any_whole = true;
+  }
+  const double step = fps > 0 ? 1.0 / fps : 1.0 / 25;
+  double prev_ts = -1;
+  cv::Mat frame;
+  int abs_index = 0;
+  for (;; ++abs_index) {
+    bool ok = false;
+    try {
+      ok = cap.grab();
+    } catch (const cv::Exception&) {
+      ok = false;
+    }
+    if (!ok) break;
+    double ts = cap.get(cv::CAP_PROP_POS_MSEC) / 1000.0;
+    if (abs_index > 0 && !(ts > prev_ts)) ts = prev_ts + step;  // missing or repeated pts
+    prev_ts = ts;
+    if (!any_whole && ts >= stop_at) break;
+    bool retrieved = false;
+    for (auto& r : reqs) {
+      if (r.done || ts < r.start - 1e-6 || ts >= r.end - 1e-6) continue;
+      int k = r.count++;
+      if (r.first_abs < 0) r.first_abs = abs_index;
+      if (!r.wants(k)) continue;
+      if (!retrieved) {
+        retrieved = cap.retrieve(frame) && !frame.empty();
+        if (!retrieved) {
+          // The packet was grabbed but could not be turned into a picture.
+          why = "fails to decode: frame " + std::to_string(abs_index) + " cannot be decoded";
+          return false;
+        }
+      }
+      r.kept.emplace(k, fit(frame, r.opt));
+      if (r.keep_all && r.exact.empty() && r.kept.size() > r.budget_frames) {
+        r.keep_all = false;  // over budget: keep only candidates near the estimate
+        for (auto it = r.kept.begin(); it != r.kept.end();)
+          it = (r.candidate(it->first) || it->first == k) ? std::next(it) : r.kept.erase(it);
+      }
+    }
+  }
+  if (abs_index == 0) {
+    why = "fails to decode: no frame could be decoded";
+    return false;
+  }
+  // A stream that stops far before the frame count its header announces is
+  // a truncated or damaged file (small deviations of the count are normal).
+  if (any_whole && est_total > 8 && abs_index < 0.75 * est_total - 1) {
+    std::ostringstream os;
+    os << "fails to decode: the stream ends after " << abs_index << " of the "
+       << static_cast<long long>(est_total) << " frames its header announces (truncated file?)";
+    why = os.str();
+    return false;
+  }
+  return true;
+}
+
+std::vector<ClipResult> sample_video(const fs::path& source,
+                                     const std::vector<SampleOptions>& requests) {
+  std::vector<Request> reqs(requests.size());
+  for (size_t i = 0; i < requests.size(); ++i) {
+    reqs[i].opt = requests[i];
+    if (requests[i].start_s) reqs[i].start = *requests[i].start_s;
+    if (requests[i].end_s) reqs[i].end = *requests[i].end_s;
+  }
+  std::vector<ClipResult> out(requests.size());
+  for (int pass = 0; pass < 2; ++pass) {
+    std::string why;
+    if (!decode_pass(source, reqs, pass == 0, why)) {
+      for (size_t i = 0; i < reqs.size(); ++i)
+        if (!reqs[i].done) reqs[i].result.reason = why, reqs[i].done = true;
+      break;
+    }
+    bool all_done = true;
+    for (auto& r : reqs) {
+      if (!r.done) finish_request(r, source);
+      all_done = all_done && r.done;
+    }
+    if (all_done) break;
+  }
+  for (size_t i = 0; i < reqs.size(); ++i) {
+    if (!reqs[i].done) reqs[i].result.reason = "frame count changed between decoding passes";
+    out[i] = std::move(reqs[i].result);
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<int> sample_frame_indices(int available, int n) {
+  EPISODIC_CHECK(n >= 1 && available >= n,
+                 "cannot sample " << n << " frames from " << available);
+  std::vector<int> idx(n);
+  if (n == 1) {
+    idx[0] = (available - 1) / 2;
+    return idx;
+  }
+  const long long span = available - 1, den = n - 1;
+  for (int i = 0; i < n; ++i) idx[i] = static_cast<int>((i * span * 2 + den) / (2 * den));
+  return idx;
+}
+
+bool is_image_file(const fs::path& path) {
+  static const std::set<std::string> kImage = {".jpg", ".jpeg", ".png", ".bmp"};
+  return kImage.count(lower(path.extension().string())) > 0;
+}
+
+bool looks_like_clip(const fs::path& path) {
+  std::error_code ec;
+  if (fs::is_regular_file(path, ec)) return is_video_ext(path.extension().string());
+  if (!fs::is_directory(path, ec)) return false;
+  for (const auto& e : fs::directory_iterator(path, ec))
+    if (e.is_regular_file() && is_image_file(e.path())) return true;
+  return false;
+}
+
+std::vector<ClipResult> read_clips(const fs::path& source,
+                                   const std::vector<SampleOptions>& requests) {
+  for (const auto& o : requests) check_options(o);
+  std::vector<ClipResult> out(requests.size());
+  auto fail_all = [&](const std::string& why) {
+    for (auto& r : out) r.reason = why;
+    return out;
+  };
+  std::error_code ec;
+  if (!fs::exists(source, ec)) return fail_all("missing file");
+  if (fs::is_directory(source, ec)) {
+    std::vector<fs::path> images;
+    try {
+      images = list_images(source);
+    } catch (const fs::filesystem_error& e) {
+      return fail_all(std::string("cannot list folder: ") + e.what());
+    }
+    if (images.empty()) return fail_all("empty frame folder (no jpg/png images)");
+    for (size_t i = 0; i < requests.size(); ++i) out[i] = sample_folder(images, requests[i]);
+    return out;
+  }
+  if (is_image_file(source)) return fail_all("is a single image, not a clip (use read_still)");
+  return sample_video(source, requests);
+}
+
+Clip read_clip(const fs::path& source, const SampleOptions& opt) {
+  auto r = read_clips(source, {opt});
+  if (!r[0].clip) throw Error("cannot read clip '" + source.string() + "': " + r[0].reason);
+  return std::move(*r[0].clip);
+}
+
+Clip read_still(const fs::path& image, const SampleOptions& opt) {
+  check_options(opt);
+  cv::Mat img = cv::imread(image.string(), cv::IMREAD_COLOR);
+  if (img.empty()) {
+    std::error_code ec;
+    throw Error("cannot read image '" + image.string() + "': " +
+                (fs::exists(image, ec) ? "not a readable jpg/png/bmp image" : "missing file"));
+  }
+  Clip c = make_clip(opt);
+  cv::Mat fitted = fit(img, opt);
+  for (int t = 0; t < opt.frames; ++t) {
+    put_frame(c, t, fitted);
+    c.source_frame_index[t] = 0;
+  }
+  return c;
+}
+
+}  // namespace episodic
