@@ -1,24 +1,21 @@
 #include "video/video_writer.h"
 
-#include <fcntl.h>
-#include <spawn.h>
-#include <sys/wait.h>
-#include <unistd.h>
+extern "C" {
+#include <libavcodec/avcodec.h>
+#include <libavformat/avformat.h>
+#include <libavutil/imgutils.h>
+#include <libavutil/opt.h>
+#include <libswscale/swscale.h>
+}
 
-#include <algorithm>
-#include <csignal>
-#include <mutex>
 #include <cctype>
-#include <cerrno>
 #include <cstdlib>
-#include <cstring>
+#include <memory>
+#include <mutex>
 #include <string>
-#include <vector>
 
 #include "util/error.h"
 #include "util/file_util.h"
-
-extern char** environ;
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -35,71 +32,131 @@ std::string lower(std::string s) {
   return s;
 }
 
-std::vector<std::string> codec_args(const std::string& ext, const VideoWriteOptions& o) {
-  const std::string crf = std::to_string(o.crf), th = std::to_string(o.threads);
-  if (ext == ".webm")
-    return {"-c:v", "libvpx-vp9", "-b:v", "0", "-crf", crf, "-deadline", "realtime",
-            "-cpu-used", "8", "-row-mt", "0", "-threads", th, "-pix_fmt", "yuv420p"};
-  if (ext == ".mp4" || ext == ".mov" || ext == ".mkv" || ext == ".m4v")
-    return {"-c:v", "libx264", "-preset", "veryfast", "-crf", std::to_string(std::min(o.crf, 51)),
-            "-threads", th, "-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"};
-  if (ext == ".avi") return {"-c:v", "mjpeg", "-q:v", "3", "-threads", th, "-pix_fmt", "yuvj420p"};
+std::string av_error(int code) {
+  char buf[AV_ERROR_MAX_STRING_SIZE] = {0};
+  av_strerror(code, buf, sizeof buf);
+  return buf;
+}
+
+struct Codec {
+  const char* encoder;
+  AVPixelFormat pix_fmt;
+};
+
+Codec codec_for(const std::string& ext) {
+  if (ext == ".webm") return {"libvpx-vp9", AV_PIX_FMT_YUV420P};
+  if (ext == ".mp4" || ext == ".mov" || ext == ".mkv" || ext == ".m4v") return {"libx264", AV_PIX_FMT_YUV420P};
+  if (ext == ".avi") return {"mjpeg", AV_PIX_FMT_YUVJ420P};
   throw Error("cannot write video with extension '" + ext +
               "': expected .webm, .mp4, .mov, .mkv or .avi");
 }
 
-// Runs ffmpeg with `args`, writing `data` to its stdin; returns its stderr.
-int run_with_stdin(const std::vector<std::string>& args, const uint8_t* data, size_t size,
-                   std::string& err_text) {
-  int in_pipe[2], err_pipe[2];
-  if (::pipe2(in_pipe, O_CLOEXEC) != 0) throw Error(std::string("pipe: ") + std::strerror(errno));
-  if (::pipe2(err_pipe, O_CLOEXEC) != 0) {
-    ::close(in_pipe[0]), ::close(in_pipe[1]);
-    throw Error(std::string("pipe: ") + std::strerror(errno));
-  }
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_adddup2(&fa, in_pipe[0], 0);
-  posix_spawn_file_actions_adddup2(&fa, err_pipe[1], 2);
-  posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
-  std::vector<char*> argv;
-  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  pid_t pid = 0;
-  int rc = posix_spawnp(&pid, argv[0], &fa, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  ::close(in_pipe[0]);
-  ::close(err_pipe[1]);
-  if (rc != 0) {
-    ::close(in_pipe[1]);
-    ::close(err_pipe[0]);
-    err_text = std::string("cannot run '") + args[0] + "': " + std::strerror(rc);
-    return -1;
-  }
-  // ffmpeg reads all input before it writes much to stderr (-loglevel error),
-  // so writing first and reading stderr after cannot dead-lock.
-  size_t off = 0;
-  while (off < size) {
-    ssize_t w = ::write(in_pipe[1], data + off, size - off);
-    if (w < 0) {
-      if (errno == EINTR) continue;
-      break;  // ffmpeg exited early; its stderr says why
+// Owns the libav objects of one encoding.
+struct Encoder {
+  AVFormatContext* oc = nullptr;
+  AVCodecContext* cc = nullptr;
+  AVFrame* frame = nullptr;
+  AVPacket* pkt = nullptr;
+  SwsContext* sws = nullptr;
+  AVStream* st = nullptr;
+  bool header_written = false;
+  ~Encoder() {
+    sws_freeContext(sws);
+    av_packet_free(&pkt);
+    av_frame_free(&frame);
+    avcodec_free_context(&cc);
+    if (oc) {
+      if (oc->pb) avio_closep(&oc->pb);
+      avformat_free_context(oc);
     }
-    off += static_cast<size_t>(w);
   }
-  ::close(in_pipe[1]);
-  char buf[4096];
-  for (;;) {
-    ssize_t r = ::read(err_pipe[0], buf, sizeof buf);
-    if (r < 0 && errno == EINTR) continue;
-    if (r <= 0) break;
-    err_text.append(buf, static_cast<size_t>(r));
+};
+
+void encode(const fs::path& tmp, const fs::path& shown, const Clip& clip, const VideoWriteOptions& opt) {
+  auto fail = [&](const std::string& what, int code) {
+    return Error("cannot write video '" + shown.string() + "': " + what +
+                 (code < 0 ? ": " + av_error(code) : std::string()));
+  };
+  const Codec codec = codec_for(lower(shown.extension().string()));
+  if (std::string(codec.encoder) == "libx264" && (clip.width % 2 || clip.height % 2))
+    throw fail("H.264 needs an even width and height, got " + std::to_string(clip.width) + "x" +
+                   std::to_string(clip.height) + " (use .webm)", 0);
+  Encoder e;
+  int rc = avformat_alloc_output_context2(&e.oc, nullptr, nullptr, tmp.c_str());
+  if (rc < 0 || !e.oc) throw fail("no container for this extension", rc);
+  const AVCodec* enc = avcodec_find_encoder_by_name(codec.encoder);
+  if (!enc) throw fail(std::string("this FFmpeg has no ") + codec.encoder + " encoder", 0);
+  e.st = avformat_new_stream(e.oc, nullptr);
+  e.cc = avcodec_alloc_context3(enc);
+  if (!e.st || !e.cc) throw fail("out of memory", 0);
+  const AVRational fps = av_d2q(opt.fps > 0 ? opt.fps : 12.0, 100000);
+  e.cc->width = clip.width;
+  e.cc->height = clip.height;
+  e.cc->pix_fmt = codec.pix_fmt;
+  e.cc->time_base = av_inv_q(fps);
+  e.cc->framerate = fps;
+  e.cc->gop_size = 12;
+  e.cc->thread_count = std::max(1, opt.threads);
+  if (e.oc->oformat->flags & AVFMT_GLOBALHEADER) e.cc->flags |= AV_CODEC_FLAG_GLOBAL_HEADER;
+  AVDictionary* o = nullptr;
+  const std::string crf = std::to_string(opt.crf);
+  if (std::string(codec.encoder) == "libvpx-vp9") {
+    av_dict_set(&o, "crf", crf.c_str(), 0);
+    av_dict_set(&o, "b", "0", 0);
+    av_dict_set(&o, "deadline", "realtime", 0);
+    av_dict_set(&o, "cpu-used", "8", 0);
+    av_dict_set(&o, "row-mt", "0", 0);
+  } else if (std::string(codec.encoder) == "libx264") {
+    av_dict_set(&o, "preset", "veryfast", 0);
+    av_dict_set(&o, "crf", std::to_string(std::min(opt.crf, 51)).c_str(), 0);
+  } else {
+    e.cc->flags |= AV_CODEC_FLAG_QSCALE;
+    e.cc->global_quality = FF_QP2LAMBDA * 3;
   }
-  ::close(err_pipe[0]);
-  int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  rc = avcodec_open2(e.cc, enc, &o);
+  av_dict_free(&o);
+  if (rc < 0) throw fail(std::string("cannot open the ") + codec.encoder + " encoder", rc);
+  rc = avcodec_parameters_from_context(e.st->codecpar, e.cc);
+  if (rc < 0) throw fail("codec parameters", rc);
+  e.st->time_base = e.cc->time_base;
+  rc = avio_open(&e.oc->pb, tmp.c_str(), AVIO_FLAG_WRITE);
+  if (rc < 0) throw fail("cannot create the file", rc);
+  rc = avformat_write_header(e.oc, nullptr);
+  if (rc < 0) throw fail("cannot write the container header", rc);
+
+  e.frame = av_frame_alloc();
+  e.pkt = av_packet_alloc();
+  e.frame->format = codec.pix_fmt;
+  e.frame->width = clip.width;
+  e.frame->height = clip.height;
+  if ((rc = av_frame_get_buffer(e.frame, 0)) < 0) throw fail("frame buffer", rc);
+  e.sws = sws_getContext(clip.width, clip.height, AV_PIX_FMT_RGB24, clip.width, clip.height,
+                         codec.pix_fmt, SWS_BICUBIC, nullptr, nullptr, nullptr);
+  if (!e.sws) throw fail("no RGB to YUV conversion", 0);
+
+  auto drain = [&]() {
+    for (;;) {
+      int r = avcodec_receive_packet(e.cc, e.pkt);
+      if (r == AVERROR(EAGAIN) || r == AVERROR_EOF) return;
+      if (r < 0) throw fail("encoding failed", r);
+      av_packet_rescale_ts(e.pkt, e.cc->time_base, e.st->time_base);
+      e.pkt->stream_index = e.st->index;
+      r = av_interleaved_write_frame(e.oc, e.pkt);
+      if (r < 0) throw fail("writing failed (disk full?)", r);
+    }
+  };
+  for (int t = 0; t < clip.frames; ++t) {
+    if ((rc = av_frame_make_writable(e.frame)) < 0) throw fail("frame buffer", rc);
+    const uint8_t* src[1] = {clip.frame(t)};
+    const int stride[1] = {clip.width * 3};
+    sws_scale(e.sws, src, stride, 0, clip.height, e.frame->data, e.frame->linesize);
+    e.frame->pts = t;
+    if ((rc = avcodec_send_frame(e.cc, e.frame)) < 0) throw fail("encoding failed", rc);
+    drain();
   }
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  if ((rc = avcodec_send_frame(e.cc, nullptr)) < 0) throw fail("encoding failed", rc);
+  drain();
+  if ((rc = av_write_trailer(e.oc)) < 0) throw fail("cannot finish the container", rc);
 }
 
 }  // namespace
@@ -109,26 +166,11 @@ void write_video(const fs::path& path, const Clip& clip, const VideoWriteOptions
                      clip.rgb.size() == clip.frame_bytes() * clip.frames,
                  "clip has " << clip.rgb.size() << " bytes for " << clip.frames << "x"
                              << clip.height << "x" << clip.width << "x3");
-  // An encoder that dies mid-stream must give an error, not kill the process.
-  static std::once_flag ignore_sigpipe;
-  std::call_once(ignore_sigpipe, [] { std::signal(SIGPIPE, SIG_IGN); });
-  const std::string ext = lower(path.extension().string());
-  const auto codec = codec_args(ext, opt);
-  write_atomic_with(path, [&](const fs::path& tmp) {
-    std::vector<std::string> args = {ffmpeg_binary(), "-nostdin", "-hide_banner", "-loglevel",
-                                     "error", "-y", "-f", "rawvideo", "-pix_fmt", "rgb24",
-                                     "-s", std::to_string(clip.width) + "x" + std::to_string(clip.height),
-                                     "-r", std::to_string(opt.fps), "-i", "pipe:0"};
-    args.insert(args.end(), codec.begin(), codec.end());
-    args.push_back(tmp.string());
-    std::string err;
-    int rc = run_with_stdin(args, clip.rgb.data(), clip.rgb.size(), err);
-    if (rc != 0) {
-      while (!err.empty() && std::isspace(static_cast<unsigned char>(err.back()))) err.pop_back();
-      throw Error("cannot write video '" + path.string() + "': ffmpeg failed (exit " +
-                  std::to_string(rc) + "): " + (err.empty() ? "no message" : err));
-    }
-  });
+  // Encoder statistics (x264 prints them at the info level) stay off the terminal.
+  static std::once_flag quiet;
+  std::call_once(quiet, [] { av_log_set_level(AV_LOG_ERROR); });
+  codec_for(lower(path.extension().string()));  // reject an unknown extension before any file exists
+  write_atomic_with(path, [&](const fs::path& tmp) { encode(tmp, path, clip, opt); });
 }
 
 }  // namespace episodic
