@@ -1,8 +1,10 @@
 # data: dataset layouts → one clip list, the synthetic action dataset, previews
 # and the clip cache. Depends on video and util; no torch.
 add_library(episodic_data STATIC
-  clip_list.cc dataset_20bn.cc dataset_activitynet.cc dataset_generic.cc clip_cache.cc)
+  clip_list.cc dataset_20bn.cc dataset_activitynet.cc dataset_generic.cc clip_cache.cc
+  synth.cc preview.cc)
 target_include_directories(episodic_data PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_data PUBLIC episodic_video episodic_util nlohmann_json::nlohmann_json)
 
-episodic_add_test(data_test SOURCES clip_list_test.cc clip_cache_test.cc test_data.cc LIBS episodic_data)
+episodic_add_test(data_test SOURCES clip_list_test.cc clip_cache_test.cc synth_test.cc test_data.cc
+  LIBS episodic_data)

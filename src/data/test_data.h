@@ -13,10 +13,21 @@
 
 namespace episodic::testing {
 
+/// The per-process folder all test folders live in; removed at exit.
+inline std::filesystem::path temp_root() {
+  return std::filesystem::temp_directory_path() / ("episodic_data_test_" + std::to_string(::getpid()));
+}
+struct TempRootRemover {
+  ~TempRootRemover() {
+    std::error_code ec;
+    std::filesystem::remove_all(temp_root(), ec);
+  }
+};
+inline TempRootRemover temp_root_remover;
+
 /// A fresh empty folder under the system temp folder, unique per process.
 inline std::filesystem::path temp_dir(const std::string& name) {
-  auto d = std::filesystem::temp_directory_path() /
-           ("episodic_data_test_" + std::to_string(::getpid())) / name;
+  auto d = temp_root() / name;
   std::filesystem::remove_all(d);
   std::filesystem::create_directories(d);
   return d;

@@ -17,9 +17,18 @@ using namespace episodic;
 
 namespace {
 
+fs::path temp_root() {
+  return fs::temp_directory_path() / ("episodic_video_test_" + std::to_string(::getpid()));
+}
+struct TempRootRemover {
+  ~TempRootRemover() {
+    std::error_code ec;
+    fs::remove_all(temp_root(), ec);
+  }
+} temp_root_remover;
+
 fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() /
-               ("episodic_video_test_" + std::to_string(::getpid())) / name;
+  fs::path d = temp_root() / name;
   fs::remove_all(d);
   fs::create_directories(d);
   return d;
