@@ -1,3 +1,16 @@
-# model: placeholder until the component lands.
-add_library(episodic_model INTERFACE)
-target_include_directories(episodic_model INTERFACE ${PROJECT_SOURCE_DIR}/src)
+# model: the composite ConvLSTM network, its loss, presets, checkpoints and the
+# Clip ↔ tensor conversion. Depends on util, the video Clip struct, libtorch.
+add_library(episodic_model STATIC
+  layers.cc composite_model.cc fused_ops.cc checkpoint.cc clip_tensor.cc model_info.cc)
+target_include_directories(episodic_model PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(episodic_model PUBLIC episodic_util ${TORCH_LIBRARIES}
+                      PRIVATE nlohmann_json::nlohmann_json)
+# The gate loops vectorise exp() through libmvec only under -ffast-math; the
+# flag is confined to this file (compile-only: no crtfastmath at link time).
+set_source_files_properties(fused_ops.cc PROPERTIES COMPILE_OPTIONS "-O3;-ffast-math")
+
+episodic_add_test(model_test
+  SOURCES model_test.cc checkpoint_test.cc clip_tensor_test.cc golden_test.cc
+  LIBS episodic_model)
+target_compile_definitions(model_test PRIVATE
+  EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

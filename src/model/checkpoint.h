@@ -9,7 +9,7 @@
 // (ModelOptions as JSON), the weights, and optionally the training state
 // (optimizer, step, RNG, data settings) that `episodic train --resume` needs.
 // The format (a libtorch OutputArchive, readable from Python with
-// torch.jit.load) is specified in docs/formats.md.
+// torch.jit.load) is specified in docs/checkpoint-format.md.
 #pragma once
 
 #include <torch/torch.h>

@@ -20,6 +20,8 @@
 #include <string>
 #include <vector>
 
+#include "model/layers.h"
+
 namespace episodic {
 
 /// Hyper-parameters of one network. Presets are data (see preset()); every
@@ -41,6 +43,8 @@ struct ModelOptions {
   /// Output activation: "sigmoid" on [0,1] targets (default) or "relu" (compat).
   TORCH_ARG(std::string, output_activation) = "sigmoid";
 
+  // (TORCH_ARG leaves the access at private.)
+ public:
   int64_t latent_dim() const { return 2 * fc_units(); }
 };
 
@@ -48,6 +52,12 @@ struct ModelOptions {
 /// Throws episodic::Error listing the known names for an unknown one.
 ModelOptions preset(const std::string& name);
 std::vector<std::string> preset_names();
+
+/// Throws episodic::Error (naming the field, the value and what is allowed)
+/// when the options do not describe a buildable network: positive sizes, one
+/// kernel per stage, odd kernels, image_size divisible by 2^stages, dropout in
+/// [0, 1), output_activation "sigmoid" or "relu".
+void validate_options(const ModelOptions& o);
 
 struct ModelOutput {
   torch::Tensor latent;  ///< [B, latent_dim], V = [c ; h], before the training noise
@@ -70,14 +80,33 @@ class CompositeModelImpl : public torch::nn::Module {
 
   const ModelOptions& options() const { return options_; }
 
+  /// Chooses the execution paths (fused / plain); not stored in checkpoints.
+  void set_kernels(const KernelOptions& k);
+  const KernelOptions& kernels() const { return kernels_; }
+
+  Encoder encoder{nullptr};
+  Decoder decoder_recon{nullptr};  ///< D_r: reconstructs the input frames
+  Decoder decoder_pred{nullptr};   ///< D_p: predicts the future frames
+
  private:
   ModelOptions options_;
-  // Implementation-defined submodules.
+  KernelOptions kernels_;
 };
 TORCH_MODULE(CompositeModel);
 
 struct LossOptions {
   TORCH_ARG(double, eta) = 0.4;  ///< weight of the gradient difference loss
+  /// Exponent α of the gradient difference loss, mean(| |∂x| − |∂y| |^α).
+  TORCH_ARG(double, gdl_alpha) = 2.0;
+  /// true: frame losses are summed over the frames (the default and the
+  /// paper's); false: averaged over the frames of each decoder.
+  TORCH_ARG(bool, sum_frames) = true;
+  /// Optional per-pixel weight maps, broadcastable to the targets
+  /// ([B, T, 1 or C, H, W]); undefined = uniform 1. They multiply the squared
+  /// errors of both terms (the GDL uses the map cropped to the difference
+  /// grid), and the means stay plain means over the pixels.
+  TORCH_ARG(torch::Tensor, weight_recon) = {};
+  TORCH_ARG(torch::Tensor, weight_pred) = {};
 };
 
 struct LossParts {
@@ -86,14 +115,15 @@ struct LossParts {
   torch::Tensor pred;   ///< prediction part (scalar)
 };
 
-/// L = (1-η)·MSE + η·GDL per frame, combined over the frames of both decoders
-/// (docs/model.md says whether summed or averaged).
+/// L = (1-η)·MSE + η·GDL per frame; each frame's MSE and GDL are means over
+/// the batch and the pixels; the frame losses are summed over the frames of
+/// each decoder (LossOptions::sum_frames) and total = recon + pred.
 /// target_in: [B, frames_in, C, H, W]; target_future: [B, frames_out, C, H, W].
 LossParts composite_loss(const ModelOutput& out, const torch::Tensor& target_in,
                          const torch::Tensor& target_future, const LossOptions& opt);
 
 /// Hash of the hyper-parameters and all weights: identifies a trained model
 /// (stored with every memory). 16 hex characters.
-std::string model_fingerprint(CompositeModel& model);
+std::string model_fingerprint(const CompositeModel& model);
 
 }  // namespace episodic

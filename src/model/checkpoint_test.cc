@@ -1,0 +1,146 @@
+// Checkpoint round trip and the errors for truncated, foreign, wrong-version
+// and wrong-options files.
+#include "model/checkpoint.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "util/error.h"
+#include "util/file_util.h"
+
+namespace episodic {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path temp_dir(const std::string& name) {
+  fs::path d = fs::temp_directory_path() / ("episodic_ckpt_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+// Expects load_checkpoint(path) to throw an Error that names the file and
+// contains `needle`.
+void expect_load_error(const fs::path& path, const std::string& needle) {
+  try {
+    load_checkpoint(path);
+    FAIL() << "expected an error for " << path;
+  } catch (const Error& e) {
+    const std::string msg = e.what();
+    EXPECT_NE(msg.find(path.string()), std::string::npos) << msg;
+    EXPECT_NE(msg.find(needle), std::string::npos) << msg;
+  }
+}
+
+TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
+  for (const auto& name : preset_names()) {
+    ModelOptions o = preset(name);
+    ModelOptions back = options_from_json(options_to_json(o), "test");
+    EXPECT_EQ(options_to_json(back), options_to_json(o));
+  }
+  std::string j = options_to_json(preset("tiny"));
+  std::string extra = j.substr(0, j.size() - 1) + ",\"colour\":1}";
+  EXPECT_THROW(options_from_json(extra, "x"), Error);
+  EXPECT_THROW(options_from_json("{\"name\":\"tiny\"}", "x"), Error);
+  EXPECT_THROW(options_from_json("not json", "x"), Error);
+}
+
+TEST(Checkpoint, SaveLoadGivesIdenticalOutputsAndFingerprint) {
+  fs::path dir = temp_dir("roundtrip");
+  ModelOptions o = preset("tiny");
+  CompositeModel m(o);
+  torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-3));
+  torch::Tensor x = torch::rand({2, 10, 3, 16, 16});
+  // One step so the optimizer has state worth saving.
+  m->train();
+  composite_loss(m->forward(x.narrow(1, 0, 5)), x.narrow(1, 0, 5), x.narrow(1, 5, 5), {}).total.backward();
+  opt.step();
+  m->eval();
+  const fs::path path = dir / "ckpt.pt";
+  save_checkpoint(path, m, &opt, 17, "{\"seed\":3}");
+  ASSERT_TRUE(fs::exists(path));
+  for (const auto& e : fs::directory_iterator(dir)) EXPECT_EQ(e.path(), path) << "stray temporary";
+
+  Checkpoint c = load_checkpoint(path);
+  EXPECT_EQ(options_to_json(c.options), options_to_json(o));
+  EXPECT_EQ(c.step, 17);
+  EXPECT_EQ(c.train_state_json, "{\"seed\":3}");
+  EXPECT_EQ(model_fingerprint(c.model), model_fingerprint(m));
+  ASSERT_TRUE(c.optimizer.has_value());
+  torch::optim::Adam opt2(c.model->parameters(), torch::optim::AdamOptions(1e-3));
+  opt2.load(*c.optimizer);
+  c.model->eval();
+  torch::NoGradGuard ng;
+  ModelOutput a = m->forward(x.narrow(1, 0, 5)), b = c.model->forward(x.narrow(1, 0, 5));
+  EXPECT_TRUE(torch::equal(a.latent, b.latent));
+  EXPECT_TRUE(torch::equal(a.recon, b.recon));
+  EXPECT_TRUE(torch::equal(a.pred, b.pred));
+
+  // A model-only file has no optimizer; another model has another fingerprint.
+  save_checkpoint(dir / "weights.pt", m);
+  EXPECT_FALSE(load_checkpoint(dir / "weights.pt").optimizer.has_value());
+  CompositeModel other(o);
+  EXPECT_NE(model_fingerprint(other), model_fingerprint(m));
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, TruncatedMissingAndForeignFilesAreErrorsNamingTheFile) {
+  fs::path dir = temp_dir("corrupt");
+  CompositeModel m(preset("tiny"));
+  const fs::path good = dir / "good.pt";
+  save_checkpoint(good, m);
+  const std::string bytes = read_file(good);
+  for (double frac : {0.0, 0.1, 0.5, 0.9, 0.99}) {
+    const fs::path cut = dir / ("cut" + std::to_string(static_cast<int>(frac * 100)) + ".pt");
+    write_file_atomic(cut, bytes.substr(0, static_cast<size_t>(bytes.size() * frac)));
+    expect_load_error(cut, "checkpoint");
+  }
+  expect_load_error(dir / "absent.pt", "no such file");
+  // A libtorch archive that is not a checkpoint.
+  torch::serialize::OutputArchive foreign;
+  foreign.write("weights", torch::ones({3}));
+  foreign.save_to((dir / "foreign.pt").string());
+  expect_load_error(dir / "foreign.pt", "format");
+  fs::remove_all(dir);
+}
+
+// Writes a checkpoint with one entry replaced, to test the reader's checks.
+void write_variant(const fs::path& path, CompositeModel& m, int64_t version, const std::string& options) {
+  torch::serialize::OutputArchive a;
+  a.write("format", c10::IValue(std::string("episodic-checkpoint")));
+  a.write("version", c10::IValue(version));
+  a.write("options_json", c10::IValue(options));
+  a.write("step", c10::IValue(int64_t{0}));
+  a.write("train_state_json", c10::IValue(std::string()));
+  a.write("has_optimizer", c10::IValue(false));
+  torch::serialize::OutputArchive w;
+  m->save(w);
+  a.write("model", w);
+  a.save_to(path.string());
+}
+
+TEST(Checkpoint, WrongVersionAndWrongOptionsAreErrorsNamingTheFile) {
+  fs::path dir = temp_dir("variants");
+  CompositeModel m(preset("tiny"));
+  const std::string tiny = options_to_json(preset("tiny"));
+  write_variant(dir / "v.pt", m, kCheckpointVersion + 1, tiny);
+  expect_load_error(dir / "v.pt", "version");
+  // Options that build a different network than the weights hold.
+  write_variant(dir / "o.pt", m, kCheckpointVersion, options_to_json(preset("tiny").fc_units(17)));
+  expect_load_error(dir / "o.pt", "shape");
+  write_variant(dir / "s.pt", m, kCheckpointVersion,
+                options_to_json(preset("tiny").stage_channels({4, 8, 8}).stage_kernels({5, 3, 3})));
+  expect_load_error(dir / "s.pt", "missing");
+  write_variant(dir / "u.pt", m, kCheckpointVersion, tiny.substr(0, tiny.size() - 1) + ",\"x\":1}");
+  expect_load_error(dir / "u.pt", "unknown model option");
+  // The plain module layout (nn::Module::save) is what save_checkpoint writes.
+  write_variant(dir / "ok.pt", m, kCheckpointVersion, tiny);
+  EXPECT_EQ(model_fingerprint(load_checkpoint(dir / "ok.pt").model), model_fingerprint(m));
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace episodic

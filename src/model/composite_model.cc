@@ -1,0 +1,219 @@
+#include "model/composite_model.h"
+
+#include <cstring>
+#include <map>
+#include <sstream>
+
+#include "model/checkpoint.h"
+#include "util/error.h"
+#include "util/file_util.h"
+
+namespace episodic {
+namespace {
+
+// Presets are data: only the hyper-parameters differ, never the code.
+std::map<std::string, ModelOptions> make_presets() {
+  std::map<std::string, ModelOptions> p;
+  // The paper network (defaults of ModelOptions): 128×128×3, 5 stages, fc 1000.
+  p["paper-128"] = ModelOptions();
+  // Main CPU preset: 64×64, 4 stages, narrower channels and fc.
+  p["cpu-64"] = ModelOptions()
+                    .name("cpu-64")
+                    .image_size(64)
+                    .stage_channels({16, 16, 32, 32})
+                    .stage_kernels({5, 5, 3, 3})
+                    .fc_units(256);
+  // A mid-size network for tests of the full kernel mix (5×5 and 3×3).
+  p["small-32"] = ModelOptions()
+                      .name("small-32")
+                      .image_size(32)
+                      .stage_channels({8, 8, 16})
+                      .stage_kernels({5, 3, 3})
+                      .fc_units(64);
+  // A few thousand parameters: unit tests.
+  p["tiny"] = ModelOptions()
+                  .name("tiny")
+                  .image_size(16)
+                  .stage_channels({4, 8})
+                  .stage_kernels({5, 3})
+                  .fc_units(16);
+  return p;
+}
+
+const std::map<std::string, ModelOptions>& presets() {
+  static const std::map<std::string, ModelOptions> p = make_presets();
+  return p;
+}
+
+}  // namespace
+
+ModelOptions preset(const std::string& name) {
+  auto it = presets().find(name);
+  if (it == presets().end()) {
+    std::string known;
+    for (const auto& n : preset_names()) known += (known.empty() ? "" : ", ") + n;
+    throw Error("unknown model preset '" + name + "' (known: " + known + ")");
+  }
+  return it->second;
+}
+
+std::vector<std::string> preset_names() {
+  return {"paper-128", "cpu-64", "small-32", "tiny"};
+}
+
+void validate_options(const ModelOptions& o) {
+  auto fail = [&](const std::string& what) {
+    throw Error("model options '" + o.name() + "': " + what);
+  };
+  if (o.channels() < 1) fail("channels must be >= 1, got " + std::to_string(o.channels()));
+  if (o.frames_in() < 1 || o.frames_out() < 1)
+    fail("frames_in and frames_out must be >= 1, got " + std::to_string(o.frames_in()) + " and " +
+         std::to_string(o.frames_out()));
+  const auto& ch = o.stage_channels();
+  const auto& ks = o.stage_kernels();
+  if (ch.empty()) fail("stage_channels must name at least one stage");
+  if (ks.size() != ch.size())
+    fail("stage_kernels has " + std::to_string(ks.size()) + " entries, stage_channels " +
+         std::to_string(ch.size()) + " (one kernel per stage expected)");
+  for (size_t s = 0; s < ch.size(); ++s) {
+    if (ch[s] < 1) fail("stage_channels[" + std::to_string(s) + "] must be >= 1");
+    if (ks[s] < 1 || ks[s] % 2 == 0)
+      fail("stage_kernels[" + std::to_string(s) + "] must be odd and >= 1, got " +
+           std::to_string(ks[s]));
+  }
+  const int64_t div = int64_t{1} << ch.size();
+  if (o.image_size() < div || o.image_size() % div != 0)
+    fail("image_size " + std::to_string(o.image_size()) + " must be a multiple of 2^stages = " +
+         std::to_string(div));
+  if (o.fc_units() < 1) fail("fc_units must be >= 1");
+  for (double p : {o.encoder_dropout(), o.decoder_dropout()})
+    if (!(p >= 0.0 && p < 1.0)) fail("dropout must be in [0, 1), got " + std::to_string(p));
+  if (!(o.latent_noise() >= 0.0)) fail("latent_noise must be >= 0");
+  if (!(o.layer_norm_eps() > 0.0)) fail("layer_norm_eps must be > 0");
+  if (o.output_activation() != "sigmoid" && o.output_activation() != "relu")
+    fail("output_activation must be 'sigmoid' or 'relu', got '" + o.output_activation() + "'");
+}
+
+CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(options) {
+  validate_options(options_);
+  encoder = register_module("encoder", Encoder(options_));
+  decoder_recon = register_module("decoder_recon", Decoder(options_));
+  decoder_pred = register_module("decoder_pred", Decoder(options_));
+  set_kernels(kernels_);
+}
+
+void CompositeModelImpl::set_kernels(const KernelOptions& k) {
+  kernels_ = k;
+  encoder->set_kernels(k);
+  decoder_recon->set_kernels(k);
+  decoder_pred->set_kernels(k);
+}
+
+namespace {
+void check_frames(const torch::Tensor& f, const ModelOptions& o, int64_t t, const char* what) {
+  EPISODIC_CHECK(f.dim() == 5 && f.size(1) == t && f.size(2) == o.channels() &&
+                     f.size(3) == o.image_size() && f.size(4) == o.image_size(),
+                 what << " must be [B, " << t << ", " << o.channels() << ", " << o.image_size()
+                      << ", " << o.image_size() << "] for model '" << o.name() << "', got "
+                      << f.sizes());
+}
+}  // namespace
+
+torch::Tensor CompositeModelImpl::encode(const torch::Tensor& frames) {
+  check_frames(frames, options_, options_.frames_in(), "encoder input");
+  return encoder->forward(frames);
+}
+
+torch::Tensor CompositeModelImpl::decode_reconstruction(const torch::Tensor& latent) {
+  return decoder_recon->forward(latent, options_.frames_in());
+}
+
+torch::Tensor CompositeModelImpl::decode_prediction(const torch::Tensor& latent) {
+  return decoder_pred->forward(latent, options_.frames_out());
+}
+
+ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
+  ModelOutput out;
+  out.latent = encode(frames_in);
+  torch::Tensor v = out.latent;
+  if (is_training() && options_.latent_noise() > 0.0) {
+    v = v + torch::randn_like(v) * options_.latent_noise();
+  }
+  out.recon = decode_reconstruction(v);
+  out.pred = decode_prediction(v);
+  return out;
+}
+
+// ----------------------------------------------------------------------- loss
+
+namespace {
+
+// Per-frame loss [T] of y against x (both [B, T, C, H, W]); w optional weights.
+torch::Tensor frame_losses(const torch::Tensor& y, const torch::Tensor& x, const torch::Tensor& w,
+                           const LossOptions& opt) {
+  const std::vector<int64_t> dims = {0, 2, 3, 4};
+  auto weighted = [&](torch::Tensor e, int64_t dv, int64_t dh) {
+    if (!w.defined()) return e;
+    torch::Tensor wc = w;
+    if (dv && wc.size(3) > 1) wc = wc.narrow(3, 1, wc.size(3) - 1);
+    if (dh && wc.size(4) > 1) wc = wc.narrow(4, 1, wc.size(4) - 1);
+    return e * wc;
+  };
+  torch::Tensor mse = weighted((x - y).pow(2), 0, 0).mean(dims);
+  const int64_t h = x.size(3), wd = x.size(4);
+  auto gdl_term = [&](const torch::Tensor& gx, const torch::Tensor& gy, int64_t dv, int64_t dh) {
+    torch::Tensor d = gx.abs() - gy.abs();
+    torch::Tensor e = opt.gdl_alpha() == 2.0 ? d.pow(2) : d.abs().pow(opt.gdl_alpha());
+    return weighted(e, dv, dh).mean(dims);
+  };
+  torch::Tensor gdl = torch::zeros_like(mse);
+  if (h > 1) {
+    torch::Tensor dxv = x.narrow(3, 1, h - 1) - x.narrow(3, 0, h - 1);
+    torch::Tensor dyv = y.narrow(3, 1, h - 1) - y.narrow(3, 0, h - 1);
+    gdl = gdl + gdl_term(dxv, dyv, 1, 0);
+  }
+  if (wd > 1) {
+    torch::Tensor dxh = x.narrow(4, 1, wd - 1) - x.narrow(4, 0, wd - 1);
+    torch::Tensor dyh = y.narrow(4, 1, wd - 1) - y.narrow(4, 0, wd - 1);
+    gdl = gdl + gdl_term(dxh, dyh, 0, 1);
+  }
+  return (1.0 - opt.eta()) * mse + opt.eta() * 0.5 * gdl;
+}
+
+}  // namespace
+
+LossParts composite_loss(const ModelOutput& out, const torch::Tensor& target_in,
+                         const torch::Tensor& target_future, const LossOptions& opt) {
+  EPISODIC_CHECK(out.recon.sizes() == target_in.sizes(),
+                 "reconstruction " << out.recon.sizes() << " vs target " << target_in.sizes());
+  EPISODIC_CHECK(out.pred.sizes() == target_future.sizes(),
+                 "prediction " << out.pred.sizes() << " vs target " << target_future.sizes());
+  LossParts parts;
+  torch::Tensor lr = frame_losses(out.recon, target_in, opt.weight_recon(), opt);
+  torch::Tensor lp = frame_losses(out.pred, target_future, opt.weight_pred(), opt);
+  parts.recon = opt.sum_frames() ? lr.sum() : lr.mean();
+  parts.pred = opt.sum_frames() ? lp.sum() : lp.mean();
+  parts.total = parts.recon + parts.pred;
+  return parts;
+}
+
+// ---------------------------------------------------------------- fingerprint
+
+std::string model_fingerprint(const CompositeModel& model) {
+  const std::string json = options_to_json(model->options());
+  uint64_t h = fnv1a64(json.data(), json.size());
+  torch::NoGradGuard ng;
+  auto hash_named = [&](const torch::OrderedDict<std::string, torch::Tensor>& items) {
+    for (const auto& item : items) {
+      h = fnv1a64(item.key().data(), item.key().size(), h);
+      torch::Tensor t = item.value().detach().to(torch::kCPU, torch::kFloat).contiguous();
+      for (int64_t s : t.sizes()) h = fnv1a64(&s, sizeof(s), h);
+      h = fnv1a64(t.data_ptr(), static_cast<size_t>(t.numel()) * sizeof(float), h);
+    }
+  };
+  hash_named(model->named_parameters(true));
+  hash_named(model->named_buffers(true));
+  return hex64(h);
+}
+
+}  // namespace episodic

@@ -1,0 +1,264 @@
+// Fast CPU paths: fused ConvLSTM gates (forward + backward loops) and the
+// stride-2 transposed convolution as convolution + pixel shuffle.
+//
+// This file is compiled with -O3 -ffast-math (see CMakeLists.txt) so that the
+// exp() in the gate loops vectorises through glibc's libmvec; the loops are
+// cloned for AVX-512 / AVX2 / baseline and picked at load time.
+#include "model/fused_ops.h"
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include "util/error.h"
+
+namespace episodic {
+namespace {
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define EPISODIC_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define EPISODIC_CLONES
+#endif
+
+inline float sigmoidf(float x) { return 1.0f / (1.0f + std::exp(-x)); }
+inline float tanhf_fast(float x) { return 2.0f / (1.0f + std::exp(-2.0f * x)) - 1.0f; }
+
+// One sample segment: a points at gate block i of this sample + offset r
+// (gates j, f, o follow at +chw, +2chw, +3chw); b likewise or null; cp, c, h
+// at the state offset; g (saved activations, 4 blocks like a) or null.
+EPISODIC_CLONES
+void gates_forward_segment(const float* a, const float* b, const float* cp, float* c, float* h,
+                           float* g, int64_t n, int64_t chw, float fb) {
+  const bool hb = b != nullptr, hc = cp != nullptr, hg = g != nullptr;
+  for (int64_t k = 0; k < n; ++k) {
+    float zi = a[k], zj = a[k + chw], zf = a[k + 2 * chw], zo = a[k + 3 * chw];
+    if (hb) {
+      zi += b[k];
+      zj += b[k + chw];
+      zf += b[k + 2 * chw];
+      zo += b[k + 3 * chw];
+    }
+    const float gi = sigmoidf(zi), gj = tanhf_fast(zj), gf = sigmoidf(zf + fb), go = sigmoidf(zo);
+    const float cn = (hc ? cp[k] * gf : 0.0f) + gi * gj;
+    const float tc = tanhf_fast(cn);
+    c[k] = cn;
+    h[k] = tc * go;
+    if (hg) {
+      g[k] = gi;
+      g[k + chw] = gj;
+      g[k + 2 * chw] = gf;
+      g[k + 3 * chw] = go;
+    }
+  }
+}
+
+// Backward of one segment. g: saved activations; c: the new cell state (its
+// tanh is recomputed); dz: 4 gate blocks out; dcp: state gradient out (or null).
+EPISODIC_CLONES
+void gates_backward_segment(const float* gc, const float* gh, const float* g, const float* c,
+                            const float* cp, float* dz, float* dcp, int64_t n, int64_t chw) {
+  const bool hc = cp != nullptr, hd = dcp != nullptr;
+  for (int64_t k = 0; k < n; ++k) {
+    const float gi = g[k], gj = g[k + chw], gf = g[k + 2 * chw], go = g[k + 3 * chw];
+    const float tc = tanhf_fast(c[k]);
+    const float dh = gh[k];
+    const float dc = gc[k] + dh * go * (1.0f - tc * tc);
+    dz[k] = dc * gj * gi * (1.0f - gi);
+    dz[k + chw] = dc * gi * (1.0f - gj * gj);
+    dz[k + 2 * chw] = hc ? dc * cp[k] * gf * (1.0f - gf) : 0.0f;
+    dz[k + 3 * chw] = dh * tc * go * (1.0f - go);
+    if (hd) dcp[k] = dc * gf;
+  }
+}
+
+// Calls f(sample, offset, length) over [0, batch·chw) in parallel, never
+// crossing a sample boundary inside one call.
+template <class F>
+void for_segments(int64_t batch, int64_t chw, const F& f) {
+  at::parallel_for(0, batch * chw, 8192, [&](int64_t begin, int64_t end) {
+    while (begin < end) {
+      const int64_t s = begin / chw, r = begin % chw;
+      const int64_t len = std::min(end - begin, chw - r);
+      f(s, r, len);
+      begin += len;
+    }
+  });
+}
+
+const float* ptr_or_null(const torch::Tensor& t) { return t.defined() ? t.data_ptr<float>() : nullptr; }
+
+struct GateShapes {
+  int64_t batch, chw;
+  std::vector<int64_t> state_shape;
+};
+
+GateShapes gate_shapes(const torch::Tensor& z) {
+  EPISODIC_CHECK(z.dim() >= 2 && z.size(1) % 4 == 0,
+                 "gate tensor must be [B, 4C, ...], got " << z.sizes());
+  GateShapes s;
+  s.batch = z.size(0);
+  s.state_shape = z.sizes().vec();
+  s.state_shape[1] /= 4;
+  s.chw = z.numel() / std::max<int64_t>(1, s.batch) / 4;
+  return s;
+}
+
+// Forward without autograd; fills g when defined.
+std::pair<torch::Tensor, torch::Tensor> gates_forward(const torch::Tensor& a, const torch::Tensor& b,
+                                                      const torch::Tensor& cp, double fb,
+                                                      torch::Tensor* g_out) {
+  const GateShapes s = gate_shapes(a);
+  torch::Tensor c = torch::empty(s.state_shape, a.options());
+  torch::Tensor h = torch::empty(s.state_shape, a.options());
+  torch::Tensor g;
+  if (g_out != nullptr) g = torch::empty_like(a);
+  const float* pa = a.data_ptr<float>();
+  const float* pb = ptr_or_null(b);
+  const float* pc = ptr_or_null(cp);
+  float* pC = c.data_ptr<float>();
+  float* pH = h.data_ptr<float>();
+  float* pG = g.defined() ? g.data_ptr<float>() : nullptr;
+  const int64_t chw = s.chw;
+  for_segments(s.batch, chw, [&](int64_t n, int64_t r, int64_t len) {
+    const int64_t zo = n * 4 * chw + r, so = n * chw + r;
+    gates_forward_segment(pa + zo, pb ? pb + zo : nullptr, pc ? pc + so : nullptr, pC + so, pH + so,
+                          pG ? pG + zo : nullptr, len, chw, static_cast<float>(fb));
+  });
+  if (g_out != nullptr) *g_out = g;
+  return {c, h};
+}
+
+torch::Tensor contiguous_or_undef(const torch::Tensor& t) {
+  return t.defined() ? t.contiguous() : t;
+}
+
+class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
+ public:
+  static torch::autograd::variable_list forward(torch::autograd::AutogradContext* ctx,
+                                                torch::Tensor a, torch::Tensor b,
+                                                torch::Tensor cp, double fb) {
+    if (b.numel() == 0) b = torch::Tensor();
+    if (cp.numel() == 0) cp = torch::Tensor();
+    torch::Tensor g;
+    auto [c, h] = gates_forward(a, b, cp, fb, &g);
+    ctx->save_for_backward({g, c, cp.defined() ? cp : c});
+    ctx->saved_data["has_b"] = b.defined();
+    ctx->saved_data["has_cp"] = cp.defined();
+    return {c, h};
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    auto saved = ctx->get_saved_variables();
+    const torch::Tensor& g = saved[0];
+    const torch::Tensor& c = saved[1];
+    const torch::Tensor& cp = saved[2];
+    const bool has_b = ctx->saved_data["has_b"].toBool();
+    const bool has_cp = ctx->saved_data["has_cp"].toBool();
+    torch::Tensor gc = grads[0].defined() ? grads[0].contiguous() : torch::zeros_like(c);
+    torch::Tensor gh = grads[1].defined() ? grads[1].contiguous() : torch::zeros_like(c);
+    torch::Tensor dz = torch::empty_like(g);
+    torch::Tensor dcp = has_cp ? torch::empty_like(c) : torch::Tensor();
+    const GateShapes s = gate_shapes(g);
+    const int64_t chw = s.chw;
+    const float* pgc = gc.data_ptr<float>();
+    const float* pgh = gh.data_ptr<float>();
+    const float* pg = g.data_ptr<float>();
+    const float* pc = c.data_ptr<float>();
+    const float* pcp = has_cp ? cp.data_ptr<float>() : nullptr;
+    float* pdz = dz.data_ptr<float>();
+    float* pdcp = has_cp ? dcp.data_ptr<float>() : nullptr;
+    for_segments(s.batch, chw, [&](int64_t n, int64_t r, int64_t len) {
+      const int64_t zo = n * 4 * chw + r, so = n * chw + r;
+      gates_backward_segment(pgc + so, pgh + so, pg + zo, pc + so, pcp ? pcp + so : nullptr,
+                             pdz + zo, pdcp ? pdcp + so : nullptr, len, chw);
+    });
+    return {dz, has_b ? dz : torch::Tensor(), dcp, torch::Tensor()};
+  }
+};
+
+}  // namespace
+
+std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx,
+                                                             const torch::Tensor& zh,
+                                                             const torch::Tensor& c_prev,
+                                                             double forget_bias) {
+  EPISODIC_CHECK(zx.defined() || zh.defined(), "lstm_gates needs zx or zh");
+  torch::Tensor z = zx.defined() ? (zh.defined() ? zx + zh : zx) : zh;
+  auto parts = z.chunk(4, 1);
+  torch::Tensor i = torch::sigmoid(parts[0]);
+  torch::Tensor j = torch::tanh(parts[1]);
+  torch::Tensor f = torch::sigmoid(parts[2] + forget_bias);
+  torch::Tensor o = torch::sigmoid(parts[3]);
+  torch::Tensor c = c_prev.defined() ? c_prev * f + i * j : i * j;
+  torch::Tensor h = torch::tanh(c) * o;
+  return {c, h};
+}
+
+std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, const torch::Tensor& zh,
+                                                   const torch::Tensor& c_prev,
+                                                   double forget_bias) {
+  EPISODIC_CHECK(zx.defined() || zh.defined(), "lstm_gates needs zx or zh");
+  const torch::Tensor& first = zx.defined() ? zx : zh;
+  const bool cpu_float = first.device().is_cpu() && first.scalar_type() == torch::kFloat &&
+                         (!zh.defined() || zh.scalar_type() == torch::kFloat) &&
+                         (!c_prev.defined() || c_prev.scalar_type() == torch::kFloat);
+  if (!cpu_float) return lstm_gates_reference(zx, zh, c_prev, forget_bias);
+  // a = the defined one of (zx, zh), b = the other (or undefined).
+  torch::Tensor a = contiguous_or_undef(zx.defined() ? zx : zh);
+  torch::Tensor b = zx.defined() ? contiguous_or_undef(zh) : torch::Tensor();
+  torch::Tensor cp = contiguous_or_undef(c_prev);
+  if (b.defined()) EPISODIC_CHECK(b.sizes() == a.sizes(), "zx " << a.sizes() << " vs zh " << b.sizes());
+  const bool needs_grad = torch::GradMode::is_enabled() &&
+                          (a.requires_grad() || (b.defined() && b.requires_grad()) ||
+                           (cp.defined() && cp.requires_grad()));
+  if (!needs_grad) return gates_forward(a, b, cp, forget_bias, nullptr);
+  // Autograd functions take defined tensors only: absent ones travel as
+  // empty placeholders.
+  auto placeholder = [&](const torch::Tensor& t) { return t.defined() ? t : torch::empty({0}, a.options()); };
+  auto out = LstmGatesFunction::apply(a, placeholder(b), placeholder(cp), forget_bias);
+  return {out[0], out[1]};
+}
+
+torch::Tensor conv_transpose2d_stride2(const torch::Tensor& x, const torch::Tensor& weight,
+                                       const torch::Tensor& bias) {
+  EPISODIC_CHECK(weight.dim() == 4 && weight.size(2) == weight.size(3) && weight.size(2) % 2 == 1,
+                 "transposed-conv weight must be [Cin, Cout, k, k] with odd k, got "
+                     << weight.sizes());
+  const int64_t cin = weight.size(0), cout = weight.size(1), k = weight.size(2);
+  const int64_t p = (k - 1) / 2;
+  // Output row 2q+r receives x[q+d]·W[r+p-2d]; d runs over [dmin, dmax].
+  const int64_t dmin = -(p / 2);  // ceil(-p/2)
+  const int64_t dmax = (p + 1) / 2;
+  const int64_t win = dmax - dmin + 1;
+  std::vector<int64_t> idx;
+  idx.reserve(4 * win * win);
+  for (int64_t ry = 0; ry < 2; ++ry)
+    for (int64_t rx = 0; rx < 2; ++rx)
+      for (int64_t ty = 0; ty < win; ++ty)
+        for (int64_t tx = 0; tx < win; ++tx) {
+          const int64_t a = ry + p - 2 * (ty + dmin), b = rx + p - 2 * (tx + dmin);
+          idx.push_back((a >= 0 && a < k && b >= 0 && b < k) ? a * k + b : k * k);
+        }
+  torch::Tensor index = torch::tensor(idx, torch::dtype(torch::kLong).device(weight.device()));
+  torch::Tensor w = weight.permute({1, 0, 2, 3}).reshape({cout, cin, k * k});
+  w = torch::cat({w, torch::zeros({cout, cin, 1}, w.options())}, 2);
+  w = w.index_select(2, index)
+          .view({cout, cin, 4, win, win})
+          .permute({0, 2, 1, 3, 4})
+          .reshape({cout * 4, cin, win, win});
+  torch::Tensor b4 = bias.defined() ? bias.repeat_interleave(4) : torch::Tensor();
+  const int64_t pad = std::max(-dmin, dmax);
+  torch::Tensor y = torch::conv2d(x, w, b4, 1, pad);
+  const int64_t off = pad + dmin;
+  if (off != 0 || y.size(2) != x.size(2)) {
+    y = y.narrow(2, off, x.size(2)).narrow(3, off, x.size(3));
+  }
+  return torch::pixel_shuffle(y, 2);
+}
+
+}  // namespace episodic

@@ -1,0 +1,271 @@
+#include "model/layers.h"
+
+#include <cmath>
+#include <string>
+
+#include "model/composite_model.h"
+#include "model/fused_ops.h"
+#include "util/error.h"
+
+namespace episodic {
+
+torch::Tensor init_truncated_normal(torch::Tensor w, int64_t fan_in, int64_t fan_out) {
+  torch::NoGradGuard ng;
+  const double sigma = std::sqrt(2.6 / static_cast<double>(fan_in + fan_out));
+  w.normal_(0.0, sigma);
+  for (int iter = 0; iter < 20; ++iter) {
+    torch::Tensor bad = w.abs() > 2.0 * sigma;
+    if (!bad.any().item<bool>()) break;
+    w.copy_(torch::where(bad, torch::empty_like(w).normal_(0.0, sigma), w));
+  }
+  w.clamp_(-2.0 * sigma, 2.0 * sigma);
+  return w;
+}
+
+// ---------------------------------------------------------------- LayerNorm2d
+
+LayerNorm2dImpl::LayerNorm2dImpl(int64_t channels, double eps_) : eps(eps_) {
+  weight = register_parameter("weight", torch::ones({channels}));
+  bias = register_parameter("bias", torch::zeros({channels}));
+}
+
+torch::Tensor LayerNorm2dImpl::forward(const torch::Tensor& x) {
+  EPISODIC_CHECK(x.dim() == 4 && x.size(1) == weight.size(0),
+                 "layer norm expects [N, " << weight.size(0) << ", H, W], got " << x.sizes());
+  const int64_t c = x.size(1), h = x.size(2), w = x.size(3);
+  if (fused) {
+    return torch::layer_norm(x, {c, h, w}, weight.view({c, 1, 1}).expand({c, h, w}),
+                             bias.view({c, 1, 1}).expand({c, h, w}), eps);
+  }
+  torch::Tensor mean = x.mean({1, 2, 3}, /*keepdim=*/true);
+  torch::Tensor var = (x - mean).pow(2).mean({1, 2, 3}, true);
+  torch::Tensor xn = (x - mean) / torch::sqrt(var + eps);
+  return xn * weight.view({1, c, 1, 1}) + bias.view({1, c, 1, 1});
+}
+
+// ----------------------------------------------------------------- ConvParams
+
+ConvParamsImpl::ConvParamsImpl(std::vector<int64_t> weight_shape, bool with_bias,
+                               int64_t bias_size) {
+  weight = register_parameter("weight", torch::empty(weight_shape));
+  if (with_bias) bias = register_parameter("bias", torch::zeros({bias_size}));
+}
+
+// --------------------------------------------------------------- ConvLSTMCell
+
+ConvLSTMCellImpl::ConvLSTMCellImpl(int64_t in_ch, int64_t out_ch, int64_t k)
+    : in_channels(in_ch), out_channels(out_ch), kernel(k) {
+  weight = register_parameter("weight", torch::empty({4 * out_ch, in_ch + out_ch, k, k}));
+  bias = register_parameter("bias", torch::zeros({4 * out_ch}));
+  init_truncated_normal(weight, (in_ch + out_ch) * k * k, 4 * out_ch * k * k);
+}
+
+ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64_t steps,
+                                               int64_t batch, const LstmState& init,
+                                               std::vector<int64_t> spatial) {
+  const bool vector_cell = (x_seq.defined() ? x_seq.dim() == 2 : spatial.empty());
+  EPISODIC_CHECK(!vector_cell || kernel == 1, "a vector LSTM needs kernel 1, has " << kernel);
+  if (x_seq.defined()) {
+    EPISODIC_CHECK(x_seq.size(0) == steps * batch && x_seq.size(1) == in_channels,
+                   "ConvLSTM input must be [" << steps * batch << ", " << in_channels
+                                              << ", ...], got " << x_seq.sizes());
+  } else {
+    EPISODIC_CHECK(in_channels == 0, "ConvLSTM with " << in_channels << " input channels needs input");
+  }
+  const int64_t pad = kernel / 2;
+  torch::Tensor wx = in_channels > 0 ? weight.narrow(1, 0, in_channels) : torch::Tensor();
+  torch::Tensor wh = weight.narrow(1, in_channels, out_channels);
+  if (vector_cell) {
+    if (wx.defined()) wx = wx.reshape({4 * out_channels, in_channels});
+    wh = wh.reshape({4 * out_channels, out_channels});
+  } else {
+    if (wx.defined()) wx = wx.contiguous();
+    wh = wh.contiguous();
+  }
+  // Input half of the gate convolution for all steps at once (with the bias).
+  torch::Tensor zx_all;
+  if (x_seq.defined()) {
+    zx_all = vector_cell ? torch::linear(x_seq, wx, bias) : torch::conv2d(x_seq, wx, bias, 1, pad);
+  }
+  torch::Tensor c = init.c, h = init.h;
+  std::vector<torch::Tensor> hs;
+  hs.reserve(steps);
+  for (int64_t t = 0; t < steps; ++t) {
+    torch::Tensor zx = zx_all.defined() ? zx_all.narrow(0, t * batch, batch) : torch::Tensor();
+    torch::Tensor zh;
+    if (h.defined()) {
+      // The bias goes with zh only when there is no input half to carry it.
+      const torch::Tensor& b = zx.defined() ? torch::Tensor() : bias;
+      zh = vector_cell ? torch::linear(h, wh, b) : torch::conv2d(h, wh, b, 1, pad);
+    } else if (!zx.defined()) {
+      // No input and zero state: z is the bias alone.
+      std::vector<int64_t> shape = {batch, 4 * out_channels};
+      for (int64_t s : spatial) shape.push_back(s);
+      std::vector<int64_t> bshape(shape.size(), 1);
+      bshape[1] = 4 * out_channels;
+      zh = bias.view(bshape).expand(shape);
+    }
+    auto [cn, hn] = kernels.fused_lstm() ? lstm_gates(zx, zh, c, 1.0)
+                                         : lstm_gates_reference(zx, zh, c, 1.0);
+    c = cn;
+    h = hn;
+    hs.push_back(h);
+  }
+  return {torch::cat(hs, 0), {c, h}};
+}
+
+// -------------------------------------------------------------------- helpers
+
+namespace {
+
+torch::Tensor maybe_dropout(const torch::Tensor& x, double p, bool training) {
+  if (!training || p <= 0.0) return x;
+  return torch::dropout(x, p, true);
+}
+
+std::vector<int64_t> checked_stages(const ModelOptions& o) {
+  validate_options(o);
+  return o.stage_kernels();
+}
+
+}  // namespace
+
+// -------------------------------------------------------------------- Encoder
+
+EncoderImpl::EncoderImpl(const ModelOptions& o)
+    : stages_(static_cast<int64_t>(o.stage_channels().size())),
+      dropout_(o.encoder_dropout()),
+      kernel_sizes_(checked_stages(o)) {
+  const auto& ch = o.stage_channels();
+  for (int64_t s = 0; s < stages_; ++s) {
+    // Conv block into stage s: stage 0 maps C → c0 with k0; later blocks keep
+    // the previous stage's channels and kernel (the paper's table).
+    const int64_t in = s == 0 ? o.channels() : ch[s - 1];
+    const int64_t out = s == 0 ? ch[0] : ch[s - 1];
+    const int64_t k = kernel_sizes_[s == 0 ? 0 : s - 1];
+    auto conv = register_module("down" + std::to_string(s), ConvParams(std::vector<int64_t>{out, in, k, k}, false, 0));
+    init_truncated_normal(conv->weight, in * k * k, out * k * k);
+    down_.push_back(conv);
+    down_norm_.push_back(register_module("down" + std::to_string(s) + "_norm",
+                                         LayerNorm2d(out, o.layer_norm_eps())));
+    lstm_.push_back(register_module("lstm" + std::to_string(s), ConvLSTMCell(out, ch[s], kernel_sizes_[s])));
+    lstm_norm_.push_back(register_module("lstm" + std::to_string(s) + "_norm",
+                                         LayerNorm2d(ch[s], o.layer_norm_eps())));
+  }
+  const int64_t top = o.image_size() >> stages_;
+  const int64_t ctop = ch.back();
+  fc_ = register_module("fc", ConvParams(std::vector<int64_t>{o.fc_units(), ctop, top, top}, true, o.fc_units()));
+  init_truncated_normal(fc_->weight, ctop * top * top, o.fc_units());
+  fc_lstm_ = register_module("fc_lstm", ConvLSTMCell(o.fc_units(), o.fc_units(), 1));
+}
+
+void EncoderImpl::set_kernels(const KernelOptions& k) {
+  kernels_ = k;
+  for (auto& l : lstm_) l->kernels = k;
+  fc_lstm_->kernels = k;
+  for (auto& n : down_norm_) n->fused = k.fused_layer_norm();
+  for (auto& n : lstm_norm_) n->fused = k.fused_layer_norm();
+}
+
+torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
+  EPISODIC_CHECK(frames.dim() == 5, "encoder input must be [B, T, C, H, W], got " << frames.sizes());
+  const int64_t b = frames.size(0), t = frames.size(1);
+  torch::Tensor x = frames.transpose(0, 1).reshape({t * b, frames.size(2), frames.size(3), frames.size(4)});
+  for (int64_t s = 0; s < stages_; ++s) {
+    const int64_t k = down_[s]->weight.size(2);
+    x = torch::conv2d(x, down_[s]->weight, {}, 2, k / 2);
+    x = maybe_dropout(torch::relu(down_norm_[s]->forward(x)), dropout_, is_training());
+    x = lstm_[s]->run(x, t, b, {}).h_seq;
+    x = maybe_dropout(lstm_norm_[s]->forward(x), dropout_, is_training());
+  }
+  // fc: a valid conv over the whole top map = a matrix product.
+  if (kernels_.fast_convolutions()) {
+    x = torch::linear(x.reshape({t * b, -1}), fc_->weight.reshape({fc_->weight.size(0), -1}), fc_->bias);
+  } else {
+    x = torch::conv2d(x, fc_->weight, fc_->bias).reshape({t * b, -1});
+  }
+  x = maybe_dropout(torch::relu(x), dropout_, is_training());
+  LstmState last = fc_lstm_->run(x, t, b, {}).last;
+  return torch::cat({last.c, last.h}, 1);
+}
+
+// -------------------------------------------------------------------- Decoder
+
+DecoderImpl::DecoderImpl(const ModelOptions& o)
+    : stages_(static_cast<int64_t>(o.stage_channels().size())),
+      fc_units_(o.fc_units()),
+      top_size_(o.image_size() >> o.stage_channels().size()),
+      dropout_(o.decoder_dropout()),
+      sigmoid_out_(o.output_activation() == "sigmoid"),
+      kernel_sizes_(checked_stages(o)) {
+  const auto& ch = o.stage_channels();
+  const int64_t ctop = ch.back();
+  fc_lstm_ = register_module("fc_lstm", ConvLSTMCell(0, fc_units_, 1));
+  fc_ = register_module("fc", ConvParams(std::vector<int64_t>{fc_units_, ctop, top_size_, top_size_}, true, ctop));
+  init_truncated_normal(fc_->weight, fc_units_, ctop * top_size_ * top_size_);
+  lstm_.resize(stages_, nullptr);
+  lstm_norm_.resize(stages_, nullptr);
+  up_.resize(stages_, nullptr);
+  up_norm_.resize(stages_, nullptr);
+  for (int64_t s = stages_ - 1; s >= 0; --s) {
+    const int64_t k = kernel_sizes_[s];
+    int64_t in = ctop;
+    if (s < stages_ - 1) {
+      // Transposed conv block into stage s keeps the channels of stage s+1.
+      in = ch[s + 1];
+      up_[s] = register_module("up" + std::to_string(s), ConvParams(std::vector<int64_t>{in, in, k, k}, false, 0));
+      init_truncated_normal(up_[s]->weight, in * k * k, in * k * k);
+      up_norm_[s] = register_module("up" + std::to_string(s) + "_norm", LayerNorm2d(in, o.layer_norm_eps()));
+    }
+    lstm_[s] = register_module("lstm" + std::to_string(s), ConvLSTMCell(in, ch[s], k));
+    lstm_norm_[s] = register_module("lstm" + std::to_string(s) + "_norm", LayerNorm2d(ch[s], o.layer_norm_eps()));
+  }
+  const int64_t k0 = kernel_sizes_[0];
+  out_ = register_module("out", ConvParams(std::vector<int64_t>{ch[0], o.channels(), k0, k0}, true, o.channels()));
+  init_truncated_normal(out_->weight, ch[0] * k0 * k0, o.channels() * k0 * k0);
+}
+
+void DecoderImpl::set_kernels(const KernelOptions& k) {
+  kernels_ = k;
+  fc_lstm_->kernels = k;
+  for (auto& l : lstm_) l->kernels = k;
+  for (auto& n : lstm_norm_) n->fused = k.fused_layer_norm();
+  for (auto& n : up_norm_)
+    if (n) n->fused = k.fused_layer_norm();
+}
+
+torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
+  EPISODIC_CHECK(latent.dim() == 2 && latent.size(1) == 2 * fc_units_,
+                 "decoder input must be [B, " << 2 * fc_units_ << "], got " << latent.sizes());
+  const int64_t b = latent.size(0);
+  LstmState v{latent.narrow(1, 0, fc_units_), latent.narrow(1, fc_units_, fc_units_)};
+  torch::Tensor x = fc_lstm_->run({}, steps, b, v).h_seq;  // [T·B, F]
+  x = maybe_dropout(x, dropout_, is_training());
+  const int64_t ctop = fc_->weight.size(1);
+  // fc: transposed conv of a 1×1 map to the top map = a matrix product.
+  if (kernels_.fast_convolutions()) {
+    x = torch::matmul(x, fc_->weight.reshape({fc_units_, -1})).view({steps * b, ctop, top_size_, top_size_}) +
+        fc_->bias.view({1, ctop, 1, 1});
+  } else {
+    x = torch::conv_transpose2d(x.view({steps * b, fc_units_, 1, 1}), fc_->weight, fc_->bias);
+  }
+  x = maybe_dropout(torch::relu(x), dropout_, is_training());
+  auto up = [&](const torch::Tensor& in, const torch::Tensor& w, const torch::Tensor& bias) {
+    const int64_t k = w.size(2);
+    if (kernels_.fast_convolutions()) return conv_transpose2d_stride2(in, w, bias);
+    return torch::conv_transpose2d(in, w, bias, 2, k / 2, 1);
+  };
+  for (int64_t s = stages_ - 1; s >= 0; --s) {
+    if (s < stages_ - 1) {
+      x = up(x, up_[s]->weight, {});
+      x = maybe_dropout(torch::relu(up_norm_[s]->forward(x)), dropout_, is_training());
+    }
+    x = lstm_[s]->run(x, steps, b, {}).h_seq;
+    x = maybe_dropout(lstm_norm_[s]->forward(x), dropout_, is_training());
+  }
+  x = up(x, out_->weight, out_->bias);
+  x = sigmoid_out_ ? torch::sigmoid(x) : torch::relu(x);
+  return x.view({steps, b, x.size(1), x.size(2), x.size(3)}).transpose(0, 1).contiguous();
+}
+
+}  // namespace episodic

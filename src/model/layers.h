@@ -1,0 +1,164 @@
+// episodic/model/layers.h — the building blocks of the composite network:
+// layer norm over C·H·W, the ConvLSTM cell, the encoder and the decoder.
+//
+// Usage (normally through CompositeModel, see composite_model.h):
+//   episodic::ModelOptions opt = episodic::preset("tiny");
+//   episodic::Encoder enc(opt);
+//   torch::Tensor v = enc->forward(frames);          // [B, T, C, H, W] → [B, 2F]
+//   episodic::Decoder dec(opt);
+//   torch::Tensor y = dec->forward(v, opt.frames_in()); // [B, T, C, H, W]
+//
+// Execution order. Every layer is run over the whole sequence before the next
+// layer starts ("layer by layer" rather than "step by step"). Because layer l
+// at step t depends only on layer l-1 at step t and on its own state at t-1,
+// both orders compute the same function; the layer-by-layer order lets every
+// feed-forward convolution and the input half of every ConvLSTM gate
+// convolution run once over all T·B frames instead of T times over B.
+// Inside a layer, tensors are time-major: [T·B, ...], step t = rows t·B..t·B+B-1.
+//
+// Parameter names (weight/bias of encoder.down0, encoder.lstm0, ...) are part
+// of the checkpoint format and are shared with the Python reference in
+// tests/reference/reference_model.py; docs/model.md lists them.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace episodic {
+
+struct ModelOptions;
+
+/// How the network is executed (not part of the hyper-parameters, never
+/// stored). Every setting computes the same function up to float rounding;
+/// the plain settings are the literal textbook ops and serve as reference.
+struct KernelOptions {
+  /// ConvLSTM gate math and state update in one hand-written pass with its own
+  /// backward (fused_ops.h) instead of ~12 separate tensor ops.
+  TORCH_ARG(bool, fused_lstm) = true;
+  /// Layer norm through ATen's single-pass native layer norm instead of
+  /// mean / var / normalise / scale / shift ops.
+  TORCH_ARG(bool, fused_layer_norm) = true;
+  /// Stride-2 transposed convolutions as one oneDNN convolution on the input
+  /// followed by a pixel shuffle (see fused_ops.h), and the 1×1-map fully
+  /// connected layers as matrix products, instead of ATen's
+  /// slow_conv_transpose2d and im2col convolutions.
+  TORCH_ARG(bool, fast_convolutions) = true;
+
+ public:
+  static KernelOptions plain() {
+    return KernelOptions().fused_lstm(false).fused_layer_norm(false).fast_convolutions(false);
+  }
+};
+
+/// Layer norm per sample over C·H·W jointly, scale γ and shift β per channel.
+class LayerNorm2dImpl : public torch::nn::Module {
+ public:
+  LayerNorm2dImpl(int64_t channels, double eps);
+  /// x: [N, C, H, W] → [N, C, H, W].
+  torch::Tensor forward(const torch::Tensor& x);
+
+  torch::Tensor weight;  ///< γ [C], 1 at init
+  torch::Tensor bias;    ///< β [C], 0 at init
+  double eps;
+  bool fused = true;
+};
+TORCH_MODULE(LayerNorm2d);
+
+/// A plain convolution / transposed convolution weight holder (no forward of
+/// its own: the owning stage decides how it is executed).
+class ConvParamsImpl : public torch::nn::Module {
+ public:
+  /// Conv weight [out, in, k, k]; transposed-conv weight [in, out, k, k].
+  ConvParamsImpl(std::vector<int64_t> weight_shape, bool with_bias, int64_t bias_size);
+  torch::Tensor weight;
+  torch::Tensor bias;  ///< undefined when built without bias
+};
+TORCH_MODULE(ConvParams);
+
+/// Recurrent state of a ConvLSTM: c and h, [B, C, H, W] (or [B, C] on a 1×1
+/// map). Undefined tensors mean the zero state.
+struct LstmState {
+  torch::Tensor c, h;
+};
+
+/// ConvLSTM cell (Shi et al. 2015) without peepholes:
+///   z = conv_k([x ; h]) + b,  (i, j, f, o) = split(z)
+///   c' = c·σ(f + 1) + σ(i)·tanh(j),  h' = tanh(c')·σ(o).
+/// One weight [4·C_out, C_in + C_out, k, k] (input channels first, then h),
+/// bias [4·C_out]. C_in = 0 is the decoder's input-less top LSTM. On a 1×1 map
+/// with k = 1 it is an ordinary LSTM (vectors [B, C]).
+class ConvLSTMCellImpl : public torch::nn::Module {
+ public:
+  ConvLSTMCellImpl(int64_t in_channels, int64_t out_channels, int64_t kernel);
+
+  struct Result {
+    torch::Tensor h_seq;  ///< [T·B, C_out, H, W] (or [T·B, C_out]), time-major
+    LstmState last;       ///< state after the last step
+  };
+  /// x_seq: [T·B, C_in, H, W] time-major (or [T·B, C_in] for a vector cell);
+  /// undefined for C_in = 0, then `batch` and `spatial` give B and H×W.
+  /// init: undefined tensors = zero state (made on the input's device).
+  Result run(const torch::Tensor& x_seq, int64_t steps, int64_t batch, const LstmState& init,
+             std::vector<int64_t> spatial = {});
+
+  torch::Tensor weight, bias;
+  int64_t in_channels, out_channels, kernel;
+  KernelOptions kernels;
+};
+TORCH_MODULE(ConvLSTMCell);
+
+/// E: 5 frames → V = [c ; h] of the top fc-LSTM.
+class EncoderImpl : public torch::nn::Module {
+ public:
+  explicit EncoderImpl(const ModelOptions& options);
+  /// frames: [B, T, C, H, W] float32 → latent [B, 2·fc_units].
+  torch::Tensor forward(const torch::Tensor& frames);
+  void set_kernels(const KernelOptions& k);
+
+ private:
+  int64_t stages_;
+  double dropout_;
+  std::vector<ConvParams> down_;
+  std::vector<LayerNorm2d> down_norm_;
+  std::vector<ConvLSTMCell> lstm_;
+  std::vector<LayerNorm2d> lstm_norm_;
+  ConvParams fc_{nullptr};
+  ConvLSTMCell fc_lstm_{nullptr};
+  KernelOptions kernels_;
+  std::vector<int64_t> kernel_sizes_;
+};
+TORCH_MODULE(Encoder);
+
+/// D_r or D_p: V → T frames. The top fc-LSTM has no input and starts from V;
+/// lower ConvLSTMs start from zero; nothing is fed back.
+class DecoderImpl : public torch::nn::Module {
+ public:
+  explicit DecoderImpl(const ModelOptions& options);
+  /// latent: [B, 2·fc_units] → frames [B, steps, C, H, W].
+  torch::Tensor forward(const torch::Tensor& latent, int64_t steps);
+  void set_kernels(const KernelOptions& k);
+
+ private:
+  int64_t stages_, fc_units_, top_size_;
+  double dropout_;
+  bool sigmoid_out_;
+  ConvLSTMCell fc_lstm_{nullptr};
+  ConvParams fc_{nullptr};  ///< transposed conv 1×1 → top map
+  std::vector<ConvLSTMCell> lstm_;
+  std::vector<LayerNorm2d> lstm_norm_;
+  std::vector<ConvParams> up_;  ///< up_[s]: into stage s (s < stages-1), empty at the top
+  std::vector<LayerNorm2d> up_norm_;
+  ConvParams out_{nullptr};
+  KernelOptions kernels_;
+  std::vector<int64_t> kernel_sizes_;
+};
+TORCH_MODULE(Decoder);
+
+/// Truncated normal N(0, σ²) cut at ±2σ with σ = sqrt(2.6 / (fan_in + fan_out)),
+/// the original's initialiser. In place; returns `w`.
+torch::Tensor init_truncated_normal(torch::Tensor w, int64_t fan_in, int64_t fan_out);
+
+}  // namespace episodic

@@ -1,0 +1,270 @@
+// Shapes, parameter counts, gradients, determinism, fused = plain, loss, overfit.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "model/composite_model.h"
+#include "model/fused_ops.h"
+#include "model/model_info.h"
+#include "util/error.h"
+
+namespace episodic {
+namespace {
+
+torch::Tensor random_frames(const ModelOptions& o, int64_t b, int64_t t, uint64_t seed) {
+  torch::manual_seed(seed);
+  return torch::rand({b, t, o.channels(), o.image_size(), o.image_size()});
+}
+
+int64_t count_params(torch::nn::Module& m) {
+  int64_t n = 0;
+  for (const auto& p : m.parameters()) n += p.numel();
+  return n;
+}
+
+double max_rel(const torch::Tensor& a, const torch::Tensor& b) {
+  return (a - b).abs().max().item<double>() / std::max(1e-12, b.abs().max().item<double>());
+}
+
+TEST(ModelPresets, KnownNamesBuildAndUnknownNameIsAnError) {
+  for (const auto& name : preset_names()) {
+    ModelOptions o = preset(name);
+    EXPECT_EQ(o.name(), name);
+    EXPECT_NO_THROW(validate_options(o));
+  }
+  try {
+    preset("nope");
+    FAIL() << "expected an error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("paper-128"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(validate_options(ModelOptions().image_size(100)), Error);
+  EXPECT_THROW(validate_options(ModelOptions().stage_kernels({5, 5, 3, 3})), Error);
+  EXPECT_THROW(validate_options(ModelOptions().output_activation("tanh")), Error);
+}
+
+TEST(ModelPresets, PaperNetworkHasThePapersParameterCount) {
+  CompositeModel m(preset("paper-128"));
+  const int64_t total = count_params(*m);
+  EXPECT_NEAR(static_cast<double>(total), 22.66e6, 0.01 * 22.66e6);
+  EXPECT_NEAR(static_cast<double>(count_params(*m->encoder)), 10.13e6, 0.01 * 10.13e6);
+  EXPECT_NEAR(static_cast<double>(count_params(*m->decoder_recon)), 6.27e6, 0.01 * 6.27e6);
+  EXPECT_EQ(count_params(*m->decoder_recon), count_params(*m->decoder_pred));
+}
+
+TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
+  for (const auto& name : preset_names()) {
+    ModelOptions o = preset(name);
+    CompositeModel m(o);
+    ModelInfo info = describe_model(o);
+    EXPECT_EQ(info.params_encoder, count_params(*m->encoder)) << name;
+    EXPECT_EQ(info.params_decoder, count_params(*m->decoder_recon)) << name;
+    EXPECT_EQ(info.params_total, count_params(*m)) << name;
+    EXPECT_GT(info.flops_train_per_clip, info.flops_forward_per_clip) << name;
+  }
+  // The paper network's training step is about 111 GFLOP per clip (a profile
+  // that also counts element-wise work); the multiply-add count is a bit lower.
+  ModelInfo paper = describe_model(preset("paper-128"));
+  EXPECT_NEAR(paper.flops_train_per_clip / 1e9, 111.0, 11.0);
+}
+
+TEST(CompositeModel, OutputShapesForEveryPreset) {
+  for (const auto& name : preset_names()) {
+    ModelOptions o = preset(name);
+    CompositeModel m(o);
+    m->eval();
+    torch::NoGradGuard ng;
+    const int64_t b = name == "paper-128" ? 1 : 2;
+    ModelOutput out = m->forward(random_frames(o, b, o.frames_in(), 1));
+    EXPECT_EQ(out.latent.sizes(), (std::vector<int64_t>{b, o.latent_dim()})) << name;
+    EXPECT_EQ(out.recon.sizes(),
+              (std::vector<int64_t>{b, o.frames_in(), o.channels(), o.image_size(), o.image_size()}))
+        << name;
+    EXPECT_EQ(out.pred.sizes(),
+              (std::vector<int64_t>{b, o.frames_out(), o.channels(), o.image_size(), o.image_size()}))
+        << name;
+    EXPECT_GE(out.recon.min().item<float>(), 0.0f);
+    EXPECT_LE(out.recon.max().item<float>(), 1.0f);
+  }
+}
+
+TEST(CompositeModel, WrongInputShapeIsAnError) {
+  ModelOptions o = preset("tiny");
+  CompositeModel m(o);
+  EXPECT_THROW(m->encode(torch::rand({1, 4, 3, 16, 16})), Error);
+  EXPECT_THROW(m->encode(torch::rand({1, 5, 3, 32, 32})), Error);
+  EXPECT_THROW(m->decode_prediction(torch::rand({1, 7})), Error);
+}
+
+TEST(CompositeModel, GradientsReachEveryParameter) {
+  for (bool fused : {true, false}) {
+    ModelOptions o = preset("tiny");
+    CompositeModel m(o);
+    m->set_kernels(fused ? KernelOptions() : KernelOptions::plain());
+    m->train();
+    torch::Tensor clip = random_frames(o, 2, 10, 2);
+    ModelOutput out = m->forward(clip.narrow(1, 0, 5));
+    LossParts l = composite_loss(out, clip.narrow(1, 0, 5), clip.narrow(1, 5, 5), {});
+    l.total.backward();
+    for (const auto& p : m->named_parameters()) {
+      ASSERT_TRUE(p.value().grad().defined()) << p.key();
+      EXPECT_GT(p.value().grad().abs().sum().item<double>(), 0.0) << p.key() << " fused=" << fused;
+    }
+  }
+}
+
+TEST(CompositeModel, EvalIsDeterministicBitForBitAndTrainingIsNot) {
+  ModelOptions o = preset("small-32");
+  CompositeModel m(o);
+  torch::Tensor x = random_frames(o, 2, 5, 3);
+  m->eval();
+  ModelOutput a, b;
+  {
+    torch::NoGradGuard ng;
+    a = m->forward(x);
+    b = m->forward(x);
+  }
+  EXPECT_TRUE(torch::equal(a.latent, b.latent));
+  EXPECT_TRUE(torch::equal(a.recon, b.recon));
+  EXPECT_TRUE(torch::equal(a.pred, b.pred));
+  EXPECT_TRUE(torch::equal(m->encode(x), a.latent));  // with autograd on, same bits
+  // Batch composition does not change a clip's latent.
+  {
+    torch::NoGradGuard ng;
+    EXPECT_TRUE(torch::allclose(m->encode(x.narrow(0, 1, 1)), a.latent.narrow(0, 1, 1), 1e-5, 1e-6));
+  }
+  m->train();
+  ModelOutput c = m->forward(x);
+  EXPECT_FALSE(torch::equal(c.recon, a.recon));  // dropout and latent noise are on
+}
+
+TEST(CompositeModel, FusedKernelsMatchPlainOps) {
+  for (const char* name : {"tiny", "small-32"}) {
+    ModelOptions o = preset(name);
+    CompositeModel m(o);
+    m->eval();
+    torch::Tensor clip = random_frames(o, 2, 10, 4);
+    std::vector<torch::Tensor> grads[2];
+    ModelOutput outs[2];
+    for (int v = 0; v < 2; ++v) {
+      m->set_kernels(v == 0 ? KernelOptions() : KernelOptions::plain());
+      m->zero_grad();
+      outs[v] = m->forward(clip.narrow(1, 0, 5));
+      composite_loss(outs[v], clip.narrow(1, 0, 5), clip.narrow(1, 5, 5), {}).total.backward();
+      for (const auto& p : m->parameters()) grads[v].push_back(p.grad().clone());
+    }
+    EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-5) << name;
+    EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-5) << name;
+    EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-5) << name;
+    for (size_t i = 0; i < grads[0].size(); ++i) {
+      EXPECT_LT(max_rel(grads[0][i], grads[1][i]), 1e-4) << name << " parameter " << i;
+    }
+  }
+}
+
+TEST(FusedOps, LstmGatesMatchReferenceValuesAndGradients) {
+  torch::manual_seed(5);
+  for (int variant = 0; variant < 4; ++variant) {
+    const bool has_zh = variant & 1, has_c = variant & 2;
+    torch::Tensor zx = torch::randn({3, 8, 5, 4}, torch::requires_grad());
+    torch::Tensor zh = has_zh ? torch::randn({3, 8, 5, 4}, torch::requires_grad()) : torch::Tensor();
+    torch::Tensor cp = has_c ? torch::randn({3, 2, 5, 4}, torch::requires_grad()) : torch::Tensor();
+    torch::Tensor wc = torch::randn({3, 2, 5, 4}), wh = torch::randn({3, 2, 5, 4});
+    std::vector<torch::Tensor> res[2];
+    for (int v = 0; v < 2; ++v) {
+      auto [c, h] = v == 0 ? lstm_gates(zx, zh, cp) : lstm_gates_reference(zx, zh, cp);
+      std::vector<torch::Tensor> ins = {zx};
+      if (has_zh) ins.push_back(zh);
+      if (has_c) ins.push_back(cp);
+      auto g = torch::autograd::grad({(c * wc).sum() + (h * wh).sum()}, ins);
+      res[v] = {c.detach(), h.detach()};
+      for (auto& t : g) res[v].push_back(t);
+    }
+    for (size_t i = 0; i < res[0].size(); ++i) {
+      EXPECT_TRUE(torch::allclose(res[0][i], res[1][i], 1e-5, 1e-6)) << "variant " << variant << " item " << i;
+    }
+  }
+  // Only zh (the decoder's input-less top LSTM) and a vector cell.
+  torch::Tensor zh = torch::randn({2, 12}, torch::requires_grad());
+  auto [c1, h1] = lstm_gates({}, zh, {});
+  auto [c2, h2] = lstm_gates_reference({}, zh, {});
+  EXPECT_TRUE(torch::allclose(h1, h2, 1e-5, 1e-6));
+  auto g1 = torch::autograd::grad({h1.sum()}, {zh});
+  auto g2 = torch::autograd::grad({h2.sum()}, {zh});
+  EXPECT_TRUE(torch::allclose(g1[0], g2[0], 1e-5, 1e-6));
+}
+
+TEST(FusedOps, StrideTwoTransposedConvEqualsAtenForOddKernels) {
+  torch::manual_seed(6);
+  for (int64_t k : {1, 3, 5, 7}) {
+    torch::Tensor x = torch::randn({2, 3, 6, 5}, torch::requires_grad());
+    torch::Tensor w = torch::randn({3, 4, k, k}, torch::requires_grad());
+    torch::Tensor b = torch::randn({4}, torch::requires_grad());
+    torch::Tensor y1 = conv_transpose2d_stride2(x, w, b);
+    torch::Tensor y2 = torch::conv_transpose2d(x, w, b, 2, (k - 1) / 2, 1);
+    ASSERT_EQ(y1.sizes(), y2.sizes()) << k;
+    EXPECT_TRUE(torch::allclose(y1, y2, 1e-4, 1e-5)) << k;
+    torch::Tensor gy = torch::randn_like(y1);
+    auto g1 = torch::autograd::grad({(y1 * gy).sum()}, {x, w, b});
+    auto g2 = torch::autograd::grad({(y2 * gy).sum()}, {x, w, b});
+    for (int i = 0; i < 3; ++i) EXPECT_TRUE(torch::allclose(g1[i], g2[i], 1e-4, 1e-4)) << k << " " << i;
+  }
+}
+
+TEST(CompositeLoss, HandComputedValue) {
+  // x: one 1-channel 2×2 frame [[0,1],[0,0]], y = 0.
+  //   MSE = 1/4; vertical |∂x| = [0,1] → mean 1/2; horizontal |∂x| = [1,0] → 1/2;
+  //   GDL = ½(½ + ½) = ½; L = 0.6·¼ + 0.4·½ = 0.35 per frame.
+  torch::Tensor x = torch::tensor({0.f, 1.f, 0.f, 0.f}).view({1, 1, 1, 2, 2});
+  ModelOutput out;
+  out.recon = torch::zeros({1, 1, 1, 2, 2});
+  out.pred = torch::zeros({1, 2, 1, 2, 2});
+  torch::Tensor xf = torch::cat({x, x}, 1);
+  LossParts l = composite_loss(out, x, xf, {});
+  EXPECT_NEAR(l.recon.item<double>(), 0.35, 1e-6);
+  EXPECT_NEAR(l.pred.item<double>(), 0.70, 1e-6);  // summed over 2 frames
+  EXPECT_NEAR(l.total.item<double>(), 1.05, 1e-6);
+  LossParts m = composite_loss(out, x, xf, LossOptions().sum_frames(false));
+  EXPECT_NEAR(m.pred.item<double>(), 0.35, 1e-6);
+  LossParts e = composite_loss(out, x, xf, LossOptions().eta(0.0));
+  EXPECT_NEAR(e.recon.item<double>(), 0.25, 1e-6);
+  // A weight map of 2 everywhere doubles the loss; 1 everywhere changes nothing.
+  LossParts w2 = composite_loss(out, x, xf, LossOptions().weight_recon(torch::full({1, 1, 1, 2, 2}, 2.0)));
+  EXPECT_NEAR(w2.recon.item<double>(), 0.70, 1e-6);
+  LossParts w1 = composite_loss(out, x, xf, LossOptions().weight_pred(torch::ones({1, 2, 1, 2, 2})));
+  EXPECT_NEAR(w1.pred.item<double>(), 0.70, 1e-6);
+  // Identical frames: zero loss.
+  out.recon = x.clone();
+  out.pred = xf.clone();
+  EXPECT_NEAR(composite_loss(out, x, xf, {}).total.item<double>(), 0.0, 1e-12);
+}
+
+TEST(CompositeModel, TinyPresetOverfitsOneClip) {
+  ModelOptions o = preset("tiny");
+  torch::manual_seed(7);
+  CompositeModel m(o);
+  m->train();
+  // A structured clip: a bright square moving right over a dark background.
+  torch::Tensor clip = torch::full({1, 10, 3, 16, 16}, 0.1);
+  for (int t = 0; t < 10; ++t) clip.index_put_({0, t, torch::indexing::Slice(), torch::indexing::Slice(5, 10),
+                                                torch::indexing::Slice(t, t + 5)}, 0.9);
+  torch::Tensor in = clip.narrow(1, 0, 5), fut = clip.narrow(1, 5, 5);
+  torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-2));
+  double first = 0, last = 0;
+  for (int step = 0; step < 300; ++step) {
+    opt.zero_grad();
+    LossParts l = composite_loss(m->forward(in), in, fut, {});
+    l.total.backward();
+    opt.step();
+    if (step == 0) first = l.total.item<double>();
+  }
+  m->eval();
+  {
+    torch::NoGradGuard ng;
+    last = composite_loss(m->forward(in), in, fut, {}).total.item<double>();
+  }
+  EXPECT_LT(last, 0.1 * first) << "first " << first << " last " << last;
+}
+
+}  // namespace
+}  // namespace episodic
