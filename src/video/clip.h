@@ -12,6 +12,7 @@
 // [T, C, H, W] in [0,1] (model/clip_tensor.h).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -52,6 +53,13 @@ struct SampleOptions {
   /// Frame rate assumed for a folder of frames when a segment is given (a
   /// folder has no timestamps; 20BN v1 is 12 fps).
   double frame_folder_fps = 12.0;
+  /// Memory for frames held while decoding a video (per request). Up to this
+  /// many bytes every decoded frame is kept as decoded, and only the picked
+  /// ones are resized at the end (exact whatever the container claims); past
+  /// it, only frames that a frame count within a window around the
+  /// container's estimate would pick are kept, resized. Larger = fewer second
+  /// passes for long videos with a wrong frame count; smaller = less memory.
+  size_t decode_memory_bytes = size_t{64} << 20;
 };
 
 /// The frame indices (0-based, into the `available` frames of a clip or
@@ -66,8 +74,12 @@ struct ClipResult {
   std::optional<Clip> clip;
   /// Why there is no clip: "missing file", "fails to decode: ...", "fewer
   /// frames than needed: has 7, needs 10", "empty frame folder", "unreadable
-  /// image '00003.jpg'", "segment [a, b] s lies outside the video (duration d s)".
+  /// image '00003.jpg'", "segment [a, b] s has no frames (outside the video?)".
   std::string reason;
+  /// Decoding passes made over a video for this request: 1, or 2 when the
+  /// frames outgrew decode_memory_bytes and the container's frame count was
+  /// far off (0 for frame folders).
+  int passes = 0;
 };
 
 /// Reads a video file (mp4/webm/avi/mkv/mov) or a folder of jpg/png frames

@@ -20,9 +20,6 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// Bytes of resized frames a request may hold before it keeps only the frames
-// that some frame count near the container's estimate would pick.
-constexpr size_t kKeepAllBudgetBytes = size_t{64} << 20;
 
 std::string lower(std::string s) {
   for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
@@ -170,7 +167,11 @@ struct Request {
   size_t budget_frames = 0;
   // Candidate intervals [lo_i, hi_i] per output frame for counts near the estimate.
   std::vector<std::pair<int, int>> windows;
-  std::map<int, cv::Mat> kept;  // segment-relative index -> fitted BGR frame
+  // Segment-relative index -> BGR frame: as decoded while keep_all (resizing
+  // only the picked frames at the end is the cheaper path for short clips),
+  // fitted to the output size otherwise.
+  std::map<int, cv::Mat> kept;
+  size_t raw_bytes = 0;  // bytes of the decoded frames kept while keep_all
   std::set<int> exact;          // second pass: exactly these
   ClipResult result;
   bool done = false;
@@ -201,7 +202,7 @@ std::vector<std::pair<int, int>> windows_for(int lo, int hi, int n) {
 void setup_windows(Request& r, double fps, double est_total, double duration) {
   const int n = r.opt.frames;
   size_t frame_bytes = static_cast<size_t>(r.opt.height) * r.opt.width * 3;
-  r.budget_frames = std::max<size_t>(kKeepAllBudgetBytes / std::max<size_t>(frame_bytes, 1),
+  r.budget_frames = std::max<size_t>(r.opt.decode_memory_bytes / std::max<size_t>(frame_bytes, 1),
                                      static_cast<size_t>(4 * n));
   double est = 0;
   if (r.start > 0 || std::isfinite(r.end)) {
@@ -247,7 +248,8 @@ void finish_request(Request& r, const fs::path& source) {
     }
   Clip c = make_clip(r.opt);
   for (int t = 0; t < n; ++t) {
-    put_frame(c, t, r.kept.at(idx[t]));
+    const cv::Mat& f = r.kept.at(idx[t]);
+    put_frame(c, t, (r.keep_all && r.exact.empty()) ? fit(f, r.opt) : f);
     c.source_frame_index[t] = r.first_abs + idx[t];
   }
   r.kept.clear();
@@ -317,11 +319,24 @@ bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_
           return false;
         }
       }
-      r.kept.emplace(k, fit(frame, r.opt));
-      if (r.keep_all && r.exact.empty() && r.kept.size() > r.budget_frames) {
-        r.keep_all = false;  // over budget: keep only candidates near the estimate
-        for (auto it = r.kept.begin(); it != r.kept.end();)
-          it = (r.candidate(it->first) || it->first == k) ? std::next(it) : r.kept.erase(it);
+      if (r.keep_all && r.exact.empty()) {
+        r.kept.emplace(k, frame.clone());
+        r.raw_bytes += frame.total() * frame.elemSize();
+        if (r.raw_bytes > r.opt.decode_memory_bytes) {
+          // Over budget: from now on keep only candidates near the estimate,
+          // fitted to the output size.
+          r.keep_all = false;
+          for (auto it = r.kept.begin(); it != r.kept.end();) {
+            if (r.candidate(it->first) || it->first == k) {
+              it->second = fit(it->second, r.opt);
+              ++it;
+            } else {
+              it = r.kept.erase(it);
+            }
+          }
+        }
+      } else {
+        r.kept.emplace(k, fit(frame, r.opt));
       }
     }
   }
@@ -352,6 +367,8 @@ std::vector<ClipResult> sample_video(const fs::path& source,
   std::vector<ClipResult> out(requests.size());
   for (int pass = 0; pass < 2; ++pass) {
     std::string why;
+    for (auto& r : reqs)
+      if (!r.done) ++r.result.passes;
     if (!decode_pass(source, reqs, pass == 0, why)) {
       for (size_t i = 0; i < reqs.size(); ++i)
         if (!reqs[i].done) reqs[i].result.reason = why, reqs[i].done = true;

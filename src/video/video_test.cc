@@ -98,6 +98,7 @@ TEST(ReadClip, EveryContainerDecodesAndSamplesTheRightFrames) {
     ASSERT_EQ(c.rgb.size(), 10u * 24 * 32 * 3);
     EXPECT_EQ(c.source_frame_index, indices_for(30, 10)) << ext;
     expect_frames_match_indices(c, 8.0);
+    EXPECT_EQ(read_clips(p, {o})[0].passes, 1) << ext;  // decoded once
   }
 }
 
@@ -165,8 +166,9 @@ TEST(ReadClip, SegmentSamplesInsideItOnly) {
 
 TEST(ReadClip, WrongOrMissingFrameCountStillSamplesExactly) {
   // Written to a pipe, Matroska has no duration: the reader gets no usable
-  // frame count and must count while decoding. 400 frames at a large output
-  // size exceed the keep-everything budget, which forces the exact second pass.
+  // frame count and must count while decoding. With a small decoding memory
+  // the frames exceed the keep-everything budget, which forces the exact
+  // second pass for the piped file and the estimate window for the normal one.
   fs::path dir = temp_dir("nocount");
   Clip src = numbered_clip(400, 16, 16);
   std::ofstream(dir / "raw.rgb", std::ios::binary)
@@ -177,11 +179,16 @@ TEST(ReadClip, WrongOrMissingFrameCountStillSamplesExactly) {
   ASSERT_EQ(std::system(cmd.c_str()), 0);
   write_video(dir / "normal.webm", src, {});
   for (const char* name : {"piped.mkv", "normal.webm"}) {
-    for (int size : {16, 256}) {
+    for (size_t memory : {size_t{64} << 20, size_t{40000}}) {
       SampleOptions o;
-      o.frames = 10, o.height = o.width = size;
-      Clip c = read_clip(dir / name, o);
-      EXPECT_EQ(c.source_frame_index, indices_for(400, 10)) << name << " size " << size;
+      o.frames = 10, o.height = o.width = 16;
+      o.decode_memory_bytes = memory;
+      auto r = read_clips(dir / name, {o});
+      ASSERT_TRUE(r[0].clip) << r[0].reason;
+      const Clip& c = *r[0].clip;
+      EXPECT_EQ(c.source_frame_index, indices_for(400, 10)) << name << " memory " << memory;
+      const bool second_pass = std::string(name) == "piped.mkv" && memory < 100000;
+      EXPECT_EQ(r[0].passes, second_pass ? 2 : 1) << name << " memory " << memory;
       expect_frames_match_indices(c, 10.0);
     }
   }
