@@ -1,1 +1,6 @@
 # Benchmarks: each prints a table with its peer side by side. Never run by ctest.
+
+# model: C++ network vs the Python PyTorch reference (bench/model_bench.py).
+add_executable(model_bench model_bench.cc)
+target_link_libraries(model_bench PRIVATE episodic_model CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_compile_definitions(model_bench PRIVATE EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

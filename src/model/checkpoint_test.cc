@@ -129,10 +129,10 @@ TEST(Checkpoint, WrongVersionAndWrongOptionsAreErrorsNamingTheFile) {
   write_variant(dir / "v.pt", m, kCheckpointVersion + 1, tiny);
   expect_load_error(dir / "v.pt", "version");
   // Options that build a different network than the weights hold.
-  write_variant(dir / "o.pt", m, kCheckpointVersion, options_to_json(preset("tiny").fc_units(17)));
+  write_variant(dir / "o.pt", m, kCheckpointVersion, options_to_json(preset("tiny").fc_units(7)));
   expect_load_error(dir / "o.pt", "shape");
   write_variant(dir / "s.pt", m, kCheckpointVersion,
-                options_to_json(preset("tiny").stage_channels({4, 8, 8}).stage_kernels({5, 3, 3})));
+                options_to_json(preset("tiny").stage_channels({3, 4, 4}).stage_kernels({3, 3, 3})));
   expect_load_error(dir / "s.pt", "missing");
   write_variant(dir / "u.pt", m, kCheckpointVersion, tiny.substr(0, tiny.size() - 1) + ",\"x\":1}");
   expect_load_error(dir / "u.pt", "unknown model option");

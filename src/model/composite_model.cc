@@ -34,9 +34,9 @@ std::map<std::string, ModelOptions> make_presets() {
   p["tiny"] = ModelOptions()
                   .name("tiny")
                   .image_size(16)
-                  .stage_channels({4, 8})
-                  .stage_kernels({5, 3})
-                  .fc_units(16);
+                  .stage_channels({3, 4})
+                  .stage_kernels({3, 3})
+                  .fc_units(6);
   return p;
 }
 

@@ -1,0 +1,150 @@
+// Benchmark of the composite network: C++ (fused and plain kernels) beside
+// the Python PyTorch reference (bench/model_bench.py), in one run on one
+// machine. Prints training and encoding clips/s per preset and the achieved
+// fraction of the machine's measured sgemm FLOP/s.
+//
+//   model_bench [--presets paper-128,cpu-64] [--batch 8] [--threads 2]
+//               [--train-steps 3] [--encode-reps 5] [--python /usr/bin/python3]
+#include <ATen/Parallel.h>
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <torch/torch.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "model/checkpoint.h"
+#include "model/composite_model.h"
+#include "model/model_info.h"
+#include "util/file_util.h"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+struct Rates {
+  double train = 0, encode = 0;
+};
+
+double sgemm_gflops() {
+  const int64_t n = 1024;
+  torch::Tensor a = torch::randn({n, n}), b = torch::randn({n, n}), c = torch::empty({n, n});
+  torch::mm_out(c, a, b);
+  double best = 0;
+  for (int rep = 0; rep < 3; ++rep) {
+    auto t0 = Clock::now();
+    const int iters = 10;
+    for (int i = 0; i < iters; ++i) torch::mm_out(c, a, b);
+    best = std::max(best, 2.0 * n * n * n * iters / seconds_since(t0) / 1e9);
+  }
+  return best;
+}
+
+Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch,
+                int steps, int reps) {
+  torch::manual_seed(0);
+  episodic::CompositeModel m(o);
+  m->set_kernels(k);
+  torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-4));
+  torch::Tensor clip = torch::rand({batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
+  torch::Tensor tin = clip.narrow(1, 0, o.frames_in()).contiguous();
+  torch::Tensor tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
+  auto step = [&] {
+    opt.zero_grad();
+    episodic::LossParts l = episodic::composite_loss(m->forward(tin), tin, tfut, {});
+    l.total.backward();
+    opt.step();
+  };
+  Rates r;
+  m->train();
+  step();
+  auto t0 = Clock::now();
+  for (int i = 0; i < steps; ++i) step();
+  r.train = batch * steps / seconds_since(t0);
+  m->eval();
+  torch::NoGradGuard ng;
+  m->encode(tin);
+  t0 = Clock::now();
+  for (int i = 0; i < reps; ++i) m->encode(tin);
+  r.encode = batch * reps / seconds_since(t0);
+  return r;
+}
+
+Rates bench_python(const std::string& py, const std::filesystem::path& options_json, int batch,
+                   int steps, int reps, int threads) {
+  const std::string script = std::string(EPISODIC_SOURCE_DIR) + "/bench/model_bench.py";
+  std::ostringstream cmd;
+  cmd << py << " " << script << " --options " << options_json.string() << " --batch " << batch
+      << " --train-steps " << steps << " --encode-reps " << reps << " --threads " << threads;
+  std::unique_ptr<FILE, int (*)(FILE*)> pipe(popen(cmd.str().c_str(), "r"), pclose);
+  if (!pipe) return {};
+  std::string out;
+  char buf[512];
+  while (fgets(buf, sizeof buf, pipe.get())) out += buf;
+  try {
+    auto j = nlohmann::json::parse(out.substr(out.rfind('{')));
+    return {j.at("train_clips_s").get<double>(), j.at("encode_clips_s").get<double>()};
+  } catch (const std::exception&) {
+    std::fprintf(stderr, "python peer failed: %s\n%s\n", cmd.str().c_str(), out.c_str());
+    return {};
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Composite ConvLSTM network: C++ vs the Python PyTorch reference"};
+  std::string presets = "paper-128,cpu-64", python = "/usr/bin/python3";
+  int batch = 8, threads = 2, steps = 3, reps = 5;
+  bool plain = true;
+  app.add_option("--presets", presets, "Comma-separated presets")->capture_default_str();
+  app.add_option("--batch", batch, "Clips per batch")->capture_default_str();
+  app.add_option("--threads", threads, "Threads for both implementations")->capture_default_str();
+  app.add_option("--train-steps", steps, "Timed training steps (after one warm-up)")->capture_default_str();
+  app.add_option("--encode-reps", reps, "Timed encoder batches (after one warm-up)")->capture_default_str();
+  app.add_option("--python", python, "Python with torch for the peer ('' = skip)")->capture_default_str();
+  app.add_option("--plain", plain, "Also time the C++ plain-op path")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  at::set_num_threads(threads);
+  const double gemm = sgemm_gflops();
+  std::printf("threads %d, batch %d, sgemm (1024^3) %.1f GFLOP/s\n\n", threads, batch, gemm);
+  std::printf("%-10s %-16s %12s %12s %10s %9s %9s %9s\n", "preset", "implementation", "train clip/s",
+              "encode clip/s", "train GF/s", "% sgemm", "train x", "encode x");
+  std::stringstream ss(presets);
+  std::string name;
+  const auto tmp = std::filesystem::temp_directory_path() / ("episodic_bench_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(tmp);
+  while (std::getline(ss, name, ',')) {
+    episodic::ModelOptions o = episodic::preset(name);
+    const episodic::ModelInfo info = episodic::describe_model(o);
+    Rates py{};
+    if (!python.empty()) {
+      const auto opt_path = tmp / (name + ".json");
+      episodic::write_file_atomic(opt_path, episodic::options_to_json(o));
+      py = bench_python(python, opt_path, batch, steps, reps, threads);
+    }
+    auto row = [&](const char* impl, const Rates& r) {
+      const double gf = r.train * info.flops_train_per_clip / 1e9;
+      std::printf("%-10s %-16s %12.2f %12.2f %10.1f %8.1f%% %9s %9s\n", name.c_str(), impl, r.train,
+                  r.encode, gf, 100.0 * gf / gemm,
+                  py.train > 0 ? (std::to_string(r.train / py.train).substr(0, 4) + "x").c_str() : "-",
+                  py.encode > 0 ? (std::to_string(r.encode / py.encode).substr(0, 4) + "x").c_str() : "-");
+      std::fflush(stdout);
+    };
+    if (!python.empty()) row("python eager", py);
+    row("c++ fused", bench_cpp(o, episodic::KernelOptions(), batch, steps, reps));
+    if (plain) row("c++ plain ops", bench_cpp(o, episodic::KernelOptions::plain(), batch, steps, reps));
+  }
+  std::filesystem::remove_all(tmp);
+  std::printf("\ntrain GF/s counts %s; x = speed relative to python eager in this run.\n",
+              "3 x forward multiply-adds (model info)");
+  return 0;
+}
