@@ -1,0 +1,349 @@
+#include "memory/latent_index.h"
+
+#include <Eigen/Dense>
+#include <faiss/IndexFlat.h>
+#include <faiss/IndexIVFFlat.h>
+#include <faiss/impl/FaissException.h>
+#include <faiss/index_io.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <queue>
+
+#include "util/error.h"
+#include "util/file_util.h"
+
+namespace episodic {
+namespace {
+
+using MatF = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+constexpr int64_t kChunkRows = 4096;
+
+// Raw exhaustive search: for each query the k best database rows by inner
+// product (ip = true, larger is better) or squared L2 (smaller is better).
+// dist/labels: [nq, k]; labels are row positions, -1 padded.
+void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, const float* q,
+               int64_t nq, int64_t k, bool ip, float* dist, int64_t* labels) {
+  using Entry = std::pair<float, int64_t>;  // key (larger is better), position
+  struct Worse {
+    bool operator()(const Entry& a, const Entry& b) const { return a.first > b.first; }
+  };
+  using Heap = std::priority_queue<Entry, std::vector<Entry>, Worse>;  // top = worst kept
+  const int64_t nchunks = (nb + kChunkRows - 1) / kChunkRows;
+  Eigen::Map<const MatF> qm(q, nq, d);
+  std::vector<float> qn2(static_cast<size_t>(nq), 0.0f);
+  if (!ip)
+    for (int64_t i = 0; i < nq; ++i) qn2[i] = qm.row(i).squaredNorm();
+
+  const int nthreads = std::max(1, std::min<int>(omp_get_max_threads(), static_cast<int>(nchunks)));
+  std::vector<std::vector<Heap>> heaps(static_cast<size_t>(nthreads), std::vector<Heap>(nq));
+#pragma omp parallel for num_threads(nthreads) schedule(dynamic, 1)
+  for (int64_t c = 0; c < nchunks; ++c) {
+    const int64_t r0 = c * kChunkRows, rn = std::min(kChunkRows, nb - r0);
+    Eigen::Map<const MatF> xm(xb + r0 * d, rn, d);
+    MatF s(nq, rn);
+    s.noalias() = qm * xm.transpose();
+    auto& mine = heaps[omp_get_thread_num()];
+    for (int64_t i = 0; i < nq; ++i) {
+      Heap& h = mine[i];
+      const float* si = s.data() + i * rn;
+      for (int64_t j = 0; j < rn; ++j) {
+        // Key: larger is better. L2: -(|x|^2 - 2 q.x) (|q|^2 added at the end).
+        const float key = ip ? si[j] : 2.0f * si[j] - norms2[r0 + j];
+        if (static_cast<int64_t>(h.size()) < k) {
+          h.emplace(key, r0 + j);
+        } else if (key > h.top().first) {
+          h.pop();
+          h.emplace(key, r0 + j);
+        }
+      }
+    }
+  }
+  std::vector<Entry> all;
+  for (int64_t i = 0; i < nq; ++i) {
+    all.clear();
+    for (auto& th : heaps)
+      for (Heap& h = th[i]; !h.empty(); h.pop()) all.push_back(h.top());
+    std::sort(all.begin(), all.end(), [](const Entry& a, const Entry& b) {
+      return a.first != b.first ? a.first > b.first : a.second < b.second;
+    });
+    for (int64_t j = 0; j < k; ++j) {
+      if (j < static_cast<int64_t>(all.size())) {
+        dist[i * k + j] = ip ? all[j].first : std::max(0.0f, qn2[i] - all[j].first);
+        labels[i * k + j] = all[j].second;
+      } else {
+        dist[i * k + j] = ip ? -std::numeric_limits<float>::infinity()
+                             : std::numeric_limits<float>::infinity();
+        labels[i * k + j] = -1;
+      }
+    }
+  }
+}
+
+// FAISS flat index whose search is the GEMM above: FAISS's own exhaustive
+// search runs on the reference BLAS here, which makes IVF training (k-means
+// assignment) and adding slow. Stays an IndexFlat for FAISS's file format.
+struct GemmFlatIP : faiss::IndexFlatIP {
+  using faiss::IndexFlatIP::IndexFlatIP;
+  void search(idx_t n, const float* x, idx_t k, float* distances, idx_t* labels,
+              const faiss::SearchParameters* = nullptr) const override {
+    gemm_topk(get_xb(), nullptr, ntotal, d, x, n, k, true, distances, labels);
+  }
+};
+struct GemmFlatL2 : faiss::IndexFlatL2 {
+  using faiss::IndexFlatL2::IndexFlatL2;
+  mutable std::vector<float> norms2;
+  void search(idx_t n, const float* x, idx_t k, float* distances, idx_t* labels,
+              const faiss::SearchParameters* = nullptr) const override {
+    if (static_cast<idx_t>(norms2.size()) != ntotal) {
+      norms2.resize(static_cast<size_t>(ntotal));
+      Eigen::Map<const MatF> xm(get_xb(), ntotal, d);
+      for (idx_t i = 0; i < ntotal; ++i) norms2[i] = xm.row(i).squaredNorm();
+    }
+    gemm_topk(get_xb(), norms2.data(), ntotal, d, x, n, k, false, distances, labels);
+  }
+};
+
+std::vector<float> prepared(const float* x, int64_t n, int64_t d, Metric m) {
+  std::vector<float> v(x, x + n * d);
+  if (m == Metric::kCosine) normalize_rows(v.data(), n, d);
+  return v;
+}
+
+// FAISS distances → our scores (cosine similarity / Euclidean distance).
+SearchResult from_faiss(int64_t n, int64_t k, Metric m, const std::vector<float>& dist,
+                        std::vector<int64_t> ids) {
+  SearchResult r;
+  r.n = n;
+  r.k = k;
+  r.scores.resize(dist.size());
+  for (size_t i = 0; i < dist.size(); ++i) {
+    if (ids[i] < 0) {
+      r.scores[i] = m == Metric::kCosine ? -std::numeric_limits<float>::infinity()
+                                         : std::numeric_limits<float>::infinity();
+    } else {
+      r.scores[i] = m == Metric::kCosine ? dist[i] : std::sqrt(std::max(0.0f, dist[i]));
+    }
+  }
+  r.ids = std::move(ids);
+  return r;
+}
+
+void check_k(int64_t k) {
+  if (k < 1) throw Error("search: k must be >= 1, got " + std::to_string(k));
+}
+
+}  // namespace
+
+Metric metric_from_string(const std::string& name) {
+  if (name == "cosine") return Metric::kCosine;
+  if (name == "euclidean") return Metric::kEuclidean;
+  throw Error("unknown metric '" + name + "', expected cosine or euclidean");
+}
+
+std::string to_string(Metric m) { return m == Metric::kCosine ? "cosine" : "euclidean"; }
+
+void normalize_rows(float* x, int64_t n, int64_t dim) {
+  for (int64_t i = 0; i < n; ++i) {
+    Eigen::Map<Eigen::RowVectorXf> r(x + i * dim, dim);
+    const float nrm = r.norm();
+    if (nrm > 0) r /= nrm;
+  }
+}
+
+// ---------------------------------------------------------------- ExactIndex
+
+ExactIndex::ExactIndex(int64_t dim, Metric metric) : dim_(dim), metric_(metric) {
+  EPISODIC_CHECK(dim >= 1, "index dimension " << dim);
+}
+
+void ExactIndex::reserve(int64_t n) {
+  data_.reserve(static_cast<size_t>(n * dim_));
+  ids_.reserve(static_cast<size_t>(n));
+  if (metric_ == Metric::kEuclidean) norms2_.reserve(static_cast<size_t>(n));
+}
+
+void ExactIndex::add(const float* x, const int64_t* ids, int64_t n) {
+  const size_t off = data_.size();
+  data_.insert(data_.end(), x, x + n * dim_);
+  if (metric_ == Metric::kCosine) {
+    normalize_rows(data_.data() + off, n, dim_);
+  } else {
+    Eigen::Map<const MatF> xm(x, n, dim_);
+    for (int64_t i = 0; i < n; ++i) norms2_.push_back(xm.row(i).squaredNorm());
+  }
+  ids_.insert(ids_.end(), ids, ids + n);
+}
+
+SearchResult ExactIndex::search(const float* q, int64_t n, int64_t k) const {
+  check_k(k);
+  std::vector<float> qv = prepared(q, n, dim_, metric_);
+  std::vector<float> dist(static_cast<size_t>(n * k));
+  std::vector<int64_t> pos(static_cast<size_t>(n * k));
+  gemm_topk(data_.data(), norms2_.data(), size(), dim_, qv.data(), n, k,
+            metric_ == Metric::kCosine, dist.data(), pos.data());
+  for (auto& p : pos)
+    if (p >= 0) p = ids_[static_cast<size_t>(p)];
+  return from_faiss(n, k, metric_, dist, std::move(pos));
+}
+
+// ------------------------------------------------------------------ IvfIndex
+
+struct IvfIndex::Impl {
+  std::unique_ptr<faiss::Index> quantizer;
+  std::unique_ptr<faiss::IndexIVFFlat> ivf;
+};
+
+IvfIndex::IvfIndex(int64_t dim, Metric metric, IvfOptions options)
+    : dim_(dim), metric_(metric), options_(options), impl_(std::make_unique<Impl>()) {
+  EPISODIC_CHECK(dim >= 1, "index dimension " << dim);
+}
+IvfIndex::~IvfIndex() = default;
+
+int64_t IvfIndex::size() const { return impl_->ivf ? impl_->ivf->ntotal : 0; }
+bool IvfIndex::is_trained() const { return impl_->ivf && impl_->ivf->is_trained; }
+int64_t IvfIndex::nlist() const { return impl_->ivf ? static_cast<int64_t>(impl_->ivf->nlist) : 0; }
+int64_t IvfIndex::nprobe() const { return impl_->ivf ? static_cast<int64_t>(impl_->ivf->nprobe) : 0; }
+void IvfIndex::set_nprobe(int64_t nprobe) {
+  options_.nprobe = nprobe;
+  if (impl_->ivf)
+    impl_->ivf->nprobe = static_cast<size_t>(std::clamp<int64_t>(nprobe, 1, nlist()));
+}
+
+void IvfIndex::train(const float* x, int64_t n) {
+  if (n < 1) throw Error("ivf index: cannot train on 0 vectors");
+  int64_t nlist = options_.nlist;
+  if (nlist <= 0)
+    nlist = std::clamp<int64_t>(static_cast<int64_t>(4 * std::sqrt(static_cast<double>(n))), 1,
+                                std::max<int64_t>(1, n / 39));
+  nlist = std::min(nlist, n);
+  const bool ip = metric_ == Metric::kCosine;
+  if (ip)
+    impl_->quantizer = std::make_unique<GemmFlatIP>(dim_);
+  else
+    impl_->quantizer = std::make_unique<GemmFlatL2>(dim_);
+  impl_->ivf = std::make_unique<faiss::IndexIVFFlat>(
+      impl_->quantizer.get(), dim_, static_cast<size_t>(nlist),
+      ip ? faiss::METRIC_INNER_PRODUCT : faiss::METRIC_L2);
+  impl_->ivf->cp.niter = options_.niter;
+  impl_->ivf->cp.verbose = false;
+  // Evenly spaced subsample (deterministic) when n exceeds the cap.
+  const int64_t m = std::min(n, std::max<int64_t>(options_.max_train, nlist));
+  std::vector<float> sample;
+  sample.reserve(static_cast<size_t>(m * dim_));
+  for (int64_t i = 0; i < m; ++i) {
+    const int64_t src = m == n ? i : i * n / m;
+    sample.insert(sample.end(), x + src * dim_, x + (src + 1) * dim_);
+  }
+  if (ip) normalize_rows(sample.data(), m, dim_);
+  impl_->ivf->cp.max_points_per_centroid = static_cast<int>(std::max<int64_t>(39, m / nlist + 1));
+  try {
+    impl_->ivf->train(m, sample.data());
+  } catch (const faiss::FaissException& e) {
+    throw Error(std::string("ivf index: training failed: ") + e.what());
+  }
+  set_nprobe(options_.nprobe > 0 ? options_.nprobe : std::max<int64_t>(1, nlist / 8));
+}
+
+void IvfIndex::add(const float* x, const int64_t* ids, int64_t n) {
+  if (n == 0) return;
+  if (!is_trained()) train(x, n);
+  std::vector<float> v = prepared(x, n, dim_, metric_);
+  impl_->ivf->add_with_ids(n, v.data(), ids);
+}
+
+SearchResult IvfIndex::search(const float* q, int64_t n, int64_t k) const {
+  check_k(k);
+  std::vector<float> dist(static_cast<size_t>(n * k));
+  std::vector<int64_t> ids(static_cast<size_t>(n * k), -1);
+  if (!impl_->ivf || size() == 0) {
+    std::fill(dist.begin(), dist.end(), 0.0f);
+    return from_faiss(n, k, metric_, dist, std::move(ids));
+  }
+  std::vector<float> qv = prepared(q, n, dim_, metric_);
+  impl_->ivf->search(n, qv.data(), k, dist.data(), ids.data());
+  return from_faiss(n, k, metric_, dist, std::move(ids));
+}
+
+void IvfIndex::save(const std::filesystem::path& path) const {
+  EPISODIC_CHECK(impl_->ivf, "saving an untrained ivf index");
+  write_atomic_with(path, [&](const std::filesystem::path& tmp) {
+    try {
+      faiss::write_index(impl_->ivf.get(), tmp.c_str());
+    } catch (const faiss::FaissException& e) {
+      throw Error("cannot write index '" + path.string() + "': " + e.what());
+    }
+  });
+}
+
+std::unique_ptr<IvfIndex> IvfIndex::load(const std::filesystem::path& path, int64_t dim,
+                                          Metric metric) {
+  std::unique_ptr<faiss::Index> raw;
+  try {
+    raw.reset(faiss::read_index(path.c_str()));
+  } catch (const faiss::FaissException& e) {
+    std::string what = e.what();
+    throw Error("cannot read index '" + path.string() + "': " +
+                what.substr(0, what.find('\n')));
+  }
+  auto* ivf = dynamic_cast<faiss::IndexIVFFlat*>(raw.get());
+  if (ivf == nullptr) throw Error("index '" + path.string() + "' is not an IVF-flat index");
+  const auto want = metric == Metric::kCosine ? faiss::METRIC_INNER_PRODUCT : faiss::METRIC_L2;
+  if (ivf->d != dim || ivf->metric_type != want)
+    throw Error("index '" + path.string() + "' has dimension " + std::to_string(ivf->d) +
+                " and another metric or size than expected (dimension " + std::to_string(dim) +
+                ", " + to_string(metric) + ")");
+  auto out = std::make_unique<IvfIndex>(dim, metric);
+  raw.release();
+  out->impl_->ivf.reset(ivf);
+  ivf->own_fields = false;
+  out->impl_->quantizer.reset(ivf->quantizer);
+  out->options_.nlist = static_cast<int64_t>(ivf->nlist);
+  out->options_.nprobe = static_cast<int64_t>(ivf->nprobe);
+  return out;
+}
+
+// ------------------------------------------------------------ FaissFlatIndex
+
+struct FaissFlatIndex::Impl {
+  std::unique_ptr<faiss::IndexFlat> flat;
+  std::vector<int64_t> ids;
+};
+
+FaissFlatIndex::FaissFlatIndex(int64_t dim, Metric metric)
+    : dim_(dim), metric_(metric), impl_(std::make_unique<Impl>()) {
+  if (metric == Metric::kCosine)
+    impl_->flat = std::make_unique<faiss::IndexFlatIP>(dim);
+  else
+    impl_->flat = std::make_unique<faiss::IndexFlatL2>(dim);
+}
+FaissFlatIndex::~FaissFlatIndex() = default;
+int64_t FaissFlatIndex::size() const { return impl_->flat->ntotal; }
+
+void FaissFlatIndex::add(const float* x, const int64_t* ids, int64_t n) {
+  std::vector<float> v = prepared(x, n, dim_, metric_);
+  impl_->flat->add(n, v.data());
+  impl_->ids.insert(impl_->ids.end(), ids, ids + n);
+}
+
+SearchResult FaissFlatIndex::search(const float* q, int64_t n, int64_t k) const {
+  check_k(k);
+  std::vector<float> qv = prepared(q, n, dim_, metric_);
+  std::vector<float> dist(static_cast<size_t>(n * k));
+  std::vector<int64_t> pos(static_cast<size_t>(n * k));
+  impl_->flat->search(n, qv.data(), k, dist.data(), pos.data());
+  for (auto& p : pos)
+    if (p >= 0) p = impl_->ids[static_cast<size_t>(p)];
+  return from_faiss(n, k, metric_, dist, std::move(pos));
+}
+
+std::unique_ptr<LatentIndex> make_index(const std::string& kind, int64_t dim, Metric metric) {
+  if (kind == "exact") return std::make_unique<ExactIndex>(dim, metric);
+  if (kind == "ivf") return std::make_unique<IvfIndex>(dim, metric);
+  if (kind == "faiss-flat") return std::make_unique<FaissFlatIndex>(dim, metric);
+  throw Error("unknown index kind '" + kind + "', expected exact, ivf or faiss-flat");
+}
+
+}  // namespace episodic

@@ -1,0 +1,164 @@
+// episodic/memory/latent_index.h — nearest-neighbour search over latents.
+//
+// Usage:
+//   auto index = episodic::make_index("exact", 2000, episodic::Metric::kCosine);
+//   index->add(x.data(), ids.data(), n);           // x: [n, 2000] row-major
+//   episodic::SearchResult r = index->search(q.data(), nq, 3);
+//   r.id(0, 0), r.score(0, 0)                      // best match of query 0
+//
+// The contract (faiss-style): dim(), size(), train() where needed, add() with
+// caller-chosen int64 ids, search() → for each query its k best ids and
+// scores, best first, padded with id -1 when the index holds fewer than k.
+//
+// Scores: Metric::kCosine gives cosine similarity (higher is better; vectors
+// and queries are L2-normalised inside, a zero vector stays zero and scores
+// 0); Metric::kEuclidean gives the Euclidean distance (lower is better, not
+// squared). Padding entries have score -inf (cosine) or +inf (Euclidean).
+//
+// Kinds:
+// * "exact"  ExactIndex: all vectors in one contiguous matrix; a search is one
+//   matrix product (Eigen GEMM, OpenMP threads) for the whole query batch,
+//   followed by a top-k selection per query.
+// * "ivf"    IvfIndex: FAISS IndexIVFFlat (inverted lists over k-means
+//   cells). Approximate: it searches `nprobe` of `nlist` cells. Needs train()
+//   (or is trained by its first add()). save()/load() use FAISS's own file
+//   format; a memory keeps it beside its database (docs/memory-schema.md).
+// * "faiss-flat"  FaissFlatIndex: FAISS IndexFlatIP / IndexFlatL2, exact; the
+//   peer the benchmark compares with.
+//
+// Thread-safety: search() is const and may run concurrently with other
+// search() calls; add()/train() need exclusive access.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace episodic {
+
+enum class Metric { kCosine, kEuclidean };
+
+/// "cosine" / "euclidean" ↔ Metric. Throws Error for another name.
+Metric metric_from_string(const std::string& name);
+std::string to_string(Metric m);
+
+/// Results of a batch of `n` queries with `k` answers each.
+struct SearchResult {
+  int64_t n = 0, k = 0;
+  std::vector<float> scores;  ///< [n, k], best first
+  std::vector<int64_t> ids;   ///< [n, k], -1 where fewer than k were found
+  float score(int64_t q, int64_t j) const { return scores[static_cast<size_t>(q * k + j)]; }
+  int64_t id(int64_t q, int64_t j) const { return ids[static_cast<size_t>(q * k + j)]; }
+};
+
+class LatentIndex {
+ public:
+  virtual ~LatentIndex() = default;
+  virtual int64_t dim() const = 0;
+  virtual int64_t size() const = 0;
+  virtual Metric metric() const = 0;
+  /// "exact", "ivf", "faiss-flat".
+  virtual std::string kind() const = 0;
+  /// Learns what the index needs from sample vectors x: [n, dim]. No-op for
+  /// exact indexes.
+  virtual void train(const float* x, int64_t n) { (void)x; (void)n; }
+  virtual bool is_trained() const { return true; }
+  /// x: [n, dim] row-major; ids: [n] caller-chosen ids (not checked unique).
+  virtual void add(const float* x, const int64_t* ids, int64_t n) = 0;
+  /// q: [n, dim] row-major → [n, k]. k >= 1.
+  virtual SearchResult search(const float* q, int64_t n, int64_t k) const = 0;
+};
+
+class ExactIndex final : public LatentIndex {
+ public:
+  ExactIndex(int64_t dim, Metric metric);
+  int64_t dim() const override { return dim_; }
+  int64_t size() const override { return static_cast<int64_t>(ids_.size()); }
+  Metric metric() const override { return metric_; }
+  std::string kind() const override { return "exact"; }
+  /// Pre-allocates room for n vectors (optional).
+  void reserve(int64_t n);
+  void add(const float* x, const int64_t* ids, int64_t n) override;
+  SearchResult search(const float* q, int64_t n, int64_t k) const override;
+
+ private:
+  int64_t dim_;
+  Metric metric_;
+  std::vector<float> data_;   ///< [size, dim], normalised for cosine
+  std::vector<float> norms2_; ///< [size] squared norms (Euclidean)
+  std::vector<int64_t> ids_;
+};
+
+struct IvfOptions {
+  /// Number of k-means cells; 0 = about 4·sqrt(n) of the first training set,
+  /// clamped to [1, n/39] (FAISS wants ~39 training points per cell).
+  int64_t nlist = 0;
+  /// Cells visited per query; 0 = max(1, nlist/8). More = slower, closer to
+  /// exact; nprobe = nlist is exact.
+  int64_t nprobe = 0;
+  /// k-means iterations when training.
+  int niter = 10;
+  /// Training sample cap (rows), to bound the k-means cost.
+  int64_t max_train = 100000;
+};
+
+class IvfIndex final : public LatentIndex {
+ public:
+  IvfIndex(int64_t dim, Metric metric, IvfOptions options = {});
+  ~IvfIndex() override;
+  int64_t dim() const override { return dim_; }
+  int64_t size() const override;
+  Metric metric() const override { return metric_; }
+  std::string kind() const override { return "ivf"; }
+  void train(const float* x, int64_t n) override;
+  bool is_trained() const override;
+  /// Trains on x first when not trained yet.
+  void add(const float* x, const int64_t* ids, int64_t n) override;
+  SearchResult search(const float* q, int64_t n, int64_t k) const override;
+
+  int64_t nlist() const;
+  int64_t nprobe() const;
+  void set_nprobe(int64_t nprobe);
+
+  /// Writes the index atomically (FAISS format). Throws Error naming the file.
+  void save(const std::filesystem::path& path) const;
+  /// Reads an index saved by save(); throws Error naming the file when it is
+  /// missing, corrupt, or of another dimension/metric than asked for.
+  static std::unique_ptr<IvfIndex> load(const std::filesystem::path& path, int64_t dim,
+                                        Metric metric);
+
+ private:
+  struct Impl;
+  int64_t dim_;
+  Metric metric_;
+  IvfOptions options_;
+  std::unique_ptr<Impl> impl_;
+};
+
+class FaissFlatIndex final : public LatentIndex {
+ public:
+  FaissFlatIndex(int64_t dim, Metric metric);
+  ~FaissFlatIndex() override;
+  int64_t dim() const override { return dim_; }
+  int64_t size() const override;
+  Metric metric() const override { return metric_; }
+  std::string kind() const override { return "faiss-flat"; }
+  void add(const float* x, const int64_t* ids, int64_t n) override;
+  SearchResult search(const float* q, int64_t n, int64_t k) const override;
+
+ private:
+  struct Impl;
+  int64_t dim_;
+  Metric metric_;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// "exact", "ivf" or "faiss-flat". Throws Error listing the kinds for another.
+std::unique_ptr<LatentIndex> make_index(const std::string& kind, int64_t dim, Metric metric);
+
+/// L2-normalises each row of x ([n, dim]) in place; zero rows stay zero.
+void normalize_rows(float* x, int64_t n, int64_t dim);
+
+}  // namespace episodic

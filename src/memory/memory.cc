@@ -1,0 +1,217 @@
+#include "memory/memory.h"
+
+#include <unistd.h>
+
+#include <map>
+
+#include "util/error.h"
+
+namespace episodic {
+
+std::string PcaSpec::name() const {
+  switch (kind) {
+    case kNone: return "none";
+    case kPlain: return "pca:" + std::to_string(components);
+    case kClassMean: return "class-mean:" + std::to_string(components);
+  }
+  return "none";
+}
+
+PcaSpec parse_pca_spec(const std::string& text) {
+  auto number = [&](const std::string& s) -> int64_t {
+    size_t used = 0;
+    long long v = 0;
+    try {
+      v = std::stoll(s, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (used != s.size() || s.empty() || v < 1)
+      throw Error("bad --pca value '" + text +
+                  "': expected none, K or class-mean:K with K a positive integer");
+    return v;
+  };
+  PcaSpec p;
+  if (text == "none" || text.empty()) return p;
+  if (text.rfind("class-mean:", 0) == 0) {
+    p.kind = PcaSpec::kClassMean;
+    p.components = number(text.substr(11));
+  } else if (text.rfind("pca:", 0) == 0) {
+    p.kind = PcaSpec::kPlain;
+    p.components = number(text.substr(4));
+  } else {
+    p.kind = PcaSpec::kPlain;
+    p.components = number(text);
+  }
+  return p;
+}
+
+std::filesystem::path index_folder(const std::filesystem::path& db) {
+  return db.string() + ".index";
+}
+
+struct Memory::Cache {
+  std::string key;
+  std::optional<Pca> pca;
+  std::unique_ptr<LatentIndex> index;
+};
+
+Memory::Memory(std::unique_ptr<MemoryStore> store, bool writable)
+    : store_(std::move(store)), writable_(writable), cache_(std::make_unique<Cache>()) {}
+Memory::Memory(Memory&&) noexcept = default;
+Memory& Memory::operator=(Memory&&) noexcept = default;
+Memory::~Memory() = default;
+
+Memory Memory::open(const std::filesystem::path& path) {
+  std::error_code ec;
+  const auto dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
+  const bool writable = std::filesystem::exists(path, ec) && ::access(path.c_str(), W_OK) == 0 &&
+                        ::access(dir.c_str(), W_OK) == 0;
+  MemoryStore::Options opt;
+  opt.read_only = !writable;
+  return Memory(std::make_unique<MemoryStore>(MemoryStore::open(path, opt)), writable);
+}
+
+std::optional<Pca> Memory::transform(const PcaSpec& spec) {
+  if (spec.kind == PcaSpec::kNone) return std::nullopt;
+  const std::string name = "pca/" + spec.name();
+  const std::string stamp = store_->content_stamp();
+  const std::string file = store_->path().string();
+  if (auto blob = store_->get_blob(name); blob && blob->stamp == stamp)
+    return Pca::deserialize(blob->bytes, "memory '" + file + "', transform " + spec.name());
+
+  LatentTable t = store_->latents();
+  Matrix x(t.size(), t.dim);
+  x.data = std::move(t.data);
+  Pca pca;
+  if (spec.kind == PcaSpec::kPlain) {
+    if (t.size() < 2)
+      throw Error("PCA needs at least 2 episodes; memory '" + file + "' holds " +
+                  std::to_string(t.size()));
+    pca = Pca::fit(x, spec.components);
+  } else {
+    std::map<std::string, int> classes;
+    std::vector<int> labels;
+    for (const auto& l : t.labels) {
+      if (l.empty()) {
+        labels.push_back(-1);
+        continue;
+      }
+      auto it = classes.emplace(l, static_cast<int>(classes.size())).first;
+      labels.push_back(it->second);
+    }
+    if (classes.size() < 2)
+      throw Error("class-mean PCA needs labelled episodes of at least 2 classes; memory '" +
+                  file + "' has " + std::to_string(classes.size()) +
+                  " class(es) — memorise with labels or use --pca K");
+    pca = Pca::fit_class_mean(x, labels, spec.components);
+  }
+  if (writable_) store_->put_blob(name, {stamp, pca.serialize()});
+  return pca;
+}
+
+void Memory::prepare(const RecallOptions& opt) {
+  const PcaSpec spec = parse_pca_spec(opt.pca);
+  if (opt.index != "exact" && opt.index != "ivf")
+    throw Error("unknown index '" + opt.index + "', expected exact or ivf");
+  const std::string stamp = store_->content_stamp();
+  const std::string key = stamp + "|" + spec.name() + "|" + to_string(opt.metric) + "|" +
+                          opt.index + "|" + std::to_string(opt.nprobe);
+  if (cache_->index && cache_->key == key) return;
+
+  auto cache = std::make_unique<Cache>();
+  cache->key = key;
+  cache->pca = transform(spec);
+  const int64_t dim = cache->pca ? cache->pca->components() : header().latent_dim;
+
+  std::string pca_tag = spec.name();
+  for (char& c : pca_tag)
+    if (c == ':') c = '_';
+  const std::string prefix = "ivf-" + to_string(opt.metric) + "-" + pca_tag + "-";
+  const std::filesystem::path sidecar = index_folder(store_->path()) / (prefix + stamp + ".faiss");
+  std::error_code ec;
+  if (opt.index == "ivf" && std::filesystem::exists(sidecar, ec)) {
+    auto ivf = IvfIndex::load(sidecar, dim, opt.metric);
+    if (opt.nprobe > 0) ivf->set_nprobe(opt.nprobe);
+    cache->index = std::move(ivf);
+  } else {
+    LatentTable t = store_->latents();
+    std::vector<float> x = std::move(t.data);
+    if (cache->pca) {
+      Matrix m(t.size(), t.dim);
+      m.data = std::move(x);
+      x = cache->pca->transform(m).data;
+    }
+    if (opt.index == "exact") {
+      auto exact = std::make_unique<ExactIndex>(dim, opt.metric);
+      exact->add(x.data(), t.ids.data(), t.size());
+      cache->index = std::move(exact);
+    } else {
+      IvfOptions io;
+      io.nprobe = opt.nprobe;
+      auto ivf = std::make_unique<IvfIndex>(dim, opt.metric, io);
+      if (t.size() > 0) {
+        ivf->add(x.data(), t.ids.data(), t.size());
+        if (writable_) {
+          // Replace older indexes of the same kind; a failure to save only
+          // costs a rebuild next time.
+          std::filesystem::create_directories(sidecar.parent_path(), ec);
+          for (const auto& f : std::filesystem::directory_iterator(sidecar.parent_path(), ec))
+            if (f.path().filename().string().rfind(prefix, 0) == 0)
+              std::filesystem::remove(f.path(), ec);
+          try {
+            ivf->save(sidecar);
+          } catch (const Error&) {
+          }
+        }
+      }
+      cache->index = std::move(ivf);
+    }
+  }
+  cache_ = std::move(cache);
+}
+
+std::vector<std::vector<Match>> Memory::recall_batch(const float* latents, int64_t n,
+                                                     const RecallOptions& opt) {
+  if (opt.top < 1) throw Error("--top must be >= 1, got " + std::to_string(opt.top));
+  prepare(opt);
+  const int64_t d = header().latent_dim;
+  std::vector<float> q(latents, latents + n * d);
+  if (cache_->pca) {
+    Matrix m(n, d);
+    m.data = std::move(q);
+    q = cache_->pca->transform(m).data;
+  }
+  SearchResult r = cache_->index->search(q.data(), n, opt.top);
+  std::vector<std::vector<Match>> out(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) {
+    for (int64_t j = 0; j < r.k; ++j) {
+      const int64_t id = r.id(i, j);
+      if (id < 0) break;
+      std::optional<Episode> e = store_->get(id, opt.key_frames);
+      if (!e) continue;  // removed since the index was built
+      Match m;
+      m.rank = static_cast<int>(out[i].size()) + 1;
+      m.id = id;
+      m.score = r.score(i, j);
+      m.label = e->label;
+      m.clip_id = e->clip_id;
+      m.source = e->source;
+      m.start_s = e->start_s;
+      m.end_s = e->end_s;
+      m.key_frames = std::move(e->key_frames);
+      out[i].push_back(std::move(m));
+    }
+  }
+  return out;
+}
+
+std::vector<Match> Memory::recall(const std::vector<float>& latent, const RecallOptions& opt) {
+  if (static_cast<int64_t>(latent.size()) != header().latent_dim)
+    throw Error("query latent has " + std::to_string(latent.size()) + " values; memory '" +
+                store_->path().string() + "' holds " + std::to_string(header().latent_dim) +
+                "-d latents");
+  return recall_batch(latent.data(), 1, opt).front();
+}
+
+}  // namespace episodic
