@@ -26,7 +26,7 @@ episodic_add_test(pca_test SOURCES pca_test.cc LIBS episodic_memory)
 episodic_add_test(latent_index_test SOURCES latent_index_test.cc LIBS episodic_memory)
 episodic_add_test(memory_store_test SOURCES memory_store_test.cc
                   LIBS episodic_memory SQLite::SQLite3)
-episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory)
+episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
 
 # The encode path needs the real model/video/data libraries; while one of them
 # is still a placeholder (INTERFACE) target, only the torch-free part builds.

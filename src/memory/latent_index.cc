@@ -33,9 +33,6 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
   using Heap = std::priority_queue<Entry, std::vector<Entry>, Worse>;  // top = worst kept
   const int64_t nchunks = (nb + kChunkRows - 1) / kChunkRows;
   Eigen::Map<const MatF> qm(q, nq, d);
-  std::vector<float> qn2(static_cast<size_t>(nq), 0.0f);
-  if (!ip)
-    for (int64_t i = 0; i < nq; ++i) qn2[i] = qm.row(i).squaredNorm();
 
   const int nthreads = std::max(1, std::min<int>(omp_get_max_threads(), static_cast<int>(nchunks)));
   std::vector<std::vector<Heap>> heaps(static_cast<size_t>(nthreads), std::vector<Heap>(nq));
@@ -69,9 +66,20 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
     std::sort(all.begin(), all.end(), [](const Entry& a, const Entry& b) {
       return a.first != b.first ? a.first > b.first : a.second < b.second;
     });
+    if (!ip) {
+      // The expansion |q|²+|x|²-2q·x loses digits near 0: the kept candidates'
+      // squared distances are recomputed directly (key = -d², best first).
+      if (static_cast<int64_t>(all.size()) > k) all.resize(static_cast<size_t>(k));
+      for (Entry& e : all)
+        e.first = -(qm.row(i) - Eigen::Map<const Eigen::RowVectorXf>(xb + e.second * d, d))
+                       .squaredNorm();
+      std::sort(all.begin(), all.end(), [](const Entry& a, const Entry& b) {
+        return a.first != b.first ? a.first > b.first : a.second < b.second;
+      });
+    }
     for (int64_t j = 0; j < k; ++j) {
       if (j < static_cast<int64_t>(all.size())) {
-        dist[i * k + j] = ip ? all[j].first : std::max(0.0f, qn2[i] - all[j].first);
+        dist[i * k + j] = ip ? all[j].first : -all[j].first;
         labels[i * k + j] = all[j].second;
       } else {
         dist[i * k + j] = ip ? -std::numeric_limits<float>::infinity()

@@ -1,1 +1,230 @@
+// Recall by latent (exact / IVF, with and without PCA), key frames, pictures
+// and the .npy export (loaded back with NumPy).
+#include "memory/memory.h"
+
 #include <gtest/gtest.h>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <random>
+
+#include "memory/key_frames.h"
+#include "memory/npy.h"
+#include "memory/testing/python_ref.h"
+#include "util/error.h"
+
+namespace episodic {
+namespace {
+
+using testing::TempDir;
+
+constexpr int64_t kDim = 24;
+
+// 4 classes of 10 episodes each, clustered around a class centre.
+std::filesystem::path labelled_memory(const TempDir& dir, std::vector<std::vector<float>>* out) {
+  const auto db = dir / "m.db";
+  MemoryHeader h;
+  h.latent_dim = kDim;
+  h.model_fingerprint = "abcdefabcdefabcd";
+  MemoryStore s = MemoryStore::create_or_open(db, h);
+  std::mt19937 rng(5);
+  std::normal_distribution<float> g;
+  std::vector<std::vector<float>> centres(4, std::vector<float>(kDim));
+  for (auto& c : centres)
+    for (auto& v : c) v = g(rng);
+  std::vector<NewEpisode> batch;
+  for (int i = 0; i < 40; ++i) {
+    NewEpisode e;
+    e.source = "/clips/" + std::to_string(i) + ".webm";
+    e.clip_id = std::to_string(i);
+    e.label = "class" + std::to_string(i % 4);
+    for (int64_t j = 0; j < kDim; ++j) e.latent.push_back(centres[i % 4][j] + 0.2f * g(rng));
+    if (out) out->push_back(e.latent);
+    batch.push_back(std::move(e));
+    if (batch.size() == 8) {
+      s.insert_batch(batch);
+      batch.clear();
+    }
+  }
+  return db;
+}
+
+TEST(Memory, RecallFindsTheEpisodeItselfAndItsClass) {
+  TempDir dir;
+  std::vector<std::vector<float>> latents;
+  Memory mem = Memory::open(labelled_memory(dir, &latents));
+  for (const std::string pca : {"none", "5", "class-mean:10"}) {
+    for (const std::string index : {"exact", "ivf"}) {
+      RecallOptions opt;
+      opt.top = 3;
+      opt.pca = pca;
+      opt.index = index;
+      opt.nprobe = 1000;  // all cells: exact results to compare
+      auto m = mem.recall(latents[6], opt);
+      ASSERT_EQ(m.size(), 3u) << pca << " " << index;
+      EXPECT_EQ(m[0].id, 7) << pca << " " << index;  // episode 6 has id 7
+      EXPECT_NEAR(m[0].score, 1.0, 1e-4);
+      EXPECT_EQ(m[0].rank, 1);
+      EXPECT_EQ(m[2].rank, 3);
+      for (const auto& x : m) EXPECT_EQ(x.label, "class2") << pca << " " << index;
+      EXPECT_GE(m[0].score, m[1].score);
+      EXPECT_GE(m[1].score, m[2].score);
+      EXPECT_EQ(m[0].source, "/clips/6.webm");
+    }
+  }
+  // Euclidean: the episode itself at distance 0.
+  RecallOptions e;
+  e.metric = Metric::kEuclidean;
+  auto m = mem.recall(latents[0], e);
+  EXPECT_EQ(m[0].id, 1);
+  EXPECT_NEAR(m[0].score, 0.0, 1e-3);
+  EXPECT_LE(m[0].score, m[1].score);
+}
+
+TEST(Memory, ClassMeanPcaIsStoredCappedAndRefittedWhenTheMemoryChanges) {
+  TempDir dir;
+  const auto db = labelled_memory(dir, nullptr);
+  Memory mem = Memory::open(db);
+  auto pca = mem.transform(parse_pca_spec("class-mean:200"));
+  ASSERT_TRUE(pca);
+  EXPECT_EQ(pca->components(), 3);  // 4 classes → at most 3 components
+  EXPECT_EQ(pca->fitted_on(), 4);
+  auto blob = mem.store().get_blob("pca/class-mean:200");
+  ASSERT_TRUE(blob);
+  EXPECT_EQ(blob->stamp, mem.store().content_stamp());
+  // A memory opened later reads the stored transform.
+  Memory again = Memory::open(db);
+  auto loaded = again.transform(parse_pca_spec("class-mean:200"));
+  EXPECT_EQ(loaded->axes().data, pca->axes().data);
+  // A fifth class changes the fit.
+  NewEpisode e;
+  e.source = "/clips/new.webm";
+  e.label = "class4";
+  e.latent.assign(kDim, 3.0f);
+  again.store().insert_batch({e});
+  auto refit = again.transform(parse_pca_spec("class-mean:200"));
+  EXPECT_EQ(refit->components(), 4);
+}
+
+TEST(Memory, ClassMeanPcaNeedsLabels) {
+  TempDir dir;
+  MemoryHeader h;
+  h.latent_dim = 4;
+  h.model_fingerprint = "f";
+  MemoryStore s = MemoryStore::create_or_open(dir / "u.db", h);
+  NewEpisode a, b;
+  a.source = "a";
+  a.latent = {1, 2, 3, 4};
+  b.source = "b";
+  b.latent = {4, 3, 2, 1};
+  s.insert_batch({a, b});
+  Memory mem = Memory::open(dir / "u.db");
+  RecallOptions opt;
+  opt.pca = "class-mean:2";
+  EXPECT_THROW(mem.recall({1, 2, 3, 4}, opt), Error);
+  opt.pca = "1";
+  EXPECT_EQ(mem.recall({1, 2, 3, 4}, opt).size(), 2u);
+}
+
+TEST(Memory, IvfIndexIsSavedBesideTheDatabaseAndReused) {
+  TempDir dir;
+  std::vector<std::vector<float>> latents;
+  const auto db = labelled_memory(dir, &latents);
+  Memory mem = Memory::open(db);
+  RecallOptions opt;
+  opt.index = "ivf";
+  mem.recall(latents[0], opt);
+  std::vector<std::filesystem::path> files;
+  for (const auto& f : std::filesystem::directory_iterator(index_folder(db))) files.push_back(f);
+  ASSERT_EQ(files.size(), 1u);
+  EXPECT_EQ(files[0].extension(), ".faiss");
+  Memory again = Memory::open(db);
+  EXPECT_EQ(again.recall(latents[0], opt)[0].id, 1);
+}
+
+TEST(Memory, QueryOfTheWrongSizeAndBadOptions) {
+  TempDir dir;
+  Memory mem = Memory::open(labelled_memory(dir, nullptr));
+  EXPECT_THROW(mem.recall(std::vector<float>(kDim - 1), {}), Error);
+  RecallOptions opt;
+  opt.top = 0;
+  EXPECT_THROW(mem.recall(std::vector<float>(kDim), opt), Error);
+  EXPECT_THROW(parse_pca_spec("class-mean:x"), Error);
+  EXPECT_THROW(parse_pca_spec("-3"), Error);
+  EXPECT_EQ(parse_pca_spec("7").name(), "pca:7");
+  EXPECT_EQ(parse_pca_spec("class-mean:50").name(), "class-mean:50");
+}
+
+Clip gradient_clip(int frames, int h, int w) {
+  Clip c;
+  c.frames = frames;
+  c.height = h;
+  c.width = w;
+  c.rgb.resize(static_cast<size_t>(frames) * h * w * 3);
+  for (int t = 0; t < frames; ++t)
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        uint8_t* p = c.frame(t) + (y * w + x) * 3;
+        p[0] = static_cast<uint8_t>(t * 40);
+        p[1] = static_cast<uint8_t>(y * 255 / h);
+        p[2] = static_cast<uint8_t>(x * 255 / w);
+      }
+  return c;
+}
+
+TEST(KeyFrames, EncodeDecodeAndSheet) {
+  TempDir dir;
+  Clip c = gradient_clip(5, 64, 128);
+  KeyFrameOptions o;
+  o.max_side = 32;
+  o.format = "png";
+  auto kf = make_key_frames(c, o);
+  ASSERT_EQ(kf.size(), 3u);
+  EXPECT_EQ(kf[0].index, 0);
+  EXPECT_EQ(kf[1].index, 2);
+  EXPECT_EQ(kf[2].index, 4);
+  Clip d = decode_key_frame(kf[2], "episode 1");
+  EXPECT_EQ(d.width, 32);
+  EXPECT_EQ(d.height, 16);
+  EXPECT_NEAR(d.frame(0)[0], 160, 2);  // red channel = t * 40 for t = 4
+  EXPECT_THROW(decode_key_frame({0, "jpg", "nope"}, "episode 2"), Error);
+  Clip row;
+  append_frames(row, d);
+  append_frames(row, decode_key_frame(kf[0], "episode 1"));
+  EXPECT_EQ(row.frames, 2);
+  write_sheet(dir / "sheet.png", {{"query", c}, {"#1 class2\n0.93", row}}, 48);
+  cv::Mat img = cv::imread((dir / "sheet.png").string());
+  ASSERT_FALSE(img.empty());
+  EXPECT_EQ(img.rows, 2 * (48 + 4) + 4);
+}
+
+TEST(Npy, LoadsWithNumpy) {
+  auto py = testing::find_python_numpy();
+  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  TempDir dir;
+  const int64_t rows = 7, cols = 33;
+  std::vector<float> v(rows * cols);
+  for (size_t i = 0; i < v.size(); ++i) v[i] = 0.25f * static_cast<float>(i) - 3.0f;
+  write_npy(dir / "a.npy", v.data(), rows, cols);
+  const std::string out = testing::run_python(
+      *py,
+      "import numpy as np\n"
+      "a = np.load('a.npy')\n"
+      "print(a.dtype, a.shape[0], a.shape[1], repr(float(a[3, 5])), repr(float(a.sum())))\n",
+      dir.path);
+  std::istringstream in(out);
+  std::string dtype;
+  int64_t r = 0, c = 0;
+  double a35 = 0, sum = 0;
+  in >> dtype >> r >> c >> a35 >> sum;
+  EXPECT_EQ(dtype, "float32");
+  EXPECT_EQ(r, rows);
+  EXPECT_EQ(c, cols);
+  EXPECT_DOUBLE_EQ(a35, v[3 * cols + 5]);
+  double want = 0;
+  for (float x : v) want += x;
+  EXPECT_NEAR(sum, want, 1e-3);
+}
+
+}  // namespace
+}  // namespace episodic
