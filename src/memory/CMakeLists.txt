@@ -48,3 +48,9 @@ if(_ready)
             opencv_videoio)
   set(EPISODIC_MEMORY_MODEL ON PARENT_SCOPE)
 endif()
+
+# The CLI commands that need no model, run as a user runs them.
+if(EPISODIC_BUILD_TESTS)
+  episodic_add_test(memory_cli_test SOURCES memory_cli_test.cc LIBS episodic_memory)
+  target_compile_definitions(memory_cli_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
+endif()

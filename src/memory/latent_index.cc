@@ -34,28 +34,46 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
   const int64_t nchunks = (nb + kChunkRows - 1) / kChunkRows;
   Eigen::Map<const MatF> qm(q, nq, d);
 
-  const int nthreads = std::max(1, std::min<int>(omp_get_max_threads(), static_cast<int>(nchunks)));
-  std::vector<std::vector<Heap>> heaps(static_cast<size_t>(nthreads), std::vector<Heap>(nq));
-#pragma omp parallel for num_threads(nthreads) schedule(dynamic, 1)
-  for (int64_t c = 0; c < nchunks; ++c) {
-    const int64_t r0 = c * kChunkRows, rn = std::min(kChunkRows, nb - r0);
-    Eigen::Map<const MatF> xm(xb + r0 * d, rn, d);
-    MatF s(nq, rn);
-    s.noalias() = qm * xm.transpose();
-    auto& mine = heaps[omp_get_thread_num()];
-    for (int64_t i = 0; i < nq; ++i) {
-      Heap& h = mine[i];
-      const float* si = s.data() + i * rn;
-      for (int64_t j = 0; j < rn; ++j) {
-        // Key: larger is better. L2: -(|x|^2 - 2 q.x) (|q|^2 added at the end).
-        const float key = ip ? si[j] : 2.0f * si[j] - norms2[r0 + j];
-        if (static_cast<int64_t>(h.size()) < k) {
-          h.emplace(key, r0 + j);
-        } else if (key > h.top().first) {
-          h.pop();
-          h.emplace(key, r0 + j);
-        }
+  auto scan = [&](const MatF& s, int64_t r0, int64_t rn, int64_t i, Heap& h) {
+    const float* si = s.data() + i * rn;
+    for (int64_t j = 0; j < rn; ++j) {
+      // Key: larger is better. L2: 2 q.x - |x|^2 (= |q|^2 - d^2).
+      const float key = ip ? si[j] : 2.0f * si[j] - norms2[r0 + j];
+      if (static_cast<int64_t>(h.size()) < k) {
+        h.emplace(key, r0 + j);
+      } else if (key > h.top().first) {
+        h.pop();
+        h.emplace(key, r0 + j);
       }
+    }
+  };
+  std::vector<std::vector<Heap>> heaps;
+  if (nq >= 8) {
+    // Batches: one large GEMM per chunk (Eigen spreads it over the threads),
+    // then the selection in parallel over queries.
+    heaps.assign(1, std::vector<Heap>(nq));
+    constexpr int64_t kBatchChunk = 4 * kChunkRows;
+    for (int64_t r0 = 0; r0 < nb; r0 += kBatchChunk) {
+      const int64_t rn = std::min(kBatchChunk, nb - r0);
+      Eigen::Map<const MatF> xm(xb + r0 * d, rn, d);
+      MatF s(nq, rn);
+      s.noalias() = qm * xm.transpose();
+#pragma omp parallel for schedule(static)
+      for (int64_t i = 0; i < nq; ++i) scan(s, r0, rn, i, heaps[0][i]);
+    }
+  } else {
+    // Few queries: memory-bound; each thread streams its own chunks of rows.
+    const int nthreads =
+        std::max(1, std::min<int>(omp_get_max_threads(), static_cast<int>(nchunks)));
+    heaps.assign(static_cast<size_t>(nthreads), std::vector<Heap>(nq));
+#pragma omp parallel for num_threads(nthreads) schedule(dynamic, 1)
+    for (int64_t c = 0; c < nchunks; ++c) {
+      const int64_t r0 = c * kChunkRows, rn = std::min(kChunkRows, nb - r0);
+      Eigen::Map<const MatF> xm(xb + r0 * d, rn, d);
+      MatF s(nq, rn);
+      s.noalias() = qm * xm.transpose();
+      auto& mine = heaps[omp_get_thread_num()];
+      for (int64_t i = 0; i < nq; ++i) scan(s, r0, rn, i, mine[i]);
     }
   }
   std::vector<Entry> all;

@@ -1,0 +1,333 @@
+// `episodic memorize | recall | memory info|export|remove | reconstruct | predict`.
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <map>
+
+#include "apps/episodic/commands.h"
+#include "memory/key_frames.h"
+#include "memory/memory.h"
+#include "memory/memory_store.h"
+#include "memory/npy.h"
+#include "util/error.h"
+#include "util/file_util.h"
+#ifdef EPISODIC_MEMORY_MODEL
+#include "memory/frames_output.h"
+#include "memory/memorize.h"
+#include "memory/recall.h"
+#endif
+
+namespace episodic::cli {
+namespace {
+
+std::string segment_text(std::optional<double> a, std::optional<double> b) {
+  if (!a && !b) return "";
+  char buf[64];
+  std::snprintf(buf, sizeof(buf), " [%.2fs-%.2fs]", a.value_or(0.0), b.value_or(0.0));
+  return buf;
+}
+
+void add_memory_group(CLI::App& app) {
+  auto* mem = app.add_subcommand("memory", "Inspect, export and edit a memory database");
+  mem->require_subcommand(1);
+
+  {
+    auto* c = mem->add_subcommand("info", "Model, size and classes of a memory");
+    static std::string db;
+    static bool check = false;
+    c->add_option("DB", db, "Memory database")->required();
+    c->add_flag("--check", check, "Also run a full integrity check of the file");
+    c->callback([] {
+      MemoryStore s = MemoryStore::open(db, {true, 30000});
+      const MemoryHeader& h = s.header();
+      const auto episodes = s.list();
+      std::map<std::string, int64_t> labels;
+      for (const auto& e : episodes) ++labels[e.label.empty() ? "(unlabelled)" : e.label];
+      std::printf("memory       %s\n", db.c_str());
+      std::printf("schema       version %d\n", kMemorySchemaVersion);
+      std::printf("episodes     %zu\n", episodes.size());
+      std::printf("latent       %lld float32\n", static_cast<long long>(h.latent_dim));
+      std::printf("model        %s  fingerprint %s\n", h.model_name.c_str(),
+                  h.model_fingerprint.c_str());
+      std::printf("checkpoint   %s\n", h.model_checkpoint.c_str());
+      std::printf("frames       %d in, %d predicted, %dx%d\n", h.frames_in, h.frames_out,
+                  h.image_size, h.image_size);
+      std::printf("created      %s\n", h.created_at.c_str());
+      std::printf("classes      %zu\n", labels.size());
+      for (const auto& [l, n] : labels) std::printf("  %-28s %lld\n", l.c_str(), static_cast<long long>(n));
+      if (check) {
+        const std::string r = s.integrity_check();
+        std::printf("integrity    %s\n", r.c_str());
+        if (r != "ok") throw Error("memory '" + db + "' failed its integrity check: " + r);
+      }
+    });
+  }
+  {
+    auto* c = mem->add_subcommand("export", "Latents as a NumPy .npy file, metadata as JSON");
+    static std::string db, out, meta;
+    c->add_option("DB", db, "Memory database")->required();
+    c->add_option("--out", out, "Latents file (.npy, float32 [n, latent_dim])")->required();
+    c->add_option("--meta", meta, "Metadata file (.json): one record per row of --out");
+    c->callback([] {
+      MemoryStore s = MemoryStore::open(db, {true, 30000});
+      LatentTable t = s.latents();
+      write_npy(out, t.data.data(), t.size(), t.dim);
+      if (!meta.empty()) {
+        const auto episodes = s.list();
+        std::map<int64_t, const Episode*> by_id;
+        for (const auto& e : episodes) by_id[e.id] = &e;
+        nlohmann::json j;
+        j["memory"] = db;
+        j["latent_dim"] = t.dim;
+        j["model_fingerprint"] = s.header().model_fingerprint;
+        j["model_checkpoint"] = s.header().model_checkpoint;
+        j["episodes"] = nlohmann::json::array();
+        for (int64_t i = 0; i < t.size(); ++i) {
+          auto it = by_id.find(t.ids[i]);
+          nlohmann::json r;
+          r["row"] = i;
+          r["id"] = t.ids[i];
+          r["label"] = t.labels[i];
+          if (it != by_id.end()) {
+            r["clip_id"] = it->second->clip_id;
+            r["source"] = it->second->source;
+            r["split"] = it->second->split;
+            r["start_s"] = it->second->start_s ? nlohmann::json(*it->second->start_s) : nullptr;
+            r["end_s"] = it->second->end_s ? nlohmann::json(*it->second->end_s) : nullptr;
+            r["created_at"] = it->second->created_at;
+          }
+          j["episodes"].push_back(r);
+        }
+        write_file_atomic(meta, j.dump(1) + "\n");
+      }
+      std::printf("exported %lld latents of %lld floats to %s\n", static_cast<long long>(t.size()),
+                  static_cast<long long>(t.dim), out.c_str());
+    });
+  }
+  {
+    auto* c = mem->add_subcommand("remove", "Remove an episode (and its key frames)");
+    static std::string db;
+    static std::vector<int64_t> ids;
+    c->add_option("DB", db, "Memory database")->required();
+    c->add_option("--id", ids, "Episode id (repeatable)")->required();
+    c->callback([] {
+      MemoryStore s = MemoryStore::open(db);
+      for (int64_t id : ids) {
+        if (!s.remove(id))
+          throw Error("memory '" + db + "' has no episode " + std::to_string(id));
+        std::printf("removed episode %lld\n", static_cast<long long>(id));
+      }
+    });
+  }
+}
+
+#ifdef EPISODIC_MEMORY_MODEL
+
+void print_matches(const std::vector<Match>& m, Metric metric) {
+  std::printf("%-4s  %-6s  %-24s  %-10s  %s\n", "rank", "id", "label",
+              metric == Metric::kCosine ? "similarity" : "distance", "source");
+  for (const Match& x : m)
+    std::printf("%-4d  %-6lld  %-24s  %-10.4f  %s%s\n", x.rank, static_cast<long long>(x.id),
+                x.label.empty() ? "-" : x.label.c_str(), x.score, x.source.c_str(),
+                segment_text(x.start_s, x.end_s).c_str());
+}
+
+nlohmann::json matches_json(const std::vector<Match>& m) {
+  nlohmann::json a = nlohmann::json::array();
+  for (const Match& x : m) {
+    nlohmann::json r;
+    r["rank"] = x.rank;
+    r["id"] = x.id;
+    r["label"] = x.label;
+    r["clip_id"] = x.clip_id;
+    r["score"] = x.score;
+    r["source"] = x.source;
+    r["start_s"] = x.start_s ? nlohmann::json(*x.start_s) : nullptr;
+    r["end_s"] = x.end_s ? nlohmann::json(*x.end_s) : nullptr;
+    a.push_back(r);
+  }
+  return a;
+}
+
+void add_memorize(CLI::App& app) {
+  auto* c = app.add_subcommand("memorize", "Encode clips and store them as episodes in a memory");
+  static std::string ckpt, db;
+  static std::vector<std::string> paths;
+  static MemorizeOptions opt;
+  c->add_option("--model", ckpt, "Model checkpoint")->required();
+  c->add_option("--memory", db, "Memory database (created when missing)")->required();
+  c->add_option("PATH", paths, "Dataset roots, video files or frame folders")->required();
+  c->add_option("--format", opt.format, "Dataset layout (auto, 20bn-v1, 20bn-v2, activitynet, "
+                                        "folders, csv, unlabelled)");
+  c->add_option("--label", opt.label, "Label for episodes whose source has none");
+  c->add_option("--batch", opt.batch_size, "Clips per batch (one transaction each)")
+      ->check(CLI::PositiveNumber);
+  c->add_flag("--center-crop", opt.center_crop, "Crop the centred square before resizing");
+  c->add_option("--key-frames", opt.key_frames.count, "Key frames stored per episode")
+      ->check(CLI::NonNegativeNumber);
+  c->callback([] {
+    EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
+    std::vector<std::filesystem::path> in(paths.begin(), paths.end());
+    MemorizeStats st = memorize(in, enc, db, opt);
+    for (const auto& f : st.failed)
+      std::fprintf(stderr, "skipped %s (%s): %s\n", f.id.c_str(), f.source.string().c_str(),
+                   f.reason.c_str());
+    std::printf("%lld stored, %lld already in memory, %zu failed; memory %s now holds %lld episodes\n",
+                static_cast<long long>(st.stored), static_cast<long long>(st.skipped),
+                st.failed.size(), db.c_str(),
+                static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()));
+  });
+}
+
+void add_recall(CLI::App& app) {
+  auto* c = app.add_subcommand("recall", "Find the episodes most like a video, frame folder or image");
+  static std::string ckpt, db, query, metric = "cosine", picture;
+  static RecallOptions opt;
+  static bool json = false;
+  c->add_option("--model", ckpt, "Model checkpoint (default: the one the memory was built with)");
+  c->add_option("--memory", db, "Memory database")->required();
+  c->add_option("QUERY", query, "Video file, frame folder or a single still image")->required();
+  c->add_option("--top", opt.top, "Matches to show")->check(CLI::PositiveNumber);
+  c->add_option("--metric", metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
+  c->add_option("--pca", opt.pca, "none, K (plain PCA) or class-mean:K (PCA on class means)");
+  c->add_option("--index", opt.index, "exact, or ivf (approximate, for large memories)")
+      ->check(CLI::IsMember({"exact", "ivf"}));
+  c->add_option("--nprobe", opt.nprobe, "IVF cells searched per query (0 = default)");
+  c->add_flag("--json", json, "Print JSON for programs");
+  c->add_option("--picture", picture, "Write the query beside each match's key frames (PNG)");
+  c->callback([] {
+    opt.metric = metric_from_string(metric);
+    Recaller r = Recaller::open(db, ckpt.empty() ? std::nullopt
+                                                 : std::optional<std::filesystem::path>(ckpt));
+    Clip q;
+    auto m = r.recall_source(query, opt, &q);
+    if (json) {
+      nlohmann::json j;
+      j["query"] = query;
+      j["memory"] = db;
+      j["metric"] = metric;
+      j["pca"] = opt.pca;
+      j["index"] = opt.index;
+      j["matches"] = matches_json(m);
+      std::cout << j.dump(2) << "\n";
+    } else {
+      print_matches(m, opt.metric);
+    }
+    if (!picture.empty()) {
+      std::vector<SheetRow> rows = {{"query\n" + std::filesystem::path(query).filename().string(), q}};
+      for (const Match& x : m) {
+        Clip frames;
+        for (const KeyFrame& k : x.key_frames)
+          append_frames(frames, decode_key_frame(k, "episode " + std::to_string(x.id)));
+        char cap[128];
+        std::snprintf(cap, sizeof(cap), "#%d  id %lld\n%s\n%s %.4f", x.rank,
+                      static_cast<long long>(x.id), x.label.empty() ? "-" : x.label.c_str(),
+                      opt.metric == Metric::kCosine ? "cos" : "dist", x.score);
+        if (frames.frames > 0) rows.push_back({cap, frames});
+      }
+      write_sheet(picture, rows, 96);
+      if (!json) std::printf("picture: %s\n", picture.c_str());
+    }
+  });
+}
+
+void print_psnr(const std::string& what, const FramesResult& r) {
+  if (r.psnr.empty()) return;
+  std::printf("%s PSNR (dB):", what.c_str());
+  double mean = 0;
+  for (double p : r.psnr) {
+    std::printf(" %.2f", p);
+    mean += p;
+  }
+  std::printf("   mean %.2f\n", mean / static_cast<double>(r.psnr.size()));
+}
+
+void add_reconstruct_predict(CLI::App& app) {
+  {
+    auto* c = app.add_subcommand("reconstruct", "Decode an episode's frames from its latent");
+    static std::string ckpt, db, clip, out;
+    static int64_t id = -1;
+    c->add_option("--model", ckpt, "Model checkpoint")->required();
+    c->add_option("--memory", db, "Memory database (with --id)");
+    c->add_option("--id", id, "Episode id: reconstruct from its stored latent only");
+    c->add_option("CLIP", clip, "Or a video file / frame folder to encode and reconstruct");
+    c->add_option("--out", out, "Output folder")->required();
+    c->callback([] {
+      if (clip.empty() == (db.empty() || id < 0))
+        throw Error("give either --memory DB --id ID or a CLIP");
+      EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
+      const int fin = static_cast<int>(enc.options().frames_in());
+      std::vector<float> latent;
+      std::optional<Clip> truth;
+      std::string caption;
+      if (!clip.empty()) {
+        Clip c = read_clip(clip, enc.sample_options());
+        latent = enc.encode(c);
+        truth = clip_range(c, 0, fin);
+        caption = "reconstruction";
+      } else {
+        MemoryStore s = MemoryStore::open(db, {true, 30000});
+        check_model_matches(s, enc);
+        auto e = s.get(id, false);
+        if (!e) throw Error("memory '" + db + "' has no episode " + std::to_string(id));
+        latent = e->latent;
+        caption = "episode " + std::to_string(id) + (e->label.empty() ? "" : "\n" + e->label);
+        // Ground truth when the source can still be read.
+        try {
+          SampleOptions so = enc.sample_options();
+          so.start_s = e->start_s;
+          so.end_s = e->end_s;
+          truth = clip_range(read_clip(e->source, so), 0, fin);
+        } catch (const Error& err) {
+          std::fprintf(stderr, "no ground truth: %s\n", err.what());
+        }
+      }
+      torch::Tensor f;
+      Clip recon = enc.reconstruct(latent, &f);
+      FramesResult r = write_frames_output(out, "reconstruction", recon, f,
+                                           truth ? &*truth : nullptr, caption);
+      print_psnr("reconstruction", r);
+      std::printf("wrote %zu files to %s\n", r.files.size(), out.c_str());
+    });
+  }
+  {
+    auto* c = app.add_subcommand("predict", "Predict the frames that follow a clip");
+    static std::string ckpt, clip, out;
+    c->add_option("--model", ckpt, "Model checkpoint")->required();
+    c->add_option("CLIP", clip, "Video file or frame folder")->required();
+    c->add_option("--out", out, "Output folder")->required();
+    c->callback([] {
+      EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
+      const int fin = static_cast<int>(enc.options().frames_in());
+      const int fout = static_cast<int>(enc.options().frames_out());
+      Clip c = read_clip(clip, enc.sample_options());
+      const auto latent = enc.encode(c);
+      torch::Tensor fr, fp;
+      Clip recon = enc.reconstruct(latent, &fr);
+      Clip pred = enc.predict(latent, &fp);
+      const Clip truth_in = clip_range(c, 0, fin), truth_future = clip_range(c, fin, fout);
+      FramesResult rr = write_frames_output(out, "reconstruction", recon, fr, &truth_in, "reconstruction");
+      FramesResult rp = write_frames_output(out, "prediction", pred, fp, &truth_future, "prediction");
+      print_psnr("reconstruction", rr);
+      print_psnr("prediction", rp);
+      std::printf("wrote %zu files to %s\n", rr.files.size() + rp.files.size(), out.c_str());
+    });
+  }
+}
+
+#endif  // EPISODIC_MEMORY_MODEL
+
+}  // namespace
+
+void add_memory_commands(CLI::App& app) {
+  add_memory_group(app);
+#ifdef EPISODIC_MEMORY_MODEL
+  add_memorize(app);
+  add_recall(app);
+  add_reconstruct_predict(app);
+#endif
+}
+
+}  // namespace episodic::cli

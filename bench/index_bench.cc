@@ -1,0 +1,230 @@
+// index_bench — query latency and queries/s of the latent indexes versus
+// memory size, beside FAISS's own exact index, in one table.
+//
+//   index_bench [--quick] [--dim 2000] [--sizes 1000,10000,100000,1000000]
+//
+// Vectors are random but clustered like latents of action classes: 1000
+// centres, each vector a centre plus Gaussian noise; queries come from the same
+// distribution. Each index is built from the same vectors (generated chunk by
+// chunk, so only one index is in memory at a time: 1e6 x 2000 float32 is 8 GB).
+// Recall@1 / recall@10 of the approximate index are measured against the exact
+// index's answers. Threads: OpenMP default (OMP_NUM_THREADS).
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <functional>
+#include <memory>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "memory/latent_index.h"
+
+using namespace episodic;
+
+namespace {
+
+constexpr int64_t kCentres = 1000;
+constexpr int64_t kChunk = 10000;
+constexpr double kBandwidthGBs = 22.0;  // this machine's memory bandwidth, roughly
+
+double now_s() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// Fast deterministic Gaussian-ish noise (sum of 4 uniforms, variance 1).
+struct Noise {
+  uint64_t s;
+  explicit Noise(uint64_t seed) : s(seed * 0x9E3779B97F4A7C15ull + 1) {}
+  float uniform() {
+    s ^= s << 13;
+    s ^= s >> 7;
+    s ^= s << 17;
+    return static_cast<float>(s >> 40) / static_cast<float>(1ull << 24);
+  }
+  float gauss() { return (uniform() + uniform() + uniform() + uniform() - 2.0f) * 1.7320508f; }
+};
+
+struct Data {
+  int64_t dim;
+  std::vector<float> centres;  // [kCentres, dim]
+  explicit Data(int64_t d) : dim(d), centres(static_cast<size_t>(kCentres * d)) {
+    Noise n(7);
+    for (auto& v : centres) v = n.gauss();
+  }
+  // Rows [r0, r0 + count) of the memory (seeded by row), or queries.
+  void rows(int64_t r0, int64_t count, uint64_t stream, float* out) const {
+#pragma omp parallel for schedule(static)
+    for (int64_t i = 0; i < count; ++i) {
+      Noise n(stream * 0x100000000ull + static_cast<uint64_t>(r0 + i));
+      const int64_t c = static_cast<int64_t>(n.uniform() * kCentres) % kCentres;
+      for (int64_t j = 0; j < dim; ++j) out[i * dim + j] = centres[c * dim + j] + 0.6f * n.gauss();
+    }
+  }
+};
+
+void fill(LatentIndex& index, const Data& data, int64_t n) {
+  std::vector<float> buf(static_cast<size_t>(kChunk * data.dim));
+  std::vector<int64_t> ids(static_cast<size_t>(kChunk));
+  for (int64_t r0 = 0; r0 < n; r0 += kChunk) {
+    const int64_t m = std::min(kChunk, n - r0);
+    data.rows(r0, m, 1, buf.data());
+    for (int64_t i = 0; i < m; ++i) ids[i] = r0 + i;
+    index.add(buf.data(), ids.data(), m);
+  }
+}
+
+struct Row {
+  int64_t n;
+  std::string index, note;
+  double build_s = 0, single_ms = 0, batch_ms = 0, recall1 = -1, recall10 = -1;
+};
+
+// Median latency of single queries (at least 3, until ~budget seconds), and
+// the best of a few runs of one batch of 64.
+void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim, double budget,
+             Row& row, SearchResult* batch_out) {
+  std::vector<double> t;
+  for (int64_t i = 0; i < 64; ++i) {
+    const double t0 = now_s();
+    index.search(q.data() + i * dim, 1, 10);
+    t.push_back(now_s() - t0);
+    double total = 0;
+    for (double x : t) total += x;
+    if (t.size() >= 3 && total > budget) break;
+  }
+  std::sort(t.begin(), t.end());
+  row.single_ms = 1e3 * t[t.size() / 2];
+  double best = 1e30;
+  for (int rep = 0; rep < 3; ++rep) {
+    const double t0 = now_s();
+    SearchResult r = index.search(q.data(), 64, 10);
+    best = std::min(best, now_s() - t0);
+    if (batch_out) *batch_out = std::move(r);
+    if (best > budget) break;
+  }
+  row.batch_ms = 1e3 * best;
+}
+
+std::vector<int64_t> parse_sizes(const std::string& s) {
+  std::vector<int64_t> v;
+  size_t p = 0;
+  while (p < s.size()) {
+    size_t q = s.find(',', p);
+    if (q == std::string::npos) q = s.size();
+    v.push_back(static_cast<int64_t>(std::stod(s.substr(p, q - p))));
+    p = q + 1;
+  }
+  return v;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  bool quick = false;
+  int64_t dim = 2000;
+  std::vector<int64_t> sizes = {1000, 10000, 100000, 1000000};
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "--quick") quick = true;
+    else if (a == "--dim" && i + 1 < argc) dim = std::stoll(argv[++i]);
+    else if (a == "--sizes" && i + 1 < argc) sizes = parse_sizes(argv[++i]);
+    else {
+      std::fprintf(stderr, "usage: index_bench [--quick] [--dim D] [--sizes a,b,c]\n");
+      return 2;
+    }
+  }
+  if (quick) {
+    std::vector<int64_t> kept;
+    for (int64_t n : sizes)
+      if (n < 1000000) kept.push_back(n);
+      else std::printf("quick mode: skipping n = %lld (run without --quick for it)\n", (long long)n);
+    sizes = kept;
+  }
+  std::printf("index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads\n",
+              (long long)dim, (long long)kCentres, omp_get_max_threads());
+  Data data(dim);
+  std::vector<float> q(static_cast<size_t>(64 * dim));
+  data.rows(0, 64, 2, q.data());
+
+  std::vector<Row> rows;
+  for (int64_t n : sizes) {
+    const double budget = 2.0;
+    // Exact (ours): also the ground truth for recall.
+    SearchResult truth;
+    {
+      Row r{n, "exact (Eigen GEMM)", ""};
+      double t0 = now_s();
+      ExactIndex index(dim, Metric::kCosine);
+      index.reserve(n);
+      fill(index, data, n);
+      r.build_s = now_s() - t0;
+      measure(index, q, dim, budget, r, &truth);
+      rows.push_back(r);
+    }
+    {
+      Row r{n, "faiss IndexFlatIP", ""};
+      double t0 = now_s();
+      FaissFlatIndex index(dim, Metric::kCosine);
+      fill(index, data, n);
+      r.build_s = now_s() - t0;
+      SearchResult got;
+      measure(index, q, dim, budget, r, &got);
+      int agree = 0;
+      for (int64_t i = 0; i < 64; ++i) agree += got.id(i, 0) == truth.id(i, 0);
+      r.recall1 = agree / 64.0;
+      rows.push_back(r);
+    }
+    {
+      IvfOptions o;
+      IvfIndex index(dim, Metric::kCosine, o);
+      double t0 = now_s();
+      // Train on the first rows (up to o.max_train), then add everything.
+      const int64_t m = std::min(n, o.max_train);
+      std::vector<float> sample(static_cast<size_t>(m * dim));
+      data.rows(0, m, 1, sample.data());
+      index.train(sample.data(), m);
+      sample = {};
+      fill(index, data, n);
+      Row r{n, "ivf (faiss IVFFlat)", ""};
+      r.build_s = now_s() - t0;
+      r.note = "nlist " + std::to_string(index.nlist()) + ", nprobe " + std::to_string(index.nprobe());
+      SearchResult got;
+      measure(index, q, dim, budget, r, &got);
+      int hit1 = 0, hit10 = 0;
+      for (int64_t i = 0; i < 64; ++i) {
+        hit1 += got.id(i, 0) == truth.id(i, 0);
+        for (int j = 0; j < 10; ++j)
+          for (int l = 0; l < 10; ++l) hit10 += got.id(i, l) == truth.id(i, j);
+      }
+      r.recall1 = hit1 / 64.0;
+      r.recall10 = hit10 / 640.0;
+      rows.push_back(r);
+    }
+    std::fflush(stdout);
+  }
+
+  std::printf("\n| n | index | build s | single query ms | single q/s | batch 64 ms | batch q/s | "
+              "recall@1 | recall@10 | notes |\n|---|---|---|---|---|---|---|---|---|---|\n");
+  for (const Row& r : rows) {
+    char rec1[16] = "exact", rec10[16] = "exact";
+    if (r.recall1 >= 0) std::snprintf(rec1, sizeof(rec1), "%.3f", r.recall1);
+    if (r.recall10 >= 0) std::snprintf(rec10, sizeof(rec10), "%.3f", r.recall10);
+    else if (r.recall1 >= 0) std::snprintf(rec10, sizeof(rec10), "-");
+    std::string note = r.note;
+    if (r.index.rfind("exact", 0) == 0) {
+      char b[64];
+      std::snprintf(b, sizeof(b), "bandwidth bound %.2f ms",
+                    1e3 * static_cast<double>(r.n) * dim * 4 / (kBandwidthGBs * 1e9));
+      note = b;
+    }
+    std::printf("| %lld | %s | %.2f | %.3f | %.0f | %.2f | %.0f | %s | %s | %s |\n",
+                (long long)r.n, r.index.c_str(), r.build_s, r.single_ms, 1e3 / r.single_ms,
+                r.batch_ms, 64e3 / r.batch_ms, rec1, rec10, note.c_str());
+  }
+  return 0;
+}

@@ -1,0 +1,134 @@
+#include "memory/episode_encoder.h"
+
+#include <cmath>
+#include <limits>
+
+#include "model/checkpoint.h"
+#include "util/error.h"
+
+namespace episodic {
+
+torch::Tensor clip_frames_to_tensor(const Clip& clip, int t0, int count) {
+  EPISODIC_CHECK(t0 >= 0 && t0 + count <= clip.frames,
+                 "frames [" << t0 << ", " << t0 + count << ") of a " << clip.frames << "-frame clip");
+  auto u8 = torch::from_blob(const_cast<uint8_t*>(clip.frame(t0)),
+                             {count, clip.height, clip.width, 3}, torch::kUInt8);
+  return u8.permute({0, 3, 1, 2}).to(torch::kFloat32).div(255.0).contiguous();
+}
+
+Clip tensor_to_clip(const torch::Tensor& frames) {
+  EPISODIC_CHECK(frames.dim() == 4 && frames.size(1) == 3,
+                 "expected [T, 3, H, W] frames, got " << frames.sizes());
+  auto u8 = frames.detach().to(torch::kCPU).clamp(0, 1).mul(255.0).round().to(torch::kUInt8)
+                .permute({0, 2, 3, 1}).contiguous();
+  Clip c;
+  c.frames = static_cast<int>(u8.size(0));
+  c.height = static_cast<int>(u8.size(1));
+  c.width = static_cast<int>(u8.size(2));
+  c.rgb.assign(u8.data_ptr<uint8_t>(), u8.data_ptr<uint8_t>() + u8.numel());
+  for (int t = 0; t < c.frames; ++t) c.source_frame_index.push_back(t);
+  return c;
+}
+
+std::vector<double> psnr_per_frame(const torch::Tensor& output, const torch::Tensor& truth) {
+  EPISODIC_CHECK(output.sizes() == truth.sizes(),
+                 "PSNR of " << output.sizes() << " against " << truth.sizes());
+  auto mse = (output.to(torch::kCPU, torch::kFloat64) - truth.to(torch::kCPU, torch::kFloat64))
+                 .pow(2)
+                 .flatten(1)
+                 .mean(1);
+  std::vector<double> out;
+  for (int64_t t = 0; t < mse.size(0); ++t) {
+    const double m = mse[t].item<double>();
+    out.push_back(m > 0 ? 10.0 * std::log10(1.0 / m) : std::numeric_limits<double>::infinity());
+  }
+  return out;
+}
+
+EpisodeEncoder EpisodeEncoder::load(const std::filesystem::path& checkpoint,
+                                    const torch::Device& device) {
+  Checkpoint c = load_checkpoint(checkpoint, device);
+  std::error_code ec;
+  auto abs = std::filesystem::absolute(checkpoint, ec);
+  return EpisodeEncoder(c.model, ec ? checkpoint : abs, device);
+}
+
+EpisodeEncoder::EpisodeEncoder(CompositeModel model, std::filesystem::path checkpoint,
+                               const torch::Device& device)
+    : model_(std::move(model)), checkpoint_(std::move(checkpoint)), device_(device) {
+  model_->to(device_);
+  model_->eval();
+  fingerprint_ = model_fingerprint(model_);
+}
+
+SampleOptions EpisodeEncoder::sample_options(bool center_crop) const {
+  SampleOptions s;
+  s.frames = static_cast<int>(options().frames_in() + options().frames_out());
+  s.height = s.width = static_cast<int>(options().image_size());
+  s.center_crop = center_crop;
+  return s;
+}
+
+MemoryHeader EpisodeEncoder::memory_header() const {
+  MemoryHeader h;
+  h.latent_dim = latent_dim();
+  h.model_fingerprint = fingerprint_;
+  h.model_checkpoint = checkpoint_.string();
+  h.model_name = options().name();
+  h.model_options_json = options_to_json(options());
+  h.frames_in = static_cast<int>(options().frames_in());
+  h.frames_out = static_cast<int>(options().frames_out());
+  h.image_size = static_cast<int>(options().image_size());
+  return h;
+}
+
+std::vector<std::vector<float>> EpisodeEncoder::encode(const std::vector<Clip>& clips) {
+  if (clips.empty()) return {};
+  const int fin = static_cast<int>(options().frames_in());
+  const int size = static_cast<int>(options().image_size());
+  std::vector<torch::Tensor> frames;
+  for (const Clip& c : clips) {
+    if (c.frames < fin || c.height != size || c.width != size)
+      throw Error("clip of " + std::to_string(c.frames) + " frames of " +
+                  std::to_string(c.width) + "x" + std::to_string(c.height) + " does not fit model '" +
+                  options().name() + "', which reads " + std::to_string(fin) + " frames of " +
+                  std::to_string(size) + "x" + std::to_string(size));
+    frames.push_back(clip_frames_to_tensor(c, 0, fin));
+  }
+  torch::NoGradGuard no_grad;
+  auto latent = model_->encode(torch::stack(frames).to(device_)).to(torch::kCPU, torch::kFloat32)
+                    .contiguous();
+  const int64_t d = latent.size(1);
+  EPISODIC_CHECK(d == latent_dim(), "encoder gave " << d << "-d latents, expected " << latent_dim());
+  std::vector<std::vector<float>> out;
+  const float* p = latent.data_ptr<float>();
+  for (size_t i = 0; i < clips.size(); ++i) out.emplace_back(p + i * d, p + (i + 1) * d);
+  return out;
+}
+
+std::vector<float> EpisodeEncoder::encode(const Clip& clip) { return encode(std::vector<Clip>{clip}).front(); }
+
+namespace {
+torch::Tensor latent_tensor(const std::vector<float>& latent, int64_t dim, const torch::Device& dev) {
+  if (static_cast<int64_t>(latent.size()) != dim)
+    throw Error("latent has " + std::to_string(latent.size()) + " values, the model expects " +
+                std::to_string(dim));
+  return torch::from_blob(const_cast<float*>(latent.data()), {1, dim}, torch::kFloat32).clone().to(dev);
+}
+}  // namespace
+
+Clip EpisodeEncoder::reconstruct(const std::vector<float>& latent, torch::Tensor* as_float) {
+  torch::NoGradGuard no_grad;
+  auto f = model_->decode_reconstruction(latent_tensor(latent, latent_dim(), device_))[0].to(torch::kCPU);
+  if (as_float) *as_float = f;
+  return tensor_to_clip(f);
+}
+
+Clip EpisodeEncoder::predict(const std::vector<float>& latent, torch::Tensor* as_float) {
+  torch::NoGradGuard no_grad;
+  auto f = model_->decode_prediction(latent_tensor(latent, latent_dim(), device_))[0].to(torch::kCPU);
+  if (as_float) *as_float = f;
+  return tensor_to_clip(f);
+}
+
+}  // namespace episodic

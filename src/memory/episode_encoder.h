@@ -1,0 +1,74 @@
+// episodic/memory/episode_encoder.h — a trained model as the memory's encoder.
+//
+// Usage:
+//   episodic::EpisodeEncoder enc = episodic::EpisodeEncoder::load("run/ckpt.pt");
+//   episodic::Clip clip = episodic::read_clip("wave.webm", enc.sample_options());
+//   std::vector<float> v = enc.encode(clip);          // [latent_dim]
+//   episodic::Clip recon = enc.reconstruct(v);        // [frames_in, H, W, 3]
+//
+// Sampling rule (the training rule, docs/memory-schema.md): a clip is sampled
+// as frames_in + frames_out equally spaced frames at the model's image size;
+// the encoder reads the first frames_in. A still image is repeated frames_in
+// times. The model runs in eval() mode (deterministic) without gradients.
+// Thread-safety: one EpisodeEncoder per thread.
+#pragma once
+
+#include <torch/torch.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "memory/memory_store.h"
+#include "model/composite_model.h"
+#include "video/clip.h"
+
+namespace episodic {
+
+class EpisodeEncoder {
+ public:
+  /// Loads a checkpoint (Error naming the file when it cannot).
+  static EpisodeEncoder load(const std::filesystem::path& checkpoint,
+                             const torch::Device& device = torch::kCPU);
+  /// Wraps a model in memory (tests, programs that trained it themselves).
+  EpisodeEncoder(CompositeModel model, std::filesystem::path checkpoint,
+                 const torch::Device& device = torch::kCPU);
+
+  const ModelOptions& options() const { return model_->options(); }
+  const std::string& fingerprint() const { return fingerprint_; }
+  const std::filesystem::path& checkpoint() const { return checkpoint_; }
+  /// 2 * fc_units (V = [c ; h]).
+  int64_t latent_dim() const { return 2 * options().fc_units(); }
+  CompositeModel& model() { return model_; }
+
+  /// frames_in + frames_out frames at the model's size (the training rule).
+  SampleOptions sample_options(bool center_crop = false) const;
+  /// What a memory built with this model records.
+  MemoryHeader memory_header() const;
+
+  /// clips: each [T >= frames_in, H, W, 3] at the model's size (the first
+  /// frames_in frames are encoded) → n latents [latent_dim], one batch.
+  std::vector<std::vector<float>> encode(const std::vector<Clip>& clips);
+  std::vector<float> encode(const Clip& clip);
+
+  /// latent [latent_dim] → frames [frames_in, H, W, 3] / [frames_out, H, W, 3];
+  /// `as_float` receives the decoder's float output [T, C, H, W] in [0,1].
+  Clip reconstruct(const std::vector<float>& latent, torch::Tensor* as_float = nullptr);
+  Clip predict(const std::vector<float>& latent, torch::Tensor* as_float = nullptr);
+
+ private:
+  CompositeModel model_;
+  std::filesystem::path checkpoint_;
+  torch::Device device_;
+  std::string fingerprint_;
+};
+
+/// clip frames [t0, t0+count) → [count, C, H, W] float32 in [0,1].
+torch::Tensor clip_frames_to_tensor(const Clip& clip, int t0, int count);
+/// [T, C, H, W] float in [0,1] → Clip (rounded, clamped).
+Clip tensor_to_clip(const torch::Tensor& frames);
+/// Per-frame PSNR 10·log10(1/MSE) over all channels, both [T, C, H, W] in
+/// [0,1]; +inf for identical frames.
+std::vector<double> psnr_per_frame(const torch::Tensor& output, const torch::Tensor& truth);
+
+}  // namespace episodic

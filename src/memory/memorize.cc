@@ -1,0 +1,102 @@
+#include "memory/memorize.h"
+
+#include <set>
+
+#include "memory/memory_store.h"
+#include "util/error.h"
+#include "util/progress.h"
+
+namespace episodic {
+
+ClipList resolve_inputs(const std::vector<std::filesystem::path>& inputs,
+                        const MemorizeOptions& opt) {
+  ClipList all;
+  std::set<std::string> seen;
+  for (const auto& in : inputs) {
+    std::error_code ec;
+    if (!std::filesystem::exists(in, ec)) throw Error("no such file or folder '" + in.string() + "'");
+    const auto abs = std::filesystem::absolute(in, ec).lexically_normal();
+    ClipList part;
+    if (looks_like_clip(abs)) {
+      ClipInfo c;
+      c.id = abs.filename().string();
+      c.source = abs;
+      part.clips.push_back(c);
+    } else {
+      DatasetOptions d;
+      d.format = opt.format;
+      part = load_dataset(abs, d);
+    }
+    for (ClipInfo& c : part.clips) {
+      c.source = std::filesystem::absolute(c.source, ec).lexically_normal();
+      if (c.label.empty()) c.label = opt.label;
+      if (seen.insert(source_key(c.source.string(), c.start_s, c.end_s)).second)
+        all.clips.push_back(std::move(c));
+    }
+    all.unusable.insert(all.unusable.end(), part.unusable.begin(), part.unusable.end());
+  }
+  return all;
+}
+
+MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, EpisodeEncoder& encoder,
+                       const std::filesystem::path& memory, const MemorizeOptions& opt) {
+  if (opt.batch_size < 1) throw Error("--batch must be >= 1");
+  ClipList list = resolve_inputs(inputs, opt);
+  MemoryStore store = MemoryStore::create_or_open(memory, encoder.memory_header());
+  MemorizeStats st;
+  st.failed = list.unusable;
+  std::vector<const ClipInfo*> todo;
+  for (const ClipInfo& c : list.clips) {
+    if (store.contains(source_key(c.source.string(), c.start_s, c.end_s)))
+      ++st.skipped;
+    else
+      todo.push_back(&c);
+  }
+  SampleOptions sample = encoder.sample_options(opt.center_crop);
+  Progress bar("memorize", static_cast<int64_t>(todo.size()), "clips",
+               opt.progress ? 10.0 : 1e9);
+  for (size_t b = 0; b < todo.size(); b += static_cast<size_t>(opt.batch_size)) {
+    std::vector<Clip> clips;
+    std::vector<const ClipInfo*> infos;
+    for (size_t i = b; i < std::min(todo.size(), b + opt.batch_size); ++i) {
+      SampleOptions s = sample;
+      s.start_s = todo[i]->start_s;
+      s.end_s = todo[i]->end_s;
+      try {
+        clips.push_back(read_clip(todo[i]->source, s));
+        infos.push_back(todo[i]);
+      } catch (const Error& e) {
+        st.failed.push_back({todo[i]->id, todo[i]->source, e.what()});
+      }
+    }
+    std::vector<NewEpisode> batch;
+    if (!clips.empty()) {
+      auto latents = encoder.encode(clips);
+      for (size_t i = 0; i < clips.size(); ++i) {
+        NewEpisode e;
+        e.source = infos[i]->source.string();
+        e.start_s = infos[i]->start_s;
+        e.end_s = infos[i]->end_s;
+        e.clip_id = infos[i]->id;
+        e.label = infos[i]->label;
+        e.split = infos[i]->split;
+        e.latent = std::move(latents[i]);
+        e.key_frames = make_key_frames(clips[i], opt.key_frames);
+        batch.push_back(std::move(e));
+      }
+      for (int64_t id : store.insert_batch(batch)) {
+        if (id >= 0)
+          ++st.stored;
+        else
+          ++st.skipped;  // stored meanwhile by another process
+      }
+    }
+    bar.advance(static_cast<int64_t>(std::min(todo.size(), b + opt.batch_size) - b),
+                std::to_string(st.stored) + " stored");
+  }
+  bar.finish(std::to_string(st.stored) + " stored, " + std::to_string(st.skipped) + " skipped, " +
+             std::to_string(st.failed.size()) + " failed");
+  return st;
+}
+
+}  // namespace episodic
