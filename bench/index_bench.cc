@@ -147,6 +147,11 @@ int main(int argc, char** argv) {
   }
   std::printf("index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads\n",
               (long long)dim, (long long)kCentres, omp_get_max_threads());
+  if (FILE* f = std::fopen("/proc/loadavg", "r")) {
+    char buf[128] = {};
+    if (std::fgets(buf, sizeof(buf), f)) std::printf("load average at start: %s", buf);
+    std::fclose(f);
+  }
   Data data(dim);
   std::vector<float> q(static_cast<size_t>(64 * dim));
   data.rows(0, 64, 2, q.data());

@@ -242,7 +242,7 @@ void IvfIndex::train(const float* x, int64_t n) {
   if (n < 1) throw Error("ivf index: cannot train on 0 vectors");
   int64_t nlist = options_.nlist;
   if (nlist <= 0)
-    nlist = std::clamp<int64_t>(static_cast<int64_t>(4 * std::sqrt(static_cast<double>(n))), 1,
+    nlist = std::clamp<int64_t>(static_cast<int64_t>(std::sqrt(static_cast<double>(n))), 1,
                                 std::max<int64_t>(1, n / 39));
   nlist = std::min(nlist, n);
   const bool ip = metric_ == Metric::kCosine;
@@ -270,7 +270,7 @@ void IvfIndex::train(const float* x, int64_t n) {
   } catch (const faiss::FaissException& e) {
     throw Error(std::string("ivf index: training failed: ") + e.what());
   }
-  set_nprobe(options_.nprobe > 0 ? options_.nprobe : std::max<int64_t>(1, nlist / 8));
+  set_nprobe(options_.nprobe > 0 ? options_.nprobe : std::max<int64_t>(1, nlist / 10));
 }
 
 void IvfIndex::add(const float* x, const int64_t* ids, int64_t n) {

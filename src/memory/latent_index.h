@@ -92,16 +92,16 @@ class ExactIndex final : public LatentIndex {
 };
 
 struct IvfOptions {
-  /// Number of k-means cells; 0 = about 4·sqrt(n) of the first training set,
+  /// Number of k-means cells; 0 = sqrt(n) of the first training set,
   /// clamped to [1, n/39] (FAISS wants ~39 training points per cell).
   int64_t nlist = 0;
-  /// Cells visited per query; 0 = max(1, nlist/8). More = slower, closer to
+  /// Cells visited per query; 0 = max(1, nlist/10). More = slower, closer to
   /// exact; nprobe = nlist is exact.
   int64_t nprobe = 0;
   /// k-means iterations when training.
   int niter = 10;
   /// Training sample cap (rows), to bound the k-means cost.
-  int64_t max_train = 100000;
+  int64_t max_train = 30000;
 };
 
 class IvfIndex final : public LatentIndex {
