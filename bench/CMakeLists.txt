@@ -8,3 +8,8 @@ target_link_libraries(decode_bench PRIVATE episodic_video episodic_data)
 add_executable(model_bench model_bench.cc)
 target_link_libraries(model_bench PRIVATE episodic_model CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(model_bench PRIVATE EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# Latent index: exact (Eigen GEMM) and IVF versus FAISS IndexFlatIP.
+find_package(OpenMP REQUIRED COMPONENTS CXX)
+add_executable(index_bench index_bench.cc)
+target_link_libraries(index_bench PRIVATE episodic_memory OpenMP::OpenMP_CXX)

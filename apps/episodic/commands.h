@@ -17,4 +17,5 @@ const GlobalOptions& global_options();
 
 void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cache
 void add_model_commands(CLI::App& app);    // model info
+void add_memory_commands(CLI::App& app);   // memorize, recall, memory, reconstruct, predict
 }  // namespace episodic::cli
