@@ -1,3 +1,13 @@
-# robot: placeholder until the component lands.
-add_library(episodic_robot INTERFACE)
-target_include_directories(episodic_robot INTERFACE ${PROJECT_SOURCE_DIR}/src)
+# robot: from a recalled episode to a robot motion — the moving object's
+# trajectory in a video (OpenCV), dynamic movement primitives, adaptation to a
+# scene and the outputs a robot stack reads. Torch-free; only the `act`
+# command joins it with the model and the memory.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video tracking)
+
+add_library(episodic_robot STATIC
+  frame_sequence.cc
+  object_trajectory.cc)
+target_include_directories(episodic_robot PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(episodic_robot PUBLIC episodic_util ${OpenCV_LIBS})
+
+episodic_add_test(robot_trajectory_test SOURCES object_trajectory_test.cc LIBS episodic_robot)

@@ -1,0 +1,151 @@
+#include "robot/frame_sequence.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <limits>
+#include <string>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "util/error.h"
+
+namespace episodic::robot {
+namespace fs = std::filesystem;
+namespace {
+
+bool has_image_extension(const fs::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".bmp";
+}
+
+// The first run of digits in a file name, or -1.
+long long name_number(const fs::path& p) {
+  const std::string s = p.stem().string();
+  auto it = std::find_if(s.begin(), s.end(), [](unsigned char c) { return std::isdigit(c); });
+  if (it == s.end()) return -1;
+  long long v = 0;
+  for (; it != s.end() && std::isdigit(static_cast<unsigned char>(*it)); ++it) {
+    v = v * 10 + (*it - '0');
+    if (v > (1LL << 50)) break;
+  }
+  return v;
+}
+
+class Collector {
+ public:
+  Collector(const fs::path& source, const ReadFramesOptions& opt, FrameSequence& seq)
+      : source_(source), opt_(opt), seq_(seq) {}
+
+  void add(const cv::Mat& frame) {
+    if (frame.empty()) throw Error("'" + source_.string() + "': frame " +
+                                   std::to_string(seq_.frames.size()) + " is empty");
+    cv::Mat bgr;
+    if (frame.channels() == 3) bgr = frame;
+    else if (frame.channels() == 1) cv::cvtColor(frame, bgr, cv::COLOR_GRAY2BGR);
+    else if (frame.channels() == 4) cv::cvtColor(frame, bgr, cv::COLOR_BGRA2BGR);
+    else throw Error("'" + source_.string() + "': frame with " +
+                     std::to_string(frame.channels()) + " channels, expected 1, 3 or 4");
+    if (bgr.depth() != CV_8U) bgr.convertTo(bgr, CV_8U);
+    if (seq_.frames.empty()) {
+      seq_.source_width = bgr.cols;
+      seq_.source_height = bgr.rows;
+      const int side = std::max(bgr.cols, bgr.rows);
+      if (opt_.max_side > 0 && side > opt_.max_side) {
+        seq_.scale = static_cast<double>(opt_.max_side) / side;
+        size_ = cv::Size(std::max(1, static_cast<int>(std::lround(bgr.cols * seq_.scale))),
+                         std::max(1, static_cast<int>(std::lround(bgr.rows * seq_.scale))));
+      } else {
+        size_ = bgr.size();
+      }
+    } else if (bgr.cols != seq_.source_width || bgr.rows != seq_.source_height) {
+      throw Error("'" + source_.string() + "': frame " + std::to_string(seq_.frames.size()) +
+                  " is " + std::to_string(bgr.cols) + "x" + std::to_string(bgr.rows) +
+                  ", expected " + std::to_string(seq_.source_width) + "x" +
+                  std::to_string(seq_.source_height) + " like the first frame");
+    }
+    if (static_cast<int>(seq_.frames.size()) >= opt_.max_frames)
+      throw Error("'" + source_.string() + "': more than " + std::to_string(opt_.max_frames) +
+                  " frames; read a segment (start/end) or raise max_frames");
+    cv::Mat out;
+    if (size_ != bgr.size()) cv::resize(bgr, out, size_, 0, 0, cv::INTER_AREA);
+    else out = bgr.clone();
+    seq_.frames.push_back(out);
+  }
+
+ private:
+  const fs::path& source_;
+  const ReadFramesOptions& opt_;
+  FrameSequence& seq_;
+  cv::Size size_;
+};
+
+}  // namespace
+
+FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& opt) {
+  EPISODIC_CHECK(opt.max_frames > 0, "max_frames=" << opt.max_frames);
+  if (opt.start_s && opt.end_s && *opt.end_s <= *opt.start_s)
+    throw Error("'" + source.string() + "': segment end " + std::to_string(*opt.end_s) +
+                " s is not after its start " + std::to_string(*opt.start_s) + " s");
+  std::error_code ec;
+  if (!fs::exists(source, ec))
+    throw Error("cannot read frames from '" + source.string() + "': no such file or folder");
+  FrameSequence seq;
+  Collector collect(source, opt, seq);
+  const double t0 = opt.start_s.value_or(0.0);
+  const double t1 = opt.end_s.value_or(std::numeric_limits<double>::infinity());
+
+  if (fs::is_directory(source)) {
+    std::vector<fs::path> files;
+    for (const auto& e : fs::directory_iterator(source))
+      if (e.is_regular_file() && has_image_extension(e.path())) files.push_back(e.path());
+    std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
+      const long long na = name_number(a), nb = name_number(b);
+      if (na != nb) return na < nb;
+      return a.filename() < b.filename();
+    });
+    if (files.empty())
+      throw Error("cannot read frames from folder '" + source.string() +
+                  "': it holds no jpg/png/bmp image");
+    EPISODIC_CHECK(opt.folder_fps > 0, "folder_fps=" << opt.folder_fps);
+    seq.fps = opt.folder_fps;
+    seq.start_s = t0;
+    for (size_t i = 0; i < files.size(); ++i) {
+      const double t = static_cast<double>(i) / seq.fps;
+      if (t + 1e-9 < t0) continue;
+      if (t > t1 + 1e-9) break;
+      cv::Mat img = cv::imread(files[i].string(), cv::IMREAD_COLOR);
+      if (img.empty())
+        throw Error("cannot read image '" + files[i].string() + "' in frame folder '" +
+                    source.string() + "': not a decodable image");
+      collect.add(img);
+    }
+  } else {
+    cv::VideoCapture cap(source.string(), cv::CAP_ANY);
+    if (!cap.isOpened())
+      throw Error("cannot open video '" + source.string() + "': OpenCV cannot decode it");
+    double fps = cap.get(cv::CAP_PROP_FPS);
+    if (!(fps > 0 && fps < 1000)) fps = opt.folder_fps;
+    seq.fps = fps;
+    long long index = 0;
+    bool first = true;
+    cv::Mat frame;
+    while (cap.read(frame)) {
+      const double t = static_cast<double>(index++) / fps;
+      if (t + 1e-9 < t0) continue;
+      if (t > t1 + 1e-9) break;
+      if (first) { seq.start_s = t; first = false; }
+      collect.add(frame);
+    }
+  }
+  if (seq.frames.empty())
+    throw Error("no frame read from '" + source.string() + "'" +
+                (opt.start_s || opt.end_s ? " in the requested segment" : ""));
+  return seq;
+}
+
+}  // namespace episodic::robot
