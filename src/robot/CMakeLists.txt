@@ -7,9 +7,13 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video tra
 add_library(episodic_robot STATIC
   frame_sequence.cc
   object_trajectory.cc
-  dmp.cc)
+  dmp.cc
+  scene_object.cc
+  motion_plan.cc
+  plan_output.cc)
 target_include_directories(episodic_robot PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(episodic_robot PUBLIC episodic_util ${OpenCV_LIBS})
+target_link_libraries(episodic_robot PUBLIC episodic_util ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 
 episodic_add_test(robot_trajectory_test SOURCES object_trajectory_test.cc LIBS episodic_robot)
 episodic_add_test(robot_dmp_test SOURCES dmp_test.cc LIBS episodic_robot)
+episodic_add_test(robot_plan_test SOURCES motion_plan_test.cc LIBS episodic_robot)

@@ -1,0 +1,78 @@
+// episodic/robot/motion_plan.h — from a recalled episode's video to a motion
+// for the object in the current scene (the paper's robot pilot, Sec. IV-E).
+//
+// Usage:
+//   auto episode = episodic::robot::read_all_frames(match.source, ro);
+//   cv::Mat scene = cv::imread("scene.png");
+//   episodic::robot::MotionPlan plan = episodic::robot::plan_motion(
+//       episode, scene.size(), /*scene_object=*/{64, 80});
+//   plan.adapted   // t, x, y in scene pixels, starting at the object
+//
+// Steps:
+//  1. the moving object's trajectory in the episode (object_trajectory.h);
+//  2. the demonstration: its points with confidence >= min_confidence,
+//     smoothed by a centred moving average, rests at the start and end cut
+//     (the robot should not wait), times from 0; then scaled from the
+//     episode's pixels to the scene's (x by scene width / episode width, y by
+//     the heights), so a displacement of a third of the image stays a third;
+//  3. a 2-D DMP learnt from it (dmp.h);
+//  4. rolled out from the scene object's position to that position plus the
+//     demonstrated (scaled) displacement from the object's first to its last
+//     position (rests included), with the demonstration's duration
+//     (or `duration`) at the episode's frame interval (or `dt`).
+// All positions are image coordinates: x right, y down, pixels.
+#pragma once
+
+#include <opencv2/core.hpp>
+
+#include "robot/dmp.h"
+#include "robot/frame_sequence.h"
+#include "robot/object_trajectory.h"
+
+namespace episodic::robot {
+
+struct PlanOptions {
+  TrajectoryOptions trajectory;
+  DmpOptions dmp;
+  /// Trajectory points below this confidence are left out of the demonstration.
+  double min_confidence = 0.25;
+  /// Centred moving-average window (points) applied to the demonstration; 1 = none.
+  int smooth_window = 5;
+  /// Cut leading and trailing frames where the object stays within
+  /// `rest_fraction` of its total travel from its first / last position.
+  bool trim_rest = true;
+  double rest_fraction = 0.02;
+  /// Output sample spacing in seconds (0 = the episode's frame interval).
+  double dt = 0.0;
+  /// Duration of the adapted motion in seconds (0 = the demonstration's).
+  double duration = 0.0;
+};
+
+struct MotionPlan {
+  /// The object's path in the episode (episode frame pixels, every frame).
+  ObjectTrajectory extracted;
+  /// What the DMP learnt from, in episode frame pixels: t [T], (x, y) [T, 2].
+  TimedPath demonstration;
+  /// The adapted motion in scene pixels: t [T'], (x, y) [T', 2].
+  TimedPath adapted;
+  /// Episode frame at which the demonstration starts (its t = 0).
+  int first_frame = 0;
+  /// Scene start (the object) and goal (start + scaled displacement).
+  cv::Point2d scene_start, scene_goal;
+  /// Demonstrated displacement, in episode pixels and scaled to the scene.
+  cv::Point2d episode_displacement, scene_displacement;
+  /// Scene pixels per episode pixel, in x and y.
+  double scale_x = 1, scale_y = 1;
+  /// The DMP's time constant (the demonstration's duration) and phase decay.
+  double dmp_duration = 0, dmp_alpha_x = 0;
+  int dmp_basis_functions = 0;
+};
+
+/// Plans the motion. episode: every frame of the recalled episode (>= 2);
+/// scene_size: the scene image's size; scene_object: where the object to
+/// move is in it (pixels). Throws episodic::Error when the episode shows no
+/// moving object or too few reliable trajectory points (< 3) to learn from.
+MotionPlan plan_motion(const FrameSequence& episode, cv::Size scene_size, cv::Point2d scene_object,
+                       const PlanOptions& opt = {});
+
+}  // namespace episodic::robot

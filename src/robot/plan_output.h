@@ -1,0 +1,45 @@
+// episodic/robot/plan_output.h — what a robot stack and a person read from a
+// motion plan: CSV and JSON trajectories with timestamps, and one picture.
+//
+// Usage:
+//   episodic::write_file_atomic(dir / "trajectory.csv", episodic::robot::trajectory_csv(plan.adapted));
+//   nlohmann::json j = episodic::robot::plan_json(plan);
+//   cv::Mat png = episodic::robot::render_plan(scene, episode_frame, plan, "#12 pushing cup");
+//
+// Formats (docs/robot.md):
+//  * CSV: a header line `t,x,y`, then one line per sample; t in seconds from
+//    the start of the motion, x and y in scene pixels (x right, y down).
+//  * JSON: plan_json() gives {"trajectory": [{"t","x","y"}...], "start",
+//    "goal", "displacement", "duration_s", "dt_s", "demonstration": {...},
+//    "dmp": {...}}; the `act` command adds the recalled episode and the paths.
+#pragma once
+
+#include <string>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
+#include "robot/motion_plan.h"
+
+namespace episodic::robot {
+
+/// `t,x,y` lines for a 2-D path (6 decimals). Throws for a path of another
+/// dimension count.
+std::string trajectory_csv(const TimedPath& path);
+/// [{"t": ..., "x": ..., "y": ...}, ...] for a 2-D path.
+nlohmann::json trajectory_json(const TimedPath& path);
+/// The plan as JSON (see the header comment).
+nlohmann::json plan_json(const MotionPlan& plan);
+
+/// Two panels of equal height `panel_height`, side by side: left the scene
+/// with the adapted trajectory (green start, red goal, arrow), right
+/// `episode_frame` (a frame of the recalled episode; the first, where the
+/// object starts) with the extracted trajectory (yellow; points that were
+/// tracked rather than detected drawn hollow) and the object's boxes at the
+/// start and end. Captions are drawn above each panel.
+/// scene, episode_frame: CV_8UC3 BGR. Returns CV_8UC3 BGR.
+cv::Mat render_plan(const cv::Mat& scene, const cv::Mat& episode_frame, const MotionPlan& plan,
+                    const std::string& scene_caption, const std::string& episode_caption,
+                    int panel_height = 384);
+
+}  // namespace episodic::robot
