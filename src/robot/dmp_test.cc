@@ -3,6 +3,10 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <optional>
+#include <sstream>
+#include <string>
 
 #include <gtest/gtest.h>
 
@@ -129,6 +133,108 @@ TEST(Dmp, WorksInThreeDimensionsAndOnIrregularSamples) {
   r.dt = 0.005;
   const TimedPath out = dmp.rollout(r);
   EXPECT_LT(rmse(out, p), 0.01 * 0.3);
+}
+
+// An independent NumPy implementation of the same equations (learning and a
+// semi-implicit Euler rollout), run on the same demonstration.
+std::optional<std::string> python_numpy() {
+  for (const char* py : {"/usr/bin/python3", "python3"}) {
+    const std::string cmd = std::string(py) + " -c 'import numpy' >/dev/null 2>&1";
+    if (std::system(cmd.c_str()) == 0) return std::string(py);
+  }
+  return std::nullopt;
+}
+
+const char* kReference = R"PY(
+import sys, numpy as np
+d = np.loadtxt(sys.stdin)
+t, Y = d[:, 0], d[:, 1:]
+N, az, bz = 40, 25.0, 25.0 / 4
+tau = t[-1] - t[0]; s = t - t[0]
+ax = -np.log(0.01)
+c = np.exp(-ax * np.arange(N) / (N - 1))
+h = 1.0 / np.diff(c) ** 2; h = np.append(h, h[-1])
+x = np.exp(-ax * s / tau)
+psi = np.exp(-h[None, :] * (x[:, None] - c[None, :]) ** 2)       # [T, N]
+W, scaled = [], []
+for y in Y.T:
+    yd = np.gradient(y, s); ydd = np.gradient(yd, s)
+    g, y0 = y[-1], y[0]
+    rng = y.max() - y.min()
+    sc = rng > 0 and abs(g - y0) > 0.02 * rng
+    amp = (g - y0) if sc else 1.0
+    f = tau ** 2 * ydd - az * (bz * (g - y) - tau * yd)
+    S = x * amp
+    W.append((psi * (S * f)[:, None]).sum(0) / (psi * (S * S)[:, None]).sum(0)); scaled.append(sc)
+W = np.array(W)
+# rollout with a new start/goal, tau' = 1.2 tau, outputs every 0.01 s
+y0n, gn = np.array([5.0, 30.0]), np.array([95.0, 30.0]); taun = 1.2 * tau
+steps_per = int(np.ceil(0.01 / (taun / 2000)))
+hh = 0.01 / steps_per
+y, z, xx = y0n.copy(), np.zeros(2), 1.0
+out = [y.copy()]
+n = int(np.floor(taun / 0.01 + 1e-9))
+for k in range(n):
+    for _ in range(steps_per):
+        p = np.exp(-h * (xx - c) ** 2)
+        for dd in range(2):
+            a = (gn[dd] - y0n[dd]) if scaled[dd] else 1.0
+            fo = (p @ W[dd]) / p.sum() * xx * a
+            z[dd] += (az * (bz * (gn[dd] - y[dd]) - z[dd]) + fo) / taun * hh
+            y[dd] += z[dd] / taun * hh
+        xx += -ax * xx / taun * hh
+    out.append(y.copy())
+print(" ".join("%.17g" % v for v in W.ravel()))
+print(" ".join("%.17g" % v for v in np.array(out).ravel()))
+)PY";
+
+TEST(Dmp, MatchesANumpyReference) {
+  const auto py = python_numpy();
+  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  const TimedPath demo = demo_path();
+  std::string input;
+  char buf[128];
+  for (int k = 0; k < demo.size(); ++k) {
+    std::snprintf(buf, sizeof buf, "%.17g %.17g %.17g\n", demo.t[k], demo.at(k, 0), demo.at(k, 1));
+    input += buf;
+  }
+  char tmpl[] = "/tmp/episodic_dmp_ref_XXXXXX";
+  const int fd = mkstemp(tmpl);
+  ASSERT_GE(fd, 0);
+  FILE* f = fdopen(fd, "w");
+  std::fputs(kReference, f);
+  std::fclose(f);
+  const std::string cmd = *py + " " + tmpl;
+  FILE* p = popen(("printf '%s' '" + input + "' | " + cmd).c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string out;
+  for (size_t n; (n = std::fread(buf, 1, sizeof buf, p)) > 0;) out.append(buf, n);
+  const int rc = pclose(p);
+  std::remove(tmpl);
+  ASSERT_EQ(rc, 0) << out;
+  std::istringstream lines(out);
+  std::string wline, rline;
+  std::getline(lines, wline);
+  std::getline(lines, rline);
+  std::istringstream ws(wline), rs(rline);
+  std::vector<double> w, r;
+  for (double v; ws >> v;) w.push_back(v);
+  for (double v; rs >> v;) r.push_back(v);
+
+  const Dmp dmp = Dmp::learn(demo);
+  ASSERT_EQ(w.size(), 80u);
+  for (int d = 0; d < 2; ++d)
+    for (int i = 0; i < 40; ++i)
+      EXPECT_NEAR(dmp.weights(d)[i], w[d * 40 + i], 1e-7 * (1 + std::abs(w[d * 40 + i]))) << d << " " << i;
+  RolloutOptions ro;
+  ro.start = {5, 30};
+  ro.goal = {95, 30};
+  ro.duration = 1.2 * dmp.duration();
+  ro.dt = 0.01;
+  const TimedPath out_cpp = dmp.rollout(ro);
+  ASSERT_EQ(r.size(), static_cast<size_t>(out_cpp.size()) * 2);
+  for (int k = 0; k < out_cpp.size(); ++k)
+    for (int d = 0; d < 2; ++d) EXPECT_NEAR(out_cpp.at(k, d), r[2 * k + d], 1e-6) << k;
 }
 
 TEST(Dmp, RejectsBadInput) {

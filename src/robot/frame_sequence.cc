@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
+#include <mutex>
 #include <string>
 
 #include <opencv2/imgcodecs.hpp>
@@ -117,7 +119,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
     for (size_t i = 0; i < files.size(); ++i) {
       const double t = static_cast<double>(i) / seq.fps;
       if (t + 1e-9 < t0) continue;
-      if (t > t1 + 1e-9) break;
+      if (t >= t1 - 1e-9) break;
       cv::Mat img = cv::imread(files[i].string(), cv::IMREAD_COLOR);
       if (img.empty())
         throw Error("cannot read image '" + files[i].string() + "' in frame folder '" +
@@ -125,19 +127,43 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
       collect.add(img);
     }
   } else {
-    cv::VideoCapture cap(source.string(), cv::CAP_ANY);
+    // FFmpeg's own messages about a damaged file duplicate the error thrown
+    // here; keep them quiet unless the user set a log level.
+    static std::once_flag quiet_ffmpeg;
+    std::call_once(quiet_ffmpeg, [] { ::setenv("OPENCV_FFMPEG_LOGLEVEL", "0", 0); });
+    cv::VideoCapture cap;
+    try {
+      cap.open(source.string(), cv::CAP_FFMPEG);
+    } catch (const cv::Exception& e) {
+      throw Error("cannot open video '" + source.string() + "': " + e.what());
+    }
     if (!cap.isOpened())
-      throw Error("cannot open video '" + source.string() + "': OpenCV cannot decode it");
+      throw Error("cannot open video '" + source.string() + "': not a video that FFmpeg can open");
     double fps = cap.get(cv::CAP_PROP_FPS);
     if (!(fps > 0 && fps < 1000)) fps = opt.folder_fps;
     seq.fps = fps;
-    long long index = 0;
     bool first = true;
+    double prev_ts = -1;
     cv::Mat frame;
-    while (cap.read(frame)) {
-      const double t = static_cast<double>(index++) / fps;
-      if (t + 1e-9 < t0) continue;
-      if (t > t1 + 1e-9) break;
+    for (long long index = 0;; ++index) {
+      bool ok = false;
+      try {
+        ok = cap.grab();
+      } catch (const cv::Exception&) {
+        ok = false;
+      }
+      if (!ok) break;
+      // The container's timestamp, as video/clip.h uses for segments; the
+      // frame count at the frame rate where it is missing or repeated.
+      double t = cap.get(cv::CAP_PROP_POS_MSEC) / 1000.0;
+      if (index > 0 && !(t > prev_ts)) t = prev_ts + 1.0 / fps;
+      if (index == 0 && !(t >= 0)) t = 0;
+      prev_ts = t;
+      if (t + 1e-6 < t0) continue;
+      if (t >= t1 - 1e-6) break;
+      if (!cap.retrieve(frame) || frame.empty())
+        throw Error("cannot decode frame " + std::to_string(index) + " of video '" +
+                    source.string() + "'");
       if (first) { seq.start_s = t; first = false; }
       collect.add(frame);
     }

@@ -26,13 +26,15 @@ struct ReadFramesOptions {
   /// Frames whose longer side exceeds this are downscaled (area filter) to it;
   /// 0 keeps the source size. Tracking at 320 px is accurate and fast.
   int max_side = 320;
-  /// Optional segment in seconds (the episode's part of a long video).
+  /// Optional segment in seconds (the episode's part of a long video): the
+  /// frames whose time t satisfies start_s <= t < end_s, as video/clip.h.
   std::optional<double> start_s, end_s;
   /// Hard cap on the number of frames kept (protects memory on long videos);
   /// frames beyond it are an error, never silently dropped.
   int max_frames = 20000;
-  /// Frame rate assumed for a folder of images, which carries none.
-  double folder_fps = 30.0;
+  /// Frame rate assumed for a folder of images, which carries none (20BN v1
+  /// frame folders are 12 fps; video/clip.h assumes the same).
+  double folder_fps = 12.0;
 };
 
 /// Every decoded frame of a video file or image folder.

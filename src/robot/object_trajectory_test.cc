@@ -188,11 +188,11 @@ TEST_F(FrameFiles, VideoFileIsReadWholeAndDownscaled) {
   }
   EXPECT_LT(e / tr.points.size(), 3.0);
 
-  // A segment: frames 1.0 s .. 1.5 s at 20 fps.
+  // A segment: 1.0 s <= t < 1.5 s at 20 fps.
   ro.start_s = 1.0;
   ro.end_s = 1.5;
   FrameSequence part = read_all_frames(video, ro);
-  EXPECT_EQ(part.frames.size(), 11u);
+  EXPECT_EQ(part.frames.size(), 10u);
   EXPECT_NEAR(part.start_s, 1.0, 1e-9);
 }
 
