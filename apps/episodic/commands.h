@@ -16,4 +16,5 @@ struct GlobalOptions {
 const GlobalOptions& global_options();
 
 void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cache
+void add_robot_commands(CLI::App& app);    // act
 }  // namespace episodic::cli

@@ -33,8 +33,8 @@ nlohmann::json plan_json(const MotionPlan& plan);
 
 /// Two panels of equal height `panel_height`, side by side: left the scene
 /// with the adapted trajectory (green start, red goal, arrow), right
-/// `episode_frame` (a frame of the recalled episode; the first, where the
-/// object starts) with the extracted trajectory (yellow; points that were
+/// `episode_frame` (a key frame of the recalled episode, e.g. its first and
+/// last frames blended to show the object's start and end) with the extracted trajectory (yellow; points that were
 /// tracked rather than detected drawn hollow) and the object's boxes at the
 /// start and end. Captions are drawn above each panel.
 /// scene, episode_frame: CV_8UC3 BGR. Returns CV_8UC3 BGR.
