@@ -93,6 +93,8 @@ class Detector {
   Detector(const std::vector<cv::Mat>& frames, const TrajectoryOptions& opt)
       : frames_(frames), opt_(opt) {
     const int h = frames[0].rows, w = frames[0].cols;
+    width_ = w;
+    height_ = h;
     min_area_ = std::max(6.0, opt.min_area_frac * w * h);
     diag_ = std::hypot(w, h);
     open_kernel_ = cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3});
@@ -165,6 +167,67 @@ class Detector {
   double min_area() const { return min_area_; }
   double gate() const { return opt_.max_jump_frac * diag_; }
 
+  static double median_area_of(const Track& t, const std::vector<std::vector<Blob>>& blobs) {
+    std::vector<double> a;
+    for (auto [f, b] : t.hits) a.push_back(blobs[f][b].area);
+    std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
+    return a[a.size() / 2];
+  }
+
+  // Joins a track that ends with one that starts shortly after (or up to 3
+  // frames before) near where the first was heading: an object split by an
+  // occluder, or hidden for a few frames, continues as one track.
+  void stitch(std::vector<Track>& tracks, const std::vector<std::vector<Blob>>& blobs) const {
+    const double gate = opt_.max_jump_frac * diag_;
+    for (bool merged = true; merged;) {
+      merged = false;
+      std::sort(tracks.begin(), tracks.end(), [](const Track& a, const Track& b) {
+        return a.hits.front().first < b.hits.front().first;
+      });
+      for (size_t i = 0; i < tracks.size() && !merged; ++i) {
+        Track& a = tracks[i];
+        const int a_last = a.hits.back().first;
+        const auto [lf, lb] = a.hits.back();
+        const cv::Point2d last_c = blobs[lf][lb].c;
+        cv::Point2d v(0, 0);
+        if (a.hits.size() >= 2) {
+          const size_t k = a.hits.size() >= 4 ? a.hits.size() - 4 : 0;
+          const auto [kf, kb] = a.hits[k];
+          if (lf > kf) v = (last_c - blobs[kf][kb].c) / static_cast<double>(lf - kf);
+        }
+        int best = -1;
+        double best_d = 0;
+        for (size_t j = 0; j < tracks.size(); ++j) {
+          if (j == i) continue;
+          const Track& b = tracks[j];
+          const int b_first = b.hits.front().first;
+          if (b_first <= a.hits.front().first || b_first < a_last - 3 || b.hits.back().first <= a_last)
+            continue;
+          const int gap = b_first - a_last;
+          if (gap - 1 > opt_.max_gap) continue;
+          const cv::Point2d pred = last_c + v * static_cast<double>(gap);
+          const auto [bf, bb] = b.hits.front();
+          const cv::Point2d dc = blobs[bf][bb].c - pred;
+          const double d = std::hypot(dc.x, dc.y);
+          if (d > gate) continue;
+          // Of one object: similar sizes.
+          const double ra = median_area_of(a, blobs), rb = median_area_of(b, blobs);
+          if (ra > opt_.area_ratio * rb || rb > opt_.area_ratio * ra) continue;
+          if (best < 0 || d < best_d) {
+            best = static_cast<int>(j);
+            best_d = d;
+          }
+        }
+        if (best < 0) continue;
+        for (const auto& h : tracks[best].hits)
+          if (h.first > a_last) a.hits.push_back(h);
+        a.last_frame = a.hits.back().first;
+        tracks.erase(tracks.begin() + best);
+        merged = true;
+      }
+    }
+  }
+
   // Links blobs over time and returns the track of the object that moves
   // most and is seen longest; empty when there is no blob at all.
   Track select(const std::vector<std::vector<Blob>>& blobs) const {
@@ -200,6 +263,7 @@ class Detector {
         tracks.push_back(t);
       }
     }
+    stitch(tracks, blobs);
     double best_score = -1;
     Track best;
     for (const Track& t : tracks) {
@@ -219,7 +283,14 @@ class Detector {
       const double spread = std::sqrt(var / n);
       std::nth_element(areas.begin(), areas.begin() + areas.size() / 2, areas.end());
       const double size = std::sqrt(areas[areas.size() / 2]);
-      const double score = n * (1.0 + spread / std::max(1.0, size));
+      // A blob that touches the frame's edge is mostly an arm reaching in
+      // (or the object leaving); the manipulated object sits inside.
+      double inside = 0;
+      for (auto [f, b] : t.hits) {
+        const cv::Rect& r = blobs[f][b].box;
+        if (r.x > 0 && r.y > 0 && r.x + r.width < width_ && r.y + r.height < height_) inside += 1;
+      }
+      const double score = n * (1.0 + spread / std::max(1.0, size)) * (0.1 + 0.9 * inside / n);
       if (score > best_score) {
         best_score = score;
         best = t;
@@ -232,6 +303,7 @@ class Detector {
   const std::vector<cv::Mat>& frames_;
   const TrajectoryOptions& opt_;
   double min_area_ = 0, diag_ = 0;
+  int width_ = 0, height_ = 0;
   mutable double thr_ = 0;
   cv::Mat open_kernel_, group_kernel_;
 };
@@ -247,7 +319,7 @@ double median_area(const Track& t, const std::vector<std::vector<Blob>>& blobs) 
 // interpolated between them, the nearest detection before the first / after
 // the last. Used to keep the object out of the refined background.
 std::vector<cv::Rect> boxes_for_exclusion(const Track& t, const std::vector<std::vector<Blob>>& blobs,
-                                          int n, cv::Size size) {
+                                          int n, cv::Size size, double gate) {
   std::vector<cv::Rect> out(n);
   std::vector<int> known(n, -1);
   for (auto [f, b] : t.hits) known[f] = b;
@@ -258,14 +330,27 @@ std::vector<cv::Rect> boxes_for_exclusion(const Track& t, const std::vector<std:
                static_cast<int>(std::ceil(r.height + 2 * my)));
     return q & cv::Rect(0, 0, size.width, size.height);
   };
+  // Before the track's first frame (after its last) the object most likely
+  // rested where it was first (last) seen, so well that the median holds it
+  // and what shows there is its ghost: the blobs around the first (last)
+  // position belong to it too.
+  auto end_box = [&](int f) {
+    const Blob& hit = blobs[f][known[f]];
+    cv::Rect r = hit.box;
+    const double reach = 0.5 * std::hypot(hit.box.width, hit.box.height) + gate;
+    for (const Blob& b : blobs[f])
+      if (std::hypot(b.c.x - hit.c.x, b.c.y - hit.c.y) <= reach) r |= b.box;
+    return inflate(r);
+  };
+  const cv::Rect before = end_box(t.hits.front().first), after = end_box(t.hits.back().first);
   int prev = -1;
   for (int f = 0; f < n; ++f) {
     if (known[f] >= 0) { prev = f; out[f] = inflate(blobs[f][known[f]].box); continue; }
     int next = f + 1;
     while (next < n && known[next] < 0) ++next;
     if (prev < 0 && next >= n) continue;
-    if (prev < 0) { out[f] = inflate(blobs[next][known[next]].box); continue; }
-    if (next >= n) { out[f] = inflate(blobs[prev][known[prev]].box); continue; }
+    if (prev < 0) { out[f] = before; continue; }
+    if (next >= n) { out[f] = after; continue; }
     const double a = static_cast<double>(f - prev) / (next - prev);
     const cv::Rect& p = blobs[prev][known[prev]].box;
     const cv::Rect& q = blobs[next][known[next]].box;
@@ -445,6 +530,7 @@ const char* to_string(PointSource s) {
   switch (s) {
     case PointSource::kDetected: return "detected";
     case PointSource::kTracked: return "tracked";
+    case PointSource::kInterpolated: return "interpolated";
     case PointSource::kHeld: return "held";
   }
   return "?";
@@ -509,7 +595,7 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
   Track track = det.select(blobs);
   if (track.hits.empty()) return out;
   if (opt.refine_background) {
-    const auto exclude = boxes_for_exclusion(track, blobs, n, size);
+    const auto exclude = boxes_for_exclusion(track, blobs, n, size, det.gate());
     cv::Mat bg2 = median_background(frames, idx, &exclude, bg);
     auto blobs2 = det.detect(bg2, idx);
     Track track2 = det.select(blobs2);
@@ -593,6 +679,30 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
     if (f > 0) {
       for (int g = f; g < e; ++g) order.push_back(g);
       track_gap(frames, f - 1, order, pts, opt.use_tracker);
+      // A gap between two detections: the tracker is trusted where it ends
+      // near the detection after the gap (it followed the object); else (it
+      // locked onto an occluder or lost the object) the positions are
+      // interpolated between the detections on both sides.
+      if (e < n) {
+        const cv::Point2d d = pts[e - 1].center - pts[e].center;
+        const bool held = std::any_of(order.begin(), order.end(),
+                                      [&](int g) { return pts[g].source == PointSource::kHeld; });
+        if (held || std::hypot(d.x, d.y) > det.gate()) {
+          const TrajectoryPoint a = pts[f - 1], b = pts[e];
+          for (int g = f; g < e; ++g) {
+            const double u = static_cast<double>(g - (f - 1)) / (e - (f - 1));
+            TrajectoryPoint& p = pts[g];
+            p.frame = g;
+            p.center = a.center * (1 - u) + b.center * u;
+            p.box = cv::Rect2d(a.box.x * (1 - u) + b.box.x * u, a.box.y * (1 - u) + b.box.y * u,
+                               a.box.width * (1 - u) + b.box.width * u,
+                               a.box.height * (1 - u) + b.box.height * u);
+            p.area = 0;
+            p.confidence = 0.4;
+            p.source = PointSource::kInterpolated;
+          }
+        }
+      }
     } else {
       for (int g = e - 1; g >= f; --g) order.push_back(g);
       track_gap(frames, e, order, pts, opt.use_tracker);

@@ -18,7 +18,8 @@
 //     closer than `group_px` form one blob (a rotating object leaves separate
 //     corners in the foreground), blobs below `min_area_frac` are noise;
 //  3. blobs are linked into tracks over time; the manipulated object is the
-//     track that moves most and is seen longest;
+//     track that moves most and is seen longest, a track whose blobs touch
+//     the frame's edge (an arm reaching in) counting a tenth;
 //  4. the background is estimated again with that object's boxes left out
 //     (so an object that rests where it started does not leave a "ghost"),
 //     and steps 2-3 are repeated once;
@@ -33,8 +34,10 @@
 //  6. frames where the object is not detected reliably (paused and too faint,
 //     occluded, merged with another blob) are filled by an OpenCV CSRT
 //     tracker started from the nearest reliable detection (backwards for a gap
-//     at the start); where that fails too the last position is held with
-//     confidence 0.
+//     at the start); a gap between two detections where the tracker does not
+//     end near the detection after it (it locked onto an occluder) is
+//     interpolated between them instead; where the tracker fails at an end of
+//     the video the last position is held with confidence 0.
 // Coordinates are pixels of the given frames, origin at the top-left corner,
 // x to the right, y down.
 //
@@ -88,6 +91,7 @@ struct TrajectoryOptions {
 enum class PointSource {
   kDetected,  ///< from the object's foreground blob in this frame
   kTracked,   ///< from the tracker across a gap in the detections
+  kInterpolated,  ///< between the detections around a gap the tracker did not bridge
   kHeld,      ///< nothing found; the last known position is repeated
 };
 const char* to_string(PointSource s);
@@ -99,7 +103,7 @@ struct TrajectoryPoint {
   cv::Point2d center;        ///< centroid of the object's pixels (box centre if tracked)
   cv::Rect2d box;            ///< bounding box
   double area = 0.0;         ///< foreground pixels of the object (0 if not detected)
-  double confidence = 0.0;   ///< [0,1]: 1 a clean detection, ~0.5 tracked, 0 held
+  double confidence = 0.0;   ///< [0,1]: 1 a clean detection, 0.5 tracked, 0.4 interpolated, 0 held
   PointSource source = PointSource::kHeld;
 };
 

@@ -32,6 +32,9 @@ struct Case {
   bool distractor;
   int rest_frames;
   bool color = true;  ///< use the colour model (false: foreground blobs only)
+  bool hand = false;
+  double noise = 0;
+  bool occluder = false;
 };
 
 class ExtractSynthetic : public ::testing::TestWithParam<Case> {};
@@ -42,6 +45,9 @@ TEST_P(ExtractSynthetic, MeanErrorUnderThreePixels) {
   spec.action = c.action;
   spec.distractor = c.distractor;
   spec.rest_frames = c.rest_frames;
+  spec.hand = c.hand;
+  spec.noise = c.noise;
+  spec.occluder = c.occluder;
   const testing::Scene s = testing::make_scene(spec);
   TrajectoryOptions opt;
   opt.use_color_model = c.color;
@@ -85,7 +91,15 @@ INSTANTIATE_TEST_SUITE_P(
                       // colours are also the background's.
                       Case{"translate_distractor_nocolor", Action::kTranslate, true, 0, false},
                       Case{"lift_distractor_nocolor", Action::kLift, true, 0, false},
-                      Case{"rotate_distractor_nocolor", Action::kRotate, true, 0, false}),
+                      Case{"rotate_distractor_nocolor", Action::kRotate, true, 0, false},
+                      Case{"translate_long_rest_nocolor", Action::kTranslate, true, 28, false},
+                      // Camera noise; an arm that reaches in and pushes.
+                      Case{"translate_noise", Action::kTranslate, true, 0, true, false, 6.0},
+                      Case{"rotate_noise", Action::kRotate, true, 0, true, false, 6.0},
+                      Case{"push_with_hand", Action::kTranslate, true, 0, true, true, 3.0},
+                      // Passes behind a bar for a few frames.
+                      Case{"translate_occluded", Action::kTranslate, true, 0, true, false, 3.0, true},
+                      Case{"translate_occluded_nocolor", Action::kTranslate, true, 0, false, false, 3.0, true}),
     [](const ::testing::TestParamInfo<Case>& i) { return std::string(i.param.name); });
 
 TEST(ExtractTrajectory, StillFramesHaveNoMovingObject) {

@@ -32,6 +32,15 @@ struct SceneSpec {
   /// Frames at the start during which the object rests (part of `frames`).
   int rest_frames = 0;
   unsigned seed = 7;
+  /// A skin-coloured arm reaches in from the bottom edge, pushes the object
+  /// (kTranslate only) and leaves again: the object rests for the first and
+  /// last quarter, the arm moves all the time.
+  bool hand = false;
+  /// A static grey bar in front of the object's path (kTranslate), hiding
+  /// it for a few frames.
+  bool occluder = false;
+  /// Gaussian pixel noise (sigma, grey levels) on every frame, like a camera.
+  double noise = 0.0;
   /// For kTranslate: start and end of the centre.
   cv::Point2d from{30, 70}, to{96, 56};
 };
@@ -92,7 +101,9 @@ inline Scene make_scene(const SceneSpec& spec) {
   const double S = spec.size;
   for (int f = 0; f < spec.frames; ++f) {
     const int moving = std::max(1, spec.frames - 1 - spec.rest_frames);
-    const double u = min_jerk(static_cast<double>(f - spec.rest_frames) / moving);
+    double u = min_jerk(static_cast<double>(f - spec.rest_frames) / moving);
+    const double phase = static_cast<double>(f) / std::max(1, spec.frames - 1);
+    if (spec.hand) u = min_jerk((phase - 0.25) / 0.5);
     cv::Point2d c;
     cv::Size2d sz(22, 14);
     double angle = 10;
@@ -121,6 +132,33 @@ inline Scene make_scene(const SceneSpec& spec) {
       draw_object(img, {0.22 * S, 0.25 * S}, {18 * S / 128, 18 * S / 128}, 30, cv::Scalar(200, 60, 30),
                   cv::Scalar(250, 200, 40));
     draw_object(img, c, sz, angle, cv::Scalar(30, 40, 220), cv::Scalar(40, 220, 240));
+    if (spec.hand) {
+      // The hand touches the object's trailing side while pushing.
+      const cv::Point2d dir = (spec.to - spec.from) / std::max(1e-9, cv::norm(spec.to - spec.from));
+      const cv::Point2d contact = c - dir * (sz.width / 2 + 5 * S / 128);
+      const cv::Point2d rest(contact.x - 0.1 * S, S + 10);
+      double reach = 1.0;  // 0 = out of view, 1 = at the object
+      if (phase < 0.25) reach = min_jerk(phase / 0.25);
+      else if (phase > 0.75) reach = 1.0 - min_jerk((phase - 0.75) / 0.25);
+      const cv::Point2d hand = rest + (contact - rest) * reach;
+      const cv::Point2d shoulder(hand.x - 0.15 * S, S + 30);
+      cv::line(img, shoulder, hand, cv::Scalar(120, 160, 215), static_cast<int>(8 * S / 128), cv::LINE_AA);
+      cv::circle(img, hand, static_cast<int>(6 * S / 128), cv::Scalar(110, 150, 210), -1, cv::LINE_AA);
+    }
+    if (spec.occluder) {
+      const double xm = 0.5 * (spec.from.x + spec.to.x);
+      cv::rectangle(img, cv::Point2d(xm - 0.07 * S, 0.2 * S), cv::Point2d(xm + 0.07 * S, 0.8 * S),
+                    cv::Scalar(150, 150, 150), -1);
+    }
+    if (spec.noise > 0) {
+      cv::Mat n(img.size(), CV_16SC3);
+      cv::RNG rng(spec.seed * 1000 + f);
+      rng.fill(n, cv::RNG::NORMAL, 0, spec.noise);
+      cv::Mat i16;
+      img.convertTo(i16, CV_16SC3);
+      i16 += n;
+      i16.convertTo(img, CV_8UC3);
+    }
     s.frames.push_back(img);
     s.truth.push_back(c);
     s.sizes.push_back(sz);
