@@ -290,7 +290,7 @@ class Detector {
         const cv::Rect& r = blobs[f][b].box;
         if (r.x > 0 && r.y > 0 && r.x + r.width < width_ && r.y + r.height < height_) inside += 1;
       }
-      const double score = n * (1.0 + spread / std::max(1.0, size)) * (0.1 + 0.9 * inside / n);
+      const double score = n * (1.0 + spread / std::max(1.0, size)) * (0.02 + 0.98 * inside / n);
       if (score > best_score) {
         best_score = score;
         best = t;

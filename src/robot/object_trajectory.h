@@ -19,7 +19,7 @@
 //     corners in the foreground), blobs below `min_area_frac` are noise;
 //  3. blobs are linked into tracks over time; the manipulated object is the
 //     track that moves most and is seen longest, a track whose blobs touch
-//     the frame's edge (an arm reaching in) counting a tenth;
+//     the frame's edge (an arm reaching in) counting a fiftieth;
 //  4. the background is estimated again with that object's boxes left out
 //     (so an object that rests where it started does not leave a "ghost"),
 //     and steps 2-3 are repeated once;
