@@ -50,6 +50,7 @@ function(episodic_add_test name)
 endfunction()
 
 add_subdirectory(src/util)
+add_subdirectory(src/viz)
 add_subdirectory(src/video)
 add_subdirectory(src/data)
 add_subdirectory(src/model)
