@@ -1,0 +1,55 @@
+// episodic/eval/psnr.h — reconstruction / prediction quality per frame position (paper Fig. 7).
+//
+// Usage:
+//   double db = episodic::eval::psnr(output, truth, n);            // floats in [0,1]
+//   episodic::eval::PsnrTable t(10);                                // 5 recon + 5 pred
+//   t.add(clip_index, frame_position, db);  ...
+//   auto curve = t.summary();                                       // mean ± std per frame
+//
+// PSNR = 10·log10(peak² / MSE) over the whole frame, all channels, on the
+// output clipped to [0, peak] (../shared/spec/evaluation.md §3). A perfect
+// frame (MSE = 0) has infinite PSNR; summaries cap it at kPsnrCap dB so
+// means stay finite, and say so. The baseline frame is the per-channel mean
+// colour of the input frames (mean_colour_frame).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+namespace episodic::eval {
+
+/// PSNR values above this are reported as this (perfect reconstructions).
+constexpr double kPsnrCap = 100.0;
+
+/// output, truth: n floats; output is clipped to [0, peak] first.
+double psnr(const float* output, const float* truth, size_t n, double peak = 1.0);
+
+/// Same on 0..255 bytes (peak 255), computed in double (no wrap-around).
+double psnr_u8(const uint8_t* output, const uint8_t* truth, size_t n);
+
+/// The per-channel mean colour of `frames` HWC RGB frames (each h*w*3 floats),
+/// as a constant frame of the same size.
+std::vector<float> mean_colour_frame(const std::vector<const float*>& frames, int height, int width);
+
+struct PsnrCurve {
+  std::vector<double> mean, std;  ///< per frame position (sample std, n − 1)
+  std::vector<int64_t> count;     ///< clips per position
+  int64_t capped = 0;             ///< values that hit kPsnrCap
+};
+
+/// PSNR values of many clips at `positions` frame positions.
+class PsnrTable {
+ public:
+  explicit PsnrTable(int positions);
+  /// Adds one value (dB); +inf is recorded as kPsnrCap.
+  void add(int position, double db);
+  PsnrCurve summary() const;
+  int positions() const { return static_cast<int>(values_.size()); }
+
+ private:
+  std::vector<std::vector<double>> values_;
+  int64_t capped_ = 0;
+};
+
+}  // namespace episodic::eval
