@@ -1,19 +1,42 @@
 # eval: the paper's evaluation — retrieval protocol and metrics, baselines,
 # latent structure, PSNR, reports.
-#   episodic_eval        torch-free: metrics, folds, protocol, PCA projections,
-#                        pixel / SIFT / STIP Fisher-vector baselines.
+#   episodic_eval        torch-free: metrics, folds, protocol, PCA projections
+#                        (memory/pca.h), pixel / SIFT / STIP Fisher-vector
+#                        baselines, dataset splits, result files, reports.
+#   episodic_eval_torch  the composite-LSTM baseline (libtorch only).
+#   episodic_eval_model  latents and PSNR of a trained CompositeModel; built
+#                        when the model component is a real library.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d video ml)
 
 add_library(episodic_eval STATIC
   retrieval_metrics.cc folds.cc projection.cc retrieval.cc latent_structure.cc psnr.cc
   clip_set.cc pixel_baselines.cc fisher.cc sift_features.cc stip_features.cc
-  descriptor_baselines.cc)
+  descriptor_baselines.cc npy_reader.cc dataset_clip_set.cc report.cc retrieval_run.cc
+  psnr_run.cc)
 target_include_directories(episodic_eval PUBLIC ${PROJECT_SOURCE_DIR}/src ${OpenCV_INCLUDE_DIRS})
-target_link_libraries(episodic_eval PUBLIC episodic_util episodic_video episodic_viz
-                      opencv_core opencv_imgproc opencv_features2d opencv_video opencv_ml
-                      Threads::Threads)
+target_link_libraries(episodic_eval
+  PUBLIC episodic_util episodic_video episodic_data episodic_memory episodic_viz
+         opencv_core opencv_imgproc opencv_features2d opencv_video opencv_ml Threads::Threads
+  PRIVATE nlohmann_json::nlohmann_json)
+
+add_library(episodic_eval_torch STATIC composite_lstm.cc)
+target_link_libraries(episodic_eval_torch PUBLIC episodic_eval ${TORCH_LIBRARIES})
+
+get_target_property(_model_type episodic_model TYPE)
+if(_model_type STREQUAL "INTERFACE_LIBRARY")
+  add_library(episodic_eval_model INTERFACE)
+  target_compile_definitions(episodic_eval_model INTERFACE EPISODIC_EVAL_MODEL=0)
+  target_link_libraries(episodic_eval_model INTERFACE episodic_eval_torch)
+else()
+  add_library(episodic_eval_model STATIC model_eval.cc)
+  target_compile_definitions(episodic_eval_model PUBLIC EPISODIC_EVAL_MODEL=1)
+  target_link_libraries(episodic_eval_model PUBLIC episodic_eval_torch episodic_model ${TORCH_LIBRARIES})
+endif()
 
 episodic_add_test(eval_test
   SOURCES retrieval_metrics_test.cc retrieval_test.cc latent_structure_test.cc psnr_test.cc
-          baselines_test.cc test_clips.cc
+          baselines_test.cc npy_reader_test.cc test_clips.cc
   LIBS episodic_eval)
+episodic_add_test(eval_report_test SOURCES report_test.cc test_clips.cc
+  LIBS episodic_eval episodic_viz_browser)
+episodic_add_test(eval_lstm_test SOURCES composite_lstm_test.cc LIBS episodic_eval_torch)

@@ -9,7 +9,8 @@
 // class-mean vectors (centred on the mean of the class means), K capped at
 // min(k, classes − 1, dim). apply(x) = (x − mean) · axesᵀ, no whitening, the
 // same transform the memory's recall path applies (memory/pca.h).
-// Rows are CV_32F; the fit runs in double precision.
+// A thin cv::Mat adapter over memory/pca.h (episodic::Pca), so evaluation
+// and recall use one implementation. Rows are CV_32F.
 #pragma once
 
 #include <opencv2/core.hpp>
@@ -17,23 +18,23 @@
 #include <cstdint>
 #include <vector>
 
+#include "memory/pca.h"
+
 namespace episodic::eval {
 
 class LinearProjection {
  public:
-  /// Throws episodic::Error for k < 1 or fewer than 2 rows.
+  /// Throws episodic::Error for k < 1 or fewer than 2 rows (from Pca::fit).
   static LinearProjection fit_pca(const cv::Mat& rows, int k);
   /// Throws episodic::Error for k < 1 or fewer than 2 classes.
   static LinearProjection fit_class_mean_pca(const cv::Mat& rows, const std::vector<int>& labels, int k);
 
-  int64_t components() const { return axes_.rows; }
+  int64_t components() const { return pca_.components(); }
   /// x: [n, dim] → [n, components()] CV_32F.
   cv::Mat apply(const cv::Mat& x) const;
 
  private:
-  static LinearProjection fit_points(const cv::Mat& points, int k);
-  cv::Mat mean_;  ///< [1, dim] CV_32F
-  cv::Mat axes_;  ///< [components, dim] CV_32F
+  Pca pca_;
 };
 
 }  // namespace episodic::eval

@@ -15,7 +15,10 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <string>
 #include <vector>
+
+#include "video/clip.h"
 
 namespace episodic::eval {
 
@@ -50,6 +53,22 @@ class PsnrTable {
  private:
   std::vector<std::vector<double>> values_;
   int64_t capped_ = 0;
+};
+
+/// One example for the grids: frames as uint8 RGB [T, H, W, 3].
+struct PsnrExample {
+  std::string id;
+  Clip truth;   ///< frames_in + frames_out ground-truth frames
+  Clip output;  ///< frames_in reconstructed + frames_out predicted frames
+};
+
+/// Reconstruction and prediction quality of a model on a set of clips.
+struct PsnrResult {
+  int frames_in = 0, frames_out = 0;
+  PsnrCurve model;     ///< frames_in + frames_out positions: reconstruction, then prediction
+  PsnrCurve baseline;  ///< the mean colour of the input frames vs each ground-truth frame
+  std::vector<PsnrExample> examples;
+  int64_t clips = 0, resized = 0;
 };
 
 }  // namespace episodic::eval

@@ -1,0 +1,135 @@
+#include "eval/model_eval.h"
+
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+
+#include "util/error.h"
+#include "util/progress.h"
+
+namespace episodic::eval {
+namespace {
+
+// frames [first, first+count) of a clip as [count, 3, S, S] float in [0,1].
+torch::Tensor clip_frames(const Clip& clip, int first, int count, int size, bool* resized) {
+  torch::Tensor t = torch::empty({count, 3, size, size});
+  *resized = clip.height != size || clip.width != size;
+  for (int f = 0; f < count; ++f) {
+    cv::Mat rgb(clip.height, clip.width, CV_8UC3, const_cast<uint8_t*>(clip.frame(first + f)));
+    cv::Mat use = rgb;
+    if (*resized) cv::resize(rgb, use, {size, size}, 0, 0, cv::INTER_AREA);
+    cv::Mat fl;
+    use.convertTo(fl, CV_32FC3, 1.0 / 255.0);
+    // HWC → CHW
+    std::vector<cv::Mat> ch(3);
+    for (int c = 0; c < 3; ++c) ch[c] = cv::Mat(size, size, CV_32F, t[f][c].data_ptr<float>());
+    cv::split(fl, ch);
+  }
+  return t;
+}
+
+Clip tensor_frames_to_clip(const torch::Tensor& frames) {  // [T, 3, H, W] → uint8
+  auto u8 = frames.detach().to(torch::kCPU).clamp(0, 1).mul(255).round().to(torch::kUInt8).permute({0, 2, 3, 1}).contiguous();
+  Clip c;
+  c.frames = static_cast<int>(u8.size(0));
+  c.height = static_cast<int>(u8.size(1));
+  c.width = static_cast<int>(u8.size(2));
+  c.rgb.assign(u8.data_ptr<uint8_t>(), u8.data_ptr<uint8_t>() + u8.numel());
+  for (int t = 0; t < c.frames; ++t) c.source_frame_index.push_back(t);
+  return c;
+}
+
+void check_frames(const ClipSet& clips, size_t i, const Clip& c, int need) {
+  if (c.frames < need)
+    throw Error("clip '" + clips.id(i) + "' has " + std::to_string(c.frames) + " frames; the model needs " +
+                std::to_string(need));
+}
+
+}  // namespace
+
+cv::Mat encode_latents(CompositeModel& model, const ClipSet& clips, const ModelEvalOptions& opt, int64_t* resized) {
+  torch::NoGradGuard no_grad;
+  model->eval();
+  model->to(opt.device);
+  const auto& mo = model->options();
+  const int fin = static_cast<int>(mo.frames_in()), size = static_cast<int>(mo.image_size());
+  cv::Mat out(static_cast<int>(clips.size()), static_cast<int>(mo.latent_dim()), CV_32F);
+  int64_t n_resized = 0;
+  Progress bar("encode", static_cast<int64_t>(clips.size()), "clips");
+  const size_t bs = static_cast<size_t>(std::max(1, opt.batch_size));
+  for (size_t b0 = 0; b0 < clips.size(); b0 += bs) {
+    const size_t b1 = std::min(clips.size(), b0 + bs);
+    std::vector<torch::Tensor> batch;
+    for (size_t i = b0; i < b1; ++i) {
+      const Clip c = clips.read(i);
+      check_frames(clips, i, c, fin);
+      bool r = false;
+      batch.push_back(clip_frames(c, 0, fin, size, &r));
+      n_resized += r;
+    }
+    torch::Tensor z = model->encode(torch::stack(batch).to(opt.device)).to(torch::kCPU).contiguous();
+    EPISODIC_CHECK(z.size(1) == mo.latent_dim(), "latent of size " << z.size(1));
+    std::memcpy(out.ptr<float>(static_cast<int>(b0)), z.data_ptr<float>(), z.numel() * sizeof(float));
+    bar.advance(static_cast<int64_t>(b1 - b0));
+  }
+  bar.finish();
+  if (resized) *resized = n_resized;
+  return out;
+}
+
+PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const ModelEvalOptions& opt) {
+  torch::NoGradGuard no_grad;
+  model->eval();
+  model->to(opt.device);
+  const auto& mo = model->options();
+  const int fin = static_cast<int>(mo.frames_in()), fout = static_cast<int>(mo.frames_out());
+  const int size = static_cast<int>(mo.image_size());
+  PsnrResult res;
+  res.frames_in = fin;
+  res.frames_out = fout;
+  PsnrTable model_t(fin + fout), base_t(fin + fout);
+  const size_t px = static_cast<size_t>(size) * size * 3;
+  Progress bar("psnr", static_cast<int64_t>(clips.size()), "clips");
+  const size_t bs = static_cast<size_t>(std::max(1, opt.batch_size));
+  for (size_t b0 = 0; b0 < clips.size(); b0 += bs) {
+    const size_t b1 = std::min(clips.size(), b0 + bs);
+    std::vector<torch::Tensor> batch;
+    for (size_t i = b0; i < b1; ++i) {
+      const Clip c = clips.read(i);
+      check_frames(clips, i, c, fin + fout);
+      bool r = false;
+      batch.push_back(clip_frames(c, 0, fin + fout, size, &r));
+      res.resized += r;
+    }
+    torch::Tensor truth = torch::stack(batch);  // [B, fin+fout, 3, S, S]
+    torch::Tensor in = truth.narrow(1, 0, fin).to(opt.device);
+    torch::Tensor z = model->encode(in);
+    torch::Tensor out = torch::cat({model->decode_reconstruction(z), model->decode_prediction(z)}, 1)
+                            .to(torch::kCPU).clamp(0, 1);
+    // PSNR on channel-last frames, all channels.
+    torch::Tensor truth_hwc = truth.permute({0, 1, 3, 4, 2}).contiguous();
+    torch::Tensor out_hwc = out.permute({0, 1, 3, 4, 2}).contiguous();
+    for (int64_t b = 0; b < truth.size(0); ++b) {
+      std::vector<const float*> inputs;
+      for (int f = 0; f < fin; ++f) inputs.push_back(truth_hwc[b][f].data_ptr<float>());
+      const std::vector<float> mean = mean_colour_frame(inputs, size, size);
+      for (int f = 0; f < fin + fout; ++f) {
+        const float* t = truth_hwc[b][f].data_ptr<float>();
+        model_t.add(f, psnr(out_hwc[b][f].data_ptr<float>(), t, px));
+        base_t.add(f, psnr(mean.data(), t, px));
+      }
+      if (static_cast<int>(res.examples.size()) < opt.examples) {
+        const size_t i = b0 + static_cast<size_t>(b);
+        res.examples.push_back({clips.id(i), tensor_frames_to_clip(truth[b]), tensor_frames_to_clip(out[b])});
+      }
+    }
+    res.clips += truth.size(0);
+    bar.advance(static_cast<int64_t>(b1 - b0));
+  }
+  bar.finish();
+  res.model = model_t.summary();
+  res.baseline = base_t.summary();
+  return res;
+}
+
+}  // namespace episodic::eval
