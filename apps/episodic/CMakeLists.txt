@@ -3,3 +3,5 @@ add_executable(episodic main.cc cmd_dataset.cc)
 target_include_directories(episodic PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(episodic PRIVATE episodic_util episodic_video episodic_data
                       ${TORCH_LIBRARIES} CLI11::CLI11)
+target_sources(episodic PRIVATE cmd_eval.cc)
+target_link_libraries(episodic PRIVATE episodic_eval_model)

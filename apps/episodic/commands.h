@@ -16,4 +16,5 @@ struct GlobalOptions {
 const GlobalOptions& global_options();
 
 void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cache
+void add_eval_commands(CLI::App& app);     // eval retrieval|psnr, report
 }  // namespace episodic::cli
