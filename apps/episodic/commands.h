@@ -17,6 +17,7 @@ const GlobalOptions& global_options();
 
 void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cache
 void add_model_commands(CLI::App& app);    // model info
+void add_eval_commands(CLI::App& app);     // eval retrieval|psnr, report
 void add_memory_commands(CLI::App& app);   // memorize, recall, memory, reconstruct, predict
 void add_robot_commands(CLI::App& app);    // act
 }  // namespace episodic::cli
