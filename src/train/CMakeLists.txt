@@ -1,3 +1,29 @@
-# train: placeholder until the component lands.
-add_library(episodic_train INTERFACE)
-target_include_directories(episodic_train INTERFACE ${PROJECT_SOURCE_DIR}/src)
+# train: `episodic train` — options, data loading, data-parallel plumbing, the
+# training loop and checkpoints. Depends on util, data, model (and viz for the
+# chart); nothing but apps/ depends on it.
+add_library(episodic_train STATIC
+  train_options.cc
+  batch_loader.cc
+  clip_cache_source.cc
+  metrics_log.cc
+  stop_signal.cc
+  data_parallel.cc)
+target_include_directories(episodic_train PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(episodic_train PUBLIC episodic_util episodic_data episodic_model
+                      ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json Threads::Threads)
+
+# c10d: Gloo is part of every libtorch this project supports (Debian's 1.13
+# included); NCCL only where libtorch was built with CUDA and ships its header.
+target_compile_definitions(episodic_train PRIVATE USE_C10D_GLOO)
+if(TARGET torch_cuda)
+  find_path(EPISODIC_NCCL_PG_HEADER torch/csrc/distributed/c10d/ProcessGroupNCCL.hpp
+            HINTS ${TORCH_INCLUDE_DIRS})
+  if(EPISODIC_NCCL_PG_HEADER)
+    target_compile_definitions(episodic_train PRIVATE USE_C10D_NCCL EPISODIC_HAVE_NCCL)
+    message(STATUS "episodic_train: data-parallel training with NCCL and Gloo")
+  endif()
+endif()
+
+episodic_add_test(train_options_test SOURCES train_options_test.cc LIBS episodic_train)
+episodic_add_test(batch_loader_test SOURCES batch_loader_test.cc LIBS episodic_train)
+episodic_add_test(data_parallel_test SOURCES data_parallel_test.cc LIBS episodic_train)

@@ -1,0 +1,123 @@
+// episodic/train/train_options.h — everything `episodic train` can be told.
+//
+// Usage:
+//   episodic::TrainOptions opt;                       // paper-era defaults
+//   episodic::apply_config_file("run.json", opt);     // values from a config file
+//   opt.steps = 2000;                                 // flags override the file
+//   episodic::validate(opt);                          // throws Error on a bad mix
+//   double lr = episodic::learning_rate(opt.optim, step);
+//
+// A config file is one JSON object whose keys are the field names below (the
+// nested groups "optim", "data", "schedule", "distributed" are objects with
+// their own field names). Unknown keys are an error naming the file and key,
+// so a typo never silently trains with a default. train_options_to_json()
+// writes the same form, which is what a run records in RUN_DIR/run.json and in
+// every checkpoint (docs/training.md).
+//
+// This header does not include libtorch.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace episodic {
+
+/// Adam and the learning-rate schedule (model.md, "Training").
+struct OptimOptions {
+  double lr = 1e-4;           ///< lr0
+  double lr_decay = 8e-6;     ///< lr = lr0 · exp(−lr_decay · step); 0 = constant
+  double beta1 = 0.9;         ///< Adam β1
+  double beta2 = 0.999;       ///< Adam β2
+  double eps = 1e-8;          ///< Adam ε
+  double weight_decay = 0.0;  ///< L2 in Adam; the paper uses none
+  double eta = 0.4;           ///< loss weight of the gradient-difference term
+};
+
+/// Where the clips come from and how the validation split is chosen.
+struct DataOptions {
+  /// A dataset folder (any layout load_dataset() reads). The clip cache is
+  /// built from it first, in `cache` or else in RUN_DIR/../cache-<name>-<size>.
+  std::filesystem::path dataset;
+  /// A clip cache folder (build_cache()); used as is when `dataset` is empty.
+  std::filesystem::path cache;
+  std::string dataset_format = "auto";  ///< DatasetOptions::format
+  bool center_crop = false;             ///< CacheOptions::center_crop when building
+  /// Validation clips come from the dataset's own "validation" split when it
+  /// has one; otherwise this fraction of the clips is held out (chosen by
+  /// `val_seed`, so the split does not depend on the training seed).
+  double val_fraction = 0.05;
+  uint64_t val_seed = 12345;
+  int64_t val_max_clips = 256;  ///< at most this many validation clips are scored
+  int loader_threads = 2;       ///< background threads that fill batches
+  int prefetch_batches = 4;     ///< batches read ahead of the training step
+};
+
+/// How long to train and how often to report and save.
+struct ScheduleOptions {
+  int64_t steps = 0;      ///< stop at this step (0 = no limit from steps)
+  double epochs = 0;      ///< stop after this many epochs (0 = no limit)
+  double minutes = 0;     ///< stop after this many minutes of this process (0 = none)
+  int64_t log_every = 25;          ///< training metrics line every N steps
+  int64_t val_every = 500;         ///< validation every N steps (and at the end)
+  int64_t checkpoint_every = 1000; ///< checkpoint every N steps (and at the end)
+  int keep_checkpoints = 3;        ///< keep the newest K checkpoints (≥ 1)
+};
+
+/// Data-parallel training across processes (c10d). Flags win over the
+/// environment variables torchrun sets (WORLD_SIZE, RANK, MASTER_ADDR,
+/// MASTER_PORT); see distributed_from_env().
+struct DistributedOptions {
+  int world_size = 1;
+  int rank = 0;
+  std::string master_addr = "127.0.0.1";
+  int master_port = 29500;
+  /// "auto" (NCCL for CUDA when built with it, else Gloo), "gloo" or "nccl".
+  std::string backend = "auto";
+  double timeout_s = 600;  ///< rendezvous and collective timeout
+};
+
+struct TrainOptions {
+  std::string preset = "cpu-64";  ///< model preset (preset_names())
+  std::filesystem::path out;      ///< RUN_DIR: checkpoints, metrics.jsonl, chart
+  /// Training recipe: how a batch becomes inputs, targets and a loss. Recorded
+  /// in every checkpoint; a resumed run must use the same one. recipe_names().
+  std::string recipe = "paper";
+  int64_t batch = 16;        ///< clips per step and process
+  uint64_t seed = 1;         ///< data order, initial weights, dropout and noise
+  std::string device = "cpu";  ///< "cpu" or "cuda" ("cuda:N")
+  bool resume = false;       ///< continue the newest checkpoint in `out`
+  /// Switches off dropout and latent noise (the model's hyper-parameters are
+  /// changed accordingly and recorded). Makes data-parallel runs comparable
+  /// sample by sample with a single-process run.
+  bool no_dropout = false;
+  OptimOptions optim;
+  DataOptions data;
+  ScheduleOptions schedule;
+  DistributedOptions distributed;
+};
+
+/// Reads a JSON config file into `opt` (only the keys it has). Throws Error
+/// naming the file for unreadable JSON, an unknown key or a wrongly typed value.
+void apply_config_file(const std::filesystem::path& path, TrainOptions& opt);
+/// Same, from JSON text; `context` names the source in messages.
+void apply_config_json(const std::string& json_text, const std::string& context,
+                       TrainOptions& opt);
+/// The options as a JSON object text (every field; paths as strings).
+std::string train_options_to_json(const TrainOptions& opt, int indent = 2);
+
+/// Fills world size, rank, master address and port from WORLD_SIZE, RANK,
+/// MASTER_ADDR, MASTER_PORT for each field whose flag was not given
+/// (`*_given` false). Throws Error for a malformed variable.
+void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given,
+                          bool addr_given, bool port_given);
+
+/// Checks ranges and combinations (an output folder, exactly one data source,
+/// some stop condition, rank < world size, …). Throws Error saying what to fix.
+void validate(const TrainOptions& opt);
+
+/// lr0 · exp(−lr_decay · step).
+double learning_rate(const OptimOptions& o, int64_t step);
+
+}  // namespace episodic
