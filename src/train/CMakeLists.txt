@@ -7,9 +7,15 @@ add_library(episodic_train STATIC
   clip_cache_source.cc
   metrics_log.cc
   stop_signal.cc
-  data_parallel.cc)
+  data_parallel.cc
+  run_dir.cc
+  training_data.cc
+  training_data_cache.cc
+  training_chart.cc
+  recipe.cc
+  trainer.cc)
 target_include_directories(episodic_train PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(episodic_train PUBLIC episodic_util episodic_data episodic_model
+target_link_libraries(episodic_train PUBLIC episodic_util episodic_viz episodic_data episodic_model
                       ${TORCH_LIBRARIES} nlohmann_json::nlohmann_json Threads::Threads)
 
 # c10d: Gloo is part of every libtorch this project supports (Debian's 1.13
@@ -27,3 +33,4 @@ endif()
 episodic_add_test(train_options_test SOURCES train_options_test.cc LIBS episodic_train)
 episodic_add_test(batch_loader_test SOURCES batch_loader_test.cc LIBS episodic_train)
 episodic_add_test(data_parallel_test SOURCES data_parallel_test.cc LIBS episodic_train)
+episodic_add_test(train_run_files_test SOURCES run_files_test.cc LIBS episodic_train)

@@ -198,8 +198,6 @@ void distributed_from_env(DistributedOptions& d, bool world_size_given, bool ran
 
 void validate(const TrainOptions& o) {
   if (o.out.empty()) throw Error("no output folder: give --out RUN_DIR");
-  if (o.data.dataset.empty() && o.data.cache.empty())
-    throw Error("no training data: give --data DATASET or --cache CACHE");
   if (o.schedule.steps <= 0 && o.schedule.epochs <= 0 && o.schedule.minutes <= 0)
     throw Error("no stop condition: give --steps N, --epochs E or --minutes M");
   if (o.schedule.steps < 0 || o.schedule.epochs < 0 || o.schedule.minutes < 0)

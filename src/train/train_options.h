@@ -38,7 +38,8 @@ struct OptimOptions {
 /// Where the clips come from and how the validation split is chosen.
 struct DataOptions {
   /// A dataset folder (any layout load_dataset() reads). The clip cache is
-  /// built from it first, in `cache` or else in RUN_DIR/../cache-<name>-<size>.
+  /// built from it first (a no-op when up to date), in `cache` when given,
+  /// else in <parent of RUN_DIR>/cache/<dataset name>-<frames>x<size>.
   std::filesystem::path dataset;
   /// A clip cache folder (build_cache()); used as is when `dataset` is empty.
   std::filesystem::path cache;
@@ -113,8 +114,9 @@ std::string train_options_to_json(const TrainOptions& opt, int indent = 2);
 void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given,
                           bool addr_given, bool port_given);
 
-/// Checks ranges and combinations (an output folder, exactly one data source,
-/// some stop condition, rank < world size, …). Throws Error saying what to fix.
+/// Checks ranges and combinations (an output folder, some stop condition,
+/// rank < world size, …). Throws Error saying what to fix. Whether a data
+/// source is given is checked where the data are opened (train()).
 void validate(const TrainOptions& opt);
 
 /// lr0 · exp(−lr_decay · step).

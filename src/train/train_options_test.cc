@@ -77,8 +77,6 @@ TEST(TrainOptions, ValidateSaysWhatIsMissing) {
   TrainOptions o;
   EXPECT_THROW(validate(o), Error);  // no --out
   o.out = "runs/x";
-  EXPECT_THROW(validate(o), Error);  // no data
-  o.data.cache = "/c";
   EXPECT_THROW(validate(o), Error);  // no stop condition
   o.schedule.minutes = 1;
   EXPECT_NO_THROW(validate(o));

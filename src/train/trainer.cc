@@ -1,0 +1,513 @@
+#include "train/trainer.h"
+
+#include <torch/torch.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <memory>
+
+#include "model/checkpoint.h"
+#include "model/composite_model.h"
+#include "train/batch_loader.h"
+#include "train/data_parallel.h"
+#include "train/metrics_log.h"
+#include "train/recipe.h"
+#include "train/run_dir.h"
+#include "train/stop_signal.h"
+#include "train/training_chart.h"
+#include "util/error.h"
+#include "util/file_util.h"
+#include "util/progress.h"
+
+namespace episodic {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t) {
+  return std::chrono::duration<double>(Clock::now() - t).count();
+}
+
+torch::Device parse_device(const std::string& name) {
+  if (name == "cpu") return torch::kCPU;
+  if (!torch::cuda::is_available())
+    throw Error("--device " + name + ": this libtorch has no usable CUDA device (use --device cpu)");
+  return torch::Device(name);  // "cuda" or "cuda:N"
+}
+
+/// [B, T, H, W, 3] uint8 → [B, T, 3, H, W] float32 in [0,1] on `device`.
+torch::Tensor batch_tensor(std::vector<uint8_t>& rgb, int64_t b, const ClipSource& src,
+                           const torch::Device& device) {
+  auto u8 = torch::from_blob(rgb.data(), {b, src.frames(), src.height(), src.width(), 3},
+                             torch::kUInt8);
+  return u8.to(device).permute({0, 1, 4, 2, 3}).to(torch::kFloat32).div_(255.0).contiguous();
+}
+
+int64_t count_parameters(torch::nn::Module& m) {
+  int64_t n = 0;
+  for (const auto& p : m.parameters()) n += p.numel();
+  return n;
+}
+
+std::string fmt(const char* f, double v) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, f, v);
+  return buf;
+}
+
+std::string join_db(const std::vector<double>& v) {
+  std::string s;
+  for (double x : v) s += (s.empty() ? "" : " ") + fmt("%.1f", x);
+  return s;
+}
+
+/// Moves Adam's state to the device of the parameters (a loaded archive puts
+/// it on the CPU).
+void optimizer_state_to(torch::optim::Adam& opt, const torch::Device& device) {
+  for (auto& kv : opt.state()) {
+    auto& s = static_cast<torch::optim::AdamParamState&>(*kv.second);
+    s.exp_avg(s.exp_avg().to(device));
+    s.exp_avg_sq(s.exp_avg_sq().to(device));
+    if (s.max_exp_avg_sq().defined()) s.max_exp_avg_sq(s.max_exp_avg_sq().to(device));
+  }
+}
+
+/// First key whose value differs between two JSON objects ("" when equal).
+std::string first_difference(const json& a, const json& b) {
+  for (const auto& [k, v] : a.items())
+    if (!b.contains(k) || b.at(k) != v) return k;
+  for (const auto& [k, v] : b.items())
+    if (!a.contains(k)) return k;
+  return "";
+}
+
+class Trainer {
+ public:
+  Trainer(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks)
+      : opt_(opt), data_(data), hooks_(hooks), run_(opt.out),
+        device_(parse_device(opt.device)), dp_(opt.distributed, device_) {}
+
+  TrainSummary run();
+
+ private:
+  void log(const std::string& line) const;
+  void start_or_resume();
+  ValMetrics validate(int64_t step);
+  void write_checkpoint(int64_t step, int64_t epoch);
+  json train_state(int64_t step, int64_t epoch) const;
+
+  const TrainOptions& opt_;
+  const TrainingData& data_;
+  TrainHooks hooks_;
+  RunDir run_;
+  torch::Device device_;
+  DataParallel dp_;
+  ModelOptions model_options_;
+  CompositeModel model_{nullptr};
+  std::unique_ptr<torch::optim::Adam> optimizer_;
+  std::unique_ptr<Recipe> recipe_;
+  std::unique_ptr<MetricsLog> metrics_;
+  int64_t step_ = 0;
+  double elapsed_before_s_ = 0;  ///< training time of earlier sessions
+  Clock::time_point session_start_;
+  TrainSummary summary_;
+};
+
+void Trainer::log(const std::string& line) const {
+  if (hooks_.quiet || !dp_.is_main()) return;
+  if (stderr_is_tty())
+    std::fprintf(stderr, "\r\033[K%s\n", line.c_str());
+  else
+    std::fprintf(stderr, "%s\n", line.c_str());
+}
+
+json Trainer::train_state(int64_t step, int64_t epoch) const {
+  return {{"train_state_version", kTrainStateVersion},
+          {"recipe", opt_.recipe},
+          {"step", step},
+          {"epoch", epoch},
+          {"seed", opt_.seed},
+          {"rng", "per step: torch::manual_seed(mix_seed(mix_seed(seed, step), rank)); "
+                  "data order: epoch_permutation(train clips, seed, epoch)"},
+          {"world_size", dp_.world_size()},
+          {"global_batch", opt_.batch * dp_.world_size()},
+          {"lr", learning_rate(opt_.optim, step)},
+          {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)},
+          {"options", json::parse(train_options_to_json(opt_))},
+          {"data", data_.describe()}};
+}
+
+void Trainer::write_checkpoint(int64_t step, int64_t epoch) {
+  if (!dp_.is_main()) return;
+  const fs::path path = run_.checkpoint_path(step);
+  save_checkpoint(path, model_, optimizer_.get(), step, train_state(step, epoch).dump());
+  run_.prune_checkpoints(opt_.schedule.keep_checkpoints);
+  summary_.checkpoint = path;
+}
+
+void Trainer::start_or_resume() {
+  recipe_ = make_recipe(opt_.recipe, opt_.optim);
+  model_options_ = training_model_options(opt_);
+  EPISODIC_CHECK(model_options_.channels() == 3,
+                 "preset '" << opt_.preset << "' has " << model_options_.channels()
+                            << " channels; the clip cache holds RGB (3)");
+  const int64_t need_frames = model_options_.frames_in() + model_options_.frames_out();
+  if (data_.source().frames() < need_frames || data_.source().height() != model_options_.image_size() ||
+      data_.source().width() != model_options_.image_size())
+    throw Error("the training clips are " + std::to_string(data_.source().frames()) + " frames of " +
+                std::to_string(data_.source().width()) + "x" + std::to_string(data_.source().height()) +
+                "; preset '" + opt_.preset + "' needs " + std::to_string(need_frames) + " frames of " +
+                std::to_string(model_options_.image_size()) + "x" +
+                std::to_string(model_options_.image_size()));
+
+  const auto latest = run_.latest_checkpoint();
+  if (!opt_.resume && (latest || fs::exists(run_.metrics_path())))
+    throw Error("'" + opt_.out.string() + "' already holds a training run (" +
+                (latest ? "checkpoint " + latest->path.filename().string() : std::string("metrics.jsonl")) +
+                "); pass --resume to continue it, or choose another --out");
+  if (opt_.resume && !latest)
+    throw Error("--resume: no checkpoint (ckpt-*.pt) in '" + opt_.out.string() + "'");
+
+  auto adam_options = torch::optim::AdamOptions(opt_.optim.lr)
+                          .betas({opt_.optim.beta1, opt_.optim.beta2})
+                          .eps(opt_.optim.eps)
+                          .weight_decay(opt_.optim.weight_decay);
+  if (opt_.resume) {
+    Checkpoint c = load_checkpoint(latest->path, device_);
+    if (c.train_state_json.empty() || !c.optimizer)
+      throw Error("checkpoint '" + latest->path.string() +
+                  "' holds a model only (no training state); it cannot be resumed");
+    const json want = json::parse(options_to_json(model_options_));
+    const json have = json::parse(options_to_json(c.options));
+    if (have.value("name", "") != want.value("name", ""))
+      throw Error("checkpoint '" + latest->path.string() + "' was trained with preset '" +
+                  have.value("name", "?") + "', not '" + want.value("name", "?") + "'");
+    if (const std::string k = first_difference(have, want); !k.empty())
+      throw Error("checkpoint '" + latest->path.string() + "': hyper-parameter '" + k + "' is " +
+                  (have.contains(k) ? have[k].dump() : "absent") + ", this run asks for " +
+                  (want.contains(k) ? want[k].dump() : "absent"));
+    check_resumable(latest->path.string(), c.train_state_json, opt_, data_.describe());
+    if (c.step != latest->step)
+      throw Error("checkpoint '" + latest->path.string() + "' holds step " + std::to_string(c.step) +
+                  " but its name says " + std::to_string(latest->step));
+    model_ = c.model;
+    model_->to(device_);
+    optimizer_ = std::make_unique<torch::optim::Adam>(model_->parameters(), adam_options);
+    optimizer_->load(*c.optimizer);
+    optimizer_state_to(*optimizer_, device_);
+    step_ = c.step;
+    elapsed_before_s_ = json::parse(c.train_state_json).value("elapsed_s", 0.0);
+    if (dp_.is_main()) {
+      const size_t dropped = drop_metrics_after(run_.metrics_path(), step_);
+      log("resuming " + latest->path.string() + " at step " + std::to_string(step_) +
+          (dropped ? " (dropped " + std::to_string(dropped) + " metric records logged after it)" : ""));
+    }
+  } else {
+    torch::manual_seed(opt_.seed);
+    model_ = CompositeModel(model_options_);
+    model_->to(device_);
+    dp_.broadcast_parameters(*model_);
+    optimizer_ = std::make_unique<torch::optim::Adam>(model_->parameters(), adam_options);
+  }
+  if (dp_.is_main()) {
+    fs::create_directories(opt_.out);
+    write_file_atomic(run_.options_path(), train_options_to_json(opt_) + "\n");
+    metrics_ = std::make_unique<MetricsLog>(run_.metrics_path());
+  }
+  dp_.barrier();
+}
+
+ValMetrics Trainer::validate(int64_t step) {
+  const auto& val = data_.val_indices();
+  const ClipSource& src = data_.source();
+  const int64_t fi = model_options_.frames_in(), fo = model_options_.frames_out();
+  // Sums over clips: count, 3 losses, then per frame position sum and sum of
+  // squares of PSNR for recon (fi), pred (fo), baseline (fi + fo).
+  const int64_t n_psnr = 2 * (fi + fo + fi + fo);
+  torch::Tensor sums = torch::zeros({4 + n_psnr}, torch::kFloat64);
+  std::vector<size_t> mine;
+  for (size_t k = static_cast<size_t>(dp_.rank()); k < val.size(); k += dp_.world_size())
+    mine.push_back(val[k]);
+
+  model_->eval();
+  torch::NoGradGuard no_grad;
+  std::vector<uint8_t> buf;
+  for (size_t first = 0; first < mine.size(); first += static_cast<size_t>(opt_.batch)) {
+    const int64_t b = std::min<int64_t>(opt_.batch, static_cast<int64_t>(mine.size() - first));
+    buf.resize(src.clip_bytes() * static_cast<size_t>(b));
+    for (int64_t k = 0; k < b; ++k) src.read_into(mine[first + k], buf.data() + src.clip_bytes() * k);
+    torch::Tensor x = batch_tensor(buf, b, src, device_);
+    RecipeOutput r = recipe_->run(model_, x);
+    auto psnr = [](const torch::Tensor& out, const torch::Tensor& target) {
+      torch::Tensor mse = (out.clamp(0, 1) - target).pow(2).mean({2, 3, 4});  // [B, T]
+      return (10.0 * torch::log10(1.0 / mse.clamp_min(1e-10))).to(torch::kCPU, torch::kFloat64);
+    };
+    torch::Tensor p_r = psnr(r.out.recon, r.target_in);
+    torch::Tensor p_p = psnr(r.out.pred, r.target_future);
+    torch::Tensor mean_colour = r.target_in.mean({1, 3, 4}, /*keepdim=*/true);  // [B,1,C,1,1]
+    torch::Tensor truth = torch::cat({r.target_in, r.target_future}, 1);
+    torch::Tensor p_b = psnr(mean_colour.expand_as(truth), truth);
+    torch::Tensor per_frame = torch::cat({p_r, p_p, p_b}, 1);  // [B, 2(fi+fo)]
+    torch::Tensor row = torch::cat(
+        {torch::tensor({static_cast<double>(b), r.loss.total.item<double>() * b,
+                        r.loss.recon.item<double>() * b, r.loss.pred.item<double>() * b},
+                       torch::kFloat64),
+         per_frame.sum(0), per_frame.pow(2).sum(0)});
+    sums += row;
+  }
+  model_->train();
+  dp_.all_reduce_sum(sums);
+
+  ValMetrics m;
+  m.step = step;
+  auto s = sums.accessor<double, 1>();
+  const double n = s[0];
+  m.clips = static_cast<int64_t>(n);
+  if (n <= 0) return m;
+  m.loss = s[1] / n;
+  m.loss_recon = s[2] / n;
+  m.loss_pred = s[3] / n;
+  const int64_t w = fi + fo + fi + fo;
+  auto fill = [&](int64_t from, int64_t count, std::vector<double>& mean, std::vector<double>& sd) {
+    for (int64_t k = from; k < from + count; ++k) {
+      const double mu = s[4 + k] / n;
+      mean.push_back(mu);
+      sd.push_back(std::sqrt(std::max(0.0, s[4 + w + k] / n - mu * mu)));
+    }
+  };
+  fill(0, fi, m.psnr_recon, m.psnr_recon_std);
+  fill(fi, fo, m.psnr_pred, m.psnr_pred_std);
+  fill(fi + fo, fi + fo, m.psnr_baseline, m.psnr_baseline_std);
+  return m;
+}
+
+TrainSummary Trainer::run() {
+  session_start_ = Clock::now();
+  std::unique_ptr<StopSignal> own_stop;
+  StopSignal* stop = hooks_.stop;
+  if (stop == nullptr) {
+    own_stop = std::make_unique<StopSignal>();
+    stop = own_stop.get();
+  }
+  start_or_resume();
+  summary_.preset = opt_.preset;
+  summary_.start_step = step_;
+  summary_.parameters = count_parameters(*model_);
+
+  LoaderOptions lo;
+  lo.batch = opt_.batch;
+  lo.world_size = dp_.world_size();
+  lo.rank = dp_.rank();
+  lo.seed = opt_.seed;
+  lo.start_step = step_;
+  lo.threads = opt_.data.loader_threads;
+  lo.prefetch = opt_.data.prefetch_batches;
+  BatchLoader loader(data_.source(), data_.train_indices(), lo);
+
+  int64_t total_steps = opt_.schedule.steps > 0 ? opt_.schedule.steps : 0;
+  if (opt_.schedule.epochs > 0) {
+    const auto by_epochs = static_cast<int64_t>(std::ceil(opt_.schedule.epochs * loader.steps_per_epoch()));
+    total_steps = total_steps > 0 ? std::min(total_steps, by_epochs) : by_epochs;
+  }
+  const double limit_s = opt_.schedule.minutes * 60.0;
+  const int64_t global_batch = opt_.batch * dp_.world_size();
+
+  log("episodic train: preset " + opt_.preset + " (" + std::to_string(summary_.parameters) +
+      " parameters), recipe " + opt_.recipe + ", " + std::to_string(data_.train_indices().size()) +
+      " training / " + std::to_string(data_.val_indices().size()) + " validation clips, batch " +
+      std::to_string(opt_.batch) + (dp_.world_size() > 1 ? " x " + std::to_string(dp_.world_size()) + " ranks (" + dp_.backend() + ")" : "") +
+      ", " + std::to_string(loader.steps_per_epoch()) + " steps/epoch, device " + opt_.device);
+
+  std::unique_ptr<Progress> bar;
+  if (!hooks_.quiet && dp_.is_main()) {
+    bar = std::make_unique<Progress>("train", total_steps, "steps");
+    bar->set(step_);
+  }
+  model_->train();
+  double win_loss = 0, win_recon = 0, win_pred = 0;
+  int64_t win_n = 0, last_val_step = -1, last_ckpt_step = opt_.resume ? step_ : -1, epoch = 0;
+  Clock::time_point win_start = Clock::now();
+  const Clock::time_point loop_start = Clock::now();
+
+  for (;;) {
+    bool want_stop = stop->requested() || (limit_s > 0 && seconds_since(loop_start) >= limit_s);
+    want_stop = dp_.any(want_stop);
+    if (want_stop || (total_steps > 0 && step_ >= total_steps)) {
+      summary_.interrupted = stop->requested();
+      break;
+    }
+    Batch batch = loader.next();
+    EPISODIC_CHECK(batch.step == step_, "loader at step " << batch.step << ", trainer at " << step_);
+    epoch = batch.epoch;
+    torch::Tensor x = batch_tensor(batch.rgb, batch.size, data_.source(), device_);
+
+    const double lr = learning_rate(opt_.optim, step_);
+    for (auto& g : optimizer_->param_groups())
+      static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+    torch::manual_seed(mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)),
+                                static_cast<uint64_t>(dp_.rank())));
+    optimizer_->zero_grad();
+    RecipeOutput r = recipe_->run(model_, x);
+    const double loss = r.loss.total.item<double>();
+    if (!std::isfinite(loss))
+      throw Error("training diverged: the loss is " + std::to_string(loss) + " at step " +
+                  std::to_string(step_) + (summary_.checkpoint.empty() ? std::string()
+                                           : " (last checkpoint " + summary_.checkpoint.string() + ")"));
+    r.loss.total.backward();
+    dp_.average_gradients(*model_);
+    optimizer_->step();
+    ++step_;
+    win_loss += loss;
+    win_recon += r.loss.recon.item<double>();
+    win_pred += r.loss.pred.item<double>();
+    ++win_n;
+
+    if (step_ % opt_.schedule.log_every == 0) {
+      torch::Tensor w = torch::tensor({win_loss, win_recon, win_pred, double(win_n)}, torch::kFloat64);
+      dp_.all_reduce_sum(w);
+      auto a = w.accessor<double, 1>();
+      const double dt = seconds_since(win_start);
+      summary_.last_train_loss = a[0] / a[3];
+      if (metrics_)
+        metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch}, {"lr", lr},
+                          {"loss", a[0] / a[3]}, {"loss_recon", a[1] / a[3]},
+                          {"loss_pred", a[2] / a[3]},
+                          {"clips_per_s", dt > 0 ? win_n * global_batch / dt : 0.0},
+                          {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
+      win_loss = win_recon = win_pred = 0;
+      win_n = 0;
+      win_start = Clock::now();
+    }
+    if (bar) {
+      std::string status = "loss " + fmt("%.5f", loss) + "  lr " + fmt("%.3g", lr) + "  " +
+                           fmt("%.1f", bar->rate() * global_batch) + " clips/s";
+      if (limit_s > 0) status += "  left " + format_duration(limit_s - seconds_since(loop_start));
+      bar->advance(1, status);
+    }
+    if (step_ % opt_.schedule.val_every == 0 && !data_.val_indices().empty()) {
+      ValMetrics m = validate(step_);
+      last_val_step = step_;
+      summary_.last_val = m;
+      if (metrics_) metrics_->append(m.to_json());
+      log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) +
+          ", PSNR recon [" + join_db(m.psnr_recon) + "] pred [" + join_db(m.psnr_pred) +
+          "] dB, mean-colour baseline " + join_db(m.psnr_baseline));
+    }
+    if (step_ % opt_.schedule.checkpoint_every == 0) {
+      write_checkpoint(step_, epoch);
+      last_ckpt_step = step_;
+    }
+    if (hooks_.after_step) hooks_.after_step(step_);
+  }
+
+  if (win_n > 0) {
+    torch::Tensor w = torch::tensor({win_loss, win_recon, win_pred, double(win_n)}, torch::kFloat64);
+    dp_.all_reduce_sum(w);
+    auto a = w.accessor<double, 1>();
+    summary_.last_train_loss = a[0] / a[3];
+    if (metrics_)
+      metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch},
+                        {"lr", learning_rate(opt_.optim, step_ - 1)}, {"loss", a[0] / a[3]},
+                        {"loss_recon", a[1] / a[3]}, {"loss_pred", a[2] / a[3]},
+                        {"clips_per_s", 0.0},
+                        {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
+  }
+  if (last_val_step != step_ && step_ > summary_.start_step && !data_.val_indices().empty()) {
+    ValMetrics m = validate(step_);
+    summary_.last_val = m;
+    if (metrics_) metrics_->append(m.to_json());
+  }
+  if (last_ckpt_step != step_) write_checkpoint(step_, epoch);
+  if (bar) bar->finish(summary_.interrupted ? "stopped by signal" : "done");
+  if (dp_.is_main()) {
+    save_checkpoint(run_.model_path(), model_);
+    summary_.model = run_.model_path();
+    if (summary_.checkpoint.empty())
+      if (auto l = run_.latest_checkpoint()) summary_.checkpoint = l->path;
+    try {
+      save_training_chart(read_metrics(run_.metrics_path()), run_.chart_path());
+      summary_.chart = run_.chart_path();
+    } catch (const Error& e) {
+      log(std::string("no chart drawn: ") + e.what());
+    }
+  }
+  dp_.barrier();
+  summary_.final_step = step_;
+  summary_.minutes = seconds_since(session_start_) / 60.0;
+  return summary_;
+}
+
+}  // namespace
+
+json ValMetrics::to_json() const {
+  return {{"kind", "val"},
+          {"step", step},
+          {"clips", clips},
+          {"loss", loss},
+          {"loss_recon", loss_recon},
+          {"loss_pred", loss_pred},
+          {"psnr_recon", psnr_recon},
+          {"psnr_recon_std", psnr_recon_std},
+          {"psnr_pred", psnr_pred},
+          {"psnr_pred_std", psnr_pred_std},
+          {"psnr_baseline", psnr_baseline},
+          {"psnr_baseline_std", psnr_baseline_std}};
+}
+
+ModelOptions training_model_options(const TrainOptions& opt) {
+  ModelOptions m = preset(opt.preset);
+  if (opt.no_dropout) m.encoder_dropout(0.0).decoder_dropout(0.0).latent_noise(0.0);
+  return m;
+}
+
+void check_resumable(const std::string& path, const std::string& state_text,
+                     const TrainOptions& opt, const json& data_desc) {
+  json st;
+  try {
+    st = json::parse(state_text);
+  } catch (const json::exception& e) {
+    throw Error("checkpoint '" + path + "': the training state is not valid JSON (" + e.what() + ")");
+  }
+  if (!st.is_object() || !st.contains("train_state_version"))
+    throw Error("checkpoint '" + path + "': the training state has no train_state_version");
+  const auto version = st["train_state_version"].get<int64_t>();
+  if (version != kTrainStateVersion)
+    throw Error("checkpoint '" + path + "': training state version " + std::to_string(version) +
+                ", this episodic reads version " + std::to_string(kTrainStateVersion));
+  auto differs = [&](const std::string& what, const json& have, const json& want) {
+    if (have != want)
+      throw Error("checkpoint '" + path + "' was trained with " + what + " " + have.dump() +
+                  ", this run asks for " + want.dump() + "; resume with the same " + what +
+                  " or start a new run in another --out");
+  };
+  differs("recipe", st.value("recipe", json()), json(opt.recipe));
+  differs("seed", st.value("seed", json()), json(opt.seed));
+  differs("global batch (batch x world size)", st.value("global_batch", json()),
+          json(opt.batch * opt.distributed.world_size));
+  const json have_data = st.value("data", json::object());
+  for (const char* k : {"train_clips", "train_fingerprint", "frames", "height", "width"})
+    differs(std::string("training data (") + k + ")", have_data.value(k, json()),
+            data_desc.value(k, json()));
+}
+
+TrainSummary train(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks) {
+  validate(opt);
+  Trainer t(opt, data, hooks);
+  return t.run();
+}
+
+TrainSummary train(const TrainOptions& opt, const TrainHooks& hooks) {
+  validate(opt);
+  if (opt.data.dataset.empty() && opt.data.cache.empty())
+    throw Error("no training data: give --data DATASET or --cache CACHE");
+  const ModelOptions m = training_model_options(opt);
+  TrainingData data = TrainingData::open(opt, static_cast<int>(m.frames_in() + m.frames_out()),
+                                         static_cast<int>(m.image_size()));
+  return train(opt, data, hooks);
+}
+
+}  // namespace episodic
