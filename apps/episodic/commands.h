@@ -16,4 +16,5 @@ struct GlobalOptions {
 const GlobalOptions& global_options();
 
 void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cache
+void add_train_commands(CLI::App& app);    // train, train report
 }  // namespace episodic::cli

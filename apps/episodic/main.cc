@@ -33,6 +33,7 @@ int main(int argc, char** argv) {
   });
 
   add_dataset_commands(app);
+  add_train_commands(app);
 
   std::string cmd = "episodic";
   try {

@@ -34,3 +34,18 @@ episodic_add_test(train_options_test SOURCES train_options_test.cc LIBS episodic
 episodic_add_test(batch_loader_test SOURCES batch_loader_test.cc LIBS episodic_train)
 episodic_add_test(data_parallel_test SOURCES data_parallel_test.cc LIBS episodic_train)
 episodic_add_test(train_run_files_test SOURCES run_files_test.cc LIBS episodic_train)
+
+# End-to-end tests of the training loop (tiny preset, synthetic clips).
+add_library(episodic_train_testing STATIC test_clips.cc)
+target_link_libraries(episodic_train_testing PUBLIC episodic_train)
+episodic_add_test(trainer_test SOURCES trainer_test.cc LIBS episodic_train_testing)
+if(EPISODIC_BUILD_TESTS)
+  add_executable(dist_train_worker dist_train_worker.cc)
+  target_link_libraries(dist_train_worker PRIVATE episodic_train_testing)
+endif()
+episodic_add_test(data_parallel_train_test SOURCES data_parallel_train_test.cc LIBS episodic_train)
+if(TARGET data_parallel_train_test)
+  add_dependencies(data_parallel_train_test dist_train_worker)
+  target_compile_definitions(data_parallel_train_test PRIVATE
+    EPISODIC_DIST_TRAIN_WORKER="$<TARGET_FILE:dist_train_worker>")
+endif()

@@ -171,6 +171,7 @@ void Trainer::start_or_resume() {
                 "); pass --resume to continue it, or choose another --out");
   if (opt_.resume && !latest)
     throw Error("--resume: no checkpoint (ckpt-*.pt) in '" + opt_.out.string() + "'");
+  dp_.barrier();  // every rank has looked at RUN_DIR before rank 0 writes to it
 
   auto adam_options = torch::optim::AdamOptions(opt_.optim.lr)
                           .betas({opt_.optim.beta1, opt_.optim.beta2})

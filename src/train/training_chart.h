@@ -3,7 +3,7 @@
 // Usage:
 //   auto records = episodic::read_metrics("runs/x/metrics.jsonl");
 //   episodic::save_training_chart(records, "runs/x/training.png");
-//   // or: `episodic report runs/x`
+//   // or: `episodic train report runs/x`
 //
 // One PNG with three panels side by side:
 //  1. training loss (every logged window) and validation loss over steps

@@ -1,0 +1,283 @@
+// The training loop end to end on the tiny preset and a few synthetic clips:
+// resume equals uninterrupted, resume errors, validation metrics, the files
+// of a run.
+#include "train/trainer.h"
+
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+#include <optional>
+
+#include "model/checkpoint.h"
+#include "model/composite_model.h"
+#include "train/metrics_log.h"
+#include "train/run_dir.h"
+#include "train/stop_signal.h"
+#include "train/test_clips.h"
+#include "util/error.h"
+#include "util/file_util.h"
+
+namespace episodic {
+namespace {
+namespace fs = std::filesystem;
+
+fs::path fresh_dir(const std::string& name) {
+  fs::path d = fs::temp_directory_path() /
+               ("episodic_trainer_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  return d;
+}
+
+class TrainerTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    const ModelOptions m = preset("tiny");
+    frames_ = static_cast<int>(m.frames_in() + m.frames_out());
+    size_ = static_cast<int>(m.image_size());
+    opt_.preset = "tiny";
+    opt_.batch = 2;
+    opt_.seed = 5;
+    opt_.schedule.log_every = 1;
+    opt_.schedule.val_every = 2;
+    opt_.schedule.checkpoint_every = 100;
+    opt_.data.val_fraction = 0.2;
+    opt_.data.loader_threads = 2;
+    data_ = std::make_unique<TrainingData>(
+        testing::moving_square_data(10, frames_, size_, 3, opt_.data));
+  }
+
+  TrainSummary run(const fs::path& out, int64_t steps, bool resume,
+                   int64_t stop_at = -1) {
+    TrainOptions o = opt_;
+    o.out = out;
+    o.schedule.steps = steps;
+    o.resume = resume;
+    StopSignal stop;
+    TrainHooks hooks;
+    hooks.quiet = true;
+    hooks.stop = &stop;
+    if (stop_at > 0)
+      hooks.after_step = [&](int64_t s) {
+        if (s == stop_at) stop.request();
+      };
+    return train(o, *data_, hooks);
+  }
+
+  static std::vector<torch::Tensor> parameters_of(const fs::path& ckpt) {
+    Checkpoint c = load_checkpoint(ckpt);
+    std::vector<torch::Tensor> out;
+    for (const auto& p : c.model->parameters()) out.push_back(p.detach().clone());
+    return out;
+  }
+
+  int frames_ = 10, size_ = 16;
+  TrainOptions opt_;
+  std::unique_ptr<TrainingData> data_;
+};
+
+TEST_F(TrainerTest, ResumeAfterStopEqualsUninterrupted) {
+  const fs::path a = fresh_dir("straight"), b = fresh_dir("resumed");
+  TrainSummary sa = run(a, 6, false);
+  EXPECT_EQ(sa.final_step, 6);
+  EXPECT_FALSE(sa.interrupted);
+
+  // Stopped as if by Ctrl-C after step 3: a checkpoint at 3, then resume to 6.
+  TrainSummary sb = run(b, 6, false, /*stop_at=*/3);
+  EXPECT_TRUE(sb.interrupted);
+  EXPECT_EQ(sb.final_step, 3);
+  ASSERT_TRUE(fs::exists(RunDir(b).checkpoint_path(3)));
+  TrainSummary sc = run(b, 6, true);
+  EXPECT_EQ(sc.start_step, 3);
+  EXPECT_EQ(sc.final_step, 6);
+
+  auto pa = parameters_of(RunDir(a).checkpoint_path(6));
+  auto pb = parameters_of(RunDir(b).checkpoint_path(6));
+  ASSERT_EQ(pa.size(), pb.size());
+  int64_t changed = 0;
+  auto p0 = parameters_of(RunDir(b).checkpoint_path(3));
+  for (size_t i = 0; i < pa.size(); ++i) {
+    EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i << " differs";
+    changed += !torch::equal(pa[i], p0[i]);
+  }
+  EXPECT_GT(changed, 0) << "steps 4..6 changed no parameter";
+  // The metrics of the resumed run continue the first part's steps.
+  auto recs = read_metrics(RunDir(b).metrics_path());
+  int64_t last_train_step = 0;
+  for (const auto& r : recs)
+    if (r["kind"] == "train") {
+      EXPECT_GT(r["step"].get<int64_t>(), last_train_step);
+      last_train_step = r["step"].get<int64_t>();
+    }
+  EXPECT_EQ(last_train_step, 6);
+}
+
+TEST_F(TrainerTest, RunFolderHoldsCheckpointsMetricsModelAndChart) {
+  const fs::path d = fresh_dir("files");
+  opt_.schedule.checkpoint_every = 1;
+  opt_.schedule.keep_checkpoints = 2;
+  TrainSummary s = run(d, 4, false);
+  RunDir run_dir(d);
+  auto ckpts = run_dir.checkpoints();
+  ASSERT_EQ(ckpts.size(), 2u);
+  EXPECT_EQ(ckpts[0].step, 3);
+  EXPECT_EQ(ckpts[1].step, 4);
+  EXPECT_TRUE(fs::exists(run_dir.model_path()));
+  EXPECT_TRUE(fs::exists(run_dir.chart_path()));
+  EXPECT_TRUE(fs::exists(run_dir.options_path()));
+  Checkpoint c = load_checkpoint(ckpts[1].path);
+  EXPECT_EQ(c.step, 4);
+  auto st = nlohmann::json::parse(c.train_state_json);
+  EXPECT_EQ(st["train_state_version"], kTrainStateVersion);
+  EXPECT_EQ(st["recipe"], "paper");
+  EXPECT_EQ(st["seed"], 5);
+  EXPECT_EQ(st["options"]["preset"], "tiny");
+  Checkpoint m = load_checkpoint(run_dir.model_path());
+  EXPECT_TRUE(m.train_state_json.empty());
+  ASSERT_TRUE(s.last_val);
+  EXPECT_TRUE(std::isfinite(s.last_train_loss));
+  int train_records = 0, val_records = 0;
+  for (const auto& r : read_metrics(run_dir.metrics_path()))
+    (r["kind"] == "train" ? train_records : val_records)++;
+  EXPECT_EQ(train_records, 4);
+  EXPECT_EQ(val_records, 2);  // steps 2 and 4
+  // A second fresh run into the same folder is refused (nothing overwritten).
+  EXPECT_THROW(run(d, 4, false), Error);
+}
+
+// A Python interpreter that has torch: /usr/bin/python3 first, then python3.
+std::optional<std::string> python_with_torch() {
+  for (const char* py : {"/usr/bin/python3", "python3"}) {
+    const std::string cmd = std::string(py) + " -c 'import torch' >/dev/null 2>&1";
+    if (std::system(cmd.c_str()) == 0) return std::string(py);
+  }
+  return std::nullopt;
+}
+
+TEST_F(TrainerTest, PythonReadsTheTrainingStateAndWeights) {
+  const auto py = python_with_torch();
+  if (!py) GTEST_SKIP() << "no Python interpreter with torch (tried /usr/bin/python3, python3)";
+  const fs::path d = fresh_dir("python");
+  run(d, 2, false);
+  const fs::path ckpt = RunDir(d).checkpoint_path(2), out = d / "py.txt";
+  // What docs/training.md tells a user to do.
+  const std::string script =
+      "import json, sys, torch\n"
+      "ck = torch.jit.load(sys.argv[1], map_location='cpu')\n"
+      "st = json.loads(ck.train_state_json)\n"
+      "n = sum(p.numel() for p in ck.model.parameters())\n"
+      "open(sys.argv[2], 'w').write('%d %s %s %d' % (st['step'], st['recipe'], "
+      "json.loads(ck.options_json)['name'], n))\n";
+  write_file_atomic(d / "read.py", script);
+  const std::string cmd = *py + " " + (d / "read.py").string() + " " + ckpt.string() + " " +
+                          out.string();
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  int64_t n = 0;
+  for (const auto& p : load_checkpoint(ckpt).model->parameters()) n += p.numel();
+  EXPECT_EQ(read_file(out), "2 paper tiny " + std::to_string(n));
+}
+
+TEST_F(TrainerTest, ValidationBaselineMatchesADirectComputation) {
+  const fs::path d = fresh_dir("val");
+  TrainSummary s = run(d, 1, false);
+  ASSERT_TRUE(s.last_val);
+  const ValMetrics& v = *s.last_val;
+  const auto& val = data_->val_indices();
+  ASSERT_EQ(v.clips, static_cast<int64_t>(val.size()));
+  ASSERT_EQ(v.psnr_baseline.size(), static_cast<size_t>(frames_));
+  ASSERT_EQ(v.psnr_recon.size(), 5u);
+  // Mean-colour baseline computed here with plain loops over the uint8 clips.
+  const ClipSource& src = data_->source();
+  std::vector<uint8_t> clip(src.clip_bytes());
+  const size_t px = static_cast<size_t>(size_) * size_;
+  for (int t = 0; t < frames_; ++t) {
+    double psnr_sum = 0;
+    for (size_t i : val) {
+      src.read_into(i, clip.data());
+      double mean[3] = {0, 0, 0};
+      for (int f = 0; f < 5; ++f)
+        for (size_t p = 0; p < px; ++p)
+          for (int c = 0; c < 3; ++c) mean[c] += clip[(f * px + p) * 3 + c] / 255.0;
+      for (double& m : mean) m /= 5.0 * px;
+      double se = 0;
+      for (size_t p = 0; p < px; ++p)
+        for (int c = 0; c < 3; ++c) {
+          const double e = clip[(t * px + p) * 3 + c] / 255.0 - mean[c];
+          se += e * e;
+        }
+      psnr_sum += 10 * std::log10(1.0 / (se / (3.0 * px)));
+    }
+    EXPECT_NEAR(v.psnr_baseline[t], psnr_sum / val.size(), 1e-3) << "frame " << t;
+  }
+  for (double p : v.psnr_recon) EXPECT_TRUE(std::isfinite(p) && p > 0);
+  EXPECT_GT(v.loss, 0);
+  EXPECT_NEAR(v.loss, v.loss_recon + v.loss_pred, 1e-6 * std::max(1.0, v.loss));
+}
+
+TEST_F(TrainerTest, ResumeRefusesWhatCannotContinue) {
+  const fs::path d = fresh_dir("refuse");
+  run(d, 2, false);
+  const fs::path ckpt = RunDir(d).checkpoint_path(2);
+  ASSERT_TRUE(fs::exists(ckpt));
+
+  auto expect_error = [&](const std::string& needle, auto&& body) {
+    try {
+      body();
+      ADD_FAILURE() << "no error (expected one mentioning '" << needle << "')";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  // Another preset.
+  expect_error("preset", [&] {
+    TrainOptions o = opt_;
+    o.out = d;
+    o.resume = true;
+    o.schedule.steps = 4;
+    o.preset = "cpu-64";
+    StopSignal stop;
+    TrainHooks h;
+    h.quiet = true;
+    h.stop = &stop;
+    const ModelOptions m = preset("cpu-64");
+    TrainingData other = testing::moving_square_data(
+        10, static_cast<int>(m.frames_in() + m.frames_out()), static_cast<int>(m.image_size()), 3,
+        o.data);
+    train(o, other, h);
+  });
+  // Other hyper-parameters of the same preset.
+  expect_error("hyper-parameter", [&] {
+    opt_.no_dropout = true;
+    run(d, 4, true);
+  });
+  opt_.no_dropout = false;
+  // Another seed.
+  expect_error("seed", [&] {
+    opt_.seed = 6;
+    run(d, 4, true);
+  });
+  opt_.seed = 5;
+  // A wrong training-state version.
+  {
+    Checkpoint c = load_checkpoint(ckpt);
+    auto st = nlohmann::json::parse(c.train_state_json);
+    st["train_state_version"] = kTrainStateVersion + 1;
+    torch::optim::Adam adam(c.model->parameters());
+    adam.load(*c.optimizer);
+    save_checkpoint(ckpt, c.model, &adam, c.step, st.dump());
+  }
+  expect_error("version", [&] { run(d, 4, true); });
+  // A truncated file.
+  {
+    std::string bytes = read_file(ckpt);
+    write_file_atomic(ckpt, bytes.substr(0, bytes.size() / 2));
+  }
+  expect_error(ckpt.filename().string(), [&] { run(d, 4, true); });
+  // No checkpoint at all.
+  expect_error("no checkpoint", [&] { run(fresh_dir("empty"), 4, true); });
+}
+
+}  // namespace
+}  // namespace episodic
