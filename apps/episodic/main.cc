@@ -37,6 +37,7 @@ int main(int argc, char** argv) {
   add_eval_commands(app);
   add_memory_commands(app);
   add_robot_commands(app);
+  add_train_commands(app);
 
   std::string cmd = "episodic";
   try {
