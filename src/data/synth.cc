@@ -458,7 +458,10 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
     SynthClipSpec probe;
     probe.width = opt.width, probe.height = opt.height;
     probe.min_frames = opt.min_frames, probe.max_frames = opt.max_frames;
-    probe.max_frames = probe.min_frames;
+    if (probe.min_frames < 2 || probe.max_frames < probe.min_frames)
+      throw Error("synthetic clip length range [" + std::to_string(opt.min_frames) + ", " +
+                  std::to_string(opt.max_frames) + "] is invalid (need 2 <= min <= max)");
+    probe.max_frames = probe.min_frames;  // the shortest clip is enough to check the size
     render_synth_clip(probe);
   }
 

@@ -176,3 +176,21 @@ TEST(Synth, DatasetLoadsAs20bnV2BalancedAndCachesExactly) {
   EXPECT_EQ(write_preview(l, dir / "sheet.png", po), 24);  // 2 per class
   EXPECT_GT(fs::file_size(dir / "sheet.png"), 1000u);
 }
+
+TEST(Synth, BadOptionsAreErrors) {
+  SynthClipSpec s;
+  s.class_index = 12;
+  EXPECT_THROW(render_synth_clip(s), Error);
+  s.class_index = 0;
+  s.width = 8;
+  EXPECT_THROW(render_synth_clip(s), Error);
+  s.width = 32;
+  s.split = "test";
+  EXPECT_THROW(render_synth_clip(s), Error);
+  SynthDatasetOptions o;
+  o.out = temp_dir("synth_bad") / "out";
+  o.min_frames = 20;
+  o.max_frames = 10;
+  EXPECT_THROW(write_synth_dataset(o), Error);
+  EXPECT_FALSE(fs::exists(o.out));
+}
