@@ -16,5 +16,6 @@ struct GlobalOptions {
 const GlobalOptions& global_options();
 
 void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cache
+void add_memory_commands(CLI::App& app);   // memorize, recall, memory, reconstruct, predict
 void add_robot_commands(CLI::App& app);    // act
 }  // namespace episodic::cli
