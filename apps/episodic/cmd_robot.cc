@@ -21,12 +21,16 @@
 #include "robot/scene_object.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#ifdef EPISODIC_MEMORY_MODEL
+#include "memory/recall.h"
+#endif
 
 namespace episodic::cli {
 namespace {
 namespace fs = std::filesystem;
 
 struct ActArgs {
+  std::string model, memory, pca = "none";
   std::string episode;
   std::string scene;
   std::string object, object_box;
@@ -105,19 +109,50 @@ void run_act(const ActArgs& a) {
                 ") lies outside the scene '" + a.scene + "' (" + std::to_string(scene.cols) + "x" +
                 std::to_string(scene.rows) + ")");
 
-  // The episode.
+  // The episode: the memory's best match for the still scene, or the given video.
   EpisodeRef ep;
-  ep.source = a.episode;
+  if (!a.episode.empty()) {
+    ep.source = a.episode;
+  } else {
+#ifdef EPISODIC_MEMORY_MODEL
+    Recaller r = Recaller::open(a.memory, a.model.empty()
+                                              ? std::nullopt
+                                              : std::optional<fs::path>(a.model));
+    RecallOptions opt;
+    opt.top = 1;
+    opt.pca = a.pca;
+    opt.key_frames = false;
+    const std::vector<Match> m = r.recall_still(a.scene, opt);
+    if (m.empty()) throw Error("memory '" + a.memory + "' holds no episode to recall");
+    ep.source = m[0].source;
+    ep.start_s = m[0].start_s;
+    ep.end_s = m[0].end_s;
+    ep.id = m[0].id;
+    ep.label = m[0].label;
+    ep.clip_id = m[0].clip_id;
+    ep.score = m[0].score;
+    std::error_code ec;
+    if (!fs::exists(ep.source, ec))
+      throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + a.memory +
+                  "': its source '" + ep.source +
+                  "' no longer exists; the trajectory is extracted from the source video");
+#else
+    throw Error("this build has no model: recalling from a memory is not available; "
+                "give the episode's video with --episode");
+#endif
+  }
 
   robot::ReadFramesOptions ro;
   ro.start_s = ep.start_s;
   ro.end_s = ep.end_s;
+  ro.progress = true;
   const robot::FrameSequence seq = robot::read_all_frames(ep.source, ro);
 
   robot::PlanOptions po;
   po.dt = a.dt;
   po.duration = a.duration;
   po.dmp.basis_functions = a.basis;
+  po.trajectory.progress = true;
   const robot::MotionPlan plan = robot::plan_motion(seq, scene.size(), object, po);
 
   // Outputs.
@@ -150,6 +185,8 @@ void run_act(const ActArgs& a) {
   je["frames_read"] = seq.frames.size();
   je["fps"] = seq.fps;
   j["episode"] = je;
+  if (!a.memory.empty())
+    j["recall"] = {{"memory", a.memory}, {"model", a.model}, {"pca", a.pca}};
   nlohmann::json js;
   js["image"] = fs::absolute(a.scene).string();
   js["width"] = scene.cols;
@@ -188,12 +225,19 @@ void add_robot_commands(CLI::App& app) {
   auto args = std::make_shared<ActArgs>();
   auto* act = app.add_subcommand(
       "act",
-      "Turn an episode into a robot motion for the object in a still scene: extract the moving "
-      "object's trajectory from the episode's video, learn a DMP, replay it from the object "
-      "(CSV + JSON trajectory, PNG picture)");
-  act->add_option("--episode", args->episode, "Video file or frame folder of the episode to imitate")
-      ->required()
-      ->check(CLI::ExistingPath);
+      "Recall the episode that best matches a still scene and turn it into a robot motion for "
+      "the object in the scene: extract the moving object's trajectory from the episode's "
+      "video, learn a DMP, replay it from the object (CSV + JSON trajectory, PNG picture)");
+  auto* memory = act->add_option("--memory", args->memory, "Memory database to recall the episode from");
+  act->add_option("--model", args->model,
+                  "Model checkpoint (default: the one the memory was built with)")
+      ->needs(memory);
+  act->add_option("--pca", args->pca, "Recall with none, K (plain PCA) or class-mean:K")
+      ->needs(memory);
+  act->add_option("--episode", args->episode,
+                  "Instead of recalling: the video file or frame folder of the episode to imitate")
+      ->check(CLI::ExistingPath)
+      ->excludes(memory);
   act->add_option("--scene", args->scene, "Still image of the current scene")
       ->required()
       ->check(CLI::ExistingFile);
@@ -209,7 +253,11 @@ void add_robot_commands(CLI::App& app) {
       ->check(CLI::NonNegativeNumber);
   act->add_option("--basis", args->basis, "DMP basis functions per dimension")
       ->check(CLI::Range(2, 1000));
-  act->callback([args] { run_act(*args); });
+  act->callback([args] {
+    if (args->memory.empty() && args->episode.empty())
+      throw Error("give --memory DB (with --model CKPT) to recall the episode, or --episode VIDEO");
+    run_act(*args);
+  });
 }
 
 }  // namespace episodic::cli

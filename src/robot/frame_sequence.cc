@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <limits>
+#include <memory>
 #include <mutex>
 #include <string>
 
@@ -13,6 +14,7 @@
 #include <opencv2/videoio.hpp>
 
 #include "util/error.h"
+#include "util/progress.h"
 
 namespace episodic::robot {
 namespace fs = std::filesystem;
@@ -98,6 +100,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
     throw Error("cannot read frames from '" + source.string() + "': no such file or folder");
   FrameSequence seq;
   Collector collect(source, opt, seq);
+  std::unique_ptr<Progress> bar;
   const double t0 = opt.start_s.value_or(0.0);
   const double t1 = opt.end_s.value_or(std::numeric_limits<double>::infinity());
 
@@ -114,6 +117,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
       throw Error("cannot read frames from folder '" + source.string() +
                   "': it holds no jpg/png/bmp image");
     EPISODIC_CHECK(opt.folder_fps > 0, "folder_fps=" << opt.folder_fps);
+    if (opt.progress) bar = std::make_unique<Progress>("read frames", static_cast<int64_t>(files.size()), "frames");
     seq.fps = opt.folder_fps;
     seq.start_s = t0;
     for (size_t i = 0; i < files.size(); ++i) {
@@ -125,6 +129,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
         throw Error("cannot read image '" + files[i].string() + "' in frame folder '" +
                     source.string() + "': not a decodable image");
       collect.add(img);
+      if (bar) bar->advance();
     }
   } else {
     // FFmpeg's own messages about a damaged file duplicate the error thrown
@@ -140,6 +145,11 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
     if (!cap.isOpened())
       throw Error("cannot open video '" + source.string() + "': not a video that FFmpeg can open");
     double fps = cap.get(cv::CAP_PROP_FPS);
+    if (opt.progress) {
+      // The container's frame count is a hint (often off); the bar is for the eye only.
+      const double hint = cap.get(cv::CAP_PROP_FRAME_COUNT);
+      bar = std::make_unique<Progress>("read frames", hint > 0 ? static_cast<int64_t>(hint) : 0, "frames");
+    }
     if (!(fps > 0 && fps < 1000)) fps = opt.folder_fps;
     seq.fps = fps;
     bool first = true;
@@ -166,8 +176,10 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
                     source.string() + "'");
       if (first) { seq.start_s = t; first = false; }
       collect.add(frame);
+      if (bar) bar->advance();
     }
   }
+  if (bar) bar->finish();
   if (seq.frames.empty())
     throw Error("no frame read from '" + source.string() + "'" +
                 (opt.start_s || opt.end_s ? " in the requested segment" : ""));

@@ -32,6 +32,8 @@ struct ReadFramesOptions {
   /// Hard cap on the number of frames kept (protects memory on long videos);
   /// frames beyond it are an error, never silently dropped.
   int max_frames = 20000;
+  /// Show a progress bar on stderr (util/progress.h) while decoding.
+  bool progress = false;
   /// Frame rate assumed for a folder of images, which carries none (20BN v1
   /// frame folders are 12 fps; video/clip.h assumes the same).
   double folder_fps = 12.0;

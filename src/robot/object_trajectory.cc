@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <numeric>
 #include <optional>
 
@@ -9,6 +10,7 @@
 #include <opencv2/tracking.hpp>
 
 #include "util/error.h"
+#include "util/progress.h"
 
 namespace episodic::robot {
 namespace {
@@ -126,6 +128,7 @@ class Detector {
     std::vector<std::vector<Blob>> blobs(frames_.size());
     cv::Mat grouped, labels;
     for (size_t f = 0; f < frames_.size(); ++f) {
+      if (bar_) bar_->advance();
       cv::Mat mask = foreground(static_cast<int>(f), bg);
       cv::dilate(mask, grouped, group_kernel_);
       const int n = cv::connectedComponents(grouped, labels, 8, CV_32S);
@@ -165,6 +168,9 @@ class Detector {
   }
 
   double min_area() const { return min_area_; }
+  void set_progress(Progress* bar) { bar_ = bar; }
+  double threshold() const { return thr_; }
+  void set_threshold(double t) { thr_ = t; }
   double gate() const { return opt_.max_jump_frac * diag_; }
 
   static double median_area_of(const Track& t, const std::vector<std::vector<Blob>>& blobs) {
@@ -304,6 +310,7 @@ class Detector {
   const TrajectoryOptions& opt_;
   double min_area_ = 0, diag_ = 0;
   int width_ = 0, height_ = 0;
+  Progress* bar_ = nullptr;
   mutable double thr_ = 0;
   cv::Mat open_kernel_, group_kernel_;
 };
@@ -588,6 +595,12 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
   out.fps = fps;
 
   Detector det(frames, opt);
+  std::unique_ptr<Progress> bar;
+  if (opt.progress) {
+    bar = std::make_unique<Progress>("track object", static_cast<int64_t>(n) * (opt.refine_background ? 3 : 2),
+                                     "frames");
+    det.set_progress(bar.get());
+  }
   const std::vector<int> idx = sample_indices(n, opt.background_samples);
   cv::Mat bg = median_background(frames, idx, nullptr, cv::Mat());
   cv::Mat bg_used = bg;
@@ -597,9 +610,12 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
   if (opt.refine_background) {
     const auto exclude = boxes_for_exclusion(track, blobs, n, size, det.gate());
     cv::Mat bg2 = median_background(frames, idx, &exclude, bg);
+    const double thr1 = det.threshold();
     auto blobs2 = det.detect(bg2, idx);
     Track track2 = det.select(blobs2);
-    if (!track2.hits.empty()) {
+    if (track2.hits.empty()) {
+      det.set_threshold(thr1);  // keep the first pass, with its threshold
+    } else {
       bg_used = bg2;
       blobs = std::move(blobs2);
       track = std::move(track2);
@@ -651,6 +667,7 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
       for (int f = from; f != to; f += step) {
         const int gap = last ? std::min(std::abs(f - last_f), opt.max_gap + 1) : 1;
         const cv::Point2d guess = last ? *last : near[f];
+        if (bar) bar->advance();
         auto cb = color_blob(frames[f], colors, guess, det.gate() * gap, det.min_area(), opt.group_px);
         if (!cb) continue;
         set_detected(f, *cb, 1.0);
@@ -710,6 +727,7 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
     f = e;
   }
 
+  if (bar) bar->finish();
   const double inv = 1.0 / scale;
   for (int f = 0; f < n; ++f) {
     TrajectoryPoint& p = pts[f];

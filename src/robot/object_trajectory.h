@@ -83,8 +83,10 @@ struct TrajectoryOptions {
   bool use_color_model = true;
   /// Re-estimate the background without the object (step 4).
   bool refine_background = true;
-  /// Fill gaps with the CSRT tracker (step 5); off = hold the last position.
+  /// Fill gaps with the CSRT tracker (step 6); off = hold the last position.
   bool use_tracker = true;
+  /// Show a progress bar on stderr (util/progress.h) over the passes.
+  bool progress = false;
 };
 
 /// How a point of the trajectory was obtained.

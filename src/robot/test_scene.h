@@ -32,6 +32,8 @@ struct SceneSpec {
   /// Frames at the start during which the object rests (part of `frames`).
   int rest_frames = 0;
   unsigned seed = 7;
+  /// Added to the background's B, G, R (tells scenes apart at a glance).
+  cv::Scalar tint{0, 0, 0};
   /// A skin-coloured arm reaches in from the bottom edge, pushes the object
   /// (kTranslate only) and leaves again: the object rests for the first and
   /// last quarter, the arm moves all the time.
@@ -97,7 +99,8 @@ inline void draw_object(cv::Mat& img, cv::Point2d c, cv::Size2d sz, double angle
 
 inline Scene make_scene(const SceneSpec& spec) {
   Scene s;
-  const cv::Mat bg = texture(spec.size, spec.seed);
+  cv::Mat bg = texture(spec.size, spec.seed);
+  bg += spec.tint;
   const double S = spec.size;
   for (int f = 0; f < spec.frames; ++f) {
     const int moving = std::max(1, spec.frames - 1 - spec.rest_frames);
