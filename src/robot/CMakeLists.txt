@@ -17,3 +17,11 @@ target_link_libraries(episodic_robot PUBLIC episodic_util ${OpenCV_LIBS} nlohman
 episodic_add_test(robot_trajectory_test SOURCES object_trajectory_test.cc LIBS episodic_robot)
 episodic_add_test(robot_dmp_test SOURCES dmp_test.cc LIBS episodic_robot)
 episodic_add_test(robot_plan_test SOURCES motion_plan_test.cc LIBS episodic_robot)
+
+# `episodic act` end to end; needs the model and the memory's encode path.
+if(EPISODIC_BUILD_TESTS AND EPISODIC_MEMORY_MODEL)
+  episodic_add_test(robot_act_test SOURCES act_test.cc
+                    LIBS episodic_robot episodic_model nlohmann_json::nlohmann_json)
+  target_compile_definitions(robot_act_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
+  add_dependencies(robot_act_test episodic)
+endif()
