@@ -91,8 +91,14 @@ void draw_path(cv::Mat& img, const std::vector<cv::Point>& pts, cv::Scalar color
   }
 }
 
-void caption(cv::Mat& canvas, const std::string& text, int x) {
-  cv::putText(canvas, text, {x + 6, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(255, 255, 255), 1,
+// Draws `text` at the top of the panel starting at x, shrunk to fit `width`.
+void caption(cv::Mat& canvas, const std::string& text, int x, int width) {
+  double scale = 0.5;
+  int base = 0;
+  while (scale > 0.25 &&
+         cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base).width > width - 12)
+    scale -= 0.025;
+  cv::putText(canvas, text, {x + 6, 20}, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(255, 255, 255), 1,
               cv::LINE_AA);
 }
 
@@ -142,8 +148,8 @@ cv::Mat render_plan(const cv::Mat& scene, const cv::Mat& episode_frame, const Mo
   cv::Mat canvas(panel_height + bar, left.cols + 4 + right.cols, CV_8UC3, cv::Scalar(32, 32, 32));
   left.copyTo(canvas(cv::Rect(0, bar, left.cols, left.rows)));
   right.copyTo(canvas(cv::Rect(left.cols + 4, bar, right.cols, right.rows)));
-  caption(canvas, scene_caption, 0);
-  caption(canvas, episode_caption, left.cols + 4);
+  caption(canvas, scene_caption, 0, left.cols);
+  caption(canvas, episode_caption, left.cols + 4, right.cols);
   return canvas;
 }
 
