@@ -25,6 +25,7 @@
 #include "eval/retrieval_run.h"
 #include "memory/memory_store.h"
 #include "util/error.h"
+#include "util/file_util.h"
 #include "util/progress.h"
 #if EPISODIC_EVAL_MODEL
 #include "eval/model_eval.h"
