@@ -82,12 +82,13 @@ struct Row {
   int64_t n;
   std::string index, note;
   double build_s = 0, single_ms = 0, batch_ms = 0, recall1 = -1, recall10 = -1;
+  bool batch_skipped = false;
 };
 
 // Median latency of single queries (at least 3, until ~budget seconds), and
 // the best of a few runs of one batch of 64.
 void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim, double budget,
-             Row& row, SearchResult* batch_out) {
+             Row& row, SearchResult* batch_out, bool skip_batch = false) {
   std::vector<double> t;
   for (int64_t i = 0; i < 64; ++i) {
     const double t0 = now_s();
@@ -99,6 +100,10 @@ void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim,
   }
   std::sort(t.begin(), t.end());
   row.single_ms = 1e3 * t[t.size() / 2];
+  if (skip_batch) {
+    row.batch_skipped = true;
+    return;
+  }
   double best = 1e30;
   for (int rep = 0; rep < 3; ++rep) {
     const double t0 = now_s();
@@ -157,6 +162,7 @@ int main(int argc, char** argv) {
   data.rows(0, 64, 2, q.data());
 
   std::vector<Row> rows;
+  double faiss_batch_s_per_row = 0;
   for (int64_t n : sizes) {
     const double budget = 2.0;
     // Exact (ours): also the ground truth for recall.
@@ -178,14 +184,25 @@ int main(int argc, char** argv) {
       fill(index, data, n);
       r.build_s = now_s() - t0;
       SearchResult got;
-      measure(index, q, dim, budget, r, &got);
-      int agree = 0;
-      for (int64_t i = 0; i < 64; ++i) agree += got.id(i, 0) == truth.id(i, 0);
-      r.recall1 = agree / 64.0;
+      // FAISS's batched flat search runs on the reference BLAS here: skip the
+      // batch when the last size's batch, scaled by size, would exceed 5 min.
+      const bool skip = faiss_batch_s_per_row * static_cast<double>(n) > 300.0;
+      measure(index, q, dim, budget, r, &got, skip);
+      if (!skip) {
+        faiss_batch_s_per_row = r.batch_ms / 1e3 / static_cast<double>(n);
+        int agree = 0;
+        for (int64_t i = 0; i < 64; ++i) agree += got.id(i, 0) == truth.id(i, 0);
+        r.recall1 = agree / 64.0;
+      } else {
+        r.note = "batch skipped: about " +
+                 std::to_string(static_cast<int>(faiss_batch_s_per_row * static_cast<double>(n))) +
+                 " s";
+      }
       rows.push_back(r);
     }
     {
-      IvfOptions o;
+      IvfOptions o;  // library defaults, with nlist = sqrt(n) of the whole memory
+      o.nlist = std::max<int64_t>(1, static_cast<int64_t>(std::sqrt(static_cast<double>(n))));
       IvfIndex index(dim, Metric::kCosine, o);
       double t0 = now_s();
       // Train on the first rows (up to o.max_train), then add everything.
@@ -227,9 +244,14 @@ int main(int argc, char** argv) {
                     1e3 * static_cast<double>(r.n) * dim * 4 / (kBandwidthGBs * 1e9));
       note = b;
     }
-    std::printf("| %lld | %s | %.2f | %.3f | %.0f | %.2f | %.0f | %s | %s | %s |\n",
-                (long long)r.n, r.index.c_str(), r.build_s, r.single_ms, 1e3 / r.single_ms,
-                r.batch_ms, 64e3 / r.batch_ms, rec1, rec10, note.c_str());
+    char batch_ms[32] = "skipped", batch_qs[32] = "-";
+    if (!r.batch_skipped) {
+      std::snprintf(batch_ms, sizeof(batch_ms), "%.2f", r.batch_ms);
+      std::snprintf(batch_qs, sizeof(batch_qs), "%.0f", 64e3 / r.batch_ms);
+    }
+    std::printf("| %lld | %s | %.2f | %.3f | %.0f | %s | %s | %s | %s | %s |\n", (long long)r.n,
+                r.index.c_str(), r.build_s, r.single_ms, 1e3 / r.single_ms, batch_ms, batch_qs,
+                rec1, rec10, note.c_str());
   }
   return 0;
 }

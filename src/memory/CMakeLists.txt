@@ -54,3 +54,10 @@ if(EPISODIC_BUILD_TESTS)
   episodic_add_test(memory_cli_test SOURCES memory_cli_test.cc LIBS episodic_memory)
   target_compile_definitions(memory_cli_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
 endif()
+
+# The encode path end to end (tiny model, tiny synthetic clips).
+if(EPISODIC_BUILD_TESTS AND TARGET episodic_memory_model)
+  episodic_add_test(memorize_test SOURCES memorize_test.cc
+                    LIBS episodic_memory_model nlohmann_json::nlohmann_json opencv_imgcodecs)
+  target_compile_definitions(memorize_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
+endif()

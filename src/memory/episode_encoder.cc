@@ -4,6 +4,7 @@
 #include <limits>
 
 #include "model/checkpoint.h"
+#include "model/clip_tensor.h"
 #include "util/error.h"
 
 namespace episodic {
@@ -11,23 +12,7 @@ namespace episodic {
 torch::Tensor clip_frames_to_tensor(const Clip& clip, int t0, int count) {
   EPISODIC_CHECK(t0 >= 0 && t0 + count <= clip.frames,
                  "frames [" << t0 << ", " << t0 + count << ") of a " << clip.frames << "-frame clip");
-  auto u8 = torch::from_blob(const_cast<uint8_t*>(clip.frame(t0)),
-                             {count, clip.height, clip.width, 3}, torch::kUInt8);
-  return u8.permute({0, 3, 1, 2}).to(torch::kFloat32).div(255.0).contiguous();
-}
-
-Clip tensor_to_clip(const torch::Tensor& frames) {
-  EPISODIC_CHECK(frames.dim() == 4 && frames.size(1) == 3,
-                 "expected [T, 3, H, W] frames, got " << frames.sizes());
-  auto u8 = frames.detach().to(torch::kCPU).clamp(0, 1).mul(255.0).round().to(torch::kUInt8)
-                .permute({0, 2, 3, 1}).contiguous();
-  Clip c;
-  c.frames = static_cast<int>(u8.size(0));
-  c.height = static_cast<int>(u8.size(1));
-  c.width = static_cast<int>(u8.size(2));
-  c.rgb.assign(u8.data_ptr<uint8_t>(), u8.data_ptr<uint8_t>() + u8.numel());
-  for (int t = 0; t < c.frames; ++t) c.source_frame_index.push_back(t);
-  return c;
+  return clip_to_tensor(clip).slice(0, t0, t0 + count).contiguous();
 }
 
 std::vector<double> psnr_per_frame(const torch::Tensor& output, const torch::Tensor& truth) {

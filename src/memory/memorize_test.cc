@@ -1,0 +1,310 @@
+// The encode path end to end with the `tiny` model (random weights) on a tiny
+// synthetic dataset: memorise (resume, skip), recall by clip and still image
+// (library and CLI), fingerprint refusal, reconstruct/predict outputs, a real
+// SIGKILL of a memorising process, and recall while another process memorises.
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <set>
+#include <thread>
+
+#include "data/synth.h"
+#include "memory/memorize.h"
+#include "memory/recall.h"
+#include "model/checkpoint.h"
+#include "util/error.h"
+
+#ifndef EPISODIC_BIN
+#error "EPISODIC_BIN must name the episodic binary"
+#endif
+
+extern char** environ;
+
+namespace episodic {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct CliRun {
+  int code;
+  std::string out;
+};
+
+CliRun run_cli(const std::string& args) {
+  const std::string cmd = std::string(EPISODIC_BIN) + " --threads 1 " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  std::array<char, 4096> buf{};
+  size_t n;
+  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
+  const int st = pclose(p);
+  return {WEXITSTATUS(st), out};
+}
+
+pid_t spawn_cli(const std::vector<std::string>& args, const fs::path& log) {
+  std::vector<std::string> all = {EPISODIC_BIN, "--threads", "1"};
+  all.insert(all.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  pid_t pid = -1;
+  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  return rc == 0 ? pid : -1;
+}
+
+int64_t stored(const fs::path& db) {
+  std::error_code ec;
+  if (!fs::exists(db, ec)) return 0;
+  try {
+    return MemoryStore::open(db, {true, 30000}).size();
+  } catch (const Error&) {
+    return 0;  // being created
+  }
+}
+
+// Shared fixture: one dataset, two tiny models, made once per test binary.
+class Memorize : public ::testing::Test {
+ protected:
+  static fs::path root;
+  static fs::path data, model_a, model_b;
+  static int64_t clips;
+
+  static void SetUpTestSuite() {
+    root = fs::temp_directory_path() / ("episodic-memorize-test-" + std::to_string(getpid()));
+    fs::create_directories(root);
+    SynthDatasetOptions o;
+    o.out = data = root / "synth";
+    o.per_class = 2;
+    o.val_per_class = 1;
+    o.width = o.height = 32;
+    o.min_frames = 12;
+    o.max_frames = 14;
+    o.threads = 1;
+    auto s = write_synth_dataset(o);
+    clips = s.train + s.validation;
+    torch::manual_seed(1);
+    CompositeModel a(preset("tiny"));
+    save_checkpoint(model_a = root / "tiny-a.pt", a);
+    torch::manual_seed(2);
+    CompositeModel b(preset("tiny"));
+    save_checkpoint(model_b = root / "tiny-b.pt", b);
+  }
+  static void TearDownTestSuite() {
+    std::error_code ec;
+    fs::remove_all(root, ec);
+  }
+  static fs::path first_video() {
+    std::vector<fs::path> v;
+    for (const auto& f : fs::directory_iterator(data / "20bn-something-something-v2"))
+      v.push_back(f.path());
+    std::sort(v.begin(), v.end());
+    return v.at(0);
+  }
+};
+fs::path Memorize::root, Memorize::data, Memorize::model_a, Memorize::model_b;
+int64_t Memorize::clips = 0;
+
+TEST_F(Memorize, LibraryMemorizeRecallStillAndResume) {
+  const fs::path db = root / "lib.db";
+  EpisodeEncoder enc = EpisodeEncoder::load(model_a);
+  MemorizeOptions opt;
+  opt.batch_size = 8;
+  opt.progress = false;
+  MemorizeStats st = memorize({data}, enc, db, opt);
+  EXPECT_EQ(st.stored, clips);
+  EXPECT_EQ(st.skipped, 0);
+  EXPECT_TRUE(st.failed.empty());
+  MemorizeStats again = memorize({data}, enc, db, opt);
+  EXPECT_EQ(again.stored, 0);
+  EXPECT_EQ(again.skipped, clips);
+
+  MemoryStore s = MemoryStore::open(db);
+  EXPECT_EQ(s.size(), clips);
+  EXPECT_EQ(s.header().latent_dim, 32);  // tiny: fc_units 16
+  EXPECT_EQ(s.header().model_fingerprint, enc.fingerprint());
+  auto e = s.get(1, true);
+  ASSERT_TRUE(e);
+  EXPECT_FALSE(e->label.empty());
+  EXPECT_EQ(e->key_frames.size(), 3u);
+  cv::Mat kf = cv::imdecode(std::vector<uchar>(e->key_frames[0].bytes.begin(),
+                                               e->key_frames[0].bytes.end()),
+                            cv::IMREAD_COLOR);
+  EXPECT_FALSE(kf.empty());
+
+  Recaller r = Recaller::open(db);  // the model recorded in the memory
+  RecallOptions ro;
+  ro.top = 3;
+  // A stored clip recalls itself with similarity 1.
+  auto m = r.recall_source(e->source, ro);
+  ASSERT_EQ(m.size(), 3u);
+  EXPECT_EQ(m[0].id, 1);
+  EXPECT_NEAR(m[0].score, 1.0, 1e-4);
+  EXPECT_EQ(m[0].label, e->label);
+  EXPECT_EQ(m[0].key_frames.size(), 3u);
+  // A still image (repeated to fill the encoder's frames).
+  const fs::path still = root / "still.png";
+  cv::Mat bgr(40, 60, CV_8UC3, cv::Scalar(30, 120, 200));
+  ASSERT_TRUE(cv::imwrite(still.string(), bgr));
+  auto ms = r.recall_still(still, ro);
+  EXPECT_EQ(ms.size(), 3u);
+  EXPECT_GE(ms[0].score, ms[2].score);
+  Clip q = r.read_query(still);
+  EXPECT_EQ(q.frames, 5);
+  EXPECT_EQ(r.recall(q, ro)[0].id, ms[0].id);
+  // Class-mean PCA over 12 classes: capped at 11 components.
+  ro.pca = "class-mean:200";
+  EXPECT_EQ(r.recall_source(e->source, ro)[0].id, 1);
+  EXPECT_EQ(r.memory().transform(parse_pca_spec("class-mean:200"))->components(), 11);
+
+  // Another model is refused, naming the memory's model.
+  try {
+    Recaller::open(db, model_b);
+    ADD_FAILURE() << "another model was accepted";
+  } catch (const Error& err) {
+    const std::string msg = err.what();
+    EXPECT_NE(msg.find("was built with"), std::string::npos) << msg;
+    EXPECT_NE(msg.find(enc.fingerprint()), std::string::npos) << msg;
+  }
+  EpisodeEncoder other = EpisodeEncoder::load(model_b);
+  EXPECT_THROW(memorize({data}, other, db, opt), Error);
+}
+
+TEST_F(Memorize, CliRecallReconstructPredict) {
+  const fs::path db = root / "cli.db";
+  CliRun m = run_cli("memorize --model " + model_a.string() + " --memory " + db.string() + " " +
+                     data.string() + " --batch 16");
+  ASSERT_EQ(m.code, 0) << m.out;
+  EXPECT_NE(m.out.find(std::to_string(clips) + " stored"), std::string::npos) << m.out;
+
+  const fs::path video = first_video();
+  CliRun r = run_cli("recall --memory " + db.string() + " " + video.string() + " --json --picture " +
+                     (root / "recall.png").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  auto j = nlohmann::json::parse(r.out);
+  ASSERT_EQ(j["matches"].size(), 3u);
+  EXPECT_EQ(j["matches"][0]["source"], fs::absolute(video).lexically_normal().string());
+  EXPECT_NEAR(j["matches"][0]["score"].get<double>(), 1.0, 1e-4);
+  cv::Mat pic = cv::imread((root / "recall.png").string());
+  EXPECT_EQ(pic.rows, 4 * (96 + 4) + 4);  // the query and 3 matches
+
+  CliRun table = run_cli("recall --model " + model_a.string() + " --memory " + db.string() + " " +
+                         video.string() + " --top 5 --metric euclidean --pca 4");
+  ASSERT_EQ(table.code, 0) << table.out;
+  EXPECT_NE(table.out.find("distance"), std::string::npos) << table.out;
+
+  CliRun wrong = run_cli("recall --model " + model_b.string() + " --memory " + db.string() + " " +
+                         video.string());
+  EXPECT_EQ(wrong.code, 1);
+  EXPECT_EQ(wrong.out.rfind("episodic recall: error: model ", 0), 0u) << wrong.out;
+  EXPECT_NE(wrong.out.find("was built with model 'tiny'"), std::string::npos) << wrong.out;
+
+  const fs::path out1 = root / "recon";
+  CliRun rc = run_cli("reconstruct --model " + model_a.string() + " --memory " + db.string() +
+                      " --id 2 --out " + out1.string());
+  ASSERT_EQ(rc.code, 0) << rc.out;
+  EXPECT_NE(rc.out.find("reconstruction PSNR (dB):"), std::string::npos) << rc.out;
+  for (const char* f : {"reconstruction.png", "reconstruction.webm", "reconstruction.json",
+                        "reconstruction-4.png"})
+    EXPECT_TRUE(fs::exists(out1 / f)) << f;
+  auto rj = nlohmann::json::parse(std::ifstream(out1 / "reconstruction.json"));
+  EXPECT_EQ(rj["psnr_db"].size(), 5u);
+
+  const fs::path out2 = root / "pred";
+  CliRun pr = run_cli("predict --model " + model_a.string() + " " + video.string() + " --out " +
+                      out2.string());
+  ASSERT_EQ(pr.code, 0) << pr.out;
+  auto pj = nlohmann::json::parse(std::ifstream(out2 / "prediction.json"));
+  ASSERT_EQ(pj["psnr_db"].size(), 5u);
+  for (const auto& p : pj["psnr_db"]) EXPECT_GT(p.get<double>(), 0.0);
+  EXPECT_TRUE(fs::exists(out2 / "prediction.webm"));
+  EXPECT_GT(fs::file_size(out2 / "prediction.webm"), 0u);
+  cv::Mat strip = cv::imread((out2 / "prediction.png").string());
+  EXPECT_EQ(strip.rows, 2 * (96 + 4) + 4);  // ground truth row + prediction row
+}
+
+TEST_F(Memorize, SigkillMidRunLosesNoBatchAndRerunCompletes) {
+  const fs::path db = root / "kill.db";
+  pid_t child = spawn_cli({"memorize", "--model", model_a.string(), "--memory", db.string(),
+                           data.string(), "--batch", "1"},
+                          root / "kill.log");
+  ASSERT_GT(child, 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  while (stored(db) < 3 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(120))
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_EQ(kill(child, SIGKILL), 0);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "memorize ended before it was killed";
+  {
+    MemoryStore s = MemoryStore::open(db);
+    EXPECT_EQ(s.integrity_check(), "ok");
+    const int64_t n = s.size();
+    EXPECT_GE(n, 3);
+    EXPECT_LT(n, clips);
+    for (const auto& e : s.list()) EXPECT_TRUE(s.get(e.id, true));  // each readable whole
+  }
+  CliRun again = run_cli("memorize --model " + model_a.string() + " --memory " + db.string() +
+                         " " + data.string());
+  ASSERT_EQ(again.code, 0) << again.out;
+  MemoryStore s = MemoryStore::open(db);
+  EXPECT_EQ(s.size(), clips);
+  std::set<std::string> sources;
+  for (const auto& e : s.list()) sources.insert(e.source);
+  EXPECT_EQ(static_cast<int64_t>(sources.size()), clips) << "duplicates after resuming";
+}
+
+TEST_F(Memorize, RecallWhileAnotherProcessMemorizes) {
+  const fs::path db = root / "concurrent.db";
+  pid_t child = spawn_cli({"memorize", "--model", model_a.string(), "--memory", db.string(),
+                           data.string(), "--batch", "1"},
+                          root / "concurrent.log");
+  ASSERT_GT(child, 0);
+  int status = 0;
+  bool exited = false;
+  const auto t0 = std::chrono::steady_clock::now();
+  while (stored(db) < 1 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(120)) {
+    if (waitpid(child, &status, WNOHANG) == child) {
+      exited = true;
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_FALSE(exited) << "memorize ended before storing anything";
+  const fs::path video = first_video();
+  int recalls = 0, overlapped = 0;
+  for (;;) {
+    const bool running = waitpid(child, &status, WNOHANG) == 0;
+    Recaller r = Recaller::open(db);
+    RecallOptions ro;
+    ro.top = 2;
+    auto m = r.recall_source(video, ro);
+    EXPECT_GE(m.size(), 1u);
+    ++recalls;
+    if (!running) break;
+    ++overlapped;
+  }
+  ASSERT_TRUE(WIFEXITED(status)) << "memorize failed";
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  EXPECT_GE(overlapped, 1) << "no recall ran while memorize was running";
+  EXPECT_EQ(stored(db), clips);
+}
+
+}  // namespace
+}  // namespace episodic
