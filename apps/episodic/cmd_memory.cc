@@ -1,6 +1,7 @@
 // `episodic memorize | recall | memory info|export|remove | reconstruct | predict`.
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -13,11 +14,9 @@
 #include "memory/npy.h"
 #include "util/error.h"
 #include "util/file_util.h"
-#ifdef EPISODIC_MEMORY_MODEL
 #include "memory/frames_output.h"
 #include "memory/memorize.h"
 #include "memory/recall.h"
-#endif
 
 namespace episodic::cli {
 namespace {
@@ -123,13 +122,14 @@ void add_memory_group(CLI::App& app) {
   }
 }
 
-#ifdef EPISODIC_MEMORY_MODEL
-
 void print_matches(const std::vector<Match>& m, Metric metric) {
-  std::printf("%-4s  %-6s  %-24s  %-10s  %s\n", "rank", "id", "label",
+  int w = 5;
+  for (const Match& x : m) w = std::max(w, static_cast<int>(x.label.size()));
+  w = std::min(w, 60);
+  std::printf("%-4s  %-6s  %-*s  %-10s  %s\n", "rank", "id", w, "label",
               metric == Metric::kCosine ? "similarity" : "distance", "source");
   for (const Match& x : m)
-    std::printf("%-4d  %-6lld  %-24s  %-10.4f  %s%s\n", x.rank, static_cast<long long>(x.id),
+    std::printf("%-4d  %-6lld  %-*s  %-10.4f  %s%s\n", x.rank, static_cast<long long>(x.id), w,
                 x.label.empty() ? "-" : x.label.c_str(), x.score, x.source.c_str(),
                 segment_text(x.start_s, x.end_s).c_str());
 }
@@ -317,17 +317,13 @@ void add_reconstruct_predict(CLI::App& app) {
   }
 }
 
-#endif  // EPISODIC_MEMORY_MODEL
-
 }  // namespace
 
 void add_memory_commands(CLI::App& app) {
   add_memory_group(app);
-#ifdef EPISODIC_MEMORY_MODEL
   add_memorize(app);
   add_recall(app);
   add_reconstruct_predict(app);
-#endif
 }
 
 }  // namespace episodic::cli

@@ -28,26 +28,12 @@ episodic_add_test(memory_store_test SOURCES memory_store_test.cc
                   LIBS episodic_memory SQLite::SQLite3)
 episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
 
-# The encode path needs the real model/video/data libraries; while one of them
-# is still a placeholder (INTERFACE) target, only the torch-free part builds.
-set(EPISODIC_MEMORY_MODEL OFF PARENT_SCOPE)
-set(_ready ON)
-foreach(dep episodic_model episodic_video episodic_data)
-  get_target_property(_type ${dep} TYPE)
-  if(_type STREQUAL "INTERFACE_LIBRARY")
-    set(_ready OFF)
-  endif()
-endforeach()
-if(_ready)
-  add_library(episodic_memory_model STATIC episode_encoder.cc memorize.cc recall.cc
-              frames_output.cc)
-  target_include_directories(episodic_memory_model PUBLIC ${PROJECT_SOURCE_DIR}/src)
-  target_link_libraries(episodic_memory_model
-    PUBLIC episodic_memory episodic_model episodic_video episodic_data ${TORCH_LIBRARIES}
-    PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs
-            opencv_videoio)
-  set(EPISODIC_MEMORY_MODEL ON PARENT_SCOPE)
-endif()
+add_library(episodic_memory_model STATIC episode_encoder.cc memorize.cc recall.cc
+            frames_output.cc)
+target_include_directories(episodic_memory_model PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(episodic_memory_model
+  PUBLIC episodic_memory episodic_model episodic_video episodic_data ${TORCH_LIBRARIES}
+  PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
 
 # The CLI commands that need no model, run as a user runs them.
 if(EPISODIC_BUILD_TESTS)
@@ -56,7 +42,7 @@ if(EPISODIC_BUILD_TESTS)
 endif()
 
 # The encode path end to end (tiny model, tiny synthetic clips).
-if(EPISODIC_BUILD_TESTS AND TARGET episodic_memory_model)
+if(EPISODIC_BUILD_TESTS)
   episodic_add_test(memorize_test SOURCES memorize_test.cc
                     LIBS episodic_memory_model nlohmann_json::nlohmann_json opencv_imgcodecs)
   target_compile_definitions(memorize_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")

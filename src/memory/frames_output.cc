@@ -3,7 +3,6 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include <cmath>
 
@@ -11,6 +10,7 @@
 #include "memory/key_frames.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "video/video_writer.h"
 
 namespace episodic {
 
@@ -72,16 +72,10 @@ FramesResult write_frames_output(const std::filesystem::path& dir, const std::st
     r.files.push_back(f);
   }
   const auto anim = dir / (name + ".webm");
-  write_atomic_with(anim, [&](const std::filesystem::path& tmp) {
-    cv::VideoWriter w(tmp.string(), cv::VideoWriter::fourcc('V', 'P', '8', '0'), 4.0,
-                      cv::Size(frames.width, frames.height));
-    if (!w.isOpened()) throw Error("cannot write animation '" + anim.string() + "' (VP8 WebM)");
-    for (int t = 0; t < frames.frames; ++t) {
-      cv::Mat rgb(frames.height, frames.width, CV_8UC3, const_cast<uint8_t*>(frames.frame(t))), bgr;
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      w.write(bgr);
-    }
-  });
+  VideoWriteOptions vo;
+  vo.fps = 4.0;
+  vo.crf = 10;
+  write_video(anim, frames, vo);  // VP9 WebM, atomic
   r.files.push_back(anim);
   const auto js = dir / (name + ".json");
   write_file_atomic(js, j.dump(2) + "\n");

@@ -8,7 +8,7 @@
 //
 // Writes into `dir` (created): <name>.png — a strip of the frames beside the
 // ground truth row when known, frames scaled up for viewing; <name>.webm — the
-// frames as a short VP8 animation (4 frames/s); <name>-<t>.png — each frame at
+// frames as a short VP9 animation (4 frames/s); <name>-<t>.png — each frame at
 // its size; <name>.json — PSNR per frame and its mean (when ground truth).
 // Every file is written atomically.
 #pragma once
