@@ -28,26 +28,29 @@ inline float sigmoidf(float x) { return 1.0f / (1.0f + std::exp(-x)); }
 inline float tanhf_fast(float x) { return 2.0f / (1.0f + std::exp(-2.0f * x)) - 1.0f; }
 
 // One sample segment: a points at gate block i of this sample + offset r
-// (gates j, f, o follow at +chw, +2chw, +3chw); b likewise or null; cp, c, h
-// at the state offset; g (saved activations, 4 blocks like a) or null.
-EPISODIC_CLONES
-void gates_forward_segment(const float* a, const float* b, const float* cp, float* c, float* h,
-                           float* g, int64_t n, int64_t chw, float fb) {
-  const bool hb = b != nullptr, hc = cp != nullptr, hg = g != nullptr;
+// (gates j, f, o follow at +chw, +2chw, +3chw); b likewise (if HB); cp, c, h
+// at the state offset; g (saved activations, 4 blocks like a; if HG).
+// The flags are template parameters so that every loop is branch-free and
+// vectorises (with exp from libmvec).
+template <bool HB, bool HC, bool HG>
+__attribute__((always_inline)) inline void gates_forward_loop(
+    const float* __restrict__ a, const float* __restrict__ b, const float* __restrict__ cp,
+    float* __restrict__ c, float* __restrict__ h, float* __restrict__ g, int64_t n, int64_t chw,
+    float fb) {
   for (int64_t k = 0; k < n; ++k) {
     float zi = a[k], zj = a[k + chw], zf = a[k + 2 * chw], zo = a[k + 3 * chw];
-    if (hb) {
+    if (HB) {
       zi += b[k];
       zj += b[k + chw];
       zf += b[k + 2 * chw];
       zo += b[k + 3 * chw];
     }
     const float gi = sigmoidf(zi), gj = tanhf_fast(zj), gf = sigmoidf(zf + fb), go = sigmoidf(zo);
-    const float cn = (hc ? cp[k] * gf : 0.0f) + gi * gj;
+    const float cn = (HC ? cp[k] * gf : 0.0f) + gi * gj;
     const float tc = tanhf_fast(cn);
     c[k] = cn;
     h[k] = tc * go;
-    if (hg) {
+    if (HG) {
       g[k] = gi;
       g[k + chw] = gj;
       g[k + 2 * chw] = gf;
@@ -56,12 +59,29 @@ void gates_forward_segment(const float* a, const float* b, const float* cp, floa
   }
 }
 
-// Backward of one segment. g: saved activations; c: the new cell state (its
-// tanh is recomputed); dz: 4 gate blocks out; dcp: state gradient out (or null).
 EPISODIC_CLONES
-void gates_backward_segment(const float* gc, const float* gh, const float* g, const float* c,
-                            const float* cp, float* dz, float* dcp, int64_t n, int64_t chw) {
-  const bool hc = cp != nullptr, hd = dcp != nullptr;
+void gates_forward_segment(const float* a, const float* b, const float* cp, float* c, float* h,
+                           float* g, int64_t n, int64_t chw, float fb) {
+  switch ((b ? 4 : 0) | (cp ? 2 : 0) | (g ? 1 : 0)) {
+    case 0: gates_forward_loop<false, false, false>(a, b, cp, c, h, g, n, chw, fb); break;
+    case 1: gates_forward_loop<false, false, true>(a, b, cp, c, h, g, n, chw, fb); break;
+    case 2: gates_forward_loop<false, true, false>(a, b, cp, c, h, g, n, chw, fb); break;
+    case 3: gates_forward_loop<false, true, true>(a, b, cp, c, h, g, n, chw, fb); break;
+    case 4: gates_forward_loop<true, false, false>(a, b, cp, c, h, g, n, chw, fb); break;
+    case 5: gates_forward_loop<true, false, true>(a, b, cp, c, h, g, n, chw, fb); break;
+    case 6: gates_forward_loop<true, true, false>(a, b, cp, c, h, g, n, chw, fb); break;
+    default: gates_forward_loop<true, true, true>(a, b, cp, c, h, g, n, chw, fb); break;
+  }
+}
+
+// Backward of one segment. g: saved activations; c: the new cell state (its
+// tanh is recomputed); dz: 4 gate blocks out; cp and dcp: previous state and
+// its gradient (both present iff HC).
+template <bool HC>
+__attribute__((always_inline)) inline void gates_backward_loop(
+    const float* __restrict__ gc, const float* __restrict__ gh, const float* __restrict__ g,
+    const float* __restrict__ c, const float* __restrict__ cp, float* __restrict__ dz,
+    float* __restrict__ dcp, int64_t n, int64_t chw) {
   for (int64_t k = 0; k < n; ++k) {
     const float gi = g[k], gj = g[k + chw], gf = g[k + 2 * chw], go = g[k + 3 * chw];
     const float tc = tanhf_fast(c[k]);
@@ -69,9 +89,19 @@ void gates_backward_segment(const float* gc, const float* gh, const float* g, co
     const float dc = gc[k] + dh * go * (1.0f - tc * tc);
     dz[k] = dc * gj * gi * (1.0f - gi);
     dz[k + chw] = dc * gi * (1.0f - gj * gj);
-    dz[k + 2 * chw] = hc ? dc * cp[k] * gf * (1.0f - gf) : 0.0f;
+    dz[k + 2 * chw] = HC ? dc * cp[k] * gf * (1.0f - gf) : 0.0f;
     dz[k + 3 * chw] = dh * tc * go * (1.0f - go);
-    if (hd) dcp[k] = dc * gf;
+    if (HC) dcp[k] = dc * gf;
+  }
+}
+
+EPISODIC_CLONES
+void gates_backward_segment(const float* gc, const float* gh, const float* g, const float* c,
+                            const float* cp, float* dz, float* dcp, int64_t n, int64_t chw) {
+  if (cp != nullptr && dcp != nullptr) {
+    gates_backward_loop<true>(gc, gh, g, c, cp, dz, dcp, n, chw);
+  } else {
+    gates_backward_loop<false>(gc, gh, g, c, cp, dz, dcp, n, chw);
   }
 }
 

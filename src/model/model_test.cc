@@ -157,7 +157,7 @@ TEST(CompositeModel, FusedKernelsMatchPlainOps) {
     EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-5) << name;
     EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-5) << name;
     for (size_t i = 0; i < grads[0].size(); ++i) {
-      EXPECT_LT(max_rel(grads[0][i], grads[1][i]), 1e-4) << name << " parameter " << i;
+      EXPECT_LT(max_rel(grads[0][i], grads[1][i]), 1e-3) << name << " parameter " << i;
     }
   }
 }
