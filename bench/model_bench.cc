@@ -48,6 +48,21 @@ double sgemm_gflops() {
   return best;
 }
 
+// The machine's dense-convolution peak as libtorch reaches it (oneDNN, which
+// does not go through BLAS): a 1×1 convolution of 512 → 512 channels.
+double conv_gflops() {
+  torch::NoGradGuard ng;
+  torch::Tensor x = torch::randn({8, 512, 32, 32}), w = torch::randn({512, 512, 1, 1});
+  torch::conv2d(x, w);
+  double best = 0;
+  for (int rep = 0; rep < 3; ++rep) {
+    auto t0 = Clock::now();
+    torch::conv2d(x, w);
+    best = std::max(best, 2.0 * 8 * 1024 * 512 * 512 / seconds_since(t0) / 1e9);
+  }
+  return best;
+}
+
 Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch,
                 int steps, int reps) {
   torch::manual_seed(0);
@@ -114,10 +129,15 @@ int main(int argc, char** argv) {
   app.add_option("--plain", plain, "Also time the C++ plain-op path")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   at::set_num_threads(threads);
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);
   const double gemm = sgemm_gflops();
-  std::printf("threads %d, batch %d, sgemm (1024^3) %.1f GFLOP/s\n\n", threads, batch, gemm);
-  std::printf("%-10s %-16s %12s %12s %10s %9s %9s %9s\n", "preset", "implementation", "train clip/s",
-              "encode clip/s", "train GF/s", "% sgemm", "train x", "encode x");
+  const double conv = conv_gflops();
+  std::printf("threads %d, batch %d, sgemm (torch::mm 1024^3, the linked BLAS) %.1f GFLOP/s, "
+              "oneDNN 1x1 conv 512->512 %.1f GFLOP/s\n",
+              threads, batch, gemm, conv);
+  std::printf("%% sgemm = achieved training FLOP/s / the sgemm figure; %% conv = / the conv figure\n\n");
+  std::printf("%-10s %-16s %12s %12s %10s %9s %9s %9s %9s\n", "preset", "implementation", "train clip/s",
+              "encode clip/s", "train GF/s", "% sgemm", "% conv", "train x", "encode x");
   std::stringstream ss(presets);
   std::string name;
   const auto tmp = std::filesystem::temp_directory_path() / ("episodic_bench_" + std::to_string(::getpid()));
@@ -133,8 +153,8 @@ int main(int argc, char** argv) {
     }
     auto row = [&](const char* impl, const Rates& r) {
       const double gf = r.train * info.flops_train_per_clip / 1e9;
-      std::printf("%-10s %-16s %12.2f %12.2f %10.1f %8.1f%% %9s %9s\n", name.c_str(), impl, r.train,
-                  r.encode, gf, 100.0 * gf / gemm,
+      std::printf("%-10s %-16s %12.2f %12.2f %10.1f %8.1f%% %8.1f%% %9s %9s\n", name.c_str(), impl, r.train,
+                  r.encode, gf, 100.0 * gf / gemm, 100.0 * gf / conv,
                   py.train > 0 ? (std::to_string(r.train / py.train).substr(0, 4) + "x").c_str() : "-",
                   py.encode > 0 ? (std::to_string(r.encode / py.encode).substr(0, 4) + "x").c_str() : "-");
       std::fflush(stdout);
