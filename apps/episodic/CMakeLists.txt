@@ -5,4 +5,3 @@ target_include_directories(episodic PRIVATE ${PROJECT_SOURCE_DIR})
 target_link_libraries(episodic PRIVATE episodic_util episodic_video episodic_data episodic_model
                       episodic_train episodic_memory episodic_memory_model episodic_eval_model
                       episodic_robot ${TORCH_LIBRARIES} CLI11::CLI11 nlohmann_json::nlohmann_json)
-target_compile_definitions(episodic PRIVATE EPISODIC_MEMORY_MODEL=1)

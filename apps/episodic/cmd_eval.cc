@@ -27,10 +27,8 @@
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"
-#if EPISODIC_EVAL_MODEL
 #include "eval/model_eval.h"
 #include "model/checkpoint.h"
-#endif
 
 namespace episodic::cli {
 namespace {
@@ -209,16 +207,11 @@ void run_retrieval_command(const RetrievalArgs& a) {
   eval::LabelledSplit split;
   int sample_size = a.size;
 
-#if EPISODIC_EVAL_MODEL
   std::optional<Checkpoint> ckpt;
   if (!a.model.empty()) {
     ckpt = load_checkpoint(a.model, device);
     sample_size = static_cast<int>(ckpt->options.image_size());
   }
-#else
-  if (!a.model.empty())
-    throw Error("--model: this build of episodic has no model component (rebuild with src/model)");
-#endif
 
   if (!a.data.empty()) {
     SampleOptions sample;
@@ -281,7 +274,6 @@ void run_retrieval_command(const RetrievalArgs& a) {
     structure_of.push_back(m.name);
     methods.push_back(std::move(m));
   }
-#if EPISODIC_EVAL_MODEL
   else if (ckpt) {
     const auto t0 = std::chrono::steady_clock::now();
     eval::ModelEvalOptions mo;
@@ -299,7 +291,6 @@ void run_retrieval_command(const RetrievalArgs& a) {
     structure_of.push_back(m.name);
     methods.push_back(std::move(m));
   }
-#endif
 
   if (!a.baselines.empty()) {
     std::vector<std::string> names = a.baselines == "all" ? eval::descriptor_baseline_names() : split_list(a.baselines);
@@ -341,7 +332,6 @@ void run_retrieval_command(const RetrievalArgs& a) {
 }
 
 void run_psnr_command(const CommonArgs& a) {
-#if EPISODIC_EVAL_MODEL
   if (a.data.empty()) throw Error("--data is required");
   const fs::path out = output_dir(a);
   const torch::Device device = parse_device(a.device);
@@ -362,10 +352,6 @@ void run_psnr_command(const CommonArgs& a) {
   else std::cout << table.to_markdown();
   std::fprintf(stderr, "results in %s (psnr.md, psnr.csv, psnr.json, psnr.png, psnr_examples.png)\n", out.c_str());
   if (!a.report.empty()) std::fprintf(stderr, "report: %s\n", eval::build_report(a.report, "episodic evaluation").c_str());
-#else
-  (void)a;
-  throw Error("this build of episodic has no model component (rebuild with src/model)");
-#endif
 }
 
 }  // namespace

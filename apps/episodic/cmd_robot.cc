@@ -21,9 +21,7 @@
 #include "robot/scene_object.h"
 #include "util/error.h"
 #include "util/file_util.h"
-#ifdef EPISODIC_MEMORY_MODEL
 #include "memory/recall.h"
-#endif
 
 namespace episodic::cli {
 namespace {
@@ -114,7 +112,6 @@ void run_act(const ActArgs& a) {
   if (!a.episode.empty()) {
     ep.source = a.episode;
   } else {
-#ifdef EPISODIC_MEMORY_MODEL
     Recaller r = Recaller::open(a.memory, a.model.empty()
                                               ? std::nullopt
                                               : std::optional<fs::path>(a.model));
@@ -136,10 +133,6 @@ void run_act(const ActArgs& a) {
       throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + a.memory +
                   "': its source '" + ep.source +
                   "' no longer exists; the trajectory is extracted from the source video");
-#else
-    throw Error("this build has no model: recalling from a memory is not available; "
-                "give the episode's video with --episode");
-#endif
   }
 
   robot::ReadFramesOptions ro;

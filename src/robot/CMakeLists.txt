@@ -19,7 +19,7 @@ episodic_add_test(robot_dmp_test SOURCES dmp_test.cc LIBS episodic_robot)
 episodic_add_test(robot_plan_test SOURCES motion_plan_test.cc LIBS episodic_robot)
 
 # `episodic act` end to end; needs the model and the memory's encode path.
-if(EPISODIC_BUILD_TESTS AND EPISODIC_MEMORY_MODEL)
+if(EPISODIC_BUILD_TESTS)
   episodic_add_test(robot_act_test SOURCES act_test.cc
                     LIBS episodic_robot episodic_model nlohmann_json::nlohmann_json)
   target_compile_definitions(robot_act_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
