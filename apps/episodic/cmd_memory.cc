@@ -162,6 +162,8 @@ void add_memorize(CLI::App& app) {
   c->add_option("--format", opt.format, "Dataset layout (auto, 20bn-v1, 20bn-v2, activitynet, "
                                         "folders, csv, unlabelled)");
   c->add_option("--label", opt.label, "Label for episodes whose source has none");
+  c->add_option("--split", opt.split, "Only this split of a dataset (train, validation, ...; "
+                                      "\"\" = all)");
   c->add_option("--batch", opt.batch_size, "Clips per batch (one transaction each)")
       ->check(CLI::PositiveNumber);
   c->add_flag("--center-crop", opt.center_crop, "Crop the centred square before resizing");

@@ -27,6 +27,12 @@ ClipList resolve_inputs(const std::vector<std::filesystem::path>& inputs,
       d.format = opt.format;
       part = load_dataset(abs, d);
     }
+    if (!opt.split.empty() && !looks_like_clip(abs)) {
+      const size_t before = part.clips.size();
+      part.clips = part.split(opt.split);
+      if (before > 0 && part.clips.empty())
+        throw Error("dataset '" + in.string() + "' has no clip in split '" + opt.split + "'");
+    }
     for (ClipInfo& c : part.clips) {
       c.source = std::filesystem::absolute(c.source, ec).lexically_normal();
       if (c.label.empty()) c.label = opt.label;

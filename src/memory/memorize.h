@@ -31,6 +31,9 @@ struct MemorizeOptions {
   std::string format = "auto";
   /// Label for episodes whose source has none ("" = unlabelled).
   std::string label;
+  /// Only clips of this split of a dataset root ("train", "validation", …;
+  /// "" = every clip). Single files and frame folders are always taken.
+  std::string split;
   /// Clips encoded and committed together (one transaction per batch).
   int batch_size = 16;
   /// Centre square crop before resizing (as for 20BN).

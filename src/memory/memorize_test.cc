@@ -137,7 +137,7 @@ TEST_F(Memorize, LibraryMemorizeRecallStillAndResume) {
 
   MemoryStore s = MemoryStore::open(db);
   EXPECT_EQ(s.size(), clips);
-  EXPECT_EQ(s.header().latent_dim, 32);  // tiny: fc_units 16
+  EXPECT_EQ(s.header().latent_dim, preset("tiny").latent_dim());
   EXPECT_EQ(s.header().model_fingerprint, enc.fingerprint());
   auto e = s.get(1, true);
   ASSERT_TRUE(e);
@@ -184,6 +184,24 @@ TEST_F(Memorize, LibraryMemorizeRecallStillAndResume) {
   }
   EpisodeEncoder other = EpisodeEncoder::load(model_b);
   EXPECT_THROW(memorize({data}, other, db, opt), Error);
+}
+
+TEST_F(Memorize, SplitKeepsOnlyThatSplitOfADataset) {
+  const fs::path db = root / "split.db";
+  EpisodeEncoder enc = EpisodeEncoder::load(model_a);
+  MemorizeOptions opt;
+  opt.progress = false;
+  opt.split = "validation";
+  MemorizeStats st = memorize({data}, enc, db, opt);
+  EXPECT_EQ(st.stored, 12);  // 1 validation clip per class, 12 classes
+  EXPECT_EQ(MemoryStore::open(db).size(), 12);
+  opt.split = "no-such-split";
+  try {
+    memorize({data}, enc, root / "split2.db", opt);
+    ADD_FAILURE() << "an empty split was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no-such-split"), std::string::npos) << e.what();
+  }
 }
 
 TEST_F(Memorize, CliRecallReconstructPredict) {

@@ -137,11 +137,12 @@ TEST_F(ActCli, RecallsTheEpisodeOfTheSceneAndMovesItsWay) {
 }
 
 TEST_F(ActCli, GivenObjectAndErrors) {
+  // The object is given: the motion starts there, not at the salient blob.
   const CliRun r = run_cli("act --memory " + (*dir_ / "m.db").string() + " --scene " +
-                           (*dir_ / "lift_scene.png").string() + " --object 20,100 --out " +
-                           (*dir_ / "lift_act").string());
+                           (*dir_ / "push_right_scene.png").string() + " --object 20,100 --out " +
+                           (*dir_ / "given_act").string());
   ASSERT_EQ(r.code, 0) << r.out;
-  EXPECT_NE(r.out.find("'lifting'"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("'pushing right'"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("(20.0, 100.0) px, given"), std::string::npos) << r.out;
 
   const CliRun bad = run_cli("act --memory " + (*dir_ / "m.db").string() + " --scene " +
