@@ -1,13 +1,67 @@
 #!/usr/bin/env bash
-# The main job on the built-in default data: makes the synthetic action
-# dataset, inspects it and previews it. Later stages (train, memorise, recall,
-# evaluate) are added as they land. Output under runs/main/ (or $RUN_DIR).
+# The main job on the built-in default data, end to end:
+#   synthetic action dataset -> inspect -> preview -> train (bounded time)
+#   -> memorise the validation split -> recall by clip and by still image
+#   -> evaluate (retrieval table with baselines, PSNR) -> report -> robot act.
+# Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
+# already there (dataset, cache, memory) and trains a fresh model.
+#
+#   TRAIN_MINUTES=8 scripts/main_job.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
 RUN_DIR=${RUN_DIR:-runs/main}
+TRAIN_MINUTES=${TRAIN_MINUTES:-8}
+PRESET=${PRESET:-cpu-64}
 mkdir -p "$RUN_DIR"
 step() { echo; echo "== $* =="; }
+t0=$(date +%s)
+
+echo "episodic main job: preset $PRESET, training for $TRAIN_MINUTES minutes; output in $RUN_DIR"
 
 step "1. synthetic action dataset -> $RUN_DIR/synth"
 "$EPISODIC" dataset synth --out "$RUN_DIR/synth"
+# A few new clips (other seed) to query the memory with.
+"$EPISODIC" dataset synth --out "$RUN_DIR/queries" --per-class 1 --val-per-class 1 --seed 777
+
+step "2. inspect"
+"$EPISODIC" dataset inspect "$RUN_DIR/synth"
+
+step "3. preview -> $RUN_DIR/preview.png"
+"$EPISODIC" dataset preview "$RUN_DIR/synth" --out "$RUN_DIR/preview.png"
+
+step "4. train $PRESET for $TRAIN_MINUTES minutes -> $RUN_DIR/train"
+rm -rf "$RUN_DIR/train"
+"$EPISODIC" train --data "$RUN_DIR/synth" --preset "$PRESET" --out "$RUN_DIR/train" \
+  --minutes "$TRAIN_MINUTES" --cache "$RUN_DIR/cache"
+MODEL="$RUN_DIR/train/model.pt"
+
+step "5. memorise the validation split -> $RUN_DIR/memory.db"
+rm -f "$RUN_DIR/memory.db" "$RUN_DIR"/memory.db-*
+"$EPISODIC" memorize --model "$MODEL" --memory "$RUN_DIR/memory.db" --split validation "$RUN_DIR/synth"
+"$EPISODIC" memory info "$RUN_DIR/memory.db"
+
+step "6. recall: a new clip, and a still image of a scene"
+query_clip=$(ls "$RUN_DIR"/queries/20bn-something-something-v2/*.webm | head -1)
+"$EPISODIC" recall --memory "$RUN_DIR/memory.db" "$query_clip" --picture "$RUN_DIR/recall-clip.png"
+ffmpeg -loglevel error -y -i "$query_clip" -frames:v 1 "$RUN_DIR/scene.png"
+"$EPISODIC" recall --memory "$RUN_DIR/memory.db" "$RUN_DIR/scene.png" --picture "$RUN_DIR/recall-still.png"
+
+step "7. evaluate: retrieval (model and baselines, 5 folds) and PSNR -> $RUN_DIR/report"
+"$EPISODIC" eval retrieval --model "$MODEL" --data "$RUN_DIR/cache" --split validation \
+  --baselines all --report "$RUN_DIR/report"
+"$EPISODIC" eval psnr --model "$MODEL" --data "$RUN_DIR/cache" --split validation \
+  --report "$RUN_DIR/report"
+
+step "8. robot: recall an episode for the still scene and adapt its motion -> $RUN_DIR/act"
+"$EPISODIC" act --model "$MODEL" --memory "$RUN_DIR/memory.db" --scene "$RUN_DIR/scene.png" \
+  --out "$RUN_DIR/act"
+
+echo
+echo "main job done in $(( ($(date +%s) - t0) / 60 )) min. Look at:"
+echo "  $RUN_DIR/preview.png            the synthetic dataset"
+echo "  $RUN_DIR/train/training.png     training and validation curves"
+echo "  $RUN_DIR/recall-clip.png        recall by a clip"
+echo "  $RUN_DIR/recall-still.png       recall by a still image"
+echo "  $RUN_DIR/report/index.html      retrieval table, similarity matrices, PSNR"
+echo "  $RUN_DIR/act/act.png            the recalled motion adapted to the scene"
