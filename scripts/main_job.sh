@@ -33,7 +33,7 @@ step "3. preview -> $RUN_DIR/preview.png"
 step "4. train $PRESET for $TRAIN_MINUTES minutes -> $RUN_DIR/train"
 rm -rf "$RUN_DIR/train"
 "$EPISODIC" train --data "$RUN_DIR/synth" --preset "$PRESET" --out "$RUN_DIR/train" \
-  --minutes "$TRAIN_MINUTES" --cache "$RUN_DIR/cache"
+  --minutes "$TRAIN_MINUTES" --cache "$RUN_DIR/cache" --val-every 100
 MODEL="$RUN_DIR/train/model.pt"
 
 step "5. memorise the validation split -> $RUN_DIR/memory.db"

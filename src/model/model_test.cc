@@ -153,9 +153,11 @@ TEST(CompositeModel, FusedKernelsMatchPlainOps) {
       composite_loss(outs[v], clip.narrow(1, 0, 5), clip.narrow(1, 5, 5), {}).total.backward();
       for (const auto& p : m->parameters()) grads[v].push_back(p.grad().clone());
     }
-    EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-5) << name;
-    EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-5) << name;
-    EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-5) << name;
+    // Same maths, float32 sums in another order (and OpenBLAS/oneDNN pick
+    // kernels by thread count): agree to the golden tests' 1e-4.
+    EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << name;
+    EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-4) << name;
+    EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-4) << name;
     for (size_t i = 0; i < grads[0].size(); ++i) {
       EXPECT_LT(max_rel(grads[0][i], grads[1][i]), 1e-3) << name << " parameter " << i;
     }
