@@ -28,18 +28,6 @@ struct TrainFlags {
   bool resume = false, no_dropout = false;
 };
 
-std::string fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
-}
-
-std::string join_db(const std::vector<double>& v) {
-  std::string s;
-  for (double x : v) s += (s.empty() ? "" : " ") + fmt("%.2f", x);
-  return s;
-}
-
 double mean(const std::vector<double>& v) {
   double s = 0;
   for (double x : v) s += x;
@@ -57,12 +45,12 @@ void print_summary(const TrainSummary& s) {
     std::printf("validation at step %lld on %lld clips: loss %.5f (recon %.5f, pred %.5f)\n",
                 static_cast<long long>(v.step), static_cast<long long>(v.clips), v.loss,
                 v.loss_recon, v.loss_pred);
-    std::printf("PSNR dB reconstruction [%s] mean %.2f\n", join_db(v.psnr_recon).c_str(),
+    std::printf("PSNR dB reconstruction [%s] mean %.2f\n", join_values(v.psnr_recon, 2).c_str(),
                 mean(v.psnr_recon));
-    std::printf("PSNR dB prediction     [%s] mean %.2f\n", join_db(v.psnr_pred).c_str(),
+    std::printf("PSNR dB prediction     [%s] mean %.2f\n", join_values(v.psnr_pred, 2).c_str(),
                 mean(v.psnr_pred));
     std::printf("PSNR dB mean-colour baseline [%s] mean %.2f\n",
-                join_db(v.psnr_baseline).c_str(), mean(v.psnr_baseline));
+                join_values(v.psnr_baseline, 2).c_str(), mean(v.psnr_baseline));
   }
   std::printf("checkpoint %s\nmodel %s\n", s.checkpoint.string().c_str(), s.model.string().c_str());
   if (!s.chart.empty()) std::printf("chart %s\n", s.chart.string().c_str());

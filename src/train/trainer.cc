@@ -59,11 +59,6 @@ std::string fmt(const char* f, double v) {
   return buf;
 }
 
-std::string join_db(const std::vector<double>& v) {
-  std::string s;
-  for (double x : v) s += (s.empty() ? "" : " ") + fmt("%.1f", x);
-  return s;
-}
 
 /// Moves Adam's state to the device of the parameters (a loaded archive puts
 /// it on the CPU).
@@ -395,8 +390,8 @@ TrainSummary Trainer::run() {
       summary_.last_val = m;
       if (metrics_) metrics_->append(m.to_json());
       log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) +
-          ", PSNR recon [" + join_db(m.psnr_recon) + "] pred [" + join_db(m.psnr_pred) +
-          "] dB, mean-colour baseline " + join_db(m.psnr_baseline));
+          ", PSNR recon [" + join_values(m.psnr_recon, 1) + "] pred [" + join_values(m.psnr_pred, 1) +
+          "] dB, mean-colour baseline " + join_values(m.psnr_baseline, 1));
     }
     if (step_ % opt_.schedule.checkpoint_every == 0) {
       write_checkpoint(step_, epoch);
@@ -509,6 +504,16 @@ TrainSummary train(const TrainOptions& opt, const TrainHooks& hooks) {
   TrainingData data = TrainingData::open(opt, static_cast<int>(m.frames_in() + m.frames_out()),
                                          static_cast<int>(m.image_size()));
   return train(opt, data, hooks);
+}
+
+std::string join_values(const std::vector<double>& values, int decimals) {
+  std::string s;
+  for (double x : values) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.*f", decimals, x);
+    s += (s.empty() ? "" : " ") + std::string(buf);
+  }
+  return s;
 }
 
 }  // namespace episodic

@@ -105,4 +105,8 @@ TrainSummary train(const TrainOptions& opt, const TrainingData& data,
 void check_resumable(const std::string& ckpt_path, const std::string& train_state_json,
                      const TrainOptions& opt, const nlohmann::json& data_desc);
 
+/// Values with `decimals` digits, separated by spaces ("17.65 17.64 …"):
+/// how per-frame PSNR lines are printed.
+std::string join_values(const std::vector<double>& values, int decimals);
+
 }  // namespace episodic
