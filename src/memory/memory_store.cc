@@ -414,13 +414,12 @@ std::vector<int64_t> MemoryStore::insert_batch(const std::vector<NewEpisode>& ba
   return ids;
 }
 
-std::optional<Episode> MemoryStore::get(int64_t id, bool with_key_frames) const {
-  Stmt s(impl_->db,
-         "SELECT id, source, start_s, end_s, clip_id, label, split, latent, model_fingerprint, "
-         "created_at FROM episodes WHERE id = ?",
-         impl_->file);
-  s.bind(1, id);
-  if (!s.step()) return std::nullopt;
+namespace {
+// The metadata columns of an episode row, in the order episode_from_row reads them.
+constexpr const char* kEpisodeColumns =
+    "id, source, start_s, end_s, clip_id, label, split, model_fingerprint, created_at";
+
+Episode episode_from_row(Stmt& s) {
   Episode e;
   e.id = s.i64(0);
   e.source = s.text(1);
@@ -429,9 +428,21 @@ std::optional<Episode> MemoryStore::get(int64_t id, bool with_key_frames) const 
   e.clip_id = s.text(4);
   e.label = s.text(5);
   e.split = s.text(6);
-  e.latent = impl_->decode_latent(s.blob(7), e.id);
-  e.model_fingerprint = s.text(8);
-  e.created_at = s.text(9);
+  e.model_fingerprint = s.text(7);
+  e.created_at = s.text(8);
+  return e;
+}
+
+}  // namespace
+
+std::optional<Episode> MemoryStore::get(int64_t id, bool with_key_frames) const {
+  Stmt s(impl_->db,
+         std::string("SELECT ") + kEpisodeColumns + ", latent FROM episodes WHERE id = ?",
+         impl_->file);
+  s.bind(1, id);
+  if (!s.step()) return std::nullopt;
+  Episode e = episode_from_row(s);
+  e.latent = impl_->decode_latent(s.blob(9), e.id);
   if (with_key_frames) {
     Stmt k(impl_->db,
            "SELECT frame_index, format, image FROM key_frames WHERE episode_id = ? "
@@ -444,24 +455,10 @@ std::optional<Episode> MemoryStore::get(int64_t id, bool with_key_frames) const 
 }
 
 std::vector<Episode> MemoryStore::list() const {
-  Stmt s(impl_->db,
-         "SELECT id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
-         "created_at FROM episodes ORDER BY id",
+  Stmt s(impl_->db, std::string("SELECT ") + kEpisodeColumns + " FROM episodes ORDER BY id",
          impl_->file);
   std::vector<Episode> out;
-  while (s.step()) {
-    Episode e;
-    e.id = s.i64(0);
-    e.source = s.text(1);
-    e.start_s = opt_real(s, 2);
-    e.end_s = opt_real(s, 3);
-    e.clip_id = s.text(4);
-    e.label = s.text(5);
-    e.split = s.text(6);
-    e.model_fingerprint = s.text(7);
-    e.created_at = s.text(8);
-    out.push_back(std::move(e));
-  }
+  while (s.step()) out.push_back(episode_from_row(s));
   return out;
 }
 
