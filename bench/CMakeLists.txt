@@ -13,3 +13,7 @@ target_compile_definitions(model_bench PRIVATE EPISODIC_SOURCE_DIR="${PROJECT_SO
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 add_executable(index_bench index_bench.cc)
 target_link_libraries(index_bench PRIVATE episodic_memory OpenMP::OpenMP_CXX)
+
+# train: every training recipe for the same CPU budget, scored by retrieval and PSNR.
+add_executable(recipe_bench recipe_bench.cc)
+target_link_libraries(recipe_bench PRIVATE episodic_train episodic_eval_model CLI11::CLI11 nlohmann_json::nlohmann_json)

@@ -6,18 +6,23 @@
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_MINUTES=8 scripts/main_job.sh
+#   TRAIN_MINUTES=8 PRESET=small-32 RECIPE=fast LR=1e-3 scripts/main_job.sh
+# The defaults are the best recipe of the recipe bench for a CPU budget
+# (docs/recipes.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
 RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-8}
-PRESET=${PRESET:-cpu-64}
+PRESET=${PRESET:-small-32}
+RECIPE=${RECIPE:-fast}
+LR=${LR:-1e-3}
+CACHE="$RUN_DIR/cache-$PRESET"
 mkdir -p "$RUN_DIR"
 step() { echo; echo "== $* =="; }
 t0=$(date +%s)
 
-echo "episodic main job: preset $PRESET, training for $TRAIN_MINUTES minutes; output in $RUN_DIR"
+echo "episodic main job: preset $PRESET, recipe $RECIPE, lr $LR, training for $TRAIN_MINUTES minutes; output in $RUN_DIR"
 
 step "1. synthetic action dataset -> $RUN_DIR/synth"
 "$EPISODIC" dataset synth --out "$RUN_DIR/synth"
@@ -30,10 +35,10 @@ step "2. inspect"
 step "3. preview -> $RUN_DIR/preview.png"
 "$EPISODIC" dataset preview "$RUN_DIR/synth" --out "$RUN_DIR/preview.png"
 
-step "4. train $PRESET for $TRAIN_MINUTES minutes -> $RUN_DIR/train"
+step "4. train $PRESET (recipe $RECIPE) for $TRAIN_MINUTES minutes -> $RUN_DIR/train"
 rm -rf "$RUN_DIR/train"
 "$EPISODIC" train --data "$RUN_DIR/synth" --preset "$PRESET" --out "$RUN_DIR/train" \
-  --minutes "$TRAIN_MINUTES" --cache "$RUN_DIR/cache" --val-every 100
+  --minutes "$TRAIN_MINUTES" --cache "$CACHE" --recipe "$RECIPE" --lr "$LR" --val-every 100
 MODEL="$RUN_DIR/train/model.pt"
 
 step "5. memorise the validation split -> $RUN_DIR/memory.db"
@@ -48,9 +53,9 @@ ffmpeg -loglevel error -y -i "$query_clip" -frames:v 1 "$RUN_DIR/scene.png"
 "$EPISODIC" recall --memory "$RUN_DIR/memory.db" "$RUN_DIR/scene.png" --picture "$RUN_DIR/recall-still.png"
 
 step "7. evaluate: retrieval (model and baselines, 5 folds) and PSNR -> $RUN_DIR/report"
-"$EPISODIC" eval retrieval --model "$MODEL" --data "$RUN_DIR/cache" --split validation \
+"$EPISODIC" eval retrieval --model "$MODEL" --data "$CACHE" --split validation \
   --baselines all --report "$RUN_DIR/report"
-"$EPISODIC" eval psnr --model "$MODEL" --data "$RUN_DIR/cache" --split validation \
+"$EPISODIC" eval psnr --model "$MODEL" --data "$CACHE" --split validation \
   --report "$RUN_DIR/report"
 
 step "8. robot: recall an episode for the still scene and adapt its motion -> $RUN_DIR/act"

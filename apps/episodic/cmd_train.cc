@@ -8,6 +8,7 @@
 
 #include "apps/episodic/commands.h"
 #include "train/metrics_log.h"
+#include "train/recipe.h"
 #include "train/run_dir.h"
 #include "train/train_options.h"
 #include "train/trainer.h"
@@ -17,6 +18,12 @@
 namespace episodic::cli {
 namespace {
 namespace fs = std::filesystem;
+
+std::string recipe_help() {
+  std::string h = "Training recipe (";
+  for (const auto& n : recipe_names()) h += (h.back() == '(' ? "" : ", ") + n;
+  return h + "; docs/training.md)";
+}
 
 // Flag values; each is applied over the config only when it was given.
 struct TrainFlags {
@@ -132,7 +139,7 @@ void add_train_commands(CLI::App& app) {
   auto* o_resume = cmd->add_flag("--resume", f->resume, "Continue the newest checkpoint in --out");
   auto* o_seed = cmd->add_option("--seed", f->seed, "Seed of data order, initial weights, dropout, noise");
   auto* o_device = cmd->add_option("--device", f->device, "cpu or cuda[:N]");
-  auto* o_recipe = cmd->add_option("--recipe", f->recipe, "Training recipe (paper)");
+  auto* o_recipe = cmd->add_option("--recipe", f->recipe, recipe_help());
   auto* o_nodrop = cmd->add_flag("--no-dropout", f->no_dropout, "Train without dropout and latent noise");
   auto* o_lr = cmd->add_option("--lr", f->lr, "Initial learning rate lr0")->check(CLI::PositiveNumber);
   auto* o_decay = cmd->add_option("--lr-decay", f->lr_decay, "lr = lr0*exp(-decay*step)")->check(CLI::NonNegativeNumber);

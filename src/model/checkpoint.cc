@@ -83,6 +83,10 @@ std::string options_to_json(const ModelOptions& o) {
   j["latent_noise"] = o.latent_noise();
   j["layer_norm_eps"] = o.layer_norm_eps();
   j["output_activation"] = o.output_activation();
+  // Written only when not the default, so the options text (and with it the
+  // fingerprint of every model trained before the field existed) is unchanged.
+  if (o.encoder_input() != "frames") j["encoder_input"] = o.encoder_input();
+  if (o.decoder_input_norm() != "none") j["decoder_input_norm"] = o.decoder_input_norm();
   return j.dump();
 }
 
@@ -95,7 +99,9 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
   }
   if (!j.is_object()) throw Error(context + ": model options must be a JSON object");
   const auto& fields = option_fields();
-  const std::set<std::string> known(fields.begin(), fields.end());
+  std::set<std::string> known(fields.begin(), fields.end());
+  known.insert("encoder_input");       // optional, default "frames"
+  known.insert("decoder_input_norm");  // optional, default "none"
   for (auto it = j.begin(); it != j.end(); ++it) {
     if (!known.count(it.key()))
       throw Error(context + ": unknown model option '" + it.key() + "'");
@@ -117,7 +123,9 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
         .decoder_dropout(j.at("decoder_dropout").get<double>())
         .latent_noise(j.at("latent_noise").get<double>())
         .layer_norm_eps(j.at("layer_norm_eps").get<double>())
-        .output_activation(j.at("output_activation").get<std::string>());
+        .output_activation(j.at("output_activation").get<std::string>())
+        .encoder_input(j.value("encoder_input", std::string("frames")))
+        .decoder_input_norm(j.value("decoder_input_norm", std::string("none")));
   } catch (const nlohmann::json::exception& e) {
     throw Error(context + ": model option of the wrong type: " + e.what());
   }

@@ -41,11 +41,42 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
     ModelOptions back = options_from_json(options_to_json(o), "test");
     EXPECT_EQ(options_to_json(back), options_to_json(o));
   }
+  // encoder_input is written only when not the default, so models trained
+  // before it existed keep their options text and fingerprint.
+  EXPECT_EQ(options_to_json(preset("tiny")).find("encoder_input"), std::string::npos);
+  const ModelOptions diff = preset("tiny").encoder_input("frames+diff");
+  EXPECT_EQ(options_from_json(options_to_json(diff), "test").encoder_input(), "frames+diff");
+  const ModelOptions bn = preset("tiny").decoder_input_norm("batch");
+  EXPECT_EQ(options_from_json(options_to_json(bn), "test").decoder_input_norm(), "batch");
   std::string j = options_to_json(preset("tiny"));
+  EXPECT_THROW(options_from_json(j.substr(0, j.size() - 1) + ",\"encoder_input\":\"flow\"}", "x"), Error);
   std::string extra = j.substr(0, j.size() - 1) + ",\"colour\":1}";
   EXPECT_THROW(options_from_json(extra, "x"), Error);
   EXPECT_THROW(options_from_json("{\"name\":\"tiny\"}", "x"), Error);
   EXPECT_THROW(options_from_json("not json", "x"), Error);
+}
+
+TEST(Checkpoint, RecipeOptionsAndRunningStatisticsRoundTrip) {
+  fs::path dir = temp_dir("roundtrip_bn");
+  ModelOptions o = preset("tiny").decoder_input_norm("batch").encoder_input("frames+diff");
+  CompositeModel m(o);
+  torch::Tensor x = torch::rand({3, 10, 3, 16, 16});
+  m->train();
+  {
+    torch::NoGradGuard ng;
+    m->forward(x.narrow(1, 0, 5));  // moves the running statistics off their start
+  }
+  m->eval();
+  save_checkpoint(dir / "m.pt", m, nullptr, 1, "");
+  Checkpoint c = load_checkpoint(dir / "m.pt");
+  EXPECT_EQ(options_to_json(c.options), options_to_json(o));
+  EXPECT_TRUE(torch::equal(c.model->latent_norm->running_mean, m->latent_norm->running_mean));
+  EXPECT_TRUE(torch::equal(c.model->latent_norm->running_var, m->latent_norm->running_var));
+  EXPECT_EQ(model_fingerprint(c.model), model_fingerprint(m));
+  c.model->eval();
+  torch::NoGradGuard ng;
+  EXPECT_TRUE(torch::equal(m->forward(x.narrow(1, 0, 5)).recon, c.model->forward(x.narrow(1, 0, 5)).recon));
+  fs::remove_all(dir);
 }
 
 TEST(Checkpoint, SaveLoadGivesIdenticalOutputsAndFingerprint) {

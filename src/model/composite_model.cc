@@ -92,6 +92,10 @@ void validate_options(const ModelOptions& o) {
   if (!(o.layer_norm_eps() > 0.0)) fail("layer_norm_eps must be > 0");
   if (o.output_activation() != "sigmoid" && o.output_activation() != "relu")
     fail("output_activation must be 'sigmoid' or 'relu', got '" + o.output_activation() + "'");
+  if (o.decoder_input_norm() != "none" && o.decoder_input_norm() != "batch")
+    fail("decoder_input_norm must be 'none' or 'batch', got '" + o.decoder_input_norm() + "'");
+  if (o.encoder_input() != "frames" && o.encoder_input() != "frames+diff")
+    fail("encoder_input must be 'frames' or 'frames+diff', got '" + o.encoder_input() + "'");
 }
 
 CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(options) {
@@ -99,6 +103,12 @@ CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(o
   encoder = register_module("encoder", Encoder(options_));
   decoder_recon = register_module("decoder_recon", Decoder(options_));
   decoder_pred = register_module("decoder_pred", Decoder(options_));
+  if (options_.decoder_input_norm() == "batch")
+    latent_norm = register_module(
+        "latent_norm", torch::nn::BatchNorm1d(torch::nn::BatchNorm1dOptions(options_.latent_dim())
+                                                   .affine(false)
+                                                   .momentum(0.05)
+                                                   .eps(1e-5)));
   set_kernels(kernels_);
 }
 
@@ -121,26 +131,40 @@ void check_frames(const torch::Tensor& f, const ModelOptions& o, int64_t t, cons
 
 torch::Tensor CompositeModelImpl::encode(const torch::Tensor& frames) {
   check_frames(frames, options_, options_.frames_in(), "encoder input");
+  if (options_.encoder_input() == "frames+diff") {
+    const int64_t t = frames.size(1);
+    torch::Tensor diff = torch::zeros_like(frames.narrow(1, 0, 1));
+    if (t > 1) diff = torch::cat({diff, frames.narrow(1, 1, t - 1) - frames.narrow(1, 0, t - 1)}, 1);
+    return encoder->forward(torch::cat({frames, diff}, 2));
+  }
   return encoder->forward(frames);
 }
 
+torch::Tensor CompositeModelImpl::decoder_input(const torch::Tensor& latent) {
+  if (!latent_norm) return latent;
+  if (is_training() && latent.size(0) < 2)
+    throw Error("model '" + options_.name() +
+                "': decoder_input_norm 'batch' needs at least 2 clips per training batch");
+  return latent_norm->forward(latent);
+}
+
 torch::Tensor CompositeModelImpl::decode_reconstruction(const torch::Tensor& latent) {
-  return decoder_recon->forward(latent, options_.frames_in());
+  return decoder_recon->forward(decoder_input(latent), options_.frames_in());
 }
 
 torch::Tensor CompositeModelImpl::decode_prediction(const torch::Tensor& latent) {
-  return decoder_pred->forward(latent, options_.frames_out());
+  return decoder_pred->forward(decoder_input(latent), options_.frames_out());
 }
 
 ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
   ModelOutput out;
   out.latent = encode(frames_in);
-  torch::Tensor v = out.latent;
+  torch::Tensor v = decoder_input(out.latent);
   if (is_training() && options_.latent_noise() > 0.0) {
     v = v + torch::randn_like(v) * options_.latent_noise();
   }
-  out.recon = decode_reconstruction(v);
-  out.pred = decode_prediction(v);
+  out.recon = decoder_recon->forward(v, options_.frames_in());
+  out.pred = decoder_pred->forward(v, options_.frames_out());
   return out;
 }
 

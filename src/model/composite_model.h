@@ -42,10 +42,24 @@ struct ModelOptions {
   TORCH_ARG(double, layer_norm_eps) = 1e-12;
   /// Output activation: "sigmoid" on [0,1] targets (default) or "relu" (compat).
   TORCH_ARG(std::string, output_activation) = "sigmoid";
+  /// What the encoder's first convolution reads per frame t: "frames" (the
+  /// paper: the C channels of x_t) or "frames+diff" (2C channels: x_t and the
+  /// temporal difference x_t − x_{t−1}, zero for the first frame). Applied
+  /// inside encode(), so every caller still passes plain frames. Decoders
+  /// always produce frames.
+  TORCH_ARG(std::string, encoder_input) = "frames";
+  /// What the decoders do with V first: "none" (the paper: V is their
+  /// initial state as it is) or "batch": V is standardised per dimension,
+  /// (V − μ)/σ, with the batch's statistics in training and running averages
+  /// (buffers, stored in the checkpoint) in eval mode, before the training
+  /// noise. The latent itself (encode(), what memories store) is unchanged.
+  TORCH_ARG(std::string, decoder_input_norm) = "none";
 
   // (TORCH_ARG leaves the access at private.)
  public:
   int64_t latent_dim() const { return 2 * fc_units(); }
+  /// Channels of the encoder's first convolution (channels or 2·channels).
+  int64_t encoder_channels() const { return encoder_input() == "frames+diff" ? 2 * channels() : channels(); }
 };
 
 /// Named presets: "paper-128", "cpu-64", "tiny" (and any added later).
@@ -71,7 +85,8 @@ class CompositeModelImpl : public torch::nn::Module {
 
   /// frames: [B, frames_in, C, H, W] float32 in [0,1] → latent [B, latent_dim].
   torch::Tensor encode(const torch::Tensor& frames);
-  /// latent: [B, latent_dim] → [B, frames_in, C, H, W] reconstruction.
+  /// latent: [B, latent_dim] → [B, frames_in, C, H, W] reconstruction
+  /// (decoder_input_norm applied first, as in forward()).
   torch::Tensor decode_reconstruction(const torch::Tensor& latent);
   /// latent: [B, latent_dim] → [B, frames_out, C, H, W] prediction.
   torch::Tensor decode_prediction(const torch::Tensor& latent);
@@ -84,11 +99,14 @@ class CompositeModelImpl : public torch::nn::Module {
   void set_kernels(const KernelOptions& k);
   const KernelOptions& kernels() const { return kernels_; }
 
+  /// decoder_input_norm "batch": standardises V (no affine parameters).
+  torch::nn::BatchNorm1d latent_norm{nullptr};
   Encoder encoder{nullptr};
   Decoder decoder_recon{nullptr};  ///< D_r: reconstructs the input frames
   Decoder decoder_pred{nullptr};   ///< D_p: predicts the future frames
 
  private:
+  torch::Tensor decoder_input(const torch::Tensor& latent);
   ModelOptions options_;
   KernelOptions kernels_;
 };

@@ -140,7 +140,7 @@ EncoderImpl::EncoderImpl(const ModelOptions& o)
   for (int64_t s = 0; s < stages_; ++s) {
     // Conv block into stage s: stage 0 maps C → c0 with k0; later blocks keep
     // the previous stage's channels and kernel (the paper's table).
-    const int64_t in = s == 0 ? o.channels() : ch[s - 1];
+    const int64_t in = s == 0 ? o.encoder_channels() : ch[s - 1];
     const int64_t out = s == 0 ? ch[0] : ch[s - 1];
     const int64_t k = kernel_sizes_[s == 0 ? 0 : s - 1];
     auto conv = register_module("down" + std::to_string(s), ConvParams(std::vector<int64_t>{out, in, k, k}, false, 0));

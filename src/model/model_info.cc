@@ -32,7 +32,7 @@ ModelInfo describe_model(const ModelOptions& o) {
   // Encoder.
   int64_t size = o.image_size();
   for (int64_t s = 0; s < S; ++s) {
-    const int64_t in = s == 0 ? o.channels() : ch[s - 1];
+    const int64_t in = s == 0 ? o.encoder_channels() : ch[s - 1];
     const int64_t out = s == 0 ? ch[0] : ch[s - 1];
     const int64_t k = ks[s == 0 ? 0 : s - 1];
     size /= 2;

@@ -88,6 +88,68 @@ TEST(CompositeModel, OutputShapesForEveryPreset) {
   }
 }
 
+TEST(CompositeModel, FramesPlusDiffEncoderReadsFramesAndTheirDifferences) {
+  ModelOptions o = preset("tiny").encoder_input("frames+diff");
+  EXPECT_EQ(o.encoder_channels(), 2 * o.channels());
+  CompositeModel m(o);
+  m->eval();
+  // The first convolution reads 2C channels.
+  EXPECT_EQ(m->encoder->named_parameters().find("down0.weight")->size(1), 2 * o.channels());
+  torch::Tensor x = random_frames(o, 2, o.frames_in(), 3);
+  // encode() builds [x_t, x_t - x_{t-1}] itself (zero difference for t = 0).
+  torch::Tensor d = torch::zeros_like(x);
+  for (int64_t t = 1; t < o.frames_in(); ++t) d.select(1, t).copy_(x.select(1, t) - x.select(1, t - 1));
+  torch::NoGradGuard ng;
+  torch::Tensor want = m->encoder->forward(torch::cat({x, d}, 2));
+  EXPECT_TRUE(torch::equal(m->encode(x), want));
+  // A still scene (the same frame repeated) has all-zero differences: its
+  // latent is that of the frames with zero difference channels.
+  torch::Tensor still = x.narrow(1, 0, 1).expand_as(x).contiguous();
+  EXPECT_TRUE(torch::equal(m->encode(still), m->encoder->forward(torch::cat({still, torch::zeros_like(still)}, 2))));
+  // Gradients flow through the difference channels as well.
+  torch::GradMode::set_enabled(true);
+  m->train();
+  torch::Tensor xg = x.clone().requires_grad_(true);
+  m->encode(xg).sum().backward();
+  EXPECT_TRUE(xg.grad().defined());
+  EXPECT_THROW(CompositeModel(preset("tiny").encoder_input("flow")), Error);
+}
+
+TEST(CompositeModel, BatchNormalisedDecoderInputLeavesTheLatentAsItIs) {
+  ModelOptions o = preset("tiny").decoder_input_norm("batch");
+  CompositeModel m(o);
+  CompositeModel plain(preset("tiny"));
+  // Same weights in encoder and decoders: the latents agree, the decoders differ.
+  {
+    torch::NoGradGuard ng;
+    auto dst = m->named_parameters();
+    for (const auto& p : plain->named_parameters()) dst[p.key()].copy_(p.value());
+  }
+  torch::Tensor x = random_frames(o, 4, o.frames_in(), 9);
+  m->train();
+  ModelOutput out = m->forward(x);  // updates the running statistics
+  m->eval();
+  plain->eval();
+  torch::NoGradGuard ng;
+  torch::Tensor z = m->encode(x);
+  EXPECT_TRUE(torch::equal(z, plain->encode(x)));
+  // Eval mode standardises with the running averages, in forward() and when
+  // decoding a stored latent alike.
+  ModelOutput e = m->forward(x);
+  EXPECT_TRUE(torch::equal(e.recon, m->decode_reconstruction(z)));
+  EXPECT_TRUE(torch::equal(e.pred, m->decode_prediction(z)));
+  const auto& bn = m->latent_norm;
+  torch::Tensor want = (z - bn->running_mean) / torch::sqrt(bn->running_var + 1e-5);
+  EXPECT_LT(max_rel(e.recon, plain->decode_reconstruction(want)), 1e-4)
+      << "max abs diff " << (e.recon - plain->decode_reconstruction(want)).abs().max().item<double>();
+  EXPECT_FALSE(torch::allclose(bn->running_mean, torch::zeros_like(bn->running_mean)));
+  // One clip cannot be standardised in training.
+  m->train();
+  torch::GradMode::set_enabled(true);
+  EXPECT_THROW(m->forward(x.narrow(0, 0, 1)), Error);
+  EXPECT_THROW(CompositeModel(preset("tiny").decoder_input_norm("layer")), Error);
+}
+
 TEST(CompositeModel, WrongInputShapeIsAnError) {
   ModelOptions o = preset("tiny");
   CompositeModel m(o);

@@ -12,9 +12,20 @@
 // as further Recipe subclasses registered in make_recipe() — the trainer,
 // the loader and the checkpoint format stay as they are.
 //
+// Recipes (docs/training.md compares them by measurement):
 // "paper": input = frames [0, frames_in), targets = the same frames for the
 // reconstruction decoder and frames [frames_in, frames_in + frames_out) for
 // the prediction decoder; loss = composite_loss with η = OptimOptions::eta.
+// "fast": as "paper", with the two-speed optimiser of EncoderSchedule
+//   (encoder frozen for kFastEncoderWarmupSteps, then at kFastEncoderLrScale
+//   of the decoders' rate) and no latent noise (latent_noise 0), for budgets
+//   of minutes instead of days.
+// "motion-loss": as "fast", but every pixel's squared errors are weighted by
+//   motion_weights(): pixels that change count 1 + λ times (λ = kMotionWeight),
+//   against the background bias of a plain reconstruction loss.
+// "diff-input": as "fast", but the encoder also reads the temporal
+//   differences of its frames (ModelOptions::encoder_input "frames+diff").
+// "motion": "fast" with both.
 #pragma once
 
 #include <torch/torch.h>
@@ -27,6 +38,25 @@
 #include "train/train_options.h"
 
 namespace episodic {
+
+/// λ of the motion-weighted loss.
+constexpr double kMotionWeight = 20.0;
+
+/// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
+/// learn to read the untrained encoder's latents), then lr · `lr_scale`.
+/// Trained jointly at one rate from the start, the encoder of this network
+/// collapses its latents to one point within a few hundred steps (the
+/// decoders then emit the mean frame for every clip); measured in
+/// docs/training.md.
+struct EncoderSchedule {
+  int64_t warmup_steps = 0;
+  double lr_scale = 1.0;
+  bool two_speed() const { return warmup_steps > 0 || lr_scale != 1.0; }
+  /// Learning rate of the encoder at `step` when the decoders use `lr`.
+  double encoder_lr(double lr, int64_t step) const { return step < warmup_steps ? 0.0 : lr * lr_scale; }
+};
+constexpr int64_t kFastEncoderWarmupSteps = 200;
+constexpr double kFastEncoderLrScale = 0.1;
 
 struct RecipeOutput {
   LossParts loss;               ///< scalars; total is differentiable
@@ -42,7 +72,19 @@ class Recipe {
   /// clips: [B, T, C, H, W] float32 in [0,1], T ≥ frames_in + frames_out of
   /// the model. Runs the model in whatever mode it is in (train/eval).
   virtual RecipeOutput run(CompositeModel& model, const torch::Tensor& clips) const = 0;
+  /// Changes the model's hyper-parameters the recipe needs (e.g. the
+  /// encoder's input channels) before the network is built; they are stored
+  /// in the checkpoint, so memorize / recall / eval need no recipe.
+  virtual void adapt(ModelOptions& /*options*/) const {}
+  /// How fast the encoder learns relative to the decoders (see
+  /// EncoderSchedule). The paper: at the same rate from the first step.
+  virtual EncoderSchedule encoder_schedule() const { return {}; }
 };
+
+/// Per-pixel loss weights 1 + λ·m for clips [B, T, C, H, W] → [B, T, 1, H, W]:
+/// m is the largest absolute change over the channels into or out of frame t
+/// (between neighbouring frames), spread by a 3×3 max filter.
+torch::Tensor motion_weights(const torch::Tensor& clips, double lambda = kMotionWeight);
 
 /// Throws Error listing recipe_names() for an unknown name.
 std::unique_ptr<Recipe> make_recipe(const std::string& name, const OptimOptions& optim);

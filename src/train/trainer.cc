@@ -91,6 +91,7 @@ class Trainer {
  private:
   void log(const std::string& line) const;
   void start_or_resume();
+  std::unique_ptr<torch::optim::Adam> make_optimizer(const torch::optim::AdamOptions& adam);
   ValMetrics validate(int64_t step);
   void write_checkpoint(int64_t step, int64_t epoch);
   json train_state(int64_t step, int64_t epoch) const;
@@ -144,6 +145,19 @@ void Trainer::write_checkpoint(int64_t step, int64_t epoch) {
   summary_.checkpoint = path;
 }
 
+// One parameter group (the paper), or two when the recipe trains the encoder
+// at its own rate: group 0 the decoders, group 1 the encoder.
+std::unique_ptr<torch::optim::Adam> Trainer::make_optimizer(const torch::optim::AdamOptions& adam) {
+  if (!recipe_->encoder_schedule().two_speed())
+    return std::make_unique<torch::optim::Adam>(model_->parameters(), adam);
+  std::vector<torch::Tensor> decoders = model_->decoder_recon->parameters();
+  for (const auto& p : model_->decoder_pred->parameters()) decoders.push_back(p);
+  std::vector<torch::optim::OptimizerParamGroup> groups;
+  groups.emplace_back(decoders, std::make_unique<torch::optim::AdamOptions>(adam));
+  groups.emplace_back(model_->encoder->parameters(), std::make_unique<torch::optim::AdamOptions>(adam));
+  return std::make_unique<torch::optim::Adam>(std::move(groups), adam);
+}
+
 void Trainer::start_or_resume() {
   recipe_ = make_recipe(opt_.recipe, opt_.optim);
   model_options_ = training_model_options(opt_);
@@ -192,7 +206,7 @@ void Trainer::start_or_resume() {
                   " but its name says " + std::to_string(latest->step));
     model_ = c.model;
     model_->to(device_);
-    optimizer_ = std::make_unique<torch::optim::Adam>(model_->parameters(), adam_options);
+    optimizer_ = make_optimizer(adam_options);
     optimizer_->load(*c.optimizer);
     optimizer_state_to(*optimizer_, device_);
     step_ = c.step;
@@ -207,7 +221,7 @@ void Trainer::start_or_resume() {
     model_ = CompositeModel(model_options_);
     model_->to(device_);
     dp_.broadcast_parameters(*model_);
-    optimizer_ = std::make_unique<torch::optim::Adam>(model_->parameters(), adam_options);
+    optimizer_ = make_optimizer(adam_options);
   }
   if (dp_.is_main()) {
     fs::create_directories(opt_.out);
@@ -342,8 +356,11 @@ TrainSummary Trainer::run() {
     torch::Tensor x = batch_tensor(batch.rgb, batch.size, data_.source(), device_);
 
     const double lr = learning_rate(opt_.optim, step_);
-    for (auto& g : optimizer_->param_groups())
-      static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+    const EncoderSchedule es = recipe_->encoder_schedule();
+    auto& groups = optimizer_->param_groups();
+    for (size_t g = 0; g < groups.size(); ++g)
+      static_cast<torch::optim::AdamOptions&>(groups[g].options())
+          .lr(g == 1 ? es.encoder_lr(lr, step_) : lr);
     torch::manual_seed(mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)),
                                 static_cast<uint64_t>(dp_.rank())));
     optimizer_->zero_grad();
@@ -456,6 +473,7 @@ json ValMetrics::to_json() const {
 
 ModelOptions training_model_options(const TrainOptions& opt) {
   ModelOptions m = preset(opt.preset);
+  make_recipe(opt.recipe, opt.optim)->adapt(m);
   if (opt.no_dropout) m.encoder_dropout(0.0).decoder_dropout(0.0).latent_noise(0.0);
   return m;
 }

@@ -14,6 +14,7 @@
 #include "model/checkpoint.h"
 #include "model/composite_model.h"
 #include "train/metrics_log.h"
+#include "train/recipe.h"
 #include "train/run_dir.h"
 #include "train/stop_signal.h"
 #include "train/test_clips.h"
@@ -112,6 +113,64 @@ TEST_F(TrainerTest, ResumeAfterStopEqualsUninterrupted) {
       last_train_step = r["step"].get<int64_t>();
     }
   EXPECT_EQ(last_train_step, 6);
+}
+
+TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
+  for (const std::string& name : recipe_names()) {
+    const fs::path d = fresh_dir("recipe_" + name);
+    opt_.recipe = name;
+    opt_.schedule.checkpoint_every = 1;
+    opt_.schedule.keep_checkpoints = 5;
+    TrainSummary s = run(d, 3, false);
+    EXPECT_EQ(s.final_step, 3) << name;
+    ASSERT_TRUE(s.last_val.has_value()) << name;
+    EXPECT_TRUE(std::isfinite(s.last_val->loss)) << name;
+    // The model options the recipe needs travel with the weights, so memorize
+    // and recall build the same network without knowing the recipe.
+    Checkpoint c = load_checkpoint(RunDir(d).model_path());
+    const bool diff = name == "diff-input" || name == "motion";
+    EXPECT_EQ(c.options.encoder_input(), diff ? "frames+diff" : "frames") << name;
+    EXPECT_EQ(c.model->encoder->named_parameters().find("down0.weight")->size(1), diff ? 6 : 3) << name;
+    // Within the warm-up of a two-speed recipe only the decoders learn.
+    const EncoderSchedule es = make_recipe(name, OptimOptions{})->encoder_schedule();
+    Checkpoint first = load_checkpoint(RunDir(d).checkpoint_path(1));
+    auto same = [](torch::nn::Module& a, torch::nn::Module& b) {
+      auto pa = a.parameters(), pb = b.parameters();
+      for (size_t i = 0; i < pa.size(); ++i)
+        if (!torch::equal(pa[i], pb[i])) return false;
+      return true;
+    };
+    EXPECT_EQ(same(*first.model->encoder, *c.model->encoder), es.warmup_steps >= 3) << name;
+    EXPECT_FALSE(same(*first.model->decoder_recon, *c.model->decoder_recon)) << name;
+    fs::remove_all(d);
+  }
+  try {
+    make_recipe("flow", OptimOptions{});
+    FAIL() << "unknown recipe accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("motion-loss"), std::string::npos) << e.what();
+  }
+}
+
+TEST(MotionWeights, OneUnlessAPixelChangesIntoOrOutOfTheFrame) {
+  // 4 frames of 6×6, 3 channels; one pixel (2, 3) of channel 1 changes by 0.5
+  // between frames 1 and 2.
+  torch::Tensor clips = torch::full({1, 4, 3, 6, 6}, 0.25);
+  clips.index_put_({0, torch::indexing::Slice(2), 1, 2, 3}, 0.75);
+  const double lambda = 10;
+  torch::Tensor w = motion_weights(clips, lambda);
+  ASSERT_EQ(w.sizes(), (std::vector<int64_t>{1, 4, 1, 6, 6}));
+  for (int64_t t = 0; t < 4; ++t)
+    for (int64_t y = 0; y < 6; ++y)
+      for (int64_t x = 0; x < 6; ++x) {
+        // The change is into frame 2 and out of frame 1, spread over 3×3.
+        const bool near = std::abs(y - 2) <= 1 && std::abs(x - 3) <= 1;
+        const double want = (t == 1 || t == 2) && near ? 1 + lambda * 0.5 : 1.0;
+        EXPECT_NEAR(w[0][t][0][y][x].item<double>(), want, 1e-6) << t << " " << y << " " << x;
+      }
+  // A still clip weighs every pixel 1: the motion loss is then the paper's.
+  EXPECT_TRUE(torch::allclose(motion_weights(torch::rand({2, 1, 3, 4, 4}).expand({2, 5, 3, 4, 4})),
+                              torch::ones({2, 5, 1, 4, 4})));
 }
 
 TEST_F(TrainerTest, RunFolderHoldsCheckpointsMetricsModelAndChart) {
