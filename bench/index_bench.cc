@@ -168,7 +168,7 @@ int main(int argc, char** argv) {
     // Exact (ours): also the ground truth for recall.
     SearchResult truth;
     {
-      Row r{n, "exact (Eigen GEMM)", ""};
+      Row r{n, "exact (BLAS sgemm; Eigen below 8 queries)", ""};
       double t0 = now_s();
       ExactIndex index(dim, Metric::kCosine);
       index.reserve(n);

@@ -8,6 +8,8 @@
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(faiss REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
+# Batched exact search: cblas_sgemm of the system BLAS (OpenBLAS when installed).
+find_package(BLAS REQUIRED)
 
 add_library(episodic_memory STATIC
   pca.cc
@@ -19,7 +21,7 @@ add_library(episodic_memory STATIC
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_memory
   PUBLIC episodic_util
-  PRIVATE Eigen3::Eigen faiss OpenMP::OpenMP_CXX SQLite::SQLite3
+  PRIVATE Eigen3::Eigen faiss OpenMP::OpenMP_CXX BLAS::BLAS SQLite::SQLite3
           nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
 
 episodic_add_test(pca_test SOURCES pca_test.cc LIBS episodic_memory)

@@ -1,6 +1,7 @@
 #include "memory/latent_index.h"
 
 #include <Eigen/Dense>
+#include <cblas.h>
 #include <faiss/IndexFlat.h>
 #include <faiss/IndexIVFFlat.h>
 #include <faiss/impl/FaissException.h>
@@ -49,15 +50,17 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
   };
   std::vector<std::vector<Heap>> heaps;
   if (nq >= 8) {
-    // Batches: one large GEMM per chunk (Eigen spreads it over the threads),
-    // then the selection in parallel over queries.
+    // Batches: one large SGEMM per chunk through the system BLAS (OpenBLAS:
+    // vectorised for the CPU it runs on, threaded), then the selection in
+    // parallel over queries.
     heaps.assign(1, std::vector<Heap>(nq));
     constexpr int64_t kBatchChunk = 4 * kChunkRows;
     for (int64_t r0 = 0; r0 < nb; r0 += kBatchChunk) {
       const int64_t rn = std::min(kBatchChunk, nb - r0);
-      Eigen::Map<const MatF> xm(xb + r0 * d, rn, d);
       MatF s(nq, rn);
-      s.noalias() = qm * xm.transpose();
+      cblas_sgemm(CblasRowMajor, CblasNoTrans, CblasTrans, static_cast<int>(nq), static_cast<int>(rn),
+                  static_cast<int>(d), 1.0f, q, static_cast<int>(d), xb + r0 * d, static_cast<int>(d), 0.0f,
+                  s.data(), static_cast<int>(rn));
 #pragma omp parallel for schedule(static)
       for (int64_t i = 0; i < nq; ++i) scan(s, r0, rn, i, heaps[0][i]);
     }

@@ -17,7 +17,8 @@
 //
 // Kinds:
 // * "exact"  ExactIndex: all vectors in one contiguous matrix; a search is one
-//   matrix product (Eigen GEMM, OpenMP threads) for the whole query batch,
+//   matrix product for the whole query batch (the system BLAS sgemm for 8 or
+//   more queries, Eigen for fewer, OpenMP threads),
 //   followed by a top-k selection per query.
 // * "ivf"    IvfIndex: FAISS IndexIVFFlat (inverted lists over k-means
 //   cells). Approximate: it searches `nprobe` of `nlist` cells. Needs train()

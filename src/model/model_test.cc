@@ -201,6 +201,12 @@ TEST(CompositeModel, EvalIsDeterministicBitForBitAndTrainingIsNot) {
 }
 
 TEST(CompositeModel, FusedKernelsMatchPlainOps) {
+  // One thread: the comparison is then between the two kernel sets only, not
+  // also between reduction orders that depend on how many threads a loaded
+  // machine grants (the tiny network's layer norms over a few values amplify
+  // those rounding differences in its gradients several-fold).
+  const int threads = torch::get_num_threads();
+  torch::set_num_threads(1);
   for (const char* name : {"tiny", "small-32"}) {
     ModelOptions o = preset(name);
     CompositeModel m(o);
@@ -224,6 +230,7 @@ TEST(CompositeModel, FusedKernelsMatchPlainOps) {
       EXPECT_LT(max_rel(grads[0][i], grads[1][i]), 1e-3) << name << " parameter " << i;
     }
   }
+  torch::set_num_threads(threads);
 }
 
 TEST(FusedOps, LstmGatesMatchReferenceValuesAndGradients) {
