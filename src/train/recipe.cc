@@ -83,24 +83,27 @@ torch::Tensor motion_weights(const torch::Tensor& clips, double lambda) {
   return 1.0 + lambda * m;
 }
 
+// Every recipe but "paper", by name, in the order recipe_names() lists them.
+static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
+  static const std::vector<std::pair<std::string, FastSpec>> r = {
+      {"fast", {}},
+      {"fast-2speed", {false, false, {kFastEncoderWarmupSteps, kFastEncoderLrScale}}},
+      {"motion-loss", {true, false, {}}},
+      {"diff-input", {false, true, {}}},
+      {"motion", {true, true, {}}}};
+  return r;
+}
+
 std::vector<std::string> recipe_names() {
-  return {"paper", "fast", "fast-2speed", "motion-loss", "diff-input", "motion"};
+  std::vector<std::string> names = {"paper"};
+  for (const auto& r : fast_recipes()) names.push_back(r.first);
+  return names;
 }
 
 std::unique_ptr<Recipe> make_recipe(const std::string& name, const OptimOptions& optim) {
   if (name == "paper") return std::make_unique<PaperRecipe>(name, optim.eta);
-  FastSpec f;
-  if (name == "fast") return std::make_unique<FastRecipe>(name, optim.eta, f);
-  f.schedule = {kFastEncoderWarmupSteps, kFastEncoderLrScale};
-  if (name == "fast-2speed") return std::make_unique<FastRecipe>(name, optim.eta, f);
-  f.schedule = {};
-  f.weighted = true;
-  if (name == "motion-loss") return std::make_unique<FastRecipe>(name, optim.eta, f);
-  f.weighted = false;
-  f.diff_input = true;
-  if (name == "diff-input") return std::make_unique<FastRecipe>(name, optim.eta, f);
-  f.weighted = true;
-  if (name == "motion") return std::make_unique<FastRecipe>(name, optim.eta, f);
+  for (const auto& r : fast_recipes())
+    if (r.first == name) return std::make_unique<FastRecipe>(name, optim.eta, r.second);
   std::string known;
   for (const auto& n : recipe_names()) known += (known.empty() ? "" : ", ") + n;
   throw Error("recipe '" + name + "' is unknown (known: " + known + ")");

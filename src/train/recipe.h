@@ -16,10 +16,12 @@
 // "paper": input = frames [0, frames_in), targets = the same frames for the
 // reconstruction decoder and frames [frames_in, frames_in + frames_out) for
 // the prediction decoder; loss = composite_loss with η = OptimOptions::eta.
-// "fast": as "paper", with the two-speed optimiser of EncoderSchedule
+// "fast": as "paper", but the decoders read V standardised per dimension
+//   (ModelOptions::decoder_input_norm "batch"; the stored latent is V as it
+//   is), for budgets of minutes instead of days.
+// "fast-2speed": "fast" with the two-speed optimiser of EncoderSchedule
 //   (encoder frozen for kFastEncoderWarmupSteps, then at kFastEncoderLrScale
-//   of the decoders' rate) and no latent noise (latent_noise 0), for budgets
-//   of minutes instead of days.
+//   of the decoders' rate).
 // "motion-loss": as "fast", but every pixel's squared errors are weighted by
 //   motion_weights(): pixels that change count 1 + λ times (λ = kMotionWeight),
 //   against the background bias of a plain reconstruction loss.
@@ -47,7 +49,7 @@ constexpr double kMotionWeight = 20.0;
 /// Trained jointly at one rate from the start, the encoder of this network
 /// collapses its latents to one point within a few hundred steps (the
 /// decoders then emit the mean frame for every clip); measured in
-/// docs/training.md.
+/// docs/recipes.md.
 struct EncoderSchedule {
   int64_t warmup_steps = 0;
   double lr_scale = 1.0;
