@@ -87,6 +87,8 @@ std::string options_to_json(const ModelOptions& o) {
   // fingerprint of every model trained before the field existed) is unchanged.
   if (o.encoder_input() != "frames") j["encoder_input"] = o.encoder_input();
   if (o.decoder_input_norm() != "none") j["decoder_input_norm"] = o.decoder_input_norm();
+  if (o.decoder_output() != "frames") j["decoder_output"] = o.decoder_output();
+  if (o.diff_scale() != 1.0) j["diff_scale"] = o.diff_scale();
   return j.dump();
 }
 
@@ -102,6 +104,8 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
   std::set<std::string> known(fields.begin(), fields.end());
   known.insert("encoder_input");       // optional, default "frames"
   known.insert("decoder_input_norm");  // optional, default "none"
+  known.insert("decoder_output");      // optional, default "frames"
+  known.insert("diff_scale");          // optional, default 1
   for (auto it = j.begin(); it != j.end(); ++it) {
     if (!known.count(it.key()))
       throw Error(context + ": unknown model option '" + it.key() + "'");
@@ -125,7 +129,9 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
         .layer_norm_eps(j.at("layer_norm_eps").get<double>())
         .output_activation(j.at("output_activation").get<std::string>())
         .encoder_input(j.value("encoder_input", std::string("frames")))
-        .decoder_input_norm(j.value("decoder_input_norm", std::string("none")));
+        .decoder_input_norm(j.value("decoder_input_norm", std::string("none")))
+        .decoder_output(j.value("decoder_output", std::string("frames")))
+        .diff_scale(j.value("diff_scale", 1.0));
   } catch (const nlohmann::json::exception& e) {
     throw Error(context + ": model option of the wrong type: " + e.what());
   }

@@ -48,6 +48,12 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
   EXPECT_EQ(options_from_json(options_to_json(diff), "test").encoder_input(), "frames+diff");
   const ModelOptions bn = preset("tiny").decoder_input_norm("batch");
   EXPECT_EQ(options_from_json(options_to_json(bn), "test").decoder_input_norm(), "batch");
+  EXPECT_EQ(options_to_json(preset("tiny")).find("decoder_output"), std::string::npos);
+  EXPECT_EQ(options_to_json(preset("tiny")).find("diff_scale"), std::string::npos);
+  const ModelOptions dout = preset("tiny").decoder_output("frames+diff").diff_scale(5.0);
+  const ModelOptions dback = options_from_json(options_to_json(dout), "test");
+  EXPECT_EQ(dback.decoder_output(), "frames+diff");
+  EXPECT_EQ(dback.diff_scale(), 5.0);
   std::string j = options_to_json(preset("tiny"));
   EXPECT_THROW(options_from_json(j.substr(0, j.size() - 1) + ",\"encoder_input\":\"flow\"}", "x"), Error);
   std::string extra = j.substr(0, j.size() - 1) + ",\"colour\":1}";
@@ -58,7 +64,8 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
 
 TEST(Checkpoint, RecipeOptionsAndRunningStatisticsRoundTrip) {
   fs::path dir = temp_dir("roundtrip_bn");
-  ModelOptions o = preset("tiny").decoder_input_norm("batch").encoder_input("frames+diff");
+  ModelOptions o =
+      preset("tiny").decoder_input_norm("batch").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0);
   CompositeModel m(o);
   torch::Tensor x = torch::rand({3, 10, 3, 16, 16});
   m->train();

@@ -1,5 +1,6 @@
 #include "model/composite_model.h"
 
+#include <cmath>
 #include <cstring>
 #include <map>
 #include <sstream>
@@ -96,6 +97,10 @@ void validate_options(const ModelOptions& o) {
     fail("decoder_input_norm must be 'none' or 'batch', got '" + o.decoder_input_norm() + "'");
   if (o.encoder_input() != "frames" && o.encoder_input() != "frames+diff")
     fail("encoder_input must be 'frames' or 'frames+diff', got '" + o.encoder_input() + "'");
+  if (o.decoder_output() != "frames" && o.decoder_output() != "frames+diff")
+    fail("decoder_output must be 'frames' or 'frames+diff', got '" + o.decoder_output() + "'");
+  if (!(o.diff_scale() > 0.0) || !std::isfinite(o.diff_scale()))
+    fail("diff_scale must be a positive number, got " + std::to_string(o.diff_scale()));
 }
 
 CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(options) {
@@ -131,12 +136,8 @@ void check_frames(const torch::Tensor& f, const ModelOptions& o, int64_t t, cons
 
 torch::Tensor CompositeModelImpl::encode(const torch::Tensor& frames) {
   check_frames(frames, options_, options_.frames_in(), "encoder input");
-  if (options_.encoder_input() == "frames+diff") {
-    const int64_t t = frames.size(1);
-    torch::Tensor diff = torch::zeros_like(frames.narrow(1, 0, 1));
-    if (t > 1) diff = torch::cat({diff, frames.narrow(1, 1, t - 1) - frames.narrow(1, 0, t - 1)}, 1);
-    return encoder->forward(torch::cat({frames, diff}, 2));
-  }
+  if (options_.encoder_input() == "frames+diff")
+    return encoder->forward(torch::cat({frames, temporal_differences(frames, {}, options_.diff_scale())}, 2));
   return encoder->forward(frames);
 }
 
@@ -148,12 +149,16 @@ torch::Tensor CompositeModelImpl::decoder_input(const torch::Tensor& latent) {
   return latent_norm->forward(latent);
 }
 
+torch::Tensor CompositeModelImpl::frames_of(const torch::Tensor& decoded) const {
+  return decoded.size(2) == options_.channels() ? decoded : decoded.narrow(2, 0, options_.channels());
+}
+
 torch::Tensor CompositeModelImpl::decode_reconstruction(const torch::Tensor& latent) {
-  return decoder_recon->forward(decoder_input(latent), options_.frames_in());
+  return frames_of(decoder_recon->forward(decoder_input(latent), options_.frames_in()));
 }
 
 torch::Tensor CompositeModelImpl::decode_prediction(const torch::Tensor& latent) {
-  return decoder_pred->forward(decoder_input(latent), options_.frames_out());
+  return frames_of(decoder_pred->forward(decoder_input(latent), options_.frames_out()));
 }
 
 ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
@@ -163,9 +168,26 @@ ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
   if (is_training() && options_.latent_noise() > 0.0) {
     v = v + torch::randn_like(v) * options_.latent_noise();
   }
-  out.recon = decoder_recon->forward(v, options_.frames_in());
-  out.pred = decoder_pred->forward(v, options_.frames_out());
+  torch::Tensor recon = decoder_recon->forward(v, options_.frames_in());
+  torch::Tensor pred = decoder_pred->forward(v, options_.frames_out());
+  out.recon = frames_of(recon);
+  out.pred = frames_of(pred);
+  if (options_.decoder_output() == "frames+diff") {
+    const int64_t c = options_.channels();
+    out.recon_diff = recon.narrow(2, c, c);
+    out.pred_diff = pred.narrow(2, c, c);
+    out.diff_scale = options_.diff_scale();
+  }
   return out;
+}
+
+torch::Tensor temporal_differences(const torch::Tensor& frames, const torch::Tensor& previous, double scale) {
+  EPISODIC_CHECK(frames.dim() == 5, "frames must be [B, T, C, H, W], got " << frames.sizes());
+  const int64_t t = frames.size(1);
+  torch::Tensor first = previous.defined() ? frames.narrow(1, 0, 1) - previous.unsqueeze(1)
+                                           : torch::zeros_like(frames.narrow(1, 0, 1));
+  torch::Tensor d = t > 1 ? torch::cat({first, frames.narrow(1, 1, t - 1) - frames.narrow(1, 0, t - 1)}, 1) : first;
+  return scale == 1.0 ? d : d * scale;
 }
 
 // ----------------------------------------------------------------------- loss
@@ -213,10 +235,26 @@ LossParts composite_loss(const ModelOutput& out, const torch::Tensor& target_in,
   EPISODIC_CHECK(out.pred.sizes() == target_future.sizes(),
                  "prediction " << out.pred.sizes() << " vs target " << target_future.sizes());
   LossParts parts;
-  torch::Tensor lr = frame_losses(out.recon, target_in, opt.weight_recon(), opt);
-  torch::Tensor lp = frame_losses(out.pred, target_future, opt.weight_pred(), opt);
-  parts.recon = opt.sum_frames() ? lr.sum() : lr.mean();
-  parts.pred = opt.sum_frames() ? lp.sum() : lp.mean();
+  auto reduce = [&](const torch::Tensor& l) { return opt.sum_frames() ? l.sum() : l.mean(); };
+  parts.recon = reduce(frame_losses(out.recon, target_in, opt.weight_recon(), opt));
+  parts.pred = reduce(frame_losses(out.pred, target_future, opt.weight_pred(), opt));
+  EPISODIC_CHECK(out.recon_diff.defined() == out.pred_diff.defined(),
+                 "model output has differences from one decoder only");
+  if (out.recon_diff.defined()) {
+    EPISODIC_CHECK(out.recon_diff.sizes() == target_in.sizes() && out.pred_diff.sizes() == target_future.sizes(),
+                   "differences " << out.recon_diff.sizes() << " / " << out.pred_diff.sizes() << " vs targets "
+                                  << target_in.sizes() << " / " << target_future.sizes());
+    torch::Tensor din, dfu;
+    {
+      torch::NoGradGuard ng;
+      din = temporal_differences(target_in, {}, out.diff_scale);
+      dfu = temporal_differences(target_future, target_in.select(1, target_in.size(1) - 1), out.diff_scale);
+    }
+    parts.recon_diff = reduce(frame_losses(out.recon_diff, din, {}, opt));
+    parts.pred_diff = reduce(frame_losses(out.pred_diff, dfu, {}, opt));
+    parts.recon = parts.recon + opt.diff_weight() * parts.recon_diff;
+    parts.pred = parts.pred + opt.diff_weight() * parts.pred_diff;
+  }
   parts.total = parts.recon + parts.pred;
   return parts;
 }

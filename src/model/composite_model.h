@@ -45,9 +45,19 @@ struct ModelOptions {
   /// What the encoder's first convolution reads per frame t: "frames" (the
   /// paper: the C channels of x_t) or "frames+diff" (2C channels: x_t and the
   /// temporal difference x_t − x_{t−1}, zero for the first frame). Applied
-  /// inside encode(), so every caller still passes plain frames. Decoders
-  /// always produce frames.
+  /// inside encode(), so every caller still passes plain frames. The
+  /// differences are scaled by diff_scale.
   TORCH_ARG(std::string, encoder_input) = "frames";
+  /// What each decoder emits per step: "frames" (the paper: the C channels
+  /// of the frame, through output_activation) or "frames+diff": the frame and
+  /// its temporal difference diff_scale·(x_t − x_{t−1}) (C more channels of
+  /// the same output convolution, linear), a target without the static
+  /// background, so the latent must describe the motion. Frames still come out
+  /// of decode_reconstruction / decode_prediction and ModelOutput::recon /
+  /// pred; the differences come out in ModelOutput::recon_diff / pred_diff.
+  TORCH_ARG(std::string, decoder_output) = "frames";
+  /// Scale of every temporal difference the network reads or emits (> 0).
+  TORCH_ARG(double, diff_scale) = 1.0;
   /// What the decoders do with V first: "none" (the paper: V is their
   /// initial state as it is) or "batch": V is standardised per dimension,
   /// (V − μ)/σ, with the batch's statistics in training and running averages
@@ -60,6 +70,8 @@ struct ModelOptions {
   int64_t latent_dim() const { return 2 * fc_units(); }
   /// Channels of the encoder's first convolution (channels or 2·channels).
   int64_t encoder_channels() const { return encoder_input() == "frames+diff" ? 2 * channels() : channels(); }
+  /// Channels of each decoder's output convolution (channels or 2·channels).
+  int64_t decoder_channels() const { return decoder_output() == "frames+diff" ? 2 * channels() : channels(); }
 };
 
 /// Named presets: "paper-128", "cpu-64", "tiny" (and any added later).
@@ -77,7 +89,16 @@ struct ModelOutput {
   torch::Tensor latent;  ///< [B, latent_dim], V = [c ; h], before the training noise
   torch::Tensor recon;   ///< [B, frames_in, C, H, W]
   torch::Tensor pred;    ///< [B, frames_out, C, H, W]
+  /// decoder_output "frames+diff" only (undefined otherwise): the decoders'
+  /// differences, [B, frames_in | frames_out, C, H, W], in diff_scale units.
+  torch::Tensor recon_diff, pred_diff;
+  double diff_scale = 1.0;  ///< the scale of recon_diff / pred_diff
 };
+
+/// diff_scale·(x_t − x_{t−1}) for frames [B, T, C, H, W]; `previous` is the
+/// frame before frames[:, 0] ([B, C, H, W]) or undefined (the first
+/// difference is then 0, as in the encoder's input).
+torch::Tensor temporal_differences(const torch::Tensor& frames, const torch::Tensor& previous, double scale);
 
 class CompositeModelImpl : public torch::nn::Module {
  public:
@@ -92,6 +113,8 @@ class CompositeModelImpl : public torch::nn::Module {
   torch::Tensor decode_prediction(const torch::Tensor& latent);
   /// Encoder, noise on V (training only), both decoders.
   ModelOutput forward(const torch::Tensor& frames_in);
+  /// The frame channels of a decoder's output (all of it for "frames").
+  torch::Tensor frames_of(const torch::Tensor& decoded) const;
 
   const ModelOptions& options() const { return options_; }
 
@@ -125,12 +148,20 @@ struct LossOptions {
   /// grid), and the means stay plain means over the pixels.
   TORCH_ARG(torch::Tensor, weight_recon) = {};
   TORCH_ARG(torch::Tensor, weight_pred) = {};
+  /// Weight of the difference terms when the model emits differences
+  /// (decoder_output "frames+diff"): each decoder's loss is its frame loss
+  /// plus diff_weight times the same loss (MSE + GDL, unweighted) of its
+  /// differences against temporal_differences() of the targets.
+  TORCH_ARG(double, diff_weight) = 1.0;
 };
 
 struct LossParts {
   torch::Tensor total;  ///< loss_recon + loss_pred (scalar, differentiable)
   torch::Tensor recon;  ///< reconstruction part (scalar)
   torch::Tensor pred;   ///< prediction part (scalar)
+  /// The difference terms inside recon / pred (scalars; undefined when the
+  /// model emits frames only).
+  torch::Tensor recon_diff, pred_diff;
 };
 
 /// L = (1-η)·MSE + η·GDL per frame; each frame's MSE and GDL are means over

@@ -197,6 +197,7 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
       top_size_(o.image_size() >> o.stage_channels().size()),
       dropout_(o.decoder_dropout()),
       sigmoid_out_(o.output_activation() == "sigmoid"),
+      frame_channels_(o.channels()),
       kernel_sizes_(checked_stages(o)) {
   const auto& ch = o.stage_channels();
   const int64_t ctop = ch.back();
@@ -221,8 +222,9 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
     lstm_norm_[s] = register_module("lstm" + std::to_string(s) + "_norm", LayerNorm2d(ch[s], o.layer_norm_eps()));
   }
   const int64_t k0 = kernel_sizes_[0];
-  out_ = register_module("out", ConvParams(std::vector<int64_t>{ch[0], o.channels(), k0, k0}, true, o.channels()));
-  init_truncated_normal(out_->weight, ch[0] * k0 * k0, o.channels() * k0 * k0);
+  const int64_t cout = o.decoder_channels();
+  out_ = register_module("out", ConvParams(std::vector<int64_t>{ch[0], cout, k0, k0}, true, cout));
+  init_truncated_normal(out_->weight, ch[0] * k0 * k0, cout * k0 * k0);
 }
 
 void DecoderImpl::set_kernels(const KernelOptions& k) {
@@ -264,7 +266,11 @@ torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
     x = maybe_dropout(lstm_norm_[s]->forward(x), dropout_, is_training());
   }
   x = up(x, out_->weight, out_->bias);
-  x = sigmoid_out_ ? torch::sigmoid(x) : torch::relu(x);
+  auto activate = [&](const torch::Tensor& y) { return sigmoid_out_ ? torch::sigmoid(y) : torch::relu(y); };
+  // Channels beyond the frame's (decoder_output "frames+diff") are linear.
+  x = x.size(1) == frame_channels_
+          ? activate(x)
+          : torch::cat({activate(x.narrow(1, 0, frame_channels_)), x.narrow(1, frame_channels_, x.size(1) - frame_channels_)}, 1);
   return x.view({steps, b, x.size(1), x.size(2), x.size(3)}).transpose(0, 1).contiguous();
 }
 

@@ -137,7 +137,9 @@ TORCH_MODULE(Encoder);
 class DecoderImpl : public torch::nn::Module {
  public:
   explicit DecoderImpl(const ModelOptions& options);
-  /// latent: [B, 2·fc_units] → frames [B, steps, C, H, W].
+  /// latent: [B, 2·fc_units] → frames [B, steps, C, H, W]; with
+  /// decoder_output "frames+diff", [B, steps, 2C, H, W]: the frame
+  /// (output_activation) then its difference (linear).
   torch::Tensor forward(const torch::Tensor& latent, int64_t steps);
   void set_kernels(const KernelOptions& k);
 
@@ -145,6 +147,7 @@ class DecoderImpl : public torch::nn::Module {
   int64_t stages_, fc_units_, top_size_;
   double dropout_;
   bool sigmoid_out_;
+  int64_t frame_channels_;
   ConvLSTMCell fc_lstm_{nullptr};
   ConvParams fc_{nullptr};  ///< transposed conv 1×1 → top map
   std::vector<ConvLSTMCell> lstm_;

@@ -150,6 +150,81 @@ TEST(CompositeModel, BatchNormalisedDecoderInputLeavesTheLatentAsItIs) {
   EXPECT_THROW(CompositeModel(preset("tiny").decoder_input_norm("layer")), Error);
 }
 
+TEST(CompositeModel, TemporalDifferencesAreScaledFrameToFrameChanges) {
+  torch::Tensor x = torch::rand({2, 4, 3, 5, 5});
+  torch::Tensor prev = torch::rand({2, 3, 5, 5});
+  torch::Tensor d = temporal_differences(x, {}, 2.5);
+  ASSERT_EQ(d.sizes(), x.sizes());
+  EXPECT_TRUE(torch::equal(d.select(1, 0), torch::zeros_like(x.select(1, 0))));
+  for (int64_t t = 1; t < 4; ++t)
+    EXPECT_TRUE(torch::allclose(d.select(1, t), 2.5 * (x.select(1, t) - x.select(1, t - 1))));
+  torch::Tensor dp = temporal_differences(x, prev, 1.0);
+  EXPECT_TRUE(torch::allclose(dp.select(1, 0), x.select(1, 0) - prev));
+  EXPECT_TRUE(torch::equal(dp.narrow(1, 1, 3), temporal_differences(x, {}, 1.0).narrow(1, 1, 3)));
+}
+
+TEST(CompositeModel, FramesPlusDiffDecodersEmitFramesAndDifferences) {
+  ModelOptions o = preset("tiny").decoder_output("frames+diff").diff_scale(4.0);
+  EXPECT_EQ(o.decoder_channels(), 2 * o.channels());
+  CompositeModel m(o);
+  EXPECT_EQ(m->decoder_recon->named_parameters().find("out.weight")->size(1), 2 * o.channels());
+  torch::Tensor x = random_frames(o, 3, o.frames_in(), 11);
+  m->eval();
+  torch::NoGradGuard ng;
+  ModelOutput out = m->forward(x);
+  ASSERT_EQ(out.recon.sizes(), x.sizes());
+  ASSERT_EQ(out.pred.sizes(), random_frames(o, 3, o.frames_out(), 1).sizes());
+  ASSERT_TRUE(out.recon_diff.defined() && out.pred_diff.defined());
+  EXPECT_EQ(out.recon_diff.sizes(), out.recon.sizes());
+  EXPECT_EQ(out.pred_diff.sizes(), out.pred.sizes());
+  EXPECT_EQ(out.diff_scale, 4.0);
+  // Frames through the sigmoid, differences linear (signed, not squashed).
+  EXPECT_GE(out.recon.min().item<float>(), 0.0f);
+  EXPECT_LE(out.recon.max().item<float>(), 1.0f);
+  EXPECT_LT(out.recon_diff.min().item<float>(), 0.0f);
+  // The frames of a decoded stored latent are those of forward().
+  torch::Tensor z = m->encode(x);
+  EXPECT_TRUE(torch::equal(m->decode_reconstruction(z), out.recon));
+  EXPECT_TRUE(torch::equal(m->decode_prediction(z), out.pred));
+  torch::Tensor all = m->decoder_recon->forward(z, o.frames_in());
+  EXPECT_TRUE(torch::equal(all.narrow(2, o.channels(), o.channels()), out.recon_diff));
+  // The paper's decoders emit frames only.
+  CompositeModel plain(preset("tiny"));
+  plain->eval();
+  EXPECT_FALSE(plain->forward(x).recon_diff.defined());
+  EXPECT_THROW(CompositeModel(preset("tiny").decoder_output("masks")), Error);
+  EXPECT_THROW(CompositeModel(preset("tiny").diff_scale(0.0)), Error);
+  EXPECT_THROW(CompositeModel(preset("tiny").diff_scale(std::nan(""))), Error);
+}
+
+TEST(CompositeModel, DifferenceLossAddsTheWeightedLossOfTheDifferences) {
+  ModelOptions o = preset("tiny").decoder_output("frames+diff").diff_scale(5.0);
+  CompositeModel m(o);
+  m->eval();
+  torch::NoGradGuard ng;
+  torch::Tensor clips = random_frames(o, 2, o.frames_in() + o.frames_out(), 21);
+  torch::Tensor tin = clips.narrow(1, 0, o.frames_in()), tfu = clips.narrow(1, o.frames_in(), o.frames_out());
+  ModelOutput out = m->forward(tin);
+  LossParts with = composite_loss(out, tin, tfu, LossOptions().diff_weight(3.0));
+  ModelOutput frames_only = out;
+  frames_only.recon_diff = torch::Tensor();
+  frames_only.pred_diff = torch::Tensor();
+  LossParts base = composite_loss(frames_only, tin, tfu, LossOptions());
+  // The difference terms: the same loss of the emitted differences against
+  // 5·(x_t − x_{t−1}) of the targets (the first future one from the last input).
+  torch::Tensor din = temporal_differences(tin, {}, 5.0);
+  torch::Tensor dfu = temporal_differences(tfu, tin.select(1, o.frames_in() - 1), 5.0);
+  ModelOutput as_frames;
+  as_frames.recon = out.recon_diff;
+  as_frames.pred = out.pred_diff;
+  LossParts diff = composite_loss(as_frames, din, dfu, LossOptions());
+  EXPECT_NEAR(with.recon_diff.item<double>(), diff.recon.item<double>(), 1e-6);
+  EXPECT_NEAR(with.pred_diff.item<double>(), diff.pred.item<double>(), 1e-6);
+  EXPECT_NEAR(with.recon.item<double>(), base.recon.item<double>() + 3.0 * diff.recon.item<double>(), 1e-5);
+  EXPECT_NEAR(with.total.item<double>(), base.total.item<double>() + 3.0 * diff.total.item<double>(), 1e-5);
+  EXPECT_FALSE(base.recon_diff.defined());
+}
+
 TEST(CompositeModel, WrongInputShapeIsAnError) {
   ModelOptions o = preset("tiny");
   CompositeModel m(o);

@@ -42,6 +42,7 @@ class PaperRecipe : public Recipe {
 struct FastSpec {
   bool weighted = false, diff_input = false;
   EncoderSchedule schedule;
+  bool diff_output = false;  ///< decoders also emit differences (motion-targets)
 };
 
 class FastRecipe : public PaperRecipe {
@@ -50,12 +51,14 @@ class FastRecipe : public PaperRecipe {
   void adapt(ModelOptions& o) const override {
     o.decoder_input_norm("batch");
     if (spec_.diff_input) o.encoder_input("frames+diff");
+    if (spec_.diff_output) o.decoder_output("frames+diff");
+    if (spec_.diff_output) o.diff_scale(kMotionDiffScale);
   }
   EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
 
  protected:
   LossOptions loss_options(const torch::Tensor& clips, const ModelOptions& mo) const override {
-    LossOptions lo = PaperRecipe::loss_options(clips, mo);
+    LossOptions lo = PaperRecipe::loss_options(clips, mo).diff_weight(kMotionDiffWeight);
     if (!spec_.weighted) return lo;
     torch::NoGradGuard ng;
     torch::Tensor w = motion_weights(clips.narrow(1, 0, mo.frames_in() + mo.frames_out()));
@@ -90,7 +93,8 @@ static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
       {"fast-2speed", {false, false, {kFastEncoderWarmupSteps, kFastEncoderLrScale}}},
       {"motion-loss", {true, false, {}}},
       {"diff-input", {false, true, {}}},
-      {"motion", {true, true, {}}}};
+      {"motion", {true, true, {}}},
+      {"motion-targets", {false, true, {}, true}}};
   return r;
 }
 

@@ -28,6 +28,12 @@
 // "diff-input": as "fast", but the encoder also reads the temporal
 //   differences of its frames (ModelOptions::encoder_input "frames+diff").
 // "motion": "fast" with both.
+// "motion-targets": "fast", and the encoder reads the differences as in
+//   "diff-input", and both decoders also emit the temporal differences of
+//   their frames (ModelOptions::decoder_output "frames+diff"), scored with
+//   the same loss: targets in which the static background is zero, so the
+//   latent must describe what moves (the paper's own suggestion of a
+//   background-robust target). Differences are scaled by kMotionDiffScale.
 #pragma once
 
 #include <torch/torch.h>
@@ -43,6 +49,11 @@ namespace episodic {
 
 /// λ of the motion-weighted loss.
 constexpr double kMotionWeight = 20.0;
+/// "motion-targets": the scale of the temporal differences the network reads
+/// and emits (ModelOptions::diff_scale) and the weight of their loss terms
+/// (LossOptions::diff_weight).
+constexpr double kMotionDiffScale = 5.0;
+constexpr double kMotionDiffWeight = 1.0;
 
 /// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
 /// learn to read the untrained encoder's latents), then lr · `lr_scale`.
