@@ -12,6 +12,7 @@
 // whose RUN_DIR (OUT/<candidate>) already holds model.pt is not retrained, so
 // an interrupted bench continues where it stopped. Writes OUT/recipes.md,
 // OUT/recipes.csv, OUT/recipes.json and OUT/recipes.png.
+#include <thread>
 #include <CLI/CLI.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -124,10 +125,10 @@ int main(int argc, char** argv) {
   app.add_option("--lr", lr, "Default learning rate")->check(CLI::PositiveNumber);
   app.add_option("--batch", batch, "Clips per step")->check(CLI::PositiveNumber);
   app.add_option("--folds", folds, "Retrieval folds")->check(CLI::PositiveNumber);
-  app.add_option("--threads", threads, "Torch threads (0 = default)");
+  app.add_option("--threads", threads, "Torch threads (0 = number of cores, as episodic)");
   CLI11_PARSE(app, argc, argv);
   try {
-    if (threads > 0) torch::set_num_threads(threads);
+    torch::set_num_threads(threads > 0 ? threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency())));
     std::vector<Candidate> cands;
     for (size_t a = 0, b; a <= candidates.size(); a = b + 1) {
       b = candidates.find(',', a);
