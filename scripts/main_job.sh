@@ -6,7 +6,7 @@
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_MINUTES=8 PRESET=small-32 RECIPE=fast LR=1e-3 scripts/main_job.sh
+#   TRAIN_MINUTES=8 PRESET=small-32 RECIPE=motion-targets LR=1e-3 scripts/main_job.sh
 # The defaults are the best recipe of the recipe bench for a CPU budget
 # (docs/recipes.md).
 set -euo pipefail
@@ -15,7 +15,7 @@ EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
 RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-8}
 PRESET=${PRESET:-small-32}
-RECIPE=${RECIPE:-fast}
+RECIPE=${RECIPE:-motion-targets}
 LR=${LR:-1e-3}
 CACHE="$RUN_DIR/cache-$PRESET"
 mkdir -p "$RUN_DIR"

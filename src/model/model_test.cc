@@ -218,10 +218,12 @@ TEST(CompositeModel, DifferenceLossAddsTheWeightedLossOfTheDifferences) {
   as_frames.recon = out.recon_diff;
   as_frames.pred = out.pred_diff;
   LossParts diff = composite_loss(as_frames, din, dfu, LossOptions());
-  EXPECT_NEAR(with.recon_diff.item<double>(), diff.recon.item<double>(), 1e-6);
-  EXPECT_NEAR(with.pred_diff.item<double>(), diff.pred.item<double>(), 1e-6);
-  EXPECT_NEAR(with.recon.item<double>(), base.recon.item<double>() + 3.0 * diff.recon.item<double>(), 1e-5);
-  EXPECT_NEAR(with.total.item<double>(), base.total.item<double>() + 3.0 * diff.total.item<double>(), 1e-5);
+  // float32 sums: relative tolerance.
+  auto near = [](double got, double want) { EXPECT_NEAR(got, want, 1e-5 * std::abs(want) + 1e-7); };
+  near(with.recon_diff.item<double>(), diff.recon.item<double>());
+  near(with.pred_diff.item<double>(), diff.pred.item<double>());
+  near(with.recon.item<double>(), base.recon.item<double>() + 3.0 * diff.recon.item<double>());
+  near(with.total.item<double>(), base.total.item<double>() + 3.0 * diff.total.item<double>());
   EXPECT_FALSE(base.recon_diff.defined());
 }
 
