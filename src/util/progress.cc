@@ -41,6 +41,7 @@ double Progress::rate() const {
 void Progress::advance(int64_t n, const std::string& status) {
   std::lock_guard<std::mutex> lock(mu_);
   done_ += n;
+  if (total_ > 0 && done_ > total_) total_ = done_;  // a total that was only a hint
   if (!status.empty()) status_ = status;
   draw(false);
 }
@@ -48,6 +49,7 @@ void Progress::advance(int64_t n, const std::string& status) {
 void Progress::set(int64_t done, const std::string& status) {
   std::lock_guard<std::mutex> lock(mu_);
   done_ = rate_base_ = done;
+  if (total_ > 0 && done_ > total_) total_ = done_;
   rate_start_ = std::chrono::steady_clock::now();
   if (!status.empty()) status_ = status;
   draw(false);

@@ -21,7 +21,9 @@ namespace episodic {
 
 class Progress {
  public:
-  /// total = 0 means unknown (no bar, no ETA; count and rate only).
+  /// total = 0 means unknown (no bar, no ETA; count and rate only). A total
+  /// that the count passes (an estimate, e.g. a container's frame count)
+  /// grows with the count, so the bar never shows 28/27.
   Progress(std::string label, int64_t total, std::string unit = "items",
            double log_every_s = 10.0);
   ~Progress();
@@ -34,6 +36,7 @@ class Progress {
   void finish(const std::string& status = "");
 
   int64_t done() const { return done_; }
+  int64_t total() const { return total_; }
   double elapsed_s() const;
   /// Items per second since construction (or since the count was last set
   /// with set(), which also restarts the rate).

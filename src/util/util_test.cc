@@ -62,3 +62,17 @@ TEST(Progress, CountsAndFormats) {
   EXPECT_EQ(format_duration(65), "1:05");
   EXPECT_EQ(format_duration(3725), "1:02:05");
 }
+
+TEST(Progress, AnEstimatedTotalGrowsWithTheCount) {
+  Progress p("frames", 27, "frames", 1e9);
+  p.advance(27);
+  EXPECT_EQ(p.total(), 27);
+  p.advance(1);
+  EXPECT_EQ(p.done(), 28);
+  EXPECT_EQ(p.total(), 28);  // never "28/27"
+  Progress unknown("frames", 0, "frames", 1e9);
+  unknown.advance(5);
+  EXPECT_EQ(unknown.total(), 0);  // unknown stays unknown
+  p.finish();
+  unknown.finish();
+}
