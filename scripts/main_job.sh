@@ -6,14 +6,18 @@
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_MINUTES=8 PRESET=small-32 RECIPE=motion-targets LR=1e-3 scripts/main_job.sh
+#   TRAIN_STEPS=2000 TRAIN_MINUTES=8 PRESET=small-32 RECIPE=motion-targets LR=1e-3 scripts/main_job.sh
 # The defaults are the best recipe of the recipe bench for a CPU budget
-# (docs/recipes.md).
+# (docs/recipes.md). Training stops at TRAIN_STEPS or after TRAIN_MINUTES,
+# whichever comes first: on the 720 training clips of the synthetic dataset
+# the motion-targets latent retrieves best after about 2,000 steps and then
+# overfits (docs/recipes.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
 RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-8}
+TRAIN_STEPS=${TRAIN_STEPS:-2000}
 PRESET=${PRESET:-small-32}
 RECIPE=${RECIPE:-motion-targets}
 LR=${LR:-1e-3}
@@ -22,7 +26,7 @@ mkdir -p "$RUN_DIR"
 step() { echo; echo "== $* =="; }
 t0=$(date +%s)
 
-echo "episodic main job: preset $PRESET, recipe $RECIPE, lr $LR, training for $TRAIN_MINUTES minutes; output in $RUN_DIR"
+echo "episodic main job: preset $PRESET, recipe $RECIPE, lr $LR, training for $TRAIN_STEPS steps or $TRAIN_MINUTES minutes; output in $RUN_DIR"
 
 step "1. synthetic action dataset -> $RUN_DIR/synth"
 "$EPISODIC" dataset synth --out "$RUN_DIR/synth"
@@ -35,10 +39,10 @@ step "2. inspect"
 step "3. preview -> $RUN_DIR/preview.png"
 "$EPISODIC" dataset preview "$RUN_DIR/synth" --out "$RUN_DIR/preview.png"
 
-step "4. train $PRESET (recipe $RECIPE) for $TRAIN_MINUTES minutes -> $RUN_DIR/train"
+step "4. train $PRESET (recipe $RECIPE) for $TRAIN_STEPS steps or $TRAIN_MINUTES minutes -> $RUN_DIR/train"
 rm -rf "$RUN_DIR/train"
 "$EPISODIC" train --data "$RUN_DIR/synth" --preset "$PRESET" --out "$RUN_DIR/train" \
-  --minutes "$TRAIN_MINUTES" --cache "$CACHE" --recipe "$RECIPE" --lr "$LR" --val-every 100
+  --steps "$TRAIN_STEPS" --minutes "$TRAIN_MINUTES" --cache "$CACHE" --recipe "$RECIPE" --lr "$LR" --val-every 100
 MODEL="$RUN_DIR/train/model.pt"
 
 step "5. memorise the validation split -> $RUN_DIR/memory.db"
