@@ -70,9 +70,11 @@ ModelInfo describe_model(const ModelOptions& o) {
           2.0 * sz * sz * 4 * ch[s] * (in + ch[s]) * k * k);
     }
     const int64_t k0 = ks[0];
-    add(net, "out", "transposed conv " + kxk(k0) + "/2 + " + o.output_activation(),
-        {o.channels(), 2 * sz, 2 * sz}, ch[0] * o.channels() * k0 * k0 + o.channels(), T,
-        2.0 * sz * sz * ch[0] * o.channels() * k0 * k0);
+    const int64_t cout = o.decoder_channels();
+    const std::string act = cout == o.channels() ? o.output_activation()
+                                                 : o.output_activation() + ", diff linear";
+    add(net, "out", "transposed conv " + kxk(k0) + "/2 + " + act, {cout, 2 * sz, 2 * sz},
+        ch[0] * cout * k0 * k0 + cout, T, 2.0 * sz * sz * ch[0] * cout * k0 * k0);
   }
   for (const auto& l : info.layers) {
     const double f = l.flops_per_step * static_cast<double>(l.steps);

@@ -53,8 +53,12 @@ TEST(ModelPresets, PaperNetworkHasThePapersParameterCount) {
 }
 
 TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
-  for (const auto& name : preset_names()) {
-    ModelOptions o = preset(name);
+  std::vector<std::pair<std::string, ModelOptions>> nets;
+  for (const auto& name : preset_names()) nets.emplace_back(name, preset(name));
+  // The recipes' options change the first and last layers.
+  nets.emplace_back("small-32 motion-targets",
+                    preset("small-32").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0));
+  for (const auto& [name, o] : nets) {
     CompositeModel m(o);
     ModelInfo info = describe_model(o);
     EXPECT_EQ(info.params_encoder, count_params(*m->encoder)) << name;
