@@ -12,7 +12,6 @@
 // whose RUN_DIR (OUT/<candidate>) already holds model.pt is not retrained, so
 // an interrupted bench continues where it stopped. Writes OUT/recipes.md,
 // OUT/recipes.csv, OUT/recipes.json and OUT/recipes.png.
-#include <thread>
 #include <CLI/CLI.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -25,6 +24,7 @@
 #include <string>
 #include <vector>
 
+#include "data/parallel_for.h"
 #include "eval/dataset_clip_set.h"
 #include "eval/descriptor_baselines.h"
 #include "eval/model_eval.h"
@@ -128,7 +128,7 @@ int main(int argc, char** argv) {
   app.add_option("--threads", threads, "Torch threads (0 = number of cores, as episodic)");
   CLI11_PARSE(app, argc, argv);
   try {
-    torch::set_num_threads(threads > 0 ? threads : std::max(1, static_cast<int>(std::thread::hardware_concurrency())));
+    torch::set_num_threads(resolve_threads(threads));
     std::vector<Candidate> cands;
     for (size_t a = 0, b; a <= candidates.size(); a = b + 1) {
       b = candidates.find(',', a);

@@ -51,8 +51,7 @@ class FastRecipe : public PaperRecipe {
   void adapt(ModelOptions& o) const override {
     o.decoder_input_norm("batch");
     if (spec_.diff_input) o.encoder_input("frames+diff");
-    if (spec_.diff_output) o.decoder_output("frames+diff");
-    if (spec_.diff_output) o.diff_scale(kMotionDiffScale);
+    if (spec_.diff_output) o.decoder_output("frames+diff").diff_scale(kMotionDiffScale);
   }
   EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
 
