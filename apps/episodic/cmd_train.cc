@@ -29,7 +29,7 @@ std::string recipe_help() {
 struct TrainFlags {
   std::string config, data, cache, preset, out, device, recipe, master_addr, backend;
   int64_t steps = 0, batch = 0, val_every = 0, checkpoint_every = 0, log_every = 0;
-  double epochs = 0, minutes = 0, lr = 0, lr_decay = 0, val_fraction = 0;
+  double epochs = 0, minutes = 0, lr = 0, lr_decay = 0, clip = 0, val_fraction = 0;
   uint64_t seed = 0;
   int keep = 0, world_size = 1, rank = 0, master_port = 0, loader_threads = 0;
   bool resume = false, no_dropout = false;
@@ -112,6 +112,7 @@ void add_train_commands(CLI::App& app) {
     f->seed = d.seed;
     f->lr = d.optim.lr;
     f->lr_decay = d.optim.lr_decay;
+    f->clip = d.optim.clip_grad_norm;
     f->val_every = d.schedule.val_every;
     f->val_fraction = d.data.val_fraction;
     f->checkpoint_every = d.schedule.checkpoint_every;
@@ -143,6 +144,8 @@ void add_train_commands(CLI::App& app) {
   auto* o_nodrop = cmd->add_flag("--no-dropout", f->no_dropout, "Train without dropout and latent noise");
   auto* o_lr = cmd->add_option("--lr", f->lr, "Initial learning rate lr0")->check(CLI::PositiveNumber);
   auto* o_decay = cmd->add_option("--lr-decay", f->lr_decay, "lr = lr0*exp(-decay*step)")->check(CLI::NonNegativeNumber);
+  auto* o_clip = cmd->add_option("--clip-grad-norm", f->clip,
+      "Scale the gradients down to this global L2 norm before each step (0 = off)")->check(CLI::NonNegativeNumber);
   auto* o_val_every = cmd->add_option("--val-every", f->val_every, "Validate every N steps")->check(CLI::PositiveNumber);
   auto* o_val_frac = cmd->add_option("--val-fraction", f->val_fraction,
       "Fraction held out for validation when the dataset has no validation split");
@@ -193,6 +196,7 @@ void add_train_commands(CLI::App& app) {
     if (o_nodrop->count()) o.no_dropout = true;
     if (o_lr->count()) o.optim.lr = f->lr;
     if (o_decay->count()) o.optim.lr_decay = f->lr_decay;
+    if (o_clip->count()) o.optim.clip_grad_norm = f->clip;
     if (o_val_every->count()) o.schedule.val_every = f->val_every;
     if (o_val_frac->count()) o.data.val_fraction = f->val_fraction;
     if (o_ckpt_every->count()) o.schedule.checkpoint_every = f->checkpoint_every;

@@ -89,6 +89,7 @@ std::string options_to_json(const ModelOptions& o) {
   if (o.decoder_input_norm() != "none") j["decoder_input_norm"] = o.decoder_input_norm();
   if (o.decoder_output() != "frames") j["decoder_output"] = o.decoder_output();
   if (o.diff_scale() != 1.0) j["diff_scale"] = o.diff_scale();
+  if (o.coarse_grid() != 0) j["coarse_grid"] = o.coarse_grid();
   return j.dump();
 }
 
@@ -106,6 +107,7 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
   known.insert("decoder_input_norm");  // optional, default "none"
   known.insert("decoder_output");      // optional, default "frames"
   known.insert("diff_scale");          // optional, default 1
+  known.insert("coarse_grid");         // optional, default 0
   for (auto it = j.begin(); it != j.end(); ++it) {
     if (!known.count(it.key()))
       throw Error(context + ": unknown model option '" + it.key() + "'");
@@ -131,7 +133,8 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
         .encoder_input(j.value("encoder_input", std::string("frames")))
         .decoder_input_norm(j.value("decoder_input_norm", std::string("none")))
         .decoder_output(j.value("decoder_output", std::string("frames")))
-        .diff_scale(j.value("diff_scale", 1.0));
+        .diff_scale(j.value("diff_scale", 1.0))
+        .coarse_grid(j.value("coarse_grid", int64_t{0}));
   } catch (const nlohmann::json::exception& e) {
     throw Error(context + ": model option of the wrong type: " + e.what());
   }

@@ -54,6 +54,8 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
   const ModelOptions dback = options_from_json(options_to_json(dout), "test");
   EXPECT_EQ(dback.decoder_output(), "frames+diff");
   EXPECT_EQ(dback.diff_scale(), 5.0);
+  EXPECT_EQ(options_to_json(preset("tiny")).find("coarse_grid"), std::string::npos);
+  EXPECT_EQ(options_from_json(options_to_json(preset("tiny").coarse_grid(4)), "test").coarse_grid(), 4);
   std::string j = options_to_json(preset("tiny"));
   EXPECT_THROW(options_from_json(j.substr(0, j.size() - 1) + ",\"encoder_input\":\"flow\"}", "x"), Error);
   std::string extra = j.substr(0, j.size() - 1) + ",\"colour\":1}";
@@ -65,7 +67,7 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
 TEST(Checkpoint, RecipeOptionsAndRunningStatisticsRoundTrip) {
   fs::path dir = temp_dir("roundtrip_bn");
   ModelOptions o =
-      preset("tiny").decoder_input_norm("batch").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0);
+      preset("tiny").decoder_input_norm("batch").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0).coarse_grid(4);
   CompositeModel m(o);
   torch::Tensor x = torch::rand({3, 10, 3, 16, 16});
   m->train();

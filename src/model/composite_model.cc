@@ -101,6 +101,9 @@ void validate_options(const ModelOptions& o) {
     fail("decoder_output must be 'frames' or 'frames+diff', got '" + o.decoder_output() + "'");
   if (!(o.diff_scale() > 0.0) || !std::isfinite(o.diff_scale()))
     fail("diff_scale must be a positive number, got " + std::to_string(o.diff_scale()));
+  if (o.coarse_grid() < 0 || (o.coarse_grid() > 0 && o.image_size() % o.coarse_grid() != 0))
+    fail("coarse_grid must be 0 (none) or a positive divisor of image_size " + std::to_string(o.image_size()) +
+         ", got " + std::to_string(o.coarse_grid()));
 }
 
 CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(options) {
@@ -147,6 +150,18 @@ torch::Tensor CompositeModelImpl::decoder_input(const torch::Tensor& latent) {
     throw Error("model '" + options_.name() +
                 "': decoder_input_norm 'batch' needs at least 2 clips per training batch");
   return latent_norm->forward(latent);
+}
+
+void CompositeModelImpl::set_latent_statistics(const torch::Tensor& mean, const torch::Tensor& var) {
+  if (!latent_norm) return;
+  const int64_t d = options_.latent_dim();
+  EPISODIC_CHECK(mean.numel() == d && var.numel() == d,
+                 "latent statistics must have " << d << " values, got " << mean.numel() << " and " << var.numel());
+  torch::NoGradGuard no_grad;
+  auto& rm = latent_norm->running_mean;
+  auto& rv = latent_norm->running_var;
+  rm.copy_(mean.reshape({d}).to(rm.device(), rm.scalar_type()));
+  rv.copy_(var.reshape({d}).to(rv.device(), rv.scalar_type()));
 }
 
 torch::Tensor CompositeModelImpl::frames_of(const torch::Tensor& decoded) const {

@@ -64,6 +64,21 @@ struct ModelOptions {
   /// (buffers, stored in the checkpoint) in eval mode, before the training
   /// noise. The latent itself (encode(), what memories store) is unchanged.
   TORCH_ARG(std::string, decoder_input_norm) = "none";
+  /// A coarse colour path past the convolutional stages, g = coarse_grid
+  /// (0 = none, the paper). Every convolutional stage ends in a per-sample
+  /// layer norm, which removes a frame's overall brightness and colour, so
+  /// without it the latent barely holds them and the decoders draw about the
+  /// data set's mean frame. With g > 0:
+  ///  * the encoder averages each input frame (all encoder_channels) over a
+  ///    g×g grid of cells, and a linear layer (`encoder.coarse`) adds those
+  ///    C·g·g numbers to the fc layer's output (before its ReLU), the input
+  ///    of the top fc-LSTM; the latent is still that LSTM's [c ; h];
+  ///  * each decoder maps its top fc-LSTM's output at every step through a
+  ///    linear layer (`decoder_*.coarse`) to a decoder_channels × g × g
+  ///    image, resizes it bilinearly to H×W and adds it to the output
+  ///    convolution before the activation.
+  /// image_size must be a multiple of g.
+  TORCH_ARG(int64_t, coarse_grid) = 0;
 
   // (TORCH_ARG leaves the access at private.)
  public:
@@ -115,6 +130,13 @@ class CompositeModelImpl : public torch::nn::Module {
   ModelOutput forward(const torch::Tensor& frames_in);
   /// The frame channels of a decoder's output (all of it for "frames").
   torch::Tensor frames_of(const torch::Tensor& decoded) const;
+  /// decoder_input_norm "batch": the per-dimension mean and variance that
+  /// eval mode standardises V with. Training keeps them as running averages
+  /// over the training batches, which trail an encoder that is still moving;
+  /// this replaces them with those of `latents` ([N, latent_dim], N ≥ 2,
+  /// unbiased variance), e.g. V of training clips encoded in eval mode by the
+  /// current encoder. No-op for decoder_input_norm "none".
+  void set_latent_statistics(const torch::Tensor& mean, const torch::Tensor& var);
 
   const ModelOptions& options() const { return options_; }
 

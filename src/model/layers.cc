@@ -135,6 +135,7 @@ std::vector<int64_t> checked_stages(const ModelOptions& o) {
 EncoderImpl::EncoderImpl(const ModelOptions& o)
     : stages_(static_cast<int64_t>(o.stage_channels().size())),
       dropout_(o.encoder_dropout()),
+      coarse_grid_(o.coarse_grid()),
       kernel_sizes_(checked_stages(o)) {
   const auto& ch = o.stage_channels();
   for (int64_t s = 0; s < stages_; ++s) {
@@ -157,6 +158,13 @@ EncoderImpl::EncoderImpl(const ModelOptions& o)
   fc_ = register_module("fc", ConvParams(std::vector<int64_t>{o.fc_units(), ctop, top, top}, true, o.fc_units()));
   init_truncated_normal(fc_->weight, ctop * top * top, o.fc_units());
   fc_lstm_ = register_module("fc_lstm", ConvLSTMCell(o.fc_units(), o.fc_units(), 1));
+  if (coarse_grid_ > 0) {
+    const int64_t cells = o.encoder_channels() * coarse_grid_ * coarse_grid_;
+    coarse_ = register_module("coarse", torch::nn::Linear(cells, o.fc_units()));
+    init_truncated_normal(coarse_->weight, cells, o.fc_units());
+    torch::NoGradGuard ng;
+    coarse_->bias.zero_();
+  }
 }
 
 void EncoderImpl::set_kernels(const KernelOptions& k) {
@@ -171,6 +179,8 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 5, "encoder input must be [B, T, C, H, W], got " << frames.sizes());
   const int64_t b = frames.size(0), t = frames.size(1);
   torch::Tensor x = frames.transpose(0, 1).reshape({t * b, frames.size(2), frames.size(3), frames.size(4)});
+  torch::Tensor coarse;  // [T·B, fc_units]: the frames' g×g cell means, mapped
+  if (coarse_) coarse = coarse_->forward(torch::adaptive_avg_pool2d(x, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
   for (int64_t s = 0; s < stages_; ++s) {
     const int64_t k = down_[s]->weight.size(2);
     x = torch::conv2d(x, down_[s]->weight, {}, 2, k / 2);
@@ -184,6 +194,7 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   } else {
     x = torch::conv2d(x, fc_->weight, fc_->bias).reshape({t * b, -1});
   }
+  if (coarse.defined()) x = x + coarse;
   x = maybe_dropout(torch::relu(x), dropout_, is_training());
   LstmState last = fc_lstm_->run(x, t, b, {}).last;
   return torch::cat({last.c, last.h}, 1);
@@ -198,6 +209,7 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
       dropout_(o.decoder_dropout()),
       sigmoid_out_(o.output_activation() == "sigmoid"),
       frame_channels_(o.channels()),
+      coarse_grid_(o.coarse_grid()),
       kernel_sizes_(checked_stages(o)) {
   const auto& ch = o.stage_channels();
   const int64_t ctop = ch.back();
@@ -225,6 +237,13 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
   const int64_t cout = o.decoder_channels();
   out_ = register_module("out", ConvParams(std::vector<int64_t>{ch[0], cout, k0, k0}, true, cout));
   init_truncated_normal(out_->weight, ch[0] * k0 * k0, cout * k0 * k0);
+  if (coarse_grid_ > 0) {
+    const int64_t cells = cout * coarse_grid_ * coarse_grid_;
+    coarse_ = register_module("coarse", torch::nn::Linear(fc_units_, cells));
+    init_truncated_normal(coarse_->weight, fc_units_, cells);
+    torch::NoGradGuard ng;
+    coarse_->bias.zero_();
+  }
 }
 
 void DecoderImpl::set_kernels(const KernelOptions& k) {
@@ -243,6 +262,8 @@ torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
   LstmState v{latent.narrow(1, 0, fc_units_), latent.narrow(1, fc_units_, fc_units_)};
   torch::Tensor x = fc_lstm_->run({}, steps, b, v).h_seq;  // [T·B, F]
   x = maybe_dropout(x, dropout_, is_training());
+  torch::Tensor coarse;  // [T·B, C_out, g, g]
+  if (coarse_) coarse = coarse_->forward(x).view({steps * b, out_->weight.size(1), coarse_grid_, coarse_grid_});
   const int64_t ctop = fc_->weight.size(1);
   // fc: transposed conv of a 1×1 map to the top map = a matrix product.
   if (kernels_.fast_convolutions()) {
@@ -266,6 +287,12 @@ torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
     x = maybe_dropout(lstm_norm_[s]->forward(x), dropout_, is_training());
   }
   x = up(x, out_->weight, out_->bias);
+  if (coarse.defined())
+    x = x + torch::nn::functional::interpolate(
+                coarse, torch::nn::functional::InterpolateFuncOptions()
+                            .size(std::vector<int64_t>{x.size(2), x.size(3)})
+                            .mode(torch::kBilinear)
+                            .align_corners(false));
   auto activate = [&](const torch::Tensor& y) { return sigmoid_out_ ? torch::sigmoid(y) : torch::relu(y); };
   // Channels beyond the frame's (decoder_output "frames+diff") are linear.
   x = x.size(1) == frame_channels_

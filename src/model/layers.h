@@ -127,6 +127,8 @@ class EncoderImpl : public torch::nn::Module {
   std::vector<LayerNorm2d> lstm_norm_;
   ConvParams fc_{nullptr};
   ConvLSTMCell fc_lstm_{nullptr};
+  int64_t coarse_grid_;
+  torch::nn::Linear coarse_{nullptr};  ///< coarse_grid > 0: g×g cell means → fc units
   KernelOptions kernels_;
   std::vector<int64_t> kernel_sizes_;
 };
@@ -155,6 +157,8 @@ class DecoderImpl : public torch::nn::Module {
   std::vector<ConvParams> up_;  ///< up_[s]: into stage s (s < stages-1), empty at the top
   std::vector<LayerNorm2d> up_norm_;
   ConvParams out_{nullptr};
+  int64_t coarse_grid_;
+  torch::nn::Linear coarse_{nullptr};  ///< coarse_grid > 0: top LSTM output → C_out·g·g
   KernelOptions kernels_;
   std::vector<int64_t> kernel_sizes_;
 };

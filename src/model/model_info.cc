@@ -45,6 +45,12 @@ ModelInfo describe_model(const ModelOptions& o) {
   }
   add("encoder", "fc", "conv " + kxk(top) + " valid + ReLU + dropout", {F, 1, 1},
       F * ch.back() * top * top + F, Tin, 2.0 * F * ch.back() * top * top);
+  const int64_t g = o.coarse_grid();
+  if (g > 0) {
+    const int64_t cells = o.encoder_channels() * g * g;
+    add("encoder", "coarse", kxk(g) + " cell means, linear, added to fc", {F, 1, 1}, cells * F + F, Tin,
+        2.0 * cells * F);
+  }
   add("encoder", "fc_lstm", "fc-LSTM (latent = [c ; h])", {2 * F, 1, 1}, 4 * F * 2 * F + 4 * F, Tin,
       2.0 * 4 * F * 2 * F);
   // Decoders (identical shapes, separate weights).
@@ -75,6 +81,9 @@ ModelInfo describe_model(const ModelOptions& o) {
                                                  : o.output_activation() + ", diff linear";
     add(net, "out", "transposed conv " + kxk(k0) + "/2 + " + act, {cout, 2 * sz, 2 * sz},
         ch[0] * cout * k0 * k0 + cout, T, 2.0 * sz * sz * ch[0] * cout * k0 * k0);
+    if (g > 0)
+      add(net, "coarse", "linear from fc_lstm, " + kxk(g) + " bilinear, added to out", {cout, g, g},
+          F * cout * g * g + cout * g * g, T, 2.0 * F * cout * g * g);
   }
   for (const auto& l : info.layers) {
     const double f = l.flops_per_step * static_cast<double>(l.steps);

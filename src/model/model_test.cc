@@ -58,6 +58,11 @@ TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
   // The recipes' options change the first and last layers.
   nets.emplace_back("small-32 motion-targets",
                     preset("small-32").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0));
+  nets.emplace_back("small-32 motion-colour", preset("small-32")
+                                                  .encoder_input("frames+diff")
+                                                  .decoder_output("frames+diff")
+                                                  .diff_scale(5.0)
+                                                  .coarse_grid(4));
   for (const auto& [name, o] : nets) {
     CompositeModel m(o);
     ModelInfo info = describe_model(o);
@@ -201,6 +206,81 @@ TEST(CompositeModel, FramesPlusDiffDecodersEmitFramesAndDifferences) {
   EXPECT_THROW(CompositeModel(preset("tiny").diff_scale(std::nan(""))), Error);
 }
 
+TEST(CompositeModel, CoarseColourPathLetsTheLatentSeeBrightness) {
+  // The paper's encoder: a bias-free first convolution and a per-sample layer
+  // norm, so frames at half the brightness give the same latent.
+  torch::Tensor x = random_frames(preset("tiny"), 2, 5, 31);
+  torch::NoGradGuard ng;
+  CompositeModel paper(preset("tiny"));
+  paper->eval();
+  EXPECT_TRUE(torch::allclose(paper->encode(x), paper->encode(0.5 * x), 1e-4, 1e-5));
+  ModelOptions o = preset("tiny").coarse_grid(4);
+  CompositeModel m(o);
+  m->eval();
+  EXPECT_GT((m->encode(x) - m->encode(0.5 * x)).abs().max().item<double>(), 1e-2);
+  EXPECT_EQ(m->encoder->named_parameters().find("coarse.weight")->sizes(),
+            (std::vector<int64_t>{o.fc_units(), o.channels() * 16}));
+  EXPECT_THROW(CompositeModel(preset("tiny").coarse_grid(3)), Error);  // 16 is not a multiple of 3
+  EXPECT_THROW(CompositeModel(preset("tiny").coarse_grid(-1)), Error);
+}
+
+TEST(CompositeModel, CoarseImageIsAddedToTheDecoderOutputBeforeTheActivation) {
+  ModelOptions o = preset("tiny").decoder_output("frames+diff").coarse_grid(2);
+  CompositeModel m(o);
+  m->eval();
+  torch::NoGradGuard ng;
+  torch::Tensor z = m->encode(random_frames(o, 2, 5, 41));
+  auto params = m->decoder_recon->named_parameters();
+  torch::Tensor w = *params.find("coarse.weight"), b = *params.find("coarse.bias");
+  ASSERT_EQ(w.sizes(), (std::vector<int64_t>{2 * o.channels() * 4, o.fc_units()}));
+  w.zero_();
+  b.zero_();
+  torch::Tensor y0 = m->decoder_recon->forward(z, o.frames_in());
+  // Cells of the coarse image: [C_out, 2, 2]; the difference channels are
+  // linear, so a cell pattern comes out as its bilinear resize to 16×16.
+  torch::Tensor cells = torch::arange(2 * o.channels() * 4, torch::kFloat32).view({2 * o.channels(), 2, 2}) / 10;
+  b.copy_(cells.flatten());
+  torch::Tensor y1 = m->decoder_recon->forward(z, o.frames_in());
+  torch::Tensor up = torch::nn::functional::interpolate(
+      cells.unsqueeze(0), torch::nn::functional::InterpolateFuncOptions()
+                              .size(std::vector<int64_t>{o.image_size(), o.image_size()})
+                              .mode(torch::kBilinear)
+                              .align_corners(false));
+  const int64_t c = o.channels();
+  for (int64_t t = 0; t < o.frames_in(); ++t) {
+    torch::Tensor d = y1.select(1, t) - y0.select(1, t);  // [B, 2C, H, W]
+    EXPECT_TRUE(torch::allclose(d.narrow(1, c, c), up.narrow(1, c, c).expand({2, c, 16, 16}), 1e-5, 1e-5));
+    // The frames go through the sigmoid: brighter where the cells are larger.
+    EXPECT_TRUE(torch::allclose(torch::logit(y1.select(1, t).narrow(1, 0, c)) -
+                                    torch::logit(y0.select(1, t).narrow(1, 0, c)),
+                                up.narrow(1, 0, c).expand({2, c, 16, 16}), 1e-3, 1e-3));
+  }
+}
+
+TEST(CompositeModel, LatentStatisticsReplaceTheRunningAverages) {
+  ModelOptions o = preset("tiny").decoder_input_norm("batch");
+  CompositeModel m(o);
+  torch::NoGradGuard ng;
+  m->eval();
+  torch::Tensor x = random_frames(o, 6, 5, 51);
+  torch::Tensor v = m->encode(x);
+  m->set_latent_statistics(v.mean(0), v.var(0));
+  EXPECT_TRUE(torch::allclose(m->latent_norm->running_mean, v.mean(0)));
+  EXPECT_TRUE(torch::allclose(m->latent_norm->running_var, v.var(0)));
+  // Eval mode now decodes V standardised with exactly these statistics.
+  CompositeModel same(o);
+  torch::NoGradGuard ng2;
+  for (auto& kv : m->named_parameters()) same->named_parameters()[kv.key()].copy_(kv.value());
+  same->latent_norm->running_mean.copy_(v.mean(0));
+  same->latent_norm->running_var.copy_(v.var(0));
+  same->eval();
+  EXPECT_TRUE(torch::equal(m->decode_reconstruction(v), same->decode_reconstruction(v)));
+  EXPECT_THROW(m->set_latent_statistics(v.mean(0).narrow(0, 0, 3), v.var(0)), std::exception);
+  CompositeModel none(preset("tiny"));
+  none->set_latent_statistics(v.mean(0), v.var(0));  // no-op without the norm
+  EXPECT_FALSE(none->latent_norm);
+}
+
 TEST(CompositeModel, DifferenceLossAddsTheWeightedLossOfTheDifferences) {
   ModelOptions o = preset("tiny").decoder_output("frames+diff").diff_scale(5.0);
   CompositeModel m(o);
@@ -282,6 +362,16 @@ TEST(CompositeModel, EvalIsDeterministicBitForBitAndTrainingIsNot) {
 }
 
 TEST(CompositeModel, FusedKernelsMatchPlainOps) {
+  // One thread: the float32 sums then run in one fixed order on every run.
+  // With several threads the tiny network's gradients differed between runs
+  // of this same test by up to 3 % when the machine was busy (its layer norms
+  // over a few values amplify rounding), which says nothing about the kernels.
+  const int threads = torch::get_num_threads();
+  torch::set_num_threads(1);
+  struct Restore {
+    int n;
+    ~Restore() { torch::set_num_threads(n); }
+  } restore{threads};
   for (const char* name : {"tiny", "small-32"}) {
     ModelOptions o = preset(name);
     CompositeModel m(o);

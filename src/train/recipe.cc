@@ -43,6 +43,7 @@ struct FastSpec {
   bool weighted = false, diff_input = false;
   EncoderSchedule schedule;
   bool diff_output = false;  ///< decoders also emit differences (motion-targets)
+  bool coarse = false;       ///< the coarse colour path (motion-colour)
 };
 
 class FastRecipe : public PaperRecipe {
@@ -52,6 +53,7 @@ class FastRecipe : public PaperRecipe {
     o.decoder_input_norm("batch");
     if (spec_.diff_input) o.encoder_input("frames+diff");
     if (spec_.diff_output) o.decoder_output("frames+diff").diff_scale(kMotionDiffScale);
+    if (spec_.coarse) o.coarse_grid(kColourGrid);
   }
   EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
 
@@ -93,7 +95,8 @@ static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
       {"motion-loss", {true, false, {}}},
       {"diff-input", {false, true, {}}},
       {"motion", {true, true, {}}},
-      {"motion-targets", {false, true, {}, true}}};
+      {"motion-targets", {false, true, {}, true}},
+      {"motion-colour", {false, true, {}, true, true}}};
   return r;
 }
 

@@ -34,6 +34,11 @@
 //   the same loss: targets in which the static background is zero, so the
 //   latent must describe what moves (the paper's own suggestion of a
 //   background-robust target). Differences are scaled by kMotionDiffScale.
+// "motion-colour": "motion-targets" with the coarse colour path
+//   (ModelOptions::coarse_grid = kColourGrid): the frames' kColourGrid²
+//   cell means enter the encoder's top LSTM and each decoder adds a coarse
+//   image made from its top LSTM to its output, so the latent also keeps the
+//   colours that the layer norms of the convolutional stages remove.
 #pragma once
 
 #include <torch/torch.h>
@@ -54,6 +59,8 @@ constexpr double kMotionWeight = 20.0;
 /// (LossOptions::diff_weight).
 constexpr double kMotionDiffScale = 5.0;
 constexpr double kMotionDiffWeight = 1.0;
+/// "motion-colour": the grid of the coarse colour path (ModelOptions::coarse_grid).
+constexpr int64_t kColourGrid = 4;
 
 /// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
 /// learn to read the untrained encoder's latents), then lr · `lr_scale`.

@@ -59,7 +59,7 @@ const Table<OptimOptions>& optim_table() {
       field("lr", &OptimOptions::lr),       field("lr_decay", &OptimOptions::lr_decay),
       field("beta1", &OptimOptions::beta1), field("beta2", &OptimOptions::beta2),
       field("eps", &OptimOptions::eps),     field("weight_decay", &OptimOptions::weight_decay),
-      field("eta", &OptimOptions::eta)};
+      field("eta", &OptimOptions::eta),     field("clip_grad_norm", &OptimOptions::clip_grad_norm)};
   return t;
 }
 const Table<DataOptions>& data_table() {
@@ -216,6 +216,8 @@ void validate(const TrainOptions& o) {
   if (!(o.optim.eps > 0)) throw Error("Adam eps must be positive");
   if (o.optim.eta < 0 || o.optim.eta > 1)
     throw Error("eta must lie in [0, 1], got " + std::to_string(o.optim.eta));
+  if (!(o.optim.clip_grad_norm >= 0) || !std::isfinite(o.optim.clip_grad_norm))
+    throw Error("clip_grad_norm must be 0 (off) or positive, got " + std::to_string(o.optim.clip_grad_norm));
   if (!(o.data.val_fraction >= 0 && o.data.val_fraction < 1))
     throw Error("val_fraction must lie in [0, 1), got " + std::to_string(o.data.val_fraction));
   if (o.data.loader_threads < 1 || o.data.prefetch_batches < 1)

@@ -33,6 +33,10 @@ struct OptimOptions {
   double eps = 1e-8;          ///< Adam ε
   double weight_decay = 0.0;  ///< L2 in Adam; the paper uses none
   double eta = 0.4;           ///< loss weight of the gradient-difference term
+  /// > 0: before each Adam step the gradients (all parameters together) are
+  /// scaled down to this global L2 norm when their norm is larger
+  /// (torch::nn::utils::clip_grad_norm_). 0 = off, the paper's training.
+  double clip_grad_norm = 0.0;
 };
 
 /// Where the clips come from and how the validation split is chosen.

@@ -94,6 +94,7 @@ class Trainer {
   std::unique_ptr<torch::optim::Adam> make_optimizer(const torch::optim::AdamOptions& adam);
   ValMetrics validate(int64_t step);
   void write_checkpoint(int64_t step, int64_t epoch);
+  void refresh_latent_statistics();
   json train_state(int64_t step, int64_t epoch) const;
 
   const TrainOptions& opt_;
@@ -108,6 +109,7 @@ class Trainer {
   std::unique_ptr<Recipe> recipe_;
   std::unique_ptr<MetricsLog> metrics_;
   int64_t step_ = 0;
+  int64_t stats_step_ = -1;  ///< step of the last refresh_latent_statistics()
   double elapsed_before_s_ = 0;  ///< training time of earlier sessions
   Clock::time_point session_start_;
   TrainSummary summary_;
@@ -135,6 +137,45 @@ json Trainer::train_state(int64_t step, int64_t epoch) const {
           {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)},
           {"options", json::parse(train_options_to_json(opt_))},
           {"data", data_.describe()}};
+}
+
+// decoder_input_norm "batch": before the model is scored or saved, eval
+// mode's statistics of V become those of the current encoder on up to
+// kLatentStatisticsClips training clips spread over the split (every rank
+// encodes its share; the sums are all-reduced, so all ranks agree). Only eval
+// mode reads them, so the training trajectory does not change.
+constexpr size_t kLatentStatisticsClips = 512;
+void Trainer::refresh_latent_statistics() {
+  if (!model_->latent_norm || stats_step_ == step_) return;
+  stats_step_ = step_;
+  const auto& train = data_.train_indices();
+  const size_t n = std::min(kLatentStatisticsClips, train.size());
+  if (n < 2) return;
+  std::vector<size_t> mine;
+  for (size_t k = static_cast<size_t>(dp_.rank()); k < n; k += dp_.world_size())
+    mine.push_back(train[k * train.size() / n]);
+  const ClipSource& src = data_.source();
+  const int64_t d = model_options_.latent_dim(), fi = model_options_.frames_in();
+  torch::Tensor sums = torch::zeros({1 + 2 * d}, torch::kFloat64);  // count, Σv, Σv²
+  model_->eval();
+  {
+    torch::NoGradGuard no_grad;
+    std::vector<uint8_t> buf;
+    for (size_t first = 0; first < mine.size(); first += static_cast<size_t>(opt_.batch)) {
+      const int64_t b = std::min<int64_t>(opt_.batch, static_cast<int64_t>(mine.size() - first));
+      buf.resize(src.clip_bytes() * static_cast<size_t>(b));
+      for (int64_t k = 0; k < b; ++k) src.read_into(mine[first + k], buf.data() + src.clip_bytes() * k);
+      torch::Tensor x = batch_tensor(buf, b, src, device_);
+      torch::Tensor v = model_->encode(x.narrow(1, 0, fi)).to(torch::kCPU, torch::kFloat64);
+      sums += torch::cat({torch::tensor({static_cast<double>(b)}, torch::kFloat64), v.sum(0), v.pow(2).sum(0)});
+    }
+  }
+  model_->train();
+  dp_.all_reduce_sum(sums);
+  const double count = sums[0].item<double>();
+  torch::Tensor mean = sums.narrow(0, 1, d) / count;
+  torch::Tensor var = ((sums.narrow(0, 1 + d, d) - count * mean.pow(2)) / (count - 1)).clamp_min(0);
+  model_->set_latent_statistics(mean, var);
 }
 
 void Trainer::write_checkpoint(int64_t step, int64_t epoch) {
@@ -372,6 +413,14 @@ TrainSummary Trainer::run() {
                                            : " (last checkpoint " + summary_.checkpoint.string() + ")"));
     r.loss.total.backward();
     dp_.average_gradients(*model_);
+    if (opt_.optim.clip_grad_norm > 0) {
+      // After the average, so every rank scales its (identical) gradients alike.
+      const double norm = torch::nn::utils::clip_grad_norm_(model_->parameters(), opt_.optim.clip_grad_norm);
+      if (!std::isfinite(norm))
+        throw Error("training diverged: the gradient norm is " + std::to_string(norm) + " at step " +
+                    std::to_string(step_) + (summary_.checkpoint.empty() ? std::string()
+                                             : " (last checkpoint " + summary_.checkpoint.string() + ")"));
+    }
     optimizer_->step();
     ++step_;
     win_loss += loss;
@@ -402,6 +451,7 @@ TrainSummary Trainer::run() {
       bar->advance(1, status);
     }
     if (step_ % opt_.schedule.val_every == 0 && !data_.val_indices().empty()) {
+      refresh_latent_statistics();
       ValMetrics m = validate(step_);
       last_val_step = step_;
       summary_.last_val = m;
@@ -411,6 +461,7 @@ TrainSummary Trainer::run() {
           "] dB, mean-colour baseline " + join_values(m.psnr_baseline, 1));
     }
     if (step_ % opt_.schedule.checkpoint_every == 0) {
+      refresh_latent_statistics();
       write_checkpoint(step_, epoch);
       last_ckpt_step = step_;
     }
@@ -429,6 +480,7 @@ TrainSummary Trainer::run() {
                         {"clips_per_s", 0.0},
                         {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
   }
+  refresh_latent_statistics();
   if (last_val_step != step_ && step_ > summary_.start_step && !data_.val_indices().empty()) {
     ValMetrics m = validate(step_);
     summary_.last_val = m;

@@ -128,9 +128,12 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets";
+    const bool colour = name == "motion-colour";
+    const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour;
     EXPECT_EQ(c.options.encoder_input(), diff ? "frames+diff" : "frames") << name;
-    const bool diff_out = name == "motion-targets";
+    EXPECT_EQ(c.options.coarse_grid(), colour ? kColourGrid : 0) << name;
+    EXPECT_EQ(c.model->encoder->named_parameters().contains("coarse.weight"), colour) << name;
+    const bool diff_out = name == "motion-targets" || colour;
     EXPECT_EQ(c.options.decoder_output(), diff_out ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.diff_scale(), diff_out ? kMotionDiffScale : 1.0) << name;
     EXPECT_EQ(c.model->encoder->named_parameters().find("down0.weight")->size(1), diff ? 6 : 3) << name;
