@@ -40,6 +40,7 @@ TEST(TrainOptions, JsonRoundTripKeepsEveryField) {
   a.seed = 99;
   a.no_dropout = true;
   a.optim.eta = 0.3;
+  a.optim.clip_grad_norm = 1.5;
   a.data.dataset = "/d";
   a.data.loader_threads = 5;
   a.schedule.minutes = 2.5;
@@ -50,6 +51,8 @@ TEST(TrainOptions, JsonRoundTripKeepsEveryField) {
   EXPECT_EQ(b.out, "runs/a");
   EXPECT_TRUE(b.no_dropout);
   EXPECT_EQ(b.data.loader_threads, 5);
+  EXPECT_DOUBLE_EQ(b.optim.clip_grad_norm, 1.5);
+  EXPECT_DOUBLE_EQ(TrainOptions().optim.clip_grad_norm, 0.0);  // off: the paper's training
 }
 
 TEST(TrainOptions, UnknownKeyAndWrongTypeNameTheKey) {
@@ -87,6 +90,11 @@ TEST(TrainOptions, ValidateSaysWhatIsMissing) {
   EXPECT_NO_THROW(validate(o));
   o.device = "tpu";
   EXPECT_THROW(validate(o), Error);
+  o.device = "cpu";
+  o.optim.clip_grad_norm = -1;
+  EXPECT_THROW(validate(o), Error);
+  o.optim.clip_grad_norm = 5;
+  EXPECT_NO_THROW(validate(o));
 }
 
 TEST(TrainOptions, EnvironmentFillsOnlyWhatFlagsLeftOpen) {

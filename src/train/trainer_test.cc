@@ -115,6 +115,45 @@ TEST_F(TrainerTest, ResumeAfterStopEqualsUninterrupted) {
   EXPECT_EQ(last_train_step, 6);
 }
 
+TEST_F(TrainerTest, GradientClippingIsRecordedAndTrains) {
+  const fs::path d = fresh_dir("clip");
+  opt_.optim.clip_grad_norm = 0.05;
+  TrainSummary s = run(d, 3, false);
+  EXPECT_EQ(s.final_step, 3);
+  ASSERT_TRUE(s.last_val.has_value());
+  EXPECT_TRUE(std::isfinite(s.last_val->loss));
+  TrainOptions recorded;
+  apply_config_file(RunDir(d).options_path(), recorded);
+  EXPECT_DOUBLE_EQ(recorded.optim.clip_grad_norm, 0.05);
+  fs::remove_all(d);
+}
+
+TEST_F(TrainerTest, SavedModelStandardisesWithItsOwnEncodersStatistics) {
+  // decoder_input_norm "batch": eval mode must standardise V with the mean
+  // and variance of the final encoder's latents, not with running averages
+  // of earlier batches (which came from earlier encoders, with dropout).
+  const fs::path d = fresh_dir("latent_stats");
+  opt_.recipe = "fast";
+  run(d, 4, false);
+  Checkpoint c = load_checkpoint(RunDir(d).model_path());
+  ASSERT_TRUE(c.model->latent_norm);
+  const ClipSource& src = data_->source();
+  const auto& train = data_->train_indices();
+  std::vector<uint8_t> rgb(src.clip_bytes() * train.size());
+  for (size_t k = 0; k < train.size(); ++k) src.read_into(train[k], rgb.data() + src.clip_bytes() * k);
+  torch::Tensor x = torch::from_blob(rgb.data(), {static_cast<int64_t>(train.size()), src.frames(), src.height(),
+                                                  src.width(), 3}, torch::kUInt8)
+                        .permute({0, 1, 4, 2, 3})
+                        .to(torch::kFloat32)
+                        .div(255.0);
+  c.model->eval();
+  torch::NoGradGuard ng;
+  torch::Tensor v = c.model->encode(x.narrow(1, 0, c.options.frames_in()));
+  EXPECT_TRUE(torch::allclose(c.model->latent_norm->running_mean, v.mean(0), 1e-4, 1e-5));
+  EXPECT_TRUE(torch::allclose(c.model->latent_norm->running_var, v.var(0), 1e-3, 1e-6));
+  fs::remove_all(d);
+}
+
 TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
   for (const std::string& name : recipe_names()) {
     const fs::path d = fresh_dir("recipe_" + name);
