@@ -38,7 +38,9 @@
 //   (ModelOptions::coarse_grid = kColourGrid): the frames' kColourGrid²
 //   cell means enter the encoder's top LSTM and each decoder adds a coarse
 //   image made from its top LSTM to its output, so the latent also keeps the
-//   colours that the layer norms of the convolutional stages remove.
+//   colours that the layer norms of the convolutional stages remove. The
+//   latent holds both, so presets with fewer fc units get kColourMinFcUnits
+//   (small-32: latent 512 instead of 128).
 #pragma once
 
 #include <torch/torch.h>
@@ -61,6 +63,8 @@ constexpr double kMotionDiffScale = 5.0;
 constexpr double kMotionDiffWeight = 1.0;
 /// "motion-colour": the grid of the coarse colour path (ModelOptions::coarse_grid).
 constexpr int64_t kColourGrid = 4;
+/// "motion-colour": the fewest fc units (latent = 2×) it trains with.
+constexpr int64_t kColourMinFcUnits = 256;
 
 /// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
 /// learn to read the untrained encoder's latents), then lr · `lr_scale`.

@@ -171,6 +171,7 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour;
     EXPECT_EQ(c.options.encoder_input(), diff ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.coarse_grid(), colour ? kColourGrid : 0) << name;
+    EXPECT_EQ(c.options.fc_units(), colour ? kColourMinFcUnits : preset("tiny").fc_units()) << name;
     EXPECT_EQ(c.model->encoder->named_parameters().contains("coarse.weight"), colour) << name;
     const bool diff_out = name == "motion-targets" || colour;
     EXPECT_EQ(c.options.decoder_output(), diff_out ? "frames+diff" : "frames") << name;
