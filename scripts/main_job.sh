@@ -11,7 +11,9 @@
 # (docs/recipes.md). Training stops at TRAIN_STEPS or after TRAIN_MINUTES,
 # whichever comes first: on the 720 training clips of the synthetic dataset
 # the motion-targets latent retrieves best after about 2,000 steps and then
-# overfits (docs/recipes.md).
+# overfits (docs/recipes.md). For decoders that beat the mean-colour baseline
+# (and a latent that retrieves worse): RECIPE=motion-colour TRAIN_STEPS=5000
+# TRAIN_MINUTES=20.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
