@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <memory>
 
 #include "model/checkpoint.h"
@@ -95,6 +96,14 @@ class Trainer {
   ValMetrics validate(int64_t step);
   void write_checkpoint(int64_t step, int64_t epoch);
   void refresh_latent_statistics();
+  /// This rank's share of `clips`: every world_size-th, from its rank.
+  std::vector<size_t> rank_share(const std::vector<size_t>& clips) const;
+  /// Reads `clips` in batches of opt_.batch and calls fn(x, b) with
+  /// x [b, T, C, H, W] float32 on the device.
+  void for_each_batch(const std::vector<size_t>& clips,
+                      const std::function<void(const torch::Tensor&, int64_t)>& fn) const;
+  /// Throws the divergence error for a non-finite `what` (the loss, the gradient norm).
+  [[noreturn]] void diverged(const std::string& what, double value) const;
   json train_state(int64_t step, int64_t epoch) const;
 
   const TrainOptions& opt_;
@@ -145,30 +154,48 @@ json Trainer::train_state(int64_t step, int64_t epoch) const {
 // encodes its share; the sums are all-reduced, so all ranks agree). Only eval
 // mode reads them, so the training trajectory does not change.
 constexpr size_t kLatentStatisticsClips = 512;
+
+std::vector<size_t> Trainer::rank_share(const std::vector<size_t>& clips) const {
+  std::vector<size_t> mine;
+  for (size_t k = static_cast<size_t>(dp_.rank()); k < clips.size(); k += dp_.world_size())
+    mine.push_back(clips[k]);
+  return mine;
+}
+
+void Trainer::for_each_batch(const std::vector<size_t>& clips,
+                             const std::function<void(const torch::Tensor&, int64_t)>& fn) const {
+  const ClipSource& src = data_.source();
+  std::vector<uint8_t> buf;
+  for (size_t first = 0; first < clips.size(); first += static_cast<size_t>(opt_.batch)) {
+    const int64_t b = std::min<int64_t>(opt_.batch, static_cast<int64_t>(clips.size() - first));
+    buf.resize(src.clip_bytes() * static_cast<size_t>(b));
+    for (int64_t k = 0; k < b; ++k) src.read_into(clips[first + k], buf.data() + src.clip_bytes() * k);
+    fn(batch_tensor(buf, b, src, device_), b);
+  }
+}
+
+void Trainer::diverged(const std::string& what, double value) const {
+  throw Error("training diverged: the " + what + " is " + std::to_string(value) + " at step " +
+              std::to_string(step_) + (summary_.checkpoint.empty() ? std::string()
+                                       : " (last checkpoint " + summary_.checkpoint.string() + ")"));
+}
 void Trainer::refresh_latent_statistics() {
   if (!model_->latent_norm || stats_step_ == step_) return;
   stats_step_ = step_;
   const auto& train = data_.train_indices();
   const size_t n = std::min(kLatentStatisticsClips, train.size());
   if (n < 2) return;
-  std::vector<size_t> mine;
-  for (size_t k = static_cast<size_t>(dp_.rank()); k < n; k += dp_.world_size())
-    mine.push_back(train[k * train.size() / n]);
-  const ClipSource& src = data_.source();
+  std::vector<size_t> spread(n);
+  for (size_t k = 0; k < n; ++k) spread[k] = train[k * train.size() / n];
   const int64_t d = model_options_.latent_dim(), fi = model_options_.frames_in();
   torch::Tensor sums = torch::zeros({1 + 2 * d}, torch::kFloat64);  // count, Σv, Σv²
   model_->eval();
   {
     torch::NoGradGuard no_grad;
-    std::vector<uint8_t> buf;
-    for (size_t first = 0; first < mine.size(); first += static_cast<size_t>(opt_.batch)) {
-      const int64_t b = std::min<int64_t>(opt_.batch, static_cast<int64_t>(mine.size() - first));
-      buf.resize(src.clip_bytes() * static_cast<size_t>(b));
-      for (int64_t k = 0; k < b; ++k) src.read_into(mine[first + k], buf.data() + src.clip_bytes() * k);
-      torch::Tensor x = batch_tensor(buf, b, src, device_);
+    for_each_batch(rank_share(spread), [&](const torch::Tensor& x, int64_t b) {
       torch::Tensor v = model_->encode(x.narrow(1, 0, fi)).to(torch::kCPU, torch::kFloat64);
       sums += torch::cat({torch::tensor({static_cast<double>(b)}, torch::kFloat64), v.sum(0), v.pow(2).sum(0)});
-    }
+    });
   }
   model_->train();
   dp_.all_reduce_sum(sums);
@@ -274,24 +301,14 @@ void Trainer::start_or_resume() {
 
 ValMetrics Trainer::validate(int64_t step) {
   const auto& val = data_.val_indices();
-  const ClipSource& src = data_.source();
   const int64_t fi = model_options_.frames_in(), fo = model_options_.frames_out();
   // Sums over clips: count, 3 losses, then per frame position sum and sum of
   // squares of PSNR for recon (fi), pred (fo), baseline (fi + fo).
   const int64_t n_psnr = 2 * (fi + fo + fi + fo);
   torch::Tensor sums = torch::zeros({4 + n_psnr}, torch::kFloat64);
-  std::vector<size_t> mine;
-  for (size_t k = static_cast<size_t>(dp_.rank()); k < val.size(); k += dp_.world_size())
-    mine.push_back(val[k]);
-
   model_->eval();
   torch::NoGradGuard no_grad;
-  std::vector<uint8_t> buf;
-  for (size_t first = 0; first < mine.size(); first += static_cast<size_t>(opt_.batch)) {
-    const int64_t b = std::min<int64_t>(opt_.batch, static_cast<int64_t>(mine.size() - first));
-    buf.resize(src.clip_bytes() * static_cast<size_t>(b));
-    for (int64_t k = 0; k < b; ++k) src.read_into(mine[first + k], buf.data() + src.clip_bytes() * k);
-    torch::Tensor x = batch_tensor(buf, b, src, device_);
+  for_each_batch(rank_share(val), [&](const torch::Tensor& x, int64_t b) {
     RecipeOutput r = recipe_->run(model_, x);
     auto psnr = [](const torch::Tensor& out, const torch::Tensor& target) {
       torch::Tensor mse = (out.clamp(0, 1) - target).pow(2).mean({2, 3, 4});  // [B, T]
@@ -309,7 +326,7 @@ ValMetrics Trainer::validate(int64_t step) {
                        torch::kFloat64),
          per_frame.sum(0), per_frame.pow(2).sum(0)});
     sums += row;
-  }
+  });
   model_->train();
   dp_.all_reduce_sum(sums);
 
@@ -407,19 +424,13 @@ TrainSummary Trainer::run() {
     optimizer_->zero_grad();
     RecipeOutput r = recipe_->run(model_, x);
     const double loss = r.loss.total.item<double>();
-    if (!std::isfinite(loss))
-      throw Error("training diverged: the loss is " + std::to_string(loss) + " at step " +
-                  std::to_string(step_) + (summary_.checkpoint.empty() ? std::string()
-                                           : " (last checkpoint " + summary_.checkpoint.string() + ")"));
+    if (!std::isfinite(loss)) diverged("loss", loss);
     r.loss.total.backward();
     dp_.average_gradients(*model_);
     if (opt_.optim.clip_grad_norm > 0) {
       // After the average, so every rank scales its (identical) gradients alike.
       const double norm = torch::nn::utils::clip_grad_norm_(model_->parameters(), opt_.optim.clip_grad_norm);
-      if (!std::isfinite(norm))
-        throw Error("training diverged: the gradient norm is " + std::to_string(norm) + " at step " +
-                    std::to_string(step_) + (summary_.checkpoint.empty() ? std::string()
-                                             : " (last checkpoint " + summary_.checkpoint.string() + ")"));
+      if (!std::isfinite(norm)) diverged("gradient norm", norm);
     }
     optimizer_->step();
     ++step_;
