@@ -38,7 +38,7 @@ class EpisodeEncoder {
   const std::string& fingerprint() const { return fingerprint_; }
   const std::filesystem::path& checkpoint() const { return checkpoint_; }
   /// 2 * fc_units (V = [c ; h]).
-  int64_t latent_dim() const { return 2 * options().fc_units(); }
+  int64_t latent_dim() const { return options().latent_dim(); }
   CompositeModel& model() { return model_; }
 
   /// frames_in + frames_out frames at the model's size (the training rule).

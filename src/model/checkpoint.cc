@@ -90,6 +90,10 @@ std::string options_to_json(const ModelOptions& o) {
   if (o.decoder_output() != "frames") j["decoder_output"] = o.decoder_output();
   if (o.diff_scale() != 1.0) j["diff_scale"] = o.diff_scale();
   if (o.coarse_grid() != 0) j["coarse_grid"] = o.coarse_grid();
+  if (o.colour_units() != 0) {
+    j["colour_units"] = o.colour_units();
+    j["colour_weight"] = o.colour_weight();
+  }
   return j.dump();
 }
 
@@ -108,6 +112,8 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
   known.insert("decoder_output");      // optional, default "frames"
   known.insert("diff_scale");          // optional, default 1
   known.insert("coarse_grid");         // optional, default 0
+  known.insert("colour_units");        // optional, default 0
+  known.insert("colour_weight");       // optional, default 1
   for (auto it = j.begin(); it != j.end(); ++it) {
     if (!known.count(it.key()))
       throw Error(context + ": unknown model option '" + it.key() + "'");
@@ -134,7 +140,9 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
         .decoder_input_norm(j.value("decoder_input_norm", std::string("none")))
         .decoder_output(j.value("decoder_output", std::string("frames")))
         .diff_scale(j.value("diff_scale", 1.0))
-        .coarse_grid(j.value("coarse_grid", int64_t{0}));
+        .coarse_grid(j.value("coarse_grid", int64_t{0}))
+        .colour_units(j.value("colour_units", int64_t{0}))
+        .colour_weight(j.value("colour_weight", 1.0));
   } catch (const nlohmann::json::exception& e) {
     throw Error(context + ": model option of the wrong type: " + e.what());
   }

@@ -104,6 +104,11 @@ void validate_options(const ModelOptions& o) {
   if (o.coarse_grid() < 0 || (o.coarse_grid() > 0 && o.image_size() % o.coarse_grid() != 0))
     fail("coarse_grid must be 0 (none) or a positive divisor of image_size " + std::to_string(o.image_size()) +
          ", got " + std::to_string(o.coarse_grid()));
+  if (o.colour_units() < 0) fail("colour_units must be >= 0, got " + std::to_string(o.colour_units()));
+  if (o.colour_units() > 0 && o.coarse_grid() == 0)
+    fail("colour_units " + std::to_string(o.colour_units()) + " needs the coarse colour path (coarse_grid > 0)");
+  if (!(o.colour_weight() > 0.0) || !std::isfinite(o.colour_weight()))
+    fail("colour_weight must be a positive number, got " + std::to_string(o.colour_weight()));
 }
 
 CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(options) {
@@ -145,7 +150,16 @@ torch::Tensor CompositeModelImpl::encode(const torch::Tensor& frames) {
 }
 
 torch::Tensor CompositeModelImpl::decoder_input(const torch::Tensor& latent) {
-  if (!latent_norm) return latent;
+  EPISODIC_CHECK(latent.dim() == 2 && latent.size(1) == options_.latent_dim(),
+                 "latent must be [B, " << options_.latent_dim() << "] for model '" << options_.name() << "', got "
+                                       << latent.sizes());
+  if (!latent_norm) {
+    const int64_t n = options_.colour_units();
+    if (n == 0 || options_.colour_weight() == 1.0) return latent;
+    // The decoders read the colour state itself, not its matching weight.
+    const int64_t m = 2 * options_.fc_units();
+    return torch::cat({latent.narrow(1, 0, m), latent.narrow(1, m, 2 * n) / options_.colour_weight()}, 1);
+  }
   if (is_training() && latent.size(0) < 2)
     throw Error("model '" + options_.name() +
                 "': decoder_input_norm 'batch' needs at least 2 clips per training batch");

@@ -79,10 +79,31 @@ struct ModelOptions {
   ///    convolution before the activation.
   /// image_size must be a multiple of g.
   TORCH_ARG(int64_t, coarse_grid) = 0;
+  /// A separate colour state for the coarse path (0 = none: the cells feed the
+  /// top fc-LSTM as above). With n > 0 (needs coarse_grid > 0) the cells feed
+  /// their own LSTM instead:
+  ///  * the encoder maps each frame's cells through `encoder.coarse` (linear,
+  ///    C·g·g → n) and a ReLU into a vector LSTM of n units
+  ///    (`encoder.colour_lstm`); the motion stack and its top fc-LSTM never
+  ///    see them. The latent is both LSTMs' final states,
+  ///    V = [c ; h ; w·c_colour ; w·h_colour], w = colour_weight, so
+  ///    latent_dim = 2·fc_units + 2·n;
+  ///  * each decoder unrolls its own colour LSTM (`decoder_*.colour_lstm`, no
+  ///    input) from V's colour part, and `decoder_*.coarse` maps its output
+  ///    (n → C_out·g·g) to the coarse image; the top fc-LSTM starts from V's
+  ///    first 2·fc_units values as before.
+  /// So the colours need no room in the motion state, and the weight w sets
+  /// how much they count in every cosine match of V.
+  TORCH_ARG(int64_t, colour_units) = 0;
+  /// colour_units > 0: the factor w on the colour state in V (> 0). The
+  /// decoders read the colour state itself: V's colour part is divided by w
+  /// before them (decoder_input_norm "none"), or standardised (with "batch",
+  /// which w does not change). So w changes matching only.
+  TORCH_ARG(double, colour_weight) = 1.0;
 
   // (TORCH_ARG leaves the access at private.)
  public:
-  int64_t latent_dim() const { return 2 * fc_units(); }
+  int64_t latent_dim() const { return 2 * fc_units() + 2 * colour_units(); }
   /// Channels of the encoder's first convolution (channels or 2·channels).
   int64_t encoder_channels() const { return encoder_input() == "frames+diff" ? 2 * channels() : channels(); }
   /// Channels of each decoder's output convolution (channels or 2·channels).

@@ -136,6 +136,8 @@ EncoderImpl::EncoderImpl(const ModelOptions& o)
     : stages_(static_cast<int64_t>(o.stage_channels().size())),
       dropout_(o.encoder_dropout()),
       coarse_grid_(o.coarse_grid()),
+      colour_units_(o.colour_units()),
+      colour_weight_(o.colour_weight()),
       kernel_sizes_(checked_stages(o)) {
   const auto& ch = o.stage_channels();
   for (int64_t s = 0; s < stages_; ++s) {
@@ -160,17 +162,21 @@ EncoderImpl::EncoderImpl(const ModelOptions& o)
   fc_lstm_ = register_module("fc_lstm", ConvLSTMCell(o.fc_units(), o.fc_units(), 1));
   if (coarse_grid_ > 0) {
     const int64_t cells = o.encoder_channels() * coarse_grid_ * coarse_grid_;
-    coarse_ = register_module("coarse", torch::nn::Linear(cells, o.fc_units()));
-    init_truncated_normal(coarse_->weight, cells, o.fc_units());
+    const int64_t to = colour_units_ > 0 ? colour_units_ : o.fc_units();
+    coarse_ = register_module("coarse", torch::nn::Linear(cells, to));
+    init_truncated_normal(coarse_->weight, cells, to);
     torch::NoGradGuard ng;
     coarse_->bias.zero_();
   }
+  if (colour_units_ > 0)
+    colour_lstm_ = register_module("colour_lstm", ConvLSTMCell(colour_units_, colour_units_, 1));
 }
 
 void EncoderImpl::set_kernels(const KernelOptions& k) {
   kernels_ = k;
   for (auto& l : lstm_) l->kernels = k;
   fc_lstm_->kernels = k;
+  if (colour_lstm_) colour_lstm_->kernels = k;
   for (auto& n : down_norm_) n->fused = k.fused_layer_norm();
   for (auto& n : lstm_norm_) n->fused = k.fused_layer_norm();
 }
@@ -179,8 +185,15 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 5, "encoder input must be [B, T, C, H, W], got " << frames.sizes());
   const int64_t b = frames.size(0), t = frames.size(1);
   torch::Tensor x = frames.transpose(0, 1).reshape({t * b, frames.size(2), frames.size(3), frames.size(4)});
-  torch::Tensor coarse;  // [T·B, fc_units]: the frames' g×g cell means, mapped
+  torch::Tensor coarse;  // [T·B, fc_units or colour_units]: the frames' g×g cell means, mapped
   if (coarse_) coarse = coarse_->forward(torch::adaptive_avg_pool2d(x, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
+  torch::Tensor colour;  // colour_units > 0: w·[c ; h] of the colour LSTM
+  if (colour_lstm_) {
+    LstmState cs = colour_lstm_->run(torch::relu(coarse), t, b, {}).last;
+    colour = torch::cat({cs.c, cs.h}, 1);
+    if (colour_weight_ != 1.0) colour = colour * colour_weight_;
+    coarse = torch::Tensor();
+  }
   for (int64_t s = 0; s < stages_; ++s) {
     const int64_t k = down_[s]->weight.size(2);
     x = torch::conv2d(x, down_[s]->weight, {}, 2, k / 2);
@@ -197,6 +210,7 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   if (coarse.defined()) x = x + coarse;
   x = maybe_dropout(torch::relu(x), dropout_, is_training());
   LstmState last = fc_lstm_->run(x, t, b, {}).last;
+  if (colour.defined()) return torch::cat({last.c, last.h, colour}, 1);
   return torch::cat({last.c, last.h}, 1);
 }
 
@@ -210,6 +224,7 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
       sigmoid_out_(o.output_activation() == "sigmoid"),
       frame_channels_(o.channels()),
       coarse_grid_(o.coarse_grid()),
+      colour_units_(o.colour_units()),
       kernel_sizes_(checked_stages(o)) {
   const auto& ch = o.stage_channels();
   const int64_t ctop = ch.back();
@@ -239,16 +254,19 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
   init_truncated_normal(out_->weight, ch[0] * k0 * k0, cout * k0 * k0);
   if (coarse_grid_ > 0) {
     const int64_t cells = cout * coarse_grid_ * coarse_grid_;
-    coarse_ = register_module("coarse", torch::nn::Linear(fc_units_, cells));
-    init_truncated_normal(coarse_->weight, fc_units_, cells);
+    const int64_t from = colour_units_ > 0 ? colour_units_ : fc_units_;
+    coarse_ = register_module("coarse", torch::nn::Linear(from, cells));
+    init_truncated_normal(coarse_->weight, from, cells);
     torch::NoGradGuard ng;
     coarse_->bias.zero_();
   }
+  if (colour_units_ > 0) colour_lstm_ = register_module("colour_lstm", ConvLSTMCell(0, colour_units_, 1));
 }
 
 void DecoderImpl::set_kernels(const KernelOptions& k) {
   kernels_ = k;
   fc_lstm_->kernels = k;
+  if (colour_lstm_) colour_lstm_->kernels = k;
   for (auto& l : lstm_) l->kernels = k;
   for (auto& n : lstm_norm_) n->fused = k.fused_layer_norm();
   for (auto& n : up_norm_)
@@ -256,14 +274,21 @@ void DecoderImpl::set_kernels(const KernelOptions& k) {
 }
 
 torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
-  EPISODIC_CHECK(latent.dim() == 2 && latent.size(1) == 2 * fc_units_,
-                 "decoder input must be [B, " << 2 * fc_units_ << "], got " << latent.sizes());
+  const int64_t n = colour_units_;
+  EPISODIC_CHECK(latent.dim() == 2 && latent.size(1) == 2 * fc_units_ + 2 * n,
+                 "decoder input must be [B, " << 2 * fc_units_ + 2 * n << "], got " << latent.sizes());
   const int64_t b = latent.size(0);
   LstmState v{latent.narrow(1, 0, fc_units_), latent.narrow(1, fc_units_, fc_units_)};
   torch::Tensor x = fc_lstm_->run({}, steps, b, v).h_seq;  // [T·B, F]
   x = maybe_dropout(x, dropout_, is_training());
   torch::Tensor coarse;  // [T·B, C_out, g, g]
-  if (coarse_) coarse = coarse_->forward(x).view({steps * b, out_->weight.size(1), coarse_grid_, coarse_grid_});
+  if (colour_lstm_) {
+    LstmState cv{latent.narrow(1, 2 * fc_units_, n), latent.narrow(1, 2 * fc_units_ + n, n)};
+    torch::Tensor ch_seq = colour_lstm_->run({}, steps, b, cv).h_seq;  // [T·B, n]
+    coarse = coarse_->forward(ch_seq).view({steps * b, out_->weight.size(1), coarse_grid_, coarse_grid_});
+  } else if (coarse_) {
+    coarse = coarse_->forward(x).view({steps * b, out_->weight.size(1), coarse_grid_, coarse_grid_});
+  }
   const int64_t ctop = fc_->weight.size(1);
   // fc: transposed conv of a 1×1 map to the top map = a matrix product.
   if (kernels_.fast_convolutions()) {

@@ -110,11 +110,12 @@ class ConvLSTMCellImpl : public torch::nn::Module {
 };
 TORCH_MODULE(ConvLSTMCell);
 
-/// E: 5 frames → V = [c ; h] of the top fc-LSTM.
+/// E: 5 frames → V = [c ; h] of the top fc-LSTM (then, with colour_units,
+/// colour_weight · [c ; h] of the colour LSTM).
 class EncoderImpl : public torch::nn::Module {
  public:
   explicit EncoderImpl(const ModelOptions& options);
-  /// frames: [B, T, C, H, W] float32 → latent [B, 2·fc_units].
+  /// frames: [B, T, C, H, W] float32 → latent [B, latent_dim].
   torch::Tensor forward(const torch::Tensor& frames);
   void set_kernels(const KernelOptions& k);
 
@@ -127,8 +128,12 @@ class EncoderImpl : public torch::nn::Module {
   std::vector<LayerNorm2d> lstm_norm_;
   ConvParams fc_{nullptr};
   ConvLSTMCell fc_lstm_{nullptr};
-  int64_t coarse_grid_;
-  torch::nn::Linear coarse_{nullptr};  ///< coarse_grid > 0: g×g cell means → fc units
+  int64_t coarse_grid_, colour_units_;
+  double colour_weight_;
+  /// coarse_grid > 0: g×g cell means → fc units (colour_units 0) or → the
+  /// colour LSTM's input (colour_units n > 0).
+  torch::nn::Linear coarse_{nullptr};
+  ConvLSTMCell colour_lstm_{nullptr};  ///< colour_units > 0: vector LSTM of n units
   KernelOptions kernels_;
   std::vector<int64_t> kernel_sizes_;
 };
@@ -139,7 +144,7 @@ TORCH_MODULE(Encoder);
 class DecoderImpl : public torch::nn::Module {
  public:
   explicit DecoderImpl(const ModelOptions& options);
-  /// latent: [B, 2·fc_units] → frames [B, steps, C, H, W]; with
+  /// latent: [B, latent_dim] → frames [B, steps, C, H, W]; with
   /// decoder_output "frames+diff", [B, steps, 2C, H, W]: the frame
   /// (output_activation) then its difference (linear).
   torch::Tensor forward(const torch::Tensor& latent, int64_t steps);
@@ -157,8 +162,11 @@ class DecoderImpl : public torch::nn::Module {
   std::vector<ConvParams> up_;  ///< up_[s]: into stage s (s < stages-1), empty at the top
   std::vector<LayerNorm2d> up_norm_;
   ConvParams out_{nullptr};
-  int64_t coarse_grid_;
-  torch::nn::Linear coarse_{nullptr};  ///< coarse_grid > 0: top LSTM output → C_out·g·g
+  int64_t coarse_grid_, colour_units_;
+  /// coarse_grid > 0: top LSTM output (colour_units 0) or colour LSTM output
+  /// (colour_units n > 0) → C_out·g·g.
+  torch::nn::Linear coarse_{nullptr};
+  ConvLSTMCell colour_lstm_{nullptr};  ///< colour_units > 0: no input, starts from V's colour part
   KernelOptions kernels_;
   std::vector<int64_t> kernel_sizes_;
 };

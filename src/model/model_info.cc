@@ -46,13 +46,18 @@ ModelInfo describe_model(const ModelOptions& o) {
   add("encoder", "fc", "conv " + kxk(top) + " valid + ReLU + dropout", {F, 1, 1},
       F * ch.back() * top * top + F, Tin, 2.0 * F * ch.back() * top * top);
   const int64_t g = o.coarse_grid();
+  const int64_t N = o.colour_units();
   if (g > 0) {
     const int64_t cells = o.encoder_channels() * g * g;
-    add("encoder", "coarse", kxk(g) + " cell means, linear, added to fc", {F, 1, 1}, cells * F + F, Tin,
-        2.0 * cells * F);
+    const int64_t to = N > 0 ? N : F;
+    add("encoder", "coarse", kxk(g) + " cell means, linear, " + (N > 0 ? "+ ReLU" : "added to fc"), {to, 1, 1},
+        cells * to + to, Tin, 2.0 * cells * to);
   }
   add("encoder", "fc_lstm", "fc-LSTM (latent = [c ; h])", {2 * F, 1, 1}, 4 * F * 2 * F + 4 * F, Tin,
       2.0 * 4 * F * 2 * F);
+  if (N > 0)
+    add("encoder", "colour_lstm", "LSTM on the cells (latent += w·[c ; h])", {2 * N, 1, 1},
+        4 * N * 2 * N + 4 * N, Tin, 2.0 * 4 * N * 2 * N);
   // Decoders (identical shapes, separate weights).
   for (const char* net : {"decoder_recon", "decoder_pred"}) {
     const int64_t T = std::string(net) == "decoder_recon" ? o.frames_in() : o.frames_out();
@@ -81,9 +86,15 @@ ModelInfo describe_model(const ModelOptions& o) {
                                                  : o.output_activation() + ", diff linear";
     add(net, "out", "transposed conv " + kxk(k0) + "/2 + " + act, {cout, 2 * sz, 2 * sz},
         ch[0] * cout * k0 * k0 + cout, T, 2.0 * sz * sz * ch[0] * cout * k0 * k0);
-    if (g > 0)
-      add(net, "coarse", "linear from fc_lstm, " + kxk(g) + " bilinear, added to out", {cout, g, g},
-          F * cout * g * g + cout * g * g, T, 2.0 * F * cout * g * g);
+    if (N > 0)
+      add(net, "colour_lstm", "LSTM, no input, starts from V's colour part", {N, 1, 1}, 4 * N * N + 4 * N, T,
+          2.0 * 4 * N * N);
+    if (g > 0) {
+      const int64_t from = N > 0 ? N : F;
+      add(net, "coarse", std::string("linear from ") + (N > 0 ? "colour_lstm, " : "fc_lstm, ") + kxk(g) +
+              " bilinear, added to out",
+          {cout, g, g}, from * cout * g * g + cout * g * g, T, 2.0 * from * cout * g * g);
+    }
   }
   for (const auto& l : info.layers) {
     const double f = l.flops_per_step * static_cast<double>(l.steps);

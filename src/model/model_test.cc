@@ -58,11 +58,18 @@ TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
   // The recipes' options change the first and last layers.
   nets.emplace_back("small-32 motion-targets",
                     preset("small-32").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0));
+  nets.emplace_back("small-32 coarse path into the top LSTM", preset("small-32")
+                                                                  .encoder_input("frames+diff")
+                                                                  .decoder_output("frames+diff")
+                                                                  .diff_scale(5.0)
+                                                                  .coarse_grid(4));
   nets.emplace_back("small-32 motion-colour", preset("small-32")
                                                   .encoder_input("frames+diff")
                                                   .decoder_output("frames+diff")
                                                   .diff_scale(5.0)
-                                                  .coarse_grid(4));
+                                                  .coarse_grid(4)
+                                                  .colour_units(64)
+                                                  .colour_weight(0.3));
   for (const auto& [name, o] : nets) {
     CompositeModel m(o);
     ModelInfo info = describe_model(o);
@@ -222,6 +229,60 @@ TEST(CompositeModel, CoarseColourPathLetsTheLatentSeeBrightness) {
             (std::vector<int64_t>{o.fc_units(), o.channels() * 16}));
   EXPECT_THROW(CompositeModel(preset("tiny").coarse_grid(3)), Error);  // 16 is not a multiple of 3
   EXPECT_THROW(CompositeModel(preset("tiny").coarse_grid(-1)), Error);
+}
+
+TEST(CompositeModel, ColourStateIsAWeightedPartOfTheLatentThatTheMotionStackNeverSees) {
+  const ModelOptions o = preset("tiny").coarse_grid(4).colour_units(6);
+  const int64_t m = 2 * o.fc_units(), n = o.colour_units();
+  ASSERT_EQ(o.latent_dim(), m + 2 * n);
+  torch::Tensor x = random_frames(o, 3, 5, 61);
+  torch::NoGradGuard ng;
+  CompositeModel a(o);
+  CompositeModel b(ModelOptions(o).colour_weight(0.25));  // the same weights, a smaller matching weight
+  for (auto& kv : a->named_parameters()) b->named_parameters()[kv.key()].copy_(kv.value());
+  a->eval();
+  b->eval();
+  torch::Tensor va = a->encode(x), vb = b->encode(x);
+  ASSERT_EQ(va.sizes(), (std::vector<int64_t>{3, m + 2 * n}));
+  EXPECT_TRUE(torch::equal(va.narrow(1, 0, m), vb.narrow(1, 0, m)));
+  EXPECT_TRUE(torch::allclose(vb.narrow(1, m, 2 * n), 0.25 * va.narrow(1, m, 2 * n), 1e-6, 1e-7));
+  EXPECT_GT(va.narrow(1, m, 2 * n).abs().max().item<double>(), 1e-3);
+  // The weight changes matching only: both decoders read the colour state itself.
+  EXPECT_TRUE(torch::allclose(a->decode_reconstruction(va), b->decode_reconstruction(vb), 1e-5, 1e-6));
+  EXPECT_TRUE(torch::allclose(a->decode_prediction(va), b->decode_prediction(vb), 1e-5, 1e-6));
+  // Darker frames: the motion state is the paper encoder's (it never sees the
+  // cells, so it is blind to brightness); the colour state sees them.
+  torch::Tensor vd = a->encode(0.5 * x);
+  EXPECT_TRUE(torch::allclose(vd.narrow(1, 0, m), va.narrow(1, 0, m), 1e-4, 1e-5));
+  EXPECT_GT((vd.narrow(1, m, 2 * n) - va.narrow(1, m, 2 * n)).abs().max().item<double>(), 1e-3);
+  // The colour state reaches the decoded frames.
+  torch::Tensor vz = va.clone();
+  vz.narrow(1, m, 2 * n).zero_();
+  EXPECT_GT((a->decode_reconstruction(vz) - a->decode_reconstruction(va)).abs().max().item<double>(), 1e-4);
+  EXPECT_EQ(a->encoder->named_parameters().find("coarse.weight")->sizes(), (std::vector<int64_t>{n, o.channels() * 16}));
+  EXPECT_EQ(a->decoder_pred->named_parameters().find("coarse.weight")->sizes(),
+            (std::vector<int64_t>{o.channels() * 16, n}));
+  EXPECT_THROW(a->decode_reconstruction(va.narrow(1, 0, m)), Error);  // a latent without its colour part
+  // With the latent standardised before the decoders, the weight drops out too.
+  const ModelOptions ob = ModelOptions(o).decoder_input_norm("batch");
+  CompositeModel c(ob), d(ModelOptions(ob).colour_weight(4.0));
+  for (auto& kv : c->named_parameters()) d->named_parameters()[kv.key()].copy_(kv.value());
+  c->eval();
+  d->eval();
+  // Clips of clearly different brightness, so that every colour dimension
+  // varies far more than the norm's ε (which the weight does change).
+  torch::Tensor xs = x * torch::tensor({0.3f, 0.6f, 1.0f}).view({3, 1, 1, 1, 1});
+  torch::Tensor vc = c->encode(xs), vdd = d->encode(xs);
+  c->set_latent_statistics(vc.mean(0), vc.var(0));
+  d->set_latent_statistics(vdd.mean(0), vdd.var(0));
+  // Up to ε = 1e-5 of the norm against variances above 1e-4 (a few % of the
+  // standardised values; the frames differ by about 2e-4).
+  ASSERT_GT(vc.narrow(1, m, 2 * n).var(0).min().item<double>(), 1e-4);
+  EXPECT_LT((c->decode_reconstruction(vc) - d->decode_reconstruction(vdd)).abs().max().item<double>(), 2e-3);
+  EXPECT_THROW(CompositeModel(preset("tiny").colour_units(6)), Error);  // no coarse path to feed it
+  EXPECT_THROW(CompositeModel(preset("tiny").coarse_grid(4).colour_units(-1)), Error);
+  EXPECT_THROW(CompositeModel(ModelOptions(o).colour_weight(0.0)), Error);
+  EXPECT_THROW(CompositeModel(ModelOptions(o).colour_weight(std::nan(""))), Error);
 }
 
 TEST(CompositeModel, CoarseImageIsAddedToTheDecoderOutputBeforeTheActivation) {

@@ -53,11 +53,7 @@ class FastRecipe : public PaperRecipe {
     o.decoder_input_norm("batch");
     if (spec_.diff_input) o.encoder_input("frames+diff");
     if (spec_.diff_output) o.decoder_output("frames+diff").diff_scale(kMotionDiffScale);
-    if (spec_.coarse) {
-      o.coarse_grid(kColourGrid);
-      // The latent holds the colours besides the motion: a wider one.
-      if (o.fc_units() < kColourMinFcUnits) o.fc_units(kColourMinFcUnits);
-    }
+    if (spec_.coarse) o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(kColourWeight);
   }
   EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
 

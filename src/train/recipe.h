@@ -34,13 +34,14 @@
 //   the same loss: targets in which the static background is zero, so the
 //   latent must describe what moves (the paper's own suggestion of a
 //   background-robust target). Differences are scaled by kMotionDiffScale.
-// "motion-colour": "motion-targets" with the coarse colour path
-//   (ModelOptions::coarse_grid = kColourGrid): the frames' kColourGrid²
-//   cell means enter the encoder's top LSTM and each decoder adds a coarse
-//   image made from its top LSTM to its output, so the latent also keeps the
-//   colours that the layer norms of the convolutional stages remove. The
-//   latent holds both, so presets with fewer fc units get kColourMinFcUnits
-//   (small-32: latent 512 instead of 128).
+// "motion-colour": "motion-targets" with the coarse colour path in its own
+//   colour state (ModelOptions::coarse_grid = kColourGrid, colour_units =
+//   kColourUnits, colour_weight = kColourWeight): the frames' kColourGrid²
+//   cell means feed a small colour LSTM beside the motion stack, and each
+//   decoder adds a coarse image made from its own colour LSTM to its output.
+//   So the latent also keeps the colours that the layer norms of the
+//   convolutional stages remove, in a part of V of its own that counts
+//   kColourWeight² as much in cosine matching.
 #pragma once
 
 #include <torch/torch.h>
@@ -63,8 +64,10 @@ constexpr double kMotionDiffScale = 5.0;
 constexpr double kMotionDiffWeight = 1.0;
 /// "motion-colour": the grid of the coarse colour path (ModelOptions::coarse_grid).
 constexpr int64_t kColourGrid = 4;
-/// "motion-colour": the fewest fc units (latent = 2×) it trains with.
-constexpr int64_t kColourMinFcUnits = 256;
+/// "motion-colour": units of the colour LSTM (ModelOptions::colour_units).
+constexpr int64_t kColourUnits = 128;
+/// "motion-colour": the colour state's factor in V (ModelOptions::colour_weight).
+constexpr double kColourWeight = 0.3;
 
 /// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
 /// learn to read the untrained encoder's latents), then lr · `lr_scale`.

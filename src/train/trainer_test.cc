@@ -171,8 +171,12 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour;
     EXPECT_EQ(c.options.encoder_input(), diff ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.coarse_grid(), colour ? kColourGrid : 0) << name;
-    EXPECT_EQ(c.options.fc_units(), colour ? kColourMinFcUnits : preset("tiny").fc_units()) << name;
+    EXPECT_EQ(c.options.fc_units(), preset("tiny").fc_units()) << name;
+    EXPECT_EQ(c.options.colour_units(), colour ? kColourUnits : 0) << name;
+    EXPECT_EQ(c.options.colour_weight(), colour ? kColourWeight : 1.0) << name;
+    EXPECT_EQ(c.options.latent_dim(), 2 * preset("tiny").fc_units() + (colour ? 2 * kColourUnits : 0)) << name;
     EXPECT_EQ(c.model->encoder->named_parameters().contains("coarse.weight"), colour) << name;
+    EXPECT_EQ(c.model->encoder->named_parameters().contains("colour_lstm.weight"), colour) << name;
     const bool diff_out = name == "motion-targets" || colour;
     EXPECT_EQ(c.options.decoder_output(), diff_out ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.diff_scale(), diff_out ? kMotionDiffScale : 1.0) << name;
