@@ -6,14 +6,11 @@
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_STEPS=2000 TRAIN_MINUTES=8 PRESET=small-32 RECIPE=motion-targets LR=1e-3 scripts/main_job.sh
+#   TRAIN_STEPS=2000 TRAIN_MINUTES=8 PRESET=small-32 RECIPE=motion-colour LR=1e-3 scripts/main_job.sh
 # The defaults are the best recipe of the recipe bench for a CPU budget
-# (docs/recipes.md). Training stops at TRAIN_STEPS or after TRAIN_MINUTES,
-# whichever comes first: on the 720 training clips of the synthetic dataset
-# the motion-targets latent retrieves best after about 2,000 steps and then
-# overfits (docs/recipes.md). For decoders that beat the mean-colour baseline
-# (and a latent that retrieves worse): RECIPE=motion-colour TRAIN_STEPS=5000
-# TRAIN_MINUTES=20.
+# (docs/recipes.md): its latent retrieves by motion and its decoders beat the
+# mean-colour baseline. Training stops at TRAIN_STEPS or after TRAIN_MINUTES,
+# whichever comes first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
@@ -21,7 +18,7 @@ RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-8}
 TRAIN_STEPS=${TRAIN_STEPS:-2000}
 PRESET=${PRESET:-small-32}
-RECIPE=${RECIPE:-motion-targets}
+RECIPE=${RECIPE:-motion-colour}
 LR=${LR:-1e-3}
 CACHE="$RUN_DIR/cache-$PRESET"
 mkdir -p "$RUN_DIR"
