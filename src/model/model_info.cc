@@ -56,7 +56,7 @@ ModelInfo describe_model(const ModelOptions& o) {
   add("encoder", "fc_lstm", "fc-LSTM (latent = [c ; h])", {2 * F, 1, 1}, 4 * F * 2 * F + 4 * F, Tin,
       2.0 * 4 * F * 2 * F);
   if (N > 0)
-    add("encoder", "colour_lstm", "LSTM on the cells (latent += w·[c ; h])", {2 * N, 1, 1},
+    add("encoder", "colour_lstm", "LSTM on the cells (latent += w*[c ; h])", {2 * N, 1, 1},
         4 * N * 2 * N + 4 * N, Tin, 2.0 * 4 * N * 2 * N);
   // Decoders (identical shapes, separate weights).
   for (const char* net : {"decoder_recon", "decoder_pred"}) {
@@ -92,7 +92,7 @@ ModelInfo describe_model(const ModelOptions& o) {
     if (g > 0) {
       const int64_t from = N > 0 ? N : F;
       add(net, "coarse", std::string("linear from ") + (N > 0 ? "colour_lstm, " : "fc_lstm, ") + kxk(g) +
-              " bilinear, added to out",
+              " bilinear, + out",
           {cout, g, g}, from * cout * g * g + cout * g * g, T, 2.0 * from * cout * g * g);
     }
   }
@@ -118,13 +118,13 @@ std::string format_model_info(const ModelInfo& info) {
      << ", " << o.stage_channels().size() << " stages, fc " << o.fc_units() << ", latent "
      << o.latent_dim() << ", frames " << o.frames_in() << " in / " << o.frames_out() << " out\n";
   char line[256];
-  std::snprintf(line, sizeof line, "%-14s %-9s %-46s %-15s %11s %6s %12s\n", "net", "layer", "kind",
+  std::snprintf(line, sizeof line, "%-14s %-11s %-48s %-15s %11s %6s %12s\n", "net", "layer", "kind",
                 "out (C,H,W)", "params", "steps", "MFLOP/clip");
   os << line;
   for (const auto& l : info.layers) {
     std::string shape = std::to_string(l.out_shape[0]) + "x" + std::to_string(l.out_shape[1]) + "x" +
                         std::to_string(l.out_shape[2]);
-    std::snprintf(line, sizeof line, "%-14s %-9s %-46s %-15s %11lld %6lld %12.1f\n", l.net.c_str(),
+    std::snprintf(line, sizeof line, "%-14s %-11s %-48s %-15s %11lld %6lld %12.1f\n", l.net.c_str(),
                   l.name.c_str(), l.kind.c_str(), shape.c_str(), static_cast<long long>(l.params),
                   static_cast<long long>(l.steps), l.flops_per_step * l.steps / 1e6);
     os << line;
