@@ -37,7 +37,7 @@ class EpisodeEncoder {
   const ModelOptions& options() const { return model_->options(); }
   const std::string& fingerprint() const { return fingerprint_; }
   const std::filesystem::path& checkpoint() const { return checkpoint_; }
-  /// 2 * fc_units (V = [c ; h]).
+  /// The model's latent_dim: 2 * fc_units (V = [c ; h]), plus 2 * colour_units.
   int64_t latent_dim() const { return options().latent_dim(); }
   CompositeModel& model() { return model_; }
 

@@ -185,14 +185,18 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 5, "encoder input must be [B, T, C, H, W], got " << frames.sizes());
   const int64_t b = frames.size(0), t = frames.size(1);
   torch::Tensor x = frames.transpose(0, 1).reshape({t * b, frames.size(2), frames.size(3), frames.size(4)});
-  torch::Tensor coarse;  // [T·B, fc_units or colour_units]: the frames' g×g cell means, mapped
-  if (coarse_) coarse = coarse_->forward(torch::adaptive_avg_pool2d(x, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
-  torch::Tensor colour;  // colour_units > 0: w·[c ; h] of the colour LSTM
-  if (colour_lstm_) {
-    LstmState cs = colour_lstm_->run(torch::relu(coarse), t, b, {}).last;
-    colour = torch::cat({cs.c, cs.h}, 1);
-    if (colour_weight_ != 1.0) colour = colour * colour_weight_;
-    coarse = torch::Tensor();
+  // The frames' g×g cell means, mapped: added to the fc output (to_fc), or
+  // the colour LSTM's input, whose w·[c ; h] ends the latent (colour).
+  torch::Tensor to_fc, colour;
+  if (coarse_) {
+    torch::Tensor cells = coarse_->forward(torch::adaptive_avg_pool2d(x, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
+    if (colour_lstm_) {
+      LstmState cs = colour_lstm_->run(torch::relu(cells), t, b, {}).last;
+      colour = torch::cat({cs.c, cs.h}, 1);
+      if (colour_weight_ != 1.0) colour = colour * colour_weight_;
+    } else {
+      to_fc = cells;
+    }
   }
   for (int64_t s = 0; s < stages_; ++s) {
     const int64_t k = down_[s]->weight.size(2);
@@ -207,7 +211,7 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   } else {
     x = torch::conv2d(x, fc_->weight, fc_->bias).reshape({t * b, -1});
   }
-  if (coarse.defined()) x = x + coarse;
+  if (to_fc.defined()) x = x + to_fc;
   x = maybe_dropout(torch::relu(x), dropout_, is_training());
   LstmState last = fc_lstm_->run(x, t, b, {}).last;
   if (colour.defined()) return torch::cat({last.c, last.h, colour}, 1);
@@ -281,13 +285,14 @@ torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
   LstmState v{latent.narrow(1, 0, fc_units_), latent.narrow(1, fc_units_, fc_units_)};
   torch::Tensor x = fc_lstm_->run({}, steps, b, v).h_seq;  // [T·B, F]
   x = maybe_dropout(x, dropout_, is_training());
-  torch::Tensor coarse;  // [T·B, C_out, g, g]
-  if (colour_lstm_) {
-    LstmState cv{latent.narrow(1, 2 * fc_units_, n), latent.narrow(1, 2 * fc_units_ + n, n)};
-    torch::Tensor ch_seq = colour_lstm_->run({}, steps, b, cv).h_seq;  // [T·B, n]
-    coarse = coarse_->forward(ch_seq).view({steps * b, out_->weight.size(1), coarse_grid_, coarse_grid_});
-  } else if (coarse_) {
-    coarse = coarse_->forward(x).view({steps * b, out_->weight.size(1), coarse_grid_, coarse_grid_});
+  torch::Tensor coarse;  // [T·B, C_out, g, g], from the colour LSTM's output or else the top LSTM's
+  if (coarse_) {
+    torch::Tensor from = x;
+    if (colour_lstm_) {
+      LstmState cv{latent.narrow(1, 2 * fc_units_, n), latent.narrow(1, 2 * fc_units_ + n, n)};
+      from = colour_lstm_->run({}, steps, b, cv).h_seq;  // [T·B, n]
+    }
+    coarse = coarse_->forward(from).view({steps * b, out_->weight.size(1), coarse_grid_, coarse_grid_});
   }
   const int64_t ctop = fc_->weight.size(1);
   // fc: transposed conv of a 1×1 map to the top map = a matrix product.
