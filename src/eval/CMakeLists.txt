@@ -4,8 +4,8 @@
 #                        (memory/pca.h), pixel / SIFT / STIP Fisher-vector
 #                        baselines, dataset splits, result files, reports.
 #   episodic_eval_torch  the composite-LSTM baseline (libtorch only).
-#   episodic_eval_model  latents and PSNR of a trained CompositeModel; built
-#                        when the model component is a real library.
+#   episodic_eval_model  latents and PSNR of a trained CompositeModel, and the
+#                        `eval retrieval|psnr` pipelines (evaluation.h).
 find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d video ml)
 
 add_library(episodic_eval STATIC
@@ -22,7 +22,7 @@ target_link_libraries(episodic_eval
 add_library(episodic_eval_torch STATIC composite_lstm.cc)
 target_link_libraries(episodic_eval_torch PUBLIC episodic_eval ${TORCH_LIBRARIES})
 
-add_library(episodic_eval_model STATIC model_eval.cc)
+add_library(episodic_eval_model STATIC model_eval.cc evaluation.cc)
 target_link_libraries(episodic_eval_model PUBLIC episodic_eval_torch episodic_model ${TORCH_LIBRARIES})
 
 episodic_add_test(eval_test
