@@ -1,11 +1,9 @@
 // `episodic act` — from a recalled episode to a robot motion (paper Sec. IV-E):
-// recall the episode that best matches a still scene, extract the moving
-// object's trajectory from the episode's video, learn a DMP and replay it
-// from the object in the scene. docs/robot.md.
+// parses the flags, runs robot::act (robot/act.h) and writes its result
+// (trajectory.csv, trajectory.json, act.png). docs/robot.md.
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
-#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -15,13 +13,10 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "apps/episodic/commands.h"
-#include "robot/frame_sequence.h"
-#include "robot/motion_plan.h"
+#include "robot/act.h"
 #include "robot/plan_output.h"
-#include "robot/scene_object.h"
 #include "util/error.h"
 #include "util/file_util.h"
-#include "memory/recall.h"
 
 namespace episodic::cli {
 namespace {
@@ -36,15 +31,6 @@ struct ActArgs {
   bool json = false;
   double dt = 0, duration = 0;
   int basis = 40;
-};
-
-/// The episode the motion is learnt from.
-struct EpisodeRef {
-  std::string source;
-  std::optional<double> start_s, end_s;
-  std::optional<int64_t> id;
-  std::string label, clip_id;
-  std::optional<double> score;
 };
 
 std::vector<double> parse_numbers(const std::string& text, size_t want, const std::string& flag) {
@@ -76,118 +62,40 @@ std::string fmt(double v, int decimals = 1) {
 }
 
 void run_act(const ActArgs& a) {
-  // Scene and the object in it.
-  const cv::Mat scene = cv::imread(a.scene, cv::IMREAD_COLOR);
-  if (scene.empty()) throw Error("cannot read scene image '" + a.scene + "': not a decodable image");
-  cv::Point2d object;
-  std::string object_from;
-  std::optional<cv::Rect2d> object_box;
+  robot::ActRequest req;
+  req.scene_path = a.scene;
+  req.scene = cv::imread(a.scene, cv::IMREAD_COLOR);
+  if (req.scene.empty()) throw Error("cannot read scene image '" + a.scene + "': not a decodable image");
   if (!a.object.empty()) {
     const auto v = parse_numbers(a.object, 2, "--object");
-    object = {v[0], v[1]};
-    object_from = "given";
+    req.object = cv::Point2d(v[0], v[1]);
   } else if (!a.object_box.empty()) {
     const auto v = parse_numbers(a.object_box, 4, "--object-box");
     if (v[2] <= 0 || v[3] <= 0)
       throw Error("--object-box '" + a.object_box + "': width and height must be > 0");
-    object_box = cv::Rect2d(v[0], v[1], v[2], v[3]);
-    object = {v[0] + v[2] / 2, v[1] + v[3] / 2};
-    object_from = "given box";
-  } else {
-    const auto found = robot::find_salient_object(scene);
-    if (!found)
-      throw Error("no object stands out in the scene '" + a.scene +
-                  "'; give its position with --object x,y or --object-box x,y,w,h");
-    object = found->center;
-    object_box = found->box;
-    object_from = "salient blob";
+    req.object_box = cv::Rect2d(v[0], v[1], v[2], v[3]);
   }
-  if (object.x < 0 || object.y < 0 || object.x >= scene.cols || object.y >= scene.rows)
-    throw Error("the object position (" + fmt(object.x) + ", " + fmt(object.y) +
-                ") lies outside the scene '" + a.scene + "' (" + std::to_string(scene.cols) + "x" +
-                std::to_string(scene.rows) + ")");
-
-  // The episode: the memory's best match for the still scene, or the given video.
-  EpisodeRef ep;
-  if (!a.episode.empty()) {
-    ep.source = a.episode;
-  } else {
-    Recaller r = Recaller::open(a.memory, a.model.empty()
-                                              ? std::nullopt
-                                              : std::optional<fs::path>(a.model));
-    RecallOptions opt;
-    opt.top = 1;
-    opt.pca = a.pca;
-    opt.key_frames = false;
-    const std::vector<Match> m = r.recall_still(a.scene, opt);
-    if (m.empty()) throw Error("memory '" + a.memory + "' holds no episode to recall");
-    ep.source = m[0].source;
-    ep.start_s = m[0].start_s;
-    ep.end_s = m[0].end_s;
-    ep.id = m[0].id;
-    ep.label = m[0].label;
-    ep.clip_id = m[0].clip_id;
-    ep.score = m[0].score;
-    std::error_code ec;
-    if (!fs::exists(ep.source, ec))
-      throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + a.memory +
-                  "': its source '" + ep.source +
-                  "' no longer exists; the trajectory is extracted from the source video");
-  }
-
-  robot::ReadFramesOptions ro;
-  ro.start_s = ep.start_s;
-  ro.end_s = ep.end_s;
-  ro.progress = true;
-  const robot::FrameSequence seq = robot::read_all_frames(ep.source, ro);
-
-  robot::PlanOptions po;
-  po.dt = a.dt;
-  po.duration = a.duration;
-  po.dmp.basis_functions = a.basis;
-  po.trajectory.progress = true;
-  const robot::MotionPlan plan = robot::plan_motion(seq, scene.size(), object, po);
+  req.memory = a.memory;
+  req.model = a.model;
+  req.pca = a.pca;
+  req.episode = a.episode;
+  req.dt = a.dt;
+  req.duration = a.duration;
+  req.basis = a.basis;
+  req.progress = true;
+  const robot::ActResult r = robot::act(req);
+  const robot::ActEpisode& ep = r.episode;
+  const robot::MotionPlan& plan = r.plan;
 
   // Outputs.
   const fs::path out = a.out;
   const fs::path csv = out / "trajectory.csv", json_path = out / "trajectory.json",
                  png = out / "act.png";
   write_file_atomic(csv, robot::trajectory_csv(plan.adapted));
-
-  std::string ep_caption = ep.id ? "recalled episode #" + std::to_string(*ep.id) : "episode";
-  if (!ep.label.empty()) ep_caption += " '" + ep.label + "'";
-  ep_caption += ": extracted trajectory";
-  // The first and last frames blended: the object at its start and its end.
-  cv::Mat key;
-  cv::addWeighted(seq.frames.front(), 0.5, seq.frames.back(), 0.5, 0.0, key);
-  const cv::Mat picture = robot::render_plan(scene, key, plan,
-                                             "scene: adapted trajectory", ep_caption);
   write_atomic_with(png, [&](const fs::path& tmp) {
-    if (!cv::imwrite(tmp.string(), picture)) throw Error("cannot write '" + tmp.string() + "'");
+    if (!cv::imwrite(tmp.string(), r.picture)) throw Error("cannot write '" + tmp.string() + "'");
   });
-
-  nlohmann::json j = robot::plan_json(plan);
-  nlohmann::json je;
-  je["source"] = ep.source;
-  je["start_s"] = ep.start_s ? nlohmann::json(*ep.start_s) : nlohmann::json(nullptr);
-  je["end_s"] = ep.end_s ? nlohmann::json(*ep.end_s) : nlohmann::json(nullptr);
-  je["id"] = ep.id ? nlohmann::json(*ep.id) : nlohmann::json(nullptr);
-  je["label"] = ep.label;
-  je["clip_id"] = ep.clip_id;
-  je["score"] = ep.score ? nlohmann::json(*ep.score) : nlohmann::json(nullptr);
-  je["frames_read"] = seq.frames.size();
-  je["fps"] = seq.fps;
-  j["episode"] = je;
-  if (!a.memory.empty())
-    j["recall"] = {{"memory", a.memory}, {"model", a.model}, {"pca", a.pca}};
-  nlohmann::json js;
-  js["image"] = fs::absolute(a.scene).string();
-  js["width"] = scene.cols;
-  js["height"] = scene.rows;
-  js["object"] = {{"x", object.x}, {"y", object.y}, {"from", object_from}};
-  if (object_box)
-    js["object"]["box"] = {object_box->x, object_box->y, object_box->width, object_box->height};
-  j["scene"] = js;
+  nlohmann::json j = robot::act_json(r, req);
   j["files"] = {{"csv", csv.string()}, {"json", json_path.string()}, {"picture", png.string()}};
   write_file_atomic(json_path, j.dump(2) + "\n");
 
@@ -199,10 +107,10 @@ void run_act(const ActArgs& a) {
   if (!ep.label.empty()) who += " '" + ep.label + "'";
   if (ep.score) who += " (score " + fmt(*ep.score, 4) + ")";
   std::printf("%s: %s\n", who.c_str(), ep.source.c_str());
-  std::printf("object in the scene: (%s, %s) px, %s\n", fmt(object.x).c_str(), fmt(object.y).c_str(),
-              object_from.c_str());
+  std::printf("object in the scene: (%s, %s) px, %s\n", fmt(r.object.x).c_str(), fmt(r.object.y).c_str(),
+              r.object_from.c_str());
   std::printf("extracted trajectory: %zu frames at %s fps, %s %% detected, displacement (%+.1f, %+.1f) px\n",
-              plan.extracted.points.size(), fmt(seq.fps, 2).c_str(),
+              plan.extracted.points.size(), fmt(ep.fps, 2).c_str(),
               fmt(100 * plan.extracted.detected_fraction(), 0).c_str(), plan.episode_displacement.x,
               plan.episode_displacement.y);
   std::printf("adapted motion: %d samples over %s s from (%s, %s) to (%s, %s) px\n", plan.adapted.size(),

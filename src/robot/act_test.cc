@@ -19,7 +19,9 @@
 
 #include "model/checkpoint.h"
 #include "model/composite_model.h"
+#include "robot/act.h"
 #include "robot/test_scene.h"
+#include "util/error.h"
 
 #ifndef EPISODIC_BIN
 #error "EPISODIC_BIN must name the episodic binary"
@@ -134,6 +136,32 @@ TEST_F(ActCli, RecallsTheEpisodeOfTheSceneAndMovesItsWay) {
     const nlohmann::json file = nlohmann::json::parse(std::ifstream(*dir_ / out / "trajectory.json"));
     EXPECT_EQ(file["trajectory"].size(), tr.size());
   }
+}
+
+// The library call behind the command: the same episode and motion, and
+// the picture as PNG bytes instead of a file.
+TEST_F(ActCli, LibraryCallMatchesTheCommand) {
+  const nlohmann::json cli = act("push_right_scene.png", "library_cli");
+  ActRequest req;
+  req.memory = *dir_ / "m.db";
+  req.model = *dir_ / "tiny.pt";
+  req.scene_path = *dir_ / "push_right_scene.png";
+  const ActResult r = episodic::robot::act(req);
+  EXPECT_EQ(r.episode.label, "pushing right");
+  EXPECT_EQ(r.object_from, "salient blob");
+  ASSERT_EQ(static_cast<size_t>(r.plan.adapted.size()), cli["trajectory"].size());
+  EXPECT_DOUBLE_EQ(r.plan.adapted.t.back(), cli["trajectory"].back()["t"].get<double>());
+  nlohmann::json j = act_json(r, req);
+  EXPECT_EQ(j["trajectory"], cli["trajectory"]);
+  EXPECT_EQ(j["episode"], cli["episode"]);
+  const std::vector<uint8_t> png = png_bytes(r.picture);
+  const cv::Mat decoded = cv::imdecode(png, cv::IMREAD_COLOR);
+  EXPECT_EQ(decoded.size(), r.picture.size());
+  EXPECT_EQ(cv::norm(decoded, r.picture, cv::NORM_INF), 0.0);
+
+  ActRequest neither = req;
+  neither.memory.clear();
+  EXPECT_THROW(episodic::robot::act(neither), Error);
 }
 
 TEST_F(ActCli, GivenObjectAndErrors) {

@@ -1,0 +1,149 @@
+#include "robot/act.h"
+
+#include <cstdio>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include "memory/recall.h"
+#include "robot/frame_sequence.h"
+#include "robot/plan_output.h"
+#include "robot/scene_object.h"
+#include "util/error.h"
+
+namespace episodic::robot {
+namespace {
+namespace fs = std::filesystem;
+
+std::string fmt1(double v) {
+  char b[64];
+  std::snprintf(b, sizeof b, "%.1f", v);
+  return b;
+}
+
+void locate_object(const ActRequest& req, const cv::Mat& scene, ActResult& r) {
+  if (req.object) {
+    r.object = *req.object;
+    r.object_from = "given";
+  } else if (req.object_box) {
+    const cv::Rect2d& b = *req.object_box;
+    if (b.width <= 0 || b.height <= 0) throw Error("object box: width and height must be > 0");
+    r.object_box = b;
+    r.object = {b.x + b.width / 2, b.y + b.height / 2};
+    r.object_from = "given box";
+  } else {
+    const auto found = find_salient_object(scene);
+    if (!found)
+      throw Error("no object stands out in the scene '" + req.scene_path.string() +
+                  "'; give its position with --object x,y or --object-box x,y,w,h");
+    r.object = found->center;
+    r.object_box = found->box;
+    r.object_from = "salient blob";
+  }
+  if (r.object.x < 0 || r.object.y < 0 || r.object.x >= scene.cols || r.object.y >= scene.rows)
+    throw Error("the object position (" + fmt1(r.object.x) + ", " + fmt1(r.object.y) +
+                ") lies outside the scene '" + req.scene_path.string() + "' (" + std::to_string(scene.cols) +
+                "x" + std::to_string(scene.rows) + ")");
+}
+
+// The memory's best match for the still scene.
+ActEpisode recall_episode(const ActRequest& req) {
+  Recaller recaller = Recaller::open(req.memory, req.model.empty() ? std::nullopt : std::optional<fs::path>(req.model));
+  RecallOptions opt;
+  opt.top = 1;
+  opt.pca = req.pca;
+  opt.key_frames = false;
+  const std::vector<Match> m = recaller.recall_still(req.scene_path, opt);
+  if (m.empty()) throw Error("memory '" + req.memory.string() + "' holds no episode to recall");
+  ActEpisode ep;
+  ep.source = m[0].source;
+  ep.start_s = m[0].start_s;
+  ep.end_s = m[0].end_s;
+  ep.id = m[0].id;
+  ep.label = m[0].label;
+  ep.clip_id = m[0].clip_id;
+  ep.score = m[0].score;
+  std::error_code ec;
+  if (!fs::exists(ep.source, ec))
+    throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + req.memory.string() +
+                "': its source '" + ep.source + "' no longer exists; the trajectory is extracted from the source video");
+  return ep;
+}
+
+template <class T>
+nlohmann::json optional_json(const std::optional<T>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); }
+
+}  // namespace
+
+ActResult act(const ActRequest& req) {
+  if (req.memory.empty() == req.episode.empty())
+    throw Error("act: give either a memory to recall the episode from or an episode video, not " +
+                std::string(req.memory.empty() ? "neither" : "both"));
+  const cv::Mat scene = req.scene.empty() ? cv::imread(req.scene_path.string(), cv::IMREAD_COLOR) : req.scene;
+  if (scene.empty()) throw Error("cannot read scene image '" + req.scene_path.string() + "': not a decodable image");
+
+  ActResult r;
+  r.scene_size = scene.size();
+  locate_object(req, scene, r);
+
+  if (!req.episode.empty()) r.episode.source = req.episode.string();
+  else r.episode = recall_episode(req);
+
+  ReadFramesOptions ro;
+  ro.start_s = r.episode.start_s;
+  ro.end_s = r.episode.end_s;
+  ro.progress = req.progress;
+  const FrameSequence seq = read_all_frames(r.episode.source, ro);
+  r.episode.frames_read = static_cast<int>(seq.frames.size());
+  r.episode.fps = seq.fps;
+
+  PlanOptions po;
+  po.dt = req.dt;
+  po.duration = req.duration;
+  po.dmp.basis_functions = req.basis;
+  po.trajectory.progress = req.progress;
+  r.plan = plan_motion(seq, scene.size(), r.object, po);
+
+  std::string caption = r.episode.id ? "recalled episode #" + std::to_string(*r.episode.id) : "episode";
+  if (!r.episode.label.empty()) caption += " '" + r.episode.label + "'";
+  caption += ": extracted trajectory";
+  // The first and last frames blended: the object at its start and its end.
+  cv::Mat key;
+  cv::addWeighted(seq.frames.front(), 0.5, seq.frames.back(), 0.5, 0.0, key);
+  r.picture = render_plan(scene, key, r.plan, "scene: adapted trajectory", caption);
+  return r;
+}
+
+nlohmann::json act_json(const ActResult& r, const ActRequest& req) {
+  nlohmann::json j = plan_json(r.plan);
+  const ActEpisode& ep = r.episode;
+  nlohmann::json je;
+  je["source"] = ep.source;
+  je["start_s"] = optional_json(ep.start_s);
+  je["end_s"] = optional_json(ep.end_s);
+  je["id"] = optional_json(ep.id);
+  je["label"] = ep.label;
+  je["clip_id"] = ep.clip_id;
+  je["score"] = optional_json(ep.score);
+  je["frames_read"] = ep.frames_read;
+  je["fps"] = ep.fps;
+  j["episode"] = je;
+  if (!req.memory.empty())
+    j["recall"] = {{"memory", req.memory.string()}, {"model", req.model.string()}, {"pca", req.pca}};
+  nlohmann::json js;
+  js["image"] = fs::absolute(req.scene_path).string();
+  js["width"] = r.scene_size.width;
+  js["height"] = r.scene_size.height;
+  js["object"] = {{"x", r.object.x}, {"y", r.object.y}, {"from", r.object_from}};
+  if (r.object_box)
+    js["object"]["box"] = {r.object_box->x, r.object_box->y, r.object_box->width, r.object_box->height};
+  j["scene"] = js;
+  return j;
+}
+
+std::vector<uint8_t> png_bytes(const cv::Mat& picture) {
+  std::vector<uint8_t> out;
+  if (picture.empty() || !cv::imencode(".png", picture, out)) throw Error("cannot encode the picture as PNG");
+  return out;
+}
+
+}  // namespace episodic::robot
