@@ -131,15 +131,52 @@ void add_dataset_commands(CLI::App& app) {
     cmd->add_option("--size", *size, "Video size WxH");
     cmd->add_option("--min-frames", opt->min_frames, "Shortest clip in frames (12 fps)");
     cmd->add_option("--max-frames", opt->max_frames, "Longest clip in frames");
+    // Realistic nuisances (docs/datasets.md): --realistic turns them all on;
+    // each option alone sets (or, after --realistic, overrides) one of them.
+    auto realistic = std::make_shared<bool>(false);
+    auto nz = std::make_shared<SynthNuisances>();
+    auto photo_dir = std::make_shared<std::string>();
+    auto held_out = std::make_shared<bool>(false);
+    cmd->add_flag("--realistic", *realistic,
+                  "Every nuisance of real video on (photos, lighting, noise, shake, pan, hand, clutter) and "
+                  "160x120 frames unless --size is given");
+    cmd->add_flag("--photos", nz->photos, "Backgrounds and object textures from photographs (mate-backgrounds)");
+    cmd->add_option("--lighting", nz->lighting, "Exposure drift within a clip: gain moves by up to +-X (0..0.9)");
+    cmd->add_option("--noise", nz->noise, "Sensor noise, standard deviation in 8-bit levels (0..64)");
+    cmd->add_option("--shake", nz->shake, "Camera shake amplitude, fraction of the frame (0..0.1)");
+    cmd->add_option("--pan", nz->pan, "Slow camera pan over a clip, fraction of the width (0..0.5)");
+    cmd->add_option("--hand", nz->hand, "Probability of an arm and hand in a clip (0..1)");
+    cmd->add_option("--clutter", nz->clutter, "Static clutter: 1..N distractor objects (0..12)");
+    cmd->add_option("--photo-dir", *photo_dir, "Folder of the photographs (default: mate-backgrounds' nature folder)");
+    cmd->add_flag("--held-out", *held_out,
+                  "Validation split from the held-out test families (photos, shapes, textures) and seeds: "
+                  "for the numbers one reports, apart from those one tunes on");
     cmd->callback([=] {
       SynthDatasetOptions o = *opt;
       o.out = *out;
-      std::tie(o.width, o.height) = parse_size(*size);
+      std::string sz = *size;
+      if (*realistic) {
+        o.nuisances = realistic_nuisances();
+        if (cmd->count("--photos")) o.nuisances.photos = true;
+        if (cmd->count("--lighting")) o.nuisances.lighting = nz->lighting;
+        if (cmd->count("--noise")) o.nuisances.noise = nz->noise;
+        if (cmd->count("--shake")) o.nuisances.shake = nz->shake;
+        if (cmd->count("--pan")) o.nuisances.pan = nz->pan;
+        if (cmd->count("--hand")) o.nuisances.hand = nz->hand;
+        if (cmd->count("--clutter")) o.nuisances.clutter = nz->clutter;
+        if (!cmd->count("--size")) sz = "160x120";
+      } else {
+        o.nuisances = *nz;
+      }
+      o.photo_dir = *photo_dir;
+      o.validation_families = *held_out ? "test" : "validation";
+      std::tie(o.width, o.height) = parse_size(sz);
       o.threads = global_options().threads;
       auto s = write_synth_dataset(o);
-      std::printf("%s %s: %d classes, %d training + %d validation clips, %dx%d WebM\n",
+      std::printf("%s %s: %d classes, %d training + %d validation%s clips, %dx%d WebM%s\n",
                   s.up_to_date ? "up to date" : "wrote", out->c_str(), static_cast<int>(synth_classes().size()),
-                  s.train, s.validation, o.width, o.height);
+                  s.train, s.validation, *held_out ? " (held-out families)" : "", o.width, o.height,
+                  o.nuisances.any() ? ", realistic nuisances" : "");
     });
   }
   // inspect

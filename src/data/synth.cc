@@ -6,6 +6,9 @@
 #include <cmath>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
+#include <map>
+#include <mutex>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
@@ -76,16 +79,21 @@ uint64_t mix(uint64_t a, uint64_t b) {
 
 // ---- appearance families (train and validation are disjoint)
 
-enum Shape { kRect, kTriangle, kEllipse, kHexagon, kStar, kCross, kPentagon, kDiamond };
-enum Texture { kSolid, kHStripes, kChecker, kDots, kDiagonal, kRings };
-enum Background { kBlobs, kGrain, kTiles, kGradient };
+enum Shape { kRect, kTriangle, kEllipse, kHexagon, kStar, kCross, kPentagon, kDiamond,
+             kTrapezoid, kSemicircle, kOctagon, kArrow };
+enum Texture { kSolid, kHStripes, kChecker, kDots, kDiagonal, kRings, kGrid, kWaves, kHalves };
+enum Background { kBlobs, kGrain, kTiles, kGradient, kPlaid, kVBands };
+// Appearance families: 0 train, 1 validation, 2 test (held out).
+int family_of(const std::string& split) { return split == "train" ? 0 : split == "validation" ? 1 : 2; }
 
 const char* shape_word(int s) {
-  static const char* w[] = {"box", "triangle", "oval", "hexagon", "star", "cross", "pentagon", "diamond"};
+  static const char* w[] = {"box",      "triangle", "oval",       "hexagon", "star",    "cross",
+                            "pentagon", "diamond",  "trapezoid", "half-disc", "octagon", "arrow"};
   return w[s];
 }
 const char* texture_word(int t) {
-  static const char* w[] = {"plain", "striped", "checked", "dotted", "diagonal-striped", "ringed"};
+  static const char* w[] = {"plain",  "striped", "checked", "dotted", "diagonal-striped",
+                            "ringed", "gridded", "wavy",    "two-tone"};
   return w[t];
 }
 const char* hue_word(double hue) {  // OpenCV hue 0..180
@@ -100,8 +108,11 @@ struct Appearance {
   cv::Vec3b c1, c2, marker;       // RGB
   double stripes = 4;
   double hue = 0;
+  cv::Mat photo;           // photos mode: RGB square crop that textures the object
+  std::string photo_word;  // the photograph it comes from, lower case
   std::string words() const {
-    return std::string(hue_word(hue)) + " " + texture_word(texture) + " " + shape_word(shape);
+    return std::string(hue_word(hue)) + " " + (photo.empty() ? texture_word(texture) : photo_word + "-textured") +
+           " " + shape_word(shape);
   }
 };
 
@@ -146,24 +157,39 @@ std::vector<cv::Point2d> unit_polygon(int shape, double aspect) {
     case kPentagon:
       regular(5, -kPi / 2);
       break;
-    default:  // diamond
+    case kDiamond:
       p = {{0, -1}, {aspect, 0}, {0, 1}, {-aspect, 0}};
+      break;
+    case kTrapezoid:
+      p = {{-1, aspect}, {1, aspect}, {0.5, -aspect}, {-0.5, -aspect}};
+      break;
+    case kSemicircle:
+      for (int i = 0; i <= 16; ++i) p.emplace_back(std::cos(kPi * i / 16), -std::sin(kPi * i / 16));
+      p.emplace_back(-1, 0.25);
+      p.emplace_back(1, 0.25);
+      break;
+    case kOctagon:
+      regular(8, kPi / 8);
+      break;
+    default:  // arrow, pointing right
+      p = {{-1, -0.3}, {0.2, -0.3}, {0.2, -0.8}, {1, 0}, {0.2, 0.8}, {0.2, 0.3}, {-1, 0.3}};
       break;
   }
   return p;
 }
 
-Appearance draw_appearance(Rng& r, bool validation) {
-  static const int train_shapes[] = {kRect, kTriangle, kEllipse, kHexagon};
-  static const int val_shapes[] = {kStar, kCross, kPentagon, kDiamond};
-  static const int train_tex[] = {kSolid, kHStripes, kChecker};
-  static const int val_tex[] = {kDots, kDiagonal, kRings};
+Appearance draw_appearance(Rng& r, int family) {
+  static const int shapes[3][4] = {{kRect, kTriangle, kEllipse, kHexagon},
+                                   {kStar, kCross, kPentagon, kDiamond},
+                                   {kTrapezoid, kSemicircle, kOctagon, kArrow}};
+  static const int textures[3][3] = {{kSolid, kHStripes, kChecker}, {kDots, kDiagonal, kRings}, {kGrid, kWaves, kHalves}};
   Appearance a;
-  a.shape = validation ? val_shapes[r.below(4)] : train_shapes[r.below(4)];
-  a.texture = validation ? val_tex[r.below(3)] : train_tex[r.below(3)];
+  a.shape = shapes[family][r.below(4)];
+  a.texture = textures[family][r.below(3)];
   a.poly = unit_polygon(a.shape, r.uniform(0.55, 0.85));
-  // Hue bands of 30 (OpenCV 0..180): training uses bands 0, 2, 4, validation 1, 3, 5.
-  const int band = 2 * r.below(3) + (validation ? 1 : 0);
+  // Hue bands of 30 (OpenCV 0..180): training uses bands 0, 2, 4, validation
+  // 1, 3, 5; the held-out test family any band (its shapes and textures are its own).
+  const int band = family == 2 ? r.below(6) : 2 * r.below(3) + family;
   a.hue = band * 30 + r.uniform(2, 28);
   const double s = r.uniform(170, 255), v = r.uniform(170, 255);
   a.c1 = hsv_to_rgb(a.hue, s, v);
@@ -175,6 +201,14 @@ Appearance draw_appearance(Rng& r, bool validation) {
 
 cv::Vec3b texture_at(const Appearance& a, double u, double v) {
   // u, v: object coordinates (unit radius); the texture turns and scales with the object.
+  if (!a.photo.empty()) {  // the photograph's own detail shows the orientation; shaded to the rim
+    const int n = a.photo.cols;
+    const int x = std::clamp(static_cast<int>((u + 1) * 0.5 * n), 0, n - 1);
+    const int y = std::clamp(static_cast<int>((v + 1) * 0.5 * n), 0, n - 1);
+    const double shade = 1.0 - 0.35 * std::clamp((std::hypot(u, v) - 0.55) / 0.45, 0.0, 1.0);
+    const cv::Vec3b p = a.photo.at<cv::Vec3b>(y, x);
+    return {static_cast<uint8_t>(p[0] * shade), static_cast<uint8_t>(p[1] * shade), static_cast<uint8_t>(p[2] * shade)};
+  }
   if (std::hypot(u - 0.45, v + 0.3) < 0.2) return a.marker;  // shows the orientation
   const double k = a.stripes;
   bool alt = false;
@@ -188,13 +222,21 @@ cv::Vec3b texture_at(const Appearance& a, double u, double v) {
       break;
     }
     case kDiagonal: alt = static_cast<int>(std::floor((u + v + 4) * k)) % 2; break;
-    default: alt = static_cast<int>(std::floor(std::hypot(u, v) * k * 1.5)) % 2; break;
+    case kRings: alt = static_cast<int>(std::floor(std::hypot(u, v) * k * 1.5)) % 2; break;
+    case kGrid: {
+      const double fu = (u + 2) * k - std::floor((u + 2) * k), fv = (v + 2) * k - std::floor((v + 2) * k);
+      alt = fu < 0.22 || fv < 0.22;
+      break;
+    }
+    case kWaves: alt = std::sin((v + 0.25 * std::sin(u * 6)) * k * 3) > 0; break;
+    default: alt = u > 0.1 * v; break;  // two-tone halves
   }
   return alt ? a.c2 : a.c1;
 }
 
-cv::Mat make_background(Rng& r, bool validation, int w, int h) {
-  const int kind = validation ? (r.chance(0.5) ? kTiles : kGradient) : (r.chance(0.5) ? kBlobs : kGrain);
+cv::Mat make_background(Rng& r, int family, int w, int h) {
+  static const int kinds[3][2] = {{kBlobs, kGrain}, {kTiles, kGradient}, {kPlaid, kVBands}};
+  const int kind = kinds[family][r.chance(0.5) ? 0 : 1];
   const double hue = r.uniform(0, 180), sat = r.uniform(10, 70);
   const double v0 = r.uniform(70, 150), v1 = std::min(235.0, v0 + r.uniform(40, 90));
   cv::Mat t(h, w, CV_32F);  // 0..1 pattern
@@ -215,6 +257,17 @@ cv::Mat make_background(Rng& r, bool validation, int w, int h) {
         bool line = (x % cell) < 2 || (y % cell) < 2;
         t.at<float>(y, x) = line ? 0.0f : static_cast<float>(0.6 + 0.4 * (((x / cell) + (y / cell)) % 2));
       }
+  } else if (kind == kPlaid) {
+    const double fx = r.uniform(0.1, 0.3), fy = r.uniform(0.1, 0.3);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        t.at<float>(y, x) = static_cast<float>(0.5 + 0.25 * std::sin(x * fx) + 0.25 * std::sin(y * fy));
+  } else if (kind == kVBands) {
+    const int bw = 6 + r.below(12);
+    std::vector<float> band(static_cast<size_t>(w / bw + 2));
+    for (auto& b : band) b = static_cast<float>(r.uniform());
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) t.at<float>(y, x) = band[static_cast<size_t>(x / bw)];
   } else {
     const double ax = r.uniform(-1, 1), ay = r.uniform(-1, 1);
     for (int y = 0; y < h; ++y)
@@ -282,7 +335,140 @@ struct Pose {
   double cx, cy, radius, angle;
 };
 
+
+// ---- realistic mode
+
+// Streams of the nuisances: each draws from its own generator, so that
+// switching one on leaves the clip's other draws as they were.
+enum Stream : uint64_t {
+  kPhotoStream = 0x9407000ull, kLightStream = 0x1197000ull, kNoiseStream = 0x4015e000ull,
+  kShakeStream = 0x5ac3000ull, kPanStream = 0x9a4000ull, kHandStream = 0x4a4d000ull,
+  kClutterStream = 0xc1077e0ull
+};
+
+struct Photo {
+  cv::Mat rgb;  // longer side at most kPhotoSide pixels
+  std::string word;
+};
+constexpr int kPhotoSide = 640;
+
+// Photographs are read once per process and kept (12 images, about 10 MB).
+const Photo& load_photo(const fs::path& dir, const std::string& name) {
+  static std::mutex mu;
+  static std::map<std::string, Photo> cache;
+  const fs::path path = dir / name;
+  std::lock_guard<std::mutex> lock(mu);
+  auto it = cache.find(path.string());
+  if (it != cache.end()) return it->second;
+  std::error_code ec;
+  if (!fs::exists(path, ec))
+    throw Error("photograph '" + path.string() +
+                "' is missing: realistic synthetic data (--realistic, --photos) needs the nature photographs "
+                "of the Debian package mate-backgrounds (apt-get install mate-backgrounds; scripts/setup.sh "
+                "installs it), or --photo-dir pointing at a folder with the same files");
+  cv::Mat bgr = cv::imread(path.string(), cv::IMREAD_COLOR);
+  if (bgr.empty()) throw Error("photograph '" + path.string() + "' cannot be decoded as an image");
+  const double f = std::min(1.0, kPhotoSide / static_cast<double>(std::max(bgr.cols, bgr.rows)));
+  if (f < 1.0) cv::resize(bgr, bgr, cv::Size(), f, f, cv::INTER_AREA);
+  Photo p;
+  cv::cvtColor(bgr, p.rgb, cv::COLOR_BGR2RGB);
+  p.word = fs::path(name).stem().string();
+  for (char& c : p.word) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return cache.emplace(path.string(), std::move(p)).first->second;
+}
+
+// A crop of `photo` of aspect w:h resized to w×h; `frac` of the photo's width.
+cv::Mat photo_crop(Rng& r, const cv::Mat& photo, int w, int h, double frac) {
+  int cw = std::max(8, static_cast<int>(photo.cols * frac));
+  int ch = static_cast<int>(std::lround(cw * static_cast<double>(h) / w));
+  if (ch > photo.rows) ch = photo.rows, cw = std::max(8, static_cast<int>(std::lround(ch * static_cast<double>(w) / h)));
+  cw = std::min(cw, photo.cols);
+  const int x = r.below(photo.cols - cw + 1), y = r.below(photo.rows - ch + 1);
+  cv::Mat out;
+  cv::resize(photo(cv::Rect(x, y, cw, ch)), out, cv::Size(w, h), 0, 0, cw > w ? cv::INTER_AREA : cv::INTER_LINEAR);
+  if (r.chance(0.5)) cv::flip(out, out, 1);  // a mirrored scene is still a scene (never the motion)
+  return out;
+}
+
+// Gives `a` a texture cropped from one of `photos` (not `avoid`, the background's).
+void texture_from_photo(Rng& r, Appearance& a, const std::vector<const Photo*>& photos, int avoid) {
+  int k = r.below(static_cast<int>(photos.size()));
+  if (photos.size() > 1 && k == avoid) k = (k + 1 + r.below(static_cast<int>(photos.size()) - 1)) % static_cast<int>(photos.size());
+  const Photo& p = *photos[static_cast<size_t>(k)];
+  a.photo = photo_crop(r, p.rgb, 64, 64, r.uniform(0.12, 0.35));
+  // Stretch the crop's contrast a little: photographs of objects fill their range.
+  cv::normalize(a.photo, a.photo, 20, 235, cv::NORM_MINMAX);
+  a.photo_word = p.word;
+  cv::Mat hsv;
+  cv::cvtColor(a.photo, hsv, cv::COLOR_RGB2HSV);
+  a.hue = cv::mean(hsv)[0];
+}
+
+// Standard normal by Box–Muller from the portable generator.
+double gaussian(Rng& r) {
+  const double u1 = std::max(1e-12, r.uniform()), u2 = r.uniform();
+  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2 * kPi * u2);
+}
+
+// The arm: a limb from outside the frame to a hand at `tip`, in skin tones.
+struct Arm {
+  cv::Point2d base;
+  cv::Vec3b skin, shadow;
+  double width = 0;
+};
+
+void draw_arm(cv::Mat& img, const Arm& arm, cv::Point2d tip, cv::Point2d offset) {
+  constexpr int kShift = 4;  // sub-pixel coordinates for cv::line / cv::ellipse
+  auto fx = [&](cv::Point2d p) {
+    return cv::Point(static_cast<int>(std::lround((p.x - offset.x) * 16)), static_cast<int>(std::lround((p.y - offset.y) * 16)));
+  };
+  const cv::Scalar skin(arm.skin[0], arm.skin[1], arm.skin[2]), shadow(arm.shadow[0], arm.shadow[1], arm.shadow[2]);
+  const int w = std::max(2, static_cast<int>(arm.width));
+  cv::line(img, fx(arm.base), fx(tip), shadow, w + 2, cv::LINE_AA, kShift);
+  cv::line(img, fx(arm.base), fx(tip), skin, w, cv::LINE_AA, kShift);
+  const cv::Point2d d = tip - arm.base;
+  const double len = std::max(1e-6, std::hypot(d.x, d.y));
+  const cv::Point2d u(d.x / len, d.y / len);
+  const double angle = std::atan2(u.y, u.x) * 180 / kPi;
+  const cv::Point2d palm = tip + u * (arm.width * 0.35);
+  const cv::Size axes(static_cast<int>(arm.width * 0.95 * 16), static_cast<int>(arm.width * 0.75 * 16));
+  cv::ellipse(img, fx(palm), axes + cv::Size(16, 16), angle, 0, 360, shadow, cv::FILLED, cv::LINE_AA, kShift);
+  cv::ellipse(img, fx(palm), axes, angle, 0, 360, skin, cv::FILLED, cv::LINE_AA, kShift);
+  for (int f = -1; f <= 2; ++f) {  // fingers
+    const cv::Point2d n(-u.y, u.x);
+    const cv::Point2d a = palm + u * (arm.width * 0.6) + n * (f * arm.width * 0.3 - arm.width * 0.15);
+    cv::line(img, fx(a), fx(a + u * (arm.width * 0.55)), skin, std::max(1, w / 4), cv::LINE_AA, kShift);
+  }
+}
+
 }  // namespace
+
+SynthNuisances realistic_nuisances() {
+  SynthNuisances n;
+  n.photos = true;
+  n.lighting = 0.3;
+  n.noise = 6;
+  n.shake = 0.012;
+  n.pan = 0.08;
+  n.hand = 0.5;
+  n.clutter = 3;
+  return n;
+}
+
+const std::vector<std::string>& synth_photo_set(const std::string& split) {
+  // Each set mixes greens, warm colours and a grey or blue scene, so that no
+  // split is told apart by its palette alone.
+  static const std::vector<std::string> train = {"Blinds.jpg", "Dune.jpg", "FreshFlower.jpg",
+                                                 "GreenMeadow.jpg", "Storm.jpg", "Wood.jpg"};
+  static const std::vector<std::string> validation = {"Aqua.jpg", "Garden.jpg", "RainDrops.jpg"};
+  static const std::vector<std::string> test = {"LadyBird.jpg", "TwoWings.jpg", "YellowFlower.jpg"};
+  if (split == "train") return train;
+  if (split == "validation") return validation;
+  if (split == "test") return test;
+  throw Error("synthetic split must be 'train', 'validation' or 'test', got '" + split + "'");
+}
+
+fs::path synth_photo_dir() { return "/usr/share/backgrounds/mate/nature"; }
 
 SynthClip render_synth_clip(const SynthClipSpec& spec) {
   const auto& classes = synth_classes();
@@ -295,9 +481,20 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   if (spec.min_frames < 2 || spec.max_frames < spec.min_frames)
     throw Error("synthetic clip length range [" + std::to_string(spec.min_frames) + ", " +
                 std::to_string(spec.max_frames) + "] is invalid (need 2 <= min <= max)");
-  if (spec.split != "train" && spec.split != "validation")
-    throw Error("synthetic split must be 'train' or 'validation', got '" + spec.split + "'");
-  const bool val = spec.split == "validation";
+  if (spec.split != "train" && spec.split != "validation" && spec.split != "test")
+    throw Error("synthetic split must be 'train', 'validation' or 'test', got '" + spec.split + "'");
+  const int fam = family_of(spec.split);
+  const SynthNuisances& nz = spec.nuisances;
+  if (nz.lighting < 0 || nz.lighting > 0.9 || nz.noise < 0 || nz.noise > 64 || nz.shake < 0 || nz.shake > 0.1 ||
+      nz.pan < 0 || nz.pan > 0.5 || nz.hand < 0 || nz.hand > 1 || nz.clutter < 0 || nz.clutter > 12)
+    throw Error("synthetic nuisances out of range (lighting 0..0.9, noise 0..64, shake 0..0.1, pan 0..0.5, "
+                "hand 0..1, clutter 0..12)");
+  // The photographs of this split's set, before any drawing.
+  std::vector<const Photo*> photos;
+  if (nz.photos) {
+    const fs::path dir = spec.photo_dir.empty() ? synth_photo_dir() : spec.photo_dir;
+    for (const auto& name : synth_photo_set(spec.split)) photos.push_back(&load_photo(dir, name));
+  }
   Rng r(mix(spec.seed, 0x5eed0000ull + static_cast<uint64_t>(spec.class_index)));
   const int W = spec.width, H = spec.height, T = spec.min_frames + r.below(spec.max_frames - spec.min_frames + 1);
   const double S = std::min(W, H);
@@ -308,9 +505,14 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   out.class_index = cls;
   out.class_name = classes[cls].name;
   out.template_text = classes[cls].template_text;
-  const cv::Mat background = make_background(r, val, W, H);
+  const cv::Mat background = make_background(r, fam, W, H);
   std::vector<Appearance> look;
-  for (int i = 0; i < n_moving; ++i) look.push_back(draw_appearance(r, val));
+  for (int i = 0; i < n_moving; ++i) look.push_back(draw_appearance(r, fam));
+  // Photos mode: the background and the objects' textures from photographs.
+  Rng photo_rng(mix(spec.seed, kPhotoStream + static_cast<uint64_t>(cls)));
+  const int bg_photo = nz.photos ? photo_rng.below(static_cast<int>(photos.size())) : -1;
+  if (nz.photos)
+    for (auto& a : look) texture_from_photo(photo_rng, a, photos, bg_photo);
   for (const auto& a : look) out.placeholders.push_back(a.words());
 
   // Motion: timing profile (onset, end) and per-class path parameters.
@@ -361,7 +563,7 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   Appearance dlook;
   Pose dpose{0, 0, 0, 0};
   if (out.has_distractor) {
-    dlook = draw_appearance(r, val);
+    dlook = draw_appearance(r, fam);
     dpose.radius = base * r.uniform(0.6, 0.9);
     dpose.angle = r.uniform(0, 360);
     double best = -1;
@@ -382,28 +584,192 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   out.video.rgb.resize(out.video.frame_bytes() * T);
   out.video.source_frame_index.resize(T);
   out.objects.assign(n_moving, std::vector<ObjectTruth>(T));
-  const int noise_amp = 3 + r.below(4);
-  for (int t = 0; t < T; ++t) {
-    cv::Mat img(H, W, CV_8UC3, out.video.frame(t));
-    background.copyTo(img);
-    if (out.has_distractor) {
-      ObjectTruth d = draw_object(img, dlook, dpose.cx, dpose.cy, dpose.radius, dpose.angle);
-      if (t == 0) out.distractor = d;
+  if (!nz.any()) {
+    const int noise_amp = 3 + r.below(4);
+    for (int t = 0; t < T; ++t) {
+      cv::Mat img(H, W, CV_8UC3, out.video.frame(t));
+      background.copyTo(img);
+      if (out.has_distractor) {
+        ObjectTruth d = draw_object(img, dlook, dpose.cx, dpose.cy, dpose.radius, dpose.angle);
+        if (t == 0) out.distractor = d, out.distractors.push_back(d);
+      }
+      const double tau = T > 1 ? t / double(T - 1) : 0;
+      for (int o = 0; o < n_moving; ++o) {
+        Pose p = pose(o, tau);
+        out.objects[o][t] = draw_object(img, look[o], p.cx, p.cy, p.radius, p.angle);
+      }
+      // Sensor noise, deterministic per frame.
+      Rng nr(mix(spec.seed, 0xa11ce000ull + t));
+      uint8_t* px = out.video.frame(t);
+      for (size_t i = 0; i < out.video.frame_bytes(); i += 3) {
+        const int d = static_cast<int>(nr.next() % (2 * noise_amp + 1)) - noise_amp;
+        for (int c = 0; c < 3; ++c) px[i + c] = static_cast<uint8_t>(std::clamp(px[i + c] + d, 0, 255));
+      }
+      out.video.source_frame_index[t] = t;
     }
+    return out;
+  }
+
+  // ---- realistic mode: every nuisance from its own stream.
+  // Camera: a slow pan along a random direction and a hand-held shake (a few
+  // incommensurate sinusoids of 0.5-3 Hz at 12 fps), in pixels of the frame.
+  Rng pan_rng(mix(spec.seed, kPanStream)), shake_rng(mix(spec.seed, kShakeStream));
+  const double pan_len = nz.pan * W * pan_rng.uniform(0.5, 1.0), pan_dir = pan_rng.uniform(0, 2 * kPi);
+  const double shake_amp = nz.shake * S * shake_rng.uniform(0.5, 1.0);
+  double sh_f[3], sh_px[3], sh_py[3];
+  for (int k = 0; k < 3; ++k)
+    sh_f[k] = shake_rng.uniform(0.04, 0.25), sh_px[k] = shake_rng.uniform(0, 2 * kPi), sh_py[k] = shake_rng.uniform(0, 2 * kPi);
+  auto camera = [&](int t) {
     const double tau = T > 1 ? t / double(T - 1) : 0;
+    double x = pan_len * (tau - 0.5) * std::cos(pan_dir), y = pan_len * (tau - 0.5) * std::sin(pan_dir);
+    for (int k = 0; k < 3; ++k) {
+      const double wk = shake_amp * (k == 0 ? 0.6 : 0.25);
+      x += wk * std::sin(2 * kPi * sh_f[k] * t + sh_px[k]);
+      y += wk * std::sin(2 * kPi * sh_f[k] * 1.3 * t + sh_py[k]);
+    }
+    return cv::Point2d(x, y);
+  };
+  // The world is drawn on a canvas larger than the frame by the camera's reach.
+  const int margin = static_cast<int>(std::ceil(pan_len / 2 + shake_amp * 1.2)) + 2;
+  const int CW = W + 2 * margin, CH = H + 2 * margin;
+  cv::Mat canvas;
+  if (nz.photos) {
+    canvas = photo_crop(photo_rng, photos[static_cast<size_t>(bg_photo)]->rgb, CW, CH, photo_rng.uniform(0.4, 0.9));
+  } else if (margin > 2) {
+    cv::resize(background, canvas, cv::Size(CW, CH), 0, 0, cv::INTER_LINEAR);
+  } else {
+    cv::copyMakeBorder(background, canvas, margin, margin, margin, margin, cv::BORDER_REFLECT);
+  }
+
+  // Clutter: 1..clutter static objects away from the moving objects' paths
+  // (or the clean data's one distractor).
+  struct Static {
+    Appearance look;
+    Pose pose;
+  };
+  std::vector<Static> statics;
+  if (nz.clutter > 0) {
+    Rng cr(mix(spec.seed, kClutterStream));
+    const int n = 1 + cr.below(nz.clutter);
+    for (int k = 0; k < n; ++k) {
+      Static st;
+      st.look = draw_appearance(cr, fam);
+      if (nz.photos) texture_from_photo(cr, st.look, photos, bg_photo);
+      st.pose.radius = base * cr.uniform(0.5, 1.0);
+      st.pose.angle = cr.uniform(0, 360);
+      double best = -1e9;
+      for (int c = 0; c < 16; ++c) {
+        const double x = cr.uniform(0.08, 0.92) * W, y = cr.uniform(0.08, 0.92) * H;
+        double dmin = 1e9;
+        for (int o = 0; o < n_moving; ++o)
+          for (int i = 0; i <= 8; ++i) {
+            Pose p = pose(o, i / 8.0);
+            dmin = std::min(dmin, std::hypot(x - p.cx, y - p.cy) - p.radius - st.pose.radius);
+          }
+        for (const auto& other : statics)
+          dmin = std::min(dmin, std::hypot(x - other.pose.cx, y - other.pose.cy) - other.pose.radius - st.pose.radius);
+        if (dmin > best) best = dmin, st.pose.cx = x, st.pose.cy = y;
+      }
+      statics.push_back(std::move(st));
+    }
+  } else if (out.has_distractor) {
+    if (nz.photos) texture_from_photo(photo_rng, dlook, photos, bg_photo);
+    statics.push_back({dlook, dpose});
+  }
+  out.has_distractor = !statics.empty();
+
+  // The arm: passes over the scene and back, or holds the (first) moving object.
+  Rng hr(mix(spec.seed, kHandStream));
+  out.has_hand = nz.hand > 0 && hr.chance(nz.hand);
+  out.hand_visible.assign(T, false);
+  Arm arm;
+  bool holds = false;
+  double pass_on = 0, pass_len = 1;
+  cv::Point2d pass_target;
+  if (out.has_hand) {
+    const double h = hr.uniform(5, 22), sat = hr.uniform(60, 150), v = hr.uniform(110, 235);
+    arm.skin = hsv_to_rgb(h, sat, v);
+    arm.shadow = hsv_to_rgb(h, std::min(255.0, sat + 30), v * 0.6);
+    arm.width = S * hr.uniform(0.09, 0.14);
+    holds = hr.chance(0.5);
+    const int edge = hr.below(4);  // 0 bottom, 1 right, 2 left, 3 top (arms mostly come from below and the sides)
+    const double along = hr.uniform(0.2, 0.8), out_by = arm.width * 2;
+    arm.base = edge == 0 ? cv::Point2d(W * along, H + out_by)
+             : edge == 1 ? cv::Point2d(W + out_by, H * along)
+             : edge == 2 ? cv::Point2d(-out_by, H * along)
+                         : cv::Point2d(W * along, -out_by);
+    pass_on = hr.uniform(0.0, 0.5);
+    pass_len = hr.uniform(0.35, 0.6);
+    pass_target = {W * hr.uniform(0.25, 0.75), H * hr.uniform(0.25, 0.75)};
+  }
+
+  // Exposure: a gain ramp, a slow flicker, a white-balance drift and a gamma.
+  Rng lr(mix(spec.seed, kLightStream));
+  const double L = nz.lighting;
+  const double ramp = L * lr.uniform(-1, 1), flicker = L * lr.uniform(0, 0.3), fl_f = lr.uniform(0.5, 2.0),
+               fl_p = lr.uniform(0, 2 * kPi), wb = 0.5 * L * lr.uniform(-1, 1),
+               gamma = std::exp(L * lr.uniform(-0.8, 0.8)), gain0 = 1 + 0.5 * L * lr.uniform(-1, 1);
+
+  const int clean_noise = 3 + r.below(4);
+  for (int t = 0; t < T; ++t) {
+    const double tau = T > 1 ? t / double(T - 1) : 0;
+    const cv::Point2d cam = camera(t);
+    cv::Mat img(H, W, CV_8UC3, out.video.frame(t));
+    const cv::Matx23d view(1, 0, margin + cam.x, 0, 1, margin + cam.y);
+    cv::warpAffine(canvas, img, view, img.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REFLECT);
+    for (size_t k = 0; k < statics.size(); ++k) {
+      const Static& st = statics[k];
+      ObjectTruth d = draw_object(img, st.look, st.pose.cx - cam.x, st.pose.cy - cam.y, st.pose.radius, st.pose.angle);
+      if (t == 0) out.distractors.push_back(d);
+    }
     for (int o = 0; o < n_moving; ++o) {
       Pose p = pose(o, tau);
-      out.objects[o][t] = draw_object(img, look[o], p.cx, p.cy, p.radius, p.angle);
+      out.objects[o][t] = draw_object(img, look[o], p.cx - cam.x, p.cy - cam.y, p.radius, p.angle);
     }
-    // Sensor noise, deterministic per frame.
-    Rng nr(mix(spec.seed, 0xa11ce000ull + t));
+    if (out.has_hand) {
+      cv::Point2d tip;
+      bool on = true;
+      if (holds) {  // the hand's fingertips on the object, from the arm's side
+        const Pose p = pose(0, tau);
+        const cv::Point2d c(p.cx, p.cy), d = arm.base - c;
+        tip = c + d * (0.6 * p.radius / std::max(1e-6, std::hypot(d.x, d.y)));
+      } else {  // reaches in, and back out
+        const double x = (tau - pass_on) / pass_len;
+        on = x > 0 && x < 1;
+        const double reach = smoothstep(std::min(x, 1 - x) * 2.5);
+        tip = arm.base + (pass_target - arm.base) * reach;
+      }
+      if (on) {
+        draw_arm(img, arm, tip, cam);
+        // In view when the hand is: its tip within the frame grown by the arm's width.
+        const cv::Point2d v = tip - cam;
+        out.hand_visible[t] = v.x > -arm.width && v.x < W + arm.width && v.y > -arm.width && v.y < H + arm.width;
+      }
+    }
+    // Exposure then sensor noise, through one look-up table per channel.
+    const double g = std::max(0.3, gain0 + ramp * (2 * tau - 1) + flicker * std::sin(2 * kPi * fl_f * tau + fl_p));
+    const double ch_gain[3] = {g * (1 + wb * tau), g, g * (1 - wb * tau)};
+    uint8_t lut[3][256];
+    for (int c = 0; c < 3; ++c)
+      for (int v = 0; v < 256; ++v)
+        lut[c][v] = static_cast<uint8_t>(std::clamp(255.0 * std::pow(v / 255.0, gamma) * ch_gain[c] + 0.5, 0.0, 255.0));
+    Rng nr(mix(spec.seed, kNoiseStream + static_cast<uint64_t>(t)));
     uint8_t* px = out.video.frame(t);
     for (size_t i = 0; i < out.video.frame_bytes(); i += 3) {
-      const int d = static_cast<int>(nr.next() % (2 * noise_amp + 1)) - noise_amp;
-      for (int c = 0; c < 3; ++c) px[i + c] = static_cast<uint8_t>(std::clamp(px[i + c] + d, 0, 255));
+      if (nz.noise > 0) {
+        for (int c = 0; c < 3; ++c) {
+          const double v = lut[c][px[i + c]];
+          const double sd = nz.noise * (0.6 + 0.6 * std::sqrt(v / 255.0));  // read noise plus shot noise
+          px[i + c] = static_cast<uint8_t>(std::clamp(v + sd * gaussian(nr) + 0.5, 0.0, 255.0));
+        }
+      } else {
+        const int d = static_cast<int>(nr.next() % (2 * clean_noise + 1)) - clean_noise;
+        for (int c = 0; c < 3; ++c) px[i + c] = static_cast<uint8_t>(std::clamp(lut[c][px[i + c]] + d, 0, 255));
+      }
     }
     out.video.source_frame_index[t] = t;
   }
+  if (!out.distractors.empty()) out.distractor = out.distractors.front();
   return out;
 }
 
@@ -412,9 +778,21 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
 namespace {
 
 json options_json(const SynthDatasetOptions& o, int val_per_class) {
-  return {{"generator", "episodic synthetic actions"}, {"version", 1}, {"per_class", o.per_class},
-          {"val_per_class", val_per_class}, {"seed", o.seed}, {"width", o.width}, {"height", o.height},
-          {"min_frames", o.min_frames}, {"max_frames", o.max_frames}, {"fps", o.fps}};
+  json j = {{"generator", "episodic synthetic actions"}, {"version", 1}, {"per_class", o.per_class},
+            {"val_per_class", val_per_class}, {"seed", o.seed}, {"width", o.width}, {"height", o.height},
+            {"min_frames", o.min_frames}, {"max_frames", o.max_frames}, {"fps", o.fps}};
+  // Only what differs from the clean data, so that clean folders made before stay up to date.
+  const SynthNuisances& n = o.nuisances;
+  if (n.any())
+    j["nuisances"] = {{"photos", n.photos}, {"lighting", n.lighting}, {"noise", n.noise}, {"shake", n.shake},
+                      {"pan", n.pan}, {"hand", n.hand}, {"clutter", n.clutter}};
+  if (n.photos) {
+    json files = json::object();
+    for (const char* split : {"train", "validation", "test"}) files[split] = synth_photo_set(split);
+    j["photos"] = {{"package", "mate-backgrounds"}, {"files", files}};
+  }
+  if (o.validation_families != "validation") j["validation_families"] = o.validation_families;
+  return j;
 }
 
 json truth_json(const ObjectTruth& t) {
@@ -427,6 +805,8 @@ json truth_json(const ObjectTruth& t) {
 SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
   if (opt.out.empty()) throw Error("synthetic dataset needs an output folder");
   if (opt.per_class < 1) throw Error("--per-class must be at least 1, got " + std::to_string(opt.per_class));
+  if (opt.validation_families != "validation" && opt.validation_families != "test")
+    throw Error("validation families must be 'validation' or 'test' (held out), got '" + opt.validation_families + "'");
   const int val_per_class = opt.val_per_class >= 0 ? opt.val_per_class : std::max(1, opt.per_class / 4);
   const auto& classes = synth_classes();
   const int n_classes = static_cast<int>(classes.size());
@@ -458,11 +838,16 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
     SynthClipSpec probe;
     probe.width = opt.width, probe.height = opt.height;
     probe.min_frames = opt.min_frames, probe.max_frames = opt.max_frames;
+    probe.nuisances = opt.nuisances;
+    probe.photo_dir = opt.photo_dir;
     if (probe.min_frames < 2 || probe.max_frames < probe.min_frames)
       throw Error("synthetic clip length range [" + std::to_string(opt.min_frames) + ", " +
                   std::to_string(opt.max_frames) + "] is invalid (need 2 <= min <= max)");
     probe.max_frames = probe.min_frames;  // the shortest clip is enough to check the size
-    render_synth_clip(probe);
+    for (const char* split : {"train", opt.validation_families.c_str()}) {  // and that every photograph is there
+      probe.split = split;
+      render_synth_clip(probe);
+    }
   }
 
   struct Item {
@@ -472,11 +857,13 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
   };
   std::vector<Item> items;
   int next_id = 1;
+  // The held-out validation clips have seeds of their own as well as families.
+  const uint64_t split_stream = opt.validation_families == "test" ? 3 : 2;
   for (const auto& [split, count] : {std::pair<std::string, int>{"train", opt.per_class}, {"validation", val_per_class}})
     for (int k = 0; k < count; ++k)
       for (int c = 0; c < n_classes; ++c)  // classes interleaved, like the real id order
         items.push_back({std::to_string(next_id++), split, c,
-                         mix(mix(opt.seed, split == "train" ? 1 : 2), static_cast<uint64_t>(c) * 100003 + k)});
+                         mix(mix(opt.seed, split == "train" ? 1 : split_stream), static_cast<uint64_t>(c) * 100003 + k)});
 
   fs::path tmp = opt.out;
   tmp += ".tmp-" + std::to_string(::getpid());
@@ -490,7 +877,9 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
       SynthClipSpec spec;
       spec.class_index = it.cls;
       spec.seed = it.seed;
-      spec.split = it.split;
+      spec.split = it.split == "train" ? "train" : opt.validation_families;
+      spec.nuisances = opt.nuisances;
+      spec.photo_dir = opt.photo_dir;
       spec.width = opt.width, spec.height = opt.height;
       spec.min_frames = opt.min_frames, spec.max_frames = opt.max_frames;
       SynthClip clip = render_synth_clip(spec);
@@ -515,6 +904,14 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
       }
       truths[i] = {{"id", it.id}, {"class_index", it.cls}, {"frames", clip.video.frames},
                    {"objects", objs}, {"distractor", clip.has_distractor ? truth_json(clip.distractor) : json()}};
+      if (opt.nuisances.any()) {
+        json ds = json::array();
+        for (const auto& d : clip.distractors) ds.push_back(truth_json(d));
+        truths[i]["distractors"] = ds;
+        json hand = json::array();
+        for (bool v : clip.hand_visible) hand.push_back(v ? 1 : 0);
+        truths[i]["hand_visible"] = hand;
+      }
       bar.advance(1);
     });
     bar.finish();

@@ -21,6 +21,18 @@
 // (other shapes, other hue bands, other textures, other background kinds).
 // Rendering is deterministic: the same spec gives the same pixels. Thread-safe.
 // No torch. The layout written to disk is described in docs/datasets.md.
+//
+// Realistic mode (SynthNuisances, `dataset synth --realistic` or one option
+// per nuisance): backgrounds and object textures cropped from photographs
+// (the nature photographs of the Debian package mate-backgrounds, three
+// disjoint photo sets for the train, validation and held-out test splits:
+// synth_photo_sets()), exposure and colour drift within a clip, sensor noise,
+// hand-held camera shake and a slow pan, an arm and hand that passes over
+// the scene or holds the moving object, several static clutter objects, and
+// frames of any aspect (--realistic: 160x120, like 20BN v2). Every nuisance is
+// drawn from its own random stream, so switching one on leaves the others'
+// draws alone, and with all of them off the clips are the clean ones, pixel
+// for pixel.
 #pragma once
 
 #include <cstdint>
@@ -56,14 +68,55 @@ struct ObjectTruth {
   float angle_deg = 0;   ///< orientation; increasing = clockwise on screen
 };
 
+/// The nuisances of real video; all off (the default) = the clean dataset.
+struct SynthNuisances {
+  /// Backgrounds and object textures are crops of photographs of the split's
+  /// photo set (synth_photo_sets()) instead of drawn patterns.
+  bool photos = false;
+  /// Exposure drift within a clip: the frame gain moves by up to ±lighting
+  /// (a ramp plus a slow flicker) and the white balance by half that.
+  double lighting = 0;
+  /// Sensor noise: standard deviation in 8-bit levels (Gaussian, plus shot
+  /// noise that grows with the intensity).
+  double noise = 0;
+  /// Hand-held camera shake: amplitude as a fraction of min(W, H).
+  double shake = 0;
+  /// Slow camera pan: the view moves by up to this fraction of the width
+  /// over the clip, in a random direction.
+  double pan = 0;
+  /// Probability that an arm and hand is in the clip: it either passes over
+  /// the scene or reaches for and holds the moving object, occluding it.
+  double hand = 0;
+  /// Static clutter: 1..clutter distractor objects (0 = the clean data's
+  /// one distractor in half of the clips).
+  int clutter = 0;
+  bool any() const { return photos || lighting > 0 || noise > 0 || shake > 0 || pan > 0 || hand > 0 || clutter > 0; }
+};
+
+/// The nuisances of `--realistic`: photos, lighting 0.3, noise 6, shake
+/// 0.012, pan 0.08, hand 0.5, clutter 3.
+SynthNuisances realistic_nuisances();
+
+/// The photographs of realistic mode, per split ("train", "validation",
+/// "test"), as file names in synth_photo_dir(); the three sets are disjoint.
+const std::vector<std::string>& synth_photo_set(const std::string& split);
+/// /usr/share/backgrounds/mate/nature (Debian package mate-backgrounds).
+std::filesystem::path synth_photo_dir();
+
 struct SynthClipSpec {
   /// Class, index into synth_classes().
   int class_index = 0;
   /// Everything random about the clip follows from this seed.
   uint64_t seed = 0;
-  /// "train" or "validation": which appearance families objects and
-  /// backgrounds come from (disjoint between the two).
+  /// "train", "validation" or "test" (the held-out families): which
+  /// appearance families objects and backgrounds come from (disjoint between
+  /// the three).
   std::string split = "train";
+  /// Realistic nuisances (all off: the clean clips).
+  SynthNuisances nuisances;
+  /// Where the photographs are (photos mode); empty = synth_photo_dir(). A
+  /// missing photograph is an Error naming the file and the package.
+  std::filesystem::path photo_dir;
   /// Frame size in pixels.
   int width = 128;
   int height = 128;
@@ -84,6 +137,12 @@ struct SynthClip {
   /// The static distractor, when there is one (its truth in frame 0).
   bool has_distractor = false;
   ObjectTruth distractor;
+  /// Every static distractor (realistic clutter: several; truth in frame 0).
+  std::vector<ObjectTruth> distractors;
+  /// Realistic mode: whether an arm is in the clip, and in which frames it
+  /// covers part of the view.
+  bool has_hand = false;
+  std::vector<bool> hand_visible;
 };
 
 /// Renders one clip in memory. Throws Error for a class index out of range,
@@ -107,6 +166,13 @@ struct SynthDatasetOptions {
   int min_frames = 24;
   int max_frames = 48;
   double fps = 12.0;
+  /// Realistic nuisances of every clip (recorded in episodic-synth.json).
+  SynthNuisances nuisances;
+  std::filesystem::path photo_dir;  ///< empty = synth_photo_dir()
+  /// Families of the validation split: "validation" (for tuning) or "test"
+  /// (the held-out families, for the numbers one reports; its clips also
+  /// have seeds of their own). The training split is the same either way.
+  std::string validation_families = "validation";
   /// Rendering/encoding threads; 0 = number of cores.
   int threads = 0;
 };
