@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdio>
 #include <condition_variable>
 #include <cstring>
 #include <map>
@@ -15,6 +16,7 @@
 #include <sstream>
 #include <unordered_map>
 
+#include "data/cache_lock.h"
 #include "data/parallel_for.h"
 #include "util/error.h"
 #include "util/file_util.h"
@@ -163,6 +165,26 @@ class ShardWriter {
   json shards_ = json::array();
 };
 
+// With the build lock held, the `<out>.tmp-<pid>` folders beside `out` are
+// left by builders that stopped before renaming theirs (every builder holds
+// the lock while its folder exists); they are never read.
+void remove_unfinished_builds(const fs::path& out) {
+  const fs::path norm = out.lexically_normal();
+  const fs::path name = norm.filename().empty() ? norm.parent_path().filename() : norm.filename();
+  const fs::path parent = fs::absolute(out).lexically_normal().parent_path();
+  const std::string prefix = name.string() + ".tmp-";
+  std::error_code ec;
+  for (const auto& e : fs::directory_iterator(parent, ec)) {
+    const std::string n = e.path().filename().string();
+    if (n.size() <= prefix.size() || n.compare(0, prefix.size(), prefix) != 0) continue;
+    if (n.find_first_not_of("0123456789", prefix.size()) != std::string::npos) continue;
+    if (!e.is_directory(ec)) continue;
+    std::fprintf(stderr, "removing '%s', an unfinished build of clip cache '%s'\n",
+                 e.path().string().c_str(), out.string().c_str());
+    fs::remove_all(e.path(), ec);
+  }
+}
+
 void check_cache_options(const CacheOptions& o) {
   if (o.frames < 1 || o.height < 1 || o.width < 1)
     throw Error("cache needs frames >= 1 and a positive size, got " + settings_text(o));
@@ -210,6 +232,8 @@ ClipCache ClipCache::open(const fs::path& dir) {
   impl->dir = dir;
   const fs::path index_path = dir / kIndexName;
   std::error_code ec;
+  // A cache being built by another process is read once it is complete.
+  if (!fs::is_regular_file(index_path, ec)) CacheBuildLock::wait_for_builder(dir);
   if (!fs::is_regular_file(index_path, ec))
     throw Error("'" + dir.string() + "' is not a clip cache: no " + kIndexName +
                 " (make one with `episodic dataset cache`)");
@@ -372,7 +396,8 @@ int64_t build_cache(const ClipList& list, const fs::path& out, const CacheOption
   const std::string settings = hex64(fnv1a64(settings_text(opt).data(), settings_text(opt).size()));
   const std::string list_fp = hex64(list_fingerprint(list));
   std::error_code ec;
-  if (fs::exists(out / kIndexName, ec)) {
+  // A complete cache is taken as it is (checked against the request).
+  auto take_existing = [&] {
     ClipCache existing = ClipCache::open(out);
     if (existing.impl_->settings_fp != settings)
       throw Error("clip cache '" + out.string() + "' was made with " + settings_text(existing.options()) +
@@ -382,10 +407,16 @@ int64_t build_cache(const ClipList& list, const fs::path& out, const CacheOption
                   std::to_string(existing.size() + existing.unusable().size()) +
                   " clips); use another folder or delete it");
     return static_cast<int64_t>(existing.size());  // up to date: nothing to do
-  }
+  };
+  if (fs::exists(out / kIndexName, ec)) return take_existing();
+  // One builder at a time; whoever comes second waits and then finds the
+  // cache complete (cache_lock.h).
+  CacheBuildLock lock = CacheBuildLock::acquire(out);
+  if (fs::exists(out / kIndexName, ec)) return take_existing();
   if (fs::exists(out, ec) && !(fs::is_directory(out, ec) && fs::is_empty(out, ec)))
     throw Error("'" + out.string() + "' exists and is not a clip cache (no " + kIndexName +
                 "); refusing to write over it");
+  remove_unfinished_builds(out);
 
   fs::path tmp = out;
   tmp += ".tmp-" + std::to_string(::getpid());
@@ -494,6 +525,7 @@ int64_t build_cache(const ClipList& list, const fs::path& out, const CacheOption
     if (fs::exists(out, ec)) fs::remove(out);  // an empty folder
     if (out.has_parent_path()) fs::create_directories(out.parent_path());
     fs::rename(tmp, out);
+    lock.remove_file();
     return static_cast<int64_t>(clips.size());
   } catch (...) {
     fs::remove_all(tmp, ec);

@@ -13,6 +13,10 @@
 // RGB). The format is specified in docs/cache-format.md. The whole folder is
 // built under a temporary name and renamed, so a cache is either complete or
 // absent. Shards are memory-mapped: read() is a memcpy.
+// Concurrent builders (processes) of one folder: the first takes the folder's
+// build lock (data/cache_lock.h) and builds; the others wait for it, saying
+// whom they wait for, then take the complete cache as it is. open() of a
+// folder whose build is under way waits for the build too.
 // Thread-safety: a ClipCache may be read from several threads at once.
 #pragma once
 
@@ -42,7 +46,10 @@ struct CacheOptions {
 /// the list's own unusable clips. Re-running with the same list and options
 /// is a no-op; other options or another list → Error naming both settings
 /// (use a new folder); an existing non-cache folder that is not empty →
-/// Error. Returns the number of clips stored.
+/// Error. While another process builds `out`, waits for it (a line on stderr
+/// names its pid), then checks its cache like an existing one. Unfinished
+/// builds of stopped builders (`<out>.tmp-<pid>`) are removed. Returns the
+/// number of clips stored.
 int64_t build_cache(const ClipList& list, const std::filesystem::path& out,
                     const CacheOptions& opt);
 

@@ -1,8 +1,13 @@
 #include <gtest/gtest.h>
 
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <fstream>
 #include <thread>
 
+#include "data/cache_lock.h"
 #include "data/clip_cache.h"
 #include "data/clip_list.h"
 #include "data/test_data.h"
@@ -180,4 +185,101 @@ TEST(ClipCache, TruncatedOrCorruptShardsGiveClearErrors) {
 
   e = error_of([&] { ClipCache::open(dir / "nothing"); });
   EXPECT_NE(e.find("is not a clip cache"), std::string::npos) << e;
+}
+
+namespace {
+
+// Runs fn() in a child process after `go` is readable; the child's exit
+// status is 0 when fn() returned, 1 when it threw (message on stderr). The
+// child ends with _exit, so no test-process cleanup runs in it.
+pid_t fork_after(int go, const std::function<void()>& fn) {
+  const pid_t pid = ::fork();
+  if (pid != 0) return pid;
+  char c;
+  if (::read(go, &c, 1) != 1) ::_exit(3);
+  try {
+    fn();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "child %d: %s\n", static_cast<int>(::getpid()), e.what());
+    ::_exit(1);
+  }
+  ::_exit(0);
+}
+
+int exit_status(pid_t pid) {
+  int st = 0;
+  if (::waitpid(pid, &st, 0) != pid) return -1;
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+}  // namespace
+
+// Two processes build the same cache at the same moment (as two ranks of a
+// run, or two `dataset cache` commands do): one builds, the other waits and
+// takes the finished cache; both succeed and the cache is whole.
+TEST(ClipCache, TwoProcessesBuildingOneCacheAtOnceBothGetIt) {
+  fs::path dir = temp_dir("cache_race");
+  const ClipList& list = shared_dataset();
+  const CacheOptions o = small_options();
+  for (int round = 0; round < 3; ++round) {
+    const fs::path out = dir / ("cache" + std::to_string(round));
+    int go[2];
+    ASSERT_EQ(::pipe(go), 0);
+    const pid_t a = fork_after(go[0], [&] {
+      if (build_cache(list, out, o) != 10) throw Error("wrong count");
+    });
+    const pid_t b = fork_after(go[0], [&] {
+      if (build_cache(list, out, o) != 10) throw Error("wrong count");
+    });
+    ASSERT_EQ(::write(go[1], "ab", 2), 2);  // both start together
+    ::close(go[0]);
+    ::close(go[1]);
+    EXPECT_EQ(exit_status(a), 0) << "round " << round;
+    EXPECT_EQ(exit_status(b), 0) << "round " << round;
+    ClipCache c = ClipCache::open(out);
+    EXPECT_EQ(c.size(), 10u);
+    EXPECT_NO_THROW(c.verify());
+  }
+  // Nothing but the three caches is left: no temporary folder, no lock file.
+  int entries = 0;
+  for (const auto& x : fs::directory_iterator(dir)) (void)x, ++entries;
+  EXPECT_EQ(entries, 3);
+}
+
+// The lock names its holder to whoever waits, and a holder killed with
+// SIGKILL leaves no stale lock.
+TEST(CacheBuildLock, WaitersLearnTheHolderAndAKilledHolderFreesTheLock) {
+  fs::path dir = temp_dir("cache_lock");
+  const fs::path cache = dir / "c";
+  EXPECT_FALSE(CacheBuildLock::wait_for_builder(cache));  // no lock file yet
+  int go[2], held[2];
+  ASSERT_EQ(::pipe(go), 0);
+  ASSERT_EQ(::pipe(held), 0);
+  const pid_t holder = fork_after(go[0], [&] {
+    CacheBuildLock lock = CacheBuildLock::acquire(cache);
+    if (::write(held[1], "h", 1) != 1) throw Error("pipe");
+    ::pause();  // until killed
+  });
+  ASSERT_EQ(::write(go[1], "g", 1), 1);
+  char c;
+  ASSERT_EQ(::read(held[0], &c, 1), 1);
+  EXPECT_TRUE(fs::exists(CacheBuildLock::lock_path(cache)));
+  EXPECT_EQ(CacheBuildLock::lock_path(dir / "c/"), dir / "c.lock");
+
+  std::string seen;
+  const bool waited = CacheBuildLock::wait_for_builder(cache, [&](const std::string& who) {
+    seen = who;
+    ::kill(holder, SIGKILL);  // the build dies: the wait must end anyway
+  });
+  EXPECT_TRUE(waited);
+  EXPECT_EQ(seen.rfind("pid " + std::to_string(holder) + " on ", 0), 0u) << seen;
+  EXPECT_EQ(exit_status(holder), 128 + SIGKILL);
+  {
+    bool notified = false;
+    CacheBuildLock mine = CacheBuildLock::acquire(cache, [&](const std::string&) { notified = true; });
+    EXPECT_FALSE(notified);  // free at once
+    mine.remove_file();
+  }
+  EXPECT_FALSE(fs::exists(CacheBuildLock::lock_path(cache)));
+  for (int fd : {go[0], go[1], held[0], held[1]}) ::close(fd);
 }
