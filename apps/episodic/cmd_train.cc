@@ -29,7 +29,7 @@ std::string recipe_help() {
 struct TrainFlags {
   std::string config, data, cache, preset, out, device, recipe, master_addr, backend;
   int64_t steps = 0, batch = 0, val_every = 0, checkpoint_every = 0, log_every = 0;
-  double epochs = 0, minutes = 0, lr = 0, lr_decay = 0, clip = 0, val_fraction = 0;
+  double epochs = 0, minutes = 0, lr = 0, lr_decay = 0, clip = 0, val_fraction = 0, dist_timeout = 0;
   uint64_t seed = 0;
   int keep = 0, world_size = 1, rank = 0, master_port = 0, loader_threads = 0;
   bool resume = false, no_dropout = false;
@@ -122,6 +122,7 @@ void add_train_commands(CLI::App& app) {
     f->master_addr = d.distributed.master_addr;
     f->master_port = d.distributed.master_port;
     f->backend = d.distributed.backend;
+    f->dist_timeout = d.distributed.timeout_s;
   }
   auto* cmd = app.add_subcommand(
       "train", "Train the composite ConvLSTM model on a dataset or clip cache (resumable, "
@@ -158,6 +159,9 @@ void add_train_commands(CLI::App& app) {
   auto* o_addr = cmd->add_option("--master-addr", f->master_addr, "Rendezvous address of rank 0 (env MASTER_ADDR)");
   auto* o_port = cmd->add_option("--master-port", f->master_port, "Rendezvous port (env MASTER_PORT)");
   auto* o_backend = cmd->add_option("--backend", f->backend, "auto, gloo or nccl");
+  auto* o_dist_timeout = cmd->add_option("--dist-timeout", f->dist_timeout,
+      "Seconds the ranks may start apart (rendezvous), and the longest wait of one collective; "
+      "a rank that dies stops the others within seconds anyway")->check(CLI::PositiveNumber);
 
   add_report(*cmd, "report");
 
@@ -208,8 +212,10 @@ void add_train_commands(CLI::App& app) {
     if (o_addr->count()) o.distributed.master_addr = f->master_addr;
     if (o_port->count()) o.distributed.master_port = f->master_port;
     if (o_backend->count()) o.distributed.backend = f->backend;
+    if (o_dist_timeout->count()) o.distributed.timeout_s = f->dist_timeout;
     distributed_from_env(o.distributed, o_ws->count() > 0, o_rank->count() > 0,
                          o_addr->count() > 0, o_port->count() > 0);
+    o.device = device_for_local_rank(o.device);
     TrainSummary s = train(o);
     if (o.distributed.rank == 0) print_summary(s);
   });

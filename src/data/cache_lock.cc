@@ -17,10 +17,15 @@ namespace fs = std::filesystem;
 namespace {
 
 std::string holder_of(int fd) {
-  char buf[256] = {};
-  const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
-  std::string s = n > 0 ? std::string(buf, static_cast<size_t>(n)) : std::string();
-  while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
+  std::string s;
+  // The holder writes its name just after it locked: give it a moment.
+  for (int tries = 0; tries < 5 && s.empty(); ++tries) {
+    if (tries > 0) ::usleep(40 * 1000);
+    char buf[256] = {};
+    const ssize_t n = ::pread(fd, buf, sizeof buf - 1, 0);
+    s = n > 0 ? std::string(buf, static_cast<size_t>(n)) : std::string();
+    while (!s.empty() && (s.back() == '\n' || s.back() == '\r')) s.pop_back();
+  }
   return s.empty() ? std::string("another process") : s;
 }
 

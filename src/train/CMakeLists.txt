@@ -8,6 +8,7 @@ add_library(episodic_train STATIC
   metrics_log.cc
   stop_signal.cc
   data_parallel.cc
+  peer_watch.cc
   run_dir.cc
   training_data.cc
   training_data_cache.cc
@@ -48,4 +49,11 @@ if(TARGET data_parallel_train_test)
   add_dependencies(data_parallel_train_test dist_train_worker)
   target_compile_definitions(data_parallel_train_test PRIVATE
     EPISODIC_DIST_TRAIN_WORKER="$<TARGET_FILE:dist_train_worker>")
+endif()
+
+# `episodic train` with several ranks, started as users start it (the CLI).
+if(EPISODIC_BUILD_TESTS)
+  episodic_add_test(train_cli_test SOURCES train_cli_test.cc LIBS episodic_train)
+  target_compile_definitions(train_cli_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
+  add_dependencies(train_cli_test episodic)
 endif()

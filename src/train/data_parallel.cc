@@ -1,6 +1,7 @@
 #include "train/data_parallel.h"
 
 #include <torch/csrc/distributed/c10d/ProcessGroup.hpp>
+#include <torch/csrc/distributed/c10d/PrefixStore.hpp>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 #if defined(EPISODIC_HAVE_NCCL)
@@ -10,7 +11,10 @@
 #include <torch/version.h>
 
 #include <chrono>
+#include <cstdlib>
+#include <cstring>
 
+#include "train/peer_watch.h"
 #include "util/error.h"
 
 namespace episodic {
@@ -26,6 +30,18 @@ using CollectiveBase = c10d::ProcessGroup;
 struct DataParallel::Impl {
   c10::intrusive_ptr<c10d::Store> store;
   c10::intrusive_ptr<CollectiveBase> pg;
+  std::unique_ptr<PeerWatch> watch;
+  /// Waits for a collective; a failure (a peer died) becomes an Error that
+  /// names the rank, or the watch ends the process with a better one.
+  void wait(const c10::intrusive_ptr<c10d::Work>& work, const char* op) {
+    try {
+      work->wait();
+    } catch (const c10::Error& e) {
+      throw Error(watch->explain_failure(op, e.what_without_backtrace()));
+    } catch (const std::exception& e) {
+      throw Error(watch->explain_failure(op, e.what()));
+    }
+  }
   torch::Device device{torch::kCPU};
   bool nccl = false;
   /// The tensor itself when the backend can reduce it where it lives, else a
@@ -64,14 +80,27 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
 
   const auto timeout = std::chrono::milliseconds(static_cast<int64_t>(opt.timeout_s * 1000));
   const std::string where = opt.master_addr + ":" + std::to_string(opt.master_port);
-  try {
+  // Under torchrun's static rendezvous its agent already serves the store at
+  // MASTER_ADDR:MASTER_PORT and every rank is a client of it, with the keys
+  // of this attempt under a prefix (what PyTorch's env:// init does).
+  const char* agent = std::getenv("TORCHELASTIC_USE_AGENT_STORE");
+  const bool agent_store = agent != nullptr && std::strcmp(agent, "True") == 0;
+  const char* attempt = std::getenv("TORCHELASTIC_RESTART_COUNT");
+  const std::string prefix =
+      "/worker/attempt_" + std::string(attempt != nullptr && *attempt ? attempt : "0");
+  auto connect = [&](bool server, bool wait_workers) -> c10::intrusive_ptr<c10d::Store> {
     c10d::TCPStoreOptions so;
     so.port = static_cast<uint16_t>(opt.master_port);
-    so.isServer = rank_ == 0;
+    so.isServer = server && !agent_store;
     so.numWorkers = static_cast<size_t>(world_size_);
-    so.waitWorkers = true;
+    so.waitWorkers = wait_workers && !agent_store;
     so.timeout = timeout;
-    impl_->store = c10::make_intrusive<c10d::TCPStore>(opt.master_addr, so);
+    auto tcp = c10::make_intrusive<c10d::TCPStore>(opt.master_addr, so);
+    if (!agent_store) return tcp;
+    return c10::make_intrusive<c10d::PrefixStore>(prefix, tcp);
+  };
+  try {
+    impl_->store = connect(rank_ == 0, true);
     if (backend == "gloo") {
       auto go = c10d::ProcessGroupGloo::Options::create(timeout);
       // Each rank connects to the others over the interface that reaches the
@@ -89,19 +118,54 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
                                                               world_size_, no);
     }
 #endif
-  } catch (const c10::Error& e) {
-    throw Error("rendezvous of rank " + std::to_string(rank_) + " of " +
-                std::to_string(world_size_) + " at " + where + " failed: " +
-                e.what_without_backtrace());
+    EPISODIC_CHECK(impl_->pg, "no process group for backend " << backend);
+    // The watch's own connection: Gloo's blocking waits on the first one
+    // must not hold up the heartbeat.
+    impl_->watch = std::make_unique<PeerWatch>(connect(false, false), rank_, world_size_);
+  } catch (const Error&) {
+    throw;
   } catch (const std::exception& e) {
+    const std::string what = dynamic_cast<const c10::Error*>(&e)
+                                 ? static_cast<const c10::Error&>(e).what_without_backtrace()
+                                 : e.what();
+    char limit[32];
+    std::snprintf(limit, sizeof limit, "%g", opt.timeout_s);
     throw Error("rendezvous of rank " + std::to_string(rank_) + " of " +
-                std::to_string(world_size_) + " at " + where + " failed: " + e.what());
+                std::to_string(world_size_) + " at " + where + " failed: " + what +
+                " (every rank must start within --dist-timeout " + limit + " s of the others)");
   }
-  EPISODIC_CHECK(impl_->pg, "no process group for backend " << backend);
   barrier();
 }
 
 DataParallel::~DataParallel() = default;
+
+void DataParallel::report_failure(const std::string& what) {
+  if (impl_) impl_->watch->report_failure(what);
+}
+
+void DataParallel::wait_for_all(const std::string& tag, const std::string& doing) {
+  if (impl_) impl_->watch->wait_for_all(tag, doing);
+}
+
+void DataParallel::finish() {
+  if (impl_) impl_->watch->finish();
+}
+
+void DataParallel::broadcast_bytes(std::string& bytes) {
+  if (!impl_) return;
+  torch::Tensor n = torch::tensor({static_cast<int64_t>(bytes.size())}, torch::kInt64);
+  std::vector<at::Tensor> v{impl_->nccl ? n.to(impl_->device) : n};
+  impl_->wait(impl_->pg->broadcast(v), "broadcast");
+  const int64_t size = v[0].to(torch::kCPU).item<int64_t>();
+  torch::Tensor buf = torch::empty({size}, torch::kUInt8);
+  if (rank_ == 0) std::memcpy(buf.data_ptr(), bytes.data(), bytes.size());
+  std::vector<at::Tensor> b{impl_->nccl ? buf.to(impl_->device) : buf};
+  impl_->wait(impl_->pg->broadcast(b), "broadcast");
+  if (rank_ != 0) {
+    torch::Tensor host = b[0].to(torch::kCPU).contiguous();
+    bytes.assign(static_cast<const char*>(host.data_ptr()), static_cast<size_t>(size));
+  }
+}
 
 void DataParallel::broadcast_parameters(torch::nn::Module& module) {
   if (!impl_) return;
@@ -109,7 +173,7 @@ void DataParallel::broadcast_parameters(torch::nn::Module& module) {
   auto send = [&](torch::Tensor t) {
     torch::Tensor buf = impl_->staged(t);
     std::vector<at::Tensor> v{buf};
-    impl_->pg->broadcast(v)->wait();
+    impl_->wait(impl_->pg->broadcast(v), "broadcast");
     if (!buf.is_same(t)) t.copy_(buf);
   };
   for (auto& p : module.parameters()) send(p.data());
@@ -143,7 +207,7 @@ void DataParallel::all_reduce_sum(torch::Tensor& t) {
   if (!impl_) return;
   torch::Tensor buf = impl_->staged(t);
   std::vector<at::Tensor> v{buf};
-  impl_->pg->allreduce(v)->wait();
+  impl_->wait(impl_->pg->allreduce(v), "all-reduce");
   if (!buf.is_same(t)) t.copy_(buf);
 }
 
@@ -156,7 +220,7 @@ bool DataParallel::any(bool flag) {
 
 void DataParallel::barrier() {
   if (!impl_) return;
-  impl_->pg->barrier()->wait();
+  impl_->wait(impl_->pg->barrier(), "barrier");
 }
 
 }  // namespace episodic

@@ -8,12 +8,20 @@
 //   loss.backward();  dp.average_gradients(*model);  optimizer.step();
 //   if (dp.rank() == 0) save ...;
 //
+//   TrainSummary s = dp.guard([&] { return ...the run...; });  // a failure reaches the peers
+//   dp.finish();                                   // clean end (rank 0 keeps the store up)
+//
 // Contract: with world_size 1 nothing is opened and every call is a no-op (or
 // the identity), so single-process training needs no special case. Otherwise
-// the constructor blocks until all ranks joined (or the timeout passes →
-// Error naming the address). All collective calls must be made by every rank
-// in the same order. Rendezvous uses a c10d::TCPStore served by rank 0 at
-// master_addr:master_port.
+// the constructor blocks until all ranks joined (or timeout_s passes → Error
+// naming the address and --dist-timeout). All collective calls must be made
+// by every rank in the same order; each waits at most timeout_s. Rendezvous
+// uses a c10d::TCPStore served by rank 0 at master_addr:master_port — or,
+// when torchrun's static rendezvous says so (TORCHELASTIC_USE_AGENT_STORE=True),
+// the store its agent serves there, under "/worker/attempt_<restart count>".
+// A PeerWatch (peer_watch.h) runs beside: a rank that dies or fails ends the
+// other ranks within seconds with an error line naming it, and a collective
+// that fails (a peer's connection closed) throws Error naming the rank.
 // Thread-safety: one thread per DataParallel.
 #pragma once
 
@@ -51,6 +59,27 @@ class DataParallel {
   bool any(bool flag);
   /// Waits for every rank.
   void barrier();
+  /// Rank 0's bytes on every rank (any size; two broadcasts).
+  void broadcast_bytes(std::string& bytes);
+
+  /// Tells the other ranks that this one failed with `what` (they stop with
+  /// it; PeerWatch::report_failure).
+  void report_failure(const std::string& what);
+  /// Runs fn(); when it throws, reports the error to the other ranks first.
+  template <class F>
+  auto guard(F&& fn) -> decltype(fn()) {
+    try {
+      return fn();
+    } catch (const std::exception& e) {
+      report_failure(e.what());
+      throw;
+    }
+  }
+  /// A barrier without timeout for work of unknown length on every rank
+  /// (building a clip cache): dead ranks still end it (PeerWatch::wait_for_all).
+  void wait_for_all(const std::string& tag, const std::string& doing);
+  /// End of a successful run on every rank (PeerWatch::finish).
+  void finish();
 
   /// True when this build can use NCCL (libtorch with CUDA and NCCL).
   static bool nccl_available();

@@ -71,6 +71,7 @@ TEST(DataParallel, TwoRanksAverageToTheWholeBatchGradient) {
     any_result[r] = dp.any(r == 1);
     sum_result[r] = torch::full({2}, float(r + 1));
     dp.all_reduce_sum(sum_result[r]);
+    dp.finish();  // rank 0 keeps the store up until rank 1 is done with it
   };
   std::thread t1(rank_main, 1);
   rank_main(0);

@@ -186,14 +186,34 @@ std::string train_options_to_json(const TrainOptions& opt, int indent) {
 
 void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given,
                           bool addr_given, bool port_given) {
-  if (!world_size_given)
-    if (auto v = env_int("WORLD_SIZE")) d.world_size = static_cast<int>(*v);
-  if (!rank_given)
-    if (auto v = env_int("RANK")) d.rank = static_cast<int>(*v);
-  if (!addr_given)
-    if (const char* v = std::getenv("MASTER_ADDR"); v != nullptr && *v != '\0') d.master_addr = v;
-  if (!port_given)
-    if (auto v = env_int("MASTER_PORT")) d.master_port = static_cast<int>(*v);
+  // A flag and a variable that disagree are a launch mistake (e.g. one
+  // command line copied to every rank under torchrun): refuse it.
+  auto conflict = [](const char* flag, const std::string& flag_value, const char* var,
+                     const std::string& env_value) {
+    throw Error(std::string(flag) + " " + flag_value + " disagrees with " + var + "=" + env_value +
+                " in the environment (torchrun sets it): give only one of them, or the same value");
+  };
+  auto take_int = [&](const char* var, bool given, const char* flag, int& field) {
+    const auto v = env_int(var);
+    if (!v) return;
+    if (!given) field = static_cast<int>(*v);
+    else if (*v != field) conflict(flag, std::to_string(field), var, std::to_string(*v));
+  };
+  take_int("WORLD_SIZE", world_size_given, "--world-size", d.world_size);
+  take_int("RANK", rank_given, "--rank", d.rank);
+  take_int("MASTER_PORT", port_given, "--master-port", d.master_port);
+  if (const char* v = std::getenv("MASTER_ADDR"); v != nullptr && *v != '\0') {
+    if (!addr_given) d.master_addr = v;
+    else if (d.master_addr != v) conflict("--master-addr", d.master_addr, "MASTER_ADDR", v);
+  }
+}
+
+std::string device_for_local_rank(const std::string& device) {
+  if (device != "cuda") return device;
+  const auto v = env_int("LOCAL_RANK");
+  if (!v) return device;
+  if (*v < 0) throw Error("environment variable LOCAL_RANK=" + std::to_string(*v) + " is negative");
+  return "cuda:" + std::to_string(*v);
 }
 
 void validate(const TrainOptions& o) {

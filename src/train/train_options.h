@@ -70,9 +70,10 @@ struct ScheduleOptions {
   int keep_checkpoints = 3;        ///< keep the newest K checkpoints (≥ 1)
 };
 
-/// Data-parallel training across processes (c10d). Flags win over the
-/// environment variables torchrun sets (WORLD_SIZE, RANK, MASTER_ADDR,
-/// MASTER_PORT); see distributed_from_env().
+/// Data-parallel training across processes (c10d). The environment variables
+/// torchrun sets (WORLD_SIZE, RANK, MASTER_ADDR, MASTER_PORT) fill what the
+/// flags leave open, and a flag that disagrees with one is an error; see
+/// distributed_from_env(). LOCAL_RANK picks the GPU (device_for_local_rank()).
 struct DistributedOptions {
   int world_size = 1;
   int rank = 0;
@@ -80,7 +81,10 @@ struct DistributedOptions {
   int master_port = 29500;
   /// "auto" (NCCL for CUDA when built with it, else Gloo), "gloo" or "nccl".
   std::string backend = "auto";
-  double timeout_s = 600;  ///< rendezvous and collective timeout
+  /// How long the rendezvous waits for all ranks to start (--dist-timeout),
+  /// and the longest any one collective may wait for a slow rank. A rank that
+  /// dies is noticed within seconds anyway (peer_watch.h).
+  double timeout_s = 300;
 };
 
 struct TrainOptions {
@@ -114,9 +118,14 @@ std::string train_options_to_json(const TrainOptions& opt, int indent = 2);
 
 /// Fills world size, rank, master address and port from WORLD_SIZE, RANK,
 /// MASTER_ADDR, MASTER_PORT for each field whose flag was not given
-/// (`*_given` false). Throws Error for a malformed variable.
+/// (`*_given` false). Throws Error for a malformed variable, and for a flag
+/// that was given with another value than its variable holds.
 void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given,
                           bool addr_given, bool port_given);
+/// "cuda" becomes "cuda:<LOCAL_RANK>" when LOCAL_RANK is set (one GPU per
+/// process of a machine, as torchrun numbers them); any other device, or no
+/// LOCAL_RANK, is returned as it is. Throws Error for a malformed LOCAL_RANK.
+std::string device_for_local_rank(const std::string& device);
 
 /// Checks ranges and combinations (an output folder, some stop condition,
 /// rank < world size, …). Throws Error saying what to fix. Whether a data

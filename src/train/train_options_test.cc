@@ -103,12 +103,29 @@ TEST(TrainOptions, EnvironmentFillsOnlyWhatFlagsLeftOpen) {
   setenv("MASTER_ADDR", "10.0.0.1", 1);
   setenv("MASTER_PORT", "29999", 1);
   DistributedOptions d;
-  d.rank = 1;
-  distributed_from_env(d, false, /*rank_given=*/true, false, false);
+  d.rank = 3;
+  distributed_from_env(d, false, /*rank_given=*/true, false, false);  // the same value
   EXPECT_EQ(d.world_size, 4);
-  EXPECT_EQ(d.rank, 1);
+  EXPECT_EQ(d.rank, 3);
   EXPECT_EQ(d.master_addr, "10.0.0.1");
   EXPECT_EQ(d.master_port, 29999);
+  // A flag that disagrees with its variable is an error naming both.
+  DistributedOptions c;
+  c.rank = 1;
+  try {
+    distributed_from_env(c, false, /*rank_given=*/true, false, false);
+    ADD_FAILURE() << "no error for --rank 1 with RANK=3";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--rank 1 disagrees with RANK=3"), std::string::npos) << e.what();
+  }
+  c.master_addr = "10.0.0.2";
+  EXPECT_THROW(distributed_from_env(c, false, false, /*addr_given=*/true, false), Error);
+  setenv("LOCAL_RANK", "1", 1);
+  EXPECT_EQ(device_for_local_rank("cuda"), "cuda:1");
+  EXPECT_EQ(device_for_local_rank("cuda:0"), "cuda:0");
+  EXPECT_EQ(device_for_local_rank("cpu"), "cpu");
+  unsetenv("LOCAL_RANK");
+  EXPECT_EQ(device_for_local_rank("cuda"), "cuda");
   setenv("RANK", "three", 1);
   DistributedOptions e;
   EXPECT_THROW(distributed_from_env(e, false, false, false, false), Error);

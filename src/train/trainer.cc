@@ -7,6 +7,9 @@
 #include <cstdio>
 #include <functional>
 #include <memory>
+#include <optional>
+
+#include <unistd.h>
 
 #include "model/checkpoint.h"
 #include "model/composite_model.h"
@@ -83,9 +86,10 @@ std::string first_difference(const json& a, const json& b) {
 
 class Trainer {
  public:
-  Trainer(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks)
+  Trainer(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks,
+          DataParallel& dp)
       : opt_(opt), data_(data), hooks_(hooks), run_(opt.out),
-        device_(parse_device(opt.device)), dp_(opt.distributed, device_) {}
+        device_(parse_device(opt.device)), dp_(dp) {}
 
   TrainSummary run();
 
@@ -95,6 +99,9 @@ class Trainer {
   std::unique_ptr<torch::optim::Adam> make_optimizer(const torch::optim::AdamOptions& adam);
   ValMetrics validate(int64_t step);
   void write_checkpoint(int64_t step, int64_t epoch);
+  /// The checkpoint to resume, on every rank (rank 0 sends it; `latest` is
+  /// filled in on the others).
+  Checkpoint load_resume_checkpoint(std::optional<CheckpointFile>& latest);
   void refresh_latent_statistics();
   /// This rank's share of `clips`: every world_size-th, from its rank.
   std::vector<size_t> rank_share(const std::vector<size_t>& clips) const;
@@ -111,7 +118,7 @@ class Trainer {
   TrainHooks hooks_;
   RunDir run_;
   torch::Device device_;
-  DataParallel dp_;
+  DataParallel& dp_;
   ModelOptions model_options_;
   CompositeModel model_{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer_;
@@ -205,6 +212,36 @@ void Trainer::refresh_latent_statistics() {
   model_->set_latent_statistics(mean, var);
 }
 
+Checkpoint Trainer::load_resume_checkpoint(std::optional<CheckpointFile>& latest) {
+  if (dp_.world_size() == 1) return load_checkpoint(latest->path, device_);
+  // Rank 0 reads the file and sends its bytes; the others load them from a
+  // private temporary file, so they need no access to RUN_DIR.
+  std::string bytes;
+  std::optional<Checkpoint> mine;
+  if (dp_.is_main()) {
+    mine = load_checkpoint(latest->path, device_);  // a damaged file fails here, named
+    bytes = std::to_string(latest->step) + "\n" + latest->path.string() + "\n" + read_file(latest->path);
+  }
+  dp_.broadcast_bytes(bytes);
+  if (mine) return std::move(*mine);
+  const size_t a = bytes.find('\n'), b = bytes.find('\n', a + 1);
+  EPISODIC_CHECK(a != std::string::npos && b != std::string::npos, "checkpoint broadcast");
+  latest = CheckpointFile{std::stoll(bytes.substr(0, a)), bytes.substr(a + 1, b - a - 1)};
+  const fs::path tmp = fs::temp_directory_path() /
+                       ("episodic-resume-" + std::to_string(::getpid()) + "-rank" +
+                        std::to_string(dp_.rank()) + ".pt");
+  write_file_atomic(tmp, bytes.substr(b + 1));
+  std::error_code ec;
+  try {
+    Checkpoint c = load_checkpoint(tmp, device_);
+    fs::remove(tmp, ec);
+    return c;
+  } catch (...) {
+    fs::remove(tmp, ec);
+    throw;
+  }
+}
+
 void Trainer::write_checkpoint(int64_t step, int64_t epoch) {
   if (!dp_.is_main()) return;
   const fs::path path = run_.checkpoint_path(step);
@@ -241,21 +278,25 @@ void Trainer::start_or_resume() {
                 std::to_string(model_options_.image_size()) + "x" +
                 std::to_string(model_options_.image_size()));
 
-  const auto latest = run_.latest_checkpoint();
-  if (!opt_.resume && (latest || fs::exists(run_.metrics_path())))
-    throw Error("'" + opt_.out.string() + "' already holds a training run (" +
-                (latest ? "checkpoint " + latest->path.filename().string() : std::string("metrics.jsonl")) +
-                "); pass --resume to continue it, or choose another --out");
-  if (opt_.resume && !latest)
-    throw Error("--resume: no checkpoint (ckpt-*.pt) in '" + opt_.out.string() + "'");
-  dp_.barrier();  // every rank has looked at RUN_DIR before rank 0 writes to it
+  // Only rank 0 looks at RUN_DIR (other ranks may run where it is not).
+  std::optional<CheckpointFile> latest;
+  if (dp_.is_main()) {
+    latest = run_.latest_checkpoint();
+    if (!opt_.resume && (latest || fs::exists(run_.metrics_path())))
+      throw Error("'" + opt_.out.string() + "' already holds a training run (" +
+                  (latest ? "checkpoint " + latest->path.filename().string() : std::string("metrics.jsonl")) +
+                  "); pass --resume to continue it, or choose another --out");
+    if (opt_.resume && !latest)
+      throw Error("--resume: no checkpoint (ckpt-*.pt) in '" + opt_.out.string() + "'");
+  }
+  dp_.barrier();  // a failure of rank 0's checks reaches the others here
 
   auto adam_options = torch::optim::AdamOptions(opt_.optim.lr)
                           .betas({opt_.optim.beta1, opt_.optim.beta2})
                           .eps(opt_.optim.eps)
                           .weight_decay(opt_.optim.weight_decay);
   if (opt_.resume) {
-    Checkpoint c = load_checkpoint(latest->path, device_);
+    Checkpoint c = load_resume_checkpoint(latest);
     if (c.train_state_json.empty() || !c.optimizer)
       throw Error("checkpoint '" + latest->path.string() +
                   "' holds a model only (no training state); it cannot be resumed");
@@ -571,20 +612,40 @@ void check_resumable(const std::string& path, const std::string& state_text,
             data_desc.value(k, json()));
 }
 
+namespace {
+// Every rank: once all have their data, train; a failure of any rank stops
+// the others (DataParallel::guard).
+TrainSummary train_with(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks,
+                        DataParallel& dp) {
+  TrainSummary s = dp.guard([&] {
+    dp.wait_for_all("data", "open their training data (e.g. build a clip cache)");
+    Trainer t(opt, data, hooks, dp);
+    return t.run();
+  });
+  dp.finish();
+  return s;
+}
+}  // namespace
+
 TrainSummary train(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks) {
   validate(opt);
-  Trainer t(opt, data, hooks);
-  return t.run();
+  DataParallel dp(opt.distributed, parse_device(opt.device));
+  return train_with(opt, data, hooks, dp);
 }
 
 TrainSummary train(const TrainOptions& opt, const TrainHooks& hooks) {
   validate(opt);
   if (opt.data.dataset.empty() && opt.data.cache.empty())
     throw Error("no training data: give --data DATASET or --cache CACHE");
+  // The rendezvous comes first, so that a rank whose data fail to open (or
+  // whose cache build fails) stops the others at once.
+  DataParallel dp(opt.distributed, parse_device(opt.device));
   const ModelOptions m = training_model_options(opt);
-  TrainingData data = TrainingData::open(opt, static_cast<int>(m.frames_in() + m.frames_out()),
-                                         static_cast<int>(m.image_size()));
-  return train(opt, data, hooks);
+  TrainingData data = dp.guard([&] {
+    return TrainingData::open(opt, static_cast<int>(m.frames_in() + m.frames_out()),
+                              static_cast<int>(m.image_size()));
+  });
+  return train_with(opt, data, hooks, dp);
 }
 
 std::string join_values(const std::vector<double>& values, int decimals) {

@@ -17,7 +17,10 @@
 // is scored (loss parts, PSNR per frame position, mean-colour baseline);
 // every `checkpoint_every` steps (at the end, and when SIGINT/SIGTERM or the
 // time limit stops the run) a checkpoint is written atomically and only the
-// newest `keep_checkpoints` are kept. Only rank 0 writes files and prints.
+// newest `keep_checkpoints` are kept. Only rank 0 reads and writes RUN_DIR
+// and prints; on resume it sends the checkpoint to the other ranks. With
+// several ranks the rendezvous comes before the data are opened, and a rank
+// that fails (or dies) stops the others within seconds (data_parallel.h).
 //
 // Resume contract: with `resume`, the newest checkpoint of RUN_DIR restores
 // the weights, the Adam state and the step; the data order and the per-step
