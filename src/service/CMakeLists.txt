@@ -1,0 +1,27 @@
+# service: `episodic serve` — the memory as a long-running HTTP/JSON service
+# with a web page. Links the memory's encode path and the robot component,
+# never the training code.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+find_package(LibArchive REQUIRED)
+
+add_library(episodic_service STATIC
+  upload.cc
+  memory_service.cc
+  http_server.cc
+  openapi.cc
+  web_page.cc)
+target_include_directories(episodic_service PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(episodic_service
+  PUBLIC episodic_memory_model episodic_robot nlohmann_json::nlohmann_json
+  PRIVATE PkgConfig::HTTPLIB LibArchive::LibArchive episodic_video
+          opencv_core opencv_imgproc opencv_imgcodecs Threads::Threads)
+
+# The real server, started by the test on 127.0.0.1 (tiny model, tiny clips).
+if(EPISODIC_BUILD_TESTS)
+  episodic_add_test(serve_test SOURCES serve_test.cc
+                    LIBS episodic_memory_model PkgConfig::HTTPLIB nlohmann_json::nlohmann_json
+                         opencv_imgcodecs opencv_imgproc)
+  target_compile_definitions(serve_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
+  add_dependencies(serve_test episodic)
+endif()

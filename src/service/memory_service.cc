@@ -1,0 +1,849 @@
+#include "service/memory_service.h"
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <deque>
+#include <map>
+#include <mutex>
+#include <set>
+#include <thread>
+#include <unordered_map>
+
+#include "memory/episode_encoder.h"
+#include "memory/key_frames.h"
+#include "memory/latent_index.h"
+#include "memory/memory.h"
+#include "memory/pca.h"
+#include "memory/recall.h"
+#include "robot/frame_sequence.h"
+#include "robot/motion_plan.h"
+#include "robot/plan_output.h"
+#include "robot/scene_object.h"
+#include "util/error.h"
+#include "util/file_util.h"
+#include "video/video_writer.h"
+
+namespace episodic::service {
+namespace fs = std::filesystem;
+
+namespace {
+
+void check(const Cancelled& cancelled) {
+  if (cancelled && cancelled()) throw ServiceError(499, "client_gone", "the client went away");
+}
+
+// An exact index (after an optional PCA) over one snapshot's latents.
+struct Searcher {
+  std::optional<Pca> pca;
+  std::unique_ptr<ExactIndex> index;
+  int64_t bytes = 0;
+};
+
+// The memory as one consistent read: published once, then immutable (the
+// searcher cache is filled lazily under its own mutex).
+struct Snapshot {
+  std::string stamp;
+  std::vector<Episode> episodes;  // ascending id, no latents / key frames
+  std::unordered_map<int64_t, size_t> row;
+  LatentTable table;              // same rows as episodes
+
+  mutable std::mutex mu;
+  mutable std::map<std::string, std::shared_ptr<const Searcher>> searchers;
+
+  std::shared_ptr<const Searcher> searcher(const PcaSpec& spec, Metric metric,
+                                           const MemoryStore* blobs) const {
+    const std::string key = spec.name() + "|" + to_string(metric);
+    std::lock_guard<std::mutex> lk(mu);
+    if (auto it = searchers.find(key); it != searchers.end()) return it->second;
+    auto s = std::make_shared<Searcher>();
+    const int64_t n = table.size();
+    if (spec.kind != PcaSpec::kNone) {
+      // A transform the CLI stored for this very content is reused; else fitted here
+      // (never written: the service's one writer stores episodes only).
+      if (blobs) {
+        if (auto b = blobs->get_blob("pca/" + spec.name()); b && b->stamp == stamp)
+          s->pca = Pca::deserialize(b->bytes, "memory transform " + spec.name());
+      }
+      if (!s->pca) {
+        Matrix x(n, table.dim);
+        x.data = table.data;
+        if (spec.kind == PcaSpec::kPlain) {
+          if (n < 2)
+            throw ServiceError(400, "bad_parameter",
+                               "pca " + spec.name() + " needs at least 2 episodes; the memory holds " +
+                                   std::to_string(n));
+          s->pca = Pca::fit(x, spec.components);
+        } else {
+          std::map<std::string, int> classes;
+          std::vector<int> labels;
+          for (const auto& l : table.labels) {
+            if (l.empty()) {
+              labels.push_back(-1);
+              continue;
+            }
+            labels.push_back(classes.emplace(l, static_cast<int>(classes.size())).first->second);
+          }
+          if (classes.size() < 2)
+            throw ServiceError(400, "bad_parameter",
+                               "pca class-mean needs labelled episodes of at least 2 classes; the "
+                               "memory has " + std::to_string(classes.size()));
+          s->pca = Pca::fit_class_mean(x, labels, spec.components);
+        }
+      }
+    }
+    const int64_t dim = s->pca ? s->pca->components() : table.dim;
+    s->index = std::make_unique<ExactIndex>(dim, metric);
+    if (n > 0) {
+      if (s->pca) {
+        Matrix x(n, table.dim);
+        x.data = table.data;
+        const Matrix z = s->pca->transform(x);
+        s->index->add(z.data.data(), table.ids.data(), n);
+      } else {
+        s->index->add(table.data.data(), table.ids.data(), n);
+      }
+    }
+    s->bytes = n * dim * 4 + n * 12;
+    searchers[key] = s;
+    return s;
+  }
+
+  int64_t bytes() const {
+    int64_t b = static_cast<int64_t>(table.data.size()) * 4;
+    std::lock_guard<std::mutex> lk(mu);
+    for (const auto& [k, s] : searchers) b += s->bytes;
+    return b;
+  }
+};
+
+bool passes(const Episode& e, const std::vector<std::string>& label, const std::string& source_prefix,
+            const std::string& since, const std::string& until) {
+  if (!label.empty() && std::find(label.begin(), label.end(), e.label) == label.end()) return false;
+  if (!source_prefix.empty() && e.source.rfind(source_prefix, 0) != 0) return false;
+  if (!since.empty() && e.created_at < since) return false;
+  // until is inclusive of its prefix: "2026-12-16" keeps the whole day.
+  if (!until.empty() && e.created_at.compare(0, until.size(), until) > 0) return false;
+  return true;
+}
+
+class EncoderPool {
+ public:
+  EncoderPool(fs::path checkpoint, int cap, EpisodeEncoder first)
+      : checkpoint_(std::move(checkpoint)), cap_(std::max(1, cap)) {
+    free_.push_back(std::make_unique<EpisodeEncoder>(std::move(first)));
+    created_ = 1;
+  }
+  struct Lease {
+    EncoderPool* pool;
+    std::unique_ptr<EpisodeEncoder> enc;
+    ~Lease() {
+      if (enc) pool->release(std::move(enc));
+    }
+    EpisodeEncoder* operator->() { return enc.get(); }
+    EpisodeEncoder& operator*() { return *enc; }
+  };
+  Lease acquire(const Cancelled& cancelled) {
+    std::unique_lock<std::mutex> lk(mu_);
+    for (;;) {
+      if (!free_.empty()) {
+        auto e = std::move(free_.back());
+        free_.pop_back();
+        return {this, std::move(e)};
+      }
+      if (created_ < cap_) {
+        ++created_;
+        lk.unlock();
+        try {
+          return {this, std::make_unique<EpisodeEncoder>(EpisodeEncoder::load(checkpoint_))};
+        } catch (...) {
+          lk.lock();
+          --created_;
+          throw;
+        }
+      }
+      cv_.wait_for(lk, std::chrono::milliseconds(100));
+      lk.unlock();
+      check(cancelled);
+      lk.lock();
+    }
+  }
+  const EpisodeEncoder& any() const { return *first_view_; }
+  void set_view(const EpisodeEncoder* e) { first_view_ = e; }
+
+ private:
+  void release(std::unique_ptr<EpisodeEncoder> e) {
+    std::lock_guard<std::mutex> lk(mu_);
+    free_.push_back(std::move(e));
+    cv_.notify_one();
+  }
+  fs::path checkpoint_;
+  int cap_;
+  int created_ = 0;
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::vector<std::unique_ptr<EpisodeEncoder>> free_;
+  const EpisodeEncoder* first_view_ = nullptr;
+};
+
+// Read-only connections for the request threads (one per thread at a time).
+class StorePool {
+ public:
+  explicit StorePool(fs::path db) : db_(std::move(db)) {}
+  struct Lease {
+    StorePool* pool;
+    std::unique_ptr<MemoryStore> s;
+    ~Lease() {
+      if (s) pool->release(std::move(s));
+    }
+    MemoryStore* operator->() { return s.get(); }
+  };
+  Lease acquire() {
+    {
+      std::lock_guard<std::mutex> lk(mu_);
+      if (!free_.empty()) {
+        auto s = std::move(free_.back());
+        free_.pop_back();
+        return {this, std::move(s)};
+      }
+    }
+    return {this, std::make_unique<MemoryStore>(MemoryStore::open(db_, {true, 30000}))};
+  }
+
+ private:
+  void release(std::unique_ptr<MemoryStore> s) {
+    std::lock_guard<std::mutex> lk(mu_);
+    if (free_.size() < 16) free_.push_back(std::move(s));
+  }
+  fs::path db_;
+  std::mutex mu_;
+  std::vector<std::unique_ptr<MemoryStore>> free_;
+};
+
+std::string meta_blob_name(int64_t id) { return "serve/episode/" + std::to_string(id); }
+
+std::string encode_png(const cv::Mat& bgr) {
+  std::vector<uchar> buf;
+  if (!cv::imencode(".png", bgr, buf)) throw Error("cannot encode a PNG");
+  return std::string(buf.begin(), buf.end());
+}
+
+cv::Mat clip_frame_bgr(const Clip& c, int t) {
+  cv::Mat rgb(c.height, c.width, CV_8UC3, const_cast<uint8_t*>(c.frame(t)));
+  cv::Mat bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  return bgr;
+}
+
+}  // namespace
+
+struct MemoryService::Impl {
+  ServiceOptions opt;
+  MemoryHeader header;
+  fs::path db;
+  fs::path uploads;  // <db>.uploads: memorised uploads, content-addressed
+  std::unique_ptr<EncoderPool> encoders;
+  std::string checkpoint;
+  std::string fingerprint;
+  StorePool reads;
+  std::unique_ptr<MemoryStore> poll_store;  // refresh() only, under refresh_mu
+  std::unique_ptr<MemoryStore> writer;      // writes only, under write_mu
+  std::mutex write_mu, refresh_mu;
+
+  mutable std::mutex snap_mu;
+  std::shared_ptr<const Snapshot> snap;
+
+  mutable std::mutex ev_mu;
+  mutable std::condition_variable ev_cv;
+  std::deque<MemoryEvent> events;
+  int64_t ev_seq = 0;
+
+  std::atomic<bool> stop{false};
+  std::thread poller;
+
+  explicit Impl(const ServiceOptions& o) : opt(o), db(o.memory), reads(o.memory) {}
+
+  std::shared_ptr<const Snapshot> current() const {
+    std::lock_guard<std::mutex> lk(snap_mu);
+    return snap;
+  }
+
+  std::shared_ptr<Snapshot> load_snapshot() {
+    for (int attempt = 0;; ++attempt) {
+      auto s = std::make_shared<Snapshot>();
+      s->stamp = poll_store->content_stamp();
+      s->episodes = poll_store->list();
+      s->table = poll_store->latents();
+      bool same = poll_store->content_stamp() == s->stamp &&
+                  s->episodes.size() == s->table.ids.size();
+      for (size_t i = 0; same && i < s->episodes.size(); ++i)
+        same = s->episodes[i].id == s->table.ids[i];
+      if (!same) {
+        if (attempt > 20) throw Error("memory '" + db.string() + "' keeps changing while it is read");
+        continue;  // a writer committed between the reads: read again
+      }
+      for (size_t i = 0; i < s->episodes.size(); ++i) s->row[s->episodes[i].id] = i;
+      return s;
+    }
+  }
+
+  void refresh() {
+    std::lock_guard<std::mutex> lk(refresh_mu);
+    auto old = current();
+    if (old && poll_store->content_stamp() == old->stamp) return;
+    auto s = load_snapshot();
+    std::vector<int64_t> added, removed;
+    if (old) {
+      std::set_difference(s->table.ids.begin(), s->table.ids.end(), old->table.ids.begin(),
+                          old->table.ids.end(), std::back_inserter(added));
+      std::set_difference(old->table.ids.begin(), old->table.ids.end(), s->table.ids.begin(),
+                          s->table.ids.end(), std::back_inserter(removed));
+    }
+    const int64_t n = s->table.size();
+    {
+      std::lock_guard<std::mutex> l2(snap_mu);
+      snap = std::move(s);
+    }
+    if (added.empty() && removed.empty()) return;
+    std::lock_guard<std::mutex> l3(ev_mu);
+    for (auto* v : {&added, &removed}) {
+      if (v->empty()) continue;
+      MemoryEvent e;
+      e.seq = ++ev_seq;
+      e.type = v == &added ? "memorised" : "removed";
+      e.ids = *v;
+      e.episodes = n;
+      events.push_back(std::move(e));
+      while (events.size() > 1000) events.pop_front();
+    }
+    ev_cv.notify_all();
+  }
+
+  Clip read_upload(const Upload& u, EpisodeEncoder& enc, std::optional<double> start_s = {},
+                   std::optional<double> end_s = {}) {
+    SampleOptions s = enc.sample_options();
+    s.start_s = start_s;
+    s.end_s = end_s;
+    const std::string name = u.filename.empty() ? "(unnamed)" : u.filename;
+    try {
+      if (u.kind == Upload::kImage) {
+        s.frames = static_cast<int>(enc.options().frames_in());
+        return read_still(u.path, s);
+      }
+      return read_clip(u.path, s);
+    } catch (const Error& e) {
+      std::string m = e.what();
+      for (size_t p; (p = m.find(u.path.string())) != std::string::npos;)
+        m.replace(p, u.path.string().size(), name);
+      throw ServiceError(422, "unreadable_upload",
+                         "cannot read upload '" + name + "' (" + u.kind_name() + "): " + m);
+    }
+  }
+
+  std::vector<float> check_latent(const std::vector<float>& v) const {
+    if (static_cast<int64_t>(v.size()) != header.latent_dim)
+      throw ServiceError(400, "bad_latent",
+                         "the latent has " + std::to_string(v.size()) + " values; this memory's are " +
+                             std::to_string(header.latent_dim));
+    for (float x : v)
+      if (!std::isfinite(x)) throw ServiceError(400, "bad_latent", "the latent holds a non-finite value");
+    return v;
+  }
+
+  RecallResult search(const Snapshot& s, const std::vector<float>& latent, const RecallParams& p,
+                      const Searcher& sr) {
+    RecallResult res;
+    res.stamp = s.stamp;
+    res.searched = s.table.size();
+    const int64_t n = sr.index->size();
+    if (n == 0) return res;
+    std::vector<float> q = sr.pca ? sr.pca->transform(latent) : latent;
+    const bool filtered = !p.label.empty() || !p.source_prefix.empty() || !p.since.empty() ||
+                          !p.until.empty() || p.group_by_source;
+    const int64_t want = p.offset + p.top;
+    int64_t k = std::min(n, filtered ? std::max<int64_t>(want * 4, 64) : want);
+    const bool cosine = sr.index->metric() == Metric::kCosine;
+    for (;;) {
+      const SearchResult r = sr.index->search(q.data(), 1, k);
+      std::vector<RecallMatch> got;
+      std::set<std::string> sources;
+      bool below = false;
+      for (int64_t j = 0; j < k && static_cast<int64_t>(got.size()) < want; ++j) {
+        const int64_t id = r.id(0, j);
+        if (id < 0) break;
+        const float score = r.score(0, j);
+        if (p.score_threshold && (cosine ? score < *p.score_threshold : score > *p.score_threshold)) {
+          below = true;
+          break;
+        }
+        const Episode& e = s.episodes[s.row.at(id)];
+        if (!passes(e, p.label, p.source_prefix, p.since, p.until)) continue;
+        if (p.group_by_source && !sources.insert(e.source).second) continue;
+        RecallMatch m;
+        m.score = score;
+        m.episode = e;
+        got.push_back(std::move(m));
+      }
+      if (static_cast<int64_t>(got.size()) >= want || below || k == n) {
+        for (size_t i = static_cast<size_t>(std::min<int64_t>(p.offset, got.size())); i < got.size(); ++i) {
+          got[i].rank = static_cast<int>(res.matches.size() + p.offset + 1);
+          res.matches.push_back(std::move(got[i]));
+        }
+        return res;
+      }
+      k = std::min(n, k * 4);
+    }
+  }
+
+  std::shared_ptr<const Searcher> searcher_for(const Snapshot& s, const RecallParams& p) {
+    PcaSpec spec;
+    Metric metric;
+    try {
+      spec = parse_pca_spec(p.pca);
+      metric = metric_from_string(p.metric);
+    } catch (const Error& e) {
+      throw ServiceError(400, "bad_parameter", e.what());
+    }
+    auto st = reads.acquire();
+    return s.searcher(spec, metric, st.s.get());
+  }
+
+  void fill_key_frames(std::vector<RecallMatch>& ms) {
+    if (ms.empty()) return;
+    auto st = reads.acquire();
+    for (auto& m : ms) {
+      auto e = st->get(m.episode.id, true);
+      m.key_frames = e ? static_cast<int>(e->key_frames.size()) : 0;
+    }
+  }
+
+  std::vector<float> latent_of(int64_t id) {
+    auto s = current();
+    auto it = s->row.find(id);
+    if (it == s->row.end())
+      throw ServiceError(404, "unknown_episode", "no episode " + std::to_string(id) + " in this memory");
+    const float* p = s->table.data.data() + it->second * s->table.dim;
+    return std::vector<float>(p, p + s->table.dim);
+  }
+
+  EncodedFrames encode_frames(const Clip& c, const std::string& format) {
+    EncodedFrames out;
+    if (format == "png") {
+      std::vector<cv::Mat> tiles;
+      for (int t = 0; t < c.frames; ++t) tiles.push_back(clip_frame_bgr(c, t));
+      cv::Mat strip;
+      cv::hconcat(tiles, strip);
+      out.content_type = "image/png";
+      out.bytes = encode_png(strip);
+    } else if (format == "webm") {
+      TempDir dir(opt.temp_dir / ("video-" + hex64(fnv1a64(&c, sizeof c) ^
+                                                   static_cast<uint64_t>(
+                                                       std::chrono::steady_clock::now().time_since_epoch().count()))));
+      const fs::path f = dir.path() / "frames.webm";
+      VideoWriteOptions vo;
+      vo.fps = 4.0;
+      write_video(f, c, vo);
+      out.content_type = "video/webm";
+      out.bytes = read_file(f);
+    } else {
+      throw ServiceError(400, "bad_parameter", "format '" + format + "': expected png or webm");
+    }
+    return out;
+  }
+
+  fs::path keep_upload(const Upload& u) {
+    fs::create_directories(uploads);
+    if (u.kind == Upload::kFrames) {
+      const fs::path dest = uploads / ("frames-" + u.hash);
+      if (!fs::exists(dest)) {
+        const fs::path tmp = uploads / (".tmp-frames-" + u.hash + "-" +
+                                        std::to_string(std::hash<std::thread::id>()(std::this_thread::get_id())));
+        fs::remove_all(tmp);
+        fs::create_directories(tmp);
+        for (const auto& f : fs::directory_iterator(u.path))
+          write_file_atomic(tmp / f.path().filename(), read_file(f.path()));
+        std::error_code ec;
+        fs::rename(tmp, dest, ec);
+        if (ec) fs::remove_all(tmp);  // another request kept the same frames first
+      }
+      return dest;
+    }
+    const fs::path dest = uploads / (u.hash + "." + u.extension);
+    if (!fs::exists(dest)) write_file_atomic(dest, read_file(u.path));
+    return dest;
+  }
+};
+
+MemoryService::MemoryService(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+
+MemoryService::~MemoryService() {
+  impl_->stop = true;
+  if (impl_->poller.joinable()) impl_->poller.join();
+}
+
+std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options) {
+  auto impl = std::make_unique<Impl>(options);
+  Impl& d = *impl;
+  if (d.opt.temp_dir.empty())
+    d.opt.temp_dir = fs::temp_directory_path() / ("episodic-serve-" + std::to_string(::getpid()));
+  fs::create_directories(d.opt.temp_dir);
+  std::error_code ec;
+  if (!fs::exists(d.db, ec))
+    throw Error("memory '" + d.db.string() + "' does not exist (episodic memorize creates it)");
+  d.writer = std::make_unique<MemoryStore>(MemoryStore::open(d.db));
+  d.poll_store = std::make_unique<MemoryStore>(MemoryStore::open(d.db, {true, 30000}));
+  d.header = d.writer->header();
+  d.uploads = d.db.string() + ".uploads";
+  fs::path ckpt = d.opt.model;
+  if (ckpt.empty()) {
+    ckpt = d.header.model_checkpoint;
+    if (ckpt.empty())
+      throw Error("memory '" + d.db.string() + "' records no checkpoint; pass --model");
+    if (!fs::exists(ckpt, ec))
+      throw Error("memory '" + d.db.string() + "' was built with checkpoint " + ckpt.string() +
+                  " (fingerprint " + d.header.model_fingerprint +
+                  "), which no longer exists; pass --model with that model");
+  }
+  EpisodeEncoder first = EpisodeEncoder::load(ckpt);
+  check_model_matches(*d.writer, first);
+  d.checkpoint = fs::absolute(ckpt).string();
+  d.fingerprint = first.fingerprint();
+  d.encoders = std::make_unique<EncoderPool>(ckpt, d.opt.encoders, std::move(first));
+  d.refresh();
+  auto svc = std::unique_ptr<MemoryService>(new MemoryService(std::move(impl)));
+  Impl* p = svc->impl_.get();
+  p->poller = std::thread([p] {
+    while (!p->stop) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(std::max(10, p->opt.poll_ms)));
+      try {
+        p->refresh();
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "episodic serve: cannot reload the memory: %s\n", e.what());
+      }
+    }
+  });
+  return svc;
+}
+
+const MemoryHeader& MemoryService::header() const { return impl_->header; }
+int64_t MemoryService::episodes() const { return impl_->current()->table.size(); }
+int64_t MemoryService::index_bytes() const { return impl_->current()->bytes(); }
+std::string MemoryService::model_checkpoint() const { return impl_->checkpoint; }
+void MemoryService::refresh() { impl_->refresh(); }
+
+RecallResult MemoryService::recall_latent(const std::vector<float>& latent, const RecallParams& p,
+                                          const Cancelled& cancelled) {
+  auto r = recall_batch({latent}, p, cancelled);
+  return std::move(r.at(0));
+}
+
+std::vector<float> MemoryService::encode_upload(const Upload& upload, const Cancelled& cancelled) {
+  auto enc = impl_->encoders->acquire(cancelled);
+  check(cancelled);
+  Clip c = impl_->read_upload(upload, *enc);
+  check(cancelled);
+  return enc->encode(c);
+}
+
+RecallResult MemoryService::recall_upload(const Upload& upload, const RecallParams& p,
+                                          const Cancelled& cancelled) {
+  return recall_latent(encode_upload(upload, cancelled), p, cancelled);
+}
+
+std::vector<RecallResult> MemoryService::recall_batch(const std::vector<std::vector<float>>& latents,
+                                                      const RecallParams& p, const Cancelled& cancelled) {
+  if (p.top < 1 || p.top > 1000)
+    throw ServiceError(400, "bad_parameter", "top " + std::to_string(p.top) + ": expected 1..1000");
+  if (p.offset < 0) throw ServiceError(400, "bad_parameter", "offset must be >= 0");
+  for (const auto& l : latents) impl_->check_latent(l);
+  auto s = impl_->current();  // one snapshot for the whole batch
+  auto sr = impl_->searcher_for(*s, p);
+  std::vector<RecallResult> out;
+  for (const auto& l : latents) {
+    check(cancelled);
+    out.push_back(impl_->search(*s, l, p, *sr));
+    impl_->fill_key_frames(out.back().matches);
+  }
+  return out;
+}
+
+EpisodePage MemoryService::list(const ListParams& p) const {
+  if (p.offset < 0 || p.limit < 1 || p.limit > 1000)
+    throw ServiceError(400, "bad_parameter", "expected offset >= 0 and limit 1..1000");
+  auto s = impl_->current();
+  EpisodePage page;
+  std::vector<RecallMatch> out;
+  for (const Episode& e : s->episodes) {
+    if (!passes(e, p.label, p.source_prefix, p.since, p.until)) continue;
+    if (page.total >= p.offset && page.total < p.offset + p.limit) {
+      RecallMatch m;
+      m.rank = static_cast<int>(page.total + 1);
+      m.episode = e;
+      out.push_back(std::move(m));
+    }
+    ++page.total;
+  }
+  impl_->fill_key_frames(out);
+  page.episodes = std::move(out);
+  return page;
+}
+
+std::optional<Episode> MemoryService::get(int64_t id, bool with_latent, bool with_key_frames) const {
+  auto s = impl_->current();
+  if (!s->row.count(id)) return std::nullopt;
+  auto st = impl_->reads.acquire();
+  auto e = st->get(id, with_key_frames);
+  if (!e) {
+    // Removed by another process since the snapshot: answer from the snapshot.
+    e = s->episodes[s->row.at(id)];
+  }
+  if (with_latent) {
+    const float* p = s->table.data.data() + s->row.at(id) * s->table.dim;
+    e->latent.assign(p, p + s->table.dim);
+  } else {
+    e->latent.clear();
+  }
+  return e;
+}
+
+nlohmann::json MemoryService::metadata(int64_t id) const {
+  auto st = impl_->reads.acquire();
+  auto b = st->get_blob(meta_blob_name(id));
+  if (!b || b->bytes.empty()) return nullptr;
+  auto j = nlohmann::json::parse(b->bytes, nullptr, false);
+  return j.is_discarded() ? nlohmann::json(nullptr) : j;
+}
+
+std::optional<std::string> MemoryService::key_frame_png(int64_t id, int k) const {
+  auto st = impl_->reads.acquire();
+  auto e = st->get(id, true);
+  if (!e || k < 0 || k >= static_cast<int>(e->key_frames.size())) return std::nullopt;
+  const KeyFrame& f = e->key_frames[static_cast<size_t>(k)];
+  if (f.format == "png") return f.bytes;
+  const Clip c = decode_key_frame(f, "episode " + std::to_string(id));
+  return encode_png(clip_frame_bgr(c, 0));
+}
+
+std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& uploads,
+                                                  const Cancelled& cancelled) {
+  Impl& d = *impl_;
+  std::vector<NewEpisode> batch;
+  std::vector<MemorizeItem> items(uploads.size());
+  std::vector<std::string> meta(uploads.size());
+  {
+    auto enc = d.encoders->acquire(cancelled);
+    std::vector<Clip> clips;
+    for (size_t i = 0; i < uploads.size(); ++i) {
+      check(cancelled);
+      const NewUpload& u = uploads[i];
+      if (u.upload.kind == Upload::kImage)
+        throw ServiceError(422, "unreadable_upload",
+                           "upload '" + u.upload.filename +
+                               "' is a still image; an episode is a clip (video or frames archive)");
+      clips.push_back(d.read_upload(u.upload, *enc, u.start_s, u.end_s));
+    }
+    check(cancelled);
+    auto latents = enc->encode(clips);
+    KeyFrameOptions kf;
+    kf.count = d.opt.key_frames;
+    for (size_t i = 0; i < uploads.size(); ++i) {
+      const NewUpload& u = uploads[i];
+      NewEpisode e;
+      const fs::path kept = d.keep_upload(u.upload);
+      e.source = u.source.empty() ? kept.string() : u.source;
+      e.start_s = u.start_s;
+      e.end_s = u.end_s;
+      e.clip_id = !u.clip_id.empty() ? u.clip_id
+                  : !u.upload.filename.empty() ? u.upload.filename : u.upload.hash;
+      e.label = u.label;
+      e.latent = std::move(latents[i]);
+      e.key_frames = make_key_frames(clips[i], kf);
+      nlohmann::json m;
+      if (!u.metadata.is_null()) m["metadata"] = u.metadata;
+      m["upload"] = kept.string();
+      if (!u.upload.filename.empty()) m["filename"] = u.upload.filename;
+      meta[i] = m.dump();
+      items[i].source = e.source;
+      batch.push_back(std::move(e));
+    }
+  }
+  check(cancelled);  // last point to stop: from here the batch is committed whole
+  {
+    std::lock_guard<std::mutex> lk(d.write_mu);
+    std::vector<NewEpisode> fresh;
+    std::vector<size_t> fresh_at;
+    std::map<std::string, size_t> first_of_key;
+    for (size_t i = 0; i < batch.size(); ++i) {
+      const std::string key = source_key(batch[i].source, batch[i].start_s, batch[i].end_s);
+      if (d.writer->contains(key) || first_of_key.count(key)) continue;
+      first_of_key[key] = i;
+      fresh_at.push_back(i);
+      fresh.push_back(std::move(batch[i]));
+    }
+    const std::vector<int64_t> ids = fresh.empty() ? std::vector<int64_t>{} : d.writer->insert_batch(fresh);
+    for (size_t j = 0; j < ids.size(); ++j) {
+      items[fresh_at[j]].id = ids[j];
+      items[fresh_at[j]].stored = true;
+      d.writer->put_blob(meta_blob_name(ids[j]), {"", meta[fresh_at[j]]});
+    }
+  }
+  d.refresh();
+  // Ids of the segments that were there already (or twice in this batch).
+  auto s = d.current();
+  for (size_t i = 0; i < items.size(); ++i) {
+    if (items[i].stored) continue;
+    const NewUpload& u = uploads[i];
+    const std::string key = source_key(items[i].source, u.start_s, u.end_s);
+    for (const Episode& e : s->episodes)
+      if (source_key(e.source, e.start_s, e.end_s) == key) {
+        items[i].id = e.id;
+        break;
+      }
+  }
+  return items;
+}
+
+bool MemoryService::remove(int64_t id) {
+  Impl& d = *impl_;
+  bool ok;
+  {
+    std::lock_guard<std::mutex> lk(d.write_mu);
+    ok = d.writer->remove(id);
+    if (ok && d.writer->get_blob(meta_blob_name(id))) d.writer->put_blob(meta_blob_name(id), {"", ""});
+  }
+  if (ok) d.refresh();
+  return ok;
+}
+
+EncodedFrames MemoryService::reconstruct(int64_t id, const std::string& format,
+                                         const Cancelled& cancelled) {
+  const auto latent = impl_->latent_of(id);
+  auto enc = impl_->encoders->acquire(cancelled);
+  check(cancelled);
+  const Clip c = enc->reconstruct(latent);
+  check(cancelled);
+  return impl_->encode_frames(c, format);
+}
+
+EncodedFrames MemoryService::predict(std::optional<int64_t> id, const Upload* upload,
+                                     const std::string& format, const Cancelled& cancelled) {
+  if (format != "png" && format != "webm")
+    throw ServiceError(400, "bad_parameter", "format '" + format + "': expected png or webm");
+  std::vector<float> latent;
+  if (id) latent = impl_->latent_of(*id);
+  auto enc = impl_->encoders->acquire(cancelled);
+  if (!id) {
+    if (!upload) throw ServiceError(400, "bad_parameter", "give an episode id or upload a clip");
+    latent = enc->encode(impl_->read_upload(*upload, *enc));
+  }
+  check(cancelled);
+  const Clip c = enc->predict(latent);
+  check(cancelled);
+  return impl_->encode_frames(c, format);
+}
+
+std::vector<MemoryEvent> MemoryService::wait_events(int64_t after, int timeout_ms,
+                                                    int64_t* last_seq) const {
+  std::unique_lock<std::mutex> lk(impl_->ev_mu);
+  impl_->ev_cv.wait_for(lk, std::chrono::milliseconds(timeout_ms),
+                        [&] { return impl_->ev_seq > after; });
+  std::vector<MemoryEvent> out;
+  for (const auto& e : impl_->events)
+    if (e.seq > after) out.push_back(e);
+  if (last_seq) *last_seq = impl_->ev_seq;
+  return out;
+}
+
+nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p,
+                                  const Cancelled& cancelled) {
+  Impl& d = *impl_;
+  if (scene_upload.kind != Upload::kImage)
+    throw ServiceError(415, "unsupported_media", "the scene must be a still image (png, jpg, bmp)");
+  const cv::Mat scene = cv::imread(scene_upload.path.string(), cv::IMREAD_COLOR);
+  if (scene.empty())
+    throw ServiceError(422, "unreadable_upload",
+                       "scene '" + scene_upload.filename + "' is not a decodable image");
+  cv::Point2d object;
+  std::string object_from;
+  std::optional<cv::Rect2d> box;
+  if (p.object) {
+    object = {(*p.object)[0], (*p.object)[1]};
+    object_from = "given";
+  } else if (p.object_box) {
+    const auto& b = *p.object_box;
+    if (b[2] <= 0 || b[3] <= 0)
+      throw ServiceError(400, "bad_parameter", "object_box: width and height must be > 0");
+    box = cv::Rect2d(b[0], b[1], b[2], b[3]);
+    object = {b[0] + b[2] / 2, b[1] + b[3] / 2};
+    object_from = "given box";
+  } else {
+    const auto found = robot::find_salient_object(scene);
+    if (!found)
+      throw ServiceError(422, "no_object",
+                         "no object stands out in the scene; give object=x,y or object_box=x,y,w,h");
+    object = found->center;
+    box = found->box;
+    object_from = "salient blob";
+  }
+  if (object.x < 0 || object.y < 0 || object.x >= scene.cols || object.y >= scene.rows)
+    throw ServiceError(400, "bad_parameter", "the object position lies outside the scene (" +
+                                                 std::to_string(scene.cols) + "x" +
+                                                 std::to_string(scene.rows) + ")");
+  RecallParams rp;
+  rp.top = 1;
+  rp.pca = p.pca;
+  const RecallResult rr = recall_upload(scene_upload, rp, cancelled);
+  if (rr.matches.empty()) throw ServiceError(409, "empty_memory", "the memory holds no episode to recall");
+  const RecallMatch& m = rr.matches[0];
+  // An uploaded episode is read from the copy the service kept.
+  std::string video = m.episode.source;
+  const nlohmann::json meta = metadata(m.episode.id);
+  if (meta.is_object() && meta.contains("upload")) video = meta["upload"].get<std::string>();
+  std::error_code ec;
+  if (!fs::exists(video, ec))
+    throw ServiceError(409, "source_missing",
+                       "recalled episode " + std::to_string(m.episode.id) + ": its source '" + video +
+                           "' no longer exists; the trajectory is extracted from the source video");
+  check(cancelled);
+  robot::ReadFramesOptions ro;
+  ro.start_s = m.episode.start_s;
+  ro.end_s = m.episode.end_s;
+  robot::FrameSequence seq;
+  robot::MotionPlan plan;
+  try {
+    seq = robot::read_all_frames(video, ro);
+    check(cancelled);
+    plan = robot::plan_motion(seq, scene.size(), object, robot::PlanOptions{});
+  } catch (const Error& e) {
+    throw ServiceError(422, "no_motion", e.what());
+  }
+  std::string caption = "recalled episode #" + std::to_string(m.episode.id);
+  if (!m.episode.label.empty()) caption += " '" + m.episode.label + "'";
+  cv::Mat key;
+  cv::addWeighted(seq.frames.front(), 0.5, seq.frames.back(), 0.5, 0.0, key);
+  const cv::Mat picture =
+      robot::render_plan(scene, key, plan, "scene: adapted trajectory", caption + ": extracted trajectory");
+  nlohmann::json j = robot::plan_json(plan);
+  j["episode"] = {{"id", m.episode.id},           {"label", m.episode.label},
+                  {"source", m.episode.source},   {"clip_id", m.episode.clip_id},
+                  {"score", m.score},             {"frames_read", seq.frames.size()},
+                  {"fps", seq.fps},
+                  {"start_s", m.episode.start_s ? nlohmann::json(*m.episode.start_s) : nlohmann::json()},
+                  {"end_s", m.episode.end_s ? nlohmann::json(*m.episode.end_s) : nlohmann::json()}};
+  nlohmann::json js = {{"width", scene.cols},
+                       {"height", scene.rows},
+                       {"object", {{"x", object.x}, {"y", object.y}, {"from", object_from}}}};
+  if (box) js["object"]["box"] = {box->x, box->y, box->width, box->height};
+  j["scene"] = js;
+  j["trajectory_csv"] = robot::trajectory_csv(plan.adapted);
+  j["picture_png"] = encode_png(picture);  // the HTTP layer turns it into a data URL
+  return j;
+}
+
+}  // namespace episodic::service

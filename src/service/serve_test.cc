@@ -1,0 +1,665 @@
+// `episodic serve` as a user runs it: the real binary on 127.0.0.1 (a free
+// port), a tiny model with random weights and a memory of tiny synthetic
+// clips. Endpoints, keys, errors, outside writes seen within a second,
+// kill -9 in the middle of uploads, and a bounded fuzz of malformed requests.
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <fstream>
+#include <mutex>
+#include <random>
+#include <regex>
+#include <thread>
+
+#include "data/synth.h"
+#include "memory/memorize.h"
+#include "memory/memory_store.h"
+#include "model/checkpoint.h"
+#include "util/file_util.h"
+#include "video/clip.h"
+
+#ifndef EPISODIC_BIN
+#error "EPISODIC_BIN must name the episodic binary"
+#endif
+
+extern char** environ;
+
+namespace episodic {
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
+  std::vector<std::string> all = {EPISODIC_BIN, "--threads", "1"};
+  all.insert(all.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  pid_t pid = -1;
+  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  return rc == 0 ? pid : -1;
+}
+
+// A running `episodic serve`, stopped (SIGTERM) at the end.
+struct Server {
+  pid_t pid = -1;
+  int port = 0;
+  fs::path log;
+
+  Server(const fs::path& db, const fs::path& log_file, const std::vector<std::string>& extra = {}) {
+    log = log_file;
+    std::vector<std::string> args = {"serve", "--memory", db.string(), "--port", "0", "--threads", "8",
+                                     "--poll-ms", "100"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    pid = spawn(args, log);
+    EXPECT_GT(pid, 0);
+    const std::regex re("listening on http://127\\.0\\.0\\.1:(\\d+)/");
+    for (int i = 0; i < 600 && port == 0; ++i) {
+      std::smatch m;
+      std::string text;
+      std::error_code ec;
+      if (fs::exists(log, ec)) text = read_file(log);
+      if (std::regex_search(text, m, re)) port = std::stoi(m[1]);
+      else std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    EXPECT_GT(port, 0) << read_file(log);
+    for (int i = 0; i < 600; ++i) {  // until the model and memory are loaded
+      auto r = client().Get("/ready");
+      if (r && r->status == 200) return;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    ADD_FAILURE() << "server never became ready: " << read_file(log);
+  }
+  httplib::Client client() const {
+    httplib::Client c("127.0.0.1", port);
+    c.set_connection_timeout(5);
+    c.set_read_timeout(60);
+    c.set_write_timeout(60);
+    return c;
+  }
+  void kill9() {
+    if (pid > 0) ::kill(pid, SIGKILL), waitpid(pid, nullptr, 0);
+    pid = -1;
+  }
+  ~Server() {
+    if (pid > 0) {
+      ::kill(pid, SIGTERM);
+      int st = 0;
+      waitpid(pid, &st, 0);
+    }
+  }
+};
+
+httplib::Headers key(const std::string& k) { return {{"Authorization", "Bearer " + k}}; }
+
+json body(const httplib::Result& r) {
+  if (!r) return json();
+  return json::parse(r->body, nullptr, false);
+}
+
+std::string error_code(const httplib::Result& r) {
+  const json j = body(r);
+  return j.is_object() && j.contains("error") ? j["error"].value("code", "") : "";
+}
+
+class Serve : public ::testing::Test {
+ protected:
+  static fs::path root, data, model, db;
+  static std::vector<fs::path> videos;
+  static int64_t clips;
+
+  static void SetUpTestSuite() {
+    root = fs::temp_directory_path() / ("episodic-serve-test-" + std::to_string(getpid()));
+    fs::create_directories(root);
+    SynthDatasetOptions o;
+    o.out = data = root / "synth";
+    o.per_class = 1;
+    o.val_per_class = 1;
+    o.width = o.height = 32;
+    o.min_frames = 12;
+    o.max_frames = 14;
+    o.threads = 1;
+    auto s = write_synth_dataset(o);
+    clips = s.train + s.validation;
+    torch::manual_seed(1);
+    CompositeModel a(preset("tiny"));
+    save_checkpoint(model = root / "tiny.pt", a);
+    EpisodeEncoder enc = EpisodeEncoder::load(model);
+    MemorizeOptions mo;
+    mo.progress = false;
+    memorize({data}, enc, db = root / "memory.db", mo);
+    for (const auto& f : fs::directory_iterator(data / "20bn-something-something-v2"))
+      videos.push_back(f.path());
+    std::sort(videos.begin(), videos.end());
+  }
+  static void TearDownTestSuite() {
+    std::error_code ec;
+    fs::remove_all(root, ec);
+  }
+  static fs::path copy_db(const std::string& name) {
+    const fs::path to = root / name;
+    fs::copy_file(db, to, fs::copy_options::overwrite_existing);
+    return to;
+  }
+  static httplib::MultipartFormDataItems file_part(const fs::path& f) {
+    return {{"file", read_file(f), f.filename().string(), "application/octet-stream"}};
+  }
+};
+fs::path Serve::root, Serve::data, Serve::model, Serve::db;
+std::vector<fs::path> Serve::videos;
+int64_t Serve::clips = 0;
+
+TEST_F(Serve, HealthMetricsOpenApiAndPage) {
+  Server s(db, root / "health.log");
+  auto c = s.client();
+  auto h = c.Get("/health");
+  ASSERT_TRUE(h);
+  EXPECT_EQ(h->status, 200);
+  auto r = c.Get("/ready");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(body(r)["episodes"], clips);
+  auto api = c.Get("/v1/openapi.json");
+  ASSERT_TRUE(api);
+  EXPECT_TRUE(body(api)["paths"].contains("/v1/recall"));
+  auto page = c.Get("/");
+  ASSERT_TRUE(page);
+  EXPECT_NE(page->body.find("<html"), std::string::npos);
+  c.Get("/v1/episodes?limit=1");
+  auto m = c.Get("/metrics");
+  ASSERT_TRUE(m);
+  EXPECT_EQ(m->status, 200);
+  EXPECT_NE(m->body.find("episodic_memory_episodes " + std::to_string(clips)), std::string::npos) << m->body;
+  EXPECT_NE(m->body.find("episodic_http_requests_total{endpoint=\"episodes_list\",status=\"200\"} 1"),
+            std::string::npos) << m->body;
+  EXPECT_NE(m->body.find("episodic_http_request_duration_seconds_count{endpoint=\"health\"} 1"),
+            std::string::npos);
+  EXPECT_NE(m->body.find("episodic_index_bytes "), std::string::npos);
+  EXPECT_NE(m->body.find("episodic_model_info{name=\"tiny\""), std::string::npos) << m->body;
+}
+
+TEST_F(Serve, KeysGuardReadsAndWrites) {
+  const fs::path mdb = copy_db("keys.db");
+  Server s(mdb, root / "keys.log", {"--api-key", "write-key", "--read-key", "read-key"});
+  auto c = s.client();
+  EXPECT_EQ(c.Get("/health")->status, 200);
+  EXPECT_EQ(c.Get("/ready")->status, 200);
+  EXPECT_EQ(c.Get("/v1/episodes")->status, 401);
+  EXPECT_EQ(c.Get("/metrics")->status, 401);
+  EXPECT_EQ(c.Get("/v1/episodes", key("nope"))->status, 401);
+  EXPECT_EQ(c.Get("/v1/episodes", key("read-key"))->status, 200);
+  EXPECT_EQ(c.Get("/v1/episodes", {{"X-Api-Key", "read-key"}})->status, 200);
+  EXPECT_EQ(c.Get("/v1/episodes", key("write-key"))->status, 200);
+  auto del = c.Delete("/v1/episodes/1", key("read-key"));
+  EXPECT_EQ(del->status, 403);
+  EXPECT_EQ(error_code(del), "forbidden");
+  EXPECT_EQ(c.Delete("/v1/episodes/1")->status, 401);
+  EXPECT_EQ(c.Post("/v1/episodes", key("read-key"), file_part(videos[0]))->status, 403);
+  EXPECT_EQ(c.Get("/v1/episodes/1", key("read-key"))->status, 200);  // still there
+  EXPECT_EQ(c.Delete("/v1/episodes/1", key("write-key"))->status, 200);
+  EXPECT_EQ(c.Get("/v1/episodes/1", key("read-key"))->status, 404);
+}
+
+TEST_F(Serve, RecallByLatentClipImageAndFrames) {
+  Server s(db, root / "recall.log");
+  auto c = s.client();
+  const json e1 = body(c.Get("/v1/episodes/1?latent=true"));
+  ASSERT_TRUE(e1.contains("latent"));
+  const json q = {{"latent", e1["latent"]}, {"top", 3}};
+  auto r = c.Post("/v1/recall", q.dump(), "application/json");
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 200) << r->body;
+  json j = body(r);
+  ASSERT_EQ(j["matches"].size(), 3u);
+  EXPECT_EQ(j["matches"][0]["id"], 1);
+  EXPECT_NEAR(j["matches"][0]["score"].get<double>(), 1.0, 1e-4);
+  EXPECT_EQ(j["matches"][0]["label"], e1["label"]);
+  ASSERT_EQ(j["matches"][0]["key_frames"].size(), 3u);
+  auto png = c.Get(j["matches"][0]["key_frames"][0].get<std::string>());
+  ASSERT_EQ(png->status, 200);
+  EXPECT_EQ(png->body.substr(1, 3), "PNG");
+  EXPECT_FALSE(cv::imdecode(std::vector<uchar>(png->body.begin(), png->body.end()), cv::IMREAD_COLOR).empty());
+
+  // Paging: offset 1 top 2 is ranks 2..3 of top 3.
+  json q2 = q;
+  q2["offset"] = 1;
+  q2["top"] = 2;
+  const json j2 = body(c.Post("/v1/recall", q2.dump(), "application/json"));
+  ASSERT_EQ(j2["matches"].size(), 2u);
+  EXPECT_EQ(j2["matches"][0]["id"], j["matches"][1]["id"]);
+  EXPECT_EQ(j2["matches"][0]["rank"], 2);
+  // A threshold that only the episode itself passes.
+  json q3 = q;
+  q3["score_threshold"] = 0.99999;
+  q3["top"] = 10;
+  const json j3 = body(c.Post("/v1/recall", q3.dump(), "application/json"));
+  ASSERT_GE(j3["matches"].size(), 1u);
+  for (const auto& m : j3["matches"]) EXPECT_GE(m["score"].get<double>(), 0.99999);
+  // Label filter: only that label; a label other than the episode's excludes it.
+  json q4 = q;
+  q4["top"] = 10;
+  q4["label"] = e1["label"];
+  const json j4 = body(c.Post("/v1/recall", q4.dump(), "application/json"));
+  ASSERT_EQ(j4["matches"].size(), 2u);  // 2 clips per class
+  for (const auto& m : j4["matches"]) EXPECT_EQ(m["label"], e1["label"]);
+  // group_by=source (each clip is one source here: all kept); source prefix filter.
+  json q5 = q;
+  q5["top"] = 100;
+  q5["group_by"] = "source";
+  EXPECT_EQ(body(c.Post("/v1/recall", q5.dump(), "application/json"))["matches"].size(),
+            static_cast<size_t>(clips));
+  json q6 = q;
+  q6["source"] = e1["source"];
+  q6["top"] = 5;
+  EXPECT_EQ(body(c.Post("/v1/recall", q6.dump(), "application/json"))["matches"].size(), 1u);
+  // Euclidean, PCA and class-mean PCA.
+  for (const std::string extra : {"metric=euclidean", "pca=4", "pca=class-mean:4"}) {
+    auto rr = c.Post(("/v1/recall?" + extra).c_str(), q.dump(), "application/json");
+    ASSERT_EQ(rr->status, 200) << extra << " " << rr->body;
+    EXPECT_EQ(body(rr)["matches"][0]["id"], 1) << extra;
+  }
+  // Time range: everything was memorised before now and nothing after.
+  json q7 = q;
+  q7["since"] = "2999";
+  EXPECT_TRUE(body(c.Post("/v1/recall", q7.dump(), "application/json"))["matches"].empty());
+
+  // By clip (multipart) and by raw body: the stored clip recalls itself.
+  const fs::path video = fs::path(e1["source"].get<std::string>());
+  auto rv = c.Post("/v1/recall?top=1", file_part(video));
+  ASSERT_EQ(rv->status, 200) << rv->body;
+  EXPECT_EQ(body(rv)["matches"][0]["id"], 1);
+  EXPECT_EQ(body(rv)["query"]["kind"], "video");
+  auto raw = c.Post("/v1/recall?top=1", read_file(video), "video/webm");
+  ASSERT_EQ(raw->status, 200) << raw->body;
+  EXPECT_EQ(body(raw)["matches"][0]["id"], 1);
+
+  // A still image.
+  cv::Mat bgr(40, 60, CV_8UC3, cv::Scalar(30, 120, 200));
+  std::vector<uchar> buf;
+  cv::imencode(".png", bgr, buf);
+  auto ri = c.Post("/v1/recall", std::string(buf.begin(), buf.end()), "image/png");
+  ASSERT_EQ(ri->status, 200) << ri->body;
+  EXPECT_EQ(body(ri)["matches"].size(), 3u);
+  EXPECT_EQ(body(ri)["query"]["kind"], "image");
+
+  // A frames archive (tar of PNGs) of the same sampled clip recalls the clip.
+  SampleOptions so;
+  so.frames = 10, so.width = so.height = 32;
+  const Clip clip = read_clip(video, so);
+  const fs::path frames = root / "frames";
+  fs::create_directories(frames);
+  for (int t = 0; t < clip.frames; ++t) {
+    cv::Mat rgb(clip.height, clip.width, CV_8UC3, const_cast<uint8_t*>(clip.frame(t))), out;
+    cv::cvtColor(rgb, out, cv::COLOR_RGB2BGR);
+    cv::imwrite((frames / (std::to_string(t + 1) + ".png")).string(), out);
+  }
+  const fs::path tar = root / "frames.tar";
+  ASSERT_EQ(std::system(("tar -cf " + tar.string() + " -C " + root.string() + " frames").c_str()), 0);
+  auto rt = c.Post("/v1/recall?top=1", file_part(tar));
+  ASSERT_EQ(rt->status, 200) << rt->body;
+  EXPECT_EQ(body(rt)["query"]["kind"], "frames");
+  EXPECT_EQ(body(rt)["matches"][0]["id"], 1);
+  EXPECT_GT(body(rt)["matches"][0]["score"].get<double>(), 0.99);
+
+  // Batch: two latents, one snapshot.
+  const json e2 = body(c.Get("/v1/episodes/2?latent=true"));
+  const json qb = {{"queries", {{{"latent", e1["latent"]}}, {{"latent", e2["latent"]}}}}, {"top", 1}};
+  auto rb = c.Post("/v1/recall/batch", qb.dump(), "application/json");
+  ASSERT_EQ(rb->status, 200) << rb->body;
+  EXPECT_EQ(body(rb)["results"][0]["matches"][0]["id"], 1);
+  EXPECT_EQ(body(rb)["results"][1]["matches"][0]["id"], 2);
+  httplib::MultipartFormDataItems two = file_part(video);
+  two.push_back(file_part(tar)[0]);
+  auto rbf = c.Post("/v1/recall/batch?top=1", two);
+  ASSERT_EQ(rbf->status, 200) << rbf->body;
+  EXPECT_EQ(body(rbf)["results"].size(), 2u);
+}
+
+TEST_F(Serve, BadInputGetsJsonErrorsWithTheRightStatus) {
+  Server s(db, root / "errors.log", {"--max-upload-mb", "1"});
+  auto c = s.client();
+  auto expect = [](const httplib::Result& r, int status, const std::string& code) {
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, status) << r->body;
+    EXPECT_EQ(error_code(r), code) << r->body;
+  };
+  expect(c.Post("/v1/recall", "{\"latent\": [1, 2,", "application/json"), 400, "malformed_json");
+  expect(c.Post("/v1/recall", "[1,2]", "application/json"), 400, "malformed_json");
+  expect(c.Post("/v1/recall", "{\"latent\": [1, 2, 3]}", "application/json"), 400, "bad_latent");
+  expect(c.Post("/v1/recall", "{\"latent\": [\"a\"]}", "application/json"), 400, "bad_latent");
+  expect(c.Post("/v1/recall", "{\"latent\": [1], \"colour\": 3}", "application/json"), 400, "bad_parameter");
+  expect(c.Post("/v1/recall?frobnicate=1", "xx", "video/webm"), 400, "bad_parameter");
+  expect(c.Post("/v1/recall?top=0", "{\"latent\": []}", "application/json"), 400, "bad_parameter");
+  expect(c.Post("/v1/recall?pca=class-mean:x", read_file(videos[0]), "video/webm"), 400, "bad_parameter");
+  expect(c.Post("/v1/recall", "this is plain text, not a video", "video/webm"), 415, "unsupported_media");
+  // A truncated video: the container starts right, the frames are cut off.
+  const std::string v = read_file(videos[0]);
+  expect(c.Post("/v1/recall", v.substr(0, v.size() / 5), "video/webm"), 422, "unreadable_upload");
+  // A PNG header with nothing after it.
+  expect(c.Post("/v1/recall", std::string("\x89PNG\r\n\x1a\n", 8) + "garbage", "image/png"), 422,
+         "unreadable_upload");
+  expect(c.Post("/v1/recall", std::string(2 << 20, 'x'), "video/webm"), 413, "too_large");
+  expect(c.Get("/v1/episodes/99999"), 404, "unknown_episode");
+  expect(c.Get("/v1/episodes/99999/frames/0.png"), 404, "unknown_frame");
+  expect(c.Get("/v1/episodes/1/frames/7.png"), 404, "unknown_frame");
+  expect(c.Delete("/v1/episodes/99999"), 404, "unknown_episode");
+  expect(c.Post("/v1/episodes/99999/reconstruct"), 404, "unknown_episode");
+  expect(c.Get("/v1/episodes?limit=0"), 400, "bad_parameter");
+  expect(c.Get("/v1/episodes?colour=red"), 400, "bad_parameter");
+  expect(c.Get("/v1/no-such-thing"), 404, "not_found");
+  // Still serving, memory unchanged.
+  EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
+}
+
+TEST_F(Serve, MemoriseBrowseReconstructPredictAndEvents) {
+  const fs::path mdb = copy_db("memorise.db");
+  Server s(mdb, root / "memorise.log");
+  auto c = s.client();
+
+  // An events stream, read on a thread.
+  std::mutex mu;
+  std::string stream;
+  std::atomic<bool> stop{false};
+  std::thread reader([&] {
+    auto ec = s.client();
+    ec.Get("/v1/events", [&](const char* d, size_t n) {
+      std::lock_guard<std::mutex> lk(mu);
+      stream.append(d, n);
+      return !stop.load();
+    });
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+
+  httplib::MultipartFormDataItems form = file_part(videos[0]);
+  form.push_back({"label", "uploaded wave", "", ""});
+  form.push_back({"source", "cam0/take-1", "", ""});
+  form.push_back({"metadata", "{\"robot\": \"arm-2\"}", "", ""});
+  auto r = c.Post("/v1/episodes", form);
+  ASSERT_EQ(r->status, 201) << r->body;
+  const int64_t id = body(r)["episodes"][0]["id"];
+  EXPECT_TRUE(body(r)["episodes"][0]["stored"].get<bool>());
+  EXPECT_EQ(body(r)["memory_episodes"], clips + 1);
+  // Idempotent on source and segment.
+  auto again = c.Post("/v1/episodes", form);
+  ASSERT_EQ(again->status, 200) << again->body;
+  EXPECT_EQ(body(again)["episodes"][0]["id"], id);
+  EXPECT_FALSE(body(again)["episodes"][0]["stored"].get<bool>());
+
+  const json e = body(c.Get(("/v1/episodes/" + std::to_string(id)).c_str()));
+  EXPECT_EQ(e["label"], "uploaded wave");
+  EXPECT_EQ(e["source"], "cam0/take-1");
+  EXPECT_EQ(e["metadata"]["robot"], "arm-2");
+  EXPECT_EQ(e["key_frames"].size(), 3u);
+  // It is recalled at once (the answer came after its snapshot was published).
+  auto rv = c.Post("/v1/recall?top=2&label=uploaded%20wave", file_part(videos[0]));
+  ASSERT_EQ(rv->status, 200) << rv->body;
+  EXPECT_EQ(body(rv)["matches"][0]["id"], id);
+
+  // Browse: pages are disjoint and add up; the label filter.
+  const json p1 = body(c.Get("/v1/episodes?limit=5"));
+  const json p2 = body(c.Get("/v1/episodes?limit=5&offset=5"));
+  EXPECT_EQ(p1["total"], clips + 1);
+  ASSERT_EQ(p1["episodes"].size(), 5u);
+  EXPECT_NE(p1["episodes"][0]["id"], p2["episodes"][0]["id"]);
+  const json pl = body(c.Get("/v1/episodes?label=uploaded%20wave"));
+  EXPECT_EQ(pl["total"], 1);
+  EXPECT_EQ(body(c.Get("/v1/episodes?source=cam0/"))["total"], 1);
+
+  // Reconstruct and predict: PNG strips of the model's frame count, and WebM.
+  auto rec = c.Post(("/v1/episodes/" + std::to_string(id) + "/reconstruct?format=png").c_str());
+  ASSERT_EQ(rec->status, 200) << rec->body;
+  cv::Mat strip = cv::imdecode(std::vector<uchar>(rec->body.begin(), rec->body.end()), cv::IMREAD_COLOR);
+  ASSERT_FALSE(strip.empty());
+  const ModelOptions mo = preset("tiny");
+  EXPECT_EQ(strip.cols, strip.rows * mo.frames_in());
+  auto web = c.Post(("/v1/episodes/" + std::to_string(id) + "/reconstruct?format=webm").c_str());
+  ASSERT_EQ(web->status, 200);
+  EXPECT_EQ(web->get_header_value("Content-Type"), "video/webm");
+  EXPECT_EQ(web->body.substr(0, 4), std::string("\x1A\x45\xDF\xA3", 4));
+  auto pred = c.Post(("/v1/predict?format=png&id=" + std::to_string(id)).c_str());
+  ASSERT_EQ(pred->status, 200) << pred->body;
+  auto predu = c.Post("/v1/predict?format=webm", file_part(videos[1]));
+  ASSERT_EQ(predu->status, 200) << predu->body;
+
+  // Remove it; the memory is back to what it was.
+  EXPECT_EQ(c.Delete(("/v1/episodes/" + std::to_string(id)).c_str())->status, 200);
+  EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
+
+  // The events stream saw both.
+  const auto t0 = Clock::now();
+  for (;;) {
+    {
+      std::lock_guard<std::mutex> lk(mu);
+      if (stream.find("event: removed") != std::string::npos) break;
+    }
+    if (Clock::now() - t0 > std::chrono::seconds(5)) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  stop = true;
+  {
+    std::lock_guard<std::mutex> lk(mu);
+    EXPECT_NE(stream.find("event: memorised\ndata: {\"episodes\":" + std::to_string(clips + 1) +
+                          ",\"ids\":[" + std::to_string(id) + "]"),
+              std::string::npos) << stream;
+    EXPECT_NE(stream.find("event: removed"), std::string::npos) << stream;
+  }
+  reader.join();
+}
+
+TEST_F(Serve, SeesAnotherProcessMemoriseWithinASecond) {
+  const fs::path mdb = copy_db("outside.db");
+  Server s(mdb, root / "outside.log");
+  auto c = s.client();
+  // Another process adds a clip under a new source (a copy of a stored one).
+  const fs::path extra = root / "outside-clip.webm";
+  fs::copy_file(videos[0], extra, fs::copy_options::overwrite_existing);
+  const pid_t p = spawn({"memorize", "--model", model.string(), "--memory", mdb.string(),
+                         extra.string(), "--label", "from outside"},
+                        root / "outside-memorize.log");
+  int st = 0;
+  waitpid(p, &st, 0);
+  ASSERT_EQ(WEXITSTATUS(st), 0) << read_file(root / "outside-memorize.log");
+  const auto t0 = Clock::now();
+  double seen = -1;
+  while (Clock::now() - t0 < std::chrono::seconds(5)) {
+    const json j = body(c.Get("/v1/episodes?label=from%20outside"));
+    if (j.value("total", 0) == 1) {
+      seen = std::chrono::duration<double>(Clock::now() - t0).count();
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_GE(seen, 0) << "the server never saw the outside episode";
+  std::printf("outside memorise seen after %.3f s\n", seen);
+  EXPECT_LT(seen, 1.0);
+}
+
+TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
+  const fs::path mdb = copy_db("kill.db");
+  std::vector<int64_t> acked;
+  std::mutex mu;
+  {
+    Server s(mdb, root / "kill.log");
+    std::atomic<bool> stop{false};
+    std::vector<std::thread> uploaders;
+    for (int t = 0; t < 4; ++t)
+      uploaders.emplace_back([&, t] {
+        auto c = s.client();
+        for (int i = 0; !stop && i < 1000; ++i) {
+          httplib::MultipartFormDataItems f = file_part(videos[static_cast<size_t>(i) % videos.size()]);
+          f.push_back({"source", "kill/" + std::to_string(t) + "/" + std::to_string(i), "", ""});
+          auto r = c.Post("/v1/episodes", f);
+          if (!r) return;  // the server is gone
+          if (r->status == 201) {
+            std::lock_guard<std::mutex> lk(mu);
+            acked.push_back(body(r)["episodes"][0]["id"].get<int64_t>());
+          }
+        }
+      });
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+    s.kill9();
+    stop = true;
+    for (auto& u : uploaders) u.join();
+  }
+  ASSERT_FALSE(acked.empty());
+  std::printf("kill -9: %zu acknowledged episodes before the kill\n", acked.size());
+  EXPECT_EQ(MemoryStore::open(mdb, {true, 30000}).integrity_check(), "ok");
+  Server again(mdb, root / "kill-again.log");
+  auto c = again.client();
+  for (int64_t id : acked) EXPECT_EQ(c.Get(("/v1/episodes/" + std::to_string(id)).c_str())->status, 200) << id;
+  EXPECT_GE(body(c.Get("/ready"))["episodes"].get<int64_t>(), clips + static_cast<int64_t>(acked.size()));
+}
+
+// Sends raw bytes on a fresh connection and reads what comes back (bounded).
+std::string raw_request(int port, const std::string& bytes, bool half_close = true) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  timeval tv{2, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  setsockopt(fd, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+  std::string out;
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0) {
+    ::send(fd, bytes.data(), bytes.size(), MSG_NOSIGNAL);
+    if (half_close) ::shutdown(fd, SHUT_WR);
+    char buf[4096];
+    // Until one whole answer is in (a server may keep the connection open).
+    for (ssize_t n; (n = ::recv(fd, buf, sizeof buf, 0)) > 0 && out.size() < 65536;) {
+      out.append(buf, static_cast<size_t>(n));
+      const size_t end = out.find("\r\n\r\n");
+      if (end == std::string::npos) continue;
+      std::smatch m;
+      const std::string head = out.substr(0, end);
+      static const std::regex len("[Cc]ontent-[Ll]ength: (\\d+)");
+      if (std::regex_search(head, m, len) && out.size() >= end + 4 + std::stoul(m[1])) break;
+    }
+  }
+  ::close(fd);
+  return out;
+}
+
+TEST_F(Serve, FuzzedRequestsLeaveTheServerUpAndTheMemoryUnchanged) {
+  const fs::path mdb = copy_db("fuzz.db");
+  const std::string stamp = MemoryStore::open(mdb, {true, 30000}).content_stamp();
+  Server s(mdb, root / "fuzz.log", {"--max-upload-mb", "1", "--api-key", "k", "--read-key", "r"});
+  std::mt19937 rng(7);
+  auto pick = [&](const std::vector<std::string>& v) { return v[rng() % v.size()]; };
+  auto noise = [&](size_t n) {
+    std::string b(n, '\0');
+    for (auto& ch : b) ch = static_cast<char>(rng());
+    return b;
+  };
+  const std::vector<std::string> methods = {"GET", "POST", "DELETE", "PUT", "PATCH", "OPTIONS", "HEAD", "BREW"};
+  const std::vector<std::string> paths = {"/v1/recall", "/v1/recall/batch", "/v1/episodes", "/v1/episodes/1",
+                                          "/v1/episodes/1/frames/0.png", "/v1/episodes/abc", "/v1/predict",
+                                          "/v1/act", "/v1/episodes/1/reconstruct", "/metrics", "/%00%ff",
+                                          "/v1/recall?top=-1&pca=class-mean:0", "/v1/episodes?limit=99999999999999999999",
+                                          "/" + std::string(3000, 'a')};
+  const std::vector<std::string> keys = {"", "Authorization: Bearer r\r\n", "X-Api-Key: wrong\r\n",
+                                         "Authorization: Bearer\r\n"};
+  const std::vector<std::string> types = {"application/json", "multipart/form-data; boundary=xyz",
+                                          "multipart/form-data", "video/webm", "image/png", "text/plain"};
+  const std::string video = read_file(videos[0]);
+  int answered = 0, well_formed = 0, well_formed_answered = 0;
+  const int kRequests = 2500;
+  for (int i = 0; i < kRequests; ++i) {
+    std::string b;
+    switch (rng() % 6) {
+      case 0: b = noise(rng() % 300); break;
+      case 1: b = "{\"latent\": [" + std::to_string(rng()) + ", \"x\"], \"top\": {}}"; break;
+      case 2: b = video.substr(0, rng() % video.size()); break;
+      case 3: b = "--xyz\r\nContent-Disposition: form-data; name=\"file\"; filename=\"a\"\r\n\r\n" + noise(rng() % 200); break;
+      case 4: b = std::string("\x89PNG\r\n\x1a\n", 8) + noise(rng() % 100); break;
+      default: b = "";
+    }
+    std::string req;
+    bool proper = false;
+    if (rng() % 10 == 0) {
+      req = noise(rng() % 400);  // not HTTP at all
+    } else {
+      req = pick(methods) + " " + pick(paths) + " HTTP/1.1\r\nHost: 127.0.0.1\r\n" + pick(keys) +
+            "Content-Type: " + pick(types) + "\r\n";
+      const int len_kind = static_cast<int>(rng() % 5);
+      if (len_kind == 0) req += "Content-Length: " + std::to_string(b.size() + rng() % 50) + "\r\n";
+      else if (len_kind == 1) req += "Content-Length: -5\r\n";
+      else if (len_kind == 2) req += "Transfer-Encoding: chunked\r\n";
+      else req += "Content-Length: " + std::to_string(b.size()) + "\r\n", proper = true;
+      req += "Connection: close\r\n\r\n" + b;
+    }
+    const std::string out = raw_request(s.port, req, !proper);
+    const bool ok = out.rfind("HTTP/1.1 ", 0) == 0;
+    answered += ok;
+    well_formed += proper;
+    well_formed_answered += proper && ok;
+    if (proper && !ok) ADD_FAILURE() << "no answer to " << req.substr(0, 200);
+  }
+  // Every request with a right length is answered (others may be dropped).
+  EXPECT_EQ(well_formed_answered, well_formed);
+  EXPECT_GT(well_formed, kRequests / 4);
+  std::printf("fuzz: %d requests, %d answered, %d well-formed all answered\n", kRequests, answered, well_formed);
+  auto c = s.client();
+  auto h = c.Get("/health");
+  ASSERT_TRUE(h);
+  EXPECT_EQ(h->status, 200);
+  EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
+  EXPECT_EQ(MemoryStore::open(mdb, {true, 30000}).content_stamp(), stamp);
+  EXPECT_EQ(MemoryStore::open(mdb, {true, 30000}).integrity_check(), "ok");
+}
+
+TEST_F(Serve, ARequestWhoseClientLeavesStops) {
+  Server s(db, root / "gone.log");
+  // A batch of many clips: the client sends it and hangs up at once.
+  std::string boundary = "episodicboundary";
+  std::string b;
+  const std::string v = read_file(videos[0]);
+  for (int i = 0; i < 60; ++i)
+    b += "--" + boundary + "\r\nContent-Disposition: form-data; name=\"file\"; filename=\"c" +
+         std::to_string(i) + ".webm\"\r\nContent-Type: video/webm\r\n\r\n" + v + "\r\n";
+  b += "--" + boundary + "--\r\n";
+  const std::string req = "POST /v1/recall/batch HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=" +
+                          boundary + "\r\nContent-Length: " + std::to_string(b.size()) + "\r\n\r\n" + b;
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(s.port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ASSERT_EQ(::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a), 0);
+  ASSERT_EQ(::send(fd, req.data(), req.size(), MSG_NOSIGNAL), static_cast<ssize_t>(req.size()));
+  ::close(fd);
+  auto c = s.client();
+  std::string m;
+  for (int i = 0; i < 100; ++i) {
+    m = c.Get("/metrics")->body;
+    if (m.find("episodic_http_cancelled_total 1") != std::string::npos) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  EXPECT_NE(m.find("episodic_http_cancelled_total 1"), std::string::npos) << m;
+  EXPECT_NE(m.find("episodic_http_requests_total{endpoint=\"recall_batch\",status=\"499\"} 1"),
+            std::string::npos) << m;
+}
+
+}  // namespace
+}  // namespace episodic
