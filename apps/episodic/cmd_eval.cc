@@ -238,7 +238,7 @@ void run_retrieval_command(const RetrievalArgs& a) {
     std::vector<size_t> rows;
     for (size_t i = 0; i < t.ids.size(); ++i)
       if (!t.labels[i].empty()) rows.push_back(i);
-    if (rows.size() < 2) throw Error("memory '" + a.memory + "': fewer than 2 labelled episodes");
+    if (rows.size() < 2) throw Error("memory '" + store.path().string() + "': fewer than 2 labelled episodes");
     const int64_t dim = static_cast<int64_t>(t.data.size() / std::max<size_t>(1, t.ids.size()));
     auto latents = std::make_shared<cv::Mat>(static_cast<int>(rows.size()), static_cast<int>(dim), CV_32F);
     for (size_t r = 0; r < rows.size(); ++r)
@@ -251,7 +251,7 @@ void run_retrieval_command(const RetrievalArgs& a) {
       for (size_t r : rows) {
         auto it = by_id.find(clip_of[t.ids[r]]);
         if (it == by_id.end())
-          throw Error("memory '" + a.memory + "': episode " + std::to_string(t.ids[r]) + " (clip '" + clip_of[t.ids[r]] +
+          throw Error("memory '" + store.path().string() + "': episode " + std::to_string(t.ids[r]) + " (clip '" + clip_of[t.ids[r]] +
                       "') is not among the clips of --data " + a.data + " split '" + a.split + "'");
         order.push_back(it->second);
       }
@@ -264,13 +264,13 @@ void run_retrieval_command(const RetrievalArgs& a) {
       labels.clear();
       for (size_t r : rows)
         labels.push_back(static_cast<int>(std::lower_bound(classes.begin(), classes.end(), t.labels[r]) - classes.begin()));
-      description = "memory '" + a.memory + "': " + std::to_string(rows.size()) + " labelled episodes";
+      description = "memory '" + store.path().string() + "': " + std::to_string(rows.size()) + " labelled episodes";
     }
     Method m;
     m.name = "Deep Episodic Memory (memory latents)";
     m.variants = {Variant::kRaw, Variant::kClassMeanPca, Variant::kPca};
     m.describe = [latents](const eval::Fold&, int) { return *latents; };
-    m.note = "latents read from " + a.memory;
+    m.note = "latents read from " + store.path().string();
     structure_of.push_back(m.name);
     methods.push_back(std::move(m));
   }
@@ -365,7 +365,7 @@ void add_eval_commands(CLI::App& app) {
                                "Table I: precision of the first match and mAP@3 over seeded 80/20 memory/query folds, "
                                "cosine and Euclidean, raw / class-mean PCA / PCA, with baselines");
   add_common(r, *ra, false);
-  r->add_option("--memory", ra->memory, "Read the latents from this memory database instead of encoding");
+  r->add_option("--memory", ra->memory, "Read the latents from this memory (SQLite file or postgresql:// connection string) instead of encoding");
   r->add_option("--folds", ra->folds, "Random memory/query splits")->check(CLI::PositiveNumber);
   r->add_option("--memory-fraction", ra->memory_fraction, "Share of each fold stored as memory")->check(CLI::Range(0.01, 0.99));
   r->add_option("--top", ra->top, "Matches scored per query (n of AP@n)")->check(CLI::PositiveNumber);

@@ -1,4 +1,4 @@
-// `episodic memorize | recall | memory info|export|remove | reconstruct | predict`.
+// `episodic memorize | recall | memory info|export|remove|copy | reconstruct | predict`.
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -10,6 +10,7 @@
 #include "apps/episodic/commands.h"
 #include "memory/key_frames.h"
 #include "memory/memory.h"
+#include "memory/memory_copy.h"
 #include "memory/memory_store.h"
 #include "memory/npy.h"
 #include "util/error.h"
@@ -36,16 +37,26 @@ void add_memory_group(CLI::App& app) {
     auto* c = mem->add_subcommand("info", "Model, size and classes of a memory");
     static std::string db;
     static bool check = false;
-    c->add_option("DB", db, "Memory database")->required();
+    c->add_option("DB", db, "Memory: SQLite file or postgresql:// connection string")->required();
     c->add_flag("--check", check, "Also run a full integrity check of the file");
     c->callback([] {
       MemoryStore s = MemoryStore::open(db, {true, 30000});
       const MemoryHeader& h = s.header();
       const auto episodes = s.list();
-      std::map<std::string, int64_t> labels;
-      for (const auto& e : episodes) ++labels[e.label.empty() ? "(unlabelled)" : e.label];
-      std::printf("memory       %s\n", db.c_str());
-      std::printf("schema       version %d\n", kMemorySchemaVersion);
+      std::map<std::string, int64_t> labels, robots;
+      for (const auto& e : episodes) {
+        ++labels[e.label.empty() ? "(unlabelled)" : e.label];
+        if (!e.robot.empty()) ++robots[e.robot];
+      }
+      std::printf("memory       %s\n", s.path().c_str());
+      std::printf("store        %s\n", s.locator().is_file() ? "SQLite file" : "PostgreSQL");
+      std::printf("schema       version %d%s\n", s.schema_version(),
+                  s.schema_version() < kMemorySchemaVersion
+                      ? (" (read as it is; opening it for writing migrates it to " +
+                         std::to_string(kMemorySchemaVersion) + ")").c_str()
+                      : "");
+      for (const auto& [v, when] : s.migrations())
+        std::printf("migrated     to version %s at %s\n", v.c_str(), when.c_str());
       std::printf("episodes     %zu\n", episodes.size());
       std::printf("latent       %lld float32\n", static_cast<long long>(h.latent_dim));
       std::printf("model        %s  fingerprint %s\n", h.model_name.c_str(),
@@ -56,17 +67,22 @@ void add_memory_group(CLI::App& app) {
       std::printf("created      %s\n", h.created_at.c_str());
       std::printf("classes      %zu\n", labels.size());
       for (const auto& [l, n] : labels) std::printf("  %-28s %lld\n", l.c_str(), static_cast<long long>(n));
+      if (!robots.empty()) {
+        std::printf("robots       %zu\n", robots.size());
+        for (const auto& [r, n] : robots)
+          std::printf("  %-28s %lld\n", r.c_str(), static_cast<long long>(n));
+      }
       if (check) {
         const std::string r = s.integrity_check();
         std::printf("integrity    %s\n", r.c_str());
-        if (r != "ok") throw Error("memory '" + db + "' failed its integrity check: " + r);
+        if (r != "ok") throw Error("memory '" + s.path().string() + "' failed its integrity check: " + r);
       }
     });
   }
   {
     auto* c = mem->add_subcommand("export", "Latents as a NumPy .npy file, metadata as JSON");
     static std::string db, out, meta;
-    c->add_option("DB", db, "Memory database")->required();
+    c->add_option("DB", db, "Memory: SQLite file or postgresql:// connection string")->required();
     c->add_option("--out", out, "Latents file (.npy, float32 [n, latent_dim])")->required();
     c->add_option("--meta", meta, "Metadata file (.json): one record per row of --out");
     c->callback([] {
@@ -78,7 +94,7 @@ void add_memory_group(CLI::App& app) {
         std::map<int64_t, const Episode*> by_id;
         for (const auto& e : episodes) by_id[e.id] = &e;
         nlohmann::json j;
-        j["memory"] = db;
+        j["memory"] = s.path().string();
         j["latent_dim"] = t.dim;
         j["model_fingerprint"] = s.header().model_fingerprint;
         j["model_checkpoint"] = s.header().model_checkpoint;
@@ -96,6 +112,7 @@ void add_memory_group(CLI::App& app) {
             r["start_s"] = it->second->start_s ? nlohmann::json(*it->second->start_s) : nullptr;
             r["end_s"] = it->second->end_s ? nlohmann::json(*it->second->end_s) : nullptr;
             r["created_at"] = it->second->created_at;
+            r["robot"] = it->second->robot;
           }
           j["episodes"].push_back(r);
         }
@@ -109,15 +126,36 @@ void add_memory_group(CLI::App& app) {
     auto* c = mem->add_subcommand("remove", "Remove an episode (and its key frames)");
     static std::string db;
     static std::vector<int64_t> ids;
-    c->add_option("DB", db, "Memory database")->required();
+    c->add_option("DB", db, "Memory: SQLite file or postgresql:// connection string")->required();
     c->add_option("--id", ids, "Episode id (repeatable)")->required();
     c->callback([] {
       MemoryStore s = MemoryStore::open(db);
       for (int64_t id : ids) {
         if (!s.remove(id))
-          throw Error("memory '" + db + "' has no episode " + std::to_string(id));
+          throw Error("memory '" + s.path().string() + "' has no episode " + std::to_string(id));
         std::printf("removed episode %lld\n", static_cast<long long>(id));
       }
+    });
+  }
+  {
+    auto* c = mem->add_subcommand(
+        "copy", "Copy a memory between stores (SQLite file <-> PostgreSQL), checked at the end");
+    static std::string src, dst;
+    static CopyOptions opt;
+    c->add_option("SRC", src, "Memory to copy: SQLite file or postgresql:// connection string")
+        ->required();
+    c->add_option("DST", dst, "Destination (created when missing, or a copy to complete)")
+        ->required();
+    c->add_option("--batch", opt.batch_size, "Episodes per transaction")->check(CLI::PositiveNumber);
+    c->callback([] {
+      CopyStats st = copy_memory(src, dst, opt);
+      std::printf("copied %lld episodes (%lld already there) from %s to %s\n",
+                  static_cast<long long>(st.copied), static_cast<long long>(st.skipped),
+                  redact_locator(src).c_str(), redact_locator(dst).c_str());
+      std::printf("episodes     %lld in the source, %lld in the destination\n",
+                  static_cast<long long>(st.source_episodes), static_cast<long long>(st.dest_episodes));
+      std::printf("checksum     %s source, %s destination (latents, FNV-1a 64)\n",
+                  st.source_checksum.c_str(), st.dest_checksum.c_str());
     });
   }
 }
@@ -126,12 +164,22 @@ void print_matches(const std::vector<Match>& m, Metric metric) {
   int w = 5;
   for (const Match& x : m) w = std::max(w, static_cast<int>(x.label.size()));
   w = std::min(w, 60);
-  std::printf("%-4s  %-6s  %-*s  %-10s  %s\n", "rank", "id", w, "label",
-              metric == Metric::kCosine ? "similarity" : "distance", "source");
+  // A robot column when any match names the robot that recorded it.
+  int rw = 0;
+  for (const Match& x : m) rw = std::max(rw, static_cast<int>(x.robot.size()));
+  if (rw > 0) rw = std::max(rw, 5);
+  auto robot_cell = [&](const std::string& r) {
+    if (rw == 0) return std::string();
+    std::string c = r.empty() ? "-" : r;
+    return c + std::string(static_cast<size_t>(rw) - c.size() + 2, ' ');
+  };
+  std::printf("%-4s  %-6s  %-*s  %-10s  %s%s\n", "rank", "id", w, "label",
+              metric == Metric::kCosine ? "similarity" : "distance",
+              robot_cell("robot").c_str(), "source");
   for (const Match& x : m)
-    std::printf("%-4d  %-6lld  %-*s  %-10.4f  %s%s\n", x.rank, static_cast<long long>(x.id), w,
-                x.label.empty() ? "-" : x.label.c_str(), x.score, x.source.c_str(),
-                segment_text(x.start_s, x.end_s).c_str());
+    std::printf("%-4d  %-6lld  %-*s  %-10.4f  %s%s%s\n", x.rank, static_cast<long long>(x.id), w,
+                x.label.empty() ? "-" : x.label.c_str(), x.score, robot_cell(x.robot).c_str(),
+                x.source.c_str(), segment_text(x.start_s, x.end_s).c_str());
 }
 
 nlohmann::json matches_json(const std::vector<Match>& m) {
@@ -146,6 +194,7 @@ nlohmann::json matches_json(const std::vector<Match>& m) {
     r["source"] = x.source;
     r["start_s"] = x.start_s ? nlohmann::json(*x.start_s) : nullptr;
     r["end_s"] = x.end_s ? nlohmann::json(*x.end_s) : nullptr;
+    r["robot"] = x.robot;
     a.push_back(r);
   }
   return a;
@@ -157,7 +206,8 @@ void add_memorize(CLI::App& app) {
   static std::vector<std::string> paths;
   static MemorizeOptions opt;
   c->add_option("--model", ckpt, "Model checkpoint")->required();
-  c->add_option("--memory", db, "Memory database (created when missing)")->required();
+  c->add_option("--memory", db, "Memory: SQLite file or postgresql:// connection string "
+                               "(created when missing)")->required();
   c->add_option("PATH", paths, "Dataset roots, video files or frame folders")->required();
   c->add_option("--format", opt.format, "Dataset layout (auto, 20bn-v1, 20bn-v2, activitynet, "
                                         "folders, csv, unlabelled)");
@@ -167,9 +217,11 @@ void add_memorize(CLI::App& app) {
   c->add_option("--batch", opt.batch_size, "Clips per batch (one transaction each)")
       ->check(CLI::PositiveNumber);
   c->add_flag("--center-crop", opt.center_crop, "Crop the centred square before resizing");
+  c->add_option("--robot", opt.robot, "The robot or site recording these episodes (provenance)");
   c->add_option("--key-frames", opt.key_frames.count, "Key frames stored per episode")
       ->check(CLI::NonNegativeNumber);
   c->callback([] {
+    parse_memory_locator(db);  // a bad locator fails before the model loads
     EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
     std::vector<std::filesystem::path> in(paths.begin(), paths.end());
     MemorizeStats st = memorize(in, enc, db, opt);
@@ -178,7 +230,7 @@ void add_memorize(CLI::App& app) {
                    f.reason.c_str());
     std::printf("%lld stored, %lld already in memory, %zu failed; memory %s now holds %lld episodes\n",
                 static_cast<long long>(st.stored), static_cast<long long>(st.skipped),
-                st.failed.size(), db.c_str(),
+                st.failed.size(), redact_locator(db).c_str(),
                 static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()));
   });
 }
@@ -189,7 +241,8 @@ void add_recall(CLI::App& app) {
   static RecallOptions opt;
   static bool json = false;
   c->add_option("--model", ckpt, "Model checkpoint (default: the one the memory was built with)");
-  c->add_option("--memory", db, "Memory database")->required();
+  c->add_option("--memory", db, "Memory: SQLite file or postgresql:// connection string")
+      ->required();
   c->add_option("QUERY", query, "Video file, frame folder or a single still image")->required();
   c->add_option("--top", opt.top, "Matches to show")->check(CLI::PositiveNumber);
   c->add_option("--metric", metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
@@ -197,10 +250,12 @@ void add_recall(CLI::App& app) {
   c->add_option("--index", opt.index, "exact, or ivf (approximate, for large memories)")
       ->check(CLI::IsMember({"exact", "ivf"}));
   c->add_option("--nprobe", opt.nprobe, "IVF cells searched per query (0 = default)");
+  c->add_option("--robot", opt.robot, "Only episodes recorded by this robot or site");
   c->add_flag("--json", json, "Print JSON for programs");
   c->add_option("--picture", picture, "Write the query beside each match's key frames (PNG)");
   c->callback([] {
     opt.metric = metric_from_string(metric);
+    parse_memory_locator(db);  // a bad locator fails before the model loads
     Recaller r = Recaller::open(db, ckpt.empty() ? std::nullopt
                                                  : std::optional<std::filesystem::path>(ckpt));
     Clip q;
@@ -208,8 +263,9 @@ void add_recall(CLI::App& app) {
     if (json) {
       nlohmann::json j;
       j["query"] = query;
-      j["memory"] = db;
+      j["memory"] = redact_locator(db);
       j["metric"] = metric;
+      j["robot"] = opt.robot;
       j["pca"] = opt.pca;
       j["index"] = opt.index;
       j["matches"] = matches_json(m);
@@ -252,13 +308,14 @@ void add_reconstruct_predict(CLI::App& app) {
     static std::string ckpt, db, clip, out;
     static int64_t id = -1;
     c->add_option("--model", ckpt, "Model checkpoint")->required();
-    c->add_option("--memory", db, "Memory database (with --id)");
+    c->add_option("--memory", db, "Memory: SQLite file or postgresql:// connection string (with --id)");
     c->add_option("--id", id, "Episode id: reconstruct from its stored latent only");
     c->add_option("CLIP", clip, "Or a video file / frame folder to encode and reconstruct");
     c->add_option("--out", out, "Output folder")->required();
     c->callback([] {
       if (clip.empty() == (db.empty() || id < 0))
         throw Error("give either --memory DB --id ID or a CLIP");
+      if (!db.empty()) parse_memory_locator(db);  // a bad locator fails before the model loads
       EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
       const int fin = static_cast<int>(enc.options().frames_in());
       std::vector<float> latent;
@@ -273,7 +330,7 @@ void add_reconstruct_predict(CLI::App& app) {
         MemoryStore s = MemoryStore::open(db, {true, 30000});
         check_model_matches(s, enc);
         auto e = s.get(id, false);
-        if (!e) throw Error("memory '" + db + "' has no episode " + std::to_string(id));
+        if (!e) throw Error("memory '" + s.path().string() + "' has no episode " + std::to_string(id));
         latent = e->latent;
         caption = "episode " + std::to_string(id) + (e->label.empty() ? "" : "\n" + e->label);
         // Ground truth when the source can still be read.

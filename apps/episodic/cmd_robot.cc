@@ -120,7 +120,7 @@ void run_act(const ActArgs& a) {
     opt.pca = a.pca;
     opt.key_frames = false;
     const std::vector<Match> m = r.recall_still(a.scene, opt);
-    if (m.empty()) throw Error("memory '" + a.memory + "' holds no episode to recall");
+    if (m.empty()) throw Error("memory '" + redact_locator(a.memory) + "' holds no episode to recall");
     ep.source = m[0].source;
     ep.start_s = m[0].start_s;
     ep.end_s = m[0].end_s;
@@ -130,7 +130,7 @@ void run_act(const ActArgs& a) {
     ep.score = m[0].score;
     std::error_code ec;
     if (!fs::exists(ep.source, ec))
-      throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + a.memory +
+      throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + redact_locator(a.memory) +
                   "': its source '" + ep.source +
                   "' no longer exists; the trajectory is extracted from the source video");
   }
@@ -179,7 +179,7 @@ void run_act(const ActArgs& a) {
   je["fps"] = seq.fps;
   j["episode"] = je;
   if (!a.memory.empty())
-    j["recall"] = {{"memory", a.memory}, {"model", a.model}, {"pca", a.pca}};
+    j["recall"] = {{"memory", redact_locator(a.memory)}, {"model", a.model}, {"pca", a.pca}};
   nlohmann::json js;
   js["image"] = fs::absolute(a.scene).string();
   js["width"] = scene.cols;
@@ -221,7 +221,7 @@ void add_robot_commands(CLI::App& app) {
       "Recall the episode that best matches a still scene and turn it into a robot motion for "
       "the object in the scene: extract the moving object's trajectory from the episode's "
       "video, learn a DMP, replay it from the object (CSV + JSON trajectory, PNG picture)");
-  auto* memory = act->add_option("--memory", args->memory, "Memory database to recall the episode from");
+  auto* memory = act->add_option("--memory", args->memory, "Memory to recall the episode from: SQLite file or postgresql:// connection string");
   act->add_option("--model", args->model,
                   "Model checkpoint (default: the one the memory was built with)")
       ->needs(memory);

@@ -1,4 +1,5 @@
-# memory: the episodic memory — SQLite store, latent indexes, PCA, recall.
+# memory: the episodic memory — store (SQLite file or PostgreSQL), latent
+# indexes, PCA, recall.
 #
 # episodic_memory        torch-free: store, index (exact + FAISS IVF), PCA,
 #                        key frames, .npy export, recall by latent.
@@ -10,24 +11,36 @@ find_package(faiss REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 # Batched exact search: cblas_sgemm of the system BLAS (OpenBLAS when installed).
 find_package(BLAS REQUIRED)
+# The PostgreSQL store: libpqxx (Debian's libpqxx-dev, over libpq).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(PQXX REQUIRED IMPORTED_TARGET libpqxx)
 
 add_library(episodic_memory STATIC
   pca.cc
   latent_index.cc
   memory_store.cc
+  sqlite_store.cc
+  pg_store.cc
+  memory_copy.cc
   key_frames.cc
   npy.cc
   memory.cc)
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_memory
   PUBLIC episodic_util
-  PRIVATE Eigen3::Eigen faiss OpenMP::OpenMP_CXX BLAS::BLAS SQLite::SQLite3
+  PRIVATE Eigen3::Eigen faiss OpenMP::OpenMP_CXX BLAS::BLAS SQLite::SQLite3 PkgConfig::PQXX
           nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
 
 episodic_add_test(pca_test SOURCES pca_test.cc LIBS episodic_memory)
 episodic_add_test(latent_index_test SOURCES latent_index_test.cc LIBS episodic_memory)
+# One typed suite over both backends; the PostgreSQL half starts its own
+# throw-away server (memory/testing/pg_server.h).
 episodic_add_test(memory_store_test SOURCES memory_store_test.cc
                   LIBS episodic_memory SQLite::SQLite3)
+if(TARGET memory_store_test)
+  target_compile_definitions(memory_store_test PRIVATE
+                             EPISODIC_TESTDATA="${CMAKE_CURRENT_SOURCE_DIR}/testdata")
+endif()
 episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
 
 add_library(episodic_memory_model STATIC episode_encoder.cc memorize.cc recall.cc

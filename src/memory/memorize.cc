@@ -86,6 +86,7 @@ MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, Episode
         e.clip_id = infos[i]->id;
         e.label = infos[i]->label;
         e.split = infos[i]->split;
+        e.robot = opt.robot;
         e.latent = std::move(latents[i]);
         e.key_frames = make_key_frames(clips[i], opt.key_frames);
         batch.push_back(std::move(e));

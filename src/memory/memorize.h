@@ -12,7 +12,9 @@
 // progress bar, and each batch is stored in one transaction with its key
 // frames. Sources already stored (same path and segment) are skipped, so an
 // interrupted run (even SIGKILL) is completed by running it again. A clip that
-// fails to read is reported in the stats and skipped.
+// fails to read is reported in the stats and skipped. `memory` is a file or a
+// postgresql:// connection string (memory/memory_store.h); several processes
+// may memorise into one memory at once (a source is stored once).
 #pragma once
 
 #include <cstdint>
@@ -41,6 +43,8 @@ struct MemorizeOptions {
   KeyFrameOptions key_frames;
   /// Show a progress bar on stderr.
   bool progress = true;
+  /// The robot or site that recorded the clips (stored with each episode).
+  std::string robot;
 };
 
 struct MemorizeStats {

@@ -63,6 +63,8 @@ Memory& Memory::operator=(Memory&&) noexcept = default;
 Memory::~Memory() = default;
 
 Memory Memory::open(const std::filesystem::path& path) {
+  if (!parse_memory_locator(path.string()).is_file())  // the server decides what may be written
+    return Memory(std::make_unique<MemoryStore>(MemoryStore::open(path)), true);
   std::error_code ec;
   const auto dir = path.has_parent_path() ? path.parent_path() : std::filesystem::path(".");
   const bool writable = std::filesystem::exists(path, ec) && ::access(path.c_str(), W_OK) == 0 &&
@@ -116,7 +118,9 @@ void Memory::prepare(const RecallOptions& opt) {
     throw Error("unknown index '" + opt.index + "', expected exact or ivf");
   const std::string stamp = store_->content_stamp();
   const std::string key = stamp + "|" + spec.name() + "|" + to_string(opt.metric) + "|" +
-                          opt.index + "|" + std::to_string(opt.nprobe);
+                          opt.index + "|" + std::to_string(opt.nprobe) + "|" + opt.robot;
+  // Index files beside a SQLite file, for the whole memory only.
+  const bool sidecars = store_->locator().is_file() && opt.robot.empty();
   if (cache_->index && cache_->key == key) return;
 
   auto cache = std::make_unique<Cache>();
@@ -128,14 +132,27 @@ void Memory::prepare(const RecallOptions& opt) {
   for (char& c : pca_tag)
     if (c == ':') c = '_';
   const std::string prefix = "ivf-" + to_string(opt.metric) + "-" + pca_tag + "-";
-  const std::filesystem::path sidecar = index_folder(store_->path()) / (prefix + stamp + ".faiss");
+  const std::filesystem::path sidecar =
+      sidecars ? index_folder(store_->path()) / (prefix + stamp + ".faiss") : std::filesystem::path();
   std::error_code ec;
-  if (opt.index == "ivf" && std::filesystem::exists(sidecar, ec)) {
+  if (opt.index == "ivf" && sidecars && std::filesystem::exists(sidecar, ec)) {
     auto ivf = IvfIndex::load(sidecar, dim, opt.metric);
     if (opt.nprobe > 0) ivf->set_nprobe(opt.nprobe);
     cache->index = std::move(ivf);
   } else {
     LatentTable t = store_->latents();
+    if (!opt.robot.empty()) {  // keep the robot's rows only
+      LatentTable f;
+      f.dim = t.dim;
+      for (int64_t i = 0; i < t.size(); ++i) {
+        if (t.robots[i] != opt.robot) continue;
+        f.ids.push_back(t.ids[i]);
+        f.labels.push_back(t.labels[i]);
+        f.robots.push_back(t.robots[i]);
+        f.data.insert(f.data.end(), t.data.begin() + i * t.dim, t.data.begin() + (i + 1) * t.dim);
+      }
+      t = std::move(f);
+    }
     std::vector<float> x = std::move(t.data);
     if (cache->pca) {
       Matrix m(t.size(), t.dim);
@@ -152,7 +169,7 @@ void Memory::prepare(const RecallOptions& opt) {
       auto ivf = std::make_unique<IvfIndex>(dim, opt.metric, io);
       if (t.size() > 0) {
         ivf->add(x.data(), t.ids.data(), t.size());
-        if (writable_) {
+        if (writable_ && sidecars) {
           // Replace older indexes of the same kind; a failure to save only
           // costs a rebuild next time.
           std::filesystem::create_directories(sidecar.parent_path(), ec);
@@ -199,6 +216,7 @@ std::vector<std::vector<Match>> Memory::recall_batch(const float* latents, int64
       m.source = e->source;
       m.start_s = e->start_s;
       m.end_s = e->end_s;
+      m.robot = e->robot;
       m.key_frames = std::move(e->key_frames);
       out[i].push_back(std::move(m));
     }

@@ -9,7 +9,8 @@
 // A Memory is a MemoryStore plus the search structures built from it: the
 // optional PCA transform (fitted on the memory's own latents, stored in the
 // database and refitted when the memory changes) and the index (exact, or FAISS
-// IVF saved beside the database as `<db>.index/ivf-<metric>-<pca>-<stamp>.faiss`).
+// IVF saved beside a SQLite file as `<db>.index/ivf-<metric>-<pca>-<stamp>.faiss`;
+// kept in memory only for a PostgreSQL memory).
 // Both are built lazily on the first recall and rebuilt when the memory's
 // content stamp changes, so a recall running beside a memorise sees every
 // batch committed before it started.
@@ -43,6 +44,8 @@ struct RecallOptions {
   int64_t nprobe = 0;
   /// Load each match's key frames.
   bool key_frames = true;
+  /// Only episodes recorded by this robot or site ("" = every episode).
+  std::string robot;
 };
 
 struct Match {
@@ -51,6 +54,7 @@ struct Match {
   float score = 0;         ///< cosine similarity or Euclidean distance
   std::string label, clip_id, source;
   std::optional<double> start_s, end_s;
+  std::string robot;       ///< the robot or site that recorded it ("" = unknown)
   std::vector<KeyFrame> key_frames;
 };
 
@@ -66,8 +70,9 @@ PcaSpec parse_pca_spec(const std::string& text);
 
 class Memory {
  public:
-  /// Opens the memory at `path` (read-write when possible, so fitted
-  /// transforms can be stored; read-only otherwise). Errors as MemoryStore::open.
+  /// Opens the memory at `path`, a file or a connection string (read-write
+  /// when possible, so fitted transforms can be stored; read-only otherwise).
+  /// Errors as MemoryStore::open.
   static Memory open(const std::filesystem::path& path);
 
   MemoryStore& store() { return *store_; }

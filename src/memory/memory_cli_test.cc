@@ -5,7 +5,9 @@
 #include <cstdio>
 #include <fstream>
 
+#include "memory/memory_copy.h"
 #include "memory/memory_store.h"
+#include "memory/testing/pg_server.h"
 #include "memory/testing/python_ref.h"
 
 #ifndef EPISODIC_BIN
@@ -99,6 +101,134 @@ TEST(MemoryCli, BadFilesGiveOneLineErrors) {
     EXPECT_EQ(r.out.find('\n'), r.out.size() - 1) << "not one line: " << r.out;
     EXPECT_NE(r.out.find(f), std::string::npos) << r.out;
   }
+}
+
+// A memory argument with a scheme the build does not know is a one-line
+// error, and no file or folder is made for it.
+TEST(MemoryCli, UnknownSchemeIsAnErrorNotAFolder) {
+  TempDir dir;
+  const std::string cd = "cd '" + dir.path.string() + "' && ";
+  struct Case {
+    std::string args, cmd, part;
+  };
+  const std::vector<Case> cases = {
+      {"memory info 'xyz://host/db'", "episodic memory info", "unknown scheme 'xyz://'"},
+      {"memory export 'mysql://robot@host/db' --out l.npy", "episodic memory export",
+       "unknown scheme 'mysql://'"},
+      {"memory remove 'sqlite:///robot.db' --id 1", "episodic memory remove",
+       "unknown scheme 'sqlite://'"},
+      {"memorize --model absent.pt --memory 'postgresql:/postgres?host=/run/postgresql' clip.webm",
+       "episodic memorize", "is not a PostgreSQL connection string"},
+      {"recall --memory 'redis://cache:6379/0' q.png", "episodic recall", "unknown scheme 'redis://'"},
+      {"reconstruct --model absent.pt --memory 'postgres:robots' --id 1 --out o",
+       "episodic reconstruct", "is not a PostgreSQL connection string"},
+  };
+  for (const Case& c : cases) {
+    const std::string cmd = "sh -c \"" + cd + EPISODIC_BIN + " " + c.args + "\"";
+    FILE* p = popen((cmd + " 2>&1").c_str(), "r");
+    std::string out;
+    std::array<char, 4096> buf{};
+    size_t n;
+    while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
+    const int code = WEXITSTATUS(pclose(p));
+    EXPECT_EQ(code, 1) << c.args << ": " << out;
+    EXPECT_EQ(out.rfind(c.cmd + ": error: ", 0), 0u) << out;
+    EXPECT_NE(out.find(c.part), std::string::npos) << out;
+    EXPECT_EQ(out.find('\n'), out.size() - 1) << "not one line: " << out;
+  }
+  // Nothing was created in the working directory.
+  EXPECT_TRUE(std::filesystem::is_empty(dir.path));
+}
+
+// `memory copy` from a file to PostgreSQL and back: same ids, latents, key
+// frames and provenance; counts and checksums printed and equal; every
+// memory command takes the connection string.
+TEST(MemoryCli, CopyFileToPostgresAndBackAndUseTheConnectionString) {
+  TempDir dir;
+  const auto db = make_memory(dir);
+  {
+    MemoryStore s = MemoryStore::open(db);
+    NewEpisode e;
+    e.source = "/clips/robot.webm";
+    e.clip_id = "robot";
+    e.robot = "arm-b";
+    e.start_s = 0.25;
+    e.end_s = 1.75;
+    e.latent = {1, 2, 3, 4, 5, 6};
+    e.key_frames = {{0, "png", "KF0"}, {2, "png", "KF2"}};
+    s.insert_batch({e});
+    s.remove(3);
+  }
+  testing::PgServer pg;
+  const std::string url = pg.create_database("fleet");
+  CliRun to = run_cli("memory copy " + db.string() + " '" + url + "'");
+  ASSERT_EQ(to.code, 0) << to.out;
+  EXPECT_NE(to.out.find("copied 5 episodes (0 already there)"), std::string::npos) << to.out;
+  EXPECT_NE(to.out.find("episodes     5 in the source, 5 in the destination"), std::string::npos)
+      << to.out;
+  const std::string sum = latent_checksum(MemoryStore::open(db).latents());
+  EXPECT_NE(to.out.find("checksum     " + sum + " source, " + sum + " destination"),
+            std::string::npos)
+      << to.out;
+
+  // Run again: nothing to do. Into a memory that is not a copy: refused.
+  CliRun again = run_cli("memory copy " + db.string() + " '" + url + "'");
+  ASSERT_EQ(again.code, 0) << again.out;
+  EXPECT_NE(again.out.find("copied 0 episodes (5 already there)"), std::string::npos) << again.out;
+
+  const auto back = dir / "back.db";
+  CliRun from = run_cli("memory copy '" + url + "' " + back.string());
+  ASSERT_EQ(from.code, 0) << from.out;
+  MemoryStore a = MemoryStore::open(db), b = MemoryStore::open(back);
+  EXPECT_EQ(latent_checksum(b.latents()), sum);
+  EXPECT_EQ(b.header().model_fingerprint, a.header().model_fingerprint);
+  EXPECT_EQ(b.header().created_at, a.header().created_at);
+  const auto la = a.list(), lb = b.list();
+  ASSERT_EQ(la.size(), lb.size());
+  for (size_t i = 0; i < la.size(); ++i) {
+    EXPECT_EQ(la[i].id, lb[i].id);
+    EXPECT_EQ(la[i].source, lb[i].source);
+    EXPECT_EQ(la[i].created_at, lb[i].created_at);
+    EXPECT_EQ(la[i].robot, lb[i].robot);
+    EXPECT_EQ(la[i].start_s, lb[i].start_s);
+  }
+  EXPECT_EQ(b.get(6, true)->key_frames.at(1).bytes, "KF2");
+  EXPECT_EQ(b.insert_batch({[] {
+              NewEpisode n;
+              n.source = "/clips/new.webm";
+              n.clip_id = "new";
+              n.latent.assign(6, 0.5f);
+              return n;
+            }()})[0],
+            7);  // ids go on after the copied ones
+
+  // back.db now holds an episode the original lacks: not a copy of it.
+  CliRun other = run_cli("memory copy " + db.string() + " " + back.string());
+  EXPECT_EQ(other.code, 1) << other.out;
+  EXPECT_NE(other.out.find("not a copy of"), std::string::npos) << other.out;
+  EXPECT_EQ(other.out.find('\n'), other.out.size() - 1) << other.out;
+
+  CliRun info = run_cli("memory info '" + url + "' --check");
+  ASSERT_EQ(info.code, 0) << info.out;
+  EXPECT_NE(info.out.find("store        PostgreSQL"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("episodes     5"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("arm-b"), std::string::npos) << info.out;
+  EXPECT_NE(info.out.find("integrity    ok"), std::string::npos) << info.out;
+  CliRun rm = run_cli("memory remove '" + url + "' --id 6");
+  ASSERT_EQ(rm.code, 0) << rm.out;
+  CliRun ex = run_cli("memory export '" + url + "' --out " + (dir / "pg.npy").string());
+  ASSERT_EQ(ex.code, 0) << ex.out;
+  EXPECT_NE(ex.out.find("exported 4 latents of 6 floats"), std::string::npos) << ex.out;
+}
+
+// A password in a connection string never appears in a message.
+TEST(MemoryCli, PasswordIsNeverPrinted) {
+  const std::string url = "postgresql://robot:pa55-w0rd@127.0.0.1:1/memory?connect_timeout=2";
+  CliRun r = run_cli("memory info '" + url + "'");
+  EXPECT_EQ(r.code, 1) << r.out;
+  EXPECT_EQ(r.out.find("pa55-w0rd"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("postgresql://robot:***@127.0.0.1:1/memory"), std::string::npos) << r.out;
+  EXPECT_EQ(r.out.find('\n'), r.out.size() - 1) << "not one line: " << r.out;
 }
 
 }  // namespace

@@ -1,30 +1,52 @@
-// episodic/memory/memory_store.h — the episodes of a memory, in one SQLite file.
+// episodic/memory/memory_store.h — the episodes of a memory, in one SQLite
+// file or in a PostgreSQL database shared by a fleet.
 //
 // Usage:
 //   episodic::MemoryHeader h;  h.latent_dim = 2000;  h.model_fingerprint = fp;
 //   h.model_checkpoint = "/runs/a/ckpt.pt";  h.model_name = "paper-128";
 //   auto store = episodic::MemoryStore::create_or_open("robot.db", h);
+//   // or: create_or_open("postgresql://robot@db.lab:5432/memory", h)
 //   std::vector<episodic::NewEpisode> batch = ...;
 //   std::vector<int64_t> ids = store.insert_batch(batch);   // one transaction
 //   std::optional<episodic::Episode> e = store.get(ids[0], /*key_frames=*/true);
 //   episodic::LatentTable t = store.latents();              // for an index
 //
-// The schema is specified in docs/memory-schema.md. The file is a SQLite
-// database in WAL mode with PRAGMA application_id = kMemoryApplicationId and
-// PRAGMA user_version = kMemorySchemaVersion; open() refuses a file that is
-// not SQLite, a SQLite file of another application, or another schema version,
-// with a one-line Error naming the file.
+// Where a memory lives is its *locator* (parse_memory_locator): a file path
+// (SQLite), or a PostgreSQL connection string `postgresql://...` /
+// `postgres://...` (libpq URI syntax, e.g. `postgresql://robot@host:5432/db`
+// or `postgresql:///db?host=/run/postgresql`). Any other `scheme://` (and a
+// malformed `postgresql:` form) is refused with a one-line Error; it is never
+// taken for a file name. The password comes from the connection string,
+// PGPASSWORD or ~/.pgpass (libpq's rules) and is never printed: path() and
+// every message show the locator with the password replaced by `***`.
 //
-// Durability: each insert_batch()/remove() is one transaction with
-// synchronous=FULL, so a process killed at any moment keeps every batch that
-// returned, and loses nothing else (a half-done batch is rolled back).
-// Concurrency: any number of readers (other processes too) may read while one
-// writer writes; a writer waits up to `busy_timeout_ms` for another.
-// Thread-safety: one MemoryStore object per thread (SQLite connection).
+// The schema is specified in docs/memory-schema.md; both backends hold the
+// same tables with the same meaning. A SQLite file is in WAL mode with PRAGMA
+// application_id = kMemoryApplicationId and PRAGMA user_version = its schema
+// version; a PostgreSQL memory keeps both in its `meta` table. open() refuses
+// a file that is not SQLite, a database of another application, or a newer
+// schema version, with a one-line Error naming the memory. An older version is
+// migrated when the memory is opened for writing (one transaction; recorded in
+// meta as `migration/N`, see migrations()); opened read-only, it is read as it
+// is and left unchanged.
+//
+// Durability: each insert_batch()/remove() is one transaction (SQLite
+// synchronous=FULL; PostgreSQL commit), so a process killed at any moment
+// keeps every batch that returned, and loses nothing else (a half-done batch
+// is rolled back). Batches are serialised (one writer at a time, others wait),
+// so episode ids and change_seq() grow in commit order.
+// Concurrency: any number of readers (other processes too) may read while
+// writers write; a reader never sees half a batch. SQLite: a writer waits up
+// to `busy_timeout_ms` for another. PostgreSQL: a dropped connection (server
+// restart, network) is re-established for up to `reconnect_timeout_ms` and the
+// call is retried; a batch whose commit was in doubt is retried safely, since
+// episodes are keyed by source_key() (already stored ones come back as -1).
+// Thread-safety: one MemoryStore object per thread (one connection each).
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
@@ -34,7 +56,27 @@ namespace episodic {
 
 /// 'EPIM' — identifies an episodic memory among SQLite files.
 constexpr int32_t kMemoryApplicationId = 0x4550494D;
-constexpr int kMemorySchemaVersion = 1;
+/// The schema version this build writes (and the newest it reads).
+/// 1: the first memory; 2: episodes.robot (provenance) and the change log.
+constexpr int kMemorySchemaVersion = 2;
+
+/// Where a memory lives: a SQLite file or a PostgreSQL database.
+struct MemoryLocator {
+  enum class Kind { kSqliteFile, kPostgres };
+  Kind kind = Kind::kSqliteFile;
+  std::string text;     ///< as given (a connection string may hold a password)
+  std::string display;  ///< for messages: any password replaced by "***"
+  bool is_file() const { return kind == Kind::kSqliteFile; }
+};
+
+/// Parses a --memory argument. `postgresql://` and `postgres://` (any case)
+/// are PostgreSQL connection strings; a text with another URI scheme
+/// (`xyz://...`), or `postgresql:`/`postgres:` without `//`, throws a one-line
+/// Error; anything else is a file path.
+MemoryLocator parse_memory_locator(const std::string& text);
+/// `text` with a password (URI user info or `password=` parameter) replaced
+/// by "***"; other texts are returned unchanged.
+std::string redact_locator(const std::string& text);
 
 /// What a memory was built with; fixed when the memory is created.
 struct MemoryHeader {
@@ -65,6 +107,11 @@ struct NewEpisode {
   std::string split;                     ///< dataset split, or ""
   std::vector<float> latent;             ///< [latent_dim]
   std::vector<KeyFrame> key_frames;
+  std::string robot;                     ///< robot or site that recorded it ("" = unknown)
+  /// Copying a memory only: keep this id and creation time (a new episode
+  /// leaves both unset; the store assigns the next id and the current time).
+  std::optional<int64_t> id;
+  std::string created_at;
 };
 
 struct Episode {
@@ -76,6 +123,7 @@ struct Episode {
   std::string model_fingerprint;
   std::string created_at;              ///< ISO 8601 UTC
   std::vector<KeyFrame> key_frames;    ///< empty unless asked for
+  std::string robot;                   ///< robot or site that recorded it ("" = unknown)
 };
 
 /// All latents of a memory, for building an index or exporting.
@@ -83,6 +131,7 @@ struct LatentTable {
   int64_t dim = 0;
   std::vector<int64_t> ids;            ///< [n] episode ids, ascending
   std::vector<std::string> labels;     ///< [n] ("" when unknown)
+  std::vector<std::string> robots;     ///< [n] ("" when unknown)
   std::vector<float> data;             ///< [n, dim] row-major
   int64_t size() const { return static_cast<int64_t>(ids.size()); }
 };
@@ -91,6 +140,21 @@ struct LatentTable {
 std::string source_key(const std::string& source, std::optional<double> start_s,
                        std::optional<double> end_s);
 
+/// One entry of a memory's change log: an episode added or removed by the
+/// transaction that brought change_seq() to `seq`.
+struct MemoryChange {
+  int64_t seq = 0;
+  int64_t id = 0;
+  bool removed = false;  ///< false: added
+};
+
+/// What changed after a given change_seq(); see MemoryStore::changes_since().
+struct MemoryChanges {
+  int64_t seq = 0;                    ///< the memory's change_seq() these bring a follower to
+  bool reset = false;                 ///< the log does not reach back: reload everything
+  std::vector<MemoryChange> changes;  ///< in commit order (empty when reset)
+};
+
 class MemoryStore {
  public:
   struct Options {
@@ -98,24 +162,41 @@ class MemoryStore {
     bool read_only = false;
     /// How long to wait for a lock held by another process (ms).
     int busy_timeout_ms = 30000;
+    /// PostgreSQL: how long to keep re-establishing a dropped connection
+    /// before a call fails (ms; 0 = fail at once).
+    int reconnect_timeout_ms = 30000;
   };
 
-  /// Opens an existing memory. Throws Error naming the file when it is
-  /// missing, not SQLite, not a memory, of another schema version, or corrupt.
+  /// Opens an existing memory at `path`, a locator (see parse_memory_locator;
+  /// a connection string travels in the path unchanged). Throws Error naming
+  /// the memory when it is missing, not SQLite, not a memory, of a newer
+  /// schema version, unreachable, or corrupt.
   static MemoryStore open(const std::filesystem::path& path, const Options& opt);
   static MemoryStore open(const std::filesystem::path& path) { return open(path, Options{}); }
   /// Creates a new memory with `header`, or opens an existing one and checks
   /// that its latent_dim and model fingerprint equal header's (Error naming
-  /// the model the memory was built with otherwise).
+  /// the model the memory was built with otherwise). A PostgreSQL database
+  /// must exist; the memory's tables are created in it.
   static MemoryStore create_or_open(const std::filesystem::path& path, const MemoryHeader& header);
+  static MemoryStore create_or_open(const std::filesystem::path& path, const MemoryHeader& header,
+                                    const Options& opt);
 
+  /// The memory for messages: a file path, or the connection string with its
+  /// password replaced by "***" (never the password).
   const std::filesystem::path& path() const;
+  const MemoryLocator& locator() const;
+  /// The schema version of the memory as opened (kMemorySchemaVersion, or an
+  /// older one when an old memory was opened read-only).
+  int schema_version() const;
+  /// The migrations recorded in the memory, e.g. {"2": "2026-12-16T15:40:00Z from version 1"}.
+  std::map<std::string, std::string> migrations() const;
   const MemoryHeader& header() const;
   int64_t size() const;
 
   /// True when an episode with this source_key() is stored.
   bool contains(const std::string& key) const;
-  /// Stores the batch in one transaction; returns the new ids in order.
+  /// Stores the batch in one transaction; returns the new ids in order, -1
+  /// for an episode whose source_key() is already stored (skipped).
   /// Throws Error (storing nothing) for a latent of the wrong size.
   std::vector<int64_t> insert_batch(const std::vector<NewEpisode>& batch);
   /// std::nullopt when no episode has this id.
@@ -130,6 +211,31 @@ class MemoryStore {
   /// (count, highest id, and a running change counter).
   std::string content_stamp() const;
 
+  /// Followers (a long-running reader keeping its own index, e.g. `serve`):
+  ///
+  ///   int64_t seq = store.change_seq();        // first, then
+  ///   LatentTable t = store.latents();         // the snapshot to index
+  ///   for (;;) {
+  ///     store.wait_for_change(seq, 1000);      // returns early on a change
+  ///     MemoryChanges c = store.changes_since(seq);
+  ///     if (c.reset) { /* reload: latents() */ } else { /* apply c.changes in order */ }
+  ///     seq = c.seq;
+  ///   }
+  ///
+  /// Reading change_seq() before latents() may replay an addition already in
+  /// the snapshot (apply additions by id, idempotently), never miss one.
+  /// change_seq() grows by one per committed insert_batch()/remove().
+  int64_t change_seq() const;
+  /// The episodes added and removed after `seq`, in commit order. `reset` is
+  /// set when the log does not reach back to `seq` (a memory migrated from
+  /// schema 1 logs from its migration on; one opened read-only at schema 1
+  /// has no log).
+  MemoryChanges changes_since(int64_t seq) const;
+  /// Blocks until change_seq() > seq or `timeout_ms` passed; true when it
+  /// changed. PostgreSQL: woken by LISTEN/NOTIFY at each commit (any writer,
+  /// any machine). SQLite: polls the file's revision every 20 ms.
+  bool wait_for_change(int64_t seq, int timeout_ms) const;
+
   /// Named blobs stored with the memory (fitted transforms), with the
   /// content_stamp() they were made for.
   struct Blob {
@@ -139,14 +245,17 @@ class MemoryStore {
   std::optional<Blob> get_blob(const std::string& name) const;
   void put_blob(const std::string& name, const Blob& blob);
 
-  /// Full integrity check (PRAGMA integrity_check); "ok" or the problems.
+  /// Full integrity check: "ok" or the problems. SQLite: PRAGMA
+  /// integrity_check plus the checks below; PostgreSQL (whose pages the server
+  /// checks itself): every latent of latent_dim floats and of the memory's
+  /// model, key frames non-empty, ids below the id sequence, meta complete.
   std::string integrity_check() const;
 
   MemoryStore(MemoryStore&&) noexcept;
   MemoryStore& operator=(MemoryStore&&) noexcept;
   ~MemoryStore();
 
-  struct Impl;  ///< opaque (the SQLite connection)
+  struct Impl;  ///< opaque (the backend: memory/store_backend.h)
 
  private:
   explicit MemoryStore(std::unique_ptr<Impl> impl);

@@ -1,5 +1,9 @@
-// The SQLite store: round trips, skipping, version/identity checks, corrupt
-// files (leveldb-style), concurrent readers and a real SIGKILL of a writer.
+// The store, one typed suite run against both backends (a SQLite file and a
+// throw-away PostgreSQL server): round trips, skipping, identity and version
+// checks, migration from schema 1, provenance, the change log and followers,
+// concurrent readers and writers, a real SIGKILL of a writer. Then what only
+// one backend has: damaged SQLite files, a checked-in schema-1 file; server
+// restarts, dropped connections and passwords for PostgreSQL.
 #include "memory/memory_store.h"
 
 #include <gtest/gtest.h>
@@ -8,13 +12,25 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
 #include <chrono>
+#include <cstring>
 #include <fstream>
 #include <iostream>
+#include <memory>
+#include <set>
 #include <thread>
 
+#include "memory/memory.h"
+#include "memory/store_backend.h"
+#include "memory/testing/pg_server.h"
 #include "memory/testing/python_ref.h"
 #include "util/error.h"
+
+#ifndef EPISODIC_TESTDATA
+#error "EPISODIC_TESTDATA must name src/memory/testdata"
+#endif
 
 namespace episodic {
 namespace {
@@ -41,7 +57,13 @@ NewEpisode episode(int i, int64_t dim, const std::string& label = "") {
   return e;
 }
 
-void exec_sql(const std::filesystem::path& db, const std::string& sql) {
+std::vector<NewEpisode> batch_of(int first, int n, int64_t dim) {
+  std::vector<NewEpisode> b;
+  for (int i = first; i < first + n; ++i) b.push_back(episode(i, dim));
+  return b;
+}
+
+void exec_sqlite(const std::filesystem::path& db, const std::string& sql) {
   sqlite3* h = nullptr;
   ASSERT_EQ(sqlite3_open(db.c_str(), &h), SQLITE_OK);
   char* err = nullptr;
@@ -52,27 +74,96 @@ void exec_sql(const std::filesystem::path& db, const std::string& sql) {
   ASSERT_EQ(rc, SQLITE_OK) << msg;
 }
 
-// The error every bad file must give: an episodic::Error, one line, naming the file.
+// The error every bad memory must give: an episodic::Error, one line, naming it.
 template <typename F>
-void expect_one_line_error(F&& f, const std::filesystem::path& file, const std::string& part) {
+void expect_one_line_error(F&& f, const std::string& memory, const std::string& part) {
   try {
     f();
-    ADD_FAILURE() << "no error for " << file;
+    ADD_FAILURE() << "no error for " << memory;
   } catch (const Error& e) {
     const std::string msg = e.what();
     EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
-    EXPECT_NE(msg.find(file.string()), std::string::npos) << msg;
+    EXPECT_NE(msg.find(memory), std::string::npos) << msg;
     EXPECT_NE(msg.find(part), std::string::npos) << msg;
     std::cout << "  error: " << msg << "\n";
   }
 }
 
-TEST(MemoryStore, RoundTripSkipAndRemove) {
+std::string read_bytes(const std::filesystem::path& f) {
+  std::ifstream in(f, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+// ---- the two backends ---------------------------------------------------------
+
+// One server per test process, started on first use; only this process stops it.
+testing::PgServer& pg() {
+  static std::unique_ptr<testing::PgServer> server = std::make_unique<testing::PgServer>();
+  return *server;
+}
+
+struct SqliteBackend {
+  static constexpr const char* kName = "Sqlite";
   TempDir dir;
-  const auto db = dir / "m.db";
+  int n = 0;
+  /// A locator where no memory exists yet.
+  std::string fresh() { return (dir / ("m" + std::to_string(++n) + ".db")).string(); }
+  void exec(const std::string& loc, const std::string& sql) { exec_sqlite(loc, sql); }
+  std::string bytes_literal(const std::string& hex) { return "x'" + hex + "'"; }
+  void set_version(const std::string& loc, int v) {
+    exec(loc, "PRAGMA user_version = " + std::to_string(v));
+  }
+  void create_at(const std::string& loc, const MemoryHeader& h, int version) {
+    create_sqlite(parse_memory_locator(loc), h, version);
+  }
+  void ids_inserted(const std::string&) {}  // AUTOINCREMENT follows explicit ids
+};
+
+struct PostgresBackend {
+  static constexpr const char* kName = "Postgres";
+  std::string fresh() {
+    static int n = 0;  // databases are per server, i.e. per process
+    return pg().create_database("m" + std::to_string(getpid()) + "_" + std::to_string(++n));
+  }
+  static std::string db_of(const std::string& loc) {
+    const size_t a = loc.find(":///") + 4;
+    return loc.substr(a, loc.find('?') - a);
+  }
+  void exec(const std::string& loc, const std::string& sql) { pg().sql(db_of(loc), sql); }
+  std::string bytes_literal(const std::string& hex) { return "'\\x" + hex + "'::bytea"; }
+  void set_version(const std::string& loc, int v) {
+    exec(loc, "UPDATE meta SET value = '" + std::to_string(v) + "' WHERE key = 'schema_version'");
+  }
+  void create_at(const std::string& loc, const MemoryHeader& h, int version) {
+    create_postgres(parse_memory_locator(loc), h, version, MemoryStore::Options{});
+  }
+  /// After rows with explicit ids: the sequence past them, as the store keeps it.
+  void ids_inserted(const std::string& loc) {
+    exec(loc, "SELECT setval(pg_get_serial_sequence('episodes', 'id'), (SELECT MAX(id) FROM episodes))");
+  }
+};
+
+template <typename B>
+class StoreTest : public ::testing::Test {
+ protected:
+  B backend;
+};
+
+struct BackendNames {
+  template <typename B>
+  static std::string GetName(int) {
+    return B::kName;
+  }
+};
+using Backends = ::testing::Types<SqliteBackend, PostgresBackend>;
+TYPED_TEST_SUITE(StoreTest, Backends, BackendNames);
+
+TYPED_TEST(StoreTest, RoundTripSkipAndRemove) {
+  const std::string db = this->backend.fresh();
   {
     MemoryStore s = MemoryStore::create_or_open(db, header(8));
     EXPECT_EQ(s.size(), 0);
+    EXPECT_EQ(s.schema_version(), kMemorySchemaVersion);
     NewEpisode seg = episode(2, 8, "push");
     seg.start_s = 1.5;
     seg.end_s = 3.0;
@@ -92,6 +183,7 @@ TEST(MemoryStore, RoundTripSkipAndRemove) {
   EXPECT_EQ(s.header().latent_dim, 8);
   EXPECT_EQ(s.header().model_fingerprint, "00000000000000aa");
   EXPECT_EQ(s.header().model_name, "tiny");
+  EXPECT_EQ(s.header().model_checkpoint, "/models/tiny.pt");
   EXPECT_FALSE(s.header().created_at.empty());
   auto e = s.get(2, true);
   ASSERT_TRUE(e);
@@ -116,103 +208,226 @@ TEST(MemoryStore, RoundTripSkipAndRemove) {
   EXPECT_EQ(s.integrity_check(), "ok");
 }
 
-TEST(MemoryStore, WrongLatentSizeIsRefusedAndNothingStored) {
-  TempDir dir;
-  MemoryStore s = MemoryStore::create_or_open(dir / "m.db", header(8));
-  expect_one_line_error([&] { s.insert_batch({episode(1, 8), episode(2, 7)}); }, dir / "m.db",
-                        "has a latent of 7 floats, the memory holds 8-d latents");
+// Latents are stored as their float32 bytes: any bit pattern comes back the same.
+TYPED_TEST(StoreTest, LatentsAndSegmentsAreByteExact) {
+  const std::string db = this->backend.fresh();
+  MemoryStore s = MemoryStore::create_or_open(db, header(6));
+  NewEpisode e = episode(1, 6);
+  e.latent = {0.1f, -0.0f, 1e-38f, 3.4028235e38f, 1.17549435e-38f / 4, -123.456789f};
+  e.start_s = 0.1 + 0.2;  // not a short decimal
+  e.end_s = 1.0 / 3.0;
+  e.key_frames = {{0, "jpg", std::string("\0\xff\x01binary\0", 10)}, {4, "png", "x"}};
+  const int64_t id = s.insert_batch({e})[0];
+  auto back = MemoryStore::open(db).get(id, true);
+  ASSERT_TRUE(back);
+  ASSERT_EQ(back->latent.size(), 6u);
+  EXPECT_EQ(std::memcmp(back->latent.data(), e.latent.data(), 6 * sizeof(float)), 0);
+  EXPECT_EQ(*back->start_s, *e.start_s);
+  EXPECT_EQ(*back->end_s, *e.end_s);
+  ASSERT_EQ(back->key_frames.size(), 2u);
+  EXPECT_EQ(back->key_frames[0].bytes, e.key_frames[0].bytes);
+  EXPECT_EQ(back->key_frames[1].index, 4);
+  EXPECT_TRUE(s.contains(source_key(e.source, e.start_s, e.end_s)));
+}
+
+TYPED_TEST(StoreTest, WrongLatentSizeIsRefusedAndNothingStored) {
+  const std::string db = this->backend.fresh();
+  MemoryStore s = MemoryStore::create_or_open(db, header(8));
+  expect_one_line_error([&] { s.insert_batch({episode(1, 8), episode(2, 7)}); },
+                        s.path().string(), "has a latent of 7 floats, the memory holds 8-d latents");
   EXPECT_EQ(s.size(), 0);
 }
 
-TEST(MemoryStore, StoredLatentOfWrongSizeGivesOneLineError) {
-  TempDir dir;
-  const auto db = dir / "m.db";
+TYPED_TEST(StoreTest, StoredLatentOfWrongSizeGivesOneLineError) {
+  const std::string db = this->backend.fresh();
   MemoryStore::create_or_open(db, header(8)).insert_batch({episode(1, 8)});
-  exec_sql(db, "UPDATE episodes SET latent = x'00000000' WHERE id = 1");
+  this->backend.exec(db, "UPDATE episodes SET latent = " + this->backend.bytes_literal("00000000") +
+                             " WHERE id = 1");
   MemoryStore s = MemoryStore::open(db);
-  expect_one_line_error([&] { s.latents(); }, db, "episode 1 has a latent of 4 bytes");
-  expect_one_line_error([&] { s.get(1, false); }, db, "expected 8 floats");
+  expect_one_line_error([&] { s.latents(); }, s.path().string(), "episode 1 has a latent of 4 bytes");
+  expect_one_line_error([&] { s.get(1, false); }, s.path().string(), "expected 8 floats");
+  EXPECT_NE(s.integrity_check().find("episode 1 has a latent of 4 bytes"), std::string::npos)
+      << s.integrity_check();
 }
 
-TEST(MemoryStore, OtherModelIsRefusedNamingTheMemorysModel) {
-  TempDir dir;
-  MemoryStore::create_or_open(dir / "m.db", header(8, "1111111111111111"));
-  expect_one_line_error(
-      [&] { MemoryStore::create_or_open(dir / "m.db", header(8, "2222222222222222")); },
-      dir / "m.db", "1111111111111111");
+TYPED_TEST(StoreTest, OtherModelIsRefusedNamingTheMemorysModel) {
+  const std::string db = this->backend.fresh();
+  MemoryStore::create_or_open(db, header(8, "1111111111111111"));
+  expect_one_line_error([&] { MemoryStore::create_or_open(db, header(8, "2222222222222222")); },
+                        redact_locator(db), "1111111111111111");
+  expect_one_line_error([&] { MemoryStore::create_or_open(db, header(9, "1111111111111111")); },
+                        redact_locator(db), "holds 8-d latents");
 }
 
-TEST(MemoryStore, MissingForeignAndNotSqliteFiles) {
-  TempDir dir;
-  expect_one_line_error([&] { MemoryStore::open(dir / "none.db"); }, dir / "none.db",
-                        "does not exist");
-  std::ofstream(dir / "text.db") << "hello, this is not a database at all";
-  expect_one_line_error([&] { MemoryStore::open(dir / "text.db"); }, dir / "text.db",
-                        "not a SQLite database");
-  std::ofstream(dir / "empty.db").close();
-  expect_one_line_error([&] { MemoryStore::open(dir / "empty.db"); }, dir / "empty.db",
-                        "not a SQLite database");
-  exec_sql(dir / "other.db", "CREATE TABLE t(x); INSERT INTO t VALUES(1);");
-  expect_one_line_error([&] { MemoryStore::open(dir / "other.db"); }, dir / "other.db",
-                        "not an episodic memory");
+TYPED_TEST(StoreTest, NewerSchemaVersionIsRefused) {
+  const std::string db = this->backend.fresh();
+  MemoryStore::create_or_open(db, header(4));
+  this->backend.set_version(db, 7);
+  expect_one_line_error([&] { MemoryStore::open(db); }, redact_locator(db), "schema version 7");
+  expect_one_line_error([&] { MemoryStore::open(db, {true, 30000}); }, redact_locator(db),
+                        "this episodic reads versions 1 to 2");
 }
 
-TEST(MemoryStore, WrongSchemaVersion) {
-  TempDir dir;
-  MemoryStore::create_or_open(dir / "m.db", header(4));
-  exec_sql(dir / "m.db", "PRAGMA user_version = 7");
-  expect_one_line_error([&] { MemoryStore::open(dir / "m.db"); }, dir / "m.db",
-                        "schema version 7");
+TYPED_TEST(StoreTest, BlobsCarryTheirStamp) {
+  MemoryStore s = MemoryStore::create_or_open(this->backend.fresh(), header(4));
+  EXPECT_FALSE(s.get_blob("pca/none"));
+  s.put_blob("pca/class-mean:3", {s.content_stamp(), std::string("by\0tes", 6)});
+  auto b = s.get_blob("pca/class-mean:3");
+  ASSERT_TRUE(b);
+  EXPECT_EQ(b->bytes, std::string("by\0tes", 6));
+  EXPECT_EQ(b->stamp, s.content_stamp());
+  s.insert_batch({episode(1, 4)});
+  EXPECT_NE(s.get_blob("pca/class-mean:3")->stamp, s.content_stamp());
+  s.put_blob("pca/class-mean:3", {s.content_stamp(), "new"});
+  EXPECT_EQ(s.get_blob("pca/class-mean:3")->bytes, "new");
 }
 
-// Writes a memory with enough episodes to span many pages, checkpointed into
-// the main file so that damaging the file damages the data.
-std::filesystem::path big_memory(const TempDir& dir) {
-  const auto db = dir / "big.db";
+TYPED_TEST(StoreTest, ProvenanceIsStoredShownAndFilteredInRecall) {
+  const std::string db = this->backend.fresh();
   {
-    MemoryStore s = MemoryStore::create_or_open(db, header(256));
-    for (int b = 0; b < 4; ++b) {
-      std::vector<NewEpisode> batch;
-      for (int i = 0; i < 25; ++i) batch.push_back(episode(b * 25 + i, 256, "c"));
-      s.insert_batch(batch);
+    MemoryStore s = MemoryStore::create_or_open(db, header(4));
+    std::vector<NewEpisode> b;
+    for (int i = 0; i < 6; ++i) {
+      NewEpisode e = episode(i, 4, i % 2 ? "push" : "pull");
+      e.robot = i < 4 ? "arm-a" : "arm-b";
+      b.push_back(e);
     }
+    s.insert_batch(b);
   }
-  exec_sql(db, "PRAGMA wal_checkpoint(TRUNCATE); PRAGMA journal_mode = DELETE;");
-  return db;
+  MemoryStore s = MemoryStore::open(db, {true, 30000});
+  EXPECT_EQ(s.get(1, false)->robot, "arm-a");
+  EXPECT_EQ(s.list().back().robot, "arm-b");
+  EXPECT_EQ(s.latents().robots, (std::vector<std::string>{"arm-a", "arm-a", "arm-a", "arm-a",
+                                                          "arm-b", "arm-b"}));
+  Memory m = Memory::open(db);
+  RecallOptions opt;
+  opt.top = 10;
+  const std::vector<float> q = episode(5, 4).latent;  // arm-b's
+  EXPECT_EQ(m.recall(q, opt).size(), 6u);
+  opt.robot = "arm-a";
+  auto a = m.recall(q, opt);
+  ASSERT_EQ(a.size(), 4u);
+  for (const Match& x : a) EXPECT_EQ(x.robot, "arm-a");
+  opt.robot = "arm-b";
+  auto b = m.recall(q, opt);
+  ASSERT_EQ(b.size(), 2u);
+  EXPECT_EQ(b[0].id, 6);
+  EXPECT_EQ(b[0].robot, "arm-b");
+  opt.robot = "nobody";
+  EXPECT_TRUE(m.recall(q, opt).empty());
 }
 
-TEST(MemoryStore, TruncatedFileGivesOneLineError) {
-  TempDir dir;
-  const auto db = big_memory(dir);
-  std::filesystem::resize_file(db, std::filesystem::file_size(db) / 3);
-  expect_one_line_error([&] { MemoryStore::open(db).latents(); }, db, "");
-}
-
-TEST(MemoryStore, OverwrittenPagesGiveOneLineError) {
-  TempDir dir;
-  const auto db = big_memory(dir);
-  const auto size = std::filesystem::file_size(db);
+// A memory of schema 1 (as every memory was before provenance): read as it is
+// when opened read-only, migrated in one recorded transaction when opened for
+// writing, and nothing it held changes.
+TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
+  const std::string db = this->backend.fresh();
+  this->backend.create_at(db, header(4), 1);
+  const std::string lat = this->backend.bytes_literal("0000803f000000400000404000008040");  // 1 2 3 4
+  this->backend.exec(db,
+                     "INSERT INTO episodes(id, source_key, source, clip_id, label, split, latent, "
+                     "model_fingerprint, created_at) VALUES (7, '/v1/a.webm', '/v1/a.webm', 'a', "
+                     "'wave', 'train', " + lat + ", '00000000000000aa', '2026-01-02T03:04:05Z');"
+                     "INSERT INTO key_frames VALUES (7, 0, 'png', " +
+                         this->backend.bytes_literal("89504e47") + ");"
+                     "UPDATE meta SET value = '5' WHERE key = 'revision'");
+  this->backend.ids_inserted(db);
   {
-    std::fstream f(db, std::ios::in | std::ios::out | std::ios::binary);
-    // Garbage over every page after the first few (b-tree pages of episodes).
-    for (std::streamoff off = 4096 * 3; off + 64 < static_cast<std::streamoff>(size); off += 4096) {
-      f.seekp(off);
-      const std::string junk(64, '\xA7');
-      f.write(junk.data(), static_cast<std::streamsize>(junk.size()));
-    }
+    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    EXPECT_EQ(r.schema_version(), 1);
+    EXPECT_TRUE(r.migrations().empty());
+    auto e = r.get(7, true);
+    ASSERT_TRUE(e);
+    EXPECT_EQ(e->robot, "");
+    EXPECT_EQ(e->latent, (std::vector<float>{1, 2, 3, 4}));
+    EXPECT_EQ(r.latents().robots, std::vector<std::string>{""});
+    EXPECT_EQ(r.change_seq(), 5);
+    EXPECT_TRUE(r.changes_since(4).reset);  // schema 1 has no change log
   }
-  expect_one_line_error(
-      [&] {
-        MemoryStore s = MemoryStore::open(db);
-        s.latents();
-        for (const auto& e : s.list()) s.get(e.id, true);
-      },
-      db, "corrupt");
+  {  // still version 1: reading changed nothing
+    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    EXPECT_EQ(r.schema_version(), 1);
+  }
+  MemoryStore w = MemoryStore::open(db);
+  EXPECT_EQ(w.schema_version(), 2);
+  const auto mig = w.migrations();
+  ASSERT_EQ(mig.size(), 1u);
+  EXPECT_NE(mig.at("2").find("from version 1"), std::string::npos) << mig.at("2");
+  auto e = w.get(7, true);
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->latent, (std::vector<float>{1, 2, 3, 4}));
+  EXPECT_EQ(e->created_at, "2026-01-02T03:04:05Z");
+  EXPECT_EQ(e->label, "wave");
+  EXPECT_EQ(e->key_frames.at(0).bytes, "\x89PNG");
+  EXPECT_EQ(w.change_seq(), 5);
+  EXPECT_TRUE(w.changes_since(4).reset);    // before the log starts
+  EXPECT_FALSE(w.changes_since(5).reset);   // from the migration on
+  NewEpisode n = episode(1, 4);
+  n.robot = "arm-a";
+  const int64_t id = w.insert_batch({n})[0];
+  EXPECT_GT(id, 7);
+  MemoryChanges c = w.changes_since(5);
+  ASSERT_EQ(c.changes.size(), 1u);
+  EXPECT_EQ(c.changes[0].id, id);
+  EXPECT_EQ(MemoryStore::open(db, {true, 30000}).get(id, false)->robot, "arm-a");
+  EXPECT_EQ(w.integrity_check(), "ok");
 }
 
-TEST(MemoryStore, ReadersWorkWhileAnotherProcessWrites) {
-  TempDir dir;
-  const auto db = dir / "m.db";
+TYPED_TEST(StoreTest, ChangeLogAndFollowers) {
+  const std::string db = this->backend.fresh();
+  MemoryStore w = MemoryStore::create_or_open(db, header(4));
+  MemoryStore f = MemoryStore::open(db, {true, 30000});
+  const int64_t seq0 = f.change_seq();
+  EXPECT_EQ(seq0, 0);
+  EXPECT_FALSE(f.wait_for_change(seq0, 50));
+  auto ids = w.insert_batch(batch_of(0, 3, 4));
+  w.remove(ids[1]);
+  MemoryChanges c = f.changes_since(seq0);
+  EXPECT_FALSE(c.reset);
+  EXPECT_EQ(c.seq, 2);
+  ASSERT_EQ(c.changes.size(), 4u);
+  EXPECT_EQ(c.changes[0].id, ids[0]);
+  EXPECT_FALSE(c.changes[0].removed);
+  EXPECT_EQ(c.changes[3].id, ids[1]);
+  EXPECT_TRUE(c.changes[3].removed);
+  EXPECT_EQ(c.changes[3].seq, 2);
+  EXPECT_TRUE(f.changes_since(c.seq).changes.empty());
+  EXPECT_TRUE(f.changes_since(99).reset);  // ahead of the memory: reload
+
+  // A follower waiting in another thread is woken by a writer's commit.
+  std::atomic<bool> woke{false};
+  std::thread follower([&] {
+    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    woke = r.wait_for_change(c.seq, 10000);
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(150));
+  const auto t0 = std::chrono::steady_clock::now();
+  w.insert_batch(batch_of(10, 1, 4));
+  follower.join();
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_TRUE(woke);
+  std::cout << "  follower woke " << ms << " ms after the commit began\n";
+  EXPECT_EQ(f.changes_since(c.seq).changes.size(), 1u);
+}
+
+// Copying keeps ids; the next new episode still gets a fresh id.
+TYPED_TEST(StoreTest, GivenIdsAreKeptAndNeverReused) {
+  MemoryStore s = MemoryStore::create_or_open(this->backend.fresh(), header(4));
+  NewEpisode e = episode(1, 4);
+  e.id = 40;
+  e.created_at = "2025-05-05T05:05:05Z";
+  EXPECT_EQ(s.insert_batch({e})[0], 40);
+  EXPECT_EQ(s.get(40, false)->created_at, "2025-05-05T05:05:05Z");
+  EXPECT_EQ(s.insert_batch({episode(2, 4)})[0], 41);
+  NewEpisode clash = episode(3, 4);
+  clash.id = 40;
+  EXPECT_THROW(s.insert_batch({clash}), Error);
+  EXPECT_EQ(s.size(), 2);
+  EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+TYPED_TEST(StoreTest, ReadersWorkWhileAnotherProcessWrites) {
+  const std::string db = this->backend.fresh();
   MemoryStore::create_or_open(db, header(64));
   const pid_t child = fork();
   ASSERT_GE(child, 0);
@@ -221,9 +436,7 @@ TEST(MemoryStore, ReadersWorkWhileAnotherProcessWrites) {
     try {
       MemoryStore w = MemoryStore::open(db);
       for (int b = 0; b < 30; ++b) {
-        std::vector<NewEpisode> batch;
-        for (int i = 0; i < 4; ++i) batch.push_back(episode(b * 4 + i, 64));
-        w.insert_batch(batch);
+        w.insert_batch(batch_of(b * 4, 4, 64));
         std::this_thread::sleep_for(std::chrono::milliseconds(5));
       }
     } catch (...) {
@@ -249,9 +462,84 @@ TEST(MemoryStore, ReadersWorkWhileAnotherProcessWrites) {
   EXPECT_EQ(MemoryStore::open(db).size(), 120);
 }
 
-TEST(MemoryStore, SigkillLosesNoCommittedBatchAndRerunCompletes) {
-  TempDir dir;
-  const auto db = dir / "m.db";
+// Four processes memorise the same 40 sources (batches of 5, each in its own
+// order) into one memory: every source is stored once, by exactly one of
+// them, and a reader never sees half a batch.
+TYPED_TEST(StoreTest, FourWritersAtOnceLoseNothingAndStoreNothingTwice) {
+  const std::string db = this->backend.fresh();
+  constexpr int kWriters = 4, kBatches = 8, kPer = 5;
+  MemoryStore::create_or_open(db, header(32));
+  int pipefd[2];
+  ASSERT_EQ(pipe(pipefd), 0);
+  std::vector<pid_t> kids;
+  for (int w = 0; w < kWriters; ++w) {
+    const pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      close(pipefd[0]);
+      int stored = 0;
+      try {
+        MemoryStore s = MemoryStore::open(db);
+        for (int k = 0; k < kBatches; ++k) {
+          const int b = (k * (2 * w + 1) + w) % kBatches;  // a different order per writer
+          std::vector<NewEpisode> batch = batch_of(b * kPer, kPer, 32);
+          for (auto& e : batch) e.robot = "robot-" + std::to_string(w);
+          for (int64_t id : s.insert_batch(batch)) stored += id >= 0;
+        }
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "writer %d: %s\n", w, e.what());
+        _exit(3);
+      }
+      if (write(pipefd[1], &stored, sizeof(stored)) != sizeof(stored)) _exit(4);
+      _exit(0);
+    }
+    kids.push_back(pid);
+  }
+  close(pipefd[1]);
+  // Read while they write.
+  {
+    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    for (int i = 0; i < 200 && r.size() < kBatches * kPer; ++i) {
+      EXPECT_EQ(r.latents().size() % kPer, 0) << "a reader saw half a batch";
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+  }
+  int total = 0;
+  for (int w = 0; w < kWriters; ++w) {
+    int n = 0;
+    ASSERT_EQ(read(pipefd[0], &n, sizeof(n)), static_cast<ssize_t>(sizeof(n)));
+    total += n;
+  }
+  close(pipefd[0]);
+  for (pid_t k : kids) {
+    int status = 0;
+    ASSERT_EQ(waitpid(k, &status, 0), k);
+    ASSERT_TRUE(WIFEXITED(status));
+    EXPECT_EQ(WEXITSTATUS(status), 0);
+  }
+  EXPECT_EQ(total, kBatches * kPer) << "the writers' stored counts must add up to the sources";
+  MemoryStore s = MemoryStore::open(db);
+  EXPECT_EQ(s.size(), kBatches * kPer);
+  std::set<std::string> sources;
+  for (const Episode& e : s.list()) sources.insert(e.source);
+  EXPECT_EQ(sources.size(), static_cast<size_t>(kBatches * kPer));
+  // Each batch was stored whole by one writer.
+  for (int b = 0; b < kBatches; ++b) {
+    std::set<std::string> robots;
+    for (const Episode& e : s.list())
+      if (std::stoi(e.clip_id.substr(4)) / kPer == b) robots.insert(e.robot);
+    EXPECT_EQ(robots.size(), 1u) << "batch " << b;
+  }
+  LatentTable t = s.latents();
+  for (int64_t i = 0; i < t.size(); ++i) {
+    const int src = std::stoi(s.get(t.ids[i], false)->clip_id.substr(4));
+    EXPECT_EQ(t.data[i * 32 + 1], static_cast<float>(src * 100 + 1));
+  }
+  EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+TYPED_TEST(StoreTest, SigkillLosesNoCommittedBatchAndRerunCompletes) {
+  const std::string db = this->backend.fresh();
   const int64_t dim = 2000, per_batch = 8, batches = 200;
   MemoryStore::create_or_open(db, header(dim));
   int pipefd[2];
@@ -262,9 +550,7 @@ TEST(MemoryStore, SigkillLosesNoCommittedBatchAndRerunCompletes) {
     close(pipefd[0]);
     MemoryStore w = MemoryStore::open(db);
     for (int b = 0; b < batches; ++b) {
-      std::vector<NewEpisode> batch;
-      for (int i = 0; i < per_batch; ++i) batch.push_back(episode(b * per_batch + i, dim));
-      w.insert_batch(batch);
+      w.insert_batch(batch_of(b * per_batch, per_batch, dim));
       const char c = 1;
       if (write(pipefd[1], &c, 1) != 1) _exit(4);
     }
@@ -294,10 +580,8 @@ TEST(MemoryStore, SigkillLosesNoCommittedBatchAndRerunCompletes) {
   // Re-running over all sources skips the stored ones and completes the rest.
   for (int b = 0; b < batches; ++b) {
     std::vector<NewEpisode> batch;
-    for (int i = 0; i < per_batch; ++i) {
-      NewEpisode e = episode(b * per_batch + i, dim);
+    for (NewEpisode& e : batch_of(b * per_batch, per_batch, dim))
       if (!s.contains(source_key(e.source, e.start_s, e.end_s))) batch.push_back(std::move(e));
-    }
     if (!batch.empty()) s.insert_batch(batch);
   }
   EXPECT_EQ(s.size(), batches * per_batch);
@@ -306,17 +590,288 @@ TEST(MemoryStore, SigkillLosesNoCommittedBatchAndRerunCompletes) {
     EXPECT_EQ(t.data[i * dim + 1], static_cast<float>(i * 100 + 1)) << "episode " << t.ids[i];
 }
 
-TEST(MemoryStore, BlobsCarryTheirStamp) {
+// ---- locators -------------------------------------------------------------------
+
+TEST(MemoryLocator, SchemesAndPasswords) {
+  EXPECT_TRUE(parse_memory_locator("robot.db").is_file());
+  EXPECT_TRUE(parse_memory_locator("/data/a:b.db").is_file());
+  EXPECT_TRUE(parse_memory_locator("run:3/robot.db").is_file());  // a colon, no scheme://
+  EXPECT_FALSE(parse_memory_locator("postgresql:///memory?host=/run/postgresql").is_file());
+  EXPECT_FALSE(parse_memory_locator("postgres://robot@db.lab:5432/memory").is_file());
+  EXPECT_FALSE(parse_memory_locator("PostgreSQL://db/memory").is_file());
+  for (const std::string bad : {"xyz://host/db", "sqlite:///a.db", "file://a.db"})
+    expect_one_line_error([&] { parse_memory_locator(bad); }, bad, "unknown scheme");
+  for (const std::string bad : {"postgresql:/postgres?host=/run/postgresql", "postgres:memory"})
+    expect_one_line_error([&] { parse_memory_locator(bad); }, bad,
+                          "is not a PostgreSQL connection string");
+  EXPECT_EQ(redact_locator("postgresql://robot:s3cr%40t@db:5432/m?sslmode=require"),
+            "postgresql://robot:***@db:5432/m?sslmode=require");
+  EXPECT_EQ(redact_locator("postgresql:///m?user=r&password=hunter2&host=/tmp"),
+            "postgresql:///m?user=r&password=***&host=/tmp");
+  EXPECT_EQ(redact_locator("postgresql://robot@db/m"), "postgresql://robot@db/m");
+  EXPECT_EQ(parse_memory_locator("postgresql://u:pw@h/m").display, "postgresql://u:***@h/m");
+  expect_one_line_error([&] { MemoryStore::open("xyz://a/b"); }, "xyz://a/b", "unknown scheme");
+  expect_one_line_error([&] { MemoryStore::create_or_open("xyz://a/b", header(4)); }, "xyz://a/b",
+                        "unknown scheme");
+  EXPECT_FALSE(std::filesystem::exists("xyz:"));
+}
+
+// ---- SQLite files only -------------------------------------------------------------
+
+TEST(SqliteStore, MissingForeignAndNotSqliteFiles) {
   TempDir dir;
-  MemoryStore s = MemoryStore::create_or_open(dir / "m.db", header(4));
-  EXPECT_FALSE(s.get_blob("pca/none"));
-  s.put_blob("pca/class-mean:3", {s.content_stamp(), "bytes"});
-  auto b = s.get_blob("pca/class-mean:3");
-  ASSERT_TRUE(b);
-  EXPECT_EQ(b->bytes, "bytes");
-  EXPECT_EQ(b->stamp, s.content_stamp());
-  s.insert_batch({episode(1, 4)});
-  EXPECT_NE(s.get_blob("pca/class-mean:3")->stamp, s.content_stamp());
+  expect_one_line_error([&] { MemoryStore::open(dir / "none.db"); }, (dir / "none.db").string(),
+                        "does not exist");
+  std::ofstream(dir / "text.db") << "hello, this is not a database at all";
+  expect_one_line_error([&] { MemoryStore::open(dir / "text.db"); }, (dir / "text.db").string(),
+                        "not a SQLite database");
+  std::ofstream(dir / "empty.db").close();
+  expect_one_line_error([&] { MemoryStore::open(dir / "empty.db"); }, (dir / "empty.db").string(),
+                        "not a SQLite database");
+  exec_sqlite(dir / "other.db", "CREATE TABLE t(x); INSERT INTO t VALUES(1);");
+  expect_one_line_error([&] { MemoryStore::open(dir / "other.db"); }, (dir / "other.db").string(),
+                        "not an episodic memory");
+}
+
+// A memory file written by the schema-1 code (src/memory/testdata/memory_v1.db:
+// 4 episodes stored, episode 2 removed, a PCA blob).
+TEST(SqliteStore, CheckedInVersion1FileIsReadUnchangedAndMigrated) {
+  TempDir dir;
+  const auto db = dir / "v1.db";
+  std::filesystem::copy_file(std::filesystem::path(EPISODIC_TESTDATA) / "memory_v1.db", db);
+  const std::string before = read_bytes(db);
+  {
+    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    EXPECT_EQ(r.schema_version(), 1);
+    EXPECT_EQ(r.size(), 3);
+    EXPECT_EQ(r.content_stamp(), "rev2");
+    EXPECT_EQ(r.get(4, false)->start_s.value(), 0.5);
+    EXPECT_EQ(r.get(3, true)->key_frames.at(0).bytes, "\x89PNG-v1-2");
+    EXPECT_EQ(r.integrity_check(), "ok");
+  }
+  EXPECT_EQ(read_bytes(db), before) << "a read-only open changed the file";
+  MemoryStore w = MemoryStore::open(db);
+  EXPECT_EQ(w.schema_version(), 2);
+  ASSERT_EQ(w.migrations().count("2"), 1u);
+  std::vector<int64_t> ids;
+  for (const Episode& e : w.list()) ids.push_back(e.id);
+  EXPECT_EQ(ids, (std::vector<int64_t>{1, 3, 4}));
+  LatentTable t = w.latents();
+  for (int64_t r = 0; r < t.size(); ++r) {
+    const int i = static_cast<int>(t.ids[r]) - 1;  // v1_<i> has id i + 1
+    for (int j = 0; j < 6; ++j) EXPECT_EQ(t.data[r * 6 + j], 0.1f * float(i * 6 + j) - 0.3f);
+  }
+  EXPECT_EQ(w.header().created_at, "2026-12-01T10:00:00Z");
+  EXPECT_EQ(w.get_blob("pca/pca:2")->bytes, "BLOBv1");
+  EXPECT_EQ(w.content_stamp(), "rev2");  // the migration is not a content change
+  EXPECT_EQ(w.insert_batch({episode(9, 6)})[0], 5);  // ids are never reused
+  EXPECT_EQ(w.integrity_check(), "ok");
+}
+
+// Writes a memory with enough episodes to span many pages, checkpointed into
+// the main file so that damaging the file damages the data.
+std::filesystem::path big_memory(const TempDir& dir) {
+  const auto db = dir / "big.db";
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, header(256));
+    for (int b = 0; b < 4; ++b) {
+      std::vector<NewEpisode> batch;
+      for (int i = 0; i < 25; ++i) batch.push_back(episode(b * 25 + i, 256, "c"));
+      s.insert_batch(batch);
+    }
+  }
+  exec_sqlite(db, "PRAGMA wal_checkpoint(TRUNCATE); PRAGMA journal_mode = DELETE;");
+  return db;
+}
+
+TEST(SqliteStore, TruncatedFileGivesOneLineError) {
+  TempDir dir;
+  const auto db = big_memory(dir);
+  std::filesystem::resize_file(db, std::filesystem::file_size(db) / 3);
+  expect_one_line_error([&] { MemoryStore::open(db).latents(); }, db.string(), "");
+}
+
+TEST(SqliteStore, OverwrittenPagesGiveOneLineError) {
+  TempDir dir;
+  const auto db = big_memory(dir);
+  const auto size = std::filesystem::file_size(db);
+  {
+    std::fstream f(db, std::ios::in | std::ios::out | std::ios::binary);
+    // Garbage over every page after the first few (b-tree pages of episodes).
+    for (std::streamoff off = 4096 * 3; off + 64 < static_cast<std::streamoff>(size); off += 4096) {
+      f.seekp(off);
+      const std::string junk(64, '\xA7');
+      f.write(junk.data(), static_cast<std::streamsize>(junk.size()));
+    }
+  }
+  expect_one_line_error(
+      [&] {
+        MemoryStore s = MemoryStore::open(db);
+        s.latents();
+        for (const auto& e : s.list()) s.get(e.id, true);
+      },
+      db.string(), "corrupt");
+}
+
+// ---- PostgreSQL only ------------------------------------------------------------------
+
+TEST(PostgresStore, DatabaseWithoutAMemoryOrOfAnotherApplication) {
+  const std::string empty = pg().create_database("empty");
+  expect_one_line_error([&] { MemoryStore::open(empty); }, redact_locator(empty),
+                        "holds no episodic memory");
+  const std::string other = pg().create_database("other");
+  pg().sql("other", "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL)");
+  expect_one_line_error([&] { MemoryStore::open(other); }, redact_locator(other),
+                        "is a PostgreSQL database but not an episodic memory");
+  expect_one_line_error([&] { MemoryStore::create_or_open(other, header(4)); },
+                        redact_locator(other), "not an episodic memory");
+  const std::string absent = pg().url("no_such_db");
+  expect_one_line_error([&] { MemoryStore::open(absent); }, redact_locator(absent),
+                        "does not exist");
+}
+
+// The password from the connection string, PGPASSWORD or a password file;
+// never in a message, not even a wrong one.
+TEST(PostgresStore, PasswordsComeFromTheUrlTheEnvironmentOrPgpassAndAreNeverPrinted) {
+  testing::PgServer server({/*fsync=*/false, /*passwords=*/true});
+  server.sql("postgres", "CREATE ROLE robot LOGIN PASSWORD 'Fleet-s3cret'");
+  server.create_database("fleet", "robot");
+  const std::string plain = server.url("fleet", "robot");
+  const std::string with_pw = "postgresql://robot:Fleet-s3cret@/fleet?host=" + server.dir().string() +
+                              "&port=5432";
+  {
+    MemoryStore s = MemoryStore::create_or_open(with_pw, header(4));
+    s.insert_batch({episode(1, 4)});
+    EXPECT_EQ(s.path().string().find("Fleet-s3cret"), std::string::npos) << s.path();
+    EXPECT_NE(s.path().string().find("robot:***@"), std::string::npos) << s.path();
+  }
+  auto no_leak = [](const std::string& url, const std::string& secret) {
+    try {
+      MemoryStore::open(url);
+      ADD_FAILURE() << "opened with a wrong password";
+    } catch (const Error& e) {
+      const std::string msg = e.what();
+      EXPECT_EQ(msg.find(secret), std::string::npos) << msg;
+      EXPECT_NE(msg.find("password authentication failed"), std::string::npos) << msg;
+      EXPECT_EQ(msg.find('\n'), std::string::npos) << msg;
+      std::cout << "  error: " << msg << "\n";
+    }
+  };
+  no_leak("postgresql://robot:Wrong-guess-42@/fleet?host=" + server.dir().string() + "&port=5432",
+          "Wrong-guess-42");
+  no_leak(plain + "&password=Wrong-guess-43", "Wrong-guess-43");
+  // PGPASSWORD
+  setenv("PGPASSWORD", "Fleet-s3cret", 1);
+  EXPECT_EQ(MemoryStore::open(plain).size(), 1);
+  setenv("PGPASSWORD", "Wrong-guess-44", 1);
+  no_leak(plain, "Wrong-guess-44");
+  unsetenv("PGPASSWORD");
+  // ~/.pgpass (here through PGPASSFILE, which libpq reads instead)
+  TempDir dir;
+  std::ofstream(dir / "pgpass") << "*:*:fleet:robot:Fleet-s3cret\n";
+  std::filesystem::permissions(dir / "pgpass", std::filesystem::perms::owner_read |
+                                                   std::filesystem::perms::owner_write);
+  setenv("PGPASSFILE", (dir / "pgpass").c_str(), 1);
+  EXPECT_EQ(MemoryStore::open(plain).size(), 1);
+  unsetenv("PGPASSFILE");
+}
+
+// The server restarts under a running writer: it reconnects and goes on, and
+// every batch it was told was stored is there, once.
+TEST(PostgresStore, WriterReconnectsAcrossAServerRestart) {
+  const std::string db = pg().create_database("restart");
+  constexpr int kBatches = 150, kPer = 4;
+  MemoryStore::create_or_open(db, header(16));
+  int pipefd[2];
+  ASSERT_EQ(pipe(pipefd), 0);
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    close(pipefd[0]);
+    try {
+      MemoryStore w = MemoryStore::open(db);
+      for (int b = 0; b < kBatches; ++b) {
+        w.insert_batch(batch_of(b * kPer, kPer, 16));
+        const char c = 1;
+        if (write(pipefd[1], &c, 1) != 1) _exit(4);
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "writer: %s\n", e.what());
+      _exit(3);
+    }
+    _exit(0);
+  }
+  close(pipefd[1]);
+  MemoryStore follower = MemoryStore::open(db, {true, 30000});
+  int acked = 0;
+  char c;
+  while (acked < 10 && read(pipefd[0], &c, 1) == 1) ++acked;
+  const int64_t seq = follower.change_seq();
+  pg().restart();  // fast shutdown: every connection is dropped
+  int status = 0;
+  EXPECT_EQ(waitpid(child, &status, WNOHANG), 0) << "the writer ended before the restart did";
+  while (read(pipefd[0], &c, 1) == 1) ++acked;
+  close(pipefd[0]);
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0) << "the writer did not survive the restart";
+  EXPECT_EQ(acked, kBatches);
+  // The follower's connection was dropped too; it reconnects and sees it all.
+  EXPECT_TRUE(follower.wait_for_change(seq, 5000));
+  EXPECT_EQ(follower.size(), kBatches * kPer);
+  std::set<std::string> sources;
+  for (const Episode& e : follower.list()) sources.insert(e.source);
+  EXPECT_EQ(sources.size(), static_cast<size_t>(kBatches * kPer));
+  EXPECT_EQ(follower.integrity_check(), "ok");
+}
+
+// The server drops a writer's connection in the middle of a batch (its
+// backend is terminated while the batch's transaction is open): the batch is
+// rolled back whole, the writer retries it, and nothing is half-stored.
+TEST(PostgresStore, DroppedConnectionMidBatchLeavesNoPartialBatch) {
+  const std::string db = pg().create_database("dropped");
+  constexpr int kBatches = 40, kPer = 50;
+  MemoryStore::create_or_open(db, header(512));
+  const std::string writer_url = db + "&application_name=episodic-writer";
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    try {
+      MemoryStore w = MemoryStore::open(writer_url);
+      for (int b = 0; b < kBatches; ++b) w.insert_batch(batch_of(b * kPer, kPer, 512));
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "writer: %s\n", e.what());
+      _exit(3);
+    }
+    _exit(0);
+  }
+  int kills = 0, status = 0;
+  bool done = false;
+  while (!done) {
+    // A backend of the writer inside a transaction that has written (xid).
+    const std::string killed = pg().sql(
+        "dropped",
+        "SELECT count(*) FROM (SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
+        "WHERE application_name = 'episodic-writer' AND backend_xid IS NOT NULL) k");
+    if (std::stoi(killed) > 0) {
+      ++kills;
+      EXPECT_EQ(std::stoll(pg().sql("dropped", "SELECT count(*) FROM episodes")) % kPer, 0)
+          << "a partial batch is visible after the connection was dropped";
+      std::this_thread::sleep_for(std::chrono::milliseconds(150));
+    }
+    done = waitpid(child, &status, WNOHANG) == child;
+  }
+  ASSERT_TRUE(WIFEXITED(status));
+  EXPECT_EQ(WEXITSTATUS(status), 0);
+  EXPECT_GT(kills, 0) << "no connection was dropped mid-batch";
+  std::cout << "  connections dropped mid-batch: " << kills << "\n";
+  MemoryStore s = MemoryStore::open(db);
+  EXPECT_EQ(s.size(), kBatches * kPer);
+  EXPECT_EQ(std::stoll(pg().sql("dropped", "SELECT count(DISTINCT source_key) FROM episodes")),
+            kBatches * kPer);
+  EXPECT_EQ(std::stoll(pg().sql("dropped", "SELECT count(*) FROM key_frames")), kBatches * kPer);
+  EXPECT_EQ(s.integrity_check(), "ok");
 }
 
 }  // namespace

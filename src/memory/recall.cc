@@ -26,10 +26,10 @@ Recaller Recaller::open(const std::filesystem::path& memory,
   } else {
     ckpt = mem.header().model_checkpoint;
     if (ckpt.empty())
-      throw Error("memory '" + memory.string() + "' records no checkpoint; pass --model");
+      throw Error("memory '" + mem.store().path().string() + "' records no checkpoint; pass --model");
     std::error_code ec;
     if (!std::filesystem::exists(ckpt, ec))
-      throw Error("memory '" + memory.string() + "' was built with checkpoint " + ckpt.string() +
+      throw Error("memory '" + mem.store().path().string() + "' was built with checkpoint " + ckpt.string() +
                   " (fingerprint " + mem.header().model_fingerprint +
                   "), which no longer exists; pass --model with that model");
   }

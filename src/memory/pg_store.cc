@@ -1,0 +1,614 @@
+// The PostgreSQL backend of MemoryStore (libpqxx): the same tables as the
+// SQLite file, in the database the connection string names.
+//
+// Writers serialise on the `meta` row 'revision' (UPDATE … at the start of
+// each batch holds its row lock until commit), so ids and change seqs grow in
+// commit order and followers can read the change log by seq. Every commit of
+// a change sends NOTIFY episodic_memory with the new seq.
+#include <pqxx/pqxx>
+
+#include <chrono>
+#include <cstdlib>
+#include <thread>
+
+#include "memory/store_backend.h"
+#include "util/error.h"
+
+namespace episodic {
+namespace {
+
+constexpr const char* kChannel = "episodic_memory";
+constexpr const char* kApplicationId = "0x4550494D";
+
+const char* kSchemaV1 = R"sql(
+CREATE TABLE meta (
+  key   TEXT PRIMARY KEY,
+  value TEXT NOT NULL
+);
+CREATE TABLE episodes (
+  id                BIGSERIAL PRIMARY KEY,
+  source_key        TEXT NOT NULL UNIQUE,
+  source            TEXT NOT NULL,
+  start_s           DOUBLE PRECISION,
+  end_s             DOUBLE PRECISION,
+  clip_id           TEXT NOT NULL,
+  label             TEXT NOT NULL DEFAULT '',
+  split             TEXT NOT NULL DEFAULT '',
+  latent            BYTEA NOT NULL,
+  model_fingerprint TEXT NOT NULL,
+  created_at        TEXT NOT NULL
+);
+CREATE TABLE key_frames (
+  episode_id  BIGINT NOT NULL REFERENCES episodes(id) ON DELETE CASCADE,
+  frame_index INTEGER NOT NULL,
+  format      TEXT NOT NULL,
+  image       BYTEA NOT NULL,
+  PRIMARY KEY (episode_id, frame_index)
+);
+CREATE TABLE blobs (
+  name  TEXT PRIMARY KEY,
+  stamp TEXT NOT NULL,
+  data  BYTEA NOT NULL
+);
+)sql";
+
+struct Migration {
+  int to;
+  const char* sql;
+};
+
+// The same steps as the SQLite file's (sqlite_store.cc). Append only.
+const Migration kMigrations[] = {
+    {2, R"sql(
+ALTER TABLE episodes ADD COLUMN robot TEXT NOT NULL DEFAULT '';
+CREATE INDEX episodes_robot ON episodes(robot);
+CREATE TABLE changes (
+  seq        BIGINT NOT NULL,
+  episode_id BIGINT NOT NULL,
+  op         TEXT NOT NULL CHECK (op IN ('add', 'remove'))
+);
+CREATE INDEX changes_seq ON changes(seq);
+INSERT INTO meta(key, value) SELECT 'changes_from', value FROM meta WHERE key = 'revision';
+)sql"},
+};
+
+int hex_value(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+std::string percent_decode(const std::string& s) {
+  std::string out;
+  for (size_t i = 0; i < s.size(); ++i) {
+    if (s[i] == '%' && i + 2 < s.size() && hex_value(s[i + 1]) >= 0 &&
+        hex_value(s[i + 2]) >= 0) {
+      out += static_cast<char>(hex_value(s[i + 1]) * 16 + hex_value(s[i + 2]));
+      i += 2;
+    } else {
+      out += s[i];
+    }
+  }
+  return out;
+}
+
+// The passwords a message could echo: the connection string's (as written
+// and percent-decoded) and PGPASSWORD.
+std::vector<std::string> secrets_of(const std::string& text) {
+  std::vector<std::string> raw;
+  const size_t start = text.find("://");
+  if (start != std::string::npos) {
+    const size_t end = text.find_first_of("/?", start + 3);
+    const std::string authority =
+        text.substr(start + 3, end == std::string::npos ? std::string::npos : end - start - 3);
+    const size_t at = authority.rfind('@');
+    if (at != std::string::npos) {
+      const size_t colon = authority.find(':');
+      if (colon != std::string::npos && colon < at) raw.push_back(authority.substr(colon + 1, at - colon - 1));
+    }
+  }
+  for (size_t q = text.find('?'); q != std::string::npos; q = text.find('&', q + 1)) {
+    const size_t amp = text.find('&', q + 1);
+    const std::string param = text.substr(q + 1, amp == std::string::npos ? std::string::npos : amp - q - 1);
+    if (param.size() > 9 && (param.compare(0, 9, "password=") == 0 || param.compare(0, 9, "PASSWORD=") == 0))
+      raw.push_back(param.substr(9));
+  }
+  std::vector<std::string> out;
+  for (const auto& r : raw) {
+    if (r.empty()) continue;
+    out.push_back(r);
+    out.push_back(percent_decode(r));
+  }
+  if (const char* pw = std::getenv("PGPASSWORD"); pw && *pw) out.emplace_back(pw);
+  return out;
+}
+
+// Connecting failed (retried by PgStore::run until its deadline).
+struct ConnectError : Error {
+  using Error::Error;
+};
+
+class Receiver final : public pqxx::notification_receiver {
+ public:
+  Receiver(pqxx::connection_base& c, bool* flag) : pqxx::notification_receiver(c, kChannel), flag_(flag) {}
+  void operator()(const std::string&, int) override { *flag_ = true; }
+
+ private:
+  bool* flag_;
+};
+
+class PgStore final : public MemoryStore::Impl {
+ public:
+  std::unique_ptr<pqxx::connection> conn;
+  std::unique_ptr<Receiver> receiver;  // after conn: destroyed first
+  bool notified = false;
+  int reconnect_ms = 30000;
+  std::vector<std::string> secrets;
+
+  ~PgStore() override {
+    receiver.reset();
+    conn.reset();
+  }
+
+  std::string scrub(std::string msg) const {
+    for (const std::string& s : secrets) {
+      if (s.size() < 1) continue;
+      for (size_t p = msg.find(s); p != std::string::npos; p = msg.find(s, p + 3))
+        msg.replace(p, s.size(), "***");
+    }
+    while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.pop_back();
+    for (char& c : msg)
+      if (c == '\n') c = ' ';
+    return msg;
+  }
+
+  void connect() {
+    receiver.reset();
+    conn.reset();
+    try {
+      conn = std::make_unique<pqxx::connection>(loc.text);
+      if (read_only) {
+        pqxx::nontransaction n(*conn);
+        n.exec("SET default_transaction_read_only = on");
+      }
+    } catch (const std::exception& e) {
+      conn.reset();
+      throw ConnectError("cannot connect to memory '" + loc.display + "': " + scrub(e.what()));
+    }
+  }
+
+  static bool retryable(const pqxx::sql_error& e) {
+    const std::string st = e.sqlstate();
+    // 57P01 admin shutdown, 57P02 crash shutdown, 57P03 cannot connect now, 08xxx connection.
+    return st.rfind("57P", 0) == 0 || st.rfind("08", 0) == 0;
+  }
+
+  /// Runs f(connection); a dropped connection is re-established and f run
+  /// again (whole transactions only, so a retried batch is all-or-nothing).
+  template <typename F>
+  auto run(F&& f) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(reconnect_ms);
+    std::string last;
+    for (;;) {
+      try {
+        if (!conn) connect();
+        return f(*conn);
+      } catch (const pqxx::broken_connection& e) {
+        last = e.what();
+      } catch (const pqxx::in_doubt_error& e) {
+        last = e.what();
+      } catch (const pqxx::sql_error& e) {
+        if (!retryable(e)) throw Error(what() + ": " + scrub(e.what()));
+        last = e.what();
+      } catch (const ConnectError& e) {
+        last = e.what();  // reconnecting failed; keep trying until the deadline
+      } catch (const pqxx::failure& e) {
+        throw Error(what() + ": " + scrub(e.what()));
+      }
+      receiver.reset();
+      conn.reset();
+      if (std::chrono::steady_clock::now() >= deadline)
+        throw Error(what() + ": lost the connection to the database server: " + scrub(last));
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  }
+
+  static std::map<std::string, std::string> read_meta(pqxx::transaction_base& w) {
+    std::map<std::string, std::string> m;
+    for (const auto& r : w.exec("SELECT key, value FROM meta")) m[r[0].c_str()] = r[1].c_str();
+    return m;
+  }
+
+  static std::string bytes(const pqxx::field& f) {
+    pqxx::binarystring b(f);
+    return std::string(reinterpret_cast<const char*>(b.data()), b.size());
+  }
+
+  std::string columns() const {
+    return std::string("id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
+                       "created_at, ") +
+           (version >= 2 ? "robot" : "'' AS robot");
+  }
+  static Episode episode_from_row(const pqxx::row& r) {
+    Episode e;
+    e.id = r[0].as<int64_t>();
+    e.source = r[1].c_str();
+    if (!r[2].is_null()) e.start_s = r[2].as<double>();
+    if (!r[3].is_null()) e.end_s = r[3].as<double>();
+    e.clip_id = r[4].c_str();
+    e.label = r[5].c_str();
+    e.split = r[6].c_str();
+    e.model_fingerprint = r[7].c_str();
+    e.created_at = r[8].c_str();
+    e.robot = r[9].c_str();
+    return e;
+  }
+
+  // ---- Impl ----
+  int64_t size() override {
+    return run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      return w.exec1("SELECT COUNT(*) FROM episodes")[0].as<int64_t>();
+    });
+  }
+
+  bool contains(const std::string& key) override {
+    return run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      return !w.exec_params("SELECT 1 FROM episodes WHERE source_key = $1", key).empty();
+    });
+  }
+
+  std::vector<int64_t> insert_batch(const std::vector<NewEpisode>& batch) override {
+    return run([&](pqxx::connection& c) {
+      pqxx::work w(c);
+      // Takes the writers' lock (the row) until commit.
+      const int64_t seq =
+          w.exec1("UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
+                  "RETURNING value")[0]
+              .as<int64_t>();
+      const std::string now = utc_now_iso();
+      std::vector<int64_t> ids;
+      std::string added = "{";
+      bool explicit_ids = false;
+      for (const NewEpisode& e : batch) {
+        const std::string start = e.start_s ? exact_double(*e.start_s) : "";
+        const std::string end = e.end_s ? exact_double(*e.end_s) : "";
+        const std::string id_text = e.id ? std::to_string(*e.id) : "";
+        explicit_ids = explicit_ids || e.id.has_value();
+        const pqxx::binarystring latent(e.latent.data(), e.latent.size() * sizeof(float));
+        pqxx::result r = w.exec_params(
+            "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
+            "latent, model_fingerprint, created_at, robot) "
+            "VALUES(COALESCE($1::bigint, nextval(pg_get_serial_sequence('episodes', 'id'))), "
+            "$2, $3, $4::double precision, $5::double precision, $6, $7, $8, $9, $10, $11, $12) "
+            "ON CONFLICT (source_key) DO NOTHING RETURNING id",
+            e.id ? id_text.c_str() : nullptr, source_key(e.source, e.start_s, e.end_s), e.source,
+            e.start_s ? start.c_str() : nullptr, e.end_s ? end.c_str() : nullptr, e.clip_id,
+            e.label, e.split, latent, header.model_fingerprint,
+            e.created_at.empty() ? now : e.created_at, e.robot);
+        if (r.empty()) {  // already stored
+          ids.push_back(-1);
+          continue;
+        }
+        const int64_t id = r[0][0].as<int64_t>();
+        ids.push_back(id);
+        added += (added.size() > 1 ? "," : "") + std::to_string(id);
+        for (const KeyFrame& f : e.key_frames) {
+          const pqxx::binarystring image(f.bytes.data(), f.bytes.size());
+          w.exec_params("INSERT INTO key_frames(episode_id, frame_index, format, image) "
+                        "VALUES($1, $2, $3, $4)",
+                        id, f.index, f.format, image);
+        }
+      }
+      added += "}";
+      if (added.size() > 2)
+        w.exec_params("INSERT INTO changes(seq, episode_id, op) "
+                      "SELECT $1, unnest($2::bigint[]), 'add'",
+                      seq, added);
+      if (explicit_ids)  // keep the sequence past every id, so ids are never reused
+        w.exec("SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
+               "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
+               "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
+      w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), std::to_string(seq));
+      w.commit();
+      return ids;
+    });
+  }
+
+  std::optional<Episode> get(int64_t id, bool with_key_frames) override {
+    return run([&](pqxx::connection& c) -> std::optional<Episode> {
+      pqxx::read_transaction w(c);
+      pqxx::result r =
+          w.exec_params("SELECT " + columns() + ", latent FROM episodes WHERE id = $1", id);
+      if (r.empty()) return std::nullopt;
+      Episode e = episode_from_row(r[0]);
+      e.latent = decode_latent(bytes(r[0][10]), e.id);
+      if (with_key_frames)
+        for (const auto& k : w.exec_params("SELECT frame_index, format, image FROM key_frames "
+                                           "WHERE episode_id = $1 ORDER BY frame_index",
+                                           id))
+          e.key_frames.push_back({k[0].as<int>(), k[1].c_str(), bytes(k[2])});
+      return e;
+    });
+  }
+
+  std::vector<Episode> list() override {
+    return run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      std::vector<Episode> out;
+      for (const auto& r : w.exec("SELECT " + columns() + " FROM episodes ORDER BY id"))
+        out.push_back(episode_from_row(r));
+      return out;
+    });
+  }
+
+  LatentTable latents() override {
+    return run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);  // one statement: one snapshot
+      LatentTable t;
+      t.dim = header.latent_dim;
+      for (const auto& r : w.exec(std::string("SELECT id, label, latent, ") +
+                                  (version >= 2 ? "robot" : "''") +
+                                  " FROM episodes ORDER BY id")) {
+        const int64_t id = r[0].as<int64_t>();
+        std::vector<float> v = decode_latent(bytes(r[2]), id);
+        t.ids.push_back(id);
+        t.labels.push_back(r[1].c_str());
+        t.robots.push_back(r[3].c_str());
+        t.data.insert(t.data.end(), v.begin(), v.end());
+      }
+      return t;
+    });
+  }
+
+  bool remove(int64_t id) override {
+    return run([&](pqxx::connection& c) {
+      pqxx::work w(c);
+      if (w.exec_params("SELECT 1 FROM episodes WHERE id = $1", id).empty()) return false;
+      const int64_t seq =
+          w.exec1("UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
+                  "RETURNING value")[0]
+              .as<int64_t>();
+      const bool removed = w.exec_params("DELETE FROM episodes WHERE id = $1", id).affected_rows() > 0;
+      if (!removed) return false;  // removed meanwhile: roll back the bump
+      w.exec_params("INSERT INTO changes(seq, episode_id, op) VALUES($1, $2, 'remove')", seq, id);
+      w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), std::to_string(seq));
+      w.commit();
+      return true;
+    });
+  }
+
+  int64_t revision() override {
+    const std::string v = run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      pqxx::result r = w.exec("SELECT value FROM meta WHERE key = 'revision'");
+      return r.empty() ? std::string("0") : std::string(r[0][0].c_str());
+    });
+    try {
+      return std::stoll(v);
+    } catch (const std::exception&) {
+      throw Error(what() + " is corrupt: meta 'revision' = '" + v + "' is not an integer");
+    }
+  }
+
+  MemoryChanges changes_since(int64_t seq) override {
+    return run([&](pqxx::connection& c) {
+      // Repeatable read: the revision and the log from one snapshot.
+      pqxx::transaction<pqxx::repeatable_read, pqxx::read_only> w(c);
+      MemoryChanges out;
+      const auto meta = read_meta(w);
+      out.seq = meta_integer(meta, "revision", what());
+      if (out.seq == seq) return out;
+      auto from = meta.find("changes_from");
+      if (version < 2 || from == meta.end() || seq < std::stoll(from->second) || seq > out.seq) {
+        out.reset = true;
+        return out;
+      }
+      for (const auto& r : w.exec_params("SELECT seq, episode_id, op FROM changes WHERE seq > $1 "
+                                         "ORDER BY seq, episode_id",
+                                         seq))
+        out.changes.push_back({r[0].as<int64_t>(), r[1].as<int64_t>(), std::string(r[2].c_str()) == "remove"});
+      return out;
+    });
+  }
+
+  bool wait_for_change(int64_t seq, int timeout_ms) override {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(timeout_ms);
+    for (;;) {
+      // Listen first, then look: a commit between the two still wakes us.
+      run([&](pqxx::connection& c) {
+        if (!receiver) receiver = std::make_unique<Receiver>(c, &notified);
+        return 0;
+      });
+      notified = false;
+      if (revision() > seq) return true;
+      const auto now = std::chrono::steady_clock::now();
+      if (now >= deadline) return false;
+      // Wake at least every 250 ms, in case a notification was lost with a
+      // dropped connection.
+      const auto left = std::min<int64_t>(
+          250, std::chrono::duration_cast<std::chrono::milliseconds>(deadline - now).count() + 1);
+      run([&](pqxx::connection& c) {
+        if (!receiver) receiver = std::make_unique<Receiver>(c, &notified);
+        c.await_notification(left / 1000, (left % 1000) * 1000);
+        return 0;
+      });
+    }
+  }
+
+  std::map<std::string, std::string> meta_with_prefix(const std::string& prefix) override {
+    return run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      std::map<std::string, std::string> out;
+      for (auto& [k, v] : read_meta(w))
+        if (k.rfind(prefix, 0) == 0) out[k] = v;
+      return out;
+    });
+  }
+
+  std::optional<MemoryStore::Blob> get_blob(const std::string& name) override {
+    return run([&](pqxx::connection& c) -> std::optional<MemoryStore::Blob> {
+      pqxx::read_transaction w(c);
+      pqxx::result r = w.exec_params("SELECT stamp, data FROM blobs WHERE name = $1", name);
+      if (r.empty()) return std::nullopt;
+      return MemoryStore::Blob{r[0][0].c_str(), bytes(r[0][1])};
+    });
+  }
+
+  void put_blob(const std::string& name, const MemoryStore::Blob& blob) override {
+    run([&](pqxx::connection& c) {
+      pqxx::work w(c);
+      const pqxx::binarystring data(blob.bytes.data(), blob.bytes.size());
+      w.exec_params("INSERT INTO blobs(name, stamp, data) VALUES($1, $2, $3) ON CONFLICT (name) "
+                    "DO UPDATE SET stamp = excluded.stamp, data = excluded.data",
+                    name, blob.stamp, data);
+      w.commit();
+      return 0;
+    });
+  }
+
+  std::string integrity_check() override {
+    return run([&](pqxx::connection& c) {
+      pqxx::transaction<pqxx::repeatable_read, pqxx::read_only> w(c);
+      std::vector<std::string> problems;
+      for (const auto& r : w.exec_params("SELECT id, length(latent) FROM episodes "
+                                         "WHERE length(latent) <> $1 ORDER BY id",
+                                         header.latent_dim * static_cast<int64_t>(sizeof(float))))
+        problems.push_back("episode " + std::string(r[0].c_str()) + " has a latent of " +
+                           r[1].c_str() + " bytes");
+      const int64_t other =
+          w.exec_params1("SELECT COUNT(*) FROM episodes WHERE model_fingerprint <> $1",
+                         header.model_fingerprint)[0]
+              .as<int64_t>();
+      if (other > 0) problems.push_back(std::to_string(other) + " episodes of another model");
+      const int64_t empty =
+          w.exec1("SELECT COUNT(*) FROM key_frames WHERE length(image) = 0")[0].as<int64_t>();
+      if (empty > 0) problems.push_back(std::to_string(empty) + " empty key frames");
+      const auto seq = w.exec1("SELECT last_value, (SELECT COALESCE(MAX(id), 0) FROM episodes) "
+                               "FROM episodes_id_seq");
+      if (seq[1].as<int64_t>() > seq[0].as<int64_t>())
+        problems.push_back("the id sequence (" + std::string(seq[0].c_str()) +
+                           ") is behind the highest id (" + seq[1].c_str() + ")");
+      const auto meta = read_meta(w);
+      for (const char* k : {"latent_dim", "model_fingerprint", "frames_in", "frames_out",
+                            "image_size", "revision", "schema_version", "application_id"})
+        if (!meta.count(k)) problems.push_back(std::string("meta key '") + k + "' is missing");
+      try {
+        meta_integer(meta, "revision", what());
+      } catch (const Error& e) {
+        problems.push_back(e.what());
+      }
+      std::string out;
+      for (const auto& p : problems) out += (out.empty() ? "" : "; ") + p;
+      return out.empty() ? std::string("ok") : out;
+    });
+  }
+};
+
+std::unique_ptr<PgStore> make_store(const MemoryLocator& loc, const MemoryStore::Options& opt) {
+  auto s = std::make_unique<PgStore>();
+  s->loc = loc;
+  s->read_only = opt.read_only;
+  s->reconnect_ms = opt.reconnect_timeout_ms;
+  s->secrets = secrets_of(loc.text);
+  s->connect();  // the first connection fails at once (a typo is not retried)
+  return s;
+}
+
+bool has_tables(pqxx::transaction_base& w) {
+  return !w.exec1("SELECT to_regclass('meta') IS NULL")[0].as<bool>();
+}
+
+void migrate(pqxx::transaction_base& w, int from, int target, bool record) {
+  for (const Migration& m : kMigrations) {
+    if (m.to <= from || m.to > target) continue;
+    w.exec(m.sql);
+    if (record)
+      w.exec_params("INSERT INTO meta(key, value) VALUES($1, $2) ON CONFLICT (key) DO UPDATE "
+                    "SET value = excluded.value",
+                    "migration/" + std::to_string(m.to),
+                    utc_now_iso() + " from version " + std::to_string(m.to - 1));
+  }
+  w.exec_params("UPDATE meta SET value = $1 WHERE key = 'schema_version'", std::to_string(target));
+}
+
+// Serialises creating and migrating a memory among processes.
+void lock_schema(pqxx::transaction_base& w) {
+  w.exec("SELECT pg_advisory_xact_lock(" + std::to_string(kMemoryApplicationId) + ")");
+}
+
+}  // namespace
+
+bool postgres_exists(const MemoryLocator& loc, const MemoryStore::Options& opt) {
+  MemoryStore::Options o = opt;
+  o.read_only = false;
+  auto s = make_store(loc, o);
+  return s->run([&](pqxx::connection& c) {
+    pqxx::read_transaction w(c);
+    return has_tables(w);
+  });
+}
+
+void create_postgres(const MemoryLocator& loc, const MemoryHeader& header, int version,
+                     const MemoryStore::Options& opt) {
+  MemoryStore::Options o = opt;
+  o.read_only = false;
+  auto s = make_store(loc, o);
+  s->run([&](pqxx::connection& c) {
+    pqxx::work w(c);
+    lock_schema(w);
+    if (has_tables(w)) return 0;  // another process created it meanwhile
+    w.exec(kSchemaV1);
+    for (const auto& [k, v] : header_meta(header))
+      w.exec_params("INSERT INTO meta(key, value) VALUES($1, $2)", k, v);
+    w.exec_params("INSERT INTO meta(key, value) VALUES('application_id', $1), "
+                  "('schema_version', '1')",
+                  std::string(kApplicationId));
+    migrate(w, 1, version, false);
+    w.commit();
+    return 0;
+  });
+}
+
+std::unique_ptr<MemoryStore::Impl> open_postgres(const MemoryLocator& loc,
+                                                 const MemoryStore::Options& opt) {
+  auto s = make_store(loc, opt);
+  const std::string what = s->what();
+  auto meta = s->run([&](pqxx::connection& c) {
+    pqxx::read_transaction w(c);
+    if (!has_tables(w))
+      throw Error("no memory in '" + loc.display +
+                  "' (the database holds no episodic memory; memorize creates one)");
+    return PgStore::read_meta(w);
+  });
+  auto app = meta.find("application_id");
+  if (app == meta.end() || app->second != kApplicationId)
+    throw Error("'" + loc.display + "' is a PostgreSQL database but not an episodic memory "
+                "(its table meta has no application_id " + kApplicationId + ")");
+  auto check_version = [&](int64_t v) {
+    if (v < 1 || v > kMemorySchemaVersion)
+      throw Error(what + " has schema version " + std::to_string(v) +
+                  ", this episodic reads versions 1 to " + std::to_string(kMemorySchemaVersion));
+  };
+  int64_t version = meta_integer(meta, "schema_version", what);
+  check_version(version);
+  if (!opt.read_only && version < kMemorySchemaVersion) {
+    version = s->run([&](pqxx::connection& c) {
+      pqxx::work w(c);
+      lock_schema(w);
+      const int64_t v = meta_integer(PgStore::read_meta(w), "schema_version", what);
+      check_version(v);
+      if (v < kMemorySchemaVersion) migrate(w, static_cast<int>(v), kMemorySchemaVersion, true);
+      w.commit();
+      return static_cast<int64_t>(kMemorySchemaVersion);
+    });
+    meta = s->meta_with_prefix("");
+  }
+  s->version = static_cast<int>(version);
+  s->header = header_from_meta(meta, what);
+  return s;
+}
+
+}  // namespace episodic
