@@ -105,7 +105,7 @@ void add_eval_commands(CLI::App& app) {
                                "Table I: precision of the first match and mAP@3 over seeded 80/20 memory/query folds, "
                                "cosine and Euclidean, raw / class-mean PCA / PCA, with baselines");
   add_common(r, ra->eval, ra->output, false);
-  r->add_option("--memory", ra->eval.memory, "Read the latents from this memory database instead of encoding");
+  r->add_option("--memory", ra->eval.memory, "Read the latents from this memory (SQLite file or postgresql:// connection string) instead of encoding");
   r->add_option("--folds", ra->eval.folds, "Random memory/query splits")->check(CLI::PositiveNumber);
   r->add_option("--memory-fraction", ra->eval.memory_fraction, "Share of each fold stored as memory")->check(CLI::Range(0.01, 0.99));
   r->add_option("--top", ra->eval.top, "Matches scored per query (n of AP@n)")->check(CLI::PositiveNumber);

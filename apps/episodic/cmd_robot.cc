@@ -129,7 +129,7 @@ void add_robot_commands(CLI::App& app) {
       "Recall the episode that best matches a still scene and turn it into a robot motion for "
       "the object in the scene: extract the moving object's trajectory from the episode's "
       "video, learn a DMP, replay it from the object (CSV + JSON trajectory, PNG picture)");
-  auto* memory = act->add_option("--memory", args->memory, "Memory database to recall the episode from");
+  auto* memory = act->add_option("--memory", args->memory, "Memory to recall the episode from: SQLite file or postgresql:// connection string");
   act->add_option("--model", args->model,
                   "Model checkpoint (default: the one the memory was built with)")
       ->needs(memory);

@@ -118,7 +118,7 @@ struct Methods {
 // The memory's labelled latents as a method; matched to `m.clips` by clip id
 // when there are clips, else the classes are the memory's labels.
 void add_memory_method(const RetrievalEvalOptions& a, Methods& m) {
-  const std::string mem = a.memory.string();
+  const std::string mem = redact_locator(a.memory.string());
   MemoryStore::Options so;
   so.read_only = true;
   MemoryStore store = MemoryStore::open(a.memory, so);

@@ -53,7 +53,7 @@ ActEpisode recall_episode(const ActRequest& req) {
   opt.pca = req.pca;
   opt.key_frames = false;
   const std::vector<Match> m = recaller.recall_still(req.scene_path, opt);
-  if (m.empty()) throw Error("memory '" + req.memory.string() + "' holds no episode to recall");
+  if (m.empty()) throw Error("memory '" + redact_locator(req.memory.string()) + "' holds no episode to recall");
   ActEpisode ep;
   ep.source = m[0].source;
   ep.start_s = m[0].start_s;
@@ -64,7 +64,7 @@ ActEpisode recall_episode(const ActRequest& req) {
   ep.score = m[0].score;
   std::error_code ec;
   if (!fs::exists(ep.source, ec))
-    throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + req.memory.string() +
+    throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + redact_locator(req.memory.string()) +
                 "': its source '" + ep.source + "' no longer exists; the trajectory is extracted from the source video");
   return ep;
 }
@@ -128,7 +128,7 @@ nlohmann::json act_json(const ActResult& r, const ActRequest& req) {
   je["fps"] = ep.fps;
   j["episode"] = je;
   if (!req.memory.empty())
-    j["recall"] = {{"memory", req.memory.string()}, {"model", req.model.string()}, {"pca", req.pca}};
+    j["recall"] = {{"memory", redact_locator(req.memory.string())}, {"model", req.model.string()}, {"pca", req.pca}};
   nlohmann::json js;
   js["image"] = fs::absolute(req.scene_path).string();
   js["width"] = r.scene_size.width;
