@@ -10,6 +10,12 @@
 
 #include <torch/version.h>
 
+#include <arpa/inet.h>
+#include <netdb.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
@@ -52,6 +58,39 @@ struct DataParallel::Impl {
     return t.is_contiguous() ? t : t.contiguous();
   }
 };
+
+namespace {
+// This machine's address on the route to host:port (a UDP connect sends
+// nothing; the kernel only picks the source address).
+std::string local_address_towards(const std::string& host, int port) {
+  const std::string h = host == "localhost" ? std::string("127.0.0.1") : host;
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_DGRAM;
+  addrinfo* res = nullptr;
+  if (::getaddrinfo(h.c_str(), std::to_string(port).c_str(), &hints, &res) != 0 || res == nullptr)
+    throw Error("cannot resolve the master address '" + host + "'");
+  std::string local;
+  for (addrinfo* r = res; r != nullptr && local.empty(); r = r->ai_next) {
+    const int fd = ::socket(r->ai_family, SOCK_DGRAM, 0);
+    if (fd < 0) continue;
+    sockaddr_storage me{};
+    socklen_t len = sizeof me;
+    char buf[INET6_ADDRSTRLEN] = {};
+    if (::connect(fd, r->ai_addr, r->ai_addrlen) == 0 &&
+        ::getsockname(fd, reinterpret_cast<sockaddr*>(&me), &len) == 0) {
+      const void* a = me.ss_family == AF_INET
+                          ? static_cast<const void*>(&reinterpret_cast<sockaddr_in*>(&me)->sin_addr)
+                          : static_cast<const void*>(&reinterpret_cast<sockaddr_in6*>(&me)->sin6_addr);
+      if (::inet_ntop(me.ss_family, a, buf, sizeof buf) != nullptr) local = buf;
+    }
+    ::close(fd);
+  }
+  ::freeaddrinfo(res);
+  if (local.empty()) throw Error("no route from this machine to the master address '" + host + "'");
+  return local;
+}
+}  // namespace
 
 bool DataParallel::nccl_available() {
 #if defined(EPISODIC_HAVE_NCCL)
@@ -103,10 +142,15 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
     impl_->store = connect(rank_ == 0, true);
     if (backend == "gloo") {
       auto go = c10d::ProcessGroupGloo::Options::create(timeout);
-      // Each rank connects to the others over the interface that reaches the
-      // master address (loopback for 127.0.0.1).
-      go->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname(
-          opt.master_addr == "localhost" ? std::string("127.0.0.1") : opt.master_addr));
+      // GLOO_SOCKET_IFNAME names the interface (as in PyTorch); otherwise each
+      // rank uses its own address on the route to the master (loopback for
+      // 127.0.0.1, the LAN address on another machine).
+      const char* ifname = std::getenv("GLOO_SOCKET_IFNAME");
+      go->devices.push_back(
+          ifname != nullptr && *ifname
+              ? c10d::ProcessGroupGloo::createDeviceForInterface(ifname)
+              : c10d::ProcessGroupGloo::createDeviceForHostname(
+                    local_address_towards(opt.master_addr, opt.master_port)));
       impl_->pg = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, rank_,
                                                               world_size_, go);
     }

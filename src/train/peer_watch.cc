@@ -64,7 +64,8 @@ void PeerWatch::loop() {
         for (int r = 0; r < world_size_; ++r) {
           if (r == rank_ || !store_->check({key("error/" + std::to_string(r))})) continue;
           const std::string msg = text(store_->get(key("error/" + std::to_string(r))));
-          if (rank_ == 0) std::this_thread::sleep_for(2 * kBeat);  // let the others read it
+          // The store dies with rank 0: let the third and further ranks read it.
+          if (rank_ == 0 && world_size_ > 2) std::this_thread::sleep_for(2 * kBeat);
           die("rank " + std::to_string(r) + who + " failed: " + msg);
         }
       }
@@ -89,7 +90,7 @@ void PeerWatch::loop() {
           store_->add(key("failed"), 1);
         } catch (const std::exception&) {
         }
-        if (rank_ == 0) std::this_thread::sleep_for(2 * kBeat);
+        if (rank_ == 0 && world_size_ > 2) std::this_thread::sleep_for(2 * kBeat);
         die("rank " + std::to_string(r) + who + " " + msg);
       }
     } catch (const std::exception& e) {

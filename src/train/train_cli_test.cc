@@ -275,8 +275,8 @@ TEST(TrainCli, AKilledRankStopsTheOtherWithinSecondsNamingIt) {
   fs::remove_all(root);
 }
 
-// A rank that fails with an error (here: rank 1's --out is fine, but rank 0's
-// run folder already holds a run) stops the other at once with that error.
+// A rank that fails with an error stops the other at once with that error:
+// rank 0 whose run folder already holds a run, then rank 1 with other clips.
 TEST(TrainCli, AFailingRankPassesItsErrorToTheOthers) {
   const fs::path root = fresh_dir("fail");
   const fs::path data = make_dataset(root);
@@ -300,6 +300,29 @@ TEST(TrainCli, AFailingRankPassesItsErrorToTheOthers) {
     EXPECT_NE(r1.output().find("rank 0 of 2 failed: '" + out.string() + "' already holds a training run"),
               std::string::npos) << r1.output();
     EXPECT_LT(took, 60) << "the ranks took " << took << " s to stop";
+    break;
+  }
+  // Rank 1 has other clips than rank 0 (another dataset copy): both stop,
+  // rank 0 with rank 1's error.
+  Proc synth = start({"dataset", "synth", "--out", (root / "other").string(), "--per-class", "2",
+                      "--val-per-class", "1", "--size", "32x32", "--min-frames", "12", "--max-frames", "14"},
+                     {}, root / "synth2.log");
+  ASSERT_EQ(wait_for(synth), 0) << synth.output();
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    const std::string port = std::to_string(free_port());
+    std::vector<std::string> extra = {"--world-size", "2", "--master-port", port};
+    Proc r0 = start(plus(plus(train_args(data, root / "a" / "run", 2, 4), extra), {"--rank", "0"}), {},
+                    root / "m0.log");
+    Proc r1 = start(plus(plus(train_args(root / "other", root / "b" / "run", 2, 4), extra), {"--rank", "1"}),
+                    {}, root / "m1.log");
+    wait_for(r0);
+    wait_for(r1);
+    if (port_taken(r0) || port_taken(r1)) continue;
+    EXPECT_EQ(r0.status, 1) << r0.output();
+    EXPECT_EQ(r1.status, 1) << r1.output();
+    EXPECT_NE(r0.output().find("rank 1 of 2 failed: rank 1 trains on other clips than rank 0"),
+              std::string::npos) << r0.output();
+    EXPECT_FALSE(fs::exists(RunDir(root / "a" / "run").metrics_path()));
     break;
   }
   // A flag that contradicts torchrun's variable is refused before anything starts.

@@ -613,12 +613,31 @@ void check_resumable(const std::string& path, const std::string& state_text,
 }
 
 namespace {
+// Every rank must hold the same clips (machines with a dataset copy and a
+// cache each); the clip order, counts and size, not where they lie.
+void check_same_data(const TrainingData& data, DataParallel& dp) {
+  if (dp.world_size() == 1) return;
+  const json d = data.describe();
+  json mine = json::object();
+  for (const char* k : {"train_clips", "val_clips", "train_fingerprint", "frames", "height", "width"})
+    mine[k] = d.value(k, json());
+  std::string main = mine.dump();
+  dp.broadcast_bytes(main);
+  const json want = json::parse(main);
+  if (const std::string k = first_difference(mine, want); !k.empty())
+    throw Error("rank " + std::to_string(dp.rank()) + " trains on other clips than rank 0 (" +
+                d.value("source", std::string("?")) + "): " + k + " is " + mine[k].dump() +
+                ", rank 0 has " + want.value(k, json()).dump() +
+                "; every rank needs the same dataset (or a copy of the same cache)");
+}
+
 // Every rank: once all have their data, train; a failure of any rank stops
 // the others (DataParallel::guard).
 TrainSummary train_with(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks,
                         DataParallel& dp) {
   TrainSummary s = dp.guard([&] {
     dp.wait_for_all("data", "open their training data (e.g. build a clip cache)");
+    check_same_data(data, dp);
     Trainer t(opt, data, hooks, dp);
     return t.run();
   });
