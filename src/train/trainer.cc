@@ -659,8 +659,8 @@ TrainSummary train(const TrainOptions& opt, const TrainHooks& hooks) {
   // The rendezvous comes first, so that a rank whose data fail to open (or
   // whose cache build fails) stops the others at once.
   DataParallel dp(opt.distributed, parse_device(opt.device));
-  const ModelOptions m = training_model_options(opt);
   TrainingData data = dp.guard([&] {
+    const ModelOptions m = training_model_options(opt);
     return TrainingData::open(opt, static_cast<int>(m.frames_in() + m.frames_out()),
                               static_cast<int>(m.image_size()));
   });
