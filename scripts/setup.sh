@@ -23,6 +23,20 @@ else
   echo "setup: all ${#wanted[@]} packages present"
 fi
 
+# The web page test (src/service) drives Debian's chromium with npm's
+# puppeteer-core, pinned in tests/web/package-lock.json: node and npm from
+# Debian unless a node is installed already, then the pinned modules.
+if ! command -v npm >/dev/null 2>&1; then
+  echo "setup: installing nodejs and npm"
+  SUDO=""
+  [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q --no-install-recommends nodejs npm
+fi
+if [ ! -d tests/web/node_modules/puppeteer-core ]; then
+  echo "setup: installing the web test's node modules (tests/web)"
+  (cd tests/web && npm ci --no-audit --no-fund --loglevel=error)
+fi
+
 jobs=$(nproc 2>/dev/null || echo 2)
 echo "setup: building (Release) in $BUILD_DIR with $jobs jobs"
 cmake -S . -B "$BUILD_DIR" -DCMAKE_BUILD_TYPE=Release >/dev/null

@@ -25,3 +25,12 @@ if(EPISODIC_BUILD_TESTS)
   target_compile_definitions(serve_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
   add_dependencies(serve_test episodic)
 endif()
+
+# The web page in Debian's headless chromium via puppeteer-core (tests/web).
+if(EPISODIC_BUILD_TESTS)
+  episodic_add_test(web_page_test SOURCES web_page_test.cc
+                    LIBS episodic_memory_model episodic_robot PkgConfig::HTTPLIB opencv_imgcodecs)
+  target_compile_definitions(web_page_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>"
+                             EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(web_page_test episodic)
+endif()
