@@ -17,3 +17,7 @@ target_link_libraries(index_bench PRIVATE episodic_memory OpenMP::OpenMP_CXX)
 # train: every training recipe for the same CPU budget, scored by retrieval and PSNR.
 add_executable(recipe_bench recipe_bench.cc)
 target_link_libraries(recipe_bench PRIVATE episodic_train episodic_eval_model CLI11::CLI11 nlohmann_json::nlohmann_json)
+
+# memory: the SQLite file against a PostgreSQL server (memorise, recall, followers).
+add_executable(memory_store_bench memory_store_bench.cc)
+target_link_libraries(memory_store_bench PRIVATE episodic_memory CLI11::CLI11)

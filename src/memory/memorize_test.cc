@@ -23,6 +23,7 @@
 #include "data/synth.h"
 #include "memory/memorize.h"
 #include "memory/recall.h"
+#include "memory/testing/pg_server.h"
 #include "model/checkpoint.h"
 #include "util/error.h"
 
@@ -77,6 +78,11 @@ int64_t stored(const fs::path& db) {
   } catch (const Error&) {
     return 0;  // being created
   }
+}
+
+std::string read_text(const fs::path& f) {
+  std::ifstream in(f);
+  return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
 // Shared fixture: one dataset, two tiny models, made once per test binary.
@@ -184,6 +190,61 @@ TEST_F(Memorize, LibraryMemorizeRecallStillAndResume) {
   }
   EpisodeEncoder other = EpisodeEncoder::load(model_b);
   EXPECT_THROW(memorize({data}, other, db, opt), Error);
+}
+
+// Two robots memorise the same dataset into one PostgreSQL memory at once
+// through the CLI; every clip is stored once, with the robot that stored it;
+// recall, reconstruct, eval retrieval and memory info read the same memory.
+TEST_F(Memorize, TwoRobotsIntoOnePostgresMemoryThroughTheCli) {
+  testing::PgServer pg;
+  const std::string url = pg.create_database("fleet");
+  std::vector<pid_t> kids;
+  for (const char* robot : {"arm-a", "arm-b"})
+    kids.push_back(spawn_cli({"memorize", "--model", model_a.string(), "--memory", url, "--robot",
+                              robot, "--batch", "4", data.string()},
+                             root / (std::string(robot) + ".log")));
+  for (pid_t k : kids) {
+    ASSERT_GT(k, 0);
+    int status = 0;
+    ASSERT_EQ(waitpid(k, &status, 0), k);
+    EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0)
+        << read_text(root / "arm-a.log") << read_text(root / "arm-b.log");
+  }
+  const std::string log_a = read_text(root / "arm-a.log"), log_b = read_text(root / "arm-b.log");
+  EXPECT_NE(log_a.find("now holds " + std::to_string(clips) + " episodes"), std::string::npos) << log_a;
+  MemoryStore s = MemoryStore::open(url, {true, 30000});
+  ASSERT_EQ(s.size(), clips);
+  std::set<std::string> sources;
+  int64_t by_a = 0;
+  for (const Episode& e : s.list()) {
+    sources.insert(e.source);
+    EXPECT_TRUE(e.robot == "arm-a" || e.robot == "arm-b") << e.robot;
+    by_a += e.robot == "arm-a";
+  }
+  EXPECT_EQ(static_cast<int64_t>(sources.size()), clips);
+  std::cout << "  arm-a stored " << by_a << ", arm-b " << clips - by_a << " of " << clips << "\n";
+
+  const fs::path video = first_video();
+  const std::string robot = by_a > 0 ? "arm-a" : "arm-b";
+  CliRun r = run_cli("recall --memory '" + url + "' " + video.string() + " --json --top 50 --robot " + robot);
+  ASSERT_EQ(r.code, 0) << r.out;
+  auto j = nlohmann::json::parse(r.out);
+  ASSERT_FALSE(j["matches"].empty());
+  for (const auto& m : j["matches"]) EXPECT_EQ(m["robot"], robot);
+  EXPECT_EQ(static_cast<int64_t>(j["matches"].size()), robot == "arm-a" ? by_a : clips - by_a);
+  CliRun all = run_cli("recall --memory '" + url + "' " + video.string() + " --json");
+  ASSERT_EQ(all.code, 0) << all.out;
+  EXPECT_NEAR(nlohmann::json::parse(all.out)["matches"][0]["score"].get<double>(), 1.0, 1e-4);
+
+  CliRun rc = run_cli("reconstruct --model " + model_a.string() + " --memory '" + url +
+                      "' --id 2 --out " + (root / "pg-recon").string());
+  ASSERT_EQ(rc.code, 0) << rc.out;
+  EXPECT_TRUE(fs::exists(root / "pg-recon" / "reconstruction.png"));
+  CliRun ev = run_cli("eval retrieval --memory '" + url + "' --out " + (root / "pg-eval").string());
+  ASSERT_EQ(ev.code, 0) << ev.out;
+  CliRun info = run_cli("memory info '" + url + "'");
+  ASSERT_EQ(info.code, 0) << info.out;
+  EXPECT_NE(info.out.find("robots       "), std::string::npos) << info.out;
 }
 
 TEST_F(Memorize, SplitKeepsOnlyThatSplitOfADataset) {

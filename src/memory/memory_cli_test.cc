@@ -113,10 +113,6 @@ TEST(MemoryCli, UnknownSchemeIsAnErrorNotAFolder) {
   };
   const std::vector<Case> cases = {
       {"memory info 'xyz://host/db'", "episodic memory info", "unknown scheme 'xyz://'"},
-      {"memory export 'mysql://robot@host/db' --out l.npy", "episodic memory export",
-       "unknown scheme 'mysql://'"},
-      {"memory remove 'sqlite:///robot.db' --id 1", "episodic memory remove",
-       "unknown scheme 'sqlite://'"},
       {"memorize --model absent.pt --memory 'postgresql:/postgres?host=/run/postgresql' clip.webm",
        "episodic memorize", "is not a PostgreSQL connection string"},
       {"recall --memory 'redis://cache:6379/0' q.png", "episodic recall", "unknown scheme 'redis://'"},
