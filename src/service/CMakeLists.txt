@@ -13,7 +13,7 @@ add_library(episodic_service STATIC
   web_page.cc)
 target_include_directories(episodic_service PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_service
-  PUBLIC episodic_memory_model episodic_robot nlohmann_json::nlohmann_json
+  PUBLIC episodic_memory_model episodic_robot_act nlohmann_json::nlohmann_json
   PRIVATE PkgConfig::HTTPLIB LibArchive::LibArchive episodic_video
           opencv_core opencv_imgproc opencv_imgcodecs Threads::Threads)
 

@@ -253,9 +253,9 @@ class Params {
 };
 
 const std::set<std::string> kRecallParams = {"top",   "metric", "pca",   "score_threshold",
-                                             "offset", "label", "source", "since",
+                                             "offset", "label", "source", "robot", "since",
                                              "until", "group_by"};
-const std::set<std::string> kListParams = {"offset", "limit", "label", "source", "since", "until"};
+const std::set<std::string> kListParams = {"offset", "limit", "label", "source", "robot", "since", "until"};
 
 RecallParams recall_params(const Params& q) {
   RecallParams p;
@@ -270,6 +270,7 @@ RecallParams recall_params(const Params& q) {
   p.score_threshold = q.number("score_threshold");
   p.label = q.all("label");
   if (auto v = q.one("source")) p.source_prefix = *v;
+  if (auto v = q.one("robot")) p.robot = *v;
   if (auto v = q.one("since")) p.since = *v;
   if (auto v = q.one("until")) p.until = *v;
   if (auto g = q.one("group_by")) {
@@ -289,7 +290,8 @@ json episode_json(const Episode& e, int key_frames) {
           {"source", e.source},   {"clip_id", e.clip_id},
           {"split", e.split},     {"start_s", opt_num(e.start_s)},
           {"end_s", opt_num(e.end_s)}, {"created_at", e.created_at},
-          {"url", base},          {"key_frames", k}};
+          {"robot", e.robot},     {"url", base},
+          {"key_frames", k}};
 }
 
 json match_json(const RecallMatch& m) {
@@ -551,6 +553,7 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
     p.limit = q.integer("limit", 50, 1, 1000);
     p.label = q.all("label");
     if (auto v = q.one("source")) p.source_prefix = *v;
+    if (auto v = q.one("robot")) p.robot = *v;
     if (auto v = q.one("since")) p.since = *v;
     if (auto v = q.one("until")) p.until = *v;
     const EpisodePage page = svc()->list(p);

@@ -16,16 +16,16 @@
 #include <thread>
 #include <unordered_map>
 
+#include <unistd.h>
+
 #include "memory/episode_encoder.h"
 #include "memory/key_frames.h"
 #include "memory/latent_index.h"
 #include "memory/memory.h"
 #include "memory/pca.h"
 #include "memory/recall.h"
-#include "robot/frame_sequence.h"
-#include "robot/motion_plan.h"
+#include "robot/act.h"
 #include "robot/plan_output.h"
-#include "robot/scene_object.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "video/video_writer.h"
@@ -124,7 +124,8 @@ struct Snapshot {
 };
 
 bool passes(const Episode& e, const std::vector<std::string>& label, const std::string& source_prefix,
-            const std::string& since, const std::string& until) {
+            const std::string& robot, const std::string& since, const std::string& until) {
+  if (!robot.empty() && e.robot != robot) return false;
   if (!label.empty() && std::find(label.begin(), label.end(), e.label) == label.end()) return false;
   if (!source_prefix.empty() && e.source.rfind(source_prefix, 0) != 0) return false;
   if (!since.empty() && e.created_at < since) return false;
@@ -364,7 +365,7 @@ struct MemoryService::Impl {
     const int64_t n = sr.index->size();
     if (n == 0) return res;
     std::vector<float> q = sr.pca ? sr.pca->transform(latent) : latent;
-    const bool filtered = !p.label.empty() || !p.source_prefix.empty() || !p.since.empty() ||
+    const bool filtered = !p.label.empty() || !p.source_prefix.empty() || !p.robot.empty() || !p.since.empty() ||
                           !p.until.empty() || p.group_by_source;
     const int64_t want = p.offset + p.top;
     int64_t k = std::min(n, filtered ? std::max<int64_t>(want * 4, 64) : want);
@@ -383,7 +384,7 @@ struct MemoryService::Impl {
           break;
         }
         const Episode& e = s.episodes[s.row.at(id)];
-        if (!passes(e, p.label, p.source_prefix, p.since, p.until)) continue;
+        if (!passes(e, p.label, p.source_prefix, p.robot, p.since, p.until)) continue;
         if (p.group_by_source && !sources.insert(e.source).second) continue;
         RecallMatch m;
         m.score = score;
@@ -494,12 +495,15 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
     d.opt.temp_dir = fs::temp_directory_path() / ("episodic-serve-" + std::to_string(::getpid()));
   fs::create_directories(d.opt.temp_dir);
   std::error_code ec;
-  if (!fs::exists(d.db, ec))
+  const MemoryLocator where = parse_memory_locator(d.db.string());
+  if (where.is_file() && !fs::exists(d.db, ec))
     throw Error("memory '" + d.db.string() + "' does not exist (episodic memorize creates it)");
   d.writer = std::make_unique<MemoryStore>(MemoryStore::open(d.db));
   d.poll_store = std::make_unique<MemoryStore>(MemoryStore::open(d.db, {true, 30000}));
   d.header = d.writer->header();
-  d.uploads = d.db.string() + ".uploads";
+  d.uploads = !d.opt.uploads_dir.empty() ? d.opt.uploads_dir
+              : where.is_file()           ? fs::path(d.db.string() + ".uploads")
+                                          : fs::path("episodic-uploads");
   fs::path ckpt = d.opt.model;
   if (ckpt.empty()) {
     ckpt = d.header.model_checkpoint;
@@ -580,7 +584,7 @@ EpisodePage MemoryService::list(const ListParams& p) const {
   EpisodePage page;
   std::vector<RecallMatch> out;
   for (const Episode& e : s->episodes) {
-    if (!passes(e, p.label, p.source_prefix, p.since, p.until)) continue;
+    if (!passes(e, p.label, p.source_prefix, p.robot, p.since, p.until)) continue;
     if (page.total >= p.offset && page.total < p.offset + p.limit) {
       RecallMatch m;
       m.rank = static_cast<int>(page.total + 1);
@@ -688,6 +692,7 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
     }
     const std::vector<int64_t> ids = fresh.empty() ? std::vector<int64_t>{} : d.writer->insert_batch(fresh);
     for (size_t j = 0; j < ids.size(); ++j) {
+      if (ids[j] < 0) continue;  // another writer stored this segment first
       items[fresh_at[j]].id = ids[j];
       items[fresh_at[j]].stored = true;
       d.writer->put_blob(meta_blob_name(ids[j]), {"", meta[fresh_at[j]]});
@@ -769,32 +774,7 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
   if (scene.empty())
     throw ServiceError(422, "unreadable_upload",
                        "scene '" + scene_upload.filename + "' is not a decodable image");
-  cv::Point2d object;
-  std::string object_from;
-  std::optional<cv::Rect2d> box;
-  if (p.object) {
-    object = {(*p.object)[0], (*p.object)[1]};
-    object_from = "given";
-  } else if (p.object_box) {
-    const auto& b = *p.object_box;
-    if (b[2] <= 0 || b[3] <= 0)
-      throw ServiceError(400, "bad_parameter", "object_box: width and height must be > 0");
-    box = cv::Rect2d(b[0], b[1], b[2], b[3]);
-    object = {b[0] + b[2] / 2, b[1] + b[3] / 2};
-    object_from = "given box";
-  } else {
-    const auto found = robot::find_salient_object(scene);
-    if (!found)
-      throw ServiceError(422, "no_object",
-                         "no object stands out in the scene; give object=x,y or object_box=x,y,w,h");
-    object = found->center;
-    box = found->box;
-    object_from = "salient blob";
-  }
-  if (object.x < 0 || object.y < 0 || object.x >= scene.cols || object.y >= scene.rows)
-    throw ServiceError(400, "bad_parameter", "the object position lies outside the scene (" +
-                                                 std::to_string(scene.cols) + "x" +
-                                                 std::to_string(scene.rows) + ")");
+  // The episode: this service's recall (its snapshot, its loaded model).
   RecallParams rp;
   rp.top = 1;
   rp.pca = p.pca;
@@ -811,38 +791,44 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
                        "recalled episode " + std::to_string(m.episode.id) + ": its source '" + video +
                            "' no longer exists; the trajectory is extracted from the source video");
   check(cancelled);
-  robot::ReadFramesOptions ro;
-  ro.start_s = m.episode.start_s;
-  ro.end_s = m.episode.end_s;
-  robot::FrameSequence seq;
-  robot::MotionPlan plan;
-  try {
-    seq = robot::read_all_frames(video, ro);
-    check(cancelled);
-    plan = robot::plan_motion(seq, scene.size(), object, robot::PlanOptions{});
-  } catch (const Error& e) {
-    throw ServiceError(422, "no_motion", e.what());
+  robot::ActRequest req;
+  const bool segmented = m.episode.start_s || m.episode.end_s;
+  if (segmented) {
+    // ActRequest's `episode` has no segment: let the pipeline recall it itself.
+    req.memory = d.db;
+    req.model = d.checkpoint;
+    req.pca = p.pca;
+  } else {
+    req.episode = video;
   }
-  std::string caption = "recalled episode #" + std::to_string(m.episode.id);
-  if (!m.episode.label.empty()) caption += " '" + m.episode.label + "'";
-  cv::Mat key;
-  cv::addWeighted(seq.frames.front(), 0.5, seq.frames.back(), 0.5, 0.0, key);
-  const cv::Mat picture =
-      robot::render_plan(scene, key, plan, "scene: adapted trajectory", caption + ": extracted trajectory");
-  nlohmann::json j = robot::plan_json(plan);
-  j["episode"] = {{"id", m.episode.id},           {"label", m.episode.label},
-                  {"source", m.episode.source},   {"clip_id", m.episode.clip_id},
-                  {"score", m.score},             {"frames_read", seq.frames.size()},
-                  {"fps", seq.fps},
-                  {"start_s", m.episode.start_s ? nlohmann::json(*m.episode.start_s) : nlohmann::json()},
-                  {"end_s", m.episode.end_s ? nlohmann::json(*m.episode.end_s) : nlohmann::json()}};
-  nlohmann::json js = {{"width", scene.cols},
-                       {"height", scene.rows},
-                       {"object", {{"x", object.x}, {"y", object.y}, {"from", object_from}}}};
-  if (box) js["object"]["box"] = {box->x, box->y, box->width, box->height};
-  j["scene"] = js;
-  j["trajectory_csv"] = robot::trajectory_csv(plan.adapted);
-  j["picture_png"] = encode_png(picture);  // the HTTP layer turns it into a data URL
+  req.scene_path = scene_upload.path;
+  req.scene = scene;
+  if (p.object) req.object = cv::Point2d((*p.object)[0], (*p.object)[1]);
+  if (p.object_box)
+    req.object_box = cv::Rect2d((*p.object_box)[0], (*p.object_box)[1], (*p.object_box)[2], (*p.object_box)[3]);
+  robot::ActResult r;
+  try {
+    r = robot::act(req);
+  } catch (const Error& e) {
+    std::string msg = e.what();
+    for (size_t at; (at = msg.find(scene_upload.path.string())) != std::string::npos;)
+      msg.replace(at, scene_upload.path.string().size(), scene_upload.filename.empty() ? "scene" : scene_upload.filename);
+    throw ServiceError(422, "act_failed", msg);
+  }
+  if (!segmented) {
+    r.episode.id = m.episode.id;
+    r.episode.label = m.episode.label;
+    r.episode.clip_id = m.episode.clip_id;
+    r.episode.score = m.score;
+  }
+  nlohmann::json j = robot::act_json(r, req);
+  j["episode"]["source"] = m.episode.source;
+  j["scene"]["image"] = scene_upload.filename;
+  j.erase("recall");
+  j["recall"] = {{"pca", p.pca}, {"model_fingerprint", d.fingerprint}};
+  j["trajectory_csv"] = robot::trajectory_csv(r.plan.adapted);
+  const std::vector<uint8_t> png = robot::png_bytes(r.picture);
+  j["picture_png"] = std::string(png.begin(), png.end());  // the HTTP layer makes it a data URL
   return j;
 }
 

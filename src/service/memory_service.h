@@ -64,7 +64,8 @@ struct ServiceError : std::runtime_error {
 using Cancelled = std::function<bool()>;
 
 struct ServiceOptions {
-  /// The memory database (must exist: `episodic memorize` creates it).
+  /// The memory: a SQLite file or a PostgreSQL connection string (must
+  /// exist: `episodic memorize` creates it).
   std::filesystem::path memory;
   /// The model checkpoint; empty = the one the memory records. Must have the
   /// memory's fingerprint.
@@ -77,6 +78,10 @@ struct ServiceOptions {
   std::filesystem::path temp_dir;
   /// Key frames stored per memorised episode.
   int key_frames = 3;
+  /// Where memorised uploads are kept (content-addressed, so reconstruct
+  /// and act can read them later). Empty = "<db>.uploads" beside a SQLite
+  /// file, "episodic-uploads" in the working folder for PostgreSQL.
+  std::filesystem::path uploads_dir;
 };
 
 /// What a recall keeps and how it ranks (POST /v1/recall's options).
@@ -88,6 +93,7 @@ struct RecallParams {
   int64_t offset = 0;            ///< matches skipped before `top` (paging)
   std::vector<std::string> label;  ///< keep only these labels (any of them)
   std::string source_prefix;     ///< keep only sources starting with this
+  std::string robot;             ///< keep only episodes this robot or site recorded
   std::string since, until;      ///< keep created_at in [since, until] (ISO 8601 prefixes)
   bool group_by_source = false;  ///< at most one match (the best) per source
 };
@@ -109,7 +115,7 @@ struct RecallResult {
 struct ListParams {
   int64_t offset = 0, limit = 50;
   std::vector<std::string> label;
-  std::string source_prefix, since, until;
+  std::string source_prefix, robot, since, until;
 };
 
 struct EpisodePage {

@@ -402,6 +402,36 @@ TEST_F(Serve, MemoriseBrowseReconstructPredictAndEvents) {
   reader.join();
 }
 
+TEST_F(Serve, ActDrawsTheRecalledMotionOnAScene) {
+  Server s(db, root / "act.log");
+  auto c = s.client();
+  // The scene: the first frame of a stored clip, whose object stands out.
+  SampleOptions so;
+  so.frames = 1, so.width = so.height = 32;
+  const Clip first = read_clip(videos[0], so);
+  cv::Mat rgb(first.height, first.width, CV_8UC3, const_cast<uint8_t*>(first.frame(0))), bgr;
+  cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+  std::vector<uchar> png;
+  cv::imencode(".png", bgr, png);
+  const std::string scene(png.begin(), png.end());
+  auto r = c.Post("/v1/act", httplib::MultipartFormDataItems{{"file", scene, "scene.png", "image/png"}});
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const json j = body(r);
+  EXPECT_GE(j["episode"]["id"].get<int64_t>(), 1);
+  EXPECT_FALSE(j["episode"]["label"].get<std::string>().empty());
+  EXPECT_GT(j["trajectory"].size(), 2u);
+  EXPECT_EQ(j["scene"]["width"], 32);
+  EXPECT_EQ(j["picture"].get<std::string>().rfind("data:image/png;base64,", 0), 0u);
+  // A given object point; bad inputs.
+  auto given = c.Post("/v1/act?object=10,12", httplib::MultipartFormDataItems{{"file", scene, "scene.png", ""}});
+  ASSERT_EQ(given->status, 200) << given->body;
+  EXPECT_EQ(body(given)["scene"]["object"]["from"], "given");
+  EXPECT_EQ(c.Post("/v1/act?object=1", scene, "image/png")->status, 400);
+  EXPECT_EQ(c.Post("/v1/act?object=500,500", scene, "image/png")->status, 422);
+  EXPECT_EQ(c.Post("/v1/act", read_file(videos[0]), "video/webm")->status, 415);
+}
+
 TEST_F(Serve, SeesAnotherProcessMemoriseWithinASecond) {
   const fs::path mdb = copy_db("outside.db");
   Server s(mdb, root / "outside.log");
@@ -588,7 +618,7 @@ TEST_F(Serve, ARequestWhoseClientLeavesStops) {
   std::string m;
   for (int i = 0; i < 100; ++i) {
     m = c.Get("/metrics")->body;
-    if (m.find("episodic_http_cancelled_total 1") != std::string::npos) break;
+    if (m.find("recall_batch\",status=\"499\"} 1") != std::string::npos) break;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));
   }
   EXPECT_NE(m.find("episodic_http_cancelled_total 1"), std::string::npos) << m;
