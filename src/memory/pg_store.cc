@@ -7,8 +7,10 @@
 // a change sends NOTIFY episodic_memory with the new seq.
 #include <pqxx/pqxx>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
+#include <set>
 #include <thread>
 
 #include "memory/store_backend.h"
@@ -50,6 +52,10 @@ CREATE TABLE blobs (
   stamp TEXT NOT NULL,
   data  BYTEA NOT NULL
 );
+-- Latents (float32) and key frames (JPEG/PNG) do not compress: store them
+-- without trying.
+ALTER TABLE episodes ALTER COLUMN latent SET STORAGE EXTERNAL;
+ALTER TABLE key_frames ALTER COLUMN image SET STORAGE EXTERNAL;
 )sql";
 
 struct Migration {
@@ -122,6 +128,28 @@ std::vector<std::string> secrets_of(const std::string& text) {
   }
   if (const char* pw = std::getenv("PGPASSWORD"); pw && *pw) out.emplace_back(pw);
   return out;
+}
+
+// An element of a PostgreSQL array literal: quoted, with " and \ escaped.
+std::string array_text(const std::string& v) {
+  std::string out = "\"";
+  for (char c : v) {
+    if (c == '"' || c == '\\') out += '\\';
+    out += c;
+  }
+  return out + "\"";
+}
+
+// A bytea element of an array literal, in hex: "\\x0a1b…".
+std::string array_bytea(const std::string& bytes) {
+  static const char* kHex = "0123456789abcdef";
+  std::string out = "\"\\\\x";
+  out.reserve(bytes.size() * 2 + 6);
+  for (unsigned char c : bytes) {
+    out += kHex[c >> 4];
+    out += kHex[c & 15];
+  }
+  return out + "\"";
 }
 
 // Connecting failed (retried by PgStore::run until its deadline).
@@ -260,58 +288,116 @@ class PgStore final : public MemoryStore::Impl {
     });
   }
 
+  // A batch is a handful of set-based statements, whatever its size. The
+  // revision row lock (taken first) keeps other writers out until commit, so
+  // which sources are new can be read before inserting.
   std::vector<int64_t> insert_batch(const std::vector<NewEpisode>& batch) override {
     return run([&](pqxx::connection& c) {
       pqxx::work w(c);
-      // Takes the writers' lock (the row) until commit.
       const int64_t seq =
           w.exec1("UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
                   "RETURNING value")[0]
               .as<int64_t>();
-      const std::string now = utc_now_iso();
-      std::vector<int64_t> ids;
-      std::string added = "{";
-      bool explicit_ids = false;
-      for (const NewEpisode& e : batch) {
-        const std::string start = e.start_s ? exact_double(*e.start_s) : "";
-        const std::string end = e.end_s ? exact_double(*e.end_s) : "";
-        const std::string id_text = e.id ? std::to_string(*e.id) : "";
-        explicit_ids = explicit_ids || e.id.has_value();
-        const pqxx::binarystring latent(e.latent.data(), e.latent.size() * sizeof(float));
-        pqxx::result r = w.exec_params(
-            "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
-            "latent, model_fingerprint, created_at, robot) "
-            "VALUES(COALESCE($1::bigint, nextval(pg_get_serial_sequence('episodes', 'id'))), "
-            "$2, $3, $4::double precision, $5::double precision, $6, $7, $8, $9, $10, $11, $12) "
-            "ON CONFLICT (source_key) DO NOTHING RETURNING id",
-            e.id ? id_text.c_str() : nullptr, source_key(e.source, e.start_s, e.end_s), e.source,
-            e.start_s ? start.c_str() : nullptr, e.end_s ? end.c_str() : nullptr, e.clip_id,
-            e.label, e.split, latent, header.model_fingerprint,
-            e.created_at.empty() ? now : e.created_at, e.robot);
-        if (r.empty()) {  // already stored
-          ids.push_back(-1);
-          continue;
-        }
-        const int64_t id = r[0][0].as<int64_t>();
-        ids.push_back(id);
-        added += (added.size() > 1 ? "," : "") + std::to_string(id);
-        for (const KeyFrame& f : e.key_frames) {
-          const pqxx::binarystring image(f.bytes.data(), f.bytes.size());
-          w.exec_params("INSERT INTO key_frames(episode_id, frame_index, format, image) "
-                        "VALUES($1, $2, $3, $4)",
-                        id, f.index, f.format, image);
-        }
+      std::vector<std::string> keys;
+      for (const NewEpisode& e : batch) keys.push_back(source_key(e.source, e.start_s, e.end_s));
+      std::string keys_a = "{";
+      for (size_t i = 0; i < keys.size(); ++i) keys_a += (i ? "," : "") + array_text(keys[i]);
+      std::set<std::string> stored;
+      for (const auto& r : w.exec_params("SELECT source_key FROM episodes WHERE source_key = ANY($1::text[])",
+                                         keys_a + "}"))
+        stored.insert(r[0].c_str());
+
+      // The new episodes, in batch order (a source twice in the batch: once).
+      std::vector<size_t> todo;
+      size_t implicit = 0;
+      for (size_t i = 0; i < batch.size(); ++i) {
+        if (!stored.insert(keys[i]).second) continue;
+        todo.push_back(i);
+        implicit += !batch[i].id;
       }
-      added += "}";
-      if (added.size() > 2)
-        w.exec_params("INSERT INTO changes(seq, episode_id, op) "
-                      "SELECT $1, unnest($2::bigint[]), 'add'",
-                      seq, added);
-      if (explicit_ids)  // keep the sequence past every id, so ids are never reused
+      std::vector<int64_t> ids(batch.size(), -1);
+      std::vector<int64_t> fresh;
+      if (implicit > 0)
+        for (const auto& r : w.exec_params("SELECT nextval(pg_get_serial_sequence('episodes', 'id')) "
+                                           "FROM generate_series(1, $1)",
+                                           static_cast<int64_t>(implicit)))
+          fresh.push_back(r[0].as<int64_t>());
+      std::sort(fresh.begin(), fresh.end());
+      bool explicit_ids = false;
+      size_t next = 0;
+      for (size_t i : todo) {
+        explicit_ids = explicit_ids || batch[i].id.has_value();
+        ids[i] = batch[i].id ? *batch[i].id : fresh[next++];
+      }
+      if (todo.empty()) {
+        w.commit();
+        return ids;
+      }
+
+      const std::string now = utc_now_iso();
+      const size_t latent_bytes = static_cast<size_t>(header.latent_dim) * sizeof(float);
+      std::string latents;
+      latents.reserve(todo.size() * latent_bytes);
+      std::string id_a = "{", key_a = "{", src_a = "{", st_a = "{", en_a = "{", cid_a = "{",
+                  lab_a = "{", spl_a = "{", cat_a = "{", rob_a = "{", added = "{";
+      std::vector<std::pair<int64_t, const KeyFrame*>> frames;
+      for (size_t n = 0; n < todo.size(); ++n) {
+        const NewEpisode& e = batch[todo[n]];
+        const char* sep = n ? "," : "";
+        id_a += sep + std::to_string(ids[todo[n]]);
+        key_a += sep + array_text(keys[todo[n]]);
+        src_a += sep + array_text(e.source);
+        st_a += sep + (e.start_s ? exact_double(*e.start_s) : std::string("NULL"));
+        en_a += sep + (e.end_s ? exact_double(*e.end_s) : std::string("NULL"));
+        cid_a += sep + array_text(e.clip_id);
+        lab_a += sep + array_text(e.label);
+        spl_a += sep + array_text(e.split);
+        cat_a += sep + array_text(e.created_at.empty() ? now : e.created_at);
+        rob_a += sep + array_text(e.robot);
+        added += sep + std::to_string(ids[todo[n]]);
+        latents.append(reinterpret_cast<const char*>(e.latent.data()), latent_bytes);
+        for (const KeyFrame& f : e.key_frames) frames.push_back({ids[todo[n]], &f});
+      }
+      // The latents travel as one binary parameter, cut by row number.
+      const pqxx::binarystring latent_bin(latents.data(), latents.size());
+      const pqxx::result inserted = w.exec_params(
+          "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
+          "latent, model_fingerprint, created_at, robot) "
+          "SELECT u.id, u.sk, u.src, u.st, u.en, u.cid, u.lab, u.spl, "
+          "substring($11::bytea FROM ((u.ord - 1) * $12 + 1)::integer FOR $12::integer), $13, "
+          "u.cat, u.rob "
+          "FROM unnest($1::bigint[], $2::text[], $3::text[], $4::float8[], $5::float8[], "
+          "$6::text[], $7::text[], $8::text[], $9::text[], $10::text[]) WITH ORDINALITY "
+          "AS u(id, sk, src, st, en, cid, lab, spl, cat, rob, ord) ORDER BY u.ord",
+          id_a + "}", key_a + "}", src_a + "}", st_a + "}", en_a + "}", cid_a + "}", lab_a + "}",
+          spl_a + "}", cat_a + "}", rob_a + "}", latent_bin, static_cast<int64_t>(latent_bytes),
+          header.model_fingerprint);
+      if (inserted.affected_rows() != todo.size())
+        throw Error(what() + ": stored " + std::to_string(inserted.affected_rows()) + " of " +
+                    std::to_string(todo.size()) + " new episodes");
+      if (!frames.empty()) {  // the batch's key frames in one statement
+        std::string ids_a = "{", idx_a = "{", fmt_a = "{", img_a = "{";
+        for (size_t i = 0; i < frames.size(); ++i) {
+          const char* sep = i ? "," : "";
+          ids_a += sep + std::to_string(frames[i].first);
+          idx_a += sep + std::to_string(frames[i].second->index);
+          fmt_a += sep + array_text(frames[i].second->format);
+          img_a += sep + array_bytea(frames[i].second->bytes);
+        }
+        w.exec_params("INSERT INTO key_frames(episode_id, frame_index, format, image) "
+                      "SELECT * FROM unnest($1::bigint[], $2::integer[], $3::text[], $4::bytea[])",
+                      ids_a + "}", idx_a + "}", fmt_a + "}", img_a + "}");
+      }
+      // The change log, the sequence past given ids (ids are never reused) and
+      // the followers' notification (sent at commit).
+      w.exec_params("WITH log AS (INSERT INTO changes(seq, episode_id, op) "
+                    "SELECT $1, unnest($2::bigint[]), 'add') "
+                    "SELECT pg_notify($3, $1::text)",
+                    seq, added + "}", std::string(kChannel));
+      if (explicit_ids)
         w.exec("SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
                "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
                "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
-      w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), std::to_string(seq));
       w.commit();
       return ids;
     });
