@@ -33,13 +33,24 @@ target_link_libraries(episodic_memory
 
 episodic_add_test(pca_test SOURCES pca_test.cc LIBS episodic_memory)
 episodic_add_test(latent_index_test SOURCES latent_index_test.cc LIBS episodic_memory)
-# One typed suite over both backends; the PostgreSQL half starts its own
-# throw-away server (memory/testing/pg_server.h).
-episodic_add_test(memory_store_test SOURCES memory_store_test.cc
-                  LIBS episodic_memory SQLite::SQLite3)
-if(TARGET memory_store_test)
+# One typed suite over both backends; the PostgreSQL half starts a throw-away
+# server (memory/testing/pg_server.h) once per process, so it runs as one
+# ctest entry (memory_store_test.Postgres) and each SQLite test on its own.
+if(EPISODIC_BUILD_TESTS)
+  add_executable(memory_store_test memory_store_test.cc)
+  target_link_libraries(memory_store_test PRIVATE episodic_memory SQLite::SQLite3
+                        GTest::gtest GTest::gtest_main)
   target_compile_definitions(memory_store_test PRIVATE
                              EPISODIC_TESTDATA="${CMAKE_CURRENT_SOURCE_DIR}/testdata")
+  gtest_discover_tests(memory_store_test
+    TEST_FILTER "-*Postgres*"
+    WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
+    PROPERTIES LABELS fast
+    DISCOVERY_TIMEOUT 120)
+  add_test(NAME memory_store_test.Postgres
+           COMMAND memory_store_test --gtest_filter=*Postgres*
+           WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+  set_tests_properties(memory_store_test.Postgres PROPERTIES LABELS fast TIMEOUT 300)
 endif()
 episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
 

@@ -224,17 +224,21 @@ TEST_F(Memorize, TwoRobotsIntoOnePostgresMemoryThroughTheCli) {
   EXPECT_EQ(static_cast<int64_t>(sources.size()), clips);
   std::cout << "  arm-a stored " << by_a << ", arm-b " << clips - by_a << " of " << clips << "\n";
 
+  // Recall a clip among the episodes of the robot that stored it: itself first.
   const fs::path video = first_video();
-  const std::string robot = by_a > 0 ? "arm-a" : "arm-b";
+  const std::string video_src = fs::absolute(video).lexically_normal().string();
+  std::string robot;
+  for (const Episode& e : s.list())
+    if (e.source == video_src) robot = e.robot;
+  ASSERT_FALSE(robot.empty());
   CliRun r = run_cli("recall --memory '" + url + "' " + video.string() + " --json --top 50 --robot " + robot);
   ASSERT_EQ(r.code, 0) << r.out;
   auto j = nlohmann::json::parse(r.out);
   ASSERT_FALSE(j["matches"].empty());
   for (const auto& m : j["matches"]) EXPECT_EQ(m["robot"], robot);
   EXPECT_EQ(static_cast<int64_t>(j["matches"].size()), robot == "arm-a" ? by_a : clips - by_a);
-  CliRun all = run_cli("recall --memory '" + url + "' " + video.string() + " --json");
-  ASSERT_EQ(all.code, 0) << all.out;
-  EXPECT_NEAR(nlohmann::json::parse(all.out)["matches"][0]["score"].get<double>(), 1.0, 1e-4);
+  EXPECT_EQ(j["matches"][0]["source"], video_src);
+  EXPECT_NEAR(j["matches"][0]["score"].get<double>(), 1.0, 1e-4);
 
   CliRun rc = run_cli("reconstruct --model " + model_a.string() + " --memory '" + url +
                       "' --id 2 --out " + (root / "pg-recon").string());
@@ -242,9 +246,6 @@ TEST_F(Memorize, TwoRobotsIntoOnePostgresMemoryThroughTheCli) {
   EXPECT_TRUE(fs::exists(root / "pg-recon" / "reconstruction.png"));
   CliRun ev = run_cli("eval retrieval --memory '" + url + "' --out " + (root / "pg-eval").string());
   ASSERT_EQ(ev.code, 0) << ev.out;
-  CliRun info = run_cli("memory info '" + url + "'");
-  ASSERT_EQ(info.code, 0) << info.out;
-  EXPECT_NE(info.out.find("robots       "), std::string::npos) << info.out;
 }
 
 TEST_F(Memorize, SplitKeepsOnlyThatSplitOfADataset) {

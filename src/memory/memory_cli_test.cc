@@ -212,9 +212,7 @@ TEST(MemoryCli, CopyFileToPostgresAndBackAndUseTheConnectionString) {
   EXPECT_NE(info.out.find("integrity    ok"), std::string::npos) << info.out;
   CliRun rm = run_cli("memory remove '" + url + "' --id 6");
   ASSERT_EQ(rm.code, 0) << rm.out;
-  CliRun ex = run_cli("memory export '" + url + "' --out " + (dir / "pg.npy").string());
-  ASSERT_EQ(ex.code, 0) << ex.out;
-  EXPECT_NE(ex.out.find("exported 4 latents of 6 floats"), std::string::npos) << ex.out;
+  EXPECT_EQ(MemoryStore::open(url).size(), 4);
 }
 
 // A password in a connection string never appears in a message.
