@@ -158,15 +158,26 @@ class PgServer {
                                "' to run the PostgreSQL test server (initdb refuses root)");
   }
   static std::filesystem::path find_bindir() {
-    if (const char* d = std::getenv("EPISODIC_PG_BINDIR"); d && *d) return d;
-    std::filesystem::path best;
     std::error_code ec;
+    auto usable = [&](const std::filesystem::path& b) {
+      return std::filesystem::exists(b / "initdb", ec) && std::filesystem::exists(b / "pg_ctl", ec) &&
+             std::filesystem::exists(b / "psql", ec);
+    };
+    if (const char* d = std::getenv("EPISODIC_PG_BINDIR"); d && *d) {
+      if (!usable(d))
+        throw std::runtime_error(std::string("EPISODIC_PG_BINDIR '") + d +
+                                 "' holds no initdb, pg_ctl and psql");
+      return d;
+    }
+    std::filesystem::path best;
+    int best_version = -1;
     for (const auto& e : std::filesystem::directory_iterator("/usr/lib/postgresql", ec)) {
-      const auto b = e.path() / "bin";
-      if (std::filesystem::exists(b / "initdb", ec) && std::filesystem::exists(b / "pg_ctl", ec) &&
-          (best.empty() || std::stoi(e.path().filename().string()) >
-                               std::stoi(best.parent_path().filename().string())))
-        best = b;
+      const std::string name = e.path().filename().string();
+      const int version = std::atoi(name.c_str());  // "15"; 0 for anything else
+      if (usable(e.path() / "bin") && version > best_version) {
+        best = e.path() / "bin";
+        best_version = version;
+      }
     }
     if (best.empty())
       throw std::runtime_error(
