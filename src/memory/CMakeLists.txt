@@ -1,13 +1,15 @@
 # memory: the episodic memory — store (SQLite file or PostgreSQL), latent
 # indexes, PCA, recall.
 #
-# episodic_memory        torch-free: store, index (exact + FAISS IVF), PCA,
+# episodic_memory        torch-free: store, index (exact, FAISS IVF, HNSW), PCA,
 #                        key frames, .npy export, recall by latent.
 # episodic_memory_model  the encode path (memorise, recall by clip or still
 #                        image, reconstruct/predict). Links the model, video
 #                        and data components, never the training code.
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(faiss REQUIRED)
+# HNSW graph index: hnswlib (Debian's libhnswlib-dev, header-only).
+find_path(HNSWLIB_INCLUDE_DIR hnswlib/hnswlib.h REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 # Batched exact search: cblas_sgemm of the system BLAS (OpenBLAS when installed).
 find_package(BLAS REQUIRED)
@@ -18,6 +20,7 @@ pkg_check_modules(PQXX REQUIRED IMPORTED_TARGET libpqxx)
 add_library(episodic_memory STATIC
   pca.cc
   latent_index.cc
+  hnsw_index.cc
   memory_store.cc
   sqlite_store.cc
   pg_store.cc
@@ -26,6 +29,7 @@ add_library(episodic_memory STATIC
   npy.cc
   memory.cc)
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_include_directories(episodic_memory SYSTEM PRIVATE ${HNSWLIB_INCLUDE_DIR})
 target_link_libraries(episodic_memory
   PUBLIC episodic_util
   PRIVATE Eigen3::Eigen faiss OpenMP::OpenMP_CXX BLAS::BLAS SQLite::SQLite3 PkgConfig::PQXX

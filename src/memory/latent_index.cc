@@ -372,7 +372,8 @@ std::unique_ptr<LatentIndex> make_index(const std::string& kind, int64_t dim, Me
   if (kind == "exact") return std::make_unique<ExactIndex>(dim, metric);
   if (kind == "ivf") return std::make_unique<IvfIndex>(dim, metric);
   if (kind == "faiss-flat") return std::make_unique<FaissFlatIndex>(dim, metric);
-  throw Error("unknown index kind '" + kind + "', expected exact, ivf or faiss-flat");
+  if (kind == "hnsw") return std::make_unique<HnswIndex>(dim, metric);
+  throw Error("unknown index kind '" + kind + "', expected exact, ivf, faiss-flat or hnsw");
 }
 
 }  // namespace episodic

@@ -26,6 +26,12 @@
 //   format; a memory keeps it beside its database (docs/memory-schema.md).
 // * "faiss-flat"  FaissFlatIndex: FAISS IndexFlatIP / IndexFlatL2, exact; the
 //   peer the benchmark compares with.
+// * "hnsw"   HnswIndex: hnswlib's hierarchical navigable small-world graph.
+//   Approximate: a query walks the graph keeping the `ef_search` best
+//   candidates (more = slower, closer to exact). Cosine is the inner product
+//   of normalised vectors. Episodes can be removed (marked deleted, skipped
+//   by searches) and added at any time, so a memory updates its index from the
+//   change log instead of rebuilding it. save()/load() as for "ivf".
 //
 // Thread-safety: search() is const and may run concurrently with other
 // search() calls; add()/train() need exclusive access.
@@ -60,7 +66,7 @@ class LatentIndex {
   virtual int64_t dim() const = 0;
   virtual int64_t size() const = 0;
   virtual Metric metric() const = 0;
-  /// "exact", "ivf", "faiss-flat".
+  /// "exact", "ivf", "faiss-flat", "hnsw".
   virtual std::string kind() const = 0;
   /// Learns what the index needs from sample vectors x: [n, dim]. No-op for
   /// exact indexes.
@@ -156,7 +162,61 @@ class FaissFlatIndex final : public LatentIndex {
   std::unique_ptr<Impl> impl_;
 };
 
-/// "exact", "ivf" or "faiss-flat". Throws Error listing the kinds for another.
+struct HnswOptions {
+  /// Graph degree (links per node and layer; twice that on the bottom layer).
+  int64_t m = 16;
+  /// Candidates kept while inserting: higher builds a better graph, slower.
+  int64_t ef_construction = 200;
+  /// Candidates kept while searching (at least k is used).
+  int64_t ef_search = 64;
+  /// Seed of the level generator.
+  uint64_t seed = 100;
+};
+
+class HnswIndex final : public LatentIndex {
+ public:
+  HnswIndex(int64_t dim, Metric metric, HnswOptions options = {});
+  ~HnswIndex() override;
+  int64_t dim() const override { return dim_; }
+  /// Live vectors (added and not removed).
+  int64_t size() const override;
+  Metric metric() const override { return metric_; }
+  std::string kind() const override { return "hnsw"; }
+  /// Inserts in parallel (OpenMP threads). An id already in the index has its
+  /// vector replaced (and is live again if it was removed).
+  void add(const float* x, const int64_t* ids, int64_t n) override;
+  /// Batches run one query per thread (OpenMP).
+  SearchResult search(const float* q, int64_t n, int64_t k) const override;
+
+  /// Marks the ids deleted: searches skip them; their slots stay allocated
+  /// until the index is rebuilt (deleted()). Returns how many were live.
+  int64_t remove(const int64_t* ids, int64_t n);
+  /// Removed vectors still holding memory.
+  int64_t deleted() const;
+  bool contains(int64_t id) const;
+  int64_t ef_search() const { return options_.ef_search; }
+  void set_ef_search(int64_t ef);
+  const HnswOptions& options() const { return options_; }
+
+  /// Writes the index atomically (hnswlib's format) and, beside it,
+  /// `<path>.json` with dimension, metric, size and a checksum of the file.
+  /// Throws Error naming the file.
+  void save(const std::filesystem::path& path) const;
+  /// Reads an index saved by save(), after checking the checksum: Error
+  /// naming the file when either file is missing, corrupt, or of another
+  /// dimension/metric than asked for (a damaged graph is never searched).
+  static std::unique_ptr<HnswIndex> load(const std::filesystem::path& path, int64_t dim,
+                                         Metric metric);
+
+ private:
+  struct Impl;
+  int64_t dim_;
+  Metric metric_;
+  HnswOptions options_;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// "exact", "ivf", "faiss-flat" or "hnsw". Throws Error listing the kinds for another.
 std::unique_ptr<LatentIndex> make_index(const std::string& kind, int64_t dim, Metric metric);
 
 /// L2-normalises each row of x ([n, dim]) in place; zero rows stay zero.

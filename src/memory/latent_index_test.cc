@@ -66,9 +66,18 @@ std::unique_ptr<LatentIndex> make<IvfIndex>(int64_t d, Metric m) {
   return std::make_unique<IvfIndex>(d, m, o);
 }
 
+// HNSW keeping as many candidates as the suite's memories hold visits the
+// whole graph: exact, like IVF above; its approximation is tested below.
+template <>
+std::unique_ptr<LatentIndex> make<HnswIndex>(int64_t d, Metric m) {
+  HnswOptions o;
+  o.ef_search = 1000;
+  return std::make_unique<HnswIndex>(d, m, o);
+}
+
 template <typename T>
 class LatentIndexTest : public ::testing::Test {};
-using IndexTypes = ::testing::Types<ExactIndex, IvfIndex, FaissFlatIndex>;
+using IndexTypes = ::testing::Types<ExactIndex, IvfIndex, FaissFlatIndex, HnswIndex>;
 TYPED_TEST_SUITE(LatentIndexTest, IndexTypes);
 
 void check_against_brute(LatentIndex& index, Metric m, int64_t n, int64_t d, int64_t nq,
@@ -223,11 +232,105 @@ TEST(IvfIndex, SaveLoadRoundTripAndCorruptFile) {
   EXPECT_THROW(IvfIndex::load(dir / "missing.faiss", d, Metric::kEuclidean), Error);
 }
 
+TEST(HnswIndex, ApproximateRecallOnClusteredData) {
+  const int64_t n = 4000, d = 32, nq = 50, k = 10;
+  auto x = clustered(n, d, 41);
+  std::vector<int64_t> ids(n);
+  std::iota(ids.begin(), ids.end(), 0);
+  ExactIndex exact(d, Metric::kCosine);
+  exact.add(x.data(), ids.data(), n);
+  HnswIndex hnsw(d, Metric::kCosine);  // default graph and ef_search
+  hnsw.add(x.data(), ids.data(), n);
+  auto q = clustered(nq, d, 42);
+  SearchResult a = exact.search(q.data(), nq, k), b = hnsw.search(q.data(), nq, k);
+  int hit1 = 0, hit10 = 0;
+  for (int64_t i = 0; i < nq; ++i) {
+    hit1 += a.id(i, 0) == b.id(i, 0);
+    for (int64_t j = 0; j < k; ++j)
+      for (int64_t l = 0; l < k; ++l) hit10 += a.id(i, j) == b.id(i, l);
+  }
+  EXPECT_GE(hit1, nq * 9 / 10) << "recall@1 " << double(hit1) / nq;
+  EXPECT_GE(hit10, nq * k * 8 / 10) << "recall@10 " << double(hit10) / (nq * k);
+}
+
+TEST(HnswIndex, RemoveAndAddAgain) {
+  const int64_t n = 300, d = 16;
+  auto x = random_vectors(n, d, 51);
+  std::vector<int64_t> ids(n);
+  std::iota(ids.begin(), ids.end(), 10);
+  HnswOptions o;
+  o.ef_search = 400;
+  HnswIndex index(d, Metric::kCosine, o);
+  index.add(x.data(), ids.data(), n);
+  // Remove every third vector: none of them is found again, the rest are.
+  std::vector<int64_t> gone;
+  for (int64_t i = 0; i < n; i += 3) gone.push_back(ids[i]);
+  EXPECT_EQ(index.remove(gone.data(), static_cast<int64_t>(gone.size())),
+            static_cast<int64_t>(gone.size()));
+  EXPECT_EQ(index.remove(gone.data(), 1), 0);  // already removed
+  EXPECT_EQ(index.size(), n - static_cast<int64_t>(gone.size()));
+  EXPECT_EQ(index.deleted(), static_cast<int64_t>(gone.size()));
+  SearchResult r = index.search(x.data(), n, 5);
+  for (int64_t i = 0; i < n; ++i) {
+    for (int64_t j = 0; j < 5; ++j) EXPECT_NE((r.id(i, j) - 10) % 3, 0) << "query " << i;
+    if (i % 3 != 0) EXPECT_EQ(r.id(i, 0), ids[i]);
+  }
+  EXPECT_FALSE(index.contains(ids[0]));
+  // Adding a removed id back makes it live again, with its new vector.
+  auto y = random_vectors(1, d, 52);
+  index.add(y.data(), &ids[0], 1);
+  EXPECT_TRUE(index.contains(ids[0]));
+  r = index.search(y.data(), 1, 1);
+  EXPECT_EQ(r.id(0, 0), ids[0]);
+  EXPECT_NEAR(r.score(0, 0), 1.0, 1e-5);
+}
+
+TEST(HnswIndex, SaveLoadRoundTripAndCorruptFile) {
+  testing::TempDir dir;
+  const int64_t n = 500, d = 12;
+  auto x = clustered(n, d, 61);
+  std::vector<int64_t> ids(n);
+  std::iota(ids.begin(), ids.end(), 100);
+  HnswIndex index(d, Metric::kEuclidean);
+  index.add(x.data(), ids.data(), n);
+  int64_t gone = 105;
+  index.remove(&gone, 1);
+  index.save(dir / "a.hnsw");
+  auto loaded = HnswIndex::load(dir / "a.hnsw", d, Metric::kEuclidean);
+  EXPECT_EQ(loaded->size(), n - 1);
+  EXPECT_FALSE(loaded->contains(gone));
+  EXPECT_EQ(loaded->ef_search(), index.ef_search());
+  SearchResult r1 = index.search(x.data(), 3, 4), r2 = loaded->search(x.data(), 3, 4);
+  EXPECT_EQ(r1.ids, r2.ids);
+  EXPECT_EQ(r1.scores, r2.scores);
+  EXPECT_THROW(HnswIndex::load(dir / "a.hnsw", d + 1, Metric::kEuclidean), Error);
+  EXPECT_THROW(HnswIndex::load(dir / "a.hnsw", d, Metric::kCosine), Error);
+  // One flipped byte in the graph: refused, never searched.
+  {
+    std::fstream f(dir / "a.hnsw", std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(200);
+    char c = 0;
+    f.read(&c, 1);
+    f.seekp(200);
+    c = static_cast<char>(c ^ 0x5a);
+    f.write(&c, 1);
+  }
+  EXPECT_THROW(HnswIndex::load(dir / "a.hnsw", d, Metric::kEuclidean), Error);
+  index.save(dir / "b.hnsw");
+  std::filesystem::resize_file(dir / "b.hnsw", std::filesystem::file_size(dir / "b.hnsw") / 2);
+  EXPECT_THROW(HnswIndex::load(dir / "b.hnsw", d, Metric::kEuclidean), Error);
+  index.save(dir / "c.hnsw");
+  std::filesystem::remove(dir / "c.hnsw.json");
+  EXPECT_THROW(HnswIndex::load(dir / "c.hnsw", d, Metric::kEuclidean), Error);
+  EXPECT_THROW(HnswIndex::load(dir / "missing.hnsw", d, Metric::kEuclidean), Error);
+}
+
 TEST(Metric, Names) {
   EXPECT_EQ(metric_from_string("cosine"), Metric::kCosine);
   EXPECT_EQ(metric_from_string("euclidean"), Metric::kEuclidean);
   EXPECT_THROW(metric_from_string("manhattan"), Error);
-  EXPECT_THROW(make_index("hnsw", 4, Metric::kCosine), Error);
+  EXPECT_THROW(make_index("annoy", 4, Metric::kCosine), Error);
+  EXPECT_EQ(make_index("hnsw", 4, Metric::kCosine)->kind(), "hnsw");
 }
 
 }  // namespace

@@ -1,0 +1,267 @@
+// HnswIndex: hnswlib's graph behind the LatentIndex contract.
+#include <hnswlib/hnswlib.h>
+#include <nlohmann/json.hpp>
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <limits>
+
+#include "memory/latent_index.h"
+#include "util/error.h"
+#include "util/file_util.h"
+
+namespace episodic {
+namespace {
+
+// hnswlib picks its SIMD kernels at compile time (-mavx); the build is
+// portable (no -march), so the distances are compiled for several CPUs and
+// chosen when the program starts.
+__attribute__((target_clones("avx512f", "avx2,fma", "default")))
+float dot(const float* a, const float* b, size_t n) {
+  float s = 0;
+#pragma omp simd reduction(+ : s)
+  for (size_t i = 0; i < n; ++i) s += a[i] * b[i];
+  return s;
+}
+__attribute__((target_clones("avx512f", "avx2,fma", "default")))
+float l2sq(const float* a, const float* b, size_t n) {
+  float s = 0;
+#pragma omp simd reduction(+ : s)
+  for (size_t i = 0; i < n; ++i) s += (a[i] - b[i]) * (a[i] - b[i]);
+  return s;
+}
+float ip_distance(const void* a, const void* b, const void* dim) {
+  return 1.0f - dot(static_cast<const float*>(a), static_cast<const float*>(b),
+                    *static_cast<const size_t*>(dim));
+}
+float l2_distance(const void* a, const void* b, const void* dim) {
+  return l2sq(static_cast<const float*>(a), static_cast<const float*>(b),
+              *static_cast<const size_t*>(dim));
+}
+
+struct Space final : hnswlib::SpaceInterface<float> {
+  size_t dim;
+  hnswlib::DISTFUNC<float> fn;
+  Space(size_t d, bool ip) : dim(d), fn(ip ? ip_distance : l2_distance) {}
+  size_t get_data_size() override { return dim * sizeof(float); }
+  hnswlib::DISTFUNC<float> get_dist_func() override { return fn; }
+  void* get_dist_func_param() override { return &dim; }
+};
+
+// A fast checksum of a file (64-bit words), so that a damaged graph is never
+// searched: hnswlib trusts the links it reads.
+uint64_t file_checksum(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error("cannot read index '" + path.string() + "'");
+  std::vector<char> buf(1 << 20);
+  uint64_t h = 0x9E3779B97F4A7C15ull, total = 0;
+  while (in) {
+    in.read(buf.data(), static_cast<std::streamsize>(buf.size()));
+    const size_t got = static_cast<size_t>(in.gcount());
+    const size_t words = got / 8;
+    const auto* w = reinterpret_cast<const unsigned char*>(buf.data());
+    for (size_t i = 0; i < words; ++i) {
+      uint64_t v;
+      std::memcpy(&v, w + 8 * i, 8);
+      h = (h ^ v) * 0x100000001B3ull;
+      h ^= h >> 29;
+    }
+    for (size_t i = 8 * words; i < got; ++i) h = (h ^ w[i]) * 0x100000001B3ull;
+    total += got;
+  }
+  return h ^ total;
+}
+
+}  // namespace
+
+struct HnswIndex::Impl {
+  Space space;
+  std::unique_ptr<hnswlib::HierarchicalNSW<float>> graph;
+  Impl(size_t d, bool ip) : space(d, ip) {}
+};
+
+HnswIndex::HnswIndex(int64_t dim, Metric metric, HnswOptions options)
+    : dim_(dim), metric_(metric), options_(options) {
+  EPISODIC_CHECK(dim >= 1, "index dimension " << dim);
+  EPISODIC_CHECK(options.m >= 2 && options.ef_construction >= 1 && options.ef_search >= 1,
+                 "hnsw options m " << options.m << ", ef_construction "
+                                   << options.ef_construction << ", ef_search "
+                                   << options.ef_search);
+  impl_ = std::make_unique<Impl>(static_cast<size_t>(dim), metric == Metric::kCosine);
+  impl_->graph = std::make_unique<hnswlib::HierarchicalNSW<float>>(
+      &impl_->space, 1024, static_cast<size_t>(options.m),
+      static_cast<size_t>(options.ef_construction), static_cast<size_t>(options.seed));
+  impl_->graph->setEf(static_cast<size_t>(options.ef_search));
+}
+HnswIndex::~HnswIndex() = default;
+
+int64_t HnswIndex::size() const {
+  return static_cast<int64_t>(impl_->graph->cur_element_count - impl_->graph->num_deleted_);
+}
+int64_t HnswIndex::deleted() const { return static_cast<int64_t>(impl_->graph->num_deleted_); }
+
+bool HnswIndex::contains(int64_t id) const {
+  auto& g = *impl_->graph;
+  auto it = g.label_lookup_.find(static_cast<hnswlib::labeltype>(id));
+  return it != g.label_lookup_.end() && !g.isMarkedDeleted(it->second);
+}
+
+void HnswIndex::set_ef_search(int64_t ef) {
+  EPISODIC_CHECK(ef >= 1, "hnsw ef_search " << ef);
+  options_.ef_search = ef;
+  impl_->graph->setEf(static_cast<size_t>(ef));
+}
+
+void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
+  if (n <= 0) return;
+  auto& g = *impl_->graph;
+  const size_t need = g.cur_element_count + static_cast<size_t>(n);
+  try {
+    if (need > g.max_elements_) g.resizeIndex(std::max(need, 2 * g.max_elements_));
+  } catch (const std::exception& e) {
+    throw Error(std::string("hnsw index: cannot grow to ") + std::to_string(need) +
+                " vectors: " + e.what());
+  }
+  const bool cosine = metric_ == Metric::kCosine;
+  // The first vector alone, so that the others have an entry point.
+  int64_t start = 0;
+  auto insert = [&](int64_t i, std::vector<float>& v) {
+    v.assign(x + i * dim_, x + (i + 1) * dim_);
+    if (cosine) normalize_rows(v.data(), 1, dim_);
+    g.addPoint(v.data(), static_cast<hnswlib::labeltype>(ids[i]));
+  };
+  if (g.cur_element_count == 0) {
+    std::vector<float> v;
+    insert(0, v);
+    start = 1;
+  }
+#pragma omp parallel if (n - start >= 16)
+  {
+    std::vector<float> v;
+#pragma omp for schedule(dynamic, 8)
+    for (int64_t i = start; i < n; ++i) insert(i, v);
+  }
+}
+
+int64_t HnswIndex::remove(const int64_t* ids, int64_t n) {
+  int64_t removed = 0;
+  for (int64_t i = 0; i < n; ++i) {
+    if (!contains(ids[i])) continue;
+    impl_->graph->markDelete(static_cast<hnswlib::labeltype>(ids[i]));
+    ++removed;
+  }
+  return removed;
+}
+
+SearchResult HnswIndex::search(const float* q, int64_t n, int64_t k) const {
+  if (k < 1) throw Error("search: k must be >= 1, got " + std::to_string(k));
+  SearchResult r;
+  r.n = n;
+  r.k = k;
+  const bool cosine = metric_ == Metric::kCosine;
+  r.scores.assign(static_cast<size_t>(n * k), cosine ? -std::numeric_limits<float>::infinity()
+                                                     : std::numeric_limits<float>::infinity());
+  r.ids.assign(static_cast<size_t>(n * k), -1);
+  if (size() == 0) return r;
+  const auto& g = *impl_->graph;
+#pragma omp parallel if (n >= 2)
+  {
+    std::vector<float> v;
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t i = 0; i < n; ++i) {
+      v.assign(q + i * dim_, q + (i + 1) * dim_);
+      if (cosine) normalize_rows(v.data(), 1, dim_);
+      auto found = g.searchKnn(v.data(), static_cast<size_t>(k));  // worst on top
+      for (auto j = static_cast<int64_t>(found.size()) - 1; j >= 0; --j, found.pop()) {
+        const float d = found.top().first;
+        r.scores[static_cast<size_t>(i * k + j)] = cosine ? 1.0f - d : std::sqrt(std::max(0.0f, d));
+        r.ids[static_cast<size_t>(i * k + j)] = static_cast<int64_t>(found.top().second);
+      }
+    }
+  }
+  return r;
+}
+
+void HnswIndex::save(const std::filesystem::path& path) const {
+  write_atomic_with(path, [&](const std::filesystem::path& tmp) {
+    try {
+      impl_->graph->saveIndex(tmp.string());
+    } catch (const std::exception& e) {
+      throw Error("cannot write index '" + path.string() + "': " + e.what());
+    }
+    std::error_code ec;
+    if (!std::filesystem::exists(tmp, ec))
+      throw Error("cannot write index '" + path.string() + "'");
+  });
+  nlohmann::json meta = {{"format", "episodic-hnsw-1"},
+                         {"dim", dim_},
+                         {"metric", to_string(metric_)},
+                         {"m", options_.m},
+                         {"ef_construction", options_.ef_construction},
+                         {"ef_search", options_.ef_search},
+                         {"size", size()},
+                         {"bytes", std::filesystem::file_size(path)},
+                         {"checksum", hex64(file_checksum(path))}};
+  write_file_atomic(path.string() + ".json", meta.dump(1) + "\n");
+}
+
+std::unique_ptr<HnswIndex> HnswIndex::load(const std::filesystem::path& path, int64_t dim,
+                                           Metric metric) {
+  const std::string name = path.string();
+  const std::filesystem::path meta_path = name + ".json";
+  nlohmann::json meta;
+  try {
+    meta = nlohmann::json::parse(read_file(meta_path));
+  } catch (const std::exception& e) {
+    throw Error("cannot read index '" + name + "': its description '" + meta_path.string() +
+                "' is missing or unreadable");
+  }
+  try {
+    if (meta.at("format") != "episodic-hnsw-1")
+      throw Error("index '" + name + "' is not an hnsw index of this format");
+    if (meta.at("dim").get<int64_t>() != dim || meta.at("metric").get<std::string>() != to_string(metric))
+      throw Error("index '" + name + "' has dimension " + std::to_string(meta.at("dim").get<int64_t>()) +
+                  " and metric " + meta.at("metric").get<std::string>() + ", expected dimension " +
+                  std::to_string(dim) + ", " + to_string(metric));
+    std::error_code ec;
+    const auto bytes = std::filesystem::file_size(path, ec);
+    if (ec) throw Error("cannot read index '" + name + "': " + ec.message());
+    if (bytes != meta.at("bytes").get<uint64_t>() ||
+        hex64(file_checksum(path)) != meta.at("checksum").get<std::string>())
+      throw Error("index '" + name + "' is corrupt (size or checksum differs from '" +
+                  meta_path.string() + "')");
+    HnswOptions o;
+    o.m = meta.at("m").get<int64_t>();
+    o.ef_construction = meta.at("ef_construction").get<int64_t>();
+    o.ef_search = meta.at("ef_search").get<int64_t>();
+    auto out = std::make_unique<HnswIndex>(dim, metric, o);
+    // hnswlib's loading constructor leaves the deletion count uninitialised:
+    // an empty graph object is prepared here and loaded into.
+    auto g = std::make_unique<hnswlib::HierarchicalNSW<float>>(&out->impl_->space);
+    g->num_deleted_ = 0;
+    g->cur_element_count = 0;
+    g->data_level0_memory_ = nullptr;
+    g->linkLists_ = nullptr;
+    g->visited_list_pool_ = nullptr;
+    try {
+      g->loadIndex(name, &out->impl_->space);
+    } catch (const std::exception& e) {
+      if (g->linkLists_ == nullptr) g->cur_element_count = 0;
+      throw Error("cannot read index '" + name + "': " + e.what());
+    }
+    out->impl_->graph = std::move(g);
+    out->impl_->graph->setEf(static_cast<size_t>(o.ef_search));
+    if (out->size() != meta.at("size").get<int64_t>())
+      throw Error("index '" + name + "' holds " + std::to_string(out->size()) +
+                  " vectors, its description says " + std::to_string(meta.at("size").get<int64_t>()));
+    return out;
+  } catch (const nlohmann::json::exception& e) {
+    throw Error("cannot read index '" + name + "': bad description '" + meta_path.string() +
+                "': " + e.what());
+  }
+}
+
+}  // namespace episodic
