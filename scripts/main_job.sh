@@ -1,71 +1,103 @@
 #!/usr/bin/env bash
 # The main job on the built-in default data, end to end:
-#   synthetic action dataset -> inspect -> preview -> train (bounded time)
+#   realistic synthetic action dataset -> inspect -> preview -> train (TRAIN_STEPS steps)
 #   -> memorise the validation split -> recall by clip and by still image
 #   -> evaluate (retrieval table with baselines, PSNR) -> report -> robot act.
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_STEPS=2000 TRAIN_MINUTES=8 PRESET=small-32 RECIPE=motion-colour LR=1e-3 scripts/main_job.sh
-# The defaults are the best recipe of the recipe bench for a CPU budget
-# (docs/recipes.md): its latent retrieves by motion and its decoders beat the
-# mean-colour baseline. Training stops at TRAIN_STEPS or after TRAIN_MINUTES,
-# whichever comes first.
+#   TRAIN_STEPS=2000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-colour LR=1e-3 scripts/main_job.sh
+# The defaults are the recipe chosen by the recipe bench on the realistic
+# tuning split (docs/recipes.md). The data is `dataset synth --realistic
+# --held-out` (SYNTH_FLAGS): photographs, lighting drift, noise, camera shake
+# and pan, hands, clutter, 160x120 frames; its validation split, on which the
+# job reports, comes from photographs, shapes and seeds that no recipe was
+# tuned on (the training split is the tuning dataset's). SYNTH_FLAGS="" runs
+# on the clean synthetic data instead.
+# Training stops at TRAIN_STEPS. TRAIN_MINUTES is only a safety cap: when it
+# stops training first, the job says so in a clear line, at the end, and in
+# the report (section "Training"), because the numbers are then those of a
+# shorter run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
 RUN_DIR=${RUN_DIR:-runs/main}
-TRAIN_MINUTES=${TRAIN_MINUTES:-8}
+TRAIN_MINUTES=${TRAIN_MINUTES:-30}
 TRAIN_STEPS=${TRAIN_STEPS:-2000}
 PRESET=${PRESET:-small-32}
 RECIPE=${RECIPE:-motion-colour}
 LR=${LR:-1e-3}
-CACHE="$RUN_DIR/cache-$PRESET"
+SYNTH_FLAGS=${SYNTH_FLAGS---realistic --held-out}
+BASELINE_SIZE=${BASELINE_SIZE:-$([ -n "$SYNTH_FLAGS" ] && echo 160x120 || echo 128x128)}
+DATA="$RUN_DIR/synth${SYNTH_FLAGS:+-realistic}"
+CACHE="$RUN_DIR/cache-$PRESET${SYNTH_FLAGS:+-realistic}"
 mkdir -p "$RUN_DIR"
 step() { echo; echo "== $* =="; }
 t0=$(date +%s)
 
-echo "episodic main job: preset $PRESET, recipe $RECIPE, lr $LR, training for $TRAIN_STEPS steps or $TRAIN_MINUTES minutes; output in $RUN_DIR"
+echo "episodic main job: preset $PRESET, recipe $RECIPE, lr $LR, training for $TRAIN_STEPS steps (safety cap $TRAIN_MINUTES minutes), data flags '${SYNTH_FLAGS}'; output in $RUN_DIR"
 
-step "1. synthetic action dataset -> $RUN_DIR/synth"
-"$EPISODIC" dataset synth --out "$RUN_DIR/synth"
+step "1. synthetic action dataset ($SYNTH_FLAGS) -> $DATA"
+# shellcheck disable=SC2086  # SYNTH_FLAGS is a list of flags
+"$EPISODIC" dataset synth $SYNTH_FLAGS --out "$DATA"
 # A few new clips (other seed) to query the memory with.
-"$EPISODIC" dataset synth --out "$RUN_DIR/queries" --per-class 1 --val-per-class 1 --seed 777
+# shellcheck disable=SC2086
+"$EPISODIC" dataset synth $SYNTH_FLAGS --out "$RUN_DIR/queries${SYNTH_FLAGS:+-realistic}" --per-class 1 --val-per-class 1 --seed 777
+QUERIES="$RUN_DIR/queries${SYNTH_FLAGS:+-realistic}"
 
 step "2. inspect"
-"$EPISODIC" dataset inspect "$RUN_DIR/synth"
+"$EPISODIC" dataset inspect "$DATA"
 
 step "3. preview -> $RUN_DIR/preview.png"
-"$EPISODIC" dataset preview "$RUN_DIR/synth" --out "$RUN_DIR/preview.png"
+"$EPISODIC" dataset preview "$DATA" --out "$RUN_DIR/preview.png"
 
-step "4. train $PRESET (recipe $RECIPE) for $TRAIN_STEPS steps or $TRAIN_MINUTES minutes -> $RUN_DIR/train"
+step "4. train $PRESET (recipe $RECIPE) for $TRAIN_STEPS steps (cap $TRAIN_MINUTES minutes) -> $RUN_DIR/train"
 rm -rf "$RUN_DIR/train"
-"$EPISODIC" train --data "$RUN_DIR/synth" --preset "$PRESET" --out "$RUN_DIR/train" \
+"$EPISODIC" train --data "$DATA" --preset "$PRESET" --out "$RUN_DIR/train" \
   --steps "$TRAIN_STEPS" --minutes "$TRAIN_MINUTES" --cache "$CACHE" --recipe "$RECIPE" --lr "$LR" --val-every 100
 MODEL="$RUN_DIR/train/model.pt"
+# Did the minutes cap stop training before its steps? (a "stop" record in metrics.jsonl)
+CUT_SHORT=""
+if stop=$(grep '"kind":"stop"' "$RUN_DIR/train/metrics.jsonl"); then
+  reached=$(sed -n 's/.*"step":\([0-9]*\).*/\1/p' <<<"$stop")
+  CUT_SHORT="TRAINING CUT SHORT: the $TRAIN_MINUTES-minute safety cap stopped training at step $reached of $TRAIN_STEPS; every number below is that of a shorter run (the machine was slower than planned: rerun on an idle machine or raise TRAIN_MINUTES)"
+  echo
+  echo "!! $CUT_SHORT"
+fi
 
 step "5. memorise the validation split -> $RUN_DIR/memory.db"
 rm -f "$RUN_DIR/memory.db" "$RUN_DIR"/memory.db-*
-"$EPISODIC" memorize --model "$MODEL" --memory "$RUN_DIR/memory.db" --split validation "$RUN_DIR/synth"
+"$EPISODIC" memorize --model "$MODEL" --memory "$RUN_DIR/memory.db" --split validation "$DATA"
 "$EPISODIC" memory info "$RUN_DIR/memory.db"
 
 step "6. recall: a new clip, and a still image of a scene"
-query_clip=$(ls "$RUN_DIR"/queries/20bn-something-something-v2/*.webm | head -1)
+query_clip=$(ls "$QUERIES"/20bn-something-something-v2/*.webm | head -1)
 "$EPISODIC" recall --memory "$RUN_DIR/memory.db" "$query_clip" --picture "$RUN_DIR/recall-clip.png"
 ffmpeg -loglevel error -y -i "$query_clip" -frames:v 1 "$RUN_DIR/scene.png"
 "$EPISODIC" recall --memory "$RUN_DIR/memory.db" "$RUN_DIR/scene.png" --picture "$RUN_DIR/recall-still.png"
 
 step "7. evaluate: retrieval (model and baselines, 5 folds) and PSNR -> $RUN_DIR/report"
+# Baselines twice: on the model's input frames, and on the clips' own frames
+# at their own resolution (BASELINE_SIZE, the videos' size), as the paper did.
 "$EPISODIC" eval retrieval --model "$MODEL" --data "$CACHE" --split validation \
-  --baselines all --report "$RUN_DIR/report"
+  --baselines all --baseline-data "$DATA" --baseline-size "$BASELINE_SIZE" --report "$RUN_DIR/report"
 "$EPISODIC" eval psnr --model "$MODEL" --data "$CACHE" --split validation \
   --report "$RUN_DIR/report"
+# The training run's facts as a report section, with the cut, if any, first.
+steps_done=$(grep '"kind":"train"' "$RUN_DIR/train/metrics.jsonl" | tail -1 | sed -n 's/.*"step":\([0-9]*\).*/\1/p')
+mkdir -p "$RUN_DIR/report/sections"
+cp "$RUN_DIR/train/training.png" "$RUN_DIR/report/training.png"
+training_md="${CUT_SHORT:+**$CUT_SHORT**\n\n}| preset | recipe | lr | steps asked | steps trained | safety cap (min) | data |\n|---|---|--:|--:|--:|--:|---|\n| $PRESET | $RECIPE | $LR | $TRAIN_STEPS | $steps_done | $TRAIN_MINUTES | dataset synth $SYNTH_FLAGS |"
+printf '{"title": "Training", "order": 5, "markdown": "%s", "images": [{"path": "training.png", "caption": "training and validation curves"}]}\n' \
+  "$training_md" > "$RUN_DIR/report/sections/training.json"
+"$EPISODIC" report "$RUN_DIR/report" > /dev/null
 
 step "8. robot: recall an episode for the still scene and adapt its motion -> $RUN_DIR/act"
 "$EPISODIC" act --model "$MODEL" --memory "$RUN_DIR/memory.db" --scene "$RUN_DIR/scene.png" \
   --out "$RUN_DIR/act"
 
 echo
+[ -n "$CUT_SHORT" ] && echo "!! $CUT_SHORT" && echo
 echo "main job done in $(( ($(date +%s) - t0) / 60 )) min. Look at:"
 echo "  $RUN_DIR/preview.png            the synthetic dataset"
 echo "  $RUN_DIR/train/training.png     training and validation curves"

@@ -46,6 +46,9 @@ void print_summary(const TrainSummary& s) {
               s.preset.c_str(), static_cast<long long>(s.parameters),
               static_cast<long long>(s.start_step), static_cast<long long>(s.final_step),
               s.minutes, s.interrupted ? " (stopped by signal)" : "");
+  if (s.time_capped)
+    std::printf("TRAINING CUT SHORT: the minutes cap stopped it at step %lld of %lld\n",
+                static_cast<long long>(s.final_step), static_cast<long long>(s.target_steps));
   std::printf("train loss (last window) %.5f\n", s.last_train_loss);
   if (s.last_val) {
     const ValMetrics& v = *s.last_val;
@@ -72,7 +75,15 @@ void run_report(const std::string& run_dir, const std::string& png) {
   save_training_chart(records, out);
   const nlohmann::json* last_train = nullptr;
   const nlohmann::json* last_val = nullptr;
-  for (const auto& r : records) (r["kind"] == "val" ? last_val : last_train) = &r;
+  const nlohmann::json* cut_short = nullptr;
+  for (const auto& r : records) {
+    if (r["kind"] == "stop") cut_short = &r;
+    else (r["kind"] == "val" ? last_val : last_train) = &r;
+  }
+  if (cut_short)
+    std::printf("TRAINING CUT SHORT: the minutes cap stopped it at step %lld of %lld\n",
+                static_cast<long long>((*cut_short)["step"].get<int64_t>()),
+                static_cast<long long>((*cut_short)["target_steps"].get<int64_t>()));
   if (last_train)
     std::printf("last training record: step %lld, loss %.5f\n",
                 static_cast<long long>((*last_train)["step"].get<int64_t>()),

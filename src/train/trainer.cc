@@ -401,11 +401,22 @@ TrainSummary Trainer::run() {
   Clock::time_point win_start = Clock::now();
   const Clock::time_point loop_start = Clock::now();
 
+  summary_.target_steps = total_steps;
   for (;;) {
-    bool want_stop = stop->requested() || (limit_s > 0 && seconds_since(loop_start) >= limit_s);
+    const bool out_of_time = limit_s > 0 && seconds_since(loop_start) >= limit_s;
+    bool want_stop = stop->requested() || out_of_time;
     want_stop = dp_.any(want_stop);
     if (want_stop || (total_steps > 0 && step_ >= total_steps)) {
       summary_.interrupted = stop->requested();
+      summary_.time_capped = want_stop && !summary_.interrupted && total_steps > 0 && step_ < total_steps;
+      if (summary_.time_capped) {
+        log("WARNING: the " + fmt("%g", opt_.schedule.minutes) + "-minute cap stopped training at step " +
+            std::to_string(step_) + " of " + std::to_string(total_steps) +
+            "; the results are those of a shorter run (the machine was slower than planned)");
+        if (metrics_)
+          metrics_->append({{"kind", "stop"}, {"reason", "minutes"}, {"step", step_}, {"target_steps", total_steps},
+                            {"minutes", opt_.schedule.minutes}});
+      }
       break;
     }
     Batch batch = loader.next();
@@ -498,7 +509,7 @@ TrainSummary Trainer::run() {
     if (metrics_) metrics_->append(m.to_json());
   }
   if (last_ckpt_step != step_) write_checkpoint(step_, epoch);
-  if (bar) bar->finish(summary_.interrupted ? "stopped by signal" : "done");
+  if (bar) bar->finish(summary_.interrupted ? "stopped by signal" : summary_.time_capped ? "stopped by the minutes cap" : "done");
   if (dp_.is_main()) {
     save_checkpoint(run_.model_path(), model_);
     summary_.model = run_.model_path();

@@ -71,6 +71,12 @@ struct TrainSummary {
   int64_t final_step = 0;      ///< step reached
   double minutes = 0;          ///< wall time of this call
   bool interrupted = false;    ///< stopped by SIGINT/SIGTERM (or StopSignal::request)
+  /// The minutes cap (TrainSchedule::minutes) stopped training before the
+  /// steps it was asked for (target_steps > final_step): the result is that
+  /// of a shorter run. Logged, printed and recorded in metrics.jsonl as
+  /// {"kind": "stop", "reason": "minutes", "step", "target_steps"}.
+  bool time_capped = false;
+  int64_t target_steps = 0;    ///< steps asked for (--steps / --epochs); 0 = none
   int64_t parameters = 0;      ///< number of model parameters
   double last_train_loss = NAN;  ///< mean of the last logged window
   std::optional<ValMetrics> last_val;
