@@ -1,12 +1,15 @@
 // recipe_bench — which training recipe makes the memory learn motion within a
-// CPU budget? Trains every candidate for the same wall-clock minutes on the
-// same data, then scores each trained model on the validation split with the
-// paper's retrieval protocol (P@1 and mAP@3, raw latents and class-mean PCA,
-// 5 seeded folds) and with per-frame PSNR, beside the frame-difference and
-// raw-pixel baselines and chance, in one table.
+// CPU budget? Trains every candidate for the same number of steps (--steps;
+// --minutes is then a safety cap, and a candidate it cuts short is flagged),
+// or for the same wall-clock minutes (--steps 0), on the same data, then
+// scores each trained model on the validation split with the paper's
+// retrieval protocol (P@1 and mAP@3, raw latents and class-mean PCA, 5 seeded
+// folds) and with per-frame PSNR, beside the descriptor baselines and chance,
+// in one table. The baselines are scored twice: on the model's input frames
+// and on the clips' own frames at --baseline-size (decoded from --data).
 //
-//   build/bench/recipe_bench --data runs/main/synth --cache runs/main/cache \
-//       --minutes 8 --candidates paper,paper@1e-3,motion@1e-3 --out runs/recipe-bench
+//   build/bench/recipe_bench --data runs/real --cache runs/real-cache-small-32 \
+//       --steps 1500 --minutes 20 --candidates motion-colour@1e-3,motion-contrast@1e-3 --out runs/recipe-bench
 //
 // A candidate is RECIPE[@LR][:PRESET] (preset default --preset). A candidate
 // whose RUN_DIR (OUT/<candidate>) already holds model.pt is not retrained, so
@@ -21,6 +24,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -114,14 +118,19 @@ int main(int argc, char** argv) {
   CLI::App app{"Train every candidate recipe for the same CPU budget and compare what the memory learned"};
   std::string data, cache, out = "runs/recipe-bench", preset_name = "cpu-64", candidates = "paper";
   double minutes = 8, lr = 1e-4;
-  int64_t batch = 16;
+  int64_t batch = 16, steps = 0;
+  std::string baseline_size = "160x120", baselines = "frame-diff,pixels,sift-fv,stip-fv";
   int threads = 0, folds = 5;
   app.add_option("--data", data, "Dataset folder (its validation split is the test set)")->required();
   app.add_option("--cache", cache, "Clip cache folder (built from --data when missing)");
   app.add_option("--out", out, "Bench folder: one run folder per candidate and the tables");
   app.add_option("--preset", preset_name, "Default model preset of the candidates");
   app.add_option("--candidates", candidates, "Comma list of RECIPE[@LR][:PRESET]");
-  app.add_option("--minutes", minutes, "Training minutes per candidate")->check(CLI::PositiveNumber);
+  app.add_option("--minutes", minutes, "Training minutes per candidate (with --steps: the safety cap)")
+      ->check(CLI::PositiveNumber);
+  app.add_option("--steps", steps, "Training steps per candidate (0 = train for --minutes)")->check(CLI::NonNegativeNumber);
+  app.add_option("--baseline-size", baseline_size, "Frame size WxH of the baselines on the clips' own frames");
+  app.add_option("--baselines", baselines, "Comma list of descriptor baselines (frame-diff, pixels, mean-frame, sift-fv, stip-fv)");
   app.add_option("--lr", lr, "Default learning rate")->check(CLI::PositiveNumber);
   app.add_option("--batch", batch, "Clips per step")->check(CLI::PositiveNumber);
   app.add_option("--folds", folds, "Retrieval folds")->check(CLI::PositiveNumber);
@@ -143,6 +152,7 @@ int main(int argc, char** argv) {
                       "PSNR pred", "PSNR mean colour"};
     json doc;
     doc["minutes_per_candidate"] = minutes;
+    doc["steps_per_candidate"] = steps;
     doc["data"] = data;
     doc["candidates"] = json::array();
     eval::RetrievalOptions ro;
@@ -164,6 +174,7 @@ int main(int argc, char** argv) {
       opt.data.dataset = data;
       opt.data.cache = cache.empty() ? fs::path(out) / ("cache-" + c.preset) : fs::path(cache);
       opt.schedule.minutes = minutes;
+      opt.schedule.steps = steps;
       opt.schedule.val_every = 100;
       opt.schedule.checkpoint_every = 100000;
       TrainSummary s;
@@ -179,6 +190,7 @@ int main(int argc, char** argv) {
         s = train(opt);
         js["minutes"] = s.minutes;
         js["steps"] = s.final_step;
+        js["time_capped"] = s.time_capped;
         js["clips_seen"] = s.final_step * batch;
         write_file_atomic(summary_path, js.dump(2) + "\n");
       }
@@ -203,10 +215,15 @@ int main(int argc, char** argv) {
       const double base = mean_of(pr.baseline.mean, 0, fi + fo_n);
       const double mins = js["minutes"].get<double>();
       const int64_t seen = js["clips_seen"].get<int64_t>();
+      const bool capped = js.value("time_capped", false);
+      if (capped)
+        std::fprintf(stderr, "recipe_bench: WARNING: %s was cut short by the %g-minute cap at step %lld of %lld\n",
+                     c.label.c_str(), minutes, static_cast<long long>(js["steps"].get<int64_t>()),
+                     static_cast<long long>(steps));
       char lr_text[32];
       std::snprintf(lr_text, sizeof lr_text, "%g", c.lr);
       table.rows.push_back({c.recipe, c.preset, lr_text, fmt(mins, 1),
-                     std::to_string(js["steps"].get<int64_t>()), std::to_string(seen),
+                     std::to_string(js["steps"].get<int64_t>()) + (capped ? " (cut by the cap)" : ""), std::to_string(seen),
                      fmt(seen / (mins * 60.0), 1), eval::format_percent(rows[0].precision_first[0]),
                      eval::format_percent(rows[0].map[0]), eval::format_percent(rows[1].precision_first[0]),
                      eval::format_percent(rows[1].map[0]), fmt(recon), fmt(pred), fmt(base)});
@@ -217,6 +234,7 @@ int main(int argc, char** argv) {
       cj["lr"] = c.lr;
       cj["minutes"] = mins;
       cj["steps"] = js["steps"];
+      cj["time_capped"] = capped;
       cj["clips_seen"] = seen;
       cj["p1_raw"] = rows[0].precision_first[0].mean;
       cj["p1_raw_std"] = rows[0].precision_first[0].std;
@@ -238,14 +256,47 @@ int main(int argc, char** argv) {
       }
     }
 
-    // Baselines and chance on the same validation clips (frames at the
-    // smallest model size; the descriptors downsample to 16² anyway).
+    // Baselines and chance on the same validation clips: on the frames of
+    // the smallest model's input, and on the clips' own frames at
+    // --baseline-size decoded from --data (the same clips, matched by id).
     if (baseline_clips) {
       const std::vector<int> labels = baseline_clips->labels();
       const auto fold_list = eval::make_folds(labels.size(), fo);
       eval::BaselineOptions bo;
-      bo.names = {"frame-diff", "pixels"};
-      for (const auto& m : eval::descriptor_baselines(*baseline_clips, bo)) {
+      for (size_t a = 0, b; a <= baselines.size(); a = b + 1) {
+        b = baselines.find(',', a);
+        if (b == std::string::npos) b = baselines.size();
+        if (b > a) bo.names.push_back(baselines.substr(a, b - a));
+      }
+      int bw = 0, bh = 0;
+      char x = 0;
+      if (std::sscanf(baseline_size.c_str(), "%d%c%d", &bw, &x, &bh) != 3 || bw <= 0 || bh <= 0)
+        throw Error("--baseline-size must be WxH, got '" + baseline_size + "'");
+      SampleOptions src_sample;
+      src_sample.frames = 10;
+      src_sample.width = bw, src_sample.height = bh;
+      auto src = eval::open_labelled_split(data, "validation", src_sample, {});
+      std::map<std::string, size_t> by_id;
+      for (size_t i = 0; i < src.set->size(); ++i) by_id[src.set->id(i)] = i;
+      std::vector<size_t> order;
+      for (size_t i = 0; i < baseline_clips->size(); ++i) {
+        auto it = by_id.find(baseline_clips->id(i));
+        if (it == by_id.end()) throw Error("--data has no clip '" + baseline_clips->id(i) + "' of the cache's validation split");
+        order.push_back(it->second);
+      }
+      eval::ClipSubset source_clips(*src.set, order);
+      const std::string model_label = " (model input " + std::to_string(eval_size) + "x" + std::to_string(eval_size) + ")";
+      const std::string source_label = " (source frames " + std::to_string(bw) + "x" + std::to_string(bh) + ")";
+      std::vector<eval::Method> methods;
+      for (auto& m : eval::descriptor_baselines(*baseline_clips, bo)) {
+        m.name += model_label;
+        methods.push_back(std::move(m));
+      }
+      for (auto& m : eval::descriptor_baselines(source_clips, bo)) {
+        m.name += source_label;
+        methods.push_back(std::move(m));
+      }
+      for (const auto& m : methods) {
         auto rows = eval::evaluate_method(m, labels, fold_list, ro);
         table.rows.push_back({m.name, "-", "-", "-", "-", "-", "-", eval::format_percent(rows[0].precision_first[0]),
                        eval::format_percent(rows[0].map[0]), "-", "-", "-", "-", "-"});
@@ -258,7 +309,7 @@ int main(int argc, char** argv) {
         bar_names.push_back(m.name);
         bar_p1.push_back(100 * rows[0].precision_first[0].mean);
         if (m.name.rfind("frame differences", 0) == 0) {
-          bar_names.push_back("target: frame differences + 10");
+          bar_names.push_back("target: " + m.name + " + 10");
           bar_p1.push_back(100 * rows[0].precision_first[0].mean + 10);
         }
       }
@@ -271,15 +322,17 @@ int main(int argc, char** argv) {
       bar_p1.push_back(100 * chance.precision_first.mean);
     }
 
-    const std::string md = "Training recipes, " + fmt(minutes, 1) + " minutes each; P@1 and mAP@3 (cosine, %, mean ± std over " +
+    const std::string budget = steps > 0 ? std::to_string(steps) + " steps each (cap " + fmt(minutes, 1) + " minutes)"
+                                         : fmt(minutes, 1) + " minutes each";
+    const std::string md = "Training recipes, " + budget + "; P@1 and mAP@3 (cosine, %, mean ± std over " +
                            std::to_string(folds) + " folds) and PSNR (dB, mean over frame positions) on the validation split of " +
                            data + ".\n\n" + table.to_markdown();
     std::cout << md;
     write_file_atomic(fs::path(out) / "recipes.md", md);
     write_file_atomic(fs::path(out) / "recipes.csv", table.to_csv());
     write_file_atomic(fs::path(out) / "recipes.json", doc.dump(2) + "\n");
-    write_bar_chart(bar_names, bar_p1, "P@1 (cosine, %) on the validation split, " + fmt(minutes, 1) +
-                    " min of training per recipe", fs::path(out) / "recipes.png");
+    write_bar_chart(bar_names, bar_p1, "P@1 (cosine, %) on the validation split, " + budget + " of training per recipe",
+                    fs::path(out) / "recipes.png");
     std::fprintf(stderr, "tables in %s (recipes.md, recipes.csv, recipes.json, recipes.png)\n", out.c_str());
   } catch (const std::exception& e) {
     std::fprintf(stderr, "recipe_bench: %s\n", e.what());

@@ -54,7 +54,20 @@ struct RetrievalArgs : CommonArgs {
   bool compat_map = false;
   int pixel_size = 16, fisher_k = 32, fisher_pca = 64, sift_dense_step = 0;
   int lstm_hidden = 256, lstm_epochs = 30;
+  /// Descriptor baselines also on the clips' own frames: a dataset root, read
+  /// at baseline_size (WxH).
+  std::string baseline_data, baseline_size = "160x120";
 };
+
+// "WxH" or "N" → (width, height).
+std::pair<int, int> parse_wxh(const std::string& s, const char* option) {
+  int w = 0, h = 0;
+  char x = 0, extra = 0;
+  if (std::sscanf(s.c_str(), "%d%c%d%c", &w, &x, &h, &extra) == 3 && (x == 'x' || x == 'X') && w > 0 && h > 0)
+    return {w, h};
+  if (std::sscanf(s.c_str(), "%d%c", &w, &extra) == 1 && w > 0) return {w, w};
+  throw Error(std::string(option) + " must be WxH or N (pixels), got '" + s + "'");
+}
 
 void add_common(CLI::App* c, CommonArgs& a, bool model_required) {
   auto* m = c->add_option("--model", a.model, "Checkpoint of the trained network (episodic train)");
@@ -305,8 +318,42 @@ void run_retrieval_command(const RetrievalArgs& a) {
     bo.fisher.seed = a.seed;
     bo.sift.dense_step = a.sift_dense_step;
     bo.threads = global_options().threads;
-    if (!names.empty())
-      for (auto& m : eval::descriptor_baselines(*clips, bo)) methods.push_back(std::move(m));
+    if (!names.empty()) {
+      // With --baseline-data, every descriptor row is labelled by the frames
+      // it read: the model's input, and the clips' own frames at their own
+      // resolution (as the paper computed them on the source videos).
+      const std::string at_model = a.baseline_data.empty() ? ""
+          : ", model input " + std::to_string(sample_size) + "x" + std::to_string(sample_size);
+      for (auto& m : eval::descriptor_baselines(*clips, bo)) {
+        m.name += at_model.empty() ? "" : " (" + at_model.substr(2) + ")";
+        methods.push_back(std::move(m));
+      }
+      if (!a.baseline_data.empty()) {
+        const auto [bw, bh] = parse_wxh(a.baseline_size, "--baseline-size");
+        SampleOptions sample;
+        sample.frames = 10;
+        sample.width = bw, sample.height = bh;
+        DatasetOptions dopt;
+        dopt.format = a.format;
+        eval::LabelledSplit src = eval::open_labelled_split(a.baseline_data, a.split, sample, dopt);
+        // The same clips in the same order as the model's rows, matched by id.
+        std::map<std::string, size_t> by_id;
+        for (size_t i = 0; i < src.set->size(); ++i) by_id[src.set->id(i)] = i;
+        std::vector<size_t> order;
+        for (size_t i = 0; i < clips->size(); ++i) {
+          auto it = by_id.find(clips->id(i));
+          if (it == by_id.end())
+            throw Error("--baseline-data '" + a.baseline_data + "' has no clip '" + clips->id(i) + "' of --data " +
+                        a.data + " split '" + a.split + "' (give the dataset the cache was built from)");
+          order.push_back(it->second);
+        }
+        eval::ClipSubset same(*src.set, order);
+        for (auto& m : eval::descriptor_baselines(same, bo)) {
+          m.name += " (source frames " + std::to_string(bw) + "x" + std::to_string(bh) + ")";
+          methods.push_back(std::move(m));
+        }
+      }
+    }
     if (lstm) methods.push_back(lstm_method(*clips, a, device));
     if (!a.cnn_features.empty()) methods.push_back(cnn_fisher_method(*clips, a, bo.fisher));
   }
@@ -374,6 +421,10 @@ void add_eval_commands(CLI::App& app) {
   r->add_flag("--compat-map", ra->compat_map, "Score AP with the original code's off-by-one formula (for comparison)");
   r->add_option("--baselines", ra->baselines,
                 "\"all\" or a comma list of pixels, mean-frame, frame-diff, sift-fv, stip-fv, lstm");
+  r->add_option("--baseline-data", ra->baseline_data,
+                "Dataset root (videos) the descriptor baselines also read, at --baseline-size: rows on the clips' own "
+                "frames beside the rows on the model's input");
+  r->add_option("--baseline-size", ra->baseline_size, "Frame size WxH of the --baseline-data rows");
   r->add_option("--pixel-size", ra->pixel_size, "Side of downsampled frames for pixel baselines and LSTM features")
       ->check(CLI::PositiveNumber);
   r->add_option("--fisher-k", ra->fisher_k, "Gaussians in the Fisher-vector vocabularies")->check(CLI::PositiveNumber);
