@@ -86,6 +86,7 @@ std::string options_to_json(const ModelOptions& o) {
   // Written only when not the default, so the options text (and with it the
   // fingerprint of every model trained before the field existed) is unchanged.
   if (o.encoder_input() != "frames") j["encoder_input"] = o.encoder_input();
+  if (o.input_norm() != "none") j["input_norm"] = o.input_norm();
   if (o.decoder_input_norm() != "none") j["decoder_input_norm"] = o.decoder_input_norm();
   if (o.decoder_output() != "frames") j["decoder_output"] = o.decoder_output();
   if (o.diff_scale() != 1.0) j["diff_scale"] = o.diff_scale();
@@ -108,6 +109,7 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
   const auto& fields = option_fields();
   std::set<std::string> known(fields.begin(), fields.end());
   known.insert("encoder_input");       // optional, default "frames"
+  known.insert("input_norm");          // optional, default "none"
   known.insert("decoder_input_norm");  // optional, default "none"
   known.insert("decoder_output");      // optional, default "frames"
   known.insert("diff_scale");          // optional, default 1
@@ -137,6 +139,7 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
         .layer_norm_eps(j.at("layer_norm_eps").get<double>())
         .output_activation(j.at("output_activation").get<std::string>())
         .encoder_input(j.value("encoder_input", std::string("frames")))
+        .input_norm(j.value("input_norm", std::string("none")))
         .decoder_input_norm(j.value("decoder_input_norm", std::string("none")))
         .decoder_output(j.value("decoder_output", std::string("frames")))
         .diff_scale(j.value("diff_scale", 1.0))

@@ -95,6 +95,8 @@ void validate_options(const ModelOptions& o) {
     fail("output_activation must be 'sigmoid' or 'relu', got '" + o.output_activation() + "'");
   if (o.decoder_input_norm() != "none" && o.decoder_input_norm() != "batch")
     fail("decoder_input_norm must be 'none' or 'batch', got '" + o.decoder_input_norm() + "'");
+  if (o.input_norm() != "none" && o.input_norm() != "frame")
+    fail("input_norm must be 'none' or 'frame', got '" + o.input_norm() + "'");
   if (o.encoder_input() != "frames" && o.encoder_input() != "frames+diff")
     fail("encoder_input must be 'frames' or 'frames+diff', got '" + o.encoder_input() + "'");
   if (o.decoder_output() != "frames" && o.decoder_output() != "frames+diff")
@@ -144,9 +146,10 @@ void check_frames(const torch::Tensor& f, const ModelOptions& o, int64_t t, cons
 
 torch::Tensor CompositeModelImpl::encode(const torch::Tensor& frames) {
   check_frames(frames, options_, options_.frames_in(), "encoder input");
+  const torch::Tensor x = options_.input_norm() == "frame" ? standardise_frames(frames) : frames;
   if (options_.encoder_input() == "frames+diff")
-    return encoder->forward(torch::cat({frames, temporal_differences(frames, {}, options_.diff_scale())}, 2));
-  return encoder->forward(frames);
+    return encoder->forward(torch::cat({x, temporal_differences(x, {}, options_.diff_scale())}, 2));
+  return encoder->forward(x);
 }
 
 torch::Tensor CompositeModelImpl::decoder_input(const torch::Tensor& latent) {
@@ -217,6 +220,13 @@ torch::Tensor temporal_differences(const torch::Tensor& frames, const torch::Ten
                                            : torch::zeros_like(frames.narrow(1, 0, 1));
   torch::Tensor d = t > 1 ? torch::cat({first, frames.narrow(1, 1, t - 1) - frames.narrow(1, 0, t - 1)}, 1) : first;
   return scale == 1.0 ? d : d * scale;
+}
+
+torch::Tensor standardise_frames(const torch::Tensor& frames) {
+  EPISODIC_CHECK(frames.dim() == 5, "frames must be [B, T, C, H, W], got " << frames.sizes());
+  const torch::Tensor mu = frames.mean({3, 4}, /*keepdim=*/true);                            // [B,T,C,1,1]
+  const torch::Tensor sd = (frames - mu).pow(2).mean({3, 4}, true).add(1e-6).sqrt();        // [B,T,C,1,1]
+  return (frames - mu) / sd * sd.mean(1, true) + mu.mean(1, true);
 }
 
 // ----------------------------------------------------------------------- loss

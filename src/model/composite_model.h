@@ -48,6 +48,12 @@ struct ModelOptions {
   /// inside encode(), so every caller still passes plain frames. The
   /// differences are scaled by diff_scale.
   TORCH_ARG(std::string, encoder_input) = "frames";
+  /// What encode() does to its frames first: "none" (the paper) or "frame":
+  /// every frame's channels are brought to the clip's average exposure,
+  /// standardise_frames(), against lighting drift within a clip (the
+  /// differences of a clip whose exposure drifts are otherwise non-zero
+  /// everywhere). Applied inside encode(), so memorize / recall need nothing.
+  TORCH_ARG(std::string, input_norm) = "none";
   /// What each decoder emits per step: "frames" (the paper: the C channels
   /// of the frame, through output_activation) or "frames+diff": the frame and
   /// its temporal difference diff_scale·(x_t − x_{t−1}) (C more channels of
@@ -135,6 +141,13 @@ struct ModelOutput {
 /// frame before frames[:, 0] ([B, C, H, W]) or undefined (the first
 /// difference is then 0, as in the encoder's input).
 torch::Tensor temporal_differences(const torch::Tensor& frames, const torch::Tensor& previous, double scale);
+
+/// Per-frame standardisation that keeps the clip's own exposure: for frames
+/// [B, T, C, H, W], x̃_{t,c} = (x_{t,c} − μ_{t,c}) / σ_{t,c} · σ̄_c + μ̄_c, with
+/// μ, σ over the frame's pixels and μ̄, σ̄ their means over the clip's frames.
+/// A gain and offset that drift from frame to frame (or channel by channel:
+/// white balance) are removed; the clip's colours stay.
+torch::Tensor standardise_frames(const torch::Tensor& frames);
 
 class CompositeModelImpl : public torch::nn::Module {
  public:

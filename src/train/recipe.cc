@@ -44,13 +44,53 @@ struct FastSpec {
   EncoderSchedule schedule;
   bool diff_output = false;  ///< decoders also emit differences (motion-targets)
   bool coarse = false;       ///< the coarse colour path (motion-colour)
+  bool norm = false;         ///< per-frame standardised input and targets (motion-colour-norm)
+  double contrast = 0;       ///< weight of the InfoNCE term (motion-contrast)
 };
 
 class FastRecipe : public PaperRecipe {
  public:
   FastRecipe(std::string name, double eta, FastSpec spec) : PaperRecipe(std::move(name), eta), spec_(spec) {}
+  RecipeOutput run(CompositeModel& model, const torch::Tensor& clips) const override {
+    if (!spec_.norm && spec_.contrast == 0) return PaperRecipe::run(model, clips);
+    const ModelOptions& mo = model->options();
+    check_clips(mo, clips);
+    const int64_t n = mo.frames_in() + mo.frames_out();
+    torch::Tensor x = clips.narrow(1, 0, n);
+    if (spec_.norm) {
+      torch::NoGradGuard ng;
+      x = standardise_frames(x);
+    }
+    RecipeOutput r;
+    r.target_in = x.narrow(1, 0, mo.frames_in());
+    r.target_future = x.narrow(1, mo.frames_in(), mo.frames_out());
+    r.out = model->forward(r.target_in);
+    r.loss = composite_loss(r.out, r.target_in, r.target_future, loss_options(x, mo));
+    if (spec_.contrast > 0) {
+      torch::Tensor view, reversed, shuffled;
+      {
+        torch::NoGradGuard ng;
+        view = contrastive_view(r.target_in);
+        reversed = view.flip(1);
+        // The even frames, then the odd ones: neither the order nor its reverse (T >= 3).
+        const int64_t t = view.size(1);
+        std::vector<int64_t> perm;
+        for (int64_t i = 0; i < t; i += 2) perm.push_back(i);
+        for (int64_t i = 1; i < t; i += 2) perm.push_back(i);
+        shuffled = view.index_select(1, torch::tensor(perm, torch::kLong).to(view.device()));
+      }
+      // One encoder pass for the three views.
+      const int64_t b = view.size(0);
+      torch::Tensor z = model->encode(torch::cat({view, reversed, shuffled}, 0));
+      torch::Tensor nce = info_nce(r.out.latent, z.narrow(0, 0, b), {z.narrow(0, b, b), z.narrow(0, 2 * b, b)},
+                                   kContrastTemperature);
+      r.loss.total = r.loss.total + spec_.contrast * nce;
+    }
+    return r;
+  }
   void adapt(ModelOptions& o) const override {
     o.decoder_input_norm("batch");
+    if (spec_.norm) o.input_norm("frame");
     if (spec_.diff_input) o.encoder_input("frames+diff");
     if (spec_.diff_output) o.decoder_output("frames+diff").diff_scale(kMotionDiffScale);
     if (spec_.coarse) o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(kColourWeight);
@@ -72,6 +112,49 @@ class FastRecipe : public PaperRecipe {
 };
 
 }  // namespace
+
+torch::Tensor contrastive_view(const torch::Tensor& frames) {
+  EPISODIC_CHECK(frames.dim() == 5, "frames must be [B, T, C, H, W], got " << frames.sizes());
+  namespace F = torch::nn::functional;
+  const int64_t b = frames.size(0), t = frames.size(1), c = frames.size(2), h = frames.size(3), w = frames.size(4);
+  const auto opt = frames.options();
+  // Background erasing: a random frame of the same clip in every frame.
+  torch::Tensor k = torch::randint(0, t, {b}, opt.dtype(torch::kLong));
+  torch::Tensor still = frames.index({torch::arange(b, opt.dtype(torch::kLong)), k}).unsqueeze(1);
+  torch::Tensor lam = torch::rand({b, 1, 1, 1, 1}, opt) * 0.3;
+  torch::Tensor x = (1 - lam) * frames + lam * still;
+  // Colour and exposure jitter.
+  x = x * (0.75 + 0.5 * torch::rand({b, 1, c, 1, 1}, opt)) + (torch::rand({b, 1, c, 1, 1}, opt) - 0.5) * 0.2;
+  x = x * (1 + (torch::rand({b, 1, 1, 1, 1}, opt) - 0.5) * 0.3 * torch::linspace(-1, 1, t, opt).view({1, t, 1, 1, 1}));
+  // Zoom and shift per clip, shake per frame (affine grid in [-1, 1] units).
+  torch::Tensor zoom = 0.85 + 0.15 * torch::rand({b, 1}, opt);
+  torch::Tensor shift = (torch::rand({b, 1, 2}, opt) - 0.5) * 0.24 + (torch::rand({b, t, 2}, opt) - 0.5) * 0.06;
+  torch::Tensor theta = torch::zeros({b, t, 2, 3}, opt);
+  theta.select(3, 0).select(2, 0).copy_(zoom.expand({b, t}));
+  theta.select(3, 1).select(2, 1).copy_(zoom.expand({b, t}));
+  theta.select(3, 2).copy_(shift);
+  torch::Tensor flat = x.reshape({b * t, c, h, w});
+  torch::Tensor grid = F::affine_grid(theta.reshape({b * t, 2, 3}), {b * t, c, h, w}, /*align_corners=*/false);
+  flat = F::grid_sample(flat, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(false));
+  x = flat.reshape({b, t, c, h, w});
+  return (x + 0.02 * torch::randn_like(x)).clamp(0, 1);
+}
+
+torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positive,
+                       const std::vector<torch::Tensor>& hard_negatives, double temperature) {
+  EPISODIC_CHECK(anchor.dim() == 2 && anchor.sizes() == positive.sizes(),
+                 "InfoNCE needs anchors and positives [B, D], got " << anchor.sizes() << " and " << positive.sizes());
+  namespace F = torch::nn::functional;
+  const auto unit = [](const torch::Tensor& v) { return F::normalize(v, F::NormalizeFuncOptions().dim(1)); };
+  const torch::Tensor a = unit(anchor);
+  std::vector<torch::Tensor> logits = {a.matmul(unit(positive).t())};  // [B, B]: row i's positive on the diagonal
+  for (const auto& n : hard_negatives) {
+    EPISODIC_CHECK(n.sizes() == anchor.sizes(), "hard negatives must be [B, D] like the anchors, got " << n.sizes());
+    logits.push_back((a * unit(n)).sum(1, true));  // [B, 1]
+  }
+  const torch::Tensor l = torch::cat(logits, 1) / temperature;
+  return F::cross_entropy(l, torch::arange(anchor.size(0), anchor.options().dtype(torch::kLong)));
+}
 
 torch::Tensor motion_weights(const torch::Tensor& clips, double lambda) {
   EPISODIC_CHECK(clips.dim() == 5 && clips.size(1) >= 2,
@@ -96,7 +179,9 @@ static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
       {"diff-input", {false, true, {}}},
       {"motion", {true, true, {}}},
       {"motion-targets", {false, true, {}, true}},
-      {"motion-colour", {false, true, {}, true, true}}};
+      {"motion-colour", {false, true, {}, true, true}},
+      {"motion-colour-norm", {false, true, {}, true, true, true}},
+      {"motion-contrast", {false, true, {}, true, true, true, kContrastWeight}}};
   return r;
 }
 

@@ -42,6 +42,19 @@
 //   So the latent also keeps the colours that the layer norms of the
 //   convolutional stages remove, in a part of V of its own that counts
 //   kColourWeight² as much in cosine matching.
+// "motion-colour-norm": "motion-colour" on per-frame standardised clips
+//   (ModelOptions::input_norm "frame", and the targets standardised alike):
+//   exposure and white-balance drift within a clip leave the input, the
+//   differences and the targets.
+// "motion-contrast": "motion-colour-norm" plus a contrastive term beside the
+//   reconstruction loss, kContrastWeight · InfoNCE (temperature
+//   kContrastTemperature) on the encoder's latents: each clip's latent must
+//   pick out the latent of its own augmented copy (contrastive_view():
+//   background erasing — a random frame of the clip blended into every frame
+//   —, colour and exposure jitter, a small zoom and shift with per-frame
+//   shake, noise; never a flip or a reversal) among the other clips' copies
+//   and two hard negatives of its own: the copy played backwards and the
+//   copy with its frames shuffled (the scene kept, the motion changed).
 #pragma once
 
 #include <torch/torch.h>
@@ -68,6 +81,25 @@ constexpr int64_t kColourGrid = 4;
 constexpr int64_t kColourUnits = 128;
 /// "motion-colour": the colour state's factor in V (ModelOptions::colour_weight).
 constexpr double kColourWeight = 0.3;
+
+/// "motion-contrast": weight and temperature of the InfoNCE term.
+constexpr double kContrastWeight = 0.3;
+constexpr double kContrastTemperature = 0.1;
+
+/// The positive view of "motion-contrast" for input frames [B, T, C, H, W] in
+/// [0, 1] (same shape out, in [0, 1]): per clip, a random frame of the clip
+/// blended into every frame with weight U(0, 0.3) (background erasing),
+/// per-channel gain U(0.75, 1.25) and offset U(−0.1, 0.1), an exposure ramp of
+/// up to ±15 % over the clip, a zoom of U(0.85, 1) and a shift of up to 6 % of
+/// the frame, per-frame shake of up to 1.5 %, and Gaussian noise σ 0.02. The
+/// motion's direction and order are kept. Uses torch's global generator.
+torch::Tensor contrastive_view(const torch::Tensor& frames);
+
+/// InfoNCE of anchors [B, D] against positives [B, D] (row i is i's positive;
+/// the other rows its negatives) and any number of per-row hard negatives
+/// [B, D] each; cosine similarity / temperature. Scalar, differentiable.
+torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positive,
+                       const std::vector<torch::Tensor>& hard_negatives, double temperature);
 
 /// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
 /// learn to read the untrained encoder's latents), then lr · `lr_scale`.

@@ -115,6 +115,34 @@ TEST_F(TrainerTest, ResumeAfterStopEqualsUninterrupted) {
   EXPECT_EQ(last_train_step, 6);
 }
 
+TEST_F(TrainerTest, MinutesCapCuttingTheStepsShortIsRecorded) {
+  const fs::path d = fresh_dir("capped");
+  // A cap far below what 100,000 steps take: training stops on time, and says so.
+  opt_.schedule.minutes = 0.5 / 60;
+  TrainSummary s = run(d, 100000, false);
+  EXPECT_TRUE(s.time_capped);
+  EXPECT_FALSE(s.interrupted);
+  EXPECT_EQ(s.target_steps, 100000);
+  EXPECT_LT(s.final_step, 100000);
+  int stops = 0;
+  for (const auto& r : read_metrics(RunDir(d).metrics_path()))
+    if (r["kind"] == "stop") {
+      ++stops;
+      EXPECT_EQ(r["reason"], "minutes");
+      EXPECT_EQ(r["step"].get<int64_t>(), s.final_step);
+      EXPECT_EQ(r["target_steps"].get<int64_t>(), 100000);
+    }
+  EXPECT_EQ(stops, 1);
+  // Reaching the steps first is no cut.
+  const fs::path e = fresh_dir("not_capped");
+  opt_.schedule.minutes = 10;
+  TrainSummary t = run(e, 2, false);
+  EXPECT_FALSE(t.time_capped);
+  EXPECT_EQ(t.final_step, 2);
+  fs::remove_all(d);
+  fs::remove_all(e);
+}
+
 TEST_F(TrainerTest, GradientClippingIsRecordedAndTrains) {
   const fs::path d = fresh_dir("clip");
   opt_.optim.clip_grad_norm = 0.05;
@@ -167,8 +195,10 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool colour = name == "motion-colour";
+    const bool norm = name == "motion-colour-norm" || name == "motion-contrast";
+    const bool colour = name == "motion-colour" || norm;
     const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour;
+    EXPECT_EQ(c.options.input_norm(), norm ? "frame" : "none") << name;
     EXPECT_EQ(c.options.encoder_input(), diff ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.coarse_grid(), colour ? kColourGrid : 0) << name;
     EXPECT_EQ(c.options.fc_units(), preset("tiny").fc_units()) << name;
@@ -200,6 +230,46 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("motion-loss"), std::string::npos) << e.what();
   }
+}
+
+TEST(Contrastive, InfoNceRanksTheOwnPositiveAboveHardNegatives) {
+  torch::manual_seed(3);
+  const torch::Tensor a = torch::randn({6, 8});
+  // Positives equal to the anchors: a low loss; the hard negatives equal to
+  // the anchors instead: a high one (chance among 6 + 1 candidates or worse).
+  const double good = info_nce(a, a, {-a}, 0.1).item<double>();
+  const double bad = info_nce(a, torch::randn({6, 8}), {a}, 0.1).item<double>();
+  EXPECT_LT(good, 0.05);
+  EXPECT_GT(bad, std::log(7.0));
+  EXPECT_THROW(info_nce(a, torch::randn({5, 8}), {}, 0.1), Error);
+}
+
+TEST(Contrastive, ViewKeepsShapeRangeAndTimeOrder) {
+  torch::manual_seed(4);
+  // A bright square moving right over 5 frames of 16x16: in the view, its
+  // column of greatest brightness still moves right.
+  torch::Tensor x = torch::full({2, 5, 3, 16, 16}, 0.2);
+  for (int t = 0; t < 5; ++t) x.index_put_({torch::indexing::Slice(), t, torch::indexing::Slice(), torch::indexing::Slice(5, 10),
+                                            torch::indexing::Slice(2 + 2 * t, 6 + 2 * t)}, 0.9);
+  const torch::Tensor v = contrastive_view(x);
+  EXPECT_EQ(v.sizes(), x.sizes());
+  EXPECT_GE(v.min().item<double>(), 0.0);
+  EXPECT_LE(v.max().item<double>(), 1.0);
+  EXPECT_FALSE(torch::allclose(v, x));
+  for (int64_t b = 0; b < 2; ++b) {
+    const torch::Tensor col = v[b].mean({1, 2}).argmax(1);  // [T] brightest column per frame
+    EXPECT_LT(col[0].item<int64_t>(), col[4].item<int64_t>()) << b;
+  }
+}
+
+TEST(Standardise, FramesTakeTheClipsAverageExposure) {
+  torch::manual_seed(5);
+  torch::Tensor base = torch::rand({1, 1, 3, 8, 8}).expand({1, 4, 3, 8, 8}).clone();
+  torch::Tensor gain = torch::tensor({0.6, 0.9, 1.1, 1.4}).view({1, 4, 1, 1, 1});
+  const torch::Tensor drifted = base * gain + 0.05 * gain;
+  const torch::Tensor s = standardise_frames(drifted);
+  for (int t = 1; t < 4; ++t) EXPECT_TRUE(torch::allclose(s[0][t], s[0][0], 1e-4, 1e-4)) << t;
+  EXPECT_NEAR(s.mean().item<double>(), drifted.mean().item<double>(), 1e-4);
 }
 
 TEST(MotionWeights, OneUnlessAPixelChangesIntoOrOutOfTheFrame) {
