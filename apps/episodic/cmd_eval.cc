@@ -114,6 +114,10 @@ void add_eval_commands(CLI::App& app) {
   r->add_flag("--compat-map", ra->eval.compat_map, "Score AP with the original code's off-by-one formula (for comparison)");
   r->add_option("--baselines", ra->eval.baselines,
                 "\"all\" or a comma list of pixels, mean-frame, frame-diff, sift-fv, stip-fv, lstm");
+  r->add_option("--baseline-data", ra->eval.baseline_data,
+                "Dataset root (videos) the descriptor baselines also read, at --baseline-size: rows on the clips' own "
+                "frames beside the rows on the model's input");
+  r->add_option("--baseline-size", ra->eval.baseline_size, "Frame size WxH of the --baseline-data rows");
   r->add_option("--pixel-size", ra->eval.pixel_size, "Side of downsampled frames for pixel baselines and LSTM features")
       ->check(CLI::PositiveNumber);
   r->add_option("--fisher-k", ra->eval.fisher_k, "Gaussians in the Fisher-vector vocabularies")->check(CLI::PositiveNumber);

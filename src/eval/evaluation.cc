@@ -188,7 +188,45 @@ void add_model_method(const RetrievalEvalOptions& a, Checkpoint& ckpt, const tor
   m.methods.push_back(std::move(method));
 }
 
-void add_baselines(const RetrievalEvalOptions& a, const torch::Device& device, Methods& m) {
+// "WxH" or "N" -> (width, height).
+std::pair<int, int> parse_wxh(const std::string& s, const char* option) {
+  int w = 0, h = 0;
+  char x = 0, extra = 0;
+  if (std::sscanf(s.c_str(), "%d%c%d%c", &w, &x, &h, &extra) == 3 && (x == 'x' || x == 'X') && w > 0 && h > 0)
+    return {w, h};
+  if (std::sscanf(s.c_str(), "%d%c", &w, &extra) == 1 && w > 0) return {w, w};
+  throw Error(std::string(option) + " must be WxH or N (pixels), got '" + s + "'");
+}
+
+// The descriptor baselines on the clips' own frames (a.baseline_data read at
+// a.baseline_size), in the same order as `clips`, matched by clip id.
+void add_source_frame_baselines(const RetrievalEvalOptions& a, const ClipSet& clips, const BaselineOptions& bo,
+                                Methods& m) {
+  const auto [bw, bh] = parse_wxh(a.baseline_size, "--baseline-size");
+  SampleOptions sample;
+  sample.frames = 10;
+  sample.width = bw, sample.height = bh;
+  DatasetOptions dopt;
+  dopt.format = a.format;
+  LabelledSplit src = open_labelled_split(a.baseline_data, a.split, sample, dopt);
+  std::map<std::string, size_t> by_id;
+  for (size_t i = 0; i < src.set->size(); ++i) by_id[src.set->id(i)] = i;
+  std::vector<size_t> order;
+  for (size_t i = 0; i < clips.size(); ++i) {
+    auto it = by_id.find(clips.id(i));
+    if (it == by_id.end())
+      throw Error("--baseline-data '" + a.baseline_data.string() + "' has no clip '" + clips.id(i) + "' of --data " +
+                  a.data.string() + " split '" + a.split + "' (give the dataset the cache was built from)");
+    order.push_back(it->second);
+  }
+  ClipSubset same(*src.set, order);
+  for (auto& method : descriptor_baselines(same, bo)) {
+    method.name += " (source frames " + std::to_string(bw) + "x" + std::to_string(bh) + ")";
+    m.methods.push_back(std::move(method));
+  }
+}
+
+void add_baselines(const RetrievalEvalOptions& a, int sample_size, const torch::Device& device, Methods& m) {
   std::vector<std::string> names = a.baselines == "all" ? descriptor_baseline_names() : split_list(a.baselines);
   if (a.baselines == "all") names.push_back("lstm");
   const bool lstm = std::find(names.begin(), names.end(), "lstm") != names.end();
@@ -201,8 +239,18 @@ void add_baselines(const RetrievalEvalOptions& a, const torch::Device& device, M
   bo.fisher.seed = a.seed;
   bo.sift.dense_step = a.sift_dense_step;
   bo.threads = a.threads;
-  if (!names.empty())
-    for (auto& method : descriptor_baselines(*m.clips, bo)) m.methods.push_back(std::move(method));
+  if (!names.empty()) {
+    // With baseline_data, every descriptor row is labelled by the frames it
+    // read: the model's input, and the clips' own frames at their own
+    // resolution (as the paper computed them on the source videos).
+    const std::string at_model = a.baseline_data.empty()
+        ? "" : " (model input " + std::to_string(sample_size) + "x" + std::to_string(sample_size) + ")";
+    for (auto& method : descriptor_baselines(*m.clips, bo)) {
+      method.name += at_model;
+      m.methods.push_back(std::move(method));
+    }
+    if (!a.baseline_data.empty()) add_source_frame_baselines(a, *m.clips, bo, m);
+  }
   if (lstm) m.methods.push_back(lstm_method(*m.clips, a, device));
   if (!a.cnn_features.empty()) m.methods.push_back(cnn_fisher_method(*m.clips, a, bo.fisher));
 }
@@ -264,7 +312,7 @@ RetrievalEvaluation run_retrieval_evaluation(const RetrievalEvalOptions& a) {
 
   if (!a.memory.empty()) add_memory_method(a, m);
   else if (ckpt) add_model_method(a, *ckpt, device, m);
-  if (!a.baselines.empty()) add_baselines(a, device, m);
+  if (!a.baselines.empty()) add_baselines(a, sample_size, device, m);
 
   RetrievalEvaluation e;
   RetrievalRunOptions& ro = e.options;

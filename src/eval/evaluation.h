@@ -65,6 +65,11 @@ struct RetrievalEvalOptions : EvalInput {
   bool compat_map = false;               ///< the original code's off-by-one AP
   int pixel_size = 16, fisher_k = 32, fisher_pca = 64, sift_dense_step = 0;
   int lstm_hidden = 256, lstm_epochs = 30;
+  /// Descriptor baselines also on the clips' own frames: a dataset root, read
+  /// at baseline_size ("WxH" or "N" pixels); rows are labelled by the frames
+  /// they read (the model's input, or the source frames).
+  std::filesystem::path baseline_data;
+  std::string baseline_size = "160x120";
 };
 
 struct RetrievalEvaluation {
