@@ -11,6 +11,7 @@
 #include "data/clip_list.h"
 #include "data/preview.h"
 #include "data/synth.h"
+#include "data/synth_long.h"
 #include "util/error.h"
 
 namespace episodic::cli {
@@ -131,7 +132,29 @@ void add_dataset_commands(CLI::App& app) {
     cmd->add_option("--size", *size, "Video size WxH");
     cmd->add_option("--min-frames", opt->min_frames, "Shortest clip in frames (12 fps)");
     cmd->add_option("--max-frames", opt->max_frames, "Longest clip in frames");
+    auto long_clips = std::make_shared<int>(0);
+    auto long_videos = std::make_shared<int>(1);
+    cmd->add_option("--long", *long_clips,
+                    "Write long videos of this many clips back to back (validation appearances) with their true "
+                    "boundaries in a CSV beside each, instead of the dataset")
+        ->check(CLI::NonNegativeNumber);
+    cmd->add_option("--long-videos", *long_videos, "With --long: how many long videos")->check(CLI::PositiveNumber);
     cmd->callback([=] {
+      if (*long_clips > 0) {
+        SynthLongOptions l;
+        l.out = *out;
+        l.clips = *long_clips;
+        l.videos = *long_videos;
+        l.seed = opt->seed;
+        std::tie(l.width, l.height) = parse_size(*size);
+        l.min_frames = opt->min_frames;
+        l.max_frames = opt->max_frames;
+        l.fps = opt->fps;
+        const auto s = write_synth_long(l);
+        std::printf("wrote %s: %zu long videos of %d clips (%.1f s in all) with boundary CSVs\n", out->c_str(),
+                    s.videos.size(), l.clips, s.seconds);
+        return;
+      }
       SynthDatasetOptions o = *opt;
       o.out = *out;
       std::tie(o.width, o.height) = parse_size(*size);

@@ -21,4 +21,5 @@ void add_eval_commands(CLI::App& app);     // eval retrieval|psnr, report
 void add_memory_commands(CLI::App& app);   // memorize, recall, memory, reconstruct, predict
 void add_robot_commands(CLI::App& app);    // act
 void add_train_commands(CLI::App& app);    // train, train report
+void add_watch_commands(CLI::App& app);    // watch, eval watch, eval early (after add_eval_commands)
 }  // namespace episodic::cli

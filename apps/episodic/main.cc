@@ -38,6 +38,7 @@ int main(int argc, char** argv) {
   add_memory_commands(app);
   add_robot_commands(app);
   add_train_commands(app);
+  add_watch_commands(app);
 
   std::string cmd = "episodic";
   try {

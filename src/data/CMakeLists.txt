@@ -2,7 +2,7 @@
 # and the clip cache. Depends on video and util; no torch.
 add_library(episodic_data STATIC
   clip_list.cc dataset_20bn.cc dataset_activitynet.cc dataset_generic.cc clip_cache.cc
-  synth.cc preview.cc)
+  synth.cc synth_long.cc preview.cc)
 target_include_directories(episodic_data PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_data PUBLIC episodic_video episodic_util nlohmann_json::nlohmann_json)
 

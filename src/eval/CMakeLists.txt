@@ -40,3 +40,8 @@ if(TARGET eval_cli_test)
   add_dependencies(eval_cli_test episodic)
 endif()
 episodic_add_test(eval_model_test SOURCES model_eval_test.cc test_clips.cc LIBS episodic_eval_model)
+
+# Early recall (`eval early`): retrieval from the first part of each clip.
+add_library(episodic_eval_early STATIC early_recall.cc)
+target_link_libraries(episodic_eval_early PUBLIC episodic_eval_model PRIVATE nlohmann_json::nlohmann_json)
+episodic_add_test(eval_early_test SOURCES early_recall_test.cc LIBS episodic_eval_early)

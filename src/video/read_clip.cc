@@ -13,6 +13,7 @@
 #include <sstream>
 
 #include "util/error.h"
+#include "video/all_frames.h"
 #include "video/clip.h"
 
 namespace episodic {
@@ -446,6 +447,68 @@ Clip read_clip(const fs::path& source, const SampleOptions& opt) {
   auto r = read_clips(source, {opt});
   if (!r[0].clip) throw Error("cannot read clip '" + source.string() + "': " + r[0].reason);
   return std::move(*r[0].clip);
+}
+
+std::vector<fs::path> list_frame_images(const fs::path& folder) { return list_images(folder); }
+
+Clip read_every_frame(const fs::path& source, const SampleOptions& opt) {
+  SampleOptions o = opt;
+  o.frames = 1;
+  check_options(o);
+  const double start = opt.start_s.value_or(0.0);
+  const double end = opt.end_s.value_or(std::numeric_limits<double>::infinity());
+  Clip c = make_clip(o);
+  c.frames = 0;
+  c.rgb.clear();
+  c.source_frame_index.clear();
+  auto add = [&](const cv::Mat& bgr, int index) {
+    c.rgb.resize(c.frame_bytes() * (c.frames + 1));
+    put_frame(c, c.frames, fit(bgr, o));
+    c.source_frame_index.push_back(index);
+    ++c.frames;
+  };
+  std::error_code ec;
+  if (!fs::exists(source, ec)) throw Error("cannot read clip '" + source.string() + "': missing file");
+  if (fs::is_directory(source, ec)) {
+    const auto images = list_images(source);
+    const double fps = o.frame_folder_fps > 0 ? o.frame_folder_fps : 12.0;
+    for (size_t i = 0; i < images.size(); ++i) {
+      const double ts = static_cast<double>(i) / fps;
+      if (ts < start - 1e-6 || ts >= end - 1e-6) continue;
+      cv::Mat img = cv::imread(images[i].string(), cv::IMREAD_COLOR);
+      if (img.empty())
+        throw Error("cannot read clip '" + source.string() + "': unreadable image '" +
+                    images[i].filename().string() + "'");
+      add(img, static_cast<int>(i));
+    }
+  } else {
+    cv::VideoCapture cap;
+    try {
+      cap.open(source.string(), cv::CAP_FFMPEG);
+    } catch (const cv::Exception& e) {
+      throw Error("cannot read clip '" + source.string() + "': fails to decode: " + e.what());
+    }
+    if (!cap.isOpened())
+      throw Error("cannot read clip '" + source.string() + "': fails to decode: not a video that FFmpeg can open");
+    const double fps = cap.get(cv::CAP_PROP_FPS);
+    const double step = fps > 0 ? 1.0 / fps : 1.0 / 25;
+    double prev_ts = -1;
+    cv::Mat frame;
+    for (int i = 0;; ++i) {
+      if (!cap.grab()) break;
+      double ts = cap.get(cv::CAP_PROP_POS_MSEC) / 1000.0;
+      if (i > 0 && !(ts > prev_ts)) ts = prev_ts + step;  // as read_clip: missing or repeated pts
+      prev_ts = ts;
+      if (ts >= end - 1e-6) break;
+      if (ts < start - 1e-6) continue;
+      if (!cap.retrieve(frame) || frame.empty())
+        throw Error("cannot read clip '" + source.string() + "': fails to decode: frame " + std::to_string(i) +
+                    " cannot be decoded");
+      add(frame, i);
+    }
+  }
+  if (c.frames == 0) throw Error("cannot read clip '" + source.string() + "': no frames (in the segment)");
+  return c;
 }
 
 Clip read_still(const fs::path& image, const SampleOptions& opt) {

@@ -1,0 +1,313 @@
+// `episodic watch` end to end with the tiny model (random weights) on long
+// synthetic videos: what is stored (the memorize schema and key, the same
+// latent memorize gives for that segment), surprise cutting, SIGTERM and
+// SIGKILL with a resume that loses nothing and stores nothing twice, and a
+// live TCP stream served by ffmpeg (the camera stand-in) that disconnects and
+// is reconnected.
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <cmath>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "data/synth_long.h"
+#include "memory/memory_store.h"
+#include "model/checkpoint.h"
+#include "stream/watch.h"
+#include "util/error.h"
+#include "video/all_frames.h"
+#include "video/video_writer.h"
+
+#ifndef EPISODIC_BIN
+#error "EPISODIC_BIN must name the episodic binary"
+#endif
+
+extern char** environ;
+
+namespace episodic {
+namespace {
+namespace fs = std::filesystem;
+
+pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
+  std::vector<std::string> all = args;
+  std::vector<char*> argv;
+  for (auto& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_addopen(&fa, 2, (log.string() + ".err").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  pid_t pid = -1;
+  const int rc = posix_spawnp(&pid, argv[0], &fa, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&fa);
+  return rc == 0 ? pid : -1;
+}
+
+int wait_exit(pid_t pid) {
+  int st = 0;
+  waitpid(pid, &st, 0);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+int64_t stored(const fs::path& db) {
+  std::error_code ec;
+  if (!fs::exists(db, ec)) return 0;
+  try {
+    return MemoryStore::open(db, {true, 30000}).size();
+  } catch (const Error&) {
+    return 0;
+  }
+}
+
+std::set<std::pair<double, double>> segments(const fs::path& db) {
+  std::set<std::pair<double, double>> s;
+  for (const auto& e : MemoryStore::open(db, {true, 30000}).list()) s.insert({*e.start_s, *e.end_s});
+  return s;
+}
+
+std::vector<std::string> watch_args(const std::vector<std::string>& more) {
+  std::vector<std::string> a = {EPISODIC_BIN, "--threads", "1", "watch"};
+  a.insert(a.end(), more.begin(), more.end());
+  return a;
+}
+
+class Watch : public ::testing::Test {
+ protected:
+  static fs::path root, model, long_video, long_csv;
+  static void SetUpTestSuite() {
+    root = fs::temp_directory_path() / ("episodic-watch-test-" + std::to_string(getpid()));
+    fs::create_directories(root);
+    SynthLongOptions o;
+    o.out = root / "long";
+    o.clips = 24;
+    o.width = o.height = 32;
+    o.min_frames = 12;
+    o.max_frames = 24;
+    const auto s = write_synth_long(o);
+    long_video = s.videos.at(0);
+    long_csv = root / "long" / "long-000.csv";
+    torch::manual_seed(1);
+    CompositeModel m(preset("tiny"));
+    save_checkpoint(model = root / "tiny.pt", m);
+  }
+  static void TearDownTestSuite() {
+    std::error_code ec;
+    fs::remove_all(root, ec);
+  }
+};
+fs::path Watch::root, Watch::model, Watch::long_video, Watch::long_csv;
+
+TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
+  EpisodeEncoder enc = EpisodeEncoder::load(model);
+  const fs::path db = root / "windows.db";
+  WatchOptions opt;
+  opt.window_s = 2.0;
+  opt.progress = false;
+  std::vector<WatchEpisode> seen;
+  opt.on_episode = [&](const WatchEpisode& e) { seen.push_back(e); };
+  const WatchStats st = watch(long_video.string(), enc, db, opt);
+  const double length = read_synth_long_csv(long_csv).back().end_s;
+  // Windows [k, k + 2) every second that fit in the video.
+  const int64_t want = static_cast<int64_t>(std::floor(length - 2.0 + 1e-6)) + 1;
+  EXPECT_EQ(st.stored, want);
+  EXPECT_EQ(st.skipped, 0);
+  EXPECT_NEAR(st.stream_s, length, 2e-3);
+  ASSERT_EQ(static_cast<int64_t>(seen.size()), want);
+  MemoryStore s = MemoryStore::open(db, {true, 30000});
+  EXPECT_EQ(s.size(), want);
+  const auto e = s.get(seen[3].id, true);
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->source, fs::absolute(long_video).lexically_normal().string());
+  EXPECT_DOUBLE_EQ(*e->start_s, 3.0);
+  EXPECT_DOUBLE_EQ(*e->end_s, 5.0);
+  EXPECT_EQ(e->key_frames.size(), 3u);
+  EXPECT_EQ(seen[3].start_frame, 36);  // 12 fps
+  EXPECT_EQ(seen[3].end_frame, 60);
+  // The latent is the one memorize stores for that segment (up to the float
+  // rounding of another batch size), under memorize's key.
+  SampleOptions so = enc.sample_options();
+  so.start_s = 3.0;
+  so.end_s = 5.0;
+  const auto latent = enc.encode(read_clip(long_video, so));
+  ASSERT_EQ(latent.size(), e->latent.size());
+  for (size_t i = 0; i < latent.size(); ++i) EXPECT_NEAR(latent[i], e->latent[i], 1e-5 + 1e-5 * std::fabs(latent[i]));
+  EXPECT_TRUE(s.contains(source_key(e->source, 3.0, 5.0)));
+  // Watching again stores nothing twice.
+  seen.clear();
+  const WatchStats again = watch(long_video.string(), enc, db, opt);
+  EXPECT_EQ(again.stored, 0);
+  EXPECT_GT(again.resumed_from_s, length - 2.5);
+  EXPECT_EQ(MemoryStore::open(db, {true, 30000}).size(), want);
+}
+
+TEST_F(Watch, SurpriseEpisodesTileTheStreamWithinTheirLengths) {
+  EpisodeEncoder enc = EpisodeEncoder::load(model);
+  WatchOptions opt;
+  opt.cut = "surprise";
+  opt.window_s = 2.0;
+  opt.progress = false;
+  opt.surprise.min_episode_s = 1.0;
+  opt.surprise.max_episode_s = 4.0;
+  std::vector<double> probes;
+  opt.on_probe = [&](double t, double e) {
+    probes.push_back(t);
+    EXPECT_TRUE(std::isfinite(e) && e >= 0);
+  };
+  std::vector<WatchEpisode> seen;
+  opt.on_episode = [&](const WatchEpisode& e) { seen.push_back(e); };
+  const WatchStats st = watch(long_video.string(), enc, root / "surprise.db", opt);
+  const double length = read_synth_long_csv(long_csv).back().end_s;
+  ASSERT_GE(seen.size(), 3u);
+  EXPECT_EQ(st.stored, static_cast<int64_t>(seen.size()));
+  EXPECT_NEAR(probes.front(), 1.0, 1e-9);  // the first probe window [0, 2) is centred on 1 s
+  EXPECT_NEAR(probes[1] - probes[0], 0.25, 1e-9);
+  EXPECT_DOUBLE_EQ(seen.front().start_s, 0.0);
+  EXPECT_NEAR(seen.back().end_s, length, 2e-3);  // WebM times are in ms
+  for (size_t i = 0; i < seen.size(); ++i) {
+    const double len = seen[i].end_s - seen[i].start_s;
+    if (i + 1 < seen.size()) EXPECT_GE(len, 1.0 - 1e-9);  // the last ends with the stream
+    EXPECT_LE(len, 4.0 + 1e-9);
+    if (i > 0) EXPECT_DOUBLE_EQ(seen[i].start_s, seen[i - 1].end_s);
+  }
+}
+
+TEST_F(Watch, SigtermAndSigkillThenResumeLoseNothingAndStoreNothingTwice) {
+  const std::vector<std::string> common = {long_video.string(), "--model", model.string(), "--window", "1",
+                                           "--stride", "0.25", "--batch", "1"};
+  // The reference: one uninterrupted run.
+  const fs::path ref = root / "ref.db";
+  {
+    auto a = common;
+    a.insert(a.end(), {"--memory", ref.string()});
+    ASSERT_EQ(wait_exit(spawn(watch_args(a), root / "ref.log")), 0) << slurp(root / "ref.log.err");
+  }
+  const auto want = segments(ref);
+  ASSERT_GT(want.size(), 30u);
+
+  const fs::path db = root / "interrupted.db";
+  auto a = common;
+  a.insert(a.end(), {"--memory", db.string()});
+  int killed_mid_way = 0;
+  for (int sig : {SIGTERM, SIGKILL}) {
+    const int64_t before = stored(db);
+    const pid_t pid = spawn(watch_args(a), root / "run.log");
+    ASSERT_GT(pid, 0);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+    while (stored(db) < before + 3 && std::chrono::steady_clock::now() < deadline)
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    ::kill(pid, sig);
+    const int rc = wait_exit(pid);
+    if (sig == SIGTERM) {
+      EXPECT_EQ(rc, 0) << slurp(root / "run.log.err");
+      if (slurp(root / "run.log").find("(stopped)") != std::string::npos) ++killed_mid_way;
+    } else if (rc == 128 + SIGKILL) {
+      ++killed_mid_way;
+    }
+    EXPECT_EQ(MemoryStore::open(db, {true, 30000}).integrity_check(), "ok");
+    // Whatever was stored is a subset of the reference: complete episodes only.
+    for (const auto& s : segments(db)) EXPECT_TRUE(want.count(s)) << s.first << "-" << s.second;
+  }
+  EXPECT_GE(killed_mid_way, 1) << "neither signal arrived before the run ended";
+  ASSERT_EQ(wait_exit(spawn(watch_args(a), root / "resume.log")), 0) << slurp(root / "resume.log.err");
+  EXPECT_NE(slurp(root / "resume.log").find("resumed at"), std::string::npos) << slurp(root / "resume.log");
+  EXPECT_EQ(segments(db), want);
+  EXPECT_EQ(stored(db), static_cast<int64_t>(want.size()));
+}
+
+int free_port() {
+  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
+  socklen_t n = sizeof a;
+  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
+  const int port = ntohs(a.sin_port);
+  ::close(s);
+  return port;
+}
+
+TEST_F(Watch, LiveStreamInRealTimeWithAReconnect) {
+  // The camera stand-in: ffmpeg serves a clip in real time over TCP on
+  // 127.0.0.1 (MPEG-TS), twice; watch reads it live, is cut off when the
+  // first server ends, reconnects to the second, and ends when no server
+  // comes back within --reconnect-timeout.
+  const fs::path part = root / "part.webm";
+  {
+    SampleOptions so;
+    so.width = so.height = 32;
+    so.end_s = 3.0;
+    VideoWriteOptions w;
+    w.fps = 12;
+    write_video(part, read_every_frame(long_video, so), w);
+  }
+  const int port = free_port();
+  const std::string url = "tcp://127.0.0.1:" + std::to_string(port);
+  auto serve = [&](const std::string& log) {
+    return spawn({ffmpeg_binary(), "-nostdin", "-loglevel", "error", "-re", "-i", part.string(), "-c:v", "mpeg2video",
+                  "-q:v", "3", "-f", "mpegts", url + "?listen=1"},
+                 root / log);
+  };
+  pid_t server = serve("ffmpeg1.log");
+  ASSERT_GT(server, 0);
+  const fs::path db = root / "live.db";
+  const auto t0 = std::chrono::steady_clock::now();
+  const pid_t w = spawn(watch_args({url, "--model", model.string(), "--memory", db.string(), "--window", "1",
+                                    "--json", "--reconnect-timeout", "3", "--recall"}),
+                        root / "live.log");
+  ASSERT_GT(w, 0);
+  EXPECT_EQ(wait_exit(server), 0) << slurp(root / "ffmpeg1.log.err");
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));
+  server = serve("ffmpeg2.log");
+  EXPECT_EQ(wait_exit(server), 0) << slurp(root / "ffmpeg2.log.err");
+  ASSERT_EQ(wait_exit(w), 0) << slurp(root / "live.log.err");
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_GT(wall, 6.0);  // two 3 s streams in real time
+
+  std::vector<nlohmann::json> lines;
+  std::istringstream in(slurp(root / "live.log"));
+  for (std::string l; std::getline(in, l);)
+    if (!l.empty()) lines.push_back(nlohmann::json::parse(l));
+  ASSERT_FALSE(lines.empty());
+  const auto& sum = lines.back();
+  ASSERT_EQ(sum["type"], "summary") << sum.dump();
+  EXPECT_EQ(sum["reconnects"].get<int>(), 1) << sum.dump();
+  EXPECT_GE(sum["frames"].get<int>(), 60) << sum.dump();  // 2 × 36 frames, a few may be lost at a reconnect
+  EXPECT_NEAR(sum["real_time_factor"].get<double>(), 1.0, 0.35) << sum.dump();  // a live source runs in real time
+  const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  int episodes = 0;
+  for (const auto& j : lines) {
+    if (j["type"] != "episode") continue;
+    ++episodes;
+    EXPECT_EQ(j["source"], url);
+    EXPECT_TRUE(j["stored"].get<bool>());
+    EXPECT_NEAR(j["start_s"].get<double>(), now, 60.0);  // UNIX time
+    // Recall never answers with the stream's own episodes.
+    for (const auto& m : j["matches"]) EXPECT_NE(m["source"], url);
+  }
+  EXPECT_GE(episodes, 4);
+  EXPECT_EQ(stored(db), episodes);
+}
+
+}  // namespace
+}  // namespace episodic
