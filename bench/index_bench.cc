@@ -8,7 +8,10 @@
 // distribution. Each index is built from the same vectors (generated chunk by
 // chunk, so only one index is in memory at a time: 1e6 x 2000 float32 is 8 GB).
 // Recall@1 / recall@10 of the approximate index are measured against the exact
-// index's answers. Threads: OpenMP default (OMP_NUM_THREADS).
+// index's answers. Threads: OpenMP default (OMP_NUM_THREADS). "RSS MB" is the
+// growth of the process's resident memory while the index was built (the
+// index itself; generation buffers are freed before).
+#include <malloc.h>
 #include <omp.h>
 
 #include <algorithm>
@@ -81,9 +84,33 @@ void fill(LatentIndex& index, const Data& data, int64_t n) {
 struct Row {
   int64_t n;
   std::string index, note;
-  double build_s = 0, single_ms = 0, batch_ms = 0, recall1 = -1, recall10 = -1;
+  double build_s = 0, single_ms = 0, batch_ms = 0, recall1 = -1, recall10 = -1, rss_mb = -1;
   bool batch_skipped = false;
 };
+
+// Resident memory of this process, MB (after giving freed heap back).
+double rss_mb() {
+  malloc_trim(0);
+  double kb = 0;
+  if (FILE* f = std::fopen("/proc/self/status", "r")) {
+    char line[256];
+    while (std::fgets(line, sizeof(line), f))
+      if (std::strncmp(line, "VmRSS:", 6) == 0) kb = std::atof(line + 6);
+    std::fclose(f);
+  }
+  return kb / 1024.0;
+}
+
+void score_recall(const SearchResult& got, const SearchResult& truth, Row& r) {
+  int hit1 = 0, hit10 = 0;
+  for (int64_t i = 0; i < 64; ++i) {
+    hit1 += got.id(i, 0) == truth.id(i, 0);
+    for (int j = 0; j < 10; ++j)
+      for (int l = 0; l < 10; ++l) hit10 += got.id(i, l) == truth.id(i, j);
+  }
+  r.recall1 = hit1 / 64.0;
+  r.recall10 = hit10 / 640.0;
+}
 
 // Median latency of single queries (at least 3, until ~budget seconds), and
 // the best of a few runs of one batch of 64.
@@ -169,20 +196,24 @@ int main(int argc, char** argv) {
     SearchResult truth;
     {
       Row r{n, "exact (BLAS sgemm; Eigen below 8 queries)", ""};
+      const double m0 = rss_mb();
       double t0 = now_s();
       ExactIndex index(dim, Metric::kCosine);
       index.reserve(n);
       fill(index, data, n);
       r.build_s = now_s() - t0;
+      r.rss_mb = rss_mb() - m0;
       measure(index, q, dim, budget, r, &truth);
       rows.push_back(r);
     }
     {
       Row r{n, "faiss IndexFlatIP", ""};
+      const double m0 = rss_mb();
       double t0 = now_s();
       FaissFlatIndex index(dim, Metric::kCosine);
       fill(index, data, n);
       r.build_s = now_s() - t0;
+      r.rss_mb = rss_mb() - m0;
       SearchResult got;
       // FAISS's batched flat search runs on the reference BLAS here: skip the
       // batch when the last size's batch, scaled by size, would exceed 5 min.
@@ -203,6 +234,7 @@ int main(int argc, char** argv) {
     {
       IvfOptions o;  // library defaults, with nlist = sqrt(n) of the whole memory
       o.nlist = std::max<int64_t>(1, static_cast<int64_t>(std::sqrt(static_cast<double>(n))));
+      const double m0 = rss_mb();
       IvfIndex index(dim, Metric::kCosine, o);
       double t0 = now_s();
       // Train on the first rows (up to o.max_train), then add everything.
@@ -214,24 +246,39 @@ int main(int argc, char** argv) {
       fill(index, data, n);
       Row r{n, "ivf (faiss IVFFlat)", ""};
       r.build_s = now_s() - t0;
+      r.rss_mb = rss_mb() - m0;
       r.note = "nlist " + std::to_string(index.nlist()) + ", nprobe " + std::to_string(index.nprobe());
       SearchResult got;
       measure(index, q, dim, budget, r, &got);
-      int hit1 = 0, hit10 = 0;
-      for (int64_t i = 0; i < 64; ++i) {
-        hit1 += got.id(i, 0) == truth.id(i, 0);
-        for (int j = 0; j < 10; ++j)
-          for (int l = 0; l < 10; ++l) hit10 += got.id(i, l) == truth.id(i, j);
-      }
-      r.recall1 = hit1 / 64.0;
-      r.recall10 = hit10 / 640.0;
+      score_recall(got, truth, r);
       rows.push_back(r);
+    }
+    {
+      // HNSW (hnswlib graph, library defaults), searched with two ef_search.
+      const double m0 = rss_mb();
+      HnswIndex index(dim, Metric::kCosine);
+      double t0 = now_s();
+      fill(index, data, n);
+      const double build_s = now_s() - t0, mb = rss_mb() - m0;
+      for (int64_t ef : {int64_t{64}, int64_t{128}}) {
+        index.set_ef_search(ef);
+        Row r{n, "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " +
+                     std::to_string(ef) + ")",
+              "ef_construction " + std::to_string(index.options().ef_construction)};
+        r.build_s = build_s;
+        r.rss_mb = mb;
+        SearchResult got;
+        measure(index, q, dim, budget, r, &got);
+        score_recall(got, truth, r);
+        rows.push_back(r);
+      }
     }
     std::fflush(stdout);
   }
 
-  std::printf("\n| n | index | build s | single query ms | single q/s | batch 64 ms | batch q/s | "
-              "recall@1 | recall@10 | notes |\n|---|---|---|---|---|---|---|---|---|---|\n");
+  std::printf("\n| n | index | build s | RSS MB | single query ms | single q/s | batch 64 ms | "
+              "batch q/s | recall@1 | recall@10 | notes |\n"
+              "|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const Row& r : rows) {
     char rec1[16] = "exact", rec10[16] = "exact";
     if (r.recall1 >= 0) std::snprintf(rec1, sizeof(rec1), "%.3f", r.recall1);
@@ -249,9 +296,9 @@ int main(int argc, char** argv) {
       std::snprintf(batch_ms, sizeof(batch_ms), "%.2f", r.batch_ms);
       std::snprintf(batch_qs, sizeof(batch_qs), "%.0f", 64e3 / r.batch_ms);
     }
-    std::printf("| %lld | %s | %.2f | %.3f | %.0f | %s | %s | %s | %s | %s |\n", (long long)r.n,
-                r.index.c_str(), r.build_s, r.single_ms, 1e3 / r.single_ms, batch_ms, batch_qs,
-                rec1, rec10, note.c_str());
+    std::printf("| %lld | %s | %.2f | %.0f | %.3f | %.0f | %s | %s | %s | %s | %s |\n",
+                (long long)r.n, r.index.c_str(), r.build_s, r.rss_mb, r.single_ms,
+                1e3 / r.single_ms, batch_ms, batch_qs, rec1, rec10, note.c_str());
   }
   return 0;
 }

@@ -247,8 +247,10 @@ void add_recall(CLI::App& app) {
   c->add_option("--top", opt.top, "Matches to show")->check(CLI::PositiveNumber);
   c->add_option("--metric", metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
   c->add_option("--pca", opt.pca, "none, K (plain PCA) or class-mean:K (PCA on class means)");
-  c->add_option("--index", opt.index, "exact, or ivf (approximate, for large memories)")
-      ->check(CLI::IsMember({"exact", "ivf"}));
+  c->add_option("--index", opt.index,
+                 "exact, ivf or hnsw (approximate, for large memories), or auto (hnsw once the "
+                 "latents fill 256 MiB, exact below)")
+      ->check(CLI::IsMember({"exact", "ivf", "hnsw", "auto"}));
   c->add_option("--nprobe", opt.nprobe, "IVF cells searched per query (0 = default)");
   c->add_option("--robot", opt.robot, "Only episodes recorded by this robot or site");
   c->add_flag("--json", json, "Print JSON for programs");

@@ -2,9 +2,12 @@
 
 #include <unistd.h>
 
+#include <cstdlib>
 #include <map>
 
 #include "util/error.h"
+#include "util/file_util.h"
+#include "util/progress.h"
 
 namespace episodic {
 
@@ -50,8 +53,29 @@ std::filesystem::path index_folder(const std::filesystem::path& db) {
   return db.string() + ".index";
 }
 
+std::string resolve_index_kind(const std::string& kind, int64_t episodes, int64_t dim) {
+  if (kind == "exact" || kind == "ivf" || kind == "hnsw") return kind;
+  if (kind != "auto")
+    throw Error("unknown index '" + kind + "', expected exact, ivf, hnsw or auto");
+  const double bytes = static_cast<double>(episodes) * static_cast<double>(dim) * 4.0;
+  return bytes >= kAutoHnswMinBytes ? "hnsw" : "exact";
+}
+
+std::filesystem::path index_cache_folder(const MemoryStore& store) {
+  if (store.locator().is_file()) return index_folder(store.path());
+  std::filesystem::path base;
+  if (const char* x = std::getenv("XDG_CACHE_HOME"); x && *x) base = x;
+  else if (const char* h = std::getenv("HOME"); h && *h) base = std::filesystem::path(h) / ".cache";
+  else return {};
+  const std::string who = store.locator().display + "|" + store.header().created_at + "|" +
+                          store.header().model_fingerprint;
+  return base / "episodic" / "index" / hex64(fnv1a64(who.data(), who.size()));
+}
+
 struct Memory::Cache {
-  std::string key;
+  std::string key;     ///< everything the index depends on, stamp included
+  std::string family;  ///< the key without the stamp (what an update keeps)
+  int64_t seq = -1;    ///< change_seq() the index reflects
   std::optional<Pca> pca;
   std::unique_ptr<LatentIndex> index;
 };
@@ -114,17 +138,23 @@ std::optional<Pca> Memory::transform(const PcaSpec& spec) {
 
 void Memory::prepare(const RecallOptions& opt) {
   const PcaSpec spec = parse_pca_spec(opt.pca);
-  if (opt.index != "exact" && opt.index != "ivf")
-    throw Error("unknown index '" + opt.index + "', expected exact or ivf");
   const std::string stamp = store_->content_stamp();
-  const std::string key = stamp + "|" + spec.name() + "|" + to_string(opt.metric) + "|" +
-                          opt.index + "|" + std::to_string(opt.nprobe) + "|" + opt.robot;
+  const int64_t seq = store_->change_seq();
+  const int64_t out_dim =
+      spec.kind == PcaSpec::kNone ? header().latent_dim : std::min(spec.components, header().latent_dim);
+  const std::string kind = resolve_index_kind(opt.index, store_->size(), out_dim);
+  const std::string family = spec.name() + "|" + to_string(opt.metric) + "|" + kind + "|" +
+                             std::to_string(opt.nprobe) + "|" + opt.robot;
+  const std::string key = stamp + "|" + family;
+  if (cache_->index && cache_->key == key) return;
+  if (kind == "hnsw" && prepare_hnsw_update(spec, opt, family, stamp, seq)) return;
+
   // Index files beside a SQLite file, for the whole memory only.
   const bool sidecars = store_->locator().is_file() && opt.robot.empty();
-  if (cache_->index && cache_->key == key) return;
-
   auto cache = std::make_unique<Cache>();
   cache->key = key;
+  cache->family = family;
+  cache->seq = seq;
   cache->pca = transform(spec);
   const int64_t dim = cache->pca ? cache->pca->components() : header().latent_dim;
 
@@ -135,7 +165,7 @@ void Memory::prepare(const RecallOptions& opt) {
   const std::filesystem::path sidecar =
       sidecars ? index_folder(store_->path()) / (prefix + stamp + ".faiss") : std::filesystem::path();
   std::error_code ec;
-  if (opt.index == "ivf" && sidecars && std::filesystem::exists(sidecar, ec)) {
+  if (kind == "ivf" && sidecars && std::filesystem::exists(sidecar, ec)) {
     auto ivf = IvfIndex::load(sidecar, dim, opt.metric);
     if (opt.nprobe > 0) ivf->set_nprobe(opt.nprobe);
     cache->index = std::move(ivf);
@@ -159,10 +189,26 @@ void Memory::prepare(const RecallOptions& opt) {
       m.data = std::move(x);
       x = cache->pca->transform(m).data;
     }
-    if (opt.index == "exact") {
+    if (kind == "exact") {
       auto exact = std::make_unique<ExactIndex>(dim, opt.metric);
       exact->add(x.data(), t.ids.data(), t.size());
       cache->index = std::move(exact);
+    } else if (kind == "hnsw") {
+      auto hnsw = std::make_unique<HnswIndex>(dim, opt.metric);
+      // Minutes for a large memory: shown (once; later changes are applied
+      // to the saved graph).
+      std::optional<Progress> bar;
+      if (t.size() >= 20000) bar.emplace("hnsw index", t.size(), "episodes");
+      for (int64_t r0 = 0; r0 < t.size(); r0 += 4096) {
+        const int64_t m = std::min<int64_t>(4096, t.size() - r0);
+        hnsw->add(x.data() + r0 * dim, t.ids.data() + r0, m);
+        if (bar) bar->advance(m);
+      }
+      if (bar) bar->finish();
+      cache->index = std::move(hnsw);
+      cache_ = std::move(cache);
+      if (opt.robot.empty()) save_hnsw(spec, opt);
+      return;
     } else {
       IvfOptions io;
       io.nprobe = opt.nprobe;
@@ -186,6 +232,105 @@ void Memory::prepare(const RecallOptions& opt) {
     }
   }
   cache_ = std::move(cache);
+}
+
+namespace {
+
+// "hnsw-<metric>-<pca>-rev<seq>.hnsw": the saved graph of the memory at
+// change_seq() = seq. Only graphs without PCA can be brought up to date
+// from the change log (a refitted PCA moves every vector).
+std::string hnsw_prefix(const PcaSpec& spec, Metric metric) {
+  std::string pca_tag = spec.name();
+  for (char& c : pca_tag)
+    if (c == ':') c = '_';
+  return "hnsw-" + to_string(metric) + "-" + pca_tag + "-rev";
+}
+
+// The newest saved graph of this family in `folder` and its seq.
+std::optional<std::pair<std::filesystem::path, int64_t>> newest_hnsw(
+    const std::filesystem::path& folder, const std::string& prefix) {
+  std::optional<std::pair<std::filesystem::path, int64_t>> best;
+  std::error_code ec;
+  for (const auto& f : std::filesystem::directory_iterator(folder, ec)) {
+    const std::string name = f.path().filename().string();
+    if (name.rfind(prefix, 0) != 0 || f.path().extension() != ".hnsw") continue;
+    const std::string digits = name.substr(prefix.size(), name.size() - prefix.size() - 5);
+    if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    const int64_t seq = std::stoll(digits);
+    if (!best || seq > best->second) best = {{f.path(), seq}};
+  }
+  return best;
+}
+
+}  // namespace
+
+bool Memory::prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt,
+                                 const std::string& family, const std::string& stamp,
+                                 int64_t seq) {
+  if (spec.kind != PcaSpec::kNone || !opt.robot.empty()) return false;
+  const int64_t dim = header().latent_dim;
+  std::unique_ptr<HnswIndex> index;
+  int64_t from = -1;
+  if (cache_->index && cache_->family == family && cache_->seq >= 0 && cache_->seq <= seq) {
+    // The graph in memory, brought up to date below.
+    index.reset(static_cast<HnswIndex*>(cache_->index.release()));
+    from = cache_->seq;
+    cache_ = std::make_unique<Cache>();
+  } else {
+    const std::filesystem::path folder = index_cache_folder(*store_);
+    if (folder.empty()) return false;
+    auto saved = newest_hnsw(folder, hnsw_prefix(spec, opt.metric));
+    if (!saved || saved->second > seq) return false;
+    try {
+      index = HnswIndex::load(saved->first, dim, opt.metric);
+    } catch (const Error&) {
+      return false;  // damaged or foreign: rebuilt, never searched
+    }
+    from = saved->second;
+  }
+  const bool changed = from != seq;
+  if (changed) {
+    MemoryChanges c = store_->changes_since(from);
+    if (c.reset) return false;
+    for (const MemoryChange& ch : c.changes) {
+      if (ch.removed) {
+        index->remove(&ch.id, 1);
+      } else if (std::optional<Episode> e = store_->get(ch.id, false)) {
+        index->add(e->latent.data(), &ch.id, 1);
+      }
+    }
+  }
+  // Too many dead slots, or a graph that no longer matches the memory
+  // (another database at the same path): rebuilt from the episodes.
+  if (index->deleted() > std::max<int64_t>(1000, index->size()) || index->size() != store_->size())
+    return false;
+  cache_->key = stamp + "|" + family;
+  cache_->family = family;
+  cache_->seq = seq;
+  cache_->index = std::move(index);
+  if (changed) save_hnsw(spec, opt);
+  return true;
+}
+
+void Memory::save_hnsw(const PcaSpec& spec, const RecallOptions& opt) {
+  if (!writable_ && store_->locator().is_file()) return;
+  const std::filesystem::path folder = index_cache_folder(*store_);
+  if (folder.empty()) return;
+  // A failure to save only costs a rebuild next time.
+  std::error_code ec;
+  std::filesystem::create_directories(folder, ec);
+  const std::string prefix = hnsw_prefix(spec, opt.metric);
+  const auto file = folder / (prefix + std::to_string(cache_->seq) + ".hnsw");
+  try {
+    static_cast<const HnswIndex&>(*cache_->index).save(file);
+  } catch (const Error&) {
+    return;
+  }
+  for (const auto& f : std::filesystem::directory_iterator(folder, ec)) {
+    const std::string name = f.path().filename().string();
+    if (name.rfind(prefix, 0) == 0 && f.path() != file && f.path().string() != file.string() + ".json")
+      std::filesystem::remove(f.path(), ec);
+  }
 }
 
 std::vector<std::vector<Match>> Memory::recall_batch(const float* latents, int64_t n,

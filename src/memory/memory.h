@@ -8,12 +8,20 @@
 //
 // A Memory is a MemoryStore plus the search structures built from it: the
 // optional PCA transform (fitted on the memory's own latents, stored in the
-// database and refitted when the memory changes) and the index (exact, or FAISS
-// IVF saved beside a SQLite file as `<db>.index/ivf-<metric>-<pca>-<stamp>.faiss`;
-// kept in memory only for a PostgreSQL memory).
+// database and refitted when the memory changes) and the index (exact; FAISS
+// IVF saved beside a SQLite file as `<db>.index/ivf-<metric>-<pca>-<stamp>.faiss`,
+// kept in memory only for a PostgreSQL memory; HNSW saved as
+// `<index folder>/hnsw-<metric>-<pca>-rev<seq>.hnsw` (+ `.json`), where the
+// index folder is `<db>.index` for a SQLite file and
+// `$XDG_CACHE_HOME/episodic/index/<hash of server, memory>` (or
+// `~/.cache/...`) for a PostgreSQL memory).
 // Both are built lazily on the first recall and rebuilt when the memory's
 // content stamp changes, so a recall running beside a memorise sees every
-// batch committed before it started.
+// batch committed before it started. An HNSW graph without PCA is not
+// rebuilt: the episodes added and removed since it was saved (the change log,
+// MemoryStore::changes_since) are applied to it and it is saved again; a
+// saved graph that is damaged, of another memory, or whose log does not
+// reach back, is rebuilt from the episodes (never searched).
 // Recalling by clip or still image (which needs the model) is in
 // memory/recall.h; this header is torch-free.
 // Thread-safety: one Memory per thread.
@@ -38,7 +46,9 @@ struct RecallOptions {
   /// "none", "K" (plain PCA to K components) or "class-mean:K" (the paper's
   /// PCA on the class-mean latents; needs labelled episodes of >= 2 classes).
   std::string pca = "none";
-  /// "exact" or "ivf" (approximate; for large memories).
+  /// "exact", "ivf" (approximate), "hnsw" (approximate, kept up to date as
+  /// episodes come and go) or "auto": exact below kAutoHnswMinBytes of
+  /// latents (after PCA), hnsw from there.
   std::string index = "exact";
   /// IVF cells visited per query (0 = the index's default).
   int64_t nprobe = 0;
@@ -67,6 +77,18 @@ struct PcaSpec {
 };
 /// Parses "none", "K", "pca:K" or "class-mean:K"; throws Error otherwise.
 PcaSpec parse_pca_spec(const std::string& text);
+
+/// `auto` switches from exact search to HNSW when the searched latents fill
+/// 256 MiB (33,554 episodes at 2000-d, 174,763 at 384-d). Below it an exact
+/// recall streams the latents once (about 12 ms at 256 MiB on a laptop's
+/// ~22 GB/s), less than encoding the query clip, and is exact; above it the
+/// exact cost grows with the memory while an HNSW query stays near 1 ms, and
+/// the graph's build (minutes at 1e5 × 2000-d on 2 cores) is paid once, then
+/// updated per episode. bench/index_bench measures both sides.
+constexpr double kAutoHnswMinBytes = 256.0 * 1024 * 1024;
+/// The kind `auto` (or an explicit kind, returned as is) resolves to for a
+/// memory of `episodes` latents of `dim` floats. Error for an unknown kind.
+std::string resolve_index_kind(const std::string& kind, int64_t episodes, int64_t dim);
 
 class Memory {
  public:
@@ -98,6 +120,9 @@ class Memory {
   struct Cache;
   Memory(std::unique_ptr<MemoryStore> store, bool writable);
   void prepare(const RecallOptions& opt);
+  bool prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt,
+                           const std::string& family, const std::string& stamp, int64_t seq);
+  void save_hnsw(const PcaSpec& spec, const RecallOptions& opt);
 
   std::unique_ptr<MemoryStore> store_;
   bool writable_ = false;
@@ -106,5 +131,9 @@ class Memory {
 
 /// The folder where a memory's approximate indexes are kept: "<db>.index".
 std::filesystem::path index_folder(const std::filesystem::path& db);
+/// Where the HNSW graph of `store` is kept: index_folder() for a file; for a
+/// PostgreSQL memory a folder of the user's cache (empty when neither
+/// XDG_CACHE_HOME nor HOME is set: kept in memory only).
+std::filesystem::path index_cache_folder(const MemoryStore& store);
 
 }  // namespace episodic

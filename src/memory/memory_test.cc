@@ -6,10 +6,14 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
 #include <random>
 
 #include "memory/key_frames.h"
 #include "memory/npy.h"
+#include "memory/testing/pg_server.h"
 #include "memory/testing/python_ref.h"
 #include "util/error.h"
 
@@ -54,7 +58,7 @@ TEST(Memory, RecallFindsTheEpisodeItselfAndItsClass) {
   std::vector<std::vector<float>> latents;
   Memory mem = Memory::open(labelled_memory(dir, &latents));
   for (const std::string pca : {"none", "5", "class-mean:10"}) {
-    for (const std::string index : {"exact", "ivf"}) {
+    for (const std::string index : {"exact", "ivf", "hnsw"}) {
       RecallOptions opt;
       opt.top = 3;
       opt.pca = pca;
@@ -140,6 +144,112 @@ TEST(Memory, IvfIndexIsSavedBesideTheDatabaseAndReused) {
   EXPECT_EQ(files[0].extension(), ".faiss");
   Memory again = Memory::open(db);
   EXPECT_EQ(again.recall(latents[0], opt)[0].id, 1);
+}
+
+TEST(Memory, HnswIndexIsSavedAndUpdatedAsEpisodesComeAndGo) {
+  TempDir dir;
+  std::vector<std::vector<float>> latents;
+  const auto db = labelled_memory(dir, &latents);
+  RecallOptions opt;
+  opt.index = "hnsw";
+  opt.top = 1;
+  auto saved = [&] {
+    std::vector<std::string> names;
+    for (const auto& f : std::filesystem::directory_iterator(index_folder(db)))
+      names.push_back(f.path().filename().string());
+    std::sort(names.begin(), names.end());
+    return names;
+  };
+  {
+    Memory mem = Memory::open(db);
+    EXPECT_EQ(mem.recall(latents[3], opt)[0].id, 4);
+    const std::string rev = mem.store().content_stamp();
+    EXPECT_EQ(saved(), (std::vector<std::string>{"hnsw-cosine-none-" + rev + ".hnsw",
+                                                 "hnsw-cosine-none-" + rev + ".hnsw.json"}));
+    // Changes while the memory is open: the graph in memory is updated.
+    EXPECT_TRUE(mem.store().remove(4));
+    NewEpisode e;
+    e.source = "/clips/new.webm";
+    e.label = "class9";
+    e.latent.assign(kDim, 0.0f);
+    e.latent[0] = 50.0f;
+    const int64_t added = mem.store().insert_batch({e})[0];
+    EXPECT_NE(mem.recall(latents[3], opt)[0].id, 4);
+    EXPECT_EQ(mem.recall(e.latent, opt)[0].id, added);
+    EXPECT_EQ(saved().size(), 2u);  // the older graph replaced
+    EXPECT_EQ(saved()[0], "hnsw-cosine-none-" + mem.store().content_stamp() + ".hnsw");
+  }
+  // Changes by another process while no one recalls: the saved graph is
+  // loaded and brought up to date from the change log.
+  {
+    MemoryStore other = MemoryStore::open(db);
+    EXPECT_TRUE(other.remove(9));
+  }
+  Memory again = Memory::open(db);
+  EXPECT_NE(again.recall(latents[8], opt)[0].id, 9);
+  EXPECT_EQ(again.recall(latents[10], opt)[0].id, 11);
+  EXPECT_EQ(saved()[0], "hnsw-cosine-none-" + again.store().content_stamp() + ".hnsw");
+  // A damaged graph is rebuilt, never searched.
+  const auto graph = index_folder(db) / saved()[0];
+  std::filesystem::resize_file(graph, 100);
+  Memory third = Memory::open(db);
+  EXPECT_EQ(third.recall(latents[10], opt)[0].id, 11);
+  EXPECT_GT(std::filesystem::file_size(graph), 100u);
+}
+
+TEST(Memory, HnswIndexOfAPostgresqlMemoryIsKeptInTheUserCache) {
+  TempDir dir;
+  testing::PgServer pg;
+  const std::string url = pg.create_database("h");
+  MemoryHeader h;
+  h.latent_dim = 8;
+  h.model_fingerprint = "f";
+  std::vector<NewEpisode> batch;
+  for (int i = 0; i < 30; ++i) {
+    NewEpisode e;
+    e.source = "/clips/" + std::to_string(i);
+    for (int j = 0; j < 8; ++j) e.latent.push_back(static_cast<float>(std::sin(i * 1.3 + j * 0.7)));
+    batch.push_back(e);
+  }
+  MemoryStore::create_or_open(url, h).insert_batch(batch);
+  const char* old = std::getenv("XDG_CACHE_HOME");
+  const std::string saved_env = old ? old : "";
+  ::setenv("XDG_CACHE_HOME", (dir / "cache").c_str(), 1);
+  RecallOptions opt;
+  opt.index = "hnsw";
+  opt.top = 1;
+  {
+    Memory mem = Memory::open(url);
+    EXPECT_EQ(mem.recall(batch[7].latent, opt)[0].id, 8);
+    const auto folder = index_cache_folder(mem.store());
+    EXPECT_EQ(folder.parent_path(), dir / "cache" / "episodic" / "index");
+    int graphs = 0;
+    for (const auto& f : std::filesystem::directory_iterator(folder))
+      graphs += f.path().extension() == ".hnsw";
+    EXPECT_EQ(graphs, 1);
+    EXPECT_TRUE(mem.store().remove(8));
+  }
+  Memory again = Memory::open(url);  // the saved graph, updated from the log
+  EXPECT_NE(again.recall(batch[7].latent, opt)[0].id, 8);
+  EXPECT_EQ(again.recall(batch[20].latent, opt)[0].id, 21);
+  if (old) ::setenv("XDG_CACHE_HOME", saved_env.c_str(), 1);
+  else ::unsetenv("XDG_CACHE_HOME");
+}
+
+TEST(Memory, AutoIndexChoosesBySize) {
+  EXPECT_EQ(resolve_index_kind("auto", 1000, 2000), "exact");
+  EXPECT_EQ(resolve_index_kind("auto", 40000, 2000), "hnsw");
+  EXPECT_EQ(resolve_index_kind("auto", 40000, 384), "exact");
+  EXPECT_EQ(resolve_index_kind("auto", 200000, 384), "hnsw");
+  EXPECT_EQ(resolve_index_kind("ivf", 1, 1), "ivf");
+  EXPECT_THROW(resolve_index_kind("annoy", 1, 1), Error);
+  TempDir dir;
+  std::vector<std::vector<float>> latents;
+  Memory mem = Memory::open(labelled_memory(dir, &latents));
+  RecallOptions opt;
+  opt.index = "auto";
+  EXPECT_EQ(mem.recall(latents[5], opt)[0].id, 6);
+  EXPECT_FALSE(std::filesystem::exists(index_folder(dir / "m.db")));  // exact: nothing saved
 }
 
 TEST(Memory, QueryOfTheWrongSizeAndBadOptions) {
