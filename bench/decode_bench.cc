@@ -28,7 +28,7 @@
 #include <thread>
 #include <vector>
 
-#include "data/parallel_for.h"
+#include "util/parallel_for.h"
 #include "util/error.h"
 #include "video/clip.h"
 #include "video/video_writer.h"

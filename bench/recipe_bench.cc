@@ -24,7 +24,7 @@
 #include <string>
 #include <vector>
 
-#include "data/parallel_for.h"
+#include "util/parallel_for.h"
 #include "eval/dataset_clip_set.h"
 #include "eval/descriptor_baselines.h"
 #include "eval/model_eval.h"

@@ -15,7 +15,7 @@
 #include <sstream>
 #include <unordered_map>
 
-#include "data/parallel_for.h"
+#include "util/parallel_for.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"

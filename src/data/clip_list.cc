@@ -6,11 +6,12 @@
 #include <map>
 
 #include "data/layouts.h"
-#include "data/parallel_for.h"
+#include "util/parallel_for.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"
 #include "video/clip.h"
+#include "video/media_files.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -43,7 +44,7 @@ bool dir_has_clip_children(const fs::path& dir) {
   std::error_code ec;
   for (const auto& e : fs::directory_iterator(dir, ec)) {
     if (e.path().filename().string().rfind('.', 0) == 0) continue;
-    if (e.is_regular_file() && layouts::is_video_file(e.path())) return true;
+    if (e.is_regular_file() && is_video_file(e.path())) return true;
     if (e.is_directory() && layouts::is_frame_folder(e.path())) return true;
   }
   return false;
@@ -59,7 +60,7 @@ std::string detect_dataset_format(const fs::path& root) {
     for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
     if (ext == ".json") return "activitynet";
     if (ext == ".csv") return "csv";
-    if (layouts::is_video_file(root) || is_image_file(root)) return "file";
+    if (is_video_file(root) || is_image_file(root)) return "file";
     throw Error("'" + root.string() +
                 "' is neither a dataset folder, an ActivityNet .json, a .csv manifest nor a video");
   }

@@ -10,6 +10,7 @@
 #include "util/error.h"
 #include "util/file_util.h"
 #include "video/clip.h"
+#include "video/media_files.h"
 
 namespace episodic::layouts {
 namespace fs = std::filesystem;
@@ -28,14 +29,6 @@ fs::path find_index_file(const fs::path& root, const std::string& name) {
   for (const fs::path& p : {root / name, root / "labels" / name})
     if (fs::is_regular_file(p, ec)) return p;
   return {};
-}
-
-bool is_video_file(const fs::path& p) {
-  std::string ext = p.extension().string();
-  for (auto& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  static const std::set<std::string> kVideo = {".mp4", ".webm", ".avi", ".mkv", ".mov",
-                                               ".m4v", ".mpg", ".mpeg", ".ogv", ".flv"};
-  return kVideo.count(ext) > 0;
 }
 
 bool is_frame_folder(const fs::path& p) {

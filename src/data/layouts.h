@@ -31,8 +31,6 @@ std::filesystem::path find_index_file(const std::filesystem::path& root, const s
 /// has several containers, .webm then .mp4 then the first by name wins.
 std::unordered_map<std::string, std::filesystem::path> videos_by_stem(
     const std::filesystem::path& dir, int max_depth = 0);
-/// Lower-cased extension is that of a video container read_clip accepts.
-bool is_video_file(const std::filesystem::path& p);
 /// A folder that directly holds at least one image.
 bool is_frame_folder(const std::filesystem::path& p);
 /// Trims spaces, tabs and CR at both ends.

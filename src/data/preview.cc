@@ -6,7 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
-#include "data/parallel_for.h"
+#include "util/parallel_for.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "video/clip.h"

@@ -9,7 +9,8 @@
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
-#include "data/parallel_for.h"
+#include "util/parallel_for.h"
+#include "util/random.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"
@@ -50,29 +51,11 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-// splitmix64: a small, portable generator (std distributions differ between
-// standard libraries; the dataset must not).
-class Rng {
- public:
-  explicit Rng(uint64_t seed) : s_(seed) {}
-  uint64_t next() {
-    uint64_t z = (s_ += 0x9e3779b97f4a7c15ull);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
-    return z ^ (z >> 31);
-  }
-  double uniform(double a = 0, double b = 1) { return a + (b - a) * ((next() >> 11) * 0x1.0p-53); }
-  int below(int n) { return static_cast<int>(next() % static_cast<uint64_t>(n)); }
-  bool chance(double p) { return uniform() < p; }
+// A portable generator (std distributions differ between standard
+// libraries; the dataset must not).
+using Rng = SplitMix64;
 
- private:
-  uint64_t s_;
-};
-
-uint64_t mix(uint64_t a, uint64_t b) {
-  Rng r(a ^ (b * 0x9e3779b97f4a7c15ull + 0x632be59bd9b4e019ull));
-  return r.next();
-}
+uint64_t mix(uint64_t a, uint64_t b) { return splitmix64(a ^ (b * 0x9e3779b97f4a7c15ull + 0x632be59bd9b4e019ull)); }
 
 // ---- appearance families (train and validation are disjoint)
 

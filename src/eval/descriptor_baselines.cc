@@ -6,7 +6,7 @@
 #include <mutex>
 #include <set>
 
-#include "eval/parallel.h"
+#include "util/parallel_for.h"
 #include "util/error.h"
 #include "util/progress.h"
 

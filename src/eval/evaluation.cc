@@ -13,12 +13,13 @@
 #include "eval/descriptor_baselines.h"
 #include "eval/model_eval.h"
 #include "eval/npy_reader.h"
-#include "eval/parallel.h"
+#include "util/parallel_for.h"
 #include "eval/psnr_run.h"
 #include "memory/memory_store.h"
 #include "model/checkpoint.h"
 #include "util/error.h"
 #include "util/progress.h"
+#include "util/random.h"
 
 namespace episodic::eval {
 namespace {
@@ -224,9 +225,7 @@ std::unique_ptr<ClipSet> random_subset(const ClipSet& set, int max_clips, uint64
   for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
   if (max_clips > 0 && static_cast<size_t>(max_clips) < idx.size()) {
     std::mt19937_64 rng(seed);
-    auto next = [](void* s) -> uint64_t { return (*static_cast<std::mt19937_64*>(s))(); };
-    for (size_t i = 0; i < static_cast<size_t>(max_clips); ++i)
-      std::swap(idx[i], idx[i + uniform_below(idx.size() - i, next, &rng)]);
+    sample_prefix(idx, static_cast<size_t>(max_clips), rng);
     idx.resize(static_cast<size_t>(max_clips));
     std::sort(idx.begin(), idx.end());
   }

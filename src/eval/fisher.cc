@@ -8,8 +8,8 @@
 #include <random>
 #include <string>
 
-#include "eval/folds.h"
 #include "util/error.h"
+#include "util/random.h"
 
 namespace episodic::eval {
 
@@ -41,12 +41,8 @@ FisherEncoder FisherEncoder::fit(const std::vector<cv::Mat>& locals, const Fishe
   for (size_t c = 0; c < locals.size(); ++c)
     for (int r = 0; r < locals[c].rows; ++r) all.emplace_back(static_cast<int>(c), r);
   std::mt19937_64 rng(opt.seed);
-  auto next = [](void* s) -> uint64_t { return (*static_cast<std::mt19937_64*>(s))(); };
   const int64_t n = std::min<int64_t>(total, std::max(4, opt.max_samples));
-  for (int64_t i = 0; i < n; ++i) {
-    const auto j = i + static_cast<int64_t>(uniform_below(static_cast<uint64_t>(total - i), next, &rng));
-    std::swap(all[static_cast<size_t>(i)], all[static_cast<size_t>(j)]);
-  }
+  sample_prefix(all, static_cast<size_t>(n), rng);
   cv::Mat sample(static_cast<int>(n), dim, CV_64F);
   for (int64_t i = 0; i < n; ++i) {
     const auto [c, r] = all[static_cast<size_t>(i)];

@@ -31,7 +31,4 @@ struct Fold {
 /// Throws episodic::Error for n < 2, folds < 1 or a fraction outside (0, 1).
 std::vector<Fold> make_folds(int64_t n, const FoldOptions& opt);
 
-/// Uniform integer in [0, bound) from `rng` without modulo bias (portable).
-uint64_t uniform_below(uint64_t bound, uint64_t (*next)(void*), void* state);
-
 }  // namespace episodic::eval

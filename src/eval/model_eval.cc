@@ -4,39 +4,28 @@
 
 #include <algorithm>
 
+#include "model/clip_tensor.h"
 #include "util/error.h"
 #include "util/progress.h"
 
 namespace episodic::eval {
 namespace {
 
-// frames [first, first+count) of a clip as [count, 3, S, S] float in [0,1].
+// frames [first, first+count) of a clip as [count, 3, S, S] float in [0,1],
+// resized (area filter) when the clip is not S×S.
 torch::Tensor clip_frames(const Clip& clip, int first, int count, int size, bool* resized) {
-  torch::Tensor t = torch::empty({count, 3, size, size});
   *resized = clip.height != size || clip.width != size;
+  if (!*resized) return clip_to_tensor(clip, first, count);
+  Clip small;
+  small.frames = count;
+  small.height = small.width = size;
+  small.rgb.resize(small.frame_bytes() * static_cast<size_t>(count));
   for (int f = 0; f < count; ++f) {
-    cv::Mat rgb(clip.height, clip.width, CV_8UC3, const_cast<uint8_t*>(clip.frame(first + f)));
-    cv::Mat use = rgb;
-    if (*resized) cv::resize(rgb, use, {size, size}, 0, 0, cv::INTER_AREA);
-    cv::Mat fl;
-    use.convertTo(fl, CV_32FC3, 1.0 / 255.0);
-    // HWC → CHW
-    std::vector<cv::Mat> ch(3);
-    for (int c = 0; c < 3; ++c) ch[c] = cv::Mat(size, size, CV_32F, t[f][c].data_ptr<float>());
-    cv::split(fl, ch);
+    const cv::Mat rgb(clip.height, clip.width, CV_8UC3, const_cast<uint8_t*>(clip.frame(first + f)));
+    cv::Mat dst(size, size, CV_8UC3, small.frame(f));
+    cv::resize(rgb, dst, {size, size}, 0, 0, cv::INTER_AREA);
   }
-  return t;
-}
-
-Clip tensor_frames_to_clip(const torch::Tensor& frames) {  // [T, 3, H, W] → uint8
-  auto u8 = frames.detach().to(torch::kCPU).clamp(0, 1).mul(255).round().to(torch::kUInt8).permute({0, 2, 3, 1}).contiguous();
-  Clip c;
-  c.frames = static_cast<int>(u8.size(0));
-  c.height = static_cast<int>(u8.size(1));
-  c.width = static_cast<int>(u8.size(2));
-  c.rgb.assign(u8.data_ptr<uint8_t>(), u8.data_ptr<uint8_t>() + u8.numel());
-  for (int t = 0; t < c.frames; ++t) c.source_frame_index.push_back(t);
-  return c;
+  return clip_to_tensor(small);
 }
 
 void check_frames(const ClipSet& clips, size_t i, const Clip& c, int need) {
@@ -120,7 +109,7 @@ PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const Mode
       }
       if (static_cast<int>(res.examples.size()) < opt.examples) {
         const size_t i = b0 + static_cast<size_t>(b);
-        res.examples.push_back({clips.id(i), tensor_frames_to_clip(truth[b]), tensor_frames_to_clip(out[b])});
+        res.examples.push_back({clips.id(i), tensor_to_clip(truth[b]), tensor_to_clip(out[b])});
       }
     }
     res.clips += truth.size(0);

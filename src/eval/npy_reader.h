@@ -4,9 +4,9 @@
 //   cv::Mat f = episodic::eval::read_npy_matrix("features/clip-17.npy");  // [T, D] CV_32F
 //   cv::Mat f = episodic::eval::read_feature_file(dir, "clip-17");       // dir/clip-17.npy
 //
-// Accepts NumPy format 1.0/2.0/3.0 files holding a C-order array of
-// little-endian float32 ('<f4') or float64 ('<f8'), 1-D (read as one row) or
-// 2-D; higher dimensions are flattened after the first. This is how features
+// Accepts what util/npy.h reads (NumPy format 1.0/2.0/3.0, C-order
+// little-endian float32 or float64), 1-D (read as one row) or 2-D; higher
+// dimensions are flattened after the first. This is how features
 // computed elsewhere (e.g. VGG-16 fc1 or ResNet-50 activations of each frame,
 // made with weights the user has) enter the Fisher-vector and composite-LSTM
 // baselines. Throws episodic::Error naming the file for anything else.

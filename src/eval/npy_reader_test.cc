@@ -4,7 +4,7 @@
 #include <filesystem>
 
 #include "eval/npy_reader.h"
-#include "memory/npy.h"
+#include "util/npy.h"
 #include "util/error.h"
 #include "util/file_util.h"
 

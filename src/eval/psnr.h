@@ -1,16 +1,16 @@
 // episodic/eval/psnr.h — reconstruction / prediction quality per frame position (paper Fig. 7).
 //
 // Usage:
-//   double db = episodic::eval::psnr(output, truth, n);            // floats in [0,1]
+//   double db = episodic::psnr(output, truth, n);                  // util/psnr.h
 //   episodic::eval::PsnrTable t(10);                                // 5 recon + 5 pred
-//   t.add(clip_index, frame_position, db);  ...
+//   t.add(frame_position, db);  ...
 //   auto curve = t.summary();                                       // mean ± std per frame
 //
-// PSNR = 10·log10(peak² / MSE) over the whole frame, all channels, on the
-// output clipped to [0, peak] (../shared/spec/evaluation.md §3). A perfect
-// frame (MSE = 0) has infinite PSNR; summaries cap it at kPsnrCap dB so
-// means stay finite, and say so. The baseline frame is the per-channel mean
-// colour of the input frames (mean_colour_frame).
+// PSNR itself is util/psnr.h's (output clipped to [0, peak], 10·log10(peak² /
+// MSE) over the whole frame; docs/evaluation.md). A perfect frame (MSE = 0)
+// has infinite PSNR; the table caps it at kPsnrCap dB so means stay finite,
+// and counts how often. The baseline frame is the per-channel mean colour of
+// the input frames (mean_colour_frame).
 #pragma once
 
 #include <cstddef>
@@ -18,18 +18,10 @@
 #include <string>
 #include <vector>
 
+#include "util/psnr.h"
 #include "video/clip.h"
 
 namespace episodic::eval {
-
-/// PSNR values above this are reported as this (perfect reconstructions).
-constexpr double kPsnrCap = 100.0;
-
-/// output, truth: n floats; output is clipped to [0, peak] first.
-double psnr(const float* output, const float* truth, size_t n, double peak = 1.0);
-
-/// Same on 0..255 bytes (peak 255), computed in double (no wrap-around).
-double psnr_u8(const uint8_t* output, const uint8_t* truth, size_t n);
 
 /// The per-channel mean colour of `frames` HWC RGB frames (each h*w*3 floats),
 /// as a constant frame of the same size.

@@ -6,6 +6,7 @@
 
 #include "eval/psnr.h"
 
+using namespace episodic;
 using namespace episodic::eval;
 
 TEST(Psnr, KnownMse) {

@@ -1,7 +1,7 @@
 # memory: the episodic memory — SQLite store, latent indexes, PCA, recall.
 #
 # episodic_memory        torch-free: store, index (exact + FAISS IVF), PCA,
-#                        key frames, .npy export, recall by latent.
+#                        key frames, recall by latent.
 # episodic_memory_model  the encode path (memorise, recall by clip or still
 #                        image, reconstruct/predict). Links the model, video
 #                        and data components, never the training code.
@@ -16,7 +16,6 @@ add_library(episodic_memory STATIC
   latent_index.cc
   memory_store.cc
   key_frames.cc
-  npy.cc
   memory.cc)
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_memory
@@ -38,14 +37,8 @@ target_link_libraries(episodic_memory_model
   PRIVATE nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
 
 # The CLI commands that need no model, run as a user runs them.
-if(EPISODIC_BUILD_TESTS)
-  episodic_add_test(memory_cli_test SOURCES memory_cli_test.cc LIBS episodic_memory)
-  target_compile_definitions(memory_cli_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
-endif()
+episodic_add_test(memory_cli_test SOURCES memory_cli_test.cc RUNS_EPISODIC LIBS episodic_memory)
 
 # The encode path end to end (tiny model, tiny synthetic clips).
-if(EPISODIC_BUILD_TESTS)
-  episodic_add_test(memorize_test SOURCES memorize_test.cc
-                    LIBS episodic_memory_model nlohmann_json::nlohmann_json opencv_imgcodecs)
-  target_compile_definitions(memorize_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
-endif()
+episodic_add_test(memorize_test SOURCES memorize_test.cc RUNS_EPISODIC
+                  LIBS episodic_memory_model nlohmann_json::nlohmann_json opencv_imgcodecs)

@@ -1,32 +1,25 @@
 #include "memory/episode_encoder.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 
 #include "model/checkpoint.h"
 #include "model/clip_tensor.h"
 #include "util/error.h"
+#include "util/psnr.h"
 
 namespace episodic {
-
-torch::Tensor clip_frames_to_tensor(const Clip& clip, int t0, int count) {
-  EPISODIC_CHECK(t0 >= 0 && t0 + count <= clip.frames,
-                 "frames [" << t0 << ", " << t0 + count << ") of a " << clip.frames << "-frame clip");
-  return clip_to_tensor(clip).slice(0, t0, t0 + count).contiguous();
-}
 
 std::vector<double> psnr_per_frame(const torch::Tensor& output, const torch::Tensor& truth) {
   EPISODIC_CHECK(output.sizes() == truth.sizes(),
                  "PSNR of " << output.sizes() << " against " << truth.sizes());
-  auto mse = (output.to(torch::kCPU, torch::kFloat64) - truth.to(torch::kCPU, torch::kFloat64))
-                 .pow(2)
-                 .flatten(1)
-                 .mean(1);
+  const torch::Tensor o = output.to(torch::kCPU, torch::kFloat).contiguous();
+  const torch::Tensor t = truth.to(torch::kCPU, torch::kFloat).contiguous();
+  const int64_t frames = o.size(0), n = o.numel() / std::max<int64_t>(1, frames);
   std::vector<double> out;
-  for (int64_t t = 0; t < mse.size(0); ++t) {
-    const double m = mse[t].item<double>();
-    out.push_back(m > 0 ? 10.0 * std::log10(1.0 / m) : std::numeric_limits<double>::infinity());
-  }
+  for (int64_t f = 0; f < frames; ++f)
+    out.push_back(psnr(o.data_ptr<float>() + f * n, t.data_ptr<float>() + f * n, static_cast<size_t>(n)));
   return out;
 }
 
@@ -78,7 +71,7 @@ std::vector<std::vector<float>> EpisodeEncoder::encode(const std::vector<Clip>& 
                   std::to_string(c.width) + "x" + std::to_string(c.height) + " does not fit model '" +
                   options().name() + "', which reads " + std::to_string(fin) + " frames of " +
                   std::to_string(size) + "x" + std::to_string(size));
-    frames.push_back(clip_frames_to_tensor(c, 0, fin));
+    frames.push_back(clip_to_tensor(c, 0, fin));
   }
   torch::NoGradGuard no_grad;
   auto latent = model_->encode(torch::stack(frames).to(device_)).to(torch::kCPU, torch::kFloat32)

@@ -63,11 +63,8 @@ class EpisodeEncoder {
   std::string fingerprint_;
 };
 
-/// clip frames [t0, t0+count) → [count, C, H, W] float32 in [0,1]
-/// (model/clip_tensor.h conversion).
-torch::Tensor clip_frames_to_tensor(const Clip& clip, int t0, int count);
-/// Per-frame PSNR 10·log10(1/MSE) over all channels, both [T, C, H, W] in
-/// [0,1]; +inf for identical frames.
+/// Per-frame PSNR (util/psnr.h: output clipped to [0, 1], 10·log10(1/MSE)
+/// over all channels), both [T, C, H, W]; +inf for identical frames.
 std::vector<double> psnr_per_frame(const torch::Tensor& output, const torch::Tensor& truth);
 
 }  // namespace episodic

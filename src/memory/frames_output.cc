@@ -8,6 +8,7 @@
 
 #include "memory/episode_encoder.h"
 #include "memory/key_frames.h"
+#include "model/clip_tensor.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "video/video_writer.h"
@@ -41,7 +42,7 @@ FramesResult write_frames_output(const std::filesystem::path& dir, const std::st
       throw Error("ground truth of " + std::to_string(truth->frames) + " frames of " +
                   std::to_string(truth->width) + "x" + std::to_string(truth->height) +
                   " does not match the " + std::to_string(frames.frames) + " output frames");
-    r.psnr = psnr_per_frame(as_float, clip_frames_to_tensor(*truth, 0, truth->frames));
+    r.psnr = psnr_per_frame(as_float, clip_to_tensor(*truth));
     double mean = 0;
     for (double p : r.psnr) mean += p;
     mean /= static_cast<double>(r.psnr.size());

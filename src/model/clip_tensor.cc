@@ -18,6 +18,19 @@ torch::Tensor clip_to_tensor(const Clip& clip) {
   return bytes.permute({0, 3, 1, 2}).to(torch::kFloat).div_(255.0f).contiguous();
 }
 
+torch::Tensor clip_to_tensor(const Clip& clip, int first, int count) {
+  if (first < 0 || count < 0 || first + count > clip.frames)
+    throw Error("frames [" + std::to_string(first) + ", " + std::to_string(first + count) + ") of a " +
+                std::to_string(clip.frames) + "-frame clip");
+  return clip_to_tensor(clip).slice(0, first, first + count).contiguous();
+}
+
+torch::Tensor bytes_to_batch(const uint8_t* rgb, int64_t b, int64_t t, int64_t h, int64_t w,
+                             const torch::Device& device) {
+  auto u8 = torch::from_blob(const_cast<uint8_t*>(rgb), {b, t, h, w, 3}, torch::kUInt8);
+  return u8.to(device).permute({0, 1, 4, 2, 3}).to(torch::kFloat32).div_(255.0).contiguous();
+}
+
 Clip tensor_to_clip(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 4 && frames.size(1) == 3,
                  "frames must be [T, 3, H, W], got " << frames.sizes());

@@ -5,7 +5,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "memory/recall.h"
-#include "robot/frame_sequence.h"
+#include "video/frame_sequence.h"
 #include "robot/plan_output.h"
 #include "robot/scene_object.h"
 #include "util/error.h"

@@ -13,7 +13,7 @@
 // Steps: the scene and the object in it (given point, given box, or the most
 // salient blob, robot/scene_object.h); the episode (the memory's best match
 // for the still scene, memory/recall.h, or the given video); every frame of
-// it (robot/frame_sequence.h); the motion plan (robot/motion_plan.h); the
+// it (video/frame_sequence.h); the motion plan (robot/motion_plan.h); the
 // picture of the plan (robot/plan_output.h). Nothing is written to disk: the
 // `act` command writes trajectory.csv, trajectory.json and act.png from the
 // result. This file is the one place where robot/ meets the memory (target

@@ -2,7 +2,7 @@
 // for the object in the current scene (the paper's robot pilot, Sec. IV-E).
 //
 // Usage:
-//   auto episode = episodic::robot::read_all_frames(match.source, ro);
+//   auto episode = episodic::read_all_frames(match.source, ro);
 //   cv::Mat scene = cv::imread("scene.png");
 //   episodic::robot::MotionPlan plan = episodic::robot::plan_motion(
 //       episode, scene.size(), /*scene_object=*/{64, 80});
@@ -26,7 +26,7 @@
 #include <opencv2/core.hpp>
 
 #include "robot/dmp.h"
-#include "robot/frame_sequence.h"
+#include "video/frame_sequence.h"
 #include "robot/object_trajectory.h"
 
 namespace episodic::robot {

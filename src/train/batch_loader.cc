@@ -7,17 +7,6 @@
 
 namespace episodic {
 
-uint64_t mix_seed(uint64_t a, uint64_t b) {
-  // splitmix64 of a, then of (that ^ b): cheap, portable, well mixed.
-  auto sm = [](uint64_t x) {
-    x += 0x9e3779b97f4a7c15ull;
-    x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
-    x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
-    return x ^ (x >> 31);
-  };
-  return sm(sm(a) ^ b);
-}
-
 std::vector<size_t> epoch_permutation(const std::vector<size_t>& indices, uint64_t seed,
                                       int64_t epoch) {
   std::vector<size_t> p = indices;

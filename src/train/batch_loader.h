@@ -34,6 +34,8 @@
 #include <thread>
 #include <vector>
 
+#include "util/random.h"
+
 namespace episodic {
 
 class ClipCache;
@@ -113,8 +115,8 @@ int64_t steps_per_epoch(size_t num_indices, int64_t batch, int world_size);
 std::vector<size_t> epoch_permutation(const std::vector<size_t>& indices, uint64_t seed,
                                       int64_t epoch);
 
-/// splitmix64 of (a, b): a well-mixed 64-bit value for seeding per-step RNGs.
-uint64_t mix_seed(uint64_t a, uint64_t b);
+// mix_seed(a, b), used for the per-step RNGs and the epoch shuffle, is
+// util/random.h's.
 
 class BatchLoader {
  public:

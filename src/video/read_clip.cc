@@ -14,6 +14,8 @@
 
 #include "util/error.h"
 #include "video/clip.h"
+#include "video/media_files.h"
+#include "video/video_capture.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -26,11 +28,6 @@ std::string lower(std::string s) {
   return s;
 }
 
-bool is_video_ext(const std::string& ext) {
-  static const std::set<std::string> kVideo = {".mp4", ".webm", ".avi", ".mkv", ".mov",
-                                               ".m4v", ".mpg", ".mpeg", ".ogv", ".flv"};
-  return kVideo.count(lower(ext)) > 0;
-}
 
 void check_options(const SampleOptions& o) {
   if (o.frames < 1) throw Error("sampling needs at least 1 frame, got frames=" + std::to_string(o.frames));
@@ -87,41 +84,6 @@ std::string too_few(int have, int need, const SampleOptions& o) {
 }
 
 // ---------------------------------------------------------------- frame folders
-
-std::vector<fs::path> list_images(const fs::path& dir) {
-  struct Item {
-    bool has_number;
-    unsigned long long number;
-    std::string name;
-    fs::path path;
-  };
-  std::vector<Item> items;
-  for (const auto& e : fs::directory_iterator(dir)) {
-    if (!e.is_regular_file() || !is_image_file(e.path())) continue;
-    std::string stem = e.path().stem().string();
-    // The last run of digits in the name orders the frames (00002 < 00010).
-    int end = static_cast<int>(stem.size()) - 1;
-    while (end >= 0 && !std::isdigit(static_cast<unsigned char>(stem[end]))) --end;
-    Item it{false, 0, e.path().filename().string(), e.path()};
-    if (end >= 0) {
-      int begin = end;
-      while (begin > 0 && std::isdigit(static_cast<unsigned char>(stem[begin - 1]))) --begin;
-      std::string digits = stem.substr(begin, std::min(end - begin + 1, 18));
-      it.has_number = true;
-      it.number = std::stoull(digits);
-    }
-    items.push_back(std::move(it));
-  }
-  std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
-    if (a.has_number != b.has_number) return a.has_number;
-    if (a.number != b.number) return a.number < b.number;
-    return a.name < b.name;
-  });
-  std::vector<fs::path> out;
-  out.reserve(items.size());
-  for (auto& it : items) out.push_back(std::move(it.path));
-  return out;
-}
 
 ClipResult sample_folder(const std::vector<fs::path>& images, const SampleOptions& o) {
   ClipResult r;
@@ -261,19 +223,9 @@ void finish_request(Request& r, const fs::path& source) {
 // Returns false (with `why`) when the file cannot be opened at all.
 bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_pass,
                  std::string& why) {
-  // FFmpeg's own messages about a damaged file duplicate the reason returned
-  // here; keep them off the terminal unless the user asked for a log level.
-  static std::once_flag quiet_ffmpeg;
-  std::call_once(quiet_ffmpeg, [] { ::setenv("OPENCV_FFMPEG_LOGLEVEL", "0", 0); });
   cv::VideoCapture cap;
-  try {
-    cap.open(source.string(), cv::CAP_FFMPEG);
-  } catch (const cv::Exception& e) {
-    why = std::string("fails to decode: ") + e.what();
-    return false;
-  }
-  if (!cap.isOpened()) {
-    why = "fails to decode: not a video that FFmpeg can open";
+  if (auto err = open_video_capture(source, cap)) {
+    why = "fails to decode: " + *err;
     return false;
   }
   const double fps = cap.get(cv::CAP_PROP_FPS);
@@ -294,13 +246,7 @@ bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_
   cv::Mat frame;
   int abs_index = 0;
   for (;; ++abs_index) {
-    bool ok = false;
-    try {
-      ok = cap.grab();
-    } catch (const cv::Exception&) {
-      ok = false;
-    }
-    if (!ok) break;
+    if (!grab_frame(cap)) break;
     double ts = cap.get(cv::CAP_PROP_POS_MSEC) / 1000.0;
     if (abs_index > 0 && !(ts > prev_ts)) ts = prev_ts + step;  // missing or repeated pts
     prev_ts = ts;
@@ -403,6 +349,67 @@ std::vector<int> sample_frame_indices(int available, int n) {
   return idx;
 }
 
+std::optional<std::string> open_video_capture(const fs::path& source, cv::VideoCapture& cap) {
+  static std::once_flag quiet_ffmpeg;
+  std::call_once(quiet_ffmpeg, [] { ::setenv("OPENCV_FFMPEG_LOGLEVEL", "0", 0); });
+  try {
+    cap.open(source.string(), cv::CAP_FFMPEG);
+  } catch (const cv::Exception& e) {
+    return std::string(e.what());
+  }
+  if (!cap.isOpened()) return std::string("not a video that FFmpeg can open");
+  return std::nullopt;
+}
+
+bool grab_frame(cv::VideoCapture& cap) {
+  try {
+    return cap.grab();
+  } catch (const cv::Exception&) {
+    return false;
+  }
+}
+
+bool is_video_file(const fs::path& path) {
+  static const std::set<std::string> kVideo = {".mp4", ".webm", ".avi", ".mkv", ".mov",
+                                               ".m4v", ".mpg", ".mpeg", ".ogv", ".flv"};
+  return kVideo.count(lower(path.extension().string())) > 0;
+}
+
+std::vector<fs::path> list_frame_images(const fs::path& dir) {
+  struct Item {
+    bool has_number;
+    unsigned long long number;
+    std::string name;
+    fs::path path;
+  };
+  std::vector<Item> items;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    if (!e.is_regular_file() || !is_image_file(e.path())) continue;
+    std::string stem = e.path().stem().string();
+    // The last run of digits in the name orders the frames (00002 < 00010).
+    int end = static_cast<int>(stem.size()) - 1;
+    while (end >= 0 && !std::isdigit(static_cast<unsigned char>(stem[end]))) --end;
+    Item it{false, 0, e.path().filename().string(), e.path()};
+    if (end >= 0) {
+      int begin = end;
+      while (begin > 0 && std::isdigit(static_cast<unsigned char>(stem[begin - 1]))) --begin;
+      std::string digits = stem.substr(begin, std::min(end - begin + 1, 18));
+      it.has_number = true;
+      it.number = std::stoull(digits);
+    }
+    items.push_back(std::move(it));
+  }
+  std::sort(items.begin(), items.end(), [](const Item& a, const Item& b) {
+    if (a.has_number != b.has_number) return a.has_number;
+    if (a.number != b.number) return a.number < b.number;
+    return a.name < b.name;
+  });
+  std::vector<fs::path> out;
+  out.reserve(items.size());
+  for (auto& it : items) out.push_back(std::move(it.path));
+  return out;
+}
+
 bool is_image_file(const fs::path& path) {
   static const std::set<std::string> kImage = {".jpg", ".jpeg", ".png", ".bmp"};
   return kImage.count(lower(path.extension().string())) > 0;
@@ -410,7 +417,7 @@ bool is_image_file(const fs::path& path) {
 
 bool looks_like_clip(const fs::path& path) {
   std::error_code ec;
-  if (fs::is_regular_file(path, ec)) return is_video_ext(path.extension().string());
+  if (fs::is_regular_file(path, ec)) return is_video_file(path);
   if (!fs::is_directory(path, ec)) return false;
   for (const auto& e : fs::directory_iterator(path, ec))
     if (e.is_regular_file() && is_image_file(e.path())) return true;
@@ -430,7 +437,7 @@ std::vector<ClipResult> read_clips(const fs::path& source,
   if (fs::is_directory(source, ec)) {
     std::vector<fs::path> images;
     try {
-      images = list_images(source);
+      images = list_frame_images(source);
     } catch (const fs::filesystem_error& e) {
       return fail_all(std::string("cannot list folder: ") + e.what());
     }

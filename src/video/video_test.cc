@@ -8,8 +8,11 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "testing/temp_dir.h"
 #include "util/error.h"
 #include "video/clip.h"
+#include "video/frame_sequence.h"
+#include "video/media_files.h"
 #include "video/video_writer.h"
 
 namespace fs = std::filesystem;
@@ -17,22 +20,7 @@ using namespace episodic;
 
 namespace {
 
-fs::path temp_root() {
-  return fs::temp_directory_path() / ("episodic_video_test_" + std::to_string(::getpid()));
-}
-struct TempRootRemover {
-  ~TempRootRemover() {
-    std::error_code ec;
-    fs::remove_all(temp_root(), ec);
-  }
-} temp_root_remover;
-
-fs::path temp_dir(const std::string& name) {
-  fs::path d = temp_root() / name;
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using episodic::testing::temp_dir;
 
 // A clip whose frame t is a flat colour that encodes t: R = 8t, G = 250 - 8t, B = 40.
 Clip numbered_clip(int frames, int h, int w) {
@@ -210,6 +198,42 @@ TEST(ReadClip, FrameFolderIsSortedNumerically) {
   Clip c = read_clip(dir / "f", o);
   EXPECT_EQ(c.source_frame_index, indices_for(12, 4));
   expect_frames_match_indices(c, 0.5);  // lossless PNG, flat colour
+}
+
+// Names with two numbers (camera and frame): the last one orders the frames,
+// and both readers (sampled clips and every frame) see the same order.
+TEST(FrameFolder, TwoNumbersInNamesOrderByTheLastForBothReaders) {
+  fs::path dir = temp_dir("two_numbers");
+  Clip src = numbered_clip(12, 20, 20);
+  for (int t = 0; t < 12; ++t) {
+    cv::Mat rgb(20, 20, CV_8UC3, src.frame(t)), bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    cv::imwrite((dir / ("cam1_frame" + std::to_string(t + 1) + ".png")).string(), bgr);
+  }
+  const std::vector<fs::path> files = list_frame_images(dir);
+  ASSERT_EQ(files.size(), 12u);
+  for (int t = 0; t < 12; ++t) EXPECT_EQ(files[t].filename(), "cam1_frame" + std::to_string(t + 1) + ".png");
+
+  SampleOptions o;
+  o.frames = 4, o.height = o.width = 10;
+  const Clip c = read_clip(dir, o);
+  EXPECT_EQ(c.source_frame_index, indices_for(12, 4));
+  expect_frames_match_indices(c, 0.5);
+
+  const FrameSequence seq = read_all_frames(dir);
+  ASSERT_EQ(seq.frames.size(), 12u);
+  for (int t = 0; t < 12; ++t) {
+    const cv::Scalar m = cv::mean(seq.frames[t]);  // BGR
+    EXPECT_NEAR(m[2], (8 * t) % 256, 0.5) << "frame " << t;
+  }
+}
+
+TEST(MediaFiles, OneListOfExtensionsAnyCase) {
+  EXPECT_TRUE(is_video_file("a/b.webm"));
+  EXPECT_TRUE(is_video_file("clip.MP4"));
+  EXPECT_FALSE(is_video_file("frame.png"));
+  EXPECT_TRUE(is_image_file("frame.JPG"));
+  EXPECT_FALSE(is_image_file("clip.mkv"));
 }
 
 TEST(ReadClip, BrokenSourcesNameTheReason) {

@@ -1,44 +1,23 @@
-#include "robot/frame_sequence.h"
+#include "video/frame_sequence.h"
 
 #include <algorithm>
-#include <cctype>
 #include <cmath>
-#include <cstdlib>
 #include <limits>
 #include <memory>
-#include <mutex>
 #include <string>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "util/error.h"
 #include "util/progress.h"
+#include "video/clip.h"
+#include "video/media_files.h"
+#include "video/video_capture.h"
 
-namespace episodic::robot {
+namespace episodic {
 namespace fs = std::filesystem;
 namespace {
-
-bool has_image_extension(const fs::path& p) {
-  std::string ext = p.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(),
-                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-  return ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".bmp";
-}
-
-// The first run of digits in a file name, or -1.
-long long name_number(const fs::path& p) {
-  const std::string s = p.stem().string();
-  auto it = std::find_if(s.begin(), s.end(), [](unsigned char c) { return std::isdigit(c); });
-  if (it == s.end()) return -1;
-  long long v = 0;
-  for (; it != s.end() && std::isdigit(static_cast<unsigned char>(*it)); ++it) {
-    v = v * 10 + (*it - '0');
-    if (v > (1LL << 50)) break;
-  }
-  return v;
-}
 
 class Collector {
  public:
@@ -105,14 +84,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
   const double t1 = opt.end_s.value_or(std::numeric_limits<double>::infinity());
 
   if (fs::is_directory(source)) {
-    std::vector<fs::path> files;
-    for (const auto& e : fs::directory_iterator(source))
-      if (e.is_regular_file() && has_image_extension(e.path())) files.push_back(e.path());
-    std::sort(files.begin(), files.end(), [](const fs::path& a, const fs::path& b) {
-      const long long na = name_number(a), nb = name_number(b);
-      if (na != nb) return na < nb;
-      return a.filename() < b.filename();
-    });
+    const std::vector<fs::path> files = list_frame_images(source);
     if (files.empty())
       throw Error("cannot read frames from folder '" + source.string() +
                   "': it holds no jpg/png/bmp image");
@@ -132,18 +104,9 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
       if (bar) bar->advance();
     }
   } else {
-    // FFmpeg's own messages about a damaged file duplicate the error thrown
-    // here; keep them quiet unless the user set a log level.
-    static std::once_flag quiet_ffmpeg;
-    std::call_once(quiet_ffmpeg, [] { ::setenv("OPENCV_FFMPEG_LOGLEVEL", "0", 0); });
     cv::VideoCapture cap;
-    try {
-      cap.open(source.string(), cv::CAP_FFMPEG);
-    } catch (const cv::Exception& e) {
-      throw Error("cannot open video '" + source.string() + "': " + e.what());
-    }
-    if (!cap.isOpened())
-      throw Error("cannot open video '" + source.string() + "': not a video that FFmpeg can open");
+    if (auto why = open_video_capture(source, cap))
+      throw Error("cannot open video '" + source.string() + "': " + *why);
     double fps = cap.get(cv::CAP_PROP_FPS);
     if (opt.progress) {
       // The container's frame count is a hint (often off); the bar is for the eye only.
@@ -156,13 +119,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
     double prev_ts = -1;
     cv::Mat frame;
     for (long long index = 0;; ++index) {
-      bool ok = false;
-      try {
-        ok = cap.grab();
-      } catch (const cv::Exception&) {
-        ok = false;
-      }
-      if (!ok) break;
+      if (!grab_frame(cap)) break;
       // The container's timestamp, as video/clip.h uses for segments; the
       // frame count at the frame rate where it is missing or repeated.
       double t = cap.get(cv::CAP_PROP_POS_MSEC) / 1000.0;
@@ -186,4 +143,4 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
   return seq;
 }
 
-}  // namespace episodic::robot
+}  // namespace episodic

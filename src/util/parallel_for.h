@@ -1,11 +1,14 @@
-// episodic/data/parallel_for.h — internal: runs fn(i) for i in [0, n) on a few threads.
+// episodic/util/parallel_for.h — runs fn(i) for i in [0, n) on a few threads.
 //
 // Usage:
-//   parallel_for(items.size(), threads, [&](size_t i) { work(items[i]); });
+//   episodic::parallel_for(items.size(), threads, [&](size_t i) { out[i] = work(items[i]); });
 //
-// Items are handed out in order from a shared counter. The first exception
-// thrown by fn stops the hand-out and is rethrown in the caller after all
-// threads have joined. threads <= 0 means the number of cores.
+// The project's one parallel loop over indices (decoding, caching, baselines).
+// Items are handed out in order from a shared counter, so fn must be safe to
+// call concurrently for different i. The first exception thrown by fn stops
+// the hand-out and is rethrown in the caller after all threads have joined.
+// threads <= 0 means the number of cores; with one thread (or n <= 1) fn runs
+// on the calling thread.
 #pragma once
 
 #include <algorithm>
@@ -18,6 +21,7 @@
 
 namespace episodic {
 
+/// threads, or the number of cores when threads <= 0 (at least 1).
 inline int resolve_threads(int threads) {
   if (threads > 0) return threads;
   int n = static_cast<int>(std::thread::hardware_concurrency());

@@ -1,14 +1,15 @@
-// episodic/robot/frame_sequence.h — every frame of a video, for tracking.
+// episodic/video/frame_sequence.h — every frame of a video, for tracking.
 //
 // Usage:
-//   episodic::robot::ReadFramesOptions opt;   // all frames, longest side <= 320
+//   episodic::ReadFramesOptions opt;   // all frames, longest side <= 320
 //   opt.start_s = 2.0; opt.end_s = 6.5;       // optional segment
-//   auto seq = episodic::robot::read_all_frames("episode.mp4", opt);
+//   auto seq = episodic::read_all_frames("episode.mp4", opt);
 //   // seq.frames[i]: CV_8UC3 BGR, all the same size; time of frame i = i / seq.fps
 //
 // The model sees 10 sampled frames of an episode (video/clip.h); trajectory
 // extraction needs the full frame rate, so this reads every frame (or every
-// frame of a segment) with OpenCV. Frames are downscaled on reading so that a
+// frame of a segment) with OpenCV, through the same decoding and frame-folder
+// order as read_clip (clip.h). Frames are downscaled on reading so that a
 // long, large video fits in memory; `scale` says by how much, so a position in
 // `frames` times 1/scale is a position in the source video's pixels.
 #pragma once
@@ -19,7 +20,7 @@
 #include <opencv2/core.hpp>
 #include <vector>
 
-namespace episodic::robot {
+namespace episodic {
 
 /// How read_all_frames decodes a source.
 struct ReadFramesOptions {
@@ -53,12 +54,12 @@ struct FrameSequence {
   double scale = 1.0;
 };
 
-/// Reads every frame of a video file (anything OpenCV's videoio decodes:
-/// mp4/webm/avi/mkv/mov) or of a folder of jpg/png/bmp images (sorted by the
-/// number in their names, then by name). Throws episodic::Error naming the
-/// source when it is missing, fails to open or decode, holds no frame in the
+/// Reads every frame of a video file (is_video_file, media_files.h) or of a folder
+/// of jpg/png/bmp images (in list_frame_images order: by the last number in
+/// their names, then by name). Throws episodic::Error naming the source when
+/// it is missing, fails to open or decode, holds no frame in the
 /// segment, has frames of different sizes, or exceeds `max_frames`.
 FrameSequence read_all_frames(const std::filesystem::path& source,
                               const ReadFramesOptions& opt = {});
 
-}  // namespace episodic::robot
+}  // namespace episodic
