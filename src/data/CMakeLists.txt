@@ -6,5 +6,5 @@ add_library(episodic_data STATIC
 target_include_directories(episodic_data PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_data PUBLIC episodic_video episodic_util nlohmann_json::nlohmann_json)
 
-episodic_add_test(data_test SOURCES clip_list_test.cc clip_cache_test.cc synth_test.cc test_data.cc
+episodic_add_test(data_test SOURCES clip_list_test.cc clip_cache_test.cc synth_test.cc
   LIBS episodic_data)

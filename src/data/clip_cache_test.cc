@@ -5,7 +5,7 @@
 
 #include "data/clip_cache.h"
 #include "data/clip_list.h"
-#include "data/test_data.h"
+#include "testing/clips.h"
 #include "util/error.h"
 #include "util/file_util.h"
 

@@ -3,7 +3,7 @@
 #include <map>
 
 #include "data/clip_list.h"
-#include "data/test_data.h"
+#include "testing/clips.h"
 #include "util/error.h"
 #include "video/clip.h"
 #include "video/video_writer.h"

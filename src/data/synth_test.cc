@@ -8,7 +8,7 @@
 #include "data/clip_list.h"
 #include "data/preview.h"
 #include "data/synth.h"
-#include "data/test_data.h"
+#include "testing/clips.h"
 #include "util/error.h"
 #include "util/file_util.h"
 

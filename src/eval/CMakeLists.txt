@@ -34,9 +34,6 @@ episodic_add_test(eval_report_test SOURCES report_test.cc test_clips.cc
 episodic_add_test(eval_lstm_test SOURCES composite_lstm_test.cc LIBS episodic_eval_torch)
 
 # The command line end to end (runs the built `episodic` binary).
-episodic_add_test(eval_cli_test SOURCES cli_test.cc test_clips.cc LIBS episodic_eval episodic_viz)
-if(TARGET eval_cli_test)
-  target_compile_definitions(eval_cli_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
-  add_dependencies(eval_cli_test episodic)
-endif()
+episodic_add_test(eval_cli_test SOURCES cli_test.cc test_clips.cc RUNS_EPISODIC
+  LIBS episodic_eval episodic_viz)
 episodic_add_test(eval_model_test SOURCES model_eval_test.cc test_clips.cc LIBS episodic_eval_model)

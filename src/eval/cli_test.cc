@@ -4,11 +4,11 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include <array>
-#include <cstdio>
 #include <filesystem>
 
 #include "eval/test_clips.h"
+#include "testing/episodic_cli.h"
+#include "testing/temp_dir.h"
 #include "util/file_util.h"
 #include "viz/headless_browser.h"
 #include "viz/image_grid.h"
@@ -16,21 +16,8 @@
 namespace fs = std::filesystem;
 
 namespace {
-struct CommandRun {
-  int status = -1;
-  std::string out;
-};
-CommandRun run(const std::string& args) {
-  CommandRun r;
-  const std::string cmd = std::string(EPISODIC_BIN) + " " + args + " 2>&1";
-  FILE* p = ::popen(cmd.c_str(), "r");
-  std::array<char, 4096> buf;
-  size_t n;
-  while ((n = std::fread(buf.data(), 1, buf.size(), p)) > 0) r.out.append(buf.data(), n);
-  const int st = ::pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
+using episodic::testing::CliRun;
+CliRun run(const std::string& args) { return episodic::testing::run_episodic(args); }
 
 // root/<split>/<class>/<clip>/NN.png, the folder-per-class layout with splits.
 void write_dataset(const fs::path& root) {
@@ -51,14 +38,14 @@ void write_dataset(const fs::path& root) {
 }  // namespace
 
 TEST(EvalCli, RetrievalWithBaselinesWritesTableFilesAndReport) {
-  const fs::path dir = fs::temp_directory_path() / ("episodic_eval_cli_" + std::to_string(::getpid()));
-  fs::remove_all(dir);
+  const episodic::testing::TempDir tmp;
+  const fs::path dir = tmp.path;
   write_dataset(dir / "data");
   const fs::path rep = dir / "report";
-  const CommandRun r = run("--threads 2 eval retrieval --data " + (dir / "data").string() +
+  const CliRun r = run("--threads 2 eval retrieval --data " + (dir / "data").string() +
                     " --size 24 --baselines pixels,mean-frame,lstm --pixel-size 6 --lstm-hidden 8 --lstm-epochs 2"
                     " --folds 2 --pca 4 --report " + rep.string());
-  ASSERT_EQ(r.status, 0) << r.out;
+  ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("| raw pixels"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("composite LSTM"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("chance level (class prior)"), std::string::npos) << r.out;
@@ -67,17 +54,16 @@ TEST(EvalCli, RetrievalWithBaselinesWritesTableFilesAndReport) {
   const std::string json = episodic::read_file(rep / "retrieval.json");
   EXPECT_NE(json.find("\"folds\": 2"), std::string::npos);
 
-  const CommandRun again = run("report " + rep.string() + " --title again");
-  EXPECT_EQ(again.status, 0) << again.out;
+  const CliRun again = run("report " + rep.string() + " --title again");
+  EXPECT_EQ(again.code, 0) << again.out;
   EXPECT_NE(episodic::read_file(rep / "index.html").find("<title>again</title>"), std::string::npos);
 
-  const CommandRun bad = run("eval retrieval --data " + (dir / "data").string() + " --split nope --baselines pixels --out " +
+  const CliRun bad = run("eval retrieval --data " + (dir / "data").string() + " --split nope --baselines pixels --out " +
                       (dir / "x").string());
-  EXPECT_EQ(bad.status, 1);
+  EXPECT_EQ(bad.code, 1);
   EXPECT_NE(bad.out.find("episodic eval retrieval: error:"), std::string::npos) << bad.out;
   EXPECT_NE(bad.out.find("nope"), std::string::npos) << bad.out;
-  const CommandRun nothing = run("eval retrieval --out " + (dir / "x").string());
-  EXPECT_EQ(nothing.status, 1);
+  const CliRun nothing = run("eval retrieval --out " + (dir / "x").string());
+  EXPECT_EQ(nothing.code, 1);
   EXPECT_NE(nothing.out.find("nothing to evaluate"), std::string::npos) << nothing.out;
-  fs::remove_all(dir);
 }

@@ -9,7 +9,7 @@
 #include <numeric>
 #include <random>
 
-#include "memory/testing/python_ref.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 
 namespace episodic {

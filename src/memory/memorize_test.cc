@@ -2,10 +2,8 @@
 // synthetic dataset: memorise (resume, skip), recall by clip and still image
 // (library and CLI), fingerprint refusal, reconstruct/predict outputs, a real
 // SIGKILL of a memorising process, and recall while another process memorises.
-#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -24,49 +22,24 @@
 #include "memory/memorize.h"
 #include "memory/recall.h"
 #include "model/checkpoint.h"
+#include "testing/episodic_cli.h"
 #include "util/error.h"
-
-#ifndef EPISODIC_BIN
-#error "EPISODIC_BIN must name the episodic binary"
-#endif
-
-extern char** environ;
 
 namespace episodic {
 namespace {
 
 namespace fs = std::filesystem;
 
-struct CliRun {
-  int code;
-  std::string out;
-};
+using testing::CliRun;
 
 CliRun run_cli(const std::string& args) {
-  const std::string cmd = std::string(EPISODIC_BIN) + " --threads 1 " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  std::array<char, 4096> buf{};
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
-  const int st = pclose(p);
-  return {WEXITSTATUS(st), out};
+  testing::CliOptions o;
+  o.threads = 1;
+  return testing::run_episodic(args, o);
 }
 
 pid_t spawn_cli(const std::vector<std::string>& args, const fs::path& log) {
-  std::vector<std::string> all = {EPISODIC_BIN, "--threads", "1"};
-  all.insert(all.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : all) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, 1, 2);
-  pid_t pid = -1;
-  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  return rc == 0 ? pid : -1;
+  return testing::spawn_episodic(args, log, /*threads=*/1);
 }
 
 int64_t stored(const fs::path& db) {

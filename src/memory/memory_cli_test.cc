@@ -1,37 +1,20 @@
 // The `episodic memory info|export|remove` commands, run as a user runs them.
 #include <gtest/gtest.h>
 
-#include <array>
-#include <cstdio>
 #include <fstream>
 
 #include "memory/memory_store.h"
-#include "memory/testing/python_ref.h"
-
-#ifndef EPISODIC_BIN
-#error "EPISODIC_BIN must name the episodic binary"
-#endif
+#include "testing/episodic_cli.h"
+#include "testing/python.h"
+#include "testing/temp_dir.h"
 
 namespace episodic {
 namespace {
 
 using testing::TempDir;
 
-struct CliRun {
-  int code;
-  std::string out;  // stdout + stderr
-};
-
-CliRun run_cli(const std::string& args) {
-  const std::string cmd = std::string(EPISODIC_BIN) + " " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  std::array<char, 4096> buf{};
-  size_t n;
-  while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
-  const int st = pclose(p);
-  return {WEXITSTATUS(st), out};
-}
+using testing::CliRun;
+CliRun run_cli(const std::string& args) { return testing::run_episodic(args); }
 
 std::filesystem::path make_memory(const TempDir& dir) {
   MemoryHeader h;
@@ -74,8 +57,8 @@ TEST(MemoryCli, InfoExportRemove) {
   CliRun ex = run_cli("memory export " + db.string() + " --out " + (dir / "l.npy").string() + " --meta " +
                (dir / "meta.json").string());
   ASSERT_EQ(ex.code, 0) << ex.out;
-  auto py = testing::find_python_numpy();
-  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  auto py = testing::find_python({"numpy"});
+  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   const std::string out = testing::run_python(
       *py,
       "import json, numpy as np\n"

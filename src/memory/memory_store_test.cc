@@ -13,7 +13,7 @@
 #include <iostream>
 #include <thread>
 
-#include "memory/testing/python_ref.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 
 namespace episodic {

@@ -7,10 +7,12 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <random>
+#include <sstream>
 
 #include "memory/key_frames.h"
-#include "memory/npy.h"
-#include "memory/testing/python_ref.h"
+#include "util/npy.h"
+#include "testing/python.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 
 namespace episodic {
@@ -199,8 +201,8 @@ TEST(KeyFrames, EncodeDecodeAndSheet) {
 }
 
 TEST(Npy, LoadsWithNumpy) {
-  auto py = testing::find_python_numpy();
-  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  auto py = testing::find_python({"numpy"});
+  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   const int64_t rows = 7, cols = 33;
   std::vector<float> v(rows * cols);

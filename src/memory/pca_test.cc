@@ -4,10 +4,13 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <fstream>
 #include <random>
+#include <sstream>
 
-#include "memory/npy.h"
-#include "memory/testing/python_ref.h"
+#include "util/npy.h"
+#include "testing/python.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 
 namespace episodic {
@@ -94,8 +97,8 @@ void expect_matches(const Pca& p, const Reference& r, int64_t d) {
 }
 
 TEST(Pca, PlainMatchesNumpyCovariancePath) {
-  auto py = testing::find_python_numpy();
-  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  auto py = testing::find_python({"numpy"});
+  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   Matrix x = correlated(80, 12, 1);  // n > d: covariance path
   Pca p = Pca::fit(x, 5);
@@ -103,8 +106,8 @@ TEST(Pca, PlainMatchesNumpyCovariancePath) {
 }
 
 TEST(Pca, PlainMatchesNumpyGramPath) {
-  auto py = testing::find_python_numpy();
-  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  auto py = testing::find_python({"numpy"});
+  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   Matrix x = correlated(9, 40, 2);  // n < d: Gram path; capped at n-1 = 8
   Pca p = Pca::fit(x, 20);
@@ -113,8 +116,8 @@ TEST(Pca, PlainMatchesNumpyGramPath) {
 }
 
 TEST(Pca, ClassMeanMatchesNumpyAndIsCappedAtClassesMinusOne) {
-  auto py = testing::find_python_numpy();
-  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  auto py = testing::find_python({"numpy"});
+  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   const int classes = 6;
   Matrix x = correlated(60, 30, 3);

@@ -10,7 +10,11 @@ target_link_libraries(episodic_model PUBLIC episodic_util ${TORCH_LIBRARIES}
 set_source_files_properties(fused_ops.cc PROPERTIES COMPILE_OPTIONS "-O3;-ffast-math")
 
 episodic_add_test(model_test
-  SOURCES model_test.cc checkpoint_test.cc clip_tensor_test.cc golden_test.cc
+  SOURCES model_test.cc checkpoint_test.cc clip_tensor_test.cc
   LIBS episodic_model)
-target_compile_definitions(model_test PRIVATE
-  EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# Golden values and checkpoints read by the PyTorch reference
+# (tests/reference/): about 50 s on 2 cores, so `ctest -L slow`.
+episodic_add_test(model_golden_test SOURCES golden_test.cc LIBS episodic_model LABELS slow)
+if(TARGET model_golden_test)
+  target_compile_definitions(model_golden_test PRIVATE EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+endif()

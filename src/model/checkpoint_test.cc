@@ -9,18 +9,14 @@
 
 #include "util/error.h"
 #include "util/file_util.h"
+#include "testing/temp_dir.h"
 
 namespace episodic {
 namespace {
 
 namespace fs = std::filesystem;
 
-fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("episodic_ckpt_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using episodic::testing::temp_dir;
 
 // Expects load_checkpoint(path) to throw an Error that names the file and
 // contains `needle`.

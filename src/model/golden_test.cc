@@ -15,21 +15,13 @@
 #include "model/composite_model.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "testing/python.h"
 
 namespace episodic {
 namespace {
 
 namespace fs = std::filesystem;
 using TensorMap = std::map<std::string, torch::Tensor>;
-
-// A Python interpreter that has torch: /usr/bin/python3 first, then python3.
-std::optional<std::string> python_with_torch() {
-  for (const char* py : {"/usr/bin/python3", "python3"}) {
-    const std::string cmd = std::string(py) + " -c 'import torch' >/dev/null 2>&1";
-    if (std::system(cmd.c_str()) == 0) return std::string(py);
-  }
-  return std::nullopt;
-}
 
 fs::path reference_dir() { return fs::path(EPISODIC_SOURCE_DIR) / "tests" / "reference"; }
 
@@ -86,8 +78,8 @@ double max_rel(const torch::Tensor& a, const torch::Tensor& b) {
 class Golden : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Golden, ForwardLossAndGradientsMatchPythonReference) {
-  auto py = python_with_torch();
-  if (!py) GTEST_SKIP() << "no Python interpreter with torch (tried /usr/bin/python3, python3)";
+  auto py = episodic::testing::find_python({"torch"});
+  ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
   const std::string name = GetParam();
   const fs::path dir = fs::temp_directory_path() / ("episodic_golden_" + name + "_" + std::to_string(::getpid()));
   fs::create_directories(dir);
@@ -145,8 +137,8 @@ TEST_P(Golden, ForwardLossAndGradientsMatchPythonReference) {
 INSTANTIATE_TEST_SUITE_P(Presets, Golden, ::testing::Values("tiny", "small-32"));
 
 TEST(CheckpointFromPython, TorchJitLoadReadsTheArchive) {
-  auto py = python_with_torch();
-  if (!py) GTEST_SKIP() << "no Python interpreter with torch (tried /usr/bin/python3, python3)";
+  auto py = episodic::testing::find_python({"torch"});
+  ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
   const fs::path dir = fs::temp_directory_path() / ("episodic_pyckpt_" + std::to_string(::getpid()));
   fs::create_directories(dir);
   CompositeModel m(preset("tiny"));

@@ -2,13 +2,8 @@
 // episodes (pushing right, lifting, pushing left) built with an untrained tiny
 // model; a still of one episode's scene must recall that episode and give a
 // motion in its direction.
-#include <sys/wait.h>
-
-#include <array>
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <random>
 #include <string>
 
 #include <gtest/gtest.h>
@@ -21,43 +16,27 @@
 #include "model/composite_model.h"
 #include "robot/act.h"
 #include "robot/test_scene.h"
+#include "testing/episodic_cli.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
-
-#ifndef EPISODIC_BIN
-#error "EPISODIC_BIN must name the episodic binary"
-#endif
 
 namespace episodic::robot {
 namespace {
 namespace fs = std::filesystem;
 
-struct CliRun {
-  int code;
-  std::string out;
-};
+using episodic::testing::CliRun;
 
 CliRun run_cli(const std::string& args, const fs::path& stdout_file = {}) {
-  const std::string cmd = std::string(EPISODIC_BIN) + " " + args +
-                          (stdout_file.empty() ? " 2>&1" : " 2>/dev/null >" + stdout_file.string());
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  std::array<char, 4096> buf{};
-  for (size_t n; (n = fread(buf.data(), 1, buf.size(), p)) > 0;) out.append(buf.data(), n);
-  const int st = pclose(p);
-  if (!stdout_file.empty()) {
-    std::ifstream in(stdout_file);
-    out.assign(std::istreambuf_iterator<char>(in), {});
-  }
-  return {WEXITSTATUS(st), out};
+  episodic::testing::CliOptions o;
+  o.stdout_file = stdout_file;
+  return episodic::testing::run_episodic(args, o);
 }
 
 class ActCli : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    std::random_device rd;
-    dir_ = new fs::path(fs::temp_directory_path() /
-                        ("episodic-act-test-" + std::to_string(getpid()) + "-" + std::to_string(rd())));
-    fs::create_directories(*dir_);
+    tmp_ = new episodic::testing::TempDir;
+    dir_ = new fs::path(tmp_->path);
     torch::manual_seed(0);
     CompositeModel model(preset("tiny"));
     save_checkpoint(*dir_ / "tiny.pt", model);
@@ -91,9 +70,8 @@ class ActCli : public ::testing::Test {
     }
   }
   static void TearDownTestSuite() {
-    std::error_code ec;
-    fs::remove_all(*dir_, ec);
     delete dir_;
+    delete tmp_;
   }
 
   nlohmann::json act(const std::string& scene, const std::string& out) {
@@ -105,8 +83,10 @@ class ActCli : public ::testing::Test {
     return nlohmann::json::parse(r.out);
   }
 
+  static episodic::testing::TempDir* tmp_;
   static fs::path* dir_;
 };
+episodic::testing::TempDir* ActCli::tmp_ = nullptr;
 fs::path* ActCli::dir_ = nullptr;
 
 TEST_F(ActCli, RecallsTheEpisodeOfTheSceneAndMovesItsWay) {

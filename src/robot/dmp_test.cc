@@ -11,6 +11,7 @@
 #include <gtest/gtest.h>
 
 #include "util/error.h"
+#include "testing/python.h"
 
 namespace episodic::robot {
 namespace {
@@ -137,14 +138,6 @@ TEST(Dmp, WorksInThreeDimensionsAndOnIrregularSamples) {
 
 // An independent NumPy implementation of the same equations (learning and a
 // semi-implicit Euler rollout), run on the same demonstration.
-std::optional<std::string> python_numpy() {
-  for (const char* py : {"/usr/bin/python3", "python3"}) {
-    const std::string cmd = std::string(py) + " -c 'import numpy' >/dev/null 2>&1";
-    if (std::system(cmd.c_str()) == 0) return std::string(py);
-  }
-  return std::nullopt;
-}
-
 const char* kReference = R"PY(
 import sys, numpy as np
 d = np.loadtxt(sys.stdin)
@@ -189,8 +182,8 @@ print(" ".join("%.17g" % v for v in np.array(out).ravel()))
 )PY";
 
 TEST(Dmp, MatchesANumpyReference) {
-  const auto py = python_numpy();
-  if (!py) GTEST_SKIP() << "no Python with NumPy (/usr/bin/python3) on this machine";
+  const auto py = episodic::testing::find_python({"numpy"});
+  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   const TimedPath demo = demo_path();
   std::string input;
   char buf[128];

@@ -14,20 +14,16 @@
 #include "train/training_data.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "testing/temp_dir.h"
 
 namespace episodic {
 namespace {
 namespace fs = std::filesystem;
 
-fs::path fresh_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("episodic_train_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using episodic::testing::temp_dir;
 
 TEST(MetricsLog, AppendsReadsAndDropsLaterSteps) {
-  const fs::path p = fresh_dir("metrics") / "metrics.jsonl";
+  const fs::path p = temp_dir("metrics") / "metrics.jsonl";
   {
     MetricsLog log(p);
     for (int s = 1; s <= 5; ++s) log.append({{"kind", "train"}, {"step", s * 10}, {"loss", 1.0 / s}});
@@ -43,7 +39,7 @@ TEST(MetricsLog, AppendsReadsAndDropsLaterSteps) {
 }
 
 TEST(MetricsLog, TornLastLineIsIgnoredDamageElsewhereIsAnError) {
-  const fs::path d = fresh_dir("torn");
+  const fs::path d = temp_dir("torn");
   write_file_atomic(d / "a.jsonl", "{\"kind\":\"train\",\"step\":1,\"loss\":1}\n{\"kind\":\"tr");
   EXPECT_EQ(read_metrics(d / "a.jsonl").size(), 1u);
   write_file_atomic(d / "b.jsonl", "{\"kind\":\"train\",\"step\":1}\nnot json\n{\"kind\":\"train\",\"step\":2}\n");
@@ -57,7 +53,7 @@ TEST(MetricsLog, TornLastLineIsIgnoredDamageElsewhereIsAnError) {
 }
 
 TEST(RunDir, FindsAndPrunesOnlyCheckpoints) {
-  const fs::path d = fresh_dir("rundir");
+  const fs::path d = temp_dir("rundir");
   RunDir run(d);
   EXPECT_FALSE(run.latest_checkpoint());
   for (int64_t s : {100, 20, 300, 4000}) write_file_atomic(run.checkpoint_path(s), "x");
@@ -90,7 +86,7 @@ TEST(TrainingChart, DrawsThreePanels) {
   cv::Mat gray;
   cv::extractChannel(img, gray, 0);
   EXPECT_LT(cv::countNonZero(gray == 255), gray.rows * gray.cols);
-  const fs::path png = fresh_dir("chart") / "training.png";
+  const fs::path png = temp_dir("chart") / "training.png";
   save_training_chart(recs, png);
   EXPECT_GT(fs::file_size(png), 1000u);
   EXPECT_THROW(render_training_chart({}), Error);

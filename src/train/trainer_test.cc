@@ -20,6 +20,7 @@
 #include "train/test_clips.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "testing/python.h"
 
 namespace episodic {
 namespace {
@@ -256,18 +257,9 @@ TEST_F(TrainerTest, RunFolderHoldsCheckpointsMetricsModelAndChart) {
   EXPECT_THROW(run(d, 4, false), Error);
 }
 
-// A Python interpreter that has torch: /usr/bin/python3 first, then python3.
-std::optional<std::string> python_with_torch() {
-  for (const char* py : {"/usr/bin/python3", "python3"}) {
-    const std::string cmd = std::string(py) + " -c 'import torch' >/dev/null 2>&1";
-    if (std::system(cmd.c_str()) == 0) return std::string(py);
-  }
-  return std::nullopt;
-}
-
 TEST_F(TrainerTest, PythonReadsTheTrainingStateAndWeights) {
-  const auto py = python_with_torch();
-  if (!py) GTEST_SKIP() << "no Python interpreter with torch (tried /usr/bin/python3, python3)";
+  const auto py = episodic::testing::find_python({"torch"});
+  ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
   const fs::path d = fresh_dir("python");
   run(d, 2, false);
   const fs::path ckpt = RunDir(d).checkpoint_path(2), out = d / "py.txt";

@@ -1,10 +1,22 @@
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <algorithm>
 #include <filesystem>
 
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/npy.h"
+#include "util/parallel_for.h"
 #include "util/progress.h"
+#include "util/psnr.h"
+#include "util/random.h"
+
+#include <atomic>
+#include <cmath>
+#include <numeric>
+#include <random>
 
 namespace fs = std::filesystem;
 using namespace episodic;
@@ -51,6 +63,63 @@ TEST(Check, ThrowsWithMessage) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("n is 3"), std::string::npos);
   }
+}
+
+TEST(Random, SplitMix64IsTheReferenceSequence) {
+  // splitmix64 seeded with 0 (Vigna's reference implementation).
+  SplitMix64 r(0);
+  EXPECT_EQ(r.next(), 0xe220a8397b1dcdafull);
+  EXPECT_EQ(r.next(), 0x6e789e6aa1b965f4ull);
+  EXPECT_EQ(splitmix64(0), 0xe220a8397b1dcdafull);
+  EXPECT_EQ(mix_seed(1, 2), splitmix64(splitmix64(1) ^ 2));
+}
+
+TEST(Random, ShufflesArePermutationsAndSeeded) {
+  std::vector<int> v(50);
+  std::iota(v.begin(), v.end(), 0);
+  std::vector<int> a = v, b = v, c = v;
+  std::mt19937_64 ra(7), rb(7), rc(8);
+  shuffle(a, ra);
+  shuffle(b, rb);
+  shuffle(c, rc);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, c);
+  EXPECT_NE(a, v);
+  std::sort(a.begin(), a.end());
+  EXPECT_EQ(a, v);
+  std::vector<int> s = v;
+  SplitMix64 rs(3);
+  sample_prefix(s, 10, rs);
+  std::sort(s.begin(), s.end());
+  EXPECT_EQ(s, v);
+  for (int i = 0; i < 1000; ++i) EXPECT_LT(uniform_below(7, rs), 7u);
+}
+
+TEST(ParallelFor, EveryIndexOnceAndTheFirstErrorRethrown) {
+  std::vector<std::atomic<int>> hits(100);
+  parallel_for(hits.size(), 4, [&](size_t i) { hits[i]++; });
+  for (auto& h : hits) EXPECT_EQ(h.load(), 1);
+  EXPECT_THROW(parallel_for(10, 2, [](size_t i) { if (i == 3) throw Error("three"); }), Error);
+}
+
+TEST(Psnr, OneDefinition) {
+  EXPECT_NEAR(psnr_from_mse(0.01), 20.0, 1e-12);
+  EXPECT_TRUE(std::isinf(psnr_from_mse(0.0)));
+  // A relu output above 1 is clipped: it scores as the 1 it is shown as.
+  const std::vector<float> out = {1.7f, 0.5f}, truth = {1.0f, 0.4f};
+  EXPECT_NEAR(psnr(out.data(), truth.data(), 2), 10 * std::log10(1 / (0.01 / 2)), 1e-5);
+}
+
+TEST(Npy, WriteThenReadRoundTrips) {
+  const fs::path p = fs::temp_directory_path() / ("episodic_util_npy_" + std::to_string(::getpid()) + ".npy");
+  const std::vector<float> v = {1.5f, -2.0f, 3.25f, 0.0f, 7.0f, 8.5f};
+  write_npy(p, v.data(), 2, 3);
+  const NpyArray a = read_npy(p);
+  EXPECT_EQ(a.shape, (std::vector<int64_t>{2, 3}));
+  EXPECT_EQ(a.data, v);
+  write_file_atomic(p, "not numpy");
+  EXPECT_THROW(read_npy(p), Error);
+  fs::remove(p);
 }
 
 TEST(Progress, CountsAndFormats) {

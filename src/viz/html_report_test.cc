@@ -14,7 +14,7 @@ using namespace episodic::viz;
 
 TEST(HtmlReportBrowser, EveryImageLoadsAndAMissingOneIsDetected) {
   auto chromium = find_chromium();
-  if (!chromium) GTEST_SKIP() << "chromium not installed (apt-get install chromium)";
+  ASSERT_TRUE(chromium) << "no Chromium (chromium or chromium-browser on PATH, or $EPISODIC_CHROMIUM); scripts/setup.sh installs chromium";
   const fs::path dir = fs::temp_directory_path() / ("episodic_report_browser_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   save_line_chart({Series{"a", {1, 2, 3}, {1, 4, 9}}}, {}, dir / "fig" / "chart.png");

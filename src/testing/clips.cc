@@ -1,4 +1,4 @@
-#include "data/test_data.h"
+#include "testing/clips.h"
 
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>

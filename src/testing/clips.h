@@ -1,37 +1,27 @@
-// episodic/data/test_data.h — test-only helpers: temporary folders and tiny
-// real video files for the dataset and cache tests.
+// episodic/testing/clips.h — tiny synthetic clips and the files made from
+// them, for tests.
+//
+// Usage (in a gtest):
+//   episodic::Clip c = episodic::testing::flat_clip(12, 16, 16, /*seed=*/3);
+//   episodic::testing::write_frame_folder(dir / "clip", c);   // 00001.jpg, ...
+//   episodic::write_video(dir / "clip.webm", c, 12.0);         // video/video_writer.h
+//
+// Frame t of flat_clip is one flat colour that encodes t, so a test can tell
+// which source frame a sampled frame is. Component-specific sets built on
+// clips live beside their component (eval/test_clips.h: a labelled ClipSet;
+// train/test_clips.h: a training source; robot/test_scene.h: scenes with a
+// moving object). Test-only (library episodic_testing).
 #pragma once
-
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
 #include <string>
 
+#include "testing/temp_dir.h"
 #include "video/clip.h"
 #include "video/video_writer.h"
 
 namespace episodic::testing {
-
-/// The per-process folder all test folders live in; removed at exit.
-inline std::filesystem::path temp_root() {
-  return std::filesystem::temp_directory_path() / ("episodic_data_test_" + std::to_string(::getpid()));
-}
-struct TempRootRemover {
-  ~TempRootRemover() {
-    std::error_code ec;
-    std::filesystem::remove_all(temp_root(), ec);
-  }
-};
-inline TempRootRemover temp_root_remover;
-
-/// A fresh empty folder under the system temp folder, unique per process.
-inline std::filesystem::path temp_dir(const std::string& name) {
-  auto d = temp_root() / name;
-  std::filesystem::remove_all(d);
-  std::filesystem::create_directories(d);
-  return d;
-}
 
 /// A clip whose frame t is flat: R = (8t + seed) % 256, G = 100, B = 40 + seed % 100.
 inline Clip flat_clip(int frames, int h = 16, int w = 16, int seed = 0) {
@@ -47,12 +37,13 @@ inline Clip flat_clip(int frames, int h = 16, int w = 16, int seed = 0) {
   return c;
 }
 
+/// Writes `text` to `p` (binary), creating its folder.
 inline void write_text(const std::filesystem::path& p, const std::string& text) {
   std::filesystem::create_directories(p.parent_path());
   std::ofstream(p, std::ios::binary) << text;
 }
 
-/// Writes a frame folder of `frames` PNG images 00001.png, 00002.png, ...
+/// Writes the clip as a frame folder of JPEG images 00001.jpg, 00002.jpg, ...
 void write_frame_folder(const std::filesystem::path& dir, const Clip& clip);
 
 }  // namespace episodic::testing
