@@ -6,12 +6,13 @@
 #include <cstdio>
 #include <iostream>
 #include <map>
+#include <memory>
 
 #include "apps/episodic/commands.h"
 #include "memory/key_frames.h"
 #include "memory/memory.h"
 #include "memory/memory_store.h"
-#include "memory/npy.h"
+#include "util/npy.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "memory/frames_output.h"
@@ -20,6 +21,42 @@
 
 namespace episodic::cli {
 namespace {
+
+// The flags of each command, owned by its callback.
+struct InfoArgs {
+  std::string db;
+  bool check = false;
+};
+
+struct ExportArgs {
+  std::string db, out, meta;
+};
+
+struct RemoveArgs {
+  std::string db;
+  std::vector<int64_t> ids;
+};
+
+struct MemorizeArgs {
+  std::string ckpt, db;
+  std::vector<std::string> paths;
+  MemorizeOptions opt;
+};
+
+struct RecallArgs {
+  std::string ckpt, db, query, metric = "cosine", picture;
+  RecallOptions opt;
+  bool json = false;
+};
+
+struct ReconstructArgs {
+  std::string ckpt, db, clip, out;
+  int64_t id = -1;  ///< episode id (with db)
+};
+
+struct PredictArgs {
+  std::string ckpt, clip, out;
+};
 
 std::string segment_text(std::optional<double> a, std::optional<double> b) {
   if (!a && !b) return "";
@@ -34,17 +71,16 @@ void add_memory_group(CLI::App& app) {
 
   {
     auto* c = mem->add_subcommand("info", "Model, size and classes of a memory");
-    static std::string db;
-    static bool check = false;
-    c->add_option("DB", db, "Memory database")->required();
-    c->add_flag("--check", check, "Also run a full integrity check of the file");
-    c->callback([] {
-      MemoryStore s = MemoryStore::open(db, {true, 30000});
+    auto a = std::make_shared<InfoArgs>();
+    c->add_option("DB", a->db, "Memory database")->required();
+    c->add_flag("--check", a->check, "Also run a full integrity check of the file");
+    c->callback([a] {
+      MemoryStore s = MemoryStore::open(a->db, {true, 30000});
       const MemoryHeader& h = s.header();
       const auto episodes = s.list();
       std::map<std::string, int64_t> labels;
       for (const auto& e : episodes) ++labels[e.label.empty() ? "(unlabelled)" : e.label];
-      std::printf("memory       %s\n", db.c_str());
+      std::printf("memory       %s\n", a->db.c_str());
       std::printf("schema       version %d\n", kMemorySchemaVersion);
       std::printf("episodes     %zu\n", episodes.size());
       std::printf("latent       %lld float32\n", static_cast<long long>(h.latent_dim));
@@ -56,29 +92,29 @@ void add_memory_group(CLI::App& app) {
       std::printf("created      %s\n", h.created_at.c_str());
       std::printf("classes      %zu\n", labels.size());
       for (const auto& [l, n] : labels) std::printf("  %-28s %lld\n", l.c_str(), static_cast<long long>(n));
-      if (check) {
+      if (a->check) {
         const std::string r = s.integrity_check();
         std::printf("integrity    %s\n", r.c_str());
-        if (r != "ok") throw Error("memory '" + db + "' failed its integrity check: " + r);
+        if (r != "ok") throw Error("memory '" + a->db + "' failed its integrity check: " + r);
       }
     });
   }
   {
     auto* c = mem->add_subcommand("export", "Latents as a NumPy .npy file, metadata as JSON");
-    static std::string db, out, meta;
-    c->add_option("DB", db, "Memory database")->required();
-    c->add_option("--out", out, "Latents file (.npy, float32 [n, latent_dim])")->required();
-    c->add_option("--meta", meta, "Metadata file (.json): one record per row of --out");
-    c->callback([] {
-      MemoryStore s = MemoryStore::open(db, {true, 30000});
+    auto a = std::make_shared<ExportArgs>();
+    c->add_option("DB", a->db, "Memory database")->required();
+    c->add_option("--out", a->out, "Latents file (.npy, float32 [n, latent_dim])")->required();
+    c->add_option("--meta", a->meta, "Metadata file (.json): one record per row of --out");
+    c->callback([a] {
+      MemoryStore s = MemoryStore::open(a->db, {true, 30000});
       LatentTable t = s.latents();
-      write_npy(out, t.data.data(), t.size(), t.dim);
-      if (!meta.empty()) {
+      write_npy(a->out, t.data.data(), t.size(), t.dim);
+      if (!a->meta.empty()) {
         const auto episodes = s.list();
         std::map<int64_t, const Episode*> by_id;
         for (const auto& e : episodes) by_id[e.id] = &e;
         nlohmann::json j;
-        j["memory"] = db;
+        j["memory"] = a->db;
         j["latent_dim"] = t.dim;
         j["model_fingerprint"] = s.header().model_fingerprint;
         j["model_checkpoint"] = s.header().model_checkpoint;
@@ -99,23 +135,22 @@ void add_memory_group(CLI::App& app) {
           }
           j["episodes"].push_back(r);
         }
-        write_file_atomic(meta, j.dump(1) + "\n");
+        write_file_atomic(a->meta, j.dump(1) + "\n");
       }
       std::printf("exported %lld latents of %lld floats to %s\n", static_cast<long long>(t.size()),
-                  static_cast<long long>(t.dim), out.c_str());
+                  static_cast<long long>(t.dim), a->out.c_str());
     });
   }
   {
     auto* c = mem->add_subcommand("remove", "Remove an episode (and its key frames)");
-    static std::string db;
-    static std::vector<int64_t> ids;
-    c->add_option("DB", db, "Memory database")->required();
-    c->add_option("--id", ids, "Episode id (repeatable)")->required();
-    c->callback([] {
-      MemoryStore s = MemoryStore::open(db);
-      for (int64_t id : ids) {
+    auto a = std::make_shared<RemoveArgs>();
+    c->add_option("DB", a->db, "Memory database")->required();
+    c->add_option("--id", a->ids, "Episode id (repeatable)")->required();
+    c->callback([a] {
+      MemoryStore s = MemoryStore::open(a->db);
+      for (int64_t id : a->ids) {
         if (!s.remove(id))
-          throw Error("memory '" + db + "' has no episode " + std::to_string(id));
+          throw Error("memory '" + a->db + "' has no episode " + std::to_string(id));
         std::printf("removed episode %lld\n", static_cast<long long>(id));
       }
     });
@@ -153,72 +188,68 @@ nlohmann::json matches_json(const std::vector<Match>& m) {
 
 void add_memorize(CLI::App& app) {
   auto* c = app.add_subcommand("memorize", "Encode clips and store them as episodes in a memory");
-  static std::string ckpt, db;
-  static std::vector<std::string> paths;
-  static MemorizeOptions opt;
-  c->add_option("--model", ckpt, "Model checkpoint")->required();
-  c->add_option("--memory", db, "Memory database (created when missing)")->required();
-  c->add_option("PATH", paths, "Dataset roots, video files or frame folders")->required();
-  c->add_option("--format", opt.format, "Dataset layout (auto, 20bn-v1, 20bn-v2, activitynet, "
+  auto a = std::make_shared<MemorizeArgs>();
+  c->add_option("--model", a->ckpt, "Model checkpoint")->required();
+  c->add_option("--memory", a->db, "Memory database (created when missing)")->required();
+  c->add_option("PATH", a->paths, "Dataset roots, video files or frame folders")->required();
+  c->add_option("--format", a->opt.format, "Dataset layout (auto, 20bn-v1, 20bn-v2, activitynet, "
                                         "folders, csv, unlabelled)");
-  c->add_option("--label", opt.label, "Label for episodes whose source has none");
-  c->add_option("--split", opt.split, "Only this split of a dataset (train, validation, ...; "
+  c->add_option("--label", a->opt.label, "Label for episodes whose source has none");
+  c->add_option("--split", a->opt.split, "Only this split of a dataset (train, validation, ...; "
                                       "\"\" = all)");
-  c->add_option("--batch", opt.batch_size, "Clips per batch (one transaction each)")
+  c->add_option("--batch", a->opt.batch_size, "Clips per batch (one transaction each)")
       ->check(CLI::PositiveNumber);
-  c->add_flag("--center-crop", opt.center_crop, "Crop the centred square before resizing");
-  c->add_option("--key-frames", opt.key_frames.count, "Key frames stored per episode")
+  c->add_flag("--center-crop", a->opt.center_crop, "Crop the centred square before resizing");
+  c->add_option("--key-frames", a->opt.key_frames.count, "Key frames stored per episode")
       ->check(CLI::NonNegativeNumber);
-  c->callback([] {
-    EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
-    std::vector<std::filesystem::path> in(paths.begin(), paths.end());
-    MemorizeStats st = memorize(in, enc, db, opt);
+  c->callback([a] {
+    EpisodeEncoder enc = EpisodeEncoder::load(a->ckpt);
+    std::vector<std::filesystem::path> in(a->paths.begin(), a->paths.end());
+    MemorizeStats st = memorize(in, enc, a->db, a->opt);
     for (const auto& f : st.failed)
       std::fprintf(stderr, "skipped %s (%s): %s\n", f.id.c_str(), f.source.string().c_str(),
                    f.reason.c_str());
     std::printf("%lld stored, %lld already in memory, %zu failed; memory %s now holds %lld episodes\n",
                 static_cast<long long>(st.stored), static_cast<long long>(st.skipped),
-                st.failed.size(), db.c_str(),
-                static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()));
+                st.failed.size(), a->db.c_str(),
+                static_cast<long long>(MemoryStore::open(a->db, {true, 30000}).size()));
   });
 }
 
 void add_recall(CLI::App& app) {
   auto* c = app.add_subcommand("recall", "Find the episodes most like a video, frame folder or image");
-  static std::string ckpt, db, query, metric = "cosine", picture;
-  static RecallOptions opt;
-  static bool json = false;
-  c->add_option("--model", ckpt, "Model checkpoint (default: the one the memory was built with)");
-  c->add_option("--memory", db, "Memory database")->required();
-  c->add_option("QUERY", query, "Video file, frame folder or a single still image")->required();
-  c->add_option("--top", opt.top, "Matches to show")->check(CLI::PositiveNumber);
-  c->add_option("--metric", metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
-  c->add_option("--pca", opt.pca, "none, K (plain PCA) or class-mean:K (PCA on class means)");
-  c->add_option("--index", opt.index, "exact, or ivf (approximate, for large memories)")
+  auto a = std::make_shared<RecallArgs>();
+  c->add_option("--model", a->ckpt, "Model checkpoint (default: the one the memory was built with)");
+  c->add_option("--memory", a->db, "Memory database")->required();
+  c->add_option("QUERY", a->query, "Video file, frame folder or a single still image")->required();
+  c->add_option("--top", a->opt.top, "Matches to show")->check(CLI::PositiveNumber);
+  c->add_option("--metric", a->metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
+  c->add_option("--pca", a->opt.pca, "none, K (plain PCA) or class-mean:K (PCA on class means)");
+  c->add_option("--index", a->opt.index, "exact, or ivf (approximate, for large memories)")
       ->check(CLI::IsMember({"exact", "ivf"}));
-  c->add_option("--nprobe", opt.nprobe, "IVF cells searched per query (0 = default)");
-  c->add_flag("--json", json, "Print JSON for programs");
-  c->add_option("--picture", picture, "Write the query beside each match's key frames (PNG)");
-  c->callback([] {
-    opt.metric = metric_from_string(metric);
-    Recaller r = Recaller::open(db, ckpt.empty() ? std::nullopt
-                                                 : std::optional<std::filesystem::path>(ckpt));
+  c->add_option("--nprobe", a->opt.nprobe, "IVF cells searched per query (0 = default)");
+  c->add_flag("--json", a->json, "Print JSON for programs");
+  c->add_option("--picture", a->picture, "Write the query beside each match's key frames (PNG)");
+  c->callback([a] {
+    a->opt.metric = metric_from_string(a->metric);
+    Recaller r = Recaller::open(a->db, a->ckpt.empty() ? std::nullopt
+                                                 : std::optional<std::filesystem::path>(a->ckpt));
     Clip q;
-    auto m = r.recall_source(query, opt, &q);
-    if (json) {
+    auto m = r.recall_source(a->query, a->opt, &q);
+    if (a->json) {
       nlohmann::json j;
-      j["query"] = query;
-      j["memory"] = db;
-      j["metric"] = metric;
-      j["pca"] = opt.pca;
-      j["index"] = opt.index;
+      j["query"] = a->query;
+      j["memory"] = a->db;
+      j["metric"] = a->metric;
+      j["pca"] = a->opt.pca;
+      j["index"] = a->opt.index;
       j["matches"] = matches_json(m);
       std::cout << j.dump(2) << "\n";
     } else {
-      print_matches(m, opt.metric);
+      print_matches(m, a->opt.metric);
     }
-    if (!picture.empty()) {
-      std::vector<SheetRow> rows = {{"query\n" + std::filesystem::path(query).filename().string(), q}};
+    if (!a->picture.empty()) {
+      std::vector<SheetRow> rows = {{"query\n" + std::filesystem::path(a->query).filename().string(), q}};
       for (const Match& x : m) {
         Clip frames;
         for (const KeyFrame& k : x.key_frames)
@@ -226,11 +257,11 @@ void add_recall(CLI::App& app) {
         char cap[128];
         std::snprintf(cap, sizeof(cap), "#%d  id %lld\n%s\n%s %.4f", x.rank,
                       static_cast<long long>(x.id), x.label.empty() ? "-" : x.label.c_str(),
-                      opt.metric == Metric::kCosine ? "cos" : "dist", x.score);
+                      a->opt.metric == Metric::kCosine ? "cos" : "dist", x.score);
         if (frames.frames > 0) rows.push_back({cap, frames});
       }
-      write_sheet(picture, rows, 96);
-      if (!json) std::printf("picture: %s\n", picture.c_str());
+      write_sheet(a->picture, rows, 96);
+      if (!a->json) std::printf("picture: %s\n", a->picture.c_str());
     }
   });
 }
@@ -249,33 +280,32 @@ void print_psnr(const std::string& what, const FramesResult& r) {
 void add_reconstruct_predict(CLI::App& app) {
   {
     auto* c = app.add_subcommand("reconstruct", "Decode an episode's frames from its latent");
-    static std::string ckpt, db, clip, out;
-    static int64_t id = -1;
-    c->add_option("--model", ckpt, "Model checkpoint")->required();
-    c->add_option("--memory", db, "Memory database (with --id)");
-    c->add_option("--id", id, "Episode id: reconstruct from its stored latent only");
-    c->add_option("CLIP", clip, "Or a video file / frame folder to encode and reconstruct");
-    c->add_option("--out", out, "Output folder")->required();
-    c->callback([] {
-      if (clip.empty() == (db.empty() || id < 0))
+    auto a = std::make_shared<ReconstructArgs>();
+    c->add_option("--model", a->ckpt, "Model checkpoint")->required();
+    c->add_option("--memory", a->db, "Memory database (with --id)");
+    c->add_option("--id", a->id, "Episode id: reconstruct from its stored latent only");
+    c->add_option("CLIP", a->clip, "Or a video file / frame folder to encode and reconstruct");
+    c->add_option("--out", a->out, "Output folder")->required();
+    c->callback([a] {
+      if (a->clip.empty() == (a->db.empty() || a->id < 0))
         throw Error("give either --memory DB --id ID or a CLIP");
-      EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
+      EpisodeEncoder enc = EpisodeEncoder::load(a->ckpt);
       const int fin = static_cast<int>(enc.options().frames_in());
       std::vector<float> latent;
       std::optional<Clip> truth;
       std::string caption;
-      if (!clip.empty()) {
-        Clip c = read_clip(clip, enc.sample_options());
+      if (!a->clip.empty()) {
+        Clip c = read_clip(a->clip, enc.sample_options());
         latent = enc.encode(c);
         truth = clip_range(c, 0, fin);
         caption = "reconstruction";
       } else {
-        MemoryStore s = MemoryStore::open(db, {true, 30000});
+        MemoryStore s = MemoryStore::open(a->db, {true, 30000});
         check_model_matches(s, enc);
-        auto e = s.get(id, false);
-        if (!e) throw Error("memory '" + db + "' has no episode " + std::to_string(id));
+        auto e = s.get(a->id, false);
+        if (!e) throw Error("memory '" + a->db + "' has no episode " + std::to_string(a->id));
         latent = e->latent;
-        caption = "episode " + std::to_string(id) + (e->label.empty() ? "" : "\n" + e->label);
+        caption = "episode " + std::to_string(a->id) + (e->label.empty() ? "" : "\n" + e->label);
         // Ground truth when the source can still be read.
         try {
           SampleOptions so = enc.sample_options();
@@ -288,33 +318,33 @@ void add_reconstruct_predict(CLI::App& app) {
       }
       torch::Tensor f;
       Clip recon = enc.reconstruct(latent, &f);
-      FramesResult r = write_frames_output(out, "reconstruction", recon, f,
+      FramesResult r = write_frames_output(a->out, "reconstruction", recon, f,
                                            truth ? &*truth : nullptr, caption);
       print_psnr("reconstruction", r);
-      std::printf("wrote %zu files to %s\n", r.files.size(), out.c_str());
+      std::printf("wrote %zu files to %s\n", r.files.size(), a->out.c_str());
     });
   }
   {
     auto* c = app.add_subcommand("predict", "Predict the frames that follow a clip");
-    static std::string ckpt, clip, out;
-    c->add_option("--model", ckpt, "Model checkpoint")->required();
-    c->add_option("CLIP", clip, "Video file or frame folder")->required();
-    c->add_option("--out", out, "Output folder")->required();
-    c->callback([] {
-      EpisodeEncoder enc = EpisodeEncoder::load(ckpt);
+    auto a = std::make_shared<PredictArgs>();
+    c->add_option("--model", a->ckpt, "Model checkpoint")->required();
+    c->add_option("CLIP", a->clip, "Video file or frame folder")->required();
+    c->add_option("--out", a->out, "Output folder")->required();
+    c->callback([a] {
+      EpisodeEncoder enc = EpisodeEncoder::load(a->ckpt);
       const int fin = static_cast<int>(enc.options().frames_in());
       const int fout = static_cast<int>(enc.options().frames_out());
-      Clip c = read_clip(clip, enc.sample_options());
+      Clip c = read_clip(a->clip, enc.sample_options());
       const auto latent = enc.encode(c);
       torch::Tensor fr, fp;
       Clip recon = enc.reconstruct(latent, &fr);
       Clip pred = enc.predict(latent, &fp);
       const Clip truth_in = clip_range(c, 0, fin), truth_future = clip_range(c, fin, fout);
-      FramesResult rr = write_frames_output(out, "reconstruction", recon, fr, &truth_in, "reconstruction");
-      FramesResult rp = write_frames_output(out, "prediction", pred, fp, &truth_future, "prediction");
+      FramesResult rr = write_frames_output(a->out, "reconstruction", recon, fr, &truth_in, "reconstruction");
+      FramesResult rp = write_frames_output(a->out, "prediction", pred, fp, &truth_future, "prediction");
       print_psnr("reconstruction", rr);
       print_psnr("prediction", rp);
-      std::printf("wrote %zu files to %s\n", rr.files.size() + rp.files.size(), out.c_str());
+      std::printf("wrote %zu files to %s\n", rr.files.size() + rp.files.size(), a->out.c_str());
     });
   }
 }

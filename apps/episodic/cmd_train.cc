@@ -2,9 +2,13 @@
 // (`episodic report` is the evaluation report).
 #include <cstdio>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <optional>
 #include <string>
+#include <type_traits>
+#include <variant>
+#include <vector>
 
 #include "apps/episodic/commands.h"
 #include "train/metrics_log.h"
@@ -25,15 +29,63 @@ std::string recipe_help() {
   return h + "; docs/training.md)";
 }
 
-// Flag values; each is applied over the config only when it was given.
-struct TrainFlags {
-  std::string config, data, cache, preset, out, device, recipe, master_addr, backend;
-  int64_t steps = 0, batch = 0, val_every = 0, checkpoint_every = 0, log_every = 0;
-  double epochs = 0, minutes = 0, lr = 0, lr_decay = 0, clip = 0, val_fraction = 0;
-  uint64_t seed = 0;
-  int keep = 0, world_size = 1, rank = 0, master_port = 0, loader_threads = 0;
-  bool resume = false, no_dropout = false;
+// The flags that set one training option each: flag, config key
+// (train/train_options.h), help, check. A flag is applied over the config
+// only when it was given; the keys are the config file's, so flags and files
+// can never name a field differently.
+enum class Check { kNone, kPositive, kNonNegative };
+struct OptionFlag {
+  const char* flag;
+  const char* key;
+  const char* help;
+  Check check = Check::kNone;
 };
+const std::vector<OptionFlag>& option_flags() {
+  static const std::vector<OptionFlag> f = {
+      {"--data", "data.dataset", "Dataset folder (the clip cache is built first)"},
+      {"--cache", "data.cache", "Clip cache folder (episodic dataset cache)"},
+      {"--preset", "preset", "Model preset (paper-128, cpu-64, tiny, ...)"},
+      {"--out", "out", "Run folder: checkpoints, metrics.jsonl, chart"},
+      {"--steps", "schedule.steps", "Stop at this step", Check::kPositive},
+      {"--epochs", "schedule.epochs", "Stop after this many epochs", Check::kPositive},
+      {"--minutes", "schedule.minutes", "Stop after this many minutes", Check::kPositive},
+      {"--batch", "batch", "Clips per step and process", Check::kPositive},
+      {"--resume", "resume", "Continue the newest checkpoint in --out"},
+      {"--seed", "seed", "Seed of data order, initial weights, dropout, noise"},
+      {"--device", "device", "cpu or cuda[:N]"},
+      {"--recipe", "recipe", ""},  // help: recipe_help()
+      {"--no-dropout", "no_dropout", "Train without dropout and latent noise"},
+      {"--lr", "optim.lr", "Initial learning rate lr0", Check::kPositive},
+      {"--lr-decay", "optim.lr_decay", "lr = lr0*exp(-decay*step)", Check::kNonNegative},
+      {"--clip-grad-norm", "optim.clip_grad_norm",
+       "Scale the gradients down to this global L2 norm before each step (0 = off)", Check::kNonNegative},
+      {"--val-every", "schedule.val_every", "Validate every N steps", Check::kPositive},
+      {"--val-fraction", "data.val_fraction", "Fraction held out for validation when the dataset has no validation split"},
+      {"--checkpoint-every", "schedule.checkpoint_every", "Checkpoint every N steps", Check::kPositive},
+      {"--keep", "schedule.keep_checkpoints", "Keep the newest K checkpoints", Check::kPositive},
+      {"--log-every", "schedule.log_every", "Metrics line every N steps", Check::kPositive},
+      {"--loader-threads", "data.loader_threads", "Background batch reader threads", Check::kPositive},
+      {"--world-size", "distributed.world_size", "Processes training together (env WORLD_SIZE)"},
+      {"--rank", "distributed.rank", "This process's rank (env RANK)"},
+      {"--master-addr", "distributed.master_addr", "Rendezvous address of rank 0 (env MASTER_ADDR)"},
+      {"--master-port", "distributed.master_port", "Rendezvous port (env MASTER_PORT)"},
+      {"--backend", "distributed.backend", "auto, gloo or nccl"},
+  };
+  return f;
+}
+
+// Registers one flag bound to its field of `values` (whose defaults --help shows).
+CLI::Option* add_option_flag(CLI::App* cmd, const OptionFlag& f, const std::string& help, TrainOptions& values) {
+  CLI::Option* o = std::visit(
+      [&](auto* field) -> CLI::Option* {
+        if constexpr (std::is_same_v<decltype(field), bool*>) return cmd->add_flag(f.flag, *field, help);
+        else return cmd->add_option(f.flag, *field, help);
+      },
+      option_ref(values, f.key));
+  if (f.check == Check::kPositive) o->check(CLI::PositiveNumber);
+  if (f.check == Check::kNonNegative) o->check(CLI::NonNegativeNumber);
+  return o;
+}
 
 double mean(const std::vector<double>& v) {
   double s = 0;
@@ -102,114 +154,45 @@ void add_report(CLI::App& parent, const std::string& name) {
 }  // namespace
 
 void add_train_commands(CLI::App& app) {
-  auto f = std::make_shared<TrainFlags>();
-  {  // so that --help shows the real defaults
-    const TrainOptions d;
-    f->preset = d.preset;
-    f->device = d.device;
-    f->recipe = d.recipe;
-    f->batch = d.batch;
-    f->seed = d.seed;
-    f->lr = d.optim.lr;
-    f->lr_decay = d.optim.lr_decay;
-    f->clip = d.optim.clip_grad_norm;
-    f->val_every = d.schedule.val_every;
-    f->val_fraction = d.data.val_fraction;
-    f->checkpoint_every = d.schedule.checkpoint_every;
-    f->keep = d.schedule.keep_checkpoints;
-    f->log_every = d.schedule.log_every;
-    f->loader_threads = d.data.loader_threads;
-    f->master_addr = d.distributed.master_addr;
-    f->master_port = d.distributed.master_port;
-    f->backend = d.distributed.backend;
-  }
+  auto config = std::make_shared<std::string>();
+  auto values = std::make_shared<TrainOptions>();  // the flags' values
   auto* cmd = app.add_subcommand(
       "train", "Train the composite ConvLSTM model on a dataset or clip cache (resumable, "
                "data-parallel across processes)");
   cmd->fallthrough();
-  auto* o_config = cmd->add_option("--config", f->config,
+  auto* o_config = cmd->add_option("--config", *config,
       "JSON file with training options (docs/training.md); flags override it");
-  auto* o_data = cmd->add_option("--data", f->data, "Dataset folder (the clip cache is built first)");
-  auto* o_cache = cmd->add_option("--cache", f->cache, "Clip cache folder (episodic dataset cache)");
-  auto* o_preset = cmd->add_option("--preset", f->preset, "Model preset (paper-128, cpu-64, tiny, ...)");
-  auto* o_out = cmd->add_option("--out", f->out, "Run folder: checkpoints, metrics.jsonl, chart");
-  auto* o_steps = cmd->add_option("--steps", f->steps, "Stop at this step")->check(CLI::PositiveNumber);
-  auto* o_epochs = cmd->add_option("--epochs", f->epochs, "Stop after this many epochs")->check(CLI::PositiveNumber);
-  auto* o_minutes = cmd->add_option("--minutes", f->minutes, "Stop after this many minutes")->check(CLI::PositiveNumber);
-  auto* o_batch = cmd->add_option("--batch", f->batch, "Clips per step and process")->check(CLI::PositiveNumber);
-  auto* o_resume = cmd->add_flag("--resume", f->resume, "Continue the newest checkpoint in --out");
-  auto* o_seed = cmd->add_option("--seed", f->seed, "Seed of data order, initial weights, dropout, noise");
-  auto* o_device = cmd->add_option("--device", f->device, "cpu or cuda[:N]");
-  auto* o_recipe = cmd->add_option("--recipe", f->recipe, recipe_help());
-  auto* o_nodrop = cmd->add_flag("--no-dropout", f->no_dropout, "Train without dropout and latent noise");
-  auto* o_lr = cmd->add_option("--lr", f->lr, "Initial learning rate lr0")->check(CLI::PositiveNumber);
-  auto* o_decay = cmd->add_option("--lr-decay", f->lr_decay, "lr = lr0*exp(-decay*step)")->check(CLI::NonNegativeNumber);
-  auto* o_clip = cmd->add_option("--clip-grad-norm", f->clip,
-      "Scale the gradients down to this global L2 norm before each step (0 = off)")->check(CLI::NonNegativeNumber);
-  auto* o_val_every = cmd->add_option("--val-every", f->val_every, "Validate every N steps")->check(CLI::PositiveNumber);
-  auto* o_val_frac = cmd->add_option("--val-fraction", f->val_fraction,
-      "Fraction held out for validation when the dataset has no validation split");
-  auto* o_ckpt_every = cmd->add_option("--checkpoint-every", f->checkpoint_every, "Checkpoint every N steps")->check(CLI::PositiveNumber);
-  auto* o_keep = cmd->add_option("--keep", f->keep, "Keep the newest K checkpoints")->check(CLI::PositiveNumber);
-  auto* o_log_every = cmd->add_option("--log-every", f->log_every, "Metrics line every N steps")->check(CLI::PositiveNumber);
-  auto* o_loader = cmd->add_option("--loader-threads", f->loader_threads, "Background batch reader threads")->check(CLI::PositiveNumber);
-  auto* o_ws = cmd->add_option("--world-size", f->world_size, "Processes training together (env WORLD_SIZE)");
-  auto* o_rank = cmd->add_option("--rank", f->rank, "This process's rank (env RANK)");
-  auto* o_addr = cmd->add_option("--master-addr", f->master_addr, "Rendezvous address of rank 0 (env MASTER_ADDR)");
-  auto* o_port = cmd->add_option("--master-port", f->master_port, "Rendezvous port (env MASTER_PORT)");
-  auto* o_backend = cmd->add_option("--backend", f->backend, "auto, gloo or nccl");
+  auto given = std::make_shared<std::map<std::string, CLI::Option*>>();  // by config key
+  for (const OptionFlag& f : option_flags())
+    (*given)[f.key] = add_option_flag(cmd, f, f.key == std::string("recipe") ? recipe_help() : f.help, *values);
 
   add_report(*cmd, "report");
 
   cmd->callback([=] {
     if (!cmd->get_subcommands().empty()) return;  // `train report` ran instead
+    const TrainOptions& f = *values;
+    auto has = [&](const char* key) { return given->at(key)->count() > 0; };
     TrainOptions o;
     // Precedence: defaults < the run's own run.json (with --resume) < --config < flags.
-    if (f->resume && o_out->count()) {
-      RunDir run(f->out);
+    if (f.resume && has("out")) {
+      RunDir run(f.out);
       if (fs::exists(run.options_path())) {
         apply_config_file(run.options_path(), o);
         o.distributed = DistributedOptions{};  // the launch decides the topology
       }
     }
-    if (o_config->count()) apply_config_file(f->config, o);
-    if (o_data->count()) {
-      o.data.dataset = f->data;
-      if (!o_cache->count()) o.data.cache.clear();
-    }
-    if (o_cache->count()) {
-      o.data.cache = f->cache;
-      if (!o_data->count()) o.data.dataset.clear();
-    }
-    if (o_preset->count()) o.preset = f->preset;
-    if (o_out->count()) o.out = f->out;
-    if (o_steps->count() || o_epochs->count() || o_minutes->count())
+    if (o_config->count()) apply_config_file(*config, o);
+    // A data source given by flag replaces the other one; one stop condition
+    // given by flag replaces all of the config's.
+    if (has("data.dataset") && !has("data.cache")) o.data.cache.clear();
+    if (has("data.cache") && !has("data.dataset")) o.data.dataset.clear();
+    if (has("schedule.steps") || has("schedule.epochs") || has("schedule.minutes"))
       o.schedule.steps = 0, o.schedule.epochs = 0, o.schedule.minutes = 0;
-    if (o_steps->count()) o.schedule.steps = f->steps;
-    if (o_epochs->count()) o.schedule.epochs = f->epochs;
-    if (o_minutes->count()) o.schedule.minutes = f->minutes;
-    if (o_batch->count()) o.batch = f->batch;
-    o.resume = f->resume;
-    if (o_seed->count()) o.seed = f->seed;
-    if (o_device->count()) o.device = f->device;
-    if (o_recipe->count()) o.recipe = f->recipe;
-    if (o_nodrop->count()) o.no_dropout = true;
-    if (o_lr->count()) o.optim.lr = f->lr;
-    if (o_decay->count()) o.optim.lr_decay = f->lr_decay;
-    if (o_clip->count()) o.optim.clip_grad_norm = f->clip;
-    if (o_val_every->count()) o.schedule.val_every = f->val_every;
-    if (o_val_frac->count()) o.data.val_fraction = f->val_fraction;
-    if (o_ckpt_every->count()) o.schedule.checkpoint_every = f->checkpoint_every;
-    if (o_keep->count()) o.schedule.keep_checkpoints = f->keep;
-    if (o_log_every->count()) o.schedule.log_every = f->log_every;
-    if (o_loader->count()) o.data.loader_threads = f->loader_threads;
-    if (o_ws->count()) o.distributed.world_size = f->world_size;
-    if (o_rank->count()) o.distributed.rank = f->rank;
-    if (o_addr->count()) o.distributed.master_addr = f->master_addr;
-    if (o_port->count()) o.distributed.master_port = f->master_port;
-    if (o_backend->count()) o.distributed.backend = f->backend;
-    distributed_from_env(o.distributed, o_ws->count() > 0, o_rank->count() > 0,
-                         o_addr->count() > 0, o_port->count() > 0);
+    for (const OptionFlag& flag : option_flags())
+      if (has(flag.key)) copy_option(flag.key, f, o);
+    o.resume = f.resume;
+    distributed_from_env(o.distributed, has("distributed.world_size"), has("distributed.rank"),
+                         has("distributed.master_addr"), has("distributed.master_port"));
     TrainSummary s = train(o);
     if (o.distributed.rank == 0) print_summary(s);
   });

@@ -8,6 +8,7 @@
 #include <optional>
 #include <stdexcept>
 #include <type_traits>
+#include <variant>
 #include <nlohmann/json.hpp>
 
 #include "util/error.h"
@@ -25,6 +26,7 @@ template <class S>
 struct Field {
   std::function<void(const json&, S&)> read;
   std::function<json(const S&)> write;
+  std::function<OptionRef(S&)> ref;
 };
 template <class S>
 using Table = std::vector<std::pair<std::string, Field<S>>>;
@@ -51,6 +53,7 @@ std::pair<std::string, Field<S>> field(const char* name, T S::*member) {
     if constexpr (std::is_same_v<T, fs::path>) return (s.*member).string();
     else return s.*member;
   };
+  f.ref = [member](S& s) -> OptionRef { return &(s.*member); };
   return {name, f};
 }
 
@@ -153,7 +156,40 @@ std::optional<long long> env_int(const char* name) {
   return x;
 }
 
+// Calls fn(key, field, struct) for every option: the top-level fields and
+// then those of each group, keys prefixed with the group's name.
+template <class Fn>
+void for_each_field(TrainOptions& o, Fn&& fn) {
+  for (const auto& [k, f] : train_table()) fn(k, f.ref(o));
+  for (const auto& [k, f] : optim_table()) fn("optim." + k, f.ref(o.optim));
+  for (const auto& [k, f] : data_table()) fn("data." + k, f.ref(o.data));
+  for (const auto& [k, f] : schedule_table()) fn("schedule." + k, f.ref(o.schedule));
+  for (const auto& [k, f] : distributed_table()) fn("distributed." + k, f.ref(o.distributed));
+}
+
 }  // namespace
+
+std::vector<std::string> option_keys() {
+  std::vector<std::string> keys;
+  TrainOptions o;
+  for_each_field(o, [&](const std::string& k, OptionRef) { keys.push_back(k); });
+  return keys;
+}
+
+OptionRef option_ref(TrainOptions& opt, const std::string& key) {
+  std::optional<OptionRef> found;
+  for_each_field(opt, [&](const std::string& k, OptionRef r) {
+    if (k == key) found = r;
+  });
+  if (!found) throw Error("unknown training option '" + key + "'");
+  return *found;
+}
+
+void copy_option(const std::string& key, const TrainOptions& from, TrainOptions& to) {
+  OptionRef src = option_ref(const_cast<TrainOptions&>(from), key);
+  OptionRef dst = option_ref(to, key);
+  std::visit([&](auto* s) { *std::get<decltype(s)>(dst) = *s; }, src);
+}
 
 void apply_config_json(const std::string& text, const std::string& context, TrainOptions& opt) {
   json j;

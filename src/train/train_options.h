@@ -3,7 +3,7 @@
 // Usage:
 //   episodic::TrainOptions opt;                       // paper-era defaults
 //   episodic::apply_config_file("run.json", opt);     // values from a config file
-//   opt.steps = 2000;                                 // flags override the file
+//   opt.schedule.steps = 2000;                        // flags override the file
 //   episodic::validate(opt);                          // throws Error on a bad mix
 //   double lr = episodic::learning_rate(opt.optim, step);
 //
@@ -14,12 +14,17 @@
 // writes the same form, which is what a run records in RUN_DIR/run.json and in
 // every checkpoint (docs/training.md).
 //
+// option_ref() and copy_option() reach a field by its config key, so a front
+// end (the `train` command) binds its flags to the same names the config file
+// uses, from one table, without writing each field again.
+//
 // This header does not include libtorch.
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <variant>
 #include <vector>
 
 namespace episodic {
@@ -111,6 +116,16 @@ void apply_config_json(const std::string& json_text, const std::string& context,
                        TrainOptions& opt);
 /// The options as a JSON object text (every field; paths as strings).
 std::string train_options_to_json(const TrainOptions& opt, int indent = 2);
+
+/// The keys of every option, in table order ("preset", ..., "optim.lr", ...,
+/// "data.cache", ..., "schedule.steps", ..., "distributed.rank", ...).
+std::vector<std::string> option_keys();
+/// A typed pointer to the field of `opt` behind `key` (a config key as in
+/// option_keys()). Throws Error for an unknown key.
+using OptionRef = std::variant<std::string*, std::filesystem::path*, bool*, int*, int64_t*, uint64_t*, double*>;
+OptionRef option_ref(TrainOptions& opt, const std::string& key);
+/// Copies the field behind `key` from `from` into `to`.
+void copy_option(const std::string& key, const TrainOptions& from, TrainOptions& to);
 
 /// Fills world size, rank, master address and port from WORLD_SIZE, RANK,
 /// MASTER_ADDR, MASTER_PORT for each field whose flag was not given
