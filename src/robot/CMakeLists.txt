@@ -1,20 +1,19 @@
 # robot: from a recalled episode to a robot motion — the moving object's
 # trajectory in a video (OpenCV), dynamic movement primitives, adaptation to a
 # scene and the outputs a robot stack reads.
-#   episodic_robot      torch-free: util, OpenCV.
+#   episodic_robot      torch-free: util, video (frames), OpenCV.
 #   episodic_robot_act  the `act` pipeline (act.h): joins robot to the
 #                       memory's recall path; never links the training code.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video tracking)
 
 add_library(episodic_robot STATIC
-  frame_sequence.cc
   object_trajectory.cc
   dmp.cc
   scene_object.cc
   motion_plan.cc
   plan_output.cc)
 target_include_directories(episodic_robot PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(episodic_robot PUBLIC episodic_util ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+target_link_libraries(episodic_robot PUBLIC episodic_util episodic_video ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 
 add_library(episodic_robot_act STATIC act.cc)
 target_link_libraries(episodic_robot_act PUBLIC episodic_robot episodic_memory_model)
@@ -23,10 +22,7 @@ episodic_add_test(robot_trajectory_test SOURCES object_trajectory_test.cc LIBS e
 episodic_add_test(robot_dmp_test SOURCES dmp_test.cc LIBS episodic_robot)
 episodic_add_test(robot_plan_test SOURCES motion_plan_test.cc LIBS episodic_robot)
 
-# `episodic act` end to end; needs the model and the memory's encode path.
-if(EPISODIC_BUILD_TESTS)
-  episodic_add_test(robot_act_test SOURCES act_test.cc
-                    LIBS episodic_robot_act episodic_model nlohmann_json::nlohmann_json)
-  target_compile_definitions(robot_act_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
-  add_dependencies(robot_act_test episodic)
-endif()
+# `episodic act` end to end, and the library call behind it: about 75 s on
+# 2 cores (a memory built by the CLI, then three recalls), so `ctest -L slow`.
+episodic_add_test(robot_act_test SOURCES act_test.cc RUNS_EPISODIC LABELS slow
+                  LIBS episodic_robot_act episodic_model nlohmann_json::nlohmann_json)

@@ -27,6 +27,28 @@ struct Track {
   cv::Point2d last_c;
 };
 
+// Pixel count, coordinate sums and bounding box of every label of `labels`
+// (n labels, CV_32S) over the set pixels of `mask`.
+struct LabelStats {
+  double n = 0, sx = 0, sy = 0;
+  int x0 = INT32_MAX, y0 = INT32_MAX, x1 = -1, y1 = -1;
+};
+std::vector<LabelStats> label_stats(const cv::Mat& mask, const cv::Mat& labels, int n) {
+  std::vector<LabelStats> a(n);
+  for (int y = 0; y < mask.rows; ++y) {
+    const uint8_t* m = mask.ptr<uint8_t>(y);
+    const int* l = labels.ptr<int>(y);
+    for (int x = 0; x < mask.cols; ++x) {
+      if (!m[x]) continue;
+      LabelStats& s = a[l[x]];
+      s.n += 1; s.sx += x; s.sy += y;
+      s.x0 = std::min(s.x0, x); s.x1 = std::max(s.x1, x);
+      s.y0 = std::min(s.y0, y); s.y1 = std::max(s.y1, y);
+    }
+  }
+  return a;
+}
+
 std::vector<int> sample_indices(int n, int k) {
   std::vector<int> idx;
   if (k <= 0 || k >= n) {
@@ -81,7 +103,7 @@ cv::Mat median_background(const std::vector<cv::Mat>& frames, const std::vector<
 }
 
 // Max over channels of |frame - bg|, CV_8U.
-cv::Mat color_difference(const cv::Mat& frame, const cv::Mat& bg) {
+cv::Mat colour_difference(const cv::Mat& frame, const cv::Mat& bg) {
   cv::Mat d;
   cv::absdiff(frame, bg, d);
   cv::Mat ch[3];
@@ -110,7 +132,7 @@ class Detector {
     std::vector<double> hist(256, 0.0);
     double total = 0;
     for (int i : idx) {
-      cv::Mat d = color_difference(frames_[i], bg);
+      cv::Mat d = colour_difference(frames_[i], bg);
       for (int y = 0; y < d.rows; ++y) {
         const uint8_t* p = d.ptr<uint8_t>(y);
         for (int x = 0; x < d.cols; ++x) hist[p[x]] += 1;
@@ -133,19 +155,7 @@ class Detector {
       cv::dilate(mask, grouped, group_kernel_);
       const int n = cv::connectedComponents(grouped, labels, 8, CV_32S);
       if (n <= 1) continue;
-      struct Acc { double n = 0, sx = 0, sy = 0; int x0 = INT32_MAX, y0 = INT32_MAX, x1 = -1, y1 = -1; };
-      std::vector<Acc> a(n);
-      for (int y = 0; y < mask.rows; ++y) {
-        const uint8_t* m = mask.ptr<uint8_t>(y);
-        const int* l = labels.ptr<int>(y);
-        for (int x = 0; x < mask.cols; ++x) {
-          if (!m[x]) continue;
-          Acc& s = a[l[x]];
-          s.n += 1; s.sx += x; s.sy += y;
-          s.x0 = std::min(s.x0, x); s.x1 = std::max(s.x1, x);
-          s.y0 = std::min(s.y0, y); s.y1 = std::max(s.y1, y);
-        }
-      }
+      const std::vector<LabelStats> a = label_stats(mask, labels, n);
       for (int k = 1; k < n; ++k) {
         if (a[k].n < min_area_) continue;
         Blob b;
@@ -162,7 +172,7 @@ class Detector {
   // threshold of the last detect().
   cv::Mat foreground(int f, const cv::Mat& bg) const {
     cv::Mat mask;
-    cv::threshold(color_difference(frames_[f], bg), mask, thr_, 255, cv::THRESH_BINARY);
+    cv::threshold(colour_difference(frames_[f], bg), mask, thr_, 255, cv::THRESH_BINARY);
     cv::morphologyEx(mask, mask, cv::MORPH_OPEN, open_kernel_);
     return mask;
   }
@@ -375,14 +385,14 @@ std::vector<cv::Rect> boxes_for_exclusion(const Track& t, const std::vector<std:
 // background subtraction cannot: where it covers the same pixels for most of
 // the video (it rests, grows towards the camera, turns in place), its pixels
 // match the median background.
-struct ColorModel {
+struct ColourModel {
   std::vector<float> prob = std::vector<float>(512, 0.f);
   bool usable = false;
 };
 
-inline int color_bin(const uint8_t* p) { return (p[0] >> 5) << 6 | (p[1] >> 5) << 3 | (p[2] >> 5); }
+inline int colour_bin(const uint8_t* p) { return (p[0] >> 5) << 6 | (p[1] >> 5) << 3 | (p[2] >> 5); }
 
-ColorModel learn_color_model(const std::vector<cv::Mat>& frames, const Detector& det, const cv::Mat& bg,
+ColourModel learn_colour_model(const std::vector<cv::Mat>& frames, const Detector& det, const cv::Mat& bg,
                              const Track& track, const std::vector<std::vector<Blob>>& blobs) {
   std::vector<double> ho(512, 0.0), hb(512, 0.0);
   const size_t step = std::max<size_t>(1, track.hits.size() / 24);
@@ -397,7 +407,7 @@ ColorModel learn_color_model(const std::vector<cv::Mat>& frames, const Detector&
       const uint8_t* p = frames[f].ptr<uint8_t>(y);
       const uint8_t* m = mask.ptr<uint8_t>(y);
       for (int x = 0; x < frames[f].cols; ++x) {
-        const int c = color_bin(p + 3 * x);
+        const int c = colour_bin(p + 3 * x);
         if (box.contains({x, y})) {
           if (m[x]) ho[c] += 1;
         } else if (!outer.contains({x, y})) {
@@ -408,7 +418,7 @@ ColorModel learn_color_model(const std::vector<cv::Mat>& frames, const Detector&
   }
   const double so = std::accumulate(ho.begin(), ho.end(), 0.0);
   const double sb = std::accumulate(hb.begin(), hb.end(), 0.0);
-  ColorModel m;
+  ColourModel m;
   if (so <= 0 || sb <= 0) return m;
   double recall = 0, false_pos = 0;
   for (int c = 0; c < 512; ++c) {
@@ -427,13 +437,13 @@ ColorModel learn_color_model(const std::vector<cv::Mat>& frames, const Detector&
 
 // The object-coloured blob of `frame` with the largest area within `gate`
 // of `near`; nullopt if none.
-std::optional<Blob> color_blob(const cv::Mat& frame, const ColorModel& model, cv::Point2d near,
+std::optional<Blob> colour_blob(const cv::Mat& frame, const ColourModel& model, cv::Point2d near,
                                double gate, double min_area, int group_px) {
   cv::Mat mask(frame.size(), CV_8U);
   for (int y = 0; y < frame.rows; ++y) {
     const uint8_t* p = frame.ptr<uint8_t>(y);
     uint8_t* m = mask.ptr<uint8_t>(y);
-    for (int x = 0; x < frame.cols; ++x) m[x] = model.prob[color_bin(p + 3 * x)] > 0.5f ? 255 : 0;
+    for (int x = 0; x < frame.cols; ++x) m[x] = model.prob[colour_bin(p + 3 * x)] > 0.5f ? 255 : 0;
   }
   cv::morphologyEx(mask, mask, cv::MORPH_OPEN,
                    cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
@@ -441,19 +451,7 @@ std::optional<Blob> color_blob(const cv::Mat& frame, const ColorModel& model, cv
   cv::Mat grouped, labels;
   cv::dilate(mask, grouped, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * g + 1, 2 * g + 1}));
   const int n = cv::connectedComponents(grouped, labels, 8, CV_32S);
-  struct Acc { double n = 0, sx = 0, sy = 0; int x0 = INT32_MAX, y0 = INT32_MAX, x1 = -1, y1 = -1; };
-  std::vector<Acc> a(n);
-  for (int y = 0; y < mask.rows; ++y) {
-    const uint8_t* m = mask.ptr<uint8_t>(y);
-    const int* l = labels.ptr<int>(y);
-    for (int x = 0; x < mask.cols; ++x) {
-      if (!m[x]) continue;
-      Acc& s = a[l[x]];
-      s.n += 1; s.sx += x; s.sy += y;
-      s.x0 = std::min(s.x0, x); s.x1 = std::max(s.x1, x);
-      s.y0 = std::min(s.y0, y); s.y1 = std::max(s.y1, y);
-    }
-  }
+  const std::vector<LabelStats> a = label_stats(mask, labels, n);
   std::optional<Blob> best;
   for (int k = 1; k < n; ++k) {
     if (a[k].n < min_area) continue;
@@ -555,8 +553,12 @@ cv::Point2d ObjectTrajectory::displacement() const {
   return points.back().center - points.front().center;
 }
 
-ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, double fps,
-                                           const TrajectoryOptions& opt) {
+namespace {
+
+using Blobs = std::vector<std::vector<Blob>>;
+
+// Step 1: the frames are non-empty, of one size and type.
+void check_input(const std::vector<cv::Mat>& input, double fps) {
   if (input.size() < 2)
     throw Error("trajectory extraction needs at least 2 frames, got " + std::to_string(input.size()));
   if (!(fps > 0)) throw Error("trajectory extraction: fps must be > 0, got " + std::to_string(fps));
@@ -573,9 +575,15 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
                   "x" + std::to_string(in_size.height) + " type " + std::to_string(in_type) +
                   " like frame 0");
   }
+}
 
-  // Processing copies: BGR, longer side <= max_side.
-  double scale = 1.0;
+// Step 2: processing copies, BGR, longer side <= max_side; `scale` is their
+// pixels per input pixel.
+std::vector<cv::Mat> processing_frames(const std::vector<cv::Mat>& input, const TrajectoryOptions& opt,
+                                       double& scale) {
+  const cv::Size in_size = input[0].size();
+  const int in_type = input[0].type();
+  scale = 1.0;
   const int side = std::max(in_size.width, in_size.height);
   if (opt.max_side > 0 && side > opt.max_side) scale = static_cast<double>(opt.max_side) / side;
   const cv::Size size(std::max(1, static_cast<int>(std::lround(in_size.width * scale))),
@@ -587,67 +595,67 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
     if (size != in_size) cv::resize(bgr, frames[i], size, 0, 0, cv::INTER_AREA);
     else frames[i] = bgr;
   }
+  return frames;
+}
+
+// Step 3: the moving object's track over a median background, the
+// background then refined without the object (kept when the second pass
+// finds a track). Sets `bg_used` and `blobs` to the pass that was kept.
+Track find_track(const std::vector<cv::Mat>& frames, Detector& det, const TrajectoryOptions& opt, cv::Mat& bg_used,
+                 Blobs& blobs) {
   const int n = static_cast<int>(frames.size());
-
-  ObjectTrajectory out;
-  out.width = in_size.width;
-  out.height = in_size.height;
-  out.fps = fps;
-
-  Detector det(frames, opt);
-  std::unique_ptr<Progress> bar;
-  if (opt.progress) {
-    bar = std::make_unique<Progress>("track object", static_cast<int64_t>(n) * (opt.refine_background ? 3 : 2),
-                                     "frames");
-    det.set_progress(bar.get());
-  }
   const std::vector<int> idx = sample_indices(n, opt.background_samples);
   cv::Mat bg = median_background(frames, idx, nullptr, cv::Mat());
-  cv::Mat bg_used = bg;
-  auto blobs = det.detect(bg, idx);
+  bg_used = bg;
+  blobs = det.detect(bg, idx);
   Track track = det.select(blobs);
-  if (track.hits.empty()) return out;
-  if (opt.refine_background) {
-    const auto exclude = boxes_for_exclusion(track, blobs, n, size, det.gate());
-    cv::Mat bg2 = median_background(frames, idx, &exclude, bg);
-    const double thr1 = det.threshold();
-    auto blobs2 = det.detect(bg2, idx);
-    Track track2 = det.select(blobs2);
-    if (track2.hits.empty()) {
-      det.set_threshold(thr1);  // keep the first pass, with its threshold
-    } else {
-      bg_used = bg2;
-      blobs = std::move(blobs2);
-      track = std::move(track2);
-    }
+  if (track.hits.empty() || !opt.refine_background) return track;
+  const auto exclude = boxes_for_exclusion(track, blobs, n, frames[0].size(), det.gate());
+  cv::Mat bg2 = median_background(frames, idx, &exclude, bg);
+  const double thr1 = det.threshold();
+  auto blobs2 = det.detect(bg2, idx);
+  Track track2 = det.select(blobs2);
+  if (track2.hits.empty()) {
+    det.set_threshold(thr1);  // keep the first pass, with its threshold
+  } else {
+    bg_used = bg2;
+    blobs = std::move(blobs2);
+    track = std::move(track2);
   }
+  return track;
+}
 
-  // Where the track is in every frame (its blobs, interpolated between them,
-  // held at the ends): the place to look for the object's colour.
+// Step 4: where the track is in every frame (its blobs, interpolated between
+// them, held at the ends): the place to look for the object's colour.
+std::vector<cv::Point2d> track_positions(const Track& track, const Blobs& blobs, int n) {
   std::vector<cv::Point2d> near(n);
-  {
-    std::vector<int> at(n, -1);
-    for (auto [f, b] : track.hits) at[f] = b;
-    int prev = -1;
-    for (int f = 0; f < n; ++f) {
-      if (at[f] >= 0) { prev = f; near[f] = blobs[f][at[f]].c; continue; }
-      int next = f + 1;
-      while (next < n && at[next] < 0) ++next;
-      if (prev < 0) near[f] = blobs[next][at[next]].c;
-      else if (next >= n) near[f] = blobs[prev][at[prev]].c;
-      else {
-        const double a = static_cast<double>(f - prev) / (next - prev);
-        near[f] = blobs[prev][at[prev]].c * (1 - a) + blobs[next][at[next]].c * a;
-      }
+  std::vector<int> at(n, -1);
+  for (auto [f, b] : track.hits) at[f] = b;
+  int prev = -1;
+  for (int f = 0; f < n; ++f) {
+    if (at[f] >= 0) { prev = f; near[f] = blobs[f][at[f]].c; continue; }
+    int next = f + 1;
+    while (next < n && at[next] < 0) ++next;
+    if (prev < 0) near[f] = blobs[next][at[next]].c;
+    else if (next >= n) near[f] = blobs[prev][at[prev]].c;
+    else {
+      const double a = static_cast<double>(f - prev) / (next - prev);
+      near[f] = blobs[prev][at[prev]].c * (1 - a) + blobs[next][at[next]].c * a;
     }
   }
-  const ColorModel colors = learn_color_model(frames, det, bg_used, track, blobs);
+  return near;
+}
 
-  // Reliable detections: the object's colour blob where its colours set it
-  // apart, else the track's foreground blob when its area is plausible.
+// Step 5: reliable detections, marked in `reliable`: the object's colour blob
+// where its colours set it apart, else the track's foreground blob when its
+// area is plausible.
+void detect_points(const std::vector<cv::Mat>& frames, const Detector& det, const TrajectoryOptions& opt,
+                   const cv::Mat& bg_used, const Track& track, const Blobs& blobs, Progress* bar,
+                   std::vector<TrajectoryPoint>& pts, std::vector<char>& reliable) {
+  const int n = static_cast<int>(frames.size());
+  const std::vector<cv::Point2d> near = track_positions(track, blobs, n);
+  const ColourModel colours = learn_colour_model(frames, det, bg_used, track, blobs);
   const double area_med = median_area(track, blobs);
-  std::vector<TrajectoryPoint> pts(n);
-  std::vector<char> reliable(n, 0);
   auto set_detected = [&](int f, const Blob& bl, double conf) {
     TrajectoryPoint& p = pts[f];
     p.frame = f;
@@ -658,7 +666,7 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
     p.source = PointSource::kDetected;
     reliable[f] = 1;
   };
-  if (opt.use_color_model && colors.usable) {
+  if (opt.use_colour_model && colours.usable) {
     // Sweep forwards from the track's first frame, then backwards from it;
     // each detection is looked for near the previous one (or near the track
     // while there is none yet).
@@ -668,7 +676,7 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
         const int gap = last ? std::min(std::abs(f - last_f), opt.max_gap + 1) : 1;
         const cv::Point2d guess = last ? *last : near[f];
         if (bar) bar->advance();
-        auto cb = color_blob(frames[f], colors, guess, det.gate() * gap, det.min_area(), opt.group_px);
+        auto cb = colour_blob(frames[f], colours, guess, det.gate() * gap, det.min_area(), opt.group_px);
         if (!cb) continue;
         set_detected(f, *cb, 1.0);
         last = cb->c;
@@ -685,9 +693,13 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
       set_detected(f, bl, std::min(1.0, bl.area / (0.75 * area_med)));
     }
   }
-  if (std::none_of(reliable.begin(), reliable.end(), [](char r) { return r != 0; }))
-    return out;
-  // Gaps: forward from the detection before, backwards for a gap at the start.
+}
+
+// Step 6: the gaps between reliable points: tracked forward from the
+// detection before, backwards for a gap at the start.
+void fill_gaps(const std::vector<cv::Mat>& frames, const Detector& det, const TrajectoryOptions& opt,
+               const std::vector<char>& reliable, std::vector<TrajectoryPoint>& pts) {
+  const int n = static_cast<int>(frames.size());
   for (int f = 0; f < n;) {
     if (reliable[f]) { ++f; continue; }
     int e = f;
@@ -726,18 +738,56 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
     }
     f = e;
   }
+}
 
-  if (bar) bar->finish();
+// Step 7: times, and positions back in the input's pixels.
+void to_input_pixels(std::vector<TrajectoryPoint>& pts, double scale, double fps) {
   const double inv = 1.0 / scale;
-  for (int f = 0; f < n; ++f) {
+  for (size_t f = 0; f < pts.size(); ++f) {
     TrajectoryPoint& p = pts[f];
-    p.frame = f;
-    p.t = f / fps;
+    p.frame = static_cast<int>(f);
+    p.t = static_cast<double>(f) / fps;
     // Pixel centres sit at integer coordinates in both resolutions.
     p.center = (p.center + cv::Point2d(0.5, 0.5)) * inv - cv::Point2d(0.5, 0.5);
     p.box = cv::Rect2d(p.box.x * inv, p.box.y * inv, p.box.width * inv, p.box.height * inv);
     p.area *= inv * inv;
   }
+}
+
+}  // namespace
+
+ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, double fps,
+                                           const TrajectoryOptions& opt) {
+  check_input(input, fps);
+  double scale = 1.0;
+  const std::vector<cv::Mat> frames = processing_frames(input, opt, scale);
+  const int n = static_cast<int>(frames.size());
+
+  ObjectTrajectory out;
+  out.width = input[0].cols;
+  out.height = input[0].rows;
+  out.fps = fps;
+
+  Detector det(frames, opt);
+  std::unique_ptr<Progress> bar;
+  if (opt.progress) {
+    bar = std::make_unique<Progress>("track object", static_cast<int64_t>(n) * (opt.refine_background ? 3 : 2),
+                                     "frames");
+    det.set_progress(bar.get());
+  }
+  cv::Mat bg_used;
+  Blobs blobs;
+  const Track track = find_track(frames, det, opt, bg_used, blobs);
+  if (track.hits.empty()) return out;
+
+  std::vector<TrajectoryPoint> pts(n);
+  std::vector<char> reliable(n, 0);
+  detect_points(frames, det, opt, bg_used, track, blobs, bar.get(), pts, reliable);
+  if (std::none_of(reliable.begin(), reliable.end(), [](char r) { return r != 0; }))
+    return out;
+  fill_gaps(frames, det, opt, reliable, pts);
+  if (bar) bar->finish();
+  to_input_pixels(pts, scale, fps);
   out.points = std::move(pts);
   return out;
 }

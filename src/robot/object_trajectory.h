@@ -2,7 +2,7 @@
 // that moves in a video, without a detector trained for the object.
 //
 // Usage:
-//   auto seq = episodic::robot::read_all_frames("episode.mp4");
+//   auto seq = episodic::read_all_frames("episode.mp4");
 //   episodic::robot::ObjectTrajectory tr =
 //       episodic::robot::extract_object_trajectory(seq.frames, seq.fps);
 //   for (const auto& p : tr.points)   // one per frame
@@ -80,7 +80,7 @@ struct TrajectoryOptions {
   double area_ratio = 2.5;
   /// Detect the object by its colours where they set it apart from the
   /// background (step 5 below); off = foreground blobs only.
-  bool use_color_model = true;
+  bool use_colour_model = true;
   /// Re-estimate the background without the object (step 4).
   bool refine_background = true;
   /// Fill gaps with the CSRT tracker (step 6); off = hold the last position.

@@ -8,7 +8,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
-#include "robot/frame_sequence.h"
+#include "video/frame_sequence.h"
 #include "robot/test_scene.h"
 #include "util/error.h"
 
@@ -31,7 +31,7 @@ struct Case {
   Action action;
   bool distractor;
   int rest_frames;
-  bool color = true;  ///< use the colour model (false: foreground blobs only)
+  bool colour = true;  ///< use the colour model (false: foreground blobs only)
   bool hand = false;
   double noise = 0;
   bool occluder = false;
@@ -50,7 +50,7 @@ TEST_P(ExtractSynthetic, MeanErrorUnderThreePixels) {
   spec.occluder = c.occluder;
   const testing::Scene s = testing::make_scene(spec);
   TrajectoryOptions opt;
-  opt.use_color_model = c.color;
+  opt.use_colour_model = c.colour;
   const ObjectTrajectory tr = extract_object_trajectory(s.frames, 24.0, opt);
   ASSERT_TRUE(tr.found());
   ASSERT_EQ(tr.points.size(), s.frames.size());
@@ -89,17 +89,17 @@ INSTANTIATE_TEST_SUITE_P(
                       Case{"translate_long_rest", Action::kTranslate, true, 28},
                       // Background subtraction alone, as for an object whose
                       // colours are also the background's.
-                      Case{"translate_distractor_nocolor", Action::kTranslate, true, 0, false},
-                      Case{"lift_distractor_nocolor", Action::kLift, true, 0, false},
-                      Case{"rotate_distractor_nocolor", Action::kRotate, true, 0, false},
-                      Case{"translate_long_rest_nocolor", Action::kTranslate, true, 28, false},
+                      Case{"translate_distractor_nocolour", Action::kTranslate, true, 0, false},
+                      Case{"lift_distractor_nocolour", Action::kLift, true, 0, false},
+                      Case{"rotate_distractor_nocolour", Action::kRotate, true, 0, false},
+                      Case{"translate_long_rest_nocolour", Action::kTranslate, true, 28, false},
                       // Camera noise; an arm that reaches in and pushes.
                       Case{"translate_noise", Action::kTranslate, true, 0, true, false, 6.0},
                       Case{"rotate_noise", Action::kRotate, true, 0, true, false, 6.0},
                       Case{"push_with_hand", Action::kTranslate, true, 0, true, true, 3.0},
                       // Passes behind a bar for a few frames.
                       Case{"translate_occluded", Action::kTranslate, true, 0, true, false, 3.0, true},
-                      Case{"translate_occluded_nocolor", Action::kTranslate, true, 0, false, false, 3.0, true}),
+                      Case{"translate_occluded_nocolour", Action::kTranslate, true, 0, false, false, 3.0, true}),
     [](const ::testing::TestParamInfo<Case>& i) { return std::string(i.param.name); });
 
 TEST(ExtractTrajectory, StillFramesHaveNoMovingObject) {

@@ -3,6 +3,7 @@
 # chart); nothing but apps/ depends on it.
 add_library(episodic_train STATIC
   train_options.cc
+  resume.cc
   batch_loader.cc
   clip_cache_source.cc
   metrics_log.cc

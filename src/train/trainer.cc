@@ -2,6 +2,7 @@
 
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -9,6 +10,7 @@
 #include <memory>
 
 #include "model/checkpoint.h"
+#include "model/clip_tensor.h"
 #include "model/composite_model.h"
 #include "train/batch_loader.h"
 #include "train/data_parallel.h"
@@ -20,6 +22,7 @@
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"
+#include "util/psnr.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -43,9 +46,7 @@ torch::Device parse_device(const std::string& name) {
 /// [B, T, H, W, 3] uint8 → [B, T, 3, H, W] float32 in [0,1] on `device`.
 torch::Tensor batch_tensor(std::vector<uint8_t>& rgb, int64_t b, const ClipSource& src,
                            const torch::Device& device) {
-  auto u8 = torch::from_blob(rgb.data(), {b, src.frames(), src.height(), src.width(), 3},
-                             torch::kUInt8);
-  return u8.to(device).permute({0, 1, 4, 2, 3}).to(torch::kFloat32).div_(255.0).contiguous();
+  return bytes_to_batch(rgb.data(), b, src.frames(), src.height(), src.width(), device);
 }
 
 int64_t count_parameters(torch::nn::Module& m) {
@@ -72,14 +73,6 @@ void optimizer_state_to(torch::optim::Adam& opt, const torch::Device& device) {
   }
 }
 
-/// First key whose value differs between two JSON objects ("" when equal).
-std::string first_difference(const json& a, const json& b) {
-  for (const auto& [k, v] : a.items())
-    if (!b.contains(k) || b.at(k) != v) return k;
-  for (const auto& [k, v] : b.items())
-    if (!a.contains(k)) return k;
-  return "";
-}
 
 class Trainer {
  public:
@@ -105,6 +98,27 @@ class Trainer {
   /// Throws the divergence error for a non-finite `what` (the loss, the gradient norm).
   [[noreturn]] void diverged(const std::string& what, double value) const;
   json train_state(int64_t step, int64_t epoch) const;
+
+  /// Training losses summed since the last metrics line.
+  struct LossWindow {
+    double loss = 0, recon = 0, pred = 0;
+    int64_t steps = 0;
+    Clock::time_point start = Clock::now();
+  };
+  /// The steps the run stops at (0 = no step limit): --steps, or --epochs of
+  /// the loader's epochs, whichever comes first.
+  int64_t total_steps(const BatchLoader& loader) const;
+  /// One optimiser step on `x` at learning rate `lr`; returns the loss parts.
+  RecipeOutput train_step(const torch::Tensor& x, double lr);
+  /// Averages `w` over the ranks, records it as the last training loss and
+  /// appends a "train" metrics record (clips/s over the window when `timed`,
+  /// else 0); empties the window.
+  void flush_train_window(LossWindow& w, int64_t epoch, double lr, bool timed);
+  /// Validates at the current step, records and logs the result.
+  void validate_and_log();
+  /// After the loop: the last window, validation and checkpoint where the
+  /// loop did not just make them, model.pt and the chart.
+  void finish(LossWindow& w, int64_t epoch, int64_t last_val_step, int64_t last_ckpt_step);
 
   const TrainOptions& opt_;
   const TrainingData& data_;
@@ -242,12 +256,7 @@ void Trainer::start_or_resume() {
                 std::to_string(model_options_.image_size()));
 
   const auto latest = run_.latest_checkpoint();
-  if (!opt_.resume && (latest || fs::exists(run_.metrics_path())))
-    throw Error("'" + opt_.out.string() + "' already holds a training run (" +
-                (latest ? "checkpoint " + latest->path.filename().string() : std::string("metrics.jsonl")) +
-                "); pass --resume to continue it, or choose another --out");
-  if (opt_.resume && !latest)
-    throw Error("--resume: no checkpoint (ckpt-*.pt) in '" + opt_.out.string() + "'");
+  check_run_dir(opt_, latest, fs::exists(run_.metrics_path()));
   dp_.barrier();  // every rank has looked at RUN_DIR before rank 0 writes to it
 
   auto adam_options = torch::optim::AdamOptions(opt_.optim.lr)
@@ -259,19 +268,9 @@ void Trainer::start_or_resume() {
     if (c.train_state_json.empty() || !c.optimizer)
       throw Error("checkpoint '" + latest->path.string() +
                   "' holds a model only (no training state); it cannot be resumed");
-    const json want = json::parse(options_to_json(model_options_));
-    const json have = json::parse(options_to_json(c.options));
-    if (have.value("name", "") != want.value("name", ""))
-      throw Error("checkpoint '" + latest->path.string() + "' was trained with preset '" +
-                  have.value("name", "?") + "', not '" + want.value("name", "?") + "'");
-    if (const std::string k = first_difference(have, want); !k.empty())
-      throw Error("checkpoint '" + latest->path.string() + "': hyper-parameter '" + k + "' is " +
-                  (have.contains(k) ? have[k].dump() : "absent") + ", this run asks for " +
-                  (want.contains(k) ? want[k].dump() : "absent"));
+    check_resumable_model(latest->path.string(), options_to_json(c.options), options_to_json(model_options_));
     check_resumable(latest->path.string(), c.train_state_json, opt_, data_.describe());
-    if (c.step != latest->step)
-      throw Error("checkpoint '" + latest->path.string() + "' holds step " + std::to_string(c.step) +
-                  " but its name says " + std::to_string(latest->step));
+    check_checkpoint_step(latest->path.string(), c.step, latest->step);
     model_ = c.model;
     model_->to(device_);
     optimizer_ = make_optimizer(adam_options);
@@ -310,9 +309,12 @@ ValMetrics Trainer::validate(int64_t step) {
   torch::NoGradGuard no_grad;
   for_each_batch(rank_share(val), [&](const torch::Tensor& x, int64_t b) {
     RecipeOutput r = recipe_->run(model_, x);
+    // util/psnr.h's PSNR per clip and frame, capped at kPsnrCap: [B, T] float64.
     auto psnr = [](const torch::Tensor& out, const torch::Tensor& target) {
-      torch::Tensor mse = (out.clamp(0, 1) - target).pow(2).mean({2, 3, 4});  // [B, T]
-      return (10.0 * torch::log10(1.0 / mse.clamp_min(1e-10))).to(torch::kCPU, torch::kFloat64);
+      torch::Tensor db = (out.clamp(0, 1) - target).pow(2).mean({2, 3, 4}).to(torch::kCPU, torch::kFloat64).contiguous();
+      double* v = db.data_ptr<double>();
+      for (int64_t i = 0; i < db.numel(); ++i) v[i] = std::min(kPsnrCap, psnr_from_mse(v[i]));
+      return db;
     };
     torch::Tensor p_r = psnr(r.out.recon, r.target_in);
     torch::Tensor p_p = psnr(r.out.pred, r.target_future);
@@ -353,6 +355,75 @@ ValMetrics Trainer::validate(int64_t step) {
   return m;
 }
 
+int64_t Trainer::total_steps(const BatchLoader& loader) const {
+  int64_t total = opt_.schedule.steps > 0 ? opt_.schedule.steps : 0;
+  if (opt_.schedule.epochs > 0) {
+    const auto by_epochs = static_cast<int64_t>(std::ceil(opt_.schedule.epochs * loader.steps_per_epoch()));
+    total = total > 0 ? std::min(total, by_epochs) : by_epochs;
+  }
+  return total;
+}
+
+RecipeOutput Trainer::train_step(const torch::Tensor& x, double lr) {
+  const EncoderSchedule es = recipe_->encoder_schedule();
+  auto& groups = optimizer_->param_groups();
+  for (size_t g = 0; g < groups.size(); ++g)
+    static_cast<torch::optim::AdamOptions&>(groups[g].options())
+        .lr(g == 1 ? es.encoder_lr(lr, step_) : lr);
+  torch::manual_seed(mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)),
+                              static_cast<uint64_t>(dp_.rank())));
+  optimizer_->zero_grad();
+  RecipeOutput r = recipe_->run(model_, x);
+  const double loss = r.loss.total.item<double>();
+  if (!std::isfinite(loss)) diverged("loss", loss);
+  r.loss.total.backward();
+  dp_.average_gradients(*model_);
+  if (opt_.optim.clip_grad_norm > 0) {
+    // After the average, so every rank scales its (identical) gradients alike.
+    const double norm = torch::nn::utils::clip_grad_norm_(model_->parameters(), opt_.optim.clip_grad_norm);
+    if (!std::isfinite(norm)) diverged("gradient norm", norm);
+  }
+  optimizer_->step();
+  ++step_;
+  return r;
+}
+
+void Trainer::flush_train_window(LossWindow& w, int64_t epoch, double lr, bool timed) {
+  torch::Tensor t = torch::tensor({w.loss, w.recon, w.pred, double(w.steps)}, torch::kFloat64);
+  dp_.all_reduce_sum(t);
+  auto a = t.accessor<double, 1>();
+  const double dt = seconds_since(w.start);
+  const int64_t global_batch = opt_.batch * dp_.world_size();
+  summary_.last_train_loss = a[0] / a[3];
+  if (metrics_)
+    metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch}, {"lr", lr},
+                      {"loss", a[0] / a[3]}, {"loss_recon", a[1] / a[3]},
+                      {"loss_pred", a[2] / a[3]},
+                      {"clips_per_s", timed && dt > 0 ? w.steps * global_batch / dt : 0.0},
+                      {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
+  w = LossWindow{};
+}
+
+void Trainer::validate_and_log() {
+  ValMetrics m = validate(step_);
+  summary_.last_val = m;
+  if (metrics_) metrics_->append(m.to_json());
+  log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) +
+      ", PSNR recon [" + join_values(m.psnr_recon, 1) + "] pred [" + join_values(m.psnr_pred, 1) +
+      "] dB, mean-colour baseline " + join_values(m.psnr_baseline, 1));
+}
+
+void Trainer::finish(LossWindow& w, int64_t epoch, int64_t last_val_step, int64_t last_ckpt_step) {
+  if (w.steps > 0) flush_train_window(w, epoch, learning_rate(opt_.optim, step_ - 1), /*timed=*/false);
+  refresh_latent_statistics();
+  if (last_val_step != step_ && step_ > summary_.start_step && !data_.val_indices().empty()) {
+    ValMetrics m = validate(step_);
+    summary_.last_val = m;
+    if (metrics_) metrics_->append(m.to_json());
+  }
+  if (last_ckpt_step != step_) write_checkpoint(step_, epoch);
+}
+
 TrainSummary Trainer::run() {
   session_start_ = Clock::now();
   std::unique_ptr<StopSignal> own_stop;
@@ -375,12 +446,7 @@ TrainSummary Trainer::run() {
   lo.threads = opt_.data.loader_threads;
   lo.prefetch = opt_.data.prefetch_batches;
   BatchLoader loader(data_.source(), data_.train_indices(), lo);
-
-  int64_t total_steps = opt_.schedule.steps > 0 ? opt_.schedule.steps : 0;
-  if (opt_.schedule.epochs > 0) {
-    const auto by_epochs = static_cast<int64_t>(std::ceil(opt_.schedule.epochs * loader.steps_per_epoch()));
-    total_steps = total_steps > 0 ? std::min(total_steps, by_epochs) : by_epochs;
-  }
+  const int64_t stop_step = total_steps(loader);
   const double limit_s = opt_.schedule.minutes * 60.0;
   const int64_t global_batch = opt_.batch * dp_.world_size();
 
@@ -392,69 +458,33 @@ TrainSummary Trainer::run() {
 
   std::unique_ptr<Progress> bar;
   if (!hooks_.quiet && dp_.is_main()) {
-    bar = std::make_unique<Progress>("train", total_steps, "steps");
+    bar = std::make_unique<Progress>("train", stop_step, "steps");
     bar->set(step_);
   }
   model_->train();
-  double win_loss = 0, win_recon = 0, win_pred = 0;
-  int64_t win_n = 0, last_val_step = -1, last_ckpt_step = opt_.resume ? step_ : -1, epoch = 0;
-  Clock::time_point win_start = Clock::now();
+  LossWindow window;
+  int64_t last_val_step = -1, last_ckpt_step = opt_.resume ? step_ : -1, epoch = 0;
   const Clock::time_point loop_start = Clock::now();
 
   for (;;) {
     bool want_stop = stop->requested() || (limit_s > 0 && seconds_since(loop_start) >= limit_s);
     want_stop = dp_.any(want_stop);
-    if (want_stop || (total_steps > 0 && step_ >= total_steps)) {
+    if (want_stop || (stop_step > 0 && step_ >= stop_step)) {
       summary_.interrupted = stop->requested();
       break;
     }
     Batch batch = loader.next();
     EPISODIC_CHECK(batch.step == step_, "loader at step " << batch.step << ", trainer at " << step_);
     epoch = batch.epoch;
-    torch::Tensor x = batch_tensor(batch.rgb, batch.size, data_.source(), device_);
-
     const double lr = learning_rate(opt_.optim, step_);
-    const EncoderSchedule es = recipe_->encoder_schedule();
-    auto& groups = optimizer_->param_groups();
-    for (size_t g = 0; g < groups.size(); ++g)
-      static_cast<torch::optim::AdamOptions&>(groups[g].options())
-          .lr(g == 1 ? es.encoder_lr(lr, step_) : lr);
-    torch::manual_seed(mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)),
-                                static_cast<uint64_t>(dp_.rank())));
-    optimizer_->zero_grad();
-    RecipeOutput r = recipe_->run(model_, x);
+    const RecipeOutput r = train_step(batch_tensor(batch.rgb, batch.size, data_.source(), device_), lr);
     const double loss = r.loss.total.item<double>();
-    if (!std::isfinite(loss)) diverged("loss", loss);
-    r.loss.total.backward();
-    dp_.average_gradients(*model_);
-    if (opt_.optim.clip_grad_norm > 0) {
-      // After the average, so every rank scales its (identical) gradients alike.
-      const double norm = torch::nn::utils::clip_grad_norm_(model_->parameters(), opt_.optim.clip_grad_norm);
-      if (!std::isfinite(norm)) diverged("gradient norm", norm);
-    }
-    optimizer_->step();
-    ++step_;
-    win_loss += loss;
-    win_recon += r.loss.recon.item<double>();
-    win_pred += r.loss.pred.item<double>();
-    ++win_n;
+    window.loss += loss;
+    window.recon += r.loss.recon.item<double>();
+    window.pred += r.loss.pred.item<double>();
+    ++window.steps;
 
-    if (step_ % opt_.schedule.log_every == 0) {
-      torch::Tensor w = torch::tensor({win_loss, win_recon, win_pred, double(win_n)}, torch::kFloat64);
-      dp_.all_reduce_sum(w);
-      auto a = w.accessor<double, 1>();
-      const double dt = seconds_since(win_start);
-      summary_.last_train_loss = a[0] / a[3];
-      if (metrics_)
-        metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch}, {"lr", lr},
-                          {"loss", a[0] / a[3]}, {"loss_recon", a[1] / a[3]},
-                          {"loss_pred", a[2] / a[3]},
-                          {"clips_per_s", dt > 0 ? win_n * global_batch / dt : 0.0},
-                          {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
-      win_loss = win_recon = win_pred = 0;
-      win_n = 0;
-      win_start = Clock::now();
-    }
+    if (step_ % opt_.schedule.log_every == 0) flush_train_window(window, epoch, lr, /*timed=*/true);
     if (bar) {
       std::string status = "loss " + fmt("%.5f", loss) + "  lr " + fmt("%.3g", lr) + "  " +
                            fmt("%.1f", bar->rate() * global_batch) + " clips/s";
@@ -463,13 +493,8 @@ TrainSummary Trainer::run() {
     }
     if (step_ % opt_.schedule.val_every == 0 && !data_.val_indices().empty()) {
       refresh_latent_statistics();
-      ValMetrics m = validate(step_);
+      validate_and_log();
       last_val_step = step_;
-      summary_.last_val = m;
-      if (metrics_) metrics_->append(m.to_json());
-      log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) +
-          ", PSNR recon [" + join_values(m.psnr_recon, 1) + "] pred [" + join_values(m.psnr_pred, 1) +
-          "] dB, mean-colour baseline " + join_values(m.psnr_baseline, 1));
     }
     if (step_ % opt_.schedule.checkpoint_every == 0) {
       refresh_latent_statistics();
@@ -479,25 +504,7 @@ TrainSummary Trainer::run() {
     if (hooks_.after_step) hooks_.after_step(step_);
   }
 
-  if (win_n > 0) {
-    torch::Tensor w = torch::tensor({win_loss, win_recon, win_pred, double(win_n)}, torch::kFloat64);
-    dp_.all_reduce_sum(w);
-    auto a = w.accessor<double, 1>();
-    summary_.last_train_loss = a[0] / a[3];
-    if (metrics_)
-      metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch},
-                        {"lr", learning_rate(opt_.optim, step_ - 1)}, {"loss", a[0] / a[3]},
-                        {"loss_recon", a[1] / a[3]}, {"loss_pred", a[2] / a[3]},
-                        {"clips_per_s", 0.0},
-                        {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
-  }
-  refresh_latent_statistics();
-  if (last_val_step != step_ && step_ > summary_.start_step && !data_.val_indices().empty()) {
-    ValMetrics m = validate(step_);
-    summary_.last_val = m;
-    if (metrics_) metrics_->append(m.to_json());
-  }
-  if (last_ckpt_step != step_) write_checkpoint(step_, epoch);
+  finish(window, epoch, last_val_step, last_ckpt_step);
   if (bar) bar->finish(summary_.interrupted ? "stopped by signal" : "done");
   if (dp_.is_main()) {
     save_checkpoint(run_.model_path(), model_);
@@ -539,36 +546,6 @@ ModelOptions training_model_options(const TrainOptions& opt) {
   make_recipe(opt.recipe, opt.optim)->adapt(m);
   if (opt.no_dropout) m.encoder_dropout(0.0).decoder_dropout(0.0).latent_noise(0.0);
   return m;
-}
-
-void check_resumable(const std::string& path, const std::string& state_text,
-                     const TrainOptions& opt, const json& data_desc) {
-  json st;
-  try {
-    st = json::parse(state_text);
-  } catch (const json::exception& e) {
-    throw Error("checkpoint '" + path + "': the training state is not valid JSON (" + e.what() + ")");
-  }
-  if (!st.is_object() || !st.contains("train_state_version"))
-    throw Error("checkpoint '" + path + "': the training state has no train_state_version");
-  const auto version = st["train_state_version"].get<int64_t>();
-  if (version != kTrainStateVersion)
-    throw Error("checkpoint '" + path + "': training state version " + std::to_string(version) +
-                ", this episodic reads version " + std::to_string(kTrainStateVersion));
-  auto differs = [&](const std::string& what, const json& have, const json& want) {
-    if (have != want)
-      throw Error("checkpoint '" + path + "' was trained with " + what + " " + have.dump() +
-                  ", this run asks for " + want.dump() + "; resume with the same " + what +
-                  " or start a new run in another --out");
-  };
-  differs("recipe", st.value("recipe", json()), json(opt.recipe));
-  differs("seed", st.value("seed", json()), json(opt.seed));
-  differs("global batch (batch x world size)", st.value("global_batch", json()),
-          json(opt.batch * opt.distributed.world_size));
-  const json have_data = st.value("data", json::object());
-  for (const char* k : {"train_clips", "train_fingerprint", "frames", "height", "width"})
-    differs(std::string("training data (") + k + ")", have_data.value(k, json()),
-            data_desc.value(k, json()));
 }
 
 TrainSummary train(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks) {

@@ -38,6 +38,7 @@
 #include <string>
 #include <vector>
 
+#include "train/resume.h"
 #include "train/train_options.h"
 #include "train/training_data.h"
 
@@ -46,16 +47,14 @@ namespace episodic {
 class StopSignal;
 struct ModelOptions;
 
-/// Version of the training state stored in checkpoints (train_state_json).
-constexpr int64_t kTrainStateVersion = 1;
 
 /// One validation pass (all ranks' clips together).
 struct ValMetrics {
   int64_t step = 0;
   int64_t clips = 0;
   double loss = 0, loss_recon = 0, loss_pred = 0;  ///< means over clips
-  /// PSNR in dB, 10·log10(1/MSE) of the clipped output per clip and frame,
-  /// mean and std over clips, per frame position.
+  /// PSNR in dB (util/psnr.h: 10·log10(1/MSE) of the clipped output, capped
+  /// at kPsnrCap) per clip and frame, mean and std over clips, per frame position.
   std::vector<double> psnr_recon, psnr_recon_std;        ///< frames_in entries
   std::vector<double> psnr_pred, psnr_pred_std;          ///< frames_out entries
   /// A constant image of the per-channel mean colour of the input frames,
@@ -98,12 +97,6 @@ TrainSummary train(const TrainOptions& opt, const TrainHooks& hooks = {});
 /// another run (without `resume`), or a checkpoint that cannot be resumed.
 TrainSummary train(const TrainOptions& opt, const TrainingData& data,
                    const TrainHooks& hooks = {});
-
-/// Checks that the training state of checkpoint `ckpt_path` can be continued
-/// with `opt` on `data_desc` (TrainingData::describe()). Throws Error naming
-/// the file and the first difference.
-void check_resumable(const std::string& ckpt_path, const std::string& train_state_json,
-                     const TrainOptions& opt, const nlohmann::json& data_desc);
 
 /// Values with `decimals` digits, separated by spaces ("17.65 17.64 …"):
 /// how per-frame PSNR lines are printed.
