@@ -53,8 +53,8 @@ viz::Table write_psnr_outputs(const PsnrResult& r, const std::filesystem::path& 
   }
   rec.markers = pred.markers = true;
   brec.style = bpred.style = viz::LineStyle::kDashed;
-  brec.color = rec.color = viz::palette_color(0);
-  bpred.color = pred.color = viz::palette_color(1);
+  brec.colour = rec.colour = viz::palette_colour(0);
+  bpred.colour = pred.colour = viz::palette_colour(1);
   brec.band.clear();
   bpred.band.clear();
   viz::LineChartOptions co;

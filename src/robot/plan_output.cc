@@ -84,10 +84,10 @@ cv::Point to_px(cv::Point2d p, double s) {
                    static_cast<int>(std::lround((p.y + 0.5) * s - 0.5)));
 }
 
-void draw_path(cv::Mat& img, const std::vector<cv::Point>& pts, cv::Scalar color, int thickness) {
+void draw_path(cv::Mat& img, const std::vector<cv::Point>& pts, cv::Scalar colour, int thickness) {
   if (pts.size() >= 2) {
     cv::polylines(img, pts, false, cv::Scalar(0, 0, 0), thickness + 2, cv::LINE_AA);
-    cv::polylines(img, pts, false, color, thickness, cv::LINE_AA);
+    cv::polylines(img, pts, false, colour, thickness, cv::LINE_AA);
   }
 }
 

@@ -77,7 +77,7 @@ inline cv::Mat texture(int size, unsigned seed) {
 
 // A filled rotated rectangle with stripes, drawn with 4 bits of sub-pixel precision.
 inline void draw_object(cv::Mat& img, cv::Point2d c, cv::Size2d sz, double angle_deg,
-                        cv::Scalar color, cv::Scalar stripe) {
+                        cv::Scalar colour, cv::Scalar stripe) {
   const int shift = 4;
   const double k = 1 << shift;
   cv::RotatedRect r(cv::Point2f(static_cast<float>(c.x), static_cast<float>(c.y)),
@@ -87,7 +87,7 @@ inline void draw_object(cv::Mat& img, cv::Point2d c, cv::Size2d sz, double angle
   r.points(v);
   std::vector<cv::Point> poly;
   for (auto& p : v) poly.emplace_back(static_cast<int>(std::lround(p.x * k)), static_cast<int>(std::lround(p.y * k)));
-  cv::fillConvexPoly(img, poly, color, cv::LINE_8, shift);
+  cv::fillConvexPoly(img, poly, colour, cv::LINE_8, shift);
   // Stripe through the middle along the long side.
   const double a = angle_deg * CV_PI / 180.0;
   const cv::Point2d u(std::cos(a), std::sin(a));

@@ -80,9 +80,9 @@ cv::Mat render_training_chart(const std::vector<nlohmann::json>& records) {
     for (size_t i = 0; i < b.y.size(); ++i) b.x.push_back(static_cast<double>(i + 1));
     r.markers = p.markers = b.markers = true;
     b.style = viz::LineStyle::kDashed;
-    r.color = viz::palette_color(0);
-    p.color = viz::palette_color(1);
-    b.color = viz::palette_color(2);
+    r.colour = viz::palette_colour(0);
+    p.colour = viz::palette_colour(1);
+    b.colour = viz::palette_colour(2);
     per_frame = {r, p, b};
     o.title = "PSNR per frame, step " + std::to_string(last_val->at("step").get<int64_t>());
   } else {

@@ -11,7 +11,7 @@
 
 namespace episodic::viz {
 
-cv::Scalar palette_color(int i) {
+cv::Scalar palette_colour(int i) {
   // tab10 in RGB, converted to BGR below.
   static const int kRgb[10][3] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44},  {214, 39, 40},
                                   {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127},
@@ -32,12 +32,12 @@ double font_scale_for_height(double pixel_height) {
 }
 
 void draw_text(cv::Mat& img, const std::string& text, cv::Point org, double scale,
-               const cv::Scalar& color, int thickness) {
-  cv::putText(img, text, org, cv::FONT_HERSHEY_SIMPLEX, scale, color, thickness, cv::LINE_AA);
+               const cv::Scalar& colour, int thickness) {
+  cv::putText(img, text, org, cv::FONT_HERSHEY_SIMPLEX, scale, colour, thickness, cv::LINE_AA);
 }
 
 void draw_text_vertical(cv::Mat& img, const std::string& text, cv::Point top_left, double scale,
-                        const cv::Scalar& color, int thickness) {
+                        const cv::Scalar& colour, int thickness) {
   int baseline = 0;
   cv::Size s = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, thickness, &baseline);
   if (s.width <= 0) return;
@@ -50,7 +50,7 @@ void draw_text_vertical(cv::Mat& img, const std::string& text, cv::Point top_lef
   if (clipped == target) {
     cv::rotate(img(target), box, cv::ROTATE_90_CLOCKWISE);
   }
-  cv::putText(box, text, {1, s.height + 1}, cv::FONT_HERSHEY_SIMPLEX, scale, color, thickness,
+  cv::putText(box, text, {1, s.height + 1}, cv::FONT_HERSHEY_SIMPLEX, scale, colour, thickness,
               cv::LINE_AA);
   cv::Mat out;
   cv::rotate(box, out, cv::ROTATE_90_COUNTERCLOCKWISE);

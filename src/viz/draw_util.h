@@ -23,7 +23,7 @@ inline const cv::Scalar kGrid(225, 225, 225);
 
 /// The i-th colour of a 10-colour qualitative palette (matplotlib "tab10"),
 /// BGR; i wraps around.
-cv::Scalar palette_color(int i);
+cv::Scalar palette_colour(int i);
 
 /// Size in pixels of `text` at font `scale` (Hershey simplex, thickness 1),
 /// including the descender.
@@ -34,12 +34,12 @@ double font_scale_for_height(double pixel_height);
 
 /// Draws `text` with its baseline-left corner at `org` (OpenCV convention).
 void draw_text(cv::Mat& img, const std::string& text, cv::Point org, double scale,
-               const cv::Scalar& color, int thickness = 1);
+               const cv::Scalar& colour, int thickness = 1);
 
 /// Draws `text` rotated 90° counter-clockwise (reading bottom to top), so
 /// that the text's box has its top-left corner at `top_left`. Clipped to img.
 void draw_text_vertical(cv::Mat& img, const std::string& text, cv::Point top_left,
-                        double scale, const cv::Scalar& color, int thickness = 1);
+                        double scale, const cv::Scalar& colour, int thickness = 1);
 
 /// Shortens `text` to at most `max_px` pixels wide at `scale`, ending with
 /// ".." when cut.

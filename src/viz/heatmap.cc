@@ -15,13 +15,13 @@ cv::Point HeatmapLayout::cell_center(int row, int col) const {
   return {matrix.x + col * cell_px + cell_px / 2, matrix.y + row * cell_px + cell_px / 2};
 }
 
-cv::Vec3b heatmap_color(double v, double v_min, double v_max, int colormap) {
+cv::Vec3b heatmap_colour(double v, double v_min, double v_max, int colourmap) {
   if (!std::isfinite(v)) return {160, 160, 160};
   double f = v_max > v_min ? (v - v_min) / (v_max - v_min) : 0.5;
   f = std::clamp(f, 0.0, 1.0);
   cv::Mat1b g(1, 1, static_cast<uchar>(cvRound(f * 255.0)));
   cv::Mat c;
-  cv::applyColorMap(g, c, colormap);
+  cv::applyColorMap(g, c, colourmap);
   return c.at<cv::Vec3b>(0, 0);
 }
 
@@ -117,13 +117,13 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
       double f = (values(r, c) - L.v_min) / (L.v_max - L.v_min);
       idx(r, c) = static_cast<uchar>(cvRound(std::clamp(f, 0.0, 1.0) * 255.0));
     }
-  cv::Mat colored;
-  cv::applyColorMap(idx, colored, opt.colormap);
+  cv::Mat coloured;
+  cv::applyColorMap(idx, coloured, opt.colourmap);
   for (int r = 0; r < rows; ++r)
     for (int c = 0; c < cols; ++c)
-      if (!std::isfinite(values(r, c))) colored.at<cv::Vec3b>(r, c) = {160, 160, 160};
+      if (!std::isfinite(values(r, c))) coloured.at<cv::Vec3b>(r, c) = {160, 160, 160};
   cv::Mat big;
-  cv::resize(colored, big, {mw, mh}, 0, 0, cv::INTER_NEAREST);
+  cv::resize(coloured, big, {mw, mh}, 0, 0, cv::INTER_NEAREST);
   big.copyTo(img(L.matrix));
   if (L.cell_px >= 12) {  // thin separators help reading large cells
     for (int k = 1; k < rows; ++k)
@@ -140,7 +140,7 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
     for (int r = 0; r < rows; ++r)
       for (int c = 0; c < cols; ++c) {
         if (!std::isfinite(values(r, c))) continue;
-        const cv::Vec3b bg = colored.at<cv::Vec3b>(r, c);
+        const cv::Vec3b bg = coloured.at<cv::Vec3b>(r, c);
         const double lum = 0.114 * bg[0] + 0.587 * bg[1] + 0.299 * bg[2];
         const std::string t = fit_text(fmt(opt.value_format, values(r, c)), afs, L.cell_px - 2);
         const cv::Size ts = text_size(t, afs);
@@ -204,7 +204,7 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
   const cv::Rect bar(left + mw + bar_gap, top, bar_w, bar_h);
   for (int y = 0; y < bar.height; ++y) {
     const double v = L.v_max - (L.v_max - L.v_min) * y / std::max(1, bar.height - 1);
-    const cv::Vec3b c = heatmap_color(v, L.v_min, L.v_max, opt.colormap);
+    const cv::Vec3b c = heatmap_colour(v, L.v_min, L.v_max, opt.colourmap);
     cv::line(img, {bar.x, bar.y + y}, {bar.x + bar.width - 1, bar.y + y}, cv::Scalar(c[0], c[1], c[2]), 1);
   }
   cv::rectangle(img, bar, kBlack, 1);

@@ -29,8 +29,8 @@ struct HeatmapOptions {
   std::string x_label, y_label;    ///< axis titles (e.g. "class")
   /// Colour range; NaN = the finite min / max of the matrix.
   double v_min = NAN, v_max = NAN;
-  /// OpenCV colormap (cv::COLORMAP_*); default viridis.
-  int colormap = cv::COLORMAP_VIRIDIS;
+  /// OpenCV colourmap (cv::COLORMAP_*); default viridis.
+  int colourmap = cv::COLORMAP_VIRIDIS;
   /// Wanted width of the matrix part in pixels; the cell size follows.
   int target_px = 720;
   /// Cell size bounds in pixels.
@@ -70,7 +70,7 @@ void save_heatmap(const cv::Mat& values, const std::vector<std::string>& row_lab
                   const std::vector<std::string>& col_labels, const HeatmapOptions& opt,
                   const std::filesystem::path& png);
 
-/// The colour (BGR) a value maps to under `colormap` on [v_min, v_max].
-cv::Vec3b heatmap_color(double v, double v_min, double v_max, int colormap);
+/// The colour (BGR) a value maps to under `colourmap` on [v_min, v_max].
+cv::Vec3b heatmap_colour(double v, double v_min, double v_max, int colourmap);
 
 }  // namespace episodic::viz

@@ -177,7 +177,7 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
   for (size_t si = 0; si < series.size(); ++si) {
     const Series& s = series[si];
     if (s.band.empty()) continue;
-    const cv::Scalar c = s.color[0] < 0 ? palette_color(static_cast<int>(si)) : s.color;
+    const cv::Scalar c = s.colour[0] < 0 ? palette_colour(static_cast<int>(si)) : s.colour;
     cv::Mat overlay = img.clone();
     // Each run of consecutive usable points gets one polygon.
     std::vector<cv::Point> upper, lower;
@@ -211,7 +211,7 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
   cv::Mat plot_img = img(L.plot).clone();
   for (size_t si = 0; si < series.size(); ++si) {
     const Series& s = series[si];
-    const cv::Scalar c = s.color[0] < 0 ? palette_color(static_cast<int>(si)) : s.color;
+    const cv::Scalar c = s.colour[0] < 0 ? palette_colour(static_cast<int>(si)) : s.colour;
     double phase = 0;
     bool have_prev = false;
     cv::Point2d prev;
@@ -267,7 +267,7 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
     cv::rectangle(img, box, cv::Scalar(160, 160, 160), 1);
     for (size_t k = 0; k < named.size(); ++k) {
       const Series& s = series[named[k]];
-      const cv::Scalar c = s.color[0] < 0 ? palette_color(static_cast<int>(named[k])) : s.color;
+      const cv::Scalar c = s.colour[0] < 0 ? palette_colour(static_cast<int>(named[k])) : s.colour;
       const int y = box.y + 4 + static_cast<int>(k) * row_h + row_h / 2;
       double phase = 0;
       draw_segment(img, cv::Point2d(box.x + 6, y), cv::Point2d(box.x + 6 + sample_w, y), c,

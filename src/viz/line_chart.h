@@ -37,7 +37,7 @@ struct Series {
   bool markers = false;
   /// Colour (BGR); negative first component = the palette colour of the
   /// series' position.
-  cv::Scalar color = cv::Scalar(-1, 0, 0);
+  cv::Scalar colour = cv::Scalar(-1, 0, 0);
 };
 
 struct LineChartOptions {

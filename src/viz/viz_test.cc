@@ -15,20 +15,16 @@
 #include "viz/image_grid.h"
 #include "viz/line_chart.h"
 #include "viz/table.h"
+#include "testing/temp_dir.h"
 
 namespace fs = std::filesystem;
 using namespace episodic::viz;
 
 namespace {
 
-fs::path temp_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("episodic_viz_test_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+using episodic::testing::temp_dir;
 
-int color_distance(const cv::Vec3b& a, const cv::Scalar& b) {
+int colour_distance(const cv::Vec3b& a, const cv::Scalar& b) {
   return std::abs(a[0] - static_cast<int>(b[0])) + std::abs(a[1] - static_cast<int>(b[1])) +
          std::abs(a[2] - static_cast<int>(b[2]));
 }
@@ -40,7 +36,7 @@ int nearest_distance(const cv::Mat& img, cv::Point2d p, const cv::Scalar& c, int
     for (int dx = -r; dx <= r; ++dx) {
       const int x = static_cast<int>(std::lround(p.x)) + dx, y = static_cast<int>(std::lround(p.y)) + dy;
       if (x < 0 || y < 0 || x >= img.cols || y >= img.rows) continue;
-      best = std::min(best, color_distance(img.at<cv::Vec3b>(y, x), c));
+      best = std::min(best, colour_distance(img.at<cv::Vec3b>(y, x), c));
     }
   return best;
 }
@@ -84,18 +80,18 @@ TEST(LineChart, WritesPngOfRequestedSizeWithCurvesAtTheirPoints) {
   ASSERT_EQ(img.type(), CV_8UC3);
   // Each point of series a has its colour (marker) at its mapped position.
   for (size_t i = 0; i < a.x.size(); ++i)
-    EXPECT_LT(nearest_distance(img, L.to_pixel(a.x[i], a.y[i]), palette_color(0)), 40) << i;
+    EXPECT_LT(nearest_distance(img, L.to_pixel(a.x[i], a.y[i]), palette_colour(0)), 40) << i;
   // The solid baseline's colour lies on its line at the first point.
-  EXPECT_LT(nearest_distance(img, L.to_pixel(1.0, 15.0), palette_color(1)), 60);
+  EXPECT_LT(nearest_distance(img, L.to_pixel(1.0, 15.0), palette_colour(1)), 60);
   // The band is shaded: a pixel between y and y+band is neither white nor the line colour.
   const cv::Point2d inband = L.to_pixel(3.0, 28.0 + 1.0);
   const cv::Vec3b bp = img.at<cv::Vec3b>(static_cast<int>(inband.y), static_cast<int>(inband.x + 10));
-  EXPECT_GT(color_distance(bp, kWhite), 20);
-  EXPECT_GT(color_distance(bp, palette_color(0)), 100);
+  EXPECT_GT(colour_distance(bp, kWhite), 20);
+  EXPECT_GT(colour_distance(bp, palette_colour(0)), 100);
   // Far from any curve inside the plot: white background or grid.
   const cv::Point2d empty = L.to_pixel(4.5, 20.0);
   const cv::Vec3b ep = img.at<cv::Vec3b>(static_cast<int>(empty.y), static_cast<int>(empty.x) + 3);
-  EXPECT_LT(color_distance(ep, kWhite), 100);
+  EXPECT_LT(colour_distance(ep, kWhite), 100);
   // Axis range covers every point and band.
   EXPECT_LE(L.y_min, 15.0);
   EXPECT_GE(L.y_max, 31.0);  // 30 + band 1
@@ -145,8 +141,8 @@ TEST(Heatmap, IdentityCellsHaveColormapEnds) {
   ASSERT_FALSE(img.empty());
   EXPECT_TRUE(L.labels_drawn);
   EXPECT_GE(L.cell_px, 40);  // 12 classes: large, annotated cells
-  const cv::Vec3b hi = heatmap_color(1.0, 0.0, 1.0, opt.colormap);
-  const cv::Vec3b lo = heatmap_color(0.0, 0.0, 1.0, opt.colormap);
+  const cv::Vec3b hi = heatmap_colour(1.0, 0.0, 1.0, opt.colourmap);
+  const cv::Vec3b lo = heatmap_colour(0.0, 0.0, 1.0, opt.colourmap);
   ASSERT_GT(cv::norm(hi, lo, cv::NORM_L1), 100);
   // Sample a corner of each cell (away from the annotation text in the middle).
   for (int r = 0; r < n; ++r)
@@ -177,14 +173,14 @@ TEST(Heatmap, ManyClassesKeepsTicksAndStaysReadableSize) {
   EXPECT_GE(L.cell_px, opt.min_cell_px);
   EXPECT_EQ(L.matrix.width, n * L.cell_px);
   EXPECT_LT(img.cols, 1200);
-  EXPECT_EQ(img.at<cv::Vec3b>(L.cell_center(100, 100)), heatmap_color(1.0, 0.0, 1.0, opt.colormap));
+  EXPECT_EQ(img.at<cv::Vec3b>(L.cell_center(100, 100)), heatmap_colour(1.0, 0.0, 1.0, opt.colourmap));
   // Fixed range: values outside are clamped, NaN is grey.
   m(0, 1) = NAN;
   opt.v_min = 0.0;
   opt.v_max = 0.5;
   img = render_heatmap(m, {}, {}, opt, &L);
   EXPECT_EQ(img.at<cv::Vec3b>(L.cell_center(0, 1)), cv::Vec3b(160, 160, 160));
-  EXPECT_EQ(img.at<cv::Vec3b>(L.cell_center(5, 5)), heatmap_color(0.5, 0.0, 0.5, opt.colormap));
+  EXPECT_EQ(img.at<cv::Vec3b>(L.cell_center(5, 5)), heatmap_colour(0.5, 0.0, 0.5, opt.colourmap));
 }
 
 TEST(Heatmap, RejectsBadInput) {
