@@ -11,7 +11,7 @@
 //   auto rows = episodic::eval::evaluate_method(latent, labels, folds, opt);
 //   std::cout << episodic::eval::retrieval_table(rows, chance).to_markdown();
 //
-// Protocol (../shared/spec/evaluation.md §1): for each fold the memory
+// Protocol (docs/evaluation.md, "Retrieval"): for each fold the memory
 // entries are ranked for each query by cosine similarity (and, reported
 // beside it, Euclidean distance); the top n = opt.top are scored with
 // precision of the first match and AP@n (retrieval_metrics.h); scores are

@@ -7,7 +7,7 @@
 //   double old = episodic::eval::compat_average_precision_at3(m);
 //   auto chance = episodic::eval::chance_scores(12, 800, 3); // random ranking
 //
-// Definitions (../shared/spec/evaluation.md §1):
+// Definitions (docs/evaluation.md, "Retrieval"):
 //   P@k  = (m_1 + … + m_k) / k
 //   AP@n = (1/n) · Σ_{k=1..n} m_k · P@k
 // A list shorter than n counts the missing places as m_k = 0.

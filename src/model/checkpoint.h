@@ -1,7 +1,7 @@
 // episodic/model/checkpoint.h — self-describing, versioned model files.
 //
 // Usage:
-//   episodic::save_checkpoint("run/ckpt-000100.pt", ckpt);          // atomic
+//   episodic::save_checkpoint("run/ckpt-000100.pt", model);         // atomic
 //   episodic::Checkpoint c = episodic::load_checkpoint("run/ckpt-000100.pt");
 //   episodic::CompositeModel m = c.model;   // options restored from the file
 //

@@ -12,7 +12,7 @@
 // Shapes: frames are [B, T, C, H, W] float32 in [0,1]; T = opt.frames_in for
 // the encoder and both decoders emit opt.frames_in / opt.frames_out frames.
 // In eval() mode the network is deterministic (no dropout, no latent noise).
-// Spec: ../shared/spec/model.md; docs/model.md.
+// Design: docs/model.md.
 #pragma once
 
 #include <torch/torch.h>

@@ -27,15 +27,28 @@ class Error : public std::runtime_error {
   explicit Error(const std::string& message) : std::runtime_error(message) {}
 };
 
+namespace detail {
+/// The file name of a __FILE__ path without its folders: a failed check names
+/// the source file and line, never the build machine's paths.
+constexpr const char* source_file_name(const char* path) {
+  const char* name = path;
+  for (const char* p = path; *p != '\0'; ++p)
+    if (*p == '/' || *p == '\\') name = p + 1;
+  return name;
+}
+}  // namespace detail
+
 }  // namespace episodic
 
-/// Always-on check: throws episodic::Error("<file>:<line>: check failed: <cond>: <msg>").
+/// Always-on check: throws episodic::Error("<file>:<line>: check failed: <cond>: <msg>"),
+/// <file> without its folders (e.g. "clip_tensor.cc").
 /// `msg` is a stream expression: EPISODIC_CHECK(a == b, "a=" << a << " b=" << b).
 #define EPISODIC_CHECK(cond, msg)                                               \
   do {                                                                          \
     if (!(cond)) {                                                              \
       std::ostringstream episodic_check_os_;                                    \
-      episodic_check_os_ << __FILE__ << ":" << __LINE__                         \
+      episodic_check_os_ << ::episodic::detail::source_file_name(__FILE__)      \
+                         << ":" << __LINE__                                     \
                          << ": check failed: " #cond ": " << msg;               \
       throw ::episodic::Error(episodic_check_os_.str());                        \
     }                                                                           \

@@ -65,6 +65,20 @@ TEST(Check, ThrowsWithMessage) {
   }
 }
 
+// A failed check names the source file and line, not the build folder.
+TEST(Check, NamesTheFileWithoutItsFolders) {
+  try {
+    EPISODIC_CHECK(1 + 1 == 3, "arithmetic");
+    FAIL();
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_EQ(m.rfind("util_test.cc:", 0), 0u) << m;
+    EXPECT_EQ(m.find('/'), std::string::npos) << m;
+  }
+  EXPECT_STREQ(detail::source_file_name("/a/b/src/x.cc"), "x.cc");
+  EXPECT_STREQ(detail::source_file_name("x.cc"), "x.cc");
+}
+
 TEST(Random, SplitMix64IsTheReferenceSequence) {
   // splitmix64 seeded with 0 (Vigna's reference implementation).
   SplitMix64 r(0);
