@@ -33,7 +33,7 @@
 #include "memory/memory.h"
 #include "memory/memory_store.h"
 #include "memory/testing/pg_server.h"
-#include "memory/testing/python_ref.h"
+#include "testing/temp_dir.h"
 
 using namespace episodic;
 

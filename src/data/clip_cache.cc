@@ -17,7 +17,7 @@
 #include <unordered_map>
 
 #include "data/cache_lock.h"
-#include "data/parallel_for.h"
+#include "util/parallel_for.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"

@@ -9,7 +9,7 @@
 #include <numeric>
 #include <sstream>
 
-#include "eval/parallel.h"
+#include "util/parallel_for.h"
 #include "eval/pixel_baselines.h"
 #include "eval/retrieval_metrics.h"
 #include "model/clip_tensor.h"

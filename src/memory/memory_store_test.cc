@@ -25,7 +25,7 @@
 #include "memory/memory.h"
 #include "memory/store_backend.h"
 #include "memory/testing/pg_server.h"
-#include "memory/testing/python_ref.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 
 #ifndef EPISODIC_TESTDATA

@@ -15,7 +15,7 @@
 #include "data/synth.h"
 #include "memory/memorize.h"
 #include "model/checkpoint.h"
-#include "robot/frame_sequence.h"
+#include "video/frame_sequence.h"
 #include "service/testing/server_process.h"
 
 #ifndef EPISODIC_SOURCE_DIR
@@ -68,7 +68,7 @@ TEST(WebPage, RecallThroughThePageInHeadlessChromium) {
   for (const auto& f : fs::directory_iterator(o.out / "20bn-something-something-v2")) videos.push_back(f.path());
   std::sort(videos.begin(), videos.end());
   // The scene: the first frame of a stored clip (its object stands out).
-  const auto seq = robot::read_all_frames(videos.at(0));
+  const auto seq = read_all_frames(videos.at(0));
   const fs::path scene = root / "scene.png";
   ASSERT_TRUE(cv::imwrite(scene.string(), seq.frames.front()));
 

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "video/clip.h"
+#include "video/media_files.h"  // list_frame_images
 
 namespace episodic {
 
@@ -23,8 +24,5 @@ namespace episodic {
 /// episodic::Error naming the source.
 Clip read_every_frame(const std::filesystem::path& source, const SampleOptions& opt);
 
-/// The images of a frame folder in frame order (the last run of digits in
-/// each name, numerically, as read_clip orders them).
-std::vector<std::filesystem::path> list_frame_images(const std::filesystem::path& folder);
 
 }  // namespace episodic
