@@ -6,7 +6,7 @@
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_STEPS=2000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-colour LR=1e-3 scripts/main_job.sh
+#   TRAIN_STEPS=2000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-contrast LR=1e-3 scripts/main_job.sh
 # The defaults are the recipe chosen by the recipe bench on the realistic
 # tuning split (docs/recipes.md). The data is `dataset synth --realistic
 # --held-out` (SYNTH_FLAGS): photographs, lighting drift, noise, camera shake
@@ -25,7 +25,7 @@ RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-30}
 TRAIN_STEPS=${TRAIN_STEPS:-2000}
 PRESET=${PRESET:-small-32}
-RECIPE=${RECIPE:-motion-colour}
+RECIPE=${RECIPE:-motion-contrast}
 LR=${LR:-1e-3}
 SYNTH_FLAGS=${SYNTH_FLAGS---realistic --held-out}
 BASELINE_SIZE=${BASELINE_SIZE:-$([ -n "$SYNTH_FLAGS" ] && echo 160x120 || echo 128x128)}

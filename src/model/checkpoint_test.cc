@@ -46,6 +46,12 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
   EXPECT_EQ(options_to_json(preset("tiny")).find("encoder_input"), std::string::npos);
   const ModelOptions diff = preset("tiny").encoder_input("frames+diff");
   EXPECT_EQ(options_from_json(options_to_json(diff), "test").encoder_input(), "frames+diff");
+  EXPECT_EQ(options_to_json(preset("tiny")).find("input_norm"), std::string::npos);
+  const ModelOptions normed = preset("tiny").input_norm("frame");
+  EXPECT_EQ(options_from_json(options_to_json(normed), "test").input_norm(), "frame");
+  std::string flow = options_to_json(normed);
+  flow.replace(flow.find("\"frame\""), 7, "\"flow\"");
+  EXPECT_THROW(options_from_json(flow, "x"), Error);
   const ModelOptions bn = preset("tiny").decoder_input_norm("batch");
   EXPECT_EQ(options_from_json(options_to_json(bn), "test").decoder_input_norm(), "batch");
   EXPECT_EQ(options_to_json(preset("tiny")).find("decoder_output"), std::string::npos);
