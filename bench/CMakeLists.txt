@@ -17,3 +17,10 @@ target_link_libraries(index_bench PRIVATE episodic_memory OpenMP::OpenMP_CXX)
 # train: every training recipe for the same CPU budget, scored by retrieval and PSNR.
 add_executable(recipe_bench recipe_bench.cc)
 target_link_libraries(recipe_bench PRIVATE episodic_train episodic_eval_model CLI11::CLI11 nlohmann_json::nlohmann_json)
+
+# service: `episodic serve` under load on loopback beside the CLI recall per query.
+add_executable(serve_bench serve_bench.cc)
+target_link_libraries(serve_bench PRIVATE episodic_memory_model episodic_service PkgConfig::HTTPLIB
+                      CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc)
+target_compile_definitions(serve_bench PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
+add_dependencies(serve_bench episodic)

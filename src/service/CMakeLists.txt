@@ -2,7 +2,7 @@
 # with a web page. Links the memory's encode path and the robot component,
 # never the training code.
 find_package(PkgConfig REQUIRED)
-pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 find_package(LibArchive REQUIRED)
 
 add_library(episodic_service STATIC

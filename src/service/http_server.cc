@@ -427,9 +427,15 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
       const auto t0 = std::chrono::steady_clock::now();
       try {
         authorize(req, r.access);
+        // The request's folder for uploads: made by the first upload, removed here.
         const fs::path tmp = temp / ("req-" + std::to_string(++request_no));
-        std::optional<TempDir> dir;
-        if (r.access != Access::kOpen) dir.emplace(tmp);
+        struct Cleanup {
+          const fs::path& p;
+          ~Cleanup() {
+            std::error_code ec;
+            fs::remove_all(p, ec);
+          }
+        } cleanup{tmp};
         h(req, res, client_gone(req, metrics), tmp);
       } catch (const ServiceError& e) {
         send_error(res, e.status, e.code, e.what());
@@ -447,6 +453,7 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
 
   // The one upload of a request: the multipart part "file", or the raw body.
   auto one_upload = [&](const httplib::Request& req, const fs::path& tmp) -> Upload {
+    fs::create_directories(tmp);
     if (req.is_multipart_form_data()) {
       const size_t n = req.files.count("file");
       if (n != 1) throw bad("expected one multipart part 'file', got " + std::to_string(n));

@@ -1,0 +1,339 @@
+// serve_bench: `episodic serve` under load on loopback beside its peer, the
+// CLI's `recall` started once per query on the same memory. Recall by latent,
+// by still image and by clip at 1, 8 and 32 concurrent clients (each a
+// bounded loop), then the server's RSS with a memory of --rss-episodes
+// episodes (random latents of the model's size, one key frame each).
+//
+//   build/bench/serve_bench [--preset small-32] [--clips 48] [--seconds 4] [--rss-episodes 100000]
+//
+// Prints one table: requests/s, p50 and p99 latency per query kind and
+// concurrency, and the CLI rows.
+#include <fcntl.h>
+#include <httplib.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <mutex>
+#include <random>
+#include <regex>
+#include <thread>
+
+#include "data/synth.h"
+#include "memory/key_frames.h"
+#include "memory/memorize.h"
+#include "memory/memory_store.h"
+#include "model/checkpoint.h"
+#include "util/file_util.h"
+#include "util/progress.h"
+
+#ifndef EPISODIC_BIN
+#error "EPISODIC_BIN must name the episodic binary"
+#endif
+
+extern char** environ;
+
+namespace {
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+using namespace episodic;
+
+pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
+  std::vector<std::string> all = {EPISODIC_BIN};
+  all.insert(all.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t fa;
+  posix_spawn_file_actions_init(&fa);
+  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  pid_t pid = -1;
+  if (posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ) != 0) pid = -1;
+  posix_spawn_file_actions_destroy(&fa);
+  if (pid < 0) throw std::runtime_error("cannot start " + std::string(EPISODIC_BIN));
+  return pid;
+}
+
+struct Served {
+  pid_t pid = -1;
+  int port = 0;
+  double ready_s = 0;
+  Served(const fs::path& db, const fs::path& log) {
+    const auto t0 = Clock::now();
+    pid = spawn({"--threads", "1", "serve", "--memory", db.string(), "--port", "0", "--threads", "40",
+                 "--encoders", "2", "--keep-alive", "100000"},
+                log);
+    const std::regex re("listening on http://127\\.0\\.0\\.1:(\\d+)/");
+    for (int i = 0; i < 6000 && port == 0; ++i) {
+      std::smatch m;
+      std::string t = fs::exists(log) ? read_file(log) : "";
+      if (std::regex_search(t, m, re)) port = std::stoi(m[1]);
+      else std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    if (!port) throw std::runtime_error("server did not start: " + read_file(log));
+    httplib::Client c("127.0.0.1", port);
+    for (int i = 0; i < 30000; ++i) {
+      auto r = c.Get("/ready");
+      if (r && r->status == 200) {
+        ready_s = std::chrono::duration<double>(Clock::now() - t0).count();
+        return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    throw std::runtime_error("server never ready: " + read_file(log));
+  }
+  long rss_kib() const {
+    std::ifstream f("/proc/" + std::to_string(pid) + "/status");
+    std::string line;
+    while (std::getline(f, line))
+      if (line.rfind("VmRSS:", 0) == 0) return std::stol(line.substr(6));
+    return -1;
+  }
+  ~Served() {
+    if (pid > 0) kill(pid, SIGTERM), waitpid(pid, nullptr, 0);
+  }
+};
+
+struct Row {
+  std::string what;
+  int clients = 0;
+  int64_t requests = 0, errors = 0;
+  double seconds = 0, p50_ms = 0, p99_ms = 0;
+};
+
+double pct(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[std::min(v.size() - 1, static_cast<size_t>(p * static_cast<double>(v.size() - 1) + 0.5))];
+}
+
+// `clients` threads, each with its own keep-alive connection, send requests
+// until `seconds` have passed (at most `max_requests` each).
+Row load(const std::string& what, int port, int clients, double seconds, int max_requests,
+         const std::function<httplib::Result(httplib::Client&)>& send) {
+  std::vector<std::vector<double>> lat(static_cast<size_t>(clients));
+  std::atomic<int64_t> errors{0};
+  std::atomic<int> ready{0};
+  std::atomic<bool> go{false};
+  std::mutex err_mu;
+  std::string first_error;
+  auto t0 = Clock::now();
+  auto stop = t0;  // set once every client is connected
+  std::vector<std::thread> th;
+  for (int c = 0; c < clients; ++c)
+    th.emplace_back([&, c] {
+      httplib::Client cl("127.0.0.1", port);
+      cl.set_keep_alive(true);
+      cl.set_tcp_nodelay(true);
+      cl.set_read_timeout(120);
+      send(cl);  // connect first: the timed loop measures requests, not connection set-up
+      ready.fetch_add(1);
+      while (!go.load()) std::this_thread::yield();
+      for (int i = 0; i < max_requests && Clock::now() < stop; ++i) {
+        const auto a = Clock::now();
+        auto r = send(cl);
+        const double ms = std::chrono::duration<double, std::milli>(Clock::now() - a).count();
+        if (!r || r->status != 200) {
+          if (errors.fetch_add(1) == 0) {
+            std::lock_guard<std::mutex> lk(err_mu);
+            first_error = r ? std::to_string(r->status) + " " + r->body : httplib::to_string(r.error());
+          }
+        }
+        else lat[static_cast<size_t>(c)].push_back(ms);
+      }
+    });
+  while (ready.load() < clients) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  t0 = Clock::now();
+  stop = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+  go = true;
+  for (auto& t : th) t.join();
+  if (!first_error.empty()) std::fprintf(stderr, "%s x%d: first error: %s\n", what.c_str(), clients, first_error.c_str());
+  Row row;
+  row.what = what;
+  row.clients = clients;
+  row.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  std::vector<double> all;
+  for (auto& v : lat) all.insert(all.end(), v.begin(), v.end());
+  row.requests = static_cast<int64_t>(all.size());
+  row.errors = errors;
+  row.p50_ms = pct(all, 0.5);
+  row.p99_ms = pct(all, 0.99);
+  return row;
+}
+
+Row cli_rows(const std::string& what, const fs::path& db, const fs::path& query, int runs) {
+  std::vector<double> lat;
+  const auto t0 = Clock::now();
+  int64_t errors = 0;
+  for (int i = 0; i < runs; ++i) {
+    const auto a = Clock::now();
+    const pid_t p = spawn({"recall", "--memory", db.string(), query.string(), "--top", "3", "--json"},
+                          db.parent_path() / "cli.log");
+    int st = 0;
+    waitpid(p, &st, 0);
+    if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) ++errors;
+    else lat.push_back(std::chrono::duration<double, std::milli>(Clock::now() - a).count());
+  }
+  Row r;
+  r.what = what;
+  r.clients = 1;
+  r.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  r.requests = static_cast<int64_t>(lat.size());
+  r.errors = errors;
+  r.p50_ms = pct(lat, 0.5);
+  r.p99_ms = pct(lat, 0.99);
+  return r;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"episodic serve under load beside the CLI recall"};
+  std::string preset_name = "small-32";
+  int clips = 48, rss_episodes = 100000, cli_runs = 5, max_clients = 32;
+  double seconds = 4;
+  app.add_option("--preset", preset_name, "Model preset (random weights: timing only)");
+  app.add_option("--clips", clips, "Episodes in the load memory (synthetic clips)");
+  app.add_option("--seconds", seconds, "Seconds per load row (bounded)");
+  app.add_option("--cli-runs", cli_runs, "CLI recall runs per query kind");
+  app.add_option("--rss-episodes", rss_episodes, "Episodes in the RSS memory (0 = skip)");
+  app.add_option("--max-clients", max_clients, "Largest concurrency (1, 8, 32)");
+  CLI11_PARSE(app, argc, argv);
+
+  const fs::path root = fs::temp_directory_path() / ("serve-bench-" + std::to_string(getpid()));
+  fs::create_directories(root);
+  ModelOptions mo = preset(preset_name);
+  const int size = static_cast<int>(mo.image_size());
+  SynthDatasetOptions so;
+  so.out = root / "synth";
+  so.per_class = std::max(1, clips / 12);
+  so.val_per_class = 0;
+  so.width = so.height = std::max(64, size);
+  so.min_frames = so.max_frames = 24;
+  write_synth_dataset(so);
+  torch::manual_seed(1);
+  CompositeModel model(mo);
+  save_checkpoint(root / "model.pt", model);
+  EpisodeEncoder enc = EpisodeEncoder::load(root / "model.pt");
+  MemorizeOptions memo;
+  const fs::path db = root / "memory.db";
+  memorize({so.out}, enc, db, memo);
+  std::vector<fs::path> videos;
+  for (const auto& f : fs::directory_iterator(so.out / "20bn-something-something-v2")) videos.push_back(f.path());
+  std::sort(videos.begin(), videos.end());
+  const fs::path clip = videos.at(0);
+  const fs::path still = root / "still.png";
+  {
+    SampleOptions s1 = enc.sample_options();
+    s1.frames = 1;
+    s1.width = s1.height = so.width;
+    Clip c = read_clip(clip, s1);
+    cv::Mat rgb(c.height, c.width, CV_8UC3, c.frame(0)), bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    cv::imwrite(still.string(), bgr);
+  }
+  const std::string clip_bytes = read_file(clip), still_bytes = read_file(still);
+  const std::vector<float> latent = MemoryStore::open(db, {true, 30000}).get(1, false)->latent;
+  const std::string latent_body = nlohmann::json({{"latent", latent}, {"top", 3}}).dump();
+
+  std::vector<Row> rows;
+  double ready_small = 0;
+  long rss_small = 0;
+  {
+    Served s(db, root / "serve.log");
+    ready_small = s.ready_s;
+    rss_small = s.rss_kib();
+    std::vector<int> conc;
+    for (int c : {1, 8, 32})
+      if (c <= max_clients) conc.push_back(c);
+    for (int c : conc)
+      rows.push_back(load("serve: recall by latent", s.port, c, seconds, 100000, [&](httplib::Client& cl) {
+        return cl.Post("/v1/recall", latent_body, "application/json");
+      }));
+    for (int c : conc)
+      rows.push_back(load("serve: recall by still image", s.port, c, seconds, 100000, [&](httplib::Client& cl) {
+        return cl.Post("/v1/recall?top=3", still_bytes, "image/png");
+      }));
+    for (int c : conc)
+      rows.push_back(load("serve: recall by clip", s.port, c, seconds, 100000, [&](httplib::Client& cl) {
+        return cl.Post("/v1/recall?top=3", clip_bytes, "video/webm");
+      }));
+  }
+  rows.push_back(cli_rows("CLI recall (one process per query): still image", db, still, cli_runs));
+  rows.push_back(cli_rows("CLI recall (one process per query): clip", db, clip, cli_runs));
+
+  // RSS with a large memory: random latents of the model's size.
+  long rss_big = 0;
+  double ready_big = 0;
+  if (rss_episodes > 0) {
+    const fs::path big = root / "big.db";
+    MemoryStore st = MemoryStore::create_or_open(big, enc.memory_header());
+    std::mt19937 rng(3);
+    std::normal_distribution<float> nd;
+    KeyFrame kf;
+    kf.format = "png";
+    {
+      std::vector<uchar> small;  // a 16x16 key frame: the file stays small
+      cv::imencode(".png", cv::Mat(16, 16, CV_8UC3, cv::Scalar(40, 90, 160)), small);
+      kf.bytes.assign(small.begin(), small.end());
+    }
+    Progress bar("rss memory", rss_episodes, "episodes");
+    for (int64_t done = 0; done < rss_episodes;) {
+      std::vector<NewEpisode> batch;
+      for (int i = 0; i < 2000 && done < rss_episodes; ++i, ++done) {
+        NewEpisode e;
+        e.source = "/bench/clip-" + std::to_string(done) + ".webm";
+        e.clip_id = std::to_string(done);
+        e.label = "class-" + std::to_string(done % 50);
+        e.latent.resize(static_cast<size_t>(enc.latent_dim()));
+        for (float& x : e.latent) x = nd(rng);
+        e.key_frames = {kf};
+        batch.push_back(std::move(e));
+      }
+      st.insert_batch(batch);
+      bar.set(done);
+    }
+    bar.finish();
+    Served s(big, root / "serve-big.log");
+    ready_big = s.ready_s;
+    httplib::Client c("127.0.0.1", s.port);
+    c.Post("/v1/recall", latent_body, "application/json");  // builds the index
+    rss_big = s.rss_kib();
+  }
+
+  std::printf("\nserve_bench: preset %s (latent %lld floats, %dx%d input), memory of %lld episodes, "
+              "loopback, %u cores\n\n",
+              preset_name.c_str(), static_cast<long long>(enc.latent_dim()), size, size,
+              static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()),
+              std::thread::hardware_concurrency());
+  std::printf("| %-48s | %7s | %8s | %9s | %9s | %9s | %6s |\n", "query", "clients", "requests", "req/s",
+              "p50 ms", "p99 ms", "errors");
+  std::printf("|%s|%s|%s|%s|%s|%s|%s|\n", std::string(50, '-').c_str(), std::string(9, '-').c_str(),
+              std::string(10, '-').c_str(), std::string(11, '-').c_str(), std::string(11, '-').c_str(),
+              std::string(11, '-').c_str(), std::string(8, '-').c_str());
+  for (const Row& r : rows)
+    std::printf("| %-48s | %7d | %8lld | %9.1f | %9.2f | %9.2f | %6lld |\n", r.what.c_str(), r.clients,
+                static_cast<long long>(r.requests), static_cast<double>(r.requests) / r.seconds, r.p50_ms,
+                r.p99_ms, static_cast<long long>(r.errors));
+  std::printf("\nserver RSS: %.1f MiB with %lld episodes (ready after %.2f s)", rss_small / 1024.0,
+              static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()), ready_small);
+  if (rss_episodes > 0)
+    std::printf("; %.1f MiB with %d episodes (ready after %.2f s, index built)", rss_big / 1024.0,
+                rss_episodes, ready_big);
+  std::printf("\n");
+  std::error_code ec;
+  fs::remove_all(root, ec);
+  return 0;
+}
