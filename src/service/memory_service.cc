@@ -49,6 +49,7 @@ struct Searcher {
 // The memory as one consistent read: published once, then immutable (the
 // searcher cache is filled lazily under its own mutex).
 struct Snapshot {
+  int64_t seq = 0;                // the memory's change_seq() it holds
   std::string stamp;
   std::vector<Episode> episodes;  // ascending id, no latents / key frames
   std::unordered_map<int64_t, size_t> row;
@@ -56,6 +57,12 @@ struct Snapshot {
 
   mutable std::mutex mu;
   mutable std::map<std::string, std::shared_ptr<const Searcher>> searchers;
+
+  void index_rows() {
+    row.clear();
+    row.reserve(episodes.size());
+    for (size_t i = 0; i < episodes.size(); ++i) row[episodes[i].id] = i;
+  }
 
   std::shared_ptr<const Searcher> searcher(const PcaSpec& spec, Metric metric,
                                            const MemoryStore* blobs) const {
@@ -193,38 +200,26 @@ class EncoderPool {
   const EpisodeEncoder* first_view_ = nullptr;
 };
 
-// Read-only connections for the request threads (one per thread at a time).
-class StorePool {
+// The process's one connection to the memory, used under one mutex. One,
+// because opening another MemoryStore in this process later would close a
+// descriptor of the database file, which drops the process's POSIX locks on
+// it: another process closing the memory could then take it for the last
+// user and delete the WAL under this one's connections (they would stop
+// seeing new commits). Reads on it are short (key frames, metadata, the
+// change sequence); the snapshot serves recalls.
+class StoreGuard {
  public:
-  explicit StorePool(fs::path db) : db_(std::move(db)) {}
   struct Lease {
-    StorePool* pool;
-    std::unique_ptr<MemoryStore> s;
-    ~Lease() {
-      if (s) pool->release(std::move(s));
-    }
-    MemoryStore* operator->() { return s.get(); }
+    std::unique_lock<std::mutex> lk;
+    MemoryStore* s;
+    MemoryStore* operator->() { return s; }
   };
-  Lease acquire() {
-    {
-      std::lock_guard<std::mutex> lk(mu_);
-      if (!free_.empty()) {
-        auto s = std::move(free_.back());
-        free_.pop_back();
-        return {this, std::move(s)};
-      }
-    }
-    return {this, std::make_unique<MemoryStore>(MemoryStore::open(db_, {true, 30000}))};
-  }
+  void set(std::unique_ptr<MemoryStore> s) { store_ = std::move(s); }
+  Lease acquire() { return {std::unique_lock<std::mutex>(mu_), store_.get()}; }
 
  private:
-  void release(std::unique_ptr<MemoryStore> s) {
-    std::lock_guard<std::mutex> lk(mu_);
-    if (free_.size() < 16) free_.push_back(std::move(s));
-  }
-  fs::path db_;
   std::mutex mu_;
-  std::vector<std::unique_ptr<MemoryStore>> free_;
+  std::unique_ptr<MemoryStore> store_;
 };
 
 std::string meta_blob_name(int64_t id) { return "serve/episode/" + std::to_string(id); }
@@ -252,9 +247,8 @@ struct MemoryService::Impl {
   std::unique_ptr<EncoderPool> encoders;
   std::string checkpoint;
   std::string fingerprint;
-  StorePool reads;
-  std::unique_ptr<MemoryStore> poll_store;  // refresh() only, under refresh_mu
-  std::unique_ptr<MemoryStore> writer;      // writes only, under write_mu
+  StoreGuard store;  // every database access, reads and the one writer
+  bool read_only = false;
   std::mutex write_mu, refresh_mu;
 
   mutable std::mutex snap_mu;
@@ -268,7 +262,7 @@ struct MemoryService::Impl {
   std::atomic<bool> stop{false};
   std::thread poller;
 
-  explicit Impl(const ServiceOptions& o) : opt(o), db(o.memory), reads(o.memory) {}
+  explicit Impl(const ServiceOptions& o) : opt(o), db(o.memory) {}
 
   std::shared_ptr<const Snapshot> current() const {
     std::lock_guard<std::mutex> lk(snap_mu);
@@ -276,8 +270,12 @@ struct MemoryService::Impl {
   }
 
   std::shared_ptr<Snapshot> load_snapshot() {
+    auto poll_store = store.acquire();
     for (int attempt = 0;; ++attempt) {
       auto s = std::make_shared<Snapshot>();
+      // change_seq first: a batch committed during the reads is replayed
+      // by the next refresh (additions are applied by id, idempotently).
+      s->seq = poll_store->change_seq();
       s->stamp = poll_store->content_stamp();
       s->episodes = poll_store->list();
       s->table = poll_store->latents();
@@ -289,16 +287,73 @@ struct MemoryService::Impl {
         if (attempt > 20) throw Error("memory '" + db.string() + "' keeps changing while it is read");
         continue;  // a writer committed between the reads: read again
       }
-      for (size_t i = 0; i < s->episodes.size(); ++i) s->row[s->episodes[i].id] = i;
+      s->index_rows();
       return s;
     }
+  }
+
+  // The old snapshot plus the logged changes after it, without reading the
+  // whole memory again. nullptr when the log does not reach back (reload).
+  std::shared_ptr<Snapshot> follow(const Snapshot& old, const MemoryChanges& c) {
+    if (c.reset) return nullptr;
+    std::set<int64_t> removed;
+    std::vector<int64_t> added;
+    for (const MemoryChange& ch : c.changes) {
+      if (ch.removed) {
+        removed.insert(ch.id);
+      } else {
+        removed.erase(ch.id);
+        if (!old.row.count(ch.id)) added.push_back(ch.id);
+      }
+    }
+    auto poll_store = store.acquire();
+    auto s = std::make_shared<Snapshot>();
+    s->seq = c.seq;
+    s->stamp = poll_store->content_stamp();
+    s->table.dim = old.table.dim;
+    const size_t dim = static_cast<size_t>(old.table.dim);
+    for (size_t i = 0; i < old.episodes.size(); ++i) {
+      if (removed.count(old.episodes[i].id)) continue;
+      s->episodes.push_back(old.episodes[i]);
+      s->table.ids.push_back(old.table.ids[i]);
+      s->table.labels.push_back(old.table.labels[i]);
+      if (i < old.table.robots.size()) s->table.robots.push_back(old.table.robots[i]);
+      s->table.data.insert(s->table.data.end(), old.table.data.begin() + static_cast<std::ptrdiff_t>(i * dim),
+                           old.table.data.begin() + static_cast<std::ptrdiff_t>((i + 1) * dim));
+    }
+    std::sort(added.begin(), added.end());
+    added.erase(std::unique(added.begin(), added.end()), added.end());
+    for (int64_t id : added) {
+      auto e = poll_store->get(id, false);
+      if (!e || removed.count(id)) continue;  // removed again later in the log
+      if (!s->episodes.empty() && id < s->episodes.back().id) return nullptr;  // out of order: reload
+      s->table.ids.push_back(id);
+      s->table.labels.push_back(e->label);
+      s->table.robots.push_back(e->robot);
+      s->table.data.insert(s->table.data.end(), e->latent.begin(), e->latent.end());
+      e->latent.clear();
+      e->latent.shrink_to_fit();
+      s->episodes.push_back(std::move(*e));
+    }
+    s->index_rows();
+    return s;
   }
 
   void refresh() {
     std::lock_guard<std::mutex> lk(refresh_mu);
     auto old = current();
-    if (old && poll_store->content_stamp() == old->stamp) return;
-    auto s = load_snapshot();
+    std::shared_ptr<Snapshot> s;
+    if (old) {
+      MemoryChanges c;
+      {
+        auto poll_store = store.acquire();
+        c = poll_store->changes_since(old->seq);
+        if (!c.reset && c.changes.empty() && c.seq == old->seq) return;
+        if (c.reset && poll_store->content_stamp() == old->stamp) return;
+      }
+      s = follow(*old, c);
+    }
+    if (!s) s = load_snapshot();
     std::vector<int64_t> added, removed;
     if (old) {
       std::set_difference(s->table.ids.begin(), s->table.ids.end(), old->table.ids.begin(),
@@ -411,13 +466,13 @@ struct MemoryService::Impl {
     } catch (const Error& e) {
       throw ServiceError(400, "bad_parameter", e.what());
     }
-    auto st = reads.acquire();
-    return s.searcher(spec, metric, st.s.get());
+    auto st = store.acquire();
+    return s.searcher(spec, metric, st.s);
   }
 
   void fill_key_frames(std::vector<RecallMatch>& ms) {
     if (ms.empty()) return;
-    auto st = reads.acquire();
+    auto st = store.acquire();
     for (auto& m : ms) {
       auto e = st->get(m.episode.id, true);
       m.key_frames = e ? static_cast<int>(e->key_frames.size()) : 0;
@@ -498,9 +553,18 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   const MemoryLocator where = parse_memory_locator(d.db.string());
   if (where.is_file() && !fs::exists(d.db, ec))
     throw Error("memory '" + d.db.string() + "' does not exist (episodic memorize creates it)");
-  d.writer = std::make_unique<MemoryStore>(MemoryStore::open(d.db));
-  d.poll_store = std::make_unique<MemoryStore>(MemoryStore::open(d.db, {true, 30000}));
-  d.header = d.writer->header();
+  {
+    std::unique_ptr<MemoryStore> st;
+    try {
+      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db));
+    } catch (const Error&) {
+      // Not writable (permissions, a read-only mount): serve reads only.
+      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, {true, 30000}));
+      d.read_only = true;
+    }
+    d.header = st->header();
+    d.store.set(std::move(st));
+  }
   d.uploads = !d.opt.uploads_dir.empty() ? d.opt.uploads_dir
               : where.is_file()           ? fs::path(d.db.string() + ".uploads")
                                           : fs::path("episodic-uploads");
@@ -515,7 +579,7 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
                   "), which no longer exists; pass --model with that model");
   }
   EpisodeEncoder first = EpisodeEncoder::load(ckpt);
-  check_model_matches(*d.writer, first);
+  check_model_matches(*d.store.acquire().s, first);
   d.checkpoint = fs::absolute(ckpt).string();
   d.fingerprint = first.fingerprint();
   d.encoders = std::make_unique<EncoderPool>(ckpt, d.opt.encoders, std::move(first));
@@ -523,9 +587,16 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   auto svc = std::unique_ptr<MemoryService>(new MemoryService(std::move(impl)));
   Impl* p = svc->impl_.get();
   p->poller = std::thread([p] {
+    const auto period = std::chrono::milliseconds(std::min(20, std::max(10, p->opt.poll_ms)));
+    auto last = std::chrono::steady_clock::now();
     while (!p->stop) {
-      std::this_thread::sleep_for(std::chrono::milliseconds(std::max(10, p->opt.poll_ms)));
+      std::this_thread::sleep_for(period);
       try {
+        // The change sequence is one small read; a full check at least every poll_ms.
+        const bool changed = p->store.acquire()->change_seq() != p->current()->seq;
+        if (!changed && std::chrono::steady_clock::now() - last < std::chrono::milliseconds(p->opt.poll_ms))
+          continue;
+        last = std::chrono::steady_clock::now();
         p->refresh();
       } catch (const std::exception& e) {
         std::fprintf(stderr, "episodic serve: cannot reload the memory: %s\n", e.what());
@@ -601,7 +672,7 @@ EpisodePage MemoryService::list(const ListParams& p) const {
 std::optional<Episode> MemoryService::get(int64_t id, bool with_latent, bool with_key_frames) const {
   auto s = impl_->current();
   if (!s->row.count(id)) return std::nullopt;
-  auto st = impl_->reads.acquire();
+  auto st = impl_->store.acquire();
   auto e = st->get(id, with_key_frames);
   if (!e) {
     // Removed by another process since the snapshot: answer from the snapshot.
@@ -617,7 +688,7 @@ std::optional<Episode> MemoryService::get(int64_t id, bool with_latent, bool wit
 }
 
 nlohmann::json MemoryService::metadata(int64_t id) const {
-  auto st = impl_->reads.acquire();
+  auto st = impl_->store.acquire();
   auto b = st->get_blob(meta_blob_name(id));
   if (!b || b->bytes.empty()) return nullptr;
   auto j = nlohmann::json::parse(b->bytes, nullptr, false);
@@ -625,7 +696,7 @@ nlohmann::json MemoryService::metadata(int64_t id) const {
 }
 
 std::optional<std::string> MemoryService::key_frame_png(int64_t id, int k) const {
-  auto st = impl_->reads.acquire();
+  auto st = impl_->store.acquire();
   auto e = st->get(id, true);
   if (!e || k < 0 || k >= static_cast<int>(e->key_frames.size())) return std::nullopt;
   const KeyFrame& f = e->key_frames[static_cast<size_t>(k)];
@@ -678,24 +749,27 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
     }
   }
   check(cancelled);  // last point to stop: from here the batch is committed whole
+  if (d.read_only)
+    throw ServiceError(409, "read_only", "the memory '" + d.db.string() + "' is open read-only");
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
+    auto writer = d.store.acquire();
     std::vector<NewEpisode> fresh;
     std::vector<size_t> fresh_at;
     std::map<std::string, size_t> first_of_key;
     for (size_t i = 0; i < batch.size(); ++i) {
       const std::string key = source_key(batch[i].source, batch[i].start_s, batch[i].end_s);
-      if (d.writer->contains(key) || first_of_key.count(key)) continue;
+      if (writer->contains(key) || first_of_key.count(key)) continue;
       first_of_key[key] = i;
       fresh_at.push_back(i);
       fresh.push_back(std::move(batch[i]));
     }
-    const std::vector<int64_t> ids = fresh.empty() ? std::vector<int64_t>{} : d.writer->insert_batch(fresh);
+    const std::vector<int64_t> ids = fresh.empty() ? std::vector<int64_t>{} : writer->insert_batch(fresh);
     for (size_t j = 0; j < ids.size(); ++j) {
       if (ids[j] < 0) continue;  // another writer stored this segment first
       items[fresh_at[j]].id = ids[j];
       items[fresh_at[j]].stored = true;
-      d.writer->put_blob(meta_blob_name(ids[j]), {"", meta[fresh_at[j]]});
+      writer->put_blob(meta_blob_name(ids[j]), {"", meta[fresh_at[j]]});
     }
   }
   d.refresh();
@@ -716,11 +790,14 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
 
 bool MemoryService::remove(int64_t id) {
   Impl& d = *impl_;
+  if (d.read_only)
+    throw ServiceError(409, "read_only", "the memory '" + d.db.string() + "' is open read-only");
   bool ok;
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
-    ok = d.writer->remove(id);
-    if (ok && d.writer->get_blob(meta_blob_name(id))) d.writer->put_blob(meta_blob_name(id), {"", ""});
+    auto writer = d.store.acquire();
+    ok = writer->remove(id);
+    if (ok && writer->get_blob(meta_blob_name(id))) writer->put_blob(meta_blob_name(id), {"", ""});
   }
   if (ok) d.refresh();
   return ok;

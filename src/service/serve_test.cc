@@ -458,6 +458,30 @@ TEST_F(Serve, SeesAnotherProcessMemoriseWithinASecond) {
   ASSERT_GE(seen, 0) << "the server never saw the outside episode";
   std::printf("outside memorise seen after %.3f s\n", seen);
   EXPECT_LT(seen, 1.0);
+  const int64_t id = body(c.Get("/v1/episodes?label=from%20outside"))["episodes"][0]["id"];
+  // Its latent is the stored one: a recall by it finds it first.
+  const json e = body(c.Get(("/v1/episodes/" + std::to_string(id) + "?latent=true").c_str()));
+  const json q = {{"latent", e["latent"]}, {"top", 1}, {"label", "from outside"}};
+  EXPECT_EQ(body(c.Post("/v1/recall", q.dump(), "application/json"))["matches"][0]["id"], id);
+  // Another process removes it again.
+  const pid_t rm = spawn({"memory", "remove", mdb.string(), "--id", std::to_string(id)},
+                         root / "outside-remove.log");
+  waitpid(rm, &st, 0);
+  ASSERT_EQ(WEXITSTATUS(st), 0) << read_file(root / "outside-remove.log");
+  const auto t1 = Clock::now();
+  double gone = -1;
+  while (Clock::now() - t1 < std::chrono::seconds(5)) {
+    if (c.Get(("/v1/episodes/" + std::to_string(id)).c_str())->status == 404) {
+      gone = std::chrono::duration<double>(Clock::now() - t1).count();
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_GE(gone, 0) << "the server never saw the outside removal of " << id << "; server log:\n"
+                     << read_file(s.log);
+  std::printf("outside removal seen after %.3f s\n", gone);
+  EXPECT_LT(gone, 1.0);
+  EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
 }
 
 TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
