@@ -129,6 +129,34 @@ int find_socket(const httplib::Request& req) {
   return -1;
 }
 
+int port_of(const sockaddr_storage& s) {
+  if (s.ss_family == AF_INET) return ntohs(reinterpret_cast<const sockaddr_in&>(s).sin_port);
+  if (s.ss_family == AF_INET6) return ntohs(reinterpret_cast<const sockaddr_in6&>(s).sin6_port);
+  return -1;
+}
+
+// The listening socket bound to `port` (a socket without a peer).
+int find_listening_socket(int port) {
+  std::error_code ec;
+  for (const auto& f : fs::directory_iterator("/proc/self/fd", ec)) {
+    int fd = -1;
+    try {
+      fd = std::stoi(f.path().filename().string());
+    } catch (...) {
+      continue;
+    }
+    sockaddr_storage a{}, b{};
+    socklen_t la = sizeof a, lb = sizeof b;
+    if (getsockname(fd, reinterpret_cast<sockaddr*>(&a), &la) != 0 || port_of(a) != port) continue;
+    int listening = 0;
+    socklen_t ll = sizeof listening;
+    if (getsockopt(fd, SOL_SOCKET, SO_ACCEPTCONN, &listening, &ll) == 0 && listening &&
+        getpeername(fd, reinterpret_cast<sockaddr*>(&b), &lb) != 0)
+      return fd;
+  }
+  return -1;
+}
+
 // True once the peer has closed (or reset) the connection.
 Cancelled client_gone(const httplib::Request& req, Metrics& metrics) {
   auto fd = std::make_shared<int>(-2);
@@ -754,6 +782,10 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
 
   const int port = o.port == 0 ? svr.bind_to_any_port(o.host) : (svr.bind_to_port(o.host, o.port) ? o.port : -1);
   if (port < 0) throw Error("cannot listen on " + o.host + ":" + std::to_string(o.port) + " (in use, or no such address)");
+  // cpp-httplib 0.11 listens with a backlog of 5 and has no setting for it;
+  // listen() again on the bound socket sets ours (Linux updates the backlog).
+  if (const int lfd = find_listening_socket(port); lfd < 0 || ::listen(lfd, o.listen_backlog) != 0)
+    throw Error("cannot set the listen backlog of port " + std::to_string(port));
 
   std::atomic<bool> failed{false};
   std::thread loader([&] {

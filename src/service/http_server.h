@@ -48,6 +48,8 @@ struct ServeOptions {
   int max_batch = 256;
   /// Open /v1/events streams (each holds a worker thread).
   int max_event_streams = 4;
+  /// Connections the kernel queues before they are accepted.
+  int listen_backlog = 256;
 };
 
 /// Runs the server until SIGINT or SIGTERM. `on_listening` is called with the
