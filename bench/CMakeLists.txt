@@ -21,3 +21,10 @@ target_link_libraries(recipe_bench PRIVATE episodic_train episodic_eval_model CL
 # memory: the SQLite file against a PostgreSQL server (memorise, recall, followers).
 add_executable(memory_store_bench memory_store_bench.cc)
 target_link_libraries(memory_store_bench PRIVATE episodic_memory CLI11::CLI11)
+
+# service: `episodic serve` under load on loopback beside the CLI recall per query.
+add_executable(serve_bench serve_bench.cc)
+target_link_libraries(serve_bench PRIVATE episodic_memory_model episodic_service PkgConfig::HTTPLIB
+                      CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc)
+target_compile_definitions(serve_bench PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
+add_dependencies(serve_bench episodic)

@@ -129,6 +129,34 @@ int find_socket(const httplib::Request& req) {
   return -1;
 }
 
+int port_of(const sockaddr_storage& s) {
+  if (s.ss_family == AF_INET) return ntohs(reinterpret_cast<const sockaddr_in&>(s).sin_port);
+  if (s.ss_family == AF_INET6) return ntohs(reinterpret_cast<const sockaddr_in6&>(s).sin6_port);
+  return -1;
+}
+
+// The listening socket bound to `port` (a socket without a peer).
+int find_listening_socket(int port) {
+  std::error_code ec;
+  for (const auto& f : fs::directory_iterator("/proc/self/fd", ec)) {
+    int fd = -1;
+    try {
+      fd = std::stoi(f.path().filename().string());
+    } catch (...) {
+      continue;
+    }
+    sockaddr_storage a{}, b{};
+    socklen_t la = sizeof a, lb = sizeof b;
+    if (getsockname(fd, reinterpret_cast<sockaddr*>(&a), &la) != 0 || port_of(a) != port) continue;
+    int listening = 0;
+    socklen_t ll = sizeof listening;
+    if (getsockopt(fd, SOL_SOCKET, SO_ACCEPTCONN, &listening, &ll) == 0 && listening &&
+        getpeername(fd, reinterpret_cast<sockaddr*>(&b), &lb) != 0)
+      return fd;
+  }
+  return -1;
+}
+
 // True once the peer has closed (or reset) the connection.
 Cancelled client_gone(const httplib::Request& req, Metrics& metrics) {
   auto fd = std::make_shared<int>(-2);
@@ -427,9 +455,15 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
       const auto t0 = std::chrono::steady_clock::now();
       try {
         authorize(req, r.access);
+        // The request's folder for uploads: made by the first upload, removed here.
         const fs::path tmp = temp / ("req-" + std::to_string(++request_no));
-        std::optional<TempDir> dir;
-        if (r.access != Access::kOpen) dir.emplace(tmp);
+        struct Cleanup {
+          const fs::path& p;
+          ~Cleanup() {
+            std::error_code ec;
+            fs::remove_all(p, ec);
+          }
+        } cleanup{tmp};
         h(req, res, client_gone(req, metrics), tmp);
       } catch (const ServiceError& e) {
         send_error(res, e.status, e.code, e.what());
@@ -447,6 +481,7 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
 
   // The one upload of a request: the multipart part "file", or the raw body.
   auto one_upload = [&](const httplib::Request& req, const fs::path& tmp) -> Upload {
+    fs::create_directories(tmp);
     if (req.is_multipart_form_data()) {
       const size_t n = req.files.count("file");
       if (n != 1) throw bad("expected one multipart part 'file', got " + std::to_string(n));
@@ -747,6 +782,10 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
 
   const int port = o.port == 0 ? svr.bind_to_any_port(o.host) : (svr.bind_to_port(o.host, o.port) ? o.port : -1);
   if (port < 0) throw Error("cannot listen on " + o.host + ":" + std::to_string(o.port) + " (in use, or no such address)");
+  // cpp-httplib 0.11 listens with a backlog of 5 and has no setting for it;
+  // listen() again on the bound socket sets ours (Linux updates the backlog).
+  if (const int lfd = find_listening_socket(port); lfd < 0 || ::listen(lfd, o.listen_backlog) != 0)
+    throw Error("cannot set the listen backlog of port " + std::to_string(port));
 
   std::atomic<bool> failed{false};
   std::thread loader([&] {
