@@ -75,6 +75,8 @@ CopyStats copy_memory(const std::string& source, const std::string& dest, const 
     n.source = e->source;
     n.start_s = e->start_s;
     n.end_s = e->end_s;
+    n.start_frame = e->start_frame;
+    n.end_frame = e->end_frame;
     n.clip_id = e->clip_id;
     n.label = e->label;
     n.split = e->split;

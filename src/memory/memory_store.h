@@ -57,8 +57,9 @@ namespace episodic {
 /// 'EPIM' — identifies an episodic memory among SQLite files.
 constexpr int32_t kMemoryApplicationId = 0x4550494D;
 /// The schema version this build writes (and the newest it reads).
-/// 1: the first memory; 2: episodes.robot (provenance) and the change log.
-constexpr int kMemorySchemaVersion = 2;
+/// 1: the first memory; 2: episodes.robot (provenance) and the change log;
+/// 3: episodes.start_frame / end_frame (the frame range of a segment).
+constexpr int kMemorySchemaVersion = 3;
 
 /// Where a memory lives: a SQLite file or a PostgreSQL database.
 struct MemoryLocator {
@@ -102,6 +103,9 @@ struct KeyFrame {
 struct NewEpisode {
   std::string source;                    ///< video file or frame folder (absolute)
   std::optional<double> start_s, end_s;  ///< segment
+  /// Frames [start_frame, end_frame) of the source the segment covers, when
+  /// known (episodic watch); not part of the idempotency key.
+  std::optional<int64_t> start_frame, end_frame;
   std::string clip_id;                   ///< the dataset's id, or the file name
   std::string label;                     ///< empty when unknown
   std::string split;                     ///< dataset split, or ""
@@ -118,6 +122,7 @@ struct Episode {
   int64_t id = 0;
   std::string source;
   std::optional<double> start_s, end_s;
+  std::optional<int64_t> start_frame, end_frame;  ///< schema 3; unset when unknown
   std::string clip_id, label, split;
   std::vector<float> latent;           ///< [latent_dim]
   std::string model_fingerprint;

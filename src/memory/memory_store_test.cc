@@ -167,8 +167,13 @@ TYPED_TEST(StoreTest, RoundTripSkipAndRemove) {
     NewEpisode seg = episode(2, 8, "push");
     seg.start_s = 1.5;
     seg.end_s = 3.0;
+    seg.start_frame = 18;
+    seg.end_frame = 36;
     auto ids = s.insert_batch({episode(1, 8, "wave"), seg});
     ASSERT_EQ(ids.size(), 2u);
+    EXPECT_EQ(s.get(ids[1], false)->start_frame, std::optional<int64_t>(18));  // schema 3: the frame range
+    EXPECT_EQ(s.get(ids[1], false)->end_frame, std::optional<int64_t>(36));
+    EXPECT_FALSE(s.get(ids[0], false)->start_frame);
     EXPECT_EQ(s.size(), 2);
     EXPECT_TRUE(s.contains(source_key("/clips/clip1.webm", {}, {})));
     EXPECT_TRUE(s.contains(source_key("/clips/clip2.webm", 1.5, 3.0)));
@@ -265,7 +270,7 @@ TYPED_TEST(StoreTest, NewerSchemaVersionIsRefused) {
   this->backend.set_version(db, 7);
   expect_one_line_error([&] { MemoryStore::open(db); }, redact_locator(db), "schema version 7");
   expect_one_line_error([&] { MemoryStore::open(db, {true, 30000}); }, redact_locator(db),
-                        "this episodic reads versions 1 to 2");
+                        "this episodic reads versions 1 to 3");
 }
 
 TYPED_TEST(StoreTest, BlobsCarryTheirStamp) {
@@ -349,9 +354,9 @@ TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
     EXPECT_EQ(r.schema_version(), 1);
   }
   MemoryStore w = MemoryStore::open(db);
-  EXPECT_EQ(w.schema_version(), 2);
+  EXPECT_EQ(w.schema_version(), kMemorySchemaVersion);
   const auto mig = w.migrations();
-  ASSERT_EQ(mig.size(), 1u);
+  ASSERT_EQ(mig.size(), static_cast<size_t>(kMemorySchemaVersion - 1));
   EXPECT_NE(mig.at("2").find("from version 1"), std::string::npos) << mig.at("2");
   auto e = w.get(7, true);
   ASSERT_TRUE(e);
@@ -651,7 +656,7 @@ TEST(SqliteStore, CheckedInVersion1FileIsReadUnchangedAndMigrated) {
   }
   EXPECT_EQ(read_bytes(db), before) << "a read-only open changed the file";
   MemoryStore w = MemoryStore::open(db);
-  EXPECT_EQ(w.schema_version(), 2);
+  EXPECT_EQ(w.schema_version(), kMemorySchemaVersion);
   ASSERT_EQ(w.migrations().count("2"), 1u);
   std::vector<int64_t> ids;
   for (const Episode& e : w.list()) ids.push_back(e.id);
@@ -665,6 +670,59 @@ TEST(SqliteStore, CheckedInVersion1FileIsReadUnchangedAndMigrated) {
   EXPECT_EQ(w.get_blob("pca/pca:2")->bytes, "BLOBv1");
   EXPECT_EQ(w.content_stamp(), "rev2");  // the migration is not a content change
   EXPECT_EQ(w.insert_batch({episode(9, 6)})[0], 5);  // ids are never reused
+  EXPECT_EQ(w.integrity_check(), "ok");
+}
+
+// A memory file written by the schema-2 code (src/memory/testdata/memory_v2.db:
+// two clips memorised by `episodic memorize`): read as it is when opened
+// read-only, migrated to schema 3 (frame ranges) when opened for writing,
+// every episode unchanged; a frame range then round-trips.
+TEST(SqliteStore, CheckedInVersion2FileIsReadUnchangedAndMigratedToFrameRanges) {
+  TempDir dir;
+  const auto db = dir / "v2.db";
+  std::filesystem::copy_file(std::filesystem::path(EPISODIC_TESTDATA) / "memory_v2.db", db);
+  const std::string before = read_bytes(db);
+  std::vector<Episode> old;
+  std::vector<std::vector<float>> old_latents;
+  {
+    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    EXPECT_EQ(r.schema_version(), 2);
+    old = r.list();
+    ASSERT_EQ(old.size(), 2u);
+    for (const Episode& e : old) {
+      EXPECT_FALSE(e.start_frame);
+      EXPECT_FALSE(e.end_frame);
+      old_latents.push_back(r.get(e.id, false)->latent);
+    }
+  }
+  EXPECT_EQ(read_bytes(db), before) << "a read-only open changed the file";
+  MemoryStore w = MemoryStore::open(db);
+  EXPECT_EQ(w.schema_version(), 3);
+  ASSERT_EQ(w.migrations().count("3"), 1u);
+  EXPECT_NE(w.migrations().at("3").find("from version 2"), std::string::npos);
+  const auto now = w.list();
+  ASSERT_EQ(now.size(), old.size());
+  for (size_t i = 0; i < now.size(); ++i) {
+    EXPECT_EQ(now[i].id, old[i].id);
+    EXPECT_EQ(now[i].source, old[i].source);
+    EXPECT_EQ(now[i].label, old[i].label);
+    EXPECT_EQ(now[i].created_at, old[i].created_at);
+    EXPECT_FALSE(now[i].start_frame);
+    EXPECT_EQ(w.get(now[i].id, false)->latent, old_latents[i]);
+  }
+  NewEpisode n;
+  n.source = "/streams/long.webm";
+  n.start_s = 3.0;
+  n.end_s = 6.0;
+  n.start_frame = 36;
+  n.end_frame = 72;
+  n.clip_id = "long.webm@3.00-6.00";
+  n.latent = old_latents[0];
+  const int64_t id = w.insert_batch({n})[0];
+  const auto e = w.get(id, false);
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->start_frame, std::optional<int64_t>(36));
+  EXPECT_EQ(e->end_frame, std::optional<int64_t>(72));
   EXPECT_EQ(w.integrity_check(), "ok");
 }
 

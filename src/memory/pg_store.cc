@@ -76,6 +76,10 @@ CREATE TABLE changes (
 CREATE INDEX changes_seq ON changes(seq);
 INSERT INTO meta(key, value) SELECT 'changes_from', value FROM meta WHERE key = 'revision';
 )sql"},
+    {3, R"sql(
+ALTER TABLE episodes ADD COLUMN start_frame BIGINT;
+ALTER TABLE episodes ADD COLUMN end_frame BIGINT;
+)sql"},
 };
 
 int hex_value(char c) {
@@ -256,7 +260,8 @@ class PgStore final : public MemoryStore::Impl {
   std::string columns() const {
     return std::string("id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
                        "created_at, ") +
-           (version >= 2 ? "robot" : "'' AS robot");
+           (version >= 2 ? "robot" : "'' AS robot") +
+           (version >= 3 ? ", start_frame, end_frame" : ", NULL AS start_frame, NULL AS end_frame");
   }
   static Episode episode_from_row(const pqxx::row& r) {
     Episode e;
@@ -270,6 +275,8 @@ class PgStore final : public MemoryStore::Impl {
     e.model_fingerprint = r[7].c_str();
     e.created_at = r[8].c_str();
     e.robot = r[9].c_str();
+    if (!r[10].is_null()) e.start_frame = r[10].as<int64_t>();
+    if (!r[11].is_null()) e.end_frame = r[11].as<int64_t>();
     return e;
   }
 
@@ -339,7 +346,7 @@ class PgStore final : public MemoryStore::Impl {
       std::string latents;
       latents.reserve(todo.size() * latent_bytes);
       std::string id_a = "{", key_a = "{", src_a = "{", st_a = "{", en_a = "{", cid_a = "{",
-                  lab_a = "{", spl_a = "{", cat_a = "{", rob_a = "{", added = "{";
+                  lab_a = "{", spl_a = "{", cat_a = "{", rob_a = "{", sf_a = "{", ef_a = "{", added = "{";
       std::vector<std::pair<int64_t, const KeyFrame*>> frames;
       for (size_t n = 0; n < todo.size(); ++n) {
         const NewEpisode& e = batch[todo[n]];
@@ -354,6 +361,8 @@ class PgStore final : public MemoryStore::Impl {
         spl_a += sep + array_text(e.split);
         cat_a += sep + array_text(e.created_at.empty() ? now : e.created_at);
         rob_a += sep + array_text(e.robot);
+        sf_a += sep + (e.start_frame ? std::to_string(*e.start_frame) : std::string("NULL"));
+        ef_a += sep + (e.end_frame ? std::to_string(*e.end_frame) : std::string("NULL"));
         added += sep + std::to_string(ids[todo[n]]);
         latents.append(reinterpret_cast<const char*>(e.latent.data()), latent_bytes);
         for (const KeyFrame& f : e.key_frames) frames.push_back({ids[todo[n]], &f});
@@ -362,16 +371,16 @@ class PgStore final : public MemoryStore::Impl {
       const pqxx::binarystring latent_bin(latents.data(), latents.size());
       const pqxx::result inserted = w.exec_params(
           "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
-          "latent, model_fingerprint, created_at, robot) "
+          "latent, model_fingerprint, created_at, robot, start_frame, end_frame) "
           "SELECT u.id, u.sk, u.src, u.st, u.en, u.cid, u.lab, u.spl, "
           "substring($11::bytea FROM ((u.ord - 1) * $12 + 1)::integer FOR $12::integer), $13, "
-          "u.cat, u.rob "
+          "u.cat, u.rob, u.sf, u.ef "
           "FROM unnest($1::bigint[], $2::text[], $3::text[], $4::float8[], $5::float8[], "
-          "$6::text[], $7::text[], $8::text[], $9::text[], $10::text[]) WITH ORDINALITY "
-          "AS u(id, sk, src, st, en, cid, lab, spl, cat, rob, ord) ORDER BY u.ord",
+          "$6::text[], $7::text[], $8::text[], $9::text[], $10::text[], $14::bigint[], $15::bigint[]) "
+          "WITH ORDINALITY AS u(id, sk, src, st, en, cid, lab, spl, cat, rob, sf, ef, ord) ORDER BY u.ord",
           id_a + "}", key_a + "}", src_a + "}", st_a + "}", en_a + "}", cid_a + "}", lab_a + "}",
           spl_a + "}", cat_a + "}", rob_a + "}", latent_bin, static_cast<int64_t>(latent_bytes),
-          header.model_fingerprint);
+          header.model_fingerprint, sf_a + "}", ef_a + "}");
       if (inserted.affected_rows() != todo.size())
         throw Error(what() + ": stored " + std::to_string(inserted.affected_rows()) + " of " +
                     std::to_string(todo.size()) + " new episodes");
@@ -410,7 +419,7 @@ class PgStore final : public MemoryStore::Impl {
           w.exec_params("SELECT " + columns() + ", latent FROM episodes WHERE id = $1", id);
       if (r.empty()) return std::nullopt;
       Episode e = episode_from_row(r[0]);
-      e.latent = decode_latent(bytes(r[0][10]), e.id);
+      e.latent = decode_latent(bytes(r[0][12]), e.id);
       if (with_key_frames)
         for (const auto& k : w.exec_params("SELECT frame_index, format, image FROM key_frames "
                                            "WHERE episode_id = $1 ORDER BY frame_index",

@@ -66,6 +66,10 @@ CREATE TABLE changes (
 CREATE INDEX changes_seq ON changes(seq);
 INSERT INTO meta(key, value) SELECT 'changes_from', value FROM meta WHERE key = 'revision';
 )sql"},
+    {3, R"sql(
+ALTER TABLE episodes ADD COLUMN start_frame INTEGER;
+ALTER TABLE episodes ADD COLUMN end_frame INTEGER;
+)sql"},
 };
 
 std::string sql_error(sqlite3* db) {
@@ -94,6 +98,9 @@ class Stmt {
     return ok(v ? sqlite3_bind_double(st_, i, *v) : sqlite3_bind_null(st_, i));
   }
   Stmt& bind_null(int i) { return ok(sqlite3_bind_null(st_, i)); }
+  Stmt& bind(int i, std::optional<int64_t> v) {
+    return ok(v ? sqlite3_bind_int64(st_, i, *v) : sqlite3_bind_null(st_, i));
+  }
   Stmt& bind_blob(int i, const void* p, size_t n) {
     return ok(sqlite3_bind_blob(st_, i, n ? p : "", static_cast<int>(n), SQLITE_TRANSIENT));
   }
@@ -200,7 +207,8 @@ class SqliteStore final : public MemoryStore::Impl {
   std::string columns() const {
     return std::string("id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
                        "created_at, ") +
-           (version >= 2 ? "robot" : "'' AS robot");
+           (version >= 2 ? "robot" : "'' AS robot") +
+           (version >= 3 ? ", start_frame, end_frame" : ", NULL AS start_frame, NULL AS end_frame");
   }
   static Episode episode_from_row(Stmt& s) {
     Episode e;
@@ -214,6 +222,8 @@ class SqliteStore final : public MemoryStore::Impl {
     e.model_fingerprint = s.text(7);
     e.created_at = s.text(8);
     e.robot = s.text(9);
+    if (!s.is_null(10)) e.start_frame = s.i64(10);
+    if (!s.is_null(11)) e.end_frame = s.i64(11);
     return e;
   }
 
@@ -236,8 +246,8 @@ class SqliteStore final : public MemoryStore::Impl {
       const int64_t seq = bump_revision();
       Stmt ins(db,
                "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, "
-               "split, latent, model_fingerprint, created_at, robot) "
-               "VALUES(?,?,?,?,?,?,?,?,?,?,?,?) ON CONFLICT(source_key) DO NOTHING",
+               "split, latent, model_fingerprint, created_at, robot, start_frame, end_frame) "
+               "VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?) ON CONFLICT(source_key) DO NOTHING",
                file);
       Stmt kf(db, "INSERT INTO key_frames(episode_id, frame_index, format, image) VALUES(?,?,?,?)",
               file);
@@ -258,7 +268,9 @@ class SqliteStore final : public MemoryStore::Impl {
             .bind_blob(9, e.latent.data(), e.latent.size() * sizeof(float))
             .bind(10, header.model_fingerprint)
             .bind(11, e.created_at.empty() ? now : e.created_at)
-            .bind(12, e.robot);
+            .bind(12, e.robot)
+            .bind(13, e.start_frame)
+            .bind(14, e.end_frame);
         ins.step();
         if (sqlite3_changes(db) == 0) {  // already stored
           ids.push_back(-1);
@@ -283,7 +295,7 @@ class SqliteStore final : public MemoryStore::Impl {
     s.bind(1, id);
     if (!s.step()) return std::nullopt;
     Episode e = episode_from_row(s);
-    e.latent = decode_latent(s.blob(10), e.id);
+    e.latent = decode_latent(s.blob(12), e.id);
     if (with_key_frames) {
       Stmt k(db,
              "SELECT frame_index, format, image FROM key_frames WHERE episode_id = ? "

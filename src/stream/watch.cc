@@ -175,6 +175,8 @@ WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::p
       e.source = st.source;
       e.start_s = ev.start_s;
       e.end_s = ev.end_s;
+      e.start_frame = ev.start_frame;
+      e.end_frame = ev.end_frame;
       e.clip_id = stem + "@" + fmt_s(ev.start_s) + "-" + fmt_s(ev.end_s);
       e.label = opt.label;
       e.key_frames = make_key_frames(j.clip, opt.key_frames);

@@ -143,6 +143,8 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   EXPECT_EQ(e->key_frames.size(), 3u);
   EXPECT_EQ(seen[3].start_frame, 36);  // 12 fps
   EXPECT_EQ(seen[3].end_frame, 60);
+  EXPECT_EQ(e->start_frame, std::optional<int64_t>(36));  // stored (schema 3)
+  EXPECT_EQ(e->end_frame, std::optional<int64_t>(60));
   // The latent is the one memorize stores for that segment (up to the float
   // rounding of another batch size), under memorize's key.
   SampleOptions so = enc.sample_options();
