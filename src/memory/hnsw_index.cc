@@ -8,6 +8,7 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <random>
 
 #include "memory/latent_index.h"
 #include "util/error.h"
@@ -126,24 +127,56 @@ void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
                 " vectors: " + e.what());
   }
   const bool cosine = metric_ == Metric::kCosine;
-  // The first vector alone, so that the others have an entry point.
-  int64_t start = 0;
-  auto insert = [&](int64_t i, std::vector<float>& v) {
+  auto insert = [&](int64_t i, int level, std::vector<float>& v) {
     v.assign(x + i * dim_, x + (i + 1) * dim_);
     if (cosine) normalize_rows(v.data(), 1, dim_);
-    g.addPoint(v.data(), static_cast<hnswlib::labeltype>(ids[i]));
+    g.addPoint(v.data(), static_cast<hnswlib::labeltype>(ids[i]), level);
   };
-  if (g.cur_element_count == 0) {
+  // hnswlib 0.6 reads the entry point and the top level without a lock while
+  // another insert may be raising them, so parallel inserts can walk a node
+  // on a layer it does not have (a heap overrun). The layers are therefore
+  // drawn here, from hnswlib's distribution and a seeded generator: every
+  // vector that raises the top level is inserted alone first, the others in
+  // parallel with their layer given (hnswlib draws its own only when given
+  // layer 0: with its multiplier at 0 that draw is 0 too).
+  std::mt19937_64 rng(options_.seed ^ (0x9E3779B97F4A7C15ull * (g.cur_element_count + 1)));
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  std::vector<int> level(static_cast<size_t>(n));
+  for (auto& l : level)
+    l = static_cast<int>(std::min(-std::log(1.0 - uni(rng)) * g.mult_, 30.0));
+  const double mult = g.mult_;
+  g.mult_ = 0;
+  try {
+    std::vector<char> done(static_cast<size_t>(n), 0);
     std::vector<float> v;
-    insert(0, v);
-    start = 1;
-  }
-#pragma omp parallel if (n - start >= 16)
-  {
-    std::vector<float> v;
+    int top = g.cur_element_count == 0 ? -1 : g.maxlevel_;
+    for (int64_t i = 0; i < n; ++i)
+      if (level[i] > top) {
+        insert(i, level[i], v);
+        top = level[i];
+        done[i] = 1;
+      }
+    std::exception_ptr error;
+#pragma omp parallel if (n >= 16)
+    {
+      std::vector<float> mine;
 #pragma omp for schedule(dynamic, 8)
-    for (int64_t i = start; i < n; ++i) insert(i, v);
+      for (int64_t i = 0; i < n; ++i) {
+        if (done[i]) continue;
+        try {
+          insert(i, level[i], mine);
+        } catch (...) {
+#pragma omp critical
+          if (!error) error = std::current_exception();
+        }
+      }
+    }
+    if (error) std::rethrow_exception(error);
+  } catch (const std::exception& e) {
+    g.mult_ = mult;
+    throw Error(std::string("hnsw index: adding vectors failed: ") + e.what());
   }
+  g.mult_ = mult;
 }
 
 int64_t HnswIndex::remove(const int64_t* ids, int64_t n) {
