@@ -84,6 +84,9 @@ struct ClipResult {
 
 /// Reads a video file (mp4/webm/avi/mkv/mov) or a folder of jpg/png frames
 /// (sorted numerically) and samples `opt.frames` frames equally spaced.
+/// Videos are decoded with FFmpeg's libraries directly, converting and
+/// resizing only the frames kept; a segment that starts after 2 s is reached
+/// by seeking to the key frame before it. Frame folders use OpenCV.
 /// Decodes the source once: decoded frames are counted as they come (the
 /// frame count a container reports is only used as a hint, it is often
 /// wrong) and only candidate frames are kept, resized to the output size.

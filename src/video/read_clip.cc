@@ -1,14 +1,22 @@
+extern "C" {
+#include <libavcodec/avcodec.h>
+#include <libavformat/avformat.h>
+#include <libavutil/imgutils.h>
+#include <libavutil/log.h>
+#include <libswscale/swscale.h>
+}
+
 #include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <limits>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <cstdlib>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 #include <set>
 #include <sstream>
 
@@ -157,6 +165,144 @@ ClipResult sample_folder(const std::vector<fs::path>& images, const SampleOption
 
 // ---------------------------------------------------------------- video files
 
+// A video decoded with FFmpeg's libraries directly: frames stay in the
+// decoder's own format (reference-counted AVFrames, no copy) and only the
+// frames a request keeps are converted to BGR, so a clip costs little more
+// than `ffmpeg -f null`. Segments inside long videos are reached by seeking
+// to the key frame before them instead of decoding from the start.
+using FramePtr = std::shared_ptr<AVFrame>;
+
+class AvReader {
+ public:
+  ~AvReader() {
+    if (sws_) sws_freeContext(sws_);
+    avcodec_free_context(&dec_);
+    avformat_close_input(&fmt_);
+    av_packet_free(&pkt_);
+  }
+  bool open(const fs::path& path, std::string& why) {
+    if (avformat_open_input(&fmt_, path.c_str(), nullptr, nullptr) < 0) {
+      why = "fails to decode: not a video that FFmpeg can open";
+      return false;
+    }
+    if (avformat_find_stream_info(fmt_, nullptr) < 0) {
+      why = "fails to decode: FFmpeg finds no stream information";
+      return false;
+    }
+    const AVCodec* codec = nullptr;
+    stream_ = av_find_best_stream(fmt_, AVMEDIA_TYPE_VIDEO, -1, -1, &codec, 0);
+    if (stream_ < 0 || codec == nullptr) {
+      why = "fails to decode: no video stream FFmpeg can decode";
+      return false;
+    }
+    AVStream* st = fmt_->streams[stream_];
+    dec_ = avcodec_alloc_context3(codec);
+    if (!dec_ || avcodec_parameters_to_context(dec_, st->codecpar) < 0) {
+      why = "fails to decode: cannot set up the decoder";
+      return false;
+    }
+    dec_->thread_count = 0;  // FFmpeg's choice, as the ffmpeg tool
+    if (avcodec_open2(dec_, codec, nullptr) < 0) {
+      why = "fails to decode: cannot open the " + std::string(codec->name) + " decoder";
+      return false;
+    }
+    pkt_ = av_packet_alloc();
+    tb_ = av_q2d(st->time_base);
+    AVRational r = st->avg_frame_rate.num > 0 ? st->avg_frame_rate : st->r_frame_rate;
+    fps_ = r.num > 0 && r.den > 0 ? av_q2d(r) : 0;
+    start_ = st->start_time != AV_NOPTS_VALUE ? st->start_time * tb_ : 0;
+    if (st->nb_frames > 0) {
+      frames_ = static_cast<double>(st->nb_frames);
+    } else if (fps_ > 0) {
+      double d = st->duration != AV_NOPTS_VALUE ? st->duration * tb_
+                 : fmt_->duration != AV_NOPTS_VALUE ? fmt_->duration / double(AV_TIME_BASE) : 0;
+      frames_ = d * fps_;
+    }
+    return true;
+  }
+  double fps() const { return fps_; }
+  double frame_count() const { return frames_; }  // the container's estimate, 0 = unknown
+
+  // Seeks to the key frame at or before `t` seconds (stream time from its
+  // start). False when the container cannot seek.
+  bool seek(double t) {
+    const int64_t ts = static_cast<int64_t>((t + start_) / tb_);
+    if (av_seek_frame(fmt_, stream_, ts, AVSEEK_FLAG_BACKWARD) < 0) return false;
+    avcodec_flush_buffers(dec_);
+    eof_ = false;
+    return true;
+  }
+
+  // The next decoded frame (nullptr at the end); `ts` its time in seconds
+  // from the stream's start (NaN when it carries none). `error` is set when
+  // the stream is damaged in a way the decoder reports.
+  FramePtr next(double& ts, bool& error) {
+    error = false;
+    for (;;) {
+      FramePtr f(av_frame_alloc(), [](AVFrame* p) { av_frame_free(&p); });
+      int rc = avcodec_receive_frame(dec_, f.get());
+      if (rc == 0) {
+        const int64_t pts = f->best_effort_timestamp;
+        ts = pts == AV_NOPTS_VALUE ? std::numeric_limits<double>::quiet_NaN() : pts * tb_ - start_;
+        return f;
+      }
+      if (rc == AVERROR_EOF) return nullptr;
+      if (rc != AVERROR(EAGAIN)) {
+        error = true;
+        return nullptr;
+      }
+      if (eof_) return nullptr;
+      // Feed the next packet of our stream.
+      for (;;) {
+        rc = av_read_frame(fmt_, pkt_);
+        if (rc < 0) {
+          eof_ = true;
+          avcodec_send_packet(dec_, nullptr);  // drain
+          break;
+        }
+        if (pkt_->stream_index != stream_) {
+          av_packet_unref(pkt_);
+          continue;
+        }
+        rc = avcodec_send_packet(dec_, pkt_);
+        av_packet_unref(pkt_);
+        if (rc < 0 && rc != AVERROR(EAGAIN)) ++bad_packets_;
+        break;
+      }
+    }
+  }
+  int bad_packets() const { return bad_packets_; }
+
+  // BGR at the frame's own size (for fit()).
+  cv::Mat to_bgr(const AVFrame& f) {
+    // libswscale's vector code writes whole blocks and may pass the end of a
+    // row: rows 64-byte aligned, and spare rows below.
+    const int row = (f.width * 3 + 63) / 64 * 64;
+    cv::Mat buf(f.height + 2, row + 64, CV_8UC1);
+    cv::Mat out = buf(cv::Rect(0, 0, f.width * 3, f.height)).reshape(3);
+    sws_ = sws_getCachedContext(sws_, f.width, f.height, static_cast<AVPixelFormat>(f.format),
+                                f.width, f.height, AV_PIX_FMT_BGR24, SWS_BICUBIC, nullptr,
+                                nullptr, nullptr);
+    if (!sws_) throw Error("cannot convert frames of pixel format " + std::to_string(f.format));
+    uint8_t* dst[4] = {out.data, nullptr, nullptr, nullptr};
+    int stride[4] = {static_cast<int>(out.step[0]), 0, 0, 0};
+    sws_scale(sws_, f.data, f.linesize, 0, f.height, dst, stride);
+    return out;
+  }
+
+ private:
+  AVFormatContext* fmt_ = nullptr;
+  AVCodecContext* dec_ = nullptr;
+  AVPacket* pkt_ = nullptr;
+  SwsContext* sws_ = nullptr;
+  int stream_ = -1;
+  double tb_ = 0, fps_ = 0, frames_ = 0, start_ = 0;
+  bool eof_ = false;
+  int bad_packets_ = 0;
+};
+
+size_t frame_bytes_bgr(const AVFrame& f) { return static_cast<size_t>(f.width) * f.height * 3; }
+
 // One sampling request during a decoding pass.
 struct Request {
   SampleOptions opt;
@@ -167,10 +313,12 @@ struct Request {
   size_t budget_frames = 0;
   // Candidate intervals [lo_i, hi_i] per output frame for counts near the estimate.
   std::vector<std::pair<int, int>> windows;
-  // Segment-relative index -> BGR frame: as decoded while keep_all (resizing
-  // only the picked frames at the end is the cheaper path for short clips),
-  // fitted to the output size otherwise.
+  // Segment-relative index -> frame: as decoded (the decoder's own picture,
+  // not converted) while keep_all, so that only the picked frames are
+  // converted and resized at the end of the pass (the cheaper path for short
+  // clips); BGR fitted to the output size otherwise.
   std::map<int, cv::Mat> kept;
+  std::map<int, FramePtr> raw;
   size_t raw_bytes = 0;  // bytes of the decoded frames kept while keep_all
   std::set<int> exact;          // second pass: exactly these
   ClipResult result;
@@ -248,8 +396,7 @@ void finish_request(Request& r, const fs::path& source) {
     }
   Clip c = make_clip(r.opt);
   for (int t = 0; t < n; ++t) {
-    const cv::Mat& f = r.kept.at(idx[t]);
-    put_frame(c, t, (r.keep_all && r.exact.empty()) ? fit(f, r.opt) : f);
+    put_frame(c, t, r.kept.at(idx[t]));
     c.source_frame_index[t] = r.first_abs + idx[t];
   }
   r.kept.clear();
@@ -262,96 +409,96 @@ void finish_request(Request& r, const fs::path& source) {
 bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_pass,
                  std::string& why) {
   // FFmpeg's own messages about a damaged file duplicate the reason returned
-  // here; keep them off the terminal unless the user asked for a log level.
+  // here; keep them off the terminal.
   static std::once_flag quiet_ffmpeg;
-  std::call_once(quiet_ffmpeg, [] { ::setenv("OPENCV_FFMPEG_LOGLEVEL", "0", 0); });
-  cv::VideoCapture cap;
-  try {
-    cap.open(source.string(), cv::CAP_FFMPEG);
-  } catch (const cv::Exception& e) {
-    why = std::string("fails to decode: ") + e.what();
-    return false;
-  }
-  if (!cap.isOpened()) {
-    why = "fails to decode: not a video that FFmpeg can open";
-    return false;
-  }
-  const double fps = cap.get(cv::CAP_PROP_FPS);
-  const double est_total = cap.get(cv::CAP_PROP_FRAME_COUNT);
+  std::call_once(quiet_ffmpeg, [] {
+    if (!std::getenv("EPISODIC_FFMPEG_LOG")) av_log_set_level(AV_LOG_QUIET);
+  });
+  AvReader in;
+  if (!in.open(source, why)) return false;
+  const double fps = in.fps();
+  const double est_total = in.frame_count();
   const double duration = (fps > 0 && est_total > 0) ? est_total / fps : 0;
-  double stop_at = 0;
+  double stop_at = 0, first_start = std::numeric_limits<double>::infinity();
   bool any_whole = false;
   for (auto& r : reqs) {
     if (r.done) continue;
     if (first_pass) setup_windows(r, fps, est_total, duration);
     r.count = 0;
     r.first_abs = -1;
+    r.kept.clear();
+    r.raw.clear();
+    r.raw_bytes = 0;
+    first_start = std::min(first_start, r.start);
     if (std::isfinite(r.end)) stop_at = std::max(stop_at, r.end);
     else any_whole = true;
   }
   const double step = fps > 0 ? 1.0 / fps : 1.0 / 25;
-  double prev_ts = -1;
-  cv::Mat frame;
+  // Segments that start well into the video: seek to the key frame before the
+  // earliest one (frame indices then follow from the timestamps, which needs
+  // a frame rate); decoding from the start is kept for the rest.
   int abs_index = 0;
+  bool sought = false;
+  if (fps > 0 && std::isfinite(first_start) && first_start > 2.0 && in.seek(first_start - 1.0))
+    sought = true;
+  double prev_ts = -1;
+  int decoded = 0;
   for (;; ++abs_index) {
-    bool ok = false;
-    try {
-      ok = cap.grab();
-    } catch (const cv::Exception&) {
-      ok = false;
-    }
-    if (!ok) break;
-    double ts = cap.get(cv::CAP_PROP_POS_MSEC) / 1000.0;
-    if (abs_index > 0 && !(ts > prev_ts)) ts = prev_ts + step;  // missing or repeated pts
+    double ts = 0;
+    bool error = false;
+    FramePtr frame = in.next(ts, error);
+    if (!frame) break;
+    ++decoded;
+    if (sought && decoded == 1 && std::isfinite(ts))
+      abs_index = std::max(0, static_cast<int>(std::lround(ts * fps)));
+    if (!std::isfinite(ts) || (decoded > 1 && !(ts > prev_ts))) ts = prev_ts + step;  // missing or repeated pts
+    if (decoded == 1 && !std::isfinite(ts)) ts = 0;
     prev_ts = ts;
     if (!any_whole && ts >= stop_at) break;
-    bool retrieved = false;
+    cv::Mat bgr;  // converted once per frame, when a request needs it fitted
     for (auto& r : reqs) {
       if (r.done || ts < r.start - 1e-6 || ts >= r.end - 1e-6) continue;
       int k = r.count++;
       if (r.first_abs < 0) r.first_abs = abs_index;
       if (!r.wants(k)) continue;
-      if (!retrieved) {
-        retrieved = cap.retrieve(frame) && !frame.empty();
-        if (!retrieved) {
-          // The packet was grabbed but could not be turned into a picture.
-          why = "fails to decode: frame " + std::to_string(abs_index) + " cannot be decoded";
-          return false;
-        }
-      }
       if (r.keep_all && r.exact.empty()) {
-        r.kept.emplace(k, frame.clone());
-        r.raw_bytes += frame.total() * frame.elemSize();
+        r.raw.emplace(k, frame);
+        r.raw_bytes += frame_bytes_bgr(*frame);
         if (r.raw_bytes > r.opt.decode_memory_bytes) {
           // Over budget: from now on keep only candidates near the estimate,
           // fitted to the output size.
           r.keep_all = false;
-          for (auto it = r.kept.begin(); it != r.kept.end();) {
-            if (r.candidate(it->first) || it->first == k) {
-              it->second = fit(it->second, r.opt);
-              ++it;
-            } else {
-              it = r.kept.erase(it);
-            }
-          }
+          for (auto& [i, f] : r.raw)
+            if (r.candidate(i) || i == k) r.kept.emplace(i, fit(in.to_bgr(*f), r.opt));
+          r.raw.clear();
         }
       } else {
-        r.kept.emplace(k, fit(frame, r.opt));
+        if (bgr.empty()) bgr = in.to_bgr(*frame);
+        r.kept.emplace(k, fit(bgr, r.opt));
       }
     }
   }
-  if (abs_index == 0) {
+  if (decoded == 0 && !sought) {  // after a seek past the end: segments with no frames
     why = "fails to decode: no frame could be decoded";
     return false;
   }
   // A stream that stops far before the frame count its header announces is
   // a truncated or damaged file (small deviations of the count are normal).
-  if (any_whole && est_total > 8 && abs_index < 0.75 * est_total - 1) {
+  if (any_whole && !sought && est_total > 8 && abs_index < 0.75 * est_total - 1) {
     std::ostringstream os;
     os << "fails to decode: the stream ends after " << abs_index << " of the "
        << static_cast<long long>(est_total) << " frames its header announces (truncated file?)";
     why = os.str();
     return false;
+  }
+  // The frames still held as decoded: convert the picked ones only.
+  for (auto& r : reqs) {
+    if (r.done || r.raw.empty()) continue;
+    if (r.count >= r.opt.frames)
+      for (int k : sample_frame_indices(r.count, r.opt.frames))
+        if (auto it = r.raw.find(k); it != r.raw.end() && !r.kept.count(k))
+          r.kept.emplace(k, fit(in.to_bgr(*it->second), r.opt));
+    r.raw.clear();
   }
   return true;
 }

@@ -194,6 +194,41 @@ TEST(ReadClip, WrongOrMissingFrameCountStillSamplesExactly) {
   }
 }
 
+TEST(ReadClip, SegmentsLateInAVideoAreReachedBySeeking) {
+  // 20 s at 12 fps with a key frame every second (as ActivityNet videos): a
+  // segment from 12.5 s is read from the key frame before it, and its frame
+  // indices and pixels are those of the whole video.
+  fs::path dir = temp_dir("seek");
+  Clip src = numbered_clip(240, 16, 16);
+  std::ofstream(dir / "raw.rgb", std::ios::binary)
+      .write(reinterpret_cast<const char*>(src.rgb.data()), src.rgb.size());
+  std::string cmd = ffmpeg_binary() + " -nostdin -loglevel error -y -f rawvideo -pix_fmt rgb24 -s 16x16 -r 12 -i '" +
+                    (dir / "raw.rgb").string() + "' -c:v libvpx-vp9 -crf 10 -b:v 0 -g 12 -pix_fmt yuv420p '" +
+                    (dir / "long.webm").string() + "'";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  SampleOptions o;
+  o.frames = 6, o.height = o.width = 16;
+  o.start_s = 12.5, o.end_s = 17.0;  // frames 150..203
+  SampleOptions whole = o;
+  whole.start_s.reset(), whole.end_s.reset();
+  SampleOptions past = o;
+  past.start_s = 30.0, past.end_s = 40.0;
+  auto r = read_clips(dir / "long.webm", {o});
+  ASSERT_TRUE(r[0].clip) << r[0].reason;
+  std::vector<int> expect;
+  for (int k : indices_for(54, 6)) expect.push_back(150 + k);
+  EXPECT_EQ(r[0].clip->source_frame_index, expect);
+  expect_frames_match_indices(*r[0].clip, 10.0);
+  // Together with a request of the whole video (decoded from the start).
+  auto both = read_clips(dir / "long.webm", {o, whole});
+  ASSERT_TRUE(both[0].clip && both[1].clip);
+  EXPECT_EQ(both[0].clip->source_frame_index, expect);
+  EXPECT_EQ(both[1].clip->source_frame_index, indices_for(240, 6));
+  auto none = read_clips(dir / "long.webm", {past});
+  EXPECT_FALSE(none[0].clip);
+  EXPECT_NE(none[0].reason.find("has no frames"), std::string::npos) << none[0].reason;
+}
+
 TEST(ReadClip, FrameFolderIsSortedNumerically) {
   fs::path dir = temp_dir("folder");
   fs::create_directories(dir / "f");
