@@ -21,3 +21,7 @@ target_link_libraries(recipe_bench PRIVATE episodic_train episodic_eval_model CL
 # memory: the SQLite file against a PostgreSQL server (memorise, recall, followers).
 add_executable(memory_store_bench memory_store_bench.cc)
 target_link_libraries(memory_store_bench PRIVATE episodic_memory CLI11::CLI11)
+
+# memory: memorize (decode overlapped with encode) beside decode alone and encode alone.
+add_executable(memorize_bench memorize_bench.cc)
+target_link_libraries(memorize_bench PRIVATE episodic_memory_model)

@@ -1,5 +1,6 @@
 #include "memory/memorize.h"
 
+#include <future>
 #include <set>
 
 #include "memory/memory_store.h"
@@ -61,34 +62,52 @@ MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, Episode
   SampleOptions sample = encoder.sample_options(opt.center_crop);
   Progress bar("memorize", static_cast<int64_t>(todo.size()), "clips",
                opt.progress ? 10.0 : 1e9);
-  for (size_t b = 0; b < todo.size(); b += static_cast<size_t>(opt.batch_size)) {
+  const size_t bs = static_cast<size_t>(opt.batch_size);
+  // Decoding (and key frames) of batch b+1 runs on a thread while batch b is
+  // encoded and stored: the model and the decoder each keep a core busy.
+  struct Decoded {
     std::vector<Clip> clips;
     std::vector<const ClipInfo*> infos;
-    for (size_t i = b; i < std::min(todo.size(), b + opt.batch_size); ++i) {
+    std::vector<std::vector<KeyFrame>> key_frames;
+    std::vector<UnusableClip> failed;
+  };
+  auto decode = [&todo, &sample, &opt, bs](size_t b) {
+    Decoded d;
+    for (size_t i = b; i < std::min(todo.size(), b + bs); ++i) {
       SampleOptions s = sample;
       s.start_s = todo[i]->start_s;
       s.end_s = todo[i]->end_s;
       try {
-        clips.push_back(read_clip(todo[i]->source, s));
-        infos.push_back(todo[i]);
+        d.clips.push_back(read_clip(todo[i]->source, s));
+        d.infos.push_back(todo[i]);
+        d.key_frames.push_back(make_key_frames(d.clips.back(), opt.key_frames));
       } catch (const Error& e) {
-        st.failed.push_back({todo[i]->id, todo[i]->source, e.what()});
+        if (d.clips.size() > d.key_frames.size()) d.clips.pop_back(), d.infos.pop_back();
+        d.failed.push_back({todo[i]->id, todo[i]->source, e.what()});
       }
     }
+    return d;
+  };
+  std::future<Decoded> next;
+  if (!todo.empty()) next = std::async(std::launch::async, decode, size_t{0});
+  for (size_t b = 0; b < todo.size(); b += bs) {
+    Decoded cur = next.get();
+    if (b + bs < todo.size()) next = std::async(std::launch::async, decode, b + bs);
+    st.failed.insert(st.failed.end(), cur.failed.begin(), cur.failed.end());
     std::vector<NewEpisode> batch;
-    if (!clips.empty()) {
-      auto latents = encoder.encode(clips);
-      for (size_t i = 0; i < clips.size(); ++i) {
+    if (!cur.clips.empty()) {
+      auto latents = encoder.encode(cur.clips);
+      for (size_t i = 0; i < cur.clips.size(); ++i) {
         NewEpisode e;
-        e.source = infos[i]->source.string();
-        e.start_s = infos[i]->start_s;
-        e.end_s = infos[i]->end_s;
-        e.clip_id = infos[i]->id;
-        e.label = infos[i]->label;
-        e.split = infos[i]->split;
+        e.source = cur.infos[i]->source.string();
+        e.start_s = cur.infos[i]->start_s;
+        e.end_s = cur.infos[i]->end_s;
+        e.clip_id = cur.infos[i]->id;
+        e.label = cur.infos[i]->label;
+        e.split = cur.infos[i]->split;
         e.robot = opt.robot;
         e.latent = std::move(latents[i]);
-        e.key_frames = make_key_frames(clips[i], opt.key_frames);
+        e.key_frames = std::move(cur.key_frames[i]);
         batch.push_back(std::move(e));
       }
       for (int64_t id : store.insert_batch(batch)) {
@@ -98,7 +117,7 @@ MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, Episode
           ++st.skipped;  // stored meanwhile by another process
       }
     }
-    bar.advance(static_cast<int64_t>(std::min(todo.size(), b + opt.batch_size) - b),
+    bar.advance(static_cast<int64_t>(std::min(todo.size(), b + bs) - b),
                 std::to_string(st.stored) + " stored");
   }
   bar.finish(std::to_string(st.stored) + " stored, " + std::to_string(st.skipped) + " skipped, " +

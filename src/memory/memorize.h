@@ -10,7 +10,8 @@
 // from the dataset; opt.label for clips without one). Clips are sampled by
 // the training rule (memory/episode_encoder.h), encoded in batches with a
 // progress bar, and each batch is stored in one transaction with its key
-// frames. Sources already stored (same path and segment) are skipped, so an
+// frames. The next batch is decoded on a second thread while the model
+// encodes the current one (bench/memorize_bench measures the overlap). Sources already stored (same path and segment) are skipped, so an
 // interrupted run (even SIGKILL) is completed by running it again. A clip that
 // fails to read is reported in the stats and skipped. `memory` is a file or a
 // postgresql:// connection string (memory/memory_store.h); several processes

@@ -192,6 +192,37 @@ TEST_F(Memorize, LibraryMemorizeRecallStillAndResume) {
   EXPECT_THROW(memorize({data}, other, db, opt), Error);
 }
 
+TEST_F(Memorize, UnreadableClipsAreReportedAndTheOthersStoredInOrder) {
+  // Decoding runs a batch ahead of encoding: failures of any batch are
+  // reported, and the readable clips are stored in input order.
+  std::vector<fs::path> good;
+  for (const auto& f : fs::recursive_directory_iterator(data))
+    if (f.path().extension() == ".webm" && good.size() < 3) good.push_back(f.path());
+  ASSERT_EQ(good.size(), 3u);
+  const fs::path dir = root / "mixed";
+  fs::create_directories(dir);
+  std::vector<fs::path> inputs;
+  for (int i = 0; i < 5; ++i) {
+    const fs::path p = dir / (std::string(1, static_cast<char>('a' + i)) + ".webm");
+    if (i % 2 == 0) fs::copy_file(good[i / 2], p, fs::copy_options::overwrite_existing);
+    else std::ofstream(p) << "not a video " << i;
+    inputs.push_back(p);
+  }
+  EpisodeEncoder enc = EpisodeEncoder::load(model_a);
+  MemorizeOptions opt;
+  opt.batch_size = 2;
+  opt.progress = false;
+  MemorizeStats st = memorize(inputs, enc, root / "mixed.db", opt);
+  EXPECT_EQ(st.stored, 3);
+  ASSERT_EQ(st.failed.size(), 2u);
+  EXPECT_EQ(st.failed[0].source.filename(), "b.webm");
+  EXPECT_EQ(st.failed[1].source.filename(), "d.webm");
+  std::vector<std::string> names;
+  for (const Episode& e : MemoryStore::open(root / "mixed.db").list())
+    names.push_back(fs::path(e.source).filename().string());
+  EXPECT_EQ(names, (std::vector<std::string>{"a.webm", "c.webm", "e.webm"}));
+}
+
 // Two robots memorise the same dataset into one PostgreSQL memory at once
 // through the CLI; every clip is stored once, with the robot that stored it;
 // recall, reconstruct, eval retrieval and memory info read the same memory.
