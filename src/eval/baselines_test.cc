@@ -147,6 +147,31 @@ TEST(Stip, PointsWhereThingsMoveNoneInAStaticScene) {
   EXPECT_NEAR(cv::norm(d.row(0).colRange(kStipHogSize, d.cols)), 1.0, 1e-4);
 }
 
+TEST(DescriptorBaselines, FoldVocabulariesFittedSideBySideEqualOneByOne) {
+  const auto set = test_clips::moving_squares(4, 6, 32, 2);
+  BaselineOptions opt;
+  opt.names = {"stip-fv"};
+  opt.fisher.components = 4;
+  opt.fisher.descriptor_pca = 16;
+  opt.threads = 2;
+  const auto methods = descriptor_baselines(set, opt);
+  ASSERT_EQ(methods.size(), 1u);
+  ASSERT_TRUE(methods[0].prepare);
+  const auto folds = make_folds(static_cast<int64_t>(set.size()), {3, 0.75, 5});
+  std::vector<cv::Mat> one_by_one;
+  for (size_t f = 0; f < folds.size(); ++f)
+    one_by_one.push_back(methods[0].describe(folds[f], static_cast<int>(f)));
+  methods[0].prepare(folds);  // all folds' vocabularies at once, on 2 threads
+  for (size_t f = 0; f < folds.size(); ++f) {
+    const cv::Mat d = methods[0].describe(folds[f], static_cast<int>(f));
+    ASSERT_EQ(d.size(), one_by_one[f].size());
+    EXPECT_EQ(cv::norm(d, one_by_one[f], cv::NORM_INF), 0.0) << "fold " << f;
+  }
+  // Folds differ in their memory split, so their vocabularies (and
+  // descriptors) differ.
+  EXPECT_GT(cv::norm(one_by_one[0], one_by_one[1], cv::NORM_INF), 0.0);
+}
+
 TEST(DescriptorBaselines, AllRunThroughTheProtocol) {
   const auto set = test_clips::moving_squares(4, 8, 32, 1);
   BaselineOptions opt;
@@ -175,6 +200,14 @@ TEST(DescriptorBaselines, AllRunThroughTheProtocol) {
     // Motion direction is what HOF histograms see: STIP Fisher vectors beat chance clearly.
     if (m.name.rfind("STIP", 0) == 0) EXPECT_GT(rows[0].precision_first[0].mean, chance.precision_first.mean + 0.25);
   }
+  // Each row reports its speed: clips described per second.
+  const auto rows = evaluate_method(methods[0], labels, folds, ropt);
+  EXPECT_EQ(rows[0].clips, static_cast<int64_t>(labels.size()));
+  const auto table = retrieval_table(rows, chance, ropt);
+  EXPECT_EQ(table.header[8], "clips/s");
+  char want[32];
+  std::snprintf(want, sizeof want, "%.1f", labels.size() / rows[0].seconds);
+  EXPECT_EQ(table.rows[0][8], want);
   BaselineOptions bad;
   bad.names = {"nope"};
   EXPECT_THROW(descriptor_baselines(set, bad), episodic::Error);

@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <mutex>
 #include <set>
+#include <thread>
 
 #include "eval/parallel.h"
 #include "util/error.h"
@@ -24,10 +26,24 @@ Method fisher_method_from_locals(std::string name, std::shared_ptr<const std::ve
   m.setup_seconds = setup_seconds;
   m.note = std::move(note);
   m.variants = {Variant::kRaw};
-  m.describe = [locals, fopt, threads](const Fold& fold, int) {
+  // One vocabulary per fold, fitted on its memory split. EM is single-threaded,
+  // so prepare() fits the folds' vocabularies side by side on `threads`
+  // threads; describe() then only encodes (in parallel over clips).
+  auto fit = [locals, fopt](const Fold& fold) {
     std::vector<cv::Mat> memory_locals;
     for (int64_t i : fold.memory) memory_locals.push_back((*locals)[static_cast<size_t>(i)]);
-    const FisherEncoder enc = FisherEncoder::fit(memory_locals, fopt);
+    return std::make_shared<const FisherEncoder>(FisherEncoder::fit(memory_locals, fopt));
+  };
+  auto fitted = std::make_shared<std::vector<std::shared_ptr<const FisherEncoder>>>();
+  m.prepare = [fit, fitted, threads](const std::vector<Fold>& folds) {
+    fitted->assign(folds.size(), nullptr);
+    parallel_for(folds.size(), threads, [&](size_t f) { (*fitted)[f] = fit(folds[f]); });
+  };
+  m.describe = [locals, fit, fitted, threads](const Fold& fold, int f) {
+    std::shared_ptr<const FisherEncoder> cached;
+    if (f >= 0 && static_cast<size_t>(f) < fitted->size()) std::swap(cached, (*fitted)[f]);
+    if (!cached) cached = fit(fold);  // describe() without prepare()
+    const FisherEncoder& enc = *cached;
     cv::Mat out(static_cast<int>(locals->size()), enc.dim(), CV_32F);
     parallel_for(locals->size(), threads, [&](size_t i) {
       const std::vector<float> fv = enc.encode((*locals)[i]);
@@ -83,6 +99,22 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
     bar.advance(1);
   });
   bar.finish();
+  {
+    // Extraction speed of each baseline (one core; the pass ran on all cores).
+    std::string rates;
+    auto rate = [&](const char* what, int64_t ns) {
+      if (ns > 0)
+        rates += std::string(rates.empty() ? "" : ", ") + what + " " +
+                 std::to_string(static_cast<int64_t>(N / (ns * 1e-9))) + " clips/s";
+    };
+    for (int k = 0; k < 3; ++k) rate(kind_names[k], ns_pixel[k].load());
+    rate("sift", ns_sift.load());
+    rate("stip", ns_stip.load());
+    if (!rates.empty())
+      std::fprintf(stderr, "baseline features: %zu clips in %.1f s on %d threads; per core: %s\n", N,
+                   bar.elapsed_s(), opt.threads > 0 ? opt.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
+                   rates.c_str());
+  }
 
   std::vector<Method> out;
   for (const auto& name : names) {
@@ -104,8 +136,11 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
       auto& locals = is_sift ? sift : stip;
       int64_t total = 0;
       for (const auto& l : *locals) total += l.rows;
+      const int64_t ns = is_sift ? ns_sift.load() : ns_stip.load();
       const std::string note = std::to_string(total / std::max<size_t>(1, N)) + " local descriptors/clip, K=" +
-                               std::to_string(opt.fisher.components);
+                               std::to_string(opt.fisher.components) + ", extraction " +
+                               std::to_string(ns > 0 ? static_cast<int64_t>(N / (ns * 1e-9)) : 0) +
+                               " clips/s per core";
       out.push_back(fisher_method_from_locals(is_sift ? "SIFT Fisher vectors" : "STIP Fisher vectors (HOG/HOF)",
                                               locals, opt.fisher, opt.threads,
                                               (is_sift ? ns_sift.load() : ns_stip.load()) * 1e-9, note));

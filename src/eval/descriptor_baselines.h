@@ -12,8 +12,10 @@
 //   "sift-fv"     Fisher vectors of SIFT descriptors of 5 equidistant frames
 //   "stip-fv"     Fisher vectors of Harris3D HOG/HOF descriptors
 // Every clip is read once; features are extracted in parallel with a
-// progress bar. Fisher vocabularies (and descriptor PCA) are fitted on each
-// fold's memory split only. A row's time is the extraction time (summed over
+// progress bar (extraction clips/s per baseline logged after it). Local
+// descriptors are extracted once per clip and shared by every fold; Fisher
+// vocabularies (and descriptor PCA) are fitted on each fold's memory split
+// only, the folds side by side on `threads` threads (Method::prepare). A row's time is the extraction time (summed over
 // threads, i.e. one-core seconds) plus vocabulary fitting, encoding and
 // scoring. User-supplied per-frame features (e.g. CNN activations) enter
 // through fisher_method_from_locals().

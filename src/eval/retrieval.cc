@@ -159,6 +159,11 @@ std::vector<RetrievalRow> evaluate_method(const Method& method, const std::vecto
   std::vector<RetrievalRow> rows(method.variants.size());
   std::vector<double> variant_seconds(method.variants.size(), 0.0);
   double describe_seconds = 0;
+  if (method.prepare) {
+    auto t0 = clock::now();
+    method.prepare(folds);
+    describe_seconds += std::chrono::duration<double>(clock::now() - t0).count();
+  }
   Progress bar("retrieval " + method.name, static_cast<int64_t>(folds.size()), "folds");
   for (size_t f = 0; f < folds.size(); ++f) {
     const Fold& fold = folds[f];
@@ -193,6 +198,7 @@ std::vector<RetrievalRow> evaluate_method(const Method& method, const std::vecto
     row.method = method.name;
     row.note = method.note;
     row.seconds = method.setup_seconds + describe_seconds + variant_seconds[v];
+    row.clips = static_cast<int64_t>(labels.size());
     for (int s = 0; s < 2; ++s) {
       std::vector<double> p1, ap;
       for (const auto& fs : row.folds[s]) p1.push_back(fs.precision_first), ap.push_back(fs.map);
@@ -236,18 +242,19 @@ viz::Table retrieval_table(const std::vector<RetrievalRow>& rows, const ChanceLe
   viz::Table t;
   const std::string ap = opt.compat_map ? "mAP@3 compat" : "mAP@" + std::to_string(opt.top);
   t.header = {"method", "variant", "dim", "P@1 cos (%)", ap + " cos (%)", "P@1 L2 (%)",
-              ap + " L2 (%)", "time (s)", "note"};
+              ap + " L2 (%)", "time (s)", "clips/s", "note"};
   for (const auto& r : rows) {
-    char secs[32];
+    char secs[32], rate[32] = "";
     std::snprintf(secs, sizeof secs, "%.1f", r.seconds);
+    if (r.clips > 0 && r.seconds > 0) std::snprintf(rate, sizeof rate, "%.1f", r.clips / r.seconds);
     t.rows.push_back({r.method, r.variant, std::to_string(r.dim), format_percent(r.precision_first[0]),
                       format_percent(r.map[0]), format_percent(r.precision_first[1]),
-                      format_percent(r.map[1]), secs, r.note});
+                      format_percent(r.map[1]), secs, rate, r.note});
   }
   t.rows.push_back({"chance (class prior)", "", "", format_percent(chance.precision_first),
                     format_percent(chance.map), format_percent(chance.precision_first),
-                    format_percent(chance.map), "", "random ranking"});
-  t.align_right = {false, false, true, true, true, true, true, true, false};
+                    format_percent(chance.map), "", "", "random ranking"});
+  t.align_right = {false, false, true, true, true, true, true, true, true, false};
   return t;
 }
 

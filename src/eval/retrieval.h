@@ -95,6 +95,10 @@ struct Method {
   /// learns (a vocabulary, a PCA) fits on fold.memory only. Fold-independent
   /// methods return the same matrix every time.
   std::function<cv::Mat(const Fold& fold, int f)> describe;
+  /// Optional: called once with every fold before the first describe(), so
+  /// that a method can fit what it learns per fold for all folds at once (in
+  /// parallel); its time counts as describe time.
+  std::function<void(const std::vector<Fold>& folds)> prepare;
   std::vector<Variant> variants = {Variant::kRaw};
   /// Seconds spent before the protocol (e.g. encoding all clips once), added
   /// to the row's time.
@@ -111,6 +115,7 @@ struct RetrievalRow {
   MeanStd map[2];              ///< [cosine, euclidean]
   std::vector<FoldScores> folds[2];
   double seconds = 0;   ///< descriptor + projection + scoring time
+  int64_t clips = 0;    ///< clips described (clips/s = clips / seconds)
   std::string note;
 };
 
@@ -128,7 +133,8 @@ ChanceLevel chance_level(const std::vector<int>& labels, const std::vector<Fold>
                          const RetrievalOptions& opt);
 
 /// Table I layout: method, variant, dim, P@1 and mAP@n (%, mean ± std) for
-/// cosine and Euclidean, time, note; the last row is the chance level.
+/// cosine and Euclidean, time, clips/s (clips / time), note; the last row is
+/// the chance level.
 viz::Table retrieval_table(const std::vector<RetrievalRow>& rows, const ChanceLevel& chance,
                            const RetrievalOptions& opt);
 

@@ -148,7 +148,9 @@ std::string retrieval_json(const RetrievalRunResult& r, const RetrievalRunOption
   j["rows"] = nlohmann::json::array();
   for (const auto& row : r.rows) {
     nlohmann::json jr = {{"method", row.method}, {"variant", row.variant}, {"dim", row.dim},
-                         {"seconds", row.seconds}, {"note", row.note}};
+                         {"seconds", row.seconds},
+                         {"clips_per_s", row.seconds > 0 ? row.clips / row.seconds : 0.0},
+                         {"note", row.note}};
     const char* sims[2] = {"cosine", "euclidean"};
     for (int s = 0; s < 2; ++s) {
       nlohmann::json folds = nlohmann::json::array();

@@ -132,13 +132,13 @@ void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
     if (cosine) normalize_rows(v.data(), 1, dim_);
     g.addPoint(v.data(), static_cast<hnswlib::labeltype>(ids[i]), level);
   };
-  // hnswlib 0.6 reads the entry point and the top level without a lock while
-  // another insert may be raising them, so parallel inserts can walk a node
-  // on a layer it does not have (a heap overrun). The layers are therefore
-  // drawn here, from hnswlib's distribution and a seeded generator: every
-  // vector that raises the top level is inserted alone first, the others in
-  // parallel with their layer given (hnswlib draws its own only when given
-  // layer 0: with its multiplier at 0 that draw is 0 too).
+  // hnswlib draws each vector's top layer from one generator shared by all
+  // threads without a lock (a data race). The layers are therefore drawn
+  // here, from hnswlib's distribution and a seeded generator, and passed in
+  // (hnswlib draws its own only when given layer 0: with its multiplier at 0
+  // that draw is 0 too). Vectors that raise the graph's top layer are
+  // inserted alone first, so that the parallel inserts all start from the
+  // final entry point.
   std::mt19937_64 rng(options_.seed ^ (0x9E3779B97F4A7C15ull * (g.cur_element_count + 1)));
   std::uniform_real_distribution<double> uni(0.0, 1.0);
   std::vector<int> level(static_cast<size_t>(n));
