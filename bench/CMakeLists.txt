@@ -28,3 +28,7 @@ target_link_libraries(serve_bench PRIVATE episodic_memory_model episodic_service
                       CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc)
 target_compile_definitions(serve_bench PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
 add_dependencies(serve_bench episodic)
+
+# memory: memorize (decode overlapped with encode) beside decode alone and encode alone.
+add_executable(memorize_bench memorize_bench.cc)
+target_link_libraries(memorize_bench PRIVATE episodic_memory_model)
