@@ -275,14 +275,14 @@ void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& op
     }
     sp.markers = sm.markers = true;
     sm.style = viz::LineStyle::kDashed;
-    sp.color = sm.color = colours[c % 3];
+    sp.colour = sm.colour = colours[c % 3];
     series.push_back(sp);
     series.push_back(sm);
     j["curves"].push_back(jc);
   }
   viz::Series chance{"chance P@1", {0.0, 1.0}, {100 * r.chance.precision_first.mean, 100 * r.chance.precision_first.mean}};
   chance.style = viz::LineStyle::kDashed;
-  chance.color = cv::Scalar(128, 128, 128);
+  chance.colour = cv::Scalar(128, 128, 128);
   series.push_back(chance);
   write_file_atomic(dir / "early.csv", csv.str());
   write_file_atomic(dir / "early.json", j.dump(1) + "\n");

@@ -438,19 +438,26 @@ class SqliteStore final : public MemoryStore::Impl {
   }
 };
 
+// No second descriptor is opened on the file here (no ifstream peek at its
+// header): closing any descriptor of a file drops every POSIX lock this process
+// holds on it, SQLite's included, so a process that already has the memory
+// open would lose its locks. SQLite itself reports a file that is not a
+// database (SQLITE_NOTADB, see not_sqlite_error); only an empty file, which
+// SQLite would take for a new database, is refused by its size.
 void check_sqlite_file(const std::filesystem::path& path) {
   std::error_code ec;
   if (!std::filesystem::exists(path, ec))
     throw Error("no memory at '" + path.string() + "' (file does not exist)");
   if (std::filesystem::is_directory(path, ec))
     throw Error("'" + path.string() + "' is a folder, not a memory database");
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error("cannot read memory '" + path.string() + "'");
-  char head[16] = {};
-  in.read(head, sizeof(head));
-  if (in.gcount() < 16 || std::memcmp(head, "SQLite format 3", 16) != 0)
-    throw Error("'" + path.string() +
-                "' is not an episodic memory (not a SQLite database: bad header)");
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) throw Error("cannot read memory '" + path.string() + "': " + ec.message());
+  if (size == 0)
+    throw Error("'" + path.string() + "' is not an episodic memory (not a SQLite database: empty file)");
+}
+
+Error not_sqlite_error(const std::string& file) {
+  return Error("'" + file + "' is not an episodic memory (not a SQLite database: bad header)");
 }
 
 std::unique_ptr<SqliteStore> connect(const MemoryLocator& loc, bool read_only, bool create,
@@ -494,7 +501,15 @@ std::unique_ptr<MemoryStore::Impl> open_sqlite(const MemoryLocator& loc,
   check_sqlite_file(loc.text);
   auto impl = connect(loc, opt.read_only, false, opt.busy_timeout_ms);
   SqliteStore& s = *impl;
-  const int64_t app = s.pragma_int("application_id");
+  int64_t app = 0;
+  try {
+    app = s.pragma_int("application_id");
+  } catch (const Error& e) {
+    if ((sqlite3_errcode(s.db) & 0xff) == SQLITE_NOTADB ||
+        std::string(e.what()).find(sqlite3_errstr(SQLITE_NOTADB)) != std::string::npos)
+      throw not_sqlite_error(s.file);
+    throw;
+  }
   if (app != kMemoryApplicationId) {
     char buf[16];
     std::snprintf(buf, sizeof(buf), "0x%08llX", static_cast<unsigned long long>(app) & 0xffffffffull);

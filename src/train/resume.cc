@@ -3,11 +3,8 @@
 #include "util/error.h"
 
 namespace episodic {
-namespace {
-
 using json = nlohmann::json;
 
-/// First key whose value differs between two JSON objects ("" when equal).
 std::string first_difference(const json& a, const json& b) {
   for (const auto& [k, v] : a.items())
     if (!b.contains(k) || b.at(k) != v) return k;
@@ -15,8 +12,6 @@ std::string first_difference(const json& a, const json& b) {
     if (!a.contains(k)) return k;
   return "";
 }
-
-}  // namespace
 
 void check_run_dir(const TrainOptions& opt, const std::optional<CheckpointFile>& latest, bool has_metrics) {
   if (!opt.resume && (latest || has_metrics))

@@ -42,6 +42,9 @@ void check_resumable_model(const std::string& ckpt_path, const std::string& have
 void check_resumable(const std::string& ckpt_path, const std::string& train_state_json,
                      const TrainOptions& opt, const nlohmann::json& data_desc);
 
+/// The first key whose value differs between two JSON objects ("" when equal).
+std::string first_difference(const nlohmann::json& a, const nlohmann::json& b);
+
 /// The step stored in a checkpoint equals the one in its file name.
 void check_checkpoint_step(const std::string& ckpt_path, int64_t stored_step, int64_t named_step);
 

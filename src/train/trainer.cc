@@ -507,20 +507,20 @@ TrainSummary Trainer::run() {
   int64_t last_val_step = -1, last_ckpt_step = opt_.resume ? step_ : -1, epoch = 0;
   const Clock::time_point loop_start = Clock::now();
 
-  summary_.target_steps = total_steps;
+  summary_.target_steps = stop_step;
   for (;;) {
     const bool out_of_time = limit_s > 0 && seconds_since(loop_start) >= limit_s;
     bool want_stop = stop->requested() || out_of_time;
     want_stop = dp_.any(want_stop);
     if (want_stop || (stop_step > 0 && step_ >= stop_step)) {
       summary_.interrupted = stop->requested();
-      summary_.time_capped = want_stop && !summary_.interrupted && total_steps > 0 && step_ < total_steps;
+      summary_.time_capped = want_stop && !summary_.interrupted && stop_step > 0 && step_ < stop_step;
       if (summary_.time_capped) {
         log("WARNING: the " + fmt("%g", opt_.schedule.minutes) + "-minute cap stopped training at step " +
-            std::to_string(step_) + " of " + std::to_string(total_steps) +
+            std::to_string(step_) + " of " + std::to_string(stop_step) +
             "; the results are those of a shorter run (the machine was slower than planned)");
         if (metrics_)
-          metrics_->append({{"kind", "stop"}, {"reason", "minutes"}, {"step", step_}, {"target_steps", total_steps},
+          metrics_->append({{"kind", "stop"}, {"reason", "minutes"}, {"step", step_}, {"target_steps", stop_step},
                             {"minutes", opt_.schedule.minutes}});
       }
       break;
