@@ -1,6 +1,7 @@
 // The `episodic` command-line tool: one binary, one subcommand per task.
 #include <ATen/Parallel.h>
 
+#include <csignal>
 #include <cstdio>
 #include <exception>
 #include <string>
@@ -17,6 +18,9 @@ const GlobalOptions& global_options() { return g_options; }
 
 int main(int argc, char** argv) {
   using namespace episodic::cli;
+  // A peer that goes away (a data-parallel rank, an HTTP client, a closed
+  // pipe) must surface as an error on the write, not end the process.
+  std::signal(SIGPIPE, SIG_IGN);
   CLI::App app{"episodic — an episodic memory for video: encode, memorise, recall, "
                "reconstruct and predict episodes (Deep Episodic Memory, RA-L 2018)."};
   app.set_help_all_flag("--help-all", "Show help for every subcommand");
