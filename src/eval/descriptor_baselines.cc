@@ -35,9 +35,14 @@ Method fisher_method_from_locals(std::string name, std::shared_ptr<const std::ve
     return std::make_shared<const FisherEncoder>(FisherEncoder::fit(memory_locals, fopt));
   };
   auto fitted = std::make_shared<std::vector<std::shared_ptr<const FisherEncoder>>>();
-  m.prepare = [fit, fitted, threads](const std::vector<Fold>& folds) {
+  m.prepare = [fit, fitted, threads, label = m.name](const std::vector<Fold>& folds) {
     fitted->assign(folds.size(), nullptr);
-    parallel_for(folds.size(), threads, [&](size_t f) { (*fitted)[f] = fit(folds[f]); });
+    Progress bar("fit vocabularies " + label, static_cast<int64_t>(folds.size()), "folds");
+    parallel_for(folds.size(), threads, [&](size_t f) {
+      (*fitted)[f] = fit(folds[f]);
+      bar.advance();
+    });
+    bar.finish();
   };
   m.describe = [locals, fit, fitted, threads](const Fold& fold, int f) {
     std::shared_ptr<const FisherEncoder> cached;
