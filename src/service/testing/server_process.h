@@ -25,13 +25,8 @@
 #include <thread>
 #include <vector>
 
+#include "testing/episodic_cli.h"
 #include "util/file_util.h"
-
-#ifndef EPISODIC_BIN
-#error "EPISODIC_BIN must name the episodic binary"
-#endif
-
-extern char** environ;
 
 namespace episodic::testing {
 
@@ -39,19 +34,7 @@ namespace fs = std::filesystem;
 
 /// Starts `episodic --threads 1 ARGS...` with stdout and stderr to `log`.
 inline pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
-  std::vector<std::string> all = {EPISODIC_BIN, "--threads", "1"};
-  all.insert(all.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : all) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, 1, 2);
-  pid_t pid = -1;
-  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  return rc == 0 ? pid : -1;
+  return spawn_episodic(args, log, /*threads=*/1);
 }
 
 /// A running `episodic serve`, stopped (SIGTERM) at the end.
