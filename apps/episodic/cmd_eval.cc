@@ -113,7 +113,7 @@ void add_eval_commands(CLI::App& app) {
       ->check(CLI::PositiveNumber);
   r->add_flag("--compat-map", ra->eval.compat_map, "Score AP with the original code's off-by-one formula (for comparison)");
   r->add_option("--baselines", ra->eval.baselines,
-                "\"all\" or a comma list of pixels, mean-frame, frame-diff, sift-fv, stip-fv, lstm");
+                "\"all\" or a comma list of pixels, mean-frame, frame-diff, frame-diff-norm, sift-fv, stip-fv, lstm");
   r->add_option("--baseline-data", ra->eval.baseline_data,
                 "Dataset root (videos) the descriptor baselines also read, at --baseline-size: rows on the clips' own "
                 "frames beside the rows on the model's input");

@@ -2,6 +2,7 @@
 // where motion is, and the whole set run through the protocol.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -47,6 +48,33 @@ TEST(PixelBaselines, SizesAndValues) {
   EXPECT_NEAR(diff[0], 0.2f, 1e-6);
   EXPECT_NEAR(diff[8 * 8 * 3], -0.2f, 1e-6);
   EXPECT_THROW(pixel_descriptor(constant_clip(3, 8, 0), PixelDescriptor::kConcat, opt), episodic::Error);
+}
+
+TEST(PixelBaselines, StandardisedDifferencesIgnoreExposureDrift) {
+  // A textured frame whose exposure rises over the clip: the plain
+  // differences see the drift everywhere, the standardised ones nothing.
+  Clip c = constant_clip(5, 16, 0);
+  for (int t = 0; t < 5; ++t)
+    for (size_t i = 0; i < c.frame_bytes(); ++i)
+      c.frame(t)[i] = static_cast<uint8_t>((40 + 10 * t) + ((i / 3) % 7) * (8 + 2 * t));
+  PixelOptions opt;
+  opt.size = 16;
+  const auto plain = pixel_descriptor(c, PixelDescriptor::kDifferences, opt);
+  const auto norm = pixel_descriptor(c, PixelDescriptor::kNormDifferences, opt);
+  ASSERT_EQ(norm.size(), plain.size());
+  double plain_max = 0, norm_max = 0;
+  for (size_t i = 0; i < plain.size(); ++i) {
+    plain_max = std::max(plain_max, std::abs(static_cast<double>(plain[i])));
+    norm_max = std::max(norm_max, std::abs(static_cast<double>(norm[i])));
+  }
+  EXPECT_GT(plain_max, 0.05);
+  EXPECT_LT(norm_max, 0.01);
+  // What moves still shows: a bright pixel that appears in frame 3.
+  c.frame(3)[0] = c.frame(3)[1] = c.frame(3)[2] = 255;
+  const auto moved = pixel_descriptor(c, PixelDescriptor::kNormDifferences, opt);
+  EXPECT_GT(moved[2 * 16 * 16 * 3], 0.3);
+  EXPECT_NE(pixel_descriptor_name(PixelDescriptor::kNormDifferences, opt),
+            pixel_descriptor_name(PixelDescriptor::kDifferences, opt));
 }
 
 TEST(Fisher, HandComputedSingleGaussian) {
@@ -180,7 +208,7 @@ TEST(DescriptorBaselines, AllRunThroughTheProtocol) {
   opt.fisher.descriptor_pca = 16;
   opt.threads = 2;
   const auto methods = descriptor_baselines(set, opt);
-  ASSERT_EQ(methods.size(), 5u);
+  ASSERT_EQ(methods.size(), descriptor_baseline_names().size());
   const auto labels = set.labels();
   const auto folds = make_folds(static_cast<int64_t>(labels.size()), {2, 0.75, 3});
   RetrievalOptions ropt;

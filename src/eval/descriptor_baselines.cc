@@ -15,7 +15,7 @@
 namespace episodic::eval {
 
 std::vector<std::string> descriptor_baseline_names() {
-  return {"pixels", "mean-frame", "frame-diff", "sift-fv", "stip-fv"};
+  return {"pixels", "mean-frame", "frame-diff", "frame-diff-norm", "sift-fv", "stip-fv"};
 }
 
 Method fisher_method_from_locals(std::string name, std::shared_ptr<const std::vector<cv::Mat>> locals,
@@ -70,13 +70,14 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
     }
   const std::set<std::string> want(names.begin(), names.end());
   const size_t N = clips.size();
-  const PixelDescriptor kinds[3] = {PixelDescriptor::kConcat, PixelDescriptor::kMeanFrame,
-                                    PixelDescriptor::kDifferences};
-  const char* kind_names[3] = {"pixels", "mean-frame", "frame-diff"};
-  std::vector<std::vector<std::vector<float>>> pixel(3, std::vector<std::vector<float>>(N));
+  constexpr int kKinds = 4;
+  const PixelDescriptor kinds[kKinds] = {PixelDescriptor::kConcat, PixelDescriptor::kMeanFrame,
+                                         PixelDescriptor::kDifferences, PixelDescriptor::kNormDifferences};
+  const char* kind_names[kKinds] = {"pixels", "mean-frame", "frame-diff", "frame-diff-norm"};
+  std::vector<std::vector<std::vector<float>>> pixel(kKinds, std::vector<std::vector<float>>(N));
   auto sift = std::make_shared<std::vector<cv::Mat>>(N);
   auto stip = std::make_shared<std::vector<cv::Mat>>(N);
-  std::atomic<int64_t> ns_pixel[3] = {0, 0, 0};
+  std::atomic<int64_t> ns_pixel[kKinds] = {0, 0, 0, 0};
   std::atomic<int64_t> ns_sift{0}, ns_stip{0};
   using clock = std::chrono::steady_clock;
   auto ns_since = [](clock::time_point t) {
@@ -85,7 +86,7 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
   Progress bar("baseline features", static_cast<int64_t>(N), "clips");
   parallel_for(N, opt.threads, [&](size_t i) {
     const Clip clip = clips.read(i);
-    for (int k = 0; k < 3; ++k) {
+    for (int k = 0; k < kKinds; ++k) {
       if (!want.count(kind_names[k])) continue;
       auto t = clock::now();
       pixel[k][i] = pixel_descriptor(clip, kinds[k], opt.pixel);
@@ -112,7 +113,7 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
         rates += std::string(rates.empty() ? "" : ", ") + what + " " +
                  std::to_string(static_cast<int64_t>(N / (ns * 1e-9))) + " clips/s";
     };
-    for (int k = 0; k < 3; ++k) rate(kind_names[k], ns_pixel[k].load());
+    for (int k = 0; k < kKinds; ++k) rate(kind_names[k], ns_pixel[k].load());
     rate("sift", ns_sift.load());
     rate("stip", ns_stip.load());
     if (!rates.empty())
@@ -123,7 +124,7 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
 
   std::vector<Method> out;
   for (const auto& name : names) {
-    for (int k = 0; k < 3; ++k) {
+    for (int k = 0; k < kKinds; ++k) {
       if (name != kind_names[k]) continue;
       const size_t d = N ? pixel[k][0].size() : 0;
       auto mat = std::make_shared<cv::Mat>(static_cast<int>(N), static_cast<int>(d), CV_32F);

@@ -1,7 +1,7 @@
 // episodic/eval/descriptor_baselines.h — the torch-free baselines of Table I, ready for the protocol.
 //
 // Usage:
-//   episodic::eval::BaselineOptions opt;                 // all five, defaults
+//   episodic::eval::BaselineOptions opt;                 // all six, defaults
 //   auto methods = episodic::eval::descriptor_baselines(clips, opt);
 //   for (auto& m : methods) rows += episodic::eval::evaluate_method(m, labels, folds, ropt);
 //
@@ -9,6 +9,8 @@
 //   "pixels"      raw pixels of the concatenated input frames (raw and PCA)
 //   "mean-frame"  the mean input frame (raw and PCA)
 //   "frame-diff"  the differences of consecutive input frames (raw and PCA)
+//   "frame-diff-norm"  the same after per-frame standardisation (the
+//                 front end of the per-frame normalised recipes)
 //   "sift-fv"     Fisher vectors of SIFT descriptors of 5 equidistant frames
 //   "stip-fv"     Fisher vectors of Harris3D HOG/HOF descriptors
 // Every clip is read once; features are extracted in parallel with a
@@ -44,7 +46,7 @@ struct BaselineOptions {
   int threads = 0;  ///< feature extraction threads; 0 = number of cores
 };
 
-/// "pixels", "mean-frame", "frame-diff", "sift-fv", "stip-fv".
+/// "pixels", "mean-frame", "frame-diff", "frame-diff-norm", "sift-fv", "stip-fv".
 std::vector<std::string> descriptor_baseline_names();
 
 /// Extracts the features of every clip of `clips` and returns one Method per

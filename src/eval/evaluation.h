@@ -54,7 +54,7 @@ struct EvalInput {
 
 struct RetrievalEvalOptions : EvalInput {
   std::filesystem::path memory;          ///< read latents from this memory instead of encoding
-  /// "all" or a comma list of pixels, mean-frame, frame-diff, sift-fv, stip-fv, lstm.
+  /// "all" or a comma list of pixels, mean-frame, frame-diff, frame-diff-norm, sift-fv, stip-fv, lstm.
   std::string baselines;
   std::string lstm_split = "train";      ///< split the composite LSTM is trained on
   /// Folders of per-clip .npy [frames, D] features: for the composite LSTM

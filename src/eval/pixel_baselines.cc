@@ -1,5 +1,7 @@
 #include "eval/pixel_baselines.h"
 
+#include <cmath>
+
 #include <opencv2/imgproc.hpp>
 
 #include "util/error.h"
@@ -26,11 +28,40 @@ std::vector<std::vector<float>> downsampled_frames(const Clip& clip, const Pixel
   return out;
 }
 
+namespace {
+
+// Each frame's channels brought to the clip's average mean and standard
+// deviation (as model/standardise_frames() does for the encoder's input).
+void standardise(std::vector<std::vector<float>>& frames) {
+  const size_t t = frames.size(), n = frames[0].size(), px = n / 3;
+  std::vector<double> mu(t * 3, 0.0), sd(t * 3, 0.0), mu_avg(3, 0.0), sd_avg(3, 0.0);
+  for (size_t f = 0; f < t; ++f)
+    for (size_t c = 0; c < 3; ++c) {
+      double s = 0, s2 = 0;
+      for (size_t i = c; i < n; i += 3) s += frames[f][i];
+      const double m = s / px;
+      for (size_t i = c; i < n; i += 3) s2 += (frames[f][i] - m) * (frames[f][i] - m);
+      mu[f * 3 + c] = m;
+      sd[f * 3 + c] = std::sqrt(s2 / px + 1e-6);
+      mu_avg[c] += m / t;
+      sd_avg[c] += sd[f * 3 + c] / t;
+    }
+  for (size_t f = 0; f < t; ++f)
+    for (size_t i = 0; i < n; ++i) {
+      const size_t c = i % 3;
+      frames[f][i] = static_cast<float>((frames[f][i] - mu[f * 3 + c]) / sd[f * 3 + c] * sd_avg[c] + mu_avg[c]);
+    }
+}
+
+}  // namespace
+
 std::vector<float> pixel_descriptor(const Clip& clip, PixelDescriptor kind, const PixelOptions& opt) {
-  if (kind == PixelDescriptor::kDifferences && opt.frames_in < 2)
+  const bool diff = kind == PixelDescriptor::kDifferences || kind == PixelDescriptor::kNormDifferences;
+  if (diff && opt.frames_in < 2)
     throw Error("frame-difference descriptor: needs at least 2 input frames, got " +
                 std::to_string(opt.frames_in));
-  const auto frames = downsampled_frames(clip, opt);
+  auto frames = downsampled_frames(clip, opt);
+  if (kind == PixelDescriptor::kNormDifferences) standardise(frames);
   const size_t n = frames[0].size();
   std::vector<float> out;
   switch (kind) {
@@ -43,6 +74,7 @@ std::vector<float> pixel_descriptor(const Clip& clip, PixelDescriptor kind, cons
         for (size_t i = 0; i < n; ++i) out[i] += f[i] / static_cast<float>(frames.size());
       break;
     case PixelDescriptor::kDifferences:
+    case PixelDescriptor::kNormDifferences:
       for (size_t t = 1; t < frames.size(); ++t)
         for (size_t i = 0; i < n; ++i) out.push_back(frames[t][i] - frames[t - 1][i]);
       break;
@@ -55,6 +87,8 @@ std::string pixel_descriptor_name(PixelDescriptor kind, const PixelOptions& opt)
     case PixelDescriptor::kConcat: return "raw pixels (" + std::to_string(opt.frames_in) + " frames, " + std::to_string(opt.size) + "²)";
     case PixelDescriptor::kMeanFrame: return "mean frame (" + std::to_string(opt.size) + "²)";
     case PixelDescriptor::kDifferences: return "frame differences (" + std::to_string(opt.size) + "²)";
+    case PixelDescriptor::kNormDifferences:
+      return "frame differences (" + std::to_string(opt.size) + "², per-frame standardised)";
   }
   return "?";
 }

@@ -10,7 +10,12 @@
 // * kConcat:      the frames concatenated, frames_in·size²·3 values;
 // * kMeanFrame:   the mean of the frames, size²·3 values;
 // * kDifferences: the frames_in − 1 differences of consecutive frames
-//                 (signed), (frames_in − 1)·size²·3 values.
+//                 (signed), (frames_in − 1)·size²·3 values;
+// * kNormDifferences: the same differences after the per-frame
+//                 standardisation of the models' input_norm "frame" (each
+//                 frame's channels brought to the clip's average mean and
+//                 standard deviation): the recipes' front end against
+//                 exposure drift, given to the hand-made descriptor too.
 // Evaluated raw and after a PCA fitted on the memory split.
 // Torch-free; thread-safe.
 #pragma once
@@ -22,7 +27,7 @@
 
 namespace episodic::eval {
 
-enum class PixelDescriptor { kConcat, kMeanFrame, kDifferences };
+enum class PixelDescriptor { kConcat, kMeanFrame, kDifferences, kNormDifferences };
 
 struct PixelOptions {
   int size = 16;      ///< side of the downsampled frame
@@ -30,7 +35,7 @@ struct PixelOptions {
 };
 
 /// Throws episodic::Error for a clip with fewer than opt.frames_in frames
-/// (or, for kDifferences, fewer than 2).
+/// (or, for the differences, fewer than 2).
 std::vector<float> pixel_descriptor(const Clip& clip, PixelDescriptor kind, const PixelOptions& opt);
 
 /// The opt.frames_in input frames downsampled: [frames][size·size·3] RGB in [0,1].

@@ -46,6 +46,7 @@ struct FastSpec {
   bool coarse = false;       ///< the coarse colour path (motion-colour)
   bool norm = false;         ///< per-frame standardised input and targets (motion-colour-norm)
   double contrast = 0;       ///< weight of the InfoNCE term (motion-contrast)
+  bool swap = false;         ///< the positive view on another clip's background (motion-swap)
 };
 
 class FastRecipe : public PaperRecipe {
@@ -70,7 +71,7 @@ class FastRecipe : public PaperRecipe {
       torch::Tensor view, reversed, shuffled;
       {
         torch::NoGradGuard ng;
-        view = contrastive_view(r.target_in);
+        view = contrastive_view(spec_.swap && r.target_in.size(0) > 1 ? background_swap(r.target_in) : r.target_in);
         reversed = view.flip(1);
         // The even frames, then the odd ones: neither the order nor its reverse (T >= 3).
         const int64_t t = view.size(1);
@@ -140,6 +141,15 @@ torch::Tensor contrastive_view(const torch::Tensor& frames) {
   return (x + 0.02 * torch::randn_like(x)).clamp(0, 1);
 }
 
+torch::Tensor background_swap(const torch::Tensor& frames) {
+  EPISODIC_CHECK(frames.dim() == 5 && frames.size(0) >= 2,
+                 "background swap needs frames [B >= 2, T, C, H, W], got " << frames.sizes());
+  const int64_t b = frames.size(0);
+  const torch::Tensor still = std::get<0>(frames.median(1, /*keepdim=*/true));  // [B,1,C,H,W]
+  const int64_t k = torch::randint(1, b, {1}, torch::kLong).item<int64_t>();
+  return (frames - still + still.roll(k, 0)).clamp(0, 1);
+}
+
 torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positive,
                        const std::vector<torch::Tensor>& hard_negatives, double temperature) {
   EPISODIC_CHECK(anchor.dim() == 2 && anchor.sizes() == positive.sizes(),
@@ -181,7 +191,8 @@ static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
       {"motion-targets", {false, true, {}, true}},
       {"motion-colour", {false, true, {}, true, true}},
       {"motion-colour-norm", {false, true, {}, true, true, true}},
-      {"motion-contrast", {false, true, {}, true, true, true, kContrastWeight}}};
+      {"motion-contrast", {false, true, {}, true, true, true, kContrastWeight}},
+      {"motion-swap", {false, true, {}, true, true, true, kContrastWeight, true}}};
   return r;
 }
 

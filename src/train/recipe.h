@@ -55,6 +55,12 @@
 //   shake, noise; never a flip or a reversal) among the other clips' copies
 //   and two hard negatives of its own: the copy played backwards and the
 //   copy with its frames shuffled (the scene kept, the motion changed).
+// "motion-swap": "motion-contrast" whose positive view also has another
+//   clip's background (background_swap(): the clip's temporal median replaced
+//   by that of another clip of the batch, as FAME, CVPR 2022, pastes the
+//   moving foreground on another video): the positive shares only what moves
+//   with its anchor, and the clip whose background it now carries is among
+//   the negatives, so matching by the scene is penalised.
 #pragma once
 
 #include <torch/torch.h>
@@ -94,6 +100,12 @@ constexpr double kContrastTemperature = 0.1;
 /// the frame, per-frame shake of up to 1.5 %, and Gaussian noise σ 0.02. The
 /// motion's direction and order are kept. Uses torch's global generator.
 torch::Tensor contrastive_view(const torch::Tensor& frames);
+
+/// Frames [B, T, C, H, W] (B ≥ 2) with each clip's static part exchanged:
+/// x_i − median_t(x_i) + median_t(x_j), j = (i + k) mod B for one random
+/// k ∈ [1, B): what moves in clip i on the still scene of clip j. Same shape,
+/// clamped to [0, 1]. Uses torch's global generator.
+torch::Tensor background_swap(const torch::Tensor& frames);
 
 /// InfoNCE of anchors [B, D] against positives [B, D] (row i is i's positive;
 /// the other rows its negatives) and any number of per-row hard negatives

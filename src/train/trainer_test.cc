@@ -196,7 +196,7 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool norm = name == "motion-colour-norm" || name == "motion-contrast";
+    const bool norm = name == "motion-colour-norm" || name == "motion-contrast" || name == "motion-swap";
     const bool colour = name == "motion-colour" || norm;
     const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour;
     EXPECT_EQ(c.options.input_norm(), norm ? "frame" : "none") << name;
@@ -261,6 +261,28 @@ TEST(Contrastive, ViewKeepsShapeRangeAndTimeOrder) {
     const torch::Tensor col = v[b].mean({1, 2}).argmax(1);  // [T] brightest column per frame
     EXPECT_LT(col[0].item<int64_t>(), col[4].item<int64_t>()) << b;
   }
+}
+
+TEST(Contrastive, BackgroundSwapKeepsTheMotionOnAnotherClipsScene) {
+  torch::manual_seed(6);
+  // Two clips: a still scene each (0.2 and 0.6) with a bright square moving
+  // right. After the swap each clip's square moves as before, on the other
+  // clip's scene.
+  torch::Tensor x = torch::empty({2, 5, 3, 16, 16});
+  x[0].fill_(0.2);
+  x[1].fill_(0.6);
+  using torch::indexing::Slice;
+  for (int t = 0; t < 5; ++t) x.index_put_({Slice(), t, Slice(), Slice(5, 8), Slice(2 * t, 2 * t + 3)}, 0.9);
+  const torch::Tensor s = background_swap(x);
+  EXPECT_EQ(s.sizes(), x.sizes());
+  EXPECT_NEAR(s[0][0][0][0][15].item<double>(), 0.6, 1e-6);  // clip 0 now on clip 1's scene
+  EXPECT_NEAR(s[1][0][0][0][15].item<double>(), 0.2, 1e-6);
+  for (int t = 0; t < 5; ++t) {
+    // The square's pixel keeps its difference from its own scene (clamped to [0, 1]).
+    EXPECT_NEAR(s[0][t][0][6][2 * t + 1].item<double>(), 1.0, 1e-6) << t;             // 0.9 − 0.2 + 0.6
+    EXPECT_NEAR(s[1][t][0][6][2 * t + 1].item<double>(), 0.9 - 0.6 + 0.2, 1e-6) << t;
+  }
+  EXPECT_THROW(background_swap(x.narrow(0, 0, 1)), Error);
 }
 
 TEST(Standardise, FramesTakeTheClipsAverageExposure) {
