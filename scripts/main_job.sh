@@ -2,11 +2,15 @@
 # The main job on the built-in default data, end to end:
 #   realistic synthetic action dataset -> inspect -> preview -> train (TRAIN_STEPS steps)
 #   -> memorise the validation split -> recall by clip and by still image
-#   -> evaluate (retrieval table with baselines, PSNR) -> report -> robot act.
+#   -> evaluate (retrieval table with baselines, PSNR, early recall)
+#   -> watch two long videos (episodes cut by windows and by surprise) -> report -> robot act.
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
 #   TRAIN_STEPS=2000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-contrast LR=1e-3 scripts/main_job.sh
+# BASELINES (default all) picks the descriptor baselines of the retrieval table
+# (e.g. BASELINES=frame-diff,frame-diff-norm for a quick run); LONG_CLIPS the
+# clips in each of the two long videos that step 9 watches.
 # The defaults are the recipe chosen by the recipe bench on the realistic
 # tuning split (docs/recipes.md). The data is `dataset synth --realistic
 # --held-out` (SYNTH_FLAGS): photographs, lighting drift, noise, camera shake
@@ -27,6 +31,8 @@ TRAIN_STEPS=${TRAIN_STEPS:-2000}
 PRESET=${PRESET:-small-32}
 RECIPE=${RECIPE:-motion-contrast}
 LR=${LR:-1e-3}
+LONG_CLIPS=${LONG_CLIPS:-12}
+BASELINES=${BASELINES:-all}
 SYNTH_FLAGS=${SYNTH_FLAGS---realistic --held-out}
 BASELINE_SIZE=${BASELINE_SIZE:-$([ -n "$SYNTH_FLAGS" ] && echo 160x120 || echo 128x128)}
 DATA="$RUN_DIR/synth${SYNTH_FLAGS:+-realistic}"
@@ -80,7 +86,7 @@ step "7. evaluate: retrieval (model and baselines, 5 folds) and PSNR -> $RUN_DIR
 # Baselines twice: on the model's input frames, and on the clips' own frames
 # at their own resolution (BASELINE_SIZE, the videos' size), as the paper did.
 "$EPISODIC" eval retrieval --model "$MODEL" --data "$CACHE" --split validation \
-  --baselines all --baseline-data "$DATA" --baseline-size "$BASELINE_SIZE" --report "$RUN_DIR/report"
+  --baselines "$BASELINES" --baseline-data "$DATA" --baseline-size "$BASELINE_SIZE" --report "$RUN_DIR/report"
 "$EPISODIC" eval psnr --model "$MODEL" --data "$CACHE" --split validation \
   --report "$RUN_DIR/report"
 # The training run's facts as a report section, with the cut, if any, first.
@@ -90,9 +96,35 @@ cp "$RUN_DIR/train/training.png" "$RUN_DIR/report/training.png"
 training_md="${CUT_SHORT:+**$CUT_SHORT**\n\n}| preset | recipe | lr | steps asked | steps trained | safety cap (min) | data |\n|---|---|--:|--:|--:|--:|---|\n| $PRESET | $RECIPE | $LR | $TRAIN_STEPS | $steps_done | $TRAIN_MINUTES | dataset synth $SYNTH_FLAGS |"
 printf '{"title": "Training", "order": 5, "markdown": "%s", "images": [{"path": "training.png", "caption": "training and validation curves"}]}\n' \
   "$training_md" > "$RUN_DIR/report/sections/training.json"
+
+step "8. early recall: queries cut to their first rho, and one still frame -> $RUN_DIR/report"
+"$EPISODIC" eval early --model "$MODEL" --data "$DATA" --split validation --out "$RUN_DIR/report"
+
+step "9. a stream: watch long videos of validation clips back to back, cut by windows and by surprise -> $RUN_DIR/stream"
+LONG="$RUN_DIR/stream/videos"
+# shellcheck disable=SC2086
+"$EPISODIC" dataset synth $SYNTH_FLAGS --out "$LONG" --long "$LONG_CLIPS" --long-videos 2 --seed 5
+rm -f "$RUN_DIR"/stream/*.db "$RUN_DIR"/stream/*.db-*
+# The labelled episodes the stream's episodes are recalled among (train) and
+# the offline clips of the same classes (validation), as eval watch scores them.
+"$EPISODIC" memorize --model "$MODEL" --memory "$RUN_DIR/stream/labelled.db" "$DATA"
+rtf_md=""
+for cut in window surprise; do
+  cp "$RUN_DIR/stream/labelled.db" "$RUN_DIR/stream/$cut.db"
+  for video in "$LONG"/long-*.webm; do
+    line=$("$EPISODIC" watch "$video" --model "$MODEL" --memory "$RUN_DIR/stream/$cut.db" --cut "$cut" --window 3 | tail -1)
+    echo "$line"
+    rtf_md="$rtf_md| \`--cut $cut\` | $(basename "$video") | $(sed -n 's/.*; \([0-9.]*\)x real time.*/\1/p' <<<"$line")× |\n"
+  done
+done
+"$EPISODIC" eval watch --truth "$LONG" --memory "$RUN_DIR/stream/window.db" --memory "$RUN_DIR/stream/surprise.db" \
+  --report "$RUN_DIR/report"
+printf '{"title": "Watching: real-time factor", "order": 36, "markdown": "%s"}\n' \
+  "Seconds of stream per second of wall time on this machine (above 1: faster than the video plays).\n\n| cut | video | real-time factor |\n|---|---|--:|\n$rtf_md" \
+  > "$RUN_DIR/report/sections/watch-speed.json"
 "$EPISODIC" report "$RUN_DIR/report" > /dev/null
 
-step "8. robot: recall an episode for the still scene and adapt its motion -> $RUN_DIR/act"
+step "10. robot: recall an episode for the still scene and adapt its motion -> $RUN_DIR/act"
 "$EPISODIC" act --model "$MODEL" --memory "$RUN_DIR/memory.db" --scene "$RUN_DIR/scene.png" \
   --out "$RUN_DIR/act"
 
@@ -103,5 +135,5 @@ echo "  $RUN_DIR/preview.png            the synthetic dataset"
 echo "  $RUN_DIR/train/training.png     training and validation curves"
 echo "  $RUN_DIR/recall-clip.png        recall by a clip"
 echo "  $RUN_DIR/recall-still.png       recall by a still image"
-echo "  $RUN_DIR/report/index.html      retrieval table, similarity matrices, PSNR"
+echo "  $RUN_DIR/report/index.html      retrieval table, similarity matrices, PSNR, early recall, watching"
 echo "  $RUN_DIR/act/act.png            the recalled motion adapted to the scene"

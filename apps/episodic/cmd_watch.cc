@@ -11,6 +11,7 @@
 #include "apps/episodic/commands.h"
 #include "data/clip_list.h"
 #include "eval/early_recall.h"
+#include "eval/report.h"
 #include "model/checkpoint.h"
 #include "memory/memory.h"
 #include "stream/watch.h"
@@ -114,12 +115,14 @@ void add_eval_watch(CLI::App& app) {
   static std::vector<std::string> dbs;
   static WatchScoreOptions so;
   static bool json = false;
+  static std::string report;
   c->add_option("--truth", truth, "Folder of the long videos' boundary CSVs (dataset synth --long)")->required();
   c->add_option("--memory", dbs, "Memory a watch run stored into (repeatable: one row each)")->required();
   c->add_option("--tolerance", so.tolerance, "Seconds a cut may be off a true boundary")->check(CLI::PositiveNumber);
   c->add_option("--memory-split", so.memory_split, "Split of the labelled episodes recalled from");
   c->add_option("--query-split", so.query_split, "Split of the offline clips of the first row");
   c->add_flag("--json", json, "Print JSON");
+  c->add_option("--report", report, "Also write watch.md and a section of the report page in this folder");
   c->callback([] {
     const auto t = load_truth_folder(truth);
     std::vector<WatchScore> rows;
@@ -140,23 +143,45 @@ void add_eval_watch(CLI::App& app) {
       std::cout << a.dump(2) << "\n";
       return;
     }
-    std::printf("| episodes from | streams | episodes | boundary precision | boundary recall | F1 (±%.2g s) | top recall right class |\n",
-                so.tolerance);
-    std::printf("|---|---|---|---|---|---|---|\n");
+    std::string md;
+    auto line = [&md](const char* fmt, auto... args) {
+      char buf[1024];
+      std::snprintf(buf, sizeof buf, fmt, args...);
+      md += buf;
+    };
+    line("| episodes from | streams | episodes | boundary precision | boundary recall | F1 (±%.2g s) | top recall right class |\n",
+         so.tolerance);
+    line("|---|---|---|---|---|---|---|\n");
     for (const auto& r : rows) {
       if (r.sources == 0) {
-        std::printf("| %s | - | %lld | - | - | - | %.1f %% (%lld/%lld) |\n", r.name.c_str(),
-                    static_cast<long long>(r.episodes), 100 * r.right_class_share, static_cast<long long>(r.right),
-                    static_cast<long long>(r.recalled));
+        line("| %s | - | %lld | - | - | - | %.1f %% (%lld/%lld) |\n", r.name.c_str(),
+             static_cast<long long>(r.episodes), 100 * r.right_class_share, static_cast<long long>(r.right),
+             static_cast<long long>(r.recalled));
         continue;
       }
-      std::printf("| %s | %lld | %lld | %.1f %% (%lld/%lld) | %.1f %% (%lld/%lld) | %.3f | %.1f %% (%lld/%lld) |\n",
-                  r.name.c_str(), static_cast<long long>(r.sources), static_cast<long long>(r.episodes),
-                  100 * r.boundaries.precision, static_cast<long long>(r.boundaries.matched),
-                  static_cast<long long>(r.boundaries.predicted), 100 * r.boundaries.recall,
-                  static_cast<long long>(r.boundaries.matched), static_cast<long long>(r.boundaries.truth),
-                  r.boundaries.f1, 100 * r.right_class_share, static_cast<long long>(r.right),
-                  static_cast<long long>(r.recalled));
+      line("| %s | %lld | %lld | %.1f %% (%lld/%lld) | %.1f %% (%lld/%lld) | %.3f | %.1f %% (%lld/%lld) |\n",
+           r.name.c_str(), static_cast<long long>(r.sources), static_cast<long long>(r.episodes),
+           100 * r.boundaries.precision, static_cast<long long>(r.boundaries.matched),
+           static_cast<long long>(r.boundaries.predicted), 100 * r.boundaries.recall,
+           static_cast<long long>(r.boundaries.matched), static_cast<long long>(r.boundaries.truth), r.boundaries.f1,
+           100 * r.right_class_share, static_cast<long long>(r.right), static_cast<long long>(r.recalled));
+    }
+    std::fputs(md.c_str(), stdout);
+    if (!report.empty()) {
+      // watch.md and a section of the report page in that folder (eval/report.h).
+      char tol[32];
+      std::snprintf(tol, sizeof tol, "%.2g s", so.tolerance);
+      const std::string head = "Long videos '" + truth + "'; a cut counts within ±" + tol +
+                               " of a true boundary; recall: the top match among the memory's labelled '" +
+                               so.memory_split + "' episodes has the class of the clip the episode overlaps most.\n\n";
+      std::filesystem::create_directories(report);
+      write_file_atomic(std::filesystem::path(report) / "watch.md", "# Watching long videos\n\n" + head + md);
+      eval::ReportSection sec;
+      sec.name = "watch";
+      sec.title = "Watching long videos (episode boundaries and recall)";
+      sec.order = 35;
+      sec.markdown = head + md;
+      eval::write_report_section(report, sec);
     }
   });
 }

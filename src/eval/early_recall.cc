@@ -11,6 +11,7 @@
 
 #include "util/parallel_for.h"
 #include "eval/pixel_baselines.h"
+#include "eval/report.h"
 #include "eval/retrieval_metrics.h"
 #include "model/clip_tensor.h"
 #include "util/error.h"
@@ -296,6 +297,16 @@ void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& op
   lo.width = 900;
   lo.height = 560;
   viz::save_line_chart(series, lo, dir / "early.png");
+  // A section of the folder's report page (eval/report.h), beside retrieval and PSNR.
+  ReportSection sec;
+  sec.name = "early-recall";
+  sec.title = "Early recall (queries cut to their first rho)";
+  sec.order = 30;
+  sec.markdown = (r.description.empty() ? "" : r.description + "\n\n") +
+                 "Memory: whole clips; queries: their first rho of frames, or one still frame (rho = 0). "
+                 "Values in %, mean ± std over folds.\n\n" + early_recall_markdown(r, opt);
+  sec.images = {{"early.png", "P@1 (solid) and mAP@" + std::to_string(opt.top) + " (dashed) against rho"}};
+  write_report_section(dir, sec);
 }
 
 }  // namespace episodic::eval

@@ -4,9 +4,12 @@
 // frame cannot.
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <random>
 
 #include "eval/early_recall.h"
+#include "eval/report.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 #include "video/clip.h"
 
@@ -83,6 +86,19 @@ TEST(EarlyRecall, FrameDifferencesNeedMotionAndTheModelCurvesAreComplete) {
   const std::string md = early_recall_markdown(r, opt);
   EXPECT_NE(md.find("| one frame |"), std::string::npos);
   EXPECT_NE(md.find("chance level"), std::string::npos);
+  // Written: the files, and a section of the folder's report page.
+  const episodic::testing::TempDir dir;
+  write_early_recall(r, opt, dir.path);
+  for (const char* f : {"early.md", "early.csv", "early.json", "early.png"})
+    EXPECT_TRUE(std::filesystem::exists(dir.path / f)) << f;
+  const auto sections = read_report_sections(dir.path);
+  ASSERT_EQ(sections.size(), 1u);
+  EXPECT_EQ(sections[0].name, "early-recall");
+  EXPECT_NE(sections[0].markdown.find("| one frame |"), std::string::npos);
+  ASSERT_EQ(sections[0].images.size(), 1u);
+  EXPECT_EQ(sections[0].images[0].path, "early.png");
+  build_report(dir.path, "early recall");
+  EXPECT_TRUE(std::filesystem::exists(dir.path / "index.html"));
   EXPECT_THROW(evaluate_early_recall(model, {clips[0]}, opt), Error);
 }
 
