@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "model/checkpoint.h"
+#include "model/composite_loss.h"
 #include "model/composite_model.h"
 #include "model/model_info.h"
 #include "util/file_util.h"

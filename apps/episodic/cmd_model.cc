@@ -5,6 +5,7 @@
 #include "apps/episodic/commands.h"
 #include "model/checkpoint.h"
 #include "model/model_info.h"
+#include "model/model_options.h"
 #include "util/error.h"
 
 namespace episodic::cli {

@@ -1,7 +1,8 @@
-# model: the composite ConvLSTM network, its loss, presets, checkpoints and the
-# Clip ↔ tensor conversion. Depends on util, the video Clip struct, libtorch.
+# model: the composite ConvLSTM network, its options and presets, its loss,
+# checkpoints and the Clip ↔ tensor conversion. Depends on util, the video Clip struct, libtorch.
 add_library(episodic_model STATIC
-  layers.cc composite_model.cc fused_ops.cc checkpoint.cc clip_tensor.cc model_info.cc)
+  layers.cc model_options.cc composite_model.cc composite_loss.cc fused_ops.cc checkpoint.cc clip_tensor.cc
+  model_info.cc)
 target_include_directories(episodic_model PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_model PUBLIC episodic_util ${TORCH_LIBRARIES}
                       PRIVATE nlohmann_json::nlohmann_json)

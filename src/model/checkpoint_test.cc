@@ -1,6 +1,7 @@
 // Checkpoint round trip and the errors for truncated, foreign, wrong-version
 // and wrong-options files.
 #include "model/checkpoint.h"
+#include "model/composite_loss.h"
 
 #include <gtest/gtest.h>
 

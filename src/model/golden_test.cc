@@ -12,6 +12,7 @@
 #include <optional>
 
 #include "model/checkpoint.h"
+#include "model/composite_loss.h"
 #include "model/composite_model.h"
 #include "util/error.h"
 #include "util/file_util.h"

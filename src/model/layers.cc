@@ -3,7 +3,7 @@
 #include <cmath>
 #include <string>
 
-#include "model/composite_model.h"
+#include "model/model_options.h"
 #include "model/fused_ops.h"
 #include "util/error.h"
 

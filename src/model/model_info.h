@@ -17,7 +17,7 @@
 #include <string>
 #include <vector>
 
-#include "model/composite_model.h"
+#include "model/model_options.h"
 
 namespace episodic {
 

@@ -3,6 +3,7 @@
 
 #include <cmath>
 
+#include "model/composite_loss.h"
 #include "model/composite_model.h"
 #include "model/fused_ops.h"
 #include "model/model_info.h"

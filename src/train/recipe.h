@@ -63,6 +63,7 @@
 #include <string>
 #include <vector>
 
+#include "model/composite_loss.h"
 #include "model/composite_model.h"
 #include "train/train_options.h"
 
