@@ -17,6 +17,7 @@
 #include "eval/psnr_run.h"
 #include "memory/memory_store.h"
 #include "model/checkpoint.h"
+#include "model/device.h"
 #include "util/error.h"
 #include "util/progress.h"
 #include "util/random.h"
@@ -258,16 +259,6 @@ void add_baselines(const RetrievalEvalOptions& a, int sample_size, const torch::
 
 }  // namespace
 
-torch::Device parse_eval_device(const std::string& s) {
-  try {
-    torch::Device d(s);
-    if (d.is_cuda() && !torch::cuda::is_available()) throw Error("--device " + s + ": CUDA is not available in this build or machine");
-    return d;
-  } catch (const c10::Error&) {
-    throw Error("--device '" + s + "': expected cpu or cuda[:N]");
-  }
-}
-
 std::unique_ptr<ClipSet> random_subset(const ClipSet& set, int max_clips, uint64_t seed) {
   std::vector<size_t> idx(set.size());
   for (size_t i = 0; i < idx.size(); ++i) idx[i] = i;
@@ -285,7 +276,7 @@ RetrievalEvaluation run_retrieval_evaluation(const RetrievalEvalOptions& a) {
     throw Error("nothing to evaluate: give --model (with --data), --memory, or --baselines");
   if (a.data.empty() && (!a.model.empty() || !a.baselines.empty()))
     throw Error("--data is required with --model or --baselines");
-  const torch::Device device = parse_eval_device(a.device);
+  const torch::Device device = parse_device(a.device);
 
   Methods m;
   int sample_size = a.size;
@@ -328,7 +319,7 @@ RetrievalEvaluation run_retrieval_evaluation(const RetrievalEvalOptions& a) {
 
 PsnrEvaluation run_psnr_evaluation(const PsnrEvalOptions& a) {
   if (a.data.empty()) throw Error("--data is required");
-  const torch::Device device = parse_eval_device(a.device);
+  const torch::Device device = parse_device(a.device);
   Checkpoint ckpt = load_checkpoint(a.model, device);
   SampleOptions sample;
   sample.frames = static_cast<int>(ckpt.options.frames_in() + ckpt.options.frames_out());

@@ -94,10 +94,6 @@ struct PsnrEvaluation {
 /// psnr.csv, psnr.json, psnr.png and psnr_examples.png into `opt.out_dir`.
 PsnrEvaluation run_psnr_evaluation(const PsnrEvalOptions& opt);
 
-/// "cpu" or "cuda[:N]"; throws episodic::Error naming the flag otherwise or
-/// when CUDA is unavailable.
-torch::Device parse_eval_device(const std::string& name);
-
 /// A seeded random subset of `max_clips` clips of `set` (all when 0 or at
 /// least the set's size), in the set's order.
 std::unique_ptr<ClipSet> random_subset(const ClipSet& set, int max_clips, uint64_t seed);

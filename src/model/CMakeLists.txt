@@ -1,8 +1,8 @@
 # model: the composite ConvLSTM network, its options and presets, its loss,
-# checkpoints and the Clip ↔ tensor conversion. Depends on util, the video Clip struct, libtorch.
+# checkpoints, the Clip ↔ tensor conversion and the --device reading. Depends on util, the video Clip struct, libtorch.
 add_library(episodic_model STATIC
   layers.cc model_options.cc composite_model.cc composite_loss.cc fused_ops.cc checkpoint.cc clip_tensor.cc
-  model_info.cc)
+  model_info.cc device.cc)
 target_include_directories(episodic_model PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_model PUBLIC episodic_util ${TORCH_LIBRARIES}
                       PRIVATE nlohmann_json::nlohmann_json)
@@ -11,7 +11,7 @@ target_link_libraries(episodic_model PUBLIC episodic_util ${TORCH_LIBRARIES}
 set_source_files_properties(fused_ops.cc PROPERTIES COMPILE_OPTIONS "-O3;-ffast-math")
 
 episodic_add_test(model_test
-  SOURCES model_test.cc checkpoint_test.cc clip_tensor_test.cc
+  SOURCES model_test.cc checkpoint_test.cc clip_tensor_test.cc device_test.cc
   LIBS episodic_model)
 # Golden values and checkpoints read by the PyTorch reference
 # (tests/reference/): about 50 s on 2 cores, so `ctest -L slow`.

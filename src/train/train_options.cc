@@ -11,6 +11,7 @@
 #include <variant>
 #include <nlohmann/json.hpp>
 
+#include "model/device.h"
 #include "util/error.h"
 #include "util/file_util.h"
 
@@ -288,8 +289,7 @@ void validate(const TrainOptions& o) {
     throw Error("--master-port must be in 1..65535, got " + std::to_string(d.master_port));
   if (d.backend != "auto" && d.backend != "gloo" && d.backend != "nccl")
     throw Error("backend '" + d.backend + "' is unknown (known: auto, gloo, nccl)");
-  if (o.device != "cpu" && o.device.rfind("cuda", 0) != 0)
-    throw Error("--device '" + o.device + "' is unknown (known: cpu, cuda, cuda:N)");
+  check_device_name(o.device);
 }
 
 double learning_rate(const OptimOptions& o, int64_t step) {

@@ -15,6 +15,7 @@
 #include "model/checkpoint.h"
 #include "model/clip_tensor.h"
 #include "model/composite_model.h"
+#include "model/device.h"
 #include "train/batch_loader.h"
 #include "train/data_parallel.h"
 #include "train/metrics_log.h"
@@ -37,13 +38,6 @@ using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
-}
-
-torch::Device parse_device(const std::string& name) {
-  if (name == "cpu") return torch::kCPU;
-  if (!torch::cuda::is_available())
-    throw Error("--device " + name + ": this libtorch has no usable CUDA device (use --device cpu)");
-  return torch::Device(name);  // "cuda" or "cuda:N"
 }
 
 /// [B, T, H, W, 3] uint8 → [B, T, 3, H, W] float32 in [0,1] on `device`.
