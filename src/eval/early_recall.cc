@@ -14,7 +14,7 @@
 #include "eval/retrieval_metrics.h"
 #include "model/clip_tensor.h"
 #include "util/error.h"
-#include "video/all_frames.h"
+#include "video/frame_sequence.h"
 #include "util/file_util.h"
 #include "util/progress.h"
 #include "viz/line_chart.h"
@@ -28,12 +28,12 @@ std::vector<EarlyClip> read_early_clips(const std::vector<ClipInfo>& clips, int 
   std::vector<std::string> why(clips.size());
   Progress bar("decode", static_cast<int64_t>(clips.size()), "clips");
   parallel_for(clips.size(), threads, [&](size_t i) {
-    SampleOptions s;
-    s.width = s.height = size;
-    s.start_s = clips[i].start_s;
-    s.end_s = clips[i].end_s;
+    ReadFramesOptions r;
+    r.fit_width = r.fit_height = size;
+    r.start_s = clips[i].start_s;
+    r.end_s = clips[i].end_s;
     try {
-      out[i].frames = read_every_frame(clips[i].source, s);
+      out[i].frames = to_clip(read_all_frames(clips[i].source, r));
       out[i].id = clips[i].id;
       out[i].label = clips[i].label_index;
     } catch (const Error& e) {

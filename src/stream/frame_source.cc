@@ -16,7 +16,8 @@
 
 #include "stream/bounded_queue.h"
 #include "util/error.h"
-#include "video/all_frames.h"
+#include "video/frame_sequence.h"
+#include "video/media_files.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -43,20 +44,9 @@ int camera_index(const std::string& s) {
   return std::atoi(s.compare(0, prefix.size(), prefix) == 0 ? s.c_str() + prefix.size() : s.c_str());
 }
 
-// read_clip's fit(), then BGR → RGB into dst (H*W*3 bytes).
+// fit_frame (as read_clip fits frames), then BGR → RGB into dst (H*W*3 bytes).
 void fit_rgb(const cv::Mat& bgr, const StreamOptions& o, uint8_t* dst) {
-  cv::Mat src = bgr;
-  if (o.center_crop) {
-    const int side = std::min(bgr.cols, bgr.rows);
-    src = bgr(cv::Rect((bgr.cols - side) / 2, (bgr.rows - side) / 2, side, side));
-  }
-  cv::Mat fitted;
-  if (src.cols == o.width && src.rows == o.height) {
-    fitted = src;
-  } else {
-    const bool shrink = src.cols >= o.width && src.rows >= o.height;
-    cv::resize(src, fitted, cv::Size(o.width, o.height), 0, 0, shrink ? cv::INTER_AREA : cv::INTER_LINEAR);
-  }
+  const cv::Mat fitted = fit_frame(bgr, o.width, o.height, o.center_crop);
   cv::Mat out(o.height, o.width, CV_8UC3, dst);
   if (fitted.channels() == 1)
     cv::cvtColor(fitted, out, cv::COLOR_GRAY2RGB);

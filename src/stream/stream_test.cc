@@ -19,7 +19,7 @@
 #include "stream/frame_source.h"
 #include "stream/watch_score.h"
 #include "util/error.h"
-#include "video/all_frames.h"
+#include "video/frame_sequence.h"
 #include "video/video_writer.h"
 
 namespace episodic {
@@ -272,9 +272,9 @@ TEST(SynthLong, VideoAndBoundariesAgree) {
     EXPECT_EQ(c.label, synth_classes().at(c.class_index).name);
     EXPECT_NEAR(c.start_s, c.start_frame / 12.0, 1e-6);
   }
-  SampleOptions so;
-  so.width = so.height = 32;
-  const Clip all = read_every_frame(s.videos[0], so);
+  ReadFramesOptions ro;
+  ro.fit_width = ro.fit_height = 32;
+  const Clip all = to_clip(read_all_frames(s.videos[0], ro));
   EXPECT_EQ(all.frames, clips.back().end_frame);
   EXPECT_EQ(load_truth_folder(tmp.path).count("long-000"), 1u);
   std::ofstream(tmp.path / "bad.csv") << "clip,class_index,label,start_s,end_s,start_frame,end_frame\nx,1,nolabel\n";

@@ -28,7 +28,7 @@
 #include "model/checkpoint.h"
 #include "stream/watch.h"
 #include "util/error.h"
-#include "video/all_frames.h"
+#include "video/frame_sequence.h"
 #include "video/video_writer.h"
 
 #ifndef EPISODIC_BIN
@@ -256,12 +256,12 @@ TEST_F(Watch, LiveStreamInRealTimeWithAReconnect) {
   // comes back within --reconnect-timeout.
   const fs::path part = root / "part.webm";
   {
-    SampleOptions so;
-    so.width = so.height = 32;
-    so.end_s = 3.0;
+    ReadFramesOptions ro;
+    ro.fit_width = ro.fit_height = 32;
+    ro.end_s = 3.0;
     VideoWriteOptions w;
     w.fps = 12;
-    write_video(part, read_every_frame(long_video, so), w);
+    write_video(part, to_clip(read_all_frames(long_video, ro)), w);
   }
   const int port = free_port();
   const std::string url = "tcp://127.0.0.1:" + std::to_string(port);

@@ -34,6 +34,15 @@ class Collector {
     else throw Error("'" + source_.string() + "': frame with " +
                      std::to_string(frame.channels()) + " channels, expected 1, 3 or 4");
     if (bgr.depth() != CV_8U) bgr.convertTo(bgr, CV_8U);
+    if (opt_.fit_width > 0 && opt_.fit_height > 0) {
+      if (seq_.frames.empty()) {
+        seq_.source_width = bgr.cols;
+        seq_.source_height = bgr.rows;
+      }
+      check_count();
+      seq_.frames.push_back(fit_frame(bgr, opt_.fit_width, opt_.fit_height, opt_.fit_center_crop));
+      return;
+    }
     if (seq_.frames.empty()) {
       seq_.source_width = bgr.cols;
       seq_.source_height = bgr.rows;
@@ -51,9 +60,7 @@ class Collector {
                   ", expected " + std::to_string(seq_.source_width) + "x" +
                   std::to_string(seq_.source_height) + " like the first frame");
     }
-    if (static_cast<int>(seq_.frames.size()) >= opt_.max_frames)
-      throw Error("'" + source_.string() + "': more than " + std::to_string(opt_.max_frames) +
-                  " frames; read a segment (start/end) or raise max_frames");
+    check_count();
     cv::Mat out;
     if (size_ != bgr.size()) cv::resize(bgr, out, size_, 0, 0, cv::INTER_AREA);
     else out = bgr.clone();
@@ -61,6 +68,12 @@ class Collector {
   }
 
  private:
+  void check_count() const {
+    if (static_cast<int>(seq_.frames.size()) >= opt_.max_frames)
+      throw Error("'" + source_.string() + "': more than " + std::to_string(opt_.max_frames) +
+                  " frames; read a segment (start/end) or raise max_frames");
+  }
+
   const fs::path& source_;
   const ReadFramesOptions& opt_;
   FrameSequence& seq_;
@@ -100,6 +113,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
       if (img.empty())
         throw Error("cannot read image '" + files[i].string() + "' in frame folder '" +
                     source.string() + "': not a decodable image");
+      if (seq.frames.empty()) seq.first_index = static_cast<int>(i);
       collect.add(img);
       if (bar) bar->advance();
     }
@@ -131,7 +145,11 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
       if (!cap.retrieve(frame) || frame.empty())
         throw Error("cannot decode frame " + std::to_string(index) + " of video '" +
                     source.string() + "'");
-      if (first) { seq.start_s = t; first = false; }
+      if (first) {
+        seq.start_s = t;
+        seq.first_index = static_cast<int>(index);
+        first = false;
+      }
       collect.add(frame);
       if (bar) bar->advance();
     }
@@ -141,6 +159,22 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
     throw Error("no frame read from '" + source.string() + "'" +
                 (opt.start_s || opt.end_s ? " in the requested segment" : ""));
   return seq;
+}
+
+Clip to_clip(const FrameSequence& seq) {
+  EPISODIC_CHECK(!seq.frames.empty(), "to_clip of an empty frame sequence");
+  Clip c;
+  c.frames = static_cast<int>(seq.frames.size());
+  c.height = seq.frames[0].rows;
+  c.width = seq.frames[0].cols;
+  c.rgb.resize(c.frame_bytes() * c.frames);
+  c.source_frame_index.resize(c.frames);
+  for (int t = 0; t < c.frames; ++t) {
+    cv::Mat dst(c.height, c.width, CV_8UC3, c.frame(t));
+    cv::cvtColor(seq.frames[t], dst, cv::COLOR_BGR2RGB);
+    c.source_frame_index[t] = seq.first_index + t;
+  }
+  return c;
 }
 
 }  // namespace episodic

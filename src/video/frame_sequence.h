@@ -1,4 +1,5 @@
-// episodic/video/frame_sequence.h — every frame of a video, for tracking.
+// episodic/video/frame_sequence.h — every frame of a video: for tracking, and
+// as a Clip at the model's input size.
 //
 // Usage:
 //   episodic::ReadFramesOptions opt;   // all frames, longest side <= 320
@@ -6,19 +7,28 @@
 //   auto seq = episodic::read_all_frames("episode.mp4", opt);
 //   // seq.frames[i]: CV_8UC3 BGR, all the same size; time of frame i = i / seq.fps
 //
+//   episodic::ReadFramesOptions m;  m.fit_width = m.fit_height = 64;   // as read_clip fits
+//   episodic::Clip all = episodic::to_clip(episodic::read_all_frames("clip.webm", m));  // [T, 64, 64, 3]
+//
 // The model sees 10 sampled frames of an episode (video/clip.h); trajectory
 // extraction needs the full frame rate, so this reads every frame (or every
 // frame of a segment) with OpenCV, through the same decoding and frame-folder
 // order as read_clip (clip.h). Frames are downscaled on reading so that a
 // long, large video fits in memory; `scale` says by how much, so a position in
-// `frames` times 1/scale is a position in the source video's pixels.
+// `frames` times 1/scale is a position in the source video's pixels. With
+// fit_width / fit_height the frames are fitted to that size instead, exactly
+// as read_clip fits its sampled frames (the same pixels for the same frame).
+// This is the project's one reader of every frame; read_clip (clip.h) is the
+// one sampler. Thread-safe (no shared state).
 #pragma once
 
 #include <filesystem>
 #include <optional>
+#include <vector>
 
 #include <opencv2/core.hpp>
-#include <vector>
+
+#include "video/clip.h"
 
 namespace episodic {
 
@@ -38,6 +48,12 @@ struct ReadFramesOptions {
   /// Frame rate assumed for a folder of images, which carries none (20BN v1
   /// frame folders are 12 fps; video/clip.h assumes the same).
   double folder_fps = 12.0;
+  /// When both are > 0: every frame fitted to fit_width × fit_height the way
+  /// read_clip fits frames (SampleOptions::width / height / center_crop),
+  /// instead of max_side; frames may then differ in size in the source, and
+  /// `scale` stays 1 (the fit is not a uniform scale).
+  int fit_width = 0, fit_height = 0;
+  bool fit_center_crop = false;
 };
 
 /// Every decoded frame of a video file or image folder.
@@ -52,14 +68,28 @@ struct FrameSequence {
   int source_width = 0, source_height = 0;
   /// frames' pixels per source pixel (1 when not downscaled, < 1 otherwise).
   double scale = 1.0;
+  /// Index of frames[0] among the source's decoded frames (frames[i] is
+  /// decoded frame first_index + i; 0 unless a segment was read).
+  int first_index = 0;
 };
 
 /// Reads every frame of a video file (is_video_file, media_files.h) or of a folder
 /// of jpg/png/bmp images (in list_frame_images order: by the last number in
 /// their names, then by name). Throws episodic::Error naming the source when
 /// it is missing, fails to open or decode, holds no frame in the
-/// segment, has frames of different sizes, or exceeds `max_frames`.
+/// segment, has frames of different sizes (unless fitted), or exceeds `max_frames`.
 FrameSequence read_all_frames(const std::filesystem::path& source,
                               const ReadFramesOptions& opt = {});
+
+/// A frame fitted to width × height the way read_clip fits its sampled frames
+/// (and FrameSource its stream frames): the largest centred square first when
+/// center_crop, then an area resize when shrinking, linear when growing. BGR
+/// in (1 or 3 channels), a new image of the same type at the output size out.
+cv::Mat fit_frame(const cv::Mat& bgr, int width, int height, bool center_crop = false);
+
+/// The frames as a Clip (RGB, [T, H, W, 3]; source_frame_index first_index + t),
+/// typically of a sequence read with fit_width / fit_height: every frame of a
+/// clip at the model's input size. Precondition: at least one frame.
+Clip to_clip(const FrameSequence& seq);
 
 }  // namespace episodic

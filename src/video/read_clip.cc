@@ -21,8 +21,8 @@ extern "C" {
 #include <sstream>
 
 #include "util/error.h"
-#include "video/all_frames.h"
 #include "video/clip.h"
+#include "video/frame_sequence.h"
 #include "video/media_files.h"
 #include "video/video_capture.h"
 
@@ -38,6 +38,8 @@ std::string lower(std::string s) {
 }
 
 
+cv::Mat fit(const cv::Mat& bgr, const SampleOptions& o) { return fit_frame(bgr, o.width, o.height, o.center_crop); }
+
 void check_options(const SampleOptions& o) {
   if (o.frames < 1) throw Error("sampling needs at least 1 frame, got frames=" + std::to_string(o.frames));
   if (o.height < 1 || o.width < 1)
@@ -48,24 +50,6 @@ void check_options(const SampleOptions& o) {
     os << "segment end " << *o.end_s << " s is not after its start " << *o.start_s << " s";
     throw Error(os.str());
   }
-}
-
-// Centre crop (optional) + resize of a BGR frame; result is BGR at the output size.
-cv::Mat fit(const cv::Mat& bgr, const SampleOptions& o) {
-  cv::Mat src = bgr;
-  if (o.center_crop) {
-    int side = std::min(bgr.cols, bgr.rows);
-    src = bgr(cv::Rect((bgr.cols - side) / 2, (bgr.rows - side) / 2, side, side));
-  }
-  cv::Mat out;
-  if (src.cols == o.width && src.rows == o.height) {
-    out = src.clone();
-  } else {
-    bool shrink = src.cols >= o.width && src.rows >= o.height;
-    cv::resize(src, out, cv::Size(o.width, o.height), 0, 0,
-               shrink ? cv::INTER_AREA : cv::INTER_LINEAR);
-  }
-  return out;
 }
 
 Clip make_clip(const SampleOptions& o) {
@@ -619,65 +603,20 @@ Clip read_clip(const fs::path& source, const SampleOptions& opt) {
   return std::move(*r[0].clip);
 }
 
-
-Clip read_every_frame(const fs::path& source, const SampleOptions& opt) {
-  SampleOptions o = opt;
-  o.frames = 1;
-  check_options(o);
-  const double start = opt.start_s.value_or(0.0);
-  const double end = opt.end_s.value_or(std::numeric_limits<double>::infinity());
-  Clip c = make_clip(o);
-  c.frames = 0;
-  c.rgb.clear();
-  c.source_frame_index.clear();
-  auto add = [&](const cv::Mat& bgr, int index) {
-    c.rgb.resize(c.frame_bytes() * (c.frames + 1));
-    put_frame(c, c.frames, fit(bgr, o));
-    c.source_frame_index.push_back(index);
-    ++c.frames;
-  };
-  std::error_code ec;
-  if (!fs::exists(source, ec)) throw Error("cannot read clip '" + source.string() + "': missing file");
-  if (fs::is_directory(source, ec)) {
-    const auto images = list_frame_images(source);
-    const double fps = o.frame_folder_fps > 0 ? o.frame_folder_fps : 12.0;
-    for (size_t i = 0; i < images.size(); ++i) {
-      const double ts = static_cast<double>(i) / fps;
-      if (ts < start - 1e-6 || ts >= end - 1e-6) continue;
-      cv::Mat img = cv::imread(images[i].string(), cv::IMREAD_COLOR);
-      if (img.empty())
-        throw Error("cannot read clip '" + source.string() + "': unreadable image '" +
-                    images[i].filename().string() + "'");
-      add(img, static_cast<int>(i));
-    }
-  } else {
-    cv::VideoCapture cap;
-    try {
-      cap.open(source.string(), cv::CAP_FFMPEG);
-    } catch (const cv::Exception& e) {
-      throw Error("cannot read clip '" + source.string() + "': fails to decode: " + e.what());
-    }
-    if (!cap.isOpened())
-      throw Error("cannot read clip '" + source.string() + "': fails to decode: not a video that FFmpeg can open");
-    const double fps = cap.get(cv::CAP_PROP_FPS);
-    const double step = fps > 0 ? 1.0 / fps : 1.0 / 25;
-    double prev_ts = -1;
-    cv::Mat frame;
-    for (int i = 0;; ++i) {
-      if (!cap.grab()) break;
-      double ts = cap.get(cv::CAP_PROP_POS_MSEC) / 1000.0;
-      if (i > 0 && !(ts > prev_ts)) ts = prev_ts + step;  // as read_clip: missing or repeated pts
-      prev_ts = ts;
-      if (ts >= end - 1e-6) break;
-      if (ts < start - 1e-6) continue;
-      if (!cap.retrieve(frame) || frame.empty())
-        throw Error("cannot read clip '" + source.string() + "': fails to decode: frame " + std::to_string(i) +
-                    " cannot be decoded");
-      add(frame, i);
-    }
+cv::Mat fit_frame(const cv::Mat& bgr, int width, int height, bool center_crop) {
+  cv::Mat src = bgr;
+  if (center_crop) {
+    int side = std::min(bgr.cols, bgr.rows);
+    src = bgr(cv::Rect((bgr.cols - side) / 2, (bgr.rows - side) / 2, side, side));
   }
-  if (c.frames == 0) throw Error("cannot read clip '" + source.string() + "': no frames (in the segment)");
-  return c;
+  cv::Mat out;
+  if (src.cols == width && src.rows == height) {
+    out = src.clone();
+  } else {
+    bool shrink = src.cols >= width && src.rows >= height;
+    cv::resize(src, out, cv::Size(width, height), 0, 0, shrink ? cv::INTER_AREA : cv::INTER_LINEAR);
+  }
+  return out;
 }
 
 Clip read_still(const fs::path& image, const SampleOptions& opt) {

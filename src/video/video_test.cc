@@ -263,6 +263,48 @@ TEST(FrameFolder, TwoNumbersInNamesOrderByTheLastForBothReaders) {
   }
 }
 
+TEST(ReadAllFrames, FittedFramesAreTheFramesReadClipSamples) {
+  // The one reader of every frame, fitted to the model's size, gives the
+  // frames read_clip samples: the same pixels from a frame folder, the same
+  // frames (decoders may round colours apart) from a video, segments alike.
+  fs::path dir = temp_dir("fitted");
+  const Clip src = numbered_clip(48, 24, 40);
+  fs::create_directories(dir / "frames");
+  for (int t = 0; t < src.frames; ++t) {
+    cv::Mat rgb(src.height, src.width, CV_8UC3, const_cast<uint8_t*>(src.frame(t))), bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    cv::rectangle(bgr, cv::Rect(t % 30, 4, 6, 6), cv::Scalar(255, 255, 255), cv::FILLED);  // a moving square
+    cv::imwrite((dir / "frames" / (std::to_string(t) + ".png")).string(), bgr);
+  }
+  write_video(dir / "s.webm", src, {});  // 12 fps, 4 s
+  for (const fs::path source : {dir / "frames", dir / "s.webm"}) {
+    SampleOptions o;
+    o.frames = 5, o.height = o.width = 16, o.center_crop = true;
+    o.start_s = 1.0, o.end_s = 3.0;  // frames 12..35
+    const Clip sampled = read_clip(source, o);
+    ReadFramesOptions r;
+    r.fit_width = r.fit_height = 16, r.fit_center_crop = true;
+    r.start_s = o.start_s, r.end_s = o.end_s;
+    const Clip all = to_clip(read_all_frames(source, r));
+    ASSERT_EQ(all.frames, 24) << source;
+    ASSERT_EQ(all.height, 16);
+    ASSERT_EQ(all.width, 16);
+    for (int t = 0; t < all.frames; ++t) EXPECT_EQ(all.source_frame_index[t], 12 + t) << source;
+    for (int t = 0; t < sampled.frames; ++t) {
+      const int k = sampled.source_frame_index[t] - 12;
+      ASSERT_GE(k, 0);
+      const uint8_t* a = sampled.frame(t);
+      const uint8_t* b = all.frame(k);
+      double diff = 0;
+      for (size_t i = 0; i < sampled.frame_bytes(); ++i) diff += std::abs(int(a[i]) - int(b[i]));
+      diff /= static_cast<double>(sampled.frame_bytes());
+      if (source.extension().empty()) EXPECT_EQ(diff, 0.0) << "frame " << k + 12 << " of " << source;
+      else EXPECT_LT(diff, 3.0) << "frame " << k + 12 << " of " << source;
+    }
+  }
+  EXPECT_EQ(fit_frame(cv::Mat(30, 50, CV_8UC3, cv::Scalar(1, 2, 3)), 8, 6).size(), cv::Size(8, 6));
+}
+
 TEST(MediaFiles, OneListOfExtensionsAnyCase) {
   EXPECT_TRUE(is_video_file("a/b.webm"));
   EXPECT_TRUE(is_video_file("clip.MP4"));
