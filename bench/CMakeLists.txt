@@ -23,11 +23,14 @@ add_executable(memory_store_bench memory_store_bench.cc)
 target_link_libraries(memory_store_bench PRIVATE episodic_memory CLI11::CLI11)
 
 # service: `episodic serve` under load on loopback beside the CLI recall per query.
-add_executable(serve_bench serve_bench.cc)
-target_link_libraries(serve_bench PRIVATE episodic_memory_model episodic_service PkgConfig::HTTPLIB
-                      CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs opencv_imgproc)
-target_compile_definitions(serve_bench PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
-add_dependencies(serve_bench episodic)
+# It starts the built `episodic` through src/testing (built with the tests).
+if(TARGET episodic_testing)
+  add_executable(serve_bench serve_bench.cc)
+  target_link_libraries(serve_bench PRIVATE episodic_memory_model episodic_service episodic_testing
+                        PkgConfig::HTTPLIB CLI11::CLI11 nlohmann_json::nlohmann_json opencv_imgcodecs
+                        opencv_imgproc)
+  add_dependencies(serve_bench episodic)
+endif()
 
 # memory: memorize (decode overlapped with encode) beside decode alone and encode alone.
 add_executable(memorize_bench memorize_bench.cc)

@@ -8,10 +8,8 @@
 //
 // Prints one table: requests/s, p50 and p99 latency per query kind and
 // concurrency, and the CLI rows.
-#include <fcntl.h>
 #include <httplib.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -35,14 +33,11 @@
 #include "memory/memorize.h"
 #include "memory/memory_store.h"
 #include "model/checkpoint.h"
+#include "testing/episodic_cli.h"
+#include "testing/process.h"
+#include "testing/temp_dir.h"
 #include "util/file_util.h"
 #include "util/progress.h"
-
-#ifndef EPISODIC_BIN
-#error "EPISODIC_BIN must name the episodic binary"
-#endif
-
-extern char** environ;
 
 namespace {
 namespace fs = std::filesystem;
@@ -50,19 +45,8 @@ using Clock = std::chrono::steady_clock;
 using namespace episodic;
 
 pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
-  std::vector<std::string> all = {EPISODIC_BIN};
-  all.insert(all.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : all) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, 1, 2);
-  pid_t pid = -1;
-  if (posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ) != 0) pid = -1;
-  posix_spawn_file_actions_destroy(&fa);
-  if (pid < 0) throw std::runtime_error("cannot start " + std::string(EPISODIC_BIN));
+  const pid_t pid = testing::spawn_episodic(args, log);
+  if (pid < 0) throw std::runtime_error("cannot start " + testing::episodic_binary().string());
   return pid;
 }
 
@@ -181,9 +165,7 @@ Row cli_rows(const std::string& what, const fs::path& db, const fs::path& query,
     const auto a = Clock::now();
     const pid_t p = spawn({"recall", "--memory", db.string(), query.string(), "--top", "3", "--json"},
                           db.parent_path() / "cli.log");
-    int st = 0;
-    waitpid(p, &st, 0);
-    if (!WIFEXITED(st) || WEXITSTATUS(st) != 0) ++errors;
+    if (testing::wait_exit(p) != 0) ++errors;
     else lat.push_back(std::chrono::duration<double, std::milli>(Clock::now() - a).count());
   }
   Row r;
@@ -212,8 +194,8 @@ int main(int argc, char** argv) {
   app.add_option("--max-clients", max_clients, "Largest concurrency (1, 8, 32)");
   CLI11_PARSE(app, argc, argv);
 
-  const fs::path root = fs::temp_directory_path() / ("serve-bench-" + std::to_string(getpid()));
-  fs::create_directories(root);
+  const testing::TempDir tmp;  // removed at the end
+  const fs::path root = tmp.path;
   ModelOptions mo = preset(preset_name);
   const int size = static_cast<int>(mo.image_size());
   SynthDatasetOptions so;
@@ -333,7 +315,5 @@ int main(int argc, char** argv) {
     std::printf("; %.1f MiB with %d episodes (ready after %.2f s, index built)", rss_big / 1024.0,
                 rss_episodes, ready_big);
   std::printf("\n");
-  std::error_code ec;
-  fs::remove_all(root, ec);
   return 0;
 }

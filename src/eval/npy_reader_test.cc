@@ -4,6 +4,7 @@
 #include <filesystem>
 
 #include "eval/npy_reader.h"
+#include "testing/temp_dir.h"
 #include "util/npy.h"
 #include "util/error.h"
 #include "util/file_util.h"
@@ -26,7 +27,7 @@ std::string npy_v1(const std::string& header_dict, const std::string& data) {
 }  // namespace
 
 TEST(NpyReader, Float32FromTheMemoryWriterAndFloat64ByHand) {
-  const fs::path dir = fs::temp_directory_path() / ("episodic_npy_test_" + std::to_string(::getpid()));
+  const fs::path dir = episodic::testing::temp_root() / "npy_reader";  // the writer makes it
   fs::remove_all(dir);
   const float v[6] = {1, 2, 3, 4, 5, 6.5f};
   episodic::write_npy(dir / "clip_a.npy", v, 2, 3);

@@ -11,6 +11,7 @@
 #include "eval/report.h"
 #include "eval/retrieval_run.h"
 #include "eval/test_clips.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "viz/headless_browser.h"
@@ -38,7 +39,7 @@ PsnrResult fake_psnr_result(const InMemoryClipSet& set) {
 }  // namespace
 
 TEST(EvalReport, RetrievalAndPsnrFilesAndAPageThatRenders) {
-  const fs::path dir = fs::temp_directory_path() / ("episodic_eval_report_" + std::to_string(::getpid()));
+  const fs::path dir = episodic::testing::temp_root() / "eval_report";  // the report makes it
   fs::remove_all(dir);
   const auto set = test_clips::moving_squares(3, 6, 24, 2);
   BaselineOptions bo;
@@ -92,8 +93,7 @@ TEST(EvalReport, RetrievalAndPsnrFilesAndAPageThatRenders) {
 }
 
 TEST(EvalReport, EmptyFolderIsAnError) {
-  const fs::path dir = fs::temp_directory_path() / ("episodic_eval_report_empty_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
+  const fs::path dir = episodic::testing::temp_dir("eval_report_empty");
   EXPECT_THROW(build_report(dir, "x"), episodic::Error);
   ReportSection bad;
   bad.name = "../x";

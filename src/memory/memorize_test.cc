@@ -24,6 +24,7 @@
 #include "memory/testing/pg_server.h"
 #include "model/checkpoint.h"
 #include "testing/episodic_cli.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 
 namespace episodic {
@@ -66,8 +67,7 @@ class Memorize : public ::testing::Test {
   static int64_t clips;
 
   static void SetUpTestSuite() {
-    root = fs::temp_directory_path() / ("episodic-memorize-test-" + std::to_string(getpid()));
-    fs::create_directories(root);
+    root = testing::temp_dir("memorize");
     SynthDatasetOptions o;
     o.out = data = root / "synth";
     o.per_class = 2;

@@ -1,9 +1,6 @@
 // The `episodic memory info|export|remove` commands, run as a user runs them.
 #include <gtest/gtest.h>
 
-#include <sys/wait.h>
-
-#include <array>
 #include <cstdio>
 #include <fstream>
 
@@ -94,7 +91,8 @@ TEST(MemoryCli, BadFilesGiveOneLineErrors) {
 // error, and no file or folder is made for it.
 TEST(MemoryCli, UnknownSchemeIsAnErrorNotAFolder) {
   TempDir dir;
-  const std::string cd = "cd '" + dir.path.string() + "' && ";
+  testing::CliOptions in_dir;
+  in_dir.cwd = dir.path;
   struct Case {
     std::string args, cmd, part;
   };
@@ -107,13 +105,9 @@ TEST(MemoryCli, UnknownSchemeIsAnErrorNotAFolder) {
        "episodic reconstruct", "is not a PostgreSQL connection string"},
   };
   for (const Case& c : cases) {
-    const std::string cmd = "sh -c \"" + cd + testing::episodic_binary().string() + " " + c.args + "\"";
-    FILE* p = popen((cmd + " 2>&1").c_str(), "r");
-    std::string out;
-    std::array<char, 4096> buf{};
-    size_t n;
-    while ((n = fread(buf.data(), 1, buf.size(), p)) > 0) out.append(buf.data(), n);
-    const int code = WEXITSTATUS(pclose(p));
+    const CliRun r = testing::run_episodic(c.args, in_dir);
+    const std::string& out = r.out;
+    const int code = r.code;
     EXPECT_EQ(code, 1) << c.args << ": " << out;
     EXPECT_EQ(out.rfind(c.cmd + ": error: ", 0), 0u) << out;
     EXPECT_NE(out.find(c.part), std::string::npos) << out;

@@ -17,6 +17,7 @@
 #include "util/error.h"
 #include "util/file_util.h"
 #include "testing/python.h"
+#include "testing/temp_dir.h"
 
 namespace episodic {
 namespace {
@@ -82,8 +83,7 @@ TEST_P(Golden, ForwardLossAndGradientsMatchPythonReference) {
   auto py = episodic::testing::find_python({"torch"});
   ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
   const std::string name = GetParam();
-  const fs::path dir = fs::temp_directory_path() / ("episodic_golden_" + name + "_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
+  const fs::path dir = episodic::testing::temp_dir("golden_" + name);
   ModelOptions o = preset(name);
   torch::manual_seed(11);
   CompositeModel m(o);
@@ -140,8 +140,7 @@ INSTANTIATE_TEST_SUITE_P(Presets, Golden, ::testing::Values("tiny", "small-32"))
 TEST(CheckpointFromPython, TorchJitLoadReadsTheArchive) {
   auto py = episodic::testing::find_python({"torch"});
   ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
-  const fs::path dir = fs::temp_directory_path() / ("episodic_pyckpt_" + std::to_string(::getpid()));
-  fs::create_directories(dir);
+  const fs::path dir = episodic::testing::temp_dir("pyckpt");
   CompositeModel m(preset("tiny"));
   save_checkpoint(dir / "ckpt.pt", m, nullptr, 42, "{}");
   const std::string cmd = *py + " " + (reference_dir() / "read_checkpoint.py").string() + " " +

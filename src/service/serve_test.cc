@@ -30,6 +30,7 @@
 #include "memory/memorize.h"
 #include "memory/memory_store.h"
 #include "model/checkpoint.h"
+#include "testing/temp_dir.h"
 #include "util/file_util.h"
 #include "service/testing/server_process.h"
 #include "video/clip.h"
@@ -66,8 +67,7 @@ class Serve : public ::testing::Test {
   static int64_t clips;
 
   static void SetUpTestSuite() {
-    root = fs::temp_directory_path() / ("episodic-serve-test-" + std::to_string(getpid()));
-    fs::create_directories(root);
+    root = testing::temp_dir("serve");
     SynthDatasetOptions o;
     o.out = data = root / "synth";
     o.per_class = 1;

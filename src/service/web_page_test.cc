@@ -15,6 +15,7 @@
 #include "data/synth.h"
 #include "memory/memorize.h"
 #include "model/checkpoint.h"
+#include "testing/temp_dir.h"
 #include "video/frame_sequence.h"
 #include "service/testing/server_process.h"
 
@@ -46,8 +47,7 @@ TEST(WebPage, RecallThroughThePageInHeadlessChromium) {
   ASSERT_TRUE(fs::exists("/usr/bin/chromium") || std::getenv("EPISODIC_CHROMIUM"))
       << "chromium is missing (scripts/packages.txt)";
 
-  const fs::path root = fs::temp_directory_path() / ("episodic-web-test-" + std::to_string(getpid()));
-  fs::create_directories(root);
+  const fs::path root = testing::temp_dir("web_page");
   SynthDatasetOptions o;
   o.out = root / "synth";
   o.per_class = 1;

@@ -13,8 +13,5 @@ target_link_libraries(episodic_stream
 episodic_add_test(stream_test SOURCES stream_test.cc LIBS episodic_stream episodic_data)
 # `episodic watch` end to end with the tiny model: kill -9 and resume, a live
 # TCP stream from ffmpeg as the camera stand-in, Ctrl-C.
-if(EPISODIC_BUILD_TESTS)
-  episodic_add_test(watch_test SOURCES watch_test.cc LIBS episodic_stream episodic_data nlohmann_json::nlohmann_json)
-  target_compile_definitions(watch_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
-  add_dependencies(watch_test episodic)
-endif()
+episodic_add_test(watch_test RUNS_EPISODIC SOURCES watch_test.cc
+                  LIBS episodic_stream episodic_data nlohmann_json::nlohmann_json)

@@ -18,6 +18,7 @@
 #include "stream/cutters.h"
 #include "stream/frame_source.h"
 #include "stream/watch_score.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 #include "video/frame_sequence.h"
 #include "video/video_writer.h"
@@ -26,15 +27,7 @@ namespace episodic {
 namespace {
 namespace fs = std::filesystem;
 
-struct Tmp {
-  fs::path path = fs::temp_directory_path() / ("episodic-stream-test-" + std::to_string(::getpid()) + "-" +
-                                               std::to_string(std::random_device{}()));
-  Tmp() { fs::create_directories(path); }
-  ~Tmp() {
-    std::error_code ec;
-    fs::remove_all(path, ec);
-  }
-};
+using Tmp = testing::TempDir;
 
 Clip synth_video(int frames, int seed) {
   SynthClipSpec s;

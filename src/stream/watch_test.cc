@@ -4,15 +4,8 @@
 // SIGKILL with a resume that loses nothing and stores nothing twice, and a
 // live TCP stream served by ffmpeg (the camera stand-in) that disconnects and
 // is reconnected.
-#include <arpa/inet.h>
-#include <fcntl.h>
 #include <gtest/gtest.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <spawn.h>
-#include <sys/socket.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 
@@ -27,47 +20,29 @@
 #include "memory/memory_store.h"
 #include "model/checkpoint.h"
 #include "stream/watch.h"
+#include "testing/episodic_cli.h"
+#include "testing/process.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 #include "video/frame_sequence.h"
 #include "video/video_writer.h"
-
-#ifndef EPISODIC_BIN
-#error "EPISODIC_BIN must name the episodic binary"
-#endif
-
-extern char** environ;
 
 namespace episodic {
 namespace {
 namespace fs = std::filesystem;
 
+using testing::free_port;
+using testing::wait_exit;
+
+// Starts a program, stdout to `log` and stderr to `log`.err.
 pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
-  std::vector<std::string> all = args;
-  std::vector<char*> argv;
-  for (auto& a : all) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_addopen(&fa, 2, (log.string() + ".err").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  pid_t pid = -1;
-  const int rc = posix_spawnp(&pid, argv[0], &fa, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  return rc == 0 ? pid : -1;
+  testing::SpawnOptions o;
+  o.log = log;
+  o.err_log = log.string() + ".err";
+  return testing::spawn_process(args, o);
 }
 
-int wait_exit(pid_t pid) {
-  int st = 0;
-  waitpid(pid, &st, 0);
-  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
+std::string slurp(const fs::path& p) { return testing::read_log(p); }
 
 int64_t stored(const fs::path& db) {
   std::error_code ec;
@@ -86,7 +61,7 @@ std::set<std::pair<double, double>> segments(const fs::path& db) {
 }
 
 std::vector<std::string> watch_args(const std::vector<std::string>& more) {
-  std::vector<std::string> a = {EPISODIC_BIN, "--threads", "1", "watch"};
+  std::vector<std::string> a = {testing::episodic_binary().string(), "--threads", "1", "watch"};
   a.insert(a.end(), more.begin(), more.end());
   return a;
 }
@@ -95,8 +70,7 @@ class Watch : public ::testing::Test {
  protected:
   static fs::path root, model, long_video, long_csv;
   static void SetUpTestSuite() {
-    root = fs::temp_directory_path() / ("episodic-watch-test-" + std::to_string(getpid()));
-    fs::create_directories(root);
+    root = testing::temp_dir("watch");
     SynthLongOptions o;
     o.out = root / "long";
     o.clips = 24;
@@ -234,19 +208,6 @@ TEST_F(Watch, SigtermAndSigkillThenResumeLoseNothingAndStoreNothingTwice) {
   EXPECT_NE(slurp(root / "resume.log").find("resumed at"), std::string::npos) << slurp(root / "resume.log");
   EXPECT_EQ(segments(db), want);
   EXPECT_EQ(stored(db), static_cast<int64_t>(want.size()));
-}
-
-int free_port() {
-  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t n = sizeof a;
-  ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &n);
-  const int port = ntohs(a.sin_port);
-  ::close(s);
-  return port;
 }
 
 TEST_F(Watch, LiveStreamInRealTimeWithAReconnect) {

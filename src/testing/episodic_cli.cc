@@ -1,7 +1,5 @@
 #include "testing/episodic_cli.h"
 
-#include <fcntl.h>
-#include <spawn.h>
 #include <sys/wait.h>
 
 #include <array>
@@ -13,14 +11,12 @@
 #error "EPISODIC_BIN must name the episodic binary"
 #endif
 
-extern char** environ;
-
 namespace episodic::testing {
 
 std::filesystem::path episodic_binary() { return EPISODIC_BIN; }
 
 CliRun run_episodic(const std::string& args, const CliOptions& opt) {
-  std::string cmd = episodic_binary().string();
+  std::string cmd = (opt.cwd.empty() ? "" : "cd '" + opt.cwd.string() + "' && ") + episodic_binary().string();
   if (opt.threads > 0) cmd += " --threads " + std::to_string(opt.threads);
   cmd += " " + args + (opt.stdout_file.empty() ? " 2>&1" : " 2>/dev/null >'" + opt.stdout_file.string() + "'");
   CliRun r;
@@ -37,21 +33,17 @@ CliRun run_episodic(const std::string& args, const CliOptions& opt) {
   return r;
 }
 
-pid_t spawn_episodic(const std::vector<std::string>& args, const std::filesystem::path& log, int threads) {
+pid_t spawn_episodic(const std::vector<std::string>& args, const SpawnOptions& opt, int threads) {
   std::vector<std::string> all = {episodic_binary().string()};
   if (threads > 0) all.insert(all.end(), {"--threads", std::to_string(threads)});
   all.insert(all.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& a : all) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, 1, 2);
-  pid_t pid = -1;
-  const int rc = posix_spawn(&pid, argv[0], &fa, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&fa);
-  return rc == 0 ? pid : -1;
+  return spawn_process(all, opt);
+}
+
+pid_t spawn_episodic(const std::vector<std::string>& args, const std::filesystem::path& log, int threads) {
+  SpawnOptions o;
+  o.log = log;
+  return spawn_episodic(args, o, threads);
 }
 
 }  // namespace episodic::testing

@@ -18,6 +18,8 @@
 #include <string>
 #include <vector>
 
+#include "testing/process.h"
+
 namespace episodic::testing {
 
 /// The `episodic` binary of this build.
@@ -34,6 +36,8 @@ struct CliOptions {
   /// When set, stdout goes to this file (stderr is dropped) and `out` is the
   /// file's content: for output that must parse (JSON) without progress bars.
   std::filesystem::path stdout_file;
+  /// When set, the command runs in this folder (a path without single quotes).
+  std::filesystem::path cwd;
 };
 
 /// Runs `episodic <args>` through the shell (args are shell words: quote
@@ -41,8 +45,10 @@ struct CliOptions {
 CliRun run_episodic(const std::string& args, const CliOptions& opt = {});
 
 /// Starts `episodic <args>` without a shell, stdout and stderr to `log`, and
-/// returns its pid (-1 when it cannot start); wait with waitpid.
+/// returns its pid (-1 when it cannot start); wait with wait_exit (process.h).
 pid_t spawn_episodic(const std::vector<std::string>& args, const std::filesystem::path& log,
                      int threads = 0);
+/// The same with the logs and environment of `opt` (process.h).
+pid_t spawn_episodic(const std::vector<std::string>& args, const SpawnOptions& opt, int threads = 0);
 
 }  // namespace episodic::testing

@@ -53,8 +53,4 @@ if(TARGET data_parallel_train_test)
 endif()
 
 # `episodic train` with several ranks, started as users start it (the CLI).
-if(EPISODIC_BUILD_TESTS)
-  episodic_add_test(train_cli_test SOURCES train_cli_test.cc LIBS episodic_train)
-  target_compile_definitions(train_cli_test PRIVATE EPISODIC_BIN="$<TARGET_FILE:episodic>")
-  add_dependencies(train_cli_test episodic)
-endif()
+episodic_add_test(train_cli_test RUNS_EPISODIC SOURCES train_cli_test.cc LIBS episodic_train)

@@ -1,12 +1,6 @@
 // Two processes on 127.0.0.1 (Gloo) with batch B each end with the same
 // parameters as one process with batch 2B, within float tolerance.
-#include <arpa/inet.h>
 #include <gtest/gtest.h>
-#include <netinet/in.h>
-#include <spawn.h>
-#include <sys/socket.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <cstdio>
 #include <filesystem>
@@ -15,53 +9,34 @@
 
 #include "model/checkpoint.h"
 #include "model/composite_model.h"
+#include "testing/process.h"
+#include "testing/temp_dir.h"
 #include "train/run_dir.h"
-
-extern char** environ;
 
 namespace episodic {
 namespace {
 namespace fs = std::filesystem;
 
-int free_port() {
-  int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t len = sizeof a;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
+using testing::free_port;
+using testing::wait_exit;
 
 pid_t spawn(const std::vector<std::string>& args) {
-  std::vector<char*> argv;
-  for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-  argv.push_back(nullptr);
-  pid_t pid = -1;
-  EXPECT_EQ(posix_spawn(&pid, argv[0], nullptr, nullptr, argv.data(), environ), 0) << args[0];
+  const pid_t pid = testing::spawn_process(args);
+  EXPECT_GT(pid, 0) << args[0];
   return pid;
-}
-
-int wait_for(pid_t pid) {
-  int status = 0;
-  ::waitpid(pid, &status, 0);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
 TEST(DataParallelTraining, TwoProcessesMatchOneWithTheCombinedBatch) {
   const std::string worker = EPISODIC_DIST_TRAIN_WORKER;
-  const fs::path root = fs::temp_directory_path() / ("episodic_ddp_" + std::to_string(::getpid()));
-  fs::remove_all(root);
+  const fs::path root = testing::temp_dir("ddp");
   const std::string steps = "3";
   const std::string port = std::to_string(free_port());
   pid_t r0 = spawn({worker, (root / "two").string(), "2", "0", port, "2", steps});
   pid_t r1 = spawn({worker, (root / "two").string(), "2", "1", port, "2", steps});
   pid_t one = spawn({worker, (root / "one").string(), "1", "0", std::to_string(free_port()), "4", steps});
-  ASSERT_EQ(wait_for(r0), 0);
-  ASSERT_EQ(wait_for(r1), 0);
-  ASSERT_EQ(wait_for(one), 0);
+  ASSERT_EQ(wait_exit(r0), 0);
+  ASSERT_EQ(wait_exit(r1), 0);
+  ASSERT_EQ(wait_exit(one), 0);
 
   Checkpoint a = load_checkpoint(RunDir(root / "two").checkpoint_path(3));
   Checkpoint b = load_checkpoint(RunDir(root / "one").checkpoint_path(3));

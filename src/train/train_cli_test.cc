@@ -1,15 +1,8 @@
 // Data-parallel `episodic train` started as users start it: one command per
 // rank, from a dataset folder with no cache built yet, configured by flags or
 // by the variables torchrun sets; a rank killed mid-run; a resumed run.
-#include <arpa/inet.h>
-#include <fcntl.h>
 #include <gtest/gtest.h>
-#include <netinet/in.h>
 #include <signal.h>
-#include <spawn.h>
-#include <sys/socket.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <chrono>
 #include <cstdio>
@@ -22,98 +15,52 @@
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 
 #include "model/checkpoint.h"
+#include "testing/episodic_cli.h"
+#include "testing/process.h"
+#include "testing/temp_dir.h"
 #include "train/metrics_log.h"
 #include "train/run_dir.h"
 #include "util/file_util.h"
-
-extern char** environ;
 
 namespace episodic {
 namespace {
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
-// A port that was free a moment ago (the kernel hands out ephemeral ports
-// in turn, so it is not given again at once); a run that still finds it
-// taken is retried with another (run_ranks).
-int free_port() {
-  int fd = ::socket(AF_INET, SOCK_STREAM, 0);
-  sockaddr_in a{};
-  a.sin_family = AF_INET;
-  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-  ::bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof a);
-  socklen_t len = sizeof a;
-  ::getsockname(fd, reinterpret_cast<sockaddr*>(&a), &len);
-  ::close(fd);
-  return ntohs(a.sin_port);
-}
+using testing::free_port;
 
 struct Proc {
   pid_t pid = -1;
   fs::path log;  ///< stdout and stderr
   int status = -1;
-  std::string output() const { return fs::exists(log) ? read_file(log) : std::string(); }
+  std::string output() const { return testing::read_log(log); }
 };
 
 // Starts `episodic ARGS...` with `env` added to this process's environment,
 // output to `log`.
 Proc start(const std::vector<std::string>& args, const std::vector<std::string>& env,
            const fs::path& log) {
-  std::vector<std::string> a = {EPISODIC_BIN};
-  a.insert(a.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (auto& s : a) argv.push_back(s.data());
-  argv.push_back(nullptr);
-  std::vector<std::string> e = env;
-  for (char** p = environ; *p != nullptr; ++p) {
-    const std::string kv = *p;
-    const std::string name = kv.substr(0, kv.find('='));
-    bool overridden = false;
-    for (const auto& x : env) overridden |= x.compare(0, name.size() + 1, name + "=") == 0;
-    if (!overridden) e.push_back(kv);
-  }
-  std::vector<char*> envp;
-  for (auto& s : e) envp.push_back(s.data());
-  envp.push_back(nullptr);
-  posix_spawn_file_actions_t fa;
-  posix_spawn_file_actions_init(&fa);
-  posix_spawn_file_actions_addopen(&fa, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-  posix_spawn_file_actions_adddup2(&fa, 1, 2);
+  testing::SpawnOptions o;
+  o.log = log;
+  o.env = env;
   Proc p;
   p.log = log;
-  EXPECT_EQ(posix_spawn(&p.pid, argv[0], &fa, nullptr, argv.data(), envp.data()), 0);
-  posix_spawn_file_actions_destroy(&fa);
+  p.pid = testing::spawn_episodic(args, o);
+  EXPECT_GT(p.pid, 0) << "cannot start " << testing::episodic_binary();
   return p;
 }
 
-int wait_for(Proc& p) {
-  int st = 0;
-  ::waitpid(p.pid, &st, 0);
-  p.status = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-  return p.status;
-}
+int wait_for(Proc& p) { return p.status = testing::wait_exit(p.pid); }
 
 // Waits at most `limit_s`; true when the process ended (status filled in).
 bool wait_at_most(Proc& p, double limit_s) {
   if (p.status >= 0) return true;
-  const auto t0 = Clock::now();
-  for (;;) {
-    int st = 0;
-    if (::waitpid(p.pid, &st, WNOHANG) == p.pid) {
-      p.status = WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-      return true;
-    }
-    if (std::chrono::duration<double>(Clock::now() - t0).count() >= limit_s) return false;
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
+  const auto st = testing::wait_exit_for(p.pid, limit_s);
+  if (st) p.status = *st;
+  return st.has_value();
 }
 
-fs::path fresh_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() / ("episodic_train_cli_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
+fs::path fresh_dir(const std::string& name) { return testing::temp_dir("train_cli_" + name); }
 
 // 12 training + 12 validation clips of 32x32 (about a second to write).
 fs::path make_dataset(const fs::path& root) {

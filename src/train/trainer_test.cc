@@ -21,14 +21,14 @@
 #include "util/error.h"
 #include "util/file_util.h"
 #include "testing/python.h"
+#include "testing/temp_dir.h"
 
 namespace episodic {
 namespace {
 namespace fs = std::filesystem;
 
 fs::path fresh_dir(const std::string& name) {
-  fs::path d = fs::temp_directory_path() /
-               ("episodic_trainer_" + name + "_" + std::to_string(::getpid()));
+  const fs::path d = testing::temp_root() / ("trainer_" + name);  // the trainer makes it
   fs::remove_all(d);
   return d;
 }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <filesystem>
 
+#include "testing/temp_dir.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/npy.h"
@@ -22,7 +23,7 @@ namespace fs = std::filesystem;
 using namespace episodic;
 
 TEST(FileUtil, AtomicWriteReplacesWholeAndLeavesNoTemp) {
-  fs::path dir = fs::temp_directory_path() / "episodic_util_test";
+  const fs::path dir = episodic::testing::temp_root() / "util_atomic";  // write_file_atomic makes it
   fs::remove_all(dir);
   write_file_atomic(dir / "a" / "x.txt", "first");
   write_file_atomic(dir / "a" / "x.txt", "second");
@@ -33,7 +34,7 @@ TEST(FileUtil, AtomicWriteReplacesWholeAndLeavesNoTemp) {
 }
 
 TEST(FileUtil, FailedWriterKeepsOldFile) {
-  fs::path dir = fs::temp_directory_path() / "episodic_util_test2";
+  const fs::path dir = episodic::testing::temp_root() / "util_keep";
   fs::remove_all(dir);
   write_file_atomic(dir / "y.bin", "keep me");
   EXPECT_THROW(write_atomic_with(dir / "y.bin", [](const fs::path&) { throw Error("boom"); }),
@@ -125,7 +126,7 @@ TEST(Psnr, OneDefinition) {
 }
 
 TEST(Npy, WriteThenReadRoundTrips) {
-  const fs::path p = fs::temp_directory_path() / ("episodic_util_npy_" + std::to_string(::getpid()) + ".npy");
+  const fs::path p = episodic::testing::temp_dir("util_npy") / "a.npy";
   const std::vector<float> v = {1.5f, -2.0f, 3.25f, 0.0f, 7.0f, 8.5f};
   write_npy(p, v.data(), 2, 3);
   const NpyArray a = read_npy(p);

@@ -3,6 +3,7 @@
 
 #include <filesystem>
 
+#include "testing/temp_dir.h"
 #include "viz/draw_util.h"
 #include "viz/headless_browser.h"
 #include "viz/heatmap.h"
@@ -15,7 +16,7 @@ using namespace episodic::viz;
 TEST(HtmlReportBrowser, EveryImageLoadsAndAMissingOneIsDetected) {
   auto chromium = find_chromium();
   ASSERT_TRUE(chromium) << "no Chromium (chromium or chromium-browser on PATH, or $EPISODIC_CHROMIUM); scripts/setup.sh installs chromium";
-  const fs::path dir = fs::temp_directory_path() / ("episodic_report_browser_" + std::to_string(::getpid()));
+  const fs::path dir = episodic::testing::temp_root() / "report_browser";  // the chart makes it
   fs::remove_all(dir);
   save_line_chart({Series{"a", {1, 2, 3}, {1, 4, 9}}}, {}, dir / "fig" / "chart.png");
   save_heatmap(cv::Mat1d::eye(4, 4), {"a", "b", "c", "d"}, {"a", "b", "c", "d"}, {},
