@@ -3,13 +3,12 @@
 #include <algorithm>
 #include <map>
 #include <mutex>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "util/parallel_for.h"
 #include "util/error.h"
-#include "util/file_util.h"
 #include "video/clip.h"
+#include "viz/image_grid.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -82,49 +81,42 @@ int write_preview(const ClipList& list, const fs::path& png, const PreviewOption
   }
   if (rows.empty()) throw Error("nothing to preview: no clip of '" + list.root.string() + "' decodes");
 
-  const int gap = 4, text_w = 340, T = opt.thumb;
-  const int row_h = T + gap * 2, header_h = 28;
-  // The last column blends all shown frames (a time-lapse), so the path of
-  // whatever moves reads at a glance.
-  const int blend_x = text_w + opt.frames * (T + gap) + 3 * gap;
-  const int width = blend_x + T + gap;
-  cv::Mat sheet(header_h + static_cast<int>(rows.size()) * row_h, width, CV_8UC3, cv::Scalar(245, 245, 245));
-  const double fs_big = 0.42, fs_small = 0.36;
-  cv::putText(sheet, list.format + ": " + list.root.filename().string() + "  (frames left to right in time)",
-              {6, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(20, 20, 20), 1, cv::LINE_AA);
-  cv::putText(sheet, "blend", {blend_x + 4, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(20, 20, 20), 1,
-              cv::LINE_AA);
-  int y = header_h;
+  // One row per clip: its frames, then a column blending them all (a
+  // time-lapse), so the path of whatever moves reads at a glance.
+  viz::GridOptions g;
+  g.title = list.format + ": " + list.root.filename().string() + "  (frames left to right in time)";
+  for (int t = 0; t < opt.frames; ++t) g.col_captions.push_back("t" + std::to_string(t + 1));
+  g.col_captions.push_back("blend");
+  g.separator_before_col = opt.frames;
+  g.cell_width = g.cell_height = opt.thumb;
+  g.min_cell_px = 0;
+  g.max_caption_px = 340;
+  std::vector<std::vector<cv::Mat>> cells;
   int prev_group = -2;
   for (const auto& row : rows) {
-    if (row.group != prev_group) cv::line(sheet, {0, y}, {width, y}, cv::Scalar(120, 120, 120), 1);
+    if (row.group != prev_group && prev_group != -2) g.rule_before_rows.push_back(static_cast<int>(cells.size()));
     prev_group = row.group;
     const ClipInfo& info = list.clips[row.clip];
     const std::string name =
         row.group >= 0 ? std::to_string(row.group) + ": " + list.classes[row.group] : std::string("(unlabelled)");
-    int ty = y + 16;
-    for (const auto& line : wrap(name, 40)) {
-      cv::putText(sheet, line, {6, ty}, cv::FONT_HERSHEY_SIMPLEX, fs_big, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
-      ty += 15;
-    }
+    std::string caption;
+    for (const auto& line : wrap(name, 40)) caption += line + "\n";
     std::string id = "clip " + info.id + (info.split.empty() ? "" : " (" + info.split + ")");
     if (id.size() > 50) id = id.substr(0, 47) + "...";
-    cv::putText(sheet, id, {6, std::min(ty + 2, y + row_h - 6)}, cv::FONT_HERSHEY_SIMPLEX, fs_small,
-                cv::Scalar(90, 90, 90), 1, cv::LINE_AA);
+    g.row_captions.push_back(caption + id);
     const Clip& c = decoded.at(row.clip);
-    cv::Mat sum = cv::Mat::zeros(T, T, CV_32FC3);
+    std::vector<cv::Mat> frames;
+    cv::Mat sum = cv::Mat::zeros(c.height, c.width, CV_32FC3);
     for (int t = 0; t < c.frames; ++t) {
-      cv::Mat rgb(c.height, c.width, CV_8UC3, const_cast<uint8_t*>(c.frame(t))), bgr;
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      bgr.copyTo(sheet(cv::Rect(text_w + gap + t * (T + gap), y + gap, T, T)));
-      cv::accumulate(bgr, sum);
+      frames.push_back(viz::rgb_to_mat(c.frame(t), c.height, c.width));
+      cv::accumulate(frames.back(), sum);
     }
-    sum.convertTo(sheet(cv::Rect(blend_x, y + gap, T, T)), CV_8UC3, 1.0 / c.frames);
-    y += row_h;
+    cv::Mat blend;
+    sum.convertTo(blend, CV_8UC3, 1.0 / c.frames);
+    frames.push_back(blend);
+    cells.push_back(std::move(frames));
   }
-  write_atomic_with(png, [&](const fs::path& tmp) {
-    if (!cv::imwrite(tmp.string(), sheet)) throw Error("cannot write '" + png.string() + "'");
-  });
+  viz::save_image_grid(cells, g, png);
   return static_cast<int>(rows.size());
 }
 

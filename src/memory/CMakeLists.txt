@@ -2,7 +2,7 @@
 # indexes, PCA, recall.
 #
 # episodic_memory        torch-free: store, index (exact, FAISS IVF, HNSW), PCA,
-#                        key frames, recall by latent.
+#                        key frames and their sheets (viz), recall by latent.
 # episodic_memory_model  the encode path (memorise, recall by clip or still
 #                        image, reconstruct/predict). Links the model, video
 #                        and data components, never the training code.
@@ -30,7 +30,7 @@ add_library(episodic_memory STATIC
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(episodic_memory SYSTEM PRIVATE ${HNSWLIB_INCLUDE_DIR})
 target_link_libraries(episodic_memory
-  PUBLIC episodic_util
+  PUBLIC episodic_util episodic_viz
   PRIVATE Eigen3::Eigen faiss OpenMP::OpenMP_CXX BLAS::BLAS SQLite::SQLite3 PkgConfig::PQXX
           nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
 

@@ -8,6 +8,7 @@
 
 #include "util/error.h"
 #include "util/file_util.h"
+#include "viz/image_grid.h"
 
 namespace episodic {
 namespace {
@@ -78,48 +79,22 @@ void append_frames(Clip& into, const Clip& more) {
 void write_sheet(const std::filesystem::path& path, const std::vector<SheetRow>& rows,
                  int tile_height) {
   EPISODIC_CHECK(tile_height > 0, "tile height " << tile_height);
-  const int pad = 4, caption_w = 260;
   std::vector<std::vector<cv::Mat>> tiles(rows.size());
-  int max_w = 0;
+  viz::GridOptions g;
+  g.cell_height = tile_height;
+  g.min_cell_px = 0;
+  g.fit_column_widths = true;  // tiles keep their clip's aspect at tile_height
+  g.margin = g.gap;            // rows of tile_height + gap, a gap around
   for (size_t r = 0; r < rows.size(); ++r) {
-    int w = 0;
-    for (int t = 0; t < rows[r].frames.frames; ++t) {
-      const Clip& c = rows[r].frames;
-      cv::Mat bgr, scaled;
-      cv::cvtColor(frame_mat(c, t), bgr, cv::COLOR_RGB2BGR);
-      const int tw = std::max(1, static_cast<int>(std::lround(
-                                     static_cast<double>(c.width) * tile_height / c.height)));
-      cv::resize(bgr, scaled, cv::Size(tw, tile_height), 0, 0,
-                 tile_height > c.height ? cv::INTER_NEAREST : cv::INTER_AREA);
-      tiles[r].push_back(scaled);
-      w += tw + pad;
-    }
-    max_w = std::max(max_w, w);
+    const Clip& c = rows[r].frames;
+    for (int t = 0; t < c.frames; ++t) tiles[r].push_back(viz::rgb_to_mat(c.frame(t), c.height, c.width));
+    g.row_captions.push_back(rows[r].caption);
   }
-  const int width = caption_w + max_w + pad;
-  const int height = static_cast<int>(rows.size()) * (tile_height + pad) + pad;
-  cv::Mat sheet(height, width, CV_8UC3, cv::Scalar(255, 255, 255));
-  for (size_t r = 0; r < rows.size(); ++r) {
-    const int y = pad + static_cast<int>(r) * (tile_height + pad);
-    // Caption: split on '\n' into lines.
-    std::vector<std::string> lines;
-    std::string cap = rows[r].caption;
-    for (size_t p; (p = cap.find('\n')) != std::string::npos; cap = cap.substr(p + 1))
-      lines.push_back(cap.substr(0, p));
-    lines.push_back(cap);
-    for (size_t l = 0; l < lines.size(); ++l)
-      cv::putText(sheet, lines[l].substr(0, 40), cv::Point(pad, y + 18 + 18 * static_cast<int>(l)),
-                  cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
-    int x = caption_w;
-    for (const cv::Mat& t : tiles[r]) {
-      t.copyTo(sheet(cv::Rect(x, y, t.cols, t.rows)));
-      x += t.cols + pad;
-    }
+  try {
+    viz::save_image_grid(tiles, g, path);
+  } catch (const Error& e) {
+    throw Error("cannot write picture '" + path.string() + "': " + e.what());
   }
-  write_atomic_with(path, [&](const std::filesystem::path& tmp) {
-    if (!cv::imwrite(tmp.string(), sheet))
-      throw Error("cannot write picture '" + path.string() + "'");
-  });
 }
 
 }  // namespace episodic

@@ -43,7 +43,8 @@ struct SheetRow {
 };
 
 /// Writes rows of frames, each scaled to `tile_height` pixels high, with the
-/// caption left of each row, as one PNG (atomic write). Throws Error naming
+/// caption (lines split on '\n') left of each row, as one PNG (atomic write;
+/// drawn by viz::render_image_grid). Throws Error naming
 /// the file.
 void write_sheet(const std::filesystem::path& path, const std::vector<SheetRow>& rows,
                  int tile_height = 96);

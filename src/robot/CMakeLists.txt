@@ -1,7 +1,7 @@
 # robot: from a recalled episode to a robot motion — the moving object's
 # trajectory in a video (OpenCV), dynamic movement primitives, adaptation to a
 # scene and the outputs a robot stack reads.
-#   episodic_robot      torch-free: util, video (frames), OpenCV.
+#   episodic_robot      torch-free: util, video (frames), viz (the act picture), OpenCV.
 #   episodic_robot_act  the `act` pipeline (act.h): joins robot to the
 #                       memory's recall path; never links the training code.
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video tracking)
@@ -13,7 +13,8 @@ add_library(episodic_robot STATIC
   motion_plan.cc
   plan_output.cc)
 target_include_directories(episodic_robot PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(episodic_robot PUBLIC episodic_util episodic_video ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
+target_link_libraries(episodic_robot PUBLIC episodic_util episodic_video episodic_viz ${OpenCV_LIBS}
+                      nlohmann_json::nlohmann_json)
 
 add_library(episodic_robot_act STATIC act.cc)
 target_link_libraries(episodic_robot_act PUBLIC episodic_robot episodic_memory_model)

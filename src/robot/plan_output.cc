@@ -6,6 +6,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "util/error.h"
+#include "viz/image_grid.h"
 
 namespace episodic::robot {
 
@@ -91,17 +92,6 @@ void draw_path(cv::Mat& img, const std::vector<cv::Point>& pts, cv::Scalar colou
   }
 }
 
-// Draws `text` at the top of the panel starting at x, shrunk to fit `width`.
-void caption(cv::Mat& canvas, const std::string& text, int x, int width) {
-  double scale = 0.5;
-  int base = 0;
-  while (scale > 0.25 &&
-         cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base).width > width - 12)
-    scale -= 0.025;
-  cv::putText(canvas, text, {x + 6, 20}, cv::FONT_HERSHEY_SIMPLEX, scale, cv::Scalar(255, 255, 255), 1,
-              cv::LINE_AA);
-}
-
 }  // namespace
 
 cv::Mat render_plan(const cv::Mat& scene, const cv::Mat& episode_frame, const MotionPlan& plan,
@@ -144,13 +134,14 @@ cv::Mat render_plan(const cv::Mat& scene, const cv::Mat& episode_frame, const Mo
     box(plan.extracted.points.back(), cv::Scalar(0, 0, 255));
   }
 
-  const int bar = 28;
-  cv::Mat canvas(panel_height + bar, left.cols + 4 + right.cols, CV_8UC3, cv::Scalar(32, 32, 32));
-  left.copyTo(canvas(cv::Rect(0, bar, left.cols, left.rows)));
-  right.copyTo(canvas(cv::Rect(left.cols + 4, bar, right.cols, right.rows)));
-  caption(canvas, scene_caption, 0, left.cols);
-  caption(canvas, episode_caption, left.cols + 4, right.cols);
-  return canvas;
+  viz::GridOptions g;
+  g.col_captions = {scene_caption, episode_caption};
+  g.cell_height = panel_height;
+  g.min_cell_px = 0;
+  g.fit_column_widths = true;  // each panel at its own width
+  g.margin = 0;
+  g.col_caption_height = 28;
+  return viz::render_image_grid({{left, right}}, g);
 }
 
 }  // namespace episodic::robot

@@ -222,6 +222,44 @@ TEST(ImageGrid, CellsHoldTheirImagesAndCaptionsAreDrawn) {
   EXPECT_THROW(render_image_grid({}, opt), episodic::Error);
 }
 
+TEST(ImageGrid, ColumnsFitTheirImagesAndCaptionsSpanLines) {
+  // Panels of different aspect side by side keep their size; a caption of
+  // three lines makes its row tall enough for them; rules mark row groups.
+  std::vector<std::vector<cv::Mat>> rows = {
+      {cv::Mat(30, 60, CV_8UC3, cv::Scalar(10, 20, 30)), cv::Mat(30, 20, CV_8UC3, cv::Scalar(200, 0, 0))},
+      {cv::Mat(30, 60, CV_8UC3, cv::Scalar(0, 200, 0)), cv::Mat()}};
+  GridOptions opt;
+  opt.cell_height = 30;
+  opt.min_cell_px = 0;
+  opt.fit_column_widths = true;
+  opt.row_captions = {"class 1: pushing\nsomething\nclip 7", "class 2"};
+  opt.rule_before_rows = {1};
+  GridLayout L;
+  const cv::Mat img = render_image_grid(rows, opt, &L);
+  ASSERT_EQ(L.cells.size(), 2u);
+  EXPECT_EQ(L.cells[0][0].size(), cv::Size(60, 30));
+  EXPECT_EQ(L.cells[0][1].size(), cv::Size(20, 30));
+  EXPECT_EQ(img.at<cv::Vec3b>(L.cells[0][1].y + 15, L.cells[0][1].x + 10), cv::Vec3b(200, 0, 0));
+  EXPECT_EQ(img.at<cv::Vec3b>(L.cells[1][0].y + 15, L.cells[1][0].x + 30), cv::Vec3b(0, 200, 0));
+  // Three caption lines (17 px each) are taller than the 30 px cells.
+  const int pitch = L.cells[1][0].y - L.cells[0][0].y;
+  EXPECT_GE(pitch, 3 * 17);
+  int inked_rows = 0;  // pixel rows with caption ink left of row 0's cells
+  for (int y = 0; y < L.cells[1][0].y - opt.gap; ++y) {
+    cv::Mat gray;
+    cv::cvtColor(img(cv::Rect(0, y, L.cells[0][0].x, 1)), gray, cv::COLOR_BGR2GRAY);
+    inked_rows += cv::countNonZero(gray < 100) > 0;
+  }
+  EXPECT_GT(inked_rows, 2 * 17);  // more than two lines' worth of text rows
+  // The rule between the rows is grey across the sheet.
+  std::vector<int> rule_at;
+  for (int y = 0; y < img.rows; ++y)
+    if (img.at<cv::Vec3b>(y, 1) == cv::Vec3b(120, 120, 120)) rule_at.push_back(y);
+  ASSERT_EQ(rule_at.size(), 1u);
+  EXPECT_GT(rule_at[0], L.cells[0][0].y);
+  EXPECT_LT(rule_at[0], L.cells[1][0].y);
+}
+
 TEST(ImageGrid, RgbConversions) {
   const uint8_t rgb[6] = {255, 0, 0, 0, 0, 255};
   cv::Mat m = rgb_to_mat(rgb, 1, 2);
