@@ -34,6 +34,20 @@ void check_frames(const ClipSet& clips, size_t i, const Clip& c, int need) {
                 std::to_string(need));
 }
 
+// Clips [b0, b1) of the set, their first `frames` frames at size × size:
+// [b1 - b0, frames, 3, S, S]; counts the clips that had to be resized.
+torch::Tensor read_batch(const ClipSet& clips, size_t b0, size_t b1, int frames, int size, int64_t& resized) {
+  std::vector<torch::Tensor> batch;
+  for (size_t i = b0; i < b1; ++i) {
+    const Clip c = clips.read(i);
+    check_frames(clips, i, c, frames);
+    bool r = false;
+    batch.push_back(clip_frames(c, 0, frames, size, &r));
+    resized += r;
+  }
+  return torch::stack(batch);
+}
+
 }  // namespace
 
 cv::Mat encode_latents(CompositeModel& model, const ClipSet& clips, const ModelEvalOptions& opt, int64_t* resized) {
@@ -48,15 +62,8 @@ cv::Mat encode_latents(CompositeModel& model, const ClipSet& clips, const ModelE
   const size_t bs = static_cast<size_t>(std::max(1, opt.batch_size));
   for (size_t b0 = 0; b0 < clips.size(); b0 += bs) {
     const size_t b1 = std::min(clips.size(), b0 + bs);
-    std::vector<torch::Tensor> batch;
-    for (size_t i = b0; i < b1; ++i) {
-      const Clip c = clips.read(i);
-      check_frames(clips, i, c, fin);
-      bool r = false;
-      batch.push_back(clip_frames(c, 0, fin, size, &r));
-      n_resized += r;
-    }
-    torch::Tensor z = model->encode(torch::stack(batch).to(opt.device)).to(torch::kCPU).contiguous();
+    const torch::Tensor batch = read_batch(clips, b0, b1, fin, size, n_resized);
+    torch::Tensor z = model->encode(batch.to(opt.device)).to(torch::kCPU).contiguous();
     EPISODIC_CHECK(z.size(1) == mo.latent_dim(), "latent of size " << z.size(1));
     std::memcpy(out.ptr<float>(static_cast<int>(b0)), z.data_ptr<float>(), z.numel() * sizeof(float));
     bar.advance(static_cast<int64_t>(b1 - b0));
@@ -82,15 +89,7 @@ PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const Mode
   const size_t bs = static_cast<size_t>(std::max(1, opt.batch_size));
   for (size_t b0 = 0; b0 < clips.size(); b0 += bs) {
     const size_t b1 = std::min(clips.size(), b0 + bs);
-    std::vector<torch::Tensor> batch;
-    for (size_t i = b0; i < b1; ++i) {
-      const Clip c = clips.read(i);
-      check_frames(clips, i, c, fin + fout);
-      bool r = false;
-      batch.push_back(clip_frames(c, 0, fin + fout, size, &r));
-      res.resized += r;
-    }
-    torch::Tensor truth = torch::stack(batch);  // [B, fin+fout, 3, S, S]
+    torch::Tensor truth = read_batch(clips, b0, b1, fin + fout, size, res.resized);  // [B, fin+fout, 3, S, S]
     torch::Tensor in = truth.narrow(1, 0, fin).to(opt.device);
     torch::Tensor z = model->encode(in);
     torch::Tensor out = torch::cat({model->decode_reconstruction(z), model->decode_prediction(z)}, 1)

@@ -104,39 +104,16 @@ class Metrics {
 
 // ---- client-gone detection -------------------------------------------------
 
-// cpp-httplib 0.11 does not hand a handler its socket; the connection is the
-// one whose local and peer ports are the request's (a TCP 4-tuple is unique).
-int find_socket(const httplib::Request& req) {
-  std::error_code ec;
-  for (const auto& f : fs::directory_iterator("/proc/self/fd", ec)) {
-    int fd = -1;
-    try {
-      fd = std::stoi(f.path().filename().string());
-    } catch (...) {
-      continue;
-    }
-    sockaddr_storage a{}, b{};
-    socklen_t la = sizeof a, lb = sizeof b;
-    if (getsockname(fd, reinterpret_cast<sockaddr*>(&a), &la) != 0) continue;
-    if (getpeername(fd, reinterpret_cast<sockaddr*>(&b), &lb) != 0) continue;
-    auto port = [](const sockaddr_storage& s) -> int {
-      if (s.ss_family == AF_INET) return ntohs(reinterpret_cast<const sockaddr_in&>(s).sin_port);
-      if (s.ss_family == AF_INET6) return ntohs(reinterpret_cast<const sockaddr_in6&>(s).sin6_port);
-      return -1;
-    };
-    if (port(a) == req.local_port && port(b) == req.remote_port) return fd;
-  }
-  return -1;
-}
-
 int port_of(const sockaddr_storage& s) {
   if (s.ss_family == AF_INET) return ntohs(reinterpret_cast<const sockaddr_in&>(s).sin_port);
   if (s.ss_family == AF_INET6) return ntohs(reinterpret_cast<const sockaddr_in6&>(s).sin6_port);
   return -1;
 }
 
-// The listening socket bound to `port` (a socket without a peer).
-int find_listening_socket(int port) {
+// The first of this process's open sockets whose local port is `local_port`
+// and for which match(fd, has_peer, peer_port) holds; -1 when none.
+template <class Match>
+int find_socket_fd(int local_port, Match match) {
   std::error_code ec;
   for (const auto& f : fs::directory_iterator("/proc/self/fd", ec)) {
     int fd = -1;
@@ -147,14 +124,28 @@ int find_listening_socket(int port) {
     }
     sockaddr_storage a{}, b{};
     socklen_t la = sizeof a, lb = sizeof b;
-    if (getsockname(fd, reinterpret_cast<sockaddr*>(&a), &la) != 0 || port_of(a) != port) continue;
-    int listening = 0;
-    socklen_t ll = sizeof listening;
-    if (getsockopt(fd, SOL_SOCKET, SO_ACCEPTCONN, &listening, &ll) == 0 && listening &&
-        getpeername(fd, reinterpret_cast<sockaddr*>(&b), &lb) != 0)
-      return fd;
+    if (getsockname(fd, reinterpret_cast<sockaddr*>(&a), &la) != 0 || port_of(a) != local_port) continue;
+    const bool has_peer = getpeername(fd, reinterpret_cast<sockaddr*>(&b), &lb) == 0;
+    if (match(fd, has_peer, has_peer ? port_of(b) : -1)) return fd;
   }
   return -1;
+}
+
+// cpp-httplib 0.11 does not hand a handler its socket; the connection is the
+// one whose local and peer ports are the request's (a TCP 4-tuple is unique).
+int find_socket(const httplib::Request& req) {
+  return find_socket_fd(req.local_port, [&](int, bool has_peer, int peer_port) {
+    return has_peer && peer_port == req.remote_port;
+  });
+}
+
+// The listening socket bound to `port` (a socket without a peer).
+int find_listening_socket(int port) {
+  return find_socket_fd(port, [](int fd, bool has_peer, int) {
+    int listening = 0;
+    socklen_t ll = sizeof listening;
+    return !has_peer && getsockopt(fd, SOL_SOCKET, SO_ACCEPTCONN, &listening, &ll) == 0 && listening;
+  });
 }
 
 // True once the peer has closed (or reset) the connection.
