@@ -11,6 +11,7 @@
 #include "data/clip_cache.h"
 #include "data/clip_list.h"
 #include "testing/clips.h"
+#include "testing/errors.h"
 #include "util/error.h"
 #include "util/file_util.h"
 
@@ -22,14 +23,7 @@ using episodic::testing::write_frame_folder;
 
 namespace {
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using episodic::testing::error_of;
 
 // A folder-per-class dataset: 3 classes, videos and a frame folder, one
 // broken clip.

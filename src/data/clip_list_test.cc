@@ -4,6 +4,7 @@
 
 #include "data/clip_list.h"
 #include "testing/clips.h"
+#include "testing/errors.h"
 #include "util/error.h"
 #include "video/clip.h"
 #include "video/video_writer.h"
@@ -34,14 +35,7 @@ void write_truncated_webm(const fs::path& p) {
   fs::resize_file(p, fs::file_size(p) / 2);
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using episodic::testing::error_of;
 
 DatasetOptions probed(int min_frames = 10) {
   DatasetOptions o;

@@ -22,6 +22,7 @@
 #include "memory/memorize.h"
 #include "memory/recall.h"
 #include "memory/testing/pg_server.h"
+#include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
 #include "testing/episodic_cli.h"
 #include "testing/temp_dir.h"
@@ -68,22 +69,10 @@ class Memorize : public ::testing::Test {
 
   static void SetUpTestSuite() {
     root = testing::temp_dir("memorize");
-    SynthDatasetOptions o;
-    o.out = data = root / "synth";
-    o.per_class = 2;
-    o.val_per_class = 1;
-    o.width = o.height = 32;
-    o.min_frames = 12;
-    o.max_frames = 14;
-    o.threads = 1;
-    auto s = write_synth_dataset(o);
+    auto s = write_synth_dataset(testing::small_synth(data = root / "synth", 2, 1));
     clips = s.train + s.validation;
-    torch::manual_seed(1);
-    CompositeModel a(preset("tiny"));
-    save_checkpoint(model_a = root / "tiny-a.pt", a);
-    torch::manual_seed(2);
-    CompositeModel b(preset("tiny"));
-    save_checkpoint(model_b = root / "tiny-b.pt", b);
+    model_a = testing::save_random_model(root / "tiny-a.pt", 1);
+    model_b = testing::save_random_model(root / "tiny-b.pt", 2);
   }
   static void TearDownTestSuite() {
     std::error_code ec;

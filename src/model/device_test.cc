@@ -5,18 +5,14 @@
 
 #include <string>
 
+#include "testing/errors.h"
 #include "util/error.h"
 
 namespace episodic {
 namespace {
 
 std::string error_of(const std::string& name) {
-  try {
-    parse_device(name);
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
+  return testing::error_of([&] { parse_device(name); });
 }
 
 TEST(Device, CpuAndCudaNamesAreAccepted) {

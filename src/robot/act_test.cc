@@ -12,6 +12,7 @@
 #include <opencv2/videoio.hpp>
 #include <torch/torch.h>
 
+#include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
 #include "model/composite_model.h"
 #include "robot/act.h"
@@ -37,9 +38,7 @@ class ActCli : public ::testing::Test {
   static void SetUpTestSuite() {
     tmp_ = new episodic::testing::TempDir;
     dir_ = new fs::path(tmp_->path);
-    torch::manual_seed(0);
-    CompositeModel model(preset("tiny"));
-    save_checkpoint(*dir_ / "tiny.pt", model);
+    episodic::testing::save_random_model(*dir_ / "tiny.pt", 0);
 
     struct Ep { const char* name; const char* label; testing::Action action; cv::Point2d from, to; cv::Scalar tint; unsigned seed; };
     const Ep eps[] = {

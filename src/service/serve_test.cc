@@ -29,6 +29,7 @@
 #include "data/synth.h"
 #include "memory/memorize.h"
 #include "memory/memory_store.h"
+#include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
 #include "testing/temp_dir.h"
 #include "util/file_util.h"
@@ -68,19 +69,9 @@ class Serve : public ::testing::Test {
 
   static void SetUpTestSuite() {
     root = testing::temp_dir("serve");
-    SynthDatasetOptions o;
-    o.out = data = root / "synth";
-    o.per_class = 1;
-    o.val_per_class = 1;
-    o.width = o.height = 32;
-    o.min_frames = 12;
-    o.max_frames = 14;
-    o.threads = 1;
-    auto s = write_synth_dataset(o);
+    auto s = write_synth_dataset(testing::small_synth(data = root / "synth", 1, 1));
     clips = s.train + s.validation;
-    torch::manual_seed(1);
-    CompositeModel a(preset("tiny"));
-    save_checkpoint(model = root / "tiny.pt", a);
+    model = testing::save_random_model(root / "tiny.pt", 1);
     EpisodeEncoder enc = EpisodeEncoder::load(model);
     MemorizeOptions mo;
     mo.progress = false;

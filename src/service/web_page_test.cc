@@ -14,6 +14,7 @@
 
 #include "data/synth.h"
 #include "memory/memorize.h"
+#include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
 #include "testing/temp_dir.h"
 #include "video/frame_sequence.h"
@@ -48,18 +49,9 @@ TEST(WebPage, RecallThroughThePageInHeadlessChromium) {
       << "chromium is missing (scripts/packages.txt)";
 
   const fs::path root = testing::temp_dir("web_page");
-  SynthDatasetOptions o;
-  o.out = root / "synth";
-  o.per_class = 1;
-  o.val_per_class = 1;
-  o.width = o.height = 64;
-  o.min_frames = 12;
-  o.max_frames = 14;
-  o.threads = 1;
+  const SynthDatasetOptions o = testing::small_synth(root / "synth", 1, 1, /*size=*/64);
   write_synth_dataset(o);
-  torch::manual_seed(1);
-  CompositeModel m(preset("tiny"));
-  save_checkpoint(root / "tiny.pt", m);
+  testing::save_random_model(root / "tiny.pt", 1);
   EpisodeEncoder enc = EpisodeEncoder::load(root / "tiny.pt");
   MemorizeOptions mo;
   mo.progress = false;

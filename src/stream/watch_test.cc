@@ -18,6 +18,7 @@
 
 #include "data/synth_long.h"
 #include "memory/memory_store.h"
+#include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
 #include "stream/watch.h"
 #include "testing/episodic_cli.h"
@@ -80,9 +81,7 @@ class Watch : public ::testing::Test {
     const auto s = write_synth_long(o);
     long_video = s.videos.at(0);
     long_csv = root / "long" / "long-000.csv";
-    torch::manual_seed(1);
-    CompositeModel m(preset("tiny"));
-    save_checkpoint(model = root / "tiny.pt", m);
+    model = testing::save_random_model(root / "tiny.pt", 1);
   }
   static void TearDownTestSuite() {
     std::error_code ec;
