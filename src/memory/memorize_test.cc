@@ -22,8 +22,10 @@
 #include "memory/memorize.h"
 #include "memory/recall.h"
 #include "memory/testing/pg_server.h"
+#include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
 #include "testing/episodic_cli.h"
+#include "testing/temp_dir.h"
 #include "util/error.h"
 
 namespace episodic {
@@ -66,24 +68,11 @@ class Memorize : public ::testing::Test {
   static int64_t clips;
 
   static void SetUpTestSuite() {
-    root = fs::temp_directory_path() / ("episodic-memorize-test-" + std::to_string(getpid()));
-    fs::create_directories(root);
-    SynthDatasetOptions o;
-    o.out = data = root / "synth";
-    o.per_class = 2;
-    o.val_per_class = 1;
-    o.width = o.height = 32;
-    o.min_frames = 12;
-    o.max_frames = 14;
-    o.threads = 1;
-    auto s = write_synth_dataset(o);
+    root = testing::temp_dir("memorize");
+    auto s = write_synth_dataset(testing::small_synth(data = root / "synth", 2, 1));
     clips = s.train + s.validation;
-    torch::manual_seed(1);
-    CompositeModel a(preset("tiny"));
-    save_checkpoint(model_a = root / "tiny-a.pt", a);
-    torch::manual_seed(2);
-    CompositeModel b(preset("tiny"));
-    save_checkpoint(model_b = root / "tiny-b.pt", b);
+    model_a = testing::save_random_model(root / "tiny-a.pt", 1);
+    model_b = testing::save_random_model(root / "tiny-b.pt", 2);
   }
   static void TearDownTestSuite() {
     std::error_code ec;

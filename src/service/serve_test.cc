@@ -29,7 +29,9 @@
 #include "data/synth.h"
 #include "memory/memorize.h"
 #include "memory/memory_store.h"
+#include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
+#include "testing/temp_dir.h"
 #include "util/file_util.h"
 #include "service/testing/server_process.h"
 #include "video/clip.h"
@@ -66,21 +68,10 @@ class Serve : public ::testing::Test {
   static int64_t clips;
 
   static void SetUpTestSuite() {
-    root = fs::temp_directory_path() / ("episodic-serve-test-" + std::to_string(getpid()));
-    fs::create_directories(root);
-    SynthDatasetOptions o;
-    o.out = data = root / "synth";
-    o.per_class = 1;
-    o.val_per_class = 1;
-    o.width = o.height = 32;
-    o.min_frames = 12;
-    o.max_frames = 14;
-    o.threads = 1;
-    auto s = write_synth_dataset(o);
+    root = testing::temp_dir("serve");
+    auto s = write_synth_dataset(testing::small_synth(data = root / "synth", 1, 1));
     clips = s.train + s.validation;
-    torch::manual_seed(1);
-    CompositeModel a(preset("tiny"));
-    save_checkpoint(model = root / "tiny.pt", a);
+    model = testing::save_random_model(root / "tiny.pt", 1);
     EpisodeEncoder enc = EpisodeEncoder::load(model);
     MemorizeOptions mo;
     mo.progress = false;
