@@ -1,5 +1,6 @@
 #include "memory/memorize.h"
 
+#include <cstdio>
 #include <future>
 #include <set>
 
@@ -49,7 +50,11 @@ MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, Episode
                        const std::filesystem::path& memory, const MemorizeOptions& opt) {
   if (opt.batch_size < 1) throw Error("--batch must be >= 1");
   ClipList list = resolve_inputs(inputs, opt);
-  MemoryStore store = MemoryStore::create_or_open(memory, encoder.memory_header());
+  // A PostgreSQL server that restarts under the run: each batch waits for it
+  // (MemoryStore's bounded back-off) and says so on stderr.
+  MemoryStore::Options so;
+  so.on_reconnect = [](const std::string& m) { std::fprintf(stderr, "episodic memorize: %s\n", m.c_str()); };
+  MemoryStore store = MemoryStore::create_or_open(memory, encoder.memory_header(), so);
   MemorizeStats st;
   st.failed = list.unusable;
   std::vector<const ClipInfo*> todo;

@@ -15,7 +15,11 @@
 // interrupted run (even SIGKILL) is completed by running it again. A clip that
 // fails to read is reported in the stats and skipped. `memory` is a file or a
 // postgresql:// connection string (memory/memory_store.h); several processes
-// may memorise into one memory at once (a source is stored once).
+// may memorise into one memory at once (a source is stored once). When a
+// PostgreSQL server restarts (or the network drops) under the run, each
+// batch reconnects with back-off for up to 30 s, printing one line when the
+// connection is lost and one when it is back; the batch in flight is stored
+// whole or run again, never half or twice (MemoryStore::insert_batch).
 #pragma once
 
 #include <cstdint>

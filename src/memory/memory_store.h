@@ -38,21 +38,38 @@
 // Concurrency: any number of readers (other processes too) may read while
 // writers write; a reader never sees half a batch. SQLite: a writer waits up
 // to `busy_timeout_ms` for another. PostgreSQL: a dropped connection (server
-// restart, network) is re-established for up to `reconnect_timeout_ms` and the
-// call is retried; a batch whose commit was in doubt is retried safely, since
-// episodes are keyed by source_key() (already stored ones come back as -1).
+// restart, network, the backend terminated) is re-established, with back-off
+// (100 ms doubling to 2 s), for up to `reconnect_timeout_ms`, and the call's
+// transaction is run again from its start (the server rolled the interrupted
+// one back, so a batch is all or nothing). A batch or remove whose COMMIT was
+// sent but not answered is looked up by its transaction id (txid_status)
+// after reconnecting: committed, it returns what it stored; otherwise it runs
+// again. Past the deadline the call throws MemoryUnavailable.
 // Thread-safety: one MemoryStore object per thread (one connection each).
 #pragma once
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "util/error.h"
+
 namespace episodic {
+
+/// The memory's database server cannot be reached now (PostgreSQL restarting,
+/// the network down) and did not come back within `reconnect_timeout_ms`.
+/// Nothing was stored by the failed call unless its message says the commit
+/// is in doubt (then storing the batch again is safe: sources are stored
+/// once). Retrying later may succeed; `episodic serve` answers 503.
+class MemoryUnavailable : public Error {
+ public:
+  using Error::Error;
+};
 
 /// 'EPIM' — identifies an episodic memory among SQLite files.
 constexpr int32_t kMemoryApplicationId = 0x4550494D;
@@ -170,6 +187,12 @@ class MemoryStore {
     /// PostgreSQL: how long to keep re-establishing a dropped connection
     /// before a call fails (ms; 0 = fail at once).
     int reconnect_timeout_ms = 30000;
+    /// PostgreSQL: told, in one line without any password, when the
+    /// connection drops ("lost the connection to memory '…' (why);
+    /// reconnecting for up to 30 s") and when it is back ("reconnected to
+    /// memory '…' after 1.2 s"), once per outage. Called on the thread of the
+    /// call that found it. Empty: silent.
+    std::function<void(const std::string&)> on_reconnect;
   };
 
   /// Opens an existing memory at `path`, a locator (see parse_memory_locator;

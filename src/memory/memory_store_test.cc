@@ -17,8 +17,10 @@
 #include <chrono>
 #include <cstring>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <memory>
+#include <mutex>
 #include <set>
 #include <thread>
 
@@ -930,6 +932,152 @@ TEST(PostgresStore, DroppedConnectionMidBatchLeavesNoPartialBatch) {
             kBatches * kPer);
   EXPECT_EQ(std::stoll(pg().sql("dropped", "SELECT count(*) FROM key_frames")), kBatches * kPer);
   EXPECT_EQ(s.integrity_check(), "ok");
+}
+
+// The lines a store gives its on_reconnect callback, collected.
+struct Notes {
+  std::mutex mu;
+  std::vector<std::string> lines;
+  std::function<void(const std::string&)> sink() {
+    return [this](const std::string& m) {
+      std::lock_guard<std::mutex> lk(mu);
+      lines.push_back(m);
+    };
+  }
+  std::string all() {
+    std::lock_guard<std::mutex> lk(mu);
+    std::string out;
+    for (const auto& l : lines) out += l + "\n";
+    return out;
+  }
+};
+
+int64_t count_of(const std::string& db, const std::string& table) {
+  return std::stoll(pg().sql(db, "SELECT count(*) FROM " + table));
+}
+
+// A writer's backend is terminated while its batch's transaction is open and
+// has inserted the batch's episodes (it waits, deterministically, on a lock of
+// key_frames that another session holds): nothing of the batch is ever
+// visible; the writer reconnects, saying so, and runs the batch again whole.
+// With no reconnect window the batch fails with MemoryUnavailable instead,
+// and still nothing of it is stored.
+TEST(PostgresStore, BackendTerminatedInsideABatchLeavesNothingAndTheBatchRunsAgainWhole) {
+  for (const bool retry : {true, false}) {
+    SCOPED_TRACE(retry ? "reconnecting" : "no reconnect window");
+    const std::string name = retry ? "midbatch" : "midbatch_noretry";
+    const std::string db = pg().create_database(name);
+    MemoryStore::create_or_open(db, header(16));
+    pg().lock_table(name, "key_frames");
+    Notes notes;
+    MemoryStore::Options o;
+    o.on_reconnect = notes.sink();
+    o.reconnect_timeout_ms = retry ? 30000 : 0;
+    std::vector<int64_t> ids;
+    std::string error;
+    bool unavailable = false;
+    std::thread writer([&] {
+      try {
+        MemoryStore w = MemoryStore::open(db + "&application_name=midbatch-writer", o);
+        ids = w.insert_batch(batch_of(0, 5, 16));
+      } catch (const MemoryUnavailable& e) {
+        unavailable = true;
+        error = e.what();
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+    });
+    const std::string first = pg().lock_waiter(name, "midbatch-writer");
+    EXPECT_FALSE(first.empty()) << "the writer never reached its key frames";
+    if (!first.empty()) {
+      EXPECT_EQ(count_of(name, "episodes"), 0);
+      pg().sql(name, "SELECT pg_terminate_backend(" + first + ")");
+      if (retry) {
+        // Running the batch again, on a new connection, behind the same lock.
+        const std::string second = pg().lock_waiter(name, "midbatch-writer", 30, first);
+        EXPECT_FALSE(second.empty()) << "the writer did not run its batch again";
+      }
+      EXPECT_EQ(count_of(name, "episodes"), 0) << "part of a batch is visible";
+      EXPECT_EQ(count_of(name, "changes"), 0);
+    }
+    pg().release_locks();
+    writer.join();
+    MemoryStore s = MemoryStore::open(db);
+    if (retry) {
+      EXPECT_EQ(error, "");
+      // Five new ids, in order (the interrupted attempt's are never reused).
+      ASSERT_EQ(ids.size(), 5u);
+      for (size_t i = 0; i < ids.size(); ++i) EXPECT_GT(ids[i], i ? ids[i - 1] : 0);
+      EXPECT_EQ(s.size(), 5);
+      EXPECT_EQ(count_of(name, "key_frames"), 5);
+      EXPECT_EQ(s.change_seq(), 1);
+      const std::string n = notes.all();
+      EXPECT_NE(n.find("lost the connection to memory '" + redact_locator(db)), std::string::npos) << n;
+      EXPECT_NE(n.find("reconnected to memory"), std::string::npos) << n;
+      std::cout << "  " << n;
+    } else {
+      EXPECT_TRUE(unavailable) << error;
+      EXPECT_NE(error.find("could not reconnect within 0 ms"), std::string::npos) << error;
+      EXPECT_EQ(error.find('\n'), std::string::npos) << error;
+      EXPECT_EQ(s.size(), 0);
+      EXPECT_EQ(count_of(name, "key_frames"), 0);
+      EXPECT_EQ(s.change_seq(), 0);
+      std::cout << "  error: " << error << "\n";
+    }
+    EXPECT_EQ(s.integrity_check(), "ok");
+  }
+}
+
+// The connection drops while a COMMIT is answered (the writer's backend
+// waits for a synchronous standby that does not exist and is terminated
+// there, after its commit is durable): the writer cannot know whether the
+// batch went in. It reconnects, looks its transaction up, and returns the ids
+// it stored — not -1s as if another process had stored its episodes.
+TEST(PostgresStore, ACommitWhoseAnswerIsLostIsLookedUpNotRunAgain) {
+  const std::string db = pg().create_database("indoubt");
+  MemoryStore::create_or_open(db, header(16));
+  auto no_standby = [] {
+    pg().sql("postgres", "ALTER SYSTEM RESET synchronous_standby_names");
+    pg().sql("postgres", "SELECT pg_reload_conf()");
+  };
+  struct Reset {
+    std::function<void()> f;
+    ~Reset() { f(); }
+  } reset{no_standby};
+  pg().sql("postgres", "ALTER SYSTEM SET synchronous_standby_names = 'absent_standby'");
+  pg().sql("postgres", "SELECT pg_reload_conf()");
+  ASSERT_FALSE(pg().wait_for_row("indoubt", "SELECT 1 WHERE current_setting('synchronous_standby_names') "
+                                            "= 'absent_standby'", 10)
+                   .empty());
+  Notes notes;
+  MemoryStore::Options o;
+  o.on_reconnect = notes.sink();
+  std::vector<int64_t> ids;
+  std::string error;
+  std::thread writer([&] {
+    try {
+      // Only this session waits for the standby (the server's default is off).
+      MemoryStore w = MemoryStore::open(
+          db + "&application_name=indoubt-writer&options=-csynchronous_commit%3Don", o);
+      ids = w.insert_batch(batch_of(0, 3, 16));
+    } catch (const std::exception& e) {
+      error = e.what();
+    }
+  });
+  const std::string pid = pg().wait_for_row(
+      "indoubt", "SELECT pid FROM pg_stat_activity WHERE application_name = 'indoubt-writer' "
+                 "AND wait_event = 'SyncRep'", 30);
+  EXPECT_FALSE(pid.empty()) << "the writer never waited in its COMMIT";
+  if (!pid.empty()) pg().sql("indoubt", "SELECT pg_terminate_backend(" + pid + ")");
+  no_standby();  // a batch run again would commit at once (and show as -1s)
+  writer.join();
+  EXPECT_EQ(error, "");
+  EXPECT_EQ(ids, (std::vector<int64_t>{1, 2, 3}));
+  MemoryStore s = MemoryStore::open(db);
+  EXPECT_EQ(s.size(), 3);
+  EXPECT_EQ(s.change_seq(), 1);
+  EXPECT_EQ(s.integrity_check(), "ok");
+  EXPECT_NE(notes.all().find("reconnected"), std::string::npos) << notes.all();
 }
 
 }  // namespace

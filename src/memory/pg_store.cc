@@ -9,7 +9,10 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
+#include <functional>
+#include <optional>
 #include <set>
 #include <thread>
 
@@ -177,6 +180,9 @@ class PgStore final : public MemoryStore::Impl {
   bool notified = false;
   int reconnect_ms = 30000;
   std::vector<std::string> secrets;
+  std::function<void(const std::string&)> on_reconnect;
+  /// Set while the server cannot be reached (from the first failed attempt).
+  std::optional<std::chrono::steady_clock::time_point> down_since;
 
   ~PgStore() override {
     receiver.reset();
@@ -216,16 +222,32 @@ class PgStore final : public MemoryStore::Impl {
     return st.rfind("57P", 0) == 0 || st.rfind("08", 0) == 0;
   }
 
-  /// Runs f(connection); a dropped connection is re-established and f run
+  /// Runs f(connection); a dropped connection is re-established (back-off
+  /// from 100 ms doubling to 2 s, until reconnect_ms have passed) and f run
   /// again (whole transactions only, so a retried batch is all-or-nothing).
+  /// `in_doubt` (when given) is set by f just before it commits; after a
+  /// failure it tells the next attempt (and the final message) that the
+  /// commit may have happened.
   template <typename F>
-  auto run(F&& f) {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(reconnect_ms);
+  auto run(F&& f, const std::optional<int64_t>* in_doubt = nullptr) {
+    const auto start = std::chrono::steady_clock::now();
+    const auto deadline = start + std::chrono::milliseconds(reconnect_ms);
     std::string last;
+    auto wait = std::chrono::milliseconds(100);
     for (;;) {
       try {
         if (!conn) connect();
-        return f(*conn);
+        auto result = f(*conn);
+        if (down_since) {
+          const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - *down_since).count();
+          down_since.reset();
+          if (on_reconnect) {
+            char took[32];
+            std::snprintf(took, sizeof took, "%.1f", s);
+            on_reconnect("reconnected to memory '" + loc.display + "' after " + took + " s");
+          }
+        }
+        return result;
       } catch (const pqxx::broken_connection& e) {
         last = e.what();
       } catch (const pqxx::in_doubt_error& e) {
@@ -238,11 +260,42 @@ class PgStore final : public MemoryStore::Impl {
       } catch (const pqxx::failure& e) {
         throw Error(what() + ": " + scrub(e.what()));
       }
+      // libpqxx reports a connection the server closed mid-statement (its
+      // FATAL message lost) as a failure to read the client encoding.
+      if (last.find("not connected") != std::string::npos) last = "the server closed the connection";
       receiver.reset();
       conn.reset();
-      if (std::chrono::steady_clock::now() >= deadline)
-        throw Error(what() + ": lost the connection to the database server: " + scrub(last));
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+      const auto now = std::chrono::steady_clock::now();
+      if (!down_since) {
+        down_since = now;
+        if (on_reconnect)
+          on_reconnect("lost the connection to memory '" + loc.display + "' (" + scrub(last) +
+                       "); reconnecting for up to " + std::to_string((reconnect_ms + 999) / 1000) +
+                       " s");
+      }
+      if (now >= deadline)
+        throw MemoryUnavailable(
+            what() + ": lost the connection to the database server and could not reconnect within " +
+            std::to_string(reconnect_ms) + " ms: " + scrub(last) +
+            (in_doubt && *in_doubt
+                 ? " (the last commit is in doubt: running the same batch again is safe, a source is "
+                   "stored once)"
+                 : ""));
+      std::this_thread::sleep_for(std::min<std::chrono::steady_clock::duration>(wait, deadline - now));
+      wait = std::min(wait * 2, std::chrono::milliseconds(2000));
+    }
+  }
+
+  /// After a failed COMMIT: whether transaction `xid` committed. Waits
+  /// (bounded) while the server still has it in progress (its old backend
+  /// has not yet noticed the dropped connection).
+  bool committed(pqxx::connection& c, int64_t xid) {
+    for (int i = 0;; ++i) {
+      pqxx::nontransaction n(c);
+      const pqxx::row r = n.exec_params1("SELECT txid_status($1)", xid);
+      const std::string st = r[0].is_null() ? "" : r[0].c_str();
+      if (st != "in progress" || i >= 100) return st == "committed";
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
     }
   }
 
@@ -298,13 +351,23 @@ class PgStore final : public MemoryStore::Impl {
   // A batch is a handful of set-based statements, whatever its size. The
   // revision row lock (taken first) keeps other writers out until commit, so
   // which sources are new can be read before inserting.
+  // A COMMIT that was sent but not answered (the connection dropped during
+  // it) is looked up on the next attempt: if it went through, the batch
+  // returns the ids it stored, not -1s for its own episodes.
   std::vector<int64_t> insert_batch(const std::vector<NewEpisode>& batch) override {
+    std::optional<int64_t> in_doubt;
+    std::vector<int64_t> in_doubt_ids;
     return run([&](pqxx::connection& c) {
+      if (in_doubt) {
+        if (committed(c, *in_doubt)) return in_doubt_ids;
+        in_doubt.reset();
+      }
       pqxx::work w(c);
-      const int64_t seq =
+      const pqxx::row rev =
           w.exec1("UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
-                  "RETURNING value")[0]
-              .as<int64_t>();
+                  "RETURNING value, txid_current()");
+      const int64_t seq = rev[0].as<int64_t>();
+      const int64_t xid = rev[1].as<int64_t>();
       std::vector<std::string> keys;
       for (const NewEpisode& e : batch) keys.push_back(source_key(e.source, e.start_s, e.end_s));
       std::string keys_a = "{";
@@ -407,9 +470,11 @@ class PgStore final : public MemoryStore::Impl {
         w.exec("SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
                "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
                "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
+      in_doubt = xid;
+      in_doubt_ids = ids;
       w.commit();
       return ids;
-    });
+    }, &in_doubt);
   }
 
   std::optional<Episode> get(int64_t id, bool with_key_frames) override {
@@ -459,20 +524,26 @@ class PgStore final : public MemoryStore::Impl {
   }
 
   bool remove(int64_t id) override {
+    std::optional<int64_t> in_doubt;
     return run([&](pqxx::connection& c) {
+      if (in_doubt) {
+        if (committed(c, *in_doubt)) return true;
+        in_doubt.reset();
+      }
       pqxx::work w(c);
       if (w.exec_params("SELECT 1 FROM episodes WHERE id = $1", id).empty()) return false;
-      const int64_t seq =
+      const pqxx::row rev =
           w.exec1("UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
-                  "RETURNING value")[0]
-              .as<int64_t>();
+                  "RETURNING value, txid_current()");
+      const int64_t seq = rev[0].as<int64_t>();
       const bool removed = w.exec_params("DELETE FROM episodes WHERE id = $1", id).affected_rows() > 0;
       if (!removed) return false;  // removed meanwhile: roll back the bump
       w.exec_params("INSERT INTO changes(seq, episode_id, op) VALUES($1, $2, 'remove')", seq, id);
       w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), std::to_string(seq));
+      in_doubt = rev[1].as<int64_t>();
       w.commit();
       return true;
-    });
+    }, &in_doubt);
   }
 
   int64_t revision() override {
@@ -607,6 +678,7 @@ std::unique_ptr<PgStore> make_store(const MemoryLocator& loc, const MemoryStore:
   s->loc = loc;
   s->read_only = opt.read_only;
   s->reconnect_ms = opt.reconnect_timeout_ms;
+  s->on_reconnect = opt.on_reconnect;
   s->secrets = secrets_of(loc.text);
   s->connect();  // the first connection fails at once (a typo is not retried)
   return s;

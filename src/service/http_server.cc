@@ -469,6 +469,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
         send_error(res, e.status, e.code, e.what());
       } catch (const nlohmann::json::exception& e) {
         send_error(res, 400, "malformed_json", std::string("bad JSON value: ") + e.what());
+      } catch (const MemoryUnavailable& e) {
+        send_error(res, 503, "memory_unavailable", e.what());
       } catch (const Error& e) {
         send_error(res, 422, "unprocessable", e.what());
       } catch (const std::exception& e) {

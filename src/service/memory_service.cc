@@ -555,11 +555,15 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
     throw Error("memory '" + d.db.string() + "' does not exist (episodic memorize creates it)");
   {
     std::unique_ptr<MemoryStore> st;
+    MemoryStore::Options so;
+    so.reconnect_timeout_ms = std::max(0, d.opt.reconnect_ms);
+    so.on_reconnect = [](const std::string& m) { std::fprintf(stderr, "episodic serve: %s\n", m.c_str()); };
     try {
-      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db));
+      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, so));
     } catch (const Error&) {
       // Not writable (permissions, a read-only mount): serve reads only.
-      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, {true, 30000}));
+      so.read_only = true;
+      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, so));
       d.read_only = true;
     }
     d.header = st->header();
@@ -589,15 +593,21 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   p->poller = std::thread([p] {
     const auto period = std::chrono::milliseconds(std::min(20, std::max(10, p->opt.poll_ms)));
     auto last = std::chrono::steady_clock::now();
+    // While the database is unreachable the poller backs off (so requests
+    // get the connection between its attempts); the store logs the outage.
+    auto pause = std::chrono::milliseconds(0);
     while (!p->stop) {
-      std::this_thread::sleep_for(period);
+      std::this_thread::sleep_for(pause > period ? pause : period);
       try {
         // The change sequence is one small read; a full check at least every poll_ms.
         const bool changed = p->store.acquire()->change_seq() != p->current()->seq;
+        pause = std::chrono::milliseconds(0);
         if (!changed && std::chrono::steady_clock::now() - last < std::chrono::milliseconds(p->opt.poll_ms))
           continue;
         last = std::chrono::steady_clock::now();
         p->refresh();
+      } catch (const MemoryUnavailable&) {
+        pause = std::min(std::max(pause * 2, std::chrono::milliseconds(100)), std::chrono::milliseconds(1000));
       } catch (const std::exception& e) {
         std::fprintf(stderr, "episodic serve: cannot reload the memory: %s\n", e.what());
       }
@@ -886,6 +896,8 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
   robot::ActResult r;
   try {
     r = robot::act(req);
+  } catch (const MemoryUnavailable&) {
+    throw;
   } catch (const Error& e) {
     std::string msg = e.what();
     for (size_t at; (at = msg.find(scene_upload.path.string())) != std::string::npos;)

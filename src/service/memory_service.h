@@ -19,6 +19,15 @@
 // (`episodic memorize`, another server) commit are seen within poll_ms plus
 // the reload time, without a restart.
 //
+// Database outages (a PostgreSQL memory whose server restarts or crashes):
+// the service keeps running on its last snapshot. Requests that need the
+// database (a recall's key frames, episode details, memorise, remove) wait up
+// to `reconnect_ms` for it and then throw MemoryUnavailable (HTTP 503
+// `memory_unavailable`); nothing half-done is stored. The poller logs one
+// line when the connection is lost and one when it is back, and then applies
+// every change committed in between (its follower reads the change log from
+// the sequence it had), so nothing acknowledged is missed.
+//
 // Writes (memorise, remove) go through one writer connection under one mutex;
 // encoding the uploads happens before, in parallel. A memorise returns after
 // its batch is committed (synchronous=FULL: it survives kill -9) and the
@@ -52,7 +61,9 @@ namespace episodic::service {
 
 /// An error with the HTTP status that says what is wrong (400 bad parameter,
 /// 404 unknown id, 413 too large, 415 not a video or image, 422 unreadable
-/// upload, 409 conflict, 499 client gone, 500 internal, 503 not ready).
+/// upload, 409 conflict, 499 client gone, 500 internal, 503 not ready or
+/// the memory's database unreachable — the last as MemoryUnavailable, which
+/// the HTTP layer answers as 503 `memory_unavailable`).
 struct ServiceError : std::runtime_error {
   ServiceError(int status, std::string code, const std::string& message)
       : std::runtime_error(message), status(status), code(std::move(code)) {}
@@ -78,6 +89,11 @@ struct ServiceOptions {
   std::filesystem::path temp_dir;
   /// Key frames stored per memorised episode.
   int key_frames = 3;
+  /// PostgreSQL: how long a request waits for a dropped connection to the
+  /// database to come back before it answers 503 `memory_unavailable`. The
+  /// poller keeps reconnecting (with back-off) for as long as it takes, then
+  /// catches up with everything committed meanwhile.
+  int reconnect_ms = 2000;
   /// Where memorised uploads are kept (content-addressed, so reconstruct
   /// and act can read them later). Empty = "<db>.uploads" beside a SQLite
   /// file, "episodic-uploads" in the working folder for PostgreSQL.

@@ -5,6 +5,10 @@
 //   std::string url = pg.create_database("m1");     // postgresql:///m1?host=<dir>&port=5432&user=episodic
 //   pg.sql("m1", "SELECT count(*) FROM episodes");  // psql -At, returns stdout
 //   pg.restart();                                   // pg_ctl restart -m fast
+//   pg.stop("immediate");  pg.start();              // a crash and its recovery
+//   pg.lock_table("m1", "key_frames");              // held by a session of its own
+//   std::string pid = pg.lock_waiter("m1", "robot-a");  // a backend stuck behind it
+//   pg.release_locks();                             // that session ends (rolls back)
 //   // the destructor stops the server (-m immediate) and removes its folder
 //
 // The cluster lives in a fresh folder under the temp directory; the server
@@ -24,6 +28,7 @@
 #include <unistd.h>
 
 #include <array>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -31,6 +36,7 @@
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <thread>
 
 namespace episodic::testing {
 
@@ -39,6 +45,10 @@ class PgServer {
   struct Options {
     bool fsync = false;      ///< on for benchmarks that compare durable commits
     bool passwords = false;  ///< scram-sha-256 for every role but the superuser
+    /// Commits wait for their WAL write (synchronous_commit = on), so an
+    /// acknowledged commit survives an immediate stop (a crash of the
+    /// server's processes) even with fsync off. Off by default (faster).
+    bool synchronous_commit = false;
   };
   static constexpr const char* kSuperuser = "episodic";
   static constexpr const char* kOsUser = "episodic-pg";
@@ -63,7 +73,8 @@ class PgServer {
       conf << "listen_addresses = ''\nunix_socket_directories = '" << dir_.string() << "'\n"
            << "port = " << kPort << "\nfsync = " << (opt_.fsync ? "on" : "off") << "\n"
            << "max_connections = 60\nshared_buffers = 32MB\n";
-      if (!opt_.fsync) conf << "synchronous_commit = off\nfull_page_writes = off\n";
+      if (!opt_.fsync) conf << "full_page_writes = off\n";
+      if (!opt_.fsync && !opt_.synchronous_commit) conf << "synchronous_commit = off\n";
     }
     if (opt_.passwords) {
       std::ofstream hba(data() / "pg_hba.conf", std::ios::trunc);
@@ -85,8 +96,11 @@ class PgServer {
     run_or_throw(as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -l '" +
                  (dir_ / "server.log").string() + "' -w -t 60 start >/dev/null");
   }
-  void stop() {
-    run_or_throw(as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -m fast -w stop >/dev/null");
+  /// pg_ctl stop -m `mode`: "fast" (sessions terminated, a clean shutdown)
+  /// or "immediate" (every server process killed; start() then recovers).
+  void stop(const std::string& mode = "fast") {
+    run_or_throw(as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -m " + mode +
+                 " -w stop >/dev/null");
   }
   void restart() {
     run_or_throw(as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -l '" +
@@ -121,8 +135,59 @@ class PgServer {
   }
   const std::filesystem::path& dir() const { return dir_; }
 
+  /// Runs `query` every 20 ms until it returns a non-empty result (returned,
+  /// without its newline) or `timeout_s` passed ("" then). Errors (the
+  /// server restarting) count as empty results.
+  std::string wait_for_row(const std::string& db, const std::string& query,
+                           double timeout_s = 30) const {
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    for (;;) {
+      std::string out;
+      try {
+        out = sql(db, query);
+      } catch (const std::runtime_error&) {
+      }
+      while (!out.empty() && (out.back() == '\n' || out.back() == ' ')) out.pop_back();
+      if (!out.empty() || std::chrono::steady_clock::now() >= end) return out;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
+  /// Takes LOCK TABLE `table` IN EXCLUSIVE MODE in `db` from a session of its
+  /// own (psql in the background, application_name episodic-test-lock) and
+  /// returns once it is held: reads go on, but a writer of that table waits
+  /// inside its open transaction, where a test can drop or restart it. Held
+  /// until release_locks() or the server stops.
+  void lock_table(const std::string& db, const std::string& table) {
+    const std::string cmd = "PGAPPNAME=" + std::string(kLockApp) + " " + bin("psql") +
+                            " -X -q -h '" + dir_.string() + "' -p " + std::to_string(kPort) +
+                            " -U " + kSuperuser + " -d '" + db + "' -c BEGIN -c 'LOCK TABLE " +
+                            table + " IN EXCLUSIVE MODE' -c 'SELECT pg_sleep(600)' >/dev/null 2>&1 &";
+    if (std::system(cmd.c_str()) != 0) throw std::runtime_error("cannot start psql: " + cmd);
+    if (wait_for_row(db, "SELECT pid FROM pg_stat_activity WHERE application_name = '" +
+                             std::string(kLockApp) + "' AND wait_event = 'PgSleep'",
+                     30)
+            .empty())
+      throw std::runtime_error("the lock on " + table + " was not taken within 30 s");
+  }
+  /// Ends the sessions of lock_table() (their transactions roll back).
+  void release_locks() {
+    sql("postgres", "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE application_name = '" +
+                        std::string(kLockApp) + "'");
+  }
+  /// The pid of a backend of `application_name` that waits for a lock in
+  /// `db` (other than `not_pid`), or "" when none does within `timeout_s`.
+  std::string lock_waiter(const std::string& db, const std::string& application_name,
+                          double timeout_s = 30, const std::string& not_pid = "0") const {
+    return wait_for_row(db,
+                        "SELECT pid FROM pg_stat_activity WHERE application_name = '" +
+                            application_name + "' AND wait_event_type = 'Lock' AND pid <> " + not_pid +
+                            " LIMIT 1",
+                        timeout_s);
+  }
+
  private:
   static constexpr int kPort = 5432;
+  static constexpr const char* kLockApp = "episodic-test-lock";
 
   std::filesystem::path data() const { return dir_ / "data"; }
   std::string bin(const std::string& name) const { return (bindir_ / name).string(); }
