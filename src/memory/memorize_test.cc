@@ -15,6 +15,7 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <map>
 #include <set>
 #include <thread>
 
@@ -250,6 +251,71 @@ TEST_F(Memorize, TwoRobotsIntoOnePostgresMemoryThroughTheCli) {
   EXPECT_TRUE(fs::exists(root / "pg-recon" / "reconstruction.png"));
   CliRun ev = run_cli("eval retrieval --memory '" + url + "' --out " + (root / "pg-eval").string());
   ASSERT_EQ(ev.code, 0) << ev.out;
+}
+
+// The PostgreSQL server crashes (an immediate stop), or shuts down fast, and
+// starts again under a running `episodic memorize` that is inside a batch's
+// transaction (waiting, deterministically, on a lock of key_frames the test
+// holds): memorize says it lost the connection, reconnects and finishes.
+// Every episode an earlier run was told was stored is still there, and every
+// clip is stored once, counted once.
+TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
+  testing::PgServer::Options po;
+  po.synchronous_commit = true;  // what was acknowledged survives a crash
+  testing::PgServer pg(po);
+  for (const std::string mode : {"immediate", "fast"}) {
+    SCOPED_TRACE("pg_ctl stop -m " + mode);
+    const std::string name = "restart_" + mode;
+    const std::string url = pg.create_database(name);
+    CliRun first = run_cli("memorize --model " + model_a.string() + " --memory '" + url +
+                           "' --split train " + data.string());
+    ASSERT_EQ(first.code, 0) << first.out;
+    std::map<int64_t, std::string> acked;
+    for (const Episode& e : MemoryStore::open(url, {true, 30000}).list()) acked[e.id] = e.source;
+    ASSERT_GT(acked.size(), 0u);
+    ASSERT_LT(static_cast<int64_t>(acked.size()), clips);
+
+    pg.lock_table(name, "key_frames");
+    const fs::path log = root / ("restart-" + mode + ".log");
+    const pid_t p = spawn_cli({"memorize", "--model", model_a.string(), "--memory",
+                               url + "&application_name=memorize-restart", "--batch", "2",
+                               data.string()},
+                              log);
+    ASSERT_GT(p, 0);
+    const std::string waiting = pg.lock_waiter(name, "memorize-restart", 60);
+    EXPECT_FALSE(waiting.empty()) << "memorize never reached a batch's key frames: " << read_text(log);
+    const auto t0 = std::chrono::steady_clock::now();
+    pg.stop(mode);
+    std::this_thread::sleep_for(std::chrono::milliseconds(1000));
+    pg.start();
+    int status = 0;
+    ASSERT_EQ(waitpid(p, &status, 0), p);
+    const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const std::string out = read_text(log);
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << out;
+    EXPECT_NE(out.find("episodic memorize: lost the connection to memory"), std::string::npos) << out;
+    EXPECT_NE(out.find("episodic memorize: reconnected to memory"), std::string::npos) << out;
+    EXPECT_NE(out.find(std::to_string(clips - static_cast<int64_t>(acked.size())) + " stored, " +
+                       std::to_string(acked.size()) + " already in memory"),
+              std::string::npos)
+        << out;
+    std::printf("  -m %s: memorize finished %.1f s after the stop\n", mode.c_str(), took);
+    for (size_t at = out.find("episodic memorize:"); at != std::string::npos;
+         at = out.find("episodic memorize:", at + 1))
+      std::printf("    %s\n", out.substr(at, out.find('\n', at) - at).c_str());
+
+    MemoryStore s = MemoryStore::open(url, {true, 30000});
+    EXPECT_EQ(s.size(), clips);
+    std::set<std::string> sources;
+    std::map<int64_t, std::string> now;
+    for (const Episode& e : s.list()) sources.insert(e.source), now[e.id] = e.source;
+    EXPECT_EQ(static_cast<int64_t>(sources.size()), clips);
+    for (const auto& [id, source] : acked) EXPECT_EQ(now[id], source) << "episode " << id;
+    EXPECT_EQ(std::stoll(pg.sql(name, "SELECT count(*) FROM key_frames WHERE episode_id NOT IN "
+                                      "(SELECT id FROM episodes)")),
+              0);
+    EXPECT_EQ(s.integrity_check(), "ok");
+  }
 }
 
 TEST_F(Memorize, SplitKeepsOnlyThatSplitOfADataset) {
