@@ -3,6 +3,7 @@
 #include <cstdio>
 
 #include "apps/episodic/commands.h"
+#include "memory/memory_store.h"
 #include "service/http_server.h"
 
 namespace episodic::cli {
@@ -32,13 +33,16 @@ void add_serve_commands(CLI::App& app) {
       ->check(CLI::Range(1, 3600));
   c->add_option("--poll-ms", o.service.poll_ms, "How often outside changes to the memory are looked for, ms")
       ->check(CLI::Range(10, 60000));
+  c->add_option("--uploads-dir", o.service.uploads_dir,
+                "Where memorised uploads are kept (default: <db>.uploads beside a file, "
+                "./episodic-uploads for PostgreSQL)");
   c->callback([] {
     o.service.memory = memory;
     o.service.model = model;
     o.write_timeout_s = o.read_timeout_s;
     service::serve(o, [](int port) {
       std::printf("episodic serve: listening on http://%s:%d/ (memory %s)\n", o.host.c_str(), port,
-                  memory.c_str());
+                  redact_locator(memory).c_str());
       std::fflush(stdout);
     });
   });

@@ -286,5 +286,7 @@ void MemoryStore::put_blob(const std::string& name, const Blob& blob) {
 }
 
 std::string MemoryStore::integrity_check() const { return impl_->integrity_check(); }
+std::optional<double> MemoryStore::unreachable_for_s() const { return impl_->unreachable_for_s(); }
+bool MemoryStore::try_reconnect() { return impl_->try_reconnect(); }
 
 }  // namespace episodic

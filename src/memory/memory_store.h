@@ -189,7 +189,7 @@ class MemoryStore {
     int reconnect_timeout_ms = 30000;
     /// PostgreSQL: told, in one line without any password, when the
     /// connection drops ("lost the connection to memory '…' (why);
-    /// reconnecting for up to 30 s") and when it is back ("reconnected to
+    /// reconnecting (a call waits up to 30 s for it)") and when it is back ("reconnected to
     /// memory '…' after 1.2 s"), once per outage. Called on the thread of the
     /// call that found it. Empty: silent.
     std::function<void(const std::string&)> on_reconnect;
@@ -272,6 +272,14 @@ class MemoryStore {
   };
   std::optional<Blob> get_blob(const std::string& name) const;
   void put_blob(const std::string& name, const Blob& blob);
+
+  /// PostgreSQL: seconds since the connection was found dropped, while no
+  /// call has reconnected since; std::nullopt when it is up (always for a
+  /// file). A long-running reader (serve) answers "unavailable" at once then.
+  std::optional<double> unreachable_for_s() const;
+  /// One attempt to reconnect now, without waiting (true when connected; a
+  /// file always is). Reports "reconnected" through on_reconnect.
+  bool try_reconnect();
 
   /// Full integrity check: "ok" or the problems. SQLite: PRAGMA
   /// integrity_check plus the checks below; PostgreSQL (whose pages the server

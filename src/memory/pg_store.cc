@@ -238,15 +238,7 @@ class PgStore final : public MemoryStore::Impl {
       try {
         if (!conn) connect();
         auto result = f(*conn);
-        if (down_since) {
-          const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - *down_since).count();
-          down_since.reset();
-          if (on_reconnect) {
-            char took[32];
-            std::snprintf(took, sizeof took, "%.1f", s);
-            on_reconnect("reconnected to memory '" + loc.display + "' after " + took + " s");
-          }
-        }
+        back_up();
         return result;
       } catch (const pqxx::broken_connection& e) {
         last = e.what();
@@ -270,8 +262,8 @@ class PgStore final : public MemoryStore::Impl {
         down_since = now;
         if (on_reconnect)
           on_reconnect("lost the connection to memory '" + loc.display + "' (" + scrub(last) +
-                       "); reconnecting for up to " + std::to_string((reconnect_ms + 999) / 1000) +
-                       " s");
+                       "); reconnecting (a call waits up to " + std::to_string((reconnect_ms + 999) / 1000) +
+                       " s for it)");
       }
       if (now >= deadline)
         throw MemoryUnavailable(
@@ -284,6 +276,36 @@ class PgStore final : public MemoryStore::Impl {
       std::this_thread::sleep_for(std::min<std::chrono::steady_clock::duration>(wait, deadline - now));
       wait = std::min(wait * 2, std::chrono::milliseconds(2000));
     }
+  }
+
+  void back_up() {
+    if (!down_since) return;
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - *down_since).count();
+    down_since.reset();
+    if (on_reconnect) {
+      char took[32];
+      std::snprintf(took, sizeof took, "%.1f", s);
+      on_reconnect("reconnected to memory '" + loc.display + "' after " + took + " s");
+    }
+  }
+
+  std::optional<double> unreachable_for_s() override {
+    if (!down_since) return std::nullopt;
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - *down_since).count();
+  }
+
+  bool try_reconnect() override {
+    try {
+      if (!conn) connect();
+      pqxx::nontransaction n(*conn);
+      n.exec("SELECT 1");
+    } catch (const std::exception&) {
+      receiver.reset();
+      conn.reset();
+      return false;
+    }
+    back_up();
+    return true;
   }
 
   /// After a failed COMMIT: whether transaction `xid` committed. Waits

@@ -42,6 +42,9 @@ struct MemoryStore::Impl {
   virtual std::optional<MemoryStore::Blob> get_blob(const std::string& name) = 0;
   virtual void put_blob(const std::string& name, const MemoryStore::Blob& blob) = 0;
   virtual std::string integrity_check() = 0;
+  /// See MemoryStore::unreachable_for_s() / try_reconnect(); a file is always reachable.
+  virtual std::optional<double> unreachable_for_s() { return std::nullopt; }
+  virtual bool try_reconnect() { return true; }
 
   /// "memory '<display>'" — the start of most messages.
   std::string what() const { return "memory '" + loc.display + "'"; }

@@ -470,6 +470,7 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
       } catch (const nlohmann::json::exception& e) {
         send_error(res, 400, "malformed_json", std::string("bad JSON value: ") + e.what());
       } catch (const MemoryUnavailable& e) {
+        res.set_header("Retry-After", "1");
         send_error(res, 503, "memory_unavailable", e.what());
       } catch (const Error& e) {
         send_error(res, 422, "unprocessable", e.what());

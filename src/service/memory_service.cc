@@ -10,6 +10,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <deque>
+#include <future>
 #include <map>
 #include <mutex>
 #include <set>
@@ -207,6 +208,10 @@ class EncoderPool {
 // user and delete the WAL under this one's connections (they would stop
 // seeing new commits). Reads on it are short (key frames, metadata, the
 // change sequence); the snapshot serves recalls.
+//
+// While the database is unreachable (a PostgreSQL restart found by any call),
+// a request that needs it gets MemoryUnavailable at once instead of waiting
+// its own reconnect window; the poller alone probes for the way back.
 class StoreGuard {
  public:
   struct Lease {
@@ -215,11 +220,25 @@ class StoreGuard {
     MemoryStore* operator->() { return s; }
   };
   void set(std::unique_ptr<MemoryStore> s) { store_ = std::move(s); }
-  Lease acquire() { return {std::unique_lock<std::mutex>(mu_), store_.get()}; }
+  Lease acquire() {
+    std::unique_lock<std::mutex> lk(mu_);
+    if (std::this_thread::get_id() != poller_)
+      if (const auto s = store_->unreachable_for_s()) {
+        char took[32];
+        std::snprintf(took, sizeof took, "%.1f", *s);
+        throw MemoryUnavailable("memory '" + store_->path().string() +
+                                "' is unreachable (its database server has not answered for " + took +
+                                " s); episodic serve reconnects by itself: try again shortly");
+      }
+    return {std::move(lk), store_.get()};
+  }
+  /// The poller's thread (set before any request comes).
+  void set_poller(std::thread::id id) { poller_ = id; }
 
  private:
   std::mutex mu_;
   std::unique_ptr<MemoryStore> store_;
+  std::thread::id poller_;
 };
 
 std::string meta_blob_name(int64_t id) { return "serve/episode/" + std::to_string(id); }
@@ -557,7 +576,11 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
     std::unique_ptr<MemoryStore> st;
     MemoryStore::Options so;
     so.reconnect_timeout_ms = std::max(0, d.opt.reconnect_ms);
-    so.on_reconnect = [](const std::string& m) { std::fprintf(stderr, "episodic serve: %s\n", m.c_str()); };
+    so.on_reconnect = [](const std::string& m) {
+      const bool lost = m.rfind("lost", 0) == 0;
+      std::fprintf(stderr, "episodic serve: %s%s\n", m.c_str(),
+                   lost ? "; until then requests that need the database answer 503" : "");
+    };
     try {
       st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, so));
     } catch (const Error&) {
@@ -590,17 +613,27 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   d.refresh();
   auto svc = std::unique_ptr<MemoryService>(new MemoryService(std::move(impl)));
   Impl* p = svc->impl_.get();
-  p->poller = std::thread([p] {
+  std::promise<void> started;
+  p->poller = std::thread([p, &started] {
+    p->store.set_poller(std::this_thread::get_id());
+    started.set_value();
     const auto period = std::chrono::milliseconds(std::min(20, std::max(10, p->opt.poll_ms)));
     auto last = std::chrono::steady_clock::now();
-    // While the database is unreachable the poller backs off (so requests
-    // get the connection between its attempts); the store logs the outage.
+    // While the database is unreachable the poller probes it with one quick
+    // attempt at a time, backing off from 100 ms to 1 s; the store logs the
+    // outage once and its end.
     auto pause = std::chrono::milliseconds(0);
     while (!p->stop) {
       std::this_thread::sleep_for(pause > period ? pause : period);
       try {
-        // The change sequence is one small read; a full check at least every poll_ms.
-        const bool changed = p->store.acquire()->change_seq() != p->current()->seq;
+        bool changed;
+        {
+          auto lease = p->store.acquire();
+          // Down: one quick attempt to reconnect, holding the connection briefly.
+          if (lease->unreachable_for_s() && !lease->try_reconnect()) throw MemoryUnavailable("down");
+          // The change sequence is one small read; a full check at least every poll_ms.
+          changed = lease->change_seq() != p->current()->seq;
+        }
         pause = std::chrono::milliseconds(0);
         if (!changed && std::chrono::steady_clock::now() - last < std::chrono::milliseconds(p->opt.poll_ms))
           continue;
@@ -613,6 +646,7 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
       }
     }
   });
+  started.get_future().wait();
   return svc;
 }
 

@@ -21,6 +21,7 @@
 #include <atomic>
 #include <chrono>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <random>
 #include <regex>
@@ -28,7 +29,9 @@
 
 #include "data/synth.h"
 #include "memory/memorize.h"
+#include "memory/memory_copy.h"
 #include "memory/memory_store.h"
+#include "memory/testing/pg_server.h"
 #include "model/checkpoint.h"
 #include "util/file_util.h"
 #include "service/testing/server_process.h"
@@ -482,6 +485,126 @@ TEST_F(Serve, SeesAnotherProcessMemoriseWithinASecond) {
   std::printf("outside removal seen after %.3f s\n", gone);
   EXPECT_LT(gone, 1.0);
   EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
+}
+
+// A PostgreSQL memory whose server shuts down fast, and then crashes (an
+// immediate stop), under a running `episodic serve`, for 3 s each time. The
+// server keeps answering: /health at once, recalls from its snapshot or a 503
+// `memory_unavailable` naming the memory while the database is away (never a
+// dropped request, never a crash). It reconnects by itself, its follower
+// learns an episode another robot commits after each restart, and every
+// episode acknowledged before (through the server or outside it) is there.
+TEST_F(Serve, PostgresMemoryRestartsAndCrashesUnderTheServer) {
+  testing::PgServer::Options po;
+  po.synchronous_commit = true;  // an acknowledged commit survives the crash
+  testing::PgServer pg(po);
+  const std::string url = pg.create_database("served");
+  CopyOptions co;
+  co.progress = false;
+  ASSERT_EQ(copy_memory(db.string(), url, co).dest_episodes, clips);
+  Server s(url, root / "pg-serve.log", {"--uploads-dir", (root / "pg-uploads").string()});
+  auto c = s.client();
+  const json e1 = body(c.Get("/v1/episodes/1?latent=true"));
+  ASSERT_TRUE(e1.contains("latent")) << e1.dump();
+  const json q = {{"latent", e1["latent"]}, {"top", 3}};
+  ASSERT_EQ(c.Post("/v1/recall", q.dump(), "application/json")->status, 200);
+  // Acknowledged through the server before the outages.
+  std::vector<int64_t> acked;
+  httplib::MultipartFormDataItems form = file_part(videos[0]);
+  form.push_back({"source", "cam0/before-restart", "", ""});
+  auto m = c.Post("/v1/episodes", form);
+  ASSERT_EQ(m->status, 201) << m->body;
+  acked.push_back(body(m)["episodes"][0]["id"]);
+  int64_t episodes = clips + 1;
+
+  std::map<int, int> statuses;  // of recalls during the outages
+  for (const std::string mode : {"fast", "immediate"}) {
+    SCOPED_TRACE("pg_ctl stop -m " + mode);
+    pg.stop(mode);
+    const auto t0 = Clock::now();
+    bool memorised_during = false;
+    while (Clock::now() - t0 < std::chrono::seconds(3)) {
+      auto h = c.Get("/health");
+      ASSERT_TRUE(h) << "the server stopped answering";
+      EXPECT_EQ(h->status, 200);
+      auto r = c.Post("/v1/recall", q.dump(), "application/json");
+      ASSERT_TRUE(r) << "a recall got no answer during the outage";
+      if (r->status == 503 && statuses[503] == 0) std::printf("503: %s\n", r->body.c_str());
+      ++statuses[r->status];
+      if (r->status == 503) {
+        EXPECT_EQ(error_code(r), "memory_unavailable") << r->body;
+        EXPECT_EQ(r->get_header_value("Retry-After"), "1");
+        EXPECT_NE(r->body.find("memory 'postgresql:///served"), std::string::npos) << r->body;
+      } else {
+        EXPECT_EQ(r->status, 200) << r->body;
+      }
+      if (!memorised_during) {  // a memorise is stored whole, or refused
+        memorised_during = true;
+        httplib::MultipartFormDataItems f = file_part(videos[1]);
+        f.push_back({"source", "cam0/during-" + mode, "", ""});
+        auto w = c.Post("/v1/episodes", f);
+        ASSERT_TRUE(w);
+        if (w->status == 201) {
+          acked.push_back(body(w)["episodes"][0]["id"]);
+          ++episodes;
+        } else {
+          EXPECT_EQ(w->status, 503) << w->body;
+        }
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    pg.start();
+    // Back by itself: a recall answers again.
+    const auto t1 = Clock::now();
+    int status = 0;
+    while (Clock::now() - t1 < std::chrono::seconds(15) && status != 200) {
+      auto r = c.Post("/v1/recall", q.dump(), "application/json");
+      status = r ? r->status : -1;
+      if (status != 200) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    ASSERT_EQ(status, 200) << read_file(s.log);
+    std::printf("-m %s: recall answers again %.2f s after the server started\n", mode.c_str(),
+                std::chrono::duration<double>(Clock::now() - t1).count());
+    // Another robot commits an episode: the follower learns it.
+    {
+      MemoryStore w = MemoryStore::open(url);
+      NewEpisode e;
+      e.source = "/robots/arm-b/after-" + mode + ".webm";
+      e.clip_id = "after-" + mode;
+      e.robot = "arm-b";
+      e.latent = e1["latent"].get<std::vector<float>>();
+      const auto ids = w.insert_batch({e});
+      ASSERT_GT(ids.at(0), 0);
+      acked.push_back(ids[0]);
+      ++episodes;
+    }
+    const auto t2 = Clock::now();
+    double seen = -1;
+    while (Clock::now() - t2 < std::chrono::seconds(5)) {
+      if (body(c.Get("/ready")).value("episodes", int64_t{0}) == episodes) {
+        seen = std::chrono::duration<double>(Clock::now() - t2).count();
+        break;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ASSERT_GE(seen, 0) << "the follower never saw the episode committed after the restart; log:\n"
+                       << read_file(s.log);
+    std::printf("-m %s: follower saw the new episode after %.3f s\n", mode.c_str(), seen);
+  }
+  for (const auto& [st, n] : statuses) std::printf("recalls during the outages: %d x %d\n", n, st);
+  EXPECT_GT(statuses[503], 0) << "no recall found the database away";
+  int st = 0;
+  EXPECT_EQ(waitpid(s.pid, &st, WNOHANG), 0) << "the server exited";
+  for (int64_t id : acked)
+    EXPECT_EQ(c.Get(("/v1/episodes/" + std::to_string(id)).c_str())->status, 200) << id;
+  MemoryStore r = MemoryStore::open(url, {true, 30000});
+  EXPECT_EQ(r.size(), episodes);
+  EXPECT_EQ(r.integrity_check(), "ok");
+  const std::string log = read_file(s.log);
+  EXPECT_NE(log.find("episodic serve: lost the connection to memory"), std::string::npos) << log;
+  EXPECT_NE(log.find("episodic serve: reconnected to memory"), std::string::npos) << log;
+  for (size_t at = log.find("episodic serve: "); at != std::string::npos; at = log.find("episodic serve: ", at + 1))
+    std::printf("  %s\n", log.substr(at, log.find('\n', at) - at).c_str());
 }
 
 TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
