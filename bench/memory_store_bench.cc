@@ -80,6 +80,17 @@ double memorise(const std::string& loc, int64_t first, int64_t n, int64_t dim, i
   return now_s() - t0;
 }
 
+// The 1-minute load average (/proc/loadavg), or -1: printed beside the table,
+// since the machine may be shared with other work.
+double load_average() {
+  double l = -1;
+  if (FILE* f = std::fopen("/proc/loadavg", "r")) {
+    if (std::fscanf(f, "%lf", &l) != 1) l = -1;
+    std::fclose(f);
+  }
+  return l;
+}
+
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v.empty() ? 0 : v[v.size() / 2];
@@ -189,6 +200,7 @@ int main(int argc, char** argv) {
   app.add_option("--follows", follows, "Follower wake-ups measured");
   CLI11_PARSE(app, argc, argv);
 
+  const double load_start = load_average();
   testing::TempDir dir;
   int n = 0;
   const Row lite = run("sqlite", [&] { return (dir / ("m" + std::to_string(++n) + ".db")).string(); },
@@ -210,5 +222,8 @@ int main(int argc, char** argv) {
               pg.follow_median_ms);
   std::printf("%-34s %14.1f %14.1f\n", "follower sees episode (ms, max)", lite.follow_max_ms,
               pg.follow_max_ms);
+  std::printf("machine: %u cores, load average %.2f at the start, %.2f at the end (other work on "
+              "the machine shares the cores and the disk: compare the two columns of one run)\n",
+              std::thread::hardware_concurrency(), load_start, load_average());
   return 0;
 }
