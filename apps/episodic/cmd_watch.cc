@@ -274,6 +274,7 @@ void add_watch_commands(CLI::App& app) {
   c->add_option("--metric", a->metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
   c->add_flag("--json", a->json, "JSON lines for programs: one per episode, then a summary");
   c->add_option("--label", a->opt.label, "Label stored with every episode");
+  c->add_option("--robot", a->opt.robot, "The robot or site recording the stream (provenance)");
   c->add_option("--batch", a->opt.batch, "Episodes (probes) encoded together")->check(CLI::PositiveNumber);
   c->add_option("--buffer", a->opt.stream.buffer_frames, "Live sources: ring buffer in frames (oldest dropped when full)")
       ->check(CLI::PositiveNumber);

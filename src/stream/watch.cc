@@ -179,6 +179,7 @@ WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::p
       e.end_frame = ev.end_frame;
       e.clip_id = stem + "@" + fmt_s(ev.start_s) + "-" + fmt_s(ev.end_s);
       e.label = opt.label;
+      e.robot = opt.robot;
       e.key_frames = make_key_frames(j.clip, opt.key_frames);
       batch.push_back(std::move(e));
       events.push_back(ev);

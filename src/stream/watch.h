@@ -62,6 +62,7 @@ struct WatchOptions {
   KeyFrameOptions key_frames;
   int batch = 8;                 ///< episodes (probes) encoded together
   std::string label;             ///< label stored with every episode ("" = none)
+  std::string robot;             ///< robot or site recording the stream (provenance; "" = unknown)
   bool recall = false;
   RecallOptions recall_options;
   bool progress = true;

@@ -123,6 +123,7 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   WatchOptions opt;
   opt.window_s = 2.0;
   opt.progress = false;
+  opt.robot = "arm-c";
   std::vector<WatchEpisode> seen;
   opt.on_episode = [&](const WatchEpisode& e) { seen.push_back(e); };
   const WatchStats st = watch(long_video.string(), enc, db, opt);
@@ -141,6 +142,7 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   EXPECT_DOUBLE_EQ(*e->start_s, 3.0);
   EXPECT_DOUBLE_EQ(*e->end_s, 5.0);
   EXPECT_EQ(e->key_frames.size(), 3u);
+  EXPECT_EQ(e->robot, "arm-c");  // provenance, as memorize --robot stores it
   EXPECT_EQ(seen[3].start_frame, 36);  // 12 fps
   EXPECT_EQ(seen[3].end_frame, 60);
   EXPECT_EQ(e->start_frame, std::optional<int64_t>(36));  // stored (schema 3)
