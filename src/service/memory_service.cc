@@ -303,7 +303,7 @@ struct MemoryService::Impl {
       for (size_t i = 0; same && i < s->episodes.size(); ++i)
         same = s->episodes[i].id == s->table.ids[i];
       if (!same) {
-        if (attempt > 20) throw Error("memory '" + db.string() + "' keeps changing while it is read");
+        if (attempt > 20) throw Error("memory '" + redact_locator(db.string()) + "' keeps changing while it is read");
         continue;  // a writer committed between the reads: read again
       }
       s->index_rows();
@@ -571,7 +571,7 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   std::error_code ec;
   const MemoryLocator where = parse_memory_locator(d.db.string());
   if (where.is_file() && !fs::exists(d.db, ec))
-    throw Error("memory '" + d.db.string() + "' does not exist (episodic memorize creates it)");
+    throw Error("memory '" + redact_locator(d.db.string()) + "' does not exist (episodic memorize creates it)");
   {
     std::unique_ptr<MemoryStore> st;
     MemoryStore::Options so;
@@ -599,9 +599,9 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   if (ckpt.empty()) {
     ckpt = d.header.model_checkpoint;
     if (ckpt.empty())
-      throw Error("memory '" + d.db.string() + "' records no checkpoint; pass --model");
+      throw Error("memory '" + redact_locator(d.db.string()) + "' records no checkpoint; pass --model");
     if (!fs::exists(ckpt, ec))
-      throw Error("memory '" + d.db.string() + "' was built with checkpoint " + ckpt.string() +
+      throw Error("memory '" + redact_locator(d.db.string()) + "' was built with checkpoint " + ckpt.string() +
                   " (fingerprint " + d.header.model_fingerprint +
                   "), which no longer exists; pass --model with that model");
   }
@@ -794,7 +794,7 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
   }
   check(cancelled);  // last point to stop: from here the batch is committed whole
   if (d.read_only)
-    throw ServiceError(409, "read_only", "the memory '" + d.db.string() + "' is open read-only");
+    throw ServiceError(409, "read_only", "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
     auto writer = d.store.acquire();
@@ -835,7 +835,7 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
 bool MemoryService::remove(int64_t id) {
   Impl& d = *impl_;
   if (d.read_only)
-    throw ServiceError(409, "read_only", "the memory '" + d.db.string() + "' is open read-only");
+    throw ServiceError(409, "read_only", "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
   bool ok;
   {
     std::lock_guard<std::mutex> lk(d.write_mu);

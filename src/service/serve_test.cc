@@ -502,7 +502,11 @@ TEST_F(Serve, PostgresMemoryRestartsAndCrashesUnderTheServer) {
   CopyOptions co;
   co.progress = false;
   ASSERT_EQ(copy_memory(db.string(), url, co).dest_episodes, clips);
-  Server s(url, root / "pg-serve.log", {"--uploads-dir", (root / "pg-uploads").string()});
+  // A password in the connection string (the test server trusts local
+  // connections and ignores it) must never be printed or answered.
+  const std::string secret = "Not-Printed-42";
+  Server s(url + "&password=" + secret, root / "pg-serve.log",
+           {"--uploads-dir", (root / "pg-uploads").string()});
   auto c = s.client();
   const json e1 = body(c.Get("/v1/episodes/1?latent=true"));
   ASSERT_TRUE(e1.contains("latent")) << e1.dump();
@@ -531,6 +535,7 @@ TEST_F(Serve, PostgresMemoryRestartsAndCrashesUnderTheServer) {
       ASSERT_TRUE(r) << "a recall got no answer during the outage";
       if (r->status == 503 && statuses[503] == 0) std::printf("503: %s\n", r->body.c_str());
       ++statuses[r->status];
+      EXPECT_EQ(r->body.find(secret), std::string::npos) << r->body;
       if (r->status == 503) {
         EXPECT_EQ(error_code(r), "memory_unavailable") << r->body;
         EXPECT_EQ(r->get_header_value("Retry-After"), "1");
@@ -603,6 +608,7 @@ TEST_F(Serve, PostgresMemoryRestartsAndCrashesUnderTheServer) {
   const std::string log = read_file(s.log);
   EXPECT_NE(log.find("episodic serve: lost the connection to memory"), std::string::npos) << log;
   EXPECT_NE(log.find("episodic serve: reconnected to memory"), std::string::npos) << log;
+  EXPECT_EQ(log.find(secret), std::string::npos) << log;
   for (size_t at = log.find("episodic serve: "); at != std::string::npos; at = log.find("episodic serve: ", at + 1))
     std::printf("  %s\n", log.substr(at, log.find('\n', at) - at).c_str());
 }
