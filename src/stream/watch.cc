@@ -99,7 +99,9 @@ WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::p
   const int nframes = static_cast<int>(encoder.options().frames_in() + encoder.options().frames_out());
   const int size = static_cast<int>(encoder.options().image_size());
 
-  MemoryStore store = MemoryStore::create_or_open(memory, encoder.memory_header());
+  MemoryStore::Options mo;  // a PostgreSQL restart: each batch waits for it, and says so
+  mo.on_reconnect = [](const std::string& m) { std::fprintf(stderr, "episodic watch: %s\n", m.c_str()); };
+  MemoryStore store = MemoryStore::create_or_open(memory, encoder.memory_header(), mo);
   std::optional<Memory> recall_memory;
   if (opt.recall) recall_memory.emplace(Memory::open(memory));
 
