@@ -10,6 +10,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <deque>
+#include <future>
 #include <map>
 #include <mutex>
 #include <set>
@@ -207,6 +208,10 @@ class EncoderPool {
 // user and delete the WAL under this one's connections (they would stop
 // seeing new commits). Reads on it are short (key frames, metadata, the
 // change sequence); the snapshot serves recalls.
+//
+// While the database is unreachable (a PostgreSQL restart found by any call),
+// a request that needs it gets MemoryUnavailable at once instead of waiting
+// its own reconnect window; the poller alone probes for the way back.
 class StoreGuard {
  public:
   struct Lease {
@@ -215,11 +220,25 @@ class StoreGuard {
     MemoryStore* operator->() { return s; }
   };
   void set(std::unique_ptr<MemoryStore> s) { store_ = std::move(s); }
-  Lease acquire() { return {std::unique_lock<std::mutex>(mu_), store_.get()}; }
+  Lease acquire() {
+    std::unique_lock<std::mutex> lk(mu_);
+    if (std::this_thread::get_id() != poller_)
+      if (const auto s = store_->unreachable_for_s()) {
+        char took[32];
+        std::snprintf(took, sizeof took, "%.1f", *s);
+        throw MemoryUnavailable("memory '" + store_->path().string() +
+                                "' is unreachable (its database server has not answered for " + took +
+                                " s); episodic serve reconnects by itself: try again shortly");
+      }
+    return {std::move(lk), store_.get()};
+  }
+  /// The poller's thread (set before any request comes).
+  void set_poller(std::thread::id id) { poller_ = id; }
 
  private:
   std::mutex mu_;
   std::unique_ptr<MemoryStore> store_;
+  std::thread::id poller_;
 };
 
 std::string meta_blob_name(int64_t id) { return "serve/episode/" + std::to_string(id); }
@@ -284,7 +303,7 @@ struct MemoryService::Impl {
       for (size_t i = 0; same && i < s->episodes.size(); ++i)
         same = s->episodes[i].id == s->table.ids[i];
       if (!same) {
-        if (attempt > 20) throw Error("memory '" + db.string() + "' keeps changing while it is read");
+        if (attempt > 20) throw Error("memory '" + redact_locator(db.string()) + "' keeps changing while it is read");
         continue;  // a writer committed between the reads: read again
       }
       s->index_rows();
@@ -552,14 +571,22 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   std::error_code ec;
   const MemoryLocator where = parse_memory_locator(d.db.string());
   if (where.is_file() && !fs::exists(d.db, ec))
-    throw Error("memory '" + d.db.string() + "' does not exist (episodic memorize creates it)");
+    throw Error("memory '" + redact_locator(d.db.string()) + "' does not exist (episodic memorize creates it)");
   {
     std::unique_ptr<MemoryStore> st;
+    MemoryStore::Options so;
+    so.reconnect_timeout_ms = std::max(0, d.opt.reconnect_ms);
+    so.on_reconnect = [](const std::string& m) {
+      const bool lost = m.rfind("lost", 0) == 0;
+      std::fprintf(stderr, "episodic serve: %s%s\n", m.c_str(),
+                   lost ? "; until then requests that need the database answer 503" : "");
+    };
     try {
-      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db));
+      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, so));
     } catch (const Error&) {
       // Not writable (permissions, a read-only mount): serve reads only.
-      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, {true, 30000}));
+      so.read_only = true;
+      st = std::make_unique<MemoryStore>(MemoryStore::open(d.db, so));
       d.read_only = true;
     }
     d.header = st->header();
@@ -572,9 +599,9 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   if (ckpt.empty()) {
     ckpt = d.header.model_checkpoint;
     if (ckpt.empty())
-      throw Error("memory '" + d.db.string() + "' records no checkpoint; pass --model");
+      throw Error("memory '" + redact_locator(d.db.string()) + "' records no checkpoint; pass --model");
     if (!fs::exists(ckpt, ec))
-      throw Error("memory '" + d.db.string() + "' was built with checkpoint " + ckpt.string() +
+      throw Error("memory '" + redact_locator(d.db.string()) + "' was built with checkpoint " + ckpt.string() +
                   " (fingerprint " + d.header.model_fingerprint +
                   "), which no longer exists; pass --model with that model");
   }
@@ -586,23 +613,40 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   d.refresh();
   auto svc = std::unique_ptr<MemoryService>(new MemoryService(std::move(impl)));
   Impl* p = svc->impl_.get();
-  p->poller = std::thread([p] {
+  std::promise<void> started;
+  p->poller = std::thread([p, &started] {
+    p->store.set_poller(std::this_thread::get_id());
+    started.set_value();
     const auto period = std::chrono::milliseconds(std::min(20, std::max(10, p->opt.poll_ms)));
     auto last = std::chrono::steady_clock::now();
+    // While the database is unreachable the poller probes it with one quick
+    // attempt at a time, backing off from 100 ms to 1 s; the store logs the
+    // outage once and its end.
+    auto pause = std::chrono::milliseconds(0);
     while (!p->stop) {
-      std::this_thread::sleep_for(period);
+      std::this_thread::sleep_for(pause > period ? pause : period);
       try {
-        // The change sequence is one small read; a full check at least every poll_ms.
-        const bool changed = p->store.acquire()->change_seq() != p->current()->seq;
+        bool changed;
+        {
+          auto lease = p->store.acquire();
+          // Down: one quick attempt to reconnect, holding the connection briefly.
+          if (lease->unreachable_for_s() && !lease->try_reconnect()) throw MemoryUnavailable("down");
+          // The change sequence is one small read; a full check at least every poll_ms.
+          changed = lease->change_seq() != p->current()->seq;
+        }
+        pause = std::chrono::milliseconds(0);
         if (!changed && std::chrono::steady_clock::now() - last < std::chrono::milliseconds(p->opt.poll_ms))
           continue;
         last = std::chrono::steady_clock::now();
         p->refresh();
+      } catch (const MemoryUnavailable&) {
+        pause = std::min(std::max(pause * 2, std::chrono::milliseconds(100)), std::chrono::milliseconds(1000));
       } catch (const std::exception& e) {
         std::fprintf(stderr, "episodic serve: cannot reload the memory: %s\n", e.what());
       }
     }
   });
+  started.get_future().wait();
   return svc;
 }
 
@@ -750,7 +794,7 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
   }
   check(cancelled);  // last point to stop: from here the batch is committed whole
   if (d.read_only)
-    throw ServiceError(409, "read_only", "the memory '" + d.db.string() + "' is open read-only");
+    throw ServiceError(409, "read_only", "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
     auto writer = d.store.acquire();
@@ -791,7 +835,7 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
 bool MemoryService::remove(int64_t id) {
   Impl& d = *impl_;
   if (d.read_only)
-    throw ServiceError(409, "read_only", "the memory '" + d.db.string() + "' is open read-only");
+    throw ServiceError(409, "read_only", "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
   bool ok;
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
@@ -886,6 +930,8 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
   robot::ActResult r;
   try {
     r = robot::act(req);
+  } catch (const MemoryUnavailable&) {
+    throw;
   } catch (const Error& e) {
     std::string msg = e.what();
     for (size_t at; (at = msg.find(scene_upload.path.string())) != std::string::npos;)
