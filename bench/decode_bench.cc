@@ -102,8 +102,10 @@ int main(int argc, char** argv) {
     const int frames = 24 + (i * 13) % 37;  // 24..60 frames
     fs::path p = dir / ("clip" + std::to_string(i) + "_" + std::to_string(frames) + ".webm");
     if (!fs::exists(p)) {
-      std::string cmd = ff + " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
-                        "-frames:v " + std::to_string(frames) +
+      std::string cmd = ff +
+                        " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
+                        "-frames:v " +
+                        std::to_string(frames) +
                         " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" +
                         p.string() + ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
       if (run(cmd) != 0) {
@@ -178,7 +180,9 @@ int main(int argc, char** argv) {
   for (const auto& r : rows)
     std::printf("%-48s %10.1f %14.0f %15.2fx %14.1f\n", r.name.c_str(), clips / r.seconds,
                 total_frames / r.seconds, ref / r.seconds, 1000 * r.cpu / clips);
-  std::printf("(best of %d rounds; %u hardware threads; ffmpeg and OpenCV pick their own decoder threads "
-              "unless stated)\n", rounds, std::thread::hardware_concurrency());
+  std::printf(
+      "(best of %d rounds; %u hardware threads; ffmpeg and OpenCV pick their own decoder threads "
+      "unless stated)\n",
+      rounds, std::thread::hardware_concurrency());
   return 0;
 }

@@ -262,8 +262,7 @@ int main(int argc, char** argv) {
       const double build_s = now_s() - t0, mb = rss_mb() - m0;
       for (int64_t ef : {int64_t{64}, int64_t{128}}) {
         index.set_ef_search(ef);
-        Row r{n, "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " +
-                     std::to_string(ef) + ")",
+        Row r{n, "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " + std::to_string(ef) + ")",
               "ef_construction " + std::to_string(index.options().ef_construction)};
         r.build_s = build_s;
         r.rss_mb = mb;
@@ -276,9 +275,10 @@ int main(int argc, char** argv) {
     std::fflush(stdout);
   }
 
-  std::printf("\n| n | index | build s | RSS MB | single query ms | single q/s | batch 64 ms | "
-              "batch q/s | recall@1 | recall@10 | notes |\n"
-              "|---|---|---|---|---|---|---|---|---|---|---|\n");
+  std::printf(
+      "\n| n | index | build s | RSS MB | single query ms | single q/s | batch 64 ms | "
+      "batch q/s | recall@1 | recall@10 | notes |\n"
+      "|---|---|---|---|---|---|---|---|---|---|---|\n");
   for (const Row& r : rows) {
     char rec1[16] = "exact", rec10[16] = "exact";
     if (r.recall1 >= 0) std::snprintf(rec1, sizeof(rec1), "%.3f", r.recall1);

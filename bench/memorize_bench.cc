@@ -61,8 +61,10 @@ int main(int argc, char** argv) {
       const int frames = 24 + (i * 13) % 37;
       fs::path p = dir / "clips" / ("clip" + std::to_string(i) + "_" + std::to_string(frames) + ".webm");
       if (!fs::exists(p)) {
-        std::string cmd = ff + " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
-                          "-frames:v " + std::to_string(frames) +
+        std::string cmd = ff +
+                          " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
+                          "-frames:v " +
+                          std::to_string(frames) +
                           " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" +
                           p.string() + ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
         if (std::system(cmd.c_str()) != 0) throw Error("could not make " + p.string() + " with " + ff);

@@ -203,11 +203,13 @@ int main(int argc, char** argv) {
   const double load_start = load_average();
   testing::TempDir dir;
   int n = 0;
-  const Row lite = run("sqlite", [&] { return (dir / ("m" + std::to_string(++n) + ".db")).string(); },
-                       episodes, dim, batch, writers, queries, follows);
+  const Row lite = run(
+      "sqlite", [&] { return (dir / ("m" + std::to_string(++n) + ".db")).string(); },
+      episodes, dim, batch, writers, queries, follows);
   testing::PgServer server({/*fsync=*/true, /*passwords=*/false});
-  const Row pg = run("postgresql", [&] { return server.create_database("m" + std::to_string(++n)); },
-                     episodes, dim, batch, writers, queries, follows);
+  const Row pg = run(
+      "postgresql", [&] { return server.create_database("m" + std::to_string(++n)); },
+      episodes, dim, batch, writers, queries, follows);
 
   std::printf("\nmemory store: %lld episodes of %lld float32 + 3 key frames of 3 KB, batches of %d\n",
               static_cast<long long>(episodes), static_cast<long long>(dim), batch);
@@ -222,8 +224,9 @@ int main(int argc, char** argv) {
               pg.follow_median_ms);
   std::printf("%-34s %14.1f %14.1f\n", "follower sees episode (ms, max)", lite.follow_max_ms,
               pg.follow_max_ms);
-  std::printf("machine: %u cores, load average %.2f at the start, %.2f at the end (other work on "
-              "the machine shares the cores and the disk: compare the two columns of one run)\n",
-              std::thread::hardware_concurrency(), load_start, load_average());
+  std::printf(
+      "machine: %u cores, load average %.2f at the start, %.2f at the end (other work on "
+      "the machine shares the cores and the disk: compare the two columns of one run)\n",
+      std::thread::hardware_concurrency(), load_start, load_average());
   return 0;
 }

@@ -133,9 +133,10 @@ int main(int argc, char** argv) {
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   const double gemm = sgemm_gflops();
   const double conv = conv_gflops();
-  std::printf("threads %d, batch %d, sgemm (torch::mm 1024^3, the linked BLAS) %.1f GFLOP/s, "
-              "oneDNN 1x1 conv 512->512 %.1f GFLOP/s\n",
-              threads, batch, gemm, conv);
+  std::printf(
+      "threads %d, batch %d, sgemm (torch::mm 1024^3, the linked BLAS) %.1f GFLOP/s, "
+      "oneDNN 1x1 conv 512->512 %.1f GFLOP/s\n",
+      threads, batch, gemm, conv);
   std::printf("%% sgemm = achieved training FLOP/s / the sgemm figure; %% conv = / the conv figure\n\n");
   std::printf("%-10s %-16s %12s %12s %10s %9s %9s %9s %9s\n", "preset", "implementation", "train clip/s",
               "encode clip/s", "train GF/s", "% sgemm", "% conv", "train x", "encode x");

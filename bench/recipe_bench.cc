@@ -148,8 +148,8 @@ int main(int argc, char** argv) {
 
     viz::Table table;
     table.header = {"recipe", "preset", "lr", "minutes", "steps", "clips seen", "clips/s", "P@1 raw",
-                      "mAP@3 raw", "P@1 class-mean PCA", "mAP@3 class-mean PCA", "PSNR recon",
-                      "PSNR pred", "PSNR mean colour"};
+                    "mAP@3 raw", "P@1 class-mean PCA", "mAP@3 class-mean PCA", "PSNR recon",
+                    "PSNR pred", "PSNR mean colour"};
     json doc;
     doc["minutes_per_candidate"] = minutes;
     doc["steps_per_candidate"] = steps;
@@ -223,10 +223,10 @@ int main(int argc, char** argv) {
       char lr_text[32];
       std::snprintf(lr_text, sizeof lr_text, "%g", c.lr);
       table.rows.push_back({c.recipe, c.preset, lr_text, fmt(mins, 1),
-                     std::to_string(js["steps"].get<int64_t>()) + (capped ? " (cut by the cap)" : ""), std::to_string(seen),
-                     fmt(seen / (mins * 60.0), 1), eval::format_percent(rows[0].precision_first[0]),
-                     eval::format_percent(rows[0].map[0]), eval::format_percent(rows[1].precision_first[0]),
-                     eval::format_percent(rows[1].map[0]), fmt(recon), fmt(pred), fmt(base)});
+                            std::to_string(js["steps"].get<int64_t>()) + (capped ? " (cut by the cap)" : ""), std::to_string(seen),
+                            fmt(seen / (mins * 60.0), 1), eval::format_percent(rows[0].precision_first[0]),
+                            eval::format_percent(rows[0].map[0]), eval::format_percent(rows[1].precision_first[0]),
+                            eval::format_percent(rows[1].map[0]), fmt(recon), fmt(pred), fmt(base)});
       json cj;
       cj["candidate"] = c.label;
       cj["recipe"] = c.recipe;
@@ -299,7 +299,7 @@ int main(int argc, char** argv) {
       for (const auto& m : methods) {
         auto rows = eval::evaluate_method(m, labels, fold_list, ro);
         table.rows.push_back({m.name, "-", "-", "-", "-", "-", "-", eval::format_percent(rows[0].precision_first[0]),
-                       eval::format_percent(rows[0].map[0]), "-", "-", "-", "-", "-"});
+                              eval::format_percent(rows[0].map[0]), "-", "-", "-", "-", "-"});
         json bj;
         bj["method"] = m.name;
         bj["p1"] = rows[0].precision_first[0].mean;
@@ -315,7 +315,7 @@ int main(int argc, char** argv) {
       }
       const auto chance = eval::chance_level(labels, fold_list, ro);
       table.rows.push_back({"chance", "-", "-", "-", "-", "-", "-", eval::format_percent(chance.precision_first),
-                     eval::format_percent(chance.map), "-", "-", "-", "-", "-"});
+                            eval::format_percent(chance.map), "-", "-", "-", "-", "-"});
       doc["chance"]["p1"] = chance.precision_first.mean;
       doc["chance"]["map3"] = chance.map.mean;
       bar_names.push_back("chance");

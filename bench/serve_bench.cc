@@ -134,8 +134,7 @@ Row load(const std::string& what, int port, int clients, double seconds, int max
             std::lock_guard<std::mutex> lk(err_mu);
             first_error = r ? std::to_string(r->status) + " " + r->body : httplib::to_string(r.error());
           }
-        }
-        else lat[static_cast<size_t>(c)].push_back(ms);
+        } else lat[static_cast<size_t>(c)].push_back(ms);
       }
     });
   while (ready.load() < clients) std::this_thread::sleep_for(std::chrono::milliseconds(1));
@@ -295,11 +294,12 @@ int main(int argc, char** argv) {
     rss_big = s.rss_kib();
   }
 
-  std::printf("\nserve_bench: preset %s (latent %lld floats, %dx%d input), memory of %lld episodes, "
-              "loopback, %u cores\n\n",
-              preset_name.c_str(), static_cast<long long>(enc.latent_dim()), size, size,
-              static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()),
-              std::thread::hardware_concurrency());
+  std::printf(
+      "\nserve_bench: preset %s (latent %lld floats, %dx%d input), memory of %lld episodes, "
+      "loopback, %u cores\n\n",
+      preset_name.c_str(), static_cast<long long>(enc.latent_dim()), size, size,
+      static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()),
+      std::thread::hardware_concurrency());
   std::printf("| %-48s | %7s | %8s | %9s | %9s | %9s | %6s |\n", "query", "clients", "requests", "req/s",
               "p50 ms", "p99 ms", "errors");
   std::printf("|%s|%s|%s|%s|%s|%s|%s|\n", std::string(50, '-').c_str(), std::string(9, '-').c_str(),

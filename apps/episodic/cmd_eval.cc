@@ -75,7 +75,8 @@ void run_retrieval_command(RetrievalArgs& a) {
     std::cout << eval::retrieval_json(res, e.options);
   } else {
     print_table(res.table, res.chance, a.eval.top);
-    if (!res.structure.empty()) std::cout << "\nlatent structure (mean cosine similarity)\n" << res.structure_table.to_markdown();
+    if (!res.structure.empty()) std::cout << "\nlatent structure (mean cosine similarity)\n"
+                                          << res.structure_table.to_markdown();
   }
   for (const auto& f : res.failures) std::fprintf(stderr, "episodic eval retrieval: warning: %s\n", f.c_str());
   std::fprintf(stderr, "results in %s (retrieval.md, retrieval.csv, retrieval.json)\n", a.eval.out_dir.c_str());

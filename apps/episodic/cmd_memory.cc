@@ -94,7 +94,8 @@ void add_memory_group(CLI::App& app) {
       std::printf("schema       version %d%s\n", s.schema_version(),
                   s.schema_version() < kMemorySchemaVersion
                       ? (" (read as it is; opening it for writing migrates it to " +
-                         std::to_string(kMemorySchemaVersion) + ")").c_str()
+                         std::to_string(kMemorySchemaVersion) + ")")
+                            .c_str()
                       : "");
       for (const auto& [v, when] : s.migrations())
         std::printf("migrated     to version %s at %s\n", v.c_str(), when.c_str());
@@ -243,14 +244,18 @@ void add_memorize(CLI::App& app) {
   auto* c = app.add_subcommand("memorize", "Encode clips and store them as episodes in a memory");
   auto a = std::make_shared<MemorizeArgs>();
   c->add_option("--model", a->ckpt, "Model checkpoint")->required();
-  c->add_option("--memory", a->db, "Memory: SQLite file or postgresql:// connection string "
-                               "(created when missing)")->required();
+  c->add_option("--memory", a->db,
+                "Memory: SQLite file or postgresql:// connection string "
+                "(created when missing)")
+      ->required();
   c->add_option("PATH", a->paths, "Dataset roots, video files or frame folders")->required();
-  c->add_option("--format", a->opt.format, "Dataset layout (auto, 20bn-v1, 20bn-v2, activitynet, "
-                                        "folders, csv, unlabelled)");
+  c->add_option("--format", a->opt.format,
+                "Dataset layout (auto, 20bn-v1, 20bn-v2, activitynet, "
+                "folders, csv, unlabelled)");
   c->add_option("--label", a->opt.label, "Label for episodes whose source has none");
-  c->add_option("--split", a->opt.split, "Only this split of a dataset (train, validation, ...; "
-                                      "\"\" = all)");
+  c->add_option("--split", a->opt.split,
+                "Only this split of a dataset (train, validation, ...; "
+                "\"\" = all)");
   c->add_option("--batch", a->opt.batch_size, "Clips per batch (one transaction each)")
       ->check(CLI::PositiveNumber);
   c->add_flag("--center-crop", a->opt.center_crop, "Crop the centred square before resizing");
@@ -283,8 +288,8 @@ void add_recall(CLI::App& app) {
   c->add_option("--metric", a->metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
   c->add_option("--pca", a->opt.pca, "none, K (plain PCA) or class-mean:K (PCA on class means)");
   c->add_option("--index", a->opt.index,
-                 "exact, ivf or hnsw (approximate, for large memories), or auto (hnsw once the "
-                 "latents fill 256 MiB, exact below)")
+                "exact, ivf or hnsw (approximate, for large memories), or auto (hnsw once the "
+                "latents fill 256 MiB, exact below)")
       ->check(CLI::IsMember({"exact", "ivf", "hnsw", "auto"}));
   c->add_option("--nprobe", a->opt.nprobe, "IVF cells searched per query (0 = default)");
   c->add_option("--robot", a->opt.robot, "Only episodes recorded by this robot or site");
@@ -294,7 +299,7 @@ void add_recall(CLI::App& app) {
     a->opt.metric = metric_from_string(a->metric);
     parse_memory_locator(a->db);  // a bad locator fails before the model loads
     Recaller r = Recaller::open(a->db, a->ckpt.empty() ? std::nullopt
-                                                 : std::optional<std::filesystem::path>(a->ckpt));
+                                                       : std::optional<std::filesystem::path>(a->ckpt));
     Clip q;
     auto m = r.recall_source(a->query, a->opt, &q);
     if (a->json) {

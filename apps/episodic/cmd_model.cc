@@ -24,8 +24,9 @@ void add_model_commands(CLI::App& app) {
   model->require_subcommand(1);
   auto args = std::make_shared<InfoArgs>();
   auto* info = model->add_subcommand(
-      "info", "Print the layers, output shapes, parameter counts and FLOPs per clip of a preset "
-              "or a checkpoint");
+      "info",
+      "Print the layers, output shapes, parameter counts and FLOPs per clip of a preset "
+      "or a checkpoint");
   std::string names;
   for (const auto& n : preset_names()) names += (names.empty() ? "" : ", ") + n;
   info->add_option("--preset", args->preset, "Model preset (" + names + ")");

@@ -33,7 +33,9 @@ std::string recipe_help() {
 // (train/train_options.h), help, check. A flag is applied over the config
 // only when it was given; the keys are the config file's, so flags and files
 // can never name a field differently.
-enum class Check { kNone, kPositive, kNonNegative };
+enum class Check { kNone,
+                   kPositive,
+                   kNonNegative };
 struct OptionFlag {
   const char* flag;
   const char* key;
@@ -72,7 +74,8 @@ const std::vector<OptionFlag>& option_flags() {
       {"--backend", "distributed.backend", "auto, gloo or nccl"},
       {"--dist-timeout", "distributed.timeout_s",
        "Seconds the ranks may start apart (rendezvous), and the longest wait of one collective; "
-       "a rank that dies stops the others within seconds anyway", Check::kPositive},
+       "a rank that dies stops the others within seconds anyway",
+       Check::kPositive},
   };
   return f;
 }
@@ -144,13 +147,14 @@ void run_report(const std::string& run_dir, const std::string& png) {
                 static_cast<long long>((*last_train)["step"].get<int64_t>()),
                 (*last_train)["loss"].get<double>());
   if (last_val) {
-    std::printf("last validation: step %lld, loss %.5f, PSNR recon mean %.2f, pred mean %.2f, "
-                "mean-colour baseline %.2f dB\n",
-                static_cast<long long>((*last_val)["step"].get<int64_t>()),
-                (*last_val)["loss"].get<double>(),
-                mean((*last_val)["psnr_recon"].get<std::vector<double>>()),
-                mean((*last_val)["psnr_pred"].get<std::vector<double>>()),
-                mean((*last_val)["psnr_baseline"].get<std::vector<double>>()));
+    std::printf(
+        "last validation: step %lld, loss %.5f, PSNR recon mean %.2f, pred mean %.2f, "
+        "mean-colour baseline %.2f dB\n",
+        static_cast<long long>((*last_val)["step"].get<int64_t>()),
+        (*last_val)["loss"].get<double>(),
+        mean((*last_val)["psnr_recon"].get<std::vector<double>>()),
+        mean((*last_val)["psnr_pred"].get<std::vector<double>>()),
+        mean((*last_val)["psnr_baseline"].get<std::vector<double>>()));
   }
   std::printf("chart %s\n", out.string().c_str());
 }
@@ -171,11 +175,12 @@ void add_train_commands(CLI::App& app) {
   auto config = std::make_shared<std::string>();
   auto values = std::make_shared<TrainOptions>();  // the flags' values
   auto* cmd = app.add_subcommand(
-      "train", "Train the composite ConvLSTM model on a dataset or clip cache (resumable, "
-               "data-parallel across processes)");
+      "train",
+      "Train the composite ConvLSTM model on a dataset or clip cache (resumable, "
+      "data-parallel across processes)");
   cmd->fallthrough();
   auto* o_config = cmd->add_option("--config", *config,
-      "JSON file with training options (docs/training.md); flags override it");
+                                   "JSON file with training options (docs/training.md); flags override it");
   auto given = std::make_shared<std::map<std::string, CLI::Option*>>();  // by config key
   for (const OptionFlag& f : option_flags())
     (*given)[f.key] = add_option_flag(cmd, f, f.key == std::string("recipe") ? recipe_help() : f.help, *values);

@@ -47,10 +47,7 @@ nlohmann::json episode_json(const WatchEpisode& e) {
   j["id"] = e.id >= 0 ? nlohmann::json(e.id) : nlohmann::json(nullptr);
   nlohmann::json m = nlohmann::json::array();
   for (const Match& x : e.matches)
-    m.push_back({{"rank", x.rank}, {"id", x.id}, {"label", x.label}, {"clip_id", x.clip_id}, {"score", x.score},
-                 {"source", x.source},
-                 {"start_s", x.start_s ? nlohmann::json(*x.start_s) : nlohmann::json(nullptr)},
-                 {"end_s", x.end_s ? nlohmann::json(*x.end_s) : nlohmann::json(nullptr)}});
+    m.push_back({{"rank", x.rank}, {"id", x.id}, {"label", x.label}, {"clip_id", x.clip_id}, {"score", x.score}, {"source", x.source}, {"start_s", x.start_s ? nlohmann::json(*x.start_s) : nlohmann::json(nullptr)}, {"end_s", x.end_s ? nlohmann::json(*x.end_s) : nlohmann::json(nullptr)}});
   j["matches"] = m;
   return j;
 }
@@ -68,7 +65,8 @@ void run_watch(WatchArgs& a) {
   a.opt.progress = true;
   a.opt.on_episode = [&a](const WatchEpisode& e) {
     if (a.json) {
-      std::cout << episode_json(e).dump() << "\n" << std::flush;
+      std::cout << episode_json(e).dump() << "\n"
+                << std::flush;
       return;
     }
     std::printf("episode %s  %.2f-%.2f s  frames %lld-%lld  %s\n",
@@ -84,20 +82,18 @@ void run_watch(WatchArgs& a) {
   EpisodeEncoder enc = EpisodeEncoder::load(a.model);
   const WatchStats st = watch(a.source, enc, a.memory, a.opt);
   if (a.json) {
-    nlohmann::json j = {{"type", "summary"},       {"source", st.source},        {"frames", st.frames},
-                        {"dropped", st.dropped},   {"reconnects", st.reconnects}, {"stored", st.stored},
-                        {"skipped", st.skipped},   {"too_short", st.too_short},   {"probes", st.probes},
-                        {"resumed_from_s", st.resumed_from_s}, {"stream_s", st.stream_s}, {"wall_s", st.wall_s},
-                        {"real_time_factor", st.real_time_factor()}, {"stopped", st.stopped}, {"error", st.error}};
-    std::cout << j.dump() << "\n" << std::flush;
+    nlohmann::json j = {{"type", "summary"}, {"source", st.source}, {"frames", st.frames}, {"dropped", st.dropped}, {"reconnects", st.reconnects}, {"stored", st.stored}, {"skipped", st.skipped}, {"too_short", st.too_short}, {"probes", st.probes}, {"resumed_from_s", st.resumed_from_s}, {"stream_s", st.stream_s}, {"wall_s", st.wall_s}, {"real_time_factor", st.real_time_factor()}, {"stopped", st.stopped}, {"error", st.error}};
+    std::cout << j.dump() << "\n"
+              << std::flush;
   } else {
-    std::printf("%s: %lld frames (%.1f s of stream%s), %lld episodes stored, %lld already in memory, "
-                "%lld too short, %lld frames dropped, %lld reconnects; %.2fx real time%s\n",
-                st.source.c_str(), static_cast<long long>(st.frames), st.stream_s,
-                st.resumed_from_s > 0 ? (", resumed at " + std::to_string(st.resumed_from_s) + " s").c_str() : "",
-                static_cast<long long>(st.stored), static_cast<long long>(st.skipped),
-                static_cast<long long>(st.too_short), static_cast<long long>(st.dropped),
-                static_cast<long long>(st.reconnects), st.real_time_factor(), st.stopped ? " (stopped)" : "");
+    std::printf(
+        "%s: %lld frames (%.1f s of stream%s), %lld episodes stored, %lld already in memory, "
+        "%lld too short, %lld frames dropped, %lld reconnects; %.2fx real time%s\n",
+        st.source.c_str(), static_cast<long long>(st.frames), st.stream_s,
+        st.resumed_from_s > 0 ? (", resumed at " + std::to_string(st.resumed_from_s) + " s").c_str() : "",
+        static_cast<long long>(st.stored), static_cast<long long>(st.skipped),
+        static_cast<long long>(st.too_short), static_cast<long long>(st.dropped),
+        static_cast<long long>(st.reconnects), st.real_time_factor(), st.stopped ? " (stopped)" : "");
   }
   if (!st.error.empty()) throw Error("'" + st.source + "' ended early: " + st.error);
 }
@@ -109,8 +105,9 @@ void add_eval_watch(CLI::App& app) {
   } catch (const CLI::OptionNotFound&) {
     return;
   }
-  auto* c = ev->add_subcommand("watch", "Boundaries (precision, recall, F1 within ±tolerance) and top-recall class of "
-                                        "watched long videos, beside the offline clips");
+  auto* c = ev->add_subcommand("watch",
+                               "Boundaries (precision, recall, F1 within ±tolerance) and top-recall class of "
+                               "watched long videos, beside the offline clips");
   static std::string truth;
   static std::vector<std::string> dbs;
   static WatchScoreOptions so;
@@ -135,11 +132,7 @@ void add_eval_watch(CLI::App& app) {
     if (json) {
       nlohmann::json a = nlohmann::json::array();
       for (const auto& r : rows)
-        a.push_back({{"name", r.name}, {"streams", r.sources}, {"episodes", r.episodes},
-                     {"true_boundaries", r.boundaries.truth}, {"predicted_boundaries", r.boundaries.predicted},
-                     {"matched", r.boundaries.matched}, {"precision", r.boundaries.precision},
-                     {"recall", r.boundaries.recall}, {"f1", r.boundaries.f1},
-                     {"right_class_share", r.right_class_share}, {"tolerance_s", so.tolerance}});
+        a.push_back({{"name", r.name}, {"streams", r.sources}, {"episodes", r.episodes}, {"true_boundaries", r.boundaries.truth}, {"predicted_boundaries", r.boundaries.predicted}, {"matched", r.boundaries.matched}, {"precision", r.boundaries.precision}, {"recall", r.boundaries.recall}, {"f1", r.boundaries.f1}, {"right_class_share", r.right_class_share}, {"tolerance_s", so.tolerance}});
       std::cout << a.dump(2) << "\n";
       return;
     }
@@ -211,11 +204,12 @@ void add_eval_early(CLI::App& app) {
   } catch (const CLI::OptionNotFound&) {
     return;
   }
-  auto* c = ev->add_subcommand("early", "Early recall: the retrieval protocol with queries cut to their first rho "
-                                        "(0.1 ... 1.0) and one still frame, memory = whole clips, beside frame differences");
+  auto* c = ev->add_subcommand("early",
+                               "Early recall: the retrieval protocol with queries cut to their first rho "
+                               "(0.1 ... 1.0) and one still frame, memory = whole clips, beside frame differences");
   struct Args {
     std::string model, data, split = "validation", format = "auto", out, ratios = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0",
-                                      prefixes = "0.3,0.6";
+                             prefixes = "0.3,0.6";
     eval::EarlyRecallOptions opt;
     bool json = false;
   };
@@ -240,7 +234,8 @@ void add_eval_early(CLI::App& app) {
     a->opt.ratios = parse_ratios(a->ratios, "--ratios");
     a->opt.memory_prefixes = parse_ratios(a->prefixes, "--memory-prefixes");
     if (std::filesystem::exists(std::filesystem::path(a->data) / "index.json"))
-      throw Error("--data '" + a->data + "' is a clip cache, which keeps a few frames per clip; early recall needs "
+      throw Error("--data '" + a->data +
+                  "' is a clip cache, which keeps a few frames per clip; early recall needs "
                   "every frame: give the dataset root");
     Checkpoint ck = load_checkpoint(a->model);
     DatasetOptions d;
@@ -262,7 +257,8 @@ void add_eval_early(CLI::App& app) {
     if (a->json)
       std::cout << read_file(out / "early.json");
     else
-      std::cout << r.description << "\n\n" << eval::early_recall_markdown(r, a->opt);
+      std::cout << r.description << "\n\n"
+                << eval::early_recall_markdown(r, a->opt);
     std::fprintf(stderr, "results in %s (early.md, early.csv, early.json, early.png)\n", out.c_str());
   });
 }
@@ -271,8 +267,9 @@ void add_eval_early(CLI::App& app) {
 
 void add_watch_commands(CLI::App& app) {
   auto a = std::make_shared<WatchArgs>();
-  auto* c = app.add_subcommand("watch", "Memorise a long video, frame folder, camera or stream URL episode by "
-                                        "episode, and recall while it runs");
+  auto* c = app.add_subcommand("watch",
+                               "Memorise a long video, frame folder, camera or stream URL episode by "
+                               "episode, and recall while it runs");
   c->add_option("SOURCE", a->source, "Video file, frame folder, /dev/videoN, or a URL FFmpeg reads (rtsp, http, tcp)")
       ->required();
   c->add_option("--model", a->model, "Model checkpoint")->required();

@@ -21,8 +21,9 @@ int main(int argc, char** argv) {
   // A peer that goes away (a data-parallel rank, an HTTP client, a closed
   // pipe) must surface as an error on the write, not end the process.
   std::signal(SIGPIPE, SIG_IGN);
-  CLI::App app{"episodic — an episodic memory for video: encode, memorise, recall, "
-               "reconstruct and predict episodes (Deep Episodic Memory, RA-L 2018)."};
+  CLI::App app{
+      "episodic — an episodic memory for video: encode, memorise, recall, "
+      "reconstruct and predict episodes (Deep Episodic Memory, RA-L 2018)."};
   app.set_help_all_flag("--help-all", "Show help for every subcommand");
   app.require_subcommand(1);
   app.option_defaults()->always_capture_default();

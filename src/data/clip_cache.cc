@@ -83,8 +83,7 @@ uint64_t list_fingerprint(const ClipList& list) {
 }
 
 json clip_json(const ClipInfo& c) {
-  json j = {{"id", c.id}, {"source", c.source.string()}, {"label", c.label},
-            {"label_index", c.label_index}, {"split", c.split}};
+  json j = {{"id", c.id}, {"source", c.source.string()}, {"label", c.label}, {"label_index", c.label_index}, {"split", c.split}};
   if (c.start_s) j["start_s"] = *c.start_s;
   if (c.end_s) j["end_s"] = *c.end_s;
   return j;
@@ -475,25 +474,25 @@ int64_t build_cache(const ClipList& list, const fs::path& out, const CacheOption
         if (aborted) return;
       }
       try {
-      std::vector<SampleOptions> reqs;
-      for (size_t i = groups[g].first; i < groups[g].second; ++i) {
-        SampleOptions o;
-        o.frames = opt.frames;
-        o.height = opt.height;
-        o.width = opt.width;
-        o.center_crop = opt.center_crop;
-        o.start_s = list.clips[i].start_s;
-        o.end_s = list.clips[i].end_s;
-        reqs.push_back(o);
-      }
-      auto res = read_clips(list.clips[groups[g].first].source, reqs);
-      const auto n = static_cast<int64_t>(res.size());
-      {
-        std::lock_guard<std::mutex> lock(mu);
-        pending.emplace(g, std::move(res));
-        write_ready();
-      }
-      bar.advance(n);
+        std::vector<SampleOptions> reqs;
+        for (size_t i = groups[g].first; i < groups[g].second; ++i) {
+          SampleOptions o;
+          o.frames = opt.frames;
+          o.height = opt.height;
+          o.width = opt.width;
+          o.center_crop = opt.center_crop;
+          o.start_s = list.clips[i].start_s;
+          o.end_s = list.clips[i].end_s;
+          reqs.push_back(o);
+        }
+        auto res = read_clips(list.clips[groups[g].first].source, reqs);
+        const auto n = static_cast<int64_t>(res.size());
+        {
+          std::lock_guard<std::mutex> lock(mu);
+          pending.emplace(g, std::move(res));
+          write_ready();
+        }
+        bar.advance(n);
       } catch (...) {
         std::lock_guard<std::mutex> lock(mu);
         aborted = true;

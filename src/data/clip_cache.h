@@ -33,8 +33,8 @@
 namespace episodic {
 
 struct CacheOptions {
-  int frames = 10;           ///< frames sampled per clip
-  int height = 128;          ///< stored frame size
+  int frames = 10;   ///< frames sampled per clip
+  int height = 128;  ///< stored frame size
   int width = 128;
   bool center_crop = false;  ///< centre square crop before resizing
   int threads = 0;           ///< decode threads; 0 = number of cores

@@ -27,12 +27,12 @@
 namespace episodic {
 
 struct ClipInfo {
-  std::string id;                       ///< unique within the list
-  std::filesystem::path source;         ///< video file or frame folder
-  std::optional<double> start_s, end_s; ///< segment, when the layout has one
-  std::string label;                    ///< class name; empty when unlabelled
-  int label_index = -1;                 ///< index into ClipList::classes, -1 when unlabelled
-  std::string split;                    ///< "train", "validation", "test" or ""
+  std::string id;                        ///< unique within the list
+  std::filesystem::path source;          ///< video file or frame folder
+  std::optional<double> start_s, end_s;  ///< segment, when the layout has one
+  std::string label;                     ///< class name; empty when unlabelled
+  int label_index = -1;                  ///< index into ClipList::classes, -1 when unlabelled
+  std::string split;                     ///< "train", "validation", "test" or ""
 };
 
 struct UnusableClip {
@@ -42,7 +42,7 @@ struct UnusableClip {
 };
 
 struct ClipList {
-  std::string format;                ///< detected or forced layout name
+  std::string format;  ///< detected or forced layout name
   std::filesystem::path root;
   std::vector<std::string> classes;  ///< class names, index = label_index
   std::vector<ClipInfo> clips;       ///< usable clips, in the layout's order

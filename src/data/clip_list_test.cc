@@ -110,7 +110,8 @@ TEST(Dataset20bnV2, LoadsAsShippedAndReportsEveryUnusableClip) {
              R"([{"id": "7", "template": "Lifting [something] up"}, {"label": "no id"}])");
   std::string no_id = error_of([&] { load_dataset(root, {}); });
   EXPECT_NE(no_id.find("something-something-v2-validation.json': record 1 is not an object with an \"id\""),
-            std::string::npos) << no_id;
+            std::string::npos)
+      << no_id;
 
   write_text(root / "labels" / "something-something-v2-validation.json", "[{\"id\": \"7\",");
   std::string e = error_of([&] { load_dataset(root, {}); });

@@ -56,8 +56,7 @@ fs::path first_existing_dir(const fs::path& root, std::initializer_list<const ch
 
 void add_clip(ClipList& list, std::set<std::string>& seen, ClipInfo c, bool source_exists) {
   if (!seen.insert(c.id).second) {
-    list.unusable.push_back({c.id, c.source, "duplicate id (listed again in the " +
-                                                 (c.split.empty() ? std::string("index") : c.split) + " split)"});
+    list.unusable.push_back({c.id, c.source, "duplicate id (listed again in the " + (c.split.empty() ? std::string("index") : c.split) + " split)"});
     return;
   }
   if (!source_exists) {
@@ -129,8 +128,7 @@ ClipList load_20bn_v2(const fs::path& root) {
       if (labelled_split) {
         const json& rec = recs[i];
         if (!rec.contains("template") || !rec["template"].is_string()) {
-          list.unusable.push_back({c.id, c.source, "id without label (no \"template\" in " +
-                                                       file.filename().string() + ")"});
+          list.unusable.push_back({c.id, c.source, "id without label (no \"template\" in " + file.filename().string() + ")"});
           seen.insert(c.id);
           continue;
         }
@@ -196,8 +194,7 @@ ClipList load_20bn_v1(const fs::path& root) {
         c.label = semi == std::string::npos ? "" : trim(line.substr(semi + 1));
         if (c.label.empty()) {
           seen.insert(c.id);
-          list.unusable.push_back({c.id, c.source, "id without label (line " + std::to_string(ln) +
-                                                       " of " + file.filename().string() + ")"});
+          list.unusable.push_back({c.id, c.source, "id without label (line " + std::to_string(ln) + " of " + file.filename().string() + ")"});
           continue;
         }
       }

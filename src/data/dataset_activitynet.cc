@@ -146,8 +146,7 @@ ClipList load_activitynet(const fs::path& root, const std::string& level) {
       c.label = level == "category" ? parent_of.at(leaf) : leaf;
       labels_seen.insert(c.label);
       if (!(e > s)) {
-        list.unusable.push_back({c.id, source, "empty segment [" + std::to_string(s) + ", " +
-                                                   std::to_string(e) + "] s"});
+        list.unusable.push_back({c.id, source, "empty segment [" + std::to_string(s) + ", " + std::to_string(e) + "] s"});
         continue;
       }
       if (!video) {

@@ -102,8 +102,7 @@ void clips_in(const fs::path& dir, const fs::path& root, const std::string& labe
 
 const std::map<std::string, std::string>& split_dir_names() {
   static const std::map<std::string, std::string> m = {
-      {"train", "train"}, {"training", "train"}, {"val", "validation"},
-      {"validation", "validation"}, {"test", "test"}, {"testing", "test"}};
+      {"train", "train"}, {"training", "train"}, {"val", "validation"}, {"validation", "validation"}, {"test", "test"}, {"testing", "test"}};
   return m;
 }
 

@@ -62,21 +62,45 @@ uint64_t mix(uint64_t a, uint64_t b) { return splitmix64(a ^ (b * 0x9e3779b97f4a
 
 // ---- appearance families (train and validation are disjoint)
 
-enum Shape { kRect, kTriangle, kEllipse, kHexagon, kStar, kCross, kPentagon, kDiamond,
-             kTrapezoid, kSemicircle, kOctagon, kArrow };
-enum Texture { kSolid, kHStripes, kChecker, kDots, kDiagonal, kRings, kGrid, kWaves, kHalves };
-enum Background { kBlobs, kGrain, kTiles, kGradient, kPlaid, kVBands };
+enum Shape { kRect,
+             kTriangle,
+             kEllipse,
+             kHexagon,
+             kStar,
+             kCross,
+             kPentagon,
+             kDiamond,
+             kTrapezoid,
+             kSemicircle,
+             kOctagon,
+             kArrow };
+enum Texture { kSolid,
+               kHStripes,
+               kChecker,
+               kDots,
+               kDiagonal,
+               kRings,
+               kGrid,
+               kWaves,
+               kHalves };
+enum Background { kBlobs,
+                  kGrain,
+                  kTiles,
+                  kGradient,
+                  kPlaid,
+                  kVBands };
 // Appearance families: 0 train, 1 validation, 2 test (held out).
-int family_of(const std::string& split) { return split == "train" ? 0 : split == "validation" ? 1 : 2; }
+int family_of(const std::string& split) { return split == "train" ? 0 : split == "validation" ? 1
+                                                                                              : 2; }
 
 const char* shape_word(int s) {
-  static const char* w[] = {"box",      "triangle", "oval",       "hexagon", "star",    "cross",
-                            "pentagon", "diamond",  "trapezoid", "half-disc", "octagon", "arrow"};
+  static const char* w[] = {"box", "triangle", "oval", "hexagon", "star", "cross",
+                            "pentagon", "diamond", "trapezoid", "half-disc", "octagon", "arrow"};
   return w[s];
 }
 const char* texture_word(int t) {
-  static const char* w[] = {"plain",  "striped", "checked", "dotted", "diagonal-striped",
-                            "ringed", "gridded", "wavy",    "two-tone"};
+  static const char* w[] = {"plain", "striped", "checked", "dotted", "diagonal-striped",
+                            "ringed", "gridded", "wavy", "two-tone"};
   return w[t];
 }
 const char* hue_word(double hue) {  // OpenCV hue 0..180
@@ -324,8 +348,12 @@ struct Pose {
 // Streams of the nuisances: each draws from its own generator, so that
 // switching one on leaves the clip's other draws as they were.
 enum Stream : uint64_t {
-  kPhotoStream = 0x9407000ull, kLightStream = 0x1197000ull, kNoiseStream = 0x4015e000ull,
-  kShakeStream = 0x5ac3000ull, kPanStream = 0x9a4000ull, kHandStream = 0x4a4d000ull,
+  kPhotoStream = 0x9407000ull,
+  kLightStream = 0x1197000ull,
+  kNoiseStream = 0x4015e000ull,
+  kShakeStream = 0x5ac3000ull,
+  kPanStream = 0x9a4000ull,
+  kHandStream = 0x4a4d000ull,
   kClutterStream = 0xc1077e0ull
 };
 
@@ -470,8 +498,9 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   const SynthNuisances& nz = spec.nuisances;
   if (nz.lighting < 0 || nz.lighting > 0.9 || nz.noise < 0 || nz.noise > 64 || nz.shake < 0 || nz.shake > 0.1 ||
       nz.pan < 0 || nz.pan > 0.5 || nz.hand < 0 || nz.hand > 1 || nz.clutter < 0 || nz.clutter > 12)
-    throw Error("synthetic nuisances out of range (lighting 0..0.9, noise 0..64, shake 0..0.1, pan 0..0.5, "
-                "hand 0..1, clutter 0..12)");
+    throw Error(
+        "synthetic nuisances out of range (lighting 0..0.9, noise 0..64, shake 0..0.1, pan 0..0.5, "
+        "hand 0..1, clutter 0..12)");
   // The photographs of this split's set, before any drawing.
   std::vector<const Photo*> photos;
   if (nz.photos) {
@@ -502,9 +531,9 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   const double t_on = r.uniform(0.0, 0.2), t_off = r.uniform(0.8, 1.0);
   const double base = S * r.uniform(0.11, 0.17);  // object radius
   const double angle0 = r.uniform(-25, 25);
-  const double xa = r.uniform(0.15, 0.3), xb = r.uniform(0.7, 0.85);   // horizontal ends (fraction of W)
-  const double ya = r.uniform(0.2, 0.32), yb = r.uniform(0.68, 0.8);   // vertical ends
-  const double lane = r.uniform(0.3, 0.7), lane2 = r.uniform(0.3, 0.7); // fixed coordinate
+  const double xa = r.uniform(0.15, 0.3), xb = r.uniform(0.7, 0.85);     // horizontal ends (fraction of W)
+  const double ya = r.uniform(0.2, 0.32), yb = r.uniform(0.68, 0.8);     // vertical ends
+  const double lane = r.uniform(0.3, 0.7), lane2 = r.uniform(0.3, 0.7);  // fixed coordinate
   const double turn = r.uniform(120, 220);
   const double cycles = r.uniform(2.0, 3.0), amp = r.uniform(0.12, 0.18);
   const double ring = r.uniform(0.18, 0.26), phase0 = r.uniform(0, 2 * kPi);
@@ -677,10 +706,10 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
     holds = hr.chance(0.5);
     const int edge = hr.below(4);  // 0 bottom, 1 right, 2 left, 3 top (arms mostly come from below and the sides)
     const double along = hr.uniform(0.2, 0.8), out_by = arm.width * 2;
-    arm.base = edge == 0 ? cv::Point2d(W * along, H + out_by)
-             : edge == 1 ? cv::Point2d(W + out_by, H * along)
-             : edge == 2 ? cv::Point2d(-out_by, H * along)
-                         : cv::Point2d(W * along, -out_by);
+    arm.base = edge == 0   ? cv::Point2d(W * along, H + out_by)
+               : edge == 1 ? cv::Point2d(W + out_by, H * along)
+               : edge == 2 ? cv::Point2d(-out_by, H * along)
+                           : cv::Point2d(W * along, -out_by);
     pass_on = hr.uniform(0.0, 0.5);
     pass_len = hr.uniform(0.35, 0.6);
     pass_target = {W * hr.uniform(0.25, 0.75), H * hr.uniform(0.25, 0.75)};
@@ -761,14 +790,11 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
 namespace {
 
 json options_json(const SynthDatasetOptions& o, int val_per_class) {
-  json j = {{"generator", "episodic synthetic actions"}, {"version", 1}, {"per_class", o.per_class},
-            {"val_per_class", val_per_class}, {"seed", o.seed}, {"width", o.width}, {"height", o.height},
-            {"min_frames", o.min_frames}, {"max_frames", o.max_frames}, {"fps", o.fps}};
+  json j = {{"generator", "episodic synthetic actions"}, {"version", 1}, {"per_class", o.per_class}, {"val_per_class", val_per_class}, {"seed", o.seed}, {"width", o.width}, {"height", o.height}, {"min_frames", o.min_frames}, {"max_frames", o.max_frames}, {"fps", o.fps}};
   // Only what differs from the clean data, so that clean folders made before stay up to date.
   const SynthNuisances& n = o.nuisances;
   if (n.any())
-    j["nuisances"] = {{"photos", n.photos}, {"lighting", n.lighting}, {"noise", n.noise}, {"shake", n.shake},
-                      {"pan", n.pan}, {"hand", n.hand}, {"clutter", n.clutter}};
+    j["nuisances"] = {{"photos", n.photos}, {"lighting", n.lighting}, {"noise", n.noise}, {"shake", n.shake}, {"pan", n.pan}, {"hand", n.hand}, {"clutter", n.clutter}};
   if (n.photos) {
     json files = json::object();
     for (const char* split : {"train", "validation", "test"}) files[split] = synth_photo_set(split);
@@ -826,7 +852,7 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
     if (probe.min_frames < 2 || probe.max_frames < probe.min_frames)
       throw Error("synthetic clip length range [" + std::to_string(opt.min_frames) + ", " +
                   std::to_string(opt.max_frames) + "] is invalid (need 2 <= min <= max)");
-    probe.max_frames = probe.min_frames;  // the shortest clip is enough to check the size
+    probe.max_frames = probe.min_frames;                                    // the shortest clip is enough to check the size
     for (const char* split : {"train", opt.validation_families.c_str()}) {  // and that every photograph is there
       probe.split = split;
       render_synth_clip(probe);
@@ -877,16 +903,14 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
         if (p != std::string::npos) label.replace(p, 11, w);
       }
       label[0] = static_cast<char>(std::tolower(static_cast<unsigned char>(label[0])));
-      records[i] = {{"id", it.id}, {"label", label}, {"template", classes[it.cls].template_text},
-                    {"placeholders", clip.placeholders}};
+      records[i] = {{"id", it.id}, {"label", label}, {"template", classes[it.cls].template_text}, {"placeholders", clip.placeholders}};
       json objs = json::array();
       for (const auto& path : clip.objects) {
         json frames = json::array();
         for (const auto& t : path) frames.push_back(truth_json(t));
         objs.push_back(frames);
       }
-      truths[i] = {{"id", it.id}, {"class_index", it.cls}, {"frames", clip.video.frames},
-                   {"objects", objs}, {"distractor", clip.has_distractor ? truth_json(clip.distractor) : json()}};
+      truths[i] = {{"id", it.id}, {"class_index", it.cls}, {"frames", clip.video.frames}, {"objects", objs}, {"distractor", clip.has_distractor ? truth_json(clip.distractor) : json()}};
       if (opt.nuisances.any()) {
         json ds = json::array();
         for (const auto& d : clip.distractors) ds.push_back(truth_json(d));

@@ -22,14 +22,14 @@
 namespace episodic {
 
 struct SynthLongOptions {
-  std::filesystem::path out;   ///< folder (created)
-  int clips = 10;              ///< clips per video
+  std::filesystem::path out;  ///< folder (created)
+  int clips = 10;             ///< clips per video
   int videos = 1;
   uint64_t seed = 1;
   int width = 128, height = 128;
   int min_frames = 24, max_frames = 48;  ///< length of each clip
   double fps = 12.0;
-  std::string split = "validation";      ///< appearance families (data/synth.h)
+  std::string split = "validation";  ///< appearance families (data/synth.h)
 };
 
 struct SynthLongClip {
@@ -43,7 +43,7 @@ struct SynthLongClip {
 struct SynthLongSummary {
   std::vector<std::filesystem::path> videos;  ///< the .webm files
   int64_t clips = 0;
-  double seconds = 0;                         ///< total length
+  double seconds = 0;  ///< total length
 };
 
 SynthLongSummary write_synth_long(const SynthLongOptions& opt);

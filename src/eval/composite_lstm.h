@@ -28,13 +28,13 @@
 namespace episodic::eval {
 
 struct CompositeLstmOptions {
-  TORCH_ARG(int64_t, hidden) = 256;      ///< units per LSTM (the paper: 2048)
-  TORCH_ARG(int64_t, frames_in) = 5;     ///< frames read by the encoder
-  TORCH_ARG(int64_t, frames_out) = 5;    ///< future frames predicted
-  TORCH_ARG(int64_t, epochs) = 30;       ///< passes over the training sequences
+  TORCH_ARG(int64_t, hidden) = 256;    ///< units per LSTM (the paper: 2048)
+  TORCH_ARG(int64_t, frames_in) = 5;   ///< frames read by the encoder
+  TORCH_ARG(int64_t, frames_out) = 5;  ///< future frames predicted
+  TORCH_ARG(int64_t, epochs) = 30;     ///< passes over the training sequences
   TORCH_ARG(int64_t, batch_size) = 32;
   TORCH_ARG(double, learning_rate) = 1e-3;  ///< Adam
-  TORCH_ARG(uint64_t, seed) = 1;         ///< initialisation and batch order
+  TORCH_ARG(uint64_t, seed) = 1;            ///< initialisation and batch order
   TORCH_ARG(torch::Device, device) = torch::kCPU;
 };
 

@@ -25,7 +25,7 @@ namespace episodic::eval {
 
 struct LabelledSplit {
   std::unique_ptr<ClipSet> set;
-  std::string description;   ///< for logs and reports
+  std::string description;  ///< for logs and reports
   int64_t skipped_unlabelled = 0;
 };
 

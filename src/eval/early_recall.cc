@@ -304,7 +304,8 @@ void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& op
   sec.order = 30;
   sec.markdown = (r.description.empty() ? "" : r.description + "\n\n") +
                  "Memory: whole clips; queries: their first rho of frames, or one still frame (rho = 0). "
-                 "Values in %, mean ± std over folds.\n\n" + early_recall_markdown(r, opt);
+                 "Values in %, mean ± std over folds.\n\n" +
+                 early_recall_markdown(r, opt);
   sec.images = {{"early.png", "P@1 (solid) and mAP@" + std::to_string(opt.top) + " (dashed) against rho"}};
   write_report_section(dir, sec);
 }

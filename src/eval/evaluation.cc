@@ -246,7 +246,8 @@ void add_baselines(const RetrievalEvalOptions& a, int sample_size, const torch::
     // read: the model's input, and the clips' own frames at their own
     // resolution (as the paper computed them on the source videos).
     const std::string at_model = a.baseline_data.empty()
-        ? "" : " (model input " + std::to_string(sample_size) + "x" + std::to_string(sample_size) + ")";
+                                     ? ""
+                                     : " (model input " + std::to_string(sample_size) + "x" + std::to_string(sample_size) + ")";
     for (auto& method : descriptor_baselines(*m.clips, bo)) {
       method.name += at_model;
       m.methods.push_back(std::move(method));

@@ -39,30 +39,30 @@ namespace episodic::eval {
 
 /// The clips evaluated and how the model runs; shared by both evaluations.
 struct EvalInput {
-  std::filesystem::path model;           ///< checkpoint (episodic train); empty = none
-  std::filesystem::path data;            ///< clip cache folder or dataset root
-  std::string split = "validation";      ///< labelled split ("" = every clip)
-  std::string format = "auto";           ///< dataset layout when `data` is a root
-  int size = 64;                         ///< frame size when decoding without a model
-  int max_clips = 0;                     ///< seeded random subset of this many clips (0 = all)
-  uint64_t seed = 1;                     ///< folds, subsets and baseline training
-  int batch = 16;                        ///< clips per forward pass
-  std::string device = "cpu";            ///< cpu or cuda[:N]
-  int threads = 0;                       ///< worker threads of the baselines (0 = cores)
-  std::filesystem::path out_dir;         ///< result files; empty = write nothing
+  std::filesystem::path model;       ///< checkpoint (episodic train); empty = none
+  std::filesystem::path data;        ///< clip cache folder or dataset root
+  std::string split = "validation";  ///< labelled split ("" = every clip)
+  std::string format = "auto";       ///< dataset layout when `data` is a root
+  int size = 64;                     ///< frame size when decoding without a model
+  int max_clips = 0;                 ///< seeded random subset of this many clips (0 = all)
+  uint64_t seed = 1;                 ///< folds, subsets and baseline training
+  int batch = 16;                    ///< clips per forward pass
+  std::string device = "cpu";        ///< cpu or cuda[:N]
+  int threads = 0;                   ///< worker threads of the baselines (0 = cores)
+  std::filesystem::path out_dir;     ///< result files; empty = write nothing
 };
 
 struct RetrievalEvalOptions : EvalInput {
-  std::filesystem::path memory;          ///< read latents from this memory instead of encoding
+  std::filesystem::path memory;  ///< read latents from this memory instead of encoding
   /// "all" or a comma list of pixels, mean-frame, frame-diff, frame-diff-norm, sift-fv, stip-fv, lstm.
   std::string baselines;
-  std::string lstm_split = "train";      ///< split the composite LSTM is trained on
+  std::string lstm_split = "train";  ///< split the composite LSTM is trained on
   /// Folders of per-clip .npy [frames, D] features: for the composite LSTM
   /// instead of pixels, and for an extra CNN Fisher-vector row.
   std::filesystem::path lstm_features, cnn_features;
   int folds = 5, top = 3, pca = 200;
   double memory_fraction = 0.8;
-  bool compat_map = false;               ///< the original code's off-by-one AP
+  bool compat_map = false;  ///< the original code's off-by-one AP
   int pixel_size = 16, fisher_k = 32, fisher_pca = 64, sift_dense_step = 0;
   int lstm_hidden = 256, lstm_epochs = 30;
   /// Descriptor baselines also on the clips' own frames: a dataset root, read

@@ -25,12 +25,12 @@
 namespace episodic::eval {
 
 struct FisherOptions {
-  int components = 32;            ///< Gaussians K (capped by the sample size)
-  int descriptor_pca = 64;        ///< reduce local descriptors to this size first; 0 = keep
-  int max_samples = 50000;        ///< local descriptors used to fit PCA and GMM
-  int em_iterations = 100;        ///< EM iteration limit
-  double variance_floor = 1e-4;   ///< lower bound of σ² relative to the sample variance
-  uint64_t seed = 1;              ///< sampling and k-means initialisation
+  int components = 32;           ///< Gaussians K (capped by the sample size)
+  int descriptor_pca = 64;       ///< reduce local descriptors to this size first; 0 = keep
+  int max_samples = 50000;       ///< local descriptors used to fit PCA and GMM
+  int em_iterations = 100;       ///< EM iteration limit
+  double variance_floor = 1e-4;  ///< lower bound of σ² relative to the sample variance
+  uint64_t seed = 1;             ///< sampling and k-means initialisation
 };
 
 class FisherEncoder {
@@ -46,8 +46,8 @@ class FisherEncoder {
   int components() const { return means_.rows; }
   int local_dim() const { return means_.cols; }
   int dim() const { return 2 * means_.rows * means_.cols; }
-  const cv::Mat& means() const { return means_; }        ///< [K, D] CV_64F
-  const cv::Mat& variances() const { return vars_; }     ///< [K, D] CV_64F
+  const cv::Mat& means() const { return means_; }     ///< [K, D] CV_64F
+  const cv::Mat& variances() const { return vars_; }  ///< [K, D] CV_64F
   const std::vector<double>& weights() const { return weights_; }
 
   /// Builds an encoder from given mixture parameters (no PCA); for tests.

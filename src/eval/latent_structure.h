@@ -19,10 +19,10 @@
 namespace episodic::eval {
 
 struct ClassSimilarity {
-  cv::Mat matrix;                  ///< [C, C] CV_64F
-  std::vector<int64_t> counts;     ///< members per class
-  double mean_diagonal = 0;        ///< mean over classes of matrix(c, c)
-  double mean_off_diagonal = 0;    ///< mean over a ≠ b of matrix(a, b)
+  cv::Mat matrix;                ///< [C, C] CV_64F
+  std::vector<int64_t> counts;   ///< members per class
+  double mean_diagonal = 0;      ///< mean over classes of matrix(c, c)
+  double mean_off_diagonal = 0;  ///< mean over a ≠ b of matrix(a, b)
   double separation() const { return mean_diagonal - mean_off_diagonal; }
 };
 

@@ -93,7 +93,8 @@ PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const Mode
     torch::Tensor in = truth.narrow(1, 0, fin).to(opt.device);
     torch::Tensor z = model->encode(in);
     torch::Tensor out = torch::cat({model->decode_reconstruction(z), model->decode_prediction(z)}, 1)
-                            .to(torch::kCPU).clamp(0, 1);
+                            .to(torch::kCPU)
+                            .clamp(0, 1);
     // PSNR on channel-last frames, all channels.
     torch::Tensor truth_hwc = truth.permute({0, 1, 3, 4, 2}).contiguous();
     torch::Tensor out_hwc = out.permute({0, 1, 3, 4, 2}).contiguous();

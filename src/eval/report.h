@@ -25,7 +25,7 @@
 namespace episodic::eval {
 
 struct ReportImage {
-  std::string path;     ///< relative to the report folder, forward slashes
+  std::string path;  ///< relative to the report folder, forward slashes
   std::string caption;
 };
 

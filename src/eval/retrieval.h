@@ -36,7 +36,8 @@
 
 namespace episodic::eval {
 
-enum class Similarity { kCosine, kEuclidean };
+enum class Similarity { kCosine,
+                        kEuclidean };
 
 /// How descriptors are transformed before ranking.
 enum class Variant {
@@ -109,13 +110,13 @@ struct Method {
 /// One row of the result table: a method under one variant.
 struct RetrievalRow {
   std::string method;
-  std::string variant;  ///< "raw", "class-mean PCA (K=11)", "PCA (K=50)"
-  int64_t dim = 0;      ///< descriptor size after the variant (last fold)
+  std::string variant;         ///< "raw", "class-mean PCA (K=11)", "PCA (K=50)"
+  int64_t dim = 0;             ///< descriptor size after the variant (last fold)
   MeanStd precision_first[2];  ///< [cosine, euclidean], fractions in [0,1]
   MeanStd map[2];              ///< [cosine, euclidean]
   std::vector<FoldScores> folds[2];
-  double seconds = 0;   ///< descriptor + projection + scoring time
-  int64_t clips = 0;    ///< clips described (clips/s = clips / seconds)
+  double seconds = 0;  ///< descriptor + projection + scoring time
+  int64_t clips = 0;   ///< clips described (clips/s = clips / seconds)
   std::string note;
 };
 

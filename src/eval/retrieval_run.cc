@@ -119,9 +119,10 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
       st.name = "latent-structure";
       st.title = "Latent structure (paper Fig. 5)";
       st.order = 20;
-      st.markdown = "Mean pairwise cosine similarity between the clips of two classes (diagonal: pairs within a class, "
-                    "self-pairs excluded); class-mean PCA fitted on the first fold's memory split.\n\n" +
-                    res.structure_table.to_markdown();
+      st.markdown =
+          "Mean pairwise cosine similarity between the clips of two classes (diagonal: pairs within a class, "
+          "self-pairs excluded); class-mean PCA fitted on the first fold's memory split.\n\n" +
+          res.structure_table.to_markdown();
       for (const auto& s : res.structure) {
         st.images.push_back({s.png_raw, s.method + ", raw"});
         st.images.push_back({s.png_pca, s.method + ", class-mean PCA (K=" + std::to_string(s.pca_components) + ")"});
@@ -147,10 +148,7 @@ std::string retrieval_json(const RetrievalRunResult& r, const RetrievalRunOption
   j["chance"] = {{"precision_first", ms(r.chance.precision_first)}, {"map", ms(r.chance.map)}};
   j["rows"] = nlohmann::json::array();
   for (const auto& row : r.rows) {
-    nlohmann::json jr = {{"method", row.method}, {"variant", row.variant}, {"dim", row.dim},
-                         {"seconds", row.seconds},
-                         {"clips_per_s", row.seconds > 0 ? row.clips / row.seconds : 0.0},
-                         {"note", row.note}};
+    nlohmann::json jr = {{"method", row.method}, {"variant", row.variant}, {"dim", row.dim}, {"seconds", row.seconds}, {"clips_per_s", row.seconds > 0 ? row.clips / row.seconds : 0.0}, {"note", row.note}};
     const char* sims[2] = {"cosine", "euclidean"};
     for (int s = 0; s < 2; ++s) {
       nlohmann::json folds = nlohmann::json::array();
@@ -163,12 +161,10 @@ std::string retrieval_json(const RetrievalRunResult& r, const RetrievalRunOption
   j["latent_structure"] = nlohmann::json::array();
   for (const auto& s : r.structure)
     j["latent_structure"].push_back({{"method", s.method},
-                                     {"raw", {{"mean_diagonal", s.raw.mean_diagonal},
-                                              {"mean_off_diagonal", s.raw.mean_off_diagonal}}},
-                                     {"class_mean_pca", {{"components", s.pca_components},
-                                                         {"mean_diagonal", s.pca.mean_diagonal},
-                                                         {"mean_off_diagonal", s.pca.mean_off_diagonal}}},
-                                     {"png_raw", s.png_raw}, {"png_pca", s.png_pca}});
+                                     {"raw", {{"mean_diagonal", s.raw.mean_diagonal}, {"mean_off_diagonal", s.raw.mean_off_diagonal}}},
+                                     {"class_mean_pca", {{"components", s.pca_components}, {"mean_diagonal", s.pca.mean_diagonal}, {"mean_off_diagonal", s.pca.mean_off_diagonal}}},
+                                     {"png_raw", s.png_raw},
+                                     {"png_pca", s.png_pca}});
   j["failures"] = r.failures;
   return j.dump(2) + "\n";
 }

@@ -32,8 +32,8 @@ namespace episodic::eval {
 struct RetrievalRunOptions {
   FoldOptions folds;
   RetrievalOptions retrieval;
-  std::filesystem::path out_dir;   ///< empty = write nothing
-  std::string data_description;    ///< shown in the files and the report
+  std::filesystem::path out_dir;  ///< empty = write nothing
+  std::string data_description;   ///< shown in the files and the report
   /// Methods (by name) whose latent structure is drawn.
   std::vector<std::string> structure_of;
 };
@@ -50,7 +50,7 @@ struct RetrievalRunResult {
   ChanceLevel chance;
   viz::Table table;
   std::vector<StructureResult> structure;
-  viz::Table structure_table;   ///< method, variant, mean diagonal, mean off-diagonal, difference
+  viz::Table structure_table;         ///< method, variant, mean diagonal, mean off-diagonal, difference
   std::vector<std::string> failures;  ///< "method: reason"
   int64_t clips = 0, classes = 0;
 };

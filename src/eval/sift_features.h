@@ -19,10 +19,10 @@
 namespace episodic::eval {
 
 struct SiftOptions {
-  int frames_in = 5;         ///< frames of the clip the encoder sees
-  int frames = 5;            ///< equidistant frames described among them
-  int max_keypoints = 200;   ///< per frame (detector mode)
-  int dense_step = 0;        ///< > 0: dense grid with this step instead of the detector
+  int frames_in = 5;                 ///< frames of the clip the encoder sees
+  int frames = 5;                    ///< equidistant frames described among them
+  int max_keypoints = 200;           ///< per frame (detector mode)
+  int dense_step = 0;                ///< > 0: dense grid with this step instead of the detector
   double contrast_threshold = 0.04;  ///< SIFT detector contrast threshold
 };
 

@@ -189,7 +189,8 @@ cv::Mat stip_descriptors(const Clip& clip, const StipOptions& opt, std::vector<I
     auto l2 = [](std::vector<float>& v) {
       double s = 0;
       for (float x : v) s += static_cast<double>(x) * x;
-      if (s > 0) for (float& x : v) x = static_cast<float>(x / std::sqrt(s));
+      if (s > 0)
+        for (float& x : v) x = static_cast<float>(x / std::sqrt(s));
     };
     l2(hog);
     l2(hof);

@@ -31,21 +31,21 @@
 namespace episodic::eval {
 
 struct StipOptions {
-  int frames_in = 5;                          ///< frames of the clip the encoder sees
-  std::vector<double> sigma2 = {4.0, 8.0};    ///< spatial scales σ² (pixels²)
-  std::vector<double> tau2 = {2.0, 4.0};      ///< temporal scales τ² (frames²)
-  double integration = 2.0;                   ///< s: integration scale factor
-  double k = 0.005;                           ///< Harris constant
-  double relative_threshold = 1e-3;           ///< H > this · max H (per scale pair)
-  int max_points = 200;                       ///< strongest points kept per clip
-  double min_flow = 0.05;                     ///< |flow| below this counts as "no motion" (pixels)
+  int frames_in = 5;                        ///< frames of the clip the encoder sees
+  std::vector<double> sigma2 = {4.0, 8.0};  ///< spatial scales σ² (pixels²)
+  std::vector<double> tau2 = {2.0, 4.0};    ///< temporal scales τ² (frames²)
+  double integration = 2.0;                 ///< s: integration scale factor
+  double k = 0.005;                         ///< Harris constant
+  double relative_threshold = 1e-3;         ///< H > this · max H (per scale pair)
+  int max_points = 200;                     ///< strongest points kept per clip
+  double min_flow = 0.05;                   ///< |flow| below this counts as "no motion" (pixels)
 };
 
 struct InterestPoint {
-  float x = 0, y = 0;       ///< pixel position
-  int t = 0;                ///< frame index within the input frames
+  float x = 0, y = 0;  ///< pixel position
+  int t = 0;           ///< frame index within the input frames
   double sigma2 = 0, tau2 = 0;
-  double response = 0;      ///< H
+  double response = 0;  ///< H
 };
 
 /// frames: grey CV_32F images in [0,1], all the same size. Points sorted by

@@ -74,8 +74,7 @@ std::vector<std::vector<float>> EpisodeEncoder::encode(const std::vector<Clip>& 
     frames.push_back(clip_to_tensor(c, 0, fin));
   }
   torch::NoGradGuard no_grad;
-  auto latent = model_->encode(torch::stack(frames).to(device_)).to(torch::kCPU, torch::kFloat32)
-                    .contiguous();
+  auto latent = model_->encode(torch::stack(frames).to(device_)).to(torch::kCPU, torch::kFloat32).contiguous();
   const int64_t d = latent.size(1);
   EPISODIC_CHECK(d == latent_dim(), "encoder gave " << d << "-d latents, expected " << latent_dim());
   std::vector<std::vector<float>> out;

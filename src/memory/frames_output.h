@@ -25,8 +25,8 @@
 namespace episodic {
 
 struct FramesResult {
-  std::vector<double> psnr;                 ///< per frame; empty without truth
-  std::vector<std::filesystem::path> files; ///< what was written
+  std::vector<double> psnr;                  ///< per frame; empty without truth
+  std::vector<std::filesystem::path> files;  ///< what was written
 };
 
 /// frames: the decoder output as a Clip [T, H, W, 3]; as_float: the same,

@@ -31,8 +31,7 @@ std::vector<KeyFrame> make_key_frames(const Clip& clip, const KeyFrameOptions& o
     const int side = std::max(clip.width, clip.height);
     if (side > opt.max_side) {
       const double s = static_cast<double>(opt.max_side) / side;
-      cv::resize(bgr, bgr, cv::Size(std::max(1, static_cast<int>(clip.width * s)),
-                                    std::max(1, static_cast<int>(clip.height * s))),
+      cv::resize(bgr, bgr, cv::Size(std::max(1, static_cast<int>(clip.width * s)), std::max(1, static_cast<int>(clip.height * s))),
                  0, 0, cv::INTER_AREA);
     }
     std::vector<uchar> buf;

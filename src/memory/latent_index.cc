@@ -308,7 +308,7 @@ void IvfIndex::save(const std::filesystem::path& path) const {
 }
 
 std::unique_ptr<IvfIndex> IvfIndex::load(const std::filesystem::path& path, int64_t dim,
-                                          Metric metric) {
+                                         Metric metric) {
   std::unique_ptr<faiss::Index> raw;
   try {
     raw.reset(faiss::read_index(path.c_str()));

@@ -45,7 +45,8 @@
 
 namespace episodic {
 
-enum class Metric { kCosine, kEuclidean };
+enum class Metric { kCosine,
+                    kEuclidean };
 
 /// "cosine" / "euclidean" ↔ Metric. Throws Error for another name.
 Metric metric_from_string(const std::string& name);
@@ -70,7 +71,10 @@ class LatentIndex {
   virtual std::string kind() const = 0;
   /// Learns what the index needs from sample vectors x: [n, dim]. No-op for
   /// exact indexes.
-  virtual void train(const float* x, int64_t n) { (void)x; (void)n; }
+  virtual void train(const float* x, int64_t n) {
+    (void)x;
+    (void)n;
+  }
   virtual bool is_trained() const { return true; }
   /// x: [n, dim] row-major; ids: [n] caller-chosen ids (not checked unique).
   virtual void add(const float* x, const int64_t* ids, int64_t n) = 0;
@@ -93,8 +97,8 @@ class ExactIndex final : public LatentIndex {
  private:
   int64_t dim_;
   Metric metric_;
-  std::vector<float> data_;   ///< [size, dim], normalised for cosine
-  std::vector<float> norms2_; ///< [size] squared norms (Euclidean)
+  std::vector<float> data_;    ///< [size, dim], normalised for cosine
+  std::vector<float> norms2_;  ///< [size] squared norms (Euclidean)
   std::vector<int64_t> ids_;
 };
 

@@ -53,8 +53,8 @@ struct MemorizeOptions {
 };
 
 struct MemorizeStats {
-  int64_t stored = 0;   ///< new episodes
-  int64_t skipped = 0;  ///< already in the memory
+  int64_t stored = 0;                ///< new episodes
+  int64_t skipped = 0;               ///< already in the memory
   std::vector<UnusableClip> failed;  ///< unreadable or unusable clips, with reasons
 };
 

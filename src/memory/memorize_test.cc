@@ -300,8 +300,9 @@ TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
     for (const Episode& e : s.list()) sources.insert(e.source), now[e.id] = e.source;
     EXPECT_EQ(static_cast<int64_t>(sources.size()), clips);
     for (const auto& [id, source] : acked) EXPECT_EQ(now[id], source) << "episode " << id;
-    EXPECT_EQ(std::stoll(pg.sql(name, "SELECT count(*) FROM key_frames WHERE episode_id NOT IN "
-                                      "(SELECT id FROM episodes)")),
+    EXPECT_EQ(std::stoll(pg.sql(name,
+                                "SELECT count(*) FROM key_frames WHERE episode_id NOT IN "
+                                "(SELECT id FROM episodes)")),
               0);
     EXPECT_EQ(s.integrity_check(), "ok");
   }

@@ -59,18 +59,20 @@ struct RecallOptions {
 };
 
 struct Match {
-  int rank = 0;            ///< 1-based
-  int64_t id = 0;          ///< episode id
-  float score = 0;         ///< cosine similarity or Euclidean distance
+  int rank = 0;     ///< 1-based
+  int64_t id = 0;   ///< episode id
+  float score = 0;  ///< cosine similarity or Euclidean distance
   std::string label, clip_id, source;
   std::optional<double> start_s, end_s;
-  std::string robot;       ///< the robot or site that recorded it ("" = unknown)
+  std::string robot;  ///< the robot or site that recorded it ("" = unknown)
   std::vector<KeyFrame> key_frames;
 };
 
 /// A parsed --pca value.
 struct PcaSpec {
-  enum Kind { kNone, kPlain, kClassMean } kind = kNone;
+  enum Kind { kNone,
+              kPlain,
+              kClassMean } kind = kNone;
   int64_t components = 0;
   /// Canonical text: "none", "pca:K", "class-mean:K".
   std::string name() const;

@@ -58,7 +58,7 @@ TEST(MemoryCli, InfoExportRemove) {
       << rm_again.out;
 
   CliRun ex = run_cli("memory export " + db.string() + " --out " + (dir / "l.npy").string() + " --meta " +
-               (dir / "meta.json").string());
+                      (dir / "meta.json").string());
   ASSERT_EQ(ex.code, 0) << ex.out;
   auto py = testing::find_python({"numpy"});
   ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
@@ -171,12 +171,12 @@ TEST(MemoryCli, CopyFileToPostgresAndBackAndUseTheConnectionString) {
   }
   EXPECT_EQ(b.get(6, true)->key_frames.at(1).bytes, "KF2");
   EXPECT_EQ(b.insert_batch({[] {
-              NewEpisode n;
-              n.source = "/clips/new.webm";
-              n.clip_id = "new";
-              n.latent.assign(6, 0.5f);
-              return n;
-            }()})[0],
+    NewEpisode n;
+    n.source = "/clips/new.webm";
+    n.clip_id = "new";
+    n.latent.assign(6, 0.5f);
+    return n;
+  }()})[0],
             7);  // ids go on after the copied ones
 
   // back.db now holds an episode the original lacks: not a copy of it.

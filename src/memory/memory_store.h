@@ -80,7 +80,8 @@ constexpr int kMemorySchemaVersion = 3;
 
 /// Where a memory lives: a SQLite file or a PostgreSQL database.
 struct MemoryLocator {
-  enum class Kind { kSqliteFile, kPostgres };
+  enum class Kind { kSqliteFile,
+                    kPostgres };
   Kind kind = Kind::kSqliteFile;
   std::string text;     ///< as given (a connection string may hold a password)
   std::string display;  ///< for messages: any password replaced by "***"
@@ -98,22 +99,22 @@ std::string redact_locator(const std::string& text);
 
 /// What a memory was built with; fixed when the memory is created.
 struct MemoryHeader {
-  int64_t latent_dim = 0;         ///< floats per latent (2000 for paper-128)
-  std::string model_fingerprint;  ///< model_fingerprint() of the encoder
-  std::string model_checkpoint;   ///< absolute path of the checkpoint used
-  std::string model_name;         ///< preset/options name, for messages
-  std::string model_options_json; ///< the model's hyper-parameters
-  int frames_in = 5;              ///< frames the encoder reads
-  int frames_out = 5;             ///< frames the prediction decoder emits
-  int image_size = 128;           ///< model input H = W
-  std::string created_at;         ///< ISO 8601 UTC, set by create
+  int64_t latent_dim = 0;          ///< floats per latent (2000 for paper-128)
+  std::string model_fingerprint;   ///< model_fingerprint() of the encoder
+  std::string model_checkpoint;    ///< absolute path of the checkpoint used
+  std::string model_name;          ///< preset/options name, for messages
+  std::string model_options_json;  ///< the model's hyper-parameters
+  int frames_in = 5;               ///< frames the encoder reads
+  int frames_out = 5;              ///< frames the prediction decoder emits
+  int image_size = 128;            ///< model input H = W
+  std::string created_at;          ///< ISO 8601 UTC, set by create
 };
 
 /// One small encoded picture of an episode (to show it without its source).
 struct KeyFrame {
-  int index = 0;           ///< frame index within the sampled clip
-  std::string format;      ///< "jpg" or "png"
-  std::string bytes;       ///< the encoded image file
+  int index = 0;       ///< frame index within the sampled clip
+  std::string format;  ///< "jpg" or "png"
+  std::string bytes;   ///< the encoded image file
 };
 
 /// What memorize stores for one clip.
@@ -123,12 +124,12 @@ struct NewEpisode {
   /// Frames [start_frame, end_frame) of the source the segment covers, when
   /// known (episodic watch); not part of the idempotency key.
   std::optional<int64_t> start_frame, end_frame;
-  std::string clip_id;                   ///< the dataset's id, or the file name
-  std::string label;                     ///< empty when unknown
-  std::string split;                     ///< dataset split, or ""
-  std::vector<float> latent;             ///< [latent_dim]
+  std::string clip_id;        ///< the dataset's id, or the file name
+  std::string label;          ///< empty when unknown
+  std::string split;          ///< dataset split, or ""
+  std::vector<float> latent;  ///< [latent_dim]
   std::vector<KeyFrame> key_frames;
-  std::string robot;                     ///< robot or site that recorded it ("" = unknown)
+  std::string robot;  ///< robot or site that recorded it ("" = unknown)
   /// Copying a memory only: keep this id and creation time (a new episode
   /// leaves both unset; the store assigns the next id and the current time).
   std::optional<int64_t> id;
@@ -141,20 +142,20 @@ struct Episode {
   std::optional<double> start_s, end_s;
   std::optional<int64_t> start_frame, end_frame;  ///< schema 3; unset when unknown
   std::string clip_id, label, split;
-  std::vector<float> latent;           ///< [latent_dim]
+  std::vector<float> latent;  ///< [latent_dim]
   std::string model_fingerprint;
-  std::string created_at;              ///< ISO 8601 UTC
-  std::vector<KeyFrame> key_frames;    ///< empty unless asked for
-  std::string robot;                   ///< robot or site that recorded it ("" = unknown)
+  std::string created_at;            ///< ISO 8601 UTC
+  std::vector<KeyFrame> key_frames;  ///< empty unless asked for
+  std::string robot;                 ///< robot or site that recorded it ("" = unknown)
 };
 
 /// All latents of a memory, for building an index or exporting.
 struct LatentTable {
   int64_t dim = 0;
-  std::vector<int64_t> ids;            ///< [n] episode ids, ascending
-  std::vector<std::string> labels;     ///< [n] ("" when unknown)
-  std::vector<std::string> robots;     ///< [n] ("" when unknown)
-  std::vector<float> data;             ///< [n, dim] row-major
+  std::vector<int64_t> ids;         ///< [n] episode ids, ascending
+  std::vector<std::string> labels;  ///< [n] ("" when unknown)
+  std::vector<std::string> robots;  ///< [n] ("" when unknown)
+  std::vector<float> data;          ///< [n, dim] row-major
   int64_t size() const { return static_cast<int64_t>(ids.size()); }
 };
 

@@ -334,10 +334,13 @@ TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
   this->backend.exec(db,
                      "INSERT INTO episodes(id, source_key, source, clip_id, label, split, latent, "
                      "model_fingerprint, created_at) VALUES (7, '/v1/a.webm', '/v1/a.webm', 'a', "
-                     "'wave', 'train', " + lat + ", '00000000000000aa', '2026-01-02T03:04:05Z');"
-                     "INSERT INTO key_frames VALUES (7, 0, 'png', " +
-                         this->backend.bytes_literal("89504e47") + ");"
-                     "UPDATE meta SET value = '5' WHERE key = 'revision'");
+                     "'wave', 'train', " +
+                         lat +
+                         ", '00000000000000aa', '2026-01-02T03:04:05Z');"
+                         "INSERT INTO key_frames VALUES (7, 0, 'png', " +
+                         this->backend.bytes_literal("89504e47") +
+                         ");"
+                         "UPDATE meta SET value = '5' WHERE key = 'revision'");
   this->backend.ids_inserted(db);
   {
     MemoryStore r = MemoryStore::open(db, {true, 30000});
@@ -367,8 +370,8 @@ TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
   EXPECT_EQ(e->label, "wave");
   EXPECT_EQ(e->key_frames.at(0).bytes, "\x89PNG");
   EXPECT_EQ(w.change_seq(), 5);
-  EXPECT_TRUE(w.changes_since(4).reset);    // before the log starts
-  EXPECT_FALSE(w.changes_since(5).reset);   // from the migration on
+  EXPECT_TRUE(w.changes_since(4).reset);   // before the log starts
+  EXPECT_FALSE(w.changes_since(5).reset);  // from the migration on
   NewEpisode n = episode(1, 4);
   n.robot = "arm-a";
   const int64_t id = w.insert_batch({n})[0];
@@ -670,7 +673,7 @@ TEST(SqliteStore, CheckedInVersion1FileIsReadUnchangedAndMigrated) {
   }
   EXPECT_EQ(w.header().created_at, "2026-12-01T10:00:00Z");
   EXPECT_EQ(w.get_blob("pca/pca:2")->bytes, "BLOBv1");
-  EXPECT_EQ(w.content_stamp(), "rev2");  // the migration is not a content change
+  EXPECT_EQ(w.content_stamp(), "rev2");              // the migration is not a content change
   EXPECT_EQ(w.insert_batch({episode(9, 6)})[0], 5);  // ids are never reused
   EXPECT_EQ(w.integrity_check(), "ok");
 }
@@ -1046,8 +1049,10 @@ TEST(PostgresStore, ACommitWhoseAnswerIsLostIsLookedUpNotRunAgain) {
   } reset{no_standby};
   pg().sql("postgres", "ALTER SYSTEM SET synchronous_standby_names = 'absent_standby'");
   pg().sql("postgres", "SELECT pg_reload_conf()");
-  ASSERT_FALSE(pg().wait_for_row("indoubt", "SELECT 1 WHERE current_setting('synchronous_standby_names') "
-                                            "= 'absent_standby'", 10)
+  ASSERT_FALSE(pg().wait_for_row("indoubt",
+                                 "SELECT 1 WHERE current_setting('synchronous_standby_names') "
+                                 "= 'absent_standby'",
+                                 10)
                    .empty());
   Notes notes;
   MemoryStore::Options o;
@@ -1065,8 +1070,10 @@ TEST(PostgresStore, ACommitWhoseAnswerIsLostIsLookedUpNotRunAgain) {
     }
   });
   const std::string pid = pg().wait_for_row(
-      "indoubt", "SELECT pid FROM pg_stat_activity WHERE application_name = 'indoubt-writer' "
-                 "AND wait_event = 'SyncRep'", 30);
+      "indoubt",
+      "SELECT pid FROM pg_stat_activity WHERE application_name = 'indoubt-writer' "
+      "AND wait_event = 'SyncRep'",
+      30);
   EXPECT_FALSE(pid.empty()) << "the writer never waited in its COMMIT";
   if (!pid.empty()) pg().sql("indoubt", "SELECT pg_terminate_backend(" + pid + ")");
   no_standby();  // a batch run again would commit at once (and show as -1s)

@@ -333,8 +333,9 @@ class PgStore final : public MemoryStore::Impl {
   }
 
   std::string columns() const {
-    return std::string("id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
-                       "created_at, ") +
+    return std::string(
+               "id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
+               "created_at, ") +
            (version >= 2 ? "robot" : "'' AS robot") +
            (version >= 3 ? ", start_frame, end_frame" : ", NULL AS start_frame, NULL AS end_frame");
   }
@@ -386,8 +387,9 @@ class PgStore final : public MemoryStore::Impl {
       }
       pqxx::work w(c);
       const pqxx::row rev =
-          w.exec1("UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
-                  "RETURNING value, txid_current()");
+          w.exec1(
+              "UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
+              "RETURNING value, txid_current()");
       const int64_t seq = rev[0].as<int64_t>();
       const int64_t xid = rev[1].as<int64_t>();
       std::vector<std::string> keys;
@@ -478,25 +480,29 @@ class PgStore final : public MemoryStore::Impl {
           fmt_a += sep + array_text(frames[i].second->format);
           img_a += sep + array_bytea(frames[i].second->bytes);
         }
-        w.exec_params("INSERT INTO key_frames(episode_id, frame_index, format, image) "
-                      "SELECT * FROM unnest($1::bigint[], $2::integer[], $3::text[], $4::bytea[])",
-                      ids_a + "}", idx_a + "}", fmt_a + "}", img_a + "}");
+        w.exec_params(
+            "INSERT INTO key_frames(episode_id, frame_index, format, image) "
+            "SELECT * FROM unnest($1::bigint[], $2::integer[], $3::text[], $4::bytea[])",
+            ids_a + "}", idx_a + "}", fmt_a + "}", img_a + "}");
       }
       // The change log, the sequence past given ids (ids are never reused) and
       // the followers' notification (sent at commit).
-      w.exec_params("WITH log AS (INSERT INTO changes(seq, episode_id, op) "
-                    "SELECT $1, unnest($2::bigint[]), 'add') "
-                    "SELECT pg_notify($3, $1::text)",
-                    seq, added + "}", std::string(kChannel));
+      w.exec_params(
+          "WITH log AS (INSERT INTO changes(seq, episode_id, op) "
+          "SELECT $1, unnest($2::bigint[]), 'add') "
+          "SELECT pg_notify($3, $1::text)",
+          seq, added + "}", std::string(kChannel));
       if (explicit_ids)
-        w.exec("SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
-               "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
-               "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
+        w.exec(
+            "SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
+            "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
+            "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
       in_doubt = xid;
       in_doubt_ids = ids;
       w.commit();
       return ids;
-    }, &in_doubt);
+    },
+               &in_doubt);
   }
 
   std::optional<Episode> get(int64_t id, bool with_key_frames) override {
@@ -555,8 +561,9 @@ class PgStore final : public MemoryStore::Impl {
       pqxx::work w(c);
       if (w.exec_params("SELECT 1 FROM episodes WHERE id = $1", id).empty()) return false;
       const pqxx::row rev =
-          w.exec1("UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
-                  "RETURNING value, txid_current()");
+          w.exec1(
+              "UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
+              "RETURNING value, txid_current()");
       const int64_t seq = rev[0].as<int64_t>();
       const bool removed = w.exec_params("DELETE FROM episodes WHERE id = $1", id).affected_rows() > 0;
       if (!removed) return false;  // removed meanwhile: roll back the bump
@@ -565,7 +572,8 @@ class PgStore final : public MemoryStore::Impl {
       in_doubt = rev[1].as<int64_t>();
       w.commit();
       return true;
-    }, &in_doubt);
+    },
+               &in_doubt);
   }
 
   int64_t revision() override {
@@ -649,9 +657,10 @@ class PgStore final : public MemoryStore::Impl {
     run([&](pqxx::connection& c) {
       pqxx::work w(c);
       const pqxx::binarystring data(blob.bytes.data(), blob.bytes.size());
-      w.exec_params("INSERT INTO blobs(name, stamp, data) VALUES($1, $2, $3) ON CONFLICT (name) "
-                    "DO UPDATE SET stamp = excluded.stamp, data = excluded.data",
-                    name, blob.stamp, data);
+      w.exec_params(
+          "INSERT INTO blobs(name, stamp, data) VALUES($1, $2, $3) ON CONFLICT (name) "
+          "DO UPDATE SET stamp = excluded.stamp, data = excluded.data",
+          name, blob.stamp, data);
       w.commit();
       return 0;
     });
@@ -674,8 +683,9 @@ class PgStore final : public MemoryStore::Impl {
       const int64_t empty =
           w.exec1("SELECT COUNT(*) FROM key_frames WHERE length(image) = 0")[0].as<int64_t>();
       if (empty > 0) problems.push_back(std::to_string(empty) + " empty key frames");
-      const auto seq = w.exec1("SELECT last_value, (SELECT COALESCE(MAX(id), 0) FROM episodes) "
-                               "FROM episodes_id_seq");
+      const auto seq = w.exec1(
+          "SELECT last_value, (SELECT COALESCE(MAX(id), 0) FROM episodes) "
+          "FROM episodes_id_seq");
       if (seq[1].as<int64_t>() > seq[0].as<int64_t>())
         problems.push_back("the id sequence (" + std::string(seq[0].c_str()) +
                            ") is behind the highest id (" + seq[1].c_str() + ")");
@@ -715,10 +725,11 @@ void migrate(pqxx::transaction_base& w, int from, int target, bool record) {
     if (m.to <= from || m.to > target) continue;
     w.exec(m.sql);
     if (record)
-      w.exec_params("INSERT INTO meta(key, value) VALUES($1, $2) ON CONFLICT (key) DO UPDATE "
-                    "SET value = excluded.value",
-                    "migration/" + std::to_string(m.to),
-                    utc_now_iso() + " from version " + std::to_string(m.to - 1));
+      w.exec_params(
+          "INSERT INTO meta(key, value) VALUES($1, $2) ON CONFLICT (key) DO UPDATE "
+          "SET value = excluded.value",
+          "migration/" + std::to_string(m.to),
+          utc_now_iso() + " from version " + std::to_string(m.to - 1));
   }
   w.exec_params("UPDATE meta SET value = $1 WHERE key = 'schema_version'", std::to_string(target));
 }
@@ -752,9 +763,10 @@ void create_postgres(const MemoryLocator& loc, const MemoryHeader& header, int v
     w.exec(kSchemaV1);
     for (const auto& [k, v] : header_meta(header))
       w.exec_params("INSERT INTO meta(key, value) VALUES($1, $2)", k, v);
-    w.exec_params("INSERT INTO meta(key, value) VALUES('application_id', $1), "
-                  "('schema_version', '1')",
-                  std::string(kApplicationId));
+    w.exec_params(
+        "INSERT INTO meta(key, value) VALUES('application_id', $1), "
+        "('schema_version', '1')",
+        std::string(kApplicationId));
     migrate(w, 1, version, false);
     w.commit();
     return 0;
@@ -774,8 +786,10 @@ std::unique_ptr<MemoryStore::Impl> open_postgres(const MemoryLocator& loc,
   });
   auto app = meta.find("application_id");
   if (app == meta.end() || app->second != kApplicationId)
-    throw Error("'" + loc.display + "' is a PostgreSQL database but not an episodic memory "
-                "(its table meta has no application_id " + kApplicationId + ")");
+    throw Error("'" + loc.display +
+                "' is a PostgreSQL database but not an episodic memory "
+                "(its table meta has no application_id " +
+                kApplicationId + ")");
   auto check_version = [&](int64_t v) {
     if (v < 1 || v > kMemorySchemaVersion)
       throw Error(what + " has schema version " + std::to_string(v) +

@@ -190,8 +190,10 @@ class SqliteStore final : public MemoryStore::Impl {
     return m;
   }
   void set_meta(const std::string& key, const std::string& value) {
-    Stmt s(db, "INSERT INTO meta(key, value) VALUES(?, ?) "
-               "ON CONFLICT(key) DO UPDATE SET value = excluded.value", file);
+    Stmt s(db,
+           "INSERT INTO meta(key, value) VALUES(?, ?) "
+           "ON CONFLICT(key) DO UPDATE SET value = excluded.value",
+           file);
     s.bind(1, key).bind(2, value).step();
   }
   /// Increments meta.revision; returns the new value (the change seq).
@@ -205,8 +207,9 @@ class SqliteStore final : public MemoryStore::Impl {
     s.bind(1, seq).bind(2, id).bind(3, std::string(op)).step();
   }
   std::string columns() const {
-    return std::string("id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
-                       "created_at, ") +
+    return std::string(
+               "id, source, start_s, end_s, clip_id, label, split, model_fingerprint, "
+               "created_at, ") +
            (version >= 2 ? "robot" : "'' AS robot") +
            (version >= 3 ? ", start_frame, end_frame" : ", NULL AS start_frame, NULL AS end_frame");
   }
@@ -513,8 +516,10 @@ std::unique_ptr<MemoryStore::Impl> open_sqlite(const MemoryLocator& loc,
   if (app != kMemoryApplicationId) {
     char buf[16];
     std::snprintf(buf, sizeof(buf), "0x%08llX", static_cast<unsigned long long>(app) & 0xffffffffull);
-    throw Error("'" + s.file + "' is a SQLite database but not an episodic memory "
-                "(application_id " + buf + ", expected 0x4550494D)");
+    throw Error("'" + s.file +
+                "' is a SQLite database but not an episodic memory "
+                "(application_id " +
+                buf + ", expected 0x4550494D)");
   }
   auto check_version = [&](int64_t v) {
     if (v < 1 || v > kMemorySchemaVersion)

@@ -15,9 +15,9 @@ const char* const kFormatName = "episodic-checkpoint";
 
 const std::vector<std::string>& option_fields() {
   static const std::vector<std::string> f = {
-      "name",           "channels",        "image_size",   "frames_in",      "frames_out",
-      "stage_channels", "stage_kernels",   "fc_units",     "encoder_dropout", "decoder_dropout",
-      "latent_noise",   "layer_norm_eps",  "output_activation"};
+      "name", "channels", "image_size", "frames_in", "frames_out",
+      "stage_channels", "stage_kernels", "fc_units", "encoder_dropout", "decoder_dropout",
+      "latent_noise", "layer_norm_eps", "output_activation"};
   return f;
 }
 

@@ -18,9 +18,9 @@ CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(o
   if (options_.decoder_input_norm() == "batch")
     latent_norm = register_module(
         "latent_norm", torch::nn::BatchNorm1d(torch::nn::BatchNorm1dOptions(options_.latent_dim())
-                                                   .affine(false)
-                                                   .momentum(0.05)
-                                                   .eps(1e-5)));
+                                                  .affine(false)
+                                                  .momentum(0.05)
+                                                  .eps(1e-5)));
   set_kernels(kernels_);
 }
 
@@ -121,8 +121,8 @@ torch::Tensor temporal_differences(const torch::Tensor& frames, const torch::Ten
 
 torch::Tensor standardise_frames(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 5, "frames must be [B, T, C, H, W], got " << frames.sizes());
-  const torch::Tensor mu = frames.mean({3, 4}, /*keepdim=*/true);                            // [B,T,C,1,1]
-  const torch::Tensor sd = (frames - mu).pow(2).mean({3, 4}, true).add(1e-6).sqrt();        // [B,T,C,1,1]
+  const torch::Tensor mu = frames.mean({3, 4}, /*keepdim=*/true);                     // [B,T,C,1,1]
+  const torch::Tensor sd = (frames - mu).pow(2).mean({3, 4}, true).add(1e-6).sqrt();  // [B,T,C,1,1]
   return (frames - mu) / sd * sd.mean(1, true) + mu.mean(1, true);
 }
 

@@ -91,8 +91,7 @@ ModelInfo describe_model(const ModelOptions& o) {
           2.0 * 4 * N * N);
     if (g > 0) {
       const int64_t from = N > 0 ? N : F;
-      add(net, "coarse", std::string("linear from ") + (N > 0 ? "colour_lstm, " : "fc_lstm, ") + kxk(g) +
-              " bilinear, + out",
+      add(net, "coarse", std::string("linear from ") + (N > 0 ? "colour_lstm, " : "fc_lstm, ") + kxk(g) + " bilinear, + out",
           {cout, g, g}, from * cout * g * g + cout * g * g, T, 2.0 * from * cout * g * g);
     }
   }

@@ -27,8 +27,8 @@ struct LayerInfo {
   std::string kind;                ///< e.g. "conv 5x5/2 + LN + ReLU + dropout"
   std::vector<int64_t> out_shape;  ///< per frame: {C, H, W}
   int64_t params = 0;
-  int64_t steps = 0;               ///< how often it runs per clip
-  double flops_per_step = 0;       ///< per sample
+  int64_t steps = 0;          ///< how often it runs per clip
+  double flops_per_step = 0;  ///< per sample
 };
 
 struct ModelInfo {

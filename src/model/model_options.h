@@ -24,14 +24,14 @@ namespace episodic {
 /// checkpoint stores these. Field defaults are the paper network (paper-128).
 struct ModelOptions {
   TORCH_ARG(std::string, name) = "paper-128";
-  TORCH_ARG(int64_t, channels) = 3;       ///< C of the input frames
-  TORCH_ARG(int64_t, image_size) = 128;   ///< H = W
-  TORCH_ARG(int64_t, frames_in) = 5;      ///< frames read by the encoder / reconstructed
-  TORCH_ARG(int64_t, frames_out) = 5;     ///< frames predicted
+  TORCH_ARG(int64_t, channels) = 3;      ///< C of the input frames
+  TORCH_ARG(int64_t, image_size) = 128;  ///< H = W
+  TORCH_ARG(int64_t, frames_in) = 5;     ///< frames read by the encoder / reconstructed
+  TORCH_ARG(int64_t, frames_out) = 5;    ///< frames predicted
   /// Per stage (conv block + ConvLSTM): channels and kernel size, bottom-up.
   TORCH_ARG(std::vector<int64_t>, stage_channels) = std::vector<int64_t>{32, 32, 32, 64, 64};
   TORCH_ARG(std::vector<int64_t>, stage_kernels) = std::vector<int64_t>{5, 5, 3, 3, 3};
-  TORCH_ARG(int64_t, fc_units) = 1000;    ///< fc-LSTM units; latent = 2 * fc_units
+  TORCH_ARG(int64_t, fc_units) = 1000;  ///< fc-LSTM units; latent = 2 * fc_units
   TORCH_ARG(double, encoder_dropout) = 0.1;
   TORCH_ARG(double, decoder_dropout) = 0.15;
   TORCH_ARG(double, latent_noise) = 0.1;  ///< σ of N(0,σ²) added to V in training

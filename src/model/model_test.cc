@@ -549,7 +549,8 @@ TEST(CompositeModel, TinyPresetOverfitsOneClip) {
   // A structured clip: a bright square moving right over a dark background.
   torch::Tensor clip = torch::full({1, 10, 3, 16, 16}, 0.1);
   for (int t = 0; t < 10; ++t) clip.index_put_({0, t, torch::indexing::Slice(), torch::indexing::Slice(5, 10),
-                                                torch::indexing::Slice(t, t + 5)}, 0.9);
+                                                torch::indexing::Slice(t, t + 5)},
+                                               0.9);
   torch::Tensor in = clip.narrow(1, 0, 5), fut = clip.narrow(1, 5, 5);
   torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-2));
   double first = 0, last = 0;

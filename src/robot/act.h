@@ -63,12 +63,12 @@ struct ActRequest {
 
 /// The episode the motion is learnt from.
 struct ActEpisode {
-  std::string source;                  ///< video file or frame folder
-  std::optional<double> start_s, end_s;///< its segment, when it has one
-  std::optional<int64_t> id;           ///< memory id (recalled episodes only)
+  std::string source;                    ///< video file or frame folder
+  std::optional<double> start_s, end_s;  ///< its segment, when it has one
+  std::optional<int64_t> id;             ///< memory id (recalled episodes only)
   std::string label, clip_id;
-  std::optional<double> score;         ///< recall similarity
-  int frames_read = 0;                 ///< frames decoded for tracking
+  std::optional<double> score;  ///< recall similarity
+  int frames_read = 0;          ///< frames decoded for tracking
   double fps = 0;
 };
 

@@ -40,7 +40,14 @@ class ActCli : public ::testing::Test {
     dir_ = new fs::path(tmp_->path);
     episodic::testing::save_random_model(*dir_ / "tiny.pt", 0);
 
-    struct Ep { const char* name; const char* label; testing::Action action; cv::Point2d from, to; cv::Scalar tint; unsigned seed; };
+    struct Ep {
+      const char* name;
+      const char* label;
+      testing::Action action;
+      cv::Point2d from, to;
+      cv::Scalar tint;
+      unsigned seed;
+    };
     const Ep eps[] = {
         {"push_right", "pushing right", testing::Action::kTranslate, {30, 70}, {96, 56}, {0, 60, 0}, 11},
         {"lift", "lifting", testing::Action::kLift, {}, {}, {60, 0, 0}, 12},

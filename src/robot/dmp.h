@@ -41,9 +41,9 @@ namespace episodic::robot {
 
 /// A trajectory sampled at times t: y is [T, D] row-major (y[k*D + d]).
 struct TimedPath {
-  int dims = 0;              ///< D
-  std::vector<double> t;     ///< [T] seconds, strictly increasing
-  std::vector<double> y;     ///< [T, D]
+  int dims = 0;           ///< D
+  std::vector<double> t;  ///< [T] seconds, strictly increasing
+  std::vector<double> y;  ///< [T, D]
 
   int size() const { return static_cast<int>(t.size()); }
   double at(int k, int d) const { return y[static_cast<size_t>(k) * dims + d]; }
@@ -118,9 +118,9 @@ class Dmp {
   int dims_ = 0;
   double tau_ = 0, alpha_x_ = 0, mean_dt_ = 0;
   std::vector<double> y0_, g_;
-  std::vector<double> c_, h_;             // basis centres and widths
-  std::vector<std::vector<double>> w_;    // [D][N]
-  std::vector<char> scaled_;              // [D]
+  std::vector<double> c_, h_;           // basis centres and widths
+  std::vector<std::vector<double>> w_;  // [D][N]
+  std::vector<char> scaled_;            // [D]
 };
 
 /// Root-mean-square distance between two paths of one dimension count,

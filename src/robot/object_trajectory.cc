@@ -41,9 +41,13 @@ std::vector<LabelStats> label_stats(const cv::Mat& mask, const cv::Mat& labels, 
     for (int x = 0; x < mask.cols; ++x) {
       if (!m[x]) continue;
       LabelStats& s = a[l[x]];
-      s.n += 1; s.sx += x; s.sy += y;
-      s.x0 = std::min(s.x0, x); s.x1 = std::max(s.x1, x);
-      s.y0 = std::min(s.y0, y); s.y1 = std::max(s.y1, y);
+      s.n += 1;
+      s.sx += x;
+      s.sy += y;
+      s.x0 = std::min(s.x0, x);
+      s.x1 = std::max(s.x1, x);
+      s.y0 = std::min(s.y0, y);
+      s.y1 = std::max(s.y1, y);
     }
   }
   return a;
@@ -250,7 +254,10 @@ class Detector {
     std::vector<Track> tracks;
     const double gate = opt_.max_jump_frac * diag_;
     for (int f = 0; f < static_cast<int>(blobs.size()); ++f) {
-      struct Pair { double d; int t, b; };
+      struct Pair {
+        double d;
+        int t, b;
+      };
       std::vector<Pair> pairs;
       for (int t = 0; t < static_cast<int>(tracks.size()); ++t) {
         const int gap = f - tracks[t].last_frame;
@@ -362,12 +369,22 @@ std::vector<cv::Rect> boxes_for_exclusion(const Track& t, const std::vector<std:
   const cv::Rect before = end_box(t.hits.front().first), after = end_box(t.hits.back().first);
   int prev = -1;
   for (int f = 0; f < n; ++f) {
-    if (known[f] >= 0) { prev = f; out[f] = inflate(blobs[f][known[f]].box); continue; }
+    if (known[f] >= 0) {
+      prev = f;
+      out[f] = inflate(blobs[f][known[f]].box);
+      continue;
+    }
     int next = f + 1;
     while (next < n && known[next] < 0) ++next;
     if (prev < 0 && next >= n) continue;
-    if (prev < 0) { out[f] = before; continue; }
-    if (next >= n) { out[f] = after; continue; }
+    if (prev < 0) {
+      out[f] = before;
+      continue;
+    }
+    if (next >= n) {
+      out[f] = after;
+      continue;
+    }
     const double a = static_cast<double>(f - prev) / (next - prev);
     const cv::Rect& p = blobs[prev][known[prev]].box;
     const cv::Rect& q = blobs[next][known[next]].box;
@@ -393,7 +410,7 @@ struct ColourModel {
 inline int colour_bin(const uint8_t* p) { return (p[0] >> 5) << 6 | (p[1] >> 5) << 3 | (p[2] >> 5); }
 
 ColourModel learn_colour_model(const std::vector<cv::Mat>& frames, const Detector& det, const cv::Mat& bg,
-                             const Track& track, const std::vector<std::vector<Blob>>& blobs) {
+                               const Track& track, const std::vector<std::vector<Blob>>& blobs) {
   std::vector<double> ho(512, 0.0), hb(512, 0.0);
   const size_t step = std::max<size_t>(1, track.hits.size() / 24);
   const cv::Rect all(0, 0, frames[0].cols, frames[0].rows);
@@ -401,7 +418,8 @@ ColourModel learn_colour_model(const std::vector<cv::Mat>& frames, const Detecto
     const auto [f, b] = track.hits[k];
     const cv::Rect box = blobs[f][b].box;
     const cv::Rect outer = cv::Rect(box.x - box.width / 2 - 2, box.y - box.height / 2 - 2,
-                                    2 * box.width + 4, 2 * box.height + 4) & all;
+                                    2 * box.width + 4, 2 * box.height + 4) &
+                           all;
     const cv::Mat mask = det.foreground(f, bg);
     for (int y = 0; y < frames[f].rows; ++y) {
       const uint8_t* p = frames[f].ptr<uint8_t>(y);
@@ -438,7 +456,7 @@ ColourModel learn_colour_model(const std::vector<cv::Mat>& frames, const Detecto
 // The object-coloured blob of `frame` with the largest area within `gate`
 // of `near`; nullopt if none.
 std::optional<Blob> colour_blob(const cv::Mat& frame, const ColourModel& model, cv::Point2d near,
-                               double gate, double min_area, int group_px) {
+                                double gate, double min_area, int group_px) {
   cv::Mat mask(frame.size(), CV_8U);
   for (int y = 0; y < frame.rows; ++y) {
     const uint8_t* p = frame.ptr<uint8_t>(y);
@@ -633,7 +651,11 @@ std::vector<cv::Point2d> track_positions(const Track& track, const Blobs& blobs,
   for (auto [f, b] : track.hits) at[f] = b;
   int prev = -1;
   for (int f = 0; f < n; ++f) {
-    if (at[f] >= 0) { prev = f; near[f] = blobs[f][at[f]].c; continue; }
+    if (at[f] >= 0) {
+      prev = f;
+      near[f] = blobs[f][at[f]].c;
+      continue;
+    }
     int next = f + 1;
     while (next < n && at[next] < 0) ++next;
     if (prev < 0) near[f] = blobs[next][at[next]].c;
@@ -701,7 +723,10 @@ void fill_gaps(const std::vector<cv::Mat>& frames, const Detector& det, const Tr
                const std::vector<char>& reliable, std::vector<TrajectoryPoint>& pts) {
   const int n = static_cast<int>(frames.size());
   for (int f = 0; f < n;) {
-    if (reliable[f]) { ++f; continue; }
+    if (reliable[f]) {
+      ++f;
+      continue;
+    }
     int e = f;
     while (e < n && !reliable[e]) ++e;  // gap [f, e)
     std::vector<int> order;

@@ -91,21 +91,21 @@ struct TrajectoryOptions {
 
 /// How a point of the trajectory was obtained.
 enum class PointSource {
-  kDetected,  ///< from the object's foreground blob in this frame
-  kTracked,   ///< from the tracker across a gap in the detections
+  kDetected,      ///< from the object's foreground blob in this frame
+  kTracked,       ///< from the tracker across a gap in the detections
   kInterpolated,  ///< between the detections around a gap the tracker did not bridge
-  kHeld,      ///< nothing found; the last known position is repeated
+  kHeld,          ///< nothing found; the last known position is repeated
 };
 const char* to_string(PointSource s);
 
 /// The object in one frame.
 struct TrajectoryPoint {
-  int frame = 0;             ///< index into the frames
-  double t = 0.0;            ///< seconds since the first frame (frame / fps)
-  cv::Point2d center;        ///< centroid of the object's pixels (box centre if tracked)
-  cv::Rect2d box;            ///< bounding box
-  double area = 0.0;         ///< foreground pixels of the object (0 if not detected)
-  double confidence = 0.0;   ///< [0,1]: 1 a clean detection, 0.5 tracked, 0.4 interpolated, 0 held
+  int frame = 0;            ///< index into the frames
+  double t = 0.0;           ///< seconds since the first frame (frame / fps)
+  cv::Point2d center;       ///< centroid of the object's pixels (box centre if tracked)
+  cv::Rect2d box;           ///< bounding box
+  double area = 0.0;        ///< foreground pixels of the object (0 if not detected)
+  double confidence = 0.0;  ///< [0,1]: 1 a clean detection, 0.5 tracked, 0.4 interpolated, 0 held
   PointSource source = PointSource::kHeld;
 };
 

@@ -34,9 +34,9 @@ struct SalientObjectOptions {
 };
 
 struct SceneObject {
-  cv::Point2d center;  ///< centroid of the blob, pixels
-  cv::Rect2d box;      ///< bounding box, pixels
-  double contrast = 0; ///< mean Lab distance of the blob to the background
+  cv::Point2d center;   ///< centroid of the blob, pixels
+  cv::Rect2d box;       ///< bounding box, pixels
+  double contrast = 0;  ///< mean Lab distance of the blob to the background
 };
 
 /// image: CV_8UC3 BGR (or CV_8UC1), at least 8x8. std::nullopt when no blob

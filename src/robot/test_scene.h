@@ -22,11 +22,14 @@
 
 namespace episodic::robot::testing {
 
-enum class Action { kTranslate, kLift, kApproach, kRotate };
+enum class Action { kTranslate,
+                    kLift,
+                    kApproach,
+                    kRotate };
 
 struct SceneSpec {
   Action action = Action::kTranslate;
-  int size = 128;        ///< frame width = height
+  int size = 128;  ///< frame width = height
   int frames = 48;
   bool distractor = false;
   /// Frames at the start during which the object rests (part of `frames`).
@@ -48,9 +51,9 @@ struct SceneSpec {
 };
 
 struct Scene {
-  std::vector<cv::Mat> frames;       ///< CV_8UC3 BGR
-  std::vector<cv::Point2d> truth;    ///< object centre per frame, pixels
-  std::vector<cv::Size2d> sizes;     ///< object size per frame
+  std::vector<cv::Mat> frames;     ///< CV_8UC3 BGR
+  std::vector<cv::Point2d> truth;  ///< object centre per frame, pixels
+  std::vector<cv::Size2d> sizes;   ///< object size per frame
 };
 
 /// 0 -> 0, 1 -> 1, zero velocity and acceleration at both ends.

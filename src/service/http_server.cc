@@ -29,7 +29,7 @@ namespace {
 // ---- metrics ---------------------------------------------------------------
 
 constexpr std::array<double, 12> kBuckets = {0.001, 0.0025, 0.005, 0.01, 0.025, 0.05,
-                                             0.1,   0.25,   0.5,   1.0,  2.5,   10.0};
+                                             0.1, 0.25, 0.5, 1.0, 2.5, 10.0};
 
 struct EndpointStats {
   std::map<int, int64_t> by_status;
@@ -271,7 +271,7 @@ class Params {
   std::map<std::string, std::vector<std::string>> values_;
 };
 
-const std::set<std::string> kRecallParams = {"top",   "metric", "pca",   "score_threshold",
+const std::set<std::string> kRecallParams = {"top", "metric", "pca", "score_threshold",
                                              "offset", "label", "source", "robot", "since",
                                              "until", "group_by"};
 const std::set<std::string> kListParams = {"offset", "limit", "label", "source", "robot", "since", "until"};
@@ -305,12 +305,7 @@ json episode_json(const Episode& e, int key_frames) {
   const std::string base = "/v1/episodes/" + std::to_string(e.id);
   json k = json::array();
   for (int i = 0; i < key_frames; ++i) k.push_back(base + "/frames/" + std::to_string(i) + ".png");
-  return {{"id", e.id},           {"label", e.label},
-          {"source", e.source},   {"clip_id", e.clip_id},
-          {"split", e.split},     {"start_s", opt_num(e.start_s)},
-          {"end_s", opt_num(e.end_s)}, {"created_at", e.created_at},
-          {"robot", e.robot},     {"url", base},
-          {"key_frames", k}};
+  return {{"id", e.id}, {"label", e.label}, {"source", e.source}, {"clip_id", e.clip_id}, {"split", e.split}, {"start_s", opt_num(e.start_s)}, {"end_s", opt_num(e.end_s)}, {"created_at", e.created_at}, {"robot", e.robot}, {"url", base}, {"key_frames", k}};
 }
 
 json match_json(const RecallMatch& m) {
@@ -376,7 +371,9 @@ std::vector<float> latent_from(const json& v) {
   return out;
 }
 
-enum class Access { kOpen, kRead, kWrite };
+enum class Access { kOpen,
+                    kRead,
+                    kWrite };
 
 struct Route {
   std::string name;
@@ -488,108 +485,102 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
 
   // ---- routes ----
   svr.Get("/", wrap({"page", Access::kOpen}, [&](auto&, auto& res, auto&, auto&) {
-    res.set_content(web_page_html(), "text/html; charset=utf-8");
-  }));
+            res.set_content(web_page_html(), "text/html; charset=utf-8");
+          }));
   svr.Get("/health", wrap({"health", Access::kOpen}, [&](auto&, auto& res, auto&, auto&) {
-    send_json(res, 200, {{"status", "ok"}});
-  }));
+            send_json(res, 200, {{"status", "ok"}});
+          }));
   svr.Get("/ready", wrap({"ready", Access::kOpen}, [&](auto&, auto& res, auto&, auto&) {
-    std::lock_guard<std::mutex> lk(service_mu);
-    if (!service) {
-      send_json(res, 503, {{"ready", false}, {"error", load_error}});
-      return;
-    }
-    send_json(res, 200, {{"ready", true}, {"episodes", service->episodes()}});
-  }));
+            std::lock_guard<std::mutex> lk(service_mu);
+            if (!service) {
+              send_json(res, 503, {{"ready", false}, {"error", load_error}});
+              return;
+            }
+            send_json(res, 200, {{"ready", true}, {"episodes", service->episodes()}});
+          }));
   svr.Get("/metrics", wrap({"metrics", Access::kRead}, [&](auto&, auto& res, auto&, auto&) {
-    std::shared_ptr<MemoryService> s;
-    {
-      std::lock_guard<std::mutex> lk(service_mu);
-      s = service;
-    }
-    res.set_content(metrics.text(s.get()), "text/plain; version=0.0.4");
-  }));
+            std::shared_ptr<MemoryService> s;
+            {
+              std::lock_guard<std::mutex> lk(service_mu);
+              s = service;
+            }
+            res.set_content(metrics.text(s.get()), "text/plain; version=0.0.4");
+          }));
   svr.Get("/v1/openapi.json", wrap({"openapi", Access::kOpen}, [&](auto&, auto& res, auto&, auto&) {
-    res.set_content(openapi_json(), "application/json");
-  }));
+            res.set_content(openapi_json(), "application/json");
+          }));
   svr.Get("/v1/memory", wrap({"memory", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
-    Params q(req, {}, nullptr);
-    auto s = svc();
-    const MemoryHeader& h = s->header();
-    send_json(res, 200,
-              {{"episodes", s->episodes()}, {"latent_dim", h.latent_dim},
-               {"model", {{"name", h.model_name}, {"fingerprint", h.model_fingerprint},
-                          {"checkpoint", s->model_checkpoint()}}},
-               {"frames_in", h.frames_in}, {"frames_out", h.frames_out},
-               {"image_size", h.image_size}, {"index_bytes", s->index_bytes()},
-               {"max_upload_mb", o.max_upload_mb}, {"max_batch", o.max_batch}});
-  }));
+            Params q(req, {}, nullptr);
+            auto s = svc();
+            const MemoryHeader& h = s->header();
+            send_json(res, 200,
+                      {{"episodes", s->episodes()}, {"latent_dim", h.latent_dim}, {"model", {{"name", h.model_name}, {"fingerprint", h.model_fingerprint}, {"checkpoint", s->model_checkpoint()}}}, {"frames_in", h.frames_in}, {"frames_out", h.frames_out}, {"image_size", h.image_size}, {"index_bytes", s->index_bytes()}, {"max_upload_mb", o.max_upload_mb}, {"max_batch", o.max_batch}});
+          }));
 
   svr.Post("/v1/recall", wrap({"recall", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
-    auto s = svc();
-    if (is_json(req)) {
-      const json body = parse_body(req);
-      const RecallParams p = recall_params(Params(req, kRecallParams, &body));
-      if (!body.contains("latent")) throw bad("a JSON recall needs 'latent' (or upload a file)");
-      send_json(res, 200, result_json(s->recall_latent(latent_from(body["latent"]), p, gone), p));
-      return;
-    }
-    const RecallParams p = recall_params(Params(req, kRecallParams, nullptr));
-    const Upload u = one_upload(req, tmp);
-    json j = result_json(s->recall_upload(u, p, gone), p);
-    j["query"] = {{"kind", u.kind_name()}, {"bytes", u.bytes}};
-    send_json(res, 200, j);
-  }));
+             auto s = svc();
+             if (is_json(req)) {
+               const json body = parse_body(req);
+               const RecallParams p = recall_params(Params(req, kRecallParams, &body));
+               if (!body.contains("latent")) throw bad("a JSON recall needs 'latent' (or upload a file)");
+               send_json(res, 200, result_json(s->recall_latent(latent_from(body["latent"]), p, gone), p));
+               return;
+             }
+             const RecallParams p = recall_params(Params(req, kRecallParams, nullptr));
+             const Upload u = one_upload(req, tmp);
+             json j = result_json(s->recall_upload(u, p, gone), p);
+             j["query"] = {{"kind", u.kind_name()}, {"bytes", u.bytes}};
+             send_json(res, 200, j);
+           }));
 
   svr.Post("/v1/recall/batch", wrap({"recall_batch", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
-    auto s = svc();
-    std::vector<std::vector<float>> latents;
-    RecallParams p;
-    if (is_json(req)) {
-      const json body = parse_body(req);
-      p = recall_params(Params(req, kRecallParams, &body));
-      if (!body.contains("queries") || !body["queries"].is_array())
-        throw bad("a JSON batch needs 'queries': [{\"latent\": [...]}, ...]");
-      for (const auto& q : body["queries"]) {
-        if (!q.is_object() || !q.contains("latent") || q.size() != 1)
-          throw bad("each query is {\"latent\": [...]}");
-        latents.push_back(latent_from(q["latent"]));
-      }
-    } else {
-      p = recall_params(Params(req, kRecallParams, nullptr));
-      if (!req.is_multipart_form_data()) throw bad("send JSON latents or multipart 'file' parts");
-      auto [a, b] = req.files.equal_range("file");
-      int i = 0;
-      for (auto it = a; it != b; ++it) {
-        const fs::path d = tmp / std::to_string(i++);
-        fs::create_directories(d);
-        latents.push_back(s->encode_upload(Upload::from_bytes(it->second.content, it->second.filename, d), gone));
-      }
-    }
-    if (latents.empty()) throw bad("the batch holds no query");
-    if (static_cast<int>(latents.size()) > o.max_batch)
-      throw ServiceError(413, "too_large", "the batch holds " + std::to_string(latents.size()) +
-                                               " queries; at most " + std::to_string(o.max_batch));
-    json out = json::array();
-    for (const auto& r : s->recall_batch(latents, p, gone)) out.push_back(result_json(r, p));
-    send_json(res, 200, {{"results", out}});
-  }));
+             auto s = svc();
+             std::vector<std::vector<float>> latents;
+             RecallParams p;
+             if (is_json(req)) {
+               const json body = parse_body(req);
+               p = recall_params(Params(req, kRecallParams, &body));
+               if (!body.contains("queries") || !body["queries"].is_array())
+                 throw bad("a JSON batch needs 'queries': [{\"latent\": [...]}, ...]");
+               for (const auto& q : body["queries"]) {
+                 if (!q.is_object() || !q.contains("latent") || q.size() != 1)
+                   throw bad("each query is {\"latent\": [...]}");
+                 latents.push_back(latent_from(q["latent"]));
+               }
+             } else {
+               p = recall_params(Params(req, kRecallParams, nullptr));
+               if (!req.is_multipart_form_data()) throw bad("send JSON latents or multipart 'file' parts");
+               auto [a, b] = req.files.equal_range("file");
+               int i = 0;
+               for (auto it = a; it != b; ++it) {
+                 const fs::path d = tmp / std::to_string(i++);
+                 fs::create_directories(d);
+                 latents.push_back(s->encode_upload(Upload::from_bytes(it->second.content, it->second.filename, d), gone));
+               }
+             }
+             if (latents.empty()) throw bad("the batch holds no query");
+             if (static_cast<int>(latents.size()) > o.max_batch)
+               throw ServiceError(413, "too_large", "the batch holds " + std::to_string(latents.size()) + " queries; at most " + std::to_string(o.max_batch));
+             json out = json::array();
+             for (const auto& r : s->recall_batch(latents, p, gone)) out.push_back(result_json(r, p));
+             send_json(res, 200, {{"results", out}});
+           }));
 
   svr.Get("/v1/episodes", wrap({"episodes_list", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
-    Params q(req, kListParams, nullptr);
-    ListParams p;
-    p.offset = q.integer("offset", 0, 0, int64_t{1} << 40);
-    p.limit = q.integer("limit", 50, 1, 1000);
-    p.label = q.all("label");
-    if (auto v = q.one("source")) p.source_prefix = *v;
-    if (auto v = q.one("robot")) p.robot = *v;
-    if (auto v = q.one("since")) p.since = *v;
-    if (auto v = q.one("until")) p.until = *v;
-    const EpisodePage page = svc()->list(p);
-    json a = json::array();
-    for (const auto& m : page.episodes) a.push_back(episode_json(m.episode, m.key_frames));
-    send_json(res, 200, {{"total", page.total}, {"offset", p.offset}, {"limit", p.limit}, {"episodes", a}});
-  }));
+            Params q(req, kListParams, nullptr);
+            ListParams p;
+            p.offset = q.integer("offset", 0, 0, int64_t{1} << 40);
+            p.limit = q.integer("limit", 50, 1, 1000);
+            p.label = q.all("label");
+            if (auto v = q.one("source")) p.source_prefix = *v;
+            if (auto v = q.one("robot")) p.robot = *v;
+            if (auto v = q.one("since")) p.since = *v;
+            if (auto v = q.one("until")) p.until = *v;
+            const EpisodePage page = svc()->list(p);
+            json a = json::array();
+            for (const auto& m : page.episodes) a.push_back(episode_json(m.episode, m.key_frames));
+            send_json(res, 200, {{"total", page.total}, {"offset", p.offset}, {"limit", p.limit}, {"episodes", a}});
+          }));
 
   auto id_of = [](const httplib::Request& req) -> int64_t {
     try {
@@ -603,154 +594,152 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
   };
 
   svr.Get(R"(/v1/episodes/(\d+))", wrap({"episode", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
-    Params q(req, {"latent"}, nullptr);
-    const bool with_latent = q.one("latent").value_or("false") == "true";
-    const int64_t id = id_of(req);
-    auto s = svc();
-    auto e = s->get(id, with_latent, true);
-    if (!e) throw unknown(id);
-    json j = episode_json(*e, static_cast<int>(e->key_frames.size()));
-    j["model_fingerprint"] = e->model_fingerprint;
-    j["metadata"] = nullptr;
-    const json m = s->metadata(id);
-    if (m.is_object() && m.contains("metadata")) j["metadata"] = m["metadata"];
-    if (with_latent) j["latent"] = e->latent;
-    send_json(res, 200, j);
-  }));
+            Params q(req, {"latent"}, nullptr);
+            const bool with_latent = q.one("latent").value_or("false") == "true";
+            const int64_t id = id_of(req);
+            auto s = svc();
+            auto e = s->get(id, with_latent, true);
+            if (!e) throw unknown(id);
+            json j = episode_json(*e, static_cast<int>(e->key_frames.size()));
+            j["model_fingerprint"] = e->model_fingerprint;
+            j["metadata"] = nullptr;
+            const json m = s->metadata(id);
+            if (m.is_object() && m.contains("metadata")) j["metadata"] = m["metadata"];
+            if (with_latent) j["latent"] = e->latent;
+            send_json(res, 200, j);
+          }));
 
   svr.Get(R"(/v1/episodes/(\d+)/frames/(\d+)\.png)", wrap({"episode_frame", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
-    Params q(req, {}, nullptr);
-    const int64_t id = id_of(req);
-    int k = -1;
-    try {
-      k = std::stoi(req.matches[2].str());
-    } catch (...) {
-    }
-    auto png = svc()->key_frame_png(id, k);
-    if (!png) throw ServiceError(404, "unknown_frame", "episode " + std::to_string(id) + " has no key frame " + req.matches[2].str());
-    res.set_header("Cache-Control", "max-age=3600");
-    res.set_content(*png, "image/png");
-  }));
+            Params q(req, {}, nullptr);
+            const int64_t id = id_of(req);
+            int k = -1;
+            try {
+              k = std::stoi(req.matches[2].str());
+            } catch (...) {
+            }
+            auto png = svc()->key_frame_png(id, k);
+            if (!png) throw ServiceError(404, "unknown_frame", "episode " + std::to_string(id) + " has no key frame " + req.matches[2].str());
+            res.set_header("Cache-Control", "max-age=3600");
+            res.set_content(*png, "image/png");
+          }));
 
   svr.Delete(R"(/v1/episodes/(\d+))", wrap({"episode_delete", Access::kWrite}, [&](auto& req, auto& res, auto&, auto&) {
-    Params q(req, {}, nullptr);
-    const int64_t id = id_of(req);
-    if (!svc()->remove(id)) throw unknown(id);
-    send_json(res, 200, {{"removed", id}});
-  }));
+               Params q(req, {}, nullptr);
+               const int64_t id = id_of(req);
+               if (!svc()->remove(id)) throw unknown(id);
+               send_json(res, 200, {{"removed", id}});
+             }));
 
   svr.Post("/v1/episodes", wrap({"memorize", Access::kWrite}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
-    auto s = svc();
-    Params q(req, {"label", "source", "clip_id", "start_s", "end_s", "metadata"}, nullptr);
-    std::vector<std::pair<std::string, std::string>> files;  // filename, bytes
-    if (req.is_multipart_form_data()) {
-      auto [a, b] = req.files.equal_range("file");
-      for (auto it = a; it != b; ++it) files.push_back({it->second.filename, it->second.content});
-    } else if (!req.body.empty()) {
-      files.push_back({"", req.body});
-    }
-    if (files.empty()) throw bad("no clip: send multipart 'file' parts (or the raw body)");
-    if (static_cast<int>(files.size()) > o.max_batch)
-      throw ServiceError(413, "too_large", "at most " + std::to_string(o.max_batch) + " clips per request");
-    const auto sources = q.all("source");
-    if (!sources.empty() && sources.size() != files.size())
-      throw bad("give one 'source' per file (" + std::to_string(files.size()) + "), or none");
-    json meta = nullptr;
-    if (auto m = q.one("metadata")) {
-      meta = json::parse(*m, nullptr, false);
-      if (meta.is_discarded() || !meta.is_object())
-        throw ServiceError(400, "malformed_json", "'metadata' must be a JSON object");
-    }
-    const auto start = q.number("start_s"), end = q.number("end_s");
-    if (start && end && *end <= *start) throw bad("end_s must be after start_s");
-    std::vector<NewUpload> ups;
-    for (size_t i = 0; i < files.size(); ++i) {
-      const fs::path d = tmp / std::to_string(i);
-      fs::create_directories(d);
-      NewUpload u;
-      u.upload = Upload::from_bytes(files[i].second, files[i].first, d);
-      u.label = q.one("label").value_or("");
-      if (!sources.empty()) u.source = sources[i];
-      u.clip_id = q.one("clip_id").value_or("");
-      u.start_s = start;
-      u.end_s = end;
-      u.metadata = meta;
-      ups.push_back(std::move(u));
-    }
-    const auto items = s->memorize(ups, gone);
-    json a = json::array();
-    bool any = false;
-    for (const auto& it : items) {
-      a.push_back({{"id", it.id}, {"stored", it.stored}, {"source", it.source},
-                   {"url", "/v1/episodes/" + std::to_string(it.id)}});
-      any = any || it.stored;
-    }
-    send_json(res, any ? 201 : 200, {{"episodes", a}, {"memory_episodes", s->episodes()}});
-  }));
+             auto s = svc();
+             Params q(req, {"label", "source", "clip_id", "start_s", "end_s", "metadata"}, nullptr);
+             std::vector<std::pair<std::string, std::string>> files;  // filename, bytes
+             if (req.is_multipart_form_data()) {
+               auto [a, b] = req.files.equal_range("file");
+               for (auto it = a; it != b; ++it) files.push_back({it->second.filename, it->second.content});
+             } else if (!req.body.empty()) {
+               files.push_back({"", req.body});
+             }
+             if (files.empty()) throw bad("no clip: send multipart 'file' parts (or the raw body)");
+             if (static_cast<int>(files.size()) > o.max_batch)
+               throw ServiceError(413, "too_large", "at most " + std::to_string(o.max_batch) + " clips per request");
+             const auto sources = q.all("source");
+             if (!sources.empty() && sources.size() != files.size())
+               throw bad("give one 'source' per file (" + std::to_string(files.size()) + "), or none");
+             json meta = nullptr;
+             if (auto m = q.one("metadata")) {
+               meta = json::parse(*m, nullptr, false);
+               if (meta.is_discarded() || !meta.is_object())
+                 throw ServiceError(400, "malformed_json", "'metadata' must be a JSON object");
+             }
+             const auto start = q.number("start_s"), end = q.number("end_s");
+             if (start && end && *end <= *start) throw bad("end_s must be after start_s");
+             std::vector<NewUpload> ups;
+             for (size_t i = 0; i < files.size(); ++i) {
+               const fs::path d = tmp / std::to_string(i);
+               fs::create_directories(d);
+               NewUpload u;
+               u.upload = Upload::from_bytes(files[i].second, files[i].first, d);
+               u.label = q.one("label").value_or("");
+               if (!sources.empty()) u.source = sources[i];
+               u.clip_id = q.one("clip_id").value_or("");
+               u.start_s = start;
+               u.end_s = end;
+               u.metadata = meta;
+               ups.push_back(std::move(u));
+             }
+             const auto items = s->memorize(ups, gone);
+             json a = json::array();
+             bool any = false;
+             for (const auto& it : items) {
+               a.push_back({{"id", it.id}, {"stored", it.stored}, {"source", it.source}, {"url", "/v1/episodes/" + std::to_string(it.id)}});
+               any = any || it.stored;
+             }
+             send_json(res, any ? 201 : 200, {{"episodes", a}, {"memory_episodes", s->episodes()}});
+           }));
 
   auto send_frames = [](httplib::Response& res, const EncodedFrames& f) {
     res.set_content(f.bytes, f.content_type.c_str());
   };
   svr.Post(R"(/v1/episodes/(\d+)/reconstruct)", wrap({"reconstruct", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto&) {
-    Params q(req, {"format"}, nullptr);
-    send_frames(res, svc()->reconstruct(id_of(req), q.one("format").value_or("png"), gone));
-  }));
+             Params q(req, {"format"}, nullptr);
+             send_frames(res, svc()->reconstruct(id_of(req), q.one("format").value_or("png"), gone));
+           }));
   svr.Post("/v1/predict", wrap({"predict", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
-    Params q(req, {"format", "id"}, nullptr);
-    const std::string format = q.one("format").value_or("png");
-    if (q.one("id")) {
-      send_frames(res, svc()->predict(q.integer("id", 0, 0, INT64_MAX), nullptr, format, gone));
-      return;
-    }
-    const Upload u = one_upload(req, tmp);
-    send_frames(res, svc()->predict(std::nullopt, &u, format, gone));
-  }));
+             Params q(req, {"format", "id"}, nullptr);
+             const std::string format = q.one("format").value_or("png");
+             if (q.one("id")) {
+               send_frames(res, svc()->predict(q.integer("id", 0, 0, INT64_MAX), nullptr, format, gone));
+               return;
+             }
+             const Upload u = one_upload(req, tmp);
+             send_frames(res, svc()->predict(std::nullopt, &u, format, gone));
+           }));
   svr.Post("/v1/act", wrap({"act", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
-    Params q(req, {"object", "object_box", "pca"}, nullptr);
-    ActParams p;
-    if (auto v = q.numbers("object", 2); !v.empty()) p.object = std::array<double, 2>{v[0], v[1]};
-    if (auto v = q.numbers("object_box", 4); !v.empty())
-      p.object_box = std::array<double, 4>{v[0], v[1], v[2], v[3]};
-    if (p.object && p.object_box) throw bad("give object or object_box, not both");
-    p.pca = q.one("pca").value_or("none");
-    const Upload u = one_upload(req, tmp);
-    json j = svc()->act(u, p, gone);
-    j["picture"] = "data:image/png;base64," + base64(j["picture_png"].get<std::string>());
-    j.erase("picture_png");
-    send_json(res, 200, j);
-  }));
+             Params q(req, {"object", "object_box", "pca"}, nullptr);
+             ActParams p;
+             if (auto v = q.numbers("object", 2); !v.empty()) p.object = std::array<double, 2>{v[0], v[1]};
+             if (auto v = q.numbers("object_box", 4); !v.empty())
+               p.object_box = std::array<double, 4>{v[0], v[1], v[2], v[3]};
+             if (p.object && p.object_box) throw bad("give object or object_box, not both");
+             p.pca = q.one("pca").value_or("none");
+             const Upload u = one_upload(req, tmp);
+             json j = svc()->act(u, p, gone);
+             j["picture"] = "data:image/png;base64," + base64(j["picture_png"].get<std::string>());
+             j.erase("picture_png");
+             send_json(res, 200, j);
+           }));
 
   svr.Get("/v1/events", wrap({"events", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
-    Params q(req, {"after"}, nullptr);
-    auto s = svc();
-    if (event_streams.fetch_add(1) >= o.max_event_streams) {
-      --event_streams;
-      throw ServiceError(503, "too_many_streams", "at most " + std::to_string(o.max_event_streams) +
-                                                      " event streams at once");
-    }
-    int64_t after = q.integer("after", -1, -1, INT64_MAX);
-    if (after < 0) s->wait_events(INT64_MAX, 0, &after);  // only what happens from now on
-    res.set_header("Cache-Control", "no-cache");
-    res.set_chunked_content_provider(
-        "text/event-stream",
-        [s, after](size_t, httplib::DataSink& sink) mutable {
-          int64_t last = after;
-          const std::string hello = ": episodic events\n\n";
-          if (!sink.write(hello.data(), hello.size())) return false;
-          while (sink.is_writable()) {
-            auto ev = s->wait_events(last, 1000, &last);
-            std::string out;
-            for (const auto& e : ev) {
-              const json d = {{"seq", e.seq}, {"type", e.type}, {"ids", e.ids}, {"episodes", e.episodes}};
-              out += "id: " + std::to_string(e.seq) + "\nevent: " + e.type + "\ndata: " + d.dump() + "\n\n";
+            Params q(req, {"after"}, nullptr);
+            auto s = svc();
+            if (event_streams.fetch_add(1) >= o.max_event_streams) {
+              --event_streams;
+              throw ServiceError(503, "too_many_streams", "at most " + std::to_string(o.max_event_streams) + " event streams at once");
             }
-            if (out.empty()) out = ": keep-alive\n\n";
-            if (!sink.write(out.data(), out.size())) return false;
-          }
-          return false;
-        },
-        [&event_streams](bool) { --event_streams; });
-  }));
+            int64_t after = q.integer("after", -1, -1, INT64_MAX);
+            if (after < 0) s->wait_events(INT64_MAX, 0, &after);  // only what happens from now on
+            res.set_header("Cache-Control", "no-cache");
+            res.set_chunked_content_provider(
+                "text/event-stream",
+                [s, after](size_t, httplib::DataSink& sink) mutable {
+                  int64_t last = after;
+                  const std::string hello = ": episodic events\n\n";
+                  if (!sink.write(hello.data(), hello.size())) return false;
+                  while (sink.is_writable()) {
+                    auto ev = s->wait_events(last, 1000, &last);
+                    std::string out;
+                    for (const auto& e : ev) {
+                      const json d = {{"seq", e.seq}, {"type", e.type}, {"ids", e.ids}, {"episodes", e.episodes}};
+                      out += "id: " + std::to_string(e.seq) + "\nevent: " + e.type + "\ndata: " + d.dump() + "\n\n";
+                    }
+                    if (out.empty()) out = ": keep-alive\n\n";
+                    if (!sink.write(out.data(), out.size())) return false;
+                  }
+                  return false;
+                },
+                [&event_streams](bool) { --event_streams; });
+          }));
 
   svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req,
                                                                 httplib::Response& res) {

@@ -50,11 +50,11 @@ struct Searcher {
 // The memory as one consistent read: published once, then immutable (the
 // searcher cache is filled lazily under its own mutex).
 struct Snapshot {
-  int64_t seq = 0;                // the memory's change_seq() it holds
+  int64_t seq = 0;  // the memory's change_seq() it holds
   std::string stamp;
   std::vector<Episode> episodes;  // ascending id, no latents / key frames
   std::unordered_map<int64_t, size_t> row;
-  LatentTable table;              // same rows as episodes
+  LatentTable table;  // same rows as episodes
 
   mutable std::mutex mu;
   mutable std::map<std::string, std::shared_ptr<const Searcher>> searchers;
@@ -101,7 +101,8 @@ struct Snapshot {
           if (classes.size() < 2)
             throw ServiceError(400, "bad_parameter",
                                "pca class-mean needs labelled episodes of at least 2 classes; the "
-                               "memory has " + std::to_string(classes.size()));
+                               "memory has " +
+                                   std::to_string(classes.size()));
           s->pca = Pca::fit_class_mean(x, labels, spec.components);
         }
       }
@@ -344,7 +345,7 @@ struct MemoryService::Impl {
     added.erase(std::unique(added.begin(), added.end()), added.end());
     for (int64_t id : added) {
       auto e = poll_store->get(id, false);
-      if (!e || removed.count(id)) continue;  // removed again later in the log
+      if (!e || removed.count(id)) continue;                                   // removed again later in the log
       if (!s->episodes.empty() && id < s->episodes.back().id) return nullptr;  // out of order: reload
       s->table.ids.push_back(id);
       s->table.labels.push_back(e->label);
@@ -593,8 +594,8 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
     d.store.set(std::move(st));
   }
   d.uploads = !d.opt.uploads_dir.empty() ? d.opt.uploads_dir
-              : where.is_file()           ? fs::path(d.db.string() + ".uploads")
-                                          : fs::path("episodic-uploads");
+              : where.is_file()          ? fs::path(d.db.string() + ".uploads")
+                                         : fs::path("episodic-uploads");
   fs::path ckpt = d.opt.model;
   if (ckpt.empty()) {
     ckpt = d.header.model_checkpoint;
@@ -778,8 +779,9 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
       e.source = u.source.empty() ? kept.string() : u.source;
       e.start_s = u.start_s;
       e.end_s = u.end_s;
-      e.clip_id = !u.clip_id.empty() ? u.clip_id
-                  : !u.upload.filename.empty() ? u.upload.filename : u.upload.hash;
+      e.clip_id = !u.clip_id.empty()           ? u.clip_id
+                  : !u.upload.filename.empty() ? u.upload.filename
+                                               : u.upload.hash;
       e.label = u.label;
       e.latent = std::move(latents[i]);
       e.key_frames = make_key_frames(clips[i], kf);

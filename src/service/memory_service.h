@@ -102,29 +102,29 @@ struct ServiceOptions {
 
 /// What a recall keeps and how it ranks (POST /v1/recall's options).
 struct RecallParams {
-  int64_t top = 3;               ///< matches returned, 1..1000
-  std::string metric = "cosine"; ///< cosine (higher is better) or euclidean (lower)
-  std::string pca = "none";      ///< none | K | class-mean:K (fitted on the memory)
+  int64_t top = 3;                        ///< matches returned, 1..1000
+  std::string metric = "cosine";          ///< cosine (higher is better) or euclidean (lower)
+  std::string pca = "none";               ///< none | K | class-mean:K (fitted on the memory)
   std::optional<double> score_threshold;  ///< cosine: score >= t; euclidean: distance <= t
-  int64_t offset = 0;            ///< matches skipped before `top` (paging)
-  std::vector<std::string> label;  ///< keep only these labels (any of them)
-  std::string source_prefix;     ///< keep only sources starting with this
-  std::string robot;             ///< keep only episodes this robot or site recorded
-  std::string since, until;      ///< keep created_at in [since, until] (ISO 8601 prefixes)
-  bool group_by_source = false;  ///< at most one match (the best) per source
+  int64_t offset = 0;                     ///< matches skipped before `top` (paging)
+  std::vector<std::string> label;         ///< keep only these labels (any of them)
+  std::string source_prefix;              ///< keep only sources starting with this
+  std::string robot;                      ///< keep only episodes this robot or site recorded
+  std::string since, until;               ///< keep created_at in [since, until] (ISO 8601 prefixes)
+  bool group_by_source = false;           ///< at most one match (the best) per source
 };
 
 struct RecallMatch {
-  int rank = 0;       ///< 1-based, after offset
+  int rank = 0;  ///< 1-based, after offset
   float score = 0;
-  Episode episode;    ///< without latent and key frames
-  int key_frames = 0; ///< number of stored key frames
+  Episode episode;     ///< without latent and key frames
+  int key_frames = 0;  ///< number of stored key frames
 };
 
 struct RecallResult {
   std::vector<RecallMatch> matches;
-  int64_t searched = 0;      ///< episodes in the snapshot searched
-  std::string stamp;         ///< the memory's content stamp the recall saw
+  int64_t searched = 0;  ///< episodes in the snapshot searched
+  std::string stamp;     ///< the memory's content stamp the recall saw
 };
 
 /// Filters of GET /v1/episodes.
@@ -135,7 +135,7 @@ struct ListParams {
 };
 
 struct EpisodePage {
-  int64_t total = 0;   ///< episodes passing the filters
+  int64_t total = 0;                  ///< episodes passing the filters
   std::vector<RecallMatch> episodes;  ///< score unused
 };
 
@@ -143,10 +143,10 @@ struct EpisodePage {
 struct NewUpload {
   Upload upload;
   std::string label;
-  std::string source;           ///< empty = the saved upload's path
-  std::string clip_id;          ///< empty = the upload's file name
+  std::string source;   ///< empty = the saved upload's path
+  std::string clip_id;  ///< empty = the upload's file name
   std::optional<double> start_s, end_s;
-  nlohmann::json metadata;      ///< free JSON object, stored with the episode
+  nlohmann::json metadata;  ///< free JSON object, stored with the episode
 };
 
 struct MemorizeItem {
@@ -157,10 +157,10 @@ struct MemorizeItem {
 
 /// A memorise or remove seen by the service (its own or another process').
 struct MemoryEvent {
-  int64_t seq = 0;             ///< increasing from 1
-  std::string type;            ///< "memorised" or "removed"
+  int64_t seq = 0;   ///< increasing from 1
+  std::string type;  ///< "memorised" or "removed"
   std::vector<int64_t> ids;
-  int64_t episodes = 0;        ///< episodes in the memory afterwards
+  int64_t episodes = 0;  ///< episodes in the memory afterwards
 };
 
 /// A decoded sequence of frames, encoded for the answer.

@@ -121,7 +121,8 @@ TEST_F(Serve, HealthMetricsOpenApiAndPage) {
   EXPECT_EQ(m->status, 200);
   EXPECT_NE(m->body.find("episodic_memory_episodes " + std::to_string(clips)), std::string::npos) << m->body;
   EXPECT_NE(m->body.find("episodic_http_requests_total{endpoint=\"episodes_list\",status=\"200\"} 1"),
-            std::string::npos) << m->body;
+            std::string::npos)
+      << m->body;
   EXPECT_NE(m->body.find("episodic_http_request_duration_seconds_count{endpoint=\"health\"} 1"),
             std::string::npos);
   EXPECT_NE(m->body.find("episodic_index_bytes "), std::string::npos);
@@ -390,7 +391,8 @@ TEST_F(Serve, MemoriseBrowseReconstructPredictAndEvents) {
     std::lock_guard<std::mutex> lk(mu);
     EXPECT_NE(stream.find("event: memorised\ndata: {\"episodes\":" + std::to_string(clips + 1) +
                           ",\"ids\":[" + std::to_string(id) + "]"),
-              std::string::npos) << stream;
+              std::string::npos)
+        << stream;
     EXPECT_NE(stream.find("event: removed"), std::string::npos) << stream;
   }
   reader.join();
@@ -767,7 +769,8 @@ TEST_F(Serve, ARequestWhoseClientLeavesStops) {
   }
   EXPECT_NE(m.find("episodic_http_cancelled_total 1"), std::string::npos) << m;
   EXPECT_NE(m.find("episodic_http_requests_total{endpoint=\"recall_batch\",status=\"499\"} 1"),
-            std::string::npos) << m;
+            std::string::npos)
+      << m;
 }
 
 }  // namespace

@@ -97,8 +97,7 @@ void extract_frames(const std::string& bytes, const std::string& what, const fs:
                                " MiB");
       data.append(buf, static_cast<size_t>(n));
     }
-    std::ofstream(folder / base, std::ios::binary).write(data.data(),
-                                                          static_cast<std::streamsize>(data.size()));
+    std::ofstream(folder / base, std::ios::binary).write(data.data(), static_cast<std::streamsize>(data.size()));
     ++frames;
   }
   if (frames == 0)
@@ -135,8 +134,9 @@ Upload Upload::from_bytes(const std::string& bytes, const std::string& filename,
     u.kind = kFrames, u.extension = "tar.gz";
   } else {
     throw ServiceError(415, "unsupported_media",
-                       what + " is not a video (webm, mp4, avi), image (png, jpg, bmp) or "
-                              "frames archive (tar, tar.gz, zip); its first bytes are " +
+                       what +
+                           " is not a video (webm, mp4, avi), image (png, jpg, bmp) or "
+                           "frames archive (tar, tar.gz, zip); its first bytes are " +
                            first_bytes_hex(bytes));
   }
   const fs::path file = dir / ("upload-" + u.hash + "." + u.extension);

@@ -37,7 +37,9 @@ class TempDir {
 };
 
 struct Upload {
-  enum Kind { kVideo, kImage, kFrames } kind = kVideo;
+  enum Kind { kVideo,
+              kImage,
+              kFrames } kind = kVideo;
   /// The file (video, image) or folder (frames) to read.
   std::filesystem::path path;
   /// The name the client gave (for messages and clip ids), may be empty.

@@ -71,7 +71,8 @@ TEST(WebPage, RecallThroughThePageInHeadlessChromium) {
                           " " + scene.string();
   const std::string out = run("timeout 120 sh -c '" + cmd + "'", &code);
   std::printf("%s", out.c_str());
-  EXPECT_EQ(code, 0) << out << "\nserver log:\n" << read_file(s.log);
+  EXPECT_EQ(code, 0) << out << "\nserver log:\n"
+                     << read_file(s.log);
   EXPECT_NE(out.find("page test: ok"), std::string::npos);
   EXPECT_TRUE(fs::exists(shot));
   std::error_code ec;

@@ -43,27 +43,30 @@
 
 namespace episodic {
 
-enum class SourceKind { kFile, kFolder, kCamera, kStream };
+enum class SourceKind { kFile,
+                        kFolder,
+                        kCamera,
+                        kStream };
 
 /// "file", "folder", "camera", "stream".
 const char* source_kind_name(SourceKind k);
 
 struct StreamOptions {
-  int width = 128, height = 128;   ///< output frame size (the model's input size)
-  bool center_crop = false;        ///< crop the centred square before resizing
-  double folder_fps = 12.0;        ///< frame rate of a frame folder
+  int width = 128, height = 128;  ///< output frame size (the model's input size)
+  bool center_crop = false;       ///< crop the centred square before resizing
+  double folder_fps = 12.0;       ///< frame rate of a frame folder
   /// Treat the source as live (real time, ring buffer, reconnects) even when
   /// it is a regular file (e.g. a file still being written).
   bool force_live = false;
-  size_t buffer_frames = 64;       ///< ring buffer of a live source
-  double reconnect_timeout_s = 20; ///< live: give up after this long without a frame
+  size_t buffer_frames = 64;        ///< ring buffer of a live source
+  double reconnect_timeout_s = 20;  ///< live: give up after this long without a frame
   double backoff_initial_s = 0.25, backoff_max_s = 4.0;
-  double skip_until_s = 0;         ///< resume: frames before this time are skipped
+  double skip_until_s = 0;  ///< resume: frames before this time are skipped
 };
 
 struct StreamFrame {
-  double t = 0;        ///< seconds (see above)
-  int64_t index = 0;   ///< frame number in the source
+  double t = 0;              ///< seconds (see above)
+  int64_t index = 0;         ///< frame number in the source
   std::vector<uint8_t> rgb;  ///< [H, W, 3] RGB at the options' size
 };
 
@@ -77,7 +80,9 @@ struct StreamStats {
 
 class FrameSource {
  public:
-  enum class Next { kFrame, kTimeout, kEnd };
+  enum class Next { kFrame,
+                    kTimeout,
+                    kEnd };
 
   static SourceKind classify(const std::string& source);
 

@@ -52,17 +52,17 @@
 namespace episodic {
 
 struct WatchOptions {
-  std::string cut = "window";    ///< "window" or "surprise"
-  double window_s = 3.0;         ///< episode (window) length; the probe length for "surprise"
-  double stride_s = 0;           ///< window mode: 0 = half the window
+  std::string cut = "window";  ///< "window" or "surprise"
+  double window_s = 3.0;       ///< episode (window) length; the probe length for "surprise"
+  double stride_s = 0;         ///< window mode: 0 = half the window
   SurpriseOptions surprise;
-  double probe_step_s = 0.25;    ///< surprise mode: seconds between probes
-  StreamOptions stream;          ///< width/height/center_crop are set from the model
+  double probe_step_s = 0.25;  ///< surprise mode: seconds between probes
+  StreamOptions stream;        ///< width/height/center_crop are set from the model
   bool center_crop = false;
   KeyFrameOptions key_frames;
-  int batch = 8;                 ///< episodes (probes) encoded together
-  std::string label;             ///< label stored with every episode ("" = none)
-  std::string robot;             ///< robot or site recording the stream (provenance; "" = unknown)
+  int batch = 8;      ///< episodes (probes) encoded together
+  std::string label;  ///< label stored with every episode ("" = none)
+  std::string robot;  ///< robot or site recording the stream (provenance; "" = unknown)
   bool recall = false;
   RecallOptions recall_options;
   bool progress = true;
@@ -75,26 +75,26 @@ struct WatchOptions {
 
 struct WatchEpisode {
   std::string source;
-  Segment segment;               ///< on the stream axis (seconds)
-  double start_s = 0, end_s = 0; ///< as stored (UNIX time for a live source)
+  Segment segment;                         ///< on the stream axis (seconds)
+  double start_s = 0, end_s = 0;           ///< as stored (UNIX time for a live source)
   int64_t start_frame = 0, end_frame = 0;  ///< frames [start, end) of the source
-  int64_t id = -1;               ///< new episode id; -1 when it was already stored
-  std::vector<Match> matches;    ///< with opt.recall
+  int64_t id = -1;                         ///< new episode id; -1 when it was already stored
+  std::vector<Match> matches;              ///< with opt.recall
 };
 
 struct WatchStats {
-  std::string source;            ///< as stored
-  int64_t frames = 0;            ///< frames delivered by the source
-  int64_t dropped = 0;           ///< frames dropped (live source behind)
+  std::string source;   ///< as stored
+  int64_t frames = 0;   ///< frames delivered by the source
+  int64_t dropped = 0;  ///< frames dropped (live source behind)
   int64_t reconnects = 0;
   int64_t stored = 0, skipped = 0;
-  int64_t too_short = 0;         ///< segments with fewer frames than the model reads
+  int64_t too_short = 0;  ///< segments with fewer frames than the model reads
   int64_t probes = 0;
-  double resumed_from_s = 0;     ///< stream time the run resumed at (0 = start)
-  double stream_s = 0;           ///< seconds of stream covered
+  double resumed_from_s = 0;  ///< stream time the run resumed at (0 = start)
+  double stream_s = 0;        ///< seconds of stream covered
   double wall_s = 0;
-  bool stopped = false;          ///< ended by opt.stop
-  std::string error;             ///< why a file ended early ("" = normally)
+  bool stopped = false;  ///< ended by opt.stop
+  std::string error;     ///< why a file ended early ("" = normally)
   /// Seconds of stream per second of wall time (> 1: faster than real time).
   double real_time_factor() const { return wall_s > 0 ? stream_s / wall_s : 0; }
 };

@@ -62,9 +62,9 @@ std::vector<float> normalised(const float* p, int64_t d) {
 }
 
 struct MemoryView {
-  std::vector<Episode> episodes;            // by id order
+  std::vector<Episode> episodes;                 // by id order
   std::map<int64_t, std::vector<float>> latent;  // normalised
-  Labelled memory;                          // the labelled episodes of memory_split
+  Labelled memory;                               // the labelled episodes of memory_split
 };
 
 MemoryView read_memory(const fs::path& db, const std::string& memory_split) {

@@ -45,10 +45,10 @@ struct WatchScoreOptions {
 };
 
 struct WatchScore {
-  std::string name;              ///< the memory's file stem
-  int64_t sources = 0;           ///< streams scored
+  std::string name;     ///< the memory's file stem
+  int64_t sources = 0;  ///< streams scored
   int64_t episodes = 0;
-  BoundaryScore boundaries;      ///< summed over the streams
+  BoundaryScore boundaries;  ///< summed over the streams
   int64_t recalled = 0, right = 0;
   double right_class_share = 0;  ///< right / recalled
 };

@@ -115,7 +115,7 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   EXPECT_DOUBLE_EQ(*e->start_s, 3.0);
   EXPECT_DOUBLE_EQ(*e->end_s, 5.0);
   EXPECT_EQ(e->key_frames.size(), 3u);
-  EXPECT_EQ(e->robot, "arm-c");  // provenance, as memorize --robot stores it
+  EXPECT_EQ(e->robot, "arm-c");        // provenance, as memorize --robot stores it
   EXPECT_EQ(seen[3].start_frame, 36);  // 12 fps
   EXPECT_EQ(seen[3].end_frame, 60);
   EXPECT_EQ(e->start_frame, std::optional<int64_t>(36));  // stored (schema 3)
@@ -256,7 +256,7 @@ TEST_F(Watch, LiveStreamInRealTimeWithAReconnect) {
   const auto& sum = lines.back();
   ASSERT_EQ(sum["type"], "summary") << sum.dump();
   EXPECT_EQ(sum["reconnects"].get<int>(), 1) << sum.dump();
-  EXPECT_GE(sum["frames"].get<int>(), 60) << sum.dump();  // 2 × 36 frames, a few may be lost at a reconnect
+  EXPECT_GE(sum["frames"].get<int>(), 60) << sum.dump();                        // 2 × 36 frames, a few may be lost at a reconnect
   EXPECT_NEAR(sum["real_time_factor"].get<double>(), 1.0, 0.35) << sum.dump();  // a live source runs in real time
   const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
   int episodes = 0;

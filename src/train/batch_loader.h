@@ -98,9 +98,9 @@ struct LoaderOptions {
 struct Batch {
   int64_t step = 0;
   int64_t epoch = 0;
-  int64_t size = 0;                 ///< clips (= LoaderOptions::batch)
-  std::vector<size_t> indices;      ///< source indices of the clips, in batch order
-  std::vector<uint8_t> rgb;         ///< [size, frames, height, width, 3] RGB
+  int64_t size = 0;             ///< clips (= LoaderOptions::batch)
+  std::vector<size_t> indices;  ///< source indices of the clips, in batch order
+  std::vector<uint8_t> rgb;     ///< [size, frames, height, width, 3] RGB
 };
 
 /// The source positions of the clips rank `rank` reads at global step `step`
@@ -142,8 +142,8 @@ class BatchLoader {
 
   std::mutex mu_;
   std::condition_variable cv_;
-  int64_t next_to_read_;   ///< next step a worker claims
-  int64_t next_to_give_;   ///< next step next() returns
+  int64_t next_to_read_;  ///< next step a worker claims
+  int64_t next_to_give_;  ///< next step next() returns
   std::map<int64_t, Batch> ready_;
   std::map<int64_t, std::vector<size_t>> perms_;  ///< cached epoch permutations
   std::exception_ptr error_;

@@ -110,8 +110,9 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
   std::string backend = opt.backend;
   if (backend == "auto") backend = device.is_cuda() && nccl_available() ? "nccl" : "gloo";
   if (backend == "nccl" && !nccl_available())
-    throw Error("backend 'nccl' asked for, but this build of episodic has no NCCL "
-                "(libtorch without CUDA/NCCL); use --backend gloo");
+    throw Error(
+        "backend 'nccl' asked for, but this build of episodic has no NCCL "
+        "(libtorch without CUDA/NCCL); use --backend gloo");
   if (backend == "nccl" && !device.is_cuda())
     throw Error("backend 'nccl' needs --device cuda");
   backend_ = backend;

@@ -117,7 +117,7 @@ TEST(TrainCli, TwoRanksFromADatasetMatchOneProcessWithTheCombinedBatchAndResume)
       Proc r1 = start(plus(plus(train_args(data, two_r1, 2, steps), extra), {"--rank", "1"}), {},
                       root / ("r1-" + tag + ".log"));
       Proc solo = start(plus(train_args(data, one, 4, steps), resume ? std::vector<std::string>{"--resume"}
-                                                                      : std::vector<std::string>{}),
+                                                                     : std::vector<std::string>{}),
                         {}, root / ("one-" + tag + ".log"));
       wait_for(r0);
       wait_for(r1);
@@ -192,7 +192,9 @@ TEST(TrainCli, AKilledRankStopsTheOtherWithinSecondsNamingIt) {
         for (auto& p : ranks)
           if (p.status < 0) ::kill(p.pid, SIGKILL), wait_for(p);
         if (port_taken(ranks[0]) || port_taken(ranks[1])) continue;
-        FAIL() << "training did not start:\n" << ranks[0].output() << "\n" << ranks[1].output();
+        FAIL() << "training did not start:\n"
+               << ranks[0].output() << "\n"
+               << ranks[1].output();
       }
       Proc& dead = ranks[victim];
       Proc& other = ranks[1 - victim];
@@ -206,7 +208,8 @@ TEST(TrainCli, AKilledRankStopsTheOtherWithinSecondsNamingIt) {
         wait_for(other);
       }
       ASSERT_TRUE(ended) << "rank " << 1 - victim << " still runs 30 s after rank " << victim
-                         << " was killed:\n" << other.output();
+                         << " was killed:\n"
+                         << other.output();
       std::printf("rank %d killed: rank %d stopped %.1f s later\n", victim, 1 - victim, took);
       EXPECT_EQ(other.status, 1);
       const std::string log = other.output();
@@ -245,7 +248,8 @@ TEST(TrainCli, AFailingRankPassesItsErrorToTheOthers) {
     EXPECT_EQ(r1.status, 1) << r1.output();
     EXPECT_NE(r0.output().find("already holds a training run"), std::string::npos) << r0.output();
     EXPECT_NE(r1.output().find("rank 0 of 2 failed: '" + out.string() + "' already holds a training run"),
-              std::string::npos) << r1.output();
+              std::string::npos)
+        << r1.output();
     EXPECT_LT(took, 60) << "the ranks took " << took << " s to stop";
     break;
   }
@@ -268,7 +272,8 @@ TEST(TrainCli, AFailingRankPassesItsErrorToTheOthers) {
     EXPECT_EQ(r0.status, 1) << r0.output();
     EXPECT_EQ(r1.status, 1) << r1.output();
     EXPECT_NE(r0.output().find("rank 1 of 2 failed: rank 1 trains on other clips than rank 0"),
-              std::string::npos) << r0.output();
+              std::string::npos)
+        << r0.output();
     EXPECT_FALSE(fs::exists(RunDir(root / "a" / "run").metrics_path()));
     break;
   }

@@ -60,10 +60,10 @@ std::pair<std::string, Field<S>> field(const char* name, T S::*member) {
 
 const Table<OptimOptions>& optim_table() {
   static const Table<OptimOptions> t = {
-      field("lr", &OptimOptions::lr),       field("lr_decay", &OptimOptions::lr_decay),
+      field("lr", &OptimOptions::lr), field("lr_decay", &OptimOptions::lr_decay),
       field("beta1", &OptimOptions::beta1), field("beta2", &OptimOptions::beta2),
-      field("eps", &OptimOptions::eps),     field("weight_decay", &OptimOptions::weight_decay),
-      field("eta", &OptimOptions::eta),     field("clip_grad_norm", &OptimOptions::clip_grad_norm)};
+      field("eps", &OptimOptions::eps), field("weight_decay", &OptimOptions::weight_decay),
+      field("eta", &OptimOptions::eta), field("clip_grad_norm", &OptimOptions::clip_grad_norm)};
   return t;
 }
 const Table<DataOptions>& data_table() {
@@ -104,7 +104,7 @@ const Table<TrainOptions>& train_table() {
   static const Table<TrainOptions> t = {
       field("preset", &TrainOptions::preset), field("out", &TrainOptions::out),
       field("recipe", &TrainOptions::recipe), field("batch", &TrainOptions::batch),
-      field("seed", &TrainOptions::seed),     field("device", &TrainOptions::device),
+      field("seed", &TrainOptions::seed), field("device", &TrainOptions::device),
       field("resume", &TrainOptions::resume), field("no_dropout", &TrainOptions::no_dropout)};
   return t;
 }

@@ -66,13 +66,13 @@ struct DataOptions {
 
 /// How long to train and how often to report and save.
 struct ScheduleOptions {
-  int64_t steps = 0;      ///< stop at this step (0 = no limit from steps)
-  double epochs = 0;      ///< stop after this many epochs (0 = no limit)
-  double minutes = 0;     ///< stop after this many minutes of this process (0 = none)
-  int64_t log_every = 25;          ///< training metrics line every N steps
-  int64_t val_every = 500;         ///< validation every N steps (and at the end)
-  int64_t checkpoint_every = 1000; ///< checkpoint every N steps (and at the end)
-  int keep_checkpoints = 3;        ///< keep the newest K checkpoints (≥ 1)
+  int64_t steps = 0;                ///< stop at this step (0 = no limit from steps)
+  double epochs = 0;                ///< stop after this many epochs (0 = no limit)
+  double minutes = 0;               ///< stop after this many minutes of this process (0 = none)
+  int64_t log_every = 25;           ///< training metrics line every N steps
+  int64_t val_every = 500;          ///< validation every N steps (and at the end)
+  int64_t checkpoint_every = 1000;  ///< checkpoint every N steps (and at the end)
+  int keep_checkpoints = 3;         ///< keep the newest K checkpoints (≥ 1)
 };
 
 /// Data-parallel training across processes (c10d). The environment variables
@@ -98,10 +98,10 @@ struct TrainOptions {
   /// Training recipe: how a batch becomes inputs, targets and a loss. Recorded
   /// in every checkpoint; a resumed run must use the same one. recipe_names().
   std::string recipe = "paper";
-  int64_t batch = 16;        ///< clips per step and process
-  uint64_t seed = 1;         ///< data order, initial weights, dropout and noise
+  int64_t batch = 16;          ///< clips per step and process
+  uint64_t seed = 1;           ///< data order, initial weights, dropout and noise
   std::string device = "cpu";  ///< "cpu" or "cuda" ("cuda:N")
-  bool resume = false;       ///< continue the newest checkpoint in `out`
+  bool resume = false;         ///< continue the newest checkpoint in `out`
   /// Switches off dropout and latent noise (the model's hyper-parameters are
   /// changed accordingly and recorded). Makes data-parallel runs comparable
   /// sample by sample with a single-process run.

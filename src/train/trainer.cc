@@ -75,8 +75,7 @@ class Trainer {
  public:
   Trainer(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks,
           DataParallel& dp)
-      : opt_(opt), data_(data), hooks_(hooks), run_(opt.out),
-        device_(parse_device(opt.device)), dp_(dp) {}
+      : opt_(opt), data_(data), hooks_(hooks), run_(opt.out), device_(parse_device(opt.device)), dp_(dp) {}
 
   TrainSummary run();
 
@@ -133,7 +132,7 @@ class Trainer {
   std::unique_ptr<Recipe> recipe_;
   std::unique_ptr<MetricsLog> metrics_;
   int64_t step_ = 0;
-  int64_t stats_step_ = -1;  ///< step of the last refresh_latent_statistics()
+  int64_t stats_step_ = -1;      ///< step of the last refresh_latent_statistics()
   double elapsed_before_s_ = 0;  ///< training time of earlier sessions
   Clock::time_point session_start_;
   TrainSummary summary_;
@@ -153,8 +152,9 @@ json Trainer::train_state(int64_t step, int64_t epoch) const {
           {"step", step},
           {"epoch", epoch},
           {"seed", opt_.seed},
-          {"rng", "per step: torch::manual_seed(mix_seed(mix_seed(seed, step), rank)); "
-                  "data order: epoch_permutation(train clips, seed, epoch)"},
+          {"rng",
+           "per step: torch::manual_seed(mix_seed(mix_seed(seed, step), rank)); "
+           "data order: epoch_permutation(train clips, seed, epoch)"},
           {"world_size", dp_.world_size()},
           {"global_batch", opt_.batch * dp_.world_size()},
           {"lr", learning_rate(opt_.optim, step)},
@@ -191,8 +191,7 @@ void Trainer::for_each_batch(const std::vector<size_t>& clips,
 
 void Trainer::diverged(const std::string& what, double value) const {
   throw Error("training diverged: the " + what + " is " + std::to_string(value) + " at step " +
-              std::to_string(step_) + (summary_.checkpoint.empty() ? std::string()
-                                       : " (last checkpoint " + summary_.checkpoint.string() + ")"));
+              std::to_string(step_) + (summary_.checkpoint.empty() ? std::string() : " (last checkpoint " + summary_.checkpoint.string() + ")"));
 }
 void Trainer::refresh_latent_statistics() {
   if (!model_->latent_norm || stats_step_ == step_) return;
@@ -431,11 +430,7 @@ void Trainer::flush_train_window(LossWindow& w, int64_t epoch, double lr, bool t
   const int64_t global_batch = opt_.batch * dp_.world_size();
   summary_.last_train_loss = a[0] / a[3];
   if (metrics_)
-    metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch}, {"lr", lr},
-                      {"loss", a[0] / a[3]}, {"loss_recon", a[1] / a[3]},
-                      {"loss_pred", a[2] / a[3]},
-                      {"clips_per_s", timed && dt > 0 ? w.steps * global_batch / dt : 0.0},
-                      {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
+    metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch}, {"lr", lr}, {"loss", a[0] / a[3]}, {"loss_recon", a[1] / a[3]}, {"loss_pred", a[2] / a[3]}, {"clips_per_s", timed && dt > 0 ? w.steps * global_batch / dt : 0.0}, {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
   w = LossWindow{};
 }
 
@@ -514,8 +509,7 @@ TrainSummary Trainer::run() {
             std::to_string(step_) + " of " + std::to_string(stop_step) +
             "; the results are those of a shorter run (the machine was slower than planned)");
         if (metrics_)
-          metrics_->append({{"kind", "stop"}, {"reason", "minutes"}, {"step", step_}, {"target_steps", stop_step},
-                            {"minutes", opt_.schedule.minutes}});
+          metrics_->append({{"kind", "stop"}, {"reason", "minutes"}, {"step", step_}, {"target_steps", stop_step}, {"minutes", opt_.schedule.minutes}});
       }
       break;
     }
@@ -551,7 +545,8 @@ TrainSummary Trainer::run() {
   }
 
   finish(window, epoch, last_val_step, last_ckpt_step);
-  if (bar) bar->finish(summary_.interrupted ? "stopped by signal" : summary_.time_capped ? "stopped by the minutes cap" : "done");
+  if (bar) bar->finish(summary_.interrupted ? "stopped by signal" : summary_.time_capped ? "stopped by the minutes cap"
+                                                                                         : "done");
   if (dp_.is_main()) {
     save_checkpoint(run_.model_path(), model_);
     summary_.model = run_.model_path();

@@ -58,8 +58,8 @@ struct ValMetrics {
   double loss = 0, loss_recon = 0, loss_pred = 0;  ///< means over clips
   /// PSNR in dB (util/psnr.h: 10·log10(1/MSE) of the clipped output, capped
   /// at kPsnrCap) per clip and frame, mean and std over clips, per frame position.
-  std::vector<double> psnr_recon, psnr_recon_std;        ///< frames_in entries
-  std::vector<double> psnr_pred, psnr_pred_std;          ///< frames_out entries
+  std::vector<double> psnr_recon, psnr_recon_std;  ///< frames_in entries
+  std::vector<double> psnr_pred, psnr_pred_std;    ///< frames_out entries
   /// A constant image of the per-channel mean colour of the input frames,
   /// scored against each of the frames_in + frames_out ground-truth frames.
   std::vector<double> psnr_baseline, psnr_baseline_std;
@@ -69,17 +69,17 @@ struct ValMetrics {
 
 struct TrainSummary {
   std::string preset;
-  int64_t start_step = 0;      ///< step the run started (or resumed) at
-  int64_t final_step = 0;      ///< step reached
-  double minutes = 0;          ///< wall time of this call
-  bool interrupted = false;    ///< stopped by SIGINT/SIGTERM (or StopSignal::request)
+  int64_t start_step = 0;    ///< step the run started (or resumed) at
+  int64_t final_step = 0;    ///< step reached
+  double minutes = 0;        ///< wall time of this call
+  bool interrupted = false;  ///< stopped by SIGINT/SIGTERM (or StopSignal::request)
   /// The minutes cap (TrainSchedule::minutes) stopped training before the
   /// steps it was asked for (target_steps > final_step): the result is that
   /// of a shorter run. Logged, printed and recorded in metrics.jsonl as
   /// {"kind": "stop", "reason": "minutes", "step", "target_steps"}.
   bool time_capped = false;
-  int64_t target_steps = 0;    ///< steps asked for (--steps / --epochs); 0 = none
-  int64_t parameters = 0;      ///< number of model parameters
+  int64_t target_steps = 0;      ///< steps asked for (--steps / --epochs); 0 = none
+  int64_t parameters = 0;        ///< number of model parameters
   double last_train_loss = NAN;  ///< mean of the last logged window
   std::optional<ValMetrics> last_val;
   std::filesystem::path checkpoint;  ///< the newest checkpoint written

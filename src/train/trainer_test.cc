@@ -170,8 +170,7 @@ TEST_F(TrainerTest, SavedModelStandardisesWithItsOwnEncodersStatistics) {
   const auto& train = data_->train_indices();
   std::vector<uint8_t> rgb(src.clip_bytes() * train.size());
   for (size_t k = 0; k < train.size(); ++k) src.read_into(train[k], rgb.data() + src.clip_bytes() * k);
-  torch::Tensor x = torch::from_blob(rgb.data(), {static_cast<int64_t>(train.size()), src.frames(), src.height(),
-                                                  src.width(), 3}, torch::kUInt8)
+  torch::Tensor x = torch::from_blob(rgb.data(), {static_cast<int64_t>(train.size()), src.frames(), src.height(), src.width(), 3}, torch::kUInt8)
                         .permute({0, 1, 4, 2, 3})
                         .to(torch::kFloat32)
                         .div(255.0);
@@ -251,7 +250,8 @@ TEST(Contrastive, ViewKeepsShapeRangeAndTimeOrder) {
   // column of greatest brightness still moves right.
   torch::Tensor x = torch::full({2, 5, 3, 16, 16}, 0.2);
   for (int t = 0; t < 5; ++t) x.index_put_({torch::indexing::Slice(), t, torch::indexing::Slice(), torch::indexing::Slice(5, 10),
-                                            torch::indexing::Slice(2 + 2 * t, 6 + 2 * t)}, 0.9);
+                                            torch::indexing::Slice(2 + 2 * t, 6 + 2 * t)},
+                                           0.9);
   const torch::Tensor v = contrastive_view(x);
   EXPECT_EQ(v.sizes(), x.sizes());
   EXPECT_GE(v.min().item<double>(), 0.0);
@@ -279,7 +279,7 @@ TEST(Contrastive, BackgroundSwapKeepsTheMotionOnAnotherClipsScene) {
   EXPECT_NEAR(s[1][0][0][0][15].item<double>(), 0.2, 1e-6);
   for (int t = 0; t < 5; ++t) {
     // The square's pixel keeps its difference from its own scene (clamped to [0, 1]).
-    EXPECT_NEAR(s[0][t][0][6][2 * t + 1].item<double>(), 1.0, 1e-6) << t;             // 0.9 − 0.2 + 0.6
+    EXPECT_NEAR(s[0][t][0][6][2 * t + 1].item<double>(), 1.0, 1e-6) << t;  // 0.9 − 0.2 + 0.6
     EXPECT_NEAR(s[1][t][0][6][2 * t + 1].item<double>(), 0.9 - 0.6 + 0.2, 1e-6) << t;
   }
   EXPECT_THROW(background_swap(x.narrow(0, 0, 1)), Error);

@@ -21,8 +21,7 @@ std::string format_duration(double s) {
 }
 
 Progress::Progress(std::string label, int64_t total, std::string unit, double log_every_s)
-    : label_(std::move(label)), unit_(std::move(unit)), total_(total),
-      log_every_s_(log_every_s), tty_(stderr_is_tty()) {
+    : label_(std::move(label)), unit_(std::move(unit)), total_(total), log_every_s_(log_every_s), tty_(stderr_is_tty()) {
   start_ = rate_start_ = last_draw_ = std::chrono::steady_clock::now();
   if (tty_) draw(false);
 }

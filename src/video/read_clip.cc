@@ -161,8 +161,9 @@ class AvReader {
     if (st->nb_frames > 0) {
       frames_ = static_cast<double>(st->nb_frames);
     } else if (fps_ > 0) {
-      double d = st->duration != AV_NOPTS_VALUE ? st->duration * tb_
-                 : fmt_->duration != AV_NOPTS_VALUE ? fmt_->duration / double(AV_TIME_BASE) : 0;
+      double d = st->duration != AV_NOPTS_VALUE     ? st->duration * tb_
+                 : fmt_->duration != AV_NOPTS_VALUE ? fmt_->duration / double(AV_TIME_BASE)
+                                                    : 0;
       frames_ = d * fps_;
     }
     return true;
@@ -254,9 +255,9 @@ size_t frame_bytes_bgr(const AVFrame& f) { return static_cast<size_t>(f.width) *
 struct Request {
   SampleOptions opt;
   double start = 0, end = std::numeric_limits<double>::infinity();
-  int first_abs = -1;   // absolute index of the segment's first frame
-  int count = 0;        // frames seen inside the segment
-  bool keep_all = true; // still keeping every frame (under the budget)
+  int first_abs = -1;    // absolute index of the segment's first frame
+  int count = 0;         // frames seen inside the segment
+  bool keep_all = true;  // still keeping every frame (under the budget)
   size_t budget_frames = 0;
   // Candidate intervals [lo_i, hi_i] per output frame for counts near the estimate.
   std::vector<std::pair<int, int>> windows;
@@ -267,7 +268,7 @@ struct Request {
   std::map<int, cv::Mat> kept;
   std::map<int, FramePtr> raw;
   size_t raw_bytes = 0;  // bytes of the decoded frames kept while keep_all
-  std::set<int> exact;          // second pass: exactly these
+  std::set<int> exact;   // second pass: exactly these
   ClipResult result;
   bool done = false;
 

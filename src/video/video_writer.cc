@@ -80,7 +80,8 @@ void encode(const fs::path& tmp, const fs::path& shown, const Clip& clip, const 
   const Codec codec = codec_for(lower(shown.extension().string()));
   if (std::string(codec.encoder) == "libx264" && (clip.width % 2 || clip.height % 2))
     throw fail("H.264 needs an even width and height, got " + std::to_string(clip.width) + "x" +
-                   std::to_string(clip.height) + " (use .webm)", 0);
+                   std::to_string(clip.height) + " (use .webm)",
+               0);
   Encoder e;
   int rc = avformat_alloc_output_context2(&e.oc, nullptr, nullptr, tmp.c_str());
   if (rc < 0 || !e.oc) throw fail("no container for this extension", rc);

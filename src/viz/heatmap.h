@@ -25,8 +25,8 @@
 namespace episodic::viz {
 
 struct HeatmapOptions {
-  std::string title;               ///< drawn above the matrix; empty = none
-  std::string x_label, y_label;    ///< axis titles (e.g. "class")
+  std::string title;             ///< drawn above the matrix; empty = none
+  std::string x_label, y_label;  ///< axis titles (e.g. "class")
   /// Colour range; NaN = the finite min / max of the matrix.
   double v_min = NAN, v_max = NAN;
   /// OpenCV colourmap (cv::COLORMAP_*); default viridis.
@@ -48,10 +48,10 @@ struct HeatmapOptions {
 
 /// Where the cells lie (for tests and annotations).
 struct HeatmapLayout {
-  cv::Rect matrix;         ///< the cells' area
-  int cell_px = 0;         ///< side of one cell
+  cv::Rect matrix;  ///< the cells' area
+  int cell_px = 0;  ///< side of one cell
   bool labels_drawn = false;
-  int tick_step = 1;       ///< when labels are not drawn: index tick spacing
+  int tick_step = 1;  ///< when labels are not drawn: index tick spacing
   double v_min = 0, v_max = 1;
   /// Centre pixel of cell (row, col).
   cv::Point cell_center(int row, int col) const;

@@ -31,7 +31,10 @@ void HtmlReport::markdown(const std::string& text) {
   std::istringstream in(text);
   std::string line;
   std::vector<std::string> block;
-  enum { kNone, kTable, kList, kPara } kind = kNone;
+  enum { kNone,
+         kTable,
+         kList,
+         kPara } kind = kNone;
   auto flush = [&] {
     if (block.empty()) return;
     if (kind == kTable) {
@@ -57,10 +60,23 @@ void HtmlReport::markdown(const std::string& text) {
       continue;
     }
     const std::string l = line.substr(b);
-    if (l.rfind("### ", 0) == 0) { flush(); subsection(l.substr(4)); continue; }
-    if (l.rfind("## ", 0) == 0) { flush(); section(l.substr(3)); continue; }
-    if (l.rfind("# ", 0) == 0) { flush(); body_ += "<h1>" + html_escape(l.substr(2)) + "</h1>\n"; continue; }
-    const auto k = l[0] == '|' ? kTable : l.rfind("- ", 0) == 0 ? kList : kPara;
+    if (l.rfind("### ", 0) == 0) {
+      flush();
+      subsection(l.substr(4));
+      continue;
+    }
+    if (l.rfind("## ", 0) == 0) {
+      flush();
+      section(l.substr(3));
+      continue;
+    }
+    if (l.rfind("# ", 0) == 0) {
+      flush();
+      body_ += "<h1>" + html_escape(l.substr(2)) + "</h1>\n";
+      continue;
+    }
+    const auto k = l[0] == '|' ? kTable : l.rfind("- ", 0) == 0 ? kList
+                                                                : kPara;
     if (k != kind) flush();
     kind = k;
     block.push_back(l);

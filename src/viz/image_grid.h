@@ -36,11 +36,11 @@ struct GridOptions {
   /// Smallest cell side: tiny frames (e.g. 16×16) are scaled up with
   /// nearest-neighbour so they remain visible.
   int min_cell_px = 64;
-  int gap = 4;                            ///< pixels between cells
+  int gap = 4;  ///< pixels between cells
   /// Pixels around the cells; -1 = the original frame: gap on the left and
   /// top, two gaps on the right and bottom.
   int margin = -1;
-  int col_caption_height = 24;            ///< the band of the column captions
+  int col_caption_height = 24;  ///< the band of the column captions
   /// Draw a vertical separator before this column (e.g. between the
   /// reconstructed and the predicted frames); -1 = none.
   int separator_before_col = -1;

@@ -22,13 +22,14 @@
 
 namespace episodic::viz {
 
-enum class LineStyle { kSolid, kDashed };
+enum class LineStyle { kSolid,
+                       kDashed };
 
 /// One named curve.
 struct Series {
-  std::string name;        ///< legend entry; empty = not in the legend
-  std::vector<double> x;   ///< x values, any order is drawn as given
-  std::vector<double> y;   ///< y values, same size as x
+  std::string name;       ///< legend entry; empty = not in the legend
+  std::vector<double> x;  ///< x values, any order is drawn as given
+  std::vector<double> y;  ///< y values, same size as x
   /// Optional half-width of a shaded band around y (e.g. the std over folds
   /// or clips): the band spans y - band .. y + band. Empty = no band.
   std::vector<double> band;
@@ -58,9 +59,9 @@ struct LineChartOptions {
 /// Where the plot area lies and how data map to pixels (for tests and for
 /// callers that annotate a chart).
 struct ChartLayout {
-  cv::Rect plot;                   ///< the plot area in the image
-  double x_min = 0, x_max = 1;     ///< data range of the x axis
-  double y_min = 0, y_max = 1;     ///< data range of the y axis (log10 values when log_y)
+  cv::Rect plot;                ///< the plot area in the image
+  double x_min = 0, x_max = 1;  ///< data range of the x axis
+  double y_min = 0, y_max = 1;  ///< data range of the y axis (log10 values when log_y)
   bool log_y = false;
   /// Pixel position of a data point (x, y in data units, not log).
   cv::Point2d to_pixel(double x, double y) const;

@@ -114,7 +114,7 @@ TEST(LineChart, LogYMapsDecadesEvenlyAndSkipsNonPositive) {
   EXPECT_TRUE(L.log_y);
   const double y1 = L.to_pixel(0, 1.0).y, y2 = L.to_pixel(1, 0.1).y, y3 = L.to_pixel(2, 0.01).y;
   EXPECT_NEAR(y2 - y1, y3 - y2, 1e-6);
-  EXPECT_GT(y3, y1);  // smaller values lower on the image
+  EXPECT_GT(y3, y1);         // smaller values lower on the image
   EXPECT_LE(L.y_min, -2.0);  // log10(0.01), the zero is skipped
 }
 

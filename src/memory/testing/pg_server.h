@@ -85,7 +85,8 @@ class PgServer {
   ~PgServer() {
     if (getpid() != owner_) return;
     std::system((as_user(bin("pg_ctl")) + " -D '" + data().string() +
-                 "' -m immediate -w stop >/dev/null 2>&1").c_str());
+                 "' -m immediate -w stop >/dev/null 2>&1")
+                    .c_str());
     std::error_code ec;
     std::filesystem::remove_all(dir_, ec);
   }
@@ -163,8 +164,7 @@ class PgServer {
                             " -U " + kSuperuser + " -d '" + db + "' -c BEGIN -c 'LOCK TABLE " +
                             table + " IN EXCLUSIVE MODE' -c 'SELECT pg_sleep(600)' >/dev/null 2>&1 &";
     if (std::system(cmd.c_str()) != 0) throw std::runtime_error("cannot start psql: " + cmd);
-    if (wait_for_row(db, "SELECT pid FROM pg_stat_activity WHERE application_name = '" +
-                             std::string(kLockApp) + "' AND wait_event = 'PgSleep'",
+    if (wait_for_row(db, "SELECT pid FROM pg_stat_activity WHERE application_name = '" + std::string(kLockApp) + "' AND wait_event = 'PgSleep'",
                      30)
             .empty())
       throw std::runtime_error("the lock on " + table + " was not taken within 30 s");
