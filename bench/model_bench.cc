@@ -8,9 +8,12 @@
 #include <ATen/Parallel.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
+#include <torch/csrc/autograd/profiler_legacy.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <chrono>
+#include <map>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -62,6 +65,73 @@ double conv_gflops() {
     best = std::max(best, 2.0 * 8 * 1024 * 512 * 512 / seconds_since(t0) / 1e9);
   }
   return best;
+}
+
+// Self CPU time per op (ms) of what f runs, through libtorch's autograd
+// profiler; printed as the `top` heaviest ops.
+template <class F>
+void print_profile(const char* title, int top, const F& f) {
+  namespace prof = torch::autograd::profiler;
+  prof::enableProfilerLegacy(torch::profiler::impl::ProfilerConfig(torch::profiler::impl::ProfilerState::CPU));
+  auto t0 = Clock::now();
+  f();
+  const double wall = seconds_since(t0);
+  auto lists = prof::disableProfilerLegacy();
+  struct Agg {
+    double self_ms = 0;
+    int calls = 0;
+  };
+  std::map<std::string, Agg> agg;
+  double total = 0;
+  for (auto& list : lists) {
+    // Push / pop ranges nest per thread: self = elapsed - children.
+    std::vector<std::pair<const prof::LegacyEvent*, double>> stack;
+    for (auto& e : list) {
+      if (e.kind() == prof::EventKind::PushRange) {
+        stack.emplace_back(&e, 0.0);
+      } else if (e.kind() == prof::EventKind::PopRange && !stack.empty()) {
+        auto [start, child] = stack.back();
+        stack.pop_back();
+        const double ms = start->cpuElapsedUs(e) / 1000.0;
+        Agg& a = agg[start->name()];
+        a.self_ms += ms - child;
+        a.calls += 1;
+        total += ms - child;
+        if (!stack.empty()) stack.back().second += ms;
+      }
+    }
+  }
+  std::vector<std::pair<std::string, Agg>> rows(agg.begin(), agg.end());
+  std::sort(rows.begin(), rows.end(), [](auto& a, auto& b) { return a.second.self_ms > b.second.self_ms; });
+  std::printf("\n%s: %.2f s wall, %.2f s self CPU in ops\n%-44s %10s %7s %7s\n", title, wall, total / 1000.0, "op",
+              "self ms", "%", "calls");
+  for (int i = 0; i < top && i < static_cast<int>(rows.size()); ++i)
+    std::printf("%-44s %10.1f %6.1f%% %7d\n", rows[i].first.c_str(), rows[i].second.self_ms,
+                100.0 * rows[i].second.self_ms / std::max(total, 1e-9), rows[i].second.calls);
+}
+
+// One profiled training step and one profiled encode (each after a warm-up).
+void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int top) {
+  torch::manual_seed(0);
+  episodic::CompositeModel m(o);
+  m->set_kernels(k);
+  torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-4));
+  torch::Tensor clip = torch::rand({batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
+  torch::Tensor tin = clip.narrow(1, 0, o.frames_in()).contiguous();
+  torch::Tensor tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
+  auto step = [&] {
+    opt.zero_grad();
+    episodic::LossParts l = episodic::composite_loss(m->forward(tin), tin, tfut, {});
+    l.total.backward();
+    opt.step();
+  };
+  m->train();
+  step();
+  print_profile((o.name() + " training step").c_str(), top, step);
+  m->eval();
+  torch::NoGradGuard ng;
+  m->encode(tin);
+  print_profile((o.name() + " encode").c_str(), top, [&] { m->encode(tin); });
 }
 
 Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch,
@@ -121,6 +191,7 @@ int main(int argc, char** argv) {
   std::string presets = "paper-128,cpu-64", python = "/usr/bin/python3";
   int batch = 8, threads = 2, steps = 3, reps = 5;
   bool plain = true;
+  int profile = 0;
   app.add_option("--presets", presets, "Comma-separated presets")->capture_default_str();
   app.add_option("--batch", batch, "Clips per batch")->capture_default_str();
   app.add_option("--threads", threads, "Threads for both implementations")->capture_default_str();
@@ -128,8 +199,25 @@ int main(int argc, char** argv) {
   app.add_option("--encode-reps", reps, "Timed encoder batches (after one warm-up)")->capture_default_str();
   app.add_option("--python", python, "Python with torch for the peer ('' = skip)")->capture_default_str();
   app.add_option("--plain", plain, "Also time the C++ plain-op path")->capture_default_str();
+  app.add_option("--profile", profile,
+                 "Instead of timing: profile one training step and one encode of each preset "
+                 "(fused, then plain with --plain), printing this many heaviest ops")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   at::set_num_threads(threads);
+  if (profile > 0) {
+    std::stringstream ps(presets);
+    std::string name;
+    while (std::getline(ps, name, ',')) {
+      std::printf("== %s, c++ fused, batch %d, threads %d\n", name.c_str(), batch, threads);
+      profile_cpp(episodic::preset(name), episodic::KernelOptions(), batch, profile);
+      if (plain) {
+        std::printf("\n== %s, c++ plain ops\n", name.c_str());
+        profile_cpp(episodic::preset(name), episodic::KernelOptions::plain(), batch, profile);
+      }
+    }
+    return 0;
+  }
   std::setvbuf(stdout, nullptr, _IOLBF, 0);
   const double gemm = sgemm_gflops();
   const double conv = conv_gflops();

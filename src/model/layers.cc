@@ -73,6 +73,9 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
     EPISODIC_CHECK(in_channels == 0, "ConvLSTM with " << in_channels << " input channels needs input");
   }
   const int64_t pad = kernel / 2;
+  // Joint only in training mode: for encoding, the all-steps input half is
+  // faster, and an eval-mode latent has the same bits with or without autograd.
+  const bool joint = kernels.joint_gate_conv() && !vector_cell && x_seq.defined() && is_training();
   torch::Tensor wx = in_channels > 0 ? weight.narrow(1, 0, in_channels) : torch::Tensor();
   torch::Tensor wh = weight.narrow(1, in_channels, out_channels);
   if (vector_cell) {
@@ -80,20 +83,30 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
     wh = wh.reshape({4 * out_channels, out_channels});
   } else {
     if (wx.defined()) wx = wx.contiguous();
-    wh = wh.contiguous();
+    if (!joint) wh = wh.contiguous();
   }
-  // Input half of the gate convolution for all steps at once (with the bias).
-  torch::Tensor zx_all;
-  if (x_seq.defined()) {
-    zx_all = vector_cell ? torch::linear(x_seq, wx, bias) : torch::conv2d(x_seq, wx, bias, 1, pad);
+  // Per-step pieces come from split(), not narrow(): split's backward
+  // gathers the T step gradients in one concatenation, whereas T narrows
+  // would each scatter into a zero-filled gradient of the whole sequence.
+  std::vector<torch::Tensor> xs, zxs;
+  if (joint) {
+    xs = x_seq.split(batch, 0);
+  } else if (x_seq.defined()) {
+    // Input half of the gate convolution for all steps at once (with the bias).
+    torch::Tensor zx_all = vector_cell ? torch::linear(x_seq, wx, bias) : torch::conv2d(x_seq, wx, bias, 1, pad);
+    zxs = zx_all.split(batch, 0);
   }
   torch::Tensor c = init.c, h = init.h;
   std::vector<torch::Tensor> hs;
   hs.reserve(steps);
   for (int64_t t = 0; t < steps; ++t) {
-    torch::Tensor zx = zx_all.defined() ? zx_all.narrow(0, t * batch, batch) : torch::Tensor();
+    torch::Tensor zx = zxs.empty() ? torch::Tensor() : zxs[t];
     torch::Tensor zh;
-    if (h.defined()) {
+    if (joint) {
+      // The zero state contributes nothing: the first step sees x alone.
+      zx = h.defined() ? torch::conv2d(torch::cat({xs[t], h}, 1), weight, bias, 1, pad)
+                       : torch::conv2d(xs[t], wx, bias, 1, pad);
+    } else if (h.defined()) {
       // The bias goes with zh only when there is no input half to carry it.
       const torch::Tensor& b = zx.defined() ? torch::Tensor() : bias;
       zh = vector_cell ? torch::linear(h, wh, b) : torch::conv2d(h, wh, b, 1, pad);

@@ -46,10 +46,18 @@ struct KernelOptions {
   /// connected layers as matrix products, instead of ATen's
   /// slow_conv_transpose2d and im2col convolutions.
   TORCH_ARG(bool, fast_convolutions) = true;
+  /// ConvLSTM gate convolution per step over [x_t ; h] with the whole weight
+  /// (one convolution of C_in + C input channels) instead of the input half
+  /// over all T·B frames at once plus the h half per step. On CPU the per-step
+  /// h half (C input channels, batch B) is oneDNN's least efficient shape;
+  /// the joint one reaches about 1.3× its FLOP rate at the paper's sizes.
+  /// Spatial cells in training mode only (vector cells, and eval mode, keep
+  /// the all-steps input half: faster without a backward pass).
+  TORCH_ARG(bool, joint_gate_conv) = true;
 
  public:
   static KernelOptions plain() {
-    return KernelOptions().fused_lstm(false).fused_layer_norm(false).fast_convolutions(false);
+    return KernelOptions().fused_lstm(false).fused_layer_norm(false).fast_convolutions(false).joint_gate_conv(false);
   }
 };
 
