@@ -46,15 +46,7 @@ pid_t spawn_cli(const std::vector<std::string>& args, const fs::path& log) {
   return testing::spawn_episodic(args, log, /*threads=*/1);
 }
 
-int64_t stored(const fs::path& db) {
-  std::error_code ec;
-  if (!fs::exists(db, ec)) return 0;
-  try {
-    return MemoryStore::open(db, {true, 30000}).size();
-  } catch (const Error&) {
-    return 0;  // being created
-  }
-}
+using testing::stored;
 
 std::string read_text(const fs::path& f) {
   std::ifstream in(f);

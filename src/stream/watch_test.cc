@@ -45,15 +45,7 @@ pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
 
 std::string slurp(const fs::path& p) { return testing::read_log(p); }
 
-int64_t stored(const fs::path& db) {
-  std::error_code ec;
-  if (!fs::exists(db, ec)) return 0;
-  try {
-    return MemoryStore::open(db, {true, 30000}).size();
-  } catch (const Error&) {
-    return 0;
-  }
-}
+using testing::stored;
 
 std::set<std::pair<double, double>> segments(const fs::path& db) {
   std::set<std::pair<double, double>> s;

@@ -5,7 +5,8 @@
 //   episodic::write_synth_dataset(episodic::testing::small_synth(root / "synth", 2, 1));
 //   fs::path model = episodic::testing::save_random_model(root / "tiny.pt", /*seed=*/1);
 //
-// Test-only, header-only (the test links episodic_data and episodic_model).
+// Test-only, header-only (the test links episodic_data, episodic_model and
+// episodic_memory).
 #pragma once
 
 #include <torch/torch.h>
@@ -13,8 +14,10 @@
 #include <cstdint>
 #include <filesystem>
 #include <string>
+#include <system_error>
 
 #include "data/synth.h"
+#include "memory/memory_store.h"
 #include "model/checkpoint.h"
 #include "model/composite_model.h"
 #include "model/model_options.h"
@@ -45,6 +48,18 @@ inline std::filesystem::path save_random_model(const std::filesystem::path& path
   CompositeModel m(preset(preset_name));
   save_checkpoint(path, m);
   return path;
+}
+
+/// Episodes in the memory at `db` as a reader sees them now: 0 while the file
+/// does not exist yet or is being created by another process.
+inline int64_t stored(const std::filesystem::path& db) {
+  std::error_code ec;
+  if (!std::filesystem::exists(db, ec)) return 0;
+  try {
+    return MemoryStore::open(db, {true, 30000}).size();
+  } catch (const Error&) {
+    return 0;
+  }
 }
 
 }  // namespace episodic::testing
