@@ -110,56 +110,58 @@ void print_profile(const char* title, int top, const F& f) {
                 100.0 * rows[i].second.self_ms / std::max(total, 1e-9), rows[i].second.calls);
 }
 
-// One profiled training step and one profiled encode (each after a warm-up).
-void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int top) {
-  torch::manual_seed(0);
-  episodic::CompositeModel m(o);
-  m->set_kernels(k);
-  torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-4));
-  torch::Tensor clip = torch::rand({batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
-  torch::Tensor tin = clip.narrow(1, 0, o.frames_in()).contiguous();
-  torch::Tensor tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
-  auto step = [&] {
+// The seeded model, its optimiser and one random clip, shared by the timed
+// and the profiled runs; step() is one training step.
+struct BenchModel {
+  episodic::CompositeModel m;
+  torch::optim::Adam opt;
+  torch::Tensor tin, tfut;
+
+  static episodic::CompositeModel seeded(const episodic::ModelOptions& o) {
+    torch::manual_seed(0);
+    return episodic::CompositeModel(o);
+  }
+  BenchModel(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch)
+      : m(seeded(o)), opt(m->parameters(), torch::optim::AdamOptions(1e-4)) {
+    m->set_kernels(k);
+    torch::Tensor clip = torch::rand({batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
+    tin = clip.narrow(1, 0, o.frames_in()).contiguous();
+    tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
+  }
+  void step() {
     opt.zero_grad();
     episodic::LossParts l = episodic::composite_loss(m->forward(tin), tin, tfut, {});
     l.total.backward();
     opt.step();
-  };
-  m->train();
-  step();
-  print_profile((o.name() + " training step").c_str(), top, step);
-  m->eval();
+  }
+};
+
+// One profiled training step and one profiled encode (each after a warm-up).
+void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int top) {
+  BenchModel b(o, k, batch);
+  b.m->train();
+  b.step();
+  print_profile((o.name() + " training step").c_str(), top, [&] { b.step(); });
+  b.m->eval();
   torch::NoGradGuard ng;
-  m->encode(tin);
-  print_profile((o.name() + " encode").c_str(), top, [&] { m->encode(tin); });
+  b.m->encode(b.tin);
+  print_profile((o.name() + " encode").c_str(), top, [&] { b.m->encode(b.tin); });
 }
 
 Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch,
                 int steps, int reps) {
-  torch::manual_seed(0);
-  episodic::CompositeModel m(o);
-  m->set_kernels(k);
-  torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-4));
-  torch::Tensor clip = torch::rand({batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
-  torch::Tensor tin = clip.narrow(1, 0, o.frames_in()).contiguous();
-  torch::Tensor tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
-  auto step = [&] {
-    opt.zero_grad();
-    episodic::LossParts l = episodic::composite_loss(m->forward(tin), tin, tfut, {});
-    l.total.backward();
-    opt.step();
-  };
+  BenchModel b(o, k, batch);
   Rates r;
-  m->train();
-  step();
+  b.m->train();
+  b.step();
   auto t0 = Clock::now();
-  for (int i = 0; i < steps; ++i) step();
+  for (int i = 0; i < steps; ++i) b.step();
   r.train = batch * steps / seconds_since(t0);
-  m->eval();
+  b.m->eval();
   torch::NoGradGuard ng;
-  m->encode(tin);
+  b.m->encode(b.tin);
   t0 = Clock::now();
-  for (int i = 0; i < reps; ++i) m->encode(tin);
+  for (int i = 0; i < reps; ++i) b.m->encode(b.tin);
   r.encode = batch * reps / seconds_since(t0);
   return r;
 }
