@@ -423,17 +423,33 @@ TEST(CompositeModel, EvalIsDeterministicBitForBitAndTrainingIsNot) {
   EXPECT_FALSE(torch::equal(c.recon, a.recon));  // dropout and latent noise are on
 }
 
+// libtorch on one thread while in scope (the thread count before, after).
+struct OneThread {
+  int before = torch::get_num_threads();
+  OneThread() { torch::set_num_threads(1); }
+  ~OneThread() { torch::set_num_threads(before); }
+};
+
+// One forward pass of the first 5 frames of `clip` with `kernels`, the
+// composite loss against all 10 and its backward pass; the parameters'
+// gradients go to `grads`. A seeded call draws the same dropout and noise.
+ModelOutput forward_and_grads(CompositeModel& m, const torch::Tensor& clip, const KernelOptions& kernels,
+                              std::vector<torch::Tensor>& grads, int64_t seed = -1) {
+  m->set_kernels(kernels);
+  m->zero_grad();
+  if (seed >= 0) torch::manual_seed(seed);
+  ModelOutput out = m->forward(clip.narrow(1, 0, 5));
+  composite_loss(out, clip.narrow(1, 0, 5), clip.narrow(1, 5, 5), {}).total.backward();
+  for (const auto& p : m->parameters()) grads.push_back(p.grad().clone());
+  return out;
+}
+
 TEST(CompositeModel, FusedKernelsMatchPlainOps) {
   // One thread: the float32 sums then run in one fixed order on every run.
   // With several threads the tiny network's gradients differed between runs
   // of this same test by up to 3 % when the machine was busy (its layer norms
   // over a few values amplify rounding), which says nothing about the kernels.
-  const int threads = torch::get_num_threads();
-  torch::set_num_threads(1);
-  struct Restore {
-    int n;
-    ~Restore() { torch::set_num_threads(n); }
-  } restore{threads};
+  OneThread one_thread;
   for (const char* name : {"tiny", "small-32"}) {
     ModelOptions o = preset(name);
     CompositeModel m(o);
@@ -441,13 +457,8 @@ TEST(CompositeModel, FusedKernelsMatchPlainOps) {
     torch::Tensor clip = random_frames(o, 2, 10, 4);
     std::vector<torch::Tensor> grads[2];
     ModelOutput outs[2];
-    for (int v = 0; v < 2; ++v) {
-      m->set_kernels(v == 0 ? KernelOptions() : KernelOptions::plain());
-      m->zero_grad();
-      outs[v] = m->forward(clip.narrow(1, 0, 5));
-      composite_loss(outs[v], clip.narrow(1, 0, 5), clip.narrow(1, 5, 5), {}).total.backward();
-      for (const auto& p : m->parameters()) grads[v].push_back(p.grad().clone());
-    }
+    for (int v = 0; v < 2; ++v)
+      outs[v] = forward_and_grads(m, clip, v == 0 ? KernelOptions() : KernelOptions::plain(), grads[v]);
     // Same maths, float32 sums in another order (and OpenBLAS/oneDNN pick
     // kernels by thread count): agree to the golden tests' 1e-4.
     EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << name;
@@ -459,6 +470,32 @@ TEST(CompositeModel, FusedKernelsMatchPlainOps) {
       // 3.4e-2 (cause of the run-to-run variation not found; alone the test
       // passed every time). A kernel bug shows as differences of order 1.
       const double tol = std::string(name) == "tiny" ? 5e-2 : 1e-3;
+      EXPECT_LT(max_rel(grads[0][i], grads[1][i]), tol) << name << " parameter " << i;
+    }
+  }
+}
+
+TEST(CompositeModel, TrainingModeJointGateConvolutionMatchesTheSplitOne) {
+  // In training mode a spatial ConvLSTM convolves [x_t ; h] per step with the
+  // whole gate weight (KernelOptions::joint_gate_conv); the other way convolves
+  // the input half over all steps and the h half per step. Same maths: with
+  // the same seed (same dropout masks and latent noise) outputs and gradients
+  // agree. One thread, as above.
+  OneThread one_thread;
+  for (const char* name : {"tiny", "small-32"}) {
+    ModelOptions o = preset(name);
+    CompositeModel m(o);
+    m->train();
+    torch::Tensor clip = random_frames(o, 2, 10, 4);
+    std::vector<torch::Tensor> grads[2];
+    ModelOutput outs[2];
+    for (int v = 0; v < 2; ++v)
+      outs[v] = forward_and_grads(m, clip, KernelOptions().joint_gate_conv(v == 0), grads[v], /*seed=*/7);
+    EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << name;
+    EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-4) << name;
+    EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-4) << name;
+    for (size_t i = 0; i < grads[0].size(); ++i) {
+      const double tol = std::string(name) == "tiny" ? 5e-2 : 1e-3;  // as above
       EXPECT_LT(max_rel(grads[0][i], grads[1][i]), tol) << name << " parameter " << i;
     }
   }
