@@ -102,12 +102,13 @@ int main(int argc, char** argv) {
     const int frames = 24 + (i * 13) % 37;  // 24..60 frames
     fs::path p = dir / ("clip" + std::to_string(i) + "_" + std::to_string(frames) + ".webm");
     if (!fs::exists(p)) {
-      std::string cmd = ff +
-                        " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
-                        "-frames:v " +
-                        std::to_string(frames) +
-                        " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" +
-                        p.string() + ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
+      std::string cmd =
+          ff +
+          " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
+          "-frames:v " +
+          std::to_string(frames) +
+          " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" + p.string() +
+          ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
       if (run(cmd) != 0) {
         std::fprintf(stderr, "decode_bench: error: could not make %s with %s\n", p.c_str(), ff.c_str());
         return 1;
@@ -137,20 +138,32 @@ int main(int argc, char** argv) {
     double best = 1e30, best_cpu = 1e30;
   };
   std::vector<Method> methods = {
-      {"episodic read_clip (1 thread)", [&] { for (const auto& f : files) read_clip(f, o); }},
+      {"episodic read_clip (1 thread)",
+       [&] {
+         for (const auto& f : files) read_clip(f, o);
+       }},
       {"episodic read_clip (" + std::to_string(threads) + " clips at once)",
        [&] { parallel_for(files.size(), threads, [&](size_t i) { read_clip(files[i], o); }); }},
-      {"two-pass: count, then decode again", [&] { for (const auto& f : files) two_pass(f, o); }},
+      {"two-pass: count, then decode again",
+       [&] {
+         for (const auto& f : files) two_pass(f, o);
+       }},
       // One ffmpeg process decoding every clip in turn (concat demuxer): its
       // pure decoding rate, without process start-up per clip.
       {"ffmpeg -f null, all clips in one process",
        [&] {
-         if (run(ff + " -nostdin -loglevel error -f concat -safe 0 -i '" + list.string() + "' -f null -") != 0)
+         if (run(ff + " -nostdin -loglevel error -f concat -safe 0 -i '" + list.string() + "' -f null -") !=
+             0)
            throw Error("ffmpeg failed on the concat list " + list.string());
        }},
-      {"ffmpeg -f null, one process per clip", [&] { for (const auto& f : files) ffmpeg_one(f, ""); }},
+      {"ffmpeg -f null, one process per clip",
+       [&] {
+         for (const auto& f : files) ffmpeg_one(f, "");
+       }},
       {"ffmpeg -threads 1 -f null, one process per clip",
-       [&] { for (const auto& f : files) ffmpeg_one(f, "-threads 1 "); }},
+       [&] {
+         for (const auto& f : files) ffmpeg_one(f, "-threads 1 ");
+       }},
   };
   try {
     read_clip(files[0], o);  // warm the page cache and the libraries

@@ -114,8 +114,8 @@ void score_recall(const SearchResult& got, const SearchResult& truth, Row& r) {
 
 // Median latency of single queries (at least 3, until ~budget seconds), and
 // the best of a few runs of one batch of 64.
-void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim, double budget,
-             Row& row, SearchResult* batch_out, bool skip_batch = false) {
+void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim, double budget, Row& row,
+             SearchResult* batch_out, bool skip_batch = false) {
   std::vector<double> t;
   for (int64_t i = 0; i < 64; ++i) {
     const double t0 = now_s();
@@ -177,8 +177,8 @@ int main(int argc, char** argv) {
       else std::printf("quick mode: skipping n = %lld (run without --quick for it)\n", (long long)n);
     sizes = kept;
   }
-  std::printf("index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads\n",
-              (long long)dim, (long long)kCentres, omp_get_max_threads());
+  std::printf("index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads\n", (long long)dim,
+              (long long)kCentres, omp_get_max_threads());
   if (FILE* f = std::fopen("/proc/loadavg", "r")) {
     char buf[128] = {};
     if (std::fgets(buf, sizeof(buf), f)) std::printf("load average at start: %s", buf);
@@ -226,8 +226,7 @@ int main(int argc, char** argv) {
         r.recall1 = agree / 64.0;
       } else {
         r.note = "batch skipped: about " +
-                 std::to_string(static_cast<int>(faiss_batch_s_per_row * static_cast<double>(n))) +
-                 " s";
+                 std::to_string(static_cast<int>(faiss_batch_s_per_row * static_cast<double>(n))) + " s";
       }
       rows.push_back(r);
     }
@@ -262,7 +261,9 @@ int main(int argc, char** argv) {
       const double build_s = now_s() - t0, mb = rss_mb() - m0;
       for (int64_t ef : {int64_t{64}, int64_t{128}}) {
         index.set_ef_search(ef);
-        Row r{n, "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " + std::to_string(ef) + ")",
+        Row r{n,
+              "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " + std::to_string(ef) +
+                  ")",
               "ef_construction " + std::to_string(index.options().ef_construction)};
         r.build_s = build_s;
         r.rss_mb = mb;
@@ -296,9 +297,9 @@ int main(int argc, char** argv) {
       std::snprintf(batch_ms, sizeof(batch_ms), "%.2f", r.batch_ms);
       std::snprintf(batch_qs, sizeof(batch_qs), "%.0f", 64e3 / r.batch_ms);
     }
-    std::printf("| %lld | %s | %.2f | %.0f | %.3f | %.0f | %s | %s | %s | %s | %s |\n",
-                (long long)r.n, r.index.c_str(), r.build_s, r.rss_mb, r.single_ms,
-                1e3 / r.single_ms, batch_ms, batch_qs, rec1, rec10, note.c_str());
+    std::printf("| %lld | %s | %.2f | %.0f | %.3f | %.0f | %s | %s | %s | %s | %s |\n", (long long)r.n,
+                r.index.c_str(), r.build_s, r.rss_mb, r.single_ms, 1e3 / r.single_ms, batch_ms, batch_qs,
+                rec1, rec10, note.c_str());
   }
   return 0;
 }

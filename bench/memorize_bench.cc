@@ -61,12 +61,13 @@ int main(int argc, char** argv) {
       const int frames = 24 + (i * 13) % 37;
       fs::path p = dir / "clips" / ("clip" + std::to_string(i) + "_" + std::to_string(frames) + ".webm");
       if (!fs::exists(p)) {
-        std::string cmd = ff +
-                          " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
-                          "-frames:v " +
-                          std::to_string(frames) +
-                          " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" +
-                          p.string() + ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
+        std::string cmd =
+            ff +
+            " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
+            "-frames:v " +
+            std::to_string(frames) +
+            " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" + p.string() +
+            ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
         if (std::system(cmd.c_str()) != 0) throw Error("could not make " + p.string() + " with " + ff);
       }
       files.push_back(p);
@@ -82,8 +83,8 @@ int main(int argc, char** argv) {
     enc.encode(std::vector<Clip>(decoded.begin(), decoded.begin() + std::min<size_t>(2, decoded.size())));
     const double t1 = now_s();
     for (size_t b = 0; b < decoded.size(); b += static_cast<size_t>(batch))
-      enc.encode(std::vector<Clip>(decoded.begin() + b,
-                                   decoded.begin() + std::min(decoded.size(), b + batch)));
+      enc.encode(
+          std::vector<Clip>(decoded.begin() + b, decoded.begin() + std::min(decoded.size(), b + batch)));
     const double t_encode = now_s() - t1;
     const fs::path db = dir / "bench.db";
     fs::remove(db);

@@ -64,7 +64,8 @@ NewEpisode make_episode(int64_t i, int64_t dim) {
     s ^= s << 17;
     v = static_cast<float>(s >> 40) / static_cast<float>(1ull << 24) - 0.5f;
   }
-  for (int k = 0; k < 3; ++k) e.key_frames.push_back({k * 4, "jpg", std::string(3000, static_cast<char>('a' + k))});
+  for (int k = 0; k < 3; ++k)
+    e.key_frames.push_back({k * 4, "jpg", std::string(3000, static_cast<char>('a' + k))});
   return e;
 }
 
@@ -97,12 +98,12 @@ double median(std::vector<double> v) {
 }
 
 struct Row {
-  double one_writer = 0, n_writers = 0, recall_first_ms = 0, recall_warm_ms = 0,
-         follow_median_ms = 0, follow_max_ms = 0;
+  double one_writer = 0, n_writers = 0, recall_first_ms = 0, recall_warm_ms = 0, follow_median_ms = 0,
+         follow_max_ms = 0;
 };
 
-Row run(const std::string& name, const std::function<std::string()>& fresh, int64_t episodes,
-        int64_t dim, int batch, int writers, int queries, int follows) {
+Row run(const std::string& name, const std::function<std::string()>& fresh, int64_t episodes, int64_t dim,
+        int batch, int writers, int queries, int follows) {
   Row r;
   std::fprintf(stderr, "%s: memorise, 1 writer ...\n", name.c_str());
   {
@@ -204,12 +205,12 @@ int main(int argc, char** argv) {
   testing::TempDir dir;
   int n = 0;
   const Row lite = run(
-      "sqlite", [&] { return (dir / ("m" + std::to_string(++n) + ".db")).string(); },
-      episodes, dim, batch, writers, queries, follows);
+      "sqlite", [&] { return (dir / ("m" + std::to_string(++n) + ".db")).string(); }, episodes, dim, batch,
+      writers, queries, follows);
   testing::PgServer server({/*fsync=*/true, /*passwords=*/false});
   const Row pg = run(
-      "postgresql", [&] { return server.create_database("m" + std::to_string(++n)); },
-      episodes, dim, batch, writers, queries, follows);
+      "postgresql", [&] { return server.create_database("m" + std::to_string(++n)); }, episodes, dim, batch,
+      writers, queries, follows);
 
   std::printf("\nmemory store: %lld episodes of %lld float32 + 3 key frames of 3 KB, batches of %d\n",
               static_cast<long long>(episodes), static_cast<long long>(dim), batch);

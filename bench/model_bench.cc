@@ -72,7 +72,8 @@ double conv_gflops() {
 template <class F>
 void print_profile(const char* title, int top, const F& f) {
   namespace prof = torch::autograd::profiler;
-  prof::enableProfilerLegacy(torch::profiler::impl::ProfilerConfig(torch::profiler::impl::ProfilerState::CPU));
+  prof::enableProfilerLegacy(
+      torch::profiler::impl::ProfilerConfig(torch::profiler::impl::ProfilerState::CPU));
   auto t0 = Clock::now();
   f();
   const double wall = seconds_since(t0);
@@ -103,8 +104,8 @@ void print_profile(const char* title, int top, const F& f) {
   }
   std::vector<std::pair<std::string, Agg>> rows(agg.begin(), agg.end());
   std::sort(rows.begin(), rows.end(), [](auto& a, auto& b) { return a.second.self_ms > b.second.self_ms; });
-  std::printf("\n%s: %.2f s wall, %.2f s self CPU in ops\n%-44s %10s %7s %7s\n", title, wall, total / 1000.0, "op",
-              "self ms", "%", "calls");
+  std::printf("\n%s: %.2f s wall, %.2f s self CPU in ops\n%-44s %10s %7s %7s\n", title, wall, total / 1000.0,
+              "op", "self ms", "%", "calls");
   for (int i = 0; i < top && i < static_cast<int>(rows.size()); ++i)
     std::printf("%-44s %10.1f %6.1f%% %7d\n", rows[i].first.c_str(), rows[i].second.self_ms,
                 100.0 * rows[i].second.self_ms / std::max(total, 1e-9), rows[i].second.calls);
@@ -124,7 +125,8 @@ struct BenchModel {
   BenchModel(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch)
       : m(seeded(o)), opt(m->parameters(), torch::optim::AdamOptions(1e-4)) {
     m->set_kernels(k);
-    torch::Tensor clip = torch::rand({batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
+    torch::Tensor clip = torch::rand(
+        {batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
     tin = clip.narrow(1, 0, o.frames_in()).contiguous();
     tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
   }
@@ -148,8 +150,8 @@ void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions&
   print_profile((o.name() + " encode").c_str(), top, [&] { b.m->encode(b.tin); });
 }
 
-Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch,
-                int steps, int reps) {
+Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int steps,
+                int reps) {
   BenchModel b(o, k, batch);
   Rates r;
   b.m->train();
@@ -166,8 +168,8 @@ Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& 
   return r;
 }
 
-Rates bench_python(const std::string& py, const std::filesystem::path& options_json, int batch,
-                   int steps, int reps, int threads) {
+Rates bench_python(const std::string& py, const std::filesystem::path& options_json, int batch, int steps,
+                   int reps, int threads) {
   const std::string script = std::string(EPISODIC_SOURCE_DIR) + "/bench/model_bench.py";
   std::ostringstream cmd;
   cmd << py << " " << script << " --options " << options_json.string() << " --batch " << batch

@@ -102,7 +102,8 @@ void write_bar_chart(const std::vector<std::string>& names, const std::vector<do
     std::string name = names[i];  // the Hershey fonts have no '²'
     for (size_t p; (p = name.find("\xC2\xB2")) != std::string::npos;) name.replace(p, 2, "^2");
     cv::putText(img, name, {10, y + 17}, cv::FONT_HERSHEY_SIMPLEX, 0.45, {0, 0, 0}, 1, cv::LINE_AA);
-    const bool base = names[i].find(" raw") == std::string::npos && names[i].find(" cm-PCA") == std::string::npos;
+    const bool base = names[i].find(" raw") == std::string::npos &&
+                      names[i].find(" cm-PCA") == std::string::npos;
     const int w = std::max(1, static_cast<int>(values[i] * scale));
     cv::rectangle(img, {left, y + 4}, {left + w, y + row - 4},
                   base ? cv::Scalar(160, 160, 160) : cv::Scalar(180, 110, 40), cv::FILLED);
@@ -128,9 +129,12 @@ int main(int argc, char** argv) {
   app.add_option("--candidates", candidates, "Comma list of RECIPE[@LR][:PRESET]");
   app.add_option("--minutes", minutes, "Training minutes per candidate (with --steps: the safety cap)")
       ->check(CLI::PositiveNumber);
-  app.add_option("--steps", steps, "Training steps per candidate (0 = train for --minutes)")->check(CLI::NonNegativeNumber);
-  app.add_option("--baseline-size", baseline_size, "Frame size WxH of the baselines on the clips' own frames");
-  app.add_option("--baselines", baselines, "Comma list of descriptor baselines (frame-diff, pixels, mean-frame, sift-fv, stip-fv)");
+  app.add_option("--steps", steps, "Training steps per candidate (0 = train for --minutes)")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--baseline-size", baseline_size,
+                 "Frame size WxH of the baselines on the clips' own frames");
+  app.add_option("--baselines", baselines,
+                 "Comma list of descriptor baselines (frame-diff, pixels, mean-frame, sift-fv, stip-fv)");
   app.add_option("--lr", lr, "Default learning rate")->check(CLI::PositiveNumber);
   app.add_option("--batch", batch, "Clips per step")->check(CLI::PositiveNumber);
   app.add_option("--folds", folds, "Retrieval folds")->check(CLI::PositiveNumber);
@@ -147,9 +151,20 @@ int main(int argc, char** argv) {
     fs::create_directories(out);
 
     viz::Table table;
-    table.header = {"recipe", "preset", "lr", "minutes", "steps", "clips seen", "clips/s", "P@1 raw",
-                    "mAP@3 raw", "P@1 class-mean PCA", "mAP@3 class-mean PCA", "PSNR recon",
-                    "PSNR pred", "PSNR mean colour"};
+    table.header = {"recipe",
+                    "preset",
+                    "lr",
+                    "minutes",
+                    "steps",
+                    "clips seen",
+                    "clips/s",
+                    "P@1 raw",
+                    "mAP@3 raw",
+                    "P@1 class-mean PCA",
+                    "mAP@3 class-mean PCA",
+                    "PSNR recon",
+                    "PSNR pred",
+                    "PSNR mean colour"};
     json doc;
     doc["minutes_per_candidate"] = minutes;
     doc["steps_per_candidate"] = steps;
@@ -217,15 +232,18 @@ int main(int argc, char** argv) {
       const int64_t seen = js["clips_seen"].get<int64_t>();
       const bool capped = js.value("time_capped", false);
       if (capped)
-        std::fprintf(stderr, "recipe_bench: WARNING: %s was cut short by the %g-minute cap at step %lld of %lld\n",
+        std::fprintf(stderr,
+                     "recipe_bench: WARNING: %s was cut short by the %g-minute cap at step %lld of %lld\n",
                      c.label.c_str(), minutes, static_cast<long long>(js["steps"].get<int64_t>()),
                      static_cast<long long>(steps));
       char lr_text[32];
       std::snprintf(lr_text, sizeof lr_text, "%g", c.lr);
       table.rows.push_back({c.recipe, c.preset, lr_text, fmt(mins, 1),
-                            std::to_string(js["steps"].get<int64_t>()) + (capped ? " (cut by the cap)" : ""), std::to_string(seen),
-                            fmt(seen / (mins * 60.0), 1), eval::format_percent(rows[0].precision_first[0]),
-                            eval::format_percent(rows[0].map[0]), eval::format_percent(rows[1].precision_first[0]),
+                            std::to_string(js["steps"].get<int64_t>()) + (capped ? " (cut by the cap)" : ""),
+                            std::to_string(seen), fmt(seen / (mins * 60.0), 1),
+                            eval::format_percent(rows[0].precision_first[0]),
+                            eval::format_percent(rows[0].map[0]),
+                            eval::format_percent(rows[1].precision_first[0]),
                             eval::format_percent(rows[1].map[0]), fmt(recon), fmt(pred), fmt(base)});
       json cj;
       cj["candidate"] = c.label;
@@ -281,12 +299,15 @@ int main(int argc, char** argv) {
       std::vector<size_t> order;
       for (size_t i = 0; i < baseline_clips->size(); ++i) {
         auto it = by_id.find(baseline_clips->id(i));
-        if (it == by_id.end()) throw Error("--data has no clip '" + baseline_clips->id(i) + "' of the cache's validation split");
+        if (it == by_id.end())
+          throw Error("--data has no clip '" + baseline_clips->id(i) + "' of the cache's validation split");
         order.push_back(it->second);
       }
       eval::ClipSubset source_clips(*src.set, order);
-      const std::string model_label = " (model input " + std::to_string(eval_size) + "x" + std::to_string(eval_size) + ")";
-      const std::string source_label = " (source frames " + std::to_string(bw) + "x" + std::to_string(bh) + ")";
+      const std::string model_label = " (model input " + std::to_string(eval_size) + "x" +
+                                      std::to_string(eval_size) + ")";
+      const std::string source_label = " (source frames " + std::to_string(bw) + "x" + std::to_string(bh) +
+                                       ")";
       std::vector<eval::Method> methods;
       for (auto& m : eval::descriptor_baselines(*baseline_clips, bo)) {
         m.name += model_label;
@@ -298,7 +319,8 @@ int main(int argc, char** argv) {
       }
       for (const auto& m : methods) {
         auto rows = eval::evaluate_method(m, labels, fold_list, ro);
-        table.rows.push_back({m.name, "-", "-", "-", "-", "-", "-", eval::format_percent(rows[0].precision_first[0]),
+        table.rows.push_back({m.name, "-", "-", "-", "-", "-", "-",
+                              eval::format_percent(rows[0].precision_first[0]),
                               eval::format_percent(rows[0].map[0]), "-", "-", "-", "-", "-"});
         json bj;
         bj["method"] = m.name;
@@ -314,24 +336,28 @@ int main(int argc, char** argv) {
         }
       }
       const auto chance = eval::chance_level(labels, fold_list, ro);
-      table.rows.push_back({"chance", "-", "-", "-", "-", "-", "-", eval::format_percent(chance.precision_first),
-                            eval::format_percent(chance.map), "-", "-", "-", "-", "-"});
+      table.rows.push_back({"chance", "-", "-", "-", "-", "-", "-",
+                            eval::format_percent(chance.precision_first), eval::format_percent(chance.map),
+                            "-", "-", "-", "-", "-"});
       doc["chance"]["p1"] = chance.precision_first.mean;
       doc["chance"]["map3"] = chance.map.mean;
       bar_names.push_back("chance");
       bar_p1.push_back(100 * chance.precision_first.mean);
     }
 
-    const std::string budget = steps > 0 ? std::to_string(steps) + " steps each (cap " + fmt(minutes, 1) + " minutes)"
+    const std::string budget = steps > 0 ? std::to_string(steps) + " steps each (cap " + fmt(minutes, 1) +
+                                               " minutes)"
                                          : fmt(minutes, 1) + " minutes each";
     const std::string md = "Training recipes, " + budget + "; P@1 and mAP@3 (cosine, %, mean ± std over " +
-                           std::to_string(folds) + " folds) and PSNR (dB, mean over frame positions) on the validation split of " +
+                           std::to_string(folds) +
+                           " folds) and PSNR (dB, mean over frame positions) on the validation split of " +
                            data + ".\n\n" + table.to_markdown();
     std::cout << md;
     write_file_atomic(fs::path(out) / "recipes.md", md);
     write_file_atomic(fs::path(out) / "recipes.csv", table.to_csv());
     write_file_atomic(fs::path(out) / "recipes.json", doc.dump(2) + "\n");
-    write_bar_chart(bar_names, bar_p1, "P@1 (cosine, %) on the validation split, " + budget + " of training per recipe",
+    write_bar_chart(bar_names, bar_p1,
+                    "P@1 (cosine, %) on the validation split, " + budget + " of training per recipe",
                     fs::path(out) / "recipes.png");
     std::fprintf(stderr, "tables in %s (recipes.md, recipes.csv, recipes.json, recipes.png)\n", out.c_str());
   } catch (const std::exception& e) {

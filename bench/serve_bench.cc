@@ -142,7 +142,8 @@ Row load(const std::string& what, int port, int clients, double seconds, int max
   stop = t0 + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
   go = true;
   for (auto& t : th) t.join();
-  if (!first_error.empty()) std::fprintf(stderr, "%s x%d: first error: %s\n", what.c_str(), clients, first_error.c_str());
+  if (!first_error.empty())
+    std::fprintf(stderr, "%s x%d: first error: %s\n", what.c_str(), clients, first_error.c_str());
   Row row;
   row.what = what;
   row.clients = clients;
@@ -212,7 +213,8 @@ int main(int argc, char** argv) {
   const fs::path db = root / "memory.db";
   memorize({so.out}, enc, db, memo);
   std::vector<fs::path> videos;
-  for (const auto& f : fs::directory_iterator(so.out / "20bn-something-something-v2")) videos.push_back(f.path());
+  for (const auto& f : fs::directory_iterator(so.out / "20bn-something-something-v2"))
+    videos.push_back(f.path());
   std::sort(videos.begin(), videos.end());
   const fs::path clip = videos.at(0);
   const fs::path still = root / "still.png";
@@ -244,9 +246,9 @@ int main(int argc, char** argv) {
         return cl.Post("/v1/recall", latent_body, "application/json");
       }));
     for (int c : conc)
-      rows.push_back(load("serve: recall by still image", s.port, c, seconds, 100000, [&](httplib::Client& cl) {
-        return cl.Post("/v1/recall?top=3", still_bytes, "image/png");
-      }));
+      rows.push_back(
+          load("serve: recall by still image", s.port, c, seconds, 100000,
+               [&](httplib::Client& cl) { return cl.Post("/v1/recall?top=3", still_bytes, "image/png"); }));
     for (int c : conc)
       rows.push_back(load("serve: recall by clip", s.port, c, seconds, 100000, [&](httplib::Client& cl) {
         return cl.Post("/v1/recall?top=3", clip_bytes, "video/webm");

@@ -141,24 +141,29 @@ void add_dataset_commands(CLI::App& app) {
     cmd->add_flag("--realistic", *realistic,
                   "Every nuisance of real video on (photos, lighting, noise, shake, pan, hand, clutter) and "
                   "160x120 frames unless --size is given");
-    cmd->add_flag("--photos", nz->photos, "Backgrounds and object textures from photographs (mate-backgrounds)");
-    cmd->add_option("--lighting", nz->lighting, "Exposure drift within a clip: gain moves by up to +-X (0..0.9)");
+    cmd->add_flag("--photos", nz->photos,
+                  "Backgrounds and object textures from photographs (mate-backgrounds)");
+    cmd->add_option("--lighting", nz->lighting,
+                    "Exposure drift within a clip: gain moves by up to +-X (0..0.9)");
     cmd->add_option("--noise", nz->noise, "Sensor noise, standard deviation in 8-bit levels (0..64)");
     cmd->add_option("--shake", nz->shake, "Camera shake amplitude, fraction of the frame (0..0.1)");
     cmd->add_option("--pan", nz->pan, "Slow camera pan over a clip, fraction of the width (0..0.5)");
     cmd->add_option("--hand", nz->hand, "Probability of an arm and hand in a clip (0..1)");
     cmd->add_option("--clutter", nz->clutter, "Static clutter: 1..N distractor objects (0..12)");
-    cmd->add_option("--photo-dir", *photo_dir, "Folder of the photographs (default: mate-backgrounds' nature folder)");
+    cmd->add_option("--photo-dir", *photo_dir,
+                    "Folder of the photographs (default: mate-backgrounds' nature folder)");
     cmd->add_flag("--held-out", *held_out,
                   "Validation split from the held-out test families (photos, shapes, textures) and seeds: "
                   "for the numbers one reports, apart from those one tunes on");
     auto long_clips = std::make_shared<int>(0);
     auto long_videos = std::make_shared<int>(1);
-    cmd->add_option("--long", *long_clips,
-                    "Write long videos of this many clips back to back (validation appearances) with their true "
-                    "boundaries in a CSV beside each, instead of the dataset")
+    cmd->add_option(
+           "--long", *long_clips,
+           "Write long videos of this many clips back to back (validation appearances) with their true "
+           "boundaries in a CSV beside each, instead of the dataset")
         ->check(CLI::NonNegativeNumber);
-    cmd->add_option("--long-videos", *long_videos, "With --long: how many long videos")->check(CLI::PositiveNumber);
+    cmd->add_option("--long-videos", *long_videos, "With --long: how many long videos")
+        ->check(CLI::PositiveNumber);
     cmd->callback([=] {
       if (*long_clips > 0) {
         SynthLongOptions l;
@@ -171,8 +176,8 @@ void add_dataset_commands(CLI::App& app) {
         l.max_frames = opt->max_frames;
         l.fps = opt->fps;
         const auto s = write_synth_long(l);
-        std::printf("wrote %s: %zu long videos of %d clips (%.1f s in all) with boundary CSVs\n", out->c_str(),
-                    s.videos.size(), l.clips, s.seconds);
+        std::printf("wrote %s: %zu long videos of %d clips (%.1f s in all) with boundary CSVs\n",
+                    out->c_str(), s.videos.size(), l.clips, s.seconds);
         return;
       }
       SynthDatasetOptions o = *opt;
@@ -197,14 +202,16 @@ void add_dataset_commands(CLI::App& app) {
       o.threads = global_options().threads;
       auto s = write_synth_dataset(o);
       std::printf("%s %s: %d classes, %d training + %d validation%s clips, %dx%d WebM%s\n",
-                  s.up_to_date ? "up to date" : "wrote", out->c_str(), static_cast<int>(synth_classes().size()),
-                  s.train, s.validation, *held_out ? " (held-out families)" : "", o.width, o.height,
+                  s.up_to_date ? "up to date" : "wrote", out->c_str(),
+                  static_cast<int>(synth_classes().size()), s.train, s.validation,
+                  *held_out ? " (held-out families)" : "", o.width, o.height,
                   o.nuisances.any() ? ", realistic nuisances" : "");
     });
   }
   // inspect
   {
-    auto* cmd = ds->add_subcommand("inspect", "Counts per split and class, and every unusable clip with the reason");
+    auto* cmd = ds->add_subcommand("inspect",
+                                   "Counts per split and class, and every unusable clip with the reason");
     auto a = std::make_shared<SourceArgs>();
     auto json_out = std::make_shared<bool>(false);
     auto quick = std::make_shared<bool>(false);
@@ -259,7 +266,8 @@ void add_dataset_commands(CLI::App& app) {
       const int64_t n = build_cache(l, *out, c);
       ClipCache cache = ClipCache::open(*out);
       std::printf("%s: %lld clips of %dx%d, %d frames; %zu unusable clips recorded in its index\n",
-                  out->c_str(), static_cast<long long>(n), c.width, c.height, c.frames, cache.unusable().size());
+                  out->c_str(), static_cast<long long>(n), c.width, c.height, c.frames,
+                  cache.unusable().size());
     });
   }
 }

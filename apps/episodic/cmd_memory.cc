@@ -101,18 +101,16 @@ void add_memory_group(CLI::App& app) {
         std::printf("migrated     to version %s at %s\n", v.c_str(), when.c_str());
       std::printf("episodes     %zu\n", episodes.size());
       std::printf("latent       %lld float32\n", static_cast<long long>(h.latent_dim));
-      std::printf("model        %s  fingerprint %s\n", h.model_name.c_str(),
-                  h.model_fingerprint.c_str());
+      std::printf("model        %s  fingerprint %s\n", h.model_name.c_str(), h.model_fingerprint.c_str());
       std::printf("checkpoint   %s\n", h.model_checkpoint.c_str());
-      std::printf("frames       %d in, %d predicted, %dx%d\n", h.frames_in, h.frames_out,
-                  h.image_size, h.image_size);
+      std::printf("frames       %d in, %d predicted, %dx%d\n", h.frames_in, h.frames_out, h.image_size,
+                  h.image_size);
       std::printf("created      %s\n", h.created_at.c_str());
       std::printf("classes      %zu\n", labels.size());
       for (const auto& [l, n] : labels) std::printf("  %-28s %lld\n", l.c_str(), static_cast<long long>(n));
       if (!robots.empty()) {
         std::printf("robots       %zu\n", robots.size());
-        for (const auto& [r, n] : robots)
-          std::printf("  %-28s %lld\n", r.c_str(), static_cast<long long>(n));
+        for (const auto& [r, n] : robots) std::printf("  %-28s %lld\n", r.c_str(), static_cast<long long>(n));
       }
       if (a->check) {
         const std::string r = s.integrity_check();
@@ -184,8 +182,7 @@ void add_memory_group(CLI::App& app) {
     auto a = std::make_shared<CopyArgs>();
     c->add_option("SRC", a->src, "Memory to copy: SQLite file or postgresql:// connection string")
         ->required();
-    c->add_option("DST", a->dst, "Destination (created when missing, or a copy to complete)")
-        ->required();
+    c->add_option("DST", a->dst, "Destination (created when missing, or a copy to complete)")->required();
     c->add_option("--batch", a->opt.batch_size, "Episodes per transaction")->check(CLI::PositiveNumber);
     c->callback([a] {
       CopyStats st = copy_memory(a->src, a->dst, a->opt);
@@ -194,8 +191,8 @@ void add_memory_group(CLI::App& app) {
                   redact_locator(a->src).c_str(), redact_locator(a->dst).c_str());
       std::printf("episodes     %lld in the source, %lld in the destination\n",
                   static_cast<long long>(st.source_episodes), static_cast<long long>(st.dest_episodes));
-      std::printf("checksum     %s source, %s destination (latents, FNV-1a 64)\n",
-                  st.source_checksum.c_str(), st.dest_checksum.c_str());
+      std::printf("checksum     %s source, %s destination (latents, FNV-1a 64)\n", st.source_checksum.c_str(),
+                  st.dest_checksum.c_str());
     });
   }
 }
@@ -214,8 +211,7 @@ void print_matches(const std::vector<Match>& m, Metric metric) {
     return c + std::string(static_cast<size_t>(rw) - c.size() + 2, ' ');
   };
   std::printf("%-4s  %-6s  %-*s  %-10s  %s%s\n", "rank", "id", w, "label",
-              metric == Metric::kCosine ? "similarity" : "distance",
-              robot_cell("robot").c_str(), "source");
+              metric == Metric::kCosine ? "similarity" : "distance", robot_cell("robot").c_str(), "source");
   for (const Match& x : m)
     std::printf("%-4d  %-6lld  %-*s  %-10.4f  %s%s%s\n", x.rank, static_cast<long long>(x.id), w,
                 x.label.empty() ? "-" : x.label.c_str(), x.score, robot_cell(x.robot).c_str(),
@@ -271,8 +267,8 @@ void add_memorize(CLI::App& app) {
       std::fprintf(stderr, "skipped %s (%s): %s\n", f.id.c_str(), f.source.string().c_str(),
                    f.reason.c_str());
     std::printf("%lld stored, %lld already in memory, %zu failed; memory %s now holds %lld episodes\n",
-                static_cast<long long>(st.stored), static_cast<long long>(st.skipped),
-                st.failed.size(), redact_locator(a->db).c_str(),
+                static_cast<long long>(st.stored), static_cast<long long>(st.skipped), st.failed.size(),
+                redact_locator(a->db).c_str(),
                 static_cast<long long>(MemoryStore::open(a->db, {true, 30000}).size()));
   });
 }
@@ -281,8 +277,7 @@ void add_recall(CLI::App& app) {
   auto* c = app.add_subcommand("recall", "Find the episodes most like a video, frame folder or image");
   auto a = std::make_shared<RecallArgs>();
   c->add_option("--model", a->ckpt, "Model checkpoint (default: the one the memory was built with)");
-  c->add_option("--memory", a->db, "Memory: SQLite file or postgresql:// connection string")
-      ->required();
+  c->add_option("--memory", a->db, "Memory: SQLite file or postgresql:// connection string")->required();
   c->add_option("QUERY", a->query, "Video file, frame folder or a single still image")->required();
   c->add_option("--top", a->opt.top, "Matches to show")->check(CLI::PositiveNumber);
   c->add_option("--metric", a->metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
@@ -298,8 +293,8 @@ void add_recall(CLI::App& app) {
   c->callback([a] {
     a->opt.metric = metric_from_string(a->metric);
     parse_memory_locator(a->db);  // a bad locator fails before the model loads
-    Recaller r = Recaller::open(a->db, a->ckpt.empty() ? std::nullopt
-                                                       : std::optional<std::filesystem::path>(a->ckpt));
+    Recaller r = Recaller::open(
+        a->db, a->ckpt.empty() ? std::nullopt : std::optional<std::filesystem::path>(a->ckpt));
     Clip q;
     auto m = r.recall_source(a->query, a->opt, &q);
     if (a->json) {
@@ -322,8 +317,8 @@ void add_recall(CLI::App& app) {
         for (const KeyFrame& k : x.key_frames)
           append_frames(frames, decode_key_frame(k, "episode " + std::to_string(x.id)));
         char cap[128];
-        std::snprintf(cap, sizeof(cap), "#%d  id %lld\n%s\n%s %.4f", x.rank,
-                      static_cast<long long>(x.id), x.label.empty() ? "-" : x.label.c_str(),
+        std::snprintf(cap, sizeof(cap), "#%d  id %lld\n%s\n%s %.4f", x.rank, static_cast<long long>(x.id),
+                      x.label.empty() ? "-" : x.label.c_str(),
                       a->opt.metric == Metric::kCosine ? "cos" : "dist", x.score);
         if (frames.frames > 0) rows.push_back({cap, frames});
       }
@@ -386,8 +381,8 @@ void add_reconstruct_predict(CLI::App& app) {
       }
       torch::Tensor f;
       Clip recon = enc.reconstruct(latent, &f);
-      FramesResult r = write_frames_output(a->out, "reconstruction", recon, f,
-                                           truth ? &*truth : nullptr, caption);
+      FramesResult r = write_frames_output(a->out, "reconstruction", recon, f, truth ? &*truth : nullptr,
+                                           caption);
       print_psnr("reconstruction", r);
       std::printf("wrote %zu files to %s\n", r.files.size(), a->out.c_str());
     });

@@ -89,8 +89,7 @@ void run_act(const ActArgs& a) {
 
   // Outputs.
   const fs::path out = a.out;
-  const fs::path csv = out / "trajectory.csv", json_path = out / "trajectory.json",
-                 png = out / "act.png";
+  const fs::path csv = out / "trajectory.csv", json_path = out / "trajectory.json", png = out / "act.png";
   write_file_atomic(csv, robot::trajectory_csv(plan.adapted));
   write_atomic_with(png, [&](const fs::path& tmp) {
     if (!cv::imwrite(tmp.string(), r.picture)) throw Error("cannot write '" + tmp.string() + "'");
@@ -129,12 +128,12 @@ void add_robot_commands(CLI::App& app) {
       "Recall the episode that best matches a still scene and turn it into a robot motion for "
       "the object in the scene: extract the moving object's trajectory from the episode's "
       "video, learn a DMP, replay it from the object (CSV + JSON trajectory, PNG picture)");
-  auto* memory = act->add_option("--memory", args->memory, "Memory to recall the episode from: SQLite file or postgresql:// connection string");
-  act->add_option("--model", args->model,
-                  "Model checkpoint (default: the one the memory was built with)")
+  auto* memory = act->add_option(
+      "--memory", args->memory,
+      "Memory to recall the episode from: SQLite file or postgresql:// connection string");
+  act->add_option("--model", args->model, "Model checkpoint (default: the one the memory was built with)")
       ->needs(memory);
-  act->add_option("--pca", args->pca, "Recall with none, K (plain PCA) or class-mean:K")
-      ->needs(memory);
+  act->add_option("--pca", args->pca, "Recall with none, K (plain PCA) or class-mean:K")->needs(memory);
   act->add_option("--episode", args->episode,
                   "Instead of recalling: the video file or frame folder of the episode to imitate")
       ->check(CLI::ExistingPath)
@@ -144,16 +143,14 @@ void add_robot_commands(CLI::App& app) {
       ->check(CLI::ExistingFile);
   auto* obj = act->add_option("--object", args->object,
                               "Object position in the scene, x,y pixels (default: the most salient blob)");
-  act->add_option("--object-box", args->object_box, "Object box in the scene, x,y,w,h pixels")
-      ->excludes(obj);
+  act->add_option("--object-box", args->object_box, "Object box in the scene, x,y,w,h pixels")->excludes(obj);
   act->add_option("--out", args->out, "Output folder (trajectory.csv, trajectory.json, act.png)");
   act->add_flag("--json", args->json, "Print the result as JSON");
   act->add_option("--dt", args->dt, "Sample spacing of the motion, s (0 = the episode's frame interval)")
       ->check(CLI::NonNegativeNumber);
   act->add_option("--duration", args->duration, "Duration of the motion, s (0 = as demonstrated)")
       ->check(CLI::NonNegativeNumber);
-  act->add_option("--basis", args->basis, "DMP basis functions per dimension")
-      ->check(CLI::Range(2, 1000));
+  act->add_option("--basis", args->basis, "DMP basis functions per dimension")->check(CLI::Range(2, 1000));
   act->callback([args] {
     if (args->memory.empty() && args->episode.empty())
       throw Error("give --memory DB (with --model CKPT) to recall the episode, or --episode VIDEO");

@@ -33,9 +33,7 @@ std::string recipe_help() {
 // (train/train_options.h), help, check. A flag is applied over the config
 // only when it was given; the keys are the config file's, so flags and files
 // can never name a field differently.
-enum class Check { kNone,
-                   kPositive,
-                   kNonNegative };
+enum class Check { kNone, kPositive, kNonNegative };
 struct OptionFlag {
   const char* flag;
   const char* key;
@@ -62,7 +60,8 @@ const std::vector<OptionFlag>& option_flags() {
       {"--clip-grad-norm", "optim.clip_grad_norm",
        "Scale the gradients down to this global L2 norm before each step (0 = off)", Check::kNonNegative},
       {"--val-every", "schedule.val_every", "Validate every N steps", Check::kPositive},
-      {"--val-fraction", "data.val_fraction", "Fraction held out for validation when the dataset has no validation split"},
+      {"--val-fraction", "data.val_fraction",
+       "Fraction held out for validation when the dataset has no validation split"},
       {"--checkpoint-every", "schedule.checkpoint_every", "Checkpoint every N steps", Check::kPositive},
       {"--keep", "schedule.keep_checkpoints", "Keep the newest K checkpoints", Check::kPositive},
       {"--log-every", "schedule.log_every", "Metrics line every N steps", Check::kPositive},
@@ -81,7 +80,8 @@ const std::vector<OptionFlag>& option_flags() {
 }
 
 // Registers one flag bound to its field of `values` (whose defaults --help shows).
-CLI::Option* add_option_flag(CLI::App* cmd, const OptionFlag& f, const std::string& help, TrainOptions& values) {
+CLI::Option* add_option_flag(CLI::App* cmd, const OptionFlag& f, const std::string& help,
+                             TrainOptions& values) {
   CLI::Option* o = std::visit(
       [&](auto* field) -> CLI::Option* {
         if constexpr (std::is_same_v<decltype(field), bool*>) return cmd->add_flag(f.flag, *field, help);
@@ -100,10 +100,9 @@ double mean(const std::vector<double>& v) {
 }
 
 void print_summary(const TrainSummary& s) {
-  std::printf("trained preset %s (%lld parameters): step %lld -> %lld in %.1f min%s\n",
-              s.preset.c_str(), static_cast<long long>(s.parameters),
-              static_cast<long long>(s.start_step), static_cast<long long>(s.final_step),
-              s.minutes, s.interrupted ? " (stopped by signal)" : "");
+  std::printf("trained preset %s (%lld parameters): step %lld -> %lld in %.1f min%s\n", s.preset.c_str(),
+              static_cast<long long>(s.parameters), static_cast<long long>(s.start_step),
+              static_cast<long long>(s.final_step), s.minutes, s.interrupted ? " (stopped by signal)" : "");
   if (s.time_capped)
     std::printf("TRAINING CUT SHORT: the minutes cap stopped it at step %lld of %lld\n",
                 static_cast<long long>(s.final_step), static_cast<long long>(s.target_steps));
@@ -111,14 +110,14 @@ void print_summary(const TrainSummary& s) {
   if (s.last_val) {
     const ValMetrics& v = *s.last_val;
     std::printf("validation at step %lld on %lld clips: loss %.5f (recon %.5f, pred %.5f)\n",
-                static_cast<long long>(v.step), static_cast<long long>(v.clips), v.loss,
-                v.loss_recon, v.loss_pred);
+                static_cast<long long>(v.step), static_cast<long long>(v.clips), v.loss, v.loss_recon,
+                v.loss_pred);
     std::printf("PSNR dB reconstruction [%s] mean %.2f\n", join_values(v.psnr_recon, 2).c_str(),
                 mean(v.psnr_recon));
     std::printf("PSNR dB prediction     [%s] mean %.2f\n", join_values(v.psnr_pred, 2).c_str(),
                 mean(v.psnr_pred));
-    std::printf("PSNR dB mean-colour baseline [%s] mean %.2f\n",
-                join_values(v.psnr_baseline, 2).c_str(), mean(v.psnr_baseline));
+    std::printf("PSNR dB mean-colour baseline [%s] mean %.2f\n", join_values(v.psnr_baseline, 2).c_str(),
+                mean(v.psnr_baseline));
   }
   std::printf("checkpoint %s\nmodel %s\n", s.checkpoint.string().c_str(), s.model.string().c_str());
   if (!s.chart.empty()) std::printf("chart %s\n", s.chart.string().c_str());
@@ -150,8 +149,7 @@ void run_report(const std::string& run_dir, const std::string& png) {
     std::printf(
         "last validation: step %lld, loss %.5f, PSNR recon mean %.2f, pred mean %.2f, "
         "mean-colour baseline %.2f dB\n",
-        static_cast<long long>((*last_val)["step"].get<int64_t>()),
-        (*last_val)["loss"].get<double>(),
+        static_cast<long long>((*last_val)["step"].get<int64_t>()), (*last_val)["loss"].get<double>(),
         mean((*last_val)["psnr_recon"].get<std::vector<double>>()),
         mean((*last_val)["psnr_pred"].get<std::vector<double>>()),
         mean((*last_val)["psnr_baseline"].get<std::vector<double>>()));
@@ -174,16 +172,16 @@ void add_report(CLI::App& parent, const std::string& name) {
 void add_train_commands(CLI::App& app) {
   auto config = std::make_shared<std::string>();
   auto values = std::make_shared<TrainOptions>();  // the flags' values
-  auto* cmd = app.add_subcommand(
-      "train",
-      "Train the composite ConvLSTM model on a dataset or clip cache (resumable, "
-      "data-parallel across processes)");
+  auto* cmd = app.add_subcommand("train",
+                                 "Train the composite ConvLSTM model on a dataset or clip cache (resumable, "
+                                 "data-parallel across processes)");
   cmd->fallthrough();
   auto* o_config = cmd->add_option("--config", *config,
                                    "JSON file with training options (docs/training.md); flags override it");
   auto given = std::make_shared<std::map<std::string, CLI::Option*>>();  // by config key
   for (const OptionFlag& f : option_flags())
-    (*given)[f.key] = add_option_flag(cmd, f, f.key == std::string("recipe") ? recipe_help() : f.help, *values);
+    (*given)[f.key] = add_option_flag(cmd, f, f.key == std::string("recipe") ? recipe_help() : f.help,
+                                      *values);
 
   add_report(*cmd, "report");
 

@@ -47,7 +47,14 @@ nlohmann::json episode_json(const WatchEpisode& e) {
   j["id"] = e.id >= 0 ? nlohmann::json(e.id) : nlohmann::json(nullptr);
   nlohmann::json m = nlohmann::json::array();
   for (const Match& x : e.matches)
-    m.push_back({{"rank", x.rank}, {"id", x.id}, {"label", x.label}, {"clip_id", x.clip_id}, {"score", x.score}, {"source", x.source}, {"start_s", x.start_s ? nlohmann::json(*x.start_s) : nlohmann::json(nullptr)}, {"end_s", x.end_s ? nlohmann::json(*x.end_s) : nlohmann::json(nullptr)}});
+    m.push_back({{"rank", x.rank},
+                 {"id", x.id},
+                 {"label", x.label},
+                 {"clip_id", x.clip_id},
+                 {"score", x.score},
+                 {"source", x.source},
+                 {"start_s", x.start_s ? nlohmann::json(*x.start_s) : nlohmann::json(nullptr)},
+                 {"end_s", x.end_s ? nlohmann::json(*x.end_s) : nlohmann::json(nullptr)}});
   j["matches"] = m;
   return j;
 }
@@ -65,8 +72,7 @@ void run_watch(WatchArgs& a) {
   a.opt.progress = true;
   a.opt.on_episode = [&a](const WatchEpisode& e) {
     if (a.json) {
-      std::cout << episode_json(e).dump() << "\n"
-                << std::flush;
+      std::cout << episode_json(e).dump() << "\n" << std::flush;
       return;
     }
     std::printf("episode %s  %.2f-%.2f s  frames %lld-%lld  %s\n",
@@ -82,9 +88,22 @@ void run_watch(WatchArgs& a) {
   EpisodeEncoder enc = EpisodeEncoder::load(a.model);
   const WatchStats st = watch(a.source, enc, a.memory, a.opt);
   if (a.json) {
-    nlohmann::json j = {{"type", "summary"}, {"source", st.source}, {"frames", st.frames}, {"dropped", st.dropped}, {"reconnects", st.reconnects}, {"stored", st.stored}, {"skipped", st.skipped}, {"too_short", st.too_short}, {"probes", st.probes}, {"resumed_from_s", st.resumed_from_s}, {"stream_s", st.stream_s}, {"wall_s", st.wall_s}, {"real_time_factor", st.real_time_factor()}, {"stopped", st.stopped}, {"error", st.error}};
-    std::cout << j.dump() << "\n"
-              << std::flush;
+    nlohmann::json j = {{"type", "summary"},
+                        {"source", st.source},
+                        {"frames", st.frames},
+                        {"dropped", st.dropped},
+                        {"reconnects", st.reconnects},
+                        {"stored", st.stored},
+                        {"skipped", st.skipped},
+                        {"too_short", st.too_short},
+                        {"probes", st.probes},
+                        {"resumed_from_s", st.resumed_from_s},
+                        {"stream_s", st.stream_s},
+                        {"wall_s", st.wall_s},
+                        {"real_time_factor", st.real_time_factor()},
+                        {"stopped", st.stopped},
+                        {"error", st.error}};
+    std::cout << j.dump() << "\n" << std::flush;
   } else {
     std::printf(
         "%s: %lld frames (%.1f s of stream%s), %lld episodes stored, %lld already in memory, "
@@ -113,9 +132,11 @@ void add_eval_watch(CLI::App& app) {
   static WatchScoreOptions so;
   static bool json = false;
   static std::string report;
-  c->add_option("--truth", truth, "Folder of the long videos' boundary CSVs (dataset synth --long)")->required();
+  c->add_option("--truth", truth, "Folder of the long videos' boundary CSVs (dataset synth --long)")
+      ->required();
   c->add_option("--memory", dbs, "Memory a watch run stored into (repeatable: one row each)")->required();
-  c->add_option("--tolerance", so.tolerance, "Seconds a cut may be off a true boundary")->check(CLI::PositiveNumber);
+  c->add_option("--tolerance", so.tolerance, "Seconds a cut may be off a true boundary")
+      ->check(CLI::PositiveNumber);
   c->add_option("--memory-split", so.memory_split, "Split of the labelled episodes recalled from");
   c->add_option("--query-split", so.query_split, "Split of the offline clips of the first row");
   c->add_flag("--json", json, "Print JSON");
@@ -132,7 +153,17 @@ void add_eval_watch(CLI::App& app) {
     if (json) {
       nlohmann::json a = nlohmann::json::array();
       for (const auto& r : rows)
-        a.push_back({{"name", r.name}, {"streams", r.sources}, {"episodes", r.episodes}, {"true_boundaries", r.boundaries.truth}, {"predicted_boundaries", r.boundaries.predicted}, {"matched", r.boundaries.matched}, {"precision", r.boundaries.precision}, {"recall", r.boundaries.recall}, {"f1", r.boundaries.f1}, {"right_class_share", r.right_class_share}, {"tolerance_s", so.tolerance}});
+        a.push_back({{"name", r.name},
+                     {"streams", r.sources},
+                     {"episodes", r.episodes},
+                     {"true_boundaries", r.boundaries.truth},
+                     {"predicted_boundaries", r.boundaries.predicted},
+                     {"matched", r.boundaries.matched},
+                     {"precision", r.boundaries.precision},
+                     {"recall", r.boundaries.recall},
+                     {"f1", r.boundaries.f1},
+                     {"right_class_share", r.right_class_share},
+                     {"tolerance_s", so.tolerance}});
       std::cout << a.dump(2) << "\n";
       return;
     }
@@ -142,8 +173,10 @@ void add_eval_watch(CLI::App& app) {
       std::snprintf(buf, sizeof buf, fmt, args...);
       md += buf;
     };
-    line("| episodes from | streams | episodes | boundary precision | boundary recall | F1 (±%.2g s) | top recall right class |\n",
-         so.tolerance);
+    line(
+        "| episodes from | streams | episodes | boundary precision | boundary recall | F1 (±%.2g s) | top "
+        "recall right class |\n",
+        so.tolerance);
     line("|---|---|---|---|---|---|---|\n");
     for (const auto& r : rows) {
       if (r.sources == 0) {
@@ -156,8 +189,9 @@ void add_eval_watch(CLI::App& app) {
            r.name.c_str(), static_cast<long long>(r.sources), static_cast<long long>(r.episodes),
            100 * r.boundaries.precision, static_cast<long long>(r.boundaries.matched),
            static_cast<long long>(r.boundaries.predicted), 100 * r.boundaries.recall,
-           static_cast<long long>(r.boundaries.matched), static_cast<long long>(r.boundaries.truth), r.boundaries.f1,
-           100 * r.right_class_share, static_cast<long long>(r.right), static_cast<long long>(r.recalled));
+           static_cast<long long>(r.boundaries.matched), static_cast<long long>(r.boundaries.truth),
+           r.boundaries.f1, 100 * r.right_class_share, static_cast<long long>(r.right),
+           static_cast<long long>(r.recalled));
     }
     std::fputs(md.c_str(), stdout);
     if (!report.empty()) {
@@ -166,7 +200,8 @@ void add_eval_watch(CLI::App& app) {
       std::snprintf(tol, sizeof tol, "%.2g s", so.tolerance);
       const std::string head = "Long videos '" + truth + "'; a cut counts within ±" + tol +
                                " of a true boundary; recall: the top match among the memory's labelled '" +
-                               so.memory_split + "' episodes has the class of the clip the episode overlaps most.\n\n";
+                               so.memory_split +
+                               "' episodes has the class of the clip the episode overlaps most.\n\n";
       std::filesystem::create_directories(report);
       write_file_atomic(std::filesystem::path(report) / "watch.md", "# Watching long videos\n\n" + head + md);
       eval::ReportSection sec;
@@ -204,29 +239,35 @@ void add_eval_early(CLI::App& app) {
   } catch (const CLI::OptionNotFound&) {
     return;
   }
-  auto* c = ev->add_subcommand("early",
-                               "Early recall: the retrieval protocol with queries cut to their first rho "
-                               "(0.1 ... 1.0) and one still frame, memory = whole clips, beside frame differences");
+  auto* c = ev->add_subcommand(
+      "early",
+      "Early recall: the retrieval protocol with queries cut to their first rho "
+      "(0.1 ... 1.0) and one still frame, memory = whole clips, beside frame differences");
   struct Args {
-    std::string model, data, split = "validation", format = "auto", out, ratios = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0",
-                             prefixes = "0.3,0.6";
+    std::string model, data, split = "validation", format = "auto", out,
+                             ratios = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0", prefixes = "0.3,0.6";
     eval::EarlyRecallOptions opt;
     bool json = false;
   };
   auto a = std::make_shared<Args>();
   c->add_option("--model", a->model, "Model checkpoint")->required();
-  c->add_option("--data", a->data, "Dataset root (videos or frame folders; a clip cache holds too few frames)")->required();
+  c->add_option("--data", a->data,
+                "Dataset root (videos or frame folders; a clip cache holds too few frames)")
+      ->required();
   c->add_option("--split", a->split, "Labelled split to evaluate (\"\" = every clip)");
   c->add_option("--format", a->format, "Dataset layout");
-  c->add_option("--folds", a->opt.folds.folds, "Random memory/query splits (as eval retrieval)")->check(CLI::PositiveNumber);
+  c->add_option("--folds", a->opt.folds.folds, "Random memory/query splits (as eval retrieval)")
+      ->check(CLI::PositiveNumber);
   c->add_option("--memory-fraction", a->opt.folds.memory_fraction, "Share of each fold stored as memory")
       ->check(CLI::Range(0.01, 0.99));
   c->add_option("--seed", a->opt.folds.seed, "Seed of the folds");
   c->add_option("--top", a->opt.top, "Matches scored per query (n of mAP@n)")->check(CLI::PositiveNumber);
   c->add_option("--ratios", a->ratios, "Observed shares rho, comma separated");
-  c->add_option("--memory-prefixes", a->prefixes,
-                "Prefix shares stored beside each memory clip's latent in the second model row (\"\" = no such row)");
-  c->add_option("--pixel-size", a->opt.pixel_size, "Side of the frame-difference baseline's frames")->check(CLI::PositiveNumber);
+  c->add_option(
+      "--memory-prefixes", a->prefixes,
+      "Prefix shares stored beside each memory clip's latent in the second model row (\"\" = no such row)");
+  c->add_option("--pixel-size", a->opt.pixel_size, "Side of the frame-difference baseline's frames")
+      ->check(CLI::PositiveNumber);
   c->add_option("--batch", a->opt.batch, "Clips per forward pass")->check(CLI::PositiveNumber);
   c->add_option("--out", a->out, "Folder for early.md/.csv/.json/.png (default runs/eval)");
   c->add_flag("--json", a->json, "Print early.json instead of the table");
@@ -246,19 +287,19 @@ void add_eval_early(CLI::App& app) {
       if ((a->split.empty() || x.split == a->split) && x.label_index >= 0) clips.push_back(x);
     if (clips.empty()) throw Error("'" + a->data + "': no labelled clip in split '" + a->split + "'");
     std::vector<std::string> skipped;
-    auto early = eval::read_early_clips(clips, static_cast<int>(ck.options.image_size()), global_options().threads, &skipped);
+    auto early = eval::read_early_clips(clips, static_cast<int>(ck.options.image_size()),
+                                        global_options().threads, &skipped);
     for (const auto& s : skipped) std::fprintf(stderr, "episodic eval early: skipped %s\n", s.c_str());
     eval::EarlyRecallResult r = eval::evaluate_early_recall(ck.model, early, a->opt);
-    r.description = list.format + " dataset '" + a->data + "', split " + (a->split.empty() ? "all" : a->split) + ": " +
-                    std::to_string(r.clips) + " clips, " + std::to_string(r.classes) + " classes; model " +
-                    ck.options.name() + " (" + a->model + ")";
-    const std::filesystem::path out = a->out.empty() ? std::filesystem::path("runs/eval") : std::filesystem::path(a->out);
+    r.description = list.format + " dataset '" + a->data + "', split " +
+                    (a->split.empty() ? "all" : a->split) + ": " + std::to_string(r.clips) + " clips, " +
+                    std::to_string(r.classes) + " classes; model " + ck.options.name() + " (" + a->model +
+                    ")";
+    const std::filesystem::path out = a->out.empty() ? std::filesystem::path("runs/eval")
+                                                     : std::filesystem::path(a->out);
     eval::write_early_recall(r, a->opt, out);
-    if (a->json)
-      std::cout << read_file(out / "early.json");
-    else
-      std::cout << r.description << "\n\n"
-                << eval::early_recall_markdown(r, a->opt);
+    if (a->json) std::cout << read_file(out / "early.json");
+    else std::cout << r.description << "\n\n" << eval::early_recall_markdown(r, a->opt);
     std::fprintf(stderr, "results in %s (early.md, early.csv, early.json, early.png)\n", out.c_str());
   });
 }
@@ -270,17 +311,20 @@ void add_watch_commands(CLI::App& app) {
   auto* c = app.add_subcommand("watch",
                                "Memorise a long video, frame folder, camera or stream URL episode by "
                                "episode, and recall while it runs");
-  c->add_option("SOURCE", a->source, "Video file, frame folder, /dev/videoN, or a URL FFmpeg reads (rtsp, http, tcp)")
+  c->add_option("SOURCE", a->source,
+                "Video file, frame folder, /dev/videoN, or a URL FFmpeg reads (rtsp, http, tcp)")
       ->required();
   c->add_option("--model", a->model, "Model checkpoint")->required();
   c->add_option("--memory", a->memory, "Memory database (created when missing)")->required();
   c->add_option("--cut", a->opt.cut, "window (fixed windows) or surprise (peaks of the prediction error)")
       ->check(CLI::IsMember({"window", "surprise"}));
-  c->add_option("--window", a->opt.window_s, "Window length in seconds (the probe length with --cut surprise)")
+  c->add_option("--window", a->opt.window_s,
+                "Window length in seconds (the probe length with --cut surprise)")
       ->check(CLI::PositiveNumber);
   c->add_option("--stride", a->opt.stride_s, "Seconds between windows (0 = half the window)")
       ->check(CLI::NonNegativeNumber);
-  c->add_option("--probe-step", a->opt.probe_step_s, "--cut surprise: seconds between probes")->check(CLI::PositiveNumber);
+  c->add_option("--probe-step", a->opt.probe_step_s, "--cut surprise: seconds between probes")
+      ->check(CLI::PositiveNumber);
   c->add_option("--min-episode", a->opt.surprise.min_episode_s, "--cut surprise: shortest episode (s)")
       ->check(CLI::PositiveNumber);
   c->add_option("--max-episode", a->opt.surprise.max_episode_s, "--cut surprise: longest episode (s)")
@@ -289,24 +333,30 @@ void add_watch_commands(CLI::App& app) {
       ->check(CLI::NonNegativeNumber);
   c->add_option("--threshold", a->opt.surprise.threshold,
                 "--cut surprise: robust z-score a peak needs over the last --baseline seconds");
-  c->add_option("--baseline", a->opt.surprise.baseline_s, "--cut surprise: seconds of surprise a peak is compared with")
+  c->add_option("--baseline", a->opt.surprise.baseline_s,
+                "--cut surprise: seconds of surprise a peak is compared with")
       ->check(CLI::PositiveNumber);
   c->add_flag("--recall", a->opt.recall, "Print each new episode's top matches from the memory as it comes");
-  c->add_option("--top", a->opt.recall_options.top, "Matches per episode with --recall")->check(CLI::PositiveNumber);
+  c->add_option("--top", a->opt.recall_options.top, "Matches per episode with --recall")
+      ->check(CLI::PositiveNumber);
   c->add_option("--metric", a->metric, "cosine or euclidean")->check(CLI::IsMember({"cosine", "euclidean"}));
   c->add_flag("--json", a->json, "JSON lines for programs: one per episode, then a summary");
   c->add_option("--label", a->opt.label, "Label stored with every episode");
   c->add_option("--robot", a->opt.robot, "The robot or site recording the stream (provenance)");
   c->add_option("--batch", a->opt.batch, "Episodes (probes) encoded together")->check(CLI::PositiveNumber);
-  c->add_option("--buffer", a->opt.stream.buffer_frames, "Live sources: ring buffer in frames (oldest dropped when full)")
+  c->add_option("--buffer", a->opt.stream.buffer_frames,
+                "Live sources: ring buffer in frames (oldest dropped when full)")
       ->check(CLI::PositiveNumber);
-  c->add_flag("--live", a->opt.stream.force_live, "Read a file as a live source (real time, ring buffer, reconnects)");
+  c->add_flag("--live", a->opt.stream.force_live,
+              "Read a file as a live source (real time, ring buffer, reconnects)");
   c->add_option("--reconnect-timeout", a->opt.stream.reconnect_timeout_s,
                 "Live sources: give up after this many seconds without a frame")
       ->check(CLI::PositiveNumber);
-  c->add_option("--fps", a->opt.stream.folder_fps, "Frame rate of a frame folder")->check(CLI::PositiveNumber);
+  c->add_option("--fps", a->opt.stream.folder_fps, "Frame rate of a frame folder")
+      ->check(CLI::PositiveNumber);
   c->add_flag("--center-crop", a->opt.center_crop, "Crop the centred square before resizing");
-  c->add_option("--key-frames", a->opt.key_frames.count, "Key frames stored per episode")->check(CLI::NonNegativeNumber);
+  c->add_option("--key-frames", a->opt.key_frames.count, "Key frames stored per episode")
+      ->check(CLI::NonNegativeNumber);
   c->callback([a] { run_watch(*a); });
   add_eval_watch(app);
   add_eval_early(app);

@@ -27,12 +27,10 @@ int main(int argc, char** argv) {
   app.set_help_all_flag("--help-all", "Show help for every subcommand");
   app.require_subcommand(1);
   app.option_defaults()->always_capture_default();
-  app.add_option("--threads", g_options.threads,
-                 "CPU threads for tensor work (0 = number of cores)")
+  app.add_option("--threads", g_options.threads, "CPU threads for tensor work (0 = number of cores)")
       ->check(CLI::NonNegativeNumber);
   app.parse_complete_callback([] {
-    int n = g_options.threads > 0 ? g_options.threads
-                                  : static_cast<int>(std::thread::hardware_concurrency());
+    int n = g_options.threads > 0 ? g_options.threads : static_cast<int>(std::thread::hardware_concurrency());
     if (n < 1) n = 1;
     at::set_num_threads(n);
   });

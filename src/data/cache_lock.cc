@@ -57,8 +57,8 @@ CacheBuildLock CacheBuildLock::acquire(const fs::path& dir, const WaitNotice& on
   if (path.has_parent_path()) fs::create_directories(path.parent_path(), ec);
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0)
-    throw Error("cannot create the lock file '" + path.string() + "' of clip cache '" +
-                dir.string() + "': " + std::strerror(errno));
+    throw Error("cannot create the lock file '" + path.string() + "' of clip cache '" + dir.string() +
+                "': " + std::strerror(errno));
   if (flock_retry(fd, LOCK_EX | LOCK_NB) != 0) {
     if (errno != EWOULDBLOCK) {
       const int e = errno;

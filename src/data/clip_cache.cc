@@ -75,15 +75,19 @@ uint64_t list_fingerprint(const ClipList& list) {
     std::ostringstream os;
     os.precision(17);
     os << c.id << '\x1f' << c.source.string() << '\x1f' << (c.start_s ? *c.start_s : -1.0) << '\x1f'
-       << (c.end_s ? *c.end_s : -1.0) << '\x1f' << c.label << '\x1f' << c.label_index << '\x1f'
-       << c.split << '\n';
+       << (c.end_s ? *c.end_s : -1.0) << '\x1f' << c.label << '\x1f' << c.label_index << '\x1f' << c.split
+       << '\n';
     s += os.str();
   }
   return fnv1a64(s.data(), s.size());
 }
 
 json clip_json(const ClipInfo& c) {
-  json j = {{"id", c.id}, {"source", c.source.string()}, {"label", c.label}, {"label_index", c.label_index}, {"split", c.split}};
+  json j = {{"id", c.id},
+            {"source", c.source.string()},
+            {"label", c.label},
+            {"label_index", c.label_index},
+            {"split", c.split}};
   if (c.start_s) j["start_s"] = *c.start_s;
   if (c.end_s) j["end_s"] = *c.end_s;
   return j;
@@ -151,7 +155,8 @@ class ShardWriter {
     while (n > 0) {
       ssize_t w = ::write(fd_, p, n);
       if (w < 0 && errno == EINTR) continue;
-      if (w <= 0) throw Error("cannot write '" + path_.string() + "': " + std::strerror(errno) + " (disk full?)");
+      if (w <= 0)
+        throw Error("cannot write '" + path_.string() + "': " + std::strerror(errno) + " (disk full?)");
       p += w;
       n -= static_cast<uint64_t>(w);
     }
@@ -178,8 +183,8 @@ void remove_unfinished_builds(const fs::path& out) {
     if (n.size() <= prefix.size() || n.compare(0, prefix.size(), prefix) != 0) continue;
     if (n.find_first_not_of("0123456789", prefix.size()) != std::string::npos) continue;
     if (!e.is_directory(ec)) continue;
-    std::fprintf(stderr, "removing '%s', an unfinished build of clip cache '%s'\n",
-                 e.path().string().c_str(), out.string().c_str());
+    std::fprintf(stderr, "removing '%s', an unfinished build of clip cache '%s'\n", e.path().string().c_str(),
+                 out.string().c_str());
     fs::remove_all(e.path(), ec);
   }
 }
@@ -272,7 +277,8 @@ ClipCache ClipCache::open(const fs::path& dir) {
       shard_clips.push_back(clips);
       const uint64_t expect = kHeaderBytes + clips * impl->clip_bytes;
       int fd = ::open(m.path.c_str(), O_RDONLY | O_CLOEXEC);
-      if (fd < 0) throw Error("clip cache shard '" + m.path.string() + "' is missing: " + std::strerror(errno));
+      if (fd < 0)
+        throw Error("clip cache shard '" + m.path.string() + "' is missing: " + std::strerror(errno));
       struct stat st {};
       ::fstat(fd, &st);
       if (static_cast<uint64_t>(st.st_size) != expect) {
@@ -290,10 +296,13 @@ ClipCache ClipCache::open(const fs::path& dir) {
       }
       std::string why;
       if (std::memcmp(h.magic, kMagic, 8) != 0) why = "bad magic (not a clip cache shard)";
-      else if (h.version != kVersion) why = "format version " + std::to_string(h.version) + ", expected " + std::to_string(kVersion);
-      else if (h.header_bytes != kHeaderBytes || h.channels != 3 || std::memcmp(h.channel_order, "RGB", 4) != 0)
+      else if (h.version != kVersion)
+        why = "format version " + std::to_string(h.version) + ", expected " + std::to_string(kVersion);
+      else if (h.header_bytes != kHeaderBytes || h.channels != 3 ||
+               std::memcmp(h.channel_order, "RGB", 4) != 0)
         why = "unexpected header size or channel layout";
-      else if (h.frames != static_cast<uint32_t>(impl->opt.frames) || h.height != static_cast<uint32_t>(impl->opt.height) ||
+      else if (h.frames != static_cast<uint32_t>(impl->opt.frames) ||
+               h.height != static_cast<uint32_t>(impl->opt.height) ||
                h.width != static_cast<uint32_t>(impl->opt.width))
         why = "header says " + std::to_string(h.frames) + " frames of " + std::to_string(h.width) + "x" +
               std::to_string(h.height) + ", the index says " + settings_text(impl->opt);
@@ -324,8 +333,8 @@ ClipCache ClipCache::open(const fs::path& dir) {
       const uint32_t s = j.at("shard").get<uint32_t>();
       const uint64_t slot = j.at("slot").get<uint64_t>();
       if (s >= impl->maps.size() || slot >= shard_clips[s])
-        throw bad("clip '" + c.id + "' points at shard " + std::to_string(s) + " slot " + std::to_string(slot) +
-                  ", which does not exist");
+        throw bad("clip '" + c.id + "' points at shard " + std::to_string(s) + " slot " +
+                  std::to_string(slot) + ", which does not exist");
       if (c.label_index < -1 || c.label_index >= static_cast<int>(impl->classes.size()))
         throw bad("clip '" + c.id + "' has label index " + std::to_string(c.label_index) + " for " +
                   std::to_string(impl->classes.size()) + " classes");

@@ -50,8 +50,7 @@ struct CacheOptions {
 /// names its pid), then checks its cache like an existing one. Unfinished
 /// builds of stopped builders (`<out>.tmp-<pid>`) are removed. Returns the
 /// number of clips stored.
-int64_t build_cache(const ClipList& list, const std::filesystem::path& out,
-                    const CacheOptions& opt);
+int64_t build_cache(const ClipList& list, const std::filesystem::path& out, const CacheOptions& opt);
 
 class ClipCache {
  public:

@@ -25,8 +25,8 @@ std::vector<ClipInfo> ClipList::split(const std::string& name) const {
 }
 
 const std::vector<std::string>& dataset_formats() {
-  static const std::vector<std::string> f = {"auto", "20bn-v1", "20bn-v2", "activitynet",
-                                             "folders", "csv", "unlabelled", "file"};
+  static const std::vector<std::string> f = {"auto",    "20bn-v1", "20bn-v2",    "activitynet",
+                                             "folders", "csv",     "unlabelled", "file"};
   return f;
 }
 

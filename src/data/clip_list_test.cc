@@ -65,7 +65,8 @@ TEST(Dataset20bnV2, LoadsAsShippedAndReportsEveryUnusableClip) {
     {"id": "8", "label": "lifting a pen up", "template": "Lifting [something] up"}])");
   write_text(root / "labels" / "something-something-v2-test.json", R"([{"id": "9"}])");
   const fs::path vids = root / "20bn-something-something-v2";
-  for (int id : {1, 2, 4, 5, 6, 7, 9}) write_video(vids / (std::to_string(id) + ".webm"), flat_clip(12, 16, 16, id), {});
+  for (int id : {1, 2, 4, 5, 6, 7, 9})
+    write_video(vids / (std::to_string(id) + ".webm"), flat_clip(12, 16, 16, id), {});
   write_video(vids / "10.webm", flat_clip(6), {});
   write_truncated_webm(vids / "8.webm");
 

@@ -56,7 +56,9 @@ fs::path first_existing_dir(const fs::path& root, std::initializer_list<const ch
 
 void add_clip(ClipList& list, std::set<std::string>& seen, ClipInfo c, bool source_exists) {
   if (!seen.insert(c.id).second) {
-    list.unusable.push_back({c.id, c.source, "duplicate id (listed again in the " + (c.split.empty() ? std::string("index") : c.split) + " split)"});
+    list.unusable.push_back({c.id, c.source,
+                             "duplicate id (listed again in the " +
+                                 (c.split.empty() ? std::string("index") : c.split) + " split)"});
     return;
   }
   if (!source_exists) {
@@ -96,9 +98,8 @@ ClipList load_20bn_v2(const fs::path& root) {
       idx = it.value().get<long long>();
     }
     if (idx < 0 || idx >= static_cast<long long>(list.classes.size()) || !list.classes[idx].empty())
-      throw Error("'" + labels_file.string() + "': class '" + it.key() + "' has index " +
-                  it.value().dump() + "; expected distinct indices 0.." +
-                  std::to_string(list.classes.size() - 1));
+      throw Error("'" + labels_file.string() + "': class '" + it.key() + "' has index " + it.value().dump() +
+                  "; expected distinct indices 0.." + std::to_string(list.classes.size() - 1));
     list.classes[idx] = it.key();
   }
 
@@ -128,7 +129,8 @@ ClipList load_20bn_v2(const fs::path& root) {
       if (labelled_split) {
         const json& rec = recs[i];
         if (!rec.contains("template") || !rec["template"].is_string()) {
-          list.unusable.push_back({c.id, c.source, "id without label (no \"template\" in " + file.filename().string() + ")"});
+          list.unusable.push_back(
+              {c.id, c.source, "id without label (no \"template\" in " + file.filename().string() + ")"});
           seen.insert(c.id);
           continue;
         }
@@ -160,8 +162,8 @@ ClipList load_20bn_v1(const fs::path& root) {
       line = trim(line);
       if (line.empty()) continue;
       if (!names.insert(line).second)
-        throw Error("'" + labels_file.string() + "' line " + std::to_string(ln) +
-                    ": class '" + line + "' is listed twice");
+        throw Error("'" + labels_file.string() + "' line " + std::to_string(ln) + ": class '" + line +
+                    "' is listed twice");
       list.classes.push_back(line);
     }
   }
@@ -194,7 +196,9 @@ ClipList load_20bn_v1(const fs::path& root) {
         c.label = semi == std::string::npos ? "" : trim(line.substr(semi + 1));
         if (c.label.empty()) {
           seen.insert(c.id);
-          list.unusable.push_back({c.id, c.source, "id without label (line " + std::to_string(ln) + " of " + file.filename().string() + ")"});
+          list.unusable.push_back(
+              {c.id, c.source,
+               "id without label (line " + std::to_string(ln) + " of " + file.filename().string() + ")"});
           continue;
         }
       }

@@ -104,10 +104,12 @@ ClipList load_activitynet(const fs::path& root, const std::string& level) {
     const json& v = it.value();
     if (!v.is_object()) throw Error("'" + file.string() + "': database entry '" + vid + "' is not an object");
     const std::string split = subset_to_split(str_field(v, "subset"));
-    const double duration = v.contains("duration") && v["duration"].is_number() ? v["duration"].get<double>() : 0;
+    const double duration = v.contains("duration") && v["duration"].is_number() ? v["duration"].get<double>()
+                                                                                : 0;
     const auto video = find_video(vid);
     const fs::path source = video ? *video : video_root / (vid + ".mp4");
-    const json anns = v.contains("annotations") && v["annotations"].is_array() ? v["annotations"] : json::array();
+    const json anns = v.contains("annotations") && v["annotations"].is_array() ? v["annotations"]
+                                                                               : json::array();
     if (anns.empty()) {
       ClipInfo c;
       c.id = vid, c.source = source, c.split = split;
@@ -126,8 +128,8 @@ ClipList load_activitynet(const fs::path& root, const std::string& level) {
       c.id = vid + "_" + std::to_string(k);
       c.source = source;
       c.split = split;
-      if (!a.is_object() || !a.contains("segment") || !a["segment"].is_array() ||
-          a["segment"].size() != 2 || !a["segment"][0].is_number() || !a["segment"][1].is_number())
+      if (!a.is_object() || !a.contains("segment") || !a["segment"].is_array() || a["segment"].size() != 2 ||
+          !a["segment"][0].is_number() || !a["segment"][1].is_number())
         throw Error("'" + file.string() + "': video '" + vid + "' annotation " + std::to_string(k) +
                     ": expected {\"segment\": [start_s, end_s], \"label\": ...}");
       double s = std::max(0.0, a["segment"][0].get<double>());
@@ -146,7 +148,8 @@ ClipList load_activitynet(const fs::path& root, const std::string& level) {
       c.label = level == "category" ? parent_of.at(leaf) : leaf;
       labels_seen.insert(c.label);
       if (!(e > s)) {
-        list.unusable.push_back({c.id, source, "empty segment [" + std::to_string(s) + ", " + std::to_string(e) + "] s"});
+        list.unusable.push_back(
+            {c.id, source, "empty segment [" + std::to_string(s) + ", " + std::to_string(e) + "] s"});
         continue;
       }
       if (!video) {

@@ -47,8 +47,7 @@ int container_rank(const fs::path& p) {
   return 2;
 }
 
-void collect_videos(const fs::path& dir, int depth,
-                    std::unordered_map<std::string, fs::path>& out) {
+void collect_videos(const fs::path& dir, int depth, std::unordered_map<std::string, fs::path>& out) {
   std::error_code ec;
   std::vector<fs::path> subdirs;
   for (const auto& e : fs::directory_iterator(dir, ec)) {
@@ -80,8 +79,8 @@ std::vector<fs::directory_entry> sorted_entries(const fs::path& dir) {
 
 // The clips directly in `dir`: video files and sub-folders (frame folders;
 // a sub-folder without images is an unusable "empty frame folder").
-void clips_in(const fs::path& dir, const fs::path& root, const std::string& label,
-              const std::string& split, ClipList& list) {
+void clips_in(const fs::path& dir, const fs::path& root, const std::string& label, const std::string& split,
+              ClipList& list) {
   for (const auto& e : sorted_entries(dir)) {
     ClipInfo c;
     c.source = e.path();
@@ -101,8 +100,9 @@ void clips_in(const fs::path& dir, const fs::path& root, const std::string& labe
 }
 
 const std::map<std::string, std::string>& split_dir_names() {
-  static const std::map<std::string, std::string> m = {
-      {"train", "train"}, {"training", "train"}, {"val", "validation"}, {"validation", "validation"}, {"test", "test"}, {"testing", "test"}};
+  static const std::map<std::string, std::string> m = {{"train", "train"},    {"training", "train"},
+                                                       {"val", "validation"}, {"validation", "validation"},
+                                                       {"test", "test"},      {"testing", "test"}};
   return m;
 }
 
@@ -243,8 +243,8 @@ ClipList load_csv(const fs::path& csv) {
     if (ln == 1 && !f.empty() && f[0] == "path") continue;  // header
     if (f.size() != 2 && f.size() != 4)
       throw Error("'" + csv.string() + "' line " + std::to_string(ln) +
-                  ": expected 'path,label' or 'path,label,start_s,end_s', found " +
-                  std::to_string(f.size()) + " fields");
+                  ": expected 'path,label' or 'path,label,start_s,end_s', found " + std::to_string(f.size()) +
+                  " fields");
     if (f[0].empty()) throw Error("'" + csv.string() + "' line " + std::to_string(ln) + ": empty path");
     ClipInfo c;
     fs::path p = f[0];

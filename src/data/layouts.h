@@ -29,8 +29,8 @@ ClipList load_single(const std::filesystem::path& source);
 std::filesystem::path find_index_file(const std::filesystem::path& root, const std::string& name);
 /// Video files (by extension) directly in `dir`, keyed by stem; when a stem
 /// has several containers, .webm then .mp4 then the first by name wins.
-std::unordered_map<std::string, std::filesystem::path> videos_by_stem(
-    const std::filesystem::path& dir, int max_depth = 0);
+std::unordered_map<std::string, std::filesystem::path> videos_by_stem(const std::filesystem::path& dir,
+                                                                      int max_depth = 0);
 /// A folder that directly holds at least one image.
 bool is_frame_folder(const std::filesystem::path& p);
 /// Trims spaces, tabs and CR at both ends.

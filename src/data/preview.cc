@@ -94,11 +94,12 @@ int write_preview(const ClipList& list, const fs::path& png, const PreviewOption
   std::vector<std::vector<cv::Mat>> cells;
   int prev_group = -2;
   for (const auto& row : rows) {
-    if (row.group != prev_group && prev_group != -2) g.rule_before_rows.push_back(static_cast<int>(cells.size()));
+    if (row.group != prev_group && prev_group != -2)
+      g.rule_before_rows.push_back(static_cast<int>(cells.size()));
     prev_group = row.group;
     const ClipInfo& info = list.clips[row.clip];
-    const std::string name =
-        row.group >= 0 ? std::to_string(row.group) + ": " + list.classes[row.group] : std::string("(unlabelled)");
+    const std::string name = row.group >= 0 ? std::to_string(row.group) + ": " + list.classes[row.group]
+                                            : std::string("(unlabelled)");
     std::string caption;
     for (const auto& line : wrap(name, 40)) caption += line + "\n";
     std::string id = "clip " + info.id + (info.split.empty() ? "" : " (" + info.split + ")");

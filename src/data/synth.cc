@@ -58,54 +58,44 @@ constexpr double kPi = 3.14159265358979323846;
 // libraries; the dataset must not).
 using Rng = SplitMix64;
 
-uint64_t mix(uint64_t a, uint64_t b) { return splitmix64(a ^ (b * 0x9e3779b97f4a7c15ull + 0x632be59bd9b4e019ull)); }
+uint64_t mix(uint64_t a, uint64_t b) {
+  return splitmix64(a ^ (b * 0x9e3779b97f4a7c15ull + 0x632be59bd9b4e019ull));
+}
 
 // ---- appearance families (train and validation are disjoint)
 
-enum Shape { kRect,
-             kTriangle,
-             kEllipse,
-             kHexagon,
-             kStar,
-             kCross,
-             kPentagon,
-             kDiamond,
-             kTrapezoid,
-             kSemicircle,
-             kOctagon,
-             kArrow };
-enum Texture { kSolid,
-               kHStripes,
-               kChecker,
-               kDots,
-               kDiagonal,
-               kRings,
-               kGrid,
-               kWaves,
-               kHalves };
-enum Background { kBlobs,
-                  kGrain,
-                  kTiles,
-                  kGradient,
-                  kPlaid,
-                  kVBands };
+enum Shape {
+  kRect,
+  kTriangle,
+  kEllipse,
+  kHexagon,
+  kStar,
+  kCross,
+  kPentagon,
+  kDiamond,
+  kTrapezoid,
+  kSemicircle,
+  kOctagon,
+  kArrow
+};
+enum Texture { kSolid, kHStripes, kChecker, kDots, kDiagonal, kRings, kGrid, kWaves, kHalves };
+enum Background { kBlobs, kGrain, kTiles, kGradient, kPlaid, kVBands };
 // Appearance families: 0 train, 1 validation, 2 test (held out).
-int family_of(const std::string& split) { return split == "train" ? 0 : split == "validation" ? 1
-                                                                                              : 2; }
+int family_of(const std::string& split) { return split == "train" ? 0 : split == "validation" ? 1 : 2; }
 
 const char* shape_word(int s) {
-  static const char* w[] = {"box", "triangle", "oval", "hexagon", "star", "cross",
-                            "pentagon", "diamond", "trapezoid", "half-disc", "octagon", "arrow"};
+  static const char* w[] = {"box",      "triangle", "oval",      "hexagon",   "star",    "cross",
+                            "pentagon", "diamond",  "trapezoid", "half-disc", "octagon", "arrow"};
   return w[s];
 }
 const char* texture_word(int t) {
-  static const char* w[] = {"plain", "striped", "checked", "dotted", "diagonal-striped",
-                            "ringed", "gridded", "wavy", "two-tone"};
+  static const char* w[] = {"plain",  "striped", "checked", "dotted",  "diagonal-striped",
+                            "ringed", "gridded", "wavy",    "two-tone"};
   return w[t];
 }
 const char* hue_word(double hue) {  // OpenCV hue 0..180
-  static const char* w[] = {"red", "orange", "yellow", "lime", "green", "teal",
-                            "cyan", "azure", "blue", "violet", "purple", "pink"};
+  static const char* w[] = {"red",  "orange", "yellow", "lime",   "green",  "teal",
+                            "cyan", "azure",  "blue",   "violet", "purple", "pink"};
   return w[static_cast<int>(hue / 15.0) % 12];
 }
 
@@ -118,8 +108,8 @@ struct Appearance {
   cv::Mat photo;           // photos mode: RGB square crop that textures the object
   std::string photo_word;  // the photograph it comes from, lower case
   std::string words() const {
-    return std::string(hue_word(hue)) + " " + (photo.empty() ? texture_word(texture) : photo_word + "-textured") +
-           " " + shape_word(shape);
+    return std::string(hue_word(hue)) + " " +
+           (photo.empty() ? texture_word(texture) : photo_word + "-textured") + " " + shape_word(shape);
   }
 };
 
@@ -138,18 +128,13 @@ std::vector<cv::Point2d> unit_polygon(int shape, double aspect) {
     }
   };
   switch (shape) {
-    case kRect:
-      p = {{-1, -aspect}, {1, -aspect}, {1, aspect}, {-1, aspect}};
-      break;
-    case kTriangle:
-      p = {{-1, 0.8}, {1, 0.8}, {0.1, -1}};
-      break;
+    case kRect: p = {{-1, -aspect}, {1, -aspect}, {1, aspect}, {-1, aspect}}; break;
+    case kTriangle: p = {{-1, 0.8}, {1, 0.8}, {0.1, -1}}; break;
     case kEllipse:
-      for (int i = 0; i < 32; ++i) p.emplace_back(std::cos(2 * kPi * i / 32), aspect * std::sin(2 * kPi * i / 32));
+      for (int i = 0; i < 32; ++i)
+        p.emplace_back(std::cos(2 * kPi * i / 32), aspect * std::sin(2 * kPi * i / 32));
       break;
-    case kHexagon:
-      regular(6, 0.2);
-      break;
+    case kHexagon: regular(6, 0.2); break;
     case kStar:
       for (int i = 0; i < 10; ++i) {
         double a = -kPi / 2 + kPi * i / 5, r = i % 2 ? 0.45 : 1.0;
@@ -158,26 +143,19 @@ std::vector<cv::Point2d> unit_polygon(int shape, double aspect) {
       break;
     case kCross: {
       const double w = 0.35;
-      p = {{-w, -1}, {w, -1}, {w, -w}, {1, -w}, {1, w}, {w, w}, {w, 1}, {-w, 1}, {-w, w}, {-1, w}, {-1, -w}, {-w, -w}};
+      p = {{-w, -1}, {w, -1}, {w, -w}, {1, -w}, {1, w},   {w, w},
+           {w, 1},   {-w, 1}, {-w, w}, {-1, w}, {-1, -w}, {-w, -w}};
       break;
     }
-    case kPentagon:
-      regular(5, -kPi / 2);
-      break;
-    case kDiamond:
-      p = {{0, -1}, {aspect, 0}, {0, 1}, {-aspect, 0}};
-      break;
-    case kTrapezoid:
-      p = {{-1, aspect}, {1, aspect}, {0.5, -aspect}, {-0.5, -aspect}};
-      break;
+    case kPentagon: regular(5, -kPi / 2); break;
+    case kDiamond: p = {{0, -1}, {aspect, 0}, {0, 1}, {-aspect, 0}}; break;
+    case kTrapezoid: p = {{-1, aspect}, {1, aspect}, {0.5, -aspect}, {-0.5, -aspect}}; break;
     case kSemicircle:
       for (int i = 0; i <= 16; ++i) p.emplace_back(std::cos(kPi * i / 16), -std::sin(kPi * i / 16));
       p.emplace_back(-1, 0.25);
       p.emplace_back(1, 0.25);
       break;
-    case kOctagon:
-      regular(8, kPi / 8);
-      break;
+    case kOctagon: regular(8, kPi / 8); break;
     default:  // arrow, pointing right
       p = {{-1, -0.3}, {0.2, -0.3}, {0.2, -0.8}, {1, 0}, {0.2, 0.8}, {0.2, 0.3}, {-1, 0.3}};
       break;
@@ -189,7 +167,8 @@ Appearance draw_appearance(Rng& r, int family) {
   static const int shapes[3][4] = {{kRect, kTriangle, kEllipse, kHexagon},
                                    {kStar, kCross, kPentagon, kDiamond},
                                    {kTrapezoid, kSemicircle, kOctagon, kArrow}};
-  static const int textures[3][3] = {{kSolid, kHStripes, kChecker}, {kDots, kDiagonal, kRings}, {kGrid, kWaves, kHalves}};
+  static const int textures[3][3] = {
+      {kSolid, kHStripes, kChecker}, {kDots, kDiagonal, kRings}, {kGrid, kWaves, kHalves}};
   Appearance a;
   a.shape = shapes[family][r.below(4)];
   a.texture = textures[family][r.below(3)];
@@ -214,7 +193,8 @@ cv::Vec3b texture_at(const Appearance& a, double u, double v) {
     const int y = std::clamp(static_cast<int>((v + 1) * 0.5 * n), 0, n - 1);
     const double shade = 1.0 - 0.35 * std::clamp((std::hypot(u, v) - 0.55) / 0.45, 0.0, 1.0);
     const cv::Vec3b p = a.photo.at<cv::Vec3b>(y, x);
-    return {static_cast<uint8_t>(p[0] * shade), static_cast<uint8_t>(p[1] * shade), static_cast<uint8_t>(p[2] * shade)};
+    return {static_cast<uint8_t>(p[0] * shade), static_cast<uint8_t>(p[1] * shade),
+            static_cast<uint8_t>(p[2] * shade)};
   }
   if (std::hypot(u - 0.45, v + 0.3) < 0.2) return a.marker;  // shows the orientation
   const double k = a.stripes;
@@ -222,9 +202,12 @@ cv::Vec3b texture_at(const Appearance& a, double u, double v) {
   switch (a.texture) {
     case kSolid: alt = false; break;
     case kHStripes: alt = static_cast<int>(std::floor((v + 2) * k)) % 2; break;
-    case kChecker: alt = (static_cast<int>(std::floor((u + 2) * k)) + static_cast<int>(std::floor((v + 2) * k))) % 2; break;
+    case kChecker:
+      alt = (static_cast<int>(std::floor((u + 2) * k)) + static_cast<int>(std::floor((v + 2) * k))) % 2;
+      break;
     case kDots: {
-      double fu = (u + 2) * k - std::floor((u + 2) * k) - 0.5, fv = (v + 2) * k - std::floor((v + 2) * k) - 0.5;
+      double fu = (u + 2) * k - std::floor((u + 2) * k) - 0.5,
+             fv = (v + 2) * k - std::floor((v + 2) * k) - 0.5;
       alt = fu * fu + fv * fv < 0.09;
       break;
     }
@@ -392,11 +375,13 @@ const Photo& load_photo(const fs::path& dir, const std::string& name) {
 cv::Mat photo_crop(Rng& r, const cv::Mat& photo, int w, int h, double frac) {
   int cw = std::max(8, static_cast<int>(photo.cols * frac));
   int ch = static_cast<int>(std::lround(cw * static_cast<double>(h) / w));
-  if (ch > photo.rows) ch = photo.rows, cw = std::max(8, static_cast<int>(std::lround(ch * static_cast<double>(w) / h)));
+  if (ch > photo.rows)
+    ch = photo.rows, cw = std::max(8, static_cast<int>(std::lround(ch * static_cast<double>(w) / h)));
   cw = std::min(cw, photo.cols);
   const int x = r.below(photo.cols - cw + 1), y = r.below(photo.rows - ch + 1);
   cv::Mat out;
-  cv::resize(photo(cv::Rect(x, y, cw, ch)), out, cv::Size(w, h), 0, 0, cw > w ? cv::INTER_AREA : cv::INTER_LINEAR);
+  cv::resize(photo(cv::Rect(x, y, cw, ch)), out, cv::Size(w, h), 0, 0,
+             cw > w ? cv::INTER_AREA : cv::INTER_LINEAR);
   if (r.chance(0.5)) cv::flip(out, out, 1);  // a mirrored scene is still a scene (never the motion)
   return out;
 }
@@ -404,7 +389,8 @@ cv::Mat photo_crop(Rng& r, const cv::Mat& photo, int w, int h, double frac) {
 // Gives `a` a texture cropped from one of `photos` (not `avoid`, the background's).
 void texture_from_photo(Rng& r, Appearance& a, const std::vector<const Photo*>& photos, int avoid) {
   int k = r.below(static_cast<int>(photos.size()));
-  if (photos.size() > 1 && k == avoid) k = (k + 1 + r.below(static_cast<int>(photos.size()) - 1)) % static_cast<int>(photos.size());
+  if (photos.size() > 1 && k == avoid)
+    k = (k + 1 + r.below(static_cast<int>(photos.size()) - 1)) % static_cast<int>(photos.size());
   const Photo& p = *photos[static_cast<size_t>(k)];
   a.photo = photo_crop(r, p.rgb, 64, 64, r.uniform(0.12, 0.35));
   // Stretch the crop's contrast a little: photographs of objects fill their range.
@@ -431,9 +417,11 @@ struct Arm {
 void draw_arm(cv::Mat& img, const Arm& arm, cv::Point2d tip, cv::Point2d offset) {
   constexpr int kShift = 4;  // sub-pixel coordinates for cv::line / cv::ellipse
   auto fx = [&](cv::Point2d p) {
-    return cv::Point(static_cast<int>(std::lround((p.x - offset.x) * 16)), static_cast<int>(std::lround((p.y - offset.y) * 16)));
+    return cv::Point(static_cast<int>(std::lround((p.x - offset.x) * 16)),
+                     static_cast<int>(std::lround((p.y - offset.y) * 16)));
   };
-  const cv::Scalar skin(arm.skin[0], arm.skin[1], arm.skin[2]), shadow(arm.shadow[0], arm.shadow[1], arm.shadow[2]);
+  const cv::Scalar skin(arm.skin[0], arm.skin[1], arm.skin[2]),
+      shadow(arm.shadow[0], arm.shadow[1], arm.shadow[2]);
   const int w = std::max(2, static_cast<int>(arm.width));
   cv::line(img, fx(arm.base), fx(tip), shadow, w + 2, cv::LINE_AA, kShift);
   cv::line(img, fx(arm.base), fx(tip), skin, w, cv::LINE_AA, kShift);
@@ -469,7 +457,7 @@ SynthNuisances realistic_nuisances() {
 const std::vector<std::string>& synth_photo_set(const std::string& split) {
   // Each set mixes greens, warm colours and a grey or blue scene, so that no
   // split is told apart by its palette alone.
-  static const std::vector<std::string> train = {"Blinds.jpg", "Dune.jpg", "FreshFlower.jpg",
+  static const std::vector<std::string> train = {"Blinds.jpg",      "Dune.jpg",  "FreshFlower.jpg",
                                                  "GreenMeadow.jpg", "Storm.jpg", "Wood.jpg"};
   static const std::vector<std::string> validation = {"Aqua.jpg", "Garden.jpg", "RainDrops.jpg"};
   static const std::vector<std::string> test = {"LadyBird.jpg", "TwoWings.jpg", "YellowFlower.jpg"};
@@ -496,8 +484,9 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
     throw Error("synthetic split must be 'train', 'validation' or 'test', got '" + spec.split + "'");
   const int fam = family_of(spec.split);
   const SynthNuisances& nz = spec.nuisances;
-  if (nz.lighting < 0 || nz.lighting > 0.9 || nz.noise < 0 || nz.noise > 64 || nz.shake < 0 || nz.shake > 0.1 ||
-      nz.pan < 0 || nz.pan > 0.5 || nz.hand < 0 || nz.hand > 1 || nz.clutter < 0 || nz.clutter > 12)
+  if (nz.lighting < 0 || nz.lighting > 0.9 || nz.noise < 0 || nz.noise > 64 || nz.shake < 0 ||
+      nz.shake > 0.1 || nz.pan < 0 || nz.pan > 0.5 || nz.hand < 0 || nz.hand > 1 || nz.clutter < 0 ||
+      nz.clutter > 12)
     throw Error(
         "synthetic nuisances out of range (lighting 0..0.9, noise 0..64, shake 0..0.1, pan 0..0.5, "
         "hand 0..1, clutter 0..12)");
@@ -508,7 +497,8 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
     for (const auto& name : synth_photo_set(spec.split)) photos.push_back(&load_photo(dir, name));
   }
   Rng r(mix(spec.seed, 0x5eed0000ull + static_cast<uint64_t>(spec.class_index)));
-  const int W = spec.width, H = spec.height, T = spec.min_frames + r.below(spec.max_frames - spec.min_frames + 1);
+  const int W = spec.width, H = spec.height,
+            T = spec.min_frames + r.below(spec.max_frames - spec.min_frames + 1);
   const double S = std::min(W, H);
   const int cls = spec.class_index;
   const int n_moving = classes[cls].moving_objects;
@@ -630,7 +620,8 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   const double shake_amp = nz.shake * S * shake_rng.uniform(0.5, 1.0);
   double sh_f[3], sh_px[3], sh_py[3];
   for (int k = 0; k < 3; ++k)
-    sh_f[k] = shake_rng.uniform(0.04, 0.25), sh_px[k] = shake_rng.uniform(0, 2 * kPi), sh_py[k] = shake_rng.uniform(0, 2 * kPi);
+    sh_f[k] = shake_rng.uniform(0.04, 0.25), sh_px[k] = shake_rng.uniform(0, 2 * kPi),
+    sh_py[k] = shake_rng.uniform(0, 2 * kPi);
   auto camera = [&](int t) {
     const double tau = T > 1 ? t / double(T - 1) : 0;
     double x = pan_len * (tau - 0.5) * std::cos(pan_dir), y = pan_len * (tau - 0.5) * std::sin(pan_dir);
@@ -646,7 +637,8 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   const int CW = W + 2 * margin, CH = H + 2 * margin;
   cv::Mat canvas;
   if (nz.photos) {
-    canvas = photo_crop(photo_rng, photos[static_cast<size_t>(bg_photo)]->rgb, CW, CH, photo_rng.uniform(0.4, 0.9));
+    canvas = photo_crop(photo_rng, photos[static_cast<size_t>(bg_photo)]->rgb, CW, CH,
+                        photo_rng.uniform(0.4, 0.9));
   } else if (margin > 2) {
     cv::resize(background, canvas, cv::Size(CW, CH), 0, 0, cv::INTER_LINEAR);
   } else {
@@ -679,7 +671,8 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
             dmin = std::min(dmin, std::hypot(x - p.cx, y - p.cy) - p.radius - st.pose.radius);
           }
         for (const auto& other : statics)
-          dmin = std::min(dmin, std::hypot(x - other.pose.cx, y - other.pose.cy) - other.pose.radius - st.pose.radius);
+          dmin = std::min(
+              dmin, std::hypot(x - other.pose.cx, y - other.pose.cy) - other.pose.radius - st.pose.radius);
         if (dmin > best) best = dmin, st.pose.cx = x, st.pose.cy = y;
       }
       statics.push_back(std::move(st));
@@ -704,7 +697,8 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
     arm.shadow = hsv_to_rgb(h, std::min(255.0, sat + 30), v * 0.6);
     arm.width = S * hr.uniform(0.09, 0.14);
     holds = hr.chance(0.5);
-    const int edge = hr.below(4);  // 0 bottom, 1 right, 2 left, 3 top (arms mostly come from below and the sides)
+    const int edge = hr.below(
+        4);  // 0 bottom, 1 right, 2 left, 3 top (arms mostly come from below and the sides)
     const double along = hr.uniform(0.2, 0.8), out_by = arm.width * 2;
     arm.base = edge == 0   ? cv::Point2d(W * along, H + out_by)
                : edge == 1 ? cv::Point2d(W + out_by, H * along)
@@ -728,10 +722,12 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
     const cv::Point2d cam = camera(t);
     cv::Mat img(H, W, CV_8UC3, out.video.frame(t));
     const cv::Matx23d view(1, 0, margin + cam.x, 0, 1, margin + cam.y);
-    cv::warpAffine(canvas, img, view, img.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REFLECT);
+    cv::warpAffine(canvas, img, view, img.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                   cv::BORDER_REFLECT);
     for (size_t k = 0; k < statics.size(); ++k) {
       const Static& st = statics[k];
-      ObjectTruth d = draw_object(img, st.look, st.pose.cx - cam.x, st.pose.cy - cam.y, st.pose.radius, st.pose.angle);
+      ObjectTruth d = draw_object(img, st.look, st.pose.cx - cam.x, st.pose.cy - cam.y, st.pose.radius,
+                                  st.pose.angle);
       if (t == 0) out.distractors.push_back(d);
     }
     for (int o = 0; o < n_moving; ++o) {
@@ -755,16 +751,19 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
         draw_arm(img, arm, tip, cam);
         // In view when the hand is: its tip within the frame grown by the arm's width.
         const cv::Point2d v = tip - cam;
-        out.hand_visible[t] = v.x > -arm.width && v.x < W + arm.width && v.y > -arm.width && v.y < H + arm.width;
+        out.hand_visible[t] = v.x > -arm.width && v.x < W + arm.width && v.y > -arm.width &&
+                              v.y < H + arm.width;
       }
     }
     // Exposure then sensor noise, through one look-up table per channel.
-    const double g = std::max(0.3, gain0 + ramp * (2 * tau - 1) + flicker * std::sin(2 * kPi * fl_f * tau + fl_p));
+    const double g = std::max(0.3,
+                              gain0 + ramp * (2 * tau - 1) + flicker * std::sin(2 * kPi * fl_f * tau + fl_p));
     const double ch_gain[3] = {g * (1 + wb * tau), g, g * (1 - wb * tau)};
     uint8_t lut[3][256];
     for (int c = 0; c < 3; ++c)
       for (int v = 0; v < 256; ++v)
-        lut[c][v] = static_cast<uint8_t>(std::clamp(255.0 * std::pow(v / 255.0, gamma) * ch_gain[c] + 0.5, 0.0, 255.0));
+        lut[c][v] = static_cast<uint8_t>(
+            std::clamp(255.0 * std::pow(v / 255.0, gamma) * ch_gain[c] + 0.5, 0.0, 255.0));
     Rng nr(mix(spec.seed, kNoiseStream + static_cast<uint64_t>(t)));
     uint8_t* px = out.video.frame(t);
     for (size_t i = 0; i < out.video.frame_bytes(); i += 3) {
@@ -776,7 +775,8 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
         }
       } else {
         const int d = static_cast<int>(nr.next() % (2 * clean_noise + 1)) - clean_noise;
-        for (int c = 0; c < 3; ++c) px[i + c] = static_cast<uint8_t>(std::clamp(lut[c][px[i + c]] + d, 0, 255));
+        for (int c = 0; c < 3; ++c)
+          px[i + c] = static_cast<uint8_t>(std::clamp(lut[c][px[i + c]] + d, 0, 255));
       }
     }
     out.video.source_frame_index[t] = t;
@@ -790,11 +790,22 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
 namespace {
 
 json options_json(const SynthDatasetOptions& o, int val_per_class) {
-  json j = {{"generator", "episodic synthetic actions"}, {"version", 1}, {"per_class", o.per_class}, {"val_per_class", val_per_class}, {"seed", o.seed}, {"width", o.width}, {"height", o.height}, {"min_frames", o.min_frames}, {"max_frames", o.max_frames}, {"fps", o.fps}};
+  json j = {{"generator", "episodic synthetic actions"},
+            {"version", 1},
+            {"per_class", o.per_class},
+            {"val_per_class", val_per_class},
+            {"seed", o.seed},
+            {"width", o.width},
+            {"height", o.height},
+            {"min_frames", o.min_frames},
+            {"max_frames", o.max_frames},
+            {"fps", o.fps}};
   // Only what differs from the clean data, so that clean folders made before stay up to date.
   const SynthNuisances& n = o.nuisances;
   if (n.any())
-    j["nuisances"] = {{"photos", n.photos}, {"lighting", n.lighting}, {"noise", n.noise}, {"shake", n.shake}, {"pan", n.pan}, {"hand", n.hand}, {"clutter", n.clutter}};
+    j["nuisances"] = {{"photos", n.photos},  {"lighting", n.lighting}, {"noise", n.noise},
+                      {"shake", n.shake},    {"pan", n.pan},           {"hand", n.hand},
+                      {"clutter", n.clutter}};
   if (n.photos) {
     json files = json::object();
     for (const char* split : {"train", "validation", "test"}) files[split] = synth_photo_set(split);
@@ -815,7 +826,8 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
   if (opt.out.empty()) throw Error("synthetic dataset needs an output folder");
   if (opt.per_class < 1) throw Error("--per-class must be at least 1, got " + std::to_string(opt.per_class));
   if (opt.validation_families != "validation" && opt.validation_families != "test")
-    throw Error("validation families must be 'validation' or 'test' (held out), got '" + opt.validation_families + "'");
+    throw Error("validation families must be 'validation' or 'test' (held out), got '" +
+                opt.validation_families + "'");
   const int val_per_class = opt.val_per_class >= 0 ? opt.val_per_class : std::max(1, opt.per_class / 4);
   const auto& classes = synth_classes();
   const int n_classes = static_cast<int>(classes.size());
@@ -852,8 +864,9 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
     if (probe.min_frames < 2 || probe.max_frames < probe.min_frames)
       throw Error("synthetic clip length range [" + std::to_string(opt.min_frames) + ", " +
                   std::to_string(opt.max_frames) + "] is invalid (need 2 <= min <= max)");
-    probe.max_frames = probe.min_frames;                                    // the shortest clip is enough to check the size
-    for (const char* split : {"train", opt.validation_families.c_str()}) {  // and that every photograph is there
+    probe.max_frames = probe.min_frames;  // the shortest clip is enough to check the size
+    for (const char* split :
+         {"train", opt.validation_families.c_str()}) {  // and that every photograph is there
       probe.split = split;
       render_synth_clip(probe);
     }
@@ -868,11 +881,13 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
   int next_id = 1;
   // The held-out validation clips have seeds of their own as well as families.
   const uint64_t split_stream = opt.validation_families == "test" ? 3 : 2;
-  for (const auto& [split, count] : {std::pair<std::string, int>{"train", opt.per_class}, {"validation", val_per_class}})
+  for (const auto& [split, count] :
+       {std::pair<std::string, int>{"train", opt.per_class}, {"validation", val_per_class}})
     for (int k = 0; k < count; ++k)
       for (int c = 0; c < n_classes; ++c)  // classes interleaved, like the real id order
-        items.push_back({std::to_string(next_id++), split, c,
-                         mix(mix(opt.seed, split == "train" ? 1 : split_stream), static_cast<uint64_t>(c) * 100003 + k)});
+        items.push_back(
+            {std::to_string(next_id++), split, c,
+             mix(mix(opt.seed, split == "train" ? 1 : split_stream), static_cast<uint64_t>(c) * 100003 + k)});
 
   fs::path tmp = opt.out;
   tmp += ".tmp-" + std::to_string(::getpid());
@@ -903,14 +918,21 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
         if (p != std::string::npos) label.replace(p, 11, w);
       }
       label[0] = static_cast<char>(std::tolower(static_cast<unsigned char>(label[0])));
-      records[i] = {{"id", it.id}, {"label", label}, {"template", classes[it.cls].template_text}, {"placeholders", clip.placeholders}};
+      records[i] = {{"id", it.id},
+                    {"label", label},
+                    {"template", classes[it.cls].template_text},
+                    {"placeholders", clip.placeholders}};
       json objs = json::array();
       for (const auto& path : clip.objects) {
         json frames = json::array();
         for (const auto& t : path) frames.push_back(truth_json(t));
         objs.push_back(frames);
       }
-      truths[i] = {{"id", it.id}, {"class_index", it.cls}, {"frames", clip.video.frames}, {"objects", objs}, {"distractor", clip.has_distractor ? truth_json(clip.distractor) : json()}};
+      truths[i] = {{"id", it.id},
+                   {"class_index", it.cls},
+                   {"frames", clip.video.frames},
+                   {"objects", objs},
+                   {"distractor", clip.has_distractor ? truth_json(clip.distractor) : json()}};
       if (opt.nuisances.any()) {
         json ds = json::array();
         for (const auto& d : clip.distractors) ds.push_back(truth_json(d));
@@ -925,7 +947,8 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
     json labels = json::object();
     for (int c = 0; c < n_classes; ++c) labels[classes[c].name] = std::to_string(c);
     json train = json::array(), validation = json::array();
-    for (size_t i = 0; i < items.size(); ++i) (items[i].split == "train" ? train : validation).push_back(records[i]);
+    for (size_t i = 0; i < items.size(); ++i)
+      (items[i].split == "train" ? train : validation).push_back(records[i]);
     write_file_atomic(tmp / "something-something-v2-labels.json", labels.dump(1));
     write_file_atomic(tmp / "something-something-v2-train.json", train.dump(1));
     write_file_atomic(tmp / "something-something-v2-validation.json", validation.dump(1));

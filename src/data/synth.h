@@ -90,7 +90,9 @@ struct SynthNuisances {
   /// Static clutter: 1..clutter distractor objects (0 = the clean data's
   /// one distractor in half of the clips).
   int clutter = 0;
-  bool any() const { return photos || lighting > 0 || noise > 0 || shake > 0 || pan > 0 || hand > 0 || clutter > 0; }
+  bool any() const {
+    return photos || lighting > 0 || noise > 0 || shake > 0 || pan > 0 || hand > 0 || clutter > 0;
+  }
 };
 
 /// The nuisances of `--realistic`: photos, lighting 0.3, noise 6, shake

@@ -93,10 +93,13 @@ std::vector<SynthLongClip> read_synth_long_csv(const fs::path& path) {
     SynthLongClip c;
     long long sf = 0, ef = 0;
     char clip[256] = {};
-    if (q1 == std::string::npos || q2 <= q1 || std::sscanf(line.c_str(), "%255[^,],%d,", clip, &c.class_index) != 2 ||
+    if (q1 == std::string::npos || q2 <= q1 ||
+        std::sscanf(line.c_str(), "%255[^,],%d,", clip, &c.class_index) != 2 ||
         std::sscanf(line.c_str() + q2 + 1, ",%lf,%lf,%lld,%lld", &c.start_s, &c.end_s, &sf, &ef) != 4 ||
         !(c.end_s > c.start_s))
-      throw Error("'" + path.string() + "' line " + std::to_string(n) + ": expected clip,class_index,\"label\",start_s,end_s,start_frame,end_frame, got '" + line + "'");
+      throw Error("'" + path.string() + "' line " + std::to_string(n) +
+                  ": expected clip,class_index,\"label\",start_s,end_s,start_frame,end_frame, got '" + line +
+                  "'");
     c.clip = clip;
     c.label = line.substr(q1 + 1, q2 - q1 - 1);
     c.start_frame = sf;

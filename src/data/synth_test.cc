@@ -91,7 +91,8 @@ TEST(Synth, GroundTruthFollowsEachClassMotion) {
     EXPECT_GE(turns, 3) << "seed " << seed;
     s = render(11, seed);  // circle: ends near where it began, after going far from it
     double far = 0;
-    for (const auto& t : s.objects[0]) far = std::max<double>(far, std::hypot(t.cx - first(s).cx, t.cy - first(s).cy));
+    for (const auto& t : s.objects[0])
+      far = std::max<double>(far, std::hypot(t.cx - first(s).cx, t.cy - first(s).cy));
     EXPECT_GT(far, 0.3 * W);
     EXPECT_LT(std::hypot(last(s).cx - first(s).cx, last(s).cy - first(s).cy), 0.12 * W);
   }
@@ -170,7 +171,8 @@ TEST(Synth, DatasetLoadsAs20bnV2BalancedAndCachesExactly) {
   ClipCache cache = ClipCache::open(dir / "cache");
   SampleOptions so;
   so.frames = 10, so.height = so.width = 32;
-  for (size_t i = 0; i < cache.size(); i += 7) EXPECT_EQ(cache.read(i).rgb, read_clip(cache.info(i).source, so).rgb);
+  for (size_t i = 0; i < cache.size(); i += 7)
+    EXPECT_EQ(cache.read(i).rgb, read_clip(cache.info(i).source, so).rgb);
 
   PreviewOptions po;
   po.frames = 4;
@@ -207,8 +209,8 @@ TEST(Synth, BadOptionsAreErrors) {
 
 namespace {
 
-SynthClip render_n(int cls, uint64_t seed, const SynthNuisances& n, const std::string& split = "train", int w = 80,
-                   int h = 60) {
+SynthClip render_n(int cls, uint64_t seed, const SynthNuisances& n, const std::string& split = "train",
+                   int w = 80, int h = 60) {
   SynthClipSpec s;
   s.class_index = cls;
   s.seed = seed;
@@ -280,8 +282,8 @@ TEST(SynthRealistic, PhotoSetsAndObjectFamiliesAreDisjointAcrossTheThreeSplits) 
   // Placeholders name the object's photograph and shape: no word shared
   // between the splits except the colour names.
   std::map<std::string, std::set<std::string>> words;
-  const std::set<std::string> hues = {"red", "orange", "yellow", "lime", "green", "teal",
-                                      "cyan", "azure", "blue", "violet", "purple", "pink"};
+  const std::set<std::string> hues = {"red",  "orange", "yellow", "lime",   "green",  "teal",
+                                      "cyan", "azure",  "blue",   "violet", "purple", "pink"};
   for (const char* split : {"train", "validation", "test"})
     for (int cls = 0; cls < 12; ++cls)
       for (uint64_t seed = 0; seed < 3; ++seed)
@@ -294,7 +296,8 @@ TEST(SynthRealistic, PhotoSetsAndObjectFamiliesAreDisjointAcrossTheThreeSplits) 
   for (const char* x : {"train", "validation", "test"})
     for (const char* y : {"train", "validation", "test"}) {
       if (std::string(x) >= y) continue;
-      for (const auto& w : words[x]) EXPECT_FALSE(words[y].count(w)) << "'" << w << "' in " << x << " and " << y;
+      for (const auto& w : words[x])
+        EXPECT_FALSE(words[y].count(w)) << "'" << w << "' in " << x << " and " << y;
     }
   EXPECT_GE(words["test"].size(), 5u);
   // The photographs' textures: a photo background has far more detail than a drawn one.
@@ -340,10 +343,12 @@ TEST(SynthRealistic, NoiseHasTheAskedSpread) {
     for (int y = 0; y < 6; ++y)
       for (int x = 0; x < 6; ++x)
         for (int c = 0; c < 3; ++c) {
-          const double d = double(a.frame(t)[(y * a.width + x) * 3 + c]) - a.frame(t - 1)[(y * a.width + x) * 3 + c];
+          const double d = double(a.frame(t)[(y * a.width + x) * 3 + c]) -
+                           a.frame(t - 1)[(y * a.width + x) * 3 + c];
           sq += d * d, ++count;
         }
-  const double sd_per_frame = std::sqrt(sq / count / 2);  // the difference of two frames has twice the variance
+  const double sd_per_frame = std::sqrt(sq / count /
+                                        2);  // the difference of two frames has twice the variance
   EXPECT_GT(sd_per_frame, 0.6 * 10);
   EXPECT_LT(sd_per_frame, 1.5 * 10);
 }
@@ -388,7 +393,8 @@ TEST(SynthRealistic, HandOccludesAndClutterAddsStaticObjects) {
     EXPECT_EQ(c.distractors.size(), s.distractors.size());
     for (int t = 0; t < s.video.frames; ++t)
       if (s.hand_visible[t])
-        EXPECT_NE(std::memcmp(s.video.frame(t), c.video.frame(t), s.video.frame_bytes()), 0) << seed << " " << t;
+        EXPECT_NE(std::memcmp(s.video.frame(t), c.video.frame(t), s.video.frame_bytes()), 0)
+            << seed << " " << t;
   }
   EXPECT_GE(max_clutter, 3);
   n.hand = 0;

@@ -158,7 +158,8 @@ TEST(Stip, PointsWhereThingsMoveNoneInAStaticScene) {
   // A static textured scene has corners in space but none in time.
   auto set = test_clips::moving_squares(1, 1, 48, 6);
   Clip still = set.read(0);
-  for (int t = 1; t < still.frames; ++t) std::copy(still.frame(0), still.frame(0) + still.frame_bytes(), still.frame(t));
+  for (int t = 1; t < still.frames; ++t)
+    std::copy(still.frame(0), still.frame(0) + still.frame_bytes(), still.frame(t));
   EXPECT_EQ(stip_descriptors(still, opt).rows, 0);
   // A moving square: points, all inside the clip, descriptors with unit-norm parts.
   std::vector<InterestPoint> pts;
@@ -222,11 +223,12 @@ TEST(DescriptorBaselines, AllRunThroughTheProtocol) {
       EXPECT_GT(r.dim, 0);
       EXPECT_GE(r.seconds, 0.0);
       std::printf("%-34s %-14s dim %5lld  P@1 %.2f  mAP %.2f (chance %.2f)\n", r.method.c_str(),
-                  r.variant.c_str(), static_cast<long long>(r.dim), r.precision_first[0].mean,
-                  r.map[0].mean, chance.precision_first.mean);
+                  r.variant.c_str(), static_cast<long long>(r.dim), r.precision_first[0].mean, r.map[0].mean,
+                  chance.precision_first.mean);
     }
     // Motion direction is what HOF histograms see: STIP Fisher vectors beat chance clearly.
-    if (m.name.rfind("STIP", 0) == 0) EXPECT_GT(rows[0].precision_first[0].mean, chance.precision_first.mean + 0.25);
+    if (m.name.rfind("STIP", 0) == 0)
+      EXPECT_GT(rows[0].precision_first[0].mean, chance.precision_first.mean + 0.25);
   }
   // Each row reports its speed: clips described per second.
   const auto rows = evaluate_method(methods[0], labels, folds, ropt);

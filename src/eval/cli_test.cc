@@ -42,10 +42,11 @@ TEST(EvalCli, RetrievalWithBaselinesWritesTableFilesAndReport) {
   const fs::path dir = tmp.path;
   write_dataset(dir / "data");
   const fs::path rep = dir / "report";
-  const CliRun r = run("--threads 2 eval retrieval --data " + (dir / "data").string() +
-                       " --size 24 --baselines pixels,mean-frame,lstm --pixel-size 6 --lstm-hidden 8 --lstm-epochs 2"
-                       " --folds 2 --pca 4 --report " +
-                       rep.string());
+  const CliRun r = run(
+      "--threads 2 eval retrieval --data " + (dir / "data").string() +
+      " --size 24 --baselines pixels,mean-frame,lstm --pixel-size 6 --lstm-hidden 8 --lstm-epochs 2"
+      " --folds 2 --pca 4 --report " +
+      rep.string());
   ASSERT_EQ(r.code, 0) << r.out;
   EXPECT_NE(r.out.find("| raw pixels"), std::string::npos) << r.out;
   EXPECT_NE(r.out.find("composite LSTM"), std::string::npos) << r.out;
@@ -59,8 +60,8 @@ TEST(EvalCli, RetrievalWithBaselinesWritesTableFilesAndReport) {
   EXPECT_EQ(again.code, 0) << again.out;
   EXPECT_NE(episodic::read_file(rep / "index.html").find("<title>again</title>"), std::string::npos);
 
-  const CliRun bad = run("eval retrieval --data " + (dir / "data").string() + " --split nope --baselines pixels --out " +
-                         (dir / "x").string());
+  const CliRun bad = run("eval retrieval --data " + (dir / "data").string() +
+                         " --split nope --baselines pixels --out " + (dir / "x").string());
   EXPECT_EQ(bad.code, 1);
   EXPECT_NE(bad.out.find("episodic eval retrieval: error:"), std::string::npos) << bad.out;
   EXPECT_NE(bad.out.find("nope"), std::string::npos) << bad.out;

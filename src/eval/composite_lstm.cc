@@ -11,24 +11,29 @@ namespace episodic::eval {
 
 CompositeLstmImpl::CompositeLstmImpl(int64_t feature_dim, const CompositeLstmOptions& opt)
     : feature_dim_(feature_dim), opt_(opt) {
-  EPISODIC_CHECK(feature_dim > 0 && opt.hidden() > 0, "feature_dim=" << feature_dim << " hidden=" << opt.hidden());
+  EPISODIC_CHECK(feature_dim > 0 && opt.hidden() > 0,
+                 "feature_dim=" << feature_dim << " hidden=" << opt.hidden());
   using torch::nn::LSTMOptions;
-  encoder_ = register_module("encoder", torch::nn::LSTM(LSTMOptions(feature_dim, opt.hidden()).batch_first(true)));
-  recon_ = register_module("recon", torch::nn::LSTM(LSTMOptions(feature_dim, opt.hidden()).batch_first(true)));
-  future_ = register_module("future", torch::nn::LSTM(LSTMOptions(feature_dim, opt.hidden()).batch_first(true)));
+  encoder_ = register_module("encoder",
+                             torch::nn::LSTM(LSTMOptions(feature_dim, opt.hidden()).batch_first(true)));
+  recon_ = register_module("recon",
+                           torch::nn::LSTM(LSTMOptions(feature_dim, opt.hidden()).batch_first(true)));
+  future_ = register_module("future",
+                            torch::nn::LSTM(LSTMOptions(feature_dim, opt.hidden()).batch_first(true)));
   recon_head_ = register_module("recon_head", torch::nn::Linear(opt.hidden(), feature_dim));
   future_head_ = register_module("future_head", torch::nn::Linear(opt.hidden(), feature_dim));
 }
 
 std::pair<torch::Tensor, torch::Tensor> CompositeLstmImpl::encode(const torch::Tensor& x) {
-  TORCH_CHECK(x.dim() == 3 && x.size(2) == feature_dim_, "expected [B, T, ", feature_dim_, "], got ", x.sizes());
+  TORCH_CHECK(x.dim() == 3 && x.size(2) == feature_dim_, "expected [B, T, ", feature_dim_, "], got ",
+              x.sizes());
   auto out = encoder_->forward(x);
   auto state = std::get<1>(out);  // (h [1, B, H], c [1, B, H])
   return {std::get<0>(state)[0], std::get<1>(state)[0]};
 }
 
-torch::Tensor CompositeLstmImpl::unroll(torch::nn::LSTM& lstm, torch::nn::Linear& head, const torch::Tensor& h,
-                                        const torch::Tensor& c, int64_t steps) {
+torch::Tensor CompositeLstmImpl::unroll(torch::nn::LSTM& lstm, torch::nn::Linear& head,
+                                        const torch::Tensor& h, const torch::Tensor& c, int64_t steps) {
   // Unconditioned decoder: zero input at every step, state carried over.
   const auto zeros = torch::zeros({h.size(0), steps, feature_dim_}, h.options());
   auto out = lstm->forward(zeros, std::make_tuple(h.unsqueeze(0), c.unsqueeze(0)));
@@ -37,7 +42,8 @@ torch::Tensor CompositeLstmImpl::unroll(torch::nn::LSTM& lstm, torch::nn::Linear
 
 std::pair<torch::Tensor, torch::Tensor> CompositeLstmImpl::forward(const torch::Tensor& x) {
   auto [h, c] = encode(x);
-  return {unroll(recon_, recon_head_, h, c, x.size(1)), unroll(future_, future_head_, h, c, opt_.frames_out())};
+  return {unroll(recon_, recon_head_, h, c, x.size(1)),
+          unroll(future_, future_head_, h, c, opt_.frames_out())};
 }
 
 namespace {
@@ -54,14 +60,16 @@ torch::Tensor stack_frames(const FeatureSequences& seqs, const std::vector<size_
 }
 }  // namespace
 
-double train_composite_lstm(CompositeLstm& net, const FeatureSequences& train, const CompositeLstmOptions& opt) {
+double train_composite_lstm(CompositeLstm& net, const FeatureSequences& train,
+                            const CompositeLstmOptions& opt) {
   const int64_t need = opt.frames_in() + opt.frames_out();
   std::vector<size_t> usable;
   for (size_t i = 0; i < train.size(); ++i) {
     if (train[i].rows < need) continue;
     if (train[i].cols != net->feature_dim() || train[i].type() != CV_32F)
-      throw Error("composite LSTM: training sequence " + std::to_string(i) + " has " + std::to_string(train[i].cols) +
-                  " features per frame, expected " + std::to_string(net->feature_dim()));
+      throw Error("composite LSTM: training sequence " + std::to_string(i) + " has " +
+                  std::to_string(train[i].cols) + " features per frame, expected " +
+                  std::to_string(net->feature_dim()));
     usable.push_back(i);
   }
   if (usable.empty())
@@ -110,9 +118,9 @@ cv::Mat lstm_descriptors(CompositeLstm& net, const FeatureSequences& seqs, const
   cv::Mat out(static_cast<int>(seqs.size()), static_cast<int>(2 * H), CV_32F);
   for (size_t i = 0; i < seqs.size(); ++i) {
     if (seqs[i].rows < opt.frames_in() || seqs[i].cols != net->feature_dim())
-      throw Error("composite LSTM: sequence " + std::to_string(i) + " is [" + std::to_string(seqs[i].rows) + ", " +
-                  std::to_string(seqs[i].cols) + "], expected at least [" + std::to_string(opt.frames_in()) + ", " +
-                  std::to_string(net->feature_dim()) + "]");
+      throw Error("composite LSTM: sequence " + std::to_string(i) + " is [" + std::to_string(seqs[i].rows) +
+                  ", " + std::to_string(seqs[i].cols) + "], expected at least [" +
+                  std::to_string(opt.frames_in()) + ", " + std::to_string(net->feature_dim()) + "]");
   }
   const size_t bs = 256;
   for (size_t b0 = 0; b0 < seqs.size(); b0 += bs) {

@@ -29,7 +29,8 @@ double loss_of(CompositeLstm& net, const FeatureSequences& seqs) {
   for (const auto& s : seqs) {
     auto x = torch::from_blob(const_cast<float*>(s.ptr<float>(0)), {1, 10, 12}).clone();
     auto [rec, pred] = net->forward(x.narrow(1, 0, 5));
-    sum += (torch::mse_loss(rec, x.narrow(1, 0, 5).flip({1})) + torch::mse_loss(pred, x.narrow(1, 5, 5))).item<double>();
+    sum += (torch::mse_loss(rec, x.narrow(1, 0, 5).flip({1})) + torch::mse_loss(pred, x.narrow(1, 5, 5)))
+               .item<double>();
   }
   return sum / seqs.size();
 }
@@ -45,7 +46,8 @@ TEST(CompositeLstm, TrainingLowersTheLossAndDescriptorsAreReproducible) {
   const double before = loss_of(net, train);
   const double final_loss = train_composite_lstm(net, train, opt);
   const double after = loss_of(net, train);
-  EXPECT_LT(after, 0.6 * before) << "before " << before << " after " << after << " (train " << final_loss << ")";
+  EXPECT_LT(after, 0.6 * before) << "before " << before << " after " << after << " (train " << final_loss
+                                 << ")";
 
   const auto eval = moving_dots(6, 2);
   const cv::Mat d = lstm_descriptors(net, eval, opt);

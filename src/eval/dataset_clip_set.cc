@@ -48,7 +48,8 @@ class VideoSet : public ClipSet {
 
 std::string split_list(const std::map<std::string, int64_t>& counts) {
   std::string s;
-  for (const auto& [name, n] : counts) s += (s.empty() ? "" : ", ") + (name.empty() ? "(none)" : name) + " " + std::to_string(n);
+  for (const auto& [name, n] : counts)
+    s += (s.empty() ? "" : ", ") + (name.empty() ? "(none)" : name) + " " + std::to_string(n);
   return s.empty() ? "no clips at all" : s;
 }
 
@@ -72,7 +73,8 @@ LabelledSplit open_labelled_split(const fs::path& data, const std::string& split
       idx.push_back(i);
     }
     if (idx.empty())
-      throw Error("'" + data.string() + "': no labelled clip in split '" + split + "' (splits: " + split_list(splits) + ")");
+      throw Error("'" + data.string() + "': no labelled clip in split '" + split +
+                  "' (splits: " + split_list(splits) + ")");
     const size_t n = idx.size(), classes = cache.classes().size();
     out.set = std::make_unique<CacheSet>(std::move(cache), std::move(idx));
     out.description = "cache '" + data.string() + "', split " + (split.empty() ? "all" : split) + ": " +
@@ -91,9 +93,11 @@ LabelledSplit open_labelled_split(const fs::path& data, const std::string& split
     clips.push_back(c);
   }
   if (clips.empty())
-    throw Error("'" + data.string() + "': no labelled clip in split '" + split + "' (splits: " + split_list(splits) + ")");
-  out.description = list.format + " dataset '" + data.string() + "', split " + (split.empty() ? "all" : split) + ": " +
-                    std::to_string(clips.size()) + " clips, " + std::to_string(list.classes.size()) + " classes";
+    throw Error("'" + data.string() + "': no labelled clip in split '" + split +
+                "' (splits: " + split_list(splits) + ")");
+  out.description = list.format + " dataset '" + data.string() + "', split " +
+                    (split.empty() ? "all" : split) + ": " + std::to_string(clips.size()) + " clips, " +
+                    std::to_string(list.classes.size()) + " classes";
   out.set = std::make_unique<VideoSet>(std::move(clips), list.classes, sample);
   return out;
 }

@@ -117,9 +117,10 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
     rate("sift", ns_sift.load());
     rate("stip", ns_stip.load());
     if (!rates.empty())
-      std::fprintf(stderr, "baseline features: %zu clips in %.1f s on %d threads; per core: %s\n", N,
-                   bar.elapsed_s(), opt.threads > 0 ? opt.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
-                   rates.c_str());
+      std::fprintf(
+          stderr, "baseline features: %zu clips in %.1f s on %d threads; per core: %s\n", N, bar.elapsed_s(),
+          opt.threads > 0 ? opt.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency())),
+          rates.c_str());
   }
 
   std::vector<Method> out;
@@ -143,13 +144,14 @@ std::vector<Method> descriptor_baselines(const ClipSet& clips, const BaselineOpt
       int64_t total = 0;
       for (const auto& l : *locals) total += l.rows;
       const int64_t ns = is_sift ? ns_sift.load() : ns_stip.load();
-      const std::string note = std::to_string(total / std::max<size_t>(1, N)) + " local descriptors/clip, K=" +
-                               std::to_string(opt.fisher.components) + ", extraction " +
+      const std::string note = std::to_string(total / std::max<size_t>(1, N)) +
+                               " local descriptors/clip, K=" + std::to_string(opt.fisher.components) +
+                               ", extraction " +
                                std::to_string(ns > 0 ? static_cast<int64_t>(N / (ns * 1e-9)) : 0) +
                                " clips/s per core";
-      out.push_back(fisher_method_from_locals(is_sift ? "SIFT Fisher vectors" : "STIP Fisher vectors (HOG/HOF)",
-                                              locals, opt.fisher, opt.threads,
-                                              (is_sift ? ns_sift.load() : ns_stip.load()) * 1e-9, note));
+      out.push_back(fisher_method_from_locals(
+          is_sift ? "SIFT Fisher vectors" : "STIP Fisher vectors (HOG/HOF)", locals, opt.fisher, opt.threads,
+          (is_sift ? ns_sift.load() : ns_stip.load()) * 1e-9, note));
     }
   }
   return out;

@@ -65,7 +65,8 @@ Clip observed_prefix(const Clip& c, double ratio, int n) {
   for (int i = 0; i < n; ++i) {
     // sample_frame_indices' rounding, allowing m < n (frames repeat).
     const int k = n == 1 ? (m - 1) / 2
-                         : static_cast<int>((static_cast<long long>(i) * (m - 1) * 2 + (n - 1)) / (2LL * (n - 1)));
+                         : static_cast<int>((static_cast<long long>(i) * (m - 1) * 2 + (n - 1)) /
+                                            (2LL * (n - 1)));
     std::copy(c.frame(k), c.frame(k) + c.frame_bytes(), out.frame(i));
     out.source_frame_index.push_back(c.source_frame_index.empty() ? k : c.source_frame_index[k]);
   }
@@ -107,8 +108,8 @@ struct Scores {
 };
 
 Scores score_points(const std::vector<std::vector<std::vector<float>>>& queries,
-                    const std::vector<std::vector<std::vector<float>>>& memory_rows, const std::vector<int>& labels,
-                    const std::vector<Fold>& folds, int top) {
+                    const std::vector<std::vector<std::vector<float>>>& memory_rows,
+                    const std::vector<int>& labels, const std::vector<Fold>& folds, int top) {
   Scores s;
   for (size_t p = 0; p < queries.size(); ++p) {
     std::vector<double> p1s, maps;
@@ -141,7 +142,8 @@ Scores score_points(const std::vector<std::vector<std::vector<float>>>& queries,
 
 EarlyRecallResult evaluate_early_recall(CompositeModel& model, const std::vector<EarlyClip>& clips,
                                         const EarlyRecallOptions& opt) {
-  if (clips.size() < 2) throw Error("early recall needs at least 2 labelled clips, got " + std::to_string(clips.size()));
+  if (clips.size() < 2)
+    throw Error("early recall needs at least 2 labelled clips, got " + std::to_string(clips.size()));
   model->eval();
   const int fin = static_cast<int>(model->options().frames_in());
   const int nf = static_cast<int>(model->options().frames_in() + model->options().frames_out());
@@ -163,7 +165,8 @@ EarlyRecallResult evaluate_early_recall(CompositeModel& model, const std::vector
     torch::NoGradGuard ng;
     for (size_t b = 0; b < cs.size(); b += static_cast<size_t>(opt.batch)) {
       std::vector<torch::Tensor> in;
-      for (size_t i = b; i < std::min(cs.size(), b + opt.batch); ++i) in.push_back(clip_to_tensor(cs[i]).slice(0, 0, fin));
+      for (size_t i = b; i < std::min(cs.size(), b + opt.batch); ++i)
+        in.push_back(clip_to_tensor(cs[i]).slice(0, 0, fin));
       torch::Tensor v = model->encode(torch::stack(in)).to(torch::kCPU, torch::kFloat32).contiguous();
       for (int64_t k = 0; k < v.size(0); ++k)
         out.push_back(unit(std::vector<float>(v[k].data_ptr<float>(), v[k].data_ptr<float>() + v.size(1))));
@@ -180,7 +183,8 @@ EarlyRecallResult evaluate_early_recall(CompositeModel& model, const std::vector
     std::vector<Clip> cs;
     for (size_t i = 0; i < n; ++i) cs.push_back(query_clip(p, i));
     q_model[p] = encode(cs);
-    for (const Clip& c : cs) q_diff[p].push_back(unit(pixel_descriptor(c, PixelDescriptor::kDifferences, po)));
+    for (const Clip& c : cs)
+      q_diff[p].push_back(unit(pixel_descriptor(c, PixelDescriptor::kDifferences, po)));
     bar.advance(1);
   }
   // Memory rows: whole clips (ρ = 1), and with the prefixes.
@@ -219,7 +223,8 @@ EarlyRecallResult evaluate_early_recall(CompositeModel& model, const std::vector
       std::snprintf(b, sizeof b, "%s%.1f", pre.empty() ? "" : ", ", x);
       pre += b;
     }
-    add("Deep Episodic Memory + prefix latents (" + pre + ")", score_points(q_model, mem_prefix, labels, folds, opt.top));
+    add("Deep Episodic Memory + prefix latents (" + pre + ")",
+        score_points(q_model, mem_prefix, labels, folds, opt.top));
   }
   add("frame differences", score_points(q_diff, mem_diff, labels, folds, opt.top));
   return r;
@@ -234,13 +239,15 @@ std::string early_recall_markdown(const EarlyRecallResult& r, const EarlyRecallO
   os << "\n";
   for (size_t p = 0; p < r.points.size(); ++p) {
     os << "| " << r.points[p] << " |";
-    for (const auto& c : r.curves) os << " " << format_percent(c.p1[p]) << " | " << format_percent(c.map[p]) << " |";
+    for (const auto& c : r.curves)
+      os << " " << format_percent(c.p1[p]) << " | " << format_percent(c.map[p]) << " |";
     os << "\n";
   }
-  os << "\nchance level (class prior): P@1 " << format_percent(r.chance.precision_first) << " %, mAP@" << opt.top << " "
-     << format_percent(r.chance.map) << " %; " << r.clips << " clips, " << r.classes << " classes, " << opt.folds.folds
-     << " folds of " << static_cast<int>(std::lround(100 * opt.folds.memory_fraction)) << " % memory (seed "
-     << opt.folds.seed << ")\n";
+  os << "\nchance level (class prior): P@1 " << format_percent(r.chance.precision_first) << " %, mAP@"
+     << opt.top << " " << format_percent(r.chance.map) << " %; " << r.clips << " clips, " << r.classes
+     << " classes, " << opt.folds.folds << " folds of "
+     << static_cast<int>(std::lround(100 * opt.folds.memory_fraction)) << " % memory (seed " << opt.folds.seed
+     << ")\n";
   return os.str();
 }
 
@@ -254,7 +261,8 @@ void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& op
   nlohmann::json j;
   j["description"] = r.description;
   j["top"] = opt.top;
-  j["folds"] = {{"folds", opt.folds.folds}, {"memory_fraction", opt.folds.memory_fraction}, {"seed", opt.folds.seed}};
+  j["folds"] = {
+      {"folds", opt.folds.folds}, {"memory_fraction", opt.folds.memory_fraction}, {"seed", opt.folds.seed}};
   j["chance"] = {{"p1", r.chance.precision_first.mean}, {"map", r.chance.map.mean}};
   j["points"] = r.points;
   j["curves"] = nlohmann::json::array();
@@ -262,12 +270,13 @@ void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& op
   const cv::Scalar colours[] = {cv::Scalar(180, 80, 30), cv::Scalar(40, 150, 40), cv::Scalar(30, 30, 200)};
   for (size_t c = 0; c < r.curves.size(); ++c) {
     const auto& cu = r.curves[c];
-    nlohmann::json jc = {{"method", cu.method}, {"p1", nlohmann::json::array()}, {"map", nlohmann::json::array()}};
+    nlohmann::json jc = {
+        {"method", cu.method}, {"p1", nlohmann::json::array()}, {"map", nlohmann::json::array()}};
     viz::Series sp{cu.method + " P@1", r.x, {}}, sm{cu.method + " mAP@" + std::to_string(opt.top), r.x, {}};
     for (size_t p = 0; p < r.points.size(); ++p) {
       char line[512];
-      std::snprintf(line, sizeof line, "\"%s\",%s,%.2f,%.6f,%.6f,%.6f,%.6f\n", cu.method.c_str(), r.points[p].c_str(),
-                    r.x[p], cu.p1[p].mean, cu.p1[p].std, cu.map[p].mean, cu.map[p].std);
+      std::snprintf(line, sizeof line, "\"%s\",%s,%.2f,%.6f,%.6f,%.6f,%.6f\n", cu.method.c_str(),
+                    r.points[p].c_str(), r.x[p], cu.p1[p].mean, cu.p1[p].std, cu.map[p].mean, cu.map[p].std);
       csv << line;
       jc["p1"].push_back({{"mean", cu.p1[p].mean}, {"std", cu.p1[p].std}});
       jc["map"].push_back({{"mean", cu.map[p].mean}, {"std", cu.map[p].std}});
@@ -281,14 +290,16 @@ void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& op
     series.push_back(sm);
     j["curves"].push_back(jc);
   }
-  viz::Series chance{"chance P@1", {0.0, 1.0}, {100 * r.chance.precision_first.mean, 100 * r.chance.precision_first.mean}};
+  viz::Series chance{
+      "chance P@1", {0.0, 1.0}, {100 * r.chance.precision_first.mean, 100 * r.chance.precision_first.mean}};
   chance.style = viz::LineStyle::kDashed;
   chance.colour = cv::Scalar(128, 128, 128);
   series.push_back(chance);
   write_file_atomic(dir / "early.csv", csv.str());
   write_file_atomic(dir / "early.json", j.dump(1) + "\n");
   viz::LineChartOptions lo;
-  lo.title = "early recall: P@1 (solid), mAP@" + std::to_string(opt.top) + " (dashed); rho = 0: one still frame";
+  lo.title = "early recall: P@1 (solid), mAP@" + std::to_string(opt.top) +
+             " (dashed); rho = 0: one still frame";
   lo.x_label = "observed share of the clip (rho)";
   lo.y_label = "%";
   lo.x_min = 0;

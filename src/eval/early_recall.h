@@ -85,6 +85,7 @@ std::string early_recall_markdown(const EarlyRecallResult& r, const EarlyRecallO
 /// against ρ; the still frame at ρ = 0) in `dir` (atomic writes), and the
 /// report section sections/early-recall.json (eval/report.h), so that
 /// `episodic report DIR` shows the table and the curve beside the others.
-void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& opt, const std::filesystem::path& dir);
+void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& opt,
+                        const std::filesystem::path& dir);
 
 }  // namespace episodic::eval

@@ -61,7 +61,8 @@ TEST(EarlyRecall, FrameDifferencesNeedMotionAndTheModelCurvesAreComplete) {
   std::mt19937 rng(3);
   for (int i = 0; i < 16; ++i) {
     const int label = i % 2;
-    clips.push_back({"c" + std::to_string(i), label, moving_square(label, static_cast<int>(rng() % 3), 16 + (i % 4))});
+    clips.push_back(
+        {"c" + std::to_string(i), label, moving_square(label, static_cast<int>(rng() % 3), 16 + (i % 4))});
   }
   torch::manual_seed(1);
   CompositeModel model(preset("tiny"));

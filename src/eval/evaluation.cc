@@ -50,11 +50,13 @@ cv::Mat frame_features(const ClipSet& set, size_t i, const RetrievalEvalOptions&
   po.frames_in = clip.frames;
   const auto frames = downsampled_frames(clip, po);
   cv::Mat m(static_cast<int>(frames.size()), static_cast<int>(frames[0].size()), CV_32F);
-  for (size_t t = 0; t < frames.size(); ++t) std::copy(frames[t].begin(), frames[t].end(), m.ptr<float>(static_cast<int>(t)));
+  for (size_t t = 0; t < frames.size(); ++t)
+    std::copy(frames[t].begin(), frames[t].end(), m.ptr<float>(static_cast<int>(t)));
   return m;
 }
 
-FeatureSequences all_frame_features(const ClipSet& set, const RetrievalEvalOptions& a, const std::string& what) {
+FeatureSequences all_frame_features(const ClipSet& set, const RetrievalEvalOptions& a,
+                                    const std::string& what) {
   FeatureSequences out(set.size());
   Progress bar(what, static_cast<int64_t>(set.size()), "clips");
   parallel_for(set.size(), a.threads, [&](size_t i) {
@@ -135,7 +137,8 @@ void add_memory_method(const RetrievalEvalOptions& a, Methods& m) {
   const int64_t dim = static_cast<int64_t>(t.data.size() / std::max<size_t>(1, t.ids.size()));
   auto latents = std::make_shared<cv::Mat>(static_cast<int>(rows.size()), static_cast<int>(dim), CV_32F);
   for (size_t r = 0; r < rows.size(); ++r)
-    std::copy(t.data.begin() + rows[r] * dim, t.data.begin() + (rows[r] + 1) * dim, latents->ptr<float>(static_cast<int>(r)));
+    std::copy(t.data.begin() + rows[r] * dim, t.data.begin() + (rows[r] + 1) * dim,
+              latents->ptr<float>(static_cast<int>(r)));
   if (m.clips) {
     // Baselines need the same clips: match episodes to --data by clip id.
     std::map<std::string, size_t> by_id;
@@ -144,8 +147,9 @@ void add_memory_method(const RetrievalEvalOptions& a, Methods& m) {
     for (size_t r : rows) {
       auto it = by_id.find(clip_of[t.ids[r]]);
       if (it == by_id.end())
-        throw Error("memory '" + mem + "': episode " + std::to_string(t.ids[r]) + " (clip '" + clip_of[t.ids[r]] +
-                    "') is not among the clips of --data " + a.data.string() + " split '" + a.split + "'");
+        throw Error("memory '" + mem + "': episode " + std::to_string(t.ids[r]) + " (clip '" +
+                    clip_of[t.ids[r]] + "') is not among the clips of --data " + a.data.string() +
+                    " split '" + a.split + "'");
       order.push_back(it->second);
     }
     // The matched subset refers to the clips it was taken from: keep them.
@@ -159,7 +163,8 @@ void add_memory_method(const RetrievalEvalOptions& a, Methods& m) {
     m.classes.assign(names.begin(), names.end());
     m.labels.clear();
     for (size_t r : rows)
-      m.labels.push_back(static_cast<int>(std::lower_bound(m.classes.begin(), m.classes.end(), t.labels[r]) - m.classes.begin()));
+      m.labels.push_back(static_cast<int>(std::lower_bound(m.classes.begin(), m.classes.end(), t.labels[r]) -
+                                          m.classes.begin()));
     m.description = "memory '" + mem + "': " + std::to_string(rows.size()) + " labelled episodes";
   }
   Method method;
@@ -172,7 +177,8 @@ void add_memory_method(const RetrievalEvalOptions& a, Methods& m) {
 }
 
 // The model's latents of the clips as a method.
-void add_model_method(const RetrievalEvalOptions& a, Checkpoint& ckpt, const torch::Device& device, Methods& m) {
+void add_model_method(const RetrievalEvalOptions& a, Checkpoint& ckpt, const torch::Device& device,
+                      Methods& m) {
   const auto t0 = std::chrono::steady_clock::now();
   ModelEvalOptions mo;
   mo.batch_size = a.batch;
@@ -202,8 +208,8 @@ std::pair<int, int> parse_wxh(const std::string& s, const char* option) {
 
 // The descriptor baselines on the clips' own frames (a.baseline_data read at
 // a.baseline_size), in the same order as `clips`, matched by clip id.
-void add_source_frame_baselines(const RetrievalEvalOptions& a, const ClipSet& clips, const BaselineOptions& bo,
-                                Methods& m) {
+void add_source_frame_baselines(const RetrievalEvalOptions& a, const ClipSet& clips,
+                                const BaselineOptions& bo, Methods& m) {
   const auto [bw, bh] = parse_wxh(a.baseline_size, "--baseline-size");
   SampleOptions sample;
   sample.frames = 10;
@@ -217,8 +223,9 @@ void add_source_frame_baselines(const RetrievalEvalOptions& a, const ClipSet& cl
   for (size_t i = 0; i < clips.size(); ++i) {
     auto it = by_id.find(clips.id(i));
     if (it == by_id.end())
-      throw Error("--baseline-data '" + a.baseline_data.string() + "' has no clip '" + clips.id(i) + "' of --data " +
-                  a.data.string() + " split '" + a.split + "' (give the dataset the cache was built from)");
+      throw Error("--baseline-data '" + a.baseline_data.string() + "' has no clip '" + clips.id(i) +
+                  "' of --data " + a.data.string() + " split '" + a.split +
+                  "' (give the dataset the cache was built from)");
     order.push_back(it->second);
   }
   ClipSubset same(*src.set, order);
@@ -229,7 +236,8 @@ void add_source_frame_baselines(const RetrievalEvalOptions& a, const ClipSet& cl
 }
 
 void add_baselines(const RetrievalEvalOptions& a, int sample_size, const torch::Device& device, Methods& m) {
-  std::vector<std::string> names = a.baselines == "all" ? descriptor_baseline_names() : split_list(a.baselines);
+  std::vector<std::string> names = a.baselines == "all" ? descriptor_baseline_names()
+                                                        : split_list(a.baselines);
   if (a.baselines == "all") names.push_back("lstm");
   const bool lstm = std::find(names.begin(), names.end(), "lstm") != names.end();
   names.erase(std::remove(names.begin(), names.end(), "lstm"), names.end());
@@ -245,9 +253,9 @@ void add_baselines(const RetrievalEvalOptions& a, int sample_size, const torch::
     // With baseline_data, every descriptor row is labelled by the frames it
     // read: the model's input, and the clips' own frames at their own
     // resolution (as the paper computed them on the source videos).
-    const std::string at_model = a.baseline_data.empty()
-                                     ? ""
-                                     : " (model input " + std::to_string(sample_size) + "x" + std::to_string(sample_size) + ")";
+    const std::string at_model = a.baseline_data.empty() ? ""
+                                                         : " (model input " + std::to_string(sample_size) +
+                                                               "x" + std::to_string(sample_size) + ")";
     for (auto& method : descriptor_baselines(*m.clips, bo)) {
       method.name += at_model;
       m.methods.push_back(std::move(method));
@@ -296,7 +304,8 @@ RetrievalEvaluation run_retrieval_evaluation(const RetrievalEvalOptions& a) {
     dopt.format = a.format;
     split = open_labelled_split(a.data, a.split, sample, dopt);
     m.clips = random_subset(*split.set, a.max_clips, a.seed);
-    m.description = split.description + (a.max_clips > 0 ? " (random subset of " + std::to_string(m.clips->size()) + ")" : "");
+    m.description = split.description +
+                    (a.max_clips > 0 ? " (random subset of " + std::to_string(m.clips->size()) + ")" : "");
     m.labels = m.clips->labels();
     m.classes = m.clips->classes();
   }

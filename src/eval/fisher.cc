@@ -56,8 +56,8 @@ FisherEncoder FisherEncoder::fit(const std::vector<cv::Mat>& locals, const Fishe
     e.pca_mean_ = pca.mean.clone();
     e.pca_axes_ = pca.eigenvectors.clone();
     cv::Mat reduced;
-    cv::gemm(sample - cv::repeat(e.pca_mean_, sample.rows, 1), e.pca_axes_, 1.0, cv::noArray(), 0.0,
-             reduced, cv::GEMM_2_T);
+    cv::gemm(sample - cv::repeat(e.pca_mean_, sample.rows, 1), e.pca_axes_, 1.0, cv::noArray(), 0.0, reduced,
+             cv::GEMM_2_T);
     sample = reduced;
   }
   const int K = std::max(1, std::min<int>(opt.components, static_cast<int>(n / 2)));
@@ -97,7 +97,8 @@ std::vector<float> FisherEncoder::encode(const cv::Mat& locals_in) const {
   cv::Mat x;
   locals_in.convertTo(x, CV_64F);
   if (!pca_axes_.empty()) {
-    EPISODIC_CHECK(x.cols == pca_mean_.cols, "local descriptors of size " << x.cols << ", expected " << pca_mean_.cols);
+    EPISODIC_CHECK(x.cols == pca_mean_.cols,
+                   "local descriptors of size " << x.cols << ", expected " << pca_mean_.cols);
     cv::Mat r;
     cv::gemm(x - cv::repeat(pca_mean_, x.rows, 1), pca_axes_, 1.0, cv::noArray(), 0.0, r, cv::GEMM_2_T);
     x = r;

@@ -50,7 +50,8 @@ torch::Tensor read_batch(const ClipSet& clips, size_t b0, size_t b1, int frames,
 
 }  // namespace
 
-cv::Mat encode_latents(CompositeModel& model, const ClipSet& clips, const ModelEvalOptions& opt, int64_t* resized) {
+cv::Mat encode_latents(CompositeModel& model, const ClipSet& clips, const ModelEvalOptions& opt,
+                       int64_t* resized) {
   torch::NoGradGuard no_grad;
   model->eval();
   model->to(opt.device);

@@ -41,7 +41,8 @@ TEST(ModelEval, LatentsAndPsnrMatchDirectComputation) {
   torch::NoGradGuard g;
   for (int i : {0, 5}) {
     const torch::Tensor want = model->encode(frames_of(set.read(i), 0, 5).unsqueeze(0))[0];
-    for (int d = 0; d < z.cols; ++d) EXPECT_NEAR(z.at<float>(i, d), want[d].item<float>(), 1e-5) << i << "," << d;
+    for (int d = 0; d < z.cols; ++d)
+      EXPECT_NEAR(z.at<float>(i, d), want[d].item<float>(), 1e-5) << i << "," << d;
   }
 
   const PsnrResult r = evaluate_psnr(model, set, opt);
@@ -63,7 +64,8 @@ TEST(ModelEval, LatentsAndPsnrMatchDirectComputation) {
     base_db.push_back(10 * std::log10(1.0 / bmse));
   }
   double mm = 0, bm = 0;
-  for (size_t i = 0; i < model_db.size(); ++i) mm += model_db[i] / model_db.size(), bm += base_db[i] / base_db.size();
+  for (size_t i = 0; i < model_db.size(); ++i)
+    mm += model_db[i] / model_db.size(), bm += base_db[i] / base_db.size();
   EXPECT_NEAR(r.model.mean[7], mm, 1e-3);
   EXPECT_NEAR(r.baseline.mean[7], bm, 1e-3);
   EXPECT_GT(r.model.std[7], 0.0);

@@ -37,16 +37,19 @@ TEST(NpyReader, Float32FromTheMemoryWriterAndFloat64ByHand) {
   EXPECT_FLOAT_EQ(m.at<float>(1, 2), 6.5f);
 
   const double d[4] = {0.25, -1, 2, 3};
-  episodic::write_file_atomic(dir / "b.npy", npy_v1("{'descr': '<f8', 'fortran_order': False, 'shape': (4,), }",
-                                                    std::string(reinterpret_cast<const char*>(d), sizeof d)));
+  episodic::write_file_atomic(dir / "b.npy",
+                              npy_v1("{'descr': '<f8', 'fortran_order': False, 'shape': (4,), }",
+                                     std::string(reinterpret_cast<const char*>(d), sizeof d)));
   m = read_npy_matrix(dir / "b.npy");
   ASSERT_EQ(m.rows, 1);
   ASSERT_EQ(m.cols, 4);
   EXPECT_FLOAT_EQ(m.at<float>(0, 0), 0.25f);
 
-  episodic::write_file_atomic(dir / "i.npy", npy_v1("{'descr': '<i4', 'fortran_order': False, 'shape': (1,), }", "abcd"));
+  episodic::write_file_atomic(dir / "i.npy",
+                              npy_v1("{'descr': '<i4', 'fortran_order': False, 'shape': (1,), }", "abcd"));
   EXPECT_THROW(read_npy_matrix(dir / "i.npy"), episodic::Error);
-  episodic::write_file_atomic(dir / "t.npy", npy_v1("{'descr': '<f4', 'fortran_order': False, 'shape': (9,), }", "abcd"));
+  episodic::write_file_atomic(dir / "t.npy",
+                              npy_v1("{'descr': '<f4', 'fortran_order': False, 'shape': (9,), }", "abcd"));
   EXPECT_THROW(read_npy_matrix(dir / "t.npy"), episodic::Error);  // truncated data
   episodic::write_file_atomic(dir / "x.npy", "not numpy");
   EXPECT_THROW(read_npy_matrix(dir / "x.npy"), episodic::Error);

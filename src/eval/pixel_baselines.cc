@@ -49,7 +49,8 @@ void standardise(std::vector<std::vector<float>>& frames) {
   for (size_t f = 0; f < t; ++f)
     for (size_t i = 0; i < n; ++i) {
       const size_t c = i % 3;
-      frames[f][i] = static_cast<float>((frames[f][i] - mu[f * 3 + c]) / sd[f * 3 + c] * sd_avg[c] + mu_avg[c]);
+      frames[f][i] = static_cast<float>((frames[f][i] - mu[f * 3 + c]) / sd[f * 3 + c] * sd_avg[c] +
+                                        mu_avg[c]);
     }
 }
 
@@ -84,7 +85,8 @@ std::vector<float> pixel_descriptor(const Clip& clip, PixelDescriptor kind, cons
 
 std::string pixel_descriptor_name(PixelDescriptor kind, const PixelOptions& opt) {
   switch (kind) {
-    case PixelDescriptor::kConcat: return "raw pixels (" + std::to_string(opt.frames_in) + " frames, " + std::to_string(opt.size) + "²)";
+    case PixelDescriptor::kConcat:
+      return "raw pixels (" + std::to_string(opt.frames_in) + " frames, " + std::to_string(opt.size) + "²)";
     case PixelDescriptor::kMeanFrame: return "mean frame (" + std::to_string(opt.size) + "²)";
     case PixelDescriptor::kDifferences: return "frame differences (" + std::to_string(opt.size) + "²)";
     case PixelDescriptor::kNormDifferences:

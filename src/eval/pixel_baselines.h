@@ -27,10 +27,7 @@
 
 namespace episodic::eval {
 
-enum class PixelDescriptor { kConcat,
-                             kMeanFrame,
-                             kDifferences,
-                             kNormDifferences };
+enum class PixelDescriptor { kConcat, kMeanFrame, kDifferences, kNormDifferences };
 
 struct PixelOptions {
   int size = 16;      ///< side of the downsampled frame

@@ -24,8 +24,10 @@ LinearProjection LinearProjection::fit_pca(const cv::Mat& rows, int k) {
   return p;
 }
 
-LinearProjection LinearProjection::fit_class_mean_pca(const cv::Mat& rows, const std::vector<int>& labels, int k) {
-  EPISODIC_CHECK(static_cast<int>(labels.size()) == rows.rows, labels.size() << " labels for " << rows.rows << " rows");
+LinearProjection LinearProjection::fit_class_mean_pca(const cv::Mat& rows, const std::vector<int>& labels,
+                                                      int k) {
+  EPISODIC_CHECK(static_cast<int>(labels.size()) == rows.rows, labels.size()
+                                                                   << " labels for " << rows.rows << " rows");
   LinearProjection p;
   p.pca_ = Pca::fit_class_mean(to_matrix(rows), labels, k);
   return p;

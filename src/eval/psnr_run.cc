@@ -59,8 +59,8 @@ viz::Table write_psnr_outputs(const PsnrResult& r, const std::filesystem::path& 
   bpred.band.clear();
   viz::LineChartOptions co;
   co.title = "PSNR per frame (" + std::to_string(r.clips) + " clips, mean ± std)";
-  co.x_label = "frame index (1-" + std::to_string(r.frames_in) + " reconstructed, " + std::to_string(r.frames_in + 1) +
-               "-" + std::to_string(n) + " predicted)";
+  co.x_label = "frame index (1-" + std::to_string(r.frames_in) + " reconstructed, " +
+               std::to_string(r.frames_in + 1) + "-" + std::to_string(n) + " predicted)";
   co.y_label = "PSNR (dB)";
   co.x_min = 0.5;
   co.x_max = n + 0.5;
@@ -71,7 +71,8 @@ viz::Table write_psnr_outputs(const PsnrResult& r, const std::filesystem::path& 
     std::vector<std::vector<cv::Mat>> rows;
     viz::GridOptions g;
     g.title = "ground truth / reconstruction + prediction";
-    for (int f = 0; f < n; ++f) g.col_captions.push_back((f < r.frames_in ? "r" : "p") + std::to_string(f + 1));
+    for (int f = 0; f < n; ++f)
+      g.col_captions.push_back((f < r.frames_in ? "r" : "p") + std::to_string(f + 1));
     g.separator_before_col = r.frames_in;
     for (const auto& ex : r.examples) {
       std::vector<cv::Mat> truth, out;
@@ -106,10 +107,11 @@ viz::Table write_psnr_outputs(const PsnrResult& r, const std::filesystem::path& 
                               {"clips", r.model.count[f]}});
   write_file_atomic(dir / "psnr.json", j.dump(2) + "\n");
   write_file_atomic(dir / "psnr.csv", t.to_csv());
-  std::string md = "Data: " + data_description + ", " + std::to_string(r.clips) +
-                   " clips. PSNR = 10·log10(1/MSE) over the whole frame, all channels, on the output clipped to "
-                   "[0,1]; baseline: a constant frame of the per-channel mean colour of the " +
-                   std::to_string(r.frames_in) + " input frames. Mean ± std over clips.\n\n" + t.to_markdown();
+  std::string md =
+      "Data: " + data_description + ", " + std::to_string(r.clips) +
+      " clips. PSNR = 10·log10(1/MSE) over the whole frame, all channels, on the output clipped to "
+      "[0,1]; baseline: a constant frame of the per-channel mean colour of the " +
+      std::to_string(r.frames_in) + " input frames. Mean ± std over clips.\n\n" + t.to_markdown();
   if (r.resized) md += "\n" + std::to_string(r.resized) + " clips were resized to the model's frame size.\n";
   write_file_atomic(dir / "psnr.md", md);
   ReportSection s;

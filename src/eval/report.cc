@@ -29,7 +29,8 @@ std::vector<ReportSection> read_report_sections(const fs::path& dir) {
   const fs::path sdir = dir / "sections";
   if (!fs::is_directory(sdir)) return out;
   for (const auto& e : fs::directory_iterator(sdir)) {
-    if (e.path().extension() != ".json" || e.path().filename().string().find(".tmp.") != std::string::npos) continue;
+    if (e.path().extension() != ".json" || e.path().filename().string().find(".tmp.") != std::string::npos)
+      continue;
     try {
       const auto j = nlohmann::json::parse(read_file(e.path()));
       ReportSection s;
@@ -53,8 +54,9 @@ std::vector<ReportSection> read_report_sections(const fs::path& dir) {
 fs::path build_report(const fs::path& dir, const std::string& title) {
   const auto sections = read_report_sections(dir);
   if (sections.empty())
-    throw Error("report '" + dir.string() + "': no sections (run `episodic eval retrieval|psnr ... --report " +
-                dir.string() + "` first)");
+    throw Error("report '" + dir.string() +
+                "': no sections (run `episodic eval retrieval|psnr ... --report " + dir.string() +
+                "` first)");
   viz::HtmlReport page(title);
   for (const auto& s : sections) {
     page.section(s.title);

@@ -84,7 +84,8 @@ TEST(EvalReport, RetrievalAndPsnrFilesAndAPageThatRenders) {
   EXPECT_LT(page.find("Retrieval (paper"), page.find("Reconstruction and"));
 
   auto chromium = episodic::viz::find_chromium();
-  ASSERT_TRUE(chromium) << "no Chromium (chromium or chromium-browser on PATH, or $EPISODIC_CHROMIUM); scripts/setup.sh installs chromium";
+  ASSERT_TRUE(chromium) << "no Chromium (chromium or chromium-browser on PATH, or $EPISODIC_CHROMIUM); "
+                           "scripts/setup.sh installs chromium";
   const auto check = episodic::viz::check_page_images(*chromium, html);
   ASSERT_TRUE(check.rendered) << check.dom.substr(0, 400);
   EXPECT_EQ(check.images_total, 4);  // 2 heatmaps, chart, examples

@@ -39,7 +39,8 @@ cv::Mat as_float(const cv::Mat& m, const char* what) {
 
 cv::Mat rows_of(const cv::Mat& all, const std::vector<int64_t>& idx) {
   cv::Mat out(static_cast<int>(idx.size()), all.cols, CV_32F);
-  for (size_t i = 0; i < idx.size(); ++i) all.row(static_cast<int>(idx[i])).copyTo(out.row(static_cast<int>(i)));
+  for (size_t i = 0; i < idx.size(); ++i)
+    all.row(static_cast<int>(idx[i])).copyTo(out.row(static_cast<int>(i)));
   return out;
 }
 
@@ -84,21 +85,18 @@ std::vector<std::vector<int64_t>> top_matches(const cv::Mat& memory_in, const cv
       const float* d = dots.ptr<float>(q - q0);
       // Score to maximise: cosine, or −(|m|² − 2 q·m) (|q|² is constant per query).
       std::vector<double> score(static_cast<size_t>(M));
-      for (int j = 0; j < M; ++j)
-        score[j] = sim == Similarity::kCosine ? d[j] : -(mem_sq[j] - 2.0 * d[j]);
+      for (int j = 0; j < M; ++j) score[j] = sim == Similarity::kCosine ? d[j] : -(mem_sq[j] - 2.0 * d[j]);
       std::iota(order.begin(), order.end(), 0);
-      std::partial_sort(order.begin(), order.begin() + keep, order.end(), [&](int a, int b) {
-        return score[a] > score[b] || (score[a] == score[b] && a < b);
-      });
+      std::partial_sort(order.begin(), order.begin() + keep, order.end(),
+                        [&](int a, int b) { return score[a] > score[b] || (score[a] == score[b] && a < b); });
       out[static_cast<size_t>(q)].assign(order.begin(), order.begin() + keep);
     }
   }
   return out;
 }
 
-FoldScores score_fold(const cv::Mat& memory, const std::vector<int>& memory_labels,
-                      const cv::Mat& queries, const std::vector<int>& query_labels,
-                      Similarity sim, const RetrievalOptions& opt) {
+FoldScores score_fold(const cv::Mat& memory, const std::vector<int>& memory_labels, const cv::Mat& queries,
+                      const std::vector<int>& query_labels, Similarity sim, const RetrievalOptions& opt) {
   EPISODIC_CHECK(static_cast<int>(memory_labels.size()) == memory.rows,
                  memory_labels.size() << " labels for " << memory.rows << " memory rows");
   EPISODIC_CHECK(static_cast<int>(query_labels.size()) == queries.rows,
@@ -151,8 +149,7 @@ std::string variant_label(Variant v, int64_t k) {
 }  // namespace
 
 std::vector<RetrievalRow> evaluate_method(const Method& method, const std::vector<int>& labels,
-                                          const std::vector<Fold>& folds,
-                                          const RetrievalOptions& opt) {
+                                          const std::vector<Fold>& folds, const RetrievalOptions& opt) {
   EPISODIC_CHECK(method.describe, "method '" << method.name << "' has no descriptor function");
   EPISODIC_CHECK(!method.variants.empty(), "method '" << method.name << "' has no variant");
   using clock = std::chrono::steady_clock;
@@ -171,9 +168,8 @@ std::vector<RetrievalRow> evaluate_method(const Method& method, const std::vecto
     const cv::Mat desc = as_float(method.describe(fold, static_cast<int>(f)), "descriptors");
     describe_seconds += std::chrono::duration<double>(clock::now() - t0).count();
     if (desc.rows != static_cast<int>(labels.size()))
-      throw Error("retrieval '" + method.name + "': descriptor matrix has " +
-                  std::to_string(desc.rows) + " rows, expected one per clip (" +
-                  std::to_string(labels.size()) + ")");
+      throw Error("retrieval '" + method.name + "': descriptor matrix has " + std::to_string(desc.rows) +
+                  " rows, expected one per clip (" + std::to_string(labels.size()) + ")");
     std::vector<int> mem_labels, q_labels;
     for (int64_t i : fold.memory) mem_labels.push_back(labels[static_cast<size_t>(i)]);
     for (int64_t i : fold.query) q_labels.push_back(labels[static_cast<size_t>(i)]);
@@ -219,8 +215,7 @@ ChanceLevel chance_level(const std::vector<int>& labels, const std::vector<Fold>
     for (int64_t i : fold.query) {
       const auto it = count.find(labels[static_cast<size_t>(i)]);
       const ChanceScores c = chance_scores(it == count.end() ? 0 : it->second,
-                                           static_cast<int64_t>(fold.memory.size()), opt.top,
-                                           opt.compat_map);
+                                           static_cast<int64_t>(fold.memory.size()), opt.top, opt.compat_map);
       p1 += c.precision_first;
       ap += c.map;
     }
@@ -241,8 +236,8 @@ viz::Table retrieval_table(const std::vector<RetrievalRow>& rows, const ChanceLe
                            const RetrievalOptions& opt) {
   viz::Table t;
   const std::string ap = opt.compat_map ? "mAP@3 compat" : "mAP@" + std::to_string(opt.top);
-  t.header = {"method", "variant", "dim", "P@1 cos (%)", ap + " cos (%)", "P@1 L2 (%)",
-              ap + " L2 (%)", "time (s)", "clips/s", "note"};
+  t.header = {"method",     "variant",      "dim",      "P@1 cos (%)", ap + " cos (%)",
+              "P@1 L2 (%)", ap + " L2 (%)", "time (s)", "clips/s",     "note"};
   for (const auto& r : rows) {
     char secs[32], rate[32] = "";
     std::snprintf(secs, sizeof secs, "%.1f", r.seconds);

@@ -36,8 +36,7 @@
 
 namespace episodic::eval {
 
-enum class Similarity { kCosine,
-                        kEuclidean };
+enum class Similarity { kCosine, kEuclidean };
 
 /// How descriptors are transformed before ranking.
 enum class Variant {
@@ -73,14 +72,13 @@ struct FoldScores {
 
 /// Ranks `memory` rows for every `queries` row and scores the top n.
 /// memory: [M, D], queries: [Q, D] CV_32F; labels one per row.
-FoldScores score_fold(const cv::Mat& memory, const std::vector<int>& memory_labels,
-                      const cv::Mat& queries, const std::vector<int>& query_labels,
-                      Similarity sim, const RetrievalOptions& opt);
+FoldScores score_fold(const cv::Mat& memory, const std::vector<int>& memory_labels, const cv::Mat& queries,
+                      const std::vector<int>& query_labels, Similarity sim, const RetrievalOptions& opt);
 
 /// The indices (into memory rows) of the best `n` matches of each query,
 /// best first: [Q][min(n, M)].
-std::vector<std::vector<int64_t>> top_matches(const cv::Mat& memory, const cv::Mat& queries,
-                                              Similarity sim, int n, int query_block = 1024);
+std::vector<std::vector<int64_t>> top_matches(const cv::Mat& memory, const cv::Mat& queries, Similarity sim,
+                                              int n, int query_block = 1024);
 
 /// Fits the projection of `variant` on the rows `memory` of `all` (labels
 /// per row of all) and applies it to every row. *components receives the K
@@ -122,8 +120,7 @@ struct RetrievalRow {
 
 /// Runs `method` on every fold and every variant. Progress goes to a bar.
 std::vector<RetrievalRow> evaluate_method(const Method& method, const std::vector<int>& labels,
-                                          const std::vector<Fold>& folds,
-                                          const RetrievalOptions& opt);
+                                          const std::vector<Fold>& folds, const RetrievalOptions& opt);
 
 /// Chance level of the protocol: expected scores under a random ranking,
 /// averaged over the queries of each fold (mean ± std over folds).

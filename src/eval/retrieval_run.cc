@@ -19,7 +19,8 @@ namespace {
 std::string slug(const std::string& s) {
   std::string o;
   for (char c : s) {
-    if (std::isalnum(static_cast<unsigned char>(c))) o += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    if (std::isalnum(static_cast<unsigned char>(c)))
+      o += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
     else if (!o.empty() && o.back() != '-') o += '-';
   }
   while (!o.empty() && o.back() == '-') o.pop_back();
@@ -43,7 +44,8 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
   res.classes = static_cast<int64_t>(classes.size());
   for (int y : labels)
     if (y < 0 || y >= static_cast<int>(classes.size()))
-      throw Error("retrieval: label " + std::to_string(y) + " outside the " + std::to_string(classes.size()) + " classes");
+      throw Error("retrieval: label " + std::to_string(y) + " outside the " + std::to_string(classes.size()) +
+                  " classes");
   const auto folds = make_folds(res.clips, opt.folds);
   res.chance = chance_level(labels, folds, opt.retrieval);
   const std::set<std::string> structure_of(opt.structure_of.begin(), opt.structure_of.end());
@@ -66,8 +68,8 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
     s.method = m.name;
     const cv::Mat desc = m.describe(folds[0], 0);
     s.raw = class_similarity(desc, labels, static_cast<int>(classes.size()));
-    const cv::Mat z = project(Variant::kClassMeanPca, desc, folds[0].memory, labels, opt.retrieval.pca_components,
-                              &s.pca_components);
+    const cv::Mat z = project(Variant::kClassMeanPca, desc, folds[0].memory, labels,
+                              opt.retrieval.pca_components, &s.pca_components);
     s.pca = class_similarity(z, labels, static_cast<int>(classes.size()));
     if (!opt.out_dir.empty()) {
       const std::string base = "similarity_" + slug(m.name);
@@ -76,7 +78,8 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
       h.title = m.name + ": mean cosine similarity (raw)";
       s.png_raw = base + "_raw.png";
       viz::save_heatmap(s.raw.matrix, classes, classes, h, opt.out_dir / s.png_raw);
-      h.title = m.name + ": mean cosine similarity (class-mean PCA, K=" + std::to_string(s.pca_components) + ")";
+      h.title = m.name + ": mean cosine similarity (class-mean PCA, K=" + std::to_string(s.pca_components) +
+                ")";
       s.png_pca = base + "_pca.png";
       viz::save_heatmap(s.pca.matrix, classes, classes, h, opt.out_dir / s.png_pca);
     }
@@ -85,11 +88,11 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
   res.table = retrieval_table(res.rows, res.chance, opt.retrieval);
   res.structure_table.header = {"method", "variant", "mean diagonal", "mean off-diagonal", "difference"};
   for (const auto& s : res.structure) {
-    res.structure_table.rows.push_back({s.method, "raw", fmt3(s.raw.mean_diagonal), fmt3(s.raw.mean_off_diagonal),
-                                        fmt3(s.raw.separation())});
-    res.structure_table.rows.push_back({s.method, "class-mean PCA (K=" + std::to_string(s.pca_components) + ")",
-                                        fmt3(s.pca.mean_diagonal), fmt3(s.pca.mean_off_diagonal),
-                                        fmt3(s.pca.separation())});
+    res.structure_table.rows.push_back({s.method, "raw", fmt3(s.raw.mean_diagonal),
+                                        fmt3(s.raw.mean_off_diagonal), fmt3(s.raw.separation())});
+    res.structure_table.rows.push_back(
+        {s.method, "class-mean PCA (K=" + std::to_string(s.pca_components) + ")", fmt3(s.pca.mean_diagonal),
+         fmt3(s.pca.mean_off_diagonal), fmt3(s.pca.separation())});
   }
 
   if (!opt.out_dir.empty()) {
@@ -97,12 +100,16 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
     std::snprintf(chance_line, sizeof chance_line,
                   "Chance level (class prior, random ranking): P@1 %.2f %%, mAP@%d %.2f %%.",
                   100 * res.chance.precision_first.mean, opt.retrieval.top, 100 * res.chance.map.mean);
-    std::string md = "Data: " + opt.data_description + ". " + std::to_string(res.clips) + " labelled clips, " +
-                     std::to_string(res.classes) + " classes; " + std::to_string(opt.folds.folds) +
-                     " seeded random folds (seed " + std::to_string(opt.folds.seed) + "), " +
+    std::string md = "Data: " + opt.data_description + ". " + std::to_string(res.clips) +
+                     " labelled clips, " + std::to_string(res.classes) + " classes; " +
+                     std::to_string(opt.folds.folds) + " seeded random folds (seed " +
+                     std::to_string(opt.folds.seed) + "), " +
                      std::to_string(static_cast<int>(opt.folds.memory_fraction * 100 + 0.5)) +
-                     " % memory / rest queries; PCA fitted on each fold's memory split only. Values: mean ± std over folds, in %." +
-                     (opt.retrieval.compat_map ? " AP uses the original code's off-by-one formula (--compat-map)." : "") +
+                     " % memory / rest queries; PCA fitted on each fold's memory split only. Values: mean ± "
+                     "std over folds, in %." +
+                     (opt.retrieval.compat_map
+                          ? " AP uses the original code's off-by-one formula (--compat-map)."
+                          : "") +
                      "\n\n" + res.table.to_markdown() + "\n" + chance_line + "\n";
     for (const auto& f : res.failures) md += "\n- failed: " + f;
     write_file_atomic(opt.out_dir / "retrieval.md", md);
@@ -125,7 +132,8 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
           res.structure_table.to_markdown();
       for (const auto& s : res.structure) {
         st.images.push_back({s.png_raw, s.method + ", raw"});
-        st.images.push_back({s.png_pca, s.method + ", class-mean PCA (K=" + std::to_string(s.pca_components) + ")"});
+        st.images.push_back(
+            {s.png_pca, s.method + ", class-mean PCA (K=" + std::to_string(s.pca_components) + ")"});
       }
       write_file_atomic(opt.out_dir / "latent_structure.md", st.markdown);
       write_report_section(opt.out_dir, st);
@@ -148,23 +156,33 @@ std::string retrieval_json(const RetrievalRunResult& r, const RetrievalRunOption
   j["chance"] = {{"precision_first", ms(r.chance.precision_first)}, {"map", ms(r.chance.map)}};
   j["rows"] = nlohmann::json::array();
   for (const auto& row : r.rows) {
-    nlohmann::json jr = {{"method", row.method}, {"variant", row.variant}, {"dim", row.dim}, {"seconds", row.seconds}, {"clips_per_s", row.seconds > 0 ? row.clips / row.seconds : 0.0}, {"note", row.note}};
+    nlohmann::json jr = {{"method", row.method},
+                         {"variant", row.variant},
+                         {"dim", row.dim},
+                         {"seconds", row.seconds},
+                         {"clips_per_s", row.seconds > 0 ? row.clips / row.seconds : 0.0},
+                         {"note", row.note}};
     const char* sims[2] = {"cosine", "euclidean"};
     for (int s = 0; s < 2; ++s) {
       nlohmann::json folds = nlohmann::json::array();
       for (const auto& f : row.folds[s])
         folds.push_back({{"precision_first", f.precision_first}, {"map", f.map}, {"queries", f.queries}});
-      jr[sims[s]] = {{"precision_first", ms(row.precision_first[s])}, {"map", ms(row.map[s])}, {"folds", folds}};
+      jr[sims[s]] = {
+          {"precision_first", ms(row.precision_first[s])}, {"map", ms(row.map[s])}, {"folds", folds}};
     }
     j["rows"].push_back(jr);
   }
   j["latent_structure"] = nlohmann::json::array();
   for (const auto& s : r.structure)
-    j["latent_structure"].push_back({{"method", s.method},
-                                     {"raw", {{"mean_diagonal", s.raw.mean_diagonal}, {"mean_off_diagonal", s.raw.mean_off_diagonal}}},
-                                     {"class_mean_pca", {{"components", s.pca_components}, {"mean_diagonal", s.pca.mean_diagonal}, {"mean_off_diagonal", s.pca.mean_off_diagonal}}},
-                                     {"png_raw", s.png_raw},
-                                     {"png_pca", s.png_pca}});
+    j["latent_structure"].push_back(
+        {{"method", s.method},
+         {"raw", {{"mean_diagonal", s.raw.mean_diagonal}, {"mean_off_diagonal", s.raw.mean_off_diagonal}}},
+         {"class_mean_pca",
+          {{"components", s.pca_components},
+           {"mean_diagonal", s.pca.mean_diagonal},
+           {"mean_off_diagonal", s.pca.mean_off_diagonal}}},
+         {"png_raw", s.png_raw},
+         {"png_pca", s.png_pca}});
   j["failures"] = r.failures;
   return j.dump(2) + "\n";
 }

@@ -40,7 +40,9 @@ Volume temporal_blur(const Volume& v, double tau2) {
   return out;
 }
 
-Volume smooth(const Volume& v, double sigma2, double tau2) { return temporal_blur(spatial_blur(v, sigma2), tau2); }
+Volume smooth(const Volume& v, double sigma2, double tau2) {
+  return temporal_blur(spatial_blur(v, sigma2), tau2);
+}
 
 }  // namespace
 
@@ -113,7 +115,8 @@ std::vector<InterestPoint> harris3d(const std::vector<cv::Mat>& frames_in, const
     }
   std::stable_sort(all.begin(), all.end(),
                    [](const InterestPoint& a, const InterestPoint& b) { return a.response > b.response; });
-  if (static_cast<int>(all.size()) > opt.max_points) all.resize(static_cast<size_t>(std::max(0, opt.max_points)));
+  if (static_cast<int>(all.size()) > opt.max_points)
+    all.resize(static_cast<size_t>(std::max(0, opt.max_points)));
   return all;
 }
 

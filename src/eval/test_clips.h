@@ -14,7 +14,6 @@
 
 namespace episodic::eval::test_clips {
 
-InMemoryClipSet moving_squares(int classes, int clips_per_class, int size, uint64_t seed,
-                               int frames = 10);
+InMemoryClipSet moving_squares(int classes, int clips_per_class, int size, uint64_t seed, int frames = 10);
 
 }  // namespace episodic::eval::test_clips

@@ -23,8 +23,7 @@ std::vector<double> psnr_per_frame(const torch::Tensor& output, const torch::Ten
   return out;
 }
 
-EpisodeEncoder EpisodeEncoder::load(const std::filesystem::path& checkpoint,
-                                    const torch::Device& device) {
+EpisodeEncoder EpisodeEncoder::load(const std::filesystem::path& checkpoint, const torch::Device& device) {
   Checkpoint c = load_checkpoint(checkpoint, device);
   std::error_code ec;
   auto abs = std::filesystem::absolute(checkpoint, ec);
@@ -67,14 +66,14 @@ std::vector<std::vector<float>> EpisodeEncoder::encode(const std::vector<Clip>& 
   std::vector<torch::Tensor> frames;
   for (const Clip& c : clips) {
     if (c.frames < fin || c.height != size || c.width != size)
-      throw Error("clip of " + std::to_string(c.frames) + " frames of " +
-                  std::to_string(c.width) + "x" + std::to_string(c.height) + " does not fit model '" +
-                  options().name() + "', which reads " + std::to_string(fin) + " frames of " +
-                  std::to_string(size) + "x" + std::to_string(size));
+      throw Error("clip of " + std::to_string(c.frames) + " frames of " + std::to_string(c.width) + "x" +
+                  std::to_string(c.height) + " does not fit model '" + options().name() + "', which reads " +
+                  std::to_string(fin) + " frames of " + std::to_string(size) + "x" + std::to_string(size));
     frames.push_back(clip_to_tensor(c, 0, fin));
   }
   torch::NoGradGuard no_grad;
-  auto latent = model_->encode(torch::stack(frames).to(device_)).to(torch::kCPU, torch::kFloat32).contiguous();
+  auto latent =
+      model_->encode(torch::stack(frames).to(device_)).to(torch::kCPU, torch::kFloat32).contiguous();
   const int64_t d = latent.size(1);
   EPISODIC_CHECK(d == latent_dim(), "encoder gave " << d << "-d latents, expected " << latent_dim());
   std::vector<std::vector<float>> out;
@@ -83,7 +82,9 @@ std::vector<std::vector<float>> EpisodeEncoder::encode(const std::vector<Clip>& 
   return out;
 }
 
-std::vector<float> EpisodeEncoder::encode(const Clip& clip) { return encode(std::vector<Clip>{clip}).front(); }
+std::vector<float> EpisodeEncoder::encode(const Clip& clip) {
+  return encode(std::vector<Clip>{clip}).front();
+}
 
 namespace {
 torch::Tensor latent_tensor(const std::vector<float>& latent, int64_t dim, const torch::Device& dev) {

@@ -30,15 +30,14 @@ Clip clip_range(const Clip& clip, int t0, int count) {
 }
 
 FramesResult write_frames_output(const std::filesystem::path& dir, const std::string& name,
-                                 const Clip& frames, const torch::Tensor& as_float,
-                                 const Clip* truth, const std::string& caption) {
+                                 const Clip& frames, const torch::Tensor& as_float, const Clip* truth,
+                                 const std::string& caption) {
   std::filesystem::create_directories(dir);
   FramesResult r;
   nlohmann::json j;
   j["frames"] = frames.frames;
   if (truth) {
-    if (truth->frames != frames.frames || truth->height != frames.height ||
-        truth->width != frames.width)
+    if (truth->frames != frames.frames || truth->height != frames.height || truth->width != frames.width)
       throw Error("ground truth of " + std::to_string(truth->frames) + " frames of " +
                   std::to_string(truth->width) + "x" + std::to_string(truth->height) +
                   " does not match the " + std::to_string(frames.frames) + " output frames");

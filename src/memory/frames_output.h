@@ -32,8 +32,8 @@ struct FramesResult {
 /// frames: the decoder output as a Clip [T, H, W, 3]; as_float: the same,
 /// [T, C, H, W] float in [0,1] (for PSNR); truth: [T, H, W, 3] or null.
 FramesResult write_frames_output(const std::filesystem::path& dir, const std::string& name,
-                                 const Clip& frames, const torch::Tensor& as_float,
-                                 const Clip* truth, const std::string& caption);
+                                 const Clip& frames, const torch::Tensor& as_float, const Clip* truth,
+                                 const std::string& caption);
 
 /// Frames [t0, t0+count) of a clip.
 Clip clip_range(const Clip& clip, int t0, int count);

@@ -20,27 +20,26 @@ namespace {
 // hnswlib picks its SIMD kernels at compile time (-mavx); the build is
 // portable (no -march), so the distances are compiled for several CPUs and
 // chosen when the program starts.
-__attribute__((target_clones("avx512f", "avx2,fma", "default"))) float dot(const float* a, const float* b, size_t n) {
+__attribute__((target_clones("avx512f", "avx2,fma", "default"))) float dot(const float* a, const float* b,
+                                                                           size_t n) {
   float s = 0;
-#pragma omp simd reduction(+ \
-                           : s)
+#pragma omp simd reduction(+ : s)
   for (size_t i = 0; i < n; ++i) s += a[i] * b[i];
   return s;
 }
-__attribute__((target_clones("avx512f", "avx2,fma", "default"))) float l2sq(const float* a, const float* b, size_t n) {
+__attribute__((target_clones("avx512f", "avx2,fma", "default"))) float l2sq(const float* a, const float* b,
+                                                                            size_t n) {
   float s = 0;
-#pragma omp simd reduction(+ \
-                           : s)
+#pragma omp simd reduction(+ : s)
   for (size_t i = 0; i < n; ++i) s += (a[i] - b[i]) * (a[i] - b[i]);
   return s;
 }
 float ip_distance(const void* a, const void* b, const void* dim) {
-  return 1.0f - dot(static_cast<const float*>(a), static_cast<const float*>(b),
-                    *static_cast<const size_t*>(dim));
+  return 1.0f -
+         dot(static_cast<const float*>(a), static_cast<const float*>(b), *static_cast<const size_t*>(dim));
 }
 float l2_distance(const void* a, const void* b, const void* dim) {
-  return l2sq(static_cast<const float*>(a), static_cast<const float*>(b),
-              *static_cast<const size_t*>(dim));
+  return l2sq(static_cast<const float*>(a), static_cast<const float*>(b), *static_cast<const size_t*>(dim));
 }
 
 struct Space final : hnswlib::SpaceInterface<float> {
@@ -88,13 +87,12 @@ HnswIndex::HnswIndex(int64_t dim, Metric metric, HnswOptions options)
     : dim_(dim), metric_(metric), options_(options) {
   EPISODIC_CHECK(dim >= 1, "index dimension " << dim);
   EPISODIC_CHECK(options.m >= 2 && options.ef_construction >= 1 && options.ef_search >= 1,
-                 "hnsw options m " << options.m << ", ef_construction "
-                                   << options.ef_construction << ", ef_search "
-                                   << options.ef_search);
+                 "hnsw options m " << options.m << ", ef_construction " << options.ef_construction
+                                   << ", ef_search " << options.ef_search);
   impl_ = std::make_unique<Impl>(static_cast<size_t>(dim), metric == Metric::kCosine);
   impl_->graph = std::make_unique<hnswlib::HierarchicalNSW<float>>(
-      &impl_->space, 1024, static_cast<size_t>(options.m),
-      static_cast<size_t>(options.ef_construction), static_cast<size_t>(options.seed));
+      &impl_->space, 1024, static_cast<size_t>(options.m), static_cast<size_t>(options.ef_construction),
+      static_cast<size_t>(options.seed));
   impl_->graph->setEf(static_cast<size_t>(options.ef_search));
 }
 HnswIndex::~HnswIndex() = default;
@@ -123,8 +121,7 @@ void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
   try {
     if (need > g.max_elements_) g.resizeIndex(std::max(need, 2 * g.max_elements_));
   } catch (const std::exception& e) {
-    throw Error(std::string("hnsw index: cannot grow to ") + std::to_string(need) +
-                " vectors: " + e.what());
+    throw Error(std::string("hnsw index: cannot grow to ") + std::to_string(need) + " vectors: " + e.what());
   }
   const bool cosine = metric_ == Metric::kCosine;
   auto insert = [&](int64_t i, int level, std::vector<float>& v) {
@@ -142,8 +139,7 @@ void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
   std::mt19937_64 rng(options_.seed ^ (0x9E3779B97F4A7C15ull * (g.cur_element_count + 1)));
   std::uniform_real_distribution<double> uni(0.0, 1.0);
   std::vector<int> level(static_cast<size_t>(n));
-  for (auto& l : level)
-    l = static_cast<int>(std::min(-std::log(1.0 - uni(rng)) * g.mult_, 30.0));
+  for (auto& l : level) l = static_cast<int>(std::min(-std::log(1.0 - uni(rng)) * g.mult_, 30.0));
   const double mult = g.mult_;
   g.mult_ = 0;
   try {
@@ -195,8 +191,8 @@ SearchResult HnswIndex::search(const float* q, int64_t n, int64_t k) const {
   r.n = n;
   r.k = k;
   const bool cosine = metric_ == Metric::kCosine;
-  r.scores.assign(static_cast<size_t>(n * k), cosine ? -std::numeric_limits<float>::infinity()
-                                                     : std::numeric_limits<float>::infinity());
+  r.scores.assign(static_cast<size_t>(n * k),
+                  cosine ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity());
   r.ids.assign(static_cast<size_t>(n * k), -1);
   if (size() == 0) return r;
   const auto& g = *impl_->graph;
@@ -226,8 +222,7 @@ void HnswIndex::save(const std::filesystem::path& path) const {
       throw Error("cannot write index '" + path.string() + "': " + e.what());
     }
     std::error_code ec;
-    if (!std::filesystem::exists(tmp, ec))
-      throw Error("cannot write index '" + path.string() + "'");
+    if (!std::filesystem::exists(tmp, ec)) throw Error("cannot write index '" + path.string() + "'");
   });
   nlohmann::json meta = {{"format", "episodic-hnsw-1"},
                          {"dim", dim_},
@@ -241,8 +236,7 @@ void HnswIndex::save(const std::filesystem::path& path) const {
   write_file_atomic(path.string() + ".json", meta.dump(1) + "\n");
 }
 
-std::unique_ptr<HnswIndex> HnswIndex::load(const std::filesystem::path& path, int64_t dim,
-                                           Metric metric) {
+std::unique_ptr<HnswIndex> HnswIndex::load(const std::filesystem::path& path, int64_t dim, Metric metric) {
   const std::string name = path.string();
   const std::filesystem::path meta_path = name + ".json";
   nlohmann::json meta;
@@ -264,8 +258,8 @@ std::unique_ptr<HnswIndex> HnswIndex::load(const std::filesystem::path& path, in
     if (ec) throw Error("cannot read index '" + name + "': " + ec.message());
     if (bytes != meta.at("bytes").get<uint64_t>() ||
         hex64(file_checksum(path)) != meta.at("checksum").get<std::string>())
-      throw Error("index '" + name + "' is corrupt (size or checksum differs from '" +
-                  meta_path.string() + "')");
+      throw Error("index '" + name + "' is corrupt (size or checksum differs from '" + meta_path.string() +
+                  "')");
     HnswOptions o;
     o.m = meta.at("m").get<int64_t>();
     o.ef_construction = meta.at("ef_construction").get<int64_t>();

@@ -31,7 +31,9 @@ std::vector<KeyFrame> make_key_frames(const Clip& clip, const KeyFrameOptions& o
     const int side = std::max(clip.width, clip.height);
     if (side > opt.max_side) {
       const double s = static_cast<double>(opt.max_side) / side;
-      cv::resize(bgr, bgr, cv::Size(std::max(1, static_cast<int>(clip.width * s)), std::max(1, static_cast<int>(clip.height * s))),
+      cv::resize(bgr, bgr,
+                 cv::Size(std::max(1, static_cast<int>(clip.width * s)),
+                          std::max(1, static_cast<int>(clip.height * s))),
                  0, 0, cv::INTER_AREA);
     }
     std::vector<uchar> buf;
@@ -75,8 +77,7 @@ void append_frames(Clip& into, const Clip& more) {
   }
 }
 
-void write_sheet(const std::filesystem::path& path, const std::vector<SheetRow>& rows,
-                 int tile_height) {
+void write_sheet(const std::filesystem::path& path, const std::vector<SheetRow>& rows, int tile_height) {
   EPISODIC_CHECK(tile_height > 0, "tile height " << tile_height);
   std::vector<std::vector<cv::Mat>> tiles(rows.size());
   viz::GridOptions g;

@@ -46,8 +46,7 @@ struct SheetRow {
 /// caption (lines split on '\n') left of each row, as one PNG (atomic write;
 /// drawn by viz::render_image_grid). Throws Error naming
 /// the file.
-void write_sheet(const std::filesystem::path& path, const std::vector<SheetRow>& rows,
-                 int tile_height = 96);
+void write_sheet(const std::filesystem::path& path, const std::vector<SheetRow>& rows, int tile_height = 96);
 
 /// Appends frames of `more` (resized to `into`'s size) to `into`.
 void append_frames(Clip& into, const Clip& more);

@@ -25,8 +25,8 @@ constexpr int64_t kChunkRows = 4096;
 // Raw exhaustive search: for each query the k best database rows by inner
 // product (ip = true, larger is better) or squared L2 (smaller is better).
 // dist/labels: [nq, k]; labels are row positions, -1 padded.
-void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, const float* q,
-               int64_t nq, int64_t k, bool ip, float* dist, int64_t* labels) {
+void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, const float* q, int64_t nq,
+               int64_t k, bool ip, float* dist, int64_t* labels) {
   using Entry = std::pair<float, int64_t>;  // key (larger is better), position
   struct Worse {
     bool operator()(const Entry& a, const Entry& b) const { return a.first > b.first; }
@@ -66,8 +66,7 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
     }
   } else {
     // Few queries: memory-bound; each thread streams its own chunks of rows.
-    const int nthreads =
-        std::max(1, std::min<int>(omp_get_max_threads(), static_cast<int>(nchunks)));
+    const int nthreads = std::max(1, std::min<int>(omp_get_max_threads(), static_cast<int>(nchunks)));
     heaps.assign(static_cast<size_t>(nthreads), std::vector<Heap>(nq));
 #pragma omp parallel for num_threads(nthreads) schedule(dynamic, 1)
     for (int64_t c = 0; c < nchunks; ++c) {
@@ -92,8 +91,7 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
       // squared distances are recomputed directly (key = -d², best first).
       if (static_cast<int64_t>(all.size()) > k) all.resize(static_cast<size_t>(k));
       for (Entry& e : all)
-        e.first = -(qm.row(i) - Eigen::Map<const Eigen::RowVectorXf>(xb + e.second * d, d))
-                       .squaredNorm();
+        e.first = -(qm.row(i) - Eigen::Map<const Eigen::RowVectorXf>(xb + e.second * d, d)).squaredNorm();
       std::sort(all.begin(), all.end(), [](const Entry& a, const Entry& b) {
         return a.first != b.first ? a.first > b.first : a.second < b.second;
       });
@@ -211,8 +209,8 @@ SearchResult ExactIndex::search(const float* q, int64_t n, int64_t k) const {
   std::vector<float> qv = prepared(q, n, dim_, metric_);
   std::vector<float> dist(static_cast<size_t>(n * k));
   std::vector<int64_t> pos(static_cast<size_t>(n * k));
-  gemm_topk(data_.data(), norms2_.data(), size(), dim_, qv.data(), n, k,
-            metric_ == Metric::kCosine, dist.data(), pos.data());
+  gemm_topk(data_.data(), norms2_.data(), size(), dim_, qv.data(), n, k, metric_ == Metric::kCosine,
+            dist.data(), pos.data());
   for (auto& p : pos)
     if (p >= 0) p = ids_[static_cast<size_t>(p)];
   return from_faiss(n, k, metric_, dist, std::move(pos));
@@ -237,8 +235,7 @@ int64_t IvfIndex::nlist() const { return impl_->ivf ? static_cast<int64_t>(impl_
 int64_t IvfIndex::nprobe() const { return impl_->ivf ? static_cast<int64_t>(impl_->ivf->nprobe) : 0; }
 void IvfIndex::set_nprobe(int64_t nprobe) {
   options_.nprobe = nprobe;
-  if (impl_->ivf)
-    impl_->ivf->nprobe = static_cast<size_t>(std::clamp<int64_t>(nprobe, 1, nlist()));
+  if (impl_->ivf) impl_->ivf->nprobe = static_cast<size_t>(std::clamp<int64_t>(nprobe, 1, nlist()));
 }
 
 void IvfIndex::train(const float* x, int64_t n) {
@@ -249,13 +246,10 @@ void IvfIndex::train(const float* x, int64_t n) {
                                 std::max<int64_t>(1, n / 39));
   nlist = std::min(nlist, n);
   const bool ip = metric_ == Metric::kCosine;
-  if (ip)
-    impl_->quantizer = std::make_unique<GemmFlatIP>(dim_);
-  else
-    impl_->quantizer = std::make_unique<GemmFlatL2>(dim_);
-  impl_->ivf = std::make_unique<faiss::IndexIVFFlat>(
-      impl_->quantizer.get(), dim_, static_cast<size_t>(nlist),
-      ip ? faiss::METRIC_INNER_PRODUCT : faiss::METRIC_L2);
+  if (ip) impl_->quantizer = std::make_unique<GemmFlatIP>(dim_);
+  else impl_->quantizer = std::make_unique<GemmFlatL2>(dim_);
+  impl_->ivf = std::make_unique<faiss::IndexIVFFlat>(impl_->quantizer.get(), dim_, static_cast<size_t>(nlist),
+                                                     ip ? faiss::METRIC_INNER_PRODUCT : faiss::METRIC_L2);
   impl_->ivf->cp.niter = options_.niter;
   impl_->ivf->cp.verbose = false;
   // Evenly spaced subsample (deterministic) when n exceeds the cap.
@@ -307,23 +301,21 @@ void IvfIndex::save(const std::filesystem::path& path) const {
   });
 }
 
-std::unique_ptr<IvfIndex> IvfIndex::load(const std::filesystem::path& path, int64_t dim,
-                                         Metric metric) {
+std::unique_ptr<IvfIndex> IvfIndex::load(const std::filesystem::path& path, int64_t dim, Metric metric) {
   std::unique_ptr<faiss::Index> raw;
   try {
     raw.reset(faiss::read_index(path.c_str()));
   } catch (const faiss::FaissException& e) {
     std::string what = e.what();
-    throw Error("cannot read index '" + path.string() + "': " +
-                what.substr(0, what.find('\n')));
+    throw Error("cannot read index '" + path.string() + "': " + what.substr(0, what.find('\n')));
   }
   auto* ivf = dynamic_cast<faiss::IndexIVFFlat*>(raw.get());
   if (ivf == nullptr) throw Error("index '" + path.string() + "' is not an IVF-flat index");
   const auto want = metric == Metric::kCosine ? faiss::METRIC_INNER_PRODUCT : faiss::METRIC_L2;
   if (ivf->d != dim || ivf->metric_type != want)
     throw Error("index '" + path.string() + "' has dimension " + std::to_string(ivf->d) +
-                " and another metric or size than expected (dimension " + std::to_string(dim) +
-                ", " + to_string(metric) + ")");
+                " and another metric or size than expected (dimension " + std::to_string(dim) + ", " +
+                to_string(metric) + ")");
   auto out = std::make_unique<IvfIndex>(dim, metric);
   raw.release();
   out->impl_->ivf.reset(ivf);
@@ -343,10 +335,8 @@ struct FaissFlatIndex::Impl {
 
 FaissFlatIndex::FaissFlatIndex(int64_t dim, Metric metric)
     : dim_(dim), metric_(metric), impl_(std::make_unique<Impl>()) {
-  if (metric == Metric::kCosine)
-    impl_->flat = std::make_unique<faiss::IndexFlatIP>(dim);
-  else
-    impl_->flat = std::make_unique<faiss::IndexFlatL2>(dim);
+  if (metric == Metric::kCosine) impl_->flat = std::make_unique<faiss::IndexFlatIP>(dim);
+  else impl_->flat = std::make_unique<faiss::IndexFlatL2>(dim);
 }
 FaissFlatIndex::~FaissFlatIndex() = default;
 int64_t FaissFlatIndex::size() const { return impl_->flat->ntotal; }

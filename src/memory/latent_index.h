@@ -45,8 +45,7 @@
 
 namespace episodic {
 
-enum class Metric { kCosine,
-                    kEuclidean };
+enum class Metric { kCosine, kEuclidean };
 
 /// "cosine" / "euclidean" ↔ Metric. Throws Error for another name.
 Metric metric_from_string(const std::string& name);
@@ -137,8 +136,7 @@ class IvfIndex final : public LatentIndex {
   void save(const std::filesystem::path& path) const;
   /// Reads an index saved by save(); throws Error naming the file when it is
   /// missing, corrupt, or of another dimension/metric than asked for.
-  static std::unique_ptr<IvfIndex> load(const std::filesystem::path& path, int64_t dim,
-                                        Metric metric);
+  static std::unique_ptr<IvfIndex> load(const std::filesystem::path& path, int64_t dim, Metric metric);
 
  private:
   struct Impl;
@@ -209,8 +207,7 @@ class HnswIndex final : public LatentIndex {
   /// Reads an index saved by save(), after checking the checksum: Error
   /// naming the file when either file is missing, corrupt, or of another
   /// dimension/metric than asked for (a damaged graph is never searched).
-  static std::unique_ptr<HnswIndex> load(const std::filesystem::path& path, int64_t dim,
-                                         Metric metric);
+  static std::unique_ptr<HnswIndex> load(const std::filesystem::path& path, int64_t dim, Metric metric);
 
  private:
   struct Impl;

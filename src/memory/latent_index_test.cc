@@ -24,9 +24,8 @@ std::vector<float> random_vectors(int64_t n, int64_t d, uint32_t seed) {
 }
 
 // Brute force: all (score, id) pairs of one query, best first.
-std::vector<std::pair<double, int64_t>> brute(const std::vector<float>& x,
-                                              const std::vector<int64_t>& ids, int64_t d,
-                                              const float* q, Metric m) {
+std::vector<std::pair<double, int64_t>> brute(const std::vector<float>& x, const std::vector<int64_t>& ids,
+                                              int64_t d, const float* q, Metric m) {
   std::vector<std::pair<double, int64_t>> all;
   double qn = 0;
   for (int64_t j = 0; j < d; ++j) qn += double(q[j]) * q[j];
@@ -40,9 +39,8 @@ std::vector<std::pair<double, int64_t>> brute(const std::vector<float>& x,
     }
     all.emplace_back(m == Metric::kCosine ? dot / std::sqrt(xn * qn) : std::sqrt(l2), ids[i]);
   }
-  std::sort(all.begin(), all.end(), [&](auto& a, auto& b) {
-    return m == Metric::kCosine ? a.first > b.first : a.first < b.first;
-  });
+  std::sort(all.begin(), all.end(),
+            [&](auto& a, auto& b) { return m == Metric::kCosine ? a.first > b.first : a.first < b.first; });
   return all;
 }
 
@@ -80,8 +78,7 @@ class LatentIndexTest : public ::testing::Test {};
 using IndexTypes = ::testing::Types<ExactIndex, IvfIndex, FaissFlatIndex, HnswIndex>;
 TYPED_TEST_SUITE(LatentIndexTest, IndexTypes);
 
-void check_against_brute(LatentIndex& index, Metric m, int64_t n, int64_t d, int64_t nq,
-                         int64_t k) {
+void check_against_brute(LatentIndex& index, Metric m, int64_t n, int64_t d, int64_t nq, int64_t k) {
   auto x = random_vectors(n, d, 11);
   std::vector<int64_t> ids(n);
   for (int64_t i = 0; i < n; ++i) ids[i] = 1000 + 3 * i;  // caller-chosen ids
@@ -265,8 +262,7 @@ TEST(HnswIndex, RemoveAndAddAgain) {
   // Remove every third vector: none of them is found again, the rest are.
   std::vector<int64_t> gone;
   for (int64_t i = 0; i < n; i += 3) gone.push_back(ids[i]);
-  EXPECT_EQ(index.remove(gone.data(), static_cast<int64_t>(gone.size())),
-            static_cast<int64_t>(gone.size()));
+  EXPECT_EQ(index.remove(gone.data(), static_cast<int64_t>(gone.size())), static_cast<int64_t>(gone.size()));
   EXPECT_EQ(index.remove(gone.data(), 1), 0);  // already removed
   EXPECT_EQ(index.size(), n - static_cast<int64_t>(gone.size()));
   EXPECT_EQ(index.deleted(), static_cast<int64_t>(gone.size()));

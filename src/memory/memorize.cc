@@ -10,8 +10,7 @@
 
 namespace episodic {
 
-ClipList resolve_inputs(const std::vector<std::filesystem::path>& inputs,
-                        const MemorizeOptions& opt) {
+ClipList resolve_inputs(const std::vector<std::filesystem::path>& inputs, const MemorizeOptions& opt) {
   ClipList all;
   std::set<std::string> seen;
   for (const auto& in : inputs) {
@@ -59,14 +58,11 @@ MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, Episode
   st.failed = list.unusable;
   std::vector<const ClipInfo*> todo;
   for (const ClipInfo& c : list.clips) {
-    if (store.contains(source_key(c.source.string(), c.start_s, c.end_s)))
-      ++st.skipped;
-    else
-      todo.push_back(&c);
+    if (store.contains(source_key(c.source.string(), c.start_s, c.end_s))) ++st.skipped;
+    else todo.push_back(&c);
   }
   SampleOptions sample = encoder.sample_options(opt.center_crop);
-  Progress bar("memorize", static_cast<int64_t>(todo.size()), "clips",
-               opt.progress ? 10.0 : 1e9);
+  Progress bar("memorize", static_cast<int64_t>(todo.size()), "clips", opt.progress ? 10.0 : 1e9);
   const size_t bs = static_cast<size_t>(opt.batch_size);
   // Decoding (and key frames) of batch b+1 runs on a thread while batch b is
   // encoded and stored: the model and the decoder each keep a core busy.
@@ -116,10 +112,8 @@ MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, Episode
         batch.push_back(std::move(e));
       }
       for (int64_t id : store.insert_batch(batch)) {
-        if (id >= 0)
-          ++st.stored;
-        else
-          ++st.skipped;  // stored meanwhile by another process
+        if (id >= 0) ++st.stored;
+        else ++st.skipped;  // stored meanwhile by another process
       }
     }
     bar.advance(static_cast<int64_t>(std::min(todo.size(), b + bs) - b),

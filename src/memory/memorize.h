@@ -59,8 +59,7 @@ struct MemorizeStats {
 };
 
 /// The clips `inputs` name (see above), in order; duplicates removed.
-ClipList resolve_inputs(const std::vector<std::filesystem::path>& inputs,
-                        const MemorizeOptions& opt);
+ClipList resolve_inputs(const std::vector<std::filesystem::path>& inputs, const MemorizeOptions& opt);
 
 MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, EpisodeEncoder& encoder,
                        const std::filesystem::path& memory, const MemorizeOptions& opt);

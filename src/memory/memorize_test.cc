@@ -73,8 +73,7 @@ class Memorize : public ::testing::Test {
   }
   static fs::path first_video() {
     std::vector<fs::path> v;
-    for (const auto& f : fs::directory_iterator(data / "20bn-something-something-v2"))
-      v.push_back(f.path());
+    for (const auto& f : fs::directory_iterator(data / "20bn-something-something-v2")) v.push_back(f.path());
     std::sort(v.begin(), v.end());
     return v.at(0);
   }
@@ -104,8 +103,7 @@ TEST_F(Memorize, LibraryMemorizeRecallStillAndResume) {
   ASSERT_TRUE(e);
   EXPECT_FALSE(e->label.empty());
   EXPECT_EQ(e->key_frames.size(), 3u);
-  cv::Mat kf = cv::imdecode(std::vector<uchar>(e->key_frames[0].bytes.begin(),
-                                               e->key_frames[0].bytes.end()),
+  cv::Mat kf = cv::imdecode(std::vector<uchar>(e->key_frames[0].bytes.begin(), e->key_frames[0].bytes.end()),
                             cv::IMREAD_COLOR);
   EXPECT_FALSE(kf.empty());
 
@@ -186,8 +184,8 @@ TEST_F(Memorize, TwoRobotsIntoOnePostgresMemoryThroughTheCli) {
   const std::string url = pg.create_database("fleet");
   std::vector<pid_t> kids;
   for (const char* robot : {"arm-a", "arm-b"})
-    kids.push_back(spawn_cli({"memorize", "--model", model_a.string(), "--memory", url, "--robot",
-                              robot, "--batch", "4", data.string()},
+    kids.push_back(spawn_cli({"memorize", "--model", model_a.string(), "--memory", url, "--robot", robot,
+                              "--batch", "4", data.string()},
                              root / (std::string(robot) + ".log")));
   for (pid_t k : kids) {
     ASSERT_GT(k, 0);
@@ -226,8 +224,8 @@ TEST_F(Memorize, TwoRobotsIntoOnePostgresMemoryThroughTheCli) {
   EXPECT_EQ(j["matches"][0]["source"], video_src);
   EXPECT_NEAR(j["matches"][0]["score"].get<double>(), 1.0, 1e-4);
 
-  CliRun rc = run_cli("reconstruct --model " + model_a.string() + " --memory '" + url +
-                      "' --id 2 --out " + (root / "pg-recon").string());
+  CliRun rc = run_cli("reconstruct --model " + model_a.string() + " --memory '" + url + "' --id 2 --out " +
+                      (root / "pg-recon").string());
   ASSERT_EQ(rc.code, 0) << rc.out;
   EXPECT_TRUE(fs::exists(root / "pg-recon" / "reconstruction.png"));
   CliRun ev = run_cli("eval retrieval --memory '" + url + "' --out " + (root / "pg-eval").string());
@@ -248,8 +246,8 @@ TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
     SCOPED_TRACE("pg_ctl stop -m " + mode);
     const std::string name = "restart_" + mode;
     const std::string url = pg.create_database(name);
-    CliRun first = run_cli("memorize --model " + model_a.string() + " --memory '" + url +
-                           "' --split train " + data.string());
+    CliRun first = run_cli("memorize --model " + model_a.string() + " --memory '" + url + "' --split train " +
+                           data.string());
     ASSERT_EQ(first.code, 0) << first.out;
     std::map<int64_t, std::string> acked;
     for (const Episode& e : MemoryStore::open(url, {true, 30000}).list()) acked[e.id] = e.source;
@@ -259,8 +257,7 @@ TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
     pg.lock_table(name, "key_frames");
     const fs::path log = root / ("restart-" + mode + ".log");
     const pid_t p = spawn_cli({"memorize", "--model", model_a.string(), "--memory",
-                               url + "&application_name=memorize-restart", "--batch", "2",
-                               data.string()},
+                               url + "&application_name=memorize-restart", "--batch", "2", data.string()},
                               log);
     ASSERT_GT(p, 0);
     const std::string waiting = pg.lock_waiter(name, "memorize-restart", 60);
@@ -352,8 +349,8 @@ TEST_F(Memorize, CliRecallReconstructPredict) {
                       " --id 2 --out " + out1.string());
   ASSERT_EQ(rc.code, 0) << rc.out;
   EXPECT_NE(rc.out.find("reconstruction PSNR (dB):"), std::string::npos) << rc.out;
-  for (const char* f : {"reconstruction.png", "reconstruction.webm", "reconstruction.json",
-                        "reconstruction-4.png"})
+  for (const char* f :
+       {"reconstruction.png", "reconstruction.webm", "reconstruction.json", "reconstruction-4.png"})
     EXPECT_TRUE(fs::exists(out1 / f)) << f;
   auto rj = nlohmann::json::parse(std::ifstream(out1 / "reconstruction.json"));
   EXPECT_EQ(rj["psnr_db"].size(), 5u);
@@ -373,9 +370,9 @@ TEST_F(Memorize, CliRecallReconstructPredict) {
 
 TEST_F(Memorize, SigkillMidRunLosesNoBatchAndRerunCompletes) {
   const fs::path db = root / "kill.db";
-  pid_t child = spawn_cli({"memorize", "--model", model_a.string(), "--memory", db.string(),
-                           data.string(), "--batch", "1"},
-                          root / "kill.log");
+  pid_t child = spawn_cli(
+      {"memorize", "--model", model_a.string(), "--memory", db.string(), data.string(), "--batch", "1"},
+      root / "kill.log");
   ASSERT_GT(child, 0);
   const auto t0 = std::chrono::steady_clock::now();
   while (stored(db) < 3 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(120))
@@ -392,8 +389,8 @@ TEST_F(Memorize, SigkillMidRunLosesNoBatchAndRerunCompletes) {
     EXPECT_LT(n, clips);
     for (const auto& e : s.list()) EXPECT_TRUE(s.get(e.id, true));  // each readable whole
   }
-  CliRun again = run_cli("memorize --model " + model_a.string() + " --memory " + db.string() +
-                         " " + data.string());
+  CliRun again = run_cli("memorize --model " + model_a.string() + " --memory " + db.string() + " " +
+                         data.string());
   ASSERT_EQ(again.code, 0) << again.out;
   MemoryStore s = MemoryStore::open(db);
   EXPECT_EQ(s.size(), clips);
@@ -404,9 +401,9 @@ TEST_F(Memorize, SigkillMidRunLosesNoBatchAndRerunCompletes) {
 
 TEST_F(Memorize, RecallWhileAnotherProcessMemorizes) {
   const fs::path db = root / "concurrent.db";
-  pid_t child = spawn_cli({"memorize", "--model", model_a.string(), "--memory", db.string(),
-                           data.string(), "--batch", "1"},
-                          root / "concurrent.log");
+  pid_t child = spawn_cli(
+      {"memorize", "--model", model_a.string(), "--memory", db.string(), data.string(), "--batch", "1"},
+      root / "concurrent.log");
   ASSERT_GT(child, 0);
   int status = 0;
   bool exited = false;

@@ -49,14 +49,11 @@ PcaSpec parse_pca_spec(const std::string& text) {
   return p;
 }
 
-std::filesystem::path index_folder(const std::filesystem::path& db) {
-  return db.string() + ".index";
-}
+std::filesystem::path index_folder(const std::filesystem::path& db) { return db.string() + ".index"; }
 
 std::string resolve_index_kind(const std::string& kind, int64_t episodes, int64_t dim) {
   if (kind == "exact" || kind == "ivf" || kind == "hnsw") return kind;
-  if (kind != "auto")
-    throw Error("unknown index '" + kind + "', expected exact, ivf, hnsw or auto");
+  if (kind != "auto") throw Error("unknown index '" + kind + "', expected exact, ivf, hnsw or auto");
   const double bytes = static_cast<double>(episodes) * static_cast<double>(dim) * 4.0;
   return bytes >= kAutoHnswMinBytes ? "hnsw" : "exact";
 }
@@ -112,8 +109,7 @@ std::optional<Pca> Memory::transform(const PcaSpec& spec) {
   Pca pca;
   if (spec.kind == PcaSpec::kPlain) {
     if (t.size() < 2)
-      throw Error("PCA needs at least 2 episodes; memory '" + file + "' holds " +
-                  std::to_string(t.size()));
+      throw Error("PCA needs at least 2 episodes; memory '" + file + "' holds " + std::to_string(t.size()));
     pca = Pca::fit(x, spec.components);
   } else {
     std::map<std::string, int> classes;
@@ -127,9 +123,8 @@ std::optional<Pca> Memory::transform(const PcaSpec& spec) {
       labels.push_back(it->second);
     }
     if (classes.size() < 2)
-      throw Error("class-mean PCA needs labelled episodes of at least 2 classes; memory '" +
-                  file + "' has " + std::to_string(classes.size()) +
-                  " class(es) — memorise with labels or use --pca K");
+      throw Error("class-mean PCA needs labelled episodes of at least 2 classes; memory '" + file + "' has " +
+                  std::to_string(classes.size()) + " class(es) — memorise with labels or use --pca K");
     pca = Pca::fit_class_mean(x, labels, spec.components);
   }
   if (writable_) store_->put_blob(name, {stamp, pca.serialize()});
@@ -140,8 +135,8 @@ void Memory::prepare(const RecallOptions& opt) {
   const PcaSpec spec = parse_pca_spec(opt.pca);
   const std::string stamp = store_->content_stamp();
   const int64_t seq = store_->change_seq();
-  const int64_t out_dim =
-      spec.kind == PcaSpec::kNone ? header().latent_dim : std::min(spec.components, header().latent_dim);
+  const int64_t out_dim = spec.kind == PcaSpec::kNone ? header().latent_dim
+                                                      : std::min(spec.components, header().latent_dim);
   const std::string kind = resolve_index_kind(opt.index, store_->size(), out_dim);
   const std::string family = spec.name() + "|" + to_string(opt.metric) + "|" + kind + "|" +
                              std::to_string(opt.nprobe) + "|" + opt.robot;
@@ -162,8 +157,8 @@ void Memory::prepare(const RecallOptions& opt) {
   for (char& c : pca_tag)
     if (c == ':') c = '_';
   const std::string prefix = "ivf-" + to_string(opt.metric) + "-" + pca_tag + "-";
-  const std::filesystem::path sidecar =
-      sidecars ? index_folder(store_->path()) / (prefix + stamp + ".faiss") : std::filesystem::path();
+  const std::filesystem::path sidecar = sidecars ? index_folder(store_->path()) / (prefix + stamp + ".faiss")
+                                                 : std::filesystem::path();
   std::error_code ec;
   if (kind == "ivf" && sidecars && std::filesystem::exists(sidecar, ec)) {
     auto ivf = IvfIndex::load(sidecar, dim, opt.metric);
@@ -220,8 +215,7 @@ void Memory::prepare(const RecallOptions& opt) {
           // costs a rebuild next time.
           std::filesystem::create_directories(sidecar.parent_path(), ec);
           for (const auto& f : std::filesystem::directory_iterator(sidecar.parent_path(), ec))
-            if (f.path().filename().string().rfind(prefix, 0) == 0)
-              std::filesystem::remove(f.path(), ec);
+            if (f.path().filename().string().rfind(prefix, 0) == 0) std::filesystem::remove(f.path(), ec);
           try {
             ivf->save(sidecar);
           } catch (const Error&) {
@@ -247,8 +241,8 @@ std::string hnsw_prefix(const PcaSpec& spec, Metric metric) {
 }
 
 // The newest saved graph of this family in `folder` and its seq.
-std::optional<std::pair<std::filesystem::path, int64_t>> newest_hnsw(
-    const std::filesystem::path& folder, const std::string& prefix) {
+std::optional<std::pair<std::filesystem::path, int64_t>> newest_hnsw(const std::filesystem::path& folder,
+                                                                     const std::string& prefix) {
   std::optional<std::pair<std::filesystem::path, int64_t>> best;
   std::error_code ec;
   for (const auto& f : std::filesystem::directory_iterator(folder, ec)) {
@@ -264,9 +258,8 @@ std::optional<std::pair<std::filesystem::path, int64_t>> newest_hnsw(
 
 }  // namespace
 
-bool Memory::prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt,
-                                 const std::string& family, const std::string& stamp,
-                                 int64_t seq) {
+bool Memory::prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt, const std::string& family,
+                                 const std::string& stamp, int64_t seq) {
   if (spec.kind != PcaSpec::kNone || !opt.robot.empty()) return false;
   const int64_t dim = header().latent_dim;
   std::unique_ptr<HnswIndex> index;
@@ -372,8 +365,7 @@ std::vector<std::vector<Match>> Memory::recall_batch(const float* latents, int64
 std::vector<Match> Memory::recall(const std::vector<float>& latent, const RecallOptions& opt) {
   if (static_cast<int64_t>(latent.size()) != header().latent_dim)
     throw Error("query latent has " + std::to_string(latent.size()) + " values; memory '" +
-                store_->path().string() + "' holds " + std::to_string(header().latent_dim) +
-                "-d latents");
+                store_->path().string() + "' holds " + std::to_string(header().latent_dim) + "-d latents");
   return recall_batch(latent.data(), 1, opt).front();
 }
 

@@ -70,9 +70,7 @@ struct Match {
 
 /// A parsed --pca value.
 struct PcaSpec {
-  enum Kind { kNone,
-              kPlain,
-              kClassMean } kind = kNone;
+  enum Kind { kNone, kPlain, kClassMean } kind = kNone;
   int64_t components = 0;
   /// Canonical text: "none", "pca:K", "class-mean:K".
   std::string name() const;
@@ -106,8 +104,7 @@ class Memory {
   /// memory holds fewer episodes).
   std::vector<Match> recall(const std::vector<float>& latent, const RecallOptions& opt);
   /// latents: [n, latent_dim] row-major, one batched search.
-  std::vector<std::vector<Match>> recall_batch(const float* latents, int64_t n,
-                                               const RecallOptions& opt);
+  std::vector<std::vector<Match>> recall_batch(const float* latents, int64_t n, const RecallOptions& opt);
 
   /// The transform for `spec` fitted on the memory's current content; loaded
   /// from the database when stored for the current content, fitted (and
@@ -122,8 +119,8 @@ class Memory {
   struct Cache;
   Memory(std::unique_ptr<MemoryStore> store, bool writable);
   void prepare(const RecallOptions& opt);
-  bool prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt,
-                           const std::string& family, const std::string& stamp, int64_t seq);
+  bool prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt, const std::string& family,
+                           const std::string& stamp, int64_t seq);
   void save_hnsw(const PcaSpec& spec, const RecallOptions& opt);
 
   std::unique_ptr<MemoryStore> store_;

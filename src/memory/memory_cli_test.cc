@@ -52,8 +52,7 @@ TEST(MemoryCli, InfoExportRemove) {
   ASSERT_EQ(rm.code, 0) << rm.out;
   CliRun rm_again = run_cli("memory remove " + db.string() + " --id 2");
   EXPECT_EQ(rm_again.code, 1);
-  EXPECT_NE(rm_again.out.find("episodic memory remove: error: memory '" + db.string() +
-                              "' has no episode 2"),
+  EXPECT_NE(rm_again.out.find("episodic memory remove: error: memory '" + db.string() + "' has no episode 2"),
             std::string::npos)
       << rm_again.out;
 
@@ -61,7 +60,8 @@ TEST(MemoryCli, InfoExportRemove) {
                       (dir / "meta.json").string());
   ASSERT_EQ(ex.code, 0) << ex.out;
   auto py = testing::find_python({"numpy"});
-  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
+  ASSERT_TRUE(py)
+      << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   const std::string out = testing::run_python(
       *py,
       "import json, numpy as np\n"
@@ -101,8 +101,8 @@ TEST(MemoryCli, UnknownSchemeIsAnErrorNotAFolder) {
       {"memorize --model absent.pt --memory 'postgresql:/postgres?host=/run/postgresql' clip.webm",
        "episodic memorize", "is not a PostgreSQL connection string"},
       {"recall --memory 'redis://cache:6379/0' q.png", "episodic recall", "unknown scheme 'redis://'"},
-      {"reconstruct --model absent.pt --memory 'postgres:robots' --id 1 --out o",
-       "episodic reconstruct", "is not a PostgreSQL connection string"},
+      {"reconstruct --model absent.pt --memory 'postgres:robots' --id 1 --out o", "episodic reconstruct",
+       "is not a PostgreSQL connection string"},
   };
   for (const Case& c : cases) {
     const CliRun r = testing::run_episodic(c.args, in_dir);
@@ -141,11 +141,9 @@ TEST(MemoryCli, CopyFileToPostgresAndBackAndUseTheConnectionString) {
   CliRun to = run_cli("memory copy " + db.string() + " '" + url + "'");
   ASSERT_EQ(to.code, 0) << to.out;
   EXPECT_NE(to.out.find("copied 5 episodes (0 already there)"), std::string::npos) << to.out;
-  EXPECT_NE(to.out.find("episodes     5 in the source, 5 in the destination"), std::string::npos)
-      << to.out;
+  EXPECT_NE(to.out.find("episodes     5 in the source, 5 in the destination"), std::string::npos) << to.out;
   const std::string sum = latent_checksum(MemoryStore::open(db).latents());
-  EXPECT_NE(to.out.find("checksum     " + sum + " source, " + sum + " destination"),
-            std::string::npos)
+  EXPECT_NE(to.out.find("checksum     " + sum + " source, " + sum + " destination"), std::string::npos)
       << to.out;
 
   // Run again: nothing to do. Into a memory that is not a copy: refused.

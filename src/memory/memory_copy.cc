@@ -21,7 +21,8 @@ std::string latent_checksum(const LatentTable& t) {
   for (int64_t i = 0; i < t.size(); ++i) {
     const int64_t id = t.ids[i];
     unsigned char le[8];
-    for (int k = 0; k < 8; ++k) le[k] = static_cast<unsigned char>((static_cast<uint64_t>(id) >> (8 * k)) & 0xff);
+    for (int k = 0; k < 8; ++k)
+      le[k] = static_cast<unsigned char>((static_cast<uint64_t>(id) >> (8 * k)) & 0xff);
     mix(le, 8);
     mix(t.data.data() + i * t.dim, static_cast<size_t>(t.dim) * sizeof(float));
   }
@@ -33,8 +34,7 @@ std::string latent_checksum(const LatentTable& t) {
 CopyStats copy_memory(const std::string& source, const std::string& dest, const CopyOptions& opt) {
   if (opt.batch_size < 1) throw Error("--batch must be >= 1");
   if (parse_memory_locator(source).text == parse_memory_locator(dest).text)
-    throw Error("memory copy: source and destination are the same memory '" +
-                redact_locator(source) + "'");
+    throw Error("memory copy: source and destination are the same memory '" + redact_locator(source) + "'");
   MemoryStore src = MemoryStore::open(source, {true, 30000});
   // A snapshot of the source: what is copied and checked.
   const LatentTable snap = src.latents();
@@ -48,8 +48,7 @@ CopyStats copy_memory(const std::string& source, const std::string& dest, const 
     const auto se = it == snap_ids.end() ? std::nullopt : src.get(e.id, false);
     if (!se || se->source != e.source || se->start_s != e.start_s || se->end_s != e.end_s)
       throw Error("memory '" + d_name + "' is not a copy of '" + s_name + "': its episode " +
-                  std::to_string(e.id) + " (" + e.source +
-                  ") is not the source's; copy into a new memory");
+                  std::to_string(e.id) + " (" + e.source + ") is not the source's; copy into a new memory");
     have.insert(e.id);
   }
 
@@ -68,8 +67,9 @@ CopyStats copy_memory(const std::string& source, const std::string& dest, const 
   for (int64_t id : snap.ids) {
     if (have.count(id)) continue;
     std::optional<Episode> e = src.get(id, true);
-    if (!e) throw Error("memory '" + s_name + "': episode " + std::to_string(id) +
-                        " was removed during the copy; run the copy again");
+    if (!e)
+      throw Error("memory '" + s_name + "': episode " + std::to_string(id) +
+                  " was removed during the copy; run the copy again");
     NewEpisode n;
     n.id = e->id;
     n.source = e->source;

@@ -24,8 +24,7 @@ std::string uri_scheme(const std::string& text) {
   for (size_t i = 1; i < text.size(); ++i) {
     const char c = text[i];
     if (c == ':') return text.substr(0, i);
-    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '+' && c != '-' && c != '.')
-      return "";
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '+' && c != '-' && c != '.') return "";
   }
   return "";
 }
@@ -57,8 +56,7 @@ std::string redact_locator(const std::string& text) {
     const size_t at = out.rfind('@', end == std::string::npos ? std::string::npos : end);
     if (at != std::string::npos && at >= start && (end == std::string::npos || at < end)) {
       const size_t colon = out.find(':', start);
-      if (colon != std::string::npos && colon < at)
-        out.replace(colon + 1, at - colon - 1, "***");
+      if (colon != std::string::npos && colon < at) out.replace(colon + 1, at - colon - 1, "***");
     }
   }
   // ?password=... or &password=...
@@ -85,8 +83,8 @@ MemoryLocator parse_memory_locator(const std::string& text) {
   const bool slashes = !scheme.empty() && text.compare(scheme.size(), 3, "://") == 0;
   if (scheme == "postgresql" || scheme == "postgres") {
     if (!slashes)
-      throw Error("memory '" + loc.display + "' is not a PostgreSQL connection string: expected " +
-                  scheme + "://[user@][host][:port]/dbname[?param=value...]");
+      throw Error("memory '" + loc.display + "' is not a PostgreSQL connection string: expected " + scheme +
+                  "://[user@][host][:port]/dbname[?param=value...]");
     loc.kind = MemoryLocator::Kind::kPostgres;
     return loc;
   }
@@ -163,16 +161,14 @@ int64_t meta_integer(const std::map<std::string, std::string>& meta, const std::
   }
 }
 
-MemoryHeader header_from_meta(const std::map<std::string, std::string>& meta,
-                              const std::string& what) {
+MemoryHeader header_from_meta(const std::map<std::string, std::string>& meta, const std::string& what) {
   auto text = [&](const std::string& key) {
     auto it = meta.find(key);
     return it == meta.end() ? std::string() : it->second;
   };
   MemoryHeader h;
   h.latent_dim = meta_integer(meta, "latent_dim", what);
-  if (h.latent_dim < 1)
-    throw Error(what + " is corrupt: latent_dim " + std::to_string(h.latent_dim));
+  if (h.latent_dim < 1) throw Error(what + " is corrupt: latent_dim " + std::to_string(h.latent_dim));
   if (!meta.count("model_fingerprint"))
     throw Error(what + " is corrupt: meta key 'model_fingerprint' is missing");
   h.model_fingerprint = text("model_fingerprint");
@@ -195,28 +191,24 @@ MemoryStore::~MemoryStore() = default;
 
 MemoryStore MemoryStore::open(const std::filesystem::path& path, const Options& opt) {
   const MemoryLocator loc = parse_memory_locator(path.string());
-  std::unique_ptr<Impl> impl =
-      loc.is_file() ? open_sqlite(loc, opt) : open_postgres(loc, opt);
+  std::unique_ptr<Impl> impl = loc.is_file() ? open_sqlite(loc, opt) : open_postgres(loc, opt);
   impl->display = impl->loc.display;
   return MemoryStore(std::move(impl));
 }
 
-MemoryStore MemoryStore::create_or_open(const std::filesystem::path& path,
-                                        const MemoryHeader& header) {
+MemoryStore MemoryStore::create_or_open(const std::filesystem::path& path, const MemoryHeader& header) {
   return create_or_open(path, header, Options{});
 }
 
-MemoryStore MemoryStore::create_or_open(const std::filesystem::path& path,
-                                        const MemoryHeader& header, const Options& opt) {
+MemoryStore MemoryStore::create_or_open(const std::filesystem::path& path, const MemoryHeader& header,
+                                        const Options& opt) {
   EPISODIC_CHECK(header.latent_dim > 0, "latent_dim " << header.latent_dim);
   EPISODIC_CHECK(!opt.read_only, "create_or_open of a read-only memory");
   const MemoryLocator loc = parse_memory_locator(path.string());
   const bool exists = loc.is_file() ? sqlite_exists(loc) : postgres_exists(loc, opt);
   if (!exists) {
-    if (loc.is_file())
-      create_sqlite(loc, header, kMemorySchemaVersion);
-    else
-      create_postgres(loc, header, kMemorySchemaVersion, opt);
+    if (loc.is_file()) create_sqlite(loc, header, kMemorySchemaVersion);
+    else create_postgres(loc, header, kMemorySchemaVersion, opt);
   }
   MemoryStore s = open(path, opt);
   const MemoryHeader& have = s.header();
@@ -250,8 +242,8 @@ std::vector<int64_t> MemoryStore::insert_batch(const std::vector<NewEpisode>& ba
   for (const NewEpisode& e : batch)
     if (static_cast<int64_t>(e.latent.size()) != dim)
       throw Error(impl_->what() + ": episode from '" + e.source + "' has a latent of " +
-                  std::to_string(e.latent.size()) + " floats, the memory holds " +
-                  std::to_string(dim) + "-d latents");
+                  std::to_string(e.latent.size()) + " floats, the memory holds " + std::to_string(dim) +
+                  "-d latents");
   if (batch.empty()) return {};
   return impl_->insert_batch(batch);
 }
@@ -267,9 +259,7 @@ bool MemoryStore::remove(int64_t id) {
   return impl_->remove(id);
 }
 
-std::string MemoryStore::content_stamp() const {
-  return "rev" + std::to_string(impl_->revision());
-}
+std::string MemoryStore::content_stamp() const { return "rev" + std::to_string(impl_->revision()); }
 int64_t MemoryStore::change_seq() const { return impl_->revision(); }
 MemoryChanges MemoryStore::changes_since(int64_t seq) const { return impl_->changes_since(seq); }
 bool MemoryStore::wait_for_change(int64_t seq, int timeout_ms) const {

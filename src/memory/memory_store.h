@@ -80,8 +80,7 @@ constexpr int kMemorySchemaVersion = 3;
 
 /// Where a memory lives: a SQLite file or a PostgreSQL database.
 struct MemoryLocator {
-  enum class Kind { kSqliteFile,
-                    kPostgres };
+  enum class Kind { kSqliteFile, kPostgres };
   Kind kind = Kind::kSqliteFile;
   std::string text;     ///< as given (a connection string may hold a password)
   std::string display;  ///< for messages: any password replaced by "***"
@@ -160,8 +159,7 @@ struct LatentTable {
 };
 
 /// The key identifying a source segment: re-memorising it is skipped.
-std::string source_key(const std::string& source, std::optional<double> start_s,
-                       std::optional<double> end_s);
+std::string source_key(const std::string& source, std::optional<double> start_s, std::optional<double> end_s);
 
 /// One entry of a memory's change log: an episode added or removed by the
 /// transaction that brought change_seq() to `seq`.

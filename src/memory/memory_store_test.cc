@@ -112,9 +112,7 @@ struct SqliteBackend {
   std::string fresh() { return (dir / ("m" + std::to_string(++n) + ".db")).string(); }
   void exec(const std::string& loc, const std::string& sql) { exec_sqlite(loc, sql); }
   std::string bytes_literal(const std::string& hex) { return "x'" + hex + "'"; }
-  void set_version(const std::string& loc, int v) {
-    exec(loc, "PRAGMA user_version = " + std::to_string(v));
-  }
+  void set_version(const std::string& loc, int v) { exec(loc, "PRAGMA user_version = " + std::to_string(v)); }
   void create_at(const std::string& loc, const MemoryHeader& h, int version) {
     create_sqlite(parse_memory_locator(loc), h, version);
   }
@@ -240,16 +238,19 @@ TYPED_TEST(StoreTest, LatentsAndSegmentsAreByteExact) {
 TYPED_TEST(StoreTest, WrongLatentSizeIsRefusedAndNothingStored) {
   const std::string db = this->backend.fresh();
   MemoryStore s = MemoryStore::create_or_open(db, header(8));
-  expect_one_line_error([&] { s.insert_batch({episode(1, 8), episode(2, 7)}); },
-                        s.path().string(), "has a latent of 7 floats, the memory holds 8-d latents");
+  expect_one_line_error(
+      [&] {
+        s.insert_batch({episode(1, 8), episode(2, 7)});
+      },
+      s.path().string(), "has a latent of 7 floats, the memory holds 8-d latents");
   EXPECT_EQ(s.size(), 0);
 }
 
 TYPED_TEST(StoreTest, StoredLatentOfWrongSizeGivesOneLineError) {
   const std::string db = this->backend.fresh();
   MemoryStore::create_or_open(db, header(8)).insert_batch({episode(1, 8)});
-  this->backend.exec(db, "UPDATE episodes SET latent = " + this->backend.bytes_literal("00000000") +
-                             " WHERE id = 1");
+  this->backend.exec(
+      db, "UPDATE episodes SET latent = " + this->backend.bytes_literal("00000000") + " WHERE id = 1");
   MemoryStore s = MemoryStore::open(db);
   expect_one_line_error([&] { s.latents(); }, s.path().string(), "episode 1 has a latent of 4 bytes");
   expect_one_line_error([&] { s.get(1, false); }, s.path().string(), "expected 8 floats");
@@ -271,8 +272,11 @@ TYPED_TEST(StoreTest, NewerSchemaVersionIsRefused) {
   MemoryStore::create_or_open(db, header(4));
   this->backend.set_version(db, 7);
   expect_one_line_error([&] { MemoryStore::open(db); }, redact_locator(db), "schema version 7");
-  expect_one_line_error([&] { MemoryStore::open(db, {true, 30000}); }, redact_locator(db),
-                        "this episodic reads versions 1 to 3");
+  expect_one_line_error(
+      [&] {
+        MemoryStore::open(db, {true, 30000});
+      },
+      redact_locator(db), "this episodic reads versions 1 to 3");
 }
 
 TYPED_TEST(StoreTest, BlobsCarryTheirStamp) {
@@ -304,8 +308,8 @@ TYPED_TEST(StoreTest, ProvenanceIsStoredShownAndFilteredInRecall) {
   MemoryStore s = MemoryStore::open(db, {true, 30000});
   EXPECT_EQ(s.get(1, false)->robot, "arm-a");
   EXPECT_EQ(s.list().back().robot, "arm-b");
-  EXPECT_EQ(s.latents().robots, (std::vector<std::string>{"arm-a", "arm-a", "arm-a", "arm-a",
-                                                          "arm-b", "arm-b"}));
+  EXPECT_EQ(s.latents().robots,
+            (std::vector<std::string>{"arm-a", "arm-a", "arm-a", "arm-a", "arm-b", "arm-b"}));
   Memory m = Memory::open(db);
   RecallOptions opt;
   opt.top = 10;
@@ -612,8 +616,7 @@ TEST(MemoryLocator, SchemesAndPasswords) {
   for (const std::string bad : {"xyz://host/db", "sqlite:///a.db", "file://a.db"})
     expect_one_line_error([&] { parse_memory_locator(bad); }, bad, "unknown scheme");
   for (const std::string bad : {"postgresql:/postgres?host=/run/postgresql", "postgres:memory"})
-    expect_one_line_error([&] { parse_memory_locator(bad); }, bad,
-                          "is not a PostgreSQL connection string");
+    expect_one_line_error([&] { parse_memory_locator(bad); }, bad, "is not a PostgreSQL connection string");
   EXPECT_EQ(redact_locator("postgresql://robot:s3cr%40t@db:5432/m?sslmode=require"),
             "postgresql://robot:***@db:5432/m?sslmode=require");
   EXPECT_EQ(redact_locator("postgresql:///m?user=r&password=hunter2&host=/tmp"),
@@ -780,17 +783,15 @@ TEST(SqliteStore, OverwrittenPagesGiveOneLineError) {
 
 TEST(PostgresStore, DatabaseWithoutAMemoryOrOfAnotherApplication) {
   const std::string empty = pg().create_database("empty");
-  expect_one_line_error([&] { MemoryStore::open(empty); }, redact_locator(empty),
-                        "holds no episodic memory");
+  expect_one_line_error([&] { MemoryStore::open(empty); }, redact_locator(empty), "holds no episodic memory");
   const std::string other = pg().create_database("other");
   pg().sql("other", "CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT NOT NULL)");
   expect_one_line_error([&] { MemoryStore::open(other); }, redact_locator(other),
                         "is a PostgreSQL database but not an episodic memory");
-  expect_one_line_error([&] { MemoryStore::create_or_open(other, header(4)); },
-                        redact_locator(other), "not an episodic memory");
+  expect_one_line_error([&] { MemoryStore::create_or_open(other, header(4)); }, redact_locator(other),
+                        "not an episodic memory");
   const std::string absent = pg().url("no_such_db");
-  expect_one_line_error([&] { MemoryStore::open(absent); }, redact_locator(absent),
-                        "does not exist");
+  expect_one_line_error([&] { MemoryStore::open(absent); }, redact_locator(absent), "does not exist");
 }
 
 // The password from the connection string, PGPASSWORD or a password file;
@@ -832,8 +833,8 @@ TEST(PostgresStore, PasswordsComeFromTheUrlTheEnvironmentOrPgpassAndAreNeverPrin
   // ~/.pgpass (here through PGPASSFILE, which libpq reads instead)
   TempDir dir;
   std::ofstream(dir / "pgpass") << "*:*:fleet:robot:Fleet-s3cret\n";
-  std::filesystem::permissions(dir / "pgpass", std::filesystem::perms::owner_read |
-                                                   std::filesystem::perms::owner_write);
+  std::filesystem::permissions(dir / "pgpass",
+                               std::filesystem::perms::owner_read | std::filesystem::perms::owner_write);
   setenv("PGPASSFILE", (dir / "pgpass").c_str(), 1);
   EXPECT_EQ(MemoryStore::open(plain).size(), 1);
   unsetenv("PGPASSFILE");

@@ -312,7 +312,8 @@ TEST(KeyFrames, EncodeDecodeAndSheet) {
 
 TEST(Npy, LoadsWithNumpy) {
   auto py = testing::find_python({"numpy"});
-  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
+  ASSERT_TRUE(py)
+      << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   const int64_t rows = 7, cols = 33;
   std::vector<float> v(rows * cols);

@@ -101,8 +101,7 @@ Pca Pca::fit_points(const Matrix& points, int64_t k, std::string kind) {
 
 Pca Pca::fit(const Matrix& x, int64_t k) {
   if (k < 1) throw Error("PCA: components must be >= 1, got " + std::to_string(k));
-  if (x.rows < 2)
-    throw Error("PCA: needs at least 2 vectors to fit, got " + std::to_string(x.rows));
+  if (x.rows < 2) throw Error("PCA: needs at least 2 vectors to fit, got " + std::to_string(x.rows));
   return fit_points(x, k, "pca");
 }
 
@@ -134,8 +133,8 @@ Pca Pca::fit_class_mean(const Matrix& x, const std::vector<int>& labels, int64_t
 
 Matrix Pca::transform(const Matrix& x) const {
   if (x.cols != input_dim())
-    throw Error("PCA transform: vectors have " + std::to_string(x.cols) +
-                " values, the transform expects " + std::to_string(input_dim()));
+    throw Error("PCA transform: vectors have " + std::to_string(x.cols) + " values, the transform expects " +
+                std::to_string(input_dim()));
   using MatF = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   Eigen::Map<const MatF> xm(x.data.data(), x.rows, x.cols);
   Eigen::Map<const MatF> am(axes_.data.data(), axes_.rows, axes_.cols);
@@ -186,8 +185,8 @@ Pca Pca::deserialize(const std::string& bytes, const std::string& context) {
   const auto d = r.get<int64_t>();
   const auto k = r.get<int64_t>();
   if (d < 1 || k < 1 || k > d || d > (1 << 24))
-    throw Error(context + ": PCA transform has a corrupt header (dim " + std::to_string(d) +
-                ", components " + std::to_string(k) + ")");
+    throw Error(context + ": PCA transform has a corrupt header (dim " + std::to_string(d) + ", components " +
+                std::to_string(k) + ")");
   p.mean_.resize(static_cast<size_t>(d));
   r.take(p.mean_.data(), p.mean_.size() * sizeof(float));
   p.axes_ = Matrix(k, d);
@@ -195,8 +194,7 @@ Pca Pca::deserialize(const std::string& bytes, const std::string& context) {
   p.variance_.resize(static_cast<size_t>(k));
   r.take(p.variance_.data(), p.variance_.size() * sizeof(double));
   if (r.pos != bytes.size())
-    throw Error(context + ": PCA transform has " + std::to_string(bytes.size() - r.pos) +
-                " trailing bytes");
+    throw Error(context + ": PCA transform has " + std::to_string(bytes.size() - r.pos) + " trailing bytes");
   return p;
 }
 

@@ -98,7 +98,8 @@ void expect_matches(const Pca& p, const Reference& r, int64_t d) {
 
 TEST(Pca, PlainMatchesNumpyCovariancePath) {
   auto py = testing::find_python({"numpy"});
-  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
+  ASSERT_TRUE(py)
+      << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   Matrix x = correlated(80, 12, 1);  // n > d: covariance path
   Pca p = Pca::fit(x, 5);
@@ -107,7 +108,8 @@ TEST(Pca, PlainMatchesNumpyCovariancePath) {
 
 TEST(Pca, PlainMatchesNumpyGramPath) {
   auto py = testing::find_python({"numpy"});
-  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
+  ASSERT_TRUE(py)
+      << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   Matrix x = correlated(9, 40, 2);  // n < d: Gram path; capped at n-1 = 8
   Pca p = Pca::fit(x, 20);
@@ -117,7 +119,8 @@ TEST(Pca, PlainMatchesNumpyGramPath) {
 
 TEST(Pca, ClassMeanMatchesNumpyAndIsCappedAtClassesMinusOne) {
   auto py = testing::find_python({"numpy"});
-  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
+  ASSERT_TRUE(py)
+      << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   TempDir dir;
   const int classes = 6;
   Matrix x = correlated(60, 30, 3);

@@ -95,8 +95,7 @@ int hex_value(char c) {
 std::string percent_decode(const std::string& s) {
   std::string out;
   for (size_t i = 0; i < s.size(); ++i) {
-    if (s[i] == '%' && i + 2 < s.size() && hex_value(s[i + 1]) >= 0 &&
-        hex_value(s[i + 2]) >= 0) {
+    if (s[i] == '%' && i + 2 < s.size() && hex_value(s[i + 1]) >= 0 && hex_value(s[i + 2]) >= 0) {
       out += static_cast<char>(hex_value(s[i + 1]) * 16 + hex_value(s[i + 2]));
       i += 2;
     } else {
@@ -113,12 +112,13 @@ std::vector<std::string> secrets_of(const std::string& text) {
   const size_t start = text.find("://");
   if (start != std::string::npos) {
     const size_t end = text.find_first_of("/?", start + 3);
-    const std::string authority =
-        text.substr(start + 3, end == std::string::npos ? std::string::npos : end - start - 3);
+    const std::string authority = text.substr(start + 3,
+                                              end == std::string::npos ? std::string::npos : end - start - 3);
     const size_t at = authority.rfind('@');
     if (at != std::string::npos) {
       const size_t colon = authority.find(':');
-      if (colon != std::string::npos && colon < at) raw.push_back(authority.substr(colon + 1, at - colon - 1));
+      if (colon != std::string::npos && colon < at)
+        raw.push_back(authority.substr(colon + 1, at - colon - 1));
     }
   }
   for (size_t q = text.find('?'); q != std::string::npos; q = text.find('&', q + 1)) {
@@ -380,136 +380,136 @@ class PgStore final : public MemoryStore::Impl {
   std::vector<int64_t> insert_batch(const std::vector<NewEpisode>& batch) override {
     std::optional<int64_t> in_doubt;
     std::vector<int64_t> in_doubt_ids;
-    return run([&](pqxx::connection& c) {
-      if (in_doubt) {
-        if (committed(c, *in_doubt)) return in_doubt_ids;
-        in_doubt.reset();
-      }
-      pqxx::work w(c);
-      const pqxx::row rev =
-          w.exec1(
+    return run(
+        [&](pqxx::connection& c) {
+          if (in_doubt) {
+            if (committed(c, *in_doubt)) return in_doubt_ids;
+            in_doubt.reset();
+          }
+          pqxx::work w(c);
+          const pqxx::row rev = w.exec1(
               "UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
               "RETURNING value, txid_current()");
-      const int64_t seq = rev[0].as<int64_t>();
-      const int64_t xid = rev[1].as<int64_t>();
-      std::vector<std::string> keys;
-      for (const NewEpisode& e : batch) keys.push_back(source_key(e.source, e.start_s, e.end_s));
-      std::string keys_a = "{";
-      for (size_t i = 0; i < keys.size(); ++i) keys_a += (i ? "," : "") + array_text(keys[i]);
-      std::set<std::string> stored;
-      for (const auto& r : w.exec_params("SELECT source_key FROM episodes WHERE source_key = ANY($1::text[])",
-                                         keys_a + "}"))
-        stored.insert(r[0].c_str());
+          const int64_t seq = rev[0].as<int64_t>();
+          const int64_t xid = rev[1].as<int64_t>();
+          std::vector<std::string> keys;
+          for (const NewEpisode& e : batch) keys.push_back(source_key(e.source, e.start_s, e.end_s));
+          std::string keys_a = "{";
+          for (size_t i = 0; i < keys.size(); ++i) keys_a += (i ? "," : "") + array_text(keys[i]);
+          std::set<std::string> stored;
+          for (const auto& r : w.exec_params(
+                   "SELECT source_key FROM episodes WHERE source_key = ANY($1::text[])", keys_a + "}"))
+            stored.insert(r[0].c_str());
 
-      // The new episodes, in batch order (a source twice in the batch: once).
-      std::vector<size_t> todo;
-      size_t implicit = 0;
-      for (size_t i = 0; i < batch.size(); ++i) {
-        if (!stored.insert(keys[i]).second) continue;
-        todo.push_back(i);
-        implicit += !batch[i].id;
-      }
-      std::vector<int64_t> ids(batch.size(), -1);
-      std::vector<int64_t> fresh;
-      if (implicit > 0)
-        for (const auto& r : w.exec_params("SELECT nextval(pg_get_serial_sequence('episodes', 'id')) "
-                                           "FROM generate_series(1, $1)",
-                                           static_cast<int64_t>(implicit)))
-          fresh.push_back(r[0].as<int64_t>());
-      std::sort(fresh.begin(), fresh.end());
-      bool explicit_ids = false;
-      size_t next = 0;
-      for (size_t i : todo) {
-        explicit_ids = explicit_ids || batch[i].id.has_value();
-        ids[i] = batch[i].id ? *batch[i].id : fresh[next++];
-      }
-      if (todo.empty()) {
-        w.commit();
-        return ids;
-      }
+          // The new episodes, in batch order (a source twice in the batch: once).
+          std::vector<size_t> todo;
+          size_t implicit = 0;
+          for (size_t i = 0; i < batch.size(); ++i) {
+            if (!stored.insert(keys[i]).second) continue;
+            todo.push_back(i);
+            implicit += !batch[i].id;
+          }
+          std::vector<int64_t> ids(batch.size(), -1);
+          std::vector<int64_t> fresh;
+          if (implicit > 0)
+            for (const auto& r : w.exec_params("SELECT nextval(pg_get_serial_sequence('episodes', 'id')) "
+                                               "FROM generate_series(1, $1)",
+                                               static_cast<int64_t>(implicit)))
+              fresh.push_back(r[0].as<int64_t>());
+          std::sort(fresh.begin(), fresh.end());
+          bool explicit_ids = false;
+          size_t next = 0;
+          for (size_t i : todo) {
+            explicit_ids = explicit_ids || batch[i].id.has_value();
+            ids[i] = batch[i].id ? *batch[i].id : fresh[next++];
+          }
+          if (todo.empty()) {
+            w.commit();
+            return ids;
+          }
 
-      const std::string now = utc_now_iso();
-      const size_t latent_bytes = static_cast<size_t>(header.latent_dim) * sizeof(float);
-      std::string latents;
-      latents.reserve(todo.size() * latent_bytes);
-      std::string id_a = "{", key_a = "{", src_a = "{", st_a = "{", en_a = "{", cid_a = "{",
-                  lab_a = "{", spl_a = "{", cat_a = "{", rob_a = "{", sf_a = "{", ef_a = "{", added = "{";
-      std::vector<std::pair<int64_t, const KeyFrame*>> frames;
-      for (size_t n = 0; n < todo.size(); ++n) {
-        const NewEpisode& e = batch[todo[n]];
-        const char* sep = n ? "," : "";
-        id_a += sep + std::to_string(ids[todo[n]]);
-        key_a += sep + array_text(keys[todo[n]]);
-        src_a += sep + array_text(e.source);
-        st_a += sep + (e.start_s ? exact_double(*e.start_s) : std::string("NULL"));
-        en_a += sep + (e.end_s ? exact_double(*e.end_s) : std::string("NULL"));
-        cid_a += sep + array_text(e.clip_id);
-        lab_a += sep + array_text(e.label);
-        spl_a += sep + array_text(e.split);
-        cat_a += sep + array_text(e.created_at.empty() ? now : e.created_at);
-        rob_a += sep + array_text(e.robot);
-        sf_a += sep + (e.start_frame ? std::to_string(*e.start_frame) : std::string("NULL"));
-        ef_a += sep + (e.end_frame ? std::to_string(*e.end_frame) : std::string("NULL"));
-        added += sep + std::to_string(ids[todo[n]]);
-        latents.append(reinterpret_cast<const char*>(e.latent.data()), latent_bytes);
-        for (const KeyFrame& f : e.key_frames) frames.push_back({ids[todo[n]], &f});
-      }
-      // The latents travel as one binary parameter, cut by row number.
-      const pqxx::binarystring latent_bin(latents.data(), latents.size());
-      const pqxx::result inserted = w.exec_params(
-          "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
-          "latent, model_fingerprint, created_at, robot, start_frame, end_frame) "
-          "SELECT u.id, u.sk, u.src, u.st, u.en, u.cid, u.lab, u.spl, "
-          "substring($11::bytea FROM ((u.ord - 1) * $12 + 1)::integer FOR $12::integer), $13, "
-          "u.cat, u.rob, u.sf, u.ef "
-          "FROM unnest($1::bigint[], $2::text[], $3::text[], $4::float8[], $5::float8[], "
-          "$6::text[], $7::text[], $8::text[], $9::text[], $10::text[], $14::bigint[], $15::bigint[]) "
-          "WITH ORDINALITY AS u(id, sk, src, st, en, cid, lab, spl, cat, rob, sf, ef, ord) ORDER BY u.ord",
-          id_a + "}", key_a + "}", src_a + "}", st_a + "}", en_a + "}", cid_a + "}", lab_a + "}",
-          spl_a + "}", cat_a + "}", rob_a + "}", latent_bin, static_cast<int64_t>(latent_bytes),
-          header.model_fingerprint, sf_a + "}", ef_a + "}");
-      if (inserted.affected_rows() != todo.size())
-        throw Error(what() + ": stored " + std::to_string(inserted.affected_rows()) + " of " +
-                    std::to_string(todo.size()) + " new episodes");
-      if (!frames.empty()) {  // the batch's key frames in one statement
-        std::string ids_a = "{", idx_a = "{", fmt_a = "{", img_a = "{";
-        for (size_t i = 0; i < frames.size(); ++i) {
-          const char* sep = i ? "," : "";
-          ids_a += sep + std::to_string(frames[i].first);
-          idx_a += sep + std::to_string(frames[i].second->index);
-          fmt_a += sep + array_text(frames[i].second->format);
-          img_a += sep + array_bytea(frames[i].second->bytes);
-        }
-        w.exec_params(
-            "INSERT INTO key_frames(episode_id, frame_index, format, image) "
-            "SELECT * FROM unnest($1::bigint[], $2::integer[], $3::text[], $4::bytea[])",
-            ids_a + "}", idx_a + "}", fmt_a + "}", img_a + "}");
-      }
-      // The change log, the sequence past given ids (ids are never reused) and
-      // the followers' notification (sent at commit).
-      w.exec_params(
-          "WITH log AS (INSERT INTO changes(seq, episode_id, op) "
-          "SELECT $1, unnest($2::bigint[]), 'add') "
-          "SELECT pg_notify($3, $1::text)",
-          seq, added + "}", std::string(kChannel));
-      if (explicit_ids)
-        w.exec(
-            "SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
-            "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
-            "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
-      in_doubt = xid;
-      in_doubt_ids = ids;
-      w.commit();
-      return ids;
-    },
-               &in_doubt);
+          const std::string now = utc_now_iso();
+          const size_t latent_bytes = static_cast<size_t>(header.latent_dim) * sizeof(float);
+          std::string latents;
+          latents.reserve(todo.size() * latent_bytes);
+          std::string id_a = "{", key_a = "{", src_a = "{", st_a = "{", en_a = "{", cid_a = "{", lab_a = "{",
+                      spl_a = "{", cat_a = "{", rob_a = "{", sf_a = "{", ef_a = "{", added = "{";
+          std::vector<std::pair<int64_t, const KeyFrame*>> frames;
+          for (size_t n = 0; n < todo.size(); ++n) {
+            const NewEpisode& e = batch[todo[n]];
+            const char* sep = n ? "," : "";
+            id_a += sep + std::to_string(ids[todo[n]]);
+            key_a += sep + array_text(keys[todo[n]]);
+            src_a += sep + array_text(e.source);
+            st_a += sep + (e.start_s ? exact_double(*e.start_s) : std::string("NULL"));
+            en_a += sep + (e.end_s ? exact_double(*e.end_s) : std::string("NULL"));
+            cid_a += sep + array_text(e.clip_id);
+            lab_a += sep + array_text(e.label);
+            spl_a += sep + array_text(e.split);
+            cat_a += sep + array_text(e.created_at.empty() ? now : e.created_at);
+            rob_a += sep + array_text(e.robot);
+            sf_a += sep + (e.start_frame ? std::to_string(*e.start_frame) : std::string("NULL"));
+            ef_a += sep + (e.end_frame ? std::to_string(*e.end_frame) : std::string("NULL"));
+            added += sep + std::to_string(ids[todo[n]]);
+            latents.append(reinterpret_cast<const char*>(e.latent.data()), latent_bytes);
+            for (const KeyFrame& f : e.key_frames) frames.push_back({ids[todo[n]], &f});
+          }
+          // The latents travel as one binary parameter, cut by row number.
+          const pqxx::binarystring latent_bin(latents.data(), latents.size());
+          const pqxx::result inserted = w.exec_params(
+              "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
+              "latent, model_fingerprint, created_at, robot, start_frame, end_frame) "
+              "SELECT u.id, u.sk, u.src, u.st, u.en, u.cid, u.lab, u.spl, "
+              "substring($11::bytea FROM ((u.ord - 1) * $12 + 1)::integer FOR $12::integer), $13, "
+              "u.cat, u.rob, u.sf, u.ef "
+              "FROM unnest($1::bigint[], $2::text[], $3::text[], $4::float8[], $5::float8[], "
+              "$6::text[], $7::text[], $8::text[], $9::text[], $10::text[], $14::bigint[], $15::bigint[]) "
+              "WITH ORDINALITY AS u(id, sk, src, st, en, cid, lab, spl, cat, rob, sf, ef, ord) ORDER BY "
+              "u.ord",
+              id_a + "}", key_a + "}", src_a + "}", st_a + "}", en_a + "}", cid_a + "}", lab_a + "}",
+              spl_a + "}", cat_a + "}", rob_a + "}", latent_bin, static_cast<int64_t>(latent_bytes),
+              header.model_fingerprint, sf_a + "}", ef_a + "}");
+          if (inserted.affected_rows() != todo.size())
+            throw Error(what() + ": stored " + std::to_string(inserted.affected_rows()) + " of " +
+                        std::to_string(todo.size()) + " new episodes");
+          if (!frames.empty()) {  // the batch's key frames in one statement
+            std::string ids_a = "{", idx_a = "{", fmt_a = "{", img_a = "{";
+            for (size_t i = 0; i < frames.size(); ++i) {
+              const char* sep = i ? "," : "";
+              ids_a += sep + std::to_string(frames[i].first);
+              idx_a += sep + std::to_string(frames[i].second->index);
+              fmt_a += sep + array_text(frames[i].second->format);
+              img_a += sep + array_bytea(frames[i].second->bytes);
+            }
+            w.exec_params(
+                "INSERT INTO key_frames(episode_id, frame_index, format, image) "
+                "SELECT * FROM unnest($1::bigint[], $2::integer[], $3::text[], $4::bytea[])",
+                ids_a + "}", idx_a + "}", fmt_a + "}", img_a + "}");
+          }
+          // The change log, the sequence past given ids (ids are never reused) and
+          // the followers' notification (sent at commit).
+          w.exec_params(
+              "WITH log AS (INSERT INTO changes(seq, episode_id, op) "
+              "SELECT $1, unnest($2::bigint[]), 'add') "
+              "SELECT pg_notify($3, $1::text)",
+              seq, added + "}", std::string(kChannel));
+          if (explicit_ids)
+            w.exec(
+                "SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
+                "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
+                "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
+          in_doubt = xid;
+          in_doubt_ids = ids;
+          w.commit();
+          return ids;
+        },
+        &in_doubt);
   }
 
   std::optional<Episode> get(int64_t id, bool with_key_frames) override {
     return run([&](pqxx::connection& c) -> std::optional<Episode> {
       pqxx::read_transaction w(c);
-      pqxx::result r =
-          w.exec_params("SELECT " + columns() + ", latent FROM episodes WHERE id = $1", id);
+      pqxx::result r = w.exec_params("SELECT " + columns() + ", latent FROM episodes WHERE id = $1", id);
       if (r.empty()) return std::nullopt;
       Episode e = episode_from_row(r[0]);
       e.latent = decode_latent(bytes(r[0][12]), e.id);
@@ -538,8 +538,7 @@ class PgStore final : public MemoryStore::Impl {
       LatentTable t;
       t.dim = header.latent_dim;
       for (const auto& r : w.exec(std::string("SELECT id, label, latent, ") +
-                                  (version >= 2 ? "robot" : "''") +
-                                  " FROM episodes ORDER BY id")) {
+                                  (version >= 2 ? "robot" : "''") + " FROM episodes ORDER BY id")) {
         const int64_t id = r[0].as<int64_t>();
         std::vector<float> v = decode_latent(bytes(r[2]), id);
         t.ids.push_back(id);
@@ -553,27 +552,27 @@ class PgStore final : public MemoryStore::Impl {
 
   bool remove(int64_t id) override {
     std::optional<int64_t> in_doubt;
-    return run([&](pqxx::connection& c) {
-      if (in_doubt) {
-        if (committed(c, *in_doubt)) return true;
-        in_doubt.reset();
-      }
-      pqxx::work w(c);
-      if (w.exec_params("SELECT 1 FROM episodes WHERE id = $1", id).empty()) return false;
-      const pqxx::row rev =
-          w.exec1(
+    return run(
+        [&](pqxx::connection& c) {
+          if (in_doubt) {
+            if (committed(c, *in_doubt)) return true;
+            in_doubt.reset();
+          }
+          pqxx::work w(c);
+          if (w.exec_params("SELECT 1 FROM episodes WHERE id = $1", id).empty()) return false;
+          const pqxx::row rev = w.exec1(
               "UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
               "RETURNING value, txid_current()");
-      const int64_t seq = rev[0].as<int64_t>();
-      const bool removed = w.exec_params("DELETE FROM episodes WHERE id = $1", id).affected_rows() > 0;
-      if (!removed) return false;  // removed meanwhile: roll back the bump
-      w.exec_params("INSERT INTO changes(seq, episode_id, op) VALUES($1, $2, 'remove')", seq, id);
-      w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), std::to_string(seq));
-      in_doubt = rev[1].as<int64_t>();
-      w.commit();
-      return true;
-    },
-               &in_doubt);
+          const int64_t seq = rev[0].as<int64_t>();
+          const bool removed = w.exec_params("DELETE FROM episodes WHERE id = $1", id).affected_rows() > 0;
+          if (!removed) return false;  // removed meanwhile: roll back the bump
+          w.exec_params("INSERT INTO changes(seq, episode_id, op) VALUES($1, $2, 'remove')", seq, id);
+          w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), std::to_string(seq));
+          in_doubt = rev[1].as<int64_t>();
+          w.commit();
+          return true;
+        },
+        &in_doubt);
   }
 
   int64_t revision() override {
@@ -605,7 +604,8 @@ class PgStore final : public MemoryStore::Impl {
       for (const auto& r : w.exec_params("SELECT seq, episode_id, op FROM changes WHERE seq > $1 "
                                          "ORDER BY seq, episode_id",
                                          seq))
-        out.changes.push_back({r[0].as<int64_t>(), r[1].as<int64_t>(), std::string(r[2].c_str()) == "remove"});
+        out.changes.push_back(
+            {r[0].as<int64_t>(), r[1].as<int64_t>(), std::string(r[2].c_str()) == "remove"});
       return out;
     });
   }
@@ -673,15 +673,14 @@ class PgStore final : public MemoryStore::Impl {
       for (const auto& r : w.exec_params("SELECT id, length(latent) FROM episodes "
                                          "WHERE length(latent) <> $1 ORDER BY id",
                                          header.latent_dim * static_cast<int64_t>(sizeof(float))))
-        problems.push_back("episode " + std::string(r[0].c_str()) + " has a latent of " +
-                           r[1].c_str() + " bytes");
-      const int64_t other =
-          w.exec_params1("SELECT COUNT(*) FROM episodes WHERE model_fingerprint <> $1",
-                         header.model_fingerprint)[0]
-              .as<int64_t>();
+        problems.push_back("episode " + std::string(r[0].c_str()) + " has a latent of " + r[1].c_str() +
+                           " bytes");
+      const int64_t other = w.exec_params1("SELECT COUNT(*) FROM episodes WHERE model_fingerprint <> $1",
+                                           header.model_fingerprint)[0]
+                                .as<int64_t>();
       if (other > 0) problems.push_back(std::to_string(other) + " episodes of another model");
-      const int64_t empty =
-          w.exec1("SELECT COUNT(*) FROM key_frames WHERE length(image) = 0")[0].as<int64_t>();
+      const int64_t empty = w.exec1("SELECT COUNT(*) FROM key_frames WHERE length(image) = 0")[0]
+                                .as<int64_t>();
       if (empty > 0) problems.push_back(std::to_string(empty) + " empty key frames");
       const auto seq = w.exec1(
           "SELECT last_value, (SELECT COALESCE(MAX(id), 0) FROM episodes) "
@@ -690,8 +689,8 @@ class PgStore final : public MemoryStore::Impl {
         problems.push_back("the id sequence (" + std::string(seq[0].c_str()) +
                            ") is behind the highest id (" + seq[1].c_str() + ")");
       const auto meta = read_meta(w);
-      for (const char* k : {"latent_dim", "model_fingerprint", "frames_in", "frames_out",
-                            "image_size", "revision", "schema_version", "application_id"})
+      for (const char* k : {"latent_dim", "model_fingerprint", "frames_in", "frames_out", "image_size",
+                            "revision", "schema_version", "application_id"})
         if (!meta.count(k)) problems.push_back(std::string("meta key '") + k + "' is missing");
       try {
         meta_integer(meta, "revision", what());
@@ -728,8 +727,7 @@ void migrate(pqxx::transaction_base& w, int from, int target, bool record) {
       w.exec_params(
           "INSERT INTO meta(key, value) VALUES($1, $2) ON CONFLICT (key) DO UPDATE "
           "SET value = excluded.value",
-          "migration/" + std::to_string(m.to),
-          utc_now_iso() + " from version " + std::to_string(m.to - 1));
+          "migration/" + std::to_string(m.to), utc_now_iso() + " from version " + std::to_string(m.to - 1));
   }
   w.exec_params("UPDATE meta SET value = $1 WHERE key = 'schema_version'", std::to_string(target));
 }
@@ -773,8 +771,7 @@ void create_postgres(const MemoryLocator& loc, const MemoryHeader& header, int v
   });
 }
 
-std::unique_ptr<MemoryStore::Impl> open_postgres(const MemoryLocator& loc,
-                                                 const MemoryStore::Options& opt) {
+std::unique_ptr<MemoryStore::Impl> open_postgres(const MemoryLocator& loc, const MemoryStore::Options& opt) {
   auto s = make_store(loc, opt);
   const std::string what = s->what();
   auto meta = s->run([&](pqxx::connection& c) {
@@ -792,8 +789,8 @@ std::unique_ptr<MemoryStore::Impl> open_postgres(const MemoryLocator& loc,
                 kApplicationId + ")");
   auto check_version = [&](int64_t v) {
     if (v < 1 || v > kMemorySchemaVersion)
-      throw Error(what + " has schema version " + std::to_string(v) +
-                  ", this episodic reads versions 1 to " + std::to_string(kMemorySchemaVersion));
+      throw Error(what + " has schema version " + std::to_string(v) + ", this episodic reads versions 1 to " +
+                  std::to_string(kMemorySchemaVersion));
   };
   int64_t version = meta_integer(meta, "schema_version", what);
   check_version(version);

@@ -10,15 +10,13 @@ void check_model_matches(const MemoryStore& store, const EpisodeEncoder& encoder
     std::string built = "model '" + h.model_name + "' (fingerprint " + h.model_fingerprint;
     if (!h.model_checkpoint.empty()) built += ", checkpoint " + h.model_checkpoint;
     built += ")";
-    throw Error("model " + encoder.checkpoint().string() + " (fingerprint " +
-                encoder.fingerprint() + ") does not match memory '" + store.path().string() +
-                "', which was built with " + built);
+    throw Error("model " + encoder.checkpoint().string() + " (fingerprint " + encoder.fingerprint() +
+                ") does not match memory '" + store.path().string() + "', which was built with " + built);
   }
 }
 
 Recaller Recaller::open(const std::filesystem::path& memory,
-                        const std::optional<std::filesystem::path>& checkpoint,
-                        const torch::Device& device) {
+                        const std::optional<std::filesystem::path>& checkpoint, const torch::Device& device) {
   Memory mem = Memory::open(memory);
   std::filesystem::path ckpt;
   if (checkpoint) {
@@ -54,15 +52,14 @@ Clip Recaller::read_query(const std::filesystem::path& source) {
   return read_clip(source, s);
 }
 
-std::vector<Match> Recaller::recall_still(const std::filesystem::path& image,
-                                          const RecallOptions& opt) {
+std::vector<Match> Recaller::recall_still(const std::filesystem::path& image, const RecallOptions& opt) {
   SampleOptions s = encoder_.sample_options();
   s.frames = static_cast<int>(encoder_.options().frames_in());
   return recall(read_still(image, s), opt);
 }
 
-std::vector<Match> Recaller::recall_source(const std::filesystem::path& source,
-                                           const RecallOptions& opt, Clip* query) {
+std::vector<Match> Recaller::recall_source(const std::filesystem::path& source, const RecallOptions& opt,
+                                           Clip* query) {
   Clip c = read_query(source);
   auto m = recall(c, opt);
   if (query) *query = std::move(c);

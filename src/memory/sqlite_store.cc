@@ -252,15 +252,12 @@ class SqliteStore final : public MemoryStore::Impl {
                "split, latent, model_fingerprint, created_at, robot, start_frame, end_frame) "
                "VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?) ON CONFLICT(source_key) DO NOTHING",
                file);
-      Stmt kf(db, "INSERT INTO key_frames(episode_id, frame_index, format, image) VALUES(?,?,?,?)",
-              file);
+      Stmt kf(db, "INSERT INTO key_frames(episode_id, frame_index, format, image) VALUES(?,?,?,?)", file);
       const std::string now = utc_now_iso();
       for (const NewEpisode& e : batch) {
         ins.reset();
-        if (e.id)
-          ins.bind(1, *e.id);
-        else
-          ins.bind_null(1);
+        if (e.id) ins.bind(1, *e.id);
+        else ins.bind_null(1);
         ins.bind(2, source_key(e.source, e.start_s, e.end_s))
             .bind(3, e.source)
             .bind(4, e.start_s)
@@ -418,8 +415,7 @@ class SqliteStore final : public MemoryStore::Impl {
     if (out != "ok") return out;
     std::vector<std::string> problems;
     {
-      Stmt s(db, "SELECT id, length(latent) FROM episodes WHERE length(latent) <> ? ORDER BY id",
-             file);
+      Stmt s(db, "SELECT id, length(latent) FROM episodes WHERE length(latent) <> ? ORDER BY id", file);
       s.bind(1, header.latent_dim * static_cast<int64_t>(sizeof(float)));
       while (s.step())
         problems.push_back("episode " + std::to_string(s.i64(0)) + " has a latent of " +
@@ -428,8 +424,7 @@ class SqliteStore final : public MemoryStore::Impl {
     {
       Stmt s(db, "SELECT COUNT(*) FROM episodes WHERE model_fingerprint <> ?", file);
       s.bind(1, header.model_fingerprint).step();
-      if (s.i64(0) > 0)
-        problems.push_back(std::to_string(s.i64(0)) + " episodes of another model");
+      if (s.i64(0) > 0) problems.push_back(std::to_string(s.i64(0)) + " episodes of another model");
     }
     {
       Stmt s(db, "SELECT COUNT(*) FROM key_frames WHERE length(image) = 0", file);
@@ -463,8 +458,7 @@ Error not_sqlite_error(const std::string& file) {
   return Error("'" + file + "' is not an episodic memory (not a SQLite database: bad header)");
 }
 
-std::unique_ptr<SqliteStore> connect(const MemoryLocator& loc, bool read_only, bool create,
-                                     int busy_ms) {
+std::unique_ptr<SqliteStore> connect(const MemoryLocator& loc, bool read_only, bool create, int busy_ms) {
   auto impl = std::make_unique<SqliteStore>();
   impl->loc = loc;
   impl->file = loc.text;
@@ -499,8 +493,7 @@ bool sqlite_exists(const MemoryLocator& loc) {
   return std::filesystem::exists(loc.text, ec) && std::filesystem::file_size(loc.text, ec) > 0;
 }
 
-std::unique_ptr<MemoryStore::Impl> open_sqlite(const MemoryLocator& loc,
-                                               const MemoryStore::Options& opt) {
+std::unique_ptr<MemoryStore::Impl> open_sqlite(const MemoryLocator& loc, const MemoryStore::Options& opt) {
   check_sqlite_file(loc.text);
   auto impl = connect(loc, opt.read_only, false, opt.busy_timeout_ms);
   SqliteStore& s = *impl;

@@ -54,10 +54,8 @@ struct MemoryStore::Impl {
 
 /// Opens an existing memory (refusing foreign or newer ones; migrating an
 /// older one unless read-only).
-std::unique_ptr<MemoryStore::Impl> open_sqlite(const MemoryLocator& loc,
-                                               const MemoryStore::Options& opt);
-std::unique_ptr<MemoryStore::Impl> open_postgres(const MemoryLocator& loc,
-                                                 const MemoryStore::Options& opt);
+std::unique_ptr<MemoryStore::Impl> open_sqlite(const MemoryLocator& loc, const MemoryStore::Options& opt);
+std::unique_ptr<MemoryStore::Impl> open_postgres(const MemoryLocator& loc, const MemoryStore::Options& opt);
 /// Creates the memory's tables at schema `version` (kMemorySchemaVersion, or
 /// an older one for migration tests) unless it exists; never checks the model.
 void create_sqlite(const MemoryLocator& loc, const MemoryHeader& header, int version);
@@ -72,8 +70,7 @@ bool postgres_exists(const MemoryLocator& loc, const MemoryStore::Options& opt);
 std::vector<std::pair<std::string, std::string>> header_meta(const MemoryHeader& header);
 /// The header from meta rows; Error naming the memory when a key is missing
 /// or malformed.
-MemoryHeader header_from_meta(const std::map<std::string, std::string>& meta,
-                              const std::string& what);
+MemoryHeader header_from_meta(const std::map<std::string, std::string>& meta, const std::string& what);
 /// Parses a meta integer; Error naming the memory and key otherwise.
 int64_t meta_integer(const std::map<std::string, std::string>& meta, const std::string& key,
                      const std::string& what);

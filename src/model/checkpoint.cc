@@ -15,9 +15,9 @@ const char* const kFormatName = "episodic-checkpoint";
 
 const std::vector<std::string>& option_fields() {
   static const std::vector<std::string> f = {
-      "name", "channels", "image_size", "frames_in", "frames_out",
-      "stage_channels", "stage_kernels", "fc_units", "encoder_dropout", "decoder_dropout",
-      "latent_noise", "layer_norm_eps", "output_activation"};
+      "name",           "channels",       "image_size",       "frames_in",       "frames_out",
+      "stage_channels", "stage_kernels",  "fc_units",         "encoder_dropout", "decoder_dropout",
+      "latent_noise",   "layer_norm_eps", "output_activation"};
   return f;
 }
 
@@ -45,8 +45,8 @@ void read_module(torch::serialize::InputArchive& ar, torch::nn::Module& m, const
   auto load = [&](const std::string& key, torch::Tensor& dst, bool buffer) {
     torch::Tensor t;
     if (!ar.try_read(key, t, buffer))
-      throw Error(where + ": weight '" + prefix + key + "' is missing (do the options '" +
-                  options_name + "' match the weights?)");
+      throw Error(where + ": weight '" + prefix + key + "' is missing (do the options '" + options_name +
+                  "' match the weights?)");
     if (t.sizes() != dst.sizes()) {
       std::ostringstream os;
       os << where << ": weight '" << prefix << key << "' has shape " << t.sizes() << ", the options '"
@@ -60,8 +60,8 @@ void read_module(torch::serialize::InputArchive& ar, torch::nn::Module& m, const
   for (auto& c : m.named_children()) {
     torch::serialize::InputArchive child;
     if (!ar.try_read(c.key(), child))
-      throw Error(where + ": module '" + prefix + c.key() + "' is missing (do the options '" +
-                  options_name + "' match the weights?)");
+      throw Error(where + ": module '" + prefix + c.key() + "' is missing (do the options '" + options_name +
+                  "' match the weights?)");
     read_module(child, *c.value(), prefix + c.key() + ".", where, options_name);
   }
 }
@@ -117,8 +117,7 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
   known.insert("colour_units");        // optional, default 0
   known.insert("colour_weight");       // optional, default 1
   for (auto it = j.begin(); it != j.end(); ++it) {
-    if (!known.count(it.key()))
-      throw Error(context + ": unknown model option '" + it.key() + "'");
+    if (!known.count(it.key())) throw Error(context + ": unknown model option '" + it.key() + "'");
   }
   for (const auto& f : fields) {
     if (!j.contains(f)) throw Error(context + ": model option '" + f + "' is missing");
@@ -198,8 +197,8 @@ Checkpoint load_checkpoint(const std::filesystem::path& path, const torch::Devic
   };
   c10::IValue format = read_value("format");
   if (!format.isString() || format.toStringRef() != kFormatName)
-    throw Error(where + ": not an episodic checkpoint (format entry is not '" +
-                std::string(kFormatName) + "')");
+    throw Error(where + ": not an episodic checkpoint (format entry is not '" + std::string(kFormatName) +
+                "')");
   c10::IValue version = read_value("version");
   if (!version.isInt() || version.toInt() != kCheckpointVersion)
     throw Error(where + ": format version " + (version.isInt() ? std::to_string(version.toInt()) : "?") +

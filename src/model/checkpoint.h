@@ -45,7 +45,6 @@ void save_checkpoint(const std::filesystem::path& path, CompositeModel& model,
 
 /// Reads a checkpoint; throws Error naming the file for a missing, truncated
 /// or corrupt file, a wrong version, or options that do not build a model.
-Checkpoint load_checkpoint(const std::filesystem::path& path,
-                           const torch::Device& device = torch::kCPU);
+Checkpoint load_checkpoint(const std::filesystem::path& path, const torch::Device& device = torch::kCPU);
 
 }  // namespace episodic

@@ -60,8 +60,8 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
   EXPECT_EQ(options_to_json(preset("tiny")).find("coarse_grid"), std::string::npos);
   EXPECT_EQ(options_from_json(options_to_json(preset("tiny").coarse_grid(4)), "test").coarse_grid(), 4);
   EXPECT_EQ(options_to_json(preset("tiny").coarse_grid(4)).find("colour_"), std::string::npos);
-  const ModelOptions colour =
-      options_from_json(options_to_json(preset("tiny").coarse_grid(4).colour_units(8).colour_weight(0.3)), "test");
+  const ModelOptions colour = options_from_json(
+      options_to_json(preset("tiny").coarse_grid(4).colour_units(8).colour_weight(0.3)), "test");
   EXPECT_EQ(colour.colour_units(), 8);
   EXPECT_EQ(colour.colour_weight(), 0.3);
   EXPECT_EQ(colour.latent_dim(), 2 * preset("tiny").fc_units() + 16);
@@ -75,8 +75,14 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
 
 TEST(Checkpoint, RecipeOptionsAndRunningStatisticsRoundTrip) {
   fs::path dir = temp_dir("roundtrip_bn");
-  ModelOptions o =
-      preset("tiny").decoder_input_norm("batch").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0).coarse_grid(4).colour_units(8).colour_weight(0.3);
+  ModelOptions o = preset("tiny")
+                       .decoder_input_norm("batch")
+                       .encoder_input("frames+diff")
+                       .decoder_output("frames+diff")
+                       .diff_scale(5.0)
+                       .coarse_grid(4)
+                       .colour_units(8)
+                       .colour_weight(0.3);
   CompositeModel m(o);
   torch::Tensor x = torch::rand({3, 10, 3, 16, 16});
   m->train();

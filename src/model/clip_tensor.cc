@@ -9,8 +9,8 @@ namespace episodic {
 torch::Tensor clip_to_tensor(const Clip& clip) {
   const size_t expect = static_cast<size_t>(clip.frames) * clip.frame_bytes();
   if (clip.frames < 1 || clip.height < 1 || clip.width < 1 || clip.rgb.size() != expect) {
-    throw Error("clip of " + std::to_string(clip.frames) + " frames of " + std::to_string(clip.width) +
-                "x" + std::to_string(clip.height) + " holds " + std::to_string(clip.rgb.size()) +
+    throw Error("clip of " + std::to_string(clip.frames) + " frames of " + std::to_string(clip.width) + "x" +
+                std::to_string(clip.height) + " holds " + std::to_string(clip.rgb.size()) +
                 " bytes, expected " + std::to_string(expect));
   }
   torch::Tensor bytes = torch::from_blob(const_cast<uint8_t*>(clip.rgb.data()),
@@ -60,8 +60,8 @@ torch::Tensor clips_to_batch(const std::vector<Clip>& clips) {
     if (c.frames != clips[0].frames || c.height != clips[0].height || c.width != clips[0].width) {
       throw Error("clip " + std::to_string(i) + " is " + std::to_string(c.frames) + " frames of " +
                   std::to_string(c.width) + "x" + std::to_string(c.height) + ", clip 0 is " +
-                  std::to_string(clips[0].frames) + " frames of " + std::to_string(clips[0].width) +
-                  "x" + std::to_string(clips[0].height) + " (a batch needs equal sizes)");
+                  std::to_string(clips[0].frames) + " frames of " + std::to_string(clips[0].width) + "x" +
+                  std::to_string(clips[0].height) + " (a batch needs equal sizes)");
     }
     ts.push_back(clip_to_tensor(c));
   }

@@ -55,9 +55,10 @@ LossParts composite_loss(const ModelOutput& out, const torch::Tensor& target_in,
   EPISODIC_CHECK(out.recon_diff.defined() == out.pred_diff.defined(),
                  "model output has differences from one decoder only");
   if (out.recon_diff.defined()) {
-    EPISODIC_CHECK(out.recon_diff.sizes() == target_in.sizes() && out.pred_diff.sizes() == target_future.sizes(),
-                   "differences " << out.recon_diff.sizes() << " / " << out.pred_diff.sizes() << " vs targets "
-                                  << target_in.sizes() << " / " << target_future.sizes());
+    EPISODIC_CHECK(
+        out.recon_diff.sizes() == target_in.sizes() && out.pred_diff.sizes() == target_future.sizes(),
+        "differences " << out.recon_diff.sizes() << " / " << out.pred_diff.sizes() << " vs targets "
+                       << target_in.sizes() << " / " << target_future.sizes());
     torch::Tensor din, dfu;
     {
       torch::NoGradGuard ng;

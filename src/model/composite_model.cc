@@ -17,10 +17,9 @@ CompositeModelImpl::CompositeModelImpl(const ModelOptions& options) : options_(o
   decoder_pred = register_module("decoder_pred", Decoder(options_));
   if (options_.decoder_input_norm() == "batch")
     latent_norm = register_module(
-        "latent_norm", torch::nn::BatchNorm1d(torch::nn::BatchNorm1dOptions(options_.latent_dim())
-                                                  .affine(false)
-                                                  .momentum(0.05)
-                                                  .eps(1e-5)));
+        "latent_norm",
+        torch::nn::BatchNorm1d(
+            torch::nn::BatchNorm1dOptions(options_.latent_dim()).affine(false).momentum(0.05).eps(1e-5)));
   set_kernels(kernels_);
 }
 
@@ -33,11 +32,10 @@ void CompositeModelImpl::set_kernels(const KernelOptions& k) {
 
 namespace {
 void check_frames(const torch::Tensor& f, const ModelOptions& o, int64_t t, const char* what) {
-  EPISODIC_CHECK(f.dim() == 5 && f.size(1) == t && f.size(2) == o.channels() &&
-                     f.size(3) == o.image_size() && f.size(4) == o.image_size(),
-                 what << " must be [B, " << t << ", " << o.channels() << ", " << o.image_size()
-                      << ", " << o.image_size() << "] for model '" << o.name() << "', got "
-                      << f.sizes());
+  EPISODIC_CHECK(f.dim() == 5 && f.size(1) == t && f.size(2) == o.channels() && f.size(3) == o.image_size() &&
+                     f.size(4) == o.image_size(),
+                 what << " must be [B, " << t << ", " << o.channels() << ", " << o.image_size() << ", "
+                      << o.image_size() << "] for model '" << o.name() << "', got " << f.sizes());
 }
 }  // namespace
 
@@ -51,8 +49,8 @@ torch::Tensor CompositeModelImpl::encode(const torch::Tensor& frames) {
 
 torch::Tensor CompositeModelImpl::decoder_input(const torch::Tensor& latent) {
   EPISODIC_CHECK(latent.dim() == 2 && latent.size(1) == options_.latent_dim(),
-                 "latent must be [B, " << options_.latent_dim() << "] for model '" << options_.name() << "', got "
-                                       << latent.sizes());
+                 "latent must be [B, " << options_.latent_dim() << "] for model '" << options_.name()
+                                       << "', got " << latent.sizes());
   if (!latent_norm) {
     const int64_t n = options_.colour_units();
     if (n == 0 || options_.colour_weight() == 1.0) return latent;
@@ -69,8 +67,9 @@ torch::Tensor CompositeModelImpl::decoder_input(const torch::Tensor& latent) {
 void CompositeModelImpl::set_latent_statistics(const torch::Tensor& mean, const torch::Tensor& var) {
   if (!latent_norm) return;
   const int64_t d = options_.latent_dim();
-  EPISODIC_CHECK(mean.numel() == d && var.numel() == d,
-                 "latent statistics must have " << d << " values, got " << mean.numel() << " and " << var.numel());
+  EPISODIC_CHECK(mean.numel() == d && var.numel() == d, "latent statistics must have "
+                                                            << d << " values, got " << mean.numel() << " and "
+                                                            << var.numel());
   torch::NoGradGuard no_grad;
   auto& rm = latent_norm->running_mean;
   auto& rv = latent_norm->running_var;
@@ -115,7 +114,8 @@ torch::Tensor temporal_differences(const torch::Tensor& frames, const torch::Ten
   const int64_t t = frames.size(1);
   torch::Tensor first = previous.defined() ? frames.narrow(1, 0, 1) - previous.unsqueeze(1)
                                            : torch::zeros_like(frames.narrow(1, 0, 1));
-  torch::Tensor d = t > 1 ? torch::cat({first, frames.narrow(1, 1, t - 1) - frames.narrow(1, 0, t - 1)}, 1) : first;
+  torch::Tensor d = t > 1 ? torch::cat({first, frames.narrow(1, 1, t - 1) - frames.narrow(1, 0, t - 1)}, 1)
+                          : first;
   return scale == 1.0 ? d : d * scale;
 }
 

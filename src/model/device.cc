@@ -21,7 +21,8 @@ c10::Device parse_device(const std::string& name) {
   check_device_name(name);
   if (name == "cpu") return c10::Device(c10::kCPU);
   if (!torch::cuda::is_available())
-    throw Error("--device " + name + ": this libtorch or machine has no usable CUDA device (use --device cpu)");
+    throw Error("--device " + name +
+                ": this libtorch or machine has no usable CUDA device (use --device cpu)");
   c10::Device d(name);
   const auto count = static_cast<int64_t>(torch::cuda::device_count());
   if (d.has_index() && d.index() >= count)

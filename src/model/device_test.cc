@@ -17,7 +17,8 @@ std::string error_of(const std::string& name) {
 
 TEST(Device, CpuAndCudaNamesAreAccepted) {
   EXPECT_EQ(parse_device("cpu"), c10::Device(c10::kCPU));
-  for (const char* name : {"cpu", "cuda", "cuda:0", "cuda:12"}) EXPECT_NO_THROW(check_device_name(name)) << name;
+  for (const char* name : {"cpu", "cuda", "cuda:0", "cuda:12"})
+    EXPECT_NO_THROW(check_device_name(name)) << name;
 }
 
 TEST(Device, BadNameGivesAClearError) {

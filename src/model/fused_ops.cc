@@ -35,8 +35,7 @@ inline float tanhf_fast(float x) { return 2.0f / (1.0f + std::exp(-2.0f * x)) - 
 template <bool HB, bool HC, bool HG>
 __attribute__((always_inline)) inline void gates_forward_loop(
     const float* __restrict__ a, const float* __restrict__ b, const float* __restrict__ cp,
-    float* __restrict__ c, float* __restrict__ h, float* __restrict__ g, int64_t n, int64_t chw,
-    float fb) {
+    float* __restrict__ c, float* __restrict__ h, float* __restrict__ g, int64_t n, int64_t chw, float fb) {
   for (int64_t k = 0; k < n; ++k) {
     float zi = a[k], zj = a[k + chw], zf = a[k + 2 * chw], zo = a[k + 3 * chw];
     if (HB) {
@@ -60,8 +59,8 @@ __attribute__((always_inline)) inline void gates_forward_loop(
 }
 
 EPISODIC_CLONES
-void gates_forward_segment(const float* a, const float* b, const float* cp, float* c, float* h,
-                           float* g, int64_t n, int64_t chw, float fb) {
+void gates_forward_segment(const float* a, const float* b, const float* cp, float* c, float* h, float* g,
+                           int64_t n, int64_t chw, float fb) {
   switch ((b ? 4 : 0) | (cp ? 2 : 0) | (g ? 1 : 0)) {
     case 0: gates_forward_loop<false, false, false>(a, b, cp, c, h, g, n, chw, fb); break;
     case 1: gates_forward_loop<false, false, true>(a, b, cp, c, h, g, n, chw, fb); break;
@@ -96,8 +95,8 @@ __attribute__((always_inline)) inline void gates_backward_loop(
 }
 
 EPISODIC_CLONES
-void gates_backward_segment(const float* gc, const float* gh, const float* g, const float* c,
-                            const float* cp, float* dz, float* dcp, int64_t n, int64_t chw) {
+void gates_backward_segment(const float* gc, const float* gh, const float* g, const float* c, const float* cp,
+                            float* dz, float* dcp, int64_t n, int64_t chw) {
   if (cp != nullptr && dcp != nullptr) {
     gates_backward_loop<true>(gc, gh, g, c, cp, dz, dcp, n, chw);
   } else {
@@ -127,8 +126,7 @@ struct GateShapes {
 };
 
 GateShapes gate_shapes(const torch::Tensor& z) {
-  EPISODIC_CHECK(z.dim() >= 2 && z.size(1) % 4 == 0,
-                 "gate tensor must be [B, 4C, ...], got " << z.sizes());
+  EPISODIC_CHECK(z.dim() >= 2 && z.size(1) % 4 == 0, "gate tensor must be [B, 4C, ...], got " << z.sizes());
   GateShapes s;
   s.batch = z.size(0);
   s.state_shape = z.sizes().vec();
@@ -162,15 +160,12 @@ std::pair<torch::Tensor, torch::Tensor> gates_forward(const torch::Tensor& a, co
   return {c, h};
 }
 
-torch::Tensor contiguous_or_undef(const torch::Tensor& t) {
-  return t.defined() ? t.contiguous() : t;
-}
+torch::Tensor contiguous_or_undef(const torch::Tensor& t) { return t.defined() ? t.contiguous() : t; }
 
 class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
  public:
-  static torch::autograd::variable_list forward(torch::autograd::AutogradContext* ctx,
-                                                torch::Tensor a, torch::Tensor b,
-                                                torch::Tensor cp, double fb) {
+  static torch::autograd::variable_list forward(torch::autograd::AutogradContext* ctx, torch::Tensor a,
+                                                torch::Tensor b, torch::Tensor cp, double fb) {
     if (b.numel() == 0) b = torch::Tensor();
     if (cp.numel() == 0) cp = torch::Tensor();
     torch::Tensor g;
@@ -204,8 +199,8 @@ class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
     float* pdcp = has_cp ? dcp.data_ptr<float>() : nullptr;
     for_segments(s.batch, chw, [&](int64_t n, int64_t r, int64_t len) {
       const int64_t zo = n * 4 * chw + r, so = n * chw + r;
-      gates_backward_segment(pgc + so, pgh + so, pg + zo, pc + so, pcp ? pcp + so : nullptr,
-                             pdz + zo, pdcp ? pdcp + so : nullptr, len, chw);
+      gates_backward_segment(pgc + so, pgh + so, pg + zo, pc + so, pcp ? pcp + so : nullptr, pdz + zo,
+                             pdcp ? pdcp + so : nullptr, len, chw);
     });
     return {dz, has_b ? dz : torch::Tensor(), dcp, torch::Tensor()};
   }
@@ -213,8 +208,7 @@ class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
 
 }  // namespace
 
-std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx,
-                                                             const torch::Tensor& zh,
+std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx, const torch::Tensor& zh,
                                                              const torch::Tensor& c_prev,
                                                              double forget_bias) {
   EPISODIC_CHECK(zx.defined() || zh.defined(), "lstm_gates needs zx or zh");
@@ -230,8 +224,7 @@ std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor
 }
 
 std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, const torch::Tensor& zh,
-                                                   const torch::Tensor& c_prev,
-                                                   double forget_bias) {
+                                                   const torch::Tensor& c_prev, double forget_bias) {
   EPISODIC_CHECK(zx.defined() || zh.defined(), "lstm_gates needs zx or zh");
   const torch::Tensor& first = zx.defined() ? zx : zh;
   const bool cpu_float = first.device().is_cpu() && first.scalar_type() == torch::kFloat &&
@@ -257,8 +250,7 @@ std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, cons
 torch::Tensor conv_transpose2d_stride2(const torch::Tensor& x, const torch::Tensor& weight,
                                        const torch::Tensor& bias) {
   EPISODIC_CHECK(weight.dim() == 4 && weight.size(2) == weight.size(3) && weight.size(2) % 2 == 1,
-                 "transposed-conv weight must be [Cin, Cout, k, k] with odd k, got "
-                     << weight.sizes());
+                 "transposed-conv weight must be [Cin, Cout, k, k] with odd k, got " << weight.sizes());
   const int64_t cin = weight.size(0), cout = weight.size(1), k = weight.size(2);
   const int64_t p = (k - 1) / 2;
   // Output row 2q+r receives x[q+d]·W[r+p-2d]; d runs over [dmin, dmax].

@@ -24,12 +24,10 @@ namespace episodic {
 /// beyond the saved gate activations). float32 CPU; other devices / dtypes
 /// fall back to lstm_gates_reference.
 std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, const torch::Tensor& zh,
-                                                   const torch::Tensor& c_prev,
-                                                   double forget_bias = 1.0);
+                                                   const torch::Tensor& c_prev, double forget_bias = 1.0);
 
 /// The same with plain tensor ops (autograd through ATen).
-std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx,
-                                                             const torch::Tensor& zh,
+std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx, const torch::Tensor& zh,
                                                              const torch::Tensor& c_prev,
                                                              double forget_bias = 1.0);
 

@@ -81,7 +81,8 @@ class Golden : public ::testing::TestWithParam<std::string> {};
 
 TEST_P(Golden, ForwardLossAndGradientsMatchPythonReference) {
   auto py = episodic::testing::find_python({"torch"});
-  ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
+  ASSERT_TRUE(py)
+      << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
   const std::string name = GetParam();
   const fs::path dir = episodic::testing::temp_dir("golden_" + name);
   ModelOptions o = preset(name);
@@ -95,7 +96,8 @@ TEST_P(Golden, ForwardLossAndGradientsMatchPythonReference) {
         p.value().add_(torch::randn_like(p.value()) * 0.1);
     }
   }
-  torch::Tensor clip = torch::rand({2, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
+  torch::Tensor clip = torch::rand(
+      {2, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
   TensorMap in;
   for (const auto& p : m->named_parameters()) in[p.key()] = p.value();
   in["clip"] = clip;
@@ -139,7 +141,8 @@ INSTANTIATE_TEST_SUITE_P(Presets, Golden, ::testing::Values("tiny", "small-32"))
 
 TEST(CheckpointFromPython, TorchJitLoadReadsTheArchive) {
   auto py = episodic::testing::find_python({"torch"});
-  ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
+  ASSERT_TRUE(py)
+      << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
   const fs::path dir = episodic::testing::temp_dir("pyckpt");
   CompositeModel m(preset("tiny"));
   save_checkpoint(dir / "ckpt.pt", m, nullptr, 42, "{}");

@@ -45,8 +45,7 @@ torch::Tensor LayerNorm2dImpl::forward(const torch::Tensor& x) {
 
 // ----------------------------------------------------------------- ConvParams
 
-ConvParamsImpl::ConvParamsImpl(std::vector<int64_t> weight_shape, bool with_bias,
-                               int64_t bias_size) {
+ConvParamsImpl::ConvParamsImpl(std::vector<int64_t> weight_shape, bool with_bias, int64_t bias_size) {
   weight = register_parameter("weight", torch::empty(weight_shape));
   if (with_bias) bias = register_parameter("bias", torch::zeros({bias_size}));
 }
@@ -60,15 +59,14 @@ ConvLSTMCellImpl::ConvLSTMCellImpl(int64_t in_ch, int64_t out_ch, int64_t k)
   init_truncated_normal(weight, (in_ch + out_ch) * k * k, 4 * out_ch * k * k);
 }
 
-ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64_t steps,
-                                               int64_t batch, const LstmState& init,
-                                               std::vector<int64_t> spatial) {
+ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64_t steps, int64_t batch,
+                                               const LstmState& init, std::vector<int64_t> spatial) {
   const bool vector_cell = (x_seq.defined() ? x_seq.dim() == 2 : spatial.empty());
   EPISODIC_CHECK(!vector_cell || kernel == 1, "a vector LSTM needs kernel 1, has " << kernel);
   if (x_seq.defined()) {
     EPISODIC_CHECK(x_seq.size(0) == steps * batch && x_seq.size(1) == in_channels,
-                   "ConvLSTM input must be [" << steps * batch << ", " << in_channels
-                                              << ", ...], got " << x_seq.sizes());
+                   "ConvLSTM input must be [" << steps * batch << ", " << in_channels << ", ...], got "
+                                              << x_seq.sizes());
   } else {
     EPISODIC_CHECK(in_channels == 0, "ConvLSTM with " << in_channels << " input channels needs input");
   }
@@ -93,7 +91,8 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
     xs = x_seq.split(batch, 0);
   } else if (x_seq.defined()) {
     // Input half of the gate convolution for all steps at once (with the bias).
-    torch::Tensor zx_all = vector_cell ? torch::linear(x_seq, wx, bias) : torch::conv2d(x_seq, wx, bias, 1, pad);
+    torch::Tensor zx_all = vector_cell ? torch::linear(x_seq, wx, bias)
+                                       : torch::conv2d(x_seq, wx, bias, 1, pad);
     zxs = zx_all.split(batch, 0);
   }
   torch::Tensor c = init.c, h = init.h;
@@ -118,8 +117,7 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
       bshape[1] = 4 * out_channels;
       zh = bias.view(bshape).expand(shape);
     }
-    auto [cn, hn] = kernels.fused_lstm() ? lstm_gates(zx, zh, c, 1.0)
-                                         : lstm_gates_reference(zx, zh, c, 1.0);
+    auto [cn, hn] = kernels.fused_lstm() ? lstm_gates(zx, zh, c, 1.0) : lstm_gates_reference(zx, zh, c, 1.0);
     c = cn;
     h = hn;
     hs.push_back(h);
@@ -159,18 +157,20 @@ EncoderImpl::EncoderImpl(const ModelOptions& o)
     const int64_t in = s == 0 ? o.encoder_channels() : ch[s - 1];
     const int64_t out = s == 0 ? ch[0] : ch[s - 1];
     const int64_t k = kernel_sizes_[s == 0 ? 0 : s - 1];
-    auto conv = register_module("down" + std::to_string(s), ConvParams(std::vector<int64_t>{out, in, k, k}, false, 0));
+    auto conv = register_module("down" + std::to_string(s),
+                                ConvParams(std::vector<int64_t>{out, in, k, k}, false, 0));
     init_truncated_normal(conv->weight, in * k * k, out * k * k);
     down_.push_back(conv);
-    down_norm_.push_back(register_module("down" + std::to_string(s) + "_norm",
-                                         LayerNorm2d(out, o.layer_norm_eps())));
+    down_norm_.push_back(
+        register_module("down" + std::to_string(s) + "_norm", LayerNorm2d(out, o.layer_norm_eps())));
     lstm_.push_back(register_module("lstm" + std::to_string(s), ConvLSTMCell(out, ch[s], kernel_sizes_[s])));
-    lstm_norm_.push_back(register_module("lstm" + std::to_string(s) + "_norm",
-                                         LayerNorm2d(ch[s], o.layer_norm_eps())));
+    lstm_norm_.push_back(
+        register_module("lstm" + std::to_string(s) + "_norm", LayerNorm2d(ch[s], o.layer_norm_eps())));
   }
   const int64_t top = o.image_size() >> stages_;
   const int64_t ctop = ch.back();
-  fc_ = register_module("fc", ConvParams(std::vector<int64_t>{o.fc_units(), ctop, top, top}, true, o.fc_units()));
+  fc_ = register_module("fc",
+                        ConvParams(std::vector<int64_t>{o.fc_units(), ctop, top, top}, true, o.fc_units()));
   init_truncated_normal(fc_->weight, ctop * top * top, o.fc_units());
   fc_lstm_ = register_module("fc_lstm", ConvLSTMCell(o.fc_units(), o.fc_units(), 1));
   if (coarse_grid_ > 0) {
@@ -202,7 +202,8 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   // the colour LSTM's input, whose w·[c ; h] ends the latent (colour).
   torch::Tensor to_fc, colour;
   if (coarse_) {
-    torch::Tensor cells = coarse_->forward(torch::adaptive_avg_pool2d(x, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
+    torch::Tensor cells = coarse_->forward(
+        torch::adaptive_avg_pool2d(x, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
     if (colour_lstm_) {
       LstmState cs = colour_lstm_->run(torch::relu(cells), t, b, {}).last;
       colour = torch::cat({cs.c, cs.h}, 1);
@@ -246,7 +247,8 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
   const auto& ch = o.stage_channels();
   const int64_t ctop = ch.back();
   fc_lstm_ = register_module("fc_lstm", ConvLSTMCell(0, fc_units_, 1));
-  fc_ = register_module("fc", ConvParams(std::vector<int64_t>{fc_units_, ctop, top_size_, top_size_}, true, ctop));
+  fc_ = register_module("fc",
+                        ConvParams(std::vector<int64_t>{fc_units_, ctop, top_size_, top_size_}, true, ctop));
   init_truncated_normal(fc_->weight, fc_units_, ctop * top_size_ * top_size_);
   lstm_.resize(stages_, nullptr);
   lstm_norm_.resize(stages_, nullptr);
@@ -258,12 +260,14 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
     if (s < stages_ - 1) {
       // Transposed conv block into stage s keeps the channels of stage s+1.
       in = ch[s + 1];
-      up_[s] = register_module("up" + std::to_string(s), ConvParams(std::vector<int64_t>{in, in, k, k}, false, 0));
+      up_[s] = register_module("up" + std::to_string(s),
+                               ConvParams(std::vector<int64_t>{in, in, k, k}, false, 0));
       init_truncated_normal(up_[s]->weight, in * k * k, in * k * k);
       up_norm_[s] = register_module("up" + std::to_string(s) + "_norm", LayerNorm2d(in, o.layer_norm_eps()));
     }
     lstm_[s] = register_module("lstm" + std::to_string(s), ConvLSTMCell(in, ch[s], k));
-    lstm_norm_[s] = register_module("lstm" + std::to_string(s) + "_norm", LayerNorm2d(ch[s], o.layer_norm_eps()));
+    lstm_norm_[s] = register_module("lstm" + std::to_string(s) + "_norm",
+                                    LayerNorm2d(ch[s], o.layer_norm_eps()));
   }
   const int64_t k0 = kernel_sizes_[0];
   const int64_t cout = o.decoder_channels();
@@ -331,16 +335,16 @@ torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
   }
   x = up(x, out_->weight, out_->bias);
   if (coarse.defined())
-    x = x + torch::nn::functional::interpolate(
-                coarse, torch::nn::functional::InterpolateFuncOptions()
-                            .size(std::vector<int64_t>{x.size(2), x.size(3)})
-                            .mode(torch::kBilinear)
-                            .align_corners(false));
+    x = x + torch::nn::functional::interpolate(coarse, torch::nn::functional::InterpolateFuncOptions()
+                                                           .size(std::vector<int64_t>{x.size(2), x.size(3)})
+                                                           .mode(torch::kBilinear)
+                                                           .align_corners(false));
   auto activate = [&](const torch::Tensor& y) { return sigmoid_out_ ? torch::sigmoid(y) : torch::relu(y); };
   // Channels beyond the frame's (decoder_output "frames+diff") are linear.
-  x = x.size(1) == frame_channels_
-          ? activate(x)
-          : torch::cat({activate(x.narrow(1, 0, frame_channels_)), x.narrow(1, frame_channels_, x.size(1) - frame_channels_)}, 1);
+  x = x.size(1) == frame_channels_ ? activate(x)
+                                   : torch::cat({activate(x.narrow(1, 0, frame_channels_)),
+                                                 x.narrow(1, frame_channels_, x.size(1) - frame_channels_)},
+                                                1);
   return x.view({steps, b, x.size(1), x.size(2), x.size(3)}).transpose(0, 1).contiguous();
 }
 

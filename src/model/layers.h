@@ -57,7 +57,8 @@ struct KernelOptions {
 
  public:
   static KernelOptions plain() {
-    return KernelOptions().fused_lstm(false).fused_layer_norm(false).fast_convolutions(false).joint_gate_conv(false);
+    return KernelOptions().fused_lstm(false).fused_layer_norm(false).fast_convolutions(false).joint_gate_conv(
+        false);
   }
 };
 

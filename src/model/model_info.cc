@@ -39,8 +39,8 @@ ModelInfo describe_model(const ModelOptions& o) {
     add("encoder", "down" + std::to_string(s), "conv " + kxk(k) + "/2 + LN + ReLU + dropout",
         {out, size, size}, out * in * k * k + ln(out), Tin, 2.0 * size * size * out * in * k * k);
     const int64_t kl = ks[s];
-    add("encoder", "lstm" + std::to_string(s), "ConvLSTM " + kxk(kl) + " + LN + dropout",
-        {ch[s], size, size}, 4 * ch[s] * (out + ch[s]) * kl * kl + 4 * ch[s] + ln(ch[s]), Tin,
+    add("encoder", "lstm" + std::to_string(s), "ConvLSTM " + kxk(kl) + " + LN + dropout", {ch[s], size, size},
+        4 * ch[s] * (out + ch[s]) * kl * kl + 4 * ch[s] + ln(ch[s]), Tin,
         2.0 * size * size * 4 * ch[s] * (out + ch[s]) * kl * kl);
   }
   add("encoder", "fc", "conv " + kxk(top) + " valid + ReLU + dropout", {F, 1, 1},
@@ -50,8 +50,8 @@ ModelInfo describe_model(const ModelOptions& o) {
   if (g > 0) {
     const int64_t cells = o.encoder_channels() * g * g;
     const int64_t to = N > 0 ? N : F;
-    add("encoder", "coarse", kxk(g) + " cell means, linear, " + (N > 0 ? "+ ReLU" : "added to fc"), {to, 1, 1},
-        cells * to + to, Tin, 2.0 * cells * to);
+    add("encoder", "coarse", kxk(g) + " cell means, linear, " + (N > 0 ? "+ ReLU" : "added to fc"),
+        {to, 1, 1}, cells * to + to, Tin, 2.0 * cells * to);
   }
   add("encoder", "fc_lstm", "fc-LSTM (latent = [c ; h])", {2 * F, 1, 1}, 4 * F * 2 * F + 4 * F, Tin,
       2.0 * 4 * F * 2 * F);
@@ -61,8 +61,8 @@ ModelInfo describe_model(const ModelOptions& o) {
   // Decoders (identical shapes, separate weights).
   for (const char* net : {"decoder_recon", "decoder_pred"}) {
     const int64_t T = std::string(net) == "decoder_recon" ? o.frames_in() : o.frames_out();
-    add(net, "fc_lstm", "fc-LSTM, no input, starts from V + dropout", {F, 1, 1}, 4 * F * F + 4 * F,
-        T, 2.0 * 4 * F * F);
+    add(net, "fc_lstm", "fc-LSTM, no input, starts from V + dropout", {F, 1, 1}, 4 * F * F + 4 * F, T,
+        2.0 * 4 * F * F);
     const int64_t ctop = ch.back();
     add(net, "fc", "transposed conv " + kxk(top) + " valid + ReLU + dropout", {ctop, top, top},
         F * ctop * top * top + ctop, T, 2.0 * F * ctop * top * top);
@@ -91,7 +91,8 @@ ModelInfo describe_model(const ModelOptions& o) {
           2.0 * 4 * N * N);
     if (g > 0) {
       const int64_t from = N > 0 ? N : F;
-      add(net, "coarse", std::string("linear from ") + (N > 0 ? "colour_lstm, " : "fc_lstm, ") + kxk(g) + " bilinear, + out",
+      add(net, "coarse",
+          std::string("linear from ") + (N > 0 ? "colour_lstm, " : "fc_lstm, ") + kxk(g) + " bilinear, + out",
           {cout, g, g}, from * cout * g * g + cout * g * g, T, 2.0 * from * cout * g * g);
     }
   }
@@ -113,9 +114,9 @@ ModelInfo describe_model(const ModelOptions& o) {
 std::string format_model_info(const ModelInfo& info) {
   std::ostringstream os;
   const auto& o = info.options;
-  os << "model " << o.name() << ": " << o.image_size() << "x" << o.image_size() << "x" << o.channels()
-     << ", " << o.stage_channels().size() << " stages, fc " << o.fc_units() << ", latent "
-     << o.latent_dim() << ", frames " << o.frames_in() << " in / " << o.frames_out() << " out\n";
+  os << "model " << o.name() << ": " << o.image_size() << "x" << o.image_size() << "x" << o.channels() << ", "
+     << o.stage_channels().size() << " stages, fc " << o.fc_units() << ", latent " << o.latent_dim()
+     << ", frames " << o.frames_in() << " in / " << o.frames_out() << " out\n";
   char line[256];
   std::snprintf(line, sizeof line, "%-14s %-11s %-48s %-15s %11s %6s %12s\n", "net", "layer", "kind",
                 "out (C,H,W)", "params", "steps", "MFLOP/clip");

@@ -28,12 +28,8 @@ std::map<std::string, ModelOptions> make_presets() {
                       .stage_kernels({5, 3, 3})
                       .fc_units(64);
   // A few thousand parameters: unit tests.
-  p["tiny"] = ModelOptions()
-                  .name("tiny")
-                  .image_size(16)
-                  .stage_channels({3, 4})
-                  .stage_kernels({3, 3})
-                  .fc_units(6);
+  p["tiny"] =
+      ModelOptions().name("tiny").image_size(16).stage_channels({3, 4}).stage_kernels({3, 3}).fc_units(6);
   return p;
 }
 
@@ -54,14 +50,10 @@ ModelOptions preset(const std::string& name) {
   return it->second;
 }
 
-std::vector<std::string> preset_names() {
-  return {"paper-128", "cpu-64", "small-32", "tiny"};
-}
+std::vector<std::string> preset_names() { return {"paper-128", "cpu-64", "small-32", "tiny"}; }
 
 void validate_options(const ModelOptions& o) {
-  auto fail = [&](const std::string& what) {
-    throw Error("model options '" + o.name() + "': " + what);
-  };
+  auto fail = [&](const std::string& what) { throw Error("model options '" + o.name() + "': " + what); };
   if (o.channels() < 1) fail("channels must be >= 1, got " + std::to_string(o.channels()));
   if (o.frames_in() < 1 || o.frames_out() < 1)
     fail("frames_in and frames_out must be >= 1, got " + std::to_string(o.frames_in()) + " and " +
@@ -75,13 +67,12 @@ void validate_options(const ModelOptions& o) {
   for (size_t s = 0; s < ch.size(); ++s) {
     if (ch[s] < 1) fail("stage_channels[" + std::to_string(s) + "] must be >= 1");
     if (ks[s] < 1 || ks[s] % 2 == 0)
-      fail("stage_kernels[" + std::to_string(s) + "] must be odd and >= 1, got " +
-           std::to_string(ks[s]));
+      fail("stage_kernels[" + std::to_string(s) + "] must be odd and >= 1, got " + std::to_string(ks[s]));
   }
   const int64_t div = int64_t{1} << ch.size();
   if (o.image_size() < div || o.image_size() % div != 0)
-    fail("image_size " + std::to_string(o.image_size()) + " must be a multiple of 2^stages = " +
-         std::to_string(div));
+    fail("image_size " + std::to_string(o.image_size()) +
+         " must be a multiple of 2^stages = " + std::to_string(div));
   if (o.fc_units() < 1) fail("fc_units must be >= 1");
   for (double p : {o.encoder_dropout(), o.decoder_dropout()})
     if (!(p >= 0.0 && p < 1.0)) fail("dropout must be in [0, 1), got " + std::to_string(p));
@@ -100,11 +91,12 @@ void validate_options(const ModelOptions& o) {
   if (!(o.diff_scale() > 0.0) || !std::isfinite(o.diff_scale()))
     fail("diff_scale must be a positive number, got " + std::to_string(o.diff_scale()));
   if (o.coarse_grid() < 0 || (o.coarse_grid() > 0 && o.image_size() % o.coarse_grid() != 0))
-    fail("coarse_grid must be 0 (none) or a positive divisor of image_size " + std::to_string(o.image_size()) +
-         ", got " + std::to_string(o.coarse_grid()));
+    fail("coarse_grid must be 0 (none) or a positive divisor of image_size " +
+         std::to_string(o.image_size()) + ", got " + std::to_string(o.coarse_grid()));
   if (o.colour_units() < 0) fail("colour_units must be >= 0, got " + std::to_string(o.colour_units()));
   if (o.colour_units() > 0 && o.coarse_grid() == 0)
-    fail("colour_units " + std::to_string(o.colour_units()) + " needs the coarse colour path (coarse_grid > 0)");
+    fail("colour_units " + std::to_string(o.colour_units()) +
+         " needs the coarse colour path (coarse_grid > 0)");
   if (!(o.colour_weight() > 0.0) || !std::isfinite(o.colour_weight()))
     fail("colour_weight must be a positive number, got " + std::to_string(o.colour_weight()));
 }

@@ -57,8 +57,9 @@ TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
   std::vector<std::pair<std::string, ModelOptions>> nets;
   for (const auto& name : preset_names()) nets.emplace_back(name, preset(name));
   // The recipes' options change the first and last layers.
-  nets.emplace_back("small-32 motion-targets",
-                    preset("small-32").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0));
+  nets.emplace_back(
+      "small-32 motion-targets",
+      preset("small-32").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0));
   nets.emplace_back("small-32 coarse path into the top LSTM", preset("small-32")
                                                                   .encoder_input("frames+diff")
                                                                   .decoder_output("frames+diff")
@@ -122,7 +123,8 @@ TEST(CompositeModel, FramesPlusDiffEncoderReadsFramesAndTheirDifferences) {
   // A still scene (the same frame repeated) has all-zero differences: its
   // latent is that of the frames with zero difference channels.
   torch::Tensor still = x.narrow(1, 0, 1).expand_as(x).contiguous();
-  EXPECT_TRUE(torch::equal(m->encode(still), m->encoder->forward(torch::cat({still, torch::zeros_like(still)}, 2))));
+  EXPECT_TRUE(
+      torch::equal(m->encode(still), m->encoder->forward(torch::cat({still, torch::zeros_like(still)}, 2))));
   // Gradients flow through the difference channels as well.
   torch::GradMode::set_enabled(true);
   m->train();
@@ -260,7 +262,8 @@ TEST(CompositeModel, ColourStateIsAWeightedPartOfTheLatentThatTheMotionStackNeve
   torch::Tensor vz = va.clone();
   vz.narrow(1, m, 2 * n).zero_();
   EXPECT_GT((a->decode_reconstruction(vz) - a->decode_reconstruction(va)).abs().max().item<double>(), 1e-4);
-  EXPECT_EQ(a->encoder->named_parameters().find("coarse.weight")->sizes(), (std::vector<int64_t>{n, o.channels() * 16}));
+  EXPECT_EQ(a->encoder->named_parameters().find("coarse.weight")->sizes(),
+            (std::vector<int64_t>{n, o.channels() * 16}));
   EXPECT_EQ(a->decoder_pred->named_parameters().find("coarse.weight")->sizes(),
             (std::vector<int64_t>{o.channels() * 16, n}));
   EXPECT_THROW(a->decode_reconstruction(va.narrow(1, 0, m)), Error);  // a latent without its colour part
@@ -300,7 +303,8 @@ TEST(CompositeModel, CoarseImageIsAddedToTheDecoderOutputBeforeTheActivation) {
   torch::Tensor y0 = m->decoder_recon->forward(z, o.frames_in());
   // Cells of the coarse image: [C_out, 2, 2]; the difference channels are
   // linear, so a cell pattern comes out as its bilinear resize to 16×16.
-  torch::Tensor cells = torch::arange(2 * o.channels() * 4, torch::kFloat32).view({2 * o.channels(), 2, 2}) / 10;
+  torch::Tensor cells = torch::arange(2 * o.channels() * 4, torch::kFloat32).view({2 * o.channels(), 2, 2}) /
+                        10;
   b.copy_(cells.flatten());
   torch::Tensor y1 = m->decoder_recon->forward(z, o.frames_in());
   torch::Tensor up = torch::nn::functional::interpolate(
@@ -313,9 +317,9 @@ TEST(CompositeModel, CoarseImageIsAddedToTheDecoderOutputBeforeTheActivation) {
     torch::Tensor d = y1.select(1, t) - y0.select(1, t);  // [B, 2C, H, W]
     EXPECT_TRUE(torch::allclose(d.narrow(1, c, c), up.narrow(1, c, c).expand({2, c, 16, 16}), 1e-5, 1e-5));
     // The frames go through the sigmoid: brighter where the cells are larger.
-    EXPECT_TRUE(torch::allclose(torch::logit(y1.select(1, t).narrow(1, 0, c)) -
-                                    torch::logit(y0.select(1, t).narrow(1, 0, c)),
-                                up.narrow(1, 0, c).expand({2, c, 16, 16}), 1e-3, 1e-3));
+    EXPECT_TRUE(torch::allclose(
+        torch::logit(y1.select(1, t).narrow(1, 0, c)) - torch::logit(y0.select(1, t).narrow(1, 0, c)),
+        up.narrow(1, 0, c).expand({2, c, 16, 16}), 1e-3, 1e-3));
   }
 }
 
@@ -520,7 +524,8 @@ TEST(FusedOps, LstmGatesMatchReferenceValuesAndGradients) {
       for (auto& t : g) res[v].push_back(t);
     }
     for (size_t i = 0; i < res[0].size(); ++i) {
-      EXPECT_TRUE(torch::allclose(res[0][i], res[1][i], 1e-5, 1e-6)) << "variant " << variant << " item " << i;
+      EXPECT_TRUE(torch::allclose(res[0][i], res[1][i], 1e-5, 1e-6))
+          << "variant " << variant << " item " << i;
     }
   }
   // Only zh (the decoder's input-less top LSTM) and a vector cell.
@@ -585,9 +590,10 @@ TEST(CompositeModel, TinyPresetOverfitsOneClip) {
   m->train();
   // A structured clip: a bright square moving right over a dark background.
   torch::Tensor clip = torch::full({1, 10, 3, 16, 16}, 0.1);
-  for (int t = 0; t < 10; ++t) clip.index_put_({0, t, torch::indexing::Slice(), torch::indexing::Slice(5, 10),
-                                                torch::indexing::Slice(t, t + 5)},
-                                               0.9);
+  for (int t = 0; t < 10; ++t)
+    clip.index_put_(
+        {0, t, torch::indexing::Slice(), torch::indexing::Slice(5, 10), torch::indexing::Slice(t, t + 5)},
+        0.9);
   torch::Tensor in = clip.narrow(1, 0, 5), fut = clip.narrow(1, 5, 5);
   torch::optim::Adam opt(m->parameters(), torch::optim::AdamOptions(1e-2));
   double first = 0, last = 0;

@@ -47,13 +47,15 @@ void locate_object(const ActRequest& req, const cv::Mat& scene, ActResult& r) {
 
 // The memory's best match for the still scene.
 ActEpisode recall_episode(const ActRequest& req) {
-  Recaller recaller = Recaller::open(req.memory, req.model.empty() ? std::nullopt : std::optional<fs::path>(req.model));
+  Recaller recaller = Recaller::open(req.memory,
+                                     req.model.empty() ? std::nullopt : std::optional<fs::path>(req.model));
   RecallOptions opt;
   opt.top = 1;
   opt.pca = req.pca;
   opt.key_frames = false;
   const std::vector<Match> m = recaller.recall_still(req.scene_path, opt);
-  if (m.empty()) throw Error("memory '" + redact_locator(req.memory.string()) + "' holds no episode to recall");
+  if (m.empty())
+    throw Error("memory '" + redact_locator(req.memory.string()) + "' holds no episode to recall");
   ActEpisode ep;
   ep.source = m[0].source;
   ep.start_s = m[0].start_s;
@@ -64,13 +66,16 @@ ActEpisode recall_episode(const ActRequest& req) {
   ep.score = m[0].score;
   std::error_code ec;
   if (!fs::exists(ep.source, ec))
-    throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" + redact_locator(req.memory.string()) +
-                "': its source '" + ep.source + "' no longer exists; the trajectory is extracted from the source video");
+    throw Error("recalled episode " + std::to_string(m[0].id) + " of memory '" +
+                redact_locator(req.memory.string()) + "': its source '" + ep.source +
+                "' no longer exists; the trajectory is extracted from the source video");
   return ep;
 }
 
 template <class T>
-nlohmann::json optional_json(const std::optional<T>& v) { return v ? nlohmann::json(*v) : nlohmann::json(nullptr); }
+nlohmann::json optional_json(const std::optional<T>& v) {
+  return v ? nlohmann::json(*v) : nlohmann::json(nullptr);
+}
 
 }  // namespace
 
@@ -79,7 +84,8 @@ ActResult act(const ActRequest& req) {
     throw Error("act: give either a memory to recall the episode from or an episode video, not " +
                 std::string(req.memory.empty() ? "neither" : "both"));
   const cv::Mat scene = req.scene.empty() ? cv::imread(req.scene_path.string(), cv::IMREAD_COLOR) : req.scene;
-  if (scene.empty()) throw Error("cannot read scene image '" + req.scene_path.string() + "': not a decodable image");
+  if (scene.empty())
+    throw Error("cannot read scene image '" + req.scene_path.string() + "': not a decodable image");
 
   ActResult r;
   r.scene_size = scene.size();
@@ -128,7 +134,8 @@ nlohmann::json act_json(const ActResult& r, const ActRequest& req) {
   je["fps"] = ep.fps;
   j["episode"] = je;
   if (!req.memory.empty())
-    j["recall"] = {{"memory", redact_locator(req.memory.string())}, {"model", req.model.string()}, {"pca", req.pca}};
+    j["recall"] = {
+        {"memory", redact_locator(req.memory.string())}, {"model", req.model.string()}, {"pca", req.pca}};
   nlohmann::json js;
   js["image"] = fs::absolute(req.scene_path).string();
   js["width"] = r.scene_size.width;

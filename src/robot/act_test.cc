@@ -96,8 +96,8 @@ episodic::testing::TempDir* ActCli::tmp_ = nullptr;
 fs::path* ActCli::dir_ = nullptr;
 
 TEST_F(ActCli, RecallsTheEpisodeOfTheSceneAndMovesItsWay) {
-  for (const auto& [scene, label, dir_x] :
-       {std::tuple{"push_left_scene.png", "pushing left", -1}, {"push_right_scene.png", "pushing right", +1}}) {
+  for (const auto& [scene, label, dir_x] : {std::tuple{"push_left_scene.png", "pushing left", -1},
+                                            {"push_right_scene.png", "pushing right", +1}}) {
     const std::string out = std::string(scene) + "_act";
     const nlohmann::json j = act(scene, out);
     EXPECT_EQ(j["episode"]["label"], label) << j["episode"].dump();

@@ -26,8 +26,7 @@ std::vector<double> gradient(const std::vector<double>& v, const std::vector<dou
   d[n - 1] = (v[n - 1] - v[n - 2]) / (t[n - 1] - t[n - 2]);
   for (size_t k = 1; k + 1 < n; ++k) {
     const double h1 = t[k] - t[k - 1], h2 = t[k + 1] - t[k];
-    d[k] = (h1 * h1 * v[k + 1] - h2 * h2 * v[k - 1] + (h2 * h2 - h1 * h1) * v[k]) /
-           (h1 * h2 * (h1 + h2));
+    d[k] = (h1 * h1 * v[k + 1] - h2 * h2 * v[k - 1] + (h2 * h2 - h1 * h1) * v[k]) / (h1 * h2 * (h1 + h2));
   }
   return d;
 }
@@ -37,18 +36,16 @@ std::vector<double> gradient(const std::vector<double>& v, const std::vector<dou
 Dmp Dmp::learn(const TimedPath& demo, const DmpOptions& opt) {
   if (opt.basis_functions < 2)
     throw Error("DMP: basis_functions must be >= 2, got " + std::to_string(opt.basis_functions));
-  if (!(opt.alpha_z > 0) || !(opt.beta_z > 0))
-    throw Error("DMP: alpha_z and beta_z must be > 0");
+  if (!(opt.alpha_z > 0) || !(opt.beta_z > 0)) throw Error("DMP: alpha_z and beta_z must be > 0");
   if (!(opt.x_end > 0 && opt.x_end < 1))
     throw Error("DMP: x_end must be in (0, 1), got " + std::to_string(opt.x_end));
   if (!(opt.width_scale > 0)) throw Error("DMP: width_scale must be > 0");
   const int T = demo.size(), D = demo.dims;
   if (D < 1) throw Error("DMP demonstration: dims must be >= 1, got " + std::to_string(D));
-  if (T < 3)
-    throw Error("DMP demonstration: needs at least 3 samples, got " + std::to_string(T));
+  if (T < 3) throw Error("DMP demonstration: needs at least 3 samples, got " + std::to_string(T));
   if (demo.y.size() != static_cast<size_t>(T) * D)
-    throw Error("DMP demonstration: " + std::to_string(demo.y.size()) + " values for " +
-                std::to_string(T) + " samples x " + std::to_string(D) + " dims");
+    throw Error("DMP demonstration: " + std::to_string(demo.y.size()) + " values for " + std::to_string(T) +
+                " samples x " + std::to_string(D) + " dims");
   for (int k = 0; k < T; ++k) {
     if (!std::isfinite(demo.t[k]) || (k > 0 && !(demo.t[k] > demo.t[k - 1])))
       throw Error("DMP demonstration: times must be finite and strictly increasing (sample " +
@@ -128,8 +125,7 @@ TimedPath Dmp::rollout(const RolloutOptions& ro) const {
   const std::vector<double> g = ro.goal.empty() ? g_ : ro.goal;
   if (static_cast<int>(y0.size()) != dims_ || static_cast<int>(g.size()) != dims_)
     throw Error("DMP rollout: start has " + std::to_string(y0.size()) + " and goal " +
-                std::to_string(g.size()) + " values, the DMP has " + std::to_string(dims_) +
-                " dims");
+                std::to_string(g.size()) + " values, the DMP has " + std::to_string(dims_) + " dims");
   const double tau = ro.duration > 0 ? ro.duration : tau_;
   const double dt = ro.dt > 0 ? ro.dt : mean_dt_ * tau / tau_;
   const double end = ro.end_time > 0 ? ro.end_time : tau;
@@ -174,9 +170,8 @@ TimedPath Dmp::rollout(const RolloutOptions& ro) const {
 
 double rmse(const TimedPath& a, const TimedPath& b) {
   if (a.dims != b.dims || a.size() == 0 || b.size() == 0)
-    throw Error("rmse: paths of " + std::to_string(a.dims) + " and " + std::to_string(b.dims) +
-                " dims (" + std::to_string(a.size()) + " and " + std::to_string(b.size()) +
-                " samples)");
+    throw Error("rmse: paths of " + std::to_string(a.dims) + " and " + std::to_string(b.dims) + " dims (" +
+                std::to_string(a.size()) + " and " + std::to_string(b.size()) + " samples)");
   double se = 0;
   size_t j = 0;
   for (int k = 0; k < a.size(); ++k) {

@@ -183,7 +183,8 @@ print(" ".join("%.17g" % v for v in np.array(out).ravel()))
 
 TEST(Dmp, MatchesANumpyReference) {
   const auto py = episodic::testing::find_python({"numpy"});
-  ASSERT_TRUE(py) << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
+  ASSERT_TRUE(py)
+      << "no Python with NumPy (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-numpy";
   const TimedPath demo = demo_path();
   std::string input;
   char buf[128];

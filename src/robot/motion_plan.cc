@@ -15,8 +15,8 @@ MotionPlan plan_motion(const FrameSequence& episode, cv::Size scene_size, cv::Po
   MotionPlan plan;
   plan.extracted = extract_object_trajectory(episode.frames, episode.fps, opt.trajectory);
   if (!plan.extracted.found())
-    throw Error("the recalled episode shows no moving object (" +
-                std::to_string(episode.frames.size()) + " frames): no trajectory to learn from");
+    throw Error("the recalled episode shows no moving object (" + std::to_string(episode.frames.size()) +
+                " frames): no trajectory to learn from");
 
   // Reliable points.
   std::vector<const TrajectoryPoint*> pts;

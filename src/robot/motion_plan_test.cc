@@ -73,7 +73,8 @@ TEST(MotionPlan, StartsAtTheSceneObjectAndKeepsTheDemonstratedDisplacement) {
   EXPECT_GT(f0, 0);
   double se = 0;
   for (int k = 0; k < plan.adapted.size(); ++k) {
-    const int f = std::min<int>(ep.truth.size() - 1, f0 + static_cast<int>(std::lround(plan.adapted.t[k] * 24)));
+    const int f = std::min<int>(ep.truth.size() - 1,
+                                f0 + static_cast<int>(std::lround(plan.adapted.t[k] * 24)));
     const cv::Point2d t = object + (ep.truth[f] - ep.truth[0]) * 2.0;
     se += std::pow(plan.adapted.at(k, 0) - t.x, 2) + std::pow(plan.adapted.at(k, 1) - t.y, 2);
   }

@@ -118,8 +118,7 @@ cv::Mat colour_difference(const cv::Mat& frame, const cv::Mat& bg) {
 
 class Detector {
  public:
-  Detector(const std::vector<cv::Mat>& frames, const TrajectoryOptions& opt)
-      : frames_(frames), opt_(opt) {
+  Detector(const std::vector<cv::Mat>& frames, const TrajectoryOptions& opt) : frames_(frames), opt_(opt) {
     const int h = frames[0].rows, w = frames[0].cols;
     width_ = w;
     height_ = h;
@@ -201,9 +200,8 @@ class Detector {
     const double gate = opt_.max_jump_frac * diag_;
     for (bool merged = true; merged;) {
       merged = false;
-      std::sort(tracks.begin(), tracks.end(), [](const Track& a, const Track& b) {
-        return a.hits.front().first < b.hits.front().first;
-      });
+      std::sort(tracks.begin(), tracks.end(),
+                [](const Track& a, const Track& b) { return a.hits.front().first < b.hits.front().first; });
       for (size_t i = 0; i < tracks.size() && !merged; ++i) {
         Track& a = tracks[i];
         const int a_last = a.hits.back().first;
@@ -301,8 +299,7 @@ class Detector {
       mx /= n;
       my /= n;
       double var = 0;
-      for (auto [f, b] : t.hits)
-        var += std::pow(blobs[f][b].c.x - mx, 2) + std::pow(blobs[f][b].c.y - my, 2);
+      for (auto [f, b] : t.hits) var += std::pow(blobs[f][b].c.x - mx, 2) + std::pow(blobs[f][b].c.y - my, 2);
       const double spread = std::sqrt(var / n);
       std::nth_element(areas.begin(), areas.begin() + areas.size() / 2, areas.end());
       const double size = std::sqrt(areas[areas.size() / 2]);
@@ -342,16 +339,15 @@ double median_area(const Track& t, const std::vector<std::vector<Blob>>& blobs) 
 // A box per frame for the selected track: its detections, linearly
 // interpolated between them, the nearest detection before the first / after
 // the last. Used to keep the object out of the refined background.
-std::vector<cv::Rect> boxes_for_exclusion(const Track& t, const std::vector<std::vector<Blob>>& blobs,
-                                          int n, cv::Size size, double gate) {
+std::vector<cv::Rect> boxes_for_exclusion(const Track& t, const std::vector<std::vector<Blob>>& blobs, int n,
+                                          cv::Size size, double gate) {
   std::vector<cv::Rect> out(n);
   std::vector<int> known(n, -1);
   for (auto [f, b] : t.hits) known[f] = b;
   auto inflate = [&](cv::Rect2d r) {
     const double mx = 0.25 * r.width + 3, my = 0.25 * r.height + 3;
     cv::Rect q(static_cast<int>(std::floor(r.x - mx)), static_cast<int>(std::floor(r.y - my)),
-               static_cast<int>(std::ceil(r.width + 2 * mx)),
-               static_cast<int>(std::ceil(r.height + 2 * my)));
+               static_cast<int>(std::ceil(r.width + 2 * mx)), static_cast<int>(std::ceil(r.height + 2 * my)));
     return q & cv::Rect(0, 0, size.width, size.height);
   };
   // Before the track's first frame (after its last) the object most likely
@@ -417,8 +413,8 @@ ColourModel learn_colour_model(const std::vector<cv::Mat>& frames, const Detecto
   for (size_t k = 0; k < track.hits.size(); k += step) {
     const auto [f, b] = track.hits[k];
     const cv::Rect box = blobs[f][b].box;
-    const cv::Rect outer = cv::Rect(box.x - box.width / 2 - 2, box.y - box.height / 2 - 2,
-                                    2 * box.width + 4, 2 * box.height + 4) &
+    const cv::Rect outer = cv::Rect(box.x - box.width / 2 - 2, box.y - box.height / 2 - 2, 2 * box.width + 4,
+                                    2 * box.height + 4) &
                            all;
     const cv::Mat mask = det.foreground(f, bg);
     for (int y = 0; y < frames[f].rows; ++y) {
@@ -455,16 +451,15 @@ ColourModel learn_colour_model(const std::vector<cv::Mat>& frames, const Detecto
 
 // The object-coloured blob of `frame` with the largest area within `gate`
 // of `near`; nullopt if none.
-std::optional<Blob> colour_blob(const cv::Mat& frame, const ColourModel& model, cv::Point2d near,
-                                double gate, double min_area, int group_px) {
+std::optional<Blob> colour_blob(const cv::Mat& frame, const ColourModel& model, cv::Point2d near, double gate,
+                                double min_area, int group_px) {
   cv::Mat mask(frame.size(), CV_8U);
   for (int y = 0; y < frame.rows; ++y) {
     const uint8_t* p = frame.ptr<uint8_t>(y);
     uint8_t* m = mask.ptr<uint8_t>(y);
     for (int x = 0; x < frame.cols; ++x) m[x] = model.prob[colour_bin(p + 3 * x)] > 0.5f ? 255 : 0;
   }
-  cv::morphologyEx(mask, mask, cv::MORPH_OPEN,
-                   cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
+  cv::morphologyEx(mask, mask, cv::MORPH_OPEN, cv::getStructuringElement(cv::MORPH_ELLIPSE, {3, 3}));
   const int g = std::max(0, group_px);
   cv::Mat grouped, labels;
   cv::dilate(mask, grouped, cv::getStructuringElement(cv::MORPH_ELLIPSE, {2 * g + 1, 2 * g + 1}));
@@ -490,8 +485,8 @@ cv::Rect tracker_box(const cv::Rect2d& r, cv::Size size) {
   cv::Point2d c(r.x + (r.width - 1) / 2, r.y + (r.height - 1) / 2);
   const double w = std::max(side, r.width), h = std::max(side, r.height);
   cv::Rect q(static_cast<int>(std::lround(c.x - (w - 1) / 2)),
-             static_cast<int>(std::lround(c.y - (h - 1) / 2)),
-             static_cast<int>(std::lround(w)), static_cast<int>(std::lround(h)));
+             static_cast<int>(std::lround(c.y - (h - 1) / 2)), static_cast<int>(std::lround(w)),
+             static_cast<int>(std::lround(h)));
   return q & cv::Rect(0, 0, size.width, size.height);
 }
 
@@ -531,8 +526,8 @@ void track_gap(const std::vector<cv::Mat>& frames, int from, const std::vector<i
       // object's size from the last detection and the tracker's centre.
       const cv::Point2d c(box.x + (box.width - 1) / 2.0, box.y + (box.height - 1) / 2.0);
       p.center = c;
-      p.box = cv::Rect2d(c.x - (last.box.width - 1) / 2, c.y - (last.box.height - 1) / 2,
-                         last.box.width, last.box.height);
+      p.box = cv::Rect2d(c.x - (last.box.width - 1) / 2, c.y - (last.box.height - 1) / 2, last.box.width,
+                         last.box.height);
       p.area = 0;
       p.confidence = 0.5;
       p.source = PointSource::kTracked;
@@ -589,9 +584,8 @@ void check_input(const std::vector<cv::Mat>& input, double fps) {
     if (input[i].size() != in_size || input[i].type() != in_type)
       throw Error("trajectory extraction: frame " + std::to_string(i) + " is " +
                   std::to_string(input[i].cols) + "x" + std::to_string(input[i].rows) + " type " +
-                  std::to_string(input[i].type()) + ", expected " + std::to_string(in_size.width) +
-                  "x" + std::to_string(in_size.height) + " type " + std::to_string(in_type) +
-                  " like frame 0");
+                  std::to_string(input[i].type()) + ", expected " + std::to_string(in_size.width) + "x" +
+                  std::to_string(in_size.height) + " type " + std::to_string(in_type) + " like frame 0");
   }
 }
 
@@ -619,8 +613,8 @@ std::vector<cv::Mat> processing_frames(const std::vector<cv::Mat>& input, const 
 // Step 3: the moving object's track over a median background, the
 // background then refined without the object (kept when the second pass
 // finds a track). Sets `bg_used` and `blobs` to the pass that was kept.
-Track find_track(const std::vector<cv::Mat>& frames, Detector& det, const TrajectoryOptions& opt, cv::Mat& bg_used,
-                 Blobs& blobs) {
+Track find_track(const std::vector<cv::Mat>& frames, Detector& det, const TrajectoryOptions& opt,
+                 cv::Mat& bg_used, Blobs& blobs) {
   const int n = static_cast<int>(frames.size());
   const std::vector<int> idx = sample_indices(n, opt.background_samples);
   cv::Mat bg = median_background(frames, idx, nullptr, cv::Mat());
@@ -796,8 +790,8 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
   Detector det(frames, opt);
   std::unique_ptr<Progress> bar;
   if (opt.progress) {
-    bar = std::make_unique<Progress>("track object", static_cast<int64_t>(n) * (opt.refine_background ? 3 : 2),
-                                     "frames");
+    bar = std::make_unique<Progress>("track object",
+                                     static_cast<int64_t>(n) * (opt.refine_background ? 3 : 2), "frames");
     det.set_progress(bar.get());
   }
   cv::Mat bg_used;
@@ -808,8 +802,7 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
   std::vector<TrajectoryPoint> pts(n);
   std::vector<char> reliable(n, 0);
   detect_points(frames, det, opt, bg_used, track, blobs, bar.get(), pts, reliable);
-  if (std::none_of(reliable.begin(), reliable.end(), [](char r) { return r != 0; }))
-    return out;
+  if (std::none_of(reliable.begin(), reliable.end(), [](char r) { return r != 0; })) return out;
   fill_gaps(frames, det, opt, reliable, pts);
   if (bar) bar->finish();
   to_input_pixels(pts, scale, fps);

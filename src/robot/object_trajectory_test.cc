@@ -58,8 +58,7 @@ TEST_P(ExtractSynthetic, MeanErrorUnderThreePixels) {
   EXPECT_EQ(tr.height, 128);
   const double err = mean_error(tr, s);
   EXPECT_LT(err, 3.0) << c.name << ": detected " << tr.detected_fraction();
-  std::printf("  %-28s mean error %.2f px, detected %.0f %%\n", c.name, err,
-              100 * tr.detected_fraction());
+  std::printf("  %-28s mean error %.2f px, detected %.0f %%\n", c.name, err, 100 * tr.detected_fraction());
   for (size_t i = 0; i < tr.points.size(); ++i) {
     EXPECT_EQ(tr.points[i].frame, static_cast<int>(i));
     EXPECT_NEAR(tr.points[i].t, i / 24.0, 1e-12);
@@ -76,30 +75,28 @@ TEST_P(ExtractSynthetic, MeanErrorUnderThreePixels) {
 
 INSTANTIATE_TEST_SUITE_P(
     Actions, ExtractSynthetic,
-    ::testing::Values(Case{"translate", Action::kTranslate, false, 0},
-                      Case{"translate_distractor", Action::kTranslate, true, 0},
-                      Case{"lift", Action::kLift, false, 0},
-                      Case{"lift_distractor", Action::kLift, true, 0},
-                      Case{"approach", Action::kApproach, false, 0},
-                      Case{"approach_distractor", Action::kApproach, true, 0},
-                      Case{"rotate", Action::kRotate, false, 0},
-                      Case{"rotate_distractor", Action::kRotate, true, 0},
-                      // Rests where it starts for more than half the clip: the
-                      // plain median background would hold it there.
-                      Case{"translate_long_rest", Action::kTranslate, true, 28},
-                      // Background subtraction alone, as for an object whose
-                      // colours are also the background's.
-                      Case{"translate_distractor_nocolour", Action::kTranslate, true, 0, false},
-                      Case{"lift_distractor_nocolour", Action::kLift, true, 0, false},
-                      Case{"rotate_distractor_nocolour", Action::kRotate, true, 0, false},
-                      Case{"translate_long_rest_nocolour", Action::kTranslate, true, 28, false},
-                      // Camera noise; an arm that reaches in and pushes.
-                      Case{"translate_noise", Action::kTranslate, true, 0, true, false, 6.0},
-                      Case{"rotate_noise", Action::kRotate, true, 0, true, false, 6.0},
-                      Case{"push_with_hand", Action::kTranslate, true, 0, true, true, 3.0},
-                      // Passes behind a bar for a few frames.
-                      Case{"translate_occluded", Action::kTranslate, true, 0, true, false, 3.0, true},
-                      Case{"translate_occluded_nocolour", Action::kTranslate, true, 0, false, false, 3.0, true}),
+    ::testing::Values(
+        Case{"translate", Action::kTranslate, false, 0},
+        Case{"translate_distractor", Action::kTranslate, true, 0}, Case{"lift", Action::kLift, false, 0},
+        Case{"lift_distractor", Action::kLift, true, 0}, Case{"approach", Action::kApproach, false, 0},
+        Case{"approach_distractor", Action::kApproach, true, 0}, Case{"rotate", Action::kRotate, false, 0},
+        Case{"rotate_distractor", Action::kRotate, true, 0},
+        // Rests where it starts for more than half the clip: the
+        // plain median background would hold it there.
+        Case{"translate_long_rest", Action::kTranslate, true, 28},
+        // Background subtraction alone, as for an object whose
+        // colours are also the background's.
+        Case{"translate_distractor_nocolour", Action::kTranslate, true, 0, false},
+        Case{"lift_distractor_nocolour", Action::kLift, true, 0, false},
+        Case{"rotate_distractor_nocolour", Action::kRotate, true, 0, false},
+        Case{"translate_long_rest_nocolour", Action::kTranslate, true, 28, false},
+        // Camera noise; an arm that reaches in and pushes.
+        Case{"translate_noise", Action::kTranslate, true, 0, true, false, 6.0},
+        Case{"rotate_noise", Action::kRotate, true, 0, true, false, 6.0},
+        Case{"push_with_hand", Action::kTranslate, true, 0, true, true, 3.0},
+        // Passes behind a bar for a few frames.
+        Case{"translate_occluded", Action::kTranslate, true, 0, true, false, 3.0, true},
+        Case{"translate_occluded_nocolour", Action::kTranslate, true, 0, false, false, 3.0, true}),
     [](const ::testing::TestParamInfo<Case>& i) { return std::string(i.param.name); });
 
 TEST(ExtractTrajectory, StillFramesHaveNoMovingObject) {

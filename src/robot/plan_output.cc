@@ -74,8 +74,8 @@ cv::Mat panel(const cv::Mat& img, int height, double& scale) {
   EPISODIC_CHECK(!img.empty() && img.type() == CV_8UC3, "render_plan needs CV_8UC3 images");
   scale = static_cast<double>(height) / img.rows;
   cv::Mat out;
-  cv::resize(img, out, cv::Size(std::max(1, static_cast<int>(std::lround(img.cols * scale))), height),
-             0, 0, scale > 1 ? cv::INTER_NEAREST : cv::INTER_AREA);
+  cv::resize(img, out, cv::Size(std::max(1, static_cast<int>(std::lround(img.cols * scale))), height), 0, 0,
+             scale > 1 ? cv::INTER_NEAREST : cv::INTER_AREA);
   return out;
 }
 
@@ -95,8 +95,7 @@ void draw_path(cv::Mat& img, const std::vector<cv::Point>& pts, cv::Scalar colou
 }  // namespace
 
 cv::Mat render_plan(const cv::Mat& scene, const cv::Mat& episode_frame, const MotionPlan& plan,
-                    const std::string& scene_caption, const std::string& episode_caption,
-                    int panel_height) {
+                    const std::string& scene_caption, const std::string& episode_caption, int panel_height) {
   double ss = 1, es = 1;
   cv::Mat left = panel(scene, panel_height, ss);
   cv::Mat right = panel(episode_frame, panel_height, es);
@@ -122,7 +121,8 @@ cv::Mat render_plan(const cv::Mat& scene, const cv::Mat& episode_frame, const Mo
   draw_path(right, e, cv::Scalar(0, 220, 255), 2);
   for (size_t k = 0; k < plan.extracted.points.size(); ++k) {
     const auto& p = plan.extracted.points[k];
-    if (p.source == PointSource::kDetected) cv::circle(right, e[k], 2, cv::Scalar(0, 220, 255), -1, cv::LINE_AA);
+    if (p.source == PointSource::kDetected)
+      cv::circle(right, e[k], 2, cv::Scalar(0, 220, 255), -1, cv::LINE_AA);
     else cv::circle(right, e[k], 3, cv::Scalar(0, 120, 255), 1, cv::LINE_AA);
   }
   if (!plan.extracted.points.empty()) {

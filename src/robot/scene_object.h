@@ -41,7 +41,6 @@ struct SceneObject {
 
 /// image: CV_8UC3 BGR (or CV_8UC1), at least 8x8. std::nullopt when no blob
 /// stands out. Throws episodic::Error for an empty or too small image.
-std::optional<SceneObject> find_salient_object(const cv::Mat& image,
-                                               const SalientObjectOptions& opt = {});
+std::optional<SceneObject> find_salient_object(const cv::Mat& image, const SalientObjectOptions& opt = {});
 
 }  // namespace episodic::robot

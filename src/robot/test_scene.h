@@ -22,10 +22,7 @@
 
 namespace episodic::robot::testing {
 
-enum class Action { kTranslate,
-                    kLift,
-                    kApproach,
-                    kRotate };
+enum class Action { kTranslate, kLift, kApproach, kRotate };
 
 struct SceneSpec {
   Action action = Action::kTranslate;
@@ -72,15 +69,15 @@ inline cv::Mat texture(int size, unsigned seed) {
   for (int i = 0; i < 6; ++i) {
     cv::Point a(rng.uniform(0, size), rng.uniform(0, size));
     cv::Point b(rng.uniform(0, size), rng.uniform(0, size));
-    cv::line(bg, a, b, cv::Scalar(rng.uniform(40, 180), rng.uniform(40, 180), rng.uniform(40, 180)),
-             1, cv::LINE_AA);
+    cv::line(bg, a, b, cv::Scalar(rng.uniform(40, 180), rng.uniform(40, 180), rng.uniform(40, 180)), 1,
+             cv::LINE_AA);
   }
   return bg;
 }
 
 // A filled rotated rectangle with stripes, drawn with 4 bits of sub-pixel precision.
-inline void draw_object(cv::Mat& img, cv::Point2d c, cv::Size2d sz, double angle_deg,
-                        cv::Scalar colour, cv::Scalar stripe) {
+inline void draw_object(cv::Mat& img, cv::Point2d c, cv::Size2d sz, double angle_deg, cv::Scalar colour,
+                        cv::Scalar stripe) {
   const int shift = 4;
   const double k = 1 << shift;
   cv::RotatedRect r(cv::Point2f(static_cast<float>(c.x), static_cast<float>(c.y)),
@@ -89,7 +86,8 @@ inline void draw_object(cv::Mat& img, cv::Point2d c, cv::Size2d sz, double angle
   cv::Point2f v[4];
   r.points(v);
   std::vector<cv::Point> poly;
-  for (auto& p : v) poly.emplace_back(static_cast<int>(std::lround(p.x * k)), static_cast<int>(std::lround(p.y * k)));
+  for (auto& p : v)
+    poly.emplace_back(static_cast<int>(std::lround(p.x * k)), static_cast<int>(std::lround(p.y * k)));
   cv::fillConvexPoly(img, poly, colour, cv::LINE_8, shift);
   // Stripe through the middle along the long side.
   const double a = angle_deg * CV_PI / 180.0;
@@ -114,9 +112,7 @@ inline Scene make_scene(const SceneSpec& spec) {
     cv::Size2d sz(22, 14);
     double angle = 10;
     switch (spec.action) {
-      case Action::kTranslate:
-        c = spec.from + (spec.to - spec.from) * u;
-        break;
+      case Action::kTranslate: c = spec.from + (spec.to - spec.from) * u; break;
       case Action::kLift:
         c = cv::Point2d(0.5 * S, 0.75 * S - 0.45 * S * u);
         sz = cv::Size2d(22 * (1 + 0.15 * u), 14 * (1 + 0.15 * u));

@@ -29,7 +29,7 @@ namespace {
 // ---- metrics ---------------------------------------------------------------
 
 constexpr std::array<double, 12> kBuckets = {0.001, 0.0025, 0.005, 0.01, 0.025, 0.05,
-                                             0.1, 0.25, 0.5, 1.0, 2.5, 10.0};
+                                             0.1,   0.25,   0.5,   1.0,  2.5,   10.0};
 
 struct EndpointStats {
   std::map<int, int64_t> by_status;
@@ -58,16 +58,16 @@ class Metrics {
     std::lock_guard<std::mutex> lk(mu_);
     for (const auto& [ep, s] : stats_)
       for (const auto& [st, n] : s.by_status)
-        line("episodic_http_requests_total{endpoint=\"" + ep + "\",status=\"" + std::to_string(st) +
-             "\"} " + std::to_string(n));
+        line("episodic_http_requests_total{endpoint=\"" + ep + "\",status=\"" + std::to_string(st) + "\"} " +
+             std::to_string(n));
     line("# HELP episodic_http_request_duration_seconds Time from routing to the answer, by endpoint.");
     line("# TYPE episodic_http_request_duration_seconds histogram");
     for (const auto& [ep, s] : stats_) {
       for (size_t i = 0; i < kBuckets.size(); ++i) {
         char le[32];
         std::snprintf(le, sizeof le, "%g", kBuckets[i]);
-        line("episodic_http_request_duration_seconds_bucket{endpoint=\"" + ep + "\",le=\"" + le +
-             "\"} " + std::to_string(s.buckets[i]));
+        line("episodic_http_request_duration_seconds_bucket{endpoint=\"" + ep + "\",le=\"" + le + "\"} " +
+             std::to_string(s.buckets[i]));
       }
       line("episodic_http_request_duration_seconds_bucket{endpoint=\"" + ep + "\",le=\"+Inf\"} " +
            std::to_string(s.count));
@@ -271,9 +271,9 @@ class Params {
   std::map<std::string, std::vector<std::string>> values_;
 };
 
-const std::set<std::string> kRecallParams = {"top", "metric", "pca", "score_threshold",
-                                             "offset", "label", "source", "robot", "since",
-                                             "until", "group_by"};
+const std::set<std::string> kRecallParams = {"top",    "metric", "pca",     "score_threshold",
+                                             "offset", "label",  "source",  "robot",
+                                             "since",  "until",  "group_by"};
 const std::set<std::string> kListParams = {"offset", "limit", "label", "source", "robot", "since", "until"};
 
 RecallParams recall_params(const Params& q) {
@@ -293,7 +293,8 @@ RecallParams recall_params(const Params& q) {
   if (auto v = q.one("since")) p.since = *v;
   if (auto v = q.one("until")) p.until = *v;
   if (auto g = q.one("group_by")) {
-    if (*g != "source" && *g != "none") throw bad("group_by '" + g->substr(0, 64) + "': expected source or none");
+    if (*g != "source" && *g != "none")
+      throw bad("group_by '" + g->substr(0, 64) + "': expected source or none");
     p.group_by_source = *g == "source";
   }
   return p;
@@ -305,7 +306,17 @@ json episode_json(const Episode& e, int key_frames) {
   const std::string base = "/v1/episodes/" + std::to_string(e.id);
   json k = json::array();
   for (int i = 0; i < key_frames; ++i) k.push_back(base + "/frames/" + std::to_string(i) + ".png");
-  return {{"id", e.id}, {"label", e.label}, {"source", e.source}, {"clip_id", e.clip_id}, {"split", e.split}, {"start_s", opt_num(e.start_s)}, {"end_s", opt_num(e.end_s)}, {"created_at", e.created_at}, {"robot", e.robot}, {"url", base}, {"key_frames", k}};
+  return {{"id", e.id},
+          {"label", e.label},
+          {"source", e.source},
+          {"clip_id", e.clip_id},
+          {"split", e.split},
+          {"start_s", opt_num(e.start_s)},
+          {"end_s", opt_num(e.end_s)},
+          {"created_at", e.created_at},
+          {"robot", e.robot},
+          {"url", base},
+          {"key_frames", k}};
 }
 
 json match_json(const RecallMatch& m) {
@@ -371,9 +382,7 @@ std::vector<float> latent_from(const json& v) {
   return out;
 }
 
-enum class Access { kOpen,
-                    kRead,
-                    kWrite };
+enum class Access { kOpen, kRead, kWrite };
 
 struct Route {
   std::string name;
@@ -427,7 +436,9 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
     std::string key = req.get_header_value("X-Api-Key");
     const std::string auth = req.get_header_value("Authorization");
     if (key.empty() && auth.rfind("Bearer ", 0) == 0) key = auth.substr(7);
-    if (key.empty()) throw ServiceError(401, "unauthorized", "this endpoint needs a key (Authorization: Bearer KEY or X-Api-Key: KEY)");
+    if (key.empty())
+      throw ServiceError(401, "unauthorized",
+                         "this endpoint needs a key (Authorization: Bearer KEY or X-Api-Key: KEY)");
     if (key == o.api_key) return;
     if (!o.read_key.empty() && key == o.read_key) {
       if (a == Access::kRead) return;
@@ -436,8 +447,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
     throw ServiceError(401, "unauthorized", "wrong key");
   };
 
-  using Handler = std::function<void(const httplib::Request&, httplib::Response&, const Cancelled&,
-                                     const fs::path& tmp)>;
+  using Handler =
+      std::function<void(const httplib::Request&, httplib::Response&, const Cancelled&, const fs::path& tmp)>;
   auto wrap = [&](Route r, Handler h) {
     return [&, r, h](const httplib::Request& req, httplib::Response& res) {
       const auto t0 = std::chrono::steady_clock::now();
@@ -514,7 +525,18 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
             auto s = svc();
             const MemoryHeader& h = s->header();
             send_json(res, 200,
-                      {{"episodes", s->episodes()}, {"latent_dim", h.latent_dim}, {"model", {{"name", h.model_name}, {"fingerprint", h.model_fingerprint}, {"checkpoint", s->model_checkpoint()}}}, {"frames_in", h.frames_in}, {"frames_out", h.frames_out}, {"image_size", h.image_size}, {"index_bytes", s->index_bytes()}, {"max_upload_mb", o.max_upload_mb}, {"max_batch", o.max_batch}});
+                      {{"episodes", s->episodes()},
+                       {"latent_dim", h.latent_dim},
+                       {"model",
+                        {{"name", h.model_name},
+                         {"fingerprint", h.model_fingerprint},
+                         {"checkpoint", s->model_checkpoint()}}},
+                       {"frames_in", h.frames_in},
+                       {"frames_out", h.frames_out},
+                       {"image_size", h.image_size},
+                       {"index_bytes", s->index_bytes()},
+                       {"max_upload_mb", o.max_upload_mb},
+                       {"max_batch", o.max_batch}});
           }));
 
   svr.Post("/v1/recall", wrap({"recall", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
@@ -533,7 +555,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
              send_json(res, 200, j);
            }));
 
-  svr.Post("/v1/recall/batch", wrap({"recall_batch", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
+  svr.Post("/v1/recall/batch",
+           wrap({"recall_batch", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
              auto s = svc();
              std::vector<std::vector<float>> latents;
              RecallParams p;
@@ -555,12 +578,15 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
                for (auto it = a; it != b; ++it) {
                  const fs::path d = tmp / std::to_string(i++);
                  fs::create_directories(d);
-                 latents.push_back(s->encode_upload(Upload::from_bytes(it->second.content, it->second.filename, d), gone));
+                 latents.push_back(
+                     s->encode_upload(Upload::from_bytes(it->second.content, it->second.filename, d), gone));
                }
              }
              if (latents.empty()) throw bad("the batch holds no query");
              if (static_cast<int>(latents.size()) > o.max_batch)
-               throw ServiceError(413, "too_large", "the batch holds " + std::to_string(latents.size()) + " queries; at most " + std::to_string(o.max_batch));
+               throw ServiceError(413, "too_large",
+                                  "the batch holds " + std::to_string(latents.size()) + " queries; at most " +
+                                      std::to_string(o.max_batch));
              json out = json::array();
              for (const auto& r : s->recall_batch(latents, p, gone)) out.push_back(result_json(r, p));
              send_json(res, 200, {{"results", out}});
@@ -579,7 +605,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
             const EpisodePage page = svc()->list(p);
             json a = json::array();
             for (const auto& m : page.episodes) a.push_back(episode_json(m.episode, m.key_frames));
-            send_json(res, 200, {{"total", page.total}, {"offset", p.offset}, {"limit", p.limit}, {"episodes", a}});
+            send_json(res, 200,
+                      {{"total", page.total}, {"offset", p.offset}, {"limit", p.limit}, {"episodes", a}});
           }));
 
   auto id_of = [](const httplib::Request& req) -> int64_t {
@@ -609,7 +636,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
             send_json(res, 200, j);
           }));
 
-  svr.Get(R"(/v1/episodes/(\d+)/frames/(\d+)\.png)", wrap({"episode_frame", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
+  svr.Get(R"(/v1/episodes/(\d+)/frames/(\d+)\.png)",
+          wrap({"episode_frame", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
             Params q(req, {}, nullptr);
             const int64_t id = id_of(req);
             int k = -1;
@@ -618,19 +646,24 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
             } catch (...) {
             }
             auto png = svc()->key_frame_png(id, k);
-            if (!png) throw ServiceError(404, "unknown_frame", "episode " + std::to_string(id) + " has no key frame " + req.matches[2].str());
+            if (!png)
+              throw ServiceError(
+                  404, "unknown_frame",
+                  "episode " + std::to_string(id) + " has no key frame " + req.matches[2].str());
             res.set_header("Cache-Control", "max-age=3600");
             res.set_content(*png, "image/png");
           }));
 
-  svr.Delete(R"(/v1/episodes/(\d+))", wrap({"episode_delete", Access::kWrite}, [&](auto& req, auto& res, auto&, auto&) {
+  svr.Delete(R"(/v1/episodes/(\d+))",
+             wrap({"episode_delete", Access::kWrite}, [&](auto& req, auto& res, auto&, auto&) {
                Params q(req, {}, nullptr);
                const int64_t id = id_of(req);
                if (!svc()->remove(id)) throw unknown(id);
                send_json(res, 200, {{"removed", id}});
              }));
 
-  svr.Post("/v1/episodes", wrap({"memorize", Access::kWrite}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
+  svr.Post("/v1/episodes",
+           wrap({"memorize", Access::kWrite}, [&](auto& req, auto& res, auto& gone, auto& tmp) {
              auto s = svc();
              Params q(req, {"label", "source", "clip_id", "start_s", "end_s", "metadata"}, nullptr);
              std::vector<std::pair<std::string, std::string>> files;  // filename, bytes
@@ -642,7 +675,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
              }
              if (files.empty()) throw bad("no clip: send multipart 'file' parts (or the raw body)");
              if (static_cast<int>(files.size()) > o.max_batch)
-               throw ServiceError(413, "too_large", "at most " + std::to_string(o.max_batch) + " clips per request");
+               throw ServiceError(413, "too_large",
+                                  "at most " + std::to_string(o.max_batch) + " clips per request");
              const auto sources = q.all("source");
              if (!sources.empty() && sources.size() != files.size())
                throw bad("give one 'source' per file (" + std::to_string(files.size()) + "), or none");
@@ -672,7 +706,10 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
              json a = json::array();
              bool any = false;
              for (const auto& it : items) {
-               a.push_back({{"id", it.id}, {"stored", it.stored}, {"source", it.source}, {"url", "/v1/episodes/" + std::to_string(it.id)}});
+               a.push_back({{"id", it.id},
+                            {"stored", it.stored},
+                            {"source", it.source},
+                            {"url", "/v1/episodes/" + std::to_string(it.id)}});
                any = any || it.stored;
              }
              send_json(res, any ? 201 : 200, {{"episodes", a}, {"memory_episodes", s->episodes()}});
@@ -681,7 +718,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
   auto send_frames = [](httplib::Response& res, const EncodedFrames& f) {
     res.set_content(f.bytes, f.content_type.c_str());
   };
-  svr.Post(R"(/v1/episodes/(\d+)/reconstruct)", wrap({"reconstruct", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto&) {
+  svr.Post(R"(/v1/episodes/(\d+)/reconstruct)",
+           wrap({"reconstruct", Access::kRead}, [&](auto& req, auto& res, auto& gone, auto&) {
              Params q(req, {"format"}, nullptr);
              send_frames(res, svc()->reconstruct(id_of(req), q.one("format").value_or("png"), gone));
            }));
@@ -710,48 +748,53 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
              send_json(res, 200, j);
            }));
 
-  svr.Get("/v1/events", wrap({"events", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
-            Params q(req, {"after"}, nullptr);
-            auto s = svc();
-            if (event_streams.fetch_add(1) >= o.max_event_streams) {
-              --event_streams;
-              throw ServiceError(503, "too_many_streams", "at most " + std::to_string(o.max_event_streams) + " event streams at once");
-            }
-            int64_t after = q.integer("after", -1, -1, INT64_MAX);
-            if (after < 0) s->wait_events(INT64_MAX, 0, &after);  // only what happens from now on
-            res.set_header("Cache-Control", "no-cache");
-            res.set_chunked_content_provider(
-                "text/event-stream",
-                [s, after](size_t, httplib::DataSink& sink) mutable {
-                  int64_t last = after;
-                  const std::string hello = ": episodic events\n\n";
-                  if (!sink.write(hello.data(), hello.size())) return false;
-                  while (sink.is_writable()) {
-                    auto ev = s->wait_events(last, 1000, &last);
-                    std::string out;
-                    for (const auto& e : ev) {
-                      const json d = {{"seq", e.seq}, {"type", e.type}, {"ids", e.ids}, {"episodes", e.episodes}};
-                      out += "id: " + std::to_string(e.seq) + "\nevent: " + e.type + "\ndata: " + d.dump() + "\n\n";
-                    }
-                    if (out.empty()) out = ": keep-alive\n\n";
-                    if (!sink.write(out.data(), out.size())) return false;
-                  }
-                  return false;
-                },
-                [&event_streams](bool) { --event_streams; });
-          }));
+  svr.Get(
+      "/v1/events", wrap({"events", Access::kRead}, [&](auto& req, auto& res, auto&, auto&) {
+        Params q(req, {"after"}, nullptr);
+        auto s = svc();
+        if (event_streams.fetch_add(1) >= o.max_event_streams) {
+          --event_streams;
+          throw ServiceError(503, "too_many_streams",
+                             "at most " + std::to_string(o.max_event_streams) + " event streams at once");
+        }
+        int64_t after = q.integer("after", -1, -1, INT64_MAX);
+        if (after < 0) s->wait_events(INT64_MAX, 0, &after);  // only what happens from now on
+        res.set_header("Cache-Control", "no-cache");
+        res.set_chunked_content_provider(
+            "text/event-stream",
+            [s, after](size_t, httplib::DataSink& sink) mutable {
+              int64_t last = after;
+              const std::string hello = ": episodic events\n\n";
+              if (!sink.write(hello.data(), hello.size())) return false;
+              while (sink.is_writable()) {
+                auto ev = s->wait_events(last, 1000, &last);
+                std::string out;
+                for (const auto& e : ev) {
+                  const json d = {{"seq", e.seq}, {"type", e.type}, {"ids", e.ids}, {"episodes", e.episodes}};
+                  out += "id: " + std::to_string(e.seq) + "\nevent: " + e.type + "\ndata: " + d.dump() +
+                         "\n\n";
+                }
+                if (out.empty()) out = ": keep-alive\n\n";
+                if (!sink.write(out.data(), out.size())) return false;
+              }
+              return false;
+            },
+            [&event_streams](bool) { --event_streams; });
+      }));
 
-  svr.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req,
-                                                                httplib::Response& res) {
-    if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
-    std::string code = "error", msg = "error";
-    if (res.status == 404) code = "not_found", msg = "no endpoint " + req.method + " " + req.path;
-    if (res.status == 413) code = "too_large", msg = "the request body is over the upload limit (--max-upload-mb)";
-    if (res.status == 400) code = "bad_request", msg = "malformed HTTP request";
-    if (res.status == 405) code = "method_not_allowed", msg = "method " + req.method + " not allowed here";
-    send_error(res, res.status, code, msg);
-    return httplib::Server::HandlerResponse::Handled;
-  }));
+  svr.set_error_handler(
+      httplib::Server::HandlerWithResponse([](const httplib::Request& req, httplib::Response& res) {
+        if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
+        std::string code = "error", msg = "error";
+        if (res.status == 404) code = "not_found", msg = "no endpoint " + req.method + " " + req.path;
+        if (res.status == 413)
+          code = "too_large", msg = "the request body is over the upload limit (--max-upload-mb)";
+        if (res.status == 400) code = "bad_request", msg = "malformed HTTP request";
+        if (res.status == 405)
+          code = "method_not_allowed", msg = "method " + req.method + " not allowed here";
+        send_error(res, res.status, code, msg);
+        return httplib::Server::HandlerResponse::Handled;
+      }));
   svr.set_exception_handler([](const httplib::Request&, httplib::Response& res, std::exception_ptr ep) {
     std::string m = "internal error";
     try {
@@ -763,8 +806,11 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
     send_error(res, 500, "internal", m);
   });
 
-  const int port = o.port == 0 ? svr.bind_to_any_port(o.host) : (svr.bind_to_port(o.host, o.port) ? o.port : -1);
-  if (port < 0) throw Error("cannot listen on " + o.host + ":" + std::to_string(o.port) + " (in use, or no such address)");
+  const int port = o.port == 0 ? svr.bind_to_any_port(o.host)
+                               : (svr.bind_to_port(o.host, o.port) ? o.port : -1);
+  if (port < 0)
+    throw Error("cannot listen on " + o.host + ":" + std::to_string(o.port) +
+                " (in use, or no such address)");
   // cpp-httplib 0.11 listens with a backlog of 5 and has no setting for it;
   // listen() again on the bound socket sets ours (Linux updates the backlog).
   if (const int lfd = find_listening_socket(port); lfd < 0 || ::listen(lfd, o.listen_backlog) != 0)

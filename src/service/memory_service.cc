@@ -84,9 +84,9 @@ struct Snapshot {
         x.data = table.data;
         if (spec.kind == PcaSpec::kPlain) {
           if (n < 2)
-            throw ServiceError(400, "bad_parameter",
-                               "pca " + spec.name() + " needs at least 2 episodes; the memory holds " +
-                                   std::to_string(n));
+            throw ServiceError(
+                400, "bad_parameter",
+                "pca " + spec.name() + " needs at least 2 episodes; the memory holds " + std::to_string(n));
           s->pca = Pca::fit(x, spec.components);
         } else {
           std::map<std::string, int> classes;
@@ -299,12 +299,11 @@ struct MemoryService::Impl {
       s->stamp = poll_store->content_stamp();
       s->episodes = poll_store->list();
       s->table = poll_store->latents();
-      bool same = poll_store->content_stamp() == s->stamp &&
-                  s->episodes.size() == s->table.ids.size();
-      for (size_t i = 0; same && i < s->episodes.size(); ++i)
-        same = s->episodes[i].id == s->table.ids[i];
+      bool same = poll_store->content_stamp() == s->stamp && s->episodes.size() == s->table.ids.size();
+      for (size_t i = 0; same && i < s->episodes.size(); ++i) same = s->episodes[i].id == s->table.ids[i];
       if (!same) {
-        if (attempt > 20) throw Error("memory '" + redact_locator(db.string()) + "' keeps changing while it is read");
+        if (attempt > 20)
+          throw Error("memory '" + redact_locator(db.string()) + "' keeps changing while it is read");
         continue;  // a writer committed between the reads: read again
       }
       s->index_rows();
@@ -345,7 +344,7 @@ struct MemoryService::Impl {
     added.erase(std::unique(added.begin(), added.end()), added.end());
     for (int64_t id : added) {
       auto e = poll_store->get(id, false);
-      if (!e || removed.count(id)) continue;                                   // removed again later in the log
+      if (!e || removed.count(id)) continue;  // removed again later in the log
       if (!s->episodes.empty() && id < s->episodes.back().id) return nullptr;  // out of order: reload
       s->table.ids.push_back(id);
       s->table.labels.push_back(e->label);
@@ -440,8 +439,8 @@ struct MemoryService::Impl {
     const int64_t n = sr.index->size();
     if (n == 0) return res;
     std::vector<float> q = sr.pca ? sr.pca->transform(latent) : latent;
-    const bool filtered = !p.label.empty() || !p.source_prefix.empty() || !p.robot.empty() || !p.since.empty() ||
-                          !p.until.empty() || p.group_by_source;
+    const bool filtered = !p.label.empty() || !p.source_prefix.empty() || !p.robot.empty() ||
+                          !p.since.empty() || !p.until.empty() || p.group_by_source;
     const int64_t want = p.offset + p.top;
     int64_t k = std::min(n, filtered ? std::max<int64_t>(want * 4, 64) : want);
     const bool cosine = sr.index->metric() == Metric::kCosine;
@@ -518,9 +517,10 @@ struct MemoryService::Impl {
       out.content_type = "image/png";
       out.bytes = encode_png(strip);
     } else if (format == "webm") {
-      TempDir dir(opt.temp_dir / ("video-" + hex64(fnv1a64(&c, sizeof c) ^
-                                                   static_cast<uint64_t>(
-                                                       std::chrono::steady_clock::now().time_since_epoch().count()))));
+      TempDir dir(opt.temp_dir /
+                  ("video-" + hex64(fnv1a64(&c, sizeof c) ^
+                                    static_cast<uint64_t>(
+                                        std::chrono::steady_clock::now().time_since_epoch().count()))));
       const fs::path f = dir.path() / "frames.webm";
       VideoWriteOptions vo;
       vo.fps = 4.0;
@@ -538,8 +538,9 @@ struct MemoryService::Impl {
     if (u.kind == Upload::kFrames) {
       const fs::path dest = uploads / ("frames-" + u.hash);
       if (!fs::exists(dest)) {
-        const fs::path tmp = uploads / (".tmp-frames-" + u.hash + "-" +
-                                        std::to_string(std::hash<std::thread::id>()(std::this_thread::get_id())));
+        const fs::path tmp = uploads /
+                             (".tmp-frames-" + u.hash + "-" +
+                              std::to_string(std::hash<std::thread::id>()(std::this_thread::get_id())));
         fs::remove_all(tmp);
         fs::create_directories(tmp);
         for (const auto& f : fs::directory_iterator(u.path))
@@ -572,7 +573,8 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
   std::error_code ec;
   const MemoryLocator where = parse_memory_locator(d.db.string());
   if (where.is_file() && !fs::exists(d.db, ec))
-    throw Error("memory '" + redact_locator(d.db.string()) + "' does not exist (episodic memorize creates it)");
+    throw Error("memory '" + redact_locator(d.db.string()) +
+                "' does not exist (episodic memorize creates it)");
   {
     std::unique_ptr<MemoryStore> st;
     MemoryStore::Options so;
@@ -602,8 +604,8 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
     if (ckpt.empty())
       throw Error("memory '" + redact_locator(d.db.string()) + "' records no checkpoint; pass --model");
     if (!fs::exists(ckpt, ec))
-      throw Error("memory '" + redact_locator(d.db.string()) + "' was built with checkpoint " + ckpt.string() +
-                  " (fingerprint " + d.header.model_fingerprint +
+      throw Error("memory '" + redact_locator(d.db.string()) + "' was built with checkpoint " +
+                  ckpt.string() + " (fingerprint " + d.header.model_fingerprint +
                   "), which no longer exists; pass --model with that model");
   }
   EpisodeEncoder first = EpisodeEncoder::load(ckpt);
@@ -641,7 +643,8 @@ std::unique_ptr<MemoryService> MemoryService::open(const ServiceOptions& options
         last = std::chrono::steady_clock::now();
         p->refresh();
       } catch (const MemoryUnavailable&) {
-        pause = std::min(std::max(pause * 2, std::chrono::milliseconds(100)), std::chrono::milliseconds(1000));
+        pause = std::min(std::max(pause * 2, std::chrono::milliseconds(100)),
+                         std::chrono::milliseconds(1000));
       } catch (const std::exception& e) {
         std::fprintf(stderr, "episodic serve: cannot reload the memory: %s\n", e.what());
       }
@@ -796,7 +799,8 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
   }
   check(cancelled);  // last point to stop: from here the batch is committed whole
   if (d.read_only)
-    throw ServiceError(409, "read_only", "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+    throw ServiceError(409, "read_only",
+                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
     auto writer = d.store.acquire();
@@ -837,7 +841,8 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
 bool MemoryService::remove(int64_t id) {
   Impl& d = *impl_;
   if (d.read_only)
-    throw ServiceError(409, "read_only", "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+    throw ServiceError(409, "read_only",
+                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
   bool ok;
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
@@ -849,8 +854,7 @@ bool MemoryService::remove(int64_t id) {
   return ok;
 }
 
-EncodedFrames MemoryService::reconstruct(int64_t id, const std::string& format,
-                                         const Cancelled& cancelled) {
+EncodedFrames MemoryService::reconstruct(int64_t id, const std::string& format, const Cancelled& cancelled) {
   const auto latent = impl_->latent_of(id);
   auto enc = impl_->encoders->acquire(cancelled);
   check(cancelled);
@@ -876,11 +880,9 @@ EncodedFrames MemoryService::predict(std::optional<int64_t> id, const Upload* up
   return impl_->encode_frames(c, format);
 }
 
-std::vector<MemoryEvent> MemoryService::wait_events(int64_t after, int timeout_ms,
-                                                    int64_t* last_seq) const {
+std::vector<MemoryEvent> MemoryService::wait_events(int64_t after, int timeout_ms, int64_t* last_seq) const {
   std::unique_lock<std::mutex> lk(impl_->ev_mu);
-  impl_->ev_cv.wait_for(lk, std::chrono::milliseconds(timeout_ms),
-                        [&] { return impl_->ev_seq > after; });
+  impl_->ev_cv.wait_for(lk, std::chrono::milliseconds(timeout_ms), [&] { return impl_->ev_seq > after; });
   std::vector<MemoryEvent> out;
   for (const auto& e : impl_->events)
     if (e.seq > after) out.push_back(e);
@@ -928,7 +930,8 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
   req.scene = scene;
   if (p.object) req.object = cv::Point2d((*p.object)[0], (*p.object)[1]);
   if (p.object_box)
-    req.object_box = cv::Rect2d((*p.object_box)[0], (*p.object_box)[1], (*p.object_box)[2], (*p.object_box)[3]);
+    req.object_box = cv::Rect2d((*p.object_box)[0], (*p.object_box)[1], (*p.object_box)[2],
+                                (*p.object_box)[3]);
   robot::ActResult r;
   try {
     r = robot::act(req);
@@ -937,7 +940,8 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
   } catch (const Error& e) {
     std::string msg = e.what();
     for (size_t at; (at = msg.find(scene_upload.path.string())) != std::string::npos;)
-      msg.replace(at, scene_upload.path.string().size(), scene_upload.filename.empty() ? "scene" : scene_upload.filename);
+      msg.replace(at, scene_upload.path.string().size(),
+                  scene_upload.filename.empty() ? "scene" : scene_upload.filename);
     throw ServiceError(422, "act_failed", msg);
   }
   if (!segmented) {

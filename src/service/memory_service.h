@@ -197,8 +197,7 @@ class MemoryService {
   RecallResult recall_latent(const std::vector<float>& latent, const RecallParams& p,
                              const Cancelled& cancelled);
   /// A clip, frames archive or still image (422 when it cannot be read).
-  RecallResult recall_upload(const Upload& upload, const RecallParams& p,
-                             const Cancelled& cancelled);
+  RecallResult recall_upload(const Upload& upload, const RecallParams& p, const Cancelled& cancelled);
   /// Encodes an upload into its latent [latent_dim] (the query frames).
   std::vector<float> encode_upload(const Upload& upload, const Cancelled& cancelled);
   /// Several latents ([n][latent_dim]) against one snapshot.
@@ -216,8 +215,7 @@ class MemoryService {
   /// Encodes every upload (ServiceError 422 naming the upload that cannot be
   /// read, nothing stored then), stores the new ones in one transaction and
   /// returns one item per upload, in order.
-  std::vector<MemorizeItem> memorize(const std::vector<NewUpload>& uploads,
-                                     const Cancelled& cancelled);
+  std::vector<MemorizeItem> memorize(const std::vector<NewUpload>& uploads, const Cancelled& cancelled);
   /// False when the id is unknown.
   bool remove(int64_t id);
 
@@ -225,8 +223,8 @@ class MemoryService {
   /// one picture; "webm": a video). 404 for an unknown id.
   EncodedFrames reconstruct(int64_t id, const std::string& format, const Cancelled& cancelled);
   /// Prediction of the frames after a stored episode (id) or an upload.
-  EncodedFrames predict(std::optional<int64_t> id, const Upload* upload,
-                        const std::string& format, const Cancelled& cancelled);
+  EncodedFrames predict(std::optional<int64_t> id, const Upload* upload, const std::string& format,
+                        const Cancelled& cancelled);
 
   /// `episodic act` on a scene picture: recall, extract, adapt. Returns the
   /// plan JSON as the command writes it plus "picture" (data:image/png;base64).

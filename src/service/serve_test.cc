@@ -169,7 +169,8 @@ TEST_F(Serve, RecallByLatentClipImageAndFrames) {
   auto png = c.Get(j["matches"][0]["key_frames"][0].get<std::string>());
   ASSERT_EQ(png->status, 200);
   EXPECT_EQ(png->body.substr(1, 3), "PNG");
-  EXPECT_FALSE(cv::imdecode(std::vector<uchar>(png->body.begin(), png->body.end()), cv::IMREAD_COLOR).empty());
+  EXPECT_FALSE(
+      cv::imdecode(std::vector<uchar>(png->body.begin(), png->body.end()), cv::IMREAD_COLOR).empty());
 
   // Paging: offset 1 top 2 is ranks 2..3 of top 3.
   json q2 = q;
@@ -420,7 +421,8 @@ TEST_F(Serve, ActDrawsTheRecalledMotionOnAScene) {
   EXPECT_EQ(j["scene"]["width"], 32);
   EXPECT_EQ(j["picture"].get<std::string>().rfind("data:image/png;base64,", 0), 0u);
   // A given object point; bad inputs.
-  auto given = c.Post("/v1/act?object=10,12", httplib::MultipartFormDataItems{{"file", scene, "scene.png", ""}});
+  auto given = c.Post("/v1/act?object=10,12",
+                      httplib::MultipartFormDataItems{{"file", scene, "scene.png", ""}});
   ASSERT_EQ(given->status, 200) << given->body;
   EXPECT_EQ(body(given)["scene"]["object"]["from"], "given");
   EXPECT_EQ(c.Post("/v1/act?object=1", scene, "image/png")->status, 400);
@@ -435,8 +437,8 @@ TEST_F(Serve, SeesAnotherProcessMemoriseWithinASecond) {
   // Another process adds a clip under a new source (a copy of a stored one).
   const fs::path extra = root / "outside-clip.webm";
   fs::copy_file(videos[0], extra, fs::copy_options::overwrite_existing);
-  const pid_t p = spawn({"memorize", "--model", model.string(), "--memory", mdb.string(),
-                         extra.string(), "--label", "from outside"},
+  const pid_t p = spawn({"memorize", "--model", model.string(), "--memory", mdb.string(), extra.string(),
+                         "--label", "from outside"},
                         root / "outside-memorize.log");
   int st = 0;
   waitpid(p, &st, 0);
@@ -602,7 +604,8 @@ TEST_F(Serve, PostgresMemoryRestartsAndCrashesUnderTheServer) {
   EXPECT_NE(log.find("episodic serve: lost the connection to memory"), std::string::npos) << log;
   EXPECT_NE(log.find("episodic serve: reconnected to memory"), std::string::npos) << log;
   EXPECT_EQ(log.find(secret), std::string::npos) << log;
-  for (size_t at = log.find("episodic serve: "); at != std::string::npos; at = log.find("episodic serve: ", at + 1))
+  for (size_t at = log.find("episodic serve: "); at != std::string::npos;
+       at = log.find("episodic serve: ", at + 1))
     std::printf("  %s\n", log.substr(at, log.find('\n', at) - at).c_str());
 }
 
@@ -638,7 +641,8 @@ TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
   EXPECT_EQ(MemoryStore::open(mdb, {true, 30000}).integrity_check(), "ok");
   Server again(mdb, root / "kill-again.log");
   auto c = again.client();
-  for (int64_t id : acked) EXPECT_EQ(c.Get(("/v1/episodes/" + std::to_string(id)).c_str())->status, 200) << id;
+  for (int64_t id : acked)
+    EXPECT_EQ(c.Get(("/v1/episodes/" + std::to_string(id)).c_str())->status, 200) << id;
   EXPECT_GE(body(c.Get("/ready"))["episodes"].get<int64_t>(), clips + static_cast<int64_t>(acked.size()));
 }
 
@@ -683,16 +687,27 @@ TEST_F(Serve, FuzzedRequestsLeaveTheServerUpAndTheMemoryUnchanged) {
     for (auto& ch : b) ch = static_cast<char>(rng());
     return b;
   };
-  const std::vector<std::string> methods = {"GET", "POST", "DELETE", "PUT", "PATCH", "OPTIONS", "HEAD", "BREW"};
-  const std::vector<std::string> paths = {"/v1/recall", "/v1/recall/batch", "/v1/episodes", "/v1/episodes/1",
-                                          "/v1/episodes/1/frames/0.png", "/v1/episodes/abc", "/v1/predict",
-                                          "/v1/act", "/v1/episodes/1/reconstruct", "/metrics", "/%00%ff",
-                                          "/v1/recall?top=-1&pca=class-mean:0", "/v1/episodes?limit=99999999999999999999",
+  const std::vector<std::string> methods = {"GET",   "POST",    "DELETE", "PUT",
+                                            "PATCH", "OPTIONS", "HEAD",   "BREW"};
+  const std::vector<std::string> paths = {"/v1/recall",
+                                          "/v1/recall/batch",
+                                          "/v1/episodes",
+                                          "/v1/episodes/1",
+                                          "/v1/episodes/1/frames/0.png",
+                                          "/v1/episodes/abc",
+                                          "/v1/predict",
+                                          "/v1/act",
+                                          "/v1/episodes/1/reconstruct",
+                                          "/metrics",
+                                          "/%00%ff",
+                                          "/v1/recall?top=-1&pca=class-mean:0",
+                                          "/v1/episodes?limit=99999999999999999999",
                                           "/" + std::string(3000, 'a')};
   const std::vector<std::string> keys = {"", "Authorization: Bearer r\r\n", "X-Api-Key: wrong\r\n",
                                          "Authorization: Bearer\r\n"};
-  const std::vector<std::string> types = {"application/json", "multipart/form-data; boundary=xyz",
-                                          "multipart/form-data", "video/webm", "image/png", "text/plain"};
+  const std::vector<std::string> types = {"application/json",    "multipart/form-data; boundary=xyz",
+                                          "multipart/form-data", "video/webm",
+                                          "image/png",           "text/plain"};
   const std::string video = read_file(videos[0]);
   int answered = 0, well_formed = 0, well_formed_answered = 0;
   const int kRequests = 2500;
@@ -702,7 +717,10 @@ TEST_F(Serve, FuzzedRequestsLeaveTheServerUpAndTheMemoryUnchanged) {
       case 0: b = noise(rng() % 300); break;
       case 1: b = "{\"latent\": [" + std::to_string(rng()) + ", \"x\"], \"top\": {}}"; break;
       case 2: b = video.substr(0, rng() % video.size()); break;
-      case 3: b = "--xyz\r\nContent-Disposition: form-data; name=\"file\"; filename=\"a\"\r\n\r\n" + noise(rng() % 200); break;
+      case 3:
+        b = "--xyz\r\nContent-Disposition: form-data; name=\"file\"; filename=\"a\"\r\n\r\n" +
+            noise(rng() % 200);
+        break;
       case 4: b = std::string("\x89PNG\r\n\x1a\n", 8) + noise(rng() % 100); break;
       default: b = "";
     }
@@ -730,7 +748,8 @@ TEST_F(Serve, FuzzedRequestsLeaveTheServerUpAndTheMemoryUnchanged) {
   // Every request with a right length is answered (others may be dropped).
   EXPECT_EQ(well_formed_answered, well_formed);
   EXPECT_GT(well_formed, kRequests / 4);
-  std::printf("fuzz: %d requests, %d answered, %d well-formed all answered\n", kRequests, answered, well_formed);
+  std::printf("fuzz: %d requests, %d answered, %d well-formed all answered\n", kRequests, answered,
+              well_formed);
   auto c = s.client();
   auto h = c.Get("/health");
   ASSERT_TRUE(h);
@@ -750,8 +769,9 @@ TEST_F(Serve, ARequestWhoseClientLeavesStops) {
     b += "--" + boundary + "\r\nContent-Disposition: form-data; name=\"file\"; filename=\"c" +
          std::to_string(i) + ".webm\"\r\nContent-Type: video/webm\r\n\r\n" + v + "\r\n";
   b += "--" + boundary + "--\r\n";
-  const std::string req = "POST /v1/recall/batch HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=" +
-                          boundary + "\r\nContent-Length: " + std::to_string(b.size()) + "\r\n\r\n" + b;
+  const std::string req =
+      "POST /v1/recall/batch HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=" +
+      boundary + "\r\nContent-Length: " + std::to_string(b.size()) + "\r\n\r\n" + b;
   const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
   sockaddr_in a{};
   a.sin_family = AF_INET;

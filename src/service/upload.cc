@@ -75,8 +75,7 @@ void extract_frames(const std::string& bytes, const std::string& what, const fs:
     const int r = archive_read_next_header(ar.a, &e);
     if (r == ARCHIVE_EOF) break;
     if (r != ARCHIVE_OK && r != ARCHIVE_WARN)
-      throw ServiceError(422, "unreadable_upload",
-                         what + ": corrupt archive: " + archive_error_string(ar.a));
+      throw ServiceError(422, "unreadable_upload", what + ": corrupt archive: " + archive_error_string(ar.a));
     if (archive_entry_filetype(e) != AE_IFREG) continue;
     const char* raw = archive_entry_pathname(e);
     const std::string base = raw ? fs::path(raw).filename().string() : "";
@@ -87,28 +86,26 @@ void extract_frames(const std::string& bytes, const std::string& what, const fs:
       const la_ssize_t n = archive_read_data(ar.a, buf, sizeof buf);
       if (n < 0)
         throw ServiceError(422, "unreadable_upload",
-                           what + ": corrupt archive member '" + base + "': " +
-                               archive_error_string(ar.a));
+                           what + ": corrupt archive member '" + base + "': " + archive_error_string(ar.a));
       if (n == 0) break;
       total += n;
       if (total > max_bytes)
         throw ServiceError(413, "too_large",
-                           what + ": archive expands past " + std::to_string(max_bytes >> 20) +
-                               " MiB");
+                           what + ": archive expands past " + std::to_string(max_bytes >> 20) + " MiB");
       data.append(buf, static_cast<size_t>(n));
     }
-    std::ofstream(folder / base, std::ios::binary).write(data.data(), static_cast<std::streamsize>(data.size()));
+    std::ofstream(folder / base, std::ios::binary)
+        .write(data.data(), static_cast<std::streamsize>(data.size()));
     ++frames;
   }
   if (frames == 0)
-    throw ServiceError(422, "unreadable_upload",
-                       what + ": the archive holds no jpg, png or bmp frame");
+    throw ServiceError(422, "unreadable_upload", what + ": the archive holds no jpg, png or bmp frame");
 }
 
 }  // namespace
 
-Upload Upload::from_bytes(const std::string& bytes, const std::string& filename,
-                          const fs::path& dir, int64_t max_archive_bytes) {
+Upload Upload::from_bytes(const std::string& bytes, const std::string& filename, const fs::path& dir,
+                          int64_t max_archive_bytes) {
   Upload u;
   u.filename = filename;
   u.bytes = static_cast<int64_t>(bytes.size());

@@ -37,9 +37,7 @@ class TempDir {
 };
 
 struct Upload {
-  enum Kind { kVideo,
-              kImage,
-              kFrames } kind = kVideo;
+  enum Kind { kVideo, kImage, kFrames } kind = kVideo;
   /// The file (video, image) or folder (frames) to read.
   std::filesystem::path path;
   /// The name the client gave (for messages and clip ids), may be empty.
@@ -52,8 +50,7 @@ struct Upload {
 
   /// Writes `bytes` under `dir` (which must exist) and classifies them.
   static Upload from_bytes(const std::string& bytes, const std::string& filename,
-                           const std::filesystem::path& dir,
-                           int64_t max_archive_bytes = int64_t{1} << 30);
+                           const std::filesystem::path& dir, int64_t max_archive_bytes = int64_t{1} << 30);
   /// "video", "image" or "frames".
   std::string kind_name() const;
 };

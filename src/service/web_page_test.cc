@@ -57,7 +57,8 @@ TEST(WebPage, RecallThroughThePageInHeadlessChromium) {
   mo.progress = false;
   memorize({o.out}, enc, root / "memory.db", mo);
   std::vector<fs::path> videos;
-  for (const auto& f : fs::directory_iterator(o.out / "20bn-something-something-v2")) videos.push_back(f.path());
+  for (const auto& f : fs::directory_iterator(o.out / "20bn-something-something-v2"))
+    videos.push_back(f.path());
   std::sort(videos.begin(), videos.end());
   // The scene: the first frame of a stored clip (its object stands out).
   const auto seq = read_all_frames(videos.at(0));
@@ -66,13 +67,12 @@ TEST(WebPage, RecallThroughThePageInHeadlessChromium) {
 
   testing::Server s(root / "memory.db", root / "serve.log");
   const fs::path shot = fs::absolute("page-after-recall.png");
-  const std::string cmd = "cd " + web.string() + " && node page_test.js http://127.0.0.1:" +
-                          std::to_string(s.port) + "/ " + videos.at(0).string() + " " + shot.string() +
-                          " " + scene.string();
+  const std::string cmd = "cd " + web.string() +
+                          " && node page_test.js http://127.0.0.1:" + std::to_string(s.port) + "/ " +
+                          videos.at(0).string() + " " + shot.string() + " " + scene.string();
   const std::string out = run("timeout 120 sh -c '" + cmd + "'", &code);
   std::printf("%s", out.c_str());
-  EXPECT_EQ(code, 0) << out << "\nserver log:\n"
-                     << read_file(s.log);
+  EXPECT_EQ(code, 0) << out << "\nserver log:\n" << read_file(s.log);
   EXPECT_NE(out.find("page test: ok"), std::string::npos);
   EXPECT_TRUE(fs::exists(shot));
   std::error_code ec;

@@ -27,9 +27,7 @@ enum class Overflow {
   kDropOldest,  ///< push drops the oldest item and counts it
 };
 
-enum class PopResult { kItem,
-                       kTimeout,
-                       kClosed };
+enum class PopResult { kItem, kTimeout, kClosed };
 
 template <class T>
 class BoundedQueue {

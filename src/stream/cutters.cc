@@ -30,7 +30,8 @@ SurpriseCutter::SurpriseCutter(const SurpriseOptions& opt, double start_s) : opt
   if (!(opt.min_episode_s > 0) || !(opt.max_episode_s > 0) || opt.min_episode_s > opt.max_episode_s)
     throw Error("surprise cutting needs 0 < min episode length <= max episode length, got " +
                 std::to_string(opt.min_episode_s) + " and " + std::to_string(opt.max_episode_s) + " s");
-  if (opt.merge_s < 0 || !(opt.baseline_s > 0)) throw Error("surprise cutting: merge and baseline must be >= 0 and > 0 s");
+  if (opt.merge_s < 0 || !(opt.baseline_s > 0))
+    throw Error("surprise cutting: merge and baseline must be >= 0 and > 0 s");
 }
 
 bool SurpriseCutter::is_peak(size_t i) const {

@@ -48,10 +48,8 @@ int camera_index(const std::string& s) {
 void fit_rgb(const cv::Mat& bgr, const StreamOptions& o, uint8_t* dst) {
   const cv::Mat fitted = fit_frame(bgr, o.width, o.height, o.center_crop);
   cv::Mat out(o.height, o.width, CV_8UC3, dst);
-  if (fitted.channels() == 1)
-    cv::cvtColor(fitted, out, cv::COLOR_GRAY2RGB);
-  else
-    cv::cvtColor(fitted, out, cv::COLOR_BGR2RGB);
+  if (fitted.channels() == 1) cv::cvtColor(fitted, out, cv::COLOR_GRAY2RGB);
+  else cv::cvtColor(fitted, out, cv::COLOR_BGR2RGB);
 }
 
 }  // namespace
@@ -80,7 +78,8 @@ struct FrameSource::Impl {
     try {
       if (kind == SourceKind::kCamera) return cap.open(camera_index(source), cv::CAP_V4L2) && cap.isOpened();
       if (live) {
-        const std::vector<int> params = {cv::CAP_PROP_OPEN_TIMEOUT_MSEC, 5000, cv::CAP_PROP_READ_TIMEOUT_MSEC, 5000};
+        const std::vector<int> params = {cv::CAP_PROP_OPEN_TIMEOUT_MSEC, 5000, cv::CAP_PROP_READ_TIMEOUT_MSEC,
+                                         5000};
         return cap.open(source, cv::CAP_FFMPEG, params) && cap.isOpened();
       }
       return cap.open(source, cv::CAP_FFMPEG) && cap.isOpened();
@@ -101,7 +100,8 @@ struct FrameSource::Impl {
     while (!stopping.load()) {
       if (open_capture()) return true;
       if (Clock::now() >= deadline) return false;
-      if (!sleep_for(std::min(backoff, std::chrono::duration<double>(deadline - Clock::now()).count()))) return false;
+      if (!sleep_for(std::min(backoff, std::chrono::duration<double>(deadline - Clock::now()).count())))
+        return false;
       backoff = std::min(2 * backoff, opt.backoff_max_s);
     }
     return false;
@@ -192,12 +192,9 @@ struct FrameSource::Impl {
   }
   void run() {
     try {
-      if (kind == SourceKind::kFolder)
-        read_folder();
-      else if (live)
-        read_live();
-      else
-        read_file();
+      if (kind == SourceKind::kFolder) read_folder();
+      else if (live) read_live();
+      else read_file();
     } catch (const std::exception& e) {
       fail(e.what());
     }
@@ -215,10 +212,12 @@ SourceKind FrameSource::classify(const std::string& s) {
   return SourceKind::kFile;
 }
 
-FrameSource::FrameSource(const std::string& source, const StreamOptions& opt) : impl_(std::make_unique<Impl>()) {
+FrameSource::FrameSource(const std::string& source, const StreamOptions& opt)
+    : impl_(std::make_unique<Impl>()) {
   Impl& m = *impl_;
   if (opt.width < 1 || opt.height < 1)
-    throw Error("stream frames need a positive size, got " + std::to_string(opt.width) + "x" + std::to_string(opt.height));
+    throw Error("stream frames need a positive size, got " + std::to_string(opt.width) + "x" +
+                std::to_string(opt.height));
   m.source = source;
   m.opt = opt;
   m.kind = classify(source);

@@ -43,10 +43,7 @@
 
 namespace episodic {
 
-enum class SourceKind { kFile,
-                        kFolder,
-                        kCamera,
-                        kStream };
+enum class SourceKind { kFile, kFolder, kCamera, kStream };
 
 /// "file", "folder", "camera", "stream".
 const char* source_kind_name(SourceKind k);
@@ -80,9 +77,7 @@ struct StreamStats {
 
 class FrameSource {
  public:
-  enum class Next { kFrame,
-                    kTimeout,
-                    kEnd };
+  enum class Next { kFrame, kTimeout, kEnd };
 
   static SourceKind classify(const std::string& source);
 

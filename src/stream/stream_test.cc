@@ -174,7 +174,8 @@ TEST(WindowCutter, WindowsEveryStrideOnceComplete) {
 }
 
 // A noisy flat surprise with peaks at known times.
-std::vector<std::pair<double, double>> signal(const std::vector<std::pair<double, double>>& peaks, double end) {
+std::vector<std::pair<double, double>> signal(const std::vector<std::pair<double, double>>& peaks,
+                                              double end) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> noise(0.009, 0.011);
   std::vector<std::pair<double, double>> s;
@@ -222,7 +223,8 @@ TEST(SurpriseCutter, MinimumLengthMergeAndMaximumLength) {
   ASSERT_GE(c.cuts().size(), 2u);
   EXPECT_DOUBLE_EQ(c.cuts()[0], 4.5);
   for (size_t i = 0; i < segs.size(); ++i) {
-    if (i + 1 < segs.size()) EXPECT_GE(segs[i].end_s - segs[i].start_s, o.min_episode_s - 1e-9);  // the last ends with the stream
+    if (i + 1 < segs.size())
+      EXPECT_GE(segs[i].end_s - segs[i].start_s, o.min_episode_s - 1e-9);  // the last ends with the stream
     EXPECT_LE(segs[i].end_s - segs[i].start_s, o.max_episode_s + 1e-9);
   }
   EXPECT_DOUBLE_EQ(segs.back().end_s, 16.0);
@@ -270,7 +272,8 @@ TEST(SynthLong, VideoAndBoundariesAgree) {
   const Clip all = to_clip(read_all_frames(s.videos[0], ro));
   EXPECT_EQ(all.frames, clips.back().end_frame);
   EXPECT_EQ(load_truth_folder(tmp.path).count("long-000"), 1u);
-  std::ofstream(tmp.path / "bad.csv") << "clip,class_index,label,start_s,end_s,start_frame,end_frame\nx,1,nolabel\n";
+  std::ofstream(tmp.path / "bad.csv")
+      << "clip,class_index,label,start_s,end_s,start_frame,end_frame\nx,1,nolabel\n";
   EXPECT_THROW(read_synth_long_csv(tmp.path / "bad.csv"), Error);
 }
 

@@ -30,7 +30,8 @@ std::vector<double> prediction_errors(EpisodeEncoder& encoder, const std::vector
   torch::NoGradGuard no_grad;
   CompositeModel& m = encoder.model();
   torch::Tensor pred = m->decode_prediction(m->encode(torch::stack(in)));
-  torch::Tensor mse = (pred.to(torch::kCPU, torch::kFloat32) - torch::stack(future)).pow(2).flatten(1).mean(1);
+  torch::Tensor mse =
+      (pred.to(torch::kCPU, torch::kFloat32) - torch::stack(future)).pow(2).flatten(1).mean(1);
   std::vector<double> out;
   for (int64_t i = 0; i < mse.size(0); ++i) out.push_back(mse[i].item<double>());
   return out;
@@ -122,7 +123,8 @@ WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::p
         ++own_before;
         if (e.end_s) st.resumed_from_s = std::max(st.resumed_from_s, *e.end_s);
       }
-    if (st.resumed_from_s > 0) so.skip_until_s = surprise ? st.resumed_from_s : std::max(0.0, st.resumed_from_s - opt.window_s);
+    if (st.resumed_from_s > 0)
+      so.skip_until_s = surprise ? st.resumed_from_s : std::max(0.0, st.resumed_from_s - opt.window_s);
   }
   FrameSource src(source, so);
   st.source = src.name();
@@ -140,7 +142,8 @@ WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::p
   auto wall0 = std::chrono::steady_clock::now();
   auto wall_last = wall0;
   double first_t = -1, last_t = 0, frame_step = 0;
-  Progress bar("watch", src.live() ? 0 : static_cast<int64_t>(std::llround(src.stats().duration_s * src.stats().fps)),
+  Progress bar("watch",
+               src.live() ? 0 : static_cast<int64_t>(std::llround(src.stats().duration_s * src.stats().fps)),
                "frames", opt.progress ? 10.0 : 1e9);
 
   auto status = [&] {
@@ -203,7 +206,8 @@ WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::p
     }
     if (recall_memory) {
       RecallOptions ro = opt.recall_options;
-      const int64_t excluded = src.live() ? static_cast<int64_t>(own_ids.size()) : own_before + st.stored + st.skipped;
+      const int64_t excluded = src.live() ? static_cast<int64_t>(own_ids.size())
+                                          : own_before + st.stored + st.skipped;
       ro.top = opt.recall_options.top + excluded;
       for (size_t i = 0; i < batch.size(); ++i) {
         std::vector<Match> m = recall_memory->recall(batch[i].latent, ro);

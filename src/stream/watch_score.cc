@@ -40,7 +40,8 @@ std::map<std::string, std::vector<SynthLongClip>> load_truth_folder(const fs::pa
   std::error_code ec;
   if (!fs::is_directory(folder, ec)) throw Error("--truth '" + folder.string() + "' is not a folder");
   for (const auto& e : fs::directory_iterator(folder))
-    if (e.is_regular_file() && e.path().extension() == ".csv") out[e.path().stem().string()] = read_synth_long_csv(e.path());
+    if (e.is_regular_file() && e.path().extension() == ".csv")
+      out[e.path().stem().string()] = read_synth_long_csv(e.path());
   if (out.empty()) throw Error("--truth '" + folder.string() + "' holds no boundaries .csv file");
   return out;
 }
@@ -109,8 +110,10 @@ WatchScore score_watched(const fs::path& db, const std::map<std::string, std::ve
   s.name = db.stem().string();
   std::map<std::string, std::vector<const Episode*>> by_source;
   for (const auto& e : v.episodes)
-    if (e.start_s && e.end_s && truth.count(fs::path(e.source).stem().string())) by_source[e.source].push_back(&e);
-  if (by_source.empty()) throw Error("memory '" + db.string() + "' holds no episode of a stream with a truth file");
+    if (e.start_s && e.end_s && truth.count(fs::path(e.source).stem().string()))
+      by_source[e.source].push_back(&e);
+  if (by_source.empty())
+    throw Error("memory '" + db.string() + "' holds no episode of a stream with a truth file");
   for (const auto& [source, eps] : by_source) {
     const auto& clips = truth.at(fs::path(source).stem().string());
     ++s.sources;

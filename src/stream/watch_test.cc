@@ -119,7 +119,8 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   so.end_s = 5.0;
   const auto latent = enc.encode(read_clip(long_video, so));
   ASSERT_EQ(latent.size(), e->latent.size());
-  for (size_t i = 0; i < latent.size(); ++i) EXPECT_NEAR(latent[i], e->latent[i], 1e-5 + 1e-5 * std::fabs(latent[i]));
+  for (size_t i = 0; i < latent.size(); ++i)
+    EXPECT_NEAR(latent[i], e->latent[i], 1e-5 + 1e-5 * std::fabs(latent[i]));
   EXPECT_TRUE(s.contains(source_key(e->source, 3.0, 5.0)));
   // Watching again stores nothing twice.
   seen.clear();
@@ -162,7 +163,7 @@ TEST_F(Watch, SurpriseEpisodesTileTheStreamWithinTheirLengths) {
 
 TEST_F(Watch, SigtermAndSigkillThenResumeLoseNothingAndStoreNothingTwice) {
   const std::vector<std::string> common = {long_video.string(), "--model", model.string(), "--window", "1",
-                                           "--stride", "0.25", "--batch", "1"};
+                                           "--stride",          "0.25",    "--batch",      "1"};
   // The reference: one uninterrupted run.
   const fs::path ref = root / "ref.db";
   {
@@ -220,8 +221,8 @@ TEST_F(Watch, LiveStreamInRealTimeWithAReconnect) {
   const int port = free_port();
   const std::string url = "tcp://127.0.0.1:" + std::to_string(port);
   auto serve = [&](const std::string& log) {
-    return spawn({ffmpeg_binary(), "-nostdin", "-loglevel", "error", "-re", "-i", part.string(), "-c:v", "mpeg2video",
-                  "-q:v", "3", "-f", "mpegts", url + "?listen=1"},
+    return spawn({ffmpeg_binary(), "-nostdin", "-loglevel", "error", "-re", "-i", part.string(), "-c:v",
+                  "mpeg2video", "-q:v", "3", "-f", "mpegts", url + "?listen=1"},
                  root / log);
   };
   pid_t server = serve("ffmpeg1.log");
@@ -248,9 +249,11 @@ TEST_F(Watch, LiveStreamInRealTimeWithAReconnect) {
   const auto& sum = lines.back();
   ASSERT_EQ(sum["type"], "summary") << sum.dump();
   EXPECT_EQ(sum["reconnects"].get<int>(), 1) << sum.dump();
-  EXPECT_GE(sum["frames"].get<int>(), 60) << sum.dump();                        // 2 × 36 frames, a few may be lost at a reconnect
-  EXPECT_NEAR(sum["real_time_factor"].get<double>(), 1.0, 0.35) << sum.dump();  // a live source runs in real time
-  const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
+  EXPECT_GE(sum["frames"].get<int>(), 60) << sum.dump();  // 2 × 36 frames, a few may be lost at a reconnect
+  EXPECT_NEAR(sum["real_time_factor"].get<double>(), 1.0, 0.35)
+      << sum.dump();  // a live source runs in real time
+  const double now = std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch())
+                         .count();
   int episodes = 0;
   for (const auto& j : lines) {
     if (j["type"] != "episode") continue;

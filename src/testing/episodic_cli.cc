@@ -18,7 +18,8 @@ std::filesystem::path episodic_binary() { return EPISODIC_BIN; }
 CliRun run_episodic(const std::string& args, const CliOptions& opt) {
   std::string cmd = (opt.cwd.empty() ? "" : "cd '" + opt.cwd.string() + "' && ") + episodic_binary().string();
   if (opt.threads > 0) cmd += " --threads " + std::to_string(opt.threads);
-  cmd += " " + args + (opt.stdout_file.empty() ? " 2>&1" : " 2>/dev/null >'" + opt.stdout_file.string() + "'");
+  cmd += " " + args +
+         (opt.stdout_file.empty() ? " 2>&1" : " 2>/dev/null >'" + opt.stdout_file.string() + "'");
   CliRun r;
   FILE* p = ::popen(cmd.c_str(), "r");
   if (!p) return r;

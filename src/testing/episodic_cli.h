@@ -46,8 +46,7 @@ CliRun run_episodic(const std::string& args, const CliOptions& opt = {});
 
 /// Starts `episodic <args>` without a shell, stdout and stderr to `log`, and
 /// returns its pid (-1 when it cannot start); wait with wait_exit (process.h).
-pid_t spawn_episodic(const std::vector<std::string>& args, const std::filesystem::path& log,
-                     int threads = 0);
+pid_t spawn_episodic(const std::vector<std::string>& args, const std::filesystem::path& log, int threads = 0);
 /// The same with the logs and environment of `opt` (process.h).
 pid_t spawn_episodic(const std::vector<std::string>& args, const SpawnOptions& opt, int threads = 0);
 

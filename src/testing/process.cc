@@ -67,7 +67,8 @@ std::optional<int> wait_exit_for(pid_t pid, double seconds) {
     const pid_t r = ::waitpid(pid, &st, WNOHANG);
     if (r == pid) return status_of(st);
     if (r < 0) return -1;
-    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >= seconds) return std::nullopt;
+    if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() >= seconds)
+      return std::nullopt;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
 }

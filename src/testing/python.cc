@@ -20,7 +20,8 @@ std::optional<std::string> find_python(const std::vector<std::string>& modules) 
   return std::nullopt;
 }
 
-std::string run_python(const std::string& python, const std::string& script, const std::filesystem::path& dir) {
+std::string run_python(const std::string& python, const std::string& script,
+                       const std::filesystem::path& dir) {
   const auto file = dir / "ref.py";
   std::ofstream(file) << script;
   const std::string cmd = "cd '" + dir.string() + "' && " + python + " ref.py";

@@ -26,7 +26,8 @@ std::optional<std::string> find_python(const std::vector<std::string>& modules);
 
 /// Writes `script` to dir/ref.py, runs it with cwd = dir, returns its stdout.
 /// Throws std::runtime_error with the exit status on failure.
-std::string run_python(const std::string& python, const std::string& script, const std::filesystem::path& dir);
+std::string run_python(const std::string& python, const std::string& script,
+                       const std::filesystem::path& dir);
 
 /// Parses whitespace-separated numbers.
 std::vector<double> parse_numbers(const std::string& text);

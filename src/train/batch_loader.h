@@ -105,15 +105,14 @@ struct Batch {
 
 /// The source positions of the clips rank `rank` reads at global step `step`
 /// (the order contract above, without reading anything).
-std::vector<size_t> batch_indices(const std::vector<size_t>& indices, uint64_t seed,
-                                  int64_t batch, int world_size, int rank, int64_t step);
+std::vector<size_t> batch_indices(const std::vector<size_t>& indices, uint64_t seed, int64_t batch,
+                                  int world_size, int rank, int64_t step);
 
 /// Steps per epoch: floor(indices / (batch · world_size)).
 int64_t steps_per_epoch(size_t num_indices, int64_t batch, int world_size);
 
 /// The epoch permutation of `indices` (the order contract's shuffle).
-std::vector<size_t> epoch_permutation(const std::vector<size_t>& indices, uint64_t seed,
-                                      int64_t epoch);
+std::vector<size_t> epoch_permutation(const std::vector<size_t>& indices, uint64_t seed, int64_t epoch);
 
 // mix_seed(a, b), used for the per-step RNGs and the epoch shuffle, is
 // util/random.h's.

@@ -113,8 +113,7 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
     throw Error(
         "backend 'nccl' asked for, but this build of episodic has no NCCL "
         "(libtorch without CUDA/NCCL); use --backend gloo");
-  if (backend == "nccl" && !device.is_cuda())
-    throw Error("backend 'nccl' needs --device cuda");
+  if (backend == "nccl" && !device.is_cuda()) throw Error("backend 'nccl' needs --device cuda");
   backend_ = backend;
   impl_->nccl = backend == "nccl";
 
@@ -126,8 +125,7 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
   const char* agent = std::getenv("TORCHELASTIC_USE_AGENT_STORE");
   const bool agent_store = agent != nullptr && std::strcmp(agent, "True") == 0;
   const char* attempt = std::getenv("TORCHELASTIC_RESTART_COUNT");
-  const std::string prefix =
-      "/worker/attempt_" + std::string(attempt != nullptr && *attempt ? attempt : "0");
+  const std::string prefix = "/worker/attempt_" + std::string(attempt != nullptr && *attempt ? attempt : "0");
   auto connect = [&](bool server, bool wait_workers) -> c10::intrusive_ptr<c10d::Store> {
     c10d::TCPStoreOptions so;
     so.port = static_cast<uint16_t>(opt.master_port);
@@ -147,20 +145,17 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
       // rank uses its own address on the route to the master (loopback for
       // 127.0.0.1, the LAN address on another machine).
       const char* ifname = std::getenv("GLOO_SOCKET_IFNAME");
-      go->devices.push_back(
-          ifname != nullptr && *ifname
-              ? c10d::ProcessGroupGloo::createDeviceForInterface(ifname)
-              : c10d::ProcessGroupGloo::createDeviceForHostname(
-                    local_address_towards(opt.master_addr, opt.master_port)));
-      impl_->pg = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, rank_,
-                                                              world_size_, go);
+      go->devices.push_back(ifname != nullptr && *ifname
+                                ? c10d::ProcessGroupGloo::createDeviceForInterface(ifname)
+                                : c10d::ProcessGroupGloo::createDeviceForHostname(
+                                      local_address_towards(opt.master_addr, opt.master_port)));
+      impl_->pg = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, rank_, world_size_, go);
     }
 #if defined(EPISODIC_HAVE_NCCL)
     if (backend == "nccl") {
       auto no = c10d::ProcessGroupNCCL::Options::create();
       no->timeout = timeout;
-      impl_->pg = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, rank_,
-                                                              world_size_, no);
+      impl_->pg = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, rank_, world_size_, no);
     }
 #endif
     EPISODIC_CHECK(impl_->pg, "no process group for backend " << backend);
@@ -175,9 +170,9 @@ DataParallel::DataParallel(const DistributedOptions& opt, const torch::Device& d
                                  : e.what();
     char limit[32];
     std::snprintf(limit, sizeof limit, "%g", opt.timeout_s);
-    throw Error("rendezvous of rank " + std::to_string(rank_) + " of " +
-                std::to_string(world_size_) + " at " + where + " failed: " + what +
-                " (every rank must start within --dist-timeout " + limit + " s of the others)");
+    throw Error("rendezvous of rank " + std::to_string(rank_) + " of " + std::to_string(world_size_) +
+                " at " + where + " failed: " + what + " (every rank must start within --dist-timeout " +
+                limit + " s of the others)");
   }
   barrier();
 }
@@ -240,10 +235,8 @@ void DataParallel::average_gradients(torch::nn::Module& module) {
   for (auto& p : params) {
     const int64_t n = p.numel();
     torch::Tensor part = all.narrow(0, offset, n).view(p.sizes());
-    if (p.grad().defined())
-      p.mutable_grad().copy_(part);
-    else
-      p.mutable_grad() = part.clone();
+    if (p.grad().defined()) p.mutable_grad().copy_(part);
+    else p.mutable_grad() = part.clone();
     offset += n;
   }
 }

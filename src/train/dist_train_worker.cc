@@ -32,8 +32,7 @@ int main(int argc, char** argv) {
     o.data.val_fraction = 0.25;
     const episodic::ModelOptions m = episodic::training_model_options(o);
     episodic::TrainingData data = episodic::testing::moving_square_data(
-        16, static_cast<int>(m.frames_in() + m.frames_out()), static_cast<int>(m.image_size()), 4,
-        o.data);
+        16, static_cast<int>(m.frames_in() + m.frames_out()), static_cast<int>(m.image_size()), 4, o.data);
     episodic::TrainHooks hooks;
     hooks.quiet = true;
     episodic::train(o, data, hooks);

@@ -36,14 +36,12 @@ std::vector<nlohmann::json> read_metrics(const fs::path& path) {
     try {
       auto j = nlohmann::json::parse(line);
       if (!j.is_object() || !j.contains("kind") || !j.contains("step"))
-        throw Error(path.string() + ":" + std::to_string(lineno) +
-                    ": a record needs \"kind\" and \"step\"");
+        throw Error(path.string() + ":" + std::to_string(lineno) + ": a record needs \"kind\" and \"step\"");
       out.push_back(std::move(j));
     } catch (const nlohmann::json::parse_error& e) {
       // A torn last line is what a crash mid-append leaves; anything else is damage.
       if (in.peek() == EOF && !ends_with_newline) break;
-      throw Error(path.string() + ":" + std::to_string(lineno) + ": not a JSON record: " +
-                  e.what());
+      throw Error(path.string() + ":" + std::to_string(lineno) + ": not a JSON record: " + e.what());
     }
   }
   return out;

@@ -14,9 +14,7 @@ namespace {
 using Clock = std::chrono::steady_clock;
 constexpr auto kBeat = std::chrono::milliseconds(1000);
 
-double seconds_since(Clock::time_point t) {
-  return std::chrono::duration<double>(Clock::now() - t).count();
-}
+double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 std::string text(const std::vector<uint8_t>& v) { return std::string(v.begin(), v.end()); }
 std::vector<uint8_t> bytes(const std::string& s) { return std::vector<uint8_t>(s.begin(), s.end()); }
@@ -28,8 +26,7 @@ std::string what_of(const std::exception& e) {
 
 }  // namespace
 
-PeerWatch::PeerWatch(c10::intrusive_ptr<c10d::Store> store, int rank, int world_size,
-                     std::string program)
+PeerWatch::PeerWatch(c10::intrusive_ptr<c10d::Store> store, int rank, int world_size, std::string program)
     : store_(std::move(store)), rank_(rank), world_size_(world_size), program_(std::move(program)) {
   store_->add(key("hb/" + std::to_string(rank_)), 1);
   thread_ = std::thread([this] { loop(); });
@@ -96,8 +93,8 @@ void PeerWatch::loop() {
     } catch (const std::exception& e) {
       if (stop_ || failing_) break;
       die("lost the connection to rank 0" + who +
-          " (it serves the rendezvous store): rank 0 exited or its machine is unreachable (" +
-          what_of(e) + ")");
+          " (it serves the rendezvous store): rank 0 exited or its machine is unreachable (" + what_of(e) +
+          ")");
     }
   }
 }

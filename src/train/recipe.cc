@@ -6,9 +6,9 @@ namespace episodic {
 namespace {
 
 void check_clips(const ModelOptions& mo, const torch::Tensor& clips) {
-  EPISODIC_CHECK(clips.dim() == 5 && clips.size(1) >= mo.frames_in() + mo.frames_out(),
-                 "clips " << clips.sizes() << ", need [B, " << mo.frames_in() + mo.frames_out()
-                          << ", C, H, W]");
+  EPISODIC_CHECK(
+      clips.dim() == 5 && clips.size(1) >= mo.frames_in() + mo.frames_out(),
+      "clips " << clips.sizes() << ", need [B, " << mo.frames_in() + mo.frames_out() << ", C, H, W]");
 }
 
 // The paper's recipe, and the base of the others: the input frames are the
@@ -71,7 +71,8 @@ class FastRecipe : public PaperRecipe {
       torch::Tensor view, reversed, shuffled;
       {
         torch::NoGradGuard ng;
-        view = contrastive_view(spec_.swap && r.target_in.size(0) > 1 ? background_swap(r.target_in) : r.target_in);
+        view = contrastive_view(spec_.swap && r.target_in.size(0) > 1 ? background_swap(r.target_in)
+                                                                      : r.target_in);
         reversed = view.flip(1);
         // The even frames, then the odd ones: neither the order nor its reverse (T >= 3).
         const int64_t t = view.size(1);
@@ -83,8 +84,8 @@ class FastRecipe : public PaperRecipe {
       // One encoder pass for the three views.
       const int64_t b = view.size(0);
       torch::Tensor z = model->encode(torch::cat({view, reversed, shuffled}, 0));
-      torch::Tensor nce = info_nce(r.out.latent, z.narrow(0, 0, b), {z.narrow(0, b, b), z.narrow(0, 2 * b, b)},
-                                   kContrastTemperature);
+      torch::Tensor nce = info_nce(r.out.latent, z.narrow(0, 0, b),
+                                   {z.narrow(0, b, b), z.narrow(0, 2 * b, b)}, kContrastTemperature);
       r.loss.total = r.loss.total + spec_.contrast * nce;
     }
     return r;
@@ -117,7 +118,8 @@ class FastRecipe : public PaperRecipe {
 torch::Tensor contrastive_view(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 5, "frames must be [B, T, C, H, W], got " << frames.sizes());
   namespace F = torch::nn::functional;
-  const int64_t b = frames.size(0), t = frames.size(1), c = frames.size(2), h = frames.size(3), w = frames.size(4);
+  const int64_t b = frames.size(0), t = frames.size(1), c = frames.size(2), h = frames.size(3),
+                w = frames.size(4);
   const auto opt = frames.options();
   // Background erasing: a random frame of the same clip in every frame.
   torch::Tensor k = torch::randint(0, t, {b}, opt.dtype(torch::kLong));
@@ -126,17 +128,22 @@ torch::Tensor contrastive_view(const torch::Tensor& frames) {
   torch::Tensor x = (1 - lam) * frames + lam * still;
   // Colour and exposure jitter.
   x = x * (0.75 + 0.5 * torch::rand({b, 1, c, 1, 1}, opt)) + (torch::rand({b, 1, c, 1, 1}, opt) - 0.5) * 0.2;
-  x = x * (1 + (torch::rand({b, 1, 1, 1, 1}, opt) - 0.5) * 0.3 * torch::linspace(-1, 1, t, opt).view({1, t, 1, 1, 1}));
+  x = x * (1 + (torch::rand({b, 1, 1, 1, 1}, opt) - 0.5) * 0.3 *
+                   torch::linspace(-1, 1, t, opt).view({1, t, 1, 1, 1}));
   // Zoom and shift per clip, shake per frame (affine grid in [-1, 1] units).
   torch::Tensor zoom = 0.85 + 0.15 * torch::rand({b, 1}, opt);
-  torch::Tensor shift = (torch::rand({b, 1, 2}, opt) - 0.5) * 0.24 + (torch::rand({b, t, 2}, opt) - 0.5) * 0.06;
+  torch::Tensor shift = (torch::rand({b, 1, 2}, opt) - 0.5) * 0.24 +
+                        (torch::rand({b, t, 2}, opt) - 0.5) * 0.06;
   torch::Tensor theta = torch::zeros({b, t, 2, 3}, opt);
   theta.select(3, 0).select(2, 0).copy_(zoom.expand({b, t}));
   theta.select(3, 1).select(2, 1).copy_(zoom.expand({b, t}));
   theta.select(3, 2).copy_(shift);
   torch::Tensor flat = x.reshape({b * t, c, h, w});
-  torch::Tensor grid = F::affine_grid(theta.reshape({b * t, 2, 3}), {b * t, c, h, w}, /*align_corners=*/false);
-  flat = F::grid_sample(flat, grid, F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(false));
+  torch::Tensor grid = F::affine_grid(theta.reshape({b * t, 2, 3}), {b * t, c, h, w},
+                                      /*align_corners=*/false);
+  flat = F::grid_sample(
+      flat, grid,
+      F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(false));
   x = flat.reshape({b, t, c, h, w});
   return (x + 0.02 * torch::randn_like(x)).clamp(0, 1);
 }
@@ -152,14 +159,17 @@ torch::Tensor background_swap(const torch::Tensor& frames) {
 
 torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positive,
                        const std::vector<torch::Tensor>& hard_negatives, double temperature) {
-  EPISODIC_CHECK(anchor.dim() == 2 && anchor.sizes() == positive.sizes(),
-                 "InfoNCE needs anchors and positives [B, D], got " << anchor.sizes() << " and " << positive.sizes());
+  EPISODIC_CHECK(
+      anchor.dim() == 2 && anchor.sizes() == positive.sizes(),
+      "InfoNCE needs anchors and positives [B, D], got " << anchor.sizes() << " and " << positive.sizes());
   namespace F = torch::nn::functional;
   const auto unit = [](const torch::Tensor& v) { return F::normalize(v, F::NormalizeFuncOptions().dim(1)); };
   const torch::Tensor a = unit(anchor);
-  std::vector<torch::Tensor> logits = {a.matmul(unit(positive).t())};  // [B, B]: row i's positive on the diagonal
+  std::vector<torch::Tensor> logits = {
+      a.matmul(unit(positive).t())};  // [B, B]: row i's positive on the diagonal
   for (const auto& n : hard_negatives) {
-    EPISODIC_CHECK(n.sizes() == anchor.sizes(), "hard negatives must be [B, D] like the anchors, got " << n.sizes());
+    EPISODIC_CHECK(n.sizes() == anchor.sizes(),
+                   "hard negatives must be [B, D] like the anchors, got " << n.sizes());
     logits.push_back((a * unit(n)).sum(1, true));  // [B, 1]
   }
   const torch::Tensor l = torch::cat(logits, 1) / temperature;

@@ -18,8 +18,7 @@ void check_run_dir(const TrainOptions& opt, const std::optional<CheckpointFile>&
     throw Error("'" + opt.out.string() + "' already holds a training run (" +
                 (latest ? "checkpoint " + latest->path.filename().string() : std::string("metrics.jsonl")) +
                 "); pass --resume to continue it, or choose another --out");
-  if (opt.resume && !latest)
-    throw Error("--resume: no checkpoint (ckpt-*.pt) in '" + opt.out.string() + "'");
+  if (opt.resume && !latest) throw Error("--resume: no checkpoint (ckpt-*.pt) in '" + opt.out.string() + "'");
 }
 
 void check_resumable_model(const std::string& path, const std::string& have_options_json,
@@ -35,8 +34,8 @@ void check_resumable_model(const std::string& path, const std::string& have_opti
                 (want.contains(k) ? want[k].dump() : "absent"));
 }
 
-void check_resumable(const std::string& path, const std::string& state_text,
-                     const TrainOptions& opt, const json& data_desc) {
+void check_resumable(const std::string& path, const std::string& state_text, const TrainOptions& opt,
+                     const json& data_desc) {
   json st;
   try {
     st = json::parse(state_text);
@@ -61,14 +60,13 @@ void check_resumable(const std::string& path, const std::string& state_text,
           json(opt.batch * opt.distributed.world_size));
   const json have_data = st.value("data", json::object());
   for (const char* k : {"train_clips", "train_fingerprint", "frames", "height", "width"})
-    differs(std::string("training data (") + k + ")", have_data.value(k, json()),
-            data_desc.value(k, json()));
+    differs(std::string("training data (") + k + ")", have_data.value(k, json()), data_desc.value(k, json()));
 }
 
 void check_checkpoint_step(const std::string& path, int64_t stored_step, int64_t named_step) {
   if (stored_step != named_step)
-    throw Error("checkpoint '" + path + "' holds step " + std::to_string(stored_step) + " but its name says " +
-                std::to_string(named_step));
+    throw Error("checkpoint '" + path + "' holds step " + std::to_string(stored_step) +
+                " but its name says " + std::to_string(named_step));
 }
 
 }  // namespace episodic

@@ -42,7 +42,8 @@ TEST(MetricsLog, TornLastLineIsIgnoredDamageElsewhereIsAnError) {
   const fs::path d = temp_dir("torn");
   write_file_atomic(d / "a.jsonl", "{\"kind\":\"train\",\"step\":1,\"loss\":1}\n{\"kind\":\"tr");
   EXPECT_EQ(read_metrics(d / "a.jsonl").size(), 1u);
-  write_file_atomic(d / "b.jsonl", "{\"kind\":\"train\",\"step\":1}\nnot json\n{\"kind\":\"train\",\"step\":2}\n");
+  write_file_atomic(d / "b.jsonl",
+                    "{\"kind\":\"train\",\"step\":1}\nnot json\n{\"kind\":\"train\",\"step\":2}\n");
   try {
     read_metrics(d / "b.jsonl");
     FAIL() << "no error";
@@ -75,7 +76,14 @@ TEST(RunDir, FindsAndPrunesOnlyCheckpoints) {
 TEST(TrainingChart, DrawsThreePanels) {
   std::vector<nlohmann::json> recs;
   for (int s = 1; s <= 20; ++s) recs.push_back({{"kind", "train"}, {"step", s}, {"loss", 1.0 / s}});
-  recs.push_back({{"kind", "val"}, {"step", 10}, {"loss", 0.2}, {"psnr_recon", {20, 21, 21, 20, 19}}, {"psnr_recon_std", {1, 1, 1, 1, 1}}, {"psnr_pred", {18, 17, 16, 15, 14}}, {"psnr_pred_std", {1, 1, 1, 1, 1}}, {"psnr_baseline", std::vector<double>(10, 12.0)}});
+  recs.push_back({{"kind", "val"},
+                  {"step", 10},
+                  {"loss", 0.2},
+                  {"psnr_recon", {20, 21, 21, 20, 19}},
+                  {"psnr_recon_std", {1, 1, 1, 1, 1}},
+                  {"psnr_pred", {18, 17, 16, 15, 14}},
+                  {"psnr_pred_std", {1, 1, 1, 1, 1}},
+                  {"psnr_baseline", std::vector<double>(10, 12.0)}});
   cv::Mat img = render_training_chart(recs);
   EXPECT_EQ(img.type(), CV_8UC3);
   EXPECT_GE(img.cols, 3 * img.rows / 2);

@@ -38,8 +38,7 @@ struct Proc {
 
 // Starts `episodic ARGS...` with `env` added to this process's environment,
 // output to `log`.
-Proc start(const std::vector<std::string>& args, const std::vector<std::string>& env,
-           const fs::path& log) {
+Proc start(const std::vector<std::string>& args, const std::vector<std::string>& env, const fs::path& log) {
   testing::SpawnOptions o;
   o.log = log;
   o.env = env;
@@ -73,10 +72,30 @@ fs::path make_dataset(const fs::path& root) {
 
 std::vector<std::string> train_args(const fs::path& data, const fs::path& out, int batch, int steps,
                                     int checkpoint_every = 1) {
-  return {"--threads", "1", "train", "--data", data.string(), "--preset", "tiny", "--out",
-          out.string(), "--steps", std::to_string(steps), "--batch", std::to_string(batch),
-          "--seed", "9", "--no-dropout", "--log-every", "1", "--val-every", "2",
-          "--checkpoint-every", std::to_string(checkpoint_every), "--keep", "10"};
+  return {"--threads",
+          "1",
+          "train",
+          "--data",
+          data.string(),
+          "--preset",
+          "tiny",
+          "--out",
+          out.string(),
+          "--steps",
+          std::to_string(steps),
+          "--batch",
+          std::to_string(batch),
+          "--seed",
+          "9",
+          "--no-dropout",
+          "--log-every",
+          "1",
+          "--val-every",
+          "2",
+          "--checkpoint-every",
+          std::to_string(checkpoint_every),
+          "--keep",
+          "10"};
 }
 
 std::vector<std::string> plus(std::vector<std::string> a, const std::vector<std::string>& b) {
@@ -108,7 +127,7 @@ TEST(TrainCli, TwoRanksFromADatasetMatchOneProcessWithTheCombinedBatchAndResume)
   auto run = [&](int steps, bool resume) {
     for (int attempt = 0; attempt < 3; ++attempt) {
       const std::string port = std::to_string(free_port());
-      std::vector<std::string> extra = {"--world-size", "2", "--master-addr", "127.0.0.1",
+      std::vector<std::string> extra = {"--world-size",  "2",  "--master-addr",  "127.0.0.1",
                                         "--master-port", port, "--dist-timeout", "60"};
       if (resume) extra.push_back("--resume");
       const std::string tag = std::to_string(steps);
@@ -116,8 +135,8 @@ TEST(TrainCli, TwoRanksFromADatasetMatchOneProcessWithTheCombinedBatchAndResume)
                       root / ("r0-" + tag + ".log"));
       Proc r1 = start(plus(plus(train_args(data, two_r1, 2, steps), extra), {"--rank", "1"}), {},
                       root / ("r1-" + tag + ".log"));
-      Proc solo = start(plus(train_args(data, one, 4, steps), resume ? std::vector<std::string>{"--resume"}
-                                                                     : std::vector<std::string>{}),
+      Proc solo = start(plus(train_args(data, one, 4, steps),
+                             resume ? std::vector<std::string>{"--resume"} : std::vector<std::string>{}),
                         {}, root / ("one-" + tag + ".log"));
       wait_for(r0);
       wait_for(r1);
@@ -192,9 +211,7 @@ TEST(TrainCli, AKilledRankStopsTheOtherWithinSecondsNamingIt) {
         for (auto& p : ranks)
           if (p.status < 0) ::kill(p.pid, SIGKILL), wait_for(p);
         if (port_taken(ranks[0]) || port_taken(ranks[1])) continue;
-        FAIL() << "training did not start:\n"
-               << ranks[0].output() << "\n"
-               << ranks[1].output();
+        FAIL() << "training did not start:\n" << ranks[0].output() << "\n" << ranks[1].output();
       }
       Proc& dead = ranks[victim];
       Proc& other = ranks[1 - victim];
@@ -214,10 +231,8 @@ TEST(TrainCli, AKilledRankStopsTheOtherWithinSecondsNamingIt) {
       EXPECT_EQ(other.status, 1);
       const std::string log = other.output();
       EXPECT_NE(log.find("episodic train: error: "), std::string::npos) << log;
-      if (victim == 1)
-        EXPECT_NE(log.find("rank 1 of 2 stopped responding"), std::string::npos) << log;
-      else
-        EXPECT_NE(log.find("lost the connection to rank 0 of 2"), std::string::npos) << log;
+      if (victim == 1) EXPECT_NE(log.find("rank 1 of 2 stopped responding"), std::string::npos) << log;
+      else EXPECT_NE(log.find("lost the connection to rank 0 of 2"), std::string::npos) << log;
       done = true;
     }
     ASSERT_TRUE(done) << "no free port in three attempts";

@@ -60,69 +60,63 @@ std::pair<std::string, Field<S>> field(const char* name, T S::*member) {
 
 const Table<OptimOptions>& optim_table() {
   static const Table<OptimOptions> t = {
-      field("lr", &OptimOptions::lr), field("lr_decay", &OptimOptions::lr_decay),
+      field("lr", &OptimOptions::lr),       field("lr_decay", &OptimOptions::lr_decay),
       field("beta1", &OptimOptions::beta1), field("beta2", &OptimOptions::beta2),
-      field("eps", &OptimOptions::eps), field("weight_decay", &OptimOptions::weight_decay),
-      field("eta", &OptimOptions::eta), field("clip_grad_norm", &OptimOptions::clip_grad_norm)};
+      field("eps", &OptimOptions::eps),     field("weight_decay", &OptimOptions::weight_decay),
+      field("eta", &OptimOptions::eta),     field("clip_grad_norm", &OptimOptions::clip_grad_norm)};
   return t;
 }
 const Table<DataOptions>& data_table() {
-  static const Table<DataOptions> t = {
-      field("dataset", &DataOptions::dataset),
-      field("cache", &DataOptions::cache),
-      field("dataset_format", &DataOptions::dataset_format),
-      field("center_crop", &DataOptions::center_crop),
-      field("val_fraction", &DataOptions::val_fraction),
-      field("val_seed", &DataOptions::val_seed),
-      field("val_max_clips", &DataOptions::val_max_clips),
-      field("loader_threads", &DataOptions::loader_threads),
-      field("prefetch_batches", &DataOptions::prefetch_batches)};
+  static const Table<DataOptions> t = {field("dataset", &DataOptions::dataset),
+                                       field("cache", &DataOptions::cache),
+                                       field("dataset_format", &DataOptions::dataset_format),
+                                       field("center_crop", &DataOptions::center_crop),
+                                       field("val_fraction", &DataOptions::val_fraction),
+                                       field("val_seed", &DataOptions::val_seed),
+                                       field("val_max_clips", &DataOptions::val_max_clips),
+                                       field("loader_threads", &DataOptions::loader_threads),
+                                       field("prefetch_batches", &DataOptions::prefetch_batches)};
   return t;
 }
 const Table<ScheduleOptions>& schedule_table() {
-  static const Table<ScheduleOptions> t = {
-      field("steps", &ScheduleOptions::steps),
-      field("epochs", &ScheduleOptions::epochs),
-      field("minutes", &ScheduleOptions::minutes),
-      field("log_every", &ScheduleOptions::log_every),
-      field("val_every", &ScheduleOptions::val_every),
-      field("checkpoint_every", &ScheduleOptions::checkpoint_every),
-      field("keep_checkpoints", &ScheduleOptions::keep_checkpoints)};
+  static const Table<ScheduleOptions> t = {field("steps", &ScheduleOptions::steps),
+                                           field("epochs", &ScheduleOptions::epochs),
+                                           field("minutes", &ScheduleOptions::minutes),
+                                           field("log_every", &ScheduleOptions::log_every),
+                                           field("val_every", &ScheduleOptions::val_every),
+                                           field("checkpoint_every", &ScheduleOptions::checkpoint_every),
+                                           field("keep_checkpoints", &ScheduleOptions::keep_checkpoints)};
   return t;
 }
 const Table<DistributedOptions>& distributed_table() {
-  static const Table<DistributedOptions> t = {
-      field("world_size", &DistributedOptions::world_size),
-      field("rank", &DistributedOptions::rank),
-      field("master_addr", &DistributedOptions::master_addr),
-      field("master_port", &DistributedOptions::master_port),
-      field("backend", &DistributedOptions::backend),
-      field("timeout_s", &DistributedOptions::timeout_s)};
+  static const Table<DistributedOptions> t = {field("world_size", &DistributedOptions::world_size),
+                                              field("rank", &DistributedOptions::rank),
+                                              field("master_addr", &DistributedOptions::master_addr),
+                                              field("master_port", &DistributedOptions::master_port),
+                                              field("backend", &DistributedOptions::backend),
+                                              field("timeout_s", &DistributedOptions::timeout_s)};
   return t;
 }
 const Table<TrainOptions>& train_table() {
   static const Table<TrainOptions> t = {
       field("preset", &TrainOptions::preset), field("out", &TrainOptions::out),
       field("recipe", &TrainOptions::recipe), field("batch", &TrainOptions::batch),
-      field("seed", &TrainOptions::seed), field("device", &TrainOptions::device),
+      field("seed", &TrainOptions::seed),     field("device", &TrainOptions::device),
       field("resume", &TrainOptions::resume), field("no_dropout", &TrainOptions::no_dropout)};
   return t;
 }
 
 template <class S>
-void read_object(const json& j, const Table<S>& table, const std::string& where,
-                 const std::string& context, S& s,
-                 const std::map<std::string, std::function<void(const json&)>>& groups = {}) {
-  if (!j.is_object())
-    throw Error(context + ": " + where + " must be a JSON object, found " + j.type_name());
+void read_object(const json& j, const Table<S>& table, const std::string& where, const std::string& context,
+                 S& s, const std::map<std::string, std::function<void(const json&)>>& groups = {}) {
+  if (!j.is_object()) throw Error(context + ": " + where + " must be a JSON object, found " + j.type_name());
   for (const auto& [key, value] : j.items()) {
     auto g = groups.find(key);
     if (g != groups.end()) {
       g->second(value);
       continue;
     }
-    auto it = std::find_if(table.begin(), table.end(),
-                           [&](const auto& e) { return e.first == key; });
+    auto it = std::find_if(table.begin(), table.end(), [&](const auto& e) { return e.first == key; });
     if (it == table.end()) {
       std::string known;
       for (const auto& e : table) known += (known.empty() ? "" : ", ") + e.first;
@@ -133,8 +127,8 @@ void read_object(const json& j, const Table<S>& table, const std::string& where,
     try {
       it->second.read(value, s);
     } catch (const std::exception& e) {
-      throw Error(context + ": key '" + where + key + "' has a wrong value " + value.dump() +
-                  " (" + e.what() + ")");
+      throw Error(context + ": key '" + where + key + "' has a wrong value " + value.dump() + " (" +
+                  e.what() + ")");
     }
   }
 }
@@ -152,8 +146,7 @@ std::optional<long long> env_int(const char* name) {
   char* end = nullptr;
   long long x = std::strtoll(v, &end, 10);
   if (end == v || *end != '\0')
-    throw Error(std::string("environment variable ") + name + "='" + v +
-                "' is not an integer");
+    throw Error(std::string("environment variable ") + name + "='" + v + "' is not an integer");
   return x;
 }
 
@@ -202,7 +195,8 @@ void apply_config_json(const std::string& text, const std::string& context, Trai
   read_object(j, train_table(), "", context, opt,
               {{"optim", [&](const json& v) { read_object(v, optim_table(), "optim.", context, opt.optim); }},
                {"data", [&](const json& v) { read_object(v, data_table(), "data.", context, opt.data); }},
-               {"schedule", [&](const json& v) { read_object(v, schedule_table(), "schedule.", context, opt.schedule); }},
+               {"schedule",
+                [&](const json& v) { read_object(v, schedule_table(), "schedule.", context, opt.schedule); }},
                {"distributed", [&](const json& v) {
                   read_object(v, distributed_table(), "distributed.", context, opt.distributed);
                 }}});
@@ -221,8 +215,8 @@ std::string train_options_to_json(const TrainOptions& opt, int indent) {
   return j.dump(indent);
 }
 
-void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given,
-                          bool addr_given, bool port_given) {
+void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given, bool addr_given,
+                          bool port_given) {
   // A flag and a variable that disagree are a launch mistake (e.g. one
   // command line copied to every rank under torchrun): refuse it.
   auto conflict = [](const char* flag, const std::string& flag_value, const char* var,
@@ -263,8 +257,7 @@ void validate(const TrainOptions& o) {
   if (o.schedule.log_every < 1 || o.schedule.val_every < 1 || o.schedule.checkpoint_every < 1)
     throw Error("log_every, val_every and checkpoint_every must be at least 1");
   if (o.schedule.keep_checkpoints < 1)
-    throw Error("keep_checkpoints must be at least 1, got " +
-                std::to_string(o.schedule.keep_checkpoints));
+    throw Error("keep_checkpoints must be at least 1, got " + std::to_string(o.schedule.keep_checkpoints));
   if (!(o.optim.lr > 0) || !std::isfinite(o.optim.lr))
     throw Error("the learning rate must be positive, got " + std::to_string(o.optim.lr));
   if (o.optim.lr_decay < 0) throw Error("lr_decay must not be negative");
@@ -282,9 +275,8 @@ void validate(const TrainOptions& o) {
   const auto& d = o.distributed;
   if (d.world_size < 1) throw Error("--world-size must be at least 1");
   if (d.rank < 0 || d.rank >= d.world_size)
-    throw Error("--rank " + std::to_string(d.rank) + " is outside 0.." +
-                std::to_string(d.world_size - 1) + " for world size " +
-                std::to_string(d.world_size));
+    throw Error("--rank " + std::to_string(d.rank) + " is outside 0.." + std::to_string(d.world_size - 1) +
+                " for world size " + std::to_string(d.world_size));
   if (d.master_port < 1 || d.master_port > 65535)
     throw Error("--master-port must be in 1..65535, got " + std::to_string(d.master_port));
   if (d.backend != "auto" && d.backend != "gloo" && d.backend != "nccl")

@@ -116,8 +116,7 @@ struct TrainOptions {
 /// naming the file for unreadable JSON, an unknown key or a wrongly typed value.
 void apply_config_file(const std::filesystem::path& path, TrainOptions& opt);
 /// Same, from JSON text; `context` names the source in messages.
-void apply_config_json(const std::string& json_text, const std::string& context,
-                       TrainOptions& opt);
+void apply_config_json(const std::string& json_text, const std::string& context, TrainOptions& opt);
 /// The options as a JSON object text (every field; paths as strings).
 std::string train_options_to_json(const TrainOptions& opt, int indent = 2);
 
@@ -126,7 +125,8 @@ std::string train_options_to_json(const TrainOptions& opt, int indent = 2);
 std::vector<std::string> option_keys();
 /// A typed pointer to the field of `opt` behind `key` (a config key as in
 /// option_keys()). Throws Error for an unknown key.
-using OptionRef = std::variant<std::string*, std::filesystem::path*, bool*, int*, int64_t*, uint64_t*, double*>;
+using OptionRef =
+    std::variant<std::string*, std::filesystem::path*, bool*, int*, int64_t*, uint64_t*, double*>;
 OptionRef option_ref(TrainOptions& opt, const std::string& key);
 /// Copies the field behind `key` from `from` into `to`.
 void copy_option(const std::string& key, const TrainOptions& from, TrainOptions& to);
@@ -135,8 +135,8 @@ void copy_option(const std::string& key, const TrainOptions& from, TrainOptions&
 /// MASTER_ADDR, MASTER_PORT for each field whose flag was not given
 /// (`*_given` false). Throws Error for a malformed variable, and for a flag
 /// that was given with another value than its variable holds.
-void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given,
-                          bool addr_given, bool port_given);
+void distributed_from_env(DistributedOptions& d, bool world_size_given, bool rank_given, bool addr_given,
+                          bool port_given);
 /// "cuda" becomes "cuda:<LOCAL_RANK>" when LOCAL_RANK is set (one GPU per
 /// process of a machine, as torchrun numbers them); any other device, or no
 /// LOCAL_RANK, is returned as it is. Throws Error for a malformed LOCAL_RANK.

@@ -36,9 +36,7 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-double seconds_since(Clock::time_point t) {
-  return std::chrono::duration<double>(Clock::now() - t).count();
-}
+double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 /// [B, T, H, W, 3] uint8 → [B, T, 3, H, W] float32 in [0,1] on `device`.
 torch::Tensor batch_tensor(std::vector<uint8_t>& rgb, int64_t b, const ClipSource& src,
@@ -73,8 +71,7 @@ void optimizer_state_to(torch::optim::Adam& opt, const torch::Device& device) {
 
 class Trainer {
  public:
-  Trainer(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks,
-          DataParallel& dp)
+  Trainer(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks, DataParallel& dp)
       : opt_(opt), data_(data), hooks_(hooks), run_(opt.out), device_(parse_device(opt.device)), dp_(dp) {}
 
   TrainSummary run();
@@ -140,10 +137,8 @@ class Trainer {
 
 void Trainer::log(const std::string& line) const {
   if (hooks_.quiet || !dp_.is_main()) return;
-  if (stderr_is_tty())
-    std::fprintf(stderr, "\r\033[K%s\n", line.c_str());
-  else
-    std::fprintf(stderr, "%s\n", line.c_str());
+  if (stderr_is_tty()) std::fprintf(stderr, "\r\033[K%s\n", line.c_str());
+  else std::fprintf(stderr, "%s\n", line.c_str());
 }
 
 json Trainer::train_state(int64_t step, int64_t epoch) const {
@@ -191,7 +186,9 @@ void Trainer::for_each_batch(const std::vector<size_t>& clips,
 
 void Trainer::diverged(const std::string& what, double value) const {
   throw Error("training diverged: the " + what + " is " + std::to_string(value) + " at step " +
-              std::to_string(step_) + (summary_.checkpoint.empty() ? std::string() : " (last checkpoint " + summary_.checkpoint.string() + ")"));
+              std::to_string(step_) +
+              (summary_.checkpoint.empty() ? std::string()
+                                           : " (last checkpoint " + summary_.checkpoint.string() + ")"));
 }
 void Trainer::refresh_latent_statistics() {
   if (!model_->latent_norm || stats_step_ == step_) return;
@@ -208,7 +205,8 @@ void Trainer::refresh_latent_statistics() {
     torch::NoGradGuard no_grad;
     for_each_batch(rank_share(spread), [&](const torch::Tensor& x, int64_t b) {
       torch::Tensor v = model_->encode(x.narrow(1, 0, fi)).to(torch::kCPU, torch::kFloat64);
-      sums += torch::cat({torch::tensor({static_cast<double>(b)}, torch::kFloat64), v.sum(0), v.pow(2).sum(0)});
+      sums += torch::cat(
+          {torch::tensor({static_cast<double>(b)}, torch::kFloat64), v.sum(0), v.pow(2).sum(0)});
     });
   }
   model_->train();
@@ -234,9 +232,8 @@ Checkpoint Trainer::load_resume_checkpoint(std::optional<CheckpointFile>& latest
   const size_t a = bytes.find('\n'), b = bytes.find('\n', a + 1);
   EPISODIC_CHECK(a != std::string::npos && b != std::string::npos, "checkpoint broadcast");
   latest = CheckpointFile{std::stoll(bytes.substr(0, a)), bytes.substr(a + 1, b - a - 1)};
-  const fs::path tmp = fs::temp_directory_path() /
-                       ("episodic-resume-" + std::to_string(::getpid()) + "-rank" +
-                        std::to_string(dp_.rank()) + ".pt");
+  const fs::path tmp = fs::temp_directory_path() / ("episodic-resume-" + std::to_string(::getpid()) +
+                                                    "-rank" + std::to_string(dp_.rank()) + ".pt");
   write_file_atomic(tmp, bytes.substr(b + 1));
   std::error_code ec;
   try {
@@ -273,9 +270,9 @@ std::unique_ptr<torch::optim::Adam> Trainer::make_optimizer(const torch::optim::
 void Trainer::start_or_resume() {
   recipe_ = make_recipe(opt_.recipe, opt_.optim);
   model_options_ = training_model_options(opt_);
-  EPISODIC_CHECK(model_options_.channels() == 3,
-                 "preset '" << opt_.preset << "' has " << model_options_.channels()
-                            << " channels; the clip cache holds RGB (3)");
+  EPISODIC_CHECK(model_options_.channels() == 3, "preset '" << opt_.preset << "' has "
+                                                            << model_options_.channels()
+                                                            << " channels; the clip cache holds RGB (3)");
   const int64_t need_frames = model_options_.frames_in() + model_options_.frames_out();
   if (data_.source().frames() < need_frames || data_.source().height() != model_options_.image_size() ||
       data_.source().width() != model_options_.image_size())
@@ -345,7 +342,8 @@ ValMetrics Trainer::validate(int64_t step) {
     RecipeOutput r = recipe_->run(model_, x);
     // util/psnr.h's PSNR per clip and frame, capped at kPsnrCap: [B, T] float64.
     auto psnr = [](const torch::Tensor& out, const torch::Tensor& target) {
-      torch::Tensor db = (out.clamp(0, 1) - target).pow(2).mean({2, 3, 4}).to(torch::kCPU, torch::kFloat64).contiguous();
+      torch::Tensor db =
+          (out.clamp(0, 1) - target).pow(2).mean({2, 3, 4}).to(torch::kCPU, torch::kFloat64).contiguous();
       double* v = db.data_ptr<double>();
       for (int64_t i = 0; i < db.numel(); ++i) v[i] = std::min(kPsnrCap, psnr_from_mse(v[i]));
       return db;
@@ -402,10 +400,9 @@ RecipeOutput Trainer::train_step(const torch::Tensor& x, double lr) {
   const EncoderSchedule es = recipe_->encoder_schedule();
   auto& groups = optimizer_->param_groups();
   for (size_t g = 0; g < groups.size(); ++g)
-    static_cast<torch::optim::AdamOptions&>(groups[g].options())
-        .lr(g == 1 ? es.encoder_lr(lr, step_) : lr);
-  torch::manual_seed(mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)),
-                              static_cast<uint64_t>(dp_.rank())));
+    static_cast<torch::optim::AdamOptions&>(groups[g].options()).lr(g == 1 ? es.encoder_lr(lr, step_) : lr);
+  torch::manual_seed(
+      mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)), static_cast<uint64_t>(dp_.rank())));
   optimizer_->zero_grad();
   RecipeOutput r = recipe_->run(model_, x);
   const double loss = r.loss.total.item<double>();
@@ -430,7 +427,15 @@ void Trainer::flush_train_window(LossWindow& w, int64_t epoch, double lr, bool t
   const int64_t global_batch = opt_.batch * dp_.world_size();
   summary_.last_train_loss = a[0] / a[3];
   if (metrics_)
-    metrics_->append({{"kind", "train"}, {"step", step_}, {"epoch", epoch}, {"lr", lr}, {"loss", a[0] / a[3]}, {"loss_recon", a[1] / a[3]}, {"loss_pred", a[2] / a[3]}, {"clips_per_s", timed && dt > 0 ? w.steps * global_batch / dt : 0.0}, {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
+    metrics_->append({{"kind", "train"},
+                      {"step", step_},
+                      {"epoch", epoch},
+                      {"lr", lr},
+                      {"loss", a[0] / a[3]},
+                      {"loss_recon", a[1] / a[3]},
+                      {"loss_pred", a[2] / a[3]},
+                      {"clips_per_s", timed && dt > 0 ? w.steps * global_batch / dt : 0.0},
+                      {"elapsed_s", elapsed_before_s_ + seconds_since(session_start_)}});
   w = LossWindow{};
 }
 
@@ -438,8 +443,8 @@ void Trainer::validate_and_log() {
   ValMetrics m = validate(step_);
   summary_.last_val = m;
   if (metrics_) metrics_->append(m.to_json());
-  log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) +
-      ", PSNR recon [" + join_values(m.psnr_recon, 1) + "] pred [" + join_values(m.psnr_pred, 1) +
+  log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) + ", PSNR recon [" +
+      join_values(m.psnr_recon, 1) + "] pred [" + join_values(m.psnr_pred, 1) +
       "] dB, mean-colour baseline " + join_values(m.psnr_baseline, 1));
 }
 
@@ -483,7 +488,9 @@ TrainSummary Trainer::run() {
   log("episodic train: preset " + opt_.preset + " (" + std::to_string(summary_.parameters) +
       " parameters), recipe " + opt_.recipe + ", " + std::to_string(data_.train_indices().size()) +
       " training / " + std::to_string(data_.val_indices().size()) + " validation clips, batch " +
-      std::to_string(opt_.batch) + (dp_.world_size() > 1 ? " x " + std::to_string(dp_.world_size()) + " ranks (" + dp_.backend() + ")" : "") +
+      std::to_string(opt_.batch) +
+      (dp_.world_size() > 1 ? " x " + std::to_string(dp_.world_size()) + " ranks (" + dp_.backend() + ")"
+                            : "") +
       ", " + std::to_string(loader.steps_per_epoch()) + " steps/epoch, device " + opt_.device);
 
   std::unique_ptr<Progress> bar;
@@ -509,7 +516,11 @@ TrainSummary Trainer::run() {
             std::to_string(step_) + " of " + std::to_string(stop_step) +
             "; the results are those of a shorter run (the machine was slower than planned)");
         if (metrics_)
-          metrics_->append({{"kind", "stop"}, {"reason", "minutes"}, {"step", step_}, {"target_steps", stop_step}, {"minutes", opt_.schedule.minutes}});
+          metrics_->append({{"kind", "stop"},
+                            {"reason", "minutes"},
+                            {"step", step_},
+                            {"target_steps", stop_step},
+                            {"minutes", opt_.schedule.minutes}});
       }
       break;
     }
@@ -545,8 +556,10 @@ TrainSummary Trainer::run() {
   }
 
   finish(window, epoch, last_val_step, last_ckpt_step);
-  if (bar) bar->finish(summary_.interrupted ? "stopped by signal" : summary_.time_capped ? "stopped by the minutes cap"
-                                                                                         : "done");
+  if (bar)
+    bar->finish(summary_.interrupted   ? "stopped by signal"
+                : summary_.time_capped ? "stopped by the minutes cap"
+                                       : "done");
   if (dp_.is_main()) {
     save_checkpoint(run_.model_path(), model_);
     summary_.model = run_.model_path();
@@ -603,8 +616,8 @@ void check_same_data(const TrainingData& data, DataParallel& dp) {
   const json want = json::parse(main);
   if (const std::string k = first_difference(mine, want); !k.empty())
     throw Error("rank " + std::to_string(dp.rank()) + " trains on other clips than rank 0 (" +
-                d.value("source", std::string("?")) + "): " + k + " is " + mine[k].dump() +
-                ", rank 0 has " + want.value(k, json()).dump() +
+                d.value("source", std::string("?")) + "): " + k + " is " + mine[k].dump() + ", rank 0 has " +
+                want.value(k, json()).dump() +
                 "; every rank needs the same dataset (or a copy of the same cache)");
 }
 

@@ -104,8 +104,7 @@ ModelOptions training_model_options(const TrainOptions& opt);
 TrainSummary train(const TrainOptions& opt, const TrainHooks& hooks = {});
 /// Trains on `data`. Throws Error for bad options, a RUN_DIR that holds
 /// another run (without `resume`), or a checkpoint that cannot be resumed.
-TrainSummary train(const TrainOptions& opt, const TrainingData& data,
-                   const TrainHooks& hooks = {});
+TrainSummary train(const TrainOptions& opt, const TrainingData& data, const TrainHooks& hooks = {});
 
 /// Values with `decimals` digits, separated by spaces ("17.65 17.64 …"):
 /// how per-frame PSNR lines are printed.

@@ -47,12 +47,10 @@ class TrainerTest : public ::testing::Test {
     opt_.schedule.checkpoint_every = 100;
     opt_.data.val_fraction = 0.2;
     opt_.data.loader_threads = 2;
-    data_ = std::make_unique<TrainingData>(
-        testing::moving_square_data(10, frames_, size_, 3, opt_.data));
+    data_ = std::make_unique<TrainingData>(testing::moving_square_data(10, frames_, size_, 3, opt_.data));
   }
 
-  TrainSummary run(const fs::path& out, int64_t steps, bool resume,
-                   int64_t stop_at = -1) {
+  TrainSummary run(const fs::path& out, int64_t steps, bool resume, int64_t stop_at = -1) {
     TrainOptions o = opt_;
     o.out = out;
     o.schedule.steps = steps;
@@ -170,7 +168,10 @@ TEST_F(TrainerTest, SavedModelStandardisesWithItsOwnEncodersStatistics) {
   const auto& train = data_->train_indices();
   std::vector<uint8_t> rgb(src.clip_bytes() * train.size());
   for (size_t k = 0; k < train.size(); ++k) src.read_into(train[k], rgb.data() + src.clip_bytes() * k);
-  torch::Tensor x = torch::from_blob(rgb.data(), {static_cast<int64_t>(train.size()), src.frames(), src.height(), src.width(), 3}, torch::kUInt8)
+  torch::Tensor x = torch::from_blob(
+                        rgb.data(),
+                        {static_cast<int64_t>(train.size()), src.frames(), src.height(), src.width(), 3},
+                        torch::kUInt8)
                         .permute({0, 1, 4, 2, 3})
                         .to(torch::kFloat32)
                         .div(255.0);
@@ -204,7 +205,8 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     EXPECT_EQ(c.options.fc_units(), preset("tiny").fc_units()) << name;
     EXPECT_EQ(c.options.colour_units(), colour ? kColourUnits : 0) << name;
     EXPECT_EQ(c.options.colour_weight(), colour ? kColourWeight : 1.0) << name;
-    EXPECT_EQ(c.options.latent_dim(), 2 * preset("tiny").fc_units() + (colour ? 2 * kColourUnits : 0)) << name;
+    EXPECT_EQ(c.options.latent_dim(), 2 * preset("tiny").fc_units() + (colour ? 2 * kColourUnits : 0))
+        << name;
     EXPECT_EQ(c.model->encoder->named_parameters().contains("coarse.weight"), colour) << name;
     EXPECT_EQ(c.model->encoder->named_parameters().contains("colour_lstm.weight"), colour) << name;
     const bool diff_out = name == "motion-targets" || colour;
@@ -249,9 +251,10 @@ TEST(Contrastive, ViewKeepsShapeRangeAndTimeOrder) {
   // A bright square moving right over 5 frames of 16x16: in the view, its
   // column of greatest brightness still moves right.
   torch::Tensor x = torch::full({2, 5, 3, 16, 16}, 0.2);
-  for (int t = 0; t < 5; ++t) x.index_put_({torch::indexing::Slice(), t, torch::indexing::Slice(), torch::indexing::Slice(5, 10),
-                                            torch::indexing::Slice(2 + 2 * t, 6 + 2 * t)},
-                                           0.9);
+  for (int t = 0; t < 5; ++t)
+    x.index_put_({torch::indexing::Slice(), t, torch::indexing::Slice(), torch::indexing::Slice(5, 10),
+                  torch::indexing::Slice(2 + 2 * t, 6 + 2 * t)},
+                 0.9);
   const torch::Tensor v = contrastive_view(x);
   EXPECT_EQ(v.sizes(), x.sizes());
   EXPECT_GE(v.min().item<double>(), 0.0);
@@ -351,7 +354,8 @@ TEST_F(TrainerTest, RunFolderHoldsCheckpointsMetricsModelAndChart) {
 
 TEST_F(TrainerTest, PythonReadsTheTrainingStateAndWeights) {
   const auto py = episodic::testing::find_python({"torch"});
-  ASSERT_TRUE(py) << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
+  ASSERT_TRUE(py)
+      << "no Python with torch (tried /usr/bin/python3, python3); scripts/setup.sh installs python3-torch";
   const fs::path d = fresh_dir("python");
   run(d, 2, false);
   const fs::path ckpt = RunDir(d).checkpoint_path(2), out = d / "py.txt";
@@ -364,8 +368,7 @@ TEST_F(TrainerTest, PythonReadsTheTrainingStateAndWeights) {
       "open(sys.argv[2], 'w').write('%d %s %s %d' % (st['step'], st['recipe'], "
       "json.loads(ck.options_json)['name'], n))\n";
   write_file_atomic(d / "read.py", script);
-  const std::string cmd = *py + " " + (d / "read.py").string() + " " + ckpt.string() + " " +
-                          out.string();
+  const std::string cmd = *py + " " + (d / "read.py").string() + " " + ckpt.string() + " " + out.string();
   ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
   int64_t n = 0;
   for (const auto& p : load_checkpoint(ckpt).model->parameters()) n += p.numel();
@@ -435,9 +438,8 @@ TEST_F(TrainerTest, ResumeRefusesWhatCannotContinue) {
     h.quiet = true;
     h.stop = &stop;
     const ModelOptions m = preset("cpu-64");
-    TrainingData other = testing::moving_square_data(
-        10, static_cast<int>(m.frames_in() + m.frames_out()), static_cast<int>(m.image_size()), 3,
-        o.data);
+    TrainingData other = testing::moving_square_data(10, static_cast<int>(m.frames_in() + m.frames_out()),
+                                                     static_cast<int>(m.image_size()), 3, o.data);
     train(o, other, h);
   });
   // Other hyper-parameters of the same preset.

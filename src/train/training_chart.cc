@@ -47,8 +47,7 @@ cv::Mat render_training_chart(const std::vector<nlohmann::json>& records) {
       last_val = &r;
     }
   }
-  if (train.x.empty() && val.x.empty())
-    throw Error("no training or validation records to chart");
+  if (train.x.empty() && val.x.empty()) throw Error("no training or validation records to chart");
 
   viz::LineChartOptions o;
   o.width = 640;
@@ -95,8 +94,7 @@ cv::Mat render_training_chart(const std::vector<nlohmann::json>& records) {
   return out;
 }
 
-void save_training_chart(const std::vector<nlohmann::json>& records,
-                         const std::filesystem::path& png) {
+void save_training_chart(const std::vector<nlohmann::json>& records, const std::filesystem::path& png) {
   viz::save_png(render_training_chart(records), png);
 }
 

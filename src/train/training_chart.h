@@ -28,7 +28,6 @@ namespace episodic {
 /// The chart as an 8-bit BGR image.
 cv::Mat render_training_chart(const std::vector<nlohmann::json>& records);
 /// render_training_chart, written atomically as PNG.
-void save_training_chart(const std::vector<nlohmann::json>& records,
-                         const std::filesystem::path& png);
+void save_training_chart(const std::vector<nlohmann::json>& records, const std::filesystem::path& png);
 
 }  // namespace episodic

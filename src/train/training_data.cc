@@ -12,10 +12,8 @@ DataSplit split_clips(const std::vector<std::string>& splits, const DataOptions&
   std::vector<size_t> all, val;
   for (size_t i = 0; i < splits.size(); ++i) {
     if (splits[i] == "test") continue;
-    if (splits[i] == "validation" || splits[i] == "val")
-      val.push_back(i);
-    else
-      all.push_back(i);
+    if (splits[i] == "validation" || splits[i] == "val") val.push_back(i);
+    else all.push_back(i);
   }
   if (!val.empty()) {
     s.train = all;
@@ -33,36 +31,29 @@ DataSplit split_clips(const std::vector<std::string>& splits, const DataOptions&
   return s;
 }
 
-TrainingData TrainingData::from_source(std::shared_ptr<const ClipSource> source,
-                                       std::vector<std::string> ids,
+TrainingData TrainingData::from_source(std::shared_ptr<const ClipSource> source, std::vector<std::string> ids,
                                        std::vector<std::string> splits, const DataOptions& opt,
                                        std::string description) {
   EPISODIC_CHECK(ids.size() == source->size() && splits.size() == source->size(),
-                 ids.size() << " ids and " << splits.size() << " splits for "
-                            << source->size() << " clips");
+                 ids.size() << " ids and " << splits.size() << " splits for " << source->size() << " clips");
   TrainingData d;
   d.source_ = std::move(source);
   d.ids_ = std::move(ids);
   d.split_ = split_clips(splits, opt);
   d.description_ = std::move(description);
   if (d.split_.train.empty())
-    throw Error("no training clips in " + d.description_ + " (" +
-                std::to_string(d.source_->size()) + " clips, " +
-                std::to_string(d.split_.val.size()) + " for validation)");
+    throw Error("no training clips in " + d.description_ + " (" + std::to_string(d.source_->size()) +
+                " clips, " + std::to_string(d.split_.val.size()) + " for validation)");
   return d;
 }
 
 nlohmann::json TrainingData::describe() const {
   uint64_t h = fnv1a64(nullptr, 0);
   for (size_t i : split_.train) h = fnv1a64(ids_[i].data(), ids_[i].size() + 1, h);
-  return {{"source", description_},
-          {"clips", source_->size()},
-          {"train_clips", split_.train.size()},
-          {"val_clips", split_.val.size()},
-          {"frames", source_->frames()},
-          {"height", source_->height()},
-          {"width", source_->width()},
-          {"train_fingerprint", hex64(h)}};
+  return {
+      {"source", description_},         {"clips", source_->size()},     {"train_clips", split_.train.size()},
+      {"val_clips", split_.val.size()}, {"frames", source_->frames()},  {"height", source_->height()},
+      {"width", source_->width()},      {"train_fingerprint", hex64(h)}};
 }
 
 }  // namespace episodic

@@ -43,8 +43,7 @@ class TrainingData {
   /// Throws Error when the cache's frame count or size does not fit the model.
   static TrainingData open(const TrainOptions& opt, int frames, int image_size);
   /// Clips held by `source` (tests); ids and splits per clip.
-  static TrainingData from_source(std::shared_ptr<const ClipSource> source,
-                                  std::vector<std::string> ids,
+  static TrainingData from_source(std::shared_ptr<const ClipSource> source, std::vector<std::string> ids,
                                   std::vector<std::string> splits, const DataOptions& opt,
                                   std::string description = "memory");
 

@@ -23,8 +23,7 @@ TrainingData TrainingData::open(const TrainOptions& opt, int frames, int image_s
       fs::path parent = fs::absolute(opt.out).parent_path();
       std::string name = fs::absolute(opt.data.dataset).lexically_normal().filename().string();
       if (name.empty()) name = "dataset";
-      cache_dir = parent / "cache" /
-                  (name + "-" + std::to_string(frames) + "x" + std::to_string(image_size));
+      cache_dir = parent / "cache" / (name + "-" + std::to_string(frames) + "x" + std::to_string(image_size));
     }
     DatasetOptions dopt;
     dopt.format = opt.data.dataset_format;
@@ -40,8 +39,8 @@ TrainingData TrainingData::open(const TrainOptions& opt, int frames, int image_s
   if (co.frames != frames || co.height != image_size || co.width != image_size)
     throw Error("cache '" + cache_dir.string() + "' holds clips of " + std::to_string(co.frames) +
                 " frames of " + std::to_string(co.width) + "x" + std::to_string(co.height) +
-                "; the model needs " + std::to_string(frames) + " frames of " +
-                std::to_string(image_size) + "x" + std::to_string(image_size) +
+                "; the model needs " + std::to_string(frames) + " frames of " + std::to_string(image_size) +
+                "x" + std::to_string(image_size) +
                 " (build a cache with those settings, or pass --data to build it)");
   std::vector<std::string> ids, splits;
   for (const ClipInfo& c : holder->cache.infos()) {

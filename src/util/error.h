@@ -43,13 +43,12 @@ constexpr const char* source_file_name(const char* path) {
 /// Always-on check: throws episodic::Error("<file>:<line>: check failed: <cond>: <msg>"),
 /// <file> without its folders (e.g. "clip_tensor.cc").
 /// `msg` is a stream expression: EPISODIC_CHECK(a == b, "a=" << a << " b=" << b).
-#define EPISODIC_CHECK(cond, msg)                                          \
-  do {                                                                     \
-    if (!(cond)) {                                                         \
-      std::ostringstream episodic_check_os_;                               \
-      episodic_check_os_ << ::episodic::detail::source_file_name(__FILE__) \
-                         << ":" << __LINE__                                \
-                         << ": check failed: " #cond ": " << msg;          \
-      throw ::episodic::Error(episodic_check_os_.str());                   \
-    }                                                                      \
+#define EPISODIC_CHECK(cond, msg)                                                             \
+  do {                                                                                        \
+    if (!(cond)) {                                                                            \
+      std::ostringstream episodic_check_os_;                                                  \
+      episodic_check_os_ << ::episodic::detail::source_file_name(__FILE__) << ":" << __LINE__ \
+                         << ": check failed: " #cond ": " << msg;                             \
+      throw ::episodic::Error(episodic_check_os_.str());                                      \
+    }                                                                                         \
   } while (0)

@@ -63,8 +63,7 @@ void write_file_atomic(const fs::path& path, const std::string& content) {
   });
 }
 
-void write_atomic_with(const fs::path& path,
-                       const std::function<void(const fs::path& tmp)>& writer) {
+void write_atomic_with(const fs::path& path, const std::function<void(const fs::path& tmp)>& writer) {
   if (path.has_parent_path()) fs::create_directories(path.parent_path());
   const fs::path tmp = temp_name(path);
   try {

@@ -9,8 +9,8 @@
 namespace episodic {
 
 std::string npy_bytes(const float* data, int64_t rows, int64_t cols) {
-  std::string header = "{'descr': '<f4', 'fortran_order': False, 'shape': (" +
-                       std::to_string(rows) + ", " + std::to_string(cols) + "), }";
+  std::string header = "{'descr': '<f4', 'fortran_order': False, 'shape': (" + std::to_string(rows) + ", " +
+                       std::to_string(cols) + "), }";
   // magic(6) + version(2) + len(2) + header + '\n' ≡ 0 (mod 64)
   const size_t unpadded = 10 + header.size() + 1;
   header.append((64 - unpadded % 64) % 64, ' ');
@@ -70,8 +70,8 @@ NpyArray read_npy(const std::filesystem::path& path) {
   const size_t data_off = offset + header_len;
   const size_t need = static_cast<size_t>(count) * elem;
   if (bytes.size() < data_off + need)
-    throw Error(where + ": holds " + std::to_string(bytes.size() - data_off) + " data bytes, the shape needs " +
-                std::to_string(need));
+    throw Error(where + ": holds " + std::to_string(bytes.size() - data_off) +
+                " data bytes, the shape needs " + std::to_string(need));
   NpyArray out;
   out.shape = std::move(shape);
   out.data.resize(static_cast<size_t>(count));

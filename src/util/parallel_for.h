@@ -30,7 +30,8 @@ inline int resolve_threads(int threads) {
 
 template <class Fn>
 void parallel_for(size_t n, int threads, Fn&& fn) {
-  const int t = std::max(1, std::min<int>(resolve_threads(threads), static_cast<int>(std::max<size_t>(n, 1))));
+  const int t = std::max(1,
+                         std::min<int>(resolve_threads(threads), static_cast<int>(std::max<size_t>(n, 1))));
   std::atomic<size_t> next{0};
   std::atomic<bool> failed{false};
   std::exception_ptr error;

@@ -13,15 +13,17 @@ std::string format_duration(double s) {
   if (!std::isfinite(s) || s < 0) return "?";
   long t = std::lround(s);
   char buf[32];
-  if (t >= 3600)
-    std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
-  else
-    std::snprintf(buf, sizeof buf, "%ld:%02ld", t / 60, t % 60);
+  if (t >= 3600) std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
+  else std::snprintf(buf, sizeof buf, "%ld:%02ld", t / 60, t % 60);
   return buf;
 }
 
 Progress::Progress(std::string label, int64_t total, std::string unit, double log_every_s)
-    : label_(std::move(label)), unit_(std::move(unit)), total_(total), log_every_s_(log_every_s), tty_(stderr_is_tty()) {
+    : label_(std::move(label)),
+      unit_(std::move(unit)),
+      total_(total),
+      log_every_s_(log_every_s),
+      tty_(stderr_is_tty()) {
   start_ = rate_start_ = last_draw_ = std::chrono::steady_clock::now();
   if (tty_) draw(false);
 }

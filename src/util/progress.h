@@ -24,8 +24,7 @@ class Progress {
   /// total = 0 means unknown (no bar, no ETA; count and rate only). A total
   /// that the count passes (an estimate, e.g. a container's frame count)
   /// grows with the count, so the bar never shows 28/27.
-  Progress(std::string label, int64_t total, std::string unit = "items",
-           double log_every_s = 10.0);
+  Progress(std::string label, int64_t total, std::string unit = "items", double log_every_s = 10.0);
   ~Progress();
 
   /// Adds `n` done items; `status` is shown at the end of the line.

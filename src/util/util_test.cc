@@ -37,8 +37,7 @@ TEST(FileUtil, FailedWriterKeepsOldFile) {
   const fs::path dir = episodic::testing::temp_root() / "util_keep";
   fs::remove_all(dir);
   write_file_atomic(dir / "y.bin", "keep me");
-  EXPECT_THROW(write_atomic_with(dir / "y.bin", [](const fs::path&) { throw Error("boom"); }),
-               Error);
+  EXPECT_THROW(write_atomic_with(dir / "y.bin", [](const fs::path&) { throw Error("boom"); }), Error);
   EXPECT_EQ(read_file(dir / "y.bin"), "keep me");
 }
 
@@ -114,7 +113,11 @@ TEST(ParallelFor, EveryIndexOnceAndTheFirstErrorRethrown) {
   std::vector<std::atomic<int>> hits(100);
   parallel_for(hits.size(), 4, [&](size_t i) { hits[i]++; });
   for (auto& h : hits) EXPECT_EQ(h.load(), 1);
-  EXPECT_THROW(parallel_for(10, 2, [](size_t i) { if (i == 3) throw Error("three"); }), Error);
+  EXPECT_THROW(parallel_for(10, 2,
+                            [](size_t i) {
+                              if (i == 3) throw Error("three");
+                            }),
+               Error);
 }
 
 TEST(Psnr, OneDefinition) {

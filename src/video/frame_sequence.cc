@@ -25,14 +25,15 @@ class Collector {
       : source_(source), opt_(opt), seq_(seq) {}
 
   void add(const cv::Mat& frame) {
-    if (frame.empty()) throw Error("'" + source_.string() + "': frame " +
-                                   std::to_string(seq_.frames.size()) + " is empty");
+    if (frame.empty())
+      throw Error("'" + source_.string() + "': frame " + std::to_string(seq_.frames.size()) + " is empty");
     cv::Mat bgr;
     if (frame.channels() == 3) bgr = frame;
     else if (frame.channels() == 1) cv::cvtColor(frame, bgr, cv::COLOR_GRAY2BGR);
     else if (frame.channels() == 4) cv::cvtColor(frame, bgr, cv::COLOR_BGRA2BGR);
-    else throw Error("'" + source_.string() + "': frame with " +
-                     std::to_string(frame.channels()) + " channels, expected 1, 3 or 4");
+    else
+      throw Error("'" + source_.string() + "': frame with " + std::to_string(frame.channels()) +
+                  " channels, expected 1, 3 or 4");
     if (bgr.depth() != CV_8U) bgr.convertTo(bgr, CV_8U);
     if (opt_.fit_width > 0 && opt_.fit_height > 0) {
       if (seq_.frames.empty()) {
@@ -55,10 +56,10 @@ class Collector {
         size_ = bgr.size();
       }
     } else if (bgr.cols != seq_.source_width || bgr.rows != seq_.source_height) {
-      throw Error("'" + source_.string() + "': frame " + std::to_string(seq_.frames.size()) +
-                  " is " + std::to_string(bgr.cols) + "x" + std::to_string(bgr.rows) +
-                  ", expected " + std::to_string(seq_.source_width) + "x" +
-                  std::to_string(seq_.source_height) + " like the first frame");
+      throw Error("'" + source_.string() + "': frame " + std::to_string(seq_.frames.size()) + " is " +
+                  std::to_string(bgr.cols) + "x" + std::to_string(bgr.rows) + ", expected " +
+                  std::to_string(seq_.source_width) + "x" + std::to_string(seq_.source_height) +
+                  " like the first frame");
     }
     check_count();
     cv::Mat out;
@@ -99,10 +100,10 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
   if (fs::is_directory(source)) {
     const std::vector<fs::path> files = list_frame_images(source);
     if (files.empty())
-      throw Error("cannot read frames from folder '" + source.string() +
-                  "': it holds no jpg/png/bmp image");
+      throw Error("cannot read frames from folder '" + source.string() + "': it holds no jpg/png/bmp image");
     EPISODIC_CHECK(opt.folder_fps > 0, "folder_fps=" << opt.folder_fps);
-    if (opt.progress) bar = std::make_unique<Progress>("read frames", static_cast<int64_t>(files.size()), "frames");
+    if (opt.progress)
+      bar = std::make_unique<Progress>("read frames", static_cast<int64_t>(files.size()), "frames");
     seq.fps = opt.folder_fps;
     seq.start_s = t0;
     for (size_t i = 0; i < files.size(); ++i) {
@@ -111,8 +112,8 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
       if (t >= t1 - 1e-9) break;
       cv::Mat img = cv::imread(files[i].string(), cv::IMREAD_COLOR);
       if (img.empty())
-        throw Error("cannot read image '" + files[i].string() + "' in frame folder '" +
-                    source.string() + "': not a decodable image");
+        throw Error("cannot read image '" + files[i].string() + "' in frame folder '" + source.string() +
+                    "': not a decodable image");
       if (seq.frames.empty()) seq.first_index = static_cast<int>(i);
       collect.add(img);
       if (bar) bar->advance();
@@ -143,8 +144,7 @@ FrameSequence read_all_frames(const fs::path& source, const ReadFramesOptions& o
       if (t + 1e-6 < t0) continue;
       if (t >= t1 - 1e-6) break;
       if (!cap.retrieve(frame) || frame.empty())
-        throw Error("cannot decode frame " + std::to_string(index) + " of video '" +
-                    source.string() + "'");
+        throw Error("cannot decode frame " + std::to_string(index) + " of video '" + source.string() + "'");
       if (first) {
         seq.start_s = t;
         seq.first_index = static_cast<int>(index);

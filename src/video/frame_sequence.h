@@ -78,8 +78,7 @@ struct FrameSequence {
 /// their names, then by name). Throws episodic::Error naming the source when
 /// it is missing, fails to open or decode, holds no frame in the
 /// segment, has frames of different sizes (unless fitted), or exceeds `max_frames`.
-FrameSequence read_all_frames(const std::filesystem::path& source,
-                              const ReadFramesOptions& opt = {});
+FrameSequence read_all_frames(const std::filesystem::path& source, const ReadFramesOptions& opt = {});
 
 /// A frame fitted to width × height the way read_clip fits its sampled frames
 /// (and FrameSource its stream frames): the largest centred square first when

@@ -38,7 +38,9 @@ std::string lower(std::string s) {
 }
 
 
-cv::Mat fit(const cv::Mat& bgr, const SampleOptions& o) { return fit_frame(bgr, o.width, o.height, o.center_crop); }
+cv::Mat fit(const cv::Mat& bgr, const SampleOptions& o) {
+  return fit_frame(bgr, o.width, o.height, o.center_crop);
+}
 
 void check_options(const SampleOptions& o) {
   if (o.frames < 1) throw Error("sampling needs at least 1 frame, got frames=" + std::to_string(o.frames));
@@ -228,9 +230,8 @@ class AvReader {
     const int row = (f.width * 3 + 63) / 64 * 64;
     cv::Mat buf(f.height + 2, row + 64, CV_8UC1);
     cv::Mat out = buf(cv::Rect(0, 0, f.width * 3, f.height)).reshape(3);
-    sws_ = sws_getCachedContext(sws_, f.width, f.height, static_cast<AVPixelFormat>(f.format),
-                                f.width, f.height, AV_PIX_FMT_BGR24, SWS_BICUBIC, nullptr,
-                                nullptr, nullptr);
+    sws_ = sws_getCachedContext(sws_, f.width, f.height, static_cast<AVPixelFormat>(f.format), f.width,
+                                f.height, AV_PIX_FMT_BGR24, SWS_BICUBIC, nullptr, nullptr, nullptr);
     if (!sws_) throw Error("cannot convert frames of pixel format " + std::to_string(f.format));
     uint8_t* dst[4] = {out.data, nullptr, nullptr, nullptr};
     int stride[4] = {static_cast<int>(out.step[0]), 0, 0, 0};
@@ -354,8 +355,7 @@ void finish_request(Request& r, const fs::path& source) {
 
 // One sequential decoding pass serving every request that is not done.
 // Returns false (with `why`) when the file cannot be opened at all.
-bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_pass,
-                 std::string& why) {
+bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_pass, std::string& why) {
   // FFmpeg's own messages about a damaged file duplicate the reason returned
   // here; keep them off the terminal.
   static std::once_flag quiet_ffmpeg;
@@ -387,8 +387,7 @@ bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_
   // a frame rate); decoding from the start is kept for the rest.
   int abs_index = 0;
   bool sought = false;
-  if (fps > 0 && std::isfinite(first_start) && first_start > 2.0 && in.seek(first_start - 1.0))
-    sought = true;
+  if (fps > 0 && std::isfinite(first_start) && first_start > 2.0 && in.seek(first_start - 1.0)) sought = true;
   double prev_ts = -1;
   int decoded = 0;
   for (;; ++abs_index) {
@@ -399,7 +398,8 @@ bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_
     ++decoded;
     if (sought && decoded == 1 && std::isfinite(ts))
       abs_index = std::max(0, static_cast<int>(std::lround(ts * fps)));
-    if (!std::isfinite(ts) || (decoded > 1 && !(ts > prev_ts))) ts = prev_ts + step;  // missing or repeated pts
+    if (!std::isfinite(ts) || (decoded > 1 && !(ts > prev_ts)))
+      ts = prev_ts + step;  // missing or repeated pts
     if (decoded == 1 && !std::isfinite(ts)) ts = 0;
     prev_ts = ts;
     if (!any_whole && ts >= stop_at) break;
@@ -451,8 +451,7 @@ bool decode_pass(const fs::path& source, std::vector<Request>& reqs, bool first_
   return true;
 }
 
-std::vector<ClipResult> sample_video(const fs::path& source,
-                                     const std::vector<SampleOptions>& requests) {
+std::vector<ClipResult> sample_video(const fs::path& source, const std::vector<SampleOptions>& requests) {
   std::vector<Request> reqs(requests.size());
   for (size_t i = 0; i < requests.size(); ++i) {
     reqs[i].opt = requests[i];
@@ -486,8 +485,7 @@ std::vector<ClipResult> sample_video(const fs::path& source,
 }  // namespace
 
 std::vector<int> sample_frame_indices(int available, int n) {
-  EPISODIC_CHECK(n >= 1 && available >= n,
-                 "cannot sample " << n << " frames from " << available);
+  EPISODIC_CHECK(n >= 1 && available >= n, "cannot sample " << n << " frames from " << available);
   std::vector<int> idx(n);
   if (n == 1) {
     idx[0] = (available - 1) / 2;
@@ -519,8 +517,8 @@ bool grab_frame(cv::VideoCapture& cap) {
 }
 
 bool is_video_file(const fs::path& path) {
-  static const std::set<std::string> kVideo = {".mp4", ".webm", ".avi", ".mkv", ".mov",
-                                               ".m4v", ".mpg", ".mpeg", ".ogv", ".flv"};
+  static const std::set<std::string> kVideo = {".mp4", ".webm", ".avi",  ".mkv", ".mov",
+                                               ".m4v", ".mpg",  ".mpeg", ".ogv", ".flv"};
   return kVideo.count(lower(path.extension().string())) > 0;
 }
 
@@ -573,8 +571,7 @@ bool looks_like_clip(const fs::path& path) {
   return false;
 }
 
-std::vector<ClipResult> read_clips(const fs::path& source,
-                                   const std::vector<SampleOptions>& requests) {
+std::vector<ClipResult> read_clips(const fs::path& source, const std::vector<SampleOptions>& requests) {
   for (const auto& o : requests) check_options(o);
   std::vector<ClipResult> out(requests.size());
   auto fail_all = [&](const std::string& why) {
@@ -625,8 +622,8 @@ Clip read_still(const fs::path& image, const SampleOptions& opt) {
   cv::Mat img = cv::imread(image.string(), cv::IMREAD_COLOR);
   if (img.empty()) {
     std::error_code ec;
-    throw Error("cannot read image '" + image.string() + "': " +
-                (fs::exists(image, ec) ? "not a readable jpg/png/bmp image" : "missing file"));
+    throw Error("cannot read image '" + image.string() +
+                "': " + (fs::exists(image, ec) ? "not a readable jpg/png/bmp image" : "missing file"));
   }
   Clip c = make_clip(opt);
   cv::Mat fitted = fit(img, opt);

@@ -161,7 +161,8 @@ TEST(ReadClip, WrongOrMissingFrameCountStillSamplesExactly) {
   Clip src = numbered_clip(400, 16, 16);
   std::ofstream(dir / "raw.rgb", std::ios::binary)
       .write(reinterpret_cast<const char*>(src.rgb.data()), src.rgb.size());
-  std::string cmd = ffmpeg_binary() + " -nostdin -loglevel error -y -f rawvideo -pix_fmt rgb24 -s 16x16 -r 25 -i '" +
+  std::string cmd = ffmpeg_binary() +
+                    " -nostdin -loglevel error -y -f rawvideo -pix_fmt rgb24 -s 16x16 -r 25 -i '" +
                     (dir / "raw.rgb").string() + "' -c:v libx264 -crf 8 -pix_fmt yuv420p -f matroska - > '" +
                     (dir / "piped.mkv").string() + "'";
   ASSERT_EQ(std::system(cmd.c_str()), 0);
@@ -190,7 +191,8 @@ TEST(ReadClip, SegmentsLateInAVideoAreReachedBySeeking) {
   Clip src = numbered_clip(240, 16, 16);
   std::ofstream(dir / "raw.rgb", std::ios::binary)
       .write(reinterpret_cast<const char*>(src.rgb.data()), src.rgb.size());
-  std::string cmd = ffmpeg_binary() + " -nostdin -loglevel error -y -f rawvideo -pix_fmt rgb24 -s 16x16 -r 12 -i '" +
+  std::string cmd = ffmpeg_binary() +
+                    " -nostdin -loglevel error -y -f rawvideo -pix_fmt rgb24 -s 16x16 -r 12 -i '" +
                     (dir / "raw.rgb").string() + "' -c:v libvpx-vp9 -crf 10 -b:v 0 -g 12 -pix_fmt yuv420p '" +
                     (dir / "long.webm").string() + "'";
   ASSERT_EQ(std::system(cmd.c_str()), 0);

@@ -45,10 +45,10 @@ struct Codec {
 
 Codec codec_for(const std::string& ext) {
   if (ext == ".webm") return {"libvpx-vp9", AV_PIX_FMT_YUV420P};
-  if (ext == ".mp4" || ext == ".mov" || ext == ".mkv" || ext == ".m4v") return {"libx264", AV_PIX_FMT_YUV420P};
+  if (ext == ".mp4" || ext == ".mov" || ext == ".mkv" || ext == ".m4v")
+    return {"libx264", AV_PIX_FMT_YUV420P};
   if (ext == ".avi") return {"mjpeg", AV_PIX_FMT_YUVJ420P};
-  throw Error("cannot write video with extension '" + ext +
-              "': expected .webm, .mp4, .mov, .mkv or .avi");
+  throw Error("cannot write video with extension '" + ext + "': expected .webm, .mp4, .mov, .mkv or .avi");
 }
 
 // Owns the libav objects of one encoding.
@@ -131,8 +131,8 @@ void encode(const fs::path& tmp, const fs::path& shown, const Clip& clip, const 
   e.frame->width = clip.width;
   e.frame->height = clip.height;
   if ((rc = av_frame_get_buffer(e.frame, 0)) < 0) throw fail("frame buffer", rc);
-  e.sws = sws_getContext(clip.width, clip.height, AV_PIX_FMT_RGB24, clip.width, clip.height,
-                         codec.pix_fmt, SWS_BICUBIC, nullptr, nullptr, nullptr);
+  e.sws = sws_getContext(clip.width, clip.height, AV_PIX_FMT_RGB24, clip.width, clip.height, codec.pix_fmt,
+                         SWS_BICUBIC, nullptr, nullptr, nullptr);
   if (!e.sws) throw fail("no RGB to YUV conversion", 0);
 
   auto drain = [&]() {
@@ -165,8 +165,8 @@ void encode(const fs::path& tmp, const fs::path& shown, const Clip& clip, const 
 void write_video(const fs::path& path, const Clip& clip, const VideoWriteOptions& opt) {
   EPISODIC_CHECK(clip.frames > 0 && clip.height > 0 && clip.width > 0 &&
                      clip.rgb.size() == clip.frame_bytes() * clip.frames,
-                 "clip has " << clip.rgb.size() << " bytes for " << clip.frames << "x"
-                             << clip.height << "x" << clip.width << "x3");
+                 "clip has " << clip.rgb.size() << " bytes for " << clip.frames << "x" << clip.height << "x"
+                             << clip.width << "x3");
   // Encoder statistics (x264 prints them at the info level) stay off the terminal.
   static std::once_flag quiet;
   std::call_once(quiet, [] { av_log_set_level(AV_LOG_ERROR); });

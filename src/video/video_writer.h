@@ -29,8 +29,7 @@ struct VideoWriteOptions {
 
 /// Encodes `clip` ([T, H, W, 3] RGB) to `path`. Throws episodic::Error naming
 /// the file and FFmpeg's message when the encoder is missing or fails.
-void write_video(const std::filesystem::path& path, const Clip& clip,
-                 const VideoWriteOptions& opt = {});
+void write_video(const std::filesystem::path& path, const Clip& clip, const VideoWriteOptions& opt = {});
 
 /// The ffmpeg command-line tool, for benchmarks and tests that compare with it
 /// or need a stream it makes ($EPISODIC_FFMPEG, else `ffmpeg` on PATH).

@@ -13,7 +13,9 @@ namespace episodic::viz {
 
 cv::Scalar palette_colour(int i) {
   // tab10 in RGB, converted to BGR below.
-  static const int kRgb[10][3] = {{31, 119, 180}, {255, 127, 14}, {44, 160, 44}, {214, 39, 40}, {148, 103, 189}, {140, 86, 75}, {227, 119, 194}, {127, 127, 127}, {188, 189, 34}, {23, 190, 207}};
+  static const int kRgb[10][3] = {{31, 119, 180},  {255, 127, 14}, {44, 160, 44},   {214, 39, 40},
+                                  {148, 103, 189}, {140, 86, 75},  {227, 119, 194}, {127, 127, 127},
+                                  {188, 189, 34},  {23, 190, 207}};
   const int k = ((i % 10) + 10) % 10;
   return cv::Scalar(kRgb[k][2], kRgb[k][1], kRgb[k][0]);
 }
@@ -29,8 +31,8 @@ double font_scale_for_height(double pixel_height) {
   return pixel_height / 30.0;
 }
 
-void draw_text(cv::Mat& img, const std::string& text, cv::Point org, double scale,
-               const cv::Scalar& colour, int thickness) {
+void draw_text(cv::Mat& img, const std::string& text, cv::Point org, double scale, const cv::Scalar& colour,
+               int thickness) {
   cv::putText(img, text, org, cv::FONT_HERSHEY_SIMPLEX, scale, colour, thickness, cv::LINE_AA);
 }
 
@@ -48,8 +50,7 @@ void draw_text_vertical(cv::Mat& img, const std::string& text, cv::Point top_lef
   if (clipped == target) {
     cv::rotate(img(target), box, cv::ROTATE_90_CLOCKWISE);
   }
-  cv::putText(box, text, {1, s.height + 1}, cv::FONT_HERSHEY_SIMPLEX, scale, colour, thickness,
-              cv::LINE_AA);
+  cv::putText(box, text, {1, s.height + 1}, cv::FONT_HERSHEY_SIMPLEX, scale, colour, thickness, cv::LINE_AA);
   cv::Mat out;
   cv::rotate(box, out, cv::ROTATE_90_COUNTERCLOCKWISE);
   cv::Rect src(clipped.x - target.x, clipped.y - target.y, clipped.width, clipped.height);

@@ -33,13 +33,13 @@ cv::Size text_size(const std::string& text, double scale, int thickness = 1);
 double font_scale_for_height(double pixel_height);
 
 /// Draws `text` with its baseline-left corner at `org` (OpenCV convention).
-void draw_text(cv::Mat& img, const std::string& text, cv::Point org, double scale,
-               const cv::Scalar& colour, int thickness = 1);
+void draw_text(cv::Mat& img, const std::string& text, cv::Point org, double scale, const cv::Scalar& colour,
+               int thickness = 1);
 
 /// Draws `text` rotated 90° counter-clockwise (reading bottom to top), so
 /// that the text's box has its top-left corner at `top_left`. Clipped to img.
-void draw_text_vertical(cv::Mat& img, const std::string& text, cv::Point top_left,
-                        double scale, const cv::Scalar& colour, int thickness = 1);
+void draw_text_vertical(cv::Mat& img, const std::string& text, cv::Point top_left, double scale,
+                        const cv::Scalar& colour, int thickness = 1);
 
 /// Shortens `text` to at most `max_px` pixels wide at `scale`, ending with
 /// ".." when cut.

@@ -49,18 +49,16 @@ PageCheck check_page_images(const fs::path& chromium, const fs::path& html, int 
       "d.textContent='images '+n+'/'+im.length;document.body.appendChild(d);});</script>";
   const size_t at = text.rfind("</body>");
   text.insert(at == std::string::npos ? text.size() : at, kScript);
-  const fs::path copy = page.parent_path() / (".check." + std::to_string(::getpid()) + "." +
-                                              page.filename().string());
-  const fs::path profile = fs::temp_directory_path() /
-                           ("episodic-chromium-" + std::to_string(::getpid()));
+  const fs::path copy = page.parent_path() /
+                        (".check." + std::to_string(::getpid()) + "." + page.filename().string());
+  const fs::path profile = fs::temp_directory_path() / ("episodic-chromium-" + std::to_string(::getpid()));
   write_file_atomic(copy, text);
-  const std::string cmd =
-      "timeout " + std::to_string(timeout_s) + " " + shell_quote(chromium.string()) +
-      " --headless --no-sandbox --disable-gpu --disable-background-networking"
-      " --disable-component-update --disable-sync --no-first-run --disable-dev-shm-usage"
-      " --allow-file-access-from-files --virtual-time-budget=5000 --user-data-dir=" +
-      shell_quote(profile.string()) + " --dump-dom " + shell_quote("file://" + copy.string()) +
-      " 2>/dev/null";
+  const std::string cmd = "timeout " + std::to_string(timeout_s) + " " + shell_quote(chromium.string()) +
+                          " --headless --no-sandbox --disable-gpu --disable-background-networking"
+                          " --disable-component-update --disable-sync --no-first-run --disable-dev-shm-usage"
+                          " --allow-file-access-from-files --virtual-time-budget=5000 --user-data-dir=" +
+                          shell_quote(profile.string()) + " --dump-dom " +
+                          shell_quote("file://" + copy.string()) + " 2>/dev/null";
   PageCheck out;
   FILE* p = ::popen(cmd.c_str(), "r");
   if (!p) {

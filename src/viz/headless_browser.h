@@ -31,7 +31,7 @@ struct PageCheck {
 
 /// Loads `html` in headless Chromium and counts loaded images. Throws
 /// episodic::Error when the browser cannot be started.
-PageCheck check_page_images(const std::filesystem::path& chromium,
-                            const std::filesystem::path& html, int timeout_s = 60);
+PageCheck check_page_images(const std::filesystem::path& chromium, const std::filesystem::path& html,
+                            int timeout_s = 60);
 
 }  // namespace episodic::viz

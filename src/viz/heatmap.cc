@@ -42,11 +42,11 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
   values_in.convertTo(values, CV_64F);
   const int rows = values.rows, cols = values.cols;
   if (!row_labels.empty() && static_cast<int>(row_labels.size()) != rows)
-    throw Error("heatmap '" + opt.title + "': " + std::to_string(row_labels.size()) +
-                " row labels for " + std::to_string(rows) + " rows");
+    throw Error("heatmap '" + opt.title + "': " + std::to_string(row_labels.size()) + " row labels for " +
+                std::to_string(rows) + " rows");
   if (!col_labels.empty() && static_cast<int>(col_labels.size()) != cols)
-    throw Error("heatmap '" + opt.title + "': " + std::to_string(col_labels.size()) +
-                " column labels for " + std::to_string(cols) + " columns");
+    throw Error("heatmap '" + opt.title + "': " + std::to_string(col_labels.size()) + " column labels for " +
+                std::to_string(cols) + " columns");
 
   HeatmapLayout L;
   L.v_min = opt.v_min, L.v_max = opt.v_max;
@@ -65,8 +65,7 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
   L.cell_px = std::clamp(opt.target_px / n, opt.min_cell_px, opt.max_cell_px);
   const bool has_labels = !row_labels.empty() || !col_labels.empty();
   L.labels_drawn = has_labels && L.cell_px >= opt.min_label_px;
-  const double label_fs =
-      std::min(0.5, font_scale_for_height(std::min(L.cell_px - 1, 16)));
+  const double label_fs = std::min(0.5, font_scale_for_height(std::min(L.cell_px - 1, 16)));
 
   // Index ticks when names are not drawn: a step of 1, 2, 5, 10, 20, 50 ...
   // so that ticks are at least ~25 px apart.
@@ -134,8 +133,7 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
   cv::rectangle(img, L.matrix, kBlack, 1);
 
   // Values in cells.
-  if (opt.annotate_min_cell_px > 0 && L.cell_px >= opt.annotate_min_cell_px && rows <= 20 &&
-      cols <= 20) {
+  if (opt.annotate_min_cell_px > 0 && L.cell_px >= opt.annotate_min_cell_px && rows <= 20 && cols <= 20) {
     const double afs = std::min(0.45, font_scale_for_height(L.cell_px * 0.45));
     for (int r = 0; r < rows; ++r)
       for (int c = 0; c < cols; ++c) {
@@ -155,14 +153,13 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
     for (int r = 0; r < rows; ++r) {
       const std::string t = label_text(row_labels, r);
       const cv::Size ts = text_size(t, label_fs);
-      draw_text(img, t, {left - 6 - ts.width, L.cell_center(r, 0).y + ts.height / 2 - 2}, label_fs,
-                kBlack);
+      draw_text(img, t, {left - 6 - ts.width, L.cell_center(r, 0).y + ts.height / 2 - 2}, label_fs, kBlack);
     }
     for (int c = 0; c < cols; ++c) {
       const std::string t = label_text(col_labels, c);
       const cv::Size ts = text_size(t, label_fs);
-      draw_text_vertical(img, t, {L.cell_center(0, c).x - ts.height / 2, top - 6 - ts.width},
-                         label_fs, kBlack);
+      draw_text_vertical(img, t, {L.cell_center(0, c).x - ts.height / 2, top - 6 - ts.width}, label_fs,
+                         kBlack);
     }
   } else {
     for (int r = 0; r < rows; r += L.tick_step) {

@@ -9,18 +9,12 @@ namespace episodic::viz {
 
 HtmlReport::HtmlReport(std::string title) : title_(std::move(title)) {}
 
-void HtmlReport::section(const std::string& heading) {
-  body_ += "<h2>" + html_escape(heading) + "</h2>\n";
-}
+void HtmlReport::section(const std::string& heading) { body_ += "<h2>" + html_escape(heading) + "</h2>\n"; }
 void HtmlReport::subsection(const std::string& heading) {
   body_ += "<h3>" + html_escape(heading) + "</h3>\n";
 }
-void HtmlReport::paragraph(const std::string& text) {
-  body_ += "<p>" + html_escape(text) + "</p>\n";
-}
-void HtmlReport::preformatted(const std::string& text) {
-  body_ += "<pre>" + html_escape(text) + "</pre>\n";
-}
+void HtmlReport::paragraph(const std::string& text) { body_ += "<p>" + html_escape(text) + "</p>\n"; }
+void HtmlReport::preformatted(const std::string& text) { body_ += "<pre>" + html_escape(text) + "</pre>\n"; }
 void HtmlReport::table(const Table& t, const std::string& caption) {
   body_ += "<div class=\"tbl\">\n";
   if (!caption.empty()) body_ += "<div class=\"cap\">" + html_escape(caption) + "</div>\n";
@@ -31,10 +25,7 @@ void HtmlReport::markdown(const std::string& text) {
   std::istringstream in(text);
   std::string line;
   std::vector<std::string> block;
-  enum { kNone,
-         kTable,
-         kList,
-         kPara } kind = kNone;
+  enum { kNone, kTable, kList, kPara } kind = kNone;
   auto flush = [&] {
     if (block.empty()) return;
     if (kind == kTable) {
@@ -75,8 +66,7 @@ void HtmlReport::markdown(const std::string& text) {
       body_ += "<h1>" + html_escape(l.substr(2)) + "</h1>\n";
       continue;
     }
-    const auto k = l[0] == '|' ? kTable : l.rfind("- ", 0) == 0 ? kList
-                                                                : kPara;
+    const auto k = l[0] == '|' ? kTable : l.rfind("- ", 0) == 0 ? kList : kPara;
     if (k != kind) flush();
     kind = k;
     block.push_back(l);
@@ -84,8 +74,7 @@ void HtmlReport::markdown(const std::string& text) {
   flush();
 }
 
-std::string HtmlReport::figure(const std::string& path, const std::string& caption,
-                               int max_width_px) {
+std::string HtmlReport::figure(const std::string& path, const std::string& caption, int max_width_px) {
   const std::filesystem::path p(path);
   if (path.empty() || p.is_absolute() || path.find("..") != std::string::npos)
     throw Error("report '" + title_ + "': image path '" + path +
@@ -98,13 +87,11 @@ std::string HtmlReport::figure(const std::string& path, const std::string& capti
   return s + "</figure>\n";
 }
 
-void HtmlReport::image(const std::string& relative_path, const std::string& caption,
-                       int max_width_px) {
+void HtmlReport::image(const std::string& relative_path, const std::string& caption, int max_width_px) {
   body_ += figure(relative_path, caption, max_width_px);
 }
 
-void HtmlReport::image_row(const std::vector<std::string>& paths,
-                           const std::vector<std::string>& captions) {
+void HtmlReport::image_row(const std::vector<std::string>& paths, const std::vector<std::string>& captions) {
   body_ += "<div class=\"row\">\n";
   for (size_t i = 0; i < paths.size(); ++i)
     body_ += figure(paths[i], i < captions.size() ? captions[i] : "", 0);
@@ -132,8 +119,8 @@ void HtmlReport::write(const std::filesystem::path& html_path) const {
   for (const auto& rel : images_) {
     const std::filesystem::path p = dir / rel;
     if (!std::filesystem::is_regular_file(p))
-      throw Error("report '" + html_path.string() + "': image '" + rel + "' not found at '" +
-                  p.string() + "'");
+      throw Error("report '" + html_path.string() + "': image '" + rel + "' not found at '" + p.string() +
+                  "'");
   }
   write_file_atomic(html_path, html());
 }

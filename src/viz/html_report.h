@@ -45,11 +45,9 @@ class HtmlReport {
   /// An image by path relative to the page's folder (forward slashes), with
   /// a caption. max_width_px = 0: natural size, limited to the page width.
   /// Throws episodic::Error for an absolute path or one containing "..".
-  void image(const std::string& relative_path, const std::string& caption = "",
-             int max_width_px = 0);
+  void image(const std::string& relative_path, const std::string& caption = "", int max_width_px = 0);
   /// Several images side by side (wrapping on narrow screens).
-  void image_row(const std::vector<std::string>& relative_paths,
-                 const std::vector<std::string>& captions);
+  void image_row(const std::vector<std::string>& relative_paths, const std::vector<std::string>& captions);
 
   /// The complete page.
   std::string html() const;

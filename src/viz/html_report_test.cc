@@ -15,7 +15,8 @@ using namespace episodic::viz;
 
 TEST(HtmlReportBrowser, EveryImageLoadsAndAMissingOneIsDetected) {
   auto chromium = find_chromium();
-  ASSERT_TRUE(chromium) << "no Chromium (chromium or chromium-browser on PATH, or $EPISODIC_CHROMIUM); scripts/setup.sh installs chromium";
+  ASSERT_TRUE(chromium) << "no Chromium (chromium or chromium-browser on PATH, or $EPISODIC_CHROMIUM); "
+                           "scripts/setup.sh installs chromium";
   const fs::path dir = episodic::testing::temp_root() / "report_browser";  // the chart makes it
   fs::remove_all(dir);
   save_line_chart({Series{"a", {1, 2, 3}, {1, 4, 9}}}, {}, dir / "fig" / "chart.png");

@@ -34,14 +34,14 @@ cv::Mat rgb_float_to_mat(const float* rgb, int height, int width) {
 namespace {
 cv::Mat to_bgr8(const cv::Mat& m, const std::string& where) {
   if (m.depth() != CV_8U)
-    throw Error("image grid: " + where + " is not an 8-bit image (depth " +
-                std::to_string(m.depth()) + ")");
+    throw Error("image grid: " + where + " is not an 8-bit image (depth " + std::to_string(m.depth()) + ")");
   if (m.channels() == 3) return m;
   cv::Mat out;
   if (m.channels() == 1) cv::cvtColor(m, out, cv::COLOR_GRAY2BGR);
   else if (m.channels() == 4) cv::cvtColor(m, out, cv::COLOR_BGRA2BGR);
-  else throw Error("image grid: " + where + " has " + std::to_string(m.channels()) +
-                   " channels, expected 1, 3 or 4");
+  else
+    throw Error("image grid: " + where + " has " + std::to_string(m.channels()) +
+                " channels, expected 1, 3 or 4");
   return out;
 }
 
@@ -106,10 +106,12 @@ cv::Mat render_image_grid(const std::vector<std::vector<cv::Mat>>& rows, const G
   const int sep_extra = opt.separator_before_col > 0 ? 8 : 0;
   std::vector<int> col_x(ncols + 1, left);
   for (size_t c = 0; c < ncols; ++c) {
-    if (opt.separator_before_col > 0 && static_cast<int>(c) == opt.separator_before_col) col_x[c] += sep_extra;
+    if (opt.separator_before_col > 0 && static_cast<int>(c) == opt.separator_before_col)
+      col_x[c] += sep_extra;
     col_x[c + 1] = col_x[c] + col_w[c] + opt.gap;
   }
-  if (opt.separator_before_col > 0 && static_cast<size_t>(opt.separator_before_col) >= ncols) col_x[ncols] += sep_extra;
+  if (opt.separator_before_col > 0 && static_cast<size_t>(opt.separator_before_col) >= ncols)
+    col_x[ncols] += sep_extra;
   const int end_pad = opt.margin >= 0 ? opt.margin - opt.gap : opt.gap;  // after the last gap
   const int width = col_x[ncols] + end_pad;
   const int height = top + static_cast<int>(nrows) * (row_h + opt.gap) + end_pad;

@@ -77,12 +77,10 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
   for (const Series& s : series) {
     if (s.x.size() != s.y.size())
       throw Error("line chart '" + opt.title + "': series '" + s.name + "' has " +
-                  std::to_string(s.x.size()) + " x values but " + std::to_string(s.y.size()) +
-                  " y values");
+                  std::to_string(s.x.size()) + " x values but " + std::to_string(s.y.size()) + " y values");
     if (!s.band.empty() && s.band.size() != s.y.size())
       throw Error("line chart '" + opt.title + "': series '" + s.name + "' has a band of " +
-                  std::to_string(s.band.size()) + " values, expected " +
-                  std::to_string(s.y.size()));
+                  std::to_string(s.band.size()) + " values, expected " + std::to_string(s.y.size()));
   }
   const bool log_y = opt.log_y;
   auto tr = [&](double y) { return log_y ? std::log10(y) : y; };
@@ -117,8 +115,7 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
   if (std::isfinite(opt.x_max)) x1 = opt.x_max;
   if (std::isfinite(opt.y_min)) y0 = tr(opt.y_min);
   if (std::isfinite(opt.y_max)) y1 = tr(opt.y_max);
-  if (!(x1 > x0) || !(y1 > y0))
-    throw Error("line chart '" + opt.title + "': empty axis range");
+  if (!(x1 > x0) || !(y1 > y0)) throw Error("line chart '" + opt.title + "': empty axis range");
 
   const double fs = 0.45;  // tick font
   const std::vector<double> xt = nice_ticks(x0, x1, std::max(3, opt.width / 110));
@@ -240,14 +237,12 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
   if (!opt.x_label.empty()) {
     const double lfs = 0.55;
     const cv::Size ts = text_size(opt.x_label, lfs);
-    draw_text(img, opt.x_label,
-              {L.plot.x + (L.plot.width - ts.width) / 2, opt.height - 10}, lfs, kBlack);
+    draw_text(img, opt.x_label, {L.plot.x + (L.plot.width - ts.width) / 2, opt.height - 10}, lfs, kBlack);
   }
   if (!opt.y_label.empty()) {
     const double lfs = 0.55;
     const cv::Size ts = text_size(opt.y_label, lfs);
-    draw_text_vertical(img, opt.y_label, {8, L.plot.y + (L.plot.height - ts.width) / 2}, lfs,
-                       kBlack);
+    draw_text_vertical(img, opt.y_label, {8, L.plot.y + (L.plot.height - ts.width) / 2}, lfs, kBlack);
   }
 
   // Legend.
@@ -270,8 +265,7 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
       const cv::Scalar c = s.colour[0] < 0 ? palette_colour(static_cast<int>(named[k])) : s.colour;
       const int y = box.y + 4 + static_cast<int>(k) * row_h + row_h / 2;
       double phase = 0;
-      draw_segment(img, cv::Point2d(box.x + 6, y), cv::Point2d(box.x + 6 + sample_w, y), c,
-                   s.style, phase);
+      draw_segment(img, cv::Point2d(box.x + 6, y), cv::Point2d(box.x + 6 + sample_w, y), c, s.style, phase);
       draw_text(img, fit_text(s.name, lfs, w), {box.x + 12 + sample_w, y + 5}, lfs, kBlack);
     }
   }

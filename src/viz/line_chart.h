@@ -22,8 +22,7 @@
 
 namespace episodic::viz {
 
-enum class LineStyle { kSolid,
-                       kDashed };
+enum class LineStyle { kSolid, kDashed };
 
 /// One named curve.
 struct Series {

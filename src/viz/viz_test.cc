@@ -192,8 +192,7 @@ TEST(Heatmap, RejectsBadInput) {
 TEST(ImageGrid, CellsHoldTheirImagesAndCaptionsAreDrawn) {
   std::vector<std::vector<cv::Mat>> rows(2);
   for (int r = 0; r < 2; ++r)
-    for (int c = 0; c < 4; ++c)
-      rows[r].push_back(cv::Mat(16, 16, CV_8UC3, cv::Scalar(40 * c, 100 * r, 200)));
+    for (int c = 0; c < 4; ++c) rows[r].push_back(cv::Mat(16, 16, CV_8UC3, cv::Scalar(40 * c, 100 * r, 200)));
   GridOptions opt;
   opt.title = "examples";
   opt.row_captions = {"ground truth", "model"};
@@ -211,8 +210,7 @@ TEST(ImageGrid, CellsHoldTheirImagesAndCaptionsAreDrawn) {
     }
   EXPECT_GT(L.cells[0][2].x - L.cells[0][1].br().x, opt.gap);  // separator space
   cv::Mat gray;
-  cv::cvtColor(img(cv::Rect(0, L.cells[0][0].y, L.cells[0][0].x, L.cell_height)), gray,
-               cv::COLOR_BGR2GRAY);
+  cv::cvtColor(img(cv::Rect(0, L.cells[0][0].y, L.cells[0][0].x, L.cell_height)), gray, cv::COLOR_BGR2GRAY);
   EXPECT_GT(cv::countNonZero(gray < 100), 20);  // the row caption
 
   const fs::path dir = temp_dir("grid");

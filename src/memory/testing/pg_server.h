@@ -66,8 +66,7 @@ class PgServer {
       ::chmod(dir_.c_str(), 0755);
     }
     run_or_throw(as_user(bin("initdb")) + " -D '" + data().string() + "' -U " + kSuperuser +
-                 " -A trust -E UTF8 --no-locale --no-sync >'" + (dir_ / "initdb.log").string() +
-                 "' 2>&1");
+                 " -A trust -E UTF8 --no-locale --no-sync >'" + (dir_ / "initdb.log").string() + "' 2>&1");
     {
       std::ofstream conf(data() / "postgresql.conf", std::ios::app);
       conf << "listen_addresses = ''\nunix_socket_directories = '" << dir_.string() << "'\n"
@@ -84,9 +83,9 @@ class PgServer {
   }
   ~PgServer() {
     if (getpid() != owner_) return;
-    std::system((as_user(bin("pg_ctl")) + " -D '" + data().string() +
-                 "' -m immediate -w stop >/dev/null 2>&1")
-                    .c_str());
+    std::system(
+        (as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -m immediate -w stop >/dev/null 2>&1")
+            .c_str());
     std::error_code ec;
     std::filesystem::remove_all(dir_, ec);
   }
@@ -100,8 +99,7 @@ class PgServer {
   /// pg_ctl stop -m `mode`: "fast" (sessions terminated, a clean shutdown)
   /// or "immediate" (every server process killed; start() then recovers).
   void stop(const std::string& mode = "fast") {
-    run_or_throw(as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -m " + mode +
-                 " -w stop >/dev/null");
+    run_or_throw(as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -m " + mode + " -w stop >/dev/null");
   }
   void restart() {
     run_or_throw(as_user(bin("pg_ctl")) + " -D '" + data().string() + "' -l '" +
@@ -125,9 +123,9 @@ class PgServer {
   std::string sql(const std::string& db, const std::string& statement) const {
     const auto file = dir_ / ("q" + std::to_string(++queries_) + ".sql");
     std::ofstream(file) << statement << "\n";
-    const std::string cmd = bin("psql") + " -X -q -At -v ON_ERROR_STOP=1 -h '" + dir_.string() +
-                            "' -p " + std::to_string(kPort) + " -U " + kSuperuser + " -d '" + db +
-                            "' -f '" + file.string() + "' 2>&1";
+    const std::string cmd = bin("psql") + " -X -q -At -v ON_ERROR_STOP=1 -h '" + dir_.string() + "' -p " +
+                            std::to_string(kPort) + " -U " + kSuperuser + " -d '" + db + "' -f '" +
+                            file.string() + "' 2>&1";
     std::string out;
     const int rc = capture(cmd, out);
     std::filesystem::remove(file);
@@ -139,8 +137,7 @@ class PgServer {
   /// Runs `query` every 20 ms until it returns a non-empty result (returned,
   /// without its newline) or `timeout_s` passed ("" then). Errors (the
   /// server restarting) count as empty results.
-  std::string wait_for_row(const std::string& db, const std::string& query,
-                           double timeout_s = 30) const {
+  std::string wait_for_row(const std::string& db, const std::string& query, double timeout_s = 30) const {
     const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
     for (;;) {
       std::string out;
@@ -159,12 +156,14 @@ class PgServer {
   /// inside its open transaction, where a test can drop or restart it. Held
   /// until release_locks() or the server stops.
   void lock_table(const std::string& db, const std::string& table) {
-    const std::string cmd = "PGAPPNAME=" + std::string(kLockApp) + " " + bin("psql") +
-                            " -X -q -h '" + dir_.string() + "' -p " + std::to_string(kPort) +
-                            " -U " + kSuperuser + " -d '" + db + "' -c BEGIN -c 'LOCK TABLE " +
-                            table + " IN EXCLUSIVE MODE' -c 'SELECT pg_sleep(600)' >/dev/null 2>&1 &";
+    const std::string cmd = "PGAPPNAME=" + std::string(kLockApp) + " " + bin("psql") + " -X -q -h '" +
+                            dir_.string() + "' -p " + std::to_string(kPort) + " -U " + kSuperuser + " -d '" +
+                            db + "' -c BEGIN -c 'LOCK TABLE " + table +
+                            " IN EXCLUSIVE MODE' -c 'SELECT pg_sleep(600)' >/dev/null 2>&1 &";
     if (std::system(cmd.c_str()) != 0) throw std::runtime_error("cannot start psql: " + cmd);
-    if (wait_for_row(db, "SELECT pid FROM pg_stat_activity WHERE application_name = '" + std::string(kLockApp) + "' AND wait_event = 'PgSleep'",
+    if (wait_for_row(db,
+                     "SELECT pid FROM pg_stat_activity WHERE application_name = '" + std::string(kLockApp) +
+                         "' AND wait_event = 'PgSleep'",
                      30)
             .empty())
       throw std::runtime_error("the lock on " + table + " was not taken within 30 s");
@@ -176,12 +175,11 @@ class PgServer {
   }
   /// The pid of a backend of `application_name` that waits for a lock in
   /// `db` (other than `not_pid`), or "" when none does within `timeout_s`.
-  std::string lock_waiter(const std::string& db, const std::string& application_name,
-                          double timeout_s = 30, const std::string& not_pid = "0") const {
+  std::string lock_waiter(const std::string& db, const std::string& application_name, double timeout_s = 30,
+                          const std::string& not_pid = "0") const {
     return wait_for_row(db,
-                        "SELECT pid FROM pg_stat_activity WHERE application_name = '" +
-                            application_name + "' AND wait_event_type = 'Lock' AND pid <> " + not_pid +
-                            " LIMIT 1",
+                        "SELECT pid FROM pg_stat_activity WHERE application_name = '" + application_name +
+                            "' AND wait_event_type = 'Lock' AND pid <> " + not_pid + " LIMIT 1",
                         timeout_s);
   }
 

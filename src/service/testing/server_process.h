@@ -45,8 +45,8 @@ struct Server {
 
   Server(const fs::path& db, const fs::path& log_file, const std::vector<std::string>& extra = {}) {
     log = log_file;
-    std::vector<std::string> args = {"serve", "--memory", db.string(), "--port", "0", "--threads", "8",
-                                     "--poll-ms", "100"};
+    std::vector<std::string> args = {"serve",     "--memory", db.string(), "--port", "0",
+                                     "--threads", "8",        "--poll-ms", "100"};
     args.insert(args.end(), extra.begin(), extra.end());
     pid = spawn(args, log);
     EXPECT_GT(pid, 0);
