@@ -43,6 +43,8 @@ TEST(Checkpoint, OptionsJsonRoundTripAndErrors) {
   EXPECT_EQ(options_to_json(preset("tiny")).find("encoder_input"), std::string::npos);
   const ModelOptions diff = preset("tiny").encoder_input("frames+diff");
   EXPECT_EQ(options_from_json(options_to_json(diff), "test").encoder_input(), "frames+diff");
+  EXPECT_EQ(options_from_json(options_to_json(preset("tiny").encoder_input("diff")), "test").encoder_input(),
+            "diff");
   EXPECT_EQ(options_to_json(preset("tiny")).find("input_norm"), std::string::npos);
   const ModelOptions normed = preset("tiny").input_norm("frame");
   EXPECT_EQ(options_from_json(options_to_json(normed), "test").input_norm(), "frame");

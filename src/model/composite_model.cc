@@ -42,7 +42,7 @@ void check_frames(const torch::Tensor& f, const ModelOptions& o, int64_t t, cons
 torch::Tensor CompositeModelImpl::encode(const torch::Tensor& frames) {
   check_frames(frames, options_, options_.frames_in(), "encoder input");
   const torch::Tensor x = options_.input_norm() == "frame" ? standardise_frames(frames) : frames;
-  if (options_.encoder_input() == "frames+diff")
+  if (options_.encoder_input() != "frames")
     return encoder->forward(torch::cat({x, temporal_differences(x, {}, options_.diff_scale())}, 2));
   return encoder->forward(x);
 }

@@ -150,6 +150,7 @@ EncoderImpl::EncoderImpl(const ModelOptions& o)
       colour_units_(o.colour_units()),
       colour_weight_(o.colour_weight()),
       kernel_sizes_(checked_stages(o)) {
+  if (o.encoder_input() == "diff") motion_offset_ = o.channels();
   const auto& ch = o.stage_channels();
   for (int64_t s = 0; s < stages_; ++s) {
     // Conv block into stage s: stage 0 maps C → c0 with k0; later blocks keep
@@ -174,7 +175,7 @@ EncoderImpl::EncoderImpl(const ModelOptions& o)
   init_truncated_normal(fc_->weight, ctop * top * top, o.fc_units());
   fc_lstm_ = register_module("fc_lstm", ConvLSTMCell(o.fc_units(), o.fc_units(), 1));
   if (coarse_grid_ > 0) {
-    const int64_t cells = o.encoder_channels() * coarse_grid_ * coarse_grid_;
+    const int64_t cells = o.coarse_channels() * coarse_grid_ * coarse_grid_;
     const int64_t to = colour_units_ > 0 ? colour_units_ : o.fc_units();
     coarse_ = register_module("coarse", torch::nn::Linear(cells, to));
     init_truncated_normal(coarse_->weight, cells, to);
@@ -198,12 +199,17 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 5, "encoder input must be [B, T, C, H, W], got " << frames.sizes());
   const int64_t b = frames.size(0), t = frames.size(1);
   torch::Tensor x = frames.transpose(0, 1).reshape({t * b, frames.size(2), frames.size(3), frames.size(4)});
+  torch::Tensor seen = x;  // what the colour path averages
+  if (motion_offset_ > 0) {
+    seen = x.narrow(1, 0, motion_offset_);
+    x = x.narrow(1, motion_offset_, x.size(1) - motion_offset_);
+  }
   // The frames' g×g cell means, mapped: added to the fc output (to_fc), or
   // the colour LSTM's input, whose w·[c ; h] ends the latent (colour).
   torch::Tensor to_fc, colour;
   if (coarse_) {
     torch::Tensor cells = coarse_->forward(
-        torch::adaptive_avg_pool2d(x, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
+        torch::adaptive_avg_pool2d(seen, {coarse_grid_, coarse_grid_}).reshape({t * b, -1}));
     if (colour_lstm_) {
       LstmState cs = colour_lstm_->run(torch::relu(cells), t, b, {}).last;
       colour = torch::cat({cs.c, cs.h}, 1);

@@ -124,12 +124,15 @@ TORCH_MODULE(ConvLSTMCell);
 class EncoderImpl : public torch::nn::Module {
  public:
   explicit EncoderImpl(const ModelOptions& options);
-  /// frames: [B, T, C, H, W] float32 → latent [B, latent_dim].
+  /// frames: [B, T, C, H, W] float32 → latent [B, latent_dim]. With
+  /// encoder_input "diff", C holds the frames' channels then the
+  /// differences': the colour path reads the first, the stack the second.
   torch::Tensor forward(const torch::Tensor& frames);
   void set_kernels(const KernelOptions& k);
 
  private:
   int64_t stages_;
+  int64_t motion_offset_ = 0;  ///< encoder_input "diff": the stack's channels start here
   double dropout_;
   std::vector<ConvParams> down_;
   std::vector<LayerNorm2d> down_norm_;

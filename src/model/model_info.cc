@@ -48,7 +48,7 @@ ModelInfo describe_model(const ModelOptions& o) {
   const int64_t g = o.coarse_grid();
   const int64_t N = o.colour_units();
   if (g > 0) {
-    const int64_t cells = o.encoder_channels() * g * g;
+    const int64_t cells = o.coarse_channels() * g * g;
     const int64_t to = N > 0 ? N : F;
     add("encoder", "coarse", kxk(g) + " cell means, linear, " + (N > 0 ? "+ ReLU" : "added to fc"),
         {to, 1, 1}, cells * to + to, Tin, 2.0 * cells * to);

@@ -84,8 +84,8 @@ void validate_options(const ModelOptions& o) {
     fail("decoder_input_norm must be 'none' or 'batch', got '" + o.decoder_input_norm() + "'");
   if (o.input_norm() != "none" && o.input_norm() != "frame")
     fail("input_norm must be 'none' or 'frame', got '" + o.input_norm() + "'");
-  if (o.encoder_input() != "frames" && o.encoder_input() != "frames+diff")
-    fail("encoder_input must be 'frames' or 'frames+diff', got '" + o.encoder_input() + "'");
+  if (o.encoder_input() != "frames" && o.encoder_input() != "frames+diff" && o.encoder_input() != "diff")
+    fail("encoder_input must be 'frames', 'frames+diff' or 'diff', got '" + o.encoder_input() + "'");
   if (o.decoder_output() != "frames" && o.decoder_output() != "frames+diff")
     fail("decoder_output must be 'frames' or 'frames+diff', got '" + o.decoder_output() + "'");
   if (!(o.diff_scale() > 0.0) || !std::isfinite(o.diff_scale()))

@@ -42,7 +42,10 @@ struct ModelOptions {
   /// paper: the C channels of x_t) or "frames+diff" (2C channels: x_t and the
   /// temporal difference x_t − x_{t−1}, zero for the first frame). Applied
   /// inside encode(), so every caller still passes plain frames. The
-  /// differences are scaled by diff_scale.
+  /// differences are scaled by diff_scale. "diff": the convolutional
+  /// (motion) stack reads only the C channels of the difference, so the
+  /// static scene never enters it; the coarse colour path (coarse_grid > 0)
+  /// still reads the frames' cell means.
   TORCH_ARG(std::string, encoder_input) = "frames";
   /// What encode() does to its frames first: "none" (the paper) or "frame":
   /// every frame's channels are brought to the clip's average exposure,
@@ -108,6 +111,9 @@ struct ModelOptions {
   int64_t latent_dim() const { return 2 * fc_units() + 2 * colour_units(); }
   /// Channels of the encoder's first convolution (channels or 2·channels).
   int64_t encoder_channels() const { return encoder_input() == "frames+diff" ? 2 * channels() : channels(); }
+  /// Channels of the frames the coarse colour path averages: those of the
+  /// first convolution, but the frames' own with encoder_input "diff".
+  int64_t coarse_channels() const { return encoder_input() == "diff" ? channels() : encoder_channels(); }
   /// Channels of each decoder's output convolution (channels or 2·channels).
   int64_t decoder_channels() const { return decoder_output() == "frames+diff" ? 2 * channels() : channels(); }
 };

@@ -134,6 +134,43 @@ TEST(CompositeModel, FramesPlusDiffEncoderReadsFramesAndTheirDifferences) {
   EXPECT_THROW(CompositeModel(preset("tiny").encoder_input("flow")), Error);
 }
 
+TEST(CompositeModel, DiffEncoderMotionStateIgnoresTheStaticSceneAndTheColourPathSeesIt) {
+  // encoder_input "diff" with the coarse colour path: the stack reads only
+  // the differences, the colour LSTM the frames' cell means.
+  const ModelOptions o = preset("tiny").encoder_input("diff").coarse_grid(4).colour_units(5);
+  EXPECT_EQ(o.encoder_channels(), o.channels());
+  EXPECT_EQ(o.coarse_channels(), o.channels());
+  CompositeModel m(o);
+  m->eval();
+  EXPECT_EQ(m->encoder->named_parameters().find("down0.weight")->size(1), o.channels());
+  torch::Tensor x = random_frames(o, 2, o.frames_in(), 5) * 0.5;
+  // The same motion in front of another static scene: every frame gets the
+  // same still pattern added, so every difference is unchanged.
+  torch::manual_seed(6);
+  const torch::Tensor scene = torch::rand({2, 1, o.channels(), o.image_size(), o.image_size()}) * 0.5;
+  torch::NoGradGuard ng;
+  const torch::Tensor a = m->encode(x), b = m->encode(x + scene);
+  const int64_t motion = 2 * o.fc_units();
+  EXPECT_LT((a.narrow(1, 0, motion) - b.narrow(1, 0, motion)).abs().max().item<double>(), 1e-5);
+  EXPECT_GT((a.narrow(1, motion, a.size(1) - motion) - b.narrow(1, motion, b.size(1) - motion))
+                .abs()
+                .max()
+                .item<double>(),
+            1e-3);
+  // A frames+diff encoder's motion state does change with the scene.
+  CompositeModel both(preset("tiny").encoder_input("frames+diff"));
+  both->eval();
+  EXPECT_GT((both->encode(x) - both->encode(x + scene)).abs().max().item<double>(), 1e-3);
+  // Its training step runs (gradients reach the stack and the colour path).
+  torch::GradMode::set_enabled(true);
+  m->train();
+  torch::Tensor xg = x.clone().requires_grad_(true);
+  m->forward(xg).latent.sum().backward();
+  EXPECT_TRUE(xg.grad().defined());
+  EXPECT_TRUE(m->encoder->named_parameters().find("down0.weight")->grad().defined());
+  EXPECT_TRUE(m->encoder->named_parameters().find("coarse.weight")->grad().defined());
+}
+
 TEST(CompositeModel, BatchNormalisedDecoderInputLeavesTheLatentAsItIs) {
   ModelOptions o = preset("tiny").decoder_input_norm("batch");
   CompositeModel m(o);

@@ -42,11 +42,13 @@ class PaperRecipe : public Recipe {
 struct FastSpec {
   bool weighted = false, diff_input = false;
   EncoderSchedule schedule;
-  bool diff_output = false;  ///< decoders also emit differences (motion-targets)
-  bool coarse = false;       ///< the coarse colour path (motion-colour)
-  bool norm = false;         ///< per-frame standardised input and targets (motion-colour-norm)
-  double contrast = 0;       ///< weight of the InfoNCE term (motion-contrast)
-  bool swap = false;         ///< the positive view on another clip's background (motion-swap)
+  bool diff_output = false;              ///< decoders also emit differences (motion-targets)
+  bool coarse = false;                   ///< the coarse colour path (motion-colour)
+  bool norm = false;                     ///< per-frame standardised input and targets (motion-colour-norm)
+  double contrast = 0;                   ///< weight of the InfoNCE term (motion-contrast)
+  bool swap = false;                     ///< the positive view on another clip's background (motion-swap)
+  bool diff_only = false;                ///< the motion stack reads only the differences (motion-diff)
+  double colour_weight = kColourWeight;  ///< ModelOptions::colour_weight with the colour path
 };
 
 class FastRecipe : public PaperRecipe {
@@ -93,9 +95,10 @@ class FastRecipe : public PaperRecipe {
   void adapt(ModelOptions& o) const override {
     o.decoder_input_norm("batch");
     if (spec_.norm) o.input_norm("frame");
-    if (spec_.diff_input) o.encoder_input("frames+diff");
+    if (spec_.diff_input) o.encoder_input(spec_.diff_only ? "diff" : "frames+diff");
     if (spec_.diff_output) o.decoder_output("frames+diff").diff_scale(kMotionDiffScale);
-    if (spec_.coarse) o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(kColourWeight);
+    if (spec_.coarse)
+      o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(spec_.colour_weight);
   }
   EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
 
@@ -202,7 +205,8 @@ static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
       {"motion-colour", {false, true, {}, true, true}},
       {"motion-colour-norm", {false, true, {}, true, true, true}},
       {"motion-contrast", {false, true, {}, true, true, true, kContrastWeight}},
-      {"motion-swap", {false, true, {}, true, true, true, kContrastWeight, true}}};
+      {"motion-swap", {false, true, {}, true, true, true, kContrastWeight, true}},
+      {"motion-diff", {false, true, {}, true, true, true, kContrastWeight, false, true, kDiffColourWeight}}};
   return r;
 }
 

@@ -61,6 +61,12 @@
 //   moving foreground on another video): the positive shares only what moves
 //   with its anchor, and the clip whose background it now carries is among
 //   the negatives, so matching by the scene is penalised.
+// "motion-diff": "motion-contrast" whose motion stack reads only the
+//   differences of the standardised frames (ModelOptions::encoder_input
+//   "diff"): the static scene never enters the convolutional stages, so the
+//   motion state cannot match by background; the colour path still reads the
+//   frames (the decoders draw the scene from it), at colour_weight
+//   kDiffColourWeight in V.
 #pragma once
 
 #include <torch/torch.h>
@@ -88,6 +94,9 @@ constexpr int64_t kColourGrid = 4;
 constexpr int64_t kColourUnits = 128;
 /// "motion-colour": the colour state's factor in V (ModelOptions::colour_weight).
 constexpr double kColourWeight = 0.3;
+/// "motion-diff": the colour state's factor in V. Its motion state ignores the
+/// scene, so matching should not bring the scene back through the colours.
+constexpr double kDiffColourWeight = 0.1;
 
 /// "motion-contrast": weight and temperature of the InfoNCE term.
 constexpr double kContrastWeight = 0.3;

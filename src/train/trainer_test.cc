@@ -196,15 +196,20 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool norm = name == "motion-colour-norm" || name == "motion-contrast" || name == "motion-swap";
+    const bool diff_only = name == "motion-diff";
+    const bool norm = name == "motion-colour-norm" || name == "motion-contrast" || name == "motion-swap" ||
+                      diff_only;
     const bool colour = name == "motion-colour" || norm;
     const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour;
     EXPECT_EQ(c.options.input_norm(), norm ? "frame" : "none") << name;
-    EXPECT_EQ(c.options.encoder_input(), diff ? "frames+diff" : "frames") << name;
+    EXPECT_EQ(c.options.encoder_input(), diff_only ? "diff" : diff ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.coarse_grid(), colour ? kColourGrid : 0) << name;
     EXPECT_EQ(c.options.fc_units(), preset("tiny").fc_units()) << name;
     EXPECT_EQ(c.options.colour_units(), colour ? kColourUnits : 0) << name;
-    EXPECT_EQ(c.options.colour_weight(), colour ? kColourWeight : 1.0) << name;
+    EXPECT_EQ(c.options.colour_weight(), diff_only ? kDiffColourWeight
+                                         : colour  ? kColourWeight
+                                                   : 1.0)
+        << name;
     EXPECT_EQ(c.options.latent_dim(), 2 * preset("tiny").fc_units() + (colour ? 2 * kColourUnits : 0))
         << name;
     EXPECT_EQ(c.model->encoder->named_parameters().contains("coarse.weight"), colour) << name;
@@ -212,7 +217,14 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     const bool diff_out = name == "motion-targets" || colour;
     EXPECT_EQ(c.options.decoder_output(), diff_out ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.diff_scale(), diff_out ? kMotionDiffScale : 1.0) << name;
-    EXPECT_EQ(c.model->encoder->named_parameters().find("down0.weight")->size(1), diff ? 6 : 3) << name;
+    // The stack reads the frames and their differences (6 channels), the
+    // differences alone (3), or the frames alone (3); the colour path the frames.
+    EXPECT_EQ(c.model->encoder->named_parameters().find("down0.weight")->size(1), diff && !diff_only ? 6 : 3)
+        << name;
+    if (colour)
+      EXPECT_EQ(c.model->encoder->named_parameters().find("coarse.weight")->size(1),
+                (diff && !diff_only ? 6 : 3) * kColourGrid * kColourGrid)
+          << name;
     // Within the warm-up of a two-speed recipe only the decoders learn.
     const EncoderSchedule es = make_recipe(name, OptimOptions{})->encoder_schedule();
     Checkpoint first = load_checkpoint(RunDir(d).checkpoint_path(1));
