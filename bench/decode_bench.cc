@@ -28,6 +28,7 @@
 #include <thread>
 #include <vector>
 
+#include "bench_clips.h"
 #include "util/parallel_for.h"
 #include "util/error.h"
 #include "video/clip.h"
@@ -98,24 +99,14 @@ int main(int argc, char** argv) {
   // 240p WebM like 20BN v2: 426x240, 12 fps, VP9, lengths 2..5 s.
   std::vector<fs::path> files;
   long long total_frames = 0;
-  for (int i = 0; i < clips; ++i) {
-    const int frames = 24 + (i * 13) % 37;  // 24..60 frames
-    fs::path p = dir / ("clip" + std::to_string(i) + "_" + std::to_string(frames) + ".webm");
-    if (!fs::exists(p)) {
-      std::string cmd =
-          ff +
-          " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
-          "-frames:v " +
-          std::to_string(frames) +
-          " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" + p.string() +
-          ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
-      if (run(cmd) != 0) {
-        std::fprintf(stderr, "decode_bench: error: could not make %s with %s\n", p.c_str(), ff.c_str());
-        return 1;
-      }
+  try {
+    for (const auto& c : bench::make_bench_clips(dir, clips)) {
+      files.push_back(c.path);
+      total_frames += c.frames;
     }
-    files.push_back(p);
-    total_frames += frames;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "decode_bench: error: %s\n", e.what());
+    return 1;
   }
 
   SampleOptions o;  // 10 frames -> 128x128

@@ -23,6 +23,7 @@
 #include <thread>
 #include <vector>
 
+#include "bench_clips.h"
 #include "memory/episode_encoder.h"
 #include "memory/memorize.h"
 #include "util/error.h"
@@ -54,24 +55,8 @@ int main(int argc, char** argv) {
     }
   }
   try {
-    fs::create_directories(dir / "clips");
-    const std::string ff = ffmpeg_binary();
     std::vector<fs::path> files;
-    for (int i = 0; i < clips; ++i) {
-      const int frames = 24 + (i * 13) % 37;
-      fs::path p = dir / "clips" / ("clip" + std::to_string(i) + "_" + std::to_string(frames) + ".webm");
-      if (!fs::exists(p)) {
-        std::string cmd =
-            ff +
-            " -nostdin -loglevel error -y -f lavfi -i \"testsrc2=size=426x240:rate=12,noise=alls=12:allf=t\" "
-            "-frames:v " +
-            std::to_string(frames) +
-            " -c:v libvpx-vp9 -b:v 0 -crf 34 -deadline realtime -cpu-used 8 -pix_fmt yuv420p '" + p.string() +
-            ".tmp.webm' && mv '" + p.string() + ".tmp.webm' '" + p.string() + "'";
-        if (std::system(cmd.c_str()) != 0) throw Error("could not make " + p.string() + " with " + ff);
-      }
-      files.push_back(p);
-    }
+    for (const auto& c : bench::make_bench_clips(dir / "clips", clips)) files.push_back(c.path);
     torch::manual_seed(1);
     EpisodeEncoder enc(CompositeModel(preset(preset_name)), dir / "untrained.pt");
     const SampleOptions so = enc.sample_options();

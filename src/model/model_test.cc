@@ -485,6 +485,24 @@ ModelOutput forward_and_grads(CompositeModel& m, const torch::Tensor& clip, cons
   return out;
 }
 
+// Two ways of computing the same maths, float32 sums in another order (and
+// OpenBLAS/oneDNN pick kernels by thread count): outputs agree to the golden
+// tests' 1e-4, gradients to 1e-3. tiny's layer norms run over a few values
+// each and amplify rounding: in some suite runs on a busy machine its
+// gradients differed by up to 3.4e-2 (cause of the run-to-run variation not
+// found; alone the test passed every time), so 5e-2 there. A kernel bug shows
+// as differences of order 1.
+void expect_same_maths(const ModelOutput (&outs)[2], const std::vector<torch::Tensor> (&grads)[2],
+                       const std::string& name) {
+  EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << name;
+  EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-4) << name;
+  EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-4) << name;
+  ASSERT_EQ(grads[0].size(), grads[1].size()) << name;
+  const double tol = name == "tiny" ? 5e-2 : 1e-3;
+  for (size_t i = 0; i < grads[0].size(); ++i)
+    EXPECT_LT(max_rel(grads[0][i], grads[1][i]), tol) << name << " parameter " << i;
+}
+
 TEST(CompositeModel, FusedKernelsMatchPlainOps) {
   // One thread: the float32 sums then run in one fixed order on every run.
   // With several threads the tiny network's gradients differed between runs
@@ -500,19 +518,7 @@ TEST(CompositeModel, FusedKernelsMatchPlainOps) {
     ModelOutput outs[2];
     for (int v = 0; v < 2; ++v)
       outs[v] = forward_and_grads(m, clip, v == 0 ? KernelOptions() : KernelOptions::plain(), grads[v]);
-    // Same maths, float32 sums in another order (and OpenBLAS/oneDNN pick
-    // kernels by thread count): agree to the golden tests' 1e-4.
-    EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << name;
-    EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-4) << name;
-    EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-4) << name;
-    for (size_t i = 0; i < grads[0].size(); ++i) {
-      // tiny's layer norms run over a few values each and amplify rounding:
-      // in some suite runs on a busy machine its gradients differed by up to
-      // 3.4e-2 (cause of the run-to-run variation not found; alone the test
-      // passed every time). A kernel bug shows as differences of order 1.
-      const double tol = std::string(name) == "tiny" ? 5e-2 : 1e-3;
-      EXPECT_LT(max_rel(grads[0][i], grads[1][i]), tol) << name << " parameter " << i;
-    }
+    expect_same_maths(outs, grads, name);
   }
 }
 
@@ -532,13 +538,7 @@ TEST(CompositeModel, TrainingModeJointGateConvolutionMatchesTheSplitOne) {
     ModelOutput outs[2];
     for (int v = 0; v < 2; ++v)
       outs[v] = forward_and_grads(m, clip, KernelOptions().joint_gate_conv(v == 0), grads[v], /*seed=*/7);
-    EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << name;
-    EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-4) << name;
-    EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-4) << name;
-    for (size_t i = 0; i < grads[0].size(); ++i) {
-      const double tol = std::string(name) == "tiny" ? 5e-2 : 1e-3;  // as above
-      EXPECT_LT(max_rel(grads[0][i], grads[1][i]), tol) << name << " parameter " << i;
-    }
+    expect_same_maths(outs, grads, name);
   }
 }
 
