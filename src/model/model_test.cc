@@ -140,9 +140,18 @@ TEST(CompositeModel, DiffEncoderMotionStateIgnoresTheStaticSceneAndTheColourPath
   const ModelOptions o = preset("tiny").encoder_input("diff").coarse_grid(4).colour_units(5);
   EXPECT_EQ(o.encoder_channels(), o.channels());
   EXPECT_EQ(o.coarse_channels(), o.channels());
+  torch::manual_seed(4);
   CompositeModel m(o);
   m->eval();
   EXPECT_EQ(m->encoder->named_parameters().find("down0.weight")->size(1), o.channels());
+  {
+    // The colour LSTM reads relu(cells): with a zero bias, a draw of the
+    // weights whose every unit is negative on these positive frames would
+    // hide the colours from the test (the draw depends on the CPU's random
+    // kernels). A positive bias keeps every unit open.
+    torch::NoGradGuard ng;
+    m->encoder->named_parameters().find("coarse.bias")->fill_(1.0);
+  }
   torch::Tensor x = random_frames(o, 2, o.frames_in(), 5) * 0.5;
   // The same motion in front of another static scene: every frame gets the
   // same still pattern added, so every difference is unchanged.
