@@ -17,7 +17,8 @@ class PaperRecipe : public Recipe {
  public:
   PaperRecipe(std::string name, double eta) : name_(std::move(name)), eta_(eta) {}
   std::string name() const override { return name_; }
-  RecipeOutput run(CompositeModel& model, const torch::Tensor& clips) const override {
+  RecipeOutput run(CompositeModel& model, const torch::Tensor& clips,
+                   const torch::Tensor& /*labels*/ = torch::Tensor()) const override {
     const ModelOptions& mo = model->options();
     check_clips(mo, clips);
     RecipeOutput r;
@@ -49,13 +50,20 @@ struct FastSpec {
   bool swap = false;                     ///< the positive view on another clip's background (motion-swap)
   bool diff_only = false;                ///< the motion stack reads only the differences (motion-diff)
   double colour_weight = kColourWeight;  ///< ModelOptions::colour_weight with the colour path
+  double label_contrast = 0;             ///< weight of the supervised contrastive term (motion-label)
 };
 
 class FastRecipe : public PaperRecipe {
  public:
   FastRecipe(std::string name, double eta, FastSpec spec) : PaperRecipe(std::move(name), eta), spec_(spec) {}
-  RecipeOutput run(CompositeModel& model, const torch::Tensor& clips) const override {
+  RecipeOutput run(CompositeModel& model, const torch::Tensor& clips,
+                   const torch::Tensor& labels = torch::Tensor()) const override {
     if (!spec_.norm && spec_.contrast == 0) return PaperRecipe::run(model, clips);
+    if (needs_labels())
+      EPISODIC_CHECK(labels.defined() && labels.dim() == 1 && labels.size(0) == clips.size(0),
+                     "recipe '" << name() << "' needs a class label per clip, got "
+                                << (labels.defined() ? labels.sizes() : torch::IntArrayRef{}) << " for "
+                                << clips.size(0) << " clips");
     const ModelOptions& mo = model->options();
     check_clips(mo, clips);
     const int64_t n = mo.frames_in() + mo.frames_out();
@@ -89,6 +97,13 @@ class FastRecipe : public PaperRecipe {
       torch::Tensor nce = info_nce(r.out.latent, z.narrow(0, 0, b),
                                    {z.narrow(0, b, b), z.narrow(0, 2 * b, b)}, kContrastTemperature);
       r.loss.total = r.loss.total + spec_.contrast * nce;
+      if (spec_.label_contrast > 0) {
+        // The clips and their positive views, each with the clip's class.
+        const torch::Tensor y = labels.to(r.out.latent.device(), torch::kLong);
+        r.loss.total = r.loss.total + spec_.label_contrast *
+                                          supervised_contrast(torch::cat({r.out.latent, z.narrow(0, 0, b)}, 0),
+                                                              torch::cat({y, y}, 0), kContrastTemperature);
+      }
     }
     return r;
   }
@@ -101,6 +116,7 @@ class FastRecipe : public PaperRecipe {
       o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(spec_.colour_weight);
   }
   EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
+  bool needs_labels() const override { return spec_.label_contrast > 0; }
 
  protected:
   LossOptions loss_options(const torch::Tensor& clips, const ModelOptions& mo) const override {
@@ -179,6 +195,27 @@ torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positiv
   return F::cross_entropy(l, torch::arange(anchor.size(0), anchor.options().dtype(torch::kLong)));
 }
 
+torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Tensor& labels, double temperature) {
+  EPISODIC_CHECK(latents.dim() == 2 && labels.dim() == 1 && labels.size(0) == latents.size(0),
+                 "supervised contrast needs latents [N, D] and labels [N], got " << latents.sizes() << " and "
+                                                                                 << labels.sizes());
+  namespace F = torch::nn::functional;
+  const int64_t n = latents.size(0);
+  const torch::Tensor z = F::normalize(latents, F::NormalizeFuncOptions().dim(1));
+  const torch::Tensor self = torch::eye(n, latents.options().dtype(torch::kBool));
+  // Row i's log-softmax over every other row.
+  const torch::Tensor logits = (z.matmul(z.t()) / temperature).masked_fill(self, -1e9);
+  const torch::Tensor log_p = logits - logits.logsumexp(1, /*keepdim=*/true);
+  const torch::Tensor y = labels.to(torch::kLong);
+  const torch::Tensor pos = y.unsqueeze(1).eq(y.unsqueeze(0)).logical_and(self.logical_not())
+                                .logical_and(y.ge(0).unsqueeze(1));
+  const torch::Tensor count = pos.sum(1);  // positives per row
+  const torch::Tensor anchors = count.gt(0);
+  if (!anchors.any().item<bool>()) return latents.sum() * 0;
+  const torch::Tensor per_row = -(log_p * pos.to(log_p.dtype())).sum(1) / count.clamp_min(1).to(log_p.dtype());
+  return per_row.masked_select(anchors).mean();
+}
+
 torch::Tensor motion_weights(const torch::Tensor& clips, double lambda) {
   EPISODIC_CHECK(clips.dim() == 5 && clips.size(1) >= 2,
                  "motion weights need clips [B, T >= 2, C, H, W], got " << clips.sizes());
@@ -206,7 +243,9 @@ static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
       {"motion-colour-norm", {false, true, {}, true, true, true}},
       {"motion-contrast", {false, true, {}, true, true, true, kContrastWeight}},
       {"motion-swap", {false, true, {}, true, true, true, kContrastWeight, true}},
-      {"motion-diff", {false, true, {}, true, true, true, kContrastWeight, false, true, kDiffColourWeight}}};
+      {"motion-diff", {false, true, {}, true, true, true, kContrastWeight, false, true, kDiffColourWeight}},
+      {"motion-label",
+       {false, true, {}, true, true, true, kContrastWeight, false, true, kDiffColourWeight, kLabelContrastWeight}}};
   return r;
 }
 

@@ -67,6 +67,13 @@
 //   motion state cannot match by background; the colour path still reads the
 //   frames (the decoders draw the scene from it), at colour_weight
 //   kDiffColourWeight in V.
+// "motion-label": "motion-diff" plus a supervised contrastive term
+//   (kLabelContrastWeight · supervised_contrast(), Khosla et al., NeurIPS
+//   2020) over the batch's latents and those of their positive views: every
+//   clip of the same class is a positive, so clips of one action come
+//   together whatever their scene or object. It trains on the training
+//   split's class labels (needs_labels()); memorize, recall and eval use the
+//   model as any other, without labels.
 #pragma once
 
 #include <torch/torch.h>
@@ -102,6 +109,10 @@ constexpr double kDiffColourWeight = 0.1;
 constexpr double kContrastWeight = 0.3;
 constexpr double kContrastTemperature = 0.1;
 
+/// "motion-label": weight of the supervised contrastive term (temperature
+/// kContrastTemperature).
+constexpr double kLabelContrastWeight = 0.3;
+
 /// The positive view of "motion-contrast" for input frames [B, T, C, H, W] in
 /// [0, 1] (same shape out, in [0, 1]): per clip, a random frame of the clip
 /// blended into every frame with weight U(0, 0.3) (background erasing),
@@ -122,6 +133,14 @@ torch::Tensor background_swap(const torch::Tensor& frames);
 /// [B, D] each; cosine similarity / temperature. Scalar, differentiable.
 torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positive,
                        const std::vector<torch::Tensor>& hard_negatives, double temperature);
+
+/// Supervised contrastive loss (Khosla et al., NeurIPS 2020, the L_out form)
+/// of latents [N, D] with class labels [N] (int64; < 0 = unlabelled): for each
+/// labelled row i with at least one other row of its class, the mean over
+/// those rows p of −log softmax_{a ≠ i}(cos(z_i, z_a) / temperature) at p,
+/// averaged over such rows. Unlabelled rows are negatives of every row and
+/// anchors of none. A differentiable zero when no row has a positive.
+torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Tensor& labels, double temperature);
 
 /// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
 /// learn to read the untrained encoder's latents), then lr · `lr_scale`.
@@ -151,8 +170,15 @@ class Recipe {
   virtual ~Recipe() = default;
   virtual std::string name() const = 0;
   /// clips: [B, T, C, H, W] float32 in [0,1], T ≥ frames_in + frames_out of
-  /// the model. Runs the model in whatever mode it is in (train/eval).
-  virtual RecipeOutput run(CompositeModel& model, const torch::Tensor& clips) const = 0;
+  /// the model; labels: [B] int64 class indices (< 0 = unlabelled), or
+  /// undefined when the clips' classes are not known. Runs the model in
+  /// whatever mode it is in (train/eval). A recipe that needs_labels() throws
+  /// Error when labels are undefined.
+  virtual RecipeOutput run(CompositeModel& model, const torch::Tensor& clips,
+                           const torch::Tensor& labels = torch::Tensor()) const = 0;
+  /// Whether run() uses the clips' class labels (a supervised term): the
+  /// trainer then requires a label on every training clip.
+  virtual bool needs_labels() const { return false; }
   /// Changes the model's hyper-parameters the recipe needs (e.g. the
   /// encoder's input channels) before the network is built; they are stored
   /// in the checkpoint, so memorize / recall / eval need no recipe.

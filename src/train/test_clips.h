@@ -16,7 +16,9 @@ namespace episodic::testing {
 std::shared_ptr<MemoryClipSource> moving_square_clips(int n, int frames, int size, uint64_t seed);
 
 /// The clips above as TrainingData (no dataset split: validation held out by
-/// `opt.val_fraction`).
-TrainingData moving_square_data(int n, int frames, int size, uint64_t seed, const DataOptions& opt);
+/// `opt.val_fraction`), labelled by the square's horizontal step (class
+/// dx + 2 of 5); `labelled` false: no labels.
+TrainingData moving_square_data(int n, int frames, int size, uint64_t seed, const DataOptions& opt,
+                                bool labelled = true);
 
 }  // namespace episodic::testing

@@ -88,10 +88,12 @@ class Trainer {
   void refresh_latent_statistics();
   /// This rank's share of `clips`: every world_size-th, from its rank.
   std::vector<size_t> rank_share(const std::vector<size_t>& clips) const;
-  /// Reads `clips` in batches of opt_.batch and calls fn(x, b) with
-  /// x [b, T, C, H, W] float32 on the device.
+  /// Reads `clips` in batches of opt_.batch and calls fn(x, b, y) with
+  /// x [b, T, C, H, W] float32 on the device and y their labels().
   void for_each_batch(const std::vector<size_t>& clips,
-                      const std::function<void(const torch::Tensor&, int64_t)>& fn) const;
+                      const std::function<void(const torch::Tensor&, int64_t, const torch::Tensor&)>& fn) const;
+  /// The class labels of source clips `clips`: [n] int64, -1 where unlabelled.
+  torch::Tensor labels(const std::vector<size_t>& clips) const;
   /// Throws the divergence error for a non-finite `what` (the loss, the gradient norm).
   [[noreturn]] void diverged(const std::string& what, double value) const;
   json train_state(int64_t step, int64_t epoch) const;
@@ -105,8 +107,8 @@ class Trainer {
   /// The steps the run stops at (0 = no step limit): --steps, or --epochs of
   /// the loader's epochs, whichever comes first.
   int64_t total_steps(const BatchLoader& loader) const;
-  /// One optimiser step on `x` at learning rate `lr`; returns the loss parts.
-  RecipeOutput train_step(const torch::Tensor& x, double lr);
+  /// One optimiser step on `x` (labels `y`) at learning rate `lr`; returns the loss parts.
+  RecipeOutput train_step(const torch::Tensor& x, const torch::Tensor& y, double lr);
   /// Averages `w` over the ranks, records it as the last training loss and
   /// appends a "train" metrics record (clips/s over the window when `timed`,
   /// else 0); empties the window.
@@ -172,15 +174,25 @@ std::vector<size_t> Trainer::rank_share(const std::vector<size_t>& clips) const 
   return mine;
 }
 
-void Trainer::for_each_batch(const std::vector<size_t>& clips,
-                             const std::function<void(const torch::Tensor&, int64_t)>& fn) const {
+torch::Tensor Trainer::labels(const std::vector<size_t>& clips) const {
+  std::vector<int64_t> y;
+  y.reserve(clips.size());
+  for (size_t i : clips) y.push_back(data_.labels()[i]);
+  return torch::tensor(y, torch::kLong);
+}
+
+void Trainer::for_each_batch(
+    const std::vector<size_t>& clips,
+    const std::function<void(const torch::Tensor&, int64_t, const torch::Tensor&)>& fn) const {
   const ClipSource& src = data_.source();
   std::vector<uint8_t> buf;
   for (size_t first = 0; first < clips.size(); first += static_cast<size_t>(opt_.batch)) {
     const int64_t b = std::min<int64_t>(opt_.batch, static_cast<int64_t>(clips.size() - first));
     buf.resize(src.clip_bytes() * static_cast<size_t>(b));
     for (int64_t k = 0; k < b; ++k) src.read_into(clips[first + k], buf.data() + src.clip_bytes() * k);
-    fn(batch_tensor(buf, b, src, device_), b);
+    fn(batch_tensor(buf, b, src, device_), b,
+       labels({clips.begin() + static_cast<std::ptrdiff_t>(first),
+               clips.begin() + static_cast<std::ptrdiff_t>(first) + b}));
   }
 }
 
@@ -203,7 +215,7 @@ void Trainer::refresh_latent_statistics() {
   model_->eval();
   {
     torch::NoGradGuard no_grad;
-    for_each_batch(rank_share(spread), [&](const torch::Tensor& x, int64_t b) {
+    for_each_batch(rank_share(spread), [&](const torch::Tensor& x, int64_t b, const torch::Tensor&) {
       torch::Tensor v = model_->encode(x.narrow(1, 0, fi)).to(torch::kCPU, torch::kFloat64);
       sums += torch::cat(
           {torch::tensor({static_cast<double>(b)}, torch::kFloat64), v.sum(0), v.pow(2).sum(0)});
@@ -269,6 +281,15 @@ std::unique_ptr<torch::optim::Adam> Trainer::make_optimizer(const torch::optim::
 
 void Trainer::start_or_resume() {
   recipe_ = make_recipe(opt_.recipe, opt_.optim);
+  if (recipe_->needs_labels()) {
+    size_t unlabelled = 0;
+    for (size_t i : data_.train_indices()) unlabelled += data_.labels()[i] < 0;
+    if (unlabelled > 0)
+      throw Error("recipe '" + opt_.recipe + "' trains on class labels, but " + std::to_string(unlabelled) +
+                  " of the " + std::to_string(data_.train_indices().size()) + " training clips of " +
+                  data_.description() + " have none (label every training clip, or choose a recipe " +
+                  "without labels such as motion-diff)");
+  }
   model_options_ = training_model_options(opt_);
   EPISODIC_CHECK(model_options_.channels() == 3, "preset '" << opt_.preset << "' has "
                                                             << model_options_.channels()
@@ -338,8 +359,8 @@ ValMetrics Trainer::validate(int64_t step) {
   torch::Tensor sums = torch::zeros({4 + n_psnr}, torch::kFloat64);
   model_->eval();
   torch::NoGradGuard no_grad;
-  for_each_batch(rank_share(val), [&](const torch::Tensor& x, int64_t b) {
-    RecipeOutput r = recipe_->run(model_, x);
+  for_each_batch(rank_share(val), [&](const torch::Tensor& x, int64_t b, const torch::Tensor& y) {
+    RecipeOutput r = recipe_->run(model_, x, y);
     // util/psnr.h's PSNR per clip and frame, capped at kPsnrCap: [B, T] float64.
     auto psnr = [](const torch::Tensor& out, const torch::Tensor& target) {
       torch::Tensor db =
@@ -396,7 +417,7 @@ int64_t Trainer::total_steps(const BatchLoader& loader) const {
   return total;
 }
 
-RecipeOutput Trainer::train_step(const torch::Tensor& x, double lr) {
+RecipeOutput Trainer::train_step(const torch::Tensor& x, const torch::Tensor& y, double lr) {
   const EncoderSchedule es = recipe_->encoder_schedule();
   auto& groups = optimizer_->param_groups();
   for (size_t g = 0; g < groups.size(); ++g)
@@ -404,7 +425,7 @@ RecipeOutput Trainer::train_step(const torch::Tensor& x, double lr) {
   torch::manual_seed(
       mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)), static_cast<uint64_t>(dp_.rank())));
   optimizer_->zero_grad();
-  RecipeOutput r = recipe_->run(model_, x);
+  RecipeOutput r = recipe_->run(model_, x, y);
   const double loss = r.loss.total.item<double>();
   if (!std::isfinite(loss)) diverged("loss", loss);
   r.loss.total.backward();
@@ -528,7 +549,8 @@ TrainSummary Trainer::run() {
     EPISODIC_CHECK(batch.step == step_, "loader at step " << batch.step << ", trainer at " << step_);
     epoch = batch.epoch;
     const double lr = learning_rate(opt_.optim, step_);
-    const RecipeOutput r = train_step(batch_tensor(batch.rgb, batch.size, data_.source(), device_), lr);
+    const RecipeOutput r =
+        train_step(batch_tensor(batch.rgb, batch.size, data_.source(), device_), labels(batch.indices), lr);
     const double loss = r.loss.total.item<double>();
     window.loss += loss;
     window.recon += r.loss.recon.item<double>();

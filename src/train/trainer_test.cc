@@ -196,7 +196,7 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool diff_only = name == "motion-diff";
+    const bool diff_only = name == "motion-diff" || name == "motion-label";
     const bool norm = name == "motion-colour-norm" || name == "motion-contrast" || name == "motion-swap" ||
                       diff_only;
     const bool colour = name == "motion-colour" || norm;
@@ -244,6 +244,58 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
   } catch (const Error& e) {
     EXPECT_NE(std::string(e.what()).find("motion-loss"), std::string::npos) << e.what();
   }
+}
+
+TEST_F(TrainerTest, ALabelRecipeOnUnlabelledClipsIsAnErrorNamingTheData) {
+  EXPECT_TRUE(make_recipe("motion-label", OptimOptions{})->needs_labels());
+  EXPECT_FALSE(make_recipe("motion-diff", OptimOptions{})->needs_labels());
+  const TrainingData unlabelled = testing::moving_square_data(12, frames_, size_, 5, opt_.data, /*labelled=*/false);
+  const fs::path d = fresh_dir("unlabelled");
+  opt_.recipe = "motion-label";
+  opt_.out = d;
+  opt_.schedule.steps = 2;
+  TrainHooks hooks;
+  hooks.quiet = true;
+  try {
+    train(opt_, unlabelled, hooks);
+    FAIL() << "trained a label recipe on unlabelled clips";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find("trains on class labels"), std::string::npos) << m;
+    EXPECT_NE(m.find("moving squares (12 clips)"), std::string::npos) << m;
+  }
+  EXPECT_FALSE(fs::exists(RunDir(d).model_path()));
+  // The recipe itself refuses clips without labels.
+  ModelOptions mo = preset("tiny");
+  const auto recipe = make_recipe("motion-label", OptimOptions{});
+  recipe->adapt(mo);
+  CompositeModel m(mo);
+  EXPECT_THROW(recipe->run(m, torch::rand({2, mo.frames_in() + mo.frames_out(), 3, size_, size_})), Error);
+  fs::remove_all(d);
+}
+
+TEST(Contrastive, SupervisedContrastIsTheMeanLogSoftmaxOfTheSameClassRows) {
+  // Rows 0 and 1 share class 0, row 2 is class 1 alone, row 3 unlabelled.
+  const torch::Tensor z = torch::tensor({{1.0, 0.0}, {0.8, 0.6}, {0.0, 1.0}, {-1.0, 0.0}});
+  const torch::Tensor y = torch::tensor({0, 0, 1, -1}, torch::kLong);
+  const double t = 0.5;
+  // Only rows 0 and 1 have a positive (each other); by hand, with cosines
+  // (the rows are unit vectors): row 0 sees 0.8, 0, -1; row 1 sees 0.8, 0.6, -0.8.
+  const double l0 = -(0.8 / t - std::log(std::exp(0.8 / t) + std::exp(0.0) + std::exp(-1.0 / t)));
+  const double l1 = -(0.8 / t - std::log(std::exp(0.8 / t) + std::exp(0.6 / t) + std::exp(-0.8 / t)));
+  EXPECT_NEAR(supervised_contrast(z, y, t).item<double>(), (l0 + l1) / 2, 1e-5);
+  // The scale of a row does not matter (cosine), and the loss falls as the
+  // class comes together.
+  EXPECT_NEAR(supervised_contrast(z * 3, y, t).item<double>(), (l0 + l1) / 2, 1e-5);
+  const torch::Tensor closer = torch::tensor({{1.0, 0.0}, {0.99, 0.14}, {0.0, 1.0}, {-1.0, 0.0}});
+  EXPECT_LT(supervised_contrast(closer, y, t).item<double>(), supervised_contrast(z, y, t).item<double>());
+  // No positives anywhere: a zero that still carries a gradient.
+  const torch::Tensor lone = torch::randn({3, 4}).requires_grad_(true);
+  const torch::Tensor zero = supervised_contrast(lone, torch::tensor({0, 1, -1}, torch::kLong), t);
+  EXPECT_EQ(zero.item<double>(), 0.0);
+  zero.backward();
+  EXPECT_TRUE(lone.grad().defined());
+  EXPECT_THROW(supervised_contrast(z, torch::tensor({0, 1}, torch::kLong), t), Error);
 }
 
 TEST(Contrastive, InfoNceRanksTheOwnPositiveAboveHardNegatives) {

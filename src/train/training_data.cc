@@ -33,12 +33,16 @@ DataSplit split_clips(const std::vector<std::string>& splits, const DataOptions&
 
 TrainingData TrainingData::from_source(std::shared_ptr<const ClipSource> source, std::vector<std::string> ids,
                                        std::vector<std::string> splits, const DataOptions& opt,
-                                       std::string description) {
+                                       std::string description, std::vector<int> labels) {
   EPISODIC_CHECK(ids.size() == source->size() && splits.size() == source->size(),
                  ids.size() << " ids and " << splits.size() << " splits for " << source->size() << " clips");
+  EPISODIC_CHECK(labels.empty() || labels.size() == source->size(),
+                 labels.size() << " labels for " << source->size() << " clips");
+  if (labels.empty()) labels.assign(source->size(), -1);
   TrainingData d;
   d.source_ = std::move(source);
   d.ids_ = std::move(ids);
+  d.labels_ = std::move(labels);
   d.split_ = split_clips(splits, opt);
   d.description_ = std::move(description);
   if (d.split_.train.empty())

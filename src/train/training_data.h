@@ -42,14 +42,19 @@ class TrainingData {
   /// (in opt.data.cache when given, else in <parent of RUN_DIR>/cache/<name>-<frames>x<size>).
   /// Throws Error when the cache's frame count or size does not fit the model.
   static TrainingData open(const TrainOptions& opt, int frames, int image_size);
-  /// Clips held by `source` (tests); ids and splits per clip.
+  /// Clips held by `source` (tests); ids, splits and class labels per clip
+  /// (labels empty: none known; -1: that clip is unlabelled).
   static TrainingData from_source(std::shared_ptr<const ClipSource> source, std::vector<std::string> ids,
                                   std::vector<std::string> splits, const DataOptions& opt,
-                                  std::string description = "memory");
+                                  std::string description = "memory", std::vector<int> labels = {});
 
   const ClipSource& source() const { return *source_; }
   const std::vector<size_t>& train_indices() const { return split_.train; }
   const std::vector<size_t>& val_indices() const { return split_.val; }
+  /// Class index of each source clip, -1 where unlabelled (size() == source().size()).
+  const std::vector<int>& labels() const { return labels_; }
+  /// Where it says what the data is (e.g. "cache /path").
+  const std::string& description() const { return description_; }
   /// {"source", "clips", "train_clips", "val_clips", "frames", "height", "width",
   ///  "train_fingerprint"}.
   nlohmann::json describe() const;
@@ -58,6 +63,7 @@ class TrainingData {
   std::shared_ptr<const void> owner_;  ///< keeps the cache open behind source_
   std::shared_ptr<const ClipSource> source_;
   std::vector<std::string> ids_;
+  std::vector<int> labels_;
   DataSplit split_;
   std::string description_;
 };

@@ -43,13 +43,15 @@ TrainingData TrainingData::open(const TrainOptions& opt, int frames, int image_s
                 "x" + std::to_string(image_size) +
                 " (build a cache with those settings, or pass --data to build it)");
   std::vector<std::string> ids, splits;
+  std::vector<int> labels;
   for (const ClipInfo& c : holder->cache.infos()) {
     ids.push_back(c.id);
     splits.push_back(c.split);
+    labels.push_back(c.label_index);
   }
   std::shared_ptr<const ClipSource> src(holder, &holder->source);
   TrainingData d = from_source(src, std::move(ids), std::move(splits), opt.data,
-                               "cache " + fs::absolute(cache_dir).lexically_normal().string());
+                               "cache " + fs::absolute(cache_dir).lexically_normal().string(), std::move(labels));
   d.owner_ = holder;
   return d;
 }
