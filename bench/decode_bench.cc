@@ -1,6 +1,6 @@
 // decode_bench — clip decoding + sampling throughput beside `ffmpeg -f null`.
 //
-//   build/bench/decode_bench [--clips 48] [--threads 0] [--rounds 3] [--dir /tmp/...]
+//   build/bench/decode_bench [--clips 48] [--threads 0] [--rounds 3] [--dir /tmp/...] [--only TEXT]
 //
 // Makes its own 240p WebM (VP9, 12 fps, 2-5 s, like 20BN-something-something
 // v2) with the ffmpeg tool, then times on the same files, in one run:
@@ -14,7 +14,8 @@
 // Methods alternate over --rounds rounds; the fastest round of each is
 // reported, as a table of clips/s and decoded source frames/s (wall clock),
 // and CPU milliseconds per clip (all threads and child processes), which
-// stays comparable when other work shares the machine.
+// stays comparable when other work shares the machine. `--only TEXT` runs
+// only the methods whose name contains TEXT (e.g. under a profiler).
 #include <sys/resource.h>
 
 #include <chrono>
@@ -81,14 +82,16 @@ Clip two_pass(const fs::path& p, const SampleOptions& o) {
 int main(int argc, char** argv) {
   int clips = 48, threads = 0, rounds = 3;
   fs::path dir = fs::temp_directory_path() / "episodic_decode_bench";
+  std::string only;
   for (int i = 1; i + 1 < argc; i += 2) {
     std::string a = argv[i];
     if (a == "--clips") clips = std::atoi(argv[i + 1]);
     else if (a == "--threads") threads = std::atoi(argv[i + 1]);
     else if (a == "--dir") dir = argv[i + 1];
     else if (a == "--rounds") rounds = std::max(1, std::atoi(argv[i + 1]));
+    else if (a == "--only") only = argv[i + 1];
     else {
-      std::fprintf(stderr, "usage: decode_bench [--clips N] [--threads T] [--rounds R] [--dir D]\n");
+      std::fprintf(stderr, "usage: decode_bench [--clips N] [--threads T] [--rounds R] [--dir D] [--only TEXT]\n");
       return 2;
     }
   }
@@ -156,6 +159,16 @@ int main(int argc, char** argv) {
          for (const auto& f : files) ffmpeg_one(f, "-threads 1 ");
        }},
   };
+  if (!only.empty()) {
+    std::vector<Method> kept;
+    for (auto& m : methods)
+      if (m.name.find(only) != std::string::npos) kept.push_back(std::move(m));
+    if (kept.empty()) {
+      std::fprintf(stderr, "decode_bench: error: no method's name contains '%s'\n", only.c_str());
+      return 2;
+    }
+    methods = std::move(kept);
+  }
   try {
     read_clip(files[0], o);  // warm the page cache and the libraries
     for (int round = 0; round < rounds; ++round)
@@ -180,10 +193,15 @@ int main(int argc, char** argv) {
               clips, total_frames);
   std::printf("%-48s %10s %14s %16s %14s\n", "method", "clips/s", "src frames/s", "vs ffmpeg 1 proc",
               "CPU ms/clip");
-  const double ref = rows[3].seconds;
+  double ref = 0;  // the one-process ffmpeg run, when it was measured
   for (const auto& r : rows)
-    std::printf("%-48s %10.1f %14.0f %15.2fx %14.1f\n", r.name.c_str(), clips / r.seconds,
-                total_frames / r.seconds, ref / r.seconds, 1000 * r.cpu / clips);
+    if (r.name.find("all clips in one process") != std::string::npos) ref = r.seconds;
+  for (const auto& r : rows) {
+    char vs[32] = "-";
+    if (ref > 0) std::snprintf(vs, sizeof vs, "%.2fx", ref / r.seconds);
+    std::printf("%-48s %10.1f %14.0f %16s %14.1f\n", r.name.c_str(), clips / r.seconds, total_frames / r.seconds,
+                vs, 1000 * r.cpu / clips);
+  }
   std::printf(
       "(best of %d rounds; %u hardware threads; ffmpeg and OpenCV pick their own decoder threads "
       "unless stated)\n",

@@ -7,7 +7,7 @@
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_STEPS=3000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-diff LR=1e-3 scripts/main_job.sh
+#   TRAIN_STEPS=3000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-label LR=1e-3 scripts/main_job.sh
 # BASELINES (default all) picks the descriptor baselines of the retrieval table
 # (e.g. BASELINES=frame-diff,frame-diff-norm for a quick run); LONG_CLIPS the
 # clips in each of the two long videos that step 9 watches.
@@ -29,7 +29,7 @@ RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-30}
 TRAIN_STEPS=${TRAIN_STEPS:-3000}
 PRESET=${PRESET:-small-32}
-RECIPE=${RECIPE:-motion-diff}
+RECIPE=${RECIPE:-motion-label}
 LR=${LR:-1e-3}
 LONG_CLIPS=${LONG_CLIPS:-12}
 BASELINES=${BASELINES:-all}

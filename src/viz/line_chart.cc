@@ -206,6 +206,7 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
 
   // Lines, drawn into the plot area only (clipped at its border).
   cv::Mat plot_img = img(L.plot).clone();
+  const cv::Mat before_lines = plot_img.clone();
   for (size_t si = 0; si < series.size(); ++si) {
     const Series& s = series[si];
     const cv::Scalar c = s.colour[0] < 0 ? palette_colour(static_cast<int>(si)) : s.colour;
@@ -255,9 +256,23 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
     for (size_t i : named) w = std::max(w, text_size(series[i].name, lfs).width);
     w = std::min(w, L.plot.width / 2);
     const int row_h = 18, sample_w = 28;
-    cv::Rect box(L.plot.br().x - (w + sample_w + 22), L.plot.y + 8, w + sample_w + 14,
-                 static_cast<int>(named.size()) * row_h + 8);
-    box &= L.plot;
+    const int bw = w + sample_w + 14, bh = static_cast<int>(named.size()) * row_h + 8;
+    // The corner whose box covers the fewest pixels the lines drew.
+    cv::Mat ink;
+    cv::absdiff(plot_img, before_lines, ink);
+    cv::cvtColor(ink, ink, cv::COLOR_BGR2GRAY);
+    const int left = L.plot.x + 8, right = L.plot.br().x - (bw + 8);
+    const int top = L.plot.y + 8, bottom = L.plot.br().y - (bh + 8);
+    cv::Rect box;
+    int least = -1;
+    for (const cv::Point corner : {cv::Point(right, top), cv::Point(left, top), cv::Point(right, bottom),
+                                   cv::Point(left, bottom)}) {
+      const cv::Rect r = cv::Rect(corner.x, corner.y, bw, bh) & L.plot;
+      if (r.area() == 0) continue;
+      const int covered = cv::countNonZero(ink(r - L.plot.tl()));
+      if (least < 0 || covered < least) least = covered, box = r;
+    }
+    if (least < 0) box = cv::Rect(right, top, bw, bh) & L.plot;
     cv::rectangle(img, box, kWhite, -1);
     cv::rectangle(img, box, cv::Scalar(160, 160, 160), 1);
     for (size_t k = 0; k < named.size(); ++k) {

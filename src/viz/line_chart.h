@@ -49,7 +49,8 @@ struct LineChartOptions {
   bool log_y = false;
   /// Fixed axis ranges; NaN = from the data (with a small margin).
   double x_min = NAN, x_max = NAN, y_min = NAN, y_max = NAN;
-  /// Legend in the top-right corner of the plot (when any series is named).
+  /// Legend (when any series is named) in the corner of the plot that the
+  /// lines and markers cross least; the top-right one on a tie.
   bool legend = true;
   /// Opacity of the shaded bands, 0..1.
   double band_alpha = 0.2;

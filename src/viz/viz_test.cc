@@ -104,6 +104,31 @@ TEST(LineChart, WritesPngOfRequestedSizeWithCurvesAtTheirPoints) {
   fs::remove_all(dir);
 }
 
+TEST(LineChart, LegendGoesToTheCornerTheLinesLeaveFree) {
+  // A line rising from the bottom-left to the top-right corner: the legend
+  // leaves the top-right corner (its default) for the free top-left one.
+  Series up{"rising", {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10}, {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10}};
+  up.markers = true;
+  LineChartOptions opt;
+  opt.x_min = opt.y_min = 0;
+  opt.x_max = opt.y_max = 10;
+  ChartLayout L;
+  const cv::Mat img = render_line_chart({up}, opt, &L);
+  const cv::Vec3b border(160, 160, 160);
+  auto has_border = [&](const cv::Rect& r) {
+    for (int y = r.y; y < r.br().y; ++y)
+      for (int x = r.x; x < r.br().x; ++x)
+        if (img.at<cv::Vec3b>(y, x) == border) return true;
+    return false;
+  };
+  const cv::Rect top_left(L.plot.x, L.plot.y, L.plot.width / 2, L.plot.height / 2);
+  const cv::Rect top_right(L.plot.x + L.plot.width / 2, L.plot.y, L.plot.width / 2, L.plot.height / 2);
+  EXPECT_TRUE(has_border(top_left));
+  EXPECT_FALSE(has_border(top_right));
+  // The line is drawn whole: its top-right marker is not under a legend.
+  EXPECT_LT(nearest_distance(img, L.to_pixel(9.0, 9.0), palette_colour(0)), 5);
+}
+
 TEST(LineChart, LogYMapsDecadesEvenlyAndSkipsNonPositive) {
   Series s{"loss", {0, 1, 2, 3}, {1.0, 0.1, 0.01, 0.0}};
   LineChartOptions opt;
