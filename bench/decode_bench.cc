@@ -34,6 +34,7 @@
 #include "util/error.h"
 #include "video/clip.h"
 #include "video/video_writer.h"
+#include "util/memory_tuning.h"
 
 namespace fs = std::filesystem;
 using namespace episodic;
@@ -80,6 +81,7 @@ Clip two_pass(const fs::path& p, const SampleOptions& o) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   int clips = 48, threads = 0, rounds = 3;
   fs::path dir = fs::temp_directory_path() / "episodic_decode_bench";
   std::string only;

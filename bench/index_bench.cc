@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "memory/latent_index.h"
+#include "util/memory_tuning.h"
 
 using namespace episodic;
 
@@ -157,6 +158,7 @@ std::vector<int64_t> parse_sizes(const std::string& s) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   bool quick = false;
   int64_t dim = 2000;
   std::vector<int64_t> sizes = {1000, 10000, 100000, 1000000};

@@ -29,6 +29,7 @@
 #include "util/error.h"
 #include "video/clip.h"
 #include "video/video_writer.h"
+#include "util/memory_tuning.h"
 
 namespace fs = std::filesystem;
 using namespace episodic;
@@ -40,6 +41,7 @@ double now_s() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   int clips = 48, batch = 16;
   std::string preset_name = "small-32";
   fs::path dir = fs::temp_directory_path() / "episodic_memorize_bench";

@@ -34,6 +34,7 @@
 #include "memory/memory_store.h"
 #include "memory/testing/pg_server.h"
 #include "testing/temp_dir.h"
+#include "util/memory_tuning.h"
 
 using namespace episodic;
 
@@ -190,6 +191,7 @@ Row run(const std::string& name, const std::function<std::string()>& fresh, int6
 }  // namespace
 
 int main(int argc, char** argv) {
+  episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   CLI::App app{"memory_store_bench: SQLite file vs PostgreSQL server"};
   int64_t episodes = 2000, dim = 2000;
   int batch = 16, writers = 4, queries = 50, follows = 20;

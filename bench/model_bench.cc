@@ -26,6 +26,7 @@
 #include "model/composite_model.h"
 #include "model/model_info.h"
 #include "util/file_util.h"
+#include "util/memory_tuning.h"
 
 namespace {
 
@@ -191,6 +192,7 @@ Rates bench_python(const std::string& py, const std::filesystem::path& options_j
 }  // namespace
 
 int main(int argc, char** argv) {
+  episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   CLI::App app{"Composite ConvLSTM network: C++ vs the Python PyTorch reference"};
   std::string presets = "paper-128,cpu-64", python = "/usr/bin/python3";
   int batch = 8, threads = 2, steps = 3, reps = 5;

@@ -39,6 +39,7 @@
 #include "util/error.h"
 #include "util/file_util.h"
 #include "viz/table.h"
+#include "util/memory_tuning.h"
 
 namespace fs = std::filesystem;
 using namespace episodic;
@@ -116,6 +117,7 @@ void write_bar_chart(const std::vector<std::string>& names, const std::vector<do
 }  // namespace
 
 int main(int argc, char** argv) {
+  episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   CLI::App app{"Train every candidate recipe for the same CPU budget and compare what the memory learned"};
   std::string data, cache, out = "runs/recipe-bench", preset_name = "cpu-64", candidates = "paper";
   double minutes = 8, lr = 1e-4;

@@ -38,6 +38,7 @@
 #include "testing/temp_dir.h"
 #include "util/file_util.h"
 #include "util/progress.h"
+#include "util/memory_tuning.h"
 
 namespace {
 namespace fs = std::filesystem;
@@ -182,6 +183,7 @@ Row cli_rows(const std::string& what, const fs::path& db, const fs::path& query,
 }  // namespace
 
 int main(int argc, char** argv) {
+  episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   CLI::App app{"episodic serve under load beside the CLI recall"};
   std::string preset_name = "small-32";
   int clips = 48, rss_episodes = 100000, cli_runs = 5, max_clients = 32;

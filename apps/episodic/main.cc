@@ -8,6 +8,7 @@
 #include <thread>
 
 #include "apps/episodic/commands.h"
+#include "util/memory_tuning.h"
 
 namespace episodic::cli {
 namespace {
@@ -17,6 +18,9 @@ const GlobalOptions& global_options() { return g_options; }
 }  // namespace episodic::cli
 
 int main(int argc, char** argv) {
+  // Freed frame buffers and tensors are reused, not taken from the kernel
+  // again page by page (util/memory_tuning.h).
+  episodic::keep_freed_memory_for_reuse();
   using namespace episodic::cli;
   // A peer that goes away (a data-parallel rank, an HTTP client, a closed
   // pipe) must surface as an error on the write, not end the process.

@@ -1,13 +1,18 @@
 #include <gtest/gtest.h>
 
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstdlib>
+#include <cstring>
+#include <vector>
 #include <filesystem>
 
 #include "testing/temp_dir.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/memory_tuning.h"
 #include "util/npy.h"
 #include "util/parallel_for.h"
 #include "util/progress.h"
@@ -162,4 +167,38 @@ TEST(Progress, AnEstimatedTotalGrowsWithTheCount) {
   EXPECT_EQ(unknown.total(), 0);  // unknown stays unknown
   p.finish();
   unknown.finish();
+}
+
+TEST(MemoryTuning, FreedFrameSizedBlocksAreReusedWithoutNewPageFaults) {
+#if defined(__GLIBC__)
+  if (std::getenv("GLIBC_TUNABLES") || std::getenv("MALLOC_TRIM_THRESHOLD_") ||
+      std::getenv("MALLOC_MMAP_THRESHOLD_"))
+    GTEST_SKIP() << "the environment sets malloc's tuning";
+  ASSERT_TRUE(keep_freed_memory_for_reuse());
+  EXPECT_TRUE(keep_freed_memory_for_reuse());  // once per process
+  // What decoding a clip does: 40 frame buffers of 160 KB live at once,
+  // written, then all freed; the next clip does the same.
+  auto one_clip = [] {
+    std::vector<char*> frames;
+    for (int i = 0; i < 40; ++i) {
+      auto* p = static_cast<char*>(std::malloc(160 << 10));
+      std::memset(p, i, 160 << 10);
+      frames.push_back(p);
+    }
+    for (char* p : frames) std::free(p);
+  };
+  auto faults = [] {
+    rusage u{};
+    getrusage(RUSAGE_SELF, &u);
+    return u.ru_minflt;
+  };
+  one_clip();  // the first clip takes its pages from the kernel
+  const long before = faults();
+  for (int clip = 0; clip < 10; ++clip) one_clip();
+  // 10 clips of 40 × 160 KB would be 16,000 page faults if every clip took
+  // fresh pages (glibc's default trims the freed heap after each clip).
+  EXPECT_LT(faults() - before, 400);
+#else
+  GTEST_SKIP() << "not glibc";
+#endif
 }
