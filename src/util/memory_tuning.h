@@ -8,10 +8,13 @@
 // frees blocks of megabytes at every step. With glibc's default settings,
 // freed blocks above a small threshold go back to the kernel, so the next
 // clip or step takes them again page by page: on a 2-core machine that was
-// 15–20 % of read_clip's CPU time (bench/decode_bench). This keeps blocks up
-// to 4 MiB in the heap (M_MMAP_THRESHOLD) and up to 64 MiB of free heap
-// before trimming (M_TRIM_THRESHOLD), so freed memory is reused instead.
-// Larger blocks (big tensors, an index) are still mapped and unmapped alone.
+// a fifth of read_clip's CPU time (bench/decode_bench) and a third of the
+// paper network's encoding time (bench/model_bench). This serves blocks up
+// to 32 MiB from the heap (M_MMAP_THRESHOLD: glibc's own upper limit for its
+// adaptive threshold, fixed there from the start) and keeps up to 256 MiB of
+// free heap before trimming (M_TRIM_THRESHOLD), so freed memory is reused
+// instead. Larger blocks (a big index) are still mapped and unmapped alone.
+// The cost: a process may hold up to 256 MiB it has freed.
 #pragma once
 
 namespace episodic {
