@@ -169,8 +169,10 @@ struct HnswOptions {
   int64_t m = 16;
   /// Candidates kept while inserting: higher builds a better graph, slower.
   int64_t ef_construction = 200;
-  /// Candidates kept while searching (at least k is used).
-  int64_t ef_search = 64;
+  /// Candidates kept while searching (at least k is used). 128: recall@1
+  /// 1.000 at 1e6 clustered 384-d latents, 0.45 ms a query on 2 cores
+  /// (64: 0.938, 0.36 ms; bench/index_bench).
+  int64_t ef_search = 128;
   /// Seed of the level generator.
   uint64_t seed = 100;
 };

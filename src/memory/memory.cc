@@ -279,6 +279,9 @@ bool Memory::prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt, 
     } catch (const Error&) {
       return false;  // damaged or foreign: rebuilt, never searched
     }
+    // ef_search is how a query searches, not part of the graph: a graph
+    // saved by an older version is searched as a new one is.
+    index->set_ef_search(HnswOptions{}.ef_search);
     from = saved->second;
   }
   const bool changed = from != seq;
