@@ -255,13 +255,14 @@ int main(int argc, char** argv) {
       rows.push_back(r);
     }
     {
-      // HNSW (hnswlib graph, library defaults), searched with two ef_search.
+      // HNSW (hnswlib graph, library defaults), searched at four ef_search:
+      // the recall a wider search buys, and what it costs per query.
       const double m0 = rss_mb();
       HnswIndex index(dim, Metric::kCosine);
       double t0 = now_s();
       fill(index, data, n);
       const double build_s = now_s() - t0, mb = rss_mb() - m0;
-      for (int64_t ef : {int64_t{64}, int64_t{128}}) {
+      for (int64_t ef : {int64_t{64}, int64_t{128}, int64_t{256}, int64_t{512}}) {
         index.set_ef_search(ef);
         Row r{n,
               "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " + std::to_string(ef) +
