@@ -27,16 +27,21 @@ namespace {
 inline float sigmoidf(float x) { return 1.0f / (1.0f + std::exp(-x)); }
 inline float tanhf_fast(float x) { return 2.0f / (1.0f + std::exp(-2.0f * x)) - 1.0f; }
 
-// One sample segment: a points at gate block i of this sample + offset r
-// (gates j, f, o follow at +chw, +2chw, +3chw); b likewise (if HB); cp, c, h
-// at the state offset; g (saved activations, 4 blocks like a; if HG).
-// The flags are template parameters so that every loop is branch-free and
-// vectorises (with exp from libmvec).
+// kBlock values of one gate segment: a points at gate block i of this sample
+// + offset r (gates j, f, o follow at +chw, +2chw, +3chw); b likewise (if
+// HB); cp, c, h at the state offset; g (saved activations, 4 blocks like a;
+// if HG). The flags are template parameters so that the loop is branch-free;
+// its fixed trip count makes it one or a few whole vectors (exp from libmvec).
+// Not inlined (and cloned per CPU itself): one body per variant and CPU, so a value's bits never depend
+// on where the block lies (inlined copies may contract multiply-adds
+// differently).
+constexpr int64_t kBlock = 16;
+
 template <bool HB, bool HC, bool HG>
-__attribute__((always_inline)) inline void gates_forward_loop(
+EPISODIC_CLONES __attribute__((noinline)) void gates_forward_block(
     const float* __restrict__ a, const float* __restrict__ b, const float* __restrict__ cp,
-    float* __restrict__ c, float* __restrict__ h, float* __restrict__ g, int64_t n, int64_t chw, float fb) {
-  for (int64_t k = 0; k < n; ++k) {
+    float* __restrict__ c, float* __restrict__ h, float* __restrict__ g, int64_t chw, float fb) {
+  for (int64_t k = 0; k < kBlock; ++k) {
     float zi = a[k], zj = a[k + chw], zf = a[k + 2 * chw], zo = a[k + 3 * chw];
     if (HB) {
       zi += b[k];
@@ -55,6 +60,37 @@ __attribute__((always_inline)) inline void gates_forward_loop(
       g[k + 2 * chw] = gf;
       g[k + 3 * chw] = go;
     }
+  }
+}
+
+// n values: whole blocks in place, the rest through a zero-padded block on
+// the stack. So every value goes through the same vector code whatever the
+// segment's length, layout (NCHW runs, channels-last pixels) or whether the
+// activations are saved: the same inputs give the same bits.
+template <bool HB, bool HC, bool HG>
+__attribute__((always_inline)) inline void gates_forward_loop(const float* a, const float* b, const float* cp,
+                                                              float* c, float* h, float* g, int64_t n,
+                                                              int64_t chw, float fb) {
+  int64_t k = 0;
+  for (; k + kBlock <= n; k += kBlock)
+    gates_forward_block<HB, HC, HG>(a + k, HB ? b + k : b, HC ? cp + k : cp, c + k, h + k, HG ? g + k : g, chw,
+                                    fb);
+  const int64_t rest = n - k;
+  if (rest == 0) return;
+  float la[4 * kBlock] = {}, lb[4 * kBlock] = {}, lcp[kBlock] = {}, lc[kBlock], lh[kBlock], lg[4 * kBlock];
+  for (int64_t q = 0; q < 4; ++q)
+    for (int64_t i = 0; i < rest; ++i) {
+      la[q * kBlock + i] = a[k + i + q * chw];
+      if (HB) lb[q * kBlock + i] = b[k + i + q * chw];
+    }
+  if (HC)
+    for (int64_t i = 0; i < rest; ++i) lcp[i] = cp[k + i];
+  gates_forward_block<HB, HC, HG>(la, lb, lcp, lc, lh, lg, kBlock, fb);
+  for (int64_t i = 0; i < rest; ++i) {
+    c[k + i] = lc[i];
+    h[k + i] = lh[i];
+    if (HG)
+      for (int64_t q = 0; q < 4; ++q) g[k + i + q * chw] = lg[q * kBlock + i];
   }
 }
 
@@ -104,15 +140,28 @@ void gates_backward_segment(const float* gc, const float* gh, const float* g, co
   }
 }
 
-// Calls f(sample, offset, length) over [0, batch·chw) in parallel, never
-// crossing a sample boundary inside one call.
+bool channels_last_4d(const torch::Tensor& t) {
+  return t.dim() == 4 && t.is_contiguous(torch::MemoryFormat::ChannelsLast) && !t.is_contiguous();
+}
+
+// Calls f(gate offset, state offset, length, gate stride) over every state
+// value of `batch` samples of `chw` values (`channels` channels) in parallel.
+// NCHW: runs of one sample's C·H·W values, gate blocks chw apart.
+// Channels-last: one pixel at a time, its C values, gate blocks C apart.
 template <class F>
-void for_segments(int64_t batch, int64_t chw, const F& f) {
+void for_cells(bool channels_last, int64_t batch, int64_t chw, int64_t channels, const F& f) {
+  if (channels_last) {
+    const int64_t c = channels;
+    at::parallel_for(0, batch * chw / c, std::max<int64_t>(1, 8192 / c), [&](int64_t begin, int64_t end) {
+      for (int64_t p = begin; p < end; ++p) f(p * 4 * c, p * c, c, c);
+    });
+    return;
+  }
   at::parallel_for(0, batch * chw, 8192, [&](int64_t begin, int64_t end) {
     while (begin < end) {
       const int64_t s = begin / chw, r = begin % chw;
       const int64_t len = std::min(end - begin, chw - r);
-      f(s, r, len);
+      f(s * 4 * chw + r, s * chw + r, len, chw);
       begin += len;
     }
   });
@@ -140,27 +189,31 @@ std::pair<torch::Tensor, torch::Tensor> gates_forward(const torch::Tensor& a, co
                                                       const torch::Tensor& cp, double fb,
                                                       torch::Tensor* g_out) {
   const GateShapes s = gate_shapes(a);
-  torch::Tensor c = torch::empty(s.state_shape, a.options());
-  torch::Tensor h = torch::empty(s.state_shape, a.options());
+  const bool cl = channels_last_4d(a);
+  const auto format = cl ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
+  torch::Tensor c = torch::empty(s.state_shape, a.options().memory_format(format));
+  torch::Tensor h = torch::empty(s.state_shape, a.options().memory_format(format));
   torch::Tensor g;
-  if (g_out != nullptr) g = torch::empty_like(a);
+  if (g_out != nullptr) g = torch::empty_like(a, format);
   const float* pa = a.data_ptr<float>();
   const float* pb = ptr_or_null(b);
   const float* pc = ptr_or_null(cp);
   float* pC = c.data_ptr<float>();
   float* pH = h.data_ptr<float>();
   float* pG = g.defined() ? g.data_ptr<float>() : nullptr;
-  const int64_t chw = s.chw;
-  for_segments(s.batch, chw, [&](int64_t n, int64_t r, int64_t len) {
-    const int64_t zo = n * 4 * chw + r, so = n * chw + r;
+  for_cells(cl, s.batch, s.chw, s.state_shape[1], [&](int64_t zo, int64_t so, int64_t len, int64_t stride) {
     gates_forward_segment(pa + zo, pb ? pb + zo : nullptr, pc ? pc + so : nullptr, pC + so, pH + so,
-                          pG ? pG + zo : nullptr, len, chw, static_cast<float>(fb));
+                          pG ? pG + zo : nullptr, len, stride, static_cast<float>(fb));
   });
   if (g_out != nullptr) *g_out = g;
   return {c, h};
 }
 
-torch::Tensor contiguous_or_undef(const torch::Tensor& t) { return t.defined() ? t.contiguous() : t; }
+// Contiguous in `format` (undefined stays undefined).
+torch::Tensor contiguous_or_undef(const torch::Tensor& t,
+                                  torch::MemoryFormat format = torch::MemoryFormat::Contiguous) {
+  return t.defined() ? t.contiguous(format) : t;
+}
 
 class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
  public:
@@ -184,12 +237,13 @@ class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
     const torch::Tensor& cp = saved[2];
     const bool has_b = ctx->saved_data["has_b"].toBool();
     const bool has_cp = ctx->saved_data["has_cp"].toBool();
-    torch::Tensor gc = grads[0].defined() ? grads[0].contiguous() : torch::zeros_like(c);
-    torch::Tensor gh = grads[1].defined() ? grads[1].contiguous() : torch::zeros_like(c);
-    torch::Tensor dz = torch::empty_like(g);
-    torch::Tensor dcp = has_cp ? torch::empty_like(c) : torch::Tensor();
+    const bool cl = channels_last_4d(g);
+    const auto format = cl ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
+    torch::Tensor gc = grads[0].defined() ? grads[0].contiguous(format) : torch::zeros_like(c, format);
+    torch::Tensor gh = grads[1].defined() ? grads[1].contiguous(format) : torch::zeros_like(c, format);
+    torch::Tensor dz = torch::empty_like(g, format);
+    torch::Tensor dcp = has_cp ? torch::empty_like(c, format) : torch::Tensor();
     const GateShapes s = gate_shapes(g);
-    const int64_t chw = s.chw;
     const float* pgc = gc.data_ptr<float>();
     const float* pgh = gh.data_ptr<float>();
     const float* pg = g.data_ptr<float>();
@@ -197,10 +251,9 @@ class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
     const float* pcp = has_cp ? cp.data_ptr<float>() : nullptr;
     float* pdz = dz.data_ptr<float>();
     float* pdcp = has_cp ? dcp.data_ptr<float>() : nullptr;
-    for_segments(s.batch, chw, [&](int64_t n, int64_t r, int64_t len) {
-      const int64_t zo = n * 4 * chw + r, so = n * chw + r;
+    for_cells(cl, s.batch, s.chw, s.state_shape[1], [&](int64_t zo, int64_t so, int64_t len, int64_t stride) {
       gates_backward_segment(pgc + so, pgh + so, pg + zo, pc + so, pcp ? pcp + so : nullptr, pdz + zo,
-                             pdcp ? pdcp + so : nullptr, len, chw);
+                             pdcp ? pdcp + so : nullptr, len, stride);
     });
     return {dz, has_b ? dz : torch::Tensor(), dcp, torch::Tensor()};
   }
@@ -231,10 +284,14 @@ std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, cons
                          (!zh.defined() || zh.scalar_type() == torch::kFloat) &&
                          (!c_prev.defined() || c_prev.scalar_type() == torch::kFloat);
   if (!cpu_float) return lstm_gates_reference(zx, zh, c_prev, forget_bias);
-  // a = the defined one of (zx, zh), b = the other (or undefined).
-  torch::Tensor a = contiguous_or_undef(zx.defined() ? zx : zh);
-  torch::Tensor b = zx.defined() ? contiguous_or_undef(zh) : torch::Tensor();
-  torch::Tensor cp = contiguous_or_undef(c_prev);
+  // a = the defined one of (zx, zh), b = the other (or undefined). A
+  // channels-last a keeps every tensor in that format (one pass per pixel's
+  // gates, no conversion); otherwise all are made NCHW-contiguous.
+  const auto format =
+      channels_last_4d(first) ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
+  torch::Tensor a = contiguous_or_undef(first, format);
+  torch::Tensor b = zx.defined() ? contiguous_or_undef(zh, format) : torch::Tensor();
+  torch::Tensor cp = contiguous_or_undef(c_prev, format);
   if (b.defined()) EPISODIC_CHECK(b.sizes() == a.sizes(), "zx " << a.sizes() << " vs zh " << b.sizes());
   const bool needs_grad = torch::GradMode::is_enabled() &&
                           (a.requires_grad() || (b.defined() && b.requires_grad()) ||

@@ -22,7 +22,10 @@ namespace episodic {
 /// c_prev: [B, C, ...] or undefined (zero state). Returns (c, h), [B, C, ...].
 /// Differentiable in zx, zh and c_prev (hand-written backward, no temporaries
 /// beyond the saved gate activations). float32 CPU; other devices / dtypes
-/// fall back to lstm_gates_reference.
+/// fall back to lstm_gates_reference. A channels-last [B, 4C, H, W] zx (or
+/// zh) keeps that format: the others are read (made) channels-last, c and h
+/// come out channels-last, each pixel's 4C gates handled in one pass; the
+/// function is the same as on NCHW inputs. Otherwise c, h are NCHW.
 std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, const torch::Tensor& zh,
                                                    const torch::Tensor& c_prev, double forget_bias = 1.0);
 

@@ -33,6 +33,12 @@ torch::Tensor LayerNorm2dImpl::forward(const torch::Tensor& x) {
   EPISODIC_CHECK(x.dim() == 4 && x.size(1) == weight.size(0),
                  "layer norm expects [N, " << weight.size(0) << ", H, W], got " << x.sizes());
   const int64_t c = x.size(1), h = x.size(2), w = x.size(3);
+  if (fused && x.is_contiguous(torch::MemoryFormat::ChannelsLast) && !x.is_contiguous()) {
+    // [N, H, W, C] is this tensor's memory order: normalise over it as it lies.
+    return torch::layer_norm(x.permute({0, 2, 3, 1}), {h, w, c}, weight.expand({h, w, c}), bias.expand({h, w, c}),
+                             eps)
+        .permute({0, 3, 1, 2});
+  }
   if (fused) {
     return torch::layer_norm(x, {c, h, w}, weight.view({c, 1, 1}).expand({c, h, w}),
                              bias.view({c, 1, 1}).expand({c, h, w}), eps);
@@ -71,17 +77,26 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
     EPISODIC_CHECK(in_channels == 0, "ConvLSTM with " << in_channels << " input channels needs input");
   }
   const int64_t pad = kernel / 2;
-  // Joint only in training mode: for encoding, the all-steps input half is
-  // faster, and an eval-mode latent has the same bits with or without autograd.
-  const bool joint = kernels.joint_gate_conv() && !vector_cell && x_seq.defined() && is_training();
+  // Channels-last input (the encoder's stack while encoding, layers.h):
+  // weights in that format too, so oneDNN does not reorder them per call.
+  const bool channels_last = !vector_cell && x_seq.defined() && x_seq.dim() == 4 &&
+                             x_seq.is_contiguous(torch::MemoryFormat::ChannelsLast) && !x_seq.is_contiguous();
+  const auto format = channels_last ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
+  // Joint in training mode, and when encoding channels-last: there one
+  // step's convolution (B frames, whose output stays in the cache) runs about
+  // 15 % faster than the input half over all T·B frames at once. Encoding in
+  // NCHW keeps the all-steps input half. Either way an eval-mode latent has
+  // the same bits with or without autograd.
+  const bool joint = kernels.joint_gate_conv() && !vector_cell && x_seq.defined() && (is_training() || channels_last);
   torch::Tensor wx = in_channels > 0 ? weight.narrow(1, 0, in_channels) : torch::Tensor();
   torch::Tensor wh = weight.narrow(1, in_channels, out_channels);
+  torch::Tensor w_joint = joint ? weight.contiguous(format) : torch::Tensor();
   if (vector_cell) {
     if (wx.defined()) wx = wx.reshape({4 * out_channels, in_channels});
     wh = wh.reshape({4 * out_channels, out_channels});
   } else {
-    if (wx.defined()) wx = wx.contiguous();
-    if (!joint) wh = wh.contiguous();
+    if (wx.defined()) wx = wx.contiguous(format);
+    if (!joint) wh = wh.contiguous(format);
   }
   // Per-step pieces come from split(), not narrow(): split's backward
   // gathers the T step gradients in one concatenation, whereas T narrows
@@ -103,7 +118,7 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
     torch::Tensor zh;
     if (joint) {
       // The zero state contributes nothing: the first step sees x alone.
-      zx = h.defined() ? torch::conv2d(torch::cat({xs[t], h}, 1), weight, bias, 1, pad)
+      zx = h.defined() ? torch::conv2d(torch::cat({xs[t], h}, 1), w_joint, bias, 1, pad)
                        : torch::conv2d(xs[t], wx, bias, 1, pad);
     } else if (h.defined()) {
       // The bias goes with zh only when there is no input half to carry it.
@@ -218,9 +233,15 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
       to_fc = cells;
     }
   }
+  // Encoding on CPU: the stack in channels-last memory (KernelOptions).
+  const bool channels_last = kernels_.channels_last() && kernels_.fused_lstm() && kernels_.fused_layer_norm() &&
+                             !is_training() && x.is_cpu() &&
+                             x.scalar_type() == torch::kFloat;
+  const auto format = channels_last ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
+  if (channels_last) x = x.contiguous(format);
   for (int64_t s = 0; s < stages_; ++s) {
     const int64_t k = down_[s]->weight.size(2);
-    x = torch::conv2d(x, down_[s]->weight, {}, 2, k / 2);
+    x = torch::conv2d(x, channels_last ? down_[s]->weight.contiguous(format) : down_[s]->weight, {}, 2, k / 2);
     x = maybe_dropout(torch::relu(down_norm_[s]->forward(x)), dropout_, is_training());
     x = lstm_[s]->run(x, t, b, {}).h_seq;
     x = maybe_dropout(lstm_norm_[s]->forward(x), dropout_, is_training());

@@ -51,14 +51,26 @@ struct KernelOptions {
   /// over all T·B frames at once plus the h half per step. On CPU the per-step
   /// h half (C input channels, batch B) is oneDNN's least efficient shape;
   /// the joint one reaches about 1.3× its FLOP rate at the paper's sizes.
-  /// Spatial cells in training mode only (vector cells, and eval mode, keep
-  /// the all-steps input half: faster without a backward pass).
+  /// Spatial cells in training mode, and in channels-last encoding (below),
+  /// where a step's convolution over B frames keeps its output in the cache;
+  /// vector cells, and NCHW eval mode, keep the all-steps input half.
   TORCH_ARG(bool, joint_gate_conv) = true;
+  /// Encoding (eval mode, float32 CPU): the encoder's convolutional stack
+  /// runs in channels-last (NHWC) memory, where oneDNN's convolutions at the
+  /// paper's shapes reach a higher FLOP rate than in NCHW (docs/model.md has
+  /// the figures); the layer norms run over the NHWC view and the gates
+  /// through the fused kernel's per-pixel loop, so nothing is converted back
+  /// between layers. Needs fused_lstm and fused_layer_norm (ignored otherwise).
+  TORCH_ARG(bool, channels_last) = true;
 
  public:
   static KernelOptions plain() {
-    return KernelOptions().fused_lstm(false).fused_layer_norm(false).fast_convolutions(false).joint_gate_conv(
-        false);
+    return KernelOptions()
+        .fused_lstm(false)
+        .fused_layer_norm(false)
+        .fast_convolutions(false)
+        .joint_gate_conv(false)
+        .channels_last(false);
   }
 };
 
@@ -66,7 +78,8 @@ struct KernelOptions {
 class LayerNorm2dImpl : public torch::nn::Module {
  public:
   LayerNorm2dImpl(int64_t channels, double eps);
-  /// x: [N, C, H, W] → [N, C, H, W].
+  /// x: [N, C, H, W] → [N, C, H, W]; a channels-last x (fused) gives a
+  /// channels-last result, normalised over the NHWC view in place.
   torch::Tensor forward(const torch::Tensor& x);
 
   torch::Tensor weight;  ///< γ [C], 1 at init

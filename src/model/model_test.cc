@@ -536,13 +536,18 @@ TEST(CompositeModel, TrainingModeJointGateConvolutionMatchesTheSplitOne) {
   // whole gate weight (KernelOptions::joint_gate_conv); the other way convolves
   // the input half over all steps and the h half per step. Same maths: with
   // the same seed (same dropout masks and latent noise) outputs and gradients
-  // agree. One thread, as above.
+  // agree. One thread, as above. In float64: the network has ReLUs, and in
+  // float32 a draw of weights with a pre-activation within rounding of zero
+  // flips that unit between the two orders of summation, which moved every
+  // gradient of small-32 by about 1 % (one seed in twelve here; the forward
+  // pass still agreed to 5e-7). In float64 the two orders differ by ~1e-15.
   OneThread one_thread;
   for (const char* name : {"tiny", "small-32"}) {
     ModelOptions o = preset(name);
     CompositeModel m(o);
     m->train();
-    torch::Tensor clip = random_frames(o, 2, 10, 4);
+    m->to(torch::kDouble);
+    torch::Tensor clip = random_frames(o, 2, 10, 4).to(torch::kDouble);
     std::vector<torch::Tensor> grads[2];
     ModelOutput outs[2];
     for (int v = 0; v < 2; ++v)
@@ -582,6 +587,65 @@ TEST(FusedOps, LstmGatesMatchReferenceValuesAndGradients) {
   auto g1 = torch::autograd::grad({h1.sum()}, {zh});
   auto g2 = torch::autograd::grad({h2.sum()}, {zh});
   EXPECT_TRUE(torch::allclose(g1[0], g2[0], 1e-5, 1e-6));
+}
+
+TEST(FusedOps, ChannelsLastLstmGatesMatchNchwValuesAndGradientsAndKeepTheFormat) {
+  torch::manual_seed(8);
+  const auto cl = torch::MemoryFormat::ChannelsLast;
+  for (int variant = 0; variant < 4; ++variant) {
+    const bool has_zh = variant & 1, has_c = variant & 2;
+    // 20 channels: the per-pixel runs are not a multiple of a vector.
+    torch::Tensor zx = torch::randn({3, 80, 5, 4});
+    torch::Tensor zh = has_zh ? torch::randn({3, 80, 5, 4}) : torch::Tensor();
+    torch::Tensor cp = has_c ? torch::randn({3, 20, 5, 4}) : torch::Tensor();
+    torch::Tensor wc = torch::randn({3, 20, 5, 4}), wh = torch::randn({3, 20, 5, 4});
+    std::vector<torch::Tensor> res[2];
+    for (int v = 0; v < 2; ++v) {
+      auto leaf = [&](const torch::Tensor& t) {
+        if (!t.defined()) return t;
+        return (v == 0 ? t.contiguous(cl) : t.clone()).requires_grad_(true);
+      };
+      torch::Tensor x = leaf(zx), h0 = leaf(zh), c0 = leaf(cp);
+      if (v == 0) ASSERT_FALSE(x.is_contiguous());  // really channels-last
+      auto [c, h] = lstm_gates(x, h0, c0);
+      EXPECT_EQ(c.is_contiguous(cl) && !c.is_contiguous(), v == 0) << variant;
+      EXPECT_EQ(h.is_contiguous(cl) && !h.is_contiguous(), v == 0) << variant;
+      {
+        torch::NoGradGuard ng;  // the no-autograd pass gives the same values
+        auto [c2, h2] = lstm_gates(x, h0, c0);
+        EXPECT_TRUE(torch::equal(c2, c.detach()) && torch::equal(h2, h.detach())) << variant;
+      }
+      std::vector<torch::Tensor> ins = {x};
+      if (has_zh) ins.push_back(h0);
+      if (has_c) ins.push_back(c0);
+      auto g = torch::autograd::grad({(c * wc).sum() + (h * wh).sum()}, ins);
+      res[v] = {c.detach(), h.detach()};
+      for (auto& t : g) res[v].push_back(t);
+    }
+    // Each value goes through the same vector code in either layout: the
+    // same bits forward; gradients to float rounding.
+    EXPECT_TRUE(torch::equal(res[0][0], res[1][0]) && torch::equal(res[0][1], res[1][1])) << variant;
+    for (size_t i = 2; i < res[0].size(); ++i)
+      EXPECT_TRUE(torch::allclose(res[0][i], res[1][i], 1e-5, 1e-6)) << "variant " << variant << " item " << i;
+  }
+}
+
+TEST(CompositeModel, ChannelsLastEncodingGivesTheNchwLatent) {
+  // Encoding runs the stack in channels-last memory (KernelOptions): the
+  // same function as in NCHW, float32 sums in another order.
+  for (const char* name : {"small-32", "cpu-64"}) {
+    ModelOptions o = preset(name);
+    CompositeModel m(o);
+    m->eval();
+    torch::Tensor x = random_frames(o, 2, 5, 9);
+    torch::NoGradGuard ng;
+    m->set_kernels(KernelOptions().channels_last(false));
+    torch::Tensor nchw = m->encode(x);
+    m->set_kernels(KernelOptions());
+    torch::Tensor cl = m->encode(x);
+    EXPECT_LT(max_rel(cl, nchw), 1e-4) << name;
+    EXPECT_GT(nchw.abs().max().item<double>(), 1e-3) << name;  // a latent, not zeros
+  }
 }
 
 TEST(FusedOps, StrideTwoTransposedConvEqualsAtenForOddKernels) {
