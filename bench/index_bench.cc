@@ -2,13 +2,18 @@
 // memory size, beside FAISS's own exact index, in one table.
 //
 //   index_bench [--quick] [--dim 2000] [--sizes 1000,10000,100000,1000000]
+//               [--indexes exact,faiss,ivf,hnsw] [--hnsw-m 16] [--ef-construction 200]
+//               [--recall-queries 1000]
 //
 // Vectors are random but clustered like latents of action classes: 1000
 // centres, each vector a centre plus Gaussian noise; queries come from the same
 // distribution. Each index is built from the same vectors (generated chunk by
 // chunk, so only one index is in memory at a time: 1e6 x 2000 float32 is 8 GB).
 // Recall@1 / recall@10 of the approximate index are measured against the exact
-// index's answers. Threads: OpenMP default (OMP_NUM_THREADS). "RSS MB" is the
+// index's answers over --recall-queries queries (timings use the first 64).
+// --hnsw-m takes a list: one graph per M, each searched at four ef_search.
+// The exact search's bound is the stored latents' size over the memory read
+// bandwidth the bench measures first (a parallel streaming sum over 2 GiB). Threads: OpenMP default (OMP_NUM_THREADS). "RSS MB" is the
 // growth of the process's resident memory while the index was built (the
 // index itself; generation buffers are freed before).
 #include <malloc.h>
@@ -34,7 +39,6 @@ namespace {
 
 constexpr int64_t kCentres = 1000;
 constexpr int64_t kChunk = 10000;
-constexpr double kBandwidthGBs = 22.0;  // this machine's memory bandwidth, roughly
 
 double now_s() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
@@ -102,15 +106,17 @@ double rss_mb() {
   return kb / 1024.0;
 }
 
-void score_recall(const SearchResult& got, const SearchResult& truth, Row& r) {
-  int hit1 = 0, hit10 = 0;
-  for (int64_t i = 0; i < 64; ++i) {
+// Recall of the index's answers to all the queries against the exact ones.
+void score_recall(const LatentIndex& index, const std::vector<float>& q, const SearchResult& truth, Row& r) {
+  const SearchResult got = index.search(q.data(), truth.n, 10);
+  int64_t hit1 = 0, hit10 = 0;
+  for (int64_t i = 0; i < truth.n; ++i) {
     hit1 += got.id(i, 0) == truth.id(i, 0);
     for (int j = 0; j < 10; ++j)
       for (int l = 0; l < 10; ++l) hit10 += got.id(i, l) == truth.id(i, j);
   }
-  r.recall1 = hit1 / 64.0;
-  r.recall10 = hit10 / 640.0;
+  r.recall1 = static_cast<double>(hit1) / static_cast<double>(truth.n);
+  r.recall10 = static_cast<double>(hit10) / static_cast<double>(10 * truth.n);
 }
 
 // Median latency of single queries (at least 3, until ~budget seconds), and
@@ -143,6 +149,32 @@ void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim,
   row.batch_ms = 1e3 * best;
 }
 
+// Memory read bandwidth, GB/s: best of 5 parallel sums over 2 GiB of floats
+// (OpenMP threads, as the exact search uses), touched once before timing.
+double measure_read_bandwidth() {
+  const size_t n = size_t{1} << 29;  // 2 GiB
+  std::unique_ptr<float[]> buf(new float[n]);
+#pragma omp parallel for schedule(static)
+  for (size_t i = 0; i < n; ++i) buf[i] = static_cast<float>(i & 7);
+  double best = 0, sink = 0;
+  for (int rep = 0; rep < 5; ++rep) {
+    const double t0 = now_s();
+    double total = 0;
+#pragma omp parallel for schedule(static) reduction(+ : total)
+    for (int64_t blk = 0; blk < static_cast<int64_t>(n >> 16); ++blk) {
+      const float* p = buf.get() + (static_cast<size_t>(blk) << 16);
+      float s0 = 0;
+#pragma omp simd reduction(+ : s0)
+      for (int i = 0; i < (1 << 16); ++i) s0 += p[i];
+      total += s0;
+    }
+    best = std::max(best, static_cast<double>(n) * 4 / (now_s() - t0) / 1e9);
+    sink += total;
+  }
+  if (sink < 0) std::printf("%f\n", sink);  // keeps the sums
+  return best;
+}
+
 std::vector<int64_t> parse_sizes(const std::string& s) {
   std::vector<int64_t> v;
   size_t p = 0;
@@ -162,16 +194,28 @@ int main(int argc, char** argv) {
   bool quick = false;
   int64_t dim = 2000;
   std::vector<int64_t> sizes = {1000, 10000, 100000, 1000000};
+  const HnswOptions hnsw_defaults;
+  std::vector<int64_t> hnsw_m = {hnsw_defaults.m};
+  int64_t ef_construction = hnsw_defaults.ef_construction, recall_queries = 1000;
+  std::string indexes = "exact,faiss,ivf,hnsw";
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     if (a == "--quick") quick = true;
     else if (a == "--dim" && i + 1 < argc) dim = std::stoll(argv[++i]);
     else if (a == "--sizes" && i + 1 < argc) sizes = parse_sizes(argv[++i]);
+    else if (a == "--hnsw-m" && i + 1 < argc) hnsw_m = parse_sizes(argv[++i]);
+    else if (a == "--ef-construction" && i + 1 < argc) ef_construction = std::stoll(argv[++i]);
+    else if (a == "--recall-queries" && i + 1 < argc) recall_queries = std::max<int64_t>(64, std::stoll(argv[++i]));
+    else if (a == "--indexes" && i + 1 < argc) indexes = std::string(",") + argv[++i] + ",";
     else {
-      std::fprintf(stderr, "usage: index_bench [--quick] [--dim D] [--sizes a,b,c]\n");
+      std::fprintf(stderr,
+                   "usage: index_bench [--quick] [--dim D] [--sizes a,b,c] [--indexes exact,faiss,ivf,hnsw]\n"
+                   "                   [--hnsw-m a,b] [--ef-construction N] [--recall-queries N]\n");
       return 2;
     }
   }
+  if (indexes.front() != ',') indexes = "," + indexes + ",";
+  auto wanted = [&](const char* name) { return indexes.find(std::string(",") + name + ",") != std::string::npos; };
   if (quick) {
     std::vector<int64_t> kept;
     for (int64_t n : sizes)
@@ -179,16 +223,19 @@ int main(int argc, char** argv) {
       else std::printf("quick mode: skipping n = %lld (run without --quick for it)\n", (long long)n);
     sizes = kept;
   }
-  std::printf("index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads\n", (long long)dim,
-              (long long)kCentres, omp_get_max_threads());
+  std::printf("index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads, recall over %lld queries\n",
+              (long long)dim, (long long)kCentres, omp_get_max_threads(), (long long)recall_queries);
   if (FILE* f = std::fopen("/proc/loadavg", "r")) {
     char buf[128] = {};
     if (std::fgets(buf, sizeof(buf), f)) std::printf("load average at start: %s", buf);
     std::fclose(f);
   }
+  const double bandwidth_gbs = measure_read_bandwidth();
+  std::printf("memory read bandwidth (measured, %d threads): %.1f GB/s\n", omp_get_max_threads(), bandwidth_gbs);
   Data data(dim);
-  std::vector<float> q(static_cast<size_t>(64 * dim));
-  data.rows(0, 64, 2, q.data());
+  // Queries: the first 64 are timed; all of them score recall.
+  std::vector<float> q(static_cast<size_t>(recall_queries * dim));
+  data.rows(0, recall_queries, 2, q.data());
 
   std::vector<Row> rows;
   double faiss_batch_s_per_row = 0;
@@ -205,10 +252,11 @@ int main(int argc, char** argv) {
       fill(index, data, n);
       r.build_s = now_s() - t0;
       r.rss_mb = rss_mb() - m0;
-      measure(index, q, dim, budget, r, &truth);
+      measure(index, q, dim, budget, r, nullptr);
+      truth = index.search(q.data(), recall_queries, 10);
       rows.push_back(r);
     }
-    {
+    if (wanted("faiss")) {
       Row r{n, "faiss IndexFlatIP", ""};
       const double m0 = rss_mb();
       double t0 = now_s();
@@ -232,7 +280,7 @@ int main(int argc, char** argv) {
       }
       rows.push_back(r);
     }
-    {
+    if (wanted("ivf")) {
       IvfOptions o;  // library defaults, with nlist = sqrt(n) of the whole memory
       o.nlist = std::max<int64_t>(1, static_cast<int64_t>(std::sqrt(static_cast<double>(n))));
       const double m0 = rss_mb();
@@ -249,16 +297,18 @@ int main(int argc, char** argv) {
       r.build_s = now_s() - t0;
       r.rss_mb = rss_mb() - m0;
       r.note = "nlist " + std::to_string(index.nlist()) + ", nprobe " + std::to_string(index.nprobe());
-      SearchResult got;
-      measure(index, q, dim, budget, r, &got);
-      score_recall(got, truth, r);
+      measure(index, q, dim, budget, r, nullptr);
+      score_recall(index, q, truth, r);
       rows.push_back(r);
     }
-    {
-      // HNSW (hnswlib graph, library defaults), searched at four ef_search:
-      // the recall a wider search buys, and what it costs per query.
+    // HNSW (hnswlib graph), one per M, each searched at four ef_search: the
+    // recall a wider search buys, and what it costs per query.
+    for (int64_t m : wanted("hnsw") ? hnsw_m : std::vector<int64_t>{}) {
+      HnswOptions o;
+      o.m = m;
+      o.ef_construction = ef_construction;
       const double m0 = rss_mb();
-      HnswIndex index(dim, Metric::kCosine);
+      HnswIndex index(dim, Metric::kCosine, o);
       double t0 = now_s();
       fill(index, data, n);
       const double build_s = now_s() - t0, mb = rss_mb() - m0;
@@ -266,15 +316,15 @@ int main(int argc, char** argv) {
         index.set_ef_search(ef);
         Row r{n,
               "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " + std::to_string(ef) +
-                  ")",
+                  (ef == hnsw_defaults.ef_search ? ", the default" : "") + ")",
               "ef_construction " + std::to_string(index.options().ef_construction)};
         r.build_s = build_s;
         r.rss_mb = mb;
-        SearchResult got;
-        measure(index, q, dim, budget, r, &got);
-        score_recall(got, truth, r);
+        measure(index, q, dim, budget, r, nullptr);
+        score_recall(index, q, truth, r);
         rows.push_back(r);
       }
+      std::fflush(stdout);
     }
     std::fflush(stdout);
   }
@@ -290,9 +340,9 @@ int main(int argc, char** argv) {
     else if (r.recall1 >= 0) std::snprintf(rec10, sizeof(rec10), "-");
     std::string note = r.note;
     if (r.index.rfind("exact", 0) == 0) {
-      char b[64];
-      std::snprintf(b, sizeof(b), "bandwidth bound %.2f ms",
-                    1e3 * static_cast<double>(r.n) * dim * 4 / (kBandwidthGBs * 1e9));
+      char b[96];
+      std::snprintf(b, sizeof(b), "bandwidth bound %.2f ms (%.1f GB/s measured)",
+                    1e3 * static_cast<double>(r.n) * dim * 4 / (bandwidth_gbs * 1e9), bandwidth_gbs);
       note = b;
     }
     char batch_ms[32] = "skipped", batch_qs[32] = "-";

@@ -4,7 +4,8 @@
 // fraction of the machine's measured sgemm FLOP/s.
 //
 //   model_bench [--presets paper-128,cpu-64] [--batch 8] [--threads 2]
-//               [--train-steps 3] [--encode-reps 5] [--python /usr/bin/python3]
+//               [--train-steps 3] [--encode-reps 5] [--rounds 3]
+//               [--python /usr/bin/python3]
 #include <ATen/Parallel.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -16,6 +17,7 @@
 #include <map>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <sstream>
 #include <string>
@@ -55,15 +57,19 @@ double sgemm_gflops() {
 
 // The machine's dense-convolution peak as libtorch reaches it (oneDNN, which
 // does not go through BLAS): a 1×1 convolution of 512 → 512 channels.
+// The better of NCHW and channels-last memory.
 double conv_gflops() {
   torch::NoGradGuard ng;
-  torch::Tensor x = torch::randn({8, 512, 32, 32}), w = torch::randn({512, 512, 1, 1});
-  torch::conv2d(x, w);
   double best = 0;
-  for (int rep = 0; rep < 3; ++rep) {
-    auto t0 = Clock::now();
+  for (auto format : {torch::MemoryFormat::Contiguous, torch::MemoryFormat::ChannelsLast}) {
+    torch::Tensor x = torch::randn({8, 512, 32, 32}).contiguous(format);
+    torch::Tensor w = torch::randn({512, 512, 1, 1}).contiguous(format);
     torch::conv2d(x, w);
-    best = std::max(best, 2.0 * 8 * 1024 * 512 * 512 / seconds_since(t0) / 1e9);
+    for (int rep = 0; rep < 5; ++rep) {
+      auto t0 = Clock::now();
+      torch::conv2d(x, w);
+      best = std::max(best, 2.0 * 8 * 1024 * 512 * 512 / seconds_since(t0) / 1e9);
+    }
   }
   return best;
 }
@@ -155,11 +161,14 @@ Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& 
                 int reps) {
   BenchModel b(o, k, batch);
   Rates r;
-  b.m->train();
-  b.step();
   auto t0 = Clock::now();
-  for (int i = 0; i < steps; ++i) b.step();
-  r.train = batch * steps / seconds_since(t0);
+  if (steps > 0) {  // 0: encoding only
+    b.m->train();
+    b.step();
+    t0 = Clock::now();
+    for (int i = 0; i < steps; ++i) b.step();
+    r.train = batch * steps / seconds_since(t0);
+  }
   b.m->eval();
   torch::NoGradGuard ng;
   b.m->encode(b.tin);
@@ -201,10 +210,16 @@ int main(int argc, char** argv) {
   app.add_option("--presets", presets, "Comma-separated presets")->capture_default_str();
   app.add_option("--batch", batch, "Clips per batch")->capture_default_str();
   app.add_option("--threads", threads, "Threads for both implementations")->capture_default_str();
-  app.add_option("--train-steps", steps, "Timed training steps (after one warm-up)")->capture_default_str();
+  app.add_option("--train-steps", steps, "Timed training steps (after one warm-up; 0 = time encoding only)")->capture_default_str();
   app.add_option("--encode-reps", reps, "Timed encoder batches (after one warm-up)")->capture_default_str();
   app.add_option("--python", python, "Python with torch for the peer ('' = skip)")->capture_default_str();
   app.add_option("--plain", plain, "Also time the C++ plain-op path")->capture_default_str();
+  bool nchw = true;
+  int rounds = 3;
+  app.add_option("--rounds", rounds, "Interleaved rounds of every implementation; the best of each is shown")
+      ->capture_default_str();
+  app.add_option("--nchw", nchw, "Also time the fused path with encoding in NCHW memory (not channels-last)")
+      ->capture_default_str();
   app.add_option("--profile", profile,
                  "Instead of timing: profile one training step and one encode of each preset "
                  "(fused, then plain with --plain), printing this many heaviest ops")
@@ -229,11 +244,11 @@ int main(int argc, char** argv) {
   const double conv = conv_gflops();
   std::printf(
       "threads %d, batch %d, sgemm (torch::mm 1024^3, the linked BLAS) %.1f GFLOP/s, "
-      "oneDNN 1x1 conv 512->512 %.1f GFLOP/s\n",
+      "oneDNN 1x1 conv 512->512 (best of NCHW, channels-last) %.1f GFLOP/s\n",
       threads, batch, gemm, conv);
-  std::printf("%% sgemm = achieved training FLOP/s / the sgemm figure; %% conv = / the conv figure\n\n");
-  std::printf("%-10s %-16s %12s %12s %10s %9s %9s %9s %9s\n", "preset", "implementation", "train clip/s",
-              "encode clip/s", "train GF/s", "% sgemm", "% conv", "train x", "encode x");
+  std::printf("%% sgemm, %% conv = achieved training (encoding) FLOP/s / the sgemm (conv) figure; best of %d interleaved rounds\n\n", rounds);
+  std::printf("%-10s %-16s %12s %12s %10s %9s %9s %10s %9s %9s %9s\n", "preset", "implementation", "train clip/s",
+              "encode clip/s", "train GF/s", "% sgemm", "% conv", "encode GF/s", "% conv", "train x", "encode x");
   std::stringstream ss(presets);
   std::string name;
   const auto tmp = std::filesystem::temp_directory_path() / ("episodic_bench_" + std::to_string(::getpid()));
@@ -241,23 +256,43 @@ int main(int argc, char** argv) {
   while (std::getline(ss, name, ',')) {
     episodic::ModelOptions o = episodic::preset(name);
     const episodic::ModelInfo info = episodic::describe_model(o);
-    Rates py{};
+    // Every implementation once per round, interleaved, and the best rate
+    // of each over the rounds: on a shared or frequency-scaling machine one
+    // round alone can be off by a third either way.
+    struct Impl {
+      const char* name;
+      std::function<Rates()> run;
+      Rates best{};
+    };
+    std::vector<Impl> impls;
     if (!python.empty()) {
       const auto opt_path = tmp / (name + ".json");
       episodic::write_file_atomic(opt_path, episodic::options_to_json(o));
-      py = bench_python(python, opt_path, batch, steps, reps, threads);
+      impls.push_back({"python eager", [&, opt_path] { return bench_python(python, opt_path, batch, steps, reps, threads); }});
     }
+    impls.push_back({"c++ fused", [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps); }});
+    if (nchw)
+      impls.push_back({"c++ fused nchw",
+                       [&] { return bench_cpp(o, episodic::KernelOptions().channels_last(false), batch, steps, reps); }});
+    if (plain)
+      impls.push_back({"c++ plain ops", [&] { return bench_cpp(o, episodic::KernelOptions::plain(), batch, steps, reps); }});
+    for (int round = 0; round < rounds; ++round)
+      for (Impl& impl : impls) {
+        const Rates r = impl.run();
+        impl.best.train = std::max(impl.best.train, r.train);
+        impl.best.encode = std::max(impl.best.encode, r.encode);
+      }
+    const Rates py = python.empty() ? Rates{} : impls.front().best;
     auto row = [&](const char* impl, const Rates& r) {
       const double gf = r.train * info.flops_train_per_clip / 1e9;
-      std::printf("%-10s %-16s %12.2f %12.2f %10.1f %8.1f%% %8.1f%% %9s %9s\n", name.c_str(), impl, r.train,
-                  r.encode, gf, 100.0 * gf / gemm, 100.0 * gf / conv,
+      const double ge = r.encode * info.flops_encode_per_clip / 1e9;
+      std::printf("%-10s %-16s %12.2f %12.2f %10.1f %8.1f%% %8.1f%% %10.1f %8.1f%% %9s %9s\n", name.c_str(), impl,
+                  r.train, r.encode, gf, 100.0 * gf / gemm, 100.0 * gf / conv, ge, 100.0 * ge / conv,
                   py.train > 0 ? (std::to_string(r.train / py.train).substr(0, 4) + "x").c_str() : "-",
                   py.encode > 0 ? (std::to_string(r.encode / py.encode).substr(0, 4) + "x").c_str() : "-");
       std::fflush(stdout);
     };
-    if (!python.empty()) row("python eager", py);
-    row("c++ fused", bench_cpp(o, episodic::KernelOptions(), batch, steps, reps));
-    if (plain) row("c++ plain ops", bench_cpp(o, episodic::KernelOptions::plain(), batch, steps, reps));
+    for (const Impl& impl : impls) row(impl.name, impl.best);
   }
   std::filesystem::remove_all(tmp);
   std::printf("\ntrain GF/s counts %s; x = speed relative to python eager in this run.\n",

@@ -41,12 +41,14 @@ def main():
         total.backward()
         opt.step()
 
-    model.train()
-    step()  # warm-up
-    t0 = time.perf_counter()
-    for _ in range(a.train_steps):
-        step()
-    train = a.batch * a.train_steps / (time.perf_counter() - t0)
+    train = 0.0
+    if a.train_steps > 0:  # 0: encoding only
+        model.train()
+        step()  # warm-up
+        t0 = time.perf_counter()
+        for _ in range(a.train_steps):
+            step()
+        train = a.batch * a.train_steps / (time.perf_counter() - t0)
 
     model.eval()
     with torch.no_grad():
