@@ -210,6 +210,11 @@ void EncoderImpl::set_kernels(const KernelOptions& k) {
   for (auto& n : lstm_norm_) n->fused = k.fused_layer_norm();
 }
 
+bool EncoderImpl::channels_last_encoding() const {
+  return kernels_.channels_last() && kernels_.fused_lstm() && kernels_.fused_layer_norm() && !is_training() &&
+         down_[0]->weight.size(0) >= kChannelsLastMinChannels;
+}
+
 torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   EPISODIC_CHECK(frames.dim() == 5, "encoder input must be [B, T, C, H, W], got " << frames.sizes());
   const int64_t b = frames.size(0), t = frames.size(1);
@@ -234,9 +239,7 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
     }
   }
   // Encoding on CPU: the stack in channels-last memory (KernelOptions).
-  const bool channels_last = kernels_.channels_last() && kernels_.fused_lstm() && kernels_.fused_layer_norm() &&
-                             !is_training() && x.is_cpu() &&
-                             x.scalar_type() == torch::kFloat;
+  const bool channels_last = channels_last_encoding() && x.is_cpu() && x.scalar_type() == torch::kFloat;
   const auto format = channels_last ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
   if (channels_last) x = x.contiguous(format);
   for (int64_t s = 0; s < stages_; ++s) {

@@ -61,6 +61,10 @@ struct KernelOptions {
   /// the figures); the layer norms run over the NHWC view and the gates
   /// through the fused kernel's per-pixel loop, so nothing is converted back
   /// between layers. Needs fused_lstm and fused_layer_norm (ignored otherwise).
+  /// Only for networks whose first stage has at least
+  /// kChannelsLastMinChannels channels: with fewer, a pixel's channels fill
+  /// less than a vector register and the NCHW kernels are as fast or faster
+  /// (cpu-64's 16: level; small-32's 8: 18 % slower).
   TORCH_ARG(bool, channels_last) = true;
 
  public:
@@ -73,6 +77,10 @@ struct KernelOptions {
         .channels_last(false);
   }
 };
+
+/// KernelOptions::channels_last applies from this many first-stage channels
+/// (paper-128 has 32).
+constexpr int64_t kChannelsLastMinChannels = 32;
 
 /// Layer norm per sample over C·H·W jointly, scale γ and shift β per channel.
 class LayerNorm2dImpl : public torch::nn::Module {
@@ -142,6 +150,9 @@ class EncoderImpl : public torch::nn::Module {
   /// differences': the colour path reads the first, the stack the second.
   torch::Tensor forward(const torch::Tensor& frames);
   void set_kernels(const KernelOptions& k);
+  /// Whether forward() runs the stack channels-last on float32 CPU input now
+  /// (KernelOptions::channels_last, eval mode, enough channels).
+  bool channels_last_encoding() const;
 
  private:
   int64_t stages_;

@@ -633,19 +633,29 @@ TEST(FusedOps, ChannelsLastLstmGatesMatchNchwValuesAndGradientsAndKeepTheFormat)
 TEST(CompositeModel, ChannelsLastEncodingGivesTheNchwLatent) {
   // Encoding runs the stack in channels-last memory (KernelOptions): the
   // same function as in NCHW, float32 sums in another order.
-  for (const char* name : {"small-32", "cpu-64"}) {
-    ModelOptions o = preset(name);
+  // small-32 with the paper's 32 channels in every stage (channels-last
+  // needs kChannelsLastMinChannels), plain and with the motion encoder.
+  for (const char* input : {"frames", "diff"}) {
+    ModelOptions o = preset("small-32").stage_channels({32, 32, 32}).encoder_input(input);
     CompositeModel m(o);
     m->eval();
     torch::Tensor x = random_frames(o, 2, 5, 9);
     torch::NoGradGuard ng;
     m->set_kernels(KernelOptions().channels_last(false));
+    EXPECT_FALSE(m->encoder->channels_last_encoding());
     torch::Tensor nchw = m->encode(x);
     m->set_kernels(KernelOptions());
+    ASSERT_TRUE(m->encoder->channels_last_encoding());
     torch::Tensor cl = m->encode(x);
-    EXPECT_LT(max_rel(cl, nchw), 1e-4) << name;
-    EXPECT_GT(nchw.abs().max().item<double>(), 1e-3) << name;  // a latent, not zeros
+    EXPECT_LT(max_rel(cl, nchw), 1e-4) << input;
+    EXPECT_GT(nchw.abs().max().item<double>(), 1e-3) << input;  // a latent, not zeros
+    m->train();
+    EXPECT_FALSE(m->encoder->channels_last_encoding());  // training stays NCHW
   }
+  // Narrow stacks stay NCHW, where it is faster.
+  CompositeModel narrow(preset("small-32"));
+  narrow->eval();
+  EXPECT_FALSE(narrow->encoder->channels_last_encoding());
 }
 
 TEST(FusedOps, StrideTwoTransposedConvEqualsAtenForOddKernels) {
