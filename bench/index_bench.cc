@@ -13,7 +13,8 @@
 // index's answers over --recall-queries queries (timings use the first 64).
 // --hnsw-m takes a list: one graph per M, each searched at four ef_search.
 // The exact search's bound is the stored latents' size over the memory read
-// bandwidth the bench measures first (a parallel streaming sum over 2 GiB). Threads: OpenMP default (OMP_NUM_THREADS). "RSS MB" is the
+// bandwidth the bench measures just before timing it (a parallel streaming
+// sum over 2 GiB). Threads: OpenMP default (OMP_NUM_THREADS). "RSS MB" is the
 // growth of the process's resident memory while the index was built (the
 // index itself; generation buffers are freed before).
 #include <malloc.h>
@@ -90,6 +91,7 @@ struct Row {
   int64_t n;
   std::string index, note;
   double build_s = 0, single_ms = 0, batch_ms = 0, recall1 = -1, recall10 = -1, rss_mb = -1;
+  double bandwidth_gbs = 0;  ///< exact rows: measured just before the timing
   bool batch_skipped = false;
 };
 
@@ -162,11 +164,18 @@ double measure_read_bandwidth() {
     double total = 0;
 #pragma omp parallel for schedule(static) reduction(+ : total)
     for (int64_t blk = 0; blk < static_cast<int64_t>(n >> 16); ++blk) {
+      // Four streams of 16 Ki floats at once, each its own accumulator (as
+      // the exact search reads four latents at once).
       const float* p = buf.get() + (static_cast<size_t>(blk) << 16);
-      float s0 = 0;
-#pragma omp simd reduction(+ : s0)
-      for (int i = 0; i < (1 << 16); ++i) s0 += p[i];
-      total += s0;
+      float s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+#pragma omp simd reduction(+ : s0, s1, s2, s3)
+      for (int i = 0; i < (1 << 14); ++i) {
+        s0 += p[i];
+        s1 += p[i + (1 << 14)];
+        s2 += p[i + (2 << 14)];
+        s3 += p[i + (3 << 14)];
+      }
+      total += s0 + s1 + s2 + s3;
     }
     best = std::max(best, static_cast<double>(n) * 4 / (now_s() - t0) / 1e9);
     sink += total;
@@ -230,8 +239,6 @@ int main(int argc, char** argv) {
     if (std::fgets(buf, sizeof(buf), f)) std::printf("load average at start: %s", buf);
     std::fclose(f);
   }
-  const double bandwidth_gbs = measure_read_bandwidth();
-  std::printf("memory read bandwidth (measured, %d threads): %.1f GB/s\n", omp_get_max_threads(), bandwidth_gbs);
   Data data(dim);
   // Queries: the first 64 are timed; all of them score recall.
   std::vector<float> q(static_cast<size_t>(recall_queries * dim));
@@ -244,7 +251,7 @@ int main(int argc, char** argv) {
     // Exact (ours): also the ground truth for recall.
     SearchResult truth;
     {
-      Row r{n, "exact (BLAS sgemm; Eigen below 8 queries)", ""};
+      Row r{n, "exact (BLAS sgemm; streaming dot products below 8 queries)", ""};
       const double m0 = rss_mb();
       double t0 = now_s();
       ExactIndex index(dim, Metric::kCosine);
@@ -252,6 +259,9 @@ int main(int argc, char** argv) {
       fill(index, data, n);
       r.build_s = now_s() - t0;
       r.rss_mb = rss_mb() - m0;
+      // The bound's bandwidth is measured right before the timing: this
+      // machine's throughput can drift between minutes.
+      r.bandwidth_gbs = measure_read_bandwidth();
       measure(index, q, dim, budget, r, nullptr);
       truth = index.search(q.data(), recall_queries, 10);
       rows.push_back(r);
@@ -342,7 +352,7 @@ int main(int argc, char** argv) {
     if (r.index.rfind("exact", 0) == 0) {
       char b[96];
       std::snprintf(b, sizeof(b), "bandwidth bound %.2f ms (%.1f GB/s measured)",
-                    1e3 * static_cast<double>(r.n) * dim * 4 / (bandwidth_gbs * 1e9), bandwidth_gbs);
+                    1e3 * static_cast<double>(r.n) * dim * 4 / (r.bandwidth_gbs * 1e9), r.bandwidth_gbs);
       note = b;
     }
     char batch_ms[32] = "skipped", batch_qs[32] = "-";

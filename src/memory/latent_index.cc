@@ -22,6 +22,39 @@ namespace {
 using MatF = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 constexpr int64_t kChunkRows = 4096;
 
+// out[r] = q · x_r for `rows` rows of x (row-major, d columns). Four rows at
+// a time, each its own vector accumulator and all sharing the loads of q, so
+// the loop streams x at memory speed instead of waiting on one chain of
+// additions; compiled for AVX-512, AVX2 + FMA and the baseline, chosen when
+// the program starts (the build itself is portable).
+__attribute__((target_clones("avx512f", "avx2,fma", "default"))) void dot_rows(const float* q, const float* x,
+                                                                             int64_t rows, int64_t d,
+                                                                             float* out) {
+  int64_t r = 0;
+  for (; r + 4 <= rows; r += 4) {
+    const float *x0 = x + r * d, *x1 = x0 + d, *x2 = x1 + d, *x3 = x2 + d;
+    float s0 = 0, s1 = 0, s2 = 0, s3 = 0;
+#pragma omp simd reduction(+ : s0, s1, s2, s3)
+    for (int64_t j = 0; j < d; ++j) {
+      s0 += q[j] * x0[j];
+      s1 += q[j] * x1[j];
+      s2 += q[j] * x2[j];
+      s3 += q[j] * x3[j];
+    }
+    out[r] = s0;
+    out[r + 1] = s1;
+    out[r + 2] = s2;
+    out[r + 3] = s3;
+  }
+  for (; r < rows; ++r) {
+    const float* xr = x + r * d;
+    float s0 = 0;
+#pragma omp simd reduction(+ : s0)
+    for (int64_t j = 0; j < d; ++j) s0 += q[j] * xr[j];
+    out[r] = s0;
+  }
+}
+
 // Raw exhaustive search: for each query the k best database rows by inner
 // product (ip = true, larger is better) or squared L2 (smaller is better).
 // dist/labels: [nq, k]; labels are row positions, -1 padded.
@@ -71,9 +104,8 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
 #pragma omp parallel for num_threads(nthreads) schedule(dynamic, 1)
     for (int64_t c = 0; c < nchunks; ++c) {
       const int64_t r0 = c * kChunkRows, rn = std::min(kChunkRows, nb - r0);
-      Eigen::Map<const MatF> xm(xb + r0 * d, rn, d);
       MatF s(nq, rn);
-      s.noalias() = qm * xm.transpose();
+      for (int64_t i = 0; i < nq; ++i) dot_rows(q + i * d, xb + r0 * d, rn, d, s.data() + i * rn);
       auto& mine = heaps[omp_get_thread_num()];
       for (int64_t i = 0; i < nq; ++i) scan(s, r0, rn, i, mine[i]);
     }

@@ -18,7 +18,7 @@
 // Kinds:
 // * "exact"  ExactIndex: all vectors in one contiguous matrix; a search is one
 //   matrix product for the whole query batch (the system BLAS sgemm for 8 or
-//   more queries, Eigen for fewer, OpenMP threads),
+//   more queries, streaming dot products for fewer, OpenMP threads),
 //   followed by a top-k selection per query.
 // * "ivf"    IvfIndex: FAISS IndexIVFFlat (inverted lists over k-means
 //   cells). Approximate: it searches `nprobe` of `nlist` cells. Needs train()
@@ -169,10 +169,12 @@ struct HnswOptions {
   int64_t m = 16;
   /// Candidates kept while inserting: higher builds a better graph, slower.
   int64_t ef_construction = 200;
-  /// Candidates kept while searching (at least k is used). 128: recall@1
-  /// 1.000 at 1e6 clustered 384-d latents, 0.45 ms a query on 2 cores
-  /// (64: 0.938, 0.36 ms; bench/index_bench).
-  int64_t ef_search = 128;
+  /// Candidates kept while searching (at least k is used). 512: recall@1
+  /// 0.997 at 1e6 clustered 2000-d latents (the paper's size), 1.7 ms a
+  /// query on 2 cores, 150x faster than exact search; 128 gave 0.967 there
+  /// and 256 0.988 (recall over 1000 queries, bench/index_bench). At 384-d,
+  /// 128 already gave 1.000.
+  int64_t ef_search = 512;
   /// Seed of the level generator.
   uint64_t seed = 100;
 };
