@@ -206,7 +206,7 @@ int main(int argc, char** argv) {
   const HnswOptions hnsw_defaults;
   std::vector<int64_t> hnsw_m = {hnsw_defaults.m};
   int64_t ef_construction = hnsw_defaults.ef_construction, recall_queries = 1000;
-  std::string indexes = "exact,faiss,ivf,hnsw";
+  std::string indexes = ",exact,faiss,ivf,hnsw,";  // comma-framed, so names match whole
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     if (a == "--quick") quick = true;
@@ -214,7 +214,8 @@ int main(int argc, char** argv) {
     else if (a == "--sizes" && i + 1 < argc) sizes = parse_sizes(argv[++i]);
     else if (a == "--hnsw-m" && i + 1 < argc) hnsw_m = parse_sizes(argv[++i]);
     else if (a == "--ef-construction" && i + 1 < argc) ef_construction = std::stoll(argv[++i]);
-    else if (a == "--recall-queries" && i + 1 < argc) recall_queries = std::max<int64_t>(64, std::stoll(argv[++i]));
+    else if (a == "--recall-queries" && i + 1 < argc)
+      recall_queries = std::max<int64_t>(64, std::stoll(argv[++i]));
     else if (a == "--indexes" && i + 1 < argc) indexes = std::string(",") + argv[++i] + ",";
     else {
       std::fprintf(stderr,
@@ -223,8 +224,9 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  if (indexes.front() != ',') indexes = "," + indexes + ",";
-  auto wanted = [&](const char* name) { return indexes.find(std::string(",") + name + ",") != std::string::npos; };
+  auto wanted = [&](const char* name) {
+    return indexes.find(std::string(",") + name + ",") != std::string::npos;
+  };
   if (quick) {
     std::vector<int64_t> kept;
     for (int64_t n : sizes)
@@ -232,8 +234,9 @@ int main(int argc, char** argv) {
       else std::printf("quick mode: skipping n = %lld (run without --quick for it)\n", (long long)n);
     sizes = kept;
   }
-  std::printf("index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads, recall over %lld queries\n",
-              (long long)dim, (long long)kCentres, omp_get_max_threads(), (long long)recall_queries);
+  std::printf(
+      "index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads, recall over %lld queries\n",
+      (long long)dim, (long long)kCentres, omp_get_max_threads(), (long long)recall_queries);
   if (FILE* f = std::fopen("/proc/loadavg", "r")) {
     char buf[128] = {};
     if (std::fgets(buf, sizeof(buf), f)) std::printf("load average at start: %s", buf);

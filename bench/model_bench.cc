@@ -210,7 +210,8 @@ int main(int argc, char** argv) {
   app.add_option("--presets", presets, "Comma-separated presets")->capture_default_str();
   app.add_option("--batch", batch, "Clips per batch")->capture_default_str();
   app.add_option("--threads", threads, "Threads for both implementations")->capture_default_str();
-  app.add_option("--train-steps", steps, "Timed training steps (after one warm-up; 0 = time encoding only)")->capture_default_str();
+  app.add_option("--train-steps", steps, "Timed training steps (after one warm-up; 0 = time encoding only)")
+      ->capture_default_str();
   app.add_option("--encode-reps", reps, "Timed encoder batches (after one warm-up)")->capture_default_str();
   app.add_option("--python", python, "Python with torch for the peer ('' = skip)")->capture_default_str();
   app.add_option("--plain", plain, "Also time the C++ plain-op path")->capture_default_str();
@@ -246,9 +247,13 @@ int main(int argc, char** argv) {
       "threads %d, batch %d, sgemm (torch::mm 1024^3, the linked BLAS) %.1f GFLOP/s, "
       "oneDNN 1x1 conv 512->512 (best of NCHW, channels-last) %.1f GFLOP/s\n",
       threads, batch, gemm, conv);
-  std::printf("%% sgemm, %% conv = achieved training (encoding) FLOP/s / the sgemm (conv) figure; best of %d interleaved rounds\n\n", rounds);
-  std::printf("%-10s %-16s %12s %12s %10s %9s %9s %10s %9s %9s %9s\n", "preset", "implementation", "train clip/s",
-              "encode clip/s", "train GF/s", "% sgemm", "% conv", "encode GF/s", "% conv", "train x", "encode x");
+  std::printf(
+      "%% sgemm, %% conv = achieved training (encoding) FLOP/s / the sgemm (conv) figure; best of %d "
+      "interleaved rounds\n\n",
+      rounds);
+  std::printf("%-10s %-16s %12s %12s %10s %9s %9s %10s %9s %9s %9s\n", "preset", "implementation",
+              "train clip/s", "encode clip/s", "train GF/s", "% sgemm", "% conv", "encode GF/s", "% conv",
+              "train x", "encode x");
   std::stringstream ss(presets);
   std::string name;
   const auto tmp = std::filesystem::temp_directory_path() / ("episodic_bench_" + std::to_string(::getpid()));
@@ -268,14 +273,19 @@ int main(int argc, char** argv) {
     if (!python.empty()) {
       const auto opt_path = tmp / (name + ".json");
       episodic::write_file_atomic(opt_path, episodic::options_to_json(o));
-      impls.push_back({"python eager", [&, opt_path] { return bench_python(python, opt_path, batch, steps, reps, threads); }});
+      impls.push_back({"python eager", [&, opt_path] {
+                         return bench_python(python, opt_path, batch, steps, reps, threads);
+                       }});
     }
-    impls.push_back({"c++ fused", [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps); }});
+    impls.push_back(
+        {"c++ fused", [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps); }});
     if (nchw)
-      impls.push_back({"c++ fused nchw",
-                       [&] { return bench_cpp(o, episodic::KernelOptions().channels_last(false), batch, steps, reps); }});
+      impls.push_back(
+          {"c++ fused nchw",
+           [&] { return bench_cpp(o, episodic::KernelOptions().channels_last(false), batch, steps, reps); }});
     if (plain)
-      impls.push_back({"c++ plain ops", [&] { return bench_cpp(o, episodic::KernelOptions::plain(), batch, steps, reps); }});
+      impls.push_back({"c++ plain ops",
+                       [&] { return bench_cpp(o, episodic::KernelOptions::plain(), batch, steps, reps); }});
     for (int round = 0; round < rounds; ++round)
       for (Impl& impl : impls) {
         const Rates r = impl.run();
@@ -286,8 +296,8 @@ int main(int argc, char** argv) {
     auto row = [&](const char* impl, const Rates& r) {
       const double gf = r.train * info.flops_train_per_clip / 1e9;
       const double ge = r.encode * info.flops_encode_per_clip / 1e9;
-      std::printf("%-10s %-16s %12.2f %12.2f %10.1f %8.1f%% %8.1f%% %10.1f %8.1f%% %9s %9s\n", name.c_str(), impl,
-                  r.train, r.encode, gf, 100.0 * gf / gemm, 100.0 * gf / conv, ge, 100.0 * ge / conv,
+      std::printf("%-10s %-16s %12.2f %12.2f %10.1f %8.1f%% %8.1f%% %10.1f %8.1f%% %9s %9s\n", name.c_str(),
+                  impl, r.train, r.encode, gf, 100.0 * gf / gemm, 100.0 * gf / conv, ge, 100.0 * ge / conv,
                   py.train > 0 ? (std::to_string(r.train / py.train).substr(0, 4) + "x").c_str() : "-",
                   py.encode > 0 ? (std::to_string(r.encode / py.encode).substr(0, 4) + "x").c_str() : "-");
       std::fflush(stdout);

@@ -28,8 +28,8 @@ constexpr int64_t kChunkRows = 4096;
 // additions; compiled for AVX-512, AVX2 + FMA and the baseline, chosen when
 // the program starts (the build itself is portable).
 __attribute__((target_clones("avx512f", "avx2,fma", "default"))) void dot_rows(const float* q, const float* x,
-                                                                             int64_t rows, int64_t d,
-                                                                             float* out) {
+                                                                               int64_t rows, int64_t d,
+                                                                               float* out) {
   int64_t r = 0;
   for (; r + 4 <= rows; r += 4) {
     const float *x0 = x + r * d, *x1 = x0 + d, *x2 = x1 + d, *x3 = x2 + d;

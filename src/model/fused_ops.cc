@@ -32,9 +32,9 @@ inline float tanhf_fast(float x) { return 2.0f / (1.0f + std::exp(-2.0f * x)) - 
 // HB); cp, c, h at the state offset; g (saved activations, 4 blocks like a;
 // if HG). The flags are template parameters so that the loop is branch-free;
 // its fixed trip count makes it one or a few whole vectors (exp from libmvec).
-// Not inlined (and cloned per CPU itself): one body per variant and CPU, so a value's bits never depend
-// on where the block lies (inlined copies may contract multiply-adds
-// differently).
+// Not inlined (and cloned per CPU itself): one body per variant and CPU, so
+// a value's bits never depend on where the block lies (inlined copies may
+// contract multiply-adds differently).
 constexpr int64_t kBlock = 16;
 
 template <bool HB, bool HC, bool HG>
@@ -73,8 +73,8 @@ __attribute__((always_inline)) inline void gates_forward_loop(const float* a, co
                                                               int64_t chw, float fb) {
   int64_t k = 0;
   for (; k + kBlock <= n; k += kBlock)
-    gates_forward_block<HB, HC, HG>(a + k, HB ? b + k : b, HC ? cp + k : cp, c + k, h + k, HG ? g + k : g, chw,
-                                    fb);
+    gates_forward_block<HB, HC, HG>(a + k, HB ? b + k : b, HC ? cp + k : cp, c + k, h + k, HG ? g + k : g,
+                                    chw, fb);
   const int64_t rest = n - k;
   if (rest == 0) return;
   float la[4 * kBlock] = {}, lb[4 * kBlock] = {}, lcp[kBlock] = {}, lc[kBlock], lh[kBlock], lg[4 * kBlock];
@@ -140,10 +140,6 @@ void gates_backward_segment(const float* gc, const float* gh, const float* g, co
   }
 }
 
-bool channels_last_4d(const torch::Tensor& t) {
-  return t.dim() == 4 && t.is_contiguous(torch::MemoryFormat::ChannelsLast) && !t.is_contiguous();
-}
-
 // Calls f(gate offset, state offset, length, gate stride) over every state
 // value of `batch` samples of `chw` values (`channels` channels) in parallel.
 // NCHW: runs of one sample's C·H·W values, gate blocks chw apart.
@@ -189,7 +185,7 @@ std::pair<torch::Tensor, torch::Tensor> gates_forward(const torch::Tensor& a, co
                                                       const torch::Tensor& cp, double fb,
                                                       torch::Tensor* g_out) {
   const GateShapes s = gate_shapes(a);
-  const bool cl = channels_last_4d(a);
+  const bool cl = is_channels_last(a);
   const auto format = cl ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
   torch::Tensor c = torch::empty(s.state_shape, a.options().memory_format(format));
   torch::Tensor h = torch::empty(s.state_shape, a.options().memory_format(format));
@@ -237,7 +233,7 @@ class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
     const torch::Tensor& cp = saved[2];
     const bool has_b = ctx->saved_data["has_b"].toBool();
     const bool has_cp = ctx->saved_data["has_cp"].toBool();
-    const bool cl = channels_last_4d(g);
+    const bool cl = is_channels_last(g);
     const auto format = cl ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
     torch::Tensor gc = grads[0].defined() ? grads[0].contiguous(format) : torch::zeros_like(c, format);
     torch::Tensor gh = grads[1].defined() ? grads[1].contiguous(format) : torch::zeros_like(c, format);
@@ -260,6 +256,10 @@ class LstmGatesFunction : public torch::autograd::Function<LstmGatesFunction> {
 };
 
 }  // namespace
+
+bool is_channels_last(const torch::Tensor& t) {
+  return t.dim() == 4 && t.is_contiguous(torch::MemoryFormat::ChannelsLast) && !t.is_contiguous();
+}
 
 std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx, const torch::Tensor& zh,
                                                              const torch::Tensor& c_prev,
@@ -287,8 +287,8 @@ std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, cons
   // a = the defined one of (zx, zh), b = the other (or undefined). A
   // channels-last a keeps every tensor in that format (one pass per pixel's
   // gates, no conversion); otherwise all are made NCHW-contiguous.
-  const auto format =
-      channels_last_4d(first) ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
+  const auto format = is_channels_last(first) ? torch::MemoryFormat::ChannelsLast
+                                              : torch::MemoryFormat::Contiguous;
   torch::Tensor a = contiguous_or_undef(first, format);
   torch::Tensor b = zx.defined() ? contiguous_or_undef(zh, format) : torch::Tensor();
   torch::Tensor cp = contiguous_or_undef(c_prev, format);

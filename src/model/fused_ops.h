@@ -29,6 +29,10 @@ namespace episodic {
 std::pair<torch::Tensor, torch::Tensor> lstm_gates(const torch::Tensor& zx, const torch::Tensor& zh,
                                                    const torch::Tensor& c_prev, double forget_bias = 1.0);
 
+/// Whether t is a 4-d tensor laid out channels-last (NHWC) and not also
+/// NCHW-contiguous (as a 1×1 map or a single channel would be).
+bool is_channels_last(const torch::Tensor& t);
+
 /// The same with plain tensor ops (autograd through ATen).
 std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx, const torch::Tensor& zh,
                                                              const torch::Tensor& c_prev,

@@ -33,10 +33,10 @@ torch::Tensor LayerNorm2dImpl::forward(const torch::Tensor& x) {
   EPISODIC_CHECK(x.dim() == 4 && x.size(1) == weight.size(0),
                  "layer norm expects [N, " << weight.size(0) << ", H, W], got " << x.sizes());
   const int64_t c = x.size(1), h = x.size(2), w = x.size(3);
-  if (fused && x.is_contiguous(torch::MemoryFormat::ChannelsLast) && !x.is_contiguous()) {
+  if (fused && is_channels_last(x)) {
     // [N, H, W, C] is this tensor's memory order: normalise over it as it lies.
-    return torch::layer_norm(x.permute({0, 2, 3, 1}), {h, w, c}, weight.expand({h, w, c}), bias.expand({h, w, c}),
-                             eps)
+    return torch::layer_norm(x.permute({0, 2, 3, 1}), {h, w, c}, weight.expand({h, w, c}),
+                             bias.expand({h, w, c}), eps)
         .permute({0, 3, 1, 2});
   }
   if (fused) {
@@ -79,15 +79,15 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
   const int64_t pad = kernel / 2;
   // Channels-last input (the encoder's stack while encoding, layers.h):
   // weights in that format too, so oneDNN does not reorder them per call.
-  const bool channels_last = !vector_cell && x_seq.defined() && x_seq.dim() == 4 &&
-                             x_seq.is_contiguous(torch::MemoryFormat::ChannelsLast) && !x_seq.is_contiguous();
+  const bool channels_last = !vector_cell && x_seq.defined() && is_channels_last(x_seq);
   const auto format = channels_last ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous;
   // Joint in training mode, and when encoding channels-last: there one
   // step's convolution (B frames, whose output stays in the cache) runs about
   // 15 % faster than the input half over all T·B frames at once. Encoding in
   // NCHW keeps the all-steps input half. Either way an eval-mode latent has
   // the same bits with or without autograd.
-  const bool joint = kernels.joint_gate_conv() && !vector_cell && x_seq.defined() && (is_training() || channels_last);
+  const bool joint = kernels.joint_gate_conv() && !vector_cell && x_seq.defined() &&
+                     (is_training() || channels_last);
   torch::Tensor wx = in_channels > 0 ? weight.narrow(1, 0, in_channels) : torch::Tensor();
   torch::Tensor wh = weight.narrow(1, in_channels, out_channels);
   torch::Tensor w_joint = joint ? weight.contiguous(format) : torch::Tensor();
@@ -244,7 +244,8 @@ torch::Tensor EncoderImpl::forward(const torch::Tensor& frames) {
   if (channels_last) x = x.contiguous(format);
   for (int64_t s = 0; s < stages_; ++s) {
     const int64_t k = down_[s]->weight.size(2);
-    x = torch::conv2d(x, channels_last ? down_[s]->weight.contiguous(format) : down_[s]->weight, {}, 2, k / 2);
+    x = torch::conv2d(x, channels_last ? down_[s]->weight.contiguous(format) : down_[s]->weight, {}, 2,
+                      k / 2);
     x = maybe_dropout(torch::relu(down_norm_[s]->forward(x)), dropout_, is_training());
     x = lstm_[s]->run(x, t, b, {}).h_seq;
     x = maybe_dropout(lstm_norm_[s]->forward(x), dropout_, is_training());

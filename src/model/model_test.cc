@@ -608,8 +608,8 @@ TEST(FusedOps, ChannelsLastLstmGatesMatchNchwValuesAndGradientsAndKeepTheFormat)
       torch::Tensor x = leaf(zx), h0 = leaf(zh), c0 = leaf(cp);
       if (v == 0) ASSERT_FALSE(x.is_contiguous());  // really channels-last
       auto [c, h] = lstm_gates(x, h0, c0);
-      EXPECT_EQ(c.is_contiguous(cl) && !c.is_contiguous(), v == 0) << variant;
-      EXPECT_EQ(h.is_contiguous(cl) && !h.is_contiguous(), v == 0) << variant;
+      EXPECT_EQ(is_channels_last(c), v == 0) << variant;
+      EXPECT_EQ(is_channels_last(h), v == 0) << variant;
       {
         torch::NoGradGuard ng;  // the no-autograd pass gives the same values
         auto [c2, h2] = lstm_gates(x, h0, c0);
@@ -626,7 +626,8 @@ TEST(FusedOps, ChannelsLastLstmGatesMatchNchwValuesAndGradientsAndKeepTheFormat)
     // same bits forward; gradients to float rounding.
     EXPECT_TRUE(torch::equal(res[0][0], res[1][0]) && torch::equal(res[0][1], res[1][1])) << variant;
     for (size_t i = 2; i < res[0].size(); ++i)
-      EXPECT_TRUE(torch::allclose(res[0][i], res[1][i], 1e-5, 1e-6)) << "variant " << variant << " item " << i;
+      EXPECT_TRUE(torch::allclose(res[0][i], res[1][i], 1e-5, 1e-6))
+          << "variant " << variant << " item " << i;
   }
 }
 
