@@ -24,6 +24,14 @@ find_package(CLI11 REQUIRED)
 # Debian's libtorch-dev ships TorchConfig.cmake; a user build of libtorch
 # (CUDA) is found with -DCMAKE_PREFIX_PATH=/path/to/libtorch.
 find_package(Torch REQUIRED)
+# oneDNN, the library libtorch's CPU convolutions run on (Debian's
+# libdnnl-dev). Found by its header and library: the package's CMake config
+# also demands the OpenCL headers of its GPU runtime, which nothing here uses.
+find_path(DNNL_INCLUDE_DIR oneapi/dnnl/dnnl.hpp REQUIRED)
+find_library(DNNL_LIBRARY dnnl REQUIRED)
+add_library(DNNL::dnnl UNKNOWN IMPORTED)
+set_target_properties(DNNL::dnnl PROPERTIES IMPORTED_LOCATION "${DNNL_LIBRARY}"
+                                            INTERFACE_INCLUDE_DIRECTORIES "${DNNL_INCLUDE_DIR}")
 
 if(EPISODIC_BUILD_TESTS)
   enable_testing()

@@ -219,6 +219,10 @@ int main(int argc, char** argv) {
   int rounds = 3;
   app.add_option("--rounds", rounds, "Interleaved rounds of every implementation; the best of each is shown")
       ->capture_default_str();
+  bool direct = true;
+  app.add_option("--direct", direct,
+                 "Also time the fused path with the gate convolutions direct (not Winograd)")
+      ->capture_default_str();
   app.add_option("--nchw", nchw, "Also time the fused path with encoding in NCHW memory (not channels-last)")
       ->capture_default_str();
   app.add_option("--profile", profile,
@@ -279,6 +283,10 @@ int main(int argc, char** argv) {
     }
     impls.push_back(
         {"c++ fused", [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps); }});
+    if (direct)
+      impls.push_back({"c++ fused direct", [&] {
+                         return bench_cpp(o, episodic::KernelOptions().winograd(false), batch, steps, reps);
+                       }});
     if (nchw)
       impls.push_back(
           {"c++ fused nchw",
@@ -305,7 +313,9 @@ int main(int argc, char** argv) {
     for (const Impl& impl : impls) row(impl.name, impl.best);
   }
   std::filesystem::remove_all(tmp);
-  std::printf("\ntrain GF/s counts %s; x = speed relative to python eager in this run.\n",
-              "3 x forward multiply-adds (model info)");
+  std::printf(
+      "\ntrain GF/s counts 3 x forward multiply-adds (model info), encode GF/s the forward ones, both as "
+      "direct convolutions: a Winograd convolution does fewer, so its encode figure can exceed the conv "
+      "figure; x = speed relative to python eager in this run.\n");
   return 0;
 }

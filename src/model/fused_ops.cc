@@ -7,10 +7,12 @@
 #include "model/fused_ops.h"
 
 #include <ATen/Parallel.h>
+#include <oneapi/dnnl/dnnl.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "util/error.h"
@@ -338,6 +340,348 @@ torch::Tensor conv_transpose2d_stride2(const torch::Tensor& x, const torch::Tens
     y = y.narrow(2, off, x.size(2)).narrow(3, off, x.size(3));
   }
   return torch::pixel_shuffle(y, 2);
+}
+
+// ------------------------------------------------------------------ Winograd
+
+namespace {
+
+// F(4×4, 5×5): n = 8 interpolation points 0, ±1, ±2, ±1/2 and ∞. Y = Aᵀ[(G g Gᵀ) ⊙ (Bᵀ d B)]A per tile, with the fractions in G so
+// that the input transform Bᵀ has small integer entries.
+constexpr int kWinoOut = 4;
+
+template <int K>
+struct WinoTables;
+
+template <>
+struct WinoTables<5> {
+  static constexpr int N = 8;
+  static constexpr float BT[N][N] = {{4, 0, -21, 0, 21, 0, -4, 0},        {0, -4, -4, 17, 17, -4, -4, 0},
+                                     {0, 4, -4, -17, 17, 4, -4, 0},       {0, 2, 1, -10, -5, 8, 4, 0},
+                                     {0, -2, 1, 10, -5, -8, 4, 0},        {0, 64, 128, -80, -160, 16, 32, 0},
+                                     {0, -64, 128, 80, -160, -16, 32, 0}, {0, -4, 0, 21, 0, -21, 0, 4}};
+  static constexpr double G[N][5] = {{1.0 / 4, 0, 0, 0, 0},
+                                     {1.0 / 18, 1.0 / 18, 1.0 / 18, 1.0 / 18, 1.0 / 18},
+                                     {1.0 / 18, -1.0 / 18, 1.0 / 18, -1.0 / 18, 1.0 / 18},
+                                     {1.0 / 360, 1.0 / 180, 1.0 / 90, 1.0 / 45, 2.0 / 45},
+                                     {1.0 / 360, -1.0 / 180, 1.0 / 90, -1.0 / 45, 2.0 / 45},
+                                     {1.0 / 45, 1.0 / 90, 1.0 / 180, 1.0 / 360, 1.0 / 720},
+                                     {1.0 / 45, -1.0 / 90, 1.0 / 180, -1.0 / 360, 1.0 / 720},
+                                     {0, 0, 0, 0, 1.0 / 4}};
+  static constexpr float AT[kWinoOut][N] = {{1, 1, 1, 1, 1, 1, 1, 0},
+                                            {0, 1, -1, 2, -2, 0.5f, -0.5f, 0},
+                                            {0, 1, 1, 4, 4, 0.25f, 0.25f, 0},
+                                            {0, 1, -1, 8, -8, 0.125f, -0.125f, 1}};
+};
+
+// The tile grid of one convolution: x is [B, H, W, C] in memory
+// (channels-last), tiles t = (b·th + ty)·tw + tx.
+struct WinoGrid {
+  int64_t h, w, th, tw, tiles;
+};
+
+// out[i][e] = Σ_a A[i][a]·in[a][e] and out[i][j] = Σ_e A[j][e]·in[i][e],
+// over vectors of kBlock floats: one pass of a tile transform, down the
+// rows or across the columns. The vector loop is innermost so that it
+// compiles to whole-register multiply-adds; zero entries of A are skipped.
+template <int R, int S, int E>
+__attribute__((always_inline)) inline void transform_rows(const float (&A)[R][S],
+                                                          const float (&in)[S][E][kBlock],
+                                                          float (&out)[R][E][kBlock]) {
+  for (int i = 0; i < R; ++i)
+    for (int e = 0; e < E; ++e) {
+      float acc[kBlock] = {};
+      for (int a = 0; a < S; ++a) {
+        const float c = A[i][a];
+        if (c == 0.0f) continue;
+        for (int k = 0; k < kBlock; ++k) acc[k] += c * in[a][e][k];
+      }
+      for (int k = 0; k < kBlock; ++k) out[i][e][k] = acc[k];
+    }
+}
+
+template <int R, int S, int I>
+__attribute__((always_inline)) inline void transform_cols(const float (&A)[R][S],
+                                                          const float (&in)[I][S][kBlock],
+                                                          float (&out)[I][R][kBlock]) {
+  for (int i = 0; i < I; ++i)
+    for (int j = 0; j < R; ++j) {
+      float acc[kBlock] = {};
+      for (int e = 0; e < S; ++e) {
+        const float c = A[j][e];
+        if (c == 0.0f) continue;
+        for (int k = 0; k < kBlock; ++k) acc[k] += c * in[i][e][k];
+      }
+      for (int k = 0; k < kBlock; ++k) out[i][j][k] = acc[k];
+    }
+}
+
+// Input transform of tiles [t0, t1): V[p][t - t0][c] = (Bᵀ d B)[p] for the
+// 8×8 input tile d at rows ty·4 - 2 ... (zeros outside the image), channels
+// in blocks of kBlock (a short last block padded with zeros).
+template <int K>
+EPISODIC_CLONES void wino_input_tiles(const float* x, int64_t c, const WinoGrid& g, int64_t t0, int64_t t1,
+                                      float* v, int64_t slab) {
+  using T = WinoTables<K>;
+  constexpr int N = T::N, P = K / 2;
+  alignas(64) float d[N][N][kBlock], tmp[N][N][kBlock], out[N][N][kBlock];
+  for (int64_t t = t0; t < t1; ++t) {
+    const int64_t b = t / (g.th * g.tw), ty = (t / g.tw) % g.th, tx = t % g.tw;
+    const float* xb = x + b * g.h * g.w * c;
+    for (int64_t c0 = 0; c0 < c; c0 += kBlock) {
+      const int64_t cn = std::min(kBlock, c - c0);
+      for (int a = 0; a < N; ++a) {
+        const int64_t y = ty * kWinoOut + a - P;
+        for (int e = 0; e < N; ++e) {
+          const int64_t xx = tx * kWinoOut + e - P;
+          float* dst = d[a][e];
+          if (y < 0 || y >= g.h || xx < 0 || xx >= g.w) {
+            for (int k = 0; k < kBlock; ++k) dst[k] = 0.0f;
+          } else if (cn == kBlock) {
+            const float* src = xb + (y * g.w + xx) * c + c0;
+            for (int k = 0; k < kBlock; ++k) dst[k] = src[k];
+          } else {
+            const float* src = xb + (y * g.w + xx) * c + c0;
+            for (int k = 0; k < kBlock; ++k) dst[k] = k < cn ? src[k] : 0.0f;
+          }
+        }
+      }
+      transform_rows(T::BT, d, tmp);
+      transform_cols(T::BT, tmp, out);
+      for (int i = 0; i < N; ++i)
+        for (int j = 0; j < N; ++j) {
+          float* dst = v + (i * N + j) * slab + (t - t0) * c + c0;
+          if (cn == kBlock) {
+            for (int k = 0; k < kBlock; ++k) dst[k] = out[i][j][k];
+          } else {
+            for (int64_t k = 0; k < cn; ++k) dst[k] = out[i][j][k];
+          }
+        }
+    }
+  }
+}
+
+// Output transform of tiles [t0, t1): the 4×4 tile Aᵀ M A (+ bias) of each,
+// cropped to the image, into y [B, H, W, Cout].
+template <int K>
+EPISODIC_CLONES void wino_output_tiles(const float* m, int64_t slab, const float* bias, int64_t co,
+                                       const WinoGrid& g, int64_t t0, int64_t t1, float* y) {
+  using T = WinoTables<K>;
+  constexpr int N = T::N;
+  alignas(64) float mv[N][N][kBlock], tmp[kWinoOut][N][kBlock], out[kWinoOut][kWinoOut][kBlock];
+  for (int64_t t = t0; t < t1; ++t) {
+    const int64_t b = t / (g.th * g.tw), ty = (t / g.tw) % g.th, tx = t % g.tw;
+    float* yb = y + b * g.h * g.w * co;
+    for (int64_t c0 = 0; c0 < co; c0 += kBlock) {
+      const int64_t cn = std::min(kBlock, co - c0);
+      for (int i = 0; i < N; ++i)
+        for (int j = 0; j < N; ++j) {
+          const float* src = m + (i * N + j) * slab + (t - t0) * co + c0;
+          if (cn == kBlock) {
+            for (int k = 0; k < kBlock; ++k) mv[i][j][k] = src[k];
+          } else {
+            for (int k = 0; k < kBlock; ++k) mv[i][j][k] = k < cn ? src[k] : 0.0f;
+          }
+        }
+      transform_rows(T::AT, mv, tmp);
+      transform_cols(T::AT, tmp, out);
+      float bv[kBlock];
+      for (int k = 0; k < kBlock; ++k) bv[k] = bias && k < cn ? bias[c0 + k] : 0.0f;
+      for (int i = 0; i < kWinoOut; ++i) {
+        const int64_t yy = ty * kWinoOut + i;
+        if (yy >= g.h) break;
+        for (int j = 0; j < kWinoOut; ++j) {
+          const int64_t xx = tx * kWinoOut + j;
+          if (xx >= g.w) break;
+          float* dst = yb + (yy * g.w + xx) * co + c0;
+          if (cn == kBlock) {
+            for (int k = 0; k < kBlock; ++k) dst[k] = out[i][j][k] + bv[k];
+          } else {
+            for (int64_t k = 0; k < cn; ++k) dst[k] = out[i][j][k] + bv[k];
+          }
+        }
+      }
+    }
+  }
+}
+
+// U[p][ci][co] = (G g Gᵀ)[p] for every filter g = w[co][ci] (w contiguous).
+template <int K>
+void wino_weight_tiles(const float* w, int64_t co, int64_t ci, int64_t f0, int64_t f1, float* u) {
+  using T = WinoTables<K>;
+  constexpr int N = T::N;
+  for (int64_t f = f0; f < f1; ++f) {  // f = o·ci + i
+    const float* g = w + f * K * K;
+    double tmp[N][K];
+    for (int i = 0; i < N; ++i)
+      for (int e = 0; e < K; ++e) {
+        double s = 0.0;
+        for (int a = 0; a < K; ++a) s += T::G[i][a] * g[a * K + e];
+        tmp[i][e] = s;
+      }
+    const int64_t o = f / ci, in = f % ci;
+    for (int i = 0; i < N; ++i)
+      for (int j = 0; j < N; ++j) {
+        double s = 0.0;
+        for (int e = 0; e < K; ++e) s += tmp[i][e] * T::G[j][e];
+        u[((i * N + j) * ci + in) * co + o] = static_cast<float>(s);
+      }
+  }
+}
+
+void check_winograd_weight(const torch::Tensor& weight) {
+  EPISODIC_CHECK(
+      weight.dim() == 4 && weight.size(2) == weight.size(3) && winograd_kernel_size(weight.size(2)),
+      "Winograd convolution needs a [Cout, Cin, 5, 5] weight, got " << weight.sizes());
+  EPISODIC_CHECK(weight.device().is_cpu() && weight.scalar_type() == torch::kFloat,
+                 "Winograd convolution runs on float32 CPU tensors, got " << weight.options());
+}
+
+// M[p] = V[p]·U[p] for the 64 positions p, V[p] = [rows, Cin] at
+// v + p·v_slab, U[p] = [Cin, Cout] dense, M[p] = [rows, Cout] at m + p·m_slab:
+// oneDNN's batched matrix product, made once per shape (oneDNN caches it)
+// and run by each thread on its own chunk of tiles. At these shapes
+// (Cin = 32 or 64) it reaches about 350 GFLOP/s on two cores, where
+// libtorch's BLAS reached 95 (one product per position split over the
+// threads; called per thread inside the parallel region, it serialised).
+class WinogradProducts {
+ public:
+  WinogradProducts(int64_t rows, int64_t ci, int64_t co, int64_t v_slab, int64_t m_slab)
+      : a_({64, rows, ci}, dnnl::memory::data_type::f32, {v_slab, ci, 1}),
+        b_({64, ci, co}, dnnl::memory::data_type::f32, {ci * co, co, 1}),
+        c_({64, rows, co}, dnnl::memory::data_type::f32, {m_slab, co, 1}) {
+    try {
+      product_ = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(a_, b_, c_), engine()));
+    } catch (const dnnl::error& e) {
+      throw Error(std::string("Winograd convolution: oneDNN has no matrix product for it: ") + e.what());
+    }
+  }
+  // On the calling thread (inside a parallel region oneDNN runs on one).
+  void run(const float* v, const float* u, float* m) const {
+    thread_local dnnl::stream stream(engine());
+    product_.execute(stream, {{DNNL_ARG_SRC, dnnl::memory(a_, engine(), const_cast<float*>(v))},
+                              {DNNL_ARG_WEIGHTS, dnnl::memory(b_, engine(), const_cast<float*>(u))},
+                              {DNNL_ARG_DST, dnnl::memory(c_, engine(), m)}});
+    stream.wait();
+  }
+
+ private:
+  static const dnnl::engine& engine() {
+    static const dnnl::engine e(dnnl::engine::kind::cpu, 0);
+    return e;
+  }
+  dnnl::memory::desc a_, b_, c_;
+  dnnl::matmul product_;
+};
+
+torch::Tensor winograd_forward(const torch::Tensor& x_in, const torch::Tensor& weight,
+                               const torch::Tensor& bias_in, const torch::Tensor& u_in) {
+  check_winograd_weight(weight);
+  EPISODIC_CHECK(x_in.dim() == 4 && x_in.size(1) == weight.size(1) && x_in.device().is_cpu() &&
+                     x_in.scalar_type() == torch::kFloat,
+                 "Winograd convolution input must be float32 CPU [N, "
+                     << weight.size(1) << ", H, W], got " << x_in.sizes() << " " << x_in.options());
+  const int64_t k = weight.size(2), n = k + 3, co = weight.size(0), ci = weight.size(1);
+  torch::Tensor u = u_in.defined() ? u_in : winograd_weight(weight);
+  EPISODIC_CHECK(
+      u.dim() == 3 && u.size(0) == n * n && u.size(1) == ci && u.size(2) == co && u.is_contiguous(),
+      "Winograd weight must be contiguous [" << n * n << ", " << ci << ", " << co << "], got " << u.sizes());
+  const torch::Tensor x = x_in.contiguous(torch::MemoryFormat::ChannelsLast);
+  const torch::Tensor bias = bias_in.defined() ? bias_in.contiguous() : bias_in;
+  if (bias.defined())
+    EPISODIC_CHECK(bias.numel() == co, "bias has " << bias.numel() << " values, not " << co);
+  WinoGrid g;
+  g.h = x.size(2);
+  g.w = x.size(3);
+  g.th = (g.h + kWinoOut - 1) / kWinoOut;
+  g.tw = (g.w + kWinoOut - 1) / kWinoOut;
+  g.tiles = x.size(0) * g.th * g.tw;
+  torch::Tensor y = torch::empty({x.size(0), co, g.h, g.w},
+                                 x.options().memory_format(torch::MemoryFormat::ChannelsLast));
+  // Each thread takes chunks of up to kChunk tiles through the input
+  // transform, the 64 products and the output transform, in its own scratch
+  // (reused between calls: fresh buffers of the whole convolution's size
+  // cost more in page faults than the products themselves). Per position a
+  // slab [chunk, C], one cache line longer than its matrix: at power-of-two
+  // sizes the 64 slabs of one tile, written and read together, would
+  // otherwise share cache sets.
+  constexpr int64_t kChunk = 128;
+  const int64_t threads = at::get_num_threads();
+  const int64_t chunk = std::min(kChunk, std::max<int64_t>(16, (g.tiles + threads - 1) / threads));
+  const int64_t chunks = (g.tiles + chunk - 1) / chunk, rest = g.tiles - (chunks - 1) * chunk;
+  const int64_t v_slab = chunk * ci + 16, m_slab = chunk * co + 16;
+  const WinogradProducts full(chunk, ci, co, v_slab, m_slab);
+  std::optional<WinogradProducts> last;
+  if (rest != chunk) last.emplace(rest, ci, co, v_slab, m_slab);
+  const float* xp = x.data_ptr<float>();
+  const float* up = u.data_ptr<float>();
+  const float* bp = bias.defined() ? bias.data_ptr<float>() : nullptr;
+  float* yp = y.data_ptr<float>();
+  at::parallel_for(0, chunks, 1, [&](int64_t q0, int64_t q1) {
+    thread_local std::vector<float> scratch;
+    const size_t need = static_cast<size_t>(n * n * (v_slab + m_slab));
+    if (scratch.size() < need) scratch.resize(need);
+    float* vp = scratch.data();
+    float* mp = vp + n * n * v_slab;
+    for (int64_t q = q0; q < q1; ++q) {
+      const int64_t t0 = q * chunk, t1 = std::min(g.tiles, t0 + chunk);
+      wino_input_tiles<5>(xp, ci, g, t0, t1, vp, v_slab);
+      (t1 - t0 == chunk ? full : *last).run(vp, up, mp);
+      wino_output_tiles<5>(mp, m_slab, bp, co, g, t0, t1, yp);
+    }
+  });
+  return y;
+}
+
+// Forward by Winograd, backward by the direct convolution's gradients.
+class WinogradConvFunction : public torch::autograd::Function<WinogradConvFunction> {
+ public:
+  static torch::autograd::variable_list forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x,
+                                                const torch::Tensor& weight, const torch::Tensor& bias,
+                                                const torch::Tensor& u) {
+    ctx->save_for_backward({x, weight});
+    ctx->saved_data["has_bias"] = bias.numel() > 0;
+    return {winograd_forward(x, weight, bias.numel() > 0 ? bias : torch::Tensor(), u)};
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    auto saved = ctx->get_saved_variables();
+    const torch::Tensor &x = saved[0], &weight = saved[1];
+    const bool has_bias = ctx->saved_data["has_bias"].toBool();
+    const int64_t pad = weight.size(2) / 2;
+    const std::vector<int64_t> bias_sizes = {weight.size(0)};
+    auto [gx, gw, gb] = at::convolution_backward(
+        grads[0], x, weight, has_bias ? at::OptionalIntArrayRef(bias_sizes) : at::OptionalIntArrayRef(),
+        {1, 1}, {pad, pad}, {1, 1}, false, {0, 0}, 1,
+        {ctx->needs_input_grad(0), ctx->needs_input_grad(1), has_bias && ctx->needs_input_grad(2)});
+    return {gx, gw, has_bias ? gb : torch::Tensor(), torch::Tensor()};
+  }
+};
+
+}  // namespace
+
+bool winograd_kernel_size(int64_t k) { return k == 5; }
+
+torch::Tensor winograd_weight(const torch::Tensor& weight) {
+  check_winograd_weight(weight);
+  torch::NoGradGuard ng;
+  const torch::Tensor w = weight.contiguous();
+  const int64_t k = w.size(2), n = k + 3, co = w.size(0), ci = w.size(1);
+  torch::Tensor u = torch::empty({n * n, ci, co}, w.options());
+  const float* wp = w.data_ptr<float>();
+  float* up = u.data_ptr<float>();
+  at::parallel_for(0, co * ci, 64,
+                   [&](int64_t f0, int64_t f1) { wino_weight_tiles<5>(wp, co, ci, f0, f1, up); });
+  return u;
+}
+
+torch::Tensor conv2d_winograd(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
+                              const torch::Tensor& u) {
+  const bool needs_grad = torch::GradMode::is_enabled() && (x.requires_grad() || weight.requires_grad() ||
+                                                            (bias.defined() && bias.requires_grad()));
+  if (!needs_grad) return winograd_forward(x, weight, bias, u);
+  torch::Tensor b = bias.defined() ? bias : torch::empty({0}, weight.options());
+  return WinogradConvFunction::apply(x, weight, b, u.defined() ? u.detach() : winograd_weight(weight))[0];
 }
 
 }  // namespace episodic

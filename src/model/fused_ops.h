@@ -3,6 +3,7 @@
 // Usage:
 //   auto [c, h] = episodic::lstm_gates(zx, zh, c_prev);       // one pass, own backward
 //   auto y = episodic::conv_transpose2d_stride2(x, w, b, k);   // oneDNN conv + pixel shuffle
+//   auto z = episodic::conv2d_winograd(x, w, b);               // 5×5 conv, 6.25× fewer products
 //
 // Each function has a plain counterpart built from textbook tensor ops
 // (lstm_gates_reference, at::conv_transpose2d); the golden tests check that
@@ -37,6 +38,32 @@ bool is_channels_last(const torch::Tensor& t);
 std::pair<torch::Tensor, torch::Tensor> lstm_gates_reference(const torch::Tensor& zx, const torch::Tensor& zh,
                                                              const torch::Tensor& c_prev,
                                                              double forget_bias = 1.0);
+
+/// Kernel sizes conv2d_winograd handles: 5 (the paper's two large
+/// ConvLSTMs). The 3×3 layers work on 16×16 maps and smaller, where the
+/// direct convolution costs little.
+bool winograd_kernel_size(int64_t k);
+
+/// A stride-1 convolution weight [Cout, Cin, 5, 5] carried into the Winograd
+/// domain of F(4×4, 5×5): [64, Cin, Cout], computed in double. Made once for
+/// the many inputs of one weight.
+torch::Tensor winograd_weight(const torch::Tensor& weight);
+
+/// conv2d(x, weight, bias, stride 1, padding 2) by Winograd's minimal
+/// filtering F(4×4, 5×5) (Lavin & Gray 2016): each 4×4 output tile from an
+/// 8×8 input tile with 64 multiplications per channel pair instead of 400
+/// (6.25× fewer), as 64 matrix products [tiles, Cin]·[Cin, Cout] between an
+/// input and an output transform.
+/// x: float32 CPU [N, Cin, H, W] (any H, W; any layout, read channels-last);
+/// weight: [Cout, Cin, 5, 5]; u: winograd_weight(weight) or undefined (then
+/// made here); bias: [Cout] or undefined. Returns channels-last
+/// [N, Cout, H, W]. The values are those of the direct convolution to float
+/// rounding: about 1e-5 of the output's largest magnitude at the paper's
+/// sizes, against about 1e-6 for the direct one (the transforms'
+/// interpolation points are 0, ±1, ±2, ±1/2, ∞). Differentiable in x, weight
+/// and bias: the backward pass is the direct convolution's.
+torch::Tensor conv2d_winograd(const torch::Tensor& x, const torch::Tensor& weight, const torch::Tensor& bias,
+                              const torch::Tensor& u = {});
 
 /// Transposed convolution, stride 2, kernel k (odd), padding (k-1)/2,
 /// output padding 1: [N, Cin, H, W] → [N, Cout, 2H, 2W], i.e. exactly

@@ -91,6 +91,12 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
   torch::Tensor wx = in_channels > 0 ? weight.narrow(1, 0, in_channels) : torch::Tensor();
   torch::Tensor wh = weight.narrow(1, in_channels, out_channels);
   torch::Tensor w_joint = joint ? weight.contiguous(format) : torch::Tensor();
+  // Channels-last encoding with a 3×3 or 5×5 kernel: the gate convolution by
+  // Winograd's F(4×4, k×k), with the weight's Winograd transforms made once
+  // for all steps (the whole weight, and its input half for the first step).
+  const bool winograd = joint && channels_last && kernels.winograd() && winograd_kernel_size(kernel);
+  torch::Tensor u_joint, u_x;
+  if (winograd) std::tie(u_joint, u_x) = winograd_weights();
   if (vector_cell) {
     if (wx.defined()) wx = wx.reshape({4 * out_channels, in_channels});
     wh = wh.reshape({4 * out_channels, out_channels});
@@ -118,8 +124,13 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
     torch::Tensor zh;
     if (joint) {
       // The zero state contributes nothing: the first step sees x alone.
-      zx = h.defined() ? torch::conv2d(torch::cat({xs[t], h}, 1), w_joint, bias, 1, pad)
-                       : torch::conv2d(xs[t], wx, bias, 1, pad);
+      if (winograd) {
+        zx = h.defined() ? conv2d_winograd(torch::cat({xs[t], h}, 1), weight, bias, u_joint)
+                         : conv2d_winograd(xs[t], weight.narrow(1, 0, in_channels), bias, u_x);
+      } else {
+        zx = h.defined() ? torch::conv2d(torch::cat({xs[t], h}, 1), w_joint, bias, 1, pad)
+                         : torch::conv2d(xs[t], wx, bias, 1, pad);
+      }
     } else if (h.defined()) {
       // The bias goes with zh only when there is no input half to carry it.
       const torch::Tensor& b = zx.defined() ? torch::Tensor() : bias;
@@ -138,6 +149,20 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
     hs.push_back(h);
   }
   return {torch::cat(hs, 0), {c, h}};
+}
+
+std::pair<torch::Tensor, torch::Tensor> ConvLSTMCellImpl::winograd_weights() {
+  std::lock_guard<std::mutex> lock(*winograd_mutex_);
+  WinogradWeights& w = winograd_;
+  if (!w.source.defined() || !w.source.is_same(weight) || w.data != weight.data_ptr() ||
+      w.version != weight._version()) {
+    w.source = weight;
+    w.joint = winograd_weight(weight);
+    w.input = winograd_weight(weight.narrow(1, 0, in_channels));
+    w.data = weight.data_ptr();
+    w.version = weight._version();
+  }
+  return {w.joint, w.input};
 }
 
 // -------------------------------------------------------------------- helpers

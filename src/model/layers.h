@@ -23,6 +23,8 @@
 
 #include <torch/torch.h>
 
+#include <memory>
+#include <mutex>
 #include <string>
 #include <utility>
 #include <vector>
@@ -66,6 +68,11 @@ struct KernelOptions {
   /// less than a vector register and the NCHW kernels are as fast or faster
   /// (cpu-64's 16: level; small-32's 8: 18 % slower).
   TORCH_ARG(bool, channels_last) = true;
+  /// In channels-last encoding, the 5×5 ConvLSTM gate convolutions by
+  /// Winograd's F(4×4, 5×5) (fused_ops.h conv2d_winograd): 6.25× fewer
+  /// multiplications; the values agree with the direct convolution to about
+  /// 1e-5 relative.
+  TORCH_ARG(bool, winograd) = true;
 
  public:
   static KernelOptions plain() {
@@ -74,7 +81,8 @@ struct KernelOptions {
         .fused_layer_norm(false)
         .fast_convolutions(false)
         .joint_gate_conv(false)
-        .channels_last(false);
+        .channels_last(false)
+        .winograd(false);
   }
 };
 
@@ -137,6 +145,20 @@ class ConvLSTMCellImpl : public torch::nn::Module {
   torch::Tensor weight, bias;
   int64_t in_channels, out_channels, kernel;
   KernelOptions kernels;
+
+ private:
+  // The Winograd transforms of the gate weight (whole, and its input half
+  // for the first step) for channels-last encoding, made on first use and
+  // remade when the weight changes (another tensor, storage or in-place
+  // version, as an optimiser step or a checkpoint load makes).
+  struct WinogradWeights {
+    torch::Tensor source, joint, input;
+    const void* data = nullptr;
+    int64_t version = -1;
+  };
+  std::pair<torch::Tensor, torch::Tensor> winograd_weights();
+  std::shared_ptr<std::mutex> winograd_mutex_ = std::make_shared<std::mutex>();
+  WinogradWeights winograd_;
 };
 TORCH_MODULE(ConvLSTMCell);
 

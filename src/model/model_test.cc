@@ -496,20 +496,22 @@ ModelOutput forward_and_grads(CompositeModel& m, const torch::Tensor& clip, cons
 
 // Two ways of computing the same maths, float32 sums in another order (and
 // OpenBLAS/oneDNN pick kernels by thread count): outputs agree to the golden
-// tests' 1e-4, gradients to 1e-3. tiny's layer norms run over a few values
-// each and amplify rounding: in some suite runs on a busy machine its
-// gradients differed by up to 3.4e-2 (cause of the run-to-run variation not
-// found; alone the test passed every time), so 5e-2 there. A kernel bug shows
-// as differences of order 1.
+// tests' 1e-4, gradients to 1e-3. tiny (6 fc units, layer norms over a few
+// values each) amplifies rounding: in some suite runs on a busy machine its
+// gradients differed by up to 3.4e-2 (alone the test passed every time), and
+// on another CPU its decoded frames differed by 1.7e-4 while the latent
+// agreed to 1e-4; so 1e-3 for its outputs and 5e-2 for its gradients. A
+// kernel bug shows as differences of order 1.
 void expect_same_maths(const ModelOutput (&outs)[2], const std::vector<torch::Tensor> (&grads)[2],
                        const std::string& name) {
-  EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << name;
-  EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-4) << name;
-  EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-4) << name;
+  const bool tiny = name == "tiny";
+  const double out_tol = tiny ? 1e-3 : 1e-4, grad_tol = tiny ? 5e-2 : 1e-3;
+  EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), out_tol) << name;
+  EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), out_tol) << name;
+  EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), out_tol) << name;
   ASSERT_EQ(grads[0].size(), grads[1].size()) << name;
-  const double tol = name == "tiny" ? 5e-2 : 1e-3;
   for (size_t i = 0; i < grads[0].size(); ++i)
-    EXPECT_LT(max_rel(grads[0][i], grads[1][i]), tol) << name << " parameter " << i;
+    EXPECT_LT(max_rel(grads[0][i], grads[1][i]), grad_tol) << name << " parameter " << i;
 }
 
 TEST(CompositeModel, FusedKernelsMatchPlainOps) {
@@ -650,6 +652,32 @@ TEST(CompositeModel, ChannelsLastEncodingGivesTheNchwLatent) {
     torch::Tensor cl = m->encode(x);
     EXPECT_LT(max_rel(cl, nchw), 1e-4) << input;
     EXPECT_GT(nchw.abs().max().item<double>(), 1e-3) << input;  // a latent, not zeros
+    {
+      torch::AutoGradMode with_grad(true);  // the same bits with autograd on
+      EXPECT_TRUE(torch::equal(m->encode(x), cl)) << input;
+    }
+    // Its 5×5 gate convolutions run by Winograd: other sums, other
+    // bits, the same function.
+    m->set_kernels(KernelOptions().winograd(false));
+    torch::Tensor direct = m->encode(x);
+    EXPECT_FALSE(torch::equal(direct, cl)) << input;
+    EXPECT_LT(max_rel(direct, nchw), 1e-4) << input;
+    m->set_kernels(KernelOptions());
+    // The cached Winograd weights follow the weights: changed in place (as
+    // an optimiser step does), or replaced by a load.
+    for (int change = 0; change < 2; ++change) {
+      for (auto& p : m->encoder->parameters()) {
+        if (change == 0) p.mul_(0.9).add_(0.01);
+        else p.set_data(p.detach().clone() * 1.1);
+      }
+      torch::Tensor after = m->encode(x);
+      m->set_kernels(KernelOptions().channels_last(false));
+      torch::Tensor want = m->encode(x);
+      m->set_kernels(KernelOptions());
+      EXPECT_GT(max_rel(want, nchw), 1e-3) << input << " change " << change;  // another latent
+      EXPECT_LT(max_rel(after, want), 1e-4) << input << " change " << change;
+      nchw = want;
+    }
     m->train();
     EXPECT_FALSE(m->encoder->channels_last_encoding());  // training stays NCHW
   }
@@ -657,6 +685,50 @@ TEST(CompositeModel, ChannelsLastEncodingGivesTheNchwLatent) {
   CompositeModel narrow(preset("small-32"));
   narrow->eval();
   EXPECT_FALSE(narrow->encoder->channels_last_encoding());
+}
+
+TEST(FusedOps, WinogradConvolutionMatchesTheDirectOneInValuesAndGradients) {
+  // Sizes that are not multiples of the 4×4 tile or of the 16-channel block,
+  // with and without bias; the reference is the direct convolution in float64.
+  torch::manual_seed(8);
+  const int64_t k = 5;
+  for (bool with_bias : {true, false}) {
+    const std::string what = with_bias ? "bias" : "no bias";
+    torch::Tensor x = torch::randn({2, 20, 13, 10}).contiguous(torch::MemoryFormat::ChannelsLast);
+    torch::Tensor w = torch::randn({36, 20, k, k}) * 0.1;
+    torch::Tensor b = with_bias ? torch::randn({36}) : torch::Tensor();
+    torch::Tensor want = torch::conv2d(x.to(torch::kDouble), w.to(torch::kDouble),
+                                       with_bias ? b.to(torch::kDouble) : torch::Tensor(), 1, k / 2);
+    torch::Tensor y;
+    {
+      torch::NoGradGuard ng;
+      y = conv2d_winograd(x, w, b);
+    }
+    ASSERT_EQ(y.sizes(), want.sizes()) << what;
+    EXPECT_TRUE(is_channels_last(y)) << what;
+    EXPECT_LT(max_rel(y.to(torch::kDouble), want), 2e-5) << what;
+    EXPECT_TRUE(torch::equal(conv2d_winograd(x.contiguous(), w, b, winograd_weight(w)), y)) << what;
+    // With autograd: the same values, and the direct convolution's gradients.
+    torch::Tensor xg = x.clone().requires_grad_(), wg = w.clone().requires_grad_();
+    torch::Tensor bg = with_bias ? b.clone().requires_grad_() : torch::Tensor();
+    torch::Tensor yg = conv2d_winograd(xg, wg, bg);
+    EXPECT_TRUE(torch::equal(yg, y)) << what;
+    torch::Tensor gy = torch::randn_like(yg);
+    std::vector<torch::Tensor> ins = {xg, wg};
+    if (with_bias) ins.push_back(bg);
+    auto g1 = torch::autograd::grad({(yg * gy).sum()}, ins);
+    auto g2 = torch::autograd::grad({(torch::conv2d(xg, wg, bg, 1, k / 2) * gy).sum()}, ins);
+    for (size_t i = 0; i < ins.size(); ++i) EXPECT_LT(max_rel(g1[i], g2[i]), 1e-5) << what << " input " << i;
+  }
+  // The paper's first ConvLSTM: [x ; h] of 64 channels to 4·32 gates, 5×5.
+  torch::Tensor x = torch::randn({1, 64, 24, 24}).contiguous(torch::MemoryFormat::ChannelsLast);
+  torch::Tensor w = torch::randn({128, 64, 5, 5}) * 0.03, b = torch::randn({128});
+  torch::NoGradGuard ng;
+  EXPECT_LT(max_rel(conv2d_winograd(x, w, b).to(torch::kDouble),
+                    torch::conv2d(x.to(torch::kDouble), w.to(torch::kDouble), b.to(torch::kDouble), 1, 2)),
+            2e-5);
+  EXPECT_THROW(conv2d_winograd(x, torch::randn({8, 64, 3, 3}), {}), Error);
+  EXPECT_THROW(conv2d_winograd(x, torch::randn({8, 32, 5, 5}), {}), Error);
 }
 
 TEST(FusedOps, StrideTwoTransposedConvEqualsAtenForOddKernels) {
