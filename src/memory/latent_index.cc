@@ -24,15 +24,17 @@ constexpr int64_t kChunkRows = 4096;
 
 // out[r] = q · x_r for `rows` rows of x (row-major, d columns). Four rows at
 // a time, each its own vector accumulator and all sharing the loads of q, so
-// the loop streams x at memory speed instead of waiting on one chain of
-// additions; compiled for AVX-512, AVX2 + FMA and the baseline, chosen when
-// the program starts (the build itself is portable).
+// the loop does not wait on one chain of additions. The four rows lie a
+// quarter of the block apart: four streams at once keep more reads in
+// flight than one (at 384-d one stream per core reached about 46 GB/s
+// against a measured 68). Compiled for AVX-512, AVX2 + FMA and the baseline,
+// chosen when the program starts (the build itself is portable).
 __attribute__((target_clones("avx512f", "avx2,fma", "default"))) void dot_rows(const float* q, const float* x,
                                                                                int64_t rows, int64_t d,
                                                                                float* out) {
-  int64_t r = 0;
-  for (; r + 4 <= rows; r += 4) {
-    const float *x0 = x + r * d, *x1 = x0 + d, *x2 = x1 + d, *x3 = x2 + d;
+  const int64_t quarter = rows / 4;
+  for (int64_t r = 0; r < quarter; ++r) {
+    const float *x0 = x + r * d, *x1 = x0 + quarter * d, *x2 = x1 + quarter * d, *x3 = x2 + quarter * d;
     float s0 = 0, s1 = 0, s2 = 0, s3 = 0;
 #pragma omp simd reduction(+ : s0, s1, s2, s3)
     for (int64_t j = 0; j < d; ++j) {
@@ -42,11 +44,11 @@ __attribute__((target_clones("avx512f", "avx2,fma", "default"))) void dot_rows(c
       s3 += q[j] * x3[j];
     }
     out[r] = s0;
-    out[r + 1] = s1;
-    out[r + 2] = s2;
-    out[r + 3] = s3;
+    out[r + quarter] = s1;
+    out[r + 2 * quarter] = s2;
+    out[r + 3 * quarter] = s3;
   }
-  for (; r < rows; ++r) {
+  for (int64_t r = 4 * quarter; r < rows; ++r) {
     const float* xr = x + r * d;
     float s0 = 0;
 #pragma omp simd reduction(+ : s0)

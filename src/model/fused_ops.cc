@@ -1,5 +1,6 @@
-// Fast CPU paths: fused ConvLSTM gates (forward + backward loops) and the
-// stride-2 transposed convolution as convolution + pixel shuffle.
+// Fast CPU paths: fused ConvLSTM gates (forward + backward loops), the
+// stride-2 transposed convolution as convolution + pixel shuffle, and the
+// 5×5 convolution by Winograd's F(4×4, 5×5).
 //
 // This file is compiled with -O3 -ffast-math (see CMakeLists.txt) so that the
 // exp() in the gate loops vectorises through glibc's libmvec; the loops are
@@ -346,8 +347,10 @@ torch::Tensor conv_transpose2d_stride2(const torch::Tensor& x, const torch::Tens
 
 namespace {
 
-// F(4×4, 5×5): n = 8 interpolation points 0, ±1, ±2, ±1/2 and ∞. Y = Aᵀ[(G g Gᵀ) ⊙ (Bᵀ d B)]A per tile, with the fractions in G so
-// that the input transform Bᵀ has small integer entries.
+// F(4×4, 5×5): n = 8 interpolation points 0, ±1, ±2, ±1/2 and ∞.
+// Y = Aᵀ[(G g Gᵀ) ⊙ (Bᵀ d B)]A per tile, with the fractions in G so that the
+// input transform Bᵀ has small integer entries (tables made with exact
+// rational arithmetic; the tests check them against the direct convolution).
 constexpr int kWinoOut = 4;
 
 template <int K>
