@@ -41,6 +41,7 @@
 #include <filesystem>
 #include <memory>
 #include <string>
+#include <cstddef>
 #include <vector>
 
 namespace episodic {
@@ -96,7 +97,21 @@ class ExactIndex final : public LatentIndex {
  private:
   int64_t dim_;
   Metric metric_;
-  std::vector<float> data_;    ///< [size, dim], normalised for cosine
+  // Big blocks on 2 MiB pages where the kernel grants them (madvise): a
+  // query streams all of data_, and on 4 KiB pages that is a TLB miss per
+  // 4 KiB read.
+  struct HugePageAllocator {
+    using value_type = float;
+    template <class U>
+    struct rebind {
+      using other = HugePageAllocator;
+    };
+    float* allocate(size_t n);
+    void deallocate(float* p, size_t n) noexcept;
+    bool operator==(const HugePageAllocator&) const { return true; }
+    bool operator!=(const HugePageAllocator&) const { return false; }
+  };
+  std::vector<float, HugePageAllocator> data_;  ///< [size, dim], normalised for cosine
   std::vector<float> norms2_;  ///< [size] squared norms (Euclidean)
   std::vector<int64_t> ids_;
 };
