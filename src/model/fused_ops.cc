@@ -554,7 +554,11 @@ class WinogradProducts {
         b_({64, ci, co}, dnnl::memory::data_type::f32, {ci * co, co, 1}),
         c_({64, rows, co}, dnnl::memory::data_type::f32, {m_slab, co, 1}) {
     try {
+#if DNNL_VERSION_MAJOR >= 3
+      product_ = dnnl::matmul(dnnl::matmul::primitive_desc(engine(), a_, b_, c_));
+#else
       product_ = dnnl::matmul(dnnl::matmul::primitive_desc(dnnl::matmul::desc(a_, b_, c_), engine()));
+#endif
     } catch (const dnnl::error& e) {
       throw Error(std::string("Winograd convolution: oneDNN has no matrix product for it: ") + e.what());
     }
