@@ -10,6 +10,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <random>
+#include <regex>
 #include <sstream>
 
 #include "memory/key_frames.h"
@@ -18,6 +19,7 @@
 #include "testing/python.h"
 #include "testing/temp_dir.h"
 #include "util/error.h"
+#include "util/file_util.h"
 
 namespace episodic {
 namespace {
@@ -146,6 +148,60 @@ TEST(Memory, IvfIndexIsSavedBesideTheDatabaseAndReused) {
   EXPECT_EQ(files[0].extension(), ".faiss");
   Memory again = Memory::open(db);
   EXPECT_EQ(again.recall(latents[0], opt)[0].id, 1);
+}
+
+TEST(Memory, ASavedGraphIsSearchedWithTheCurrentEfSearch) {
+  // ef_search is how a query searches, not part of the graph: a graph saved
+  // with another one (an older version's default; here 1, in its
+  // description) is searched with today's. With ef_search 1 a greedy walk of
+  // this graph misses many first matches.
+  TempDir dir;
+  const auto db = dir / "m.db";
+  MemoryHeader h;
+  h.latent_dim = kDim;
+  h.model_fingerprint = "abcdefabcdefabcd";
+  std::mt19937 rng(11);
+  std::normal_distribution<float> g;
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, h);
+    std::vector<NewEpisode> batch;
+    for (int i = 0; i < 3000; ++i) {
+      NewEpisode e;
+      e.source = "/clips/" + std::to_string(i) + ".webm";
+      e.clip_id = std::to_string(i);
+      e.label = "class0";
+      for (int64_t j = 0; j < kDim; ++j) e.latent.push_back(g(rng));
+      batch.push_back(std::move(e));
+      if (batch.size() == 500) {
+        s.insert_batch(batch);
+        batch.clear();
+      }
+    }
+  }
+  std::vector<std::vector<float>> queries(200, std::vector<float>(kDim));
+  for (auto& q : queries)
+    for (float& v : q) v = g(rng);
+  RecallOptions hnsw;
+  hnsw.index = "hnsw";
+  hnsw.top = 1;
+  RecallOptions exact = hnsw;
+  exact.index = "exact";
+  Memory::open(db).recall(queries[0], hnsw);  // builds and saves the graph
+  std::filesystem::path meta;
+  for (const auto& f : std::filesystem::directory_iterator(index_folder(db))) {
+    const std::string name = f.path().filename().string();
+    if (name.size() > 10 && name.compare(name.size() - 10, 10, ".hnsw.json") == 0) meta = f.path();
+  }
+  ASSERT_FALSE(meta.empty());
+  const std::string text = read_file(meta);
+  const std::string edited = std::regex_replace(text, std::regex("\"ef_search\":\\s*[0-9]+"),
+                                                "\"ef_search\": 1");
+  ASSERT_NE(edited, text);
+  write_file_atomic(meta, edited);
+  Memory mem = Memory::open(db);
+  int same = 0;
+  for (const auto& q : queries) same += mem.recall(q, hnsw)[0].id == mem.recall(q, exact)[0].id;
+  EXPECT_EQ(same, 200);
 }
 
 TEST(Memory, HnswIndexIsSavedAndUpdatedAsEpisodesComeAndGo) {
