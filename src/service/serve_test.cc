@@ -25,9 +25,12 @@
 #include <mutex>
 #include <random>
 #include <regex>
+#include <set>
+#include <sstream>
 #include <thread>
 
 #include "data/synth.h"
+#include "data/synth_long.h"
 #include "memory/memorize.h"
 #include "memory/memory_copy.h"
 #include "memory/memory_store.h"
@@ -480,6 +483,82 @@ TEST_F(Serve, SeesAnotherProcessMemoriseWithinASecond) {
   std::printf("outside removal seen after %.3f s\n", gone);
   EXPECT_LT(gone, 1.0);
   EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
+}
+
+TEST_F(Serve, AWatchInAnotherProcessShowsOnTheEventsStream) {
+  // A robot's `episodic watch` memorising a video into the memory a running
+  // `episodic serve` serves: every episode it stores comes out on
+  // /v1/events (the server follows the memory's change log) and is served.
+  const fs::path mdb = copy_db("watch.db");
+  Server s(mdb, root / "watch.log");
+  auto c = s.client();
+  std::mutex mu;
+  std::string stream;
+  std::atomic<bool> stop{false};
+  std::thread reader([&] {
+    auto ec = s.client();
+    ec.Get("/v1/events", [&](const char* d, size_t n) {
+      std::lock_guard<std::mutex> lk(mu);
+      stream.append(d, n);
+      return !stop.load();
+    });
+  });
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+
+  SynthLongOptions o;
+  o.out = root / "long";
+  o.clips = 6;
+  o.width = o.height = 32;
+  o.min_frames = 12;
+  o.max_frames = 24;
+  const fs::path video = write_synth_long(o).videos.at(0);
+  const pid_t p = spawn({"watch", video.string(), "--model", model.string(), "--memory", mdb.string(),
+                         "--window", "1", "--stride", "1", "--batch", "1"},
+                        root / "watch-run.log");
+  int st = 0;
+  waitpid(p, &st, 0);
+  ASSERT_EQ(WEXITSTATUS(st), 0) << read_file(root / "watch-run.log");
+  // What it stored (the database itself says how many), as the server serves it.
+  const int64_t watched = MemoryStore::open(mdb).size() - clips;
+  ASSERT_GE(watched, 3);
+  const std::string by_source = "/v1/episodes?limit=1000&source=" + video.string();
+  std::set<int64_t> stored;
+  const auto t0 = Clock::now();
+  while (Clock::now() - t0 < std::chrono::seconds(5)) {
+    const json j = body(c.Get(by_source.c_str()));
+    if (j.value("total", 0) == watched) {
+      for (const auto& e : j["episodes"]) stored.insert(e["id"].get<int64_t>());
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_EQ(static_cast<int64_t>(stored.size()), watched) << "the server did not serve the watched episodes";
+  EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips + watched);
+  // Every one of them on the events stream, as memorised.
+  const std::regex memorised("event: memorised\ndata: \\{[^\\n]*\"ids\":\\[([0-9,]*)\\]");
+  std::set<int64_t> announced;
+  const auto t1 = Clock::now();
+  while (Clock::now() - t1 < std::chrono::seconds(5)) {
+    announced.clear();
+    {
+      std::lock_guard<std::mutex> lk(mu);
+      for (std::sregex_iterator m(stream.begin(), stream.end(), memorised), end; m != end; ++m) {
+        std::stringstream ids((*m)[1].str());
+        for (std::string id; std::getline(ids, id, ',');) announced.insert(std::stoll(id));
+      }
+    }
+    if (std::includes(announced.begin(), announced.end(), stored.begin(), stored.end())) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  stop = true;
+  EXPECT_TRUE(std::includes(announced.begin(), announced.end(), stored.begin(), stored.end()))
+      << announced.size() << " announced of " << stored.size() << " stored; stream:\n"
+      << [&] {
+           std::lock_guard<std::mutex> lk(mu);
+           return stream;
+         }();
+  EXPECT_EQ(announced.size(), stored.size());  // and nothing else
+  reader.join();
 }
 
 // A PostgreSQL memory whose server shuts down fast, and then crashes (an
