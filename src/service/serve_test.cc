@@ -21,6 +21,7 @@
 #include <atomic>
 #include <chrono>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <mutex>
 #include <random>
@@ -66,6 +67,49 @@ std::string error_code(const httplib::Result& r) {
   const json j = body(r);
   return j.is_object() && j.contains("error") ? j["error"].value("code", "") : "";
 }
+
+// The /v1/events stream of a running server, read on its own thread from
+// construction (connected when it returns) until stop() or destruction.
+class EventsReader {
+ public:
+  explicit EventsReader(const Server& s)
+      : reader_([this, &s] {
+          auto c = s.client();
+          c.Get("/v1/events", [this](const char* d, size_t n) {
+            std::lock_guard<std::mutex> lk(mu_);
+            text_.append(d, n);
+            return !stop_.load();
+          });
+        }) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  }
+  ~EventsReader() { stop(); }
+  std::string text() const {
+    std::lock_guard<std::mutex> lk(mu_);
+    return text_;
+  }
+  /// Polls until done(text()) or `timeout` passes; returns the last verdict.
+  bool wait_until(const std::function<bool(const std::string&)>& done,
+                  std::chrono::milliseconds timeout = std::chrono::seconds(5)) const {
+    const auto t0 = Clock::now();
+    for (;;) {
+      if (done(text())) return true;
+      if (Clock::now() - t0 > timeout) return false;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  }
+  /// Stops reading (at the next data or heartbeat) and joins the thread.
+  void stop() {
+    stop_ = true;
+    if (reader_.joinable()) reader_.join();
+  }
+
+ private:
+  mutable std::mutex mu_;
+  std::string text_;
+  std::atomic<bool> stop_{false};
+  std::thread reader_;  // last: starts once the members above exist
+};
 
 class Serve : public ::testing::Test {
  protected:
@@ -311,19 +355,7 @@ TEST_F(Serve, MemoriseBrowseReconstructPredictAndEvents) {
   Server s(mdb, root / "memorise.log");
   auto c = s.client();
 
-  // An events stream, read on a thread.
-  std::mutex mu;
-  std::string stream;
-  std::atomic<bool> stop{false};
-  std::thread reader([&] {
-    auto ec = s.client();
-    ec.Get("/v1/events", [&](const char* d, size_t n) {
-      std::lock_guard<std::mutex> lk(mu);
-      stream.append(d, n);
-      return !stop.load();
-    });
-  });
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EventsReader events(s);
 
   httplib::MultipartFormDataItems form = file_part(videos[0]);
   form.push_back({"label", "uploaded wave", "", ""});
@@ -381,25 +413,14 @@ TEST_F(Serve, MemoriseBrowseReconstructPredictAndEvents) {
   EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
 
   // The events stream saw both.
-  const auto t0 = Clock::now();
-  for (;;) {
-    {
-      std::lock_guard<std::mutex> lk(mu);
-      if (stream.find("event: removed") != std::string::npos) break;
-    }
-    if (Clock::now() - t0 > std::chrono::seconds(5)) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-  stop = true;
-  {
-    std::lock_guard<std::mutex> lk(mu);
-    EXPECT_NE(stream.find("event: memorised\ndata: {\"episodes\":" + std::to_string(clips + 1) +
-                          ",\"ids\":[" + std::to_string(id) + "]"),
-              std::string::npos)
-        << stream;
-    EXPECT_NE(stream.find("event: removed"), std::string::npos) << stream;
-  }
-  reader.join();
+  events.wait_until([](const std::string& t) { return t.find("event: removed") != std::string::npos; });
+  events.stop();
+  const std::string stream = events.text();
+  EXPECT_NE(stream.find("event: memorised\ndata: {\"episodes\":" + std::to_string(clips + 1) + ",\"ids\":[" +
+                        std::to_string(id) + "]"),
+            std::string::npos)
+      << stream;
+  EXPECT_NE(stream.find("event: removed"), std::string::npos) << stream;
 }
 
 TEST_F(Serve, ActDrawsTheRecalledMotionOnAScene) {
@@ -492,18 +513,7 @@ TEST_F(Serve, AWatchInAnotherProcessShowsOnTheEventsStream) {
   const fs::path mdb = copy_db("watch.db");
   Server s(mdb, root / "watch.log");
   auto c = s.client();
-  std::mutex mu;
-  std::string stream;
-  std::atomic<bool> stop{false};
-  std::thread reader([&] {
-    auto ec = s.client();
-    ec.Get("/v1/events", [&](const char* d, size_t n) {
-      std::lock_guard<std::mutex> lk(mu);
-      stream.append(d, n);
-      return !stop.load();
-    });
-  });
-  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  EventsReader events(s);
 
   SynthLongOptions o;
   o.out = root / "long";
@@ -536,29 +546,23 @@ TEST_F(Serve, AWatchInAnotherProcessShowsOnTheEventsStream) {
   EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips + watched);
   // Every one of them on the events stream, as memorised.
   const std::regex memorised("event: memorised\ndata: \\{[^\\n]*\"ids\":\\[([0-9,]*)\\]");
-  std::set<int64_t> announced;
-  const auto t1 = Clock::now();
-  while (Clock::now() - t1 < std::chrono::seconds(5)) {
-    announced.clear();
-    {
-      std::lock_guard<std::mutex> lk(mu);
-      for (std::sregex_iterator m(stream.begin(), stream.end(), memorised), end; m != end; ++m) {
-        std::stringstream ids((*m)[1].str());
-        for (std::string id; std::getline(ids, id, ',');) announced.insert(std::stoll(id));
-      }
+  auto announced = [&](const std::string& text) {
+    std::set<int64_t> ids;
+    for (std::sregex_iterator m(text.begin(), text.end(), memorised), end; m != end; ++m) {
+      std::stringstream list((*m)[1].str());
+      for (std::string id; std::getline(list, id, ',');) ids.insert(std::stoll(id));
     }
-    if (std::includes(announced.begin(), announced.end(), stored.begin(), stored.end())) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(50));
-  }
-  stop = true;
-  EXPECT_TRUE(std::includes(announced.begin(), announced.end(), stored.begin(), stored.end()))
-      << announced.size() << " announced of " << stored.size() << " stored; stream:\n"
-      << [&] {
-           std::lock_guard<std::mutex> lk(mu);
-           return stream;
-         }();
-  EXPECT_EQ(announced.size(), stored.size());  // and nothing else
-  reader.join();
+    return ids;
+  };
+  auto covers = [&](const std::set<int64_t>& ids) {
+    return std::includes(ids.begin(), ids.end(), stored.begin(), stored.end());
+  };
+  events.wait_until([&](const std::string& t) { return covers(announced(t)); });
+  events.stop();
+  const std::set<int64_t> seen = announced(events.text());
+  EXPECT_TRUE(covers(seen)) << seen.size() << " announced of " << stored.size() << " stored; stream:\n"
+                            << events.text();
+  EXPECT_EQ(seen.size(), stored.size());  // and nothing else
 }
 
 // A PostgreSQL memory whose server shuts down fast, and then crashes (an
