@@ -353,12 +353,8 @@ namespace {
 // rational arithmetic; the tests check them against the direct convolution).
 constexpr int kWinoOut = 4;
 
-template <int K>
-struct WinoTables;
-
-template <>
-struct WinoTables<5> {
-  static constexpr int N = 8;
+struct Wino {
+  static constexpr int K = 5, N = 8;
   static constexpr float BT[N][N] = {{4, 0, -21, 0, 21, 0, -4, 0},        {0, -4, -4, 17, 17, -4, -4, 0},
                                      {0, 4, -4, -17, 17, 4, -4, 0},       {0, 2, 1, -10, -5, 8, 4, 0},
                                      {0, -2, 1, 10, -5, -8, 4, 0},        {0, 64, 128, -80, -160, 16, 32, 0},
@@ -422,11 +418,9 @@ __attribute__((always_inline)) inline void transform_cols(const float (&A)[R][S]
 // Input transform of tiles [t0, t1): V[p][t - t0][c] = (Bᵀ d B)[p] for the
 // 8×8 input tile d at rows ty·4 - 2 ... (zeros outside the image), channels
 // in blocks of kBlock (a short last block padded with zeros).
-template <int K>
 EPISODIC_CLONES void wino_input_tiles(const float* x, int64_t c, const WinoGrid& g, int64_t t0, int64_t t1,
                                       float* v, int64_t slab) {
-  using T = WinoTables<K>;
-  constexpr int N = T::N, P = K / 2;
+  constexpr int N = Wino::N, P = Wino::K / 2;
   alignas(64) float d[N][N][kBlock], tmp[N][N][kBlock], out[N][N][kBlock];
   for (int64_t t = t0; t < t1; ++t) {
     const int64_t b = t / (g.th * g.tw), ty = (t / g.tw) % g.th, tx = t % g.tw;
@@ -449,8 +443,8 @@ EPISODIC_CLONES void wino_input_tiles(const float* x, int64_t c, const WinoGrid&
           }
         }
       }
-      transform_rows(T::BT, d, tmp);
-      transform_cols(T::BT, tmp, out);
+      transform_rows(Wino::BT, d, tmp);
+      transform_cols(Wino::BT, tmp, out);
       for (int i = 0; i < N; ++i)
         for (int j = 0; j < N; ++j) {
           float* dst = v + (i * N + j) * slab + (t - t0) * c + c0;
@@ -466,11 +460,9 @@ EPISODIC_CLONES void wino_input_tiles(const float* x, int64_t c, const WinoGrid&
 
 // Output transform of tiles [t0, t1): the 4×4 tile Aᵀ M A (+ bias) of each,
 // cropped to the image, into y [B, H, W, Cout].
-template <int K>
 EPISODIC_CLONES void wino_output_tiles(const float* m, int64_t slab, const float* bias, int64_t co,
                                        const WinoGrid& g, int64_t t0, int64_t t1, float* y) {
-  using T = WinoTables<K>;
-  constexpr int N = T::N;
+  constexpr int N = Wino::N;
   alignas(64) float mv[N][N][kBlock], tmp[kWinoOut][N][kBlock], out[kWinoOut][kWinoOut][kBlock];
   for (int64_t t = t0; t < t1; ++t) {
     const int64_t b = t / (g.th * g.tw), ty = (t / g.tw) % g.th, tx = t % g.tw;
@@ -486,8 +478,8 @@ EPISODIC_CLONES void wino_output_tiles(const float* m, int64_t slab, const float
             for (int k = 0; k < kBlock; ++k) mv[i][j][k] = k < cn ? src[k] : 0.0f;
           }
         }
-      transform_rows(T::AT, mv, tmp);
-      transform_cols(T::AT, tmp, out);
+      transform_rows(Wino::AT, mv, tmp);
+      transform_cols(Wino::AT, tmp, out);
       float bv[kBlock];
       for (int k = 0; k < kBlock; ++k) bv[k] = bias && k < cn ? bias[c0 + k] : 0.0f;
       for (int i = 0; i < kWinoOut; ++i) {
@@ -509,24 +501,22 @@ EPISODIC_CLONES void wino_output_tiles(const float* m, int64_t slab, const float
 }
 
 // U[p][ci][co] = (G g Gᵀ)[p] for every filter g = w[co][ci] (w contiguous).
-template <int K>
 void wino_weight_tiles(const float* w, int64_t co, int64_t ci, int64_t f0, int64_t f1, float* u) {
-  using T = WinoTables<K>;
-  constexpr int N = T::N;
+  constexpr int N = Wino::N, K = Wino::K;
   for (int64_t f = f0; f < f1; ++f) {  // f = o·ci + i
     const float* g = w + f * K * K;
     double tmp[N][K];
     for (int i = 0; i < N; ++i)
       for (int e = 0; e < K; ++e) {
         double s = 0.0;
-        for (int a = 0; a < K; ++a) s += T::G[i][a] * g[a * K + e];
+        for (int a = 0; a < K; ++a) s += Wino::G[i][a] * g[a * K + e];
         tmp[i][e] = s;
       }
     const int64_t o = f / ci, in = f % ci;
     for (int i = 0; i < N; ++i)
       for (int j = 0; j < N; ++j) {
         double s = 0.0;
-        for (int e = 0; e < K; ++e) s += tmp[i][e] * T::G[j][e];
+        for (int e = 0; e < K; ++e) s += tmp[i][e] * Wino::G[j][e];
         u[((i * N + j) * ci + in) * co + o] = static_cast<float>(s);
       }
   }
@@ -550,9 +540,9 @@ void check_winograd_weight(const torch::Tensor& weight) {
 class WinogradProducts {
  public:
   WinogradProducts(int64_t rows, int64_t ci, int64_t co, int64_t v_slab, int64_t m_slab)
-      : a_({64, rows, ci}, dnnl::memory::data_type::f32, {v_slab, ci, 1}),
-        b_({64, ci, co}, dnnl::memory::data_type::f32, {ci * co, co, 1}),
-        c_({64, rows, co}, dnnl::memory::data_type::f32, {m_slab, co, 1}) {
+      : a_({Wino::N * Wino::N, rows, ci}, dnnl::memory::data_type::f32, {v_slab, ci, 1}),
+        b_({Wino::N * Wino::N, ci, co}, dnnl::memory::data_type::f32, {ci * co, co, 1}),
+        c_({Wino::N * Wino::N, rows, co}, dnnl::memory::data_type::f32, {m_slab, co, 1}) {
     try {
 #if DNNL_VERSION_MAJOR >= 3
       product_ = dnnl::matmul(dnnl::matmul::primitive_desc(engine(), a_, b_, c_));
@@ -588,7 +578,8 @@ torch::Tensor winograd_forward(const torch::Tensor& x_in, const torch::Tensor& w
                      x_in.scalar_type() == torch::kFloat,
                  "Winograd convolution input must be float32 CPU [N, "
                      << weight.size(1) << ", H, W], got " << x_in.sizes() << " " << x_in.options());
-  const int64_t k = weight.size(2), n = k + 3, co = weight.size(0), ci = weight.size(1);
+  constexpr int64_t n = Wino::N;
+  const int64_t co = weight.size(0), ci = weight.size(1);
   torch::Tensor u = u_in.defined() ? u_in : winograd_weight(weight);
   EPISODIC_CHECK(
       u.dim() == 3 && u.size(0) == n * n && u.size(1) == ci && u.size(2) == co && u.is_contiguous(),
@@ -632,9 +623,9 @@ torch::Tensor winograd_forward(const torch::Tensor& x_in, const torch::Tensor& w
     float* mp = vp + n * n * v_slab;
     for (int64_t q = q0; q < q1; ++q) {
       const int64_t t0 = q * chunk, t1 = std::min(g.tiles, t0 + chunk);
-      wino_input_tiles<5>(xp, ci, g, t0, t1, vp, v_slab);
+      wino_input_tiles(xp, ci, g, t0, t1, vp, v_slab);
       (t1 - t0 == chunk ? full : *last).run(vp, up, mp);
-      wino_output_tiles<5>(mp, m_slab, bp, co, g, t0, t1, yp);
+      wino_output_tiles(mp, m_slab, bp, co, g, t0, t1, yp);
     }
   });
   return y;
@@ -667,18 +658,19 @@ class WinogradConvFunction : public torch::autograd::Function<WinogradConvFuncti
 
 }  // namespace
 
-bool winograd_kernel_size(int64_t k) { return k == 5; }
+bool winograd_kernel_size(int64_t k) { return k == Wino::K; }
 
 torch::Tensor winograd_weight(const torch::Tensor& weight) {
   check_winograd_weight(weight);
   torch::NoGradGuard ng;
   const torch::Tensor w = weight.contiguous();
-  const int64_t k = w.size(2), n = k + 3, co = w.size(0), ci = w.size(1);
+  constexpr int64_t n = Wino::N;
+  const int64_t co = w.size(0), ci = w.size(1);
   torch::Tensor u = torch::empty({n * n, ci, co}, w.options());
   const float* wp = w.data_ptr<float>();
   float* up = u.data_ptr<float>();
   at::parallel_for(0, co * ci, 64,
-                   [&](int64_t f0, int64_t f1) { wino_weight_tiles<5>(wp, co, ci, f0, f1, up); });
+                   [&](int64_t f0, int64_t f1) { wino_weight_tiles(wp, co, ci, f0, f1, up); });
   return u;
 }
 

@@ -88,19 +88,20 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
   // the same bits with or without autograd.
   const bool joint = kernels.joint_gate_conv() && !vector_cell && x_seq.defined() &&
                      (is_training() || channels_last);
-  torch::Tensor wx = in_channels > 0 ? weight.narrow(1, 0, in_channels) : torch::Tensor();
-  torch::Tensor wh = weight.narrow(1, in_channels, out_channels);
-  torch::Tensor w_joint = joint ? weight.contiguous(format) : torch::Tensor();
-  // Channels-last encoding with a 3×3 or 5×5 kernel: the gate convolution by
-  // Winograd's F(4×4, k×k), with the weight's Winograd transforms made once
-  // for all steps (the whole weight, and its input half for the first step).
+  // Channels-last encoding with a 5×5 kernel: the gate convolution by
+  // Winograd's F(4×4, 5×5), with the weight's Winograd transforms cached
+  // (the whole weight, and its input half for the first step); the weights
+  // themselves are then needed only as they are, for a backward pass.
   const bool winograd = joint && channels_last && kernels.winograd() && winograd_kernel_size(kernel);
   torch::Tensor u_joint, u_x;
   if (winograd) std::tie(u_joint, u_x) = winograd_weights();
+  torch::Tensor wx = in_channels > 0 ? weight.narrow(1, 0, in_channels) : torch::Tensor();
+  torch::Tensor wh = weight.narrow(1, in_channels, out_channels);
+  torch::Tensor w_joint = joint && !winograd ? weight.contiguous(format) : torch::Tensor();
   if (vector_cell) {
     if (wx.defined()) wx = wx.reshape({4 * out_channels, in_channels});
     wh = wh.reshape({4 * out_channels, out_channels});
-  } else {
+  } else if (!winograd) {
     if (wx.defined()) wx = wx.contiguous(format);
     if (!joint) wh = wh.contiguous(format);
   }
@@ -126,7 +127,7 @@ ConvLSTMCellImpl::Result ConvLSTMCellImpl::run(const torch::Tensor& x_seq, int64
       // The zero state contributes nothing: the first step sees x alone.
       if (winograd) {
         zx = h.defined() ? conv2d_winograd(torch::cat({xs[t], h}, 1), weight, bias, u_joint)
-                         : conv2d_winograd(xs[t], weight.narrow(1, 0, in_channels), bias, u_x);
+                         : conv2d_winograd(xs[t], wx, bias, u_x);
       } else {
         zx = h.defined() ? torch::conv2d(torch::cat({xs[t], h}, 1), w_joint, bias, 1, pad)
                          : torch::conv2d(xs[t], wx, bias, 1, pad);
