@@ -18,18 +18,15 @@
 // growth of the process's resident memory while the index was built (the
 // index itself; generation buffers are freed before).
 #include <malloc.h>
-#include <sys/mman.h>
 #include <omp.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
 #include <functional>
 #include <memory>
-#include <new>
 #include <random>
 #include <string>
 #include <vector>
@@ -156,15 +153,14 @@ void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim,
 
 // Memory read bandwidth, GB/s: best of 5 parallel sums over 2 GiB of floats
 // (OpenMP threads, as the exact search uses), touched once before timing.
-// On 2 MiB pages where the kernel grants them, as the exact index keeps its
-// latents: on 4 KiB pages the TLB misses alone cut the figure by a fifth.
+// On 2 MiB pages where the kernel grants them (allocate_for_streaming, as the
+// exact index keeps its latents): on 4 KiB pages the TLB misses alone cut
+// the figure by a fifth.
 double measure_read_bandwidth() {
   const size_t n = size_t{1} << 29;  // 2 GiB
-  const size_t bytes = n * sizeof(float), page = size_t{2} << 20;
-  std::unique_ptr<float, decltype(&std::free)> buf(static_cast<float*>(std::aligned_alloc(page, bytes)),
-                                                   &std::free);
-  if (!buf) throw std::bad_alloc();
-  ::madvise(buf.get(), bytes, MADV_HUGEPAGE);
+  std::unique_ptr<float, decltype(&episodic::free_for_streaming)> buf(
+      static_cast<float*>(episodic::allocate_for_streaming(n * sizeof(float))),
+      &episodic::free_for_streaming);
 #pragma omp parallel for schedule(static)
   for (size_t i = 0; i < n; ++i) buf.get()[i] = static_cast<float>(i & 7);
   double best = 0, sink = 0;

@@ -1,7 +1,5 @@
 #include "memory/latent_index.h"
 
-#include <sys/mman.h>
-
 #include <Eigen/Dense>
 #include <cblas.h>
 #include <faiss/IndexFlat.h>
@@ -12,9 +10,7 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 #include <limits>
-#include <new>
 #include <queue>
 
 #include "util/error.h"
@@ -60,8 +56,6 @@ __attribute__((target_clones("avx512f", "avx2,fma", "default"))) void dot_rows(c
     out[r] = s0;
   }
 }
-
-constexpr size_t kHugePage = size_t{2} << 20;
 
 // Raw exhaustive search: for each query the k best database rows by inner
 // product (ip = true, larger is better) or squared L2 (smaller is better).
@@ -221,21 +215,6 @@ void normalize_rows(float* x, int64_t n, int64_t dim) {
 }
 
 // ---------------------------------------------------------------- ExactIndex
-
-float* ExactIndex::HugePageAllocator::allocate(size_t n) {
-  const size_t bytes = n * sizeof(float);
-  if (bytes < kHugePage) {
-    if (void* p = std::malloc(bytes)) return static_cast<float*>(p);
-    throw std::bad_alloc();
-  }
-  const size_t rounded = (bytes + kHugePage - 1) / kHugePage * kHugePage;
-  void* p = std::aligned_alloc(kHugePage, rounded);
-  if (!p) throw std::bad_alloc();
-  ::madvise(p, rounded, MADV_HUGEPAGE);  // a hint: without it, 4 KiB pages
-  return static_cast<float*>(p);
-}
-
-void ExactIndex::HugePageAllocator::deallocate(float* p, size_t) noexcept { std::free(p); }
 
 ExactIndex::ExactIndex(int64_t dim, Metric metric) : dim_(dim), metric_(metric) {
   EPISODIC_CHECK(dim >= 1, "index dimension " << dim);

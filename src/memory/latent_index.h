@@ -41,8 +41,9 @@
 #include <filesystem>
 #include <memory>
 #include <string>
-#include <cstddef>
 #include <vector>
+
+#include "util/memory_tuning.h"
 
 namespace episodic {
 
@@ -97,21 +98,8 @@ class ExactIndex final : public LatentIndex {
  private:
   int64_t dim_;
   Metric metric_;
-  // Big blocks on 2 MiB pages where the kernel grants them (madvise): a
-  // query streams all of data_, and on 4 KiB pages that is a TLB miss per
-  // 4 KiB read.
-  struct HugePageAllocator {
-    using value_type = float;
-    template <class U>
-    struct rebind {
-      using other = HugePageAllocator;
-    };
-    float* allocate(size_t n);
-    void deallocate(float* p, size_t n) noexcept;
-    bool operator==(const HugePageAllocator&) const { return true; }
-    bool operator!=(const HugePageAllocator&) const { return false; }
-  };
-  std::vector<float, HugePageAllocator> data_;  ///< [size, dim], normalised for cosine
+  // On 2 MiB pages (util/memory_tuning.h): a query streams all of it.
+  std::vector<float, HugePageAllocator<float>> data_;  ///< [size, dim], normalised for cosine
   std::vector<float> norms2_;  ///< [size] squared norms (Euclidean)
   std::vector<int64_t> ids_;
 };
@@ -185,10 +173,10 @@ struct HnswOptions {
   /// Candidates kept while inserting: higher builds a better graph, slower.
   int64_t ef_construction = 200;
   /// Candidates kept while searching (at least k is used). 512: recall@1
-  /// 0.997 at 1e6 clustered 2000-d latents (the paper's size), 1.7 ms a
-  /// query on 2 cores, 150x faster than exact search; 128 gave 0.967 there
-  /// and 256 0.988 (recall over 1000 queries, bench/index_bench). At 384-d,
-  /// 128 already gave 1.000.
+  /// 0.997 at 1e6 clustered 2000-d latents (the paper's size), 1.3–1.7 ms a
+  /// query on 2 cores, 75–185x faster than exact search; 128 gave 0.967
+  /// there and 256 0.987–0.988 (recall over 1000 queries,
+  /// bench/index_bench). At 384-d, 0.999 (128: 0.991–1.000).
   int64_t ef_search = 512;
   /// Seed of the level generator.
   uint64_t seed = 100;

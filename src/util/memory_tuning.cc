@@ -1,8 +1,11 @@
 #include "util/memory_tuning.h"
 
+#include <sys/mman.h>
+
 #include <cstdlib>
 #include <cstring>
 #include <mutex>
+#include <new>
 
 #if defined(__GLIBC__)
 #include <malloc.h>
@@ -23,5 +26,20 @@ bool keep_freed_memory_for_reuse() {
   });
   return applied;
 }
+
+void* allocate_for_streaming(size_t bytes) {
+  constexpr size_t kHugePage = size_t{2} << 20;
+  if (bytes < kHugePage) {
+    if (void* p = std::malloc(bytes == 0 ? 1 : bytes)) return p;
+    throw std::bad_alloc();
+  }
+  const size_t rounded = (bytes + kHugePage - 1) / kHugePage * kHugePage;
+  void* p = std::aligned_alloc(kHugePage, rounded);
+  if (!p) throw std::bad_alloc();
+  ::madvise(p, rounded, MADV_HUGEPAGE);  // a hint: without it, 4 KiB pages
+  return p;
+}
+
+void free_for_streaming(void* p) noexcept { std::free(p); }
 
 }  // namespace episodic

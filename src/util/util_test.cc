@@ -202,3 +202,16 @@ TEST(MemoryTuning, FreedFrameSizedBlocksAreReusedWithoutNewPageFaults) {
   GTEST_SKIP() << "not glibc";
 #endif
 }
+
+TEST(MemoryTuning, StreamedArraysGetWholeAlignedHugePageBlocks) {
+  // Below 2 MiB: plain malloc. From 2 MiB: 2 MiB-aligned (so the kernel can
+  // back it with huge pages); the contents behave as any vector's.
+  std::vector<float, HugePageAllocator<float>> small(100, 1.5f);
+  EXPECT_EQ(small[99], 1.5f);
+  std::vector<float, HugePageAllocator<float>> big;
+  for (int i = 0; i < (3 << 20) / 4; ++i) big.push_back(static_cast<float>(i));
+  EXPECT_EQ(reinterpret_cast<uintptr_t>(big.data()) % (size_t{2} << 20), 0u);
+  EXPECT_EQ(big[123456], 123456.0f);
+  EXPECT_EQ(big.back(), static_cast<float>((3 << 20) / 4 - 1));
+  free_for_streaming(nullptr);  // nothing
+}
