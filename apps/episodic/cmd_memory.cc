@@ -19,6 +19,7 @@
 #include "memory/frames_output.h"
 #include "memory/memorize.h"
 #include "memory/recall.h"
+#include "model/clip_tensor.h"
 
 namespace episodic::cli {
 namespace {
@@ -355,12 +356,13 @@ void add_reconstruct_predict(CLI::App& app) {
       EpisodeEncoder enc = EpisodeEncoder::load(a->ckpt);
       const int fin = static_cast<int>(enc.options().frames_in());
       std::vector<float> latent;
-      std::optional<Clip> truth;
+      std::optional<Clip> truth, input;  // input: the clip, for a model that decodes from its last frame too
       std::string caption;
       if (!a->clip.empty()) {
         Clip c = read_clip(a->clip, enc.sample_options());
         latent = enc.encode(c);
         truth = clip_range(c, 0, fin);
+        input = c;
         caption = "reconstruction";
       } else {
         MemoryStore s = MemoryStore::open(a->db, {true, 30000});
@@ -374,13 +376,19 @@ void add_reconstruct_predict(CLI::App& app) {
           SampleOptions so = enc.sample_options();
           so.start_s = e->start_s;
           so.end_s = e->end_s;
-          truth = clip_range(read_clip(e->source, so), 0, fin);
+          input = read_clip(e->source, so);
+          truth = clip_range(*input, 0, fin);
         } catch (const Error& err) {
+          if (enc.reads_context())
+            throw Error("episode " + std::to_string(a->id) + ": model '" + a->ckpt +
+                        "' decodes from the latent and the episode's last observed frame, and its source "
+                        "cannot be read: " +
+                        err.what());
           std::fprintf(stderr, "no ground truth: %s\n", err.what());
         }
       }
       torch::Tensor f;
-      Clip recon = enc.reconstruct(latent, &f);
+      Clip recon = enc.reconstruct(latent, &f, input ? &*input : nullptr);
       FramesResult r = write_frames_output(a->out, "reconstruction", recon, f, truth ? &*truth : nullptr,
                                            caption);
       print_psnr("reconstruction", r);
@@ -400,13 +408,20 @@ void add_reconstruct_predict(CLI::App& app) {
       Clip c = read_clip(a->clip, enc.sample_options());
       const auto latent = enc.encode(c);
       torch::Tensor fr, fp;
-      Clip recon = enc.reconstruct(latent, &fr);
-      Clip pred = enc.predict(latent, &fp);
+      Clip recon = enc.reconstruct(latent, &fr, &c);
+      Clip pred = enc.predict(latent, &fp, &c);
       const Clip truth_in = clip_range(c, 0, fin), truth_future = clip_range(c, fin, fout);
       FramesResult rr = write_frames_output(a->out, "reconstruction", recon, fr, &truth_in, "reconstruction");
       FramesResult rp = write_frames_output(a->out, "prediction", pred, fp, &truth_future, "prediction");
       print_psnr("reconstruction", rr);
       print_psnr("prediction", rp);
+      // The two baselines of the predicted frames (docs/evaluation.md): the
+      // input frames' mean colour, and the last input frame copied.
+      const torch::Tensor in = clip_to_tensor(c, 0, fin), future = clip_to_tensor(c, fin, fout);
+      const torch::Tensor mean_colour = in.mean({0, 2, 3}, true).expand_as(future);
+      const torch::Tensor copy_last = in.narrow(0, fin - 1, 1).expand_as(future);
+      print_psnr("  baseline mean colour", FramesResult{psnr_per_frame(mean_colour, future), {}});
+      print_psnr("  baseline copy last frame", FramesResult{psnr_per_frame(copy_last, future), {}});
       std::printf("wrote %zu files to %s\n", rr.files.size() + rp.files.size(), a->out.c_str());
     });
   }

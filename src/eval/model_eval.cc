@@ -84,7 +84,7 @@ PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const Mode
   PsnrResult res;
   res.frames_in = fin;
   res.frames_out = fout;
-  PsnrTable model_t(fin + fout), base_t(fin + fout);
+  PsnrTable model_t(fin + fout), base_t(fin + fout), copy_t(fout);
   const size_t px = static_cast<size_t>(size) * size * 3;
   Progress bar("psnr", static_cast<int64_t>(clips.size()), "clips");
   const size_t bs = static_cast<size_t>(std::max(1, opt.batch_size));
@@ -93,7 +93,9 @@ PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const Mode
     torch::Tensor truth = read_batch(clips, b0, b1, fin + fout, size, res.resized);  // [B, fin+fout, 3, S, S]
     torch::Tensor in = truth.narrow(1, 0, fin).to(opt.device);
     torch::Tensor z = model->encode(in);
-    torch::Tensor out = torch::cat({model->decode_reconstruction(z), model->decode_prediction(z)}, 1)
+    const torch::Tensor ctx = model->context_frame(in);
+    torch::Tensor out = torch::cat({model->decode_reconstruction(z, ctx), model->decode_prediction(z, ctx)},
+                                   1)
                             .to(torch::kCPU)
                             .clamp(0, 1);
     // PSNR on channel-last frames, all channels.
@@ -107,6 +109,7 @@ PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const Mode
         const float* t = truth_hwc[b][f].data_ptr<float>();
         model_t.add(f, psnr(out_hwc[b][f].data_ptr<float>(), t, px));
         base_t.add(f, psnr(mean.data(), t, px));
+        if (f >= fin) copy_t.add(f - fin, psnr(inputs.back(), t, px));
       }
       if (static_cast<int>(res.examples.size()) < opt.examples) {
         const size_t i = b0 + static_cast<size_t>(b);
@@ -119,6 +122,7 @@ PsnrResult evaluate_psnr(CompositeModel& model, const ClipSet& clips, const Mode
   bar.finish();
   res.model = model_t.summary();
   res.baseline = base_t.summary();
+  res.copy_last = copy_t.summary();
   return res;
 }
 

@@ -51,7 +51,7 @@ TEST(ModelEval, LatentsAndPsnrMatchDirectComputation) {
   EXPECT_EQ(r.examples.size(), 2u);
   EXPECT_EQ(r.examples[0].output.frames, 10);
   // Clip 0, frame 7 (a predicted frame), by hand.
-  std::vector<double> model_db, base_db;
+  std::vector<double> model_db, base_db, copy_db;
   for (size_t i = 0; i < set.size(); ++i) {
     const Clip c = set.read(i);
     const torch::Tensor truth = frames_of(c, 0, 10);
@@ -62,12 +62,16 @@ TEST(ModelEval, LatentsAndPsnrMatchDirectComputation) {
     const torch::Tensor colour = truth.narrow(0, 0, 5).mean({0, 2, 3});  // per channel
     const double bmse = (colour.view({3, 1, 1}) - truth[7]).pow(2).mean().item<double>();
     base_db.push_back(10 * std::log10(1.0 / bmse));
+    const double cmse = (truth[4] - truth[7]).pow(2).mean().item<double>();  // the last input frame copied
+    copy_db.push_back(10 * std::log10(1.0 / cmse));
   }
-  double mm = 0, bm = 0;
+  double mm = 0, bm = 0, cm = 0;
   for (size_t i = 0; i < model_db.size(); ++i)
-    mm += model_db[i] / model_db.size(), bm += base_db[i] / base_db.size();
+    mm += model_db[i] / model_db.size(), bm += base_db[i] / base_db.size(), cm += copy_db[i] / copy_db.size();
   EXPECT_NEAR(r.model.mean[7], mm, 1e-3);
   EXPECT_NEAR(r.baseline.mean[7], bm, 1e-3);
+  ASSERT_EQ(r.copy_last.mean.size(), 5u);  // the predicted positions only
+  EXPECT_NEAR(r.copy_last.mean[2], cm, 1e-3);
   EXPECT_GT(r.model.std[7], 0.0);
 
   // Clips of another size are resized; too short clips are an error naming the clip.
@@ -76,4 +80,21 @@ TEST(ModelEval, LatentsAndPsnrMatchDirectComputation) {
   EXPECT_EQ(resized, 2);
   const auto short_set = test_clips::moving_squares(1, 1, 16, 7, /*frames=*/6);
   EXPECT_THROW(evaluate_psnr(model, short_set, opt), Error);
+}
+
+TEST(ModelEval, AModelThatReadsTheLastFrameStartsAsTheCopyLastBaseline) {
+  // An untrained decoder with decoder_context "last-frame" emits the last
+  // input frame at every position (its residual head starts at zero), so its
+  // prediction PSNR equals the copy-last-frame baseline exactly.
+  torch::manual_seed(2);
+  torch::set_num_threads(1);
+  CompositeModel model(preset("tiny").decoder_context("last-frame").context_channels(4));
+  model->eval();
+  const auto set = test_clips::moving_squares(2, 2, 16, 5);
+  ModelEvalOptions opt;
+  opt.batch_size = 3;
+  const PsnrResult r = evaluate_psnr(model, set, opt);
+  ASSERT_EQ(r.copy_last.mean.size(), 5u);
+  for (int p = 0; p < 5; ++p) EXPECT_NEAR(r.model.mean[5 + p], r.copy_last.mean[p], 1e-4) << p;
+  EXPECT_GT(r.model.mean[4], 90.0);  // the reconstructed last frame is the frame itself (capped PSNR)
 }

@@ -9,8 +9,9 @@
 // PSNR itself is util/psnr.h's (output clipped to [0, peak], 10·log10(peak² /
 // MSE) over the whole frame; docs/evaluation.md). A perfect frame (MSE = 0)
 // has infinite PSNR; the table caps it at kPsnrCap dB so means stay finite,
-// and counts how often. The baseline frame is the per-channel mean colour of
-// the input frames (mean_colour_frame).
+// and counts how often. Two baselines: the per-channel mean colour of the
+// input frames (mean_colour_frame) at every position, and, for the predicted
+// positions, the last input frame copied.
 #pragma once
 
 #include <cstddef>
@@ -59,6 +60,9 @@ struct PsnrResult {
   int frames_in = 0, frames_out = 0;
   PsnrCurve model;     ///< frames_in + frames_out positions: reconstruction, then prediction
   PsnrCurve baseline;  ///< the mean colour of the input frames vs each ground-truth frame
+  /// The last input frame copied vs each ground-truth future frame (the
+  /// standard video-prediction baseline): frames_out positions, the predicted ones.
+  PsnrCurve copy_last;
   std::vector<PsnrExample> examples;
   int64_t clips = 0, resized = 0;
 };

@@ -24,13 +24,19 @@ std::string pm(double m, double s) {
 
 viz::Table psnr_table(const PsnrResult& r) {
   viz::Table t;
-  t.header = {"frame", "part", "model PSNR (dB)", "mean-colour baseline (dB)", "clips"};
+  t.header = {
+      "frame", "part", "model PSNR (dB)", "mean-colour baseline (dB)", "copy-last-frame baseline (dB)",
+      "clips"};
   const int n = r.frames_in + r.frames_out;
-  for (int f = 0; f < n && f < static_cast<int>(r.model.mean.size()); ++f)
+  for (int f = 0; f < n && f < static_cast<int>(r.model.mean.size()); ++f) {
+    const int p = f - r.frames_in;  // prediction position
+    const bool copy = p >= 0 && p < static_cast<int>(r.copy_last.mean.size());
     t.rows.push_back({std::to_string(f + 1), f < r.frames_in ? "reconstruction" : "prediction",
                       pm(r.model.mean[f], r.model.std[f]), pm(r.baseline.mean[f], r.baseline.std[f]),
+                      copy ? pm(r.copy_last.mean[p], r.copy_last.std[p]) : "—",
                       std::to_string(r.model.count[f])});
-  t.align_right = {true, false, true, true, true};
+  }
+  t.align_right = {true, false, true, true, true, true};
   return t;
 }
 
@@ -51,6 +57,11 @@ viz::Table write_psnr_outputs(const PsnrResult& r, const std::filesystem::path& 
     m.x.push_back(f + 1), m.y.push_back(r.model.mean[f]), m.band.push_back(r.model.std[f]);
     b.x.push_back(f + 1), b.y.push_back(r.baseline.mean[f]), b.band.push_back(r.baseline.std[f]);
   }
+  viz::Series copy{"copy last input frame", {}, {}};
+  for (size_t p = 0; p < r.copy_last.mean.size(); ++p)
+    copy.x.push_back(r.frames_in + 1 + static_cast<double>(p)), copy.y.push_back(r.copy_last.mean[p]);
+  copy.style = viz::LineStyle::kDashed;
+  copy.colour = viz::palette_colour(2);
   rec.markers = pred.markers = true;
   brec.style = bpred.style = viz::LineStyle::kDashed;
   brec.colour = rec.colour = viz::palette_colour(0);
@@ -58,13 +69,15 @@ viz::Table write_psnr_outputs(const PsnrResult& r, const std::filesystem::path& 
   brec.band.clear();
   bpred.band.clear();
   viz::LineChartOptions co;
-  co.title = "PSNR per frame (" + std::to_string(r.clips) + " clips, mean ± std)";
+  co.title = "PSNR per frame (" + std::to_string(r.clips) + " clips, mean +/- std)";
   co.x_label = "frame index (1-" + std::to_string(r.frames_in) + " reconstructed, " +
                std::to_string(r.frames_in + 1) + "-" + std::to_string(n) + " predicted)";
   co.y_label = "PSNR (dB)";
   co.x_min = 0.5;
   co.x_max = n + 0.5;
-  viz::save_line_chart({rec, pred, brec, bpred}, co, dir / "psnr.png");
+  std::vector<viz::Series> curves = {rec, pred, brec, bpred};
+  if (!copy.x.empty()) curves.push_back(copy);
+  viz::save_line_chart(curves, co, dir / "psnr.png");
 
   std::vector<std::string> images = {"psnr.png"};
   if (!r.examples.empty()) {
@@ -99,19 +112,27 @@ viz::Table write_psnr_outputs(const PsnrResult& r, const std::filesystem::path& 
   j["capped_at_db"] = kPsnrCap;
   j["capped_values"] = r.model.capped;
   j["positions"] = nlohmann::json::array();
-  for (int f = 0; f < n; ++f)
-    j["positions"].push_back({{"frame", f + 1},
-                              {"part", f < r.frames_in ? "reconstruction" : "prediction"},
-                              {"model", {{"mean", r.model.mean[f]}, {"std", r.model.std[f]}}},
-                              {"baseline", {{"mean", r.baseline.mean[f]}, {"std", r.baseline.std[f]}}},
-                              {"clips", r.model.count[f]}});
+  for (int f = 0; f < n; ++f) {
+    nlohmann::json pos = {{"frame", f + 1},
+                          {"part", f < r.frames_in ? "reconstruction" : "prediction"},
+                          {"model", {{"mean", r.model.mean[f]}, {"std", r.model.std[f]}}},
+                          {"baseline", {{"mean", r.baseline.mean[f]}, {"std", r.baseline.std[f]}}},
+                          {"clips", r.model.count[f]}};
+    const int p = f - r.frames_in;
+    if (p >= 0 && p < static_cast<int>(r.copy_last.mean.size()))
+      pos["copy_last"] = {{"mean", r.copy_last.mean[p]}, {"std", r.copy_last.std[p]}};
+    j["positions"].push_back(pos);
+  }
   write_file_atomic(dir / "psnr.json", j.dump(2) + "\n");
   write_file_atomic(dir / "psnr.csv", t.to_csv());
   std::string md =
       "Data: " + data_description + ", " + std::to_string(r.clips) +
       " clips. PSNR = 10·log10(1/MSE) over the whole frame, all channels, on the output clipped to "
-      "[0,1]; baseline: a constant frame of the per-channel mean colour of the " +
-      std::to_string(r.frames_in) + " input frames. Mean ± std over clips.\n\n" + t.to_markdown();
+      "[0,1]; baselines: a constant frame of the per-channel mean colour of the " +
+      std::to_string(r.frames_in) +
+      " input frames, and (predicted frames) the last input frame copied. Mean ± "
+      "std over clips.\n\n" +
+      t.to_markdown();
   if (r.resized) md += "\n" + std::to_string(r.resized) + " clips were resized to the model's frame size.\n";
   write_file_atomic(dir / "psnr.md", md);
   ReportSection s;

@@ -8,6 +8,8 @@
 
 #include "eval/descriptor_baselines.h"
 #include "eval/psnr_run.h"
+
+#include <nlohmann/json.hpp>
 #include "eval/report.h"
 #include "eval/retrieval_run.h"
 #include "eval/test_clips.h"
@@ -24,14 +26,16 @@ PsnrResult fake_psnr_result(const InMemoryClipSet& set) {
   // Curves as a model would give them (values are inputs, not expectations).
   PsnrResult r;
   r.frames_in = r.frames_out = 5;
-  PsnrTable m(10), b(10);
+  PsnrTable m(10), b(10), c(5);
   for (int clip = 0; clip < 6; ++clip)
     for (int f = 0; f < 10; ++f) {
       m.add(f, (f < 5 ? 28.0 : 26.0 - f) + 0.3 * clip);
       b.add(f, 14.0 + 0.1 * clip);
+      if (f >= 5) c.add(f - 5, 30.0 - f + 0.2 * clip);
     }
   r.model = m.summary();
   r.baseline = b.summary();
+  r.copy_last = c.summary();
   r.clips = 6;
   for (size_t i = 0; i < 2; ++i) r.examples.push_back({set.id(i), set.read(i), set.read(i + 1)});
   return r;
@@ -70,6 +74,11 @@ TEST(EvalReport, RetrievalAndPsnrFilesAndAPageThatRenders) {
   EXPECT_EQ(t.rows.size(), 10u);
   EXPECT_EQ(t.rows[0][1], "reconstruction");
   EXPECT_EQ(t.rows[9][1], "prediction");
+  EXPECT_EQ(t.rows[0][4], "—");             // no copy-last baseline for a reconstructed frame
+  EXPECT_EQ(t.rows[9][4], "21.50 ± 0.37");  // frame 10: 30 − 9 + 0.2·(0..5), sample std
+  const auto pj = nlohmann::json::parse(episodic::read_file(dir / "psnr.json"));
+  EXPECT_FALSE(pj["positions"][0].contains("copy_last"));
+  EXPECT_NEAR(pj["positions"][9]["copy_last"]["mean"].get<double>(), 21.5, 1e-9);
   const cv::Mat chart = cv::imread((dir / "psnr.png").string());
   EXPECT_EQ(chart.cols, 800);
   const cv::Mat grid = cv::imread((dir / "psnr_examples.png").string());

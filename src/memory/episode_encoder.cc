@@ -95,16 +95,34 @@ torch::Tensor latent_tensor(const std::vector<float>& latent, int64_t dim, const
 }
 }  // namespace
 
-Clip EpisodeEncoder::reconstruct(const std::vector<float>& latent, torch::Tensor* as_float) {
+torch::Tensor EpisodeEncoder::context_of(const Clip* input) const {
+  if (!reads_context()) return {};
+  const int64_t fin = options().frames_in(), size = options().image_size();
+  if (!input)
+    throw Error(
+        "model '" + checkpoint_.string() +
+        "' decodes from the latent and the episode's last observed frame; the episode's clip is needed");
+  if (input->frames < fin || input->height != size || input->width != size)
+    throw Error("the clip to decode from has " + std::to_string(input->frames) + " frames of " +
+                std::to_string(input->width) + "x" + std::to_string(input->height) + ", model '" +
+                checkpoint_.string() + "' needs " + std::to_string(fin) + " of " + std::to_string(size) +
+                "x" + std::to_string(size));
+  return clip_to_tensor(*input, static_cast<int>(fin - 1), 1).to(device_);  // [1, C, H, W]
+}
+
+Clip EpisodeEncoder::reconstruct(const std::vector<float>& latent, torch::Tensor* as_float,
+                                 const Clip* input) {
   torch::NoGradGuard no_grad;
-  auto f = model_->decode_reconstruction(latent_tensor(latent, latent_dim(), device_))[0].to(torch::kCPU);
+  auto f = model_->decode_reconstruction(latent_tensor(latent, latent_dim(), device_), context_of(input))[0]
+               .to(torch::kCPU);
   if (as_float) *as_float = f;
   return tensor_to_clip(f);
 }
 
-Clip EpisodeEncoder::predict(const std::vector<float>& latent, torch::Tensor* as_float) {
+Clip EpisodeEncoder::predict(const std::vector<float>& latent, torch::Tensor* as_float, const Clip* input) {
   torch::NoGradGuard no_grad;
-  auto f = model_->decode_prediction(latent_tensor(latent, latent_dim(), device_))[0].to(torch::kCPU);
+  auto f = model_->decode_prediction(latent_tensor(latent, latent_dim(), device_), context_of(input))[0].to(
+      torch::kCPU);
   if (as_float) *as_float = f;
   return tensor_to_clip(f);
 }

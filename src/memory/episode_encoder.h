@@ -53,10 +53,20 @@ class EpisodeEncoder {
 
   /// latent [latent_dim] → frames [frames_in, H, W, 3] / [frames_out, H, W, 3];
   /// `as_float` receives the decoder's float output [T, C, H, W] in [0,1].
-  Clip reconstruct(const std::vector<float>& latent, torch::Tensor* as_float = nullptr);
-  Clip predict(const std::vector<float>& latent, torch::Tensor* as_float = nullptr);
+  /// `input`: the clip the latent was encoded from ([T >= frames_in, H, W, 3]
+  /// at the model's size); models whose decoders read the last observed frame
+  /// (reads_context()) need it and throw Error without it; others ignore it.
+  Clip reconstruct(const std::vector<float>& latent, torch::Tensor* as_float = nullptr,
+                   const Clip* input = nullptr);
+  Clip predict(const std::vector<float>& latent, torch::Tensor* as_float = nullptr,
+               const Clip* input = nullptr);
+  /// Whether decoding needs the clip's last observed frame besides the latent
+  /// (ModelOptions::decoder_context).
+  bool reads_context() const { return options().decoder_reads_context(); }
 
  private:
+  /// The decoders' context frame [1, C, H, W] from `input`, or undefined.
+  torch::Tensor context_of(const Clip* input) const;
   CompositeModel model_;
   std::filesystem::path checkpoint_;
   torch::Device device_;

@@ -95,6 +95,10 @@ std::string options_to_json(const ModelOptions& o) {
     j["colour_units"] = o.colour_units();
     j["colour_weight"] = o.colour_weight();
   }
+  if (o.decoder_reads_context()) {
+    j["decoder_context"] = o.decoder_context();
+    j["context_channels"] = o.context_channels();
+  }
   return j.dump();
 }
 
@@ -116,6 +120,8 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
   known.insert("coarse_grid");         // optional, default 0
   known.insert("colour_units");        // optional, default 0
   known.insert("colour_weight");       // optional, default 1
+  known.insert("decoder_context");     // optional, default "none"
+  known.insert("context_channels");    // optional, default 16
   for (auto it = j.begin(); it != j.end(); ++it) {
     if (!known.count(it.key())) throw Error(context + ": unknown model option '" + it.key() + "'");
   }
@@ -144,7 +150,9 @@ ModelOptions options_from_json(const std::string& text, const std::string& conte
         .diff_scale(j.value("diff_scale", 1.0))
         .coarse_grid(j.value("coarse_grid", int64_t{0}))
         .colour_units(j.value("colour_units", int64_t{0}))
-        .colour_weight(j.value("colour_weight", 1.0));
+        .colour_weight(j.value("colour_weight", 1.0))
+        .decoder_context(j.value("decoder_context", std::string("none")))
+        .context_channels(j.value("context_channels", int64_t{16}));
   } catch (const nlohmann::json::exception& e) {
     throw Error(context + ": model option of the wrong type: " + e.what());
   }

@@ -105,6 +105,34 @@ TEST(Checkpoint, RecipeOptionsAndRunningStatisticsRoundTrip) {
   fs::remove_all(dir);
 }
 
+TEST(Checkpoint, LastFrameDecodersRoundTrip) {
+  fs::path dir = temp_dir("roundtrip_context");
+  ModelOptions o = preset("tiny")
+                       .encoder_input("diff")
+                       .input_norm("frame")
+                       .decoder_context("last-frame")
+                       .context_channels(6);
+  CompositeModel m(o);
+  {
+    torch::NoGradGuard ng;
+    for (auto& p : m->decoder_pred->parameters()) p.normal_(0, 0.05);  // a non-zero residual head
+  }
+  m->eval();
+  save_checkpoint(dir / "m.pt", m, nullptr, 1, "");
+  Checkpoint c = load_checkpoint(dir / "m.pt");
+  EXPECT_EQ(c.options.decoder_context(), "last-frame");
+  EXPECT_EQ(c.options.context_channels(), 6);
+  EXPECT_EQ(model_fingerprint(c.model), model_fingerprint(m));
+  c.model->eval();
+  torch::NoGradGuard ng;
+  const torch::Tensor x = torch::rand({2, 5, 3, 16, 16});
+  EXPECT_TRUE(torch::equal(m->forward(x).pred, c.model->forward(x).pred));
+  // A model without the field reads as "none" (older checkpoints).
+  EXPECT_EQ(options_from_json(options_to_json(preset("tiny")), "t").decoder_context(), "none");
+  EXPECT_EQ(options_to_json(preset("tiny")).find("decoder_context"), std::string::npos);
+  fs::remove_all(dir);
+}
+
 TEST(Checkpoint, SaveLoadGivesIdenticalOutputsAndFingerprint) {
   fs::path dir = temp_dir("roundtrip");
   ModelOptions o = preset("tiny");

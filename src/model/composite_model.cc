@@ -81,12 +81,20 @@ torch::Tensor CompositeModelImpl::frames_of(const torch::Tensor& decoded) const 
   return decoded.size(2) == options_.channels() ? decoded : decoded.narrow(2, 0, options_.channels());
 }
 
-torch::Tensor CompositeModelImpl::decode_reconstruction(const torch::Tensor& latent) {
-  return frames_of(decoder_recon->forward(decoder_input(latent), options_.frames_in()));
+torch::Tensor CompositeModelImpl::decode_reconstruction(const torch::Tensor& latent,
+                                                        const torch::Tensor& context) {
+  return frames_of(decoder_recon->forward(decoder_input(latent), options_.frames_in(), context));
 }
 
-torch::Tensor CompositeModelImpl::decode_prediction(const torch::Tensor& latent) {
-  return frames_of(decoder_pred->forward(decoder_input(latent), options_.frames_out()));
+torch::Tensor CompositeModelImpl::decode_prediction(const torch::Tensor& latent,
+                                                    const torch::Tensor& context) {
+  return frames_of(decoder_pred->forward(decoder_input(latent), options_.frames_out(), context));
+}
+
+torch::Tensor CompositeModelImpl::context_frame(const torch::Tensor& frames_in) const {
+  if (!options_.decoder_reads_context()) return {};
+  check_frames(frames_in, options_, options_.frames_in(), "encoder input");
+  return frames_in.select(1, options_.frames_in() - 1);
 }
 
 ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
@@ -96,8 +104,9 @@ ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
   if (is_training() && options_.latent_noise() > 0.0) {
     v = v + torch::randn_like(v) * options_.latent_noise();
   }
-  torch::Tensor recon = decoder_recon->forward(v, options_.frames_in());
-  torch::Tensor pred = decoder_pred->forward(v, options_.frames_out());
+  const torch::Tensor context = context_frame(frames_in);
+  torch::Tensor recon = decoder_recon->forward(v, options_.frames_in(), context);
+  torch::Tensor pred = decoder_pred->forward(v, options_.frames_out(), context);
   out.recon = frames_of(recon);
   out.pred = frames_of(pred);
   if (options_.decoder_output() == "frames+diff") {

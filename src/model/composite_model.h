@@ -54,11 +54,20 @@ class CompositeModelImpl : public torch::nn::Module {
   /// frames: [B, frames_in, C, H, W] float32 in [0,1] → latent [B, latent_dim].
   torch::Tensor encode(const torch::Tensor& frames);
   /// latent: [B, latent_dim] → [B, frames_in, C, H, W] reconstruction
-  /// (decoder_input_norm applied first, as in forward()).
-  torch::Tensor decode_reconstruction(const torch::Tensor& latent);
-  /// latent: [B, latent_dim] → [B, frames_out, C, H, W] prediction.
-  torch::Tensor decode_prediction(const torch::Tensor& latent);
-  /// Encoder, noise on V (training only), both decoders.
+  /// (decoder_input_norm applied first, as in forward()). `context`: the last
+  /// frame the encoder read, [B, C, H, W] float32 (context_frame()); required
+  /// when the model's decoders read it (ModelOptions::decoder_context), and
+  /// must be undefined otherwise (Error either way).
+  torch::Tensor decode_reconstruction(const torch::Tensor& latent, const torch::Tensor& context = {});
+  /// latent: [B, latent_dim] → [B, frames_out, C, H, W] prediction; `context`
+  /// as for decode_reconstruction().
+  torch::Tensor decode_prediction(const torch::Tensor& latent, const torch::Tensor& context = {});
+  /// What the decoders read beside V for encoder input `frames_in`
+  /// [B, frames_in, C, H, W]: its last frame [B, C, H, W] when the model
+  /// reads context, an undefined tensor otherwise.
+  torch::Tensor context_frame(const torch::Tensor& frames_in) const;
+  /// Encoder, noise on V (training only), both decoders (given
+  /// context_frame(frames_in) when they read it).
   ModelOutput forward(const torch::Tensor& frames_in);
   /// The frame channels of a decoder's output (all of it for "frames").
   torch::Tensor frames_of(const torch::Tensor& decoded) const;

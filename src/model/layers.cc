@@ -339,6 +339,18 @@ DecoderImpl::DecoderImpl(const ModelOptions& o)
     coarse_->bias.zero_();
   }
   if (colour_units_ > 0) colour_lstm_ = register_module("colour_lstm", ConvLSTMCell(0, colour_units_, 1));
+  if (o.decoder_reads_context()) {
+    namespace nn = torch::nn;
+    const int64_t c = o.channels(), kc = o.context_channels();
+    content_in_ = register_module("content_in", nn::Conv2d(nn::Conv2dOptions(c, kc, 3).padding(1)));
+    content_mid_ = register_module("content_mid", nn::Conv2d(nn::Conv2dOptions(kc, kc, 3).padding(1)));
+    head_hidden_ = register_module("head_hidden", nn::Conv2d(nn::Conv2dOptions(cout + kc, kc, 3).padding(1)));
+    head_out_ = register_module("head_out", nn::Conv2d(nn::Conv2dOptions(kc, c, 1)));
+    // Zero residual at the start: the untrained decoder copies the last frame.
+    torch::NoGradGuard ng;
+    head_out_->weight.zero_();
+    head_out_->bias.zero_();
+  }
 }
 
 void DecoderImpl::set_kernels(const KernelOptions& k) {
@@ -351,11 +363,20 @@ void DecoderImpl::set_kernels(const KernelOptions& k) {
     if (n) n->fused = k.fused_layer_norm();
 }
 
-torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
+torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps, const torch::Tensor& context) {
   const int64_t n = colour_units_;
   EPISODIC_CHECK(latent.dim() == 2 && latent.size(1) == 2 * fc_units_ + 2 * n,
                  "decoder input must be [B, " << 2 * fc_units_ + 2 * n << "], got " << latent.sizes());
   const int64_t b = latent.size(0);
+  if (head_out_) {
+    EPISODIC_CHECK(
+        context.defined() && context.dim() == 4 && context.size(0) == b && context.size(1) == frame_channels_,
+        "this decoder reads the last observed frame ["
+            << b << ", " << frame_channels_ << ", H, W] beside V, got "
+            << (context.defined() ? context.sizes() : torch::IntArrayRef{}));
+  } else {
+    EPISODIC_CHECK(!context.defined(), "this decoder reads V alone; it was given a context frame");
+  }
   LstmState v{latent.narrow(1, 0, fc_units_), latent.narrow(1, fc_units_, fc_units_)};
   torch::Tensor x = fc_lstm_->run({}, steps, b, v).h_seq;  // [T·B, F]
   x = maybe_dropout(x, dropout_, is_training());
@@ -396,6 +417,18 @@ torch::Tensor DecoderImpl::forward(const torch::Tensor& latent, int64_t steps) {
                                                            .size(std::vector<int64_t>{x.size(2), x.size(3)})
                                                            .mode(torch::kBilinear)
                                                            .align_corners(false));
+  if (head_out_) {
+    // Content features of the last frame, the same for every step: [B, K, H, W]
+    // joined with each step's map [T·B, C_out, H, W] (time-major, as x).
+    const torch::Tensor ctx = context.to(x.dtype()).contiguous();
+    torch::Tensor f = torch::relu(content_mid_->forward(torch::relu(content_in_->forward(ctx))));
+    f = f.unsqueeze(0)
+            .expand({steps, b, f.size(1), f.size(2), f.size(3)})
+            .reshape({steps * b, f.size(1), f.size(2), f.size(3)});
+    torch::Tensor r = head_out_->forward(torch::relu(head_hidden_->forward(torch::cat({x, f}, 1))));
+    x = r + ctx.unsqueeze(0).expand({steps, b, ctx.size(1), ctx.size(2), ctx.size(3)}).reshape(r.sizes());
+    return x.view({steps, b, x.size(1), x.size(2), x.size(3)}).transpose(0, 1).contiguous();
+  }
   auto activate = [&](const torch::Tensor& y) { return sigmoid_out_ ? torch::sigmoid(y) : torch::relu(y); };
   // Channels beyond the frame's (decoder_output "frames+diff") are linear.
   x = x.size(1) == frame_channels_ ? activate(x)

@@ -204,8 +204,11 @@ class DecoderImpl : public torch::nn::Module {
   explicit DecoderImpl(const ModelOptions& options);
   /// latent: [B, latent_dim] → frames [B, steps, C, H, W]; with
   /// decoder_output "frames+diff", [B, steps, 2C, H, W]: the frame
-  /// (output_activation) then its difference (linear).
-  torch::Tensor forward(const torch::Tensor& latent, int64_t steps);
+  /// (output_activation) then its difference (linear). With decoder_context
+  /// "last-frame", `context` is the last observed frame [B, C, H, W] (in the
+  /// space of the targets) and the frames are context + residual (linear);
+  /// otherwise `context` must be undefined.
+  torch::Tensor forward(const torch::Tensor& latent, int64_t steps, const torch::Tensor& context = {});
   void set_kernels(const KernelOptions& k);
 
  private:
@@ -225,6 +228,9 @@ class DecoderImpl : public torch::nn::Module {
   /// (colour_units n > 0) → C_out·g·g.
   torch::nn::Linear coarse_{nullptr};
   ConvLSTMCell colour_lstm_{nullptr};  ///< colour_units > 0: no input, starts from V's colour part
+  /// decoder_context "last-frame": content path (C → K → K, 3×3, ReLU) and the
+  /// residual head ([C_out ; K] → K, 3×3, ReLU → C, 1×1, zero-initialised).
+  torch::nn::Conv2d content_in_{nullptr}, content_mid_{nullptr}, head_hidden_{nullptr}, head_out_{nullptr};
   KernelOptions kernels_;
   std::vector<int64_t> kernel_sizes_;
 };

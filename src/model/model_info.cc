@@ -82,13 +82,25 @@ ModelInfo describe_model(const ModelOptions& o) {
     }
     const int64_t k0 = ks[0];
     const int64_t cout = o.decoder_channels();
-    const std::string act = cout == o.channels() ? o.output_activation()
-                                                 : o.output_activation() + ", diff linear";
+    const std::string act = o.decoder_reads_context() ? std::string("linear")
+                            : cout == o.channels()    ? o.output_activation()
+                                                      : o.output_activation() + ", diff linear";
     add(net, "out", "transposed conv " + kxk(k0) + "/2 + " + act, {cout, 2 * sz, 2 * sz},
         ch[0] * cout * k0 * k0 + cout, T, 2.0 * sz * sz * ch[0] * cout * k0 * k0);
     if (N > 0)
       add(net, "colour_lstm", "LSTM, no input, starts from V's colour part", {N, 1, 1}, 4 * N * N + 4 * N, T,
           2.0 * 4 * N * N);
+    if (o.decoder_reads_context()) {
+      const int64_t c = o.channels(), K = o.context_channels(), hw = 2 * sz;
+      // The content path runs once per clip (steps 1), the head at every step.
+      add(net, "content_in", "content: conv 3x3 of the last frame + ReLU", {K, hw, hw}, c * K * 9 + K, 1,
+          2.0 * hw * hw * K * c * 9);
+      add(net, "content_mid", "content: conv 3x3 + ReLU", {K, hw, hw}, K * K * 9 + K, 1,
+          2.0 * hw * hw * K * K * 9);
+      add(net, "head_hidden", "conv 3x3 of [out ; content] + ReLU", {K, hw, hw}, (cout + K) * K * 9 + K, T,
+          2.0 * hw * hw * K * (cout + K) * 9);
+      add(net, "head_out", "conv 1x1, + the last frame", {c, hw, hw}, K * c + c, T, 2.0 * hw * hw * c * K);
+    }
     if (g > 0) {
       const int64_t from = N > 0 ? N : F;
       add(net, "coarse",

@@ -99,6 +99,17 @@ void validate_options(const ModelOptions& o) {
          " needs the coarse colour path (coarse_grid > 0)");
   if (!(o.colour_weight() > 0.0) || !std::isfinite(o.colour_weight()))
     fail("colour_weight must be a positive number, got " + std::to_string(o.colour_weight()));
+  if (o.decoder_context() != "none" && o.decoder_context() != "last-frame")
+    fail("decoder_context must be 'none' or 'last-frame', got '" + o.decoder_context() + "'");
+  if (o.decoder_reads_context()) {
+    if (o.context_channels() < 1)
+      fail("context_channels must be >= 1, got " + std::to_string(o.context_channels()));
+    if (o.decoder_output() != "frames")
+      fail("decoder_context 'last-frame' needs decoder_output 'frames', got '" + o.decoder_output() + "'");
+    if (o.coarse_grid() != 0)
+      fail("decoder_context 'last-frame' needs coarse_grid 0 (the colours come from the last frame), got " +
+           std::to_string(o.coarse_grid()));
+  }
 }
 
 }  // namespace episodic

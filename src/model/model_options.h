@@ -105,6 +105,24 @@ struct ModelOptions {
   /// before them (decoder_input_norm "none"), or standardised (with "batch",
   /// which w does not change). So w changes matching only.
   TORCH_ARG(double, colour_weight) = 1.0;
+  /// What the decoders see besides V: "none" (the paper: V alone) or
+  /// "last-frame", the content/motion split of MCnet (Villegas et al., ICLR
+  /// 2017): each decoder also reads the last frame the encoder saw, x_last
+  /// [B, C, H, W], through a content path of its own (two 3×3 convolutions of
+  /// context_channels, `decoder_*.content_in` / `content_mid`), and emits every
+  /// frame as x_last + r_t. The residual r_t comes from a head over the
+  /// decoder's own output map joined with the content features (`head_hidden`,
+  /// 3×3, then `head_out`, 1×1, linear, zero at initialisation): an untrained
+  /// decoder copies the last frame, the standard prediction baseline, so
+  /// training only has to learn the change and V is free to describe motion
+  /// rather than redraw the scene. Frames are linear (no output_activation;
+  /// PSNR clips them). Needs decoder_output "frames" and coarse_grid 0 (the
+  /// scene's colours come from x_last). Every decode then takes x_last:
+  /// forward() uses its input's last frame; decode_reconstruction /
+  /// decode_prediction take it as an argument.
+  TORCH_ARG(std::string, decoder_context) = "none";
+  /// decoder_context "last-frame": channels of the content path and the head.
+  TORCH_ARG(int64_t, context_channels) = 16;
 
   // (TORCH_ARG leaves the access at private.)
  public:
@@ -116,6 +134,8 @@ struct ModelOptions {
   int64_t coarse_channels() const { return encoder_input() == "diff" ? channels() : encoder_channels(); }
   /// Channels of each decoder's output convolution (channels or 2·channels).
   int64_t decoder_channels() const { return decoder_output() == "frames+diff" ? 2 * channels() : channels(); }
+  /// Whether the decoders read the last observed frame (decoder_context).
+  bool decoder_reads_context() const { return decoder_context() != "none"; }
 };
 
 /// Named presets: "paper-128", "cpu-64", "tiny" (and any added later).

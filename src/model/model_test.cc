@@ -72,6 +72,9 @@ TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
                                                   .coarse_grid(4)
                                                   .colour_units(64)
                                                   .colour_weight(0.3));
+  nets.emplace_back(
+      "small-32 motion-content",
+      preset("small-32").encoder_input("diff").input_norm("frame").decoder_context("last-frame"));
   for (const auto& [name, o] : nets) {
     CompositeModel m(o);
     ModelInfo info = describe_model(o);
@@ -367,6 +370,53 @@ TEST(CompositeModel, CoarseImageIsAddedToTheDecoderOutputBeforeTheActivation) {
         torch::logit(y1.select(1, t).narrow(1, 0, c)) - torch::logit(y0.select(1, t).narrow(1, 0, c)),
         up.narrow(1, 0, c).expand({2, c, 16, 16}), 1e-3, 1e-3));
   }
+}
+
+TEST(CompositeModel, LastFrameDecodersStartAsCopiesAndLearnAResidualFromVAndTheContent) {
+  ModelOptions o = preset("tiny").decoder_context("last-frame").context_channels(4);
+  CompositeModel m(o);
+  const torch::Tensor x = random_frames(o, 2, 10, 43);
+  const torch::Tensor in = x.narrow(1, 0, 5), last = in.select(1, 4);
+  EXPECT_TRUE(torch::equal(m->context_frame(in), last));
+  {
+    m->eval();
+    torch::NoGradGuard ng;
+    const ModelOutput out = m->forward(in);
+    // Zero residual at initialisation: every frame is the last observed one.
+    EXPECT_TRUE(torch::allclose(out.recon, last.unsqueeze(1).expand_as(out.recon), 0, 1e-6));
+    EXPECT_TRUE(torch::allclose(out.pred, last.unsqueeze(1).expand_as(out.pred), 0, 1e-6));
+    EXPECT_TRUE(torch::equal(m->decode_prediction(out.latent, last), out.pred));
+    // Without the frame, or with one for a decoder that reads V alone: errors.
+    EXPECT_THROW(m->decode_prediction(out.latent), Error);
+    EXPECT_THROW(m->decode_reconstruction(out.latent, last.narrow(1, 0, 1)), Error);
+    CompositeModel plain(preset("tiny"));
+    plain->eval();
+    EXPECT_FALSE(plain->context_frame(in).defined());
+    EXPECT_THROW(plain->decode_prediction(plain->encode(in), last), Error);
+  }
+  // The residual head's zero output layer still gets a gradient, and once it
+  // is non-zero the frames depend on V and on the content path.
+  m->train();
+  const ModelOutput out = m->forward(in);
+  (out.pred - x.narrow(1, 5, 5)).pow(2).mean().backward();
+  auto params = m->decoder_pred->named_parameters();
+  EXPECT_GT(params.find("head_out.weight")->grad().abs().sum().item<double>(), 0.0);
+  {
+    torch::NoGradGuard ng;
+    params.find("head_out.weight")->normal_(0, 0.1);
+    m->eval();
+    const torch::Tensor z = m->encode(in);
+    const torch::Tensor p0 = m->decode_prediction(z, last);
+    EXPECT_GT((p0 - last.unsqueeze(1)).abs().max().item<double>(), 1e-4);
+    EXPECT_GT((m->decode_prediction(z * 0.5, last) - p0).abs().max().item<double>(), 1e-6);  // reads V
+    EXPECT_GT((m->decode_prediction(z, last.flip(3)) - p0).abs().max().item<double>(),
+              1e-4);  // and the frame
+  }
+  // Options the content path cannot combine with are refused.
+  EXPECT_THROW(validate_options(preset("tiny").decoder_context("last-frame").decoder_output("frames+diff")),
+               Error);
+  EXPECT_THROW(validate_options(preset("tiny").decoder_context("last-frame").coarse_grid(4)), Error);
+  EXPECT_THROW(validate_options(preset("tiny").decoder_context("first-frame")), Error);
 }
 
 TEST(CompositeModel, LatentStatisticsReplaceTheRunningAverages) {

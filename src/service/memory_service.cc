@@ -507,6 +507,29 @@ struct MemoryService::Impl {
     return std::vector<float>(p, p + s->table.dim);
   }
 
+  // The episode's own clip, for a model whose decoders read its last observed
+  // frame besides the latent (nothing for other models).
+  std::optional<Clip> context_clip_of(int64_t id, EpisodeEncoder& enc) {
+    if (!enc.reads_context()) return std::nullopt;
+    auto s = current();
+    auto it = s->row.find(id);
+    if (it == s->row.end())
+      throw ServiceError(404, "unknown_episode", "no episode " + std::to_string(id) + " in this memory");
+    const Episode& e = s->episodes[it->second];
+    SampleOptions so = enc.sample_options();
+    so.start_s = e.start_s;
+    so.end_s = e.end_s;
+    try {
+      return read_clip(e.source, so);
+    } catch (const Error& err) {
+      throw ServiceError(409, "source_gone",
+                         "episode " + std::to_string(id) +
+                             ": the model decodes from the latent and the episode's last observed frame, and "
+                             "its source cannot be read: " +
+                             err.what());
+    }
+  }
+
   EncodedFrames encode_frames(const Clip& c, const std::string& format) {
     EncodedFrames out;
     if (format == "png") {
@@ -858,7 +881,8 @@ EncodedFrames MemoryService::reconstruct(int64_t id, const std::string& format, 
   const auto latent = impl_->latent_of(id);
   auto enc = impl_->encoders->acquire(cancelled);
   check(cancelled);
-  const Clip c = enc->reconstruct(latent);
+  const std::optional<Clip> input = impl_->context_clip_of(id, *enc);
+  const Clip c = enc->reconstruct(latent, nullptr, input ? &*input : nullptr);
   check(cancelled);
   return impl_->encode_frames(c, format);
 }
@@ -870,12 +894,16 @@ EncodedFrames MemoryService::predict(std::optional<int64_t> id, const Upload* up
   std::vector<float> latent;
   if (id) latent = impl_->latent_of(*id);
   auto enc = impl_->encoders->acquire(cancelled);
+  std::optional<Clip> input;
   if (!id) {
     if (!upload) throw ServiceError(400, "bad_parameter", "give an episode id or upload a clip");
-    latent = enc->encode(impl_->read_upload(*upload, *enc));
+    input = impl_->read_upload(*upload, *enc);
+    latent = enc->encode(*input);
+  } else {
+    input = impl_->context_clip_of(*id, *enc);
   }
   check(cancelled);
-  const Clip c = enc->predict(latent);
+  const Clip c = enc->predict(latent, nullptr, input ? &*input : nullptr);
   check(cancelled);
   return impl_->encode_frames(c, format);
 }

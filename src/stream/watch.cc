@@ -29,7 +29,8 @@ std::vector<double> prediction_errors(EpisodeEncoder& encoder, const std::vector
   }
   torch::NoGradGuard no_grad;
   CompositeModel& m = encoder.model();
-  torch::Tensor pred = m->decode_prediction(m->encode(torch::stack(in)));
+  const torch::Tensor x = torch::stack(in);
+  torch::Tensor pred = m->decode_prediction(m->encode(x), m->context_frame(x));
   torch::Tensor mse =
       (pred.to(torch::kCPU, torch::kFloat32) - torch::stack(future)).pow(2).flatten(1).mean(1);
   std::vector<double> out;
