@@ -7,7 +7,7 @@
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_STEPS=3000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-label LR=1e-3 scripts/main_job.sh
+#   TRAIN_STEPS=3000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-neighbours LR=1e-3 scripts/main_job.sh
 # BASELINES (default all) picks the descriptor baselines of the retrieval table
 # (e.g. BASELINES=frame-diff,frame-diff-norm for a quick run); LONG_CLIPS the
 # clips in each of the two long videos that step 9 watches.
@@ -29,7 +29,7 @@ RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-30}
 TRAIN_STEPS=${TRAIN_STEPS:-3000}
 PRESET=${PRESET:-small-32}
-RECIPE=${RECIPE:-motion-label}
+RECIPE=${RECIPE:-motion-neighbours}
 LR=${LR:-1e-3}
 LONG_CLIPS=${LONG_CLIPS:-12}
 BASELINES=${BASELINES:-all}
@@ -96,6 +96,29 @@ cp "$RUN_DIR/train/training.png" "$RUN_DIR/report/training.png"
 training_md="${CUT_SHORT:+**$CUT_SHORT**\n\n}| preset | recipe | lr | steps asked | steps trained | safety cap (min) | data |\n|---|---|--:|--:|--:|--:|---|\n| $PRESET | $RECIPE | $LR | $TRAIN_STEPS | $steps_done | $TRAIN_MINUTES | dataset synth $SYNTH_FLAGS |"
 printf '{"title": "Training", "order": 5, "markdown": "%s", "images": [{"path": "training.png", "caption": "training and validation curves"}]}\n' \
   "$training_md" > "$RUN_DIR/report/sections/training.json"
+
+step "7b. prediction sheets: a held-out clip and real footage -> $RUN_DIR/predict-*"
+# The predictor against the two baselines on single clips: one validation
+# clip, and 2 seconds of OpenCV's box.mp4 (hands moving a box on a table;
+# scripts/setup.sh extracts it from Debian's opencv-doc) when it is there.
+predict_md="Ground truth (top row) and the model's frames (bottom row); PSNR per frame in dB against the two baselines (docs/evaluation.md).\n\n"
+predict_images=""
+val_id=$(sed -n 's/.*"id": "\([0-9]*\)".*/\1/p' "$DATA/something-something-v2-validation.json" | head -1)
+val_clip="$DATA/20bn-something-something-v2/$val_id.webm"
+predict_sheet() {  # name, clip, caption
+  "$EPISODIC" predict --model "$MODEL" "$2" --out "$RUN_DIR/predict-$1" | tee "$RUN_DIR/predict-$1.txt"
+  cp "$RUN_DIR/predict-$1/prediction.png" "$RUN_DIR/report/predict-$1.png"
+  predict_md="$predict_md**$3**\n\n\`\`\`\n$(grep PSNR "$RUN_DIR/predict-$1.txt" | sed 's/$/\\n/' | tr -d '\n')\`\`\`\n\n"
+  predict_images="$predict_images${predict_images:+, }{\"path\": \"predict-$1.png\", \"caption\": \"$3\"}"
+}
+predict_sheet validation "$val_clip" "held-out validation clip $(basename "$val_clip")"
+BOX=${BOX_VIDEO:-build/testdata/opencv-doc/box.mp4}
+if [ -s "$BOX" ]; then
+  ffmpeg -loglevel error -y -ss 3 -t 2 -i "$BOX" -an "$RUN_DIR/box-2s.mp4"
+  predict_sheet box "$RUN_DIR/box-2s.mp4" "real footage: 2 s of OpenCV's box.mp4 (from 3 s)"
+fi
+printf '{"title": "Prediction sheets", "order": 32, "markdown": "%s", "images": [%s]}\n' "$predict_md" "$predict_images" \
+  > "$RUN_DIR/report/sections/predict.json"
 
 step "8. early recall: queries cut to their first rho, and one still frame -> $RUN_DIR/report"
 "$EPISODIC" eval early --model "$MODEL" --data "$DATA" --split validation --out "$RUN_DIR/report"

@@ -15,6 +15,7 @@ add_library(episodic_train STATIC
   training_data_cache.cc
   training_chart.cc
   recipe.cc
+  pseudo_labels.cc
   trainer.cc)
 target_include_directories(episodic_train PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_train PUBLIC episodic_util episodic_viz episodic_data episodic_model
@@ -40,7 +41,7 @@ episodic_add_test(train_run_files_test SOURCES run_files_test.cc LIBS episodic_t
 # End-to-end tests of the training loop (tiny preset, synthetic clips).
 add_library(episodic_train_testing STATIC test_clips.cc)
 target_link_libraries(episodic_train_testing PUBLIC episodic_train)
-episodic_add_test(trainer_test SOURCES trainer_test.cc LIBS episodic_train_testing)
+episodic_add_test(trainer_test SOURCES trainer_test.cc pseudo_labels_test.cc LIBS episodic_train_testing)
 if(EPISODIC_BUILD_TESTS)
   add_executable(dist_train_worker dist_train_worker.cc)
   target_link_libraries(dist_train_worker PRIVATE episodic_train_testing)

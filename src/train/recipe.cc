@@ -51,6 +51,15 @@ struct FastSpec {
   bool diff_only = false;                ///< the motion stack reads only the differences (motion-diff)
   double colour_weight = kColourWeight;  ///< ModelOptions::colour_weight with the colour path
   double label_contrast = 0;             ///< weight of the supervised contrastive term (motion-label)
+  /// The supervised term's classes are kPseudoClasses clusters of the training
+  /// clips' motion (train/pseudo_labels.h), not the dataset's labels (motion-content).
+  int64_t pseudo_classes = 0;
+  /// Decoders read the last observed frame and emit raw frames as it plus a
+  /// residual (ModelOptions::decoder_context; motion-content).
+  bool context = false;
+  /// The supervised term's positives are mutual descriptor neighbours, paired
+  /// by the trainer (Recipe::neighbour_positives; motion-neighbours).
+  int64_t neighbours = 0;
 };
 
 class FastRecipe : public PaperRecipe {
@@ -59,7 +68,7 @@ class FastRecipe : public PaperRecipe {
   RecipeOutput run(CompositeModel& model, const torch::Tensor& clips,
                    const torch::Tensor& labels = torch::Tensor()) const override {
     if (!spec_.norm && spec_.contrast == 0) return PaperRecipe::run(model, clips);
-    if (needs_labels())
+    if (spec_.label_contrast > 0)
       EPISODIC_CHECK(labels.defined() && labels.dim() == 1 && labels.size(0) == clips.size(0),
                      "recipe '" << name() << "' needs a class label per clip, got "
                                 << (labels.defined() ? labels.sizes() : torch::IntArrayRef{}) << " for "
@@ -68,7 +77,9 @@ class FastRecipe : public PaperRecipe {
     check_clips(mo, clips);
     const int64_t n = mo.frames_in() + mo.frames_out();
     torch::Tensor x = clips.narrow(1, 0, n);
-    if (spec_.norm) {
+    if (spec_.norm && !spec_.context) {
+      // Standardised targets; a decoder that starts from the last frame draws
+      // the raw frames instead (the encoder still reads standardised ones).
       torch::NoGradGuard ng;
       x = standardise_frames(x);
     }
@@ -100,9 +111,10 @@ class FastRecipe : public PaperRecipe {
       if (spec_.label_contrast > 0) {
         // The clips and their positive views, each with the clip's class.
         const torch::Tensor y = labels.to(r.out.latent.device(), torch::kLong);
-        r.loss.total = r.loss.total + spec_.label_contrast *
-                                          supervised_contrast(torch::cat({r.out.latent, z.narrow(0, 0, b)}, 0),
-                                                              torch::cat({y, y}, 0), kContrastTemperature);
+        r.loss.total = r.loss.total +
+                       spec_.label_contrast *
+                           supervised_contrast(torch::cat({r.out.latent, z.narrow(0, 0, b)}, 0),
+                                               torch::cat({y, y}, 0), kContrastTemperature);
       }
     }
     return r;
@@ -114,9 +126,14 @@ class FastRecipe : public PaperRecipe {
     if (spec_.diff_output) o.decoder_output("frames+diff").diff_scale(kMotionDiffScale);
     if (spec_.coarse)
       o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(spec_.colour_weight);
+    if (spec_.context) o.decoder_context("last-frame").context_channels(kContextChannels);
   }
   EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
-  bool needs_labels() const override { return spec_.label_contrast > 0; }
+  bool needs_labels() const override {
+    return spec_.label_contrast > 0 && spec_.pseudo_classes == 0 && spec_.neighbours == 0;
+  }
+  int64_t pseudo_classes() const override { return spec_.label_contrast > 0 ? spec_.pseudo_classes : 0; }
+  int64_t neighbour_positives() const override { return spec_.label_contrast > 0 ? spec_.neighbours : 0; }
 
  protected:
   LossOptions loss_options(const torch::Tensor& clips, const ModelOptions& mo) const override {
@@ -195,7 +212,8 @@ torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positiv
   return F::cross_entropy(l, torch::arange(anchor.size(0), anchor.options().dtype(torch::kLong)));
 }
 
-torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Tensor& labels, double temperature) {
+torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Tensor& labels,
+                                  double temperature) {
   EPISODIC_CHECK(latents.dim() == 2 && labels.dim() == 1 && labels.size(0) == latents.size(0),
                  "supervised contrast needs latents [N, D] and labels [N], got " << latents.sizes() << " and "
                                                                                  << labels.sizes());
@@ -207,12 +225,13 @@ torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Ten
   const torch::Tensor logits = (z.matmul(z.t()) / temperature).masked_fill(self, -1e9);
   const torch::Tensor log_p = logits - logits.logsumexp(1, /*keepdim=*/true);
   const torch::Tensor y = labels.to(torch::kLong);
-  const torch::Tensor pos = y.unsqueeze(1).eq(y.unsqueeze(0)).logical_and(self.logical_not())
-                                .logical_and(y.ge(0).unsqueeze(1));
+  const torch::Tensor pos =
+      y.unsqueeze(1).eq(y.unsqueeze(0)).logical_and(self.logical_not()).logical_and(y.ge(0).unsqueeze(1));
   const torch::Tensor count = pos.sum(1);  // positives per row
   const torch::Tensor anchors = count.gt(0);
   if (!anchors.any().item<bool>()) return latents.sum() * 0;
-  const torch::Tensor per_row = -(log_p * pos.to(log_p.dtype())).sum(1) / count.clamp_min(1).to(log_p.dtype());
+  const torch::Tensor per_row = -(log_p * pos.to(log_p.dtype())).sum(1) /
+                                count.clamp_min(1).to(log_p.dtype());
   return per_row.masked_select(anchors).mean();
 }
 
@@ -231,21 +250,54 @@ torch::Tensor motion_weights(const torch::Tensor& clips, double lambda) {
 }
 
 // Every recipe but "paper", by name, in the order recipe_names() lists them.
+// Each is written as the recipe it extends plus what it changes (recipe.h
+// says why), so a reader never counts fields.
+static std::vector<std::pair<std::string, FastSpec>> make_fast_recipes() {
+  auto with = [](FastSpec s, auto&& change) {
+    change(s);
+    return s;
+  };
+  const FastSpec fast{};
+  const FastSpec motion_targets = with(fast, [](FastSpec& s) { s.diff_input = s.diff_output = true; });
+  const FastSpec motion_colour = with(motion_targets, [](FastSpec& s) { s.coarse = true; });
+  const FastSpec motion_colour_norm = with(motion_colour, [](FastSpec& s) { s.norm = true; });
+  const FastSpec motion_contrast = with(motion_colour_norm,
+                                        [](FastSpec& s) { s.contrast = kContrastWeight; });
+  const FastSpec motion_diff = with(motion_contrast, [](FastSpec& s) {
+    s.diff_only = true;
+    s.colour_weight = kDiffColourWeight;
+  });
+  const FastSpec motion_label = with(motion_diff,
+                                     [](FastSpec& s) { s.label_contrast = kLabelContrastWeight; });
+  const FastSpec motion_content = with(motion_label, [](FastSpec& s) {
+    s.pseudo_classes = kPseudoClasses;  // clusters of the descriptor, not the dataset's labels
+    s.diff_output = s.coarse = false;   // the scene comes from the last frame, not from V
+    s.context = true;
+  });
+  return {{"fast", fast},
+          {"fast-2speed", with(fast,
+                               [](FastSpec& s) {
+                                 s.schedule = {kFastEncoderWarmupSteps, kFastEncoderLrScale};
+                               })},
+          {"motion-loss", with(fast, [](FastSpec& s) { s.weighted = true; })},
+          {"diff-input", with(fast, [](FastSpec& s) { s.diff_input = true; })},
+          {"motion", with(fast, [](FastSpec& s) { s.weighted = s.diff_input = true; })},
+          {"motion-targets", motion_targets},
+          {"motion-colour", motion_colour},
+          {"motion-colour-norm", motion_colour_norm},
+          {"motion-contrast", motion_contrast},
+          {"motion-swap", with(motion_contrast, [](FastSpec& s) { s.swap = true; })},
+          {"motion-diff", motion_diff},
+          {"motion-label", motion_label},
+          {"motion-content", motion_content},
+          {"motion-neighbours", with(motion_content, [](FastSpec& s) {
+             s.pseudo_classes = 0;
+             s.neighbours = kNeighbourPositives;
+           })}};
+}
+
 static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
-  static const std::vector<std::pair<std::string, FastSpec>> r = {
-      {"fast", {}},
-      {"fast-2speed", {false, false, {kFastEncoderWarmupSteps, kFastEncoderLrScale}}},
-      {"motion-loss", {true, false, {}}},
-      {"diff-input", {false, true, {}}},
-      {"motion", {true, true, {}}},
-      {"motion-targets", {false, true, {}, true}},
-      {"motion-colour", {false, true, {}, true, true}},
-      {"motion-colour-norm", {false, true, {}, true, true, true}},
-      {"motion-contrast", {false, true, {}, true, true, true, kContrastWeight}},
-      {"motion-swap", {false, true, {}, true, true, true, kContrastWeight, true}},
-      {"motion-diff", {false, true, {}, true, true, true, kContrastWeight, false, true, kDiffColourWeight}},
-      {"motion-label",
-       {false, true, {}, true, true, true, kContrastWeight, false, true, kDiffColourWeight, kLabelContrastWeight}}};
+  static const std::vector<std::pair<std::string, FastSpec>> r = make_fast_recipes();
   return r;
 }
 

@@ -74,6 +74,23 @@
 //   together whatever their scene or object. It trains on the training
 //   split's class labels (needs_labels()); memorize, recall and eval use the
 //   model as any other, without labels.
+// "motion-content": "motion-label" without labels, and decoders that start
+//   from the last frame. The supervised term's classes are kPseudoClasses
+//   clusters of the training clips' per-frame standardised frame differences
+//   (train/pseudo_labels.h, DeepCluster's idea with the hand-made motion
+//   descriptor as the clustering), found by the trainer before the first
+//   step; it reads no label. No colour path: the decoders read the last
+//   observed frame besides V (ModelOptions::decoder_context "last-frame",
+//   MCnet's content/motion split) and draw the raw frames as that frame plus
+//   a residual, so copying the last frame is where they start and V only has
+//   to carry the change.
+// "motion-neighbours": the label-free recipe of the main job: "motion-content"
+//   whose supervised term's positives are not clusters but each clip's mutual
+//   nearest neighbours by the same descriptor (CoCLR's positives mined from a
+//   second view; Recipe::neighbour_positives()): every batch is half clips,
+//   half one neighbour of each, and a pair is the only positive the term
+//   knows. Mutual neighbours are of one class about 2.7 times as often as
+//   the clusters' members (docs/recipes.md). It reads no label.
 #pragma once
 
 #include <torch/torch.h>
@@ -113,6 +130,18 @@ constexpr double kContrastTemperature = 0.1;
 /// kContrastTemperature).
 constexpr double kLabelContrastWeight = 0.3;
 
+/// "motion-content": the number of pseudo-classes. More
+/// than the classes a user is likely to have in one memory's training set
+/// (over-clustering, as DeepCluster does): a class split in two costs the
+/// contrastive term little, two classes merged into one cost it their
+/// difference.
+constexpr int64_t kPseudoClasses = 24;
+/// "motion-neighbours": each clip's positives are its mutual top-k neighbours
+/// by the motion descriptor (k = kNeighbourPositives).
+constexpr int64_t kNeighbourPositives = 3;
+/// "motion-content": channels of the decoders' content path.
+constexpr int64_t kContextChannels = 16;
+
 /// The positive view of "motion-contrast" for input frames [B, T, C, H, W] in
 /// [0, 1] (same shape out, in [0, 1]): per clip, a random frame of the clip
 /// blended into every frame with weight U(0, 0.3) (background erasing),
@@ -140,7 +169,8 @@ torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positiv
 /// those rows p of −log softmax_{a ≠ i}(cos(z_i, z_a) / temperature) at p,
 /// averaged over such rows. Unlabelled rows are negatives of every row and
 /// anchors of none. A differentiable zero when no row has a positive.
-torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Tensor& labels, double temperature);
+torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Tensor& labels,
+                                  double temperature);
 
 /// The encoder's learning rate: 0 for the first `warmup_steps` (the decoders
 /// learn to read the untrained encoder's latents), then lr · `lr_scale`.
@@ -179,6 +209,17 @@ class Recipe {
   /// Whether run() uses the clips' class labels (a supervised term): the
   /// trainer then requires a label on every training clip.
   virtual bool needs_labels() const { return false; }
+  /// k > 0: run() wants pseudo-classes in place of labels, k clusters of the
+  /// training clips' motion (train/pseudo_labels.h) that the trainer finds
+  /// before the first step without reading any label; 0: none.
+  virtual int64_t pseudo_classes() const { return 0; }
+  /// k > 0: run() wants pairs of neighbours in place of labels. The trainer
+  /// finds each training clip's mutual k nearest neighbours by the motion
+  /// descriptor (train/pseudo_labels.h mutual_neighbours) before the first
+  /// step, fills the second half of every batch with one neighbour of each
+  /// clip of the first half, and labels each pair with a number of its own
+  /// (clips without a neighbour, and every validation clip: -1); 0: none.
+  virtual int64_t neighbour_positives() const { return 0; }
   /// Changes the model's hyper-parameters the recipe needs (e.g. the
   /// encoder's input channels) before the network is built; they are stored
   /// in the checkpoint, so memorize / recall / eval need no recipe.

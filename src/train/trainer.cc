@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <functional>
+#include <map>
 #include <memory>
 #include <optional>
 
@@ -19,6 +20,7 @@
 #include "train/batch_loader.h"
 #include "train/data_parallel.h"
 #include "train/metrics_log.h"
+#include "train/pseudo_labels.h"
 #include "train/recipe.h"
 #include "train/run_dir.h"
 #include "train/stop_signal.h"
@@ -27,6 +29,7 @@
 #include "util/file_util.h"
 #include "util/progress.h"
 #include "util/psnr.h"
+#include "util/random.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -90,10 +93,23 @@ class Trainer {
   std::vector<size_t> rank_share(const std::vector<size_t>& clips) const;
   /// Reads `clips` in batches of opt_.batch and calls fn(x, b, y) with
   /// x [b, T, C, H, W] float32 on the device and y their labels().
-  void for_each_batch(const std::vector<size_t>& clips,
-                      const std::function<void(const torch::Tensor&, int64_t, const torch::Tensor&)>& fn) const;
-  /// The class labels of source clips `clips`: [n] int64, -1 where unlabelled.
+  void for_each_batch(
+      const std::vector<size_t>& clips,
+      const std::function<void(const torch::Tensor&, int64_t, const torch::Tensor&)>& fn) const;
+  /// The class labels of source clips `clips`: [n] int64, -1 where unlabelled;
+  /// the pseudo-classes instead when the recipe asks for them.
   torch::Tensor labels(const std::vector<size_t>& clips) const;
+  /// Recipe::pseudo_classes(): clusters the training clips' motion into `k`
+  /// pseudo-classes (train/pseudo_labels.h), which labels() then gives in
+  /// place of the dataset's (every other clip: -1).
+  void find_pseudo_classes(int64_t k);
+  /// Recipe::neighbour_positives(): each training clip's mutual `k` nearest
+  /// neighbours by the motion descriptor, into neighbours_.
+  void find_neighbours(int64_t k);
+  /// Fills the second half of `batch` with one neighbour of each clip of the
+  /// first half (drawn from mix_seed(seed, step)) and returns the pair labels
+  /// [size] int64: pair p's two clips are p, a clip without a neighbour -1.
+  torch::Tensor pair_with_neighbours(Batch& batch) const;
   /// Throws the divergence error for a non-finite `what` (the loss, the gradient norm).
   [[noreturn]] void diverged(const std::string& what, double value) const;
   json train_state(int64_t step, int64_t epoch) const;
@@ -129,6 +145,8 @@ class Trainer {
   CompositeModel model_{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer_;
   std::unique_ptr<Recipe> recipe_;
+  std::vector<int> pseudo_labels_;  ///< per source clip, when the recipe trains on pseudo-classes
+  std::vector<std::vector<size_t>> neighbours_;  ///< per source clip, when the recipe pairs neighbours
   std::unique_ptr<MetricsLog> metrics_;
   int64_t step_ = 0;
   int64_t stats_step_ = -1;      ///< step of the last refresh_latent_statistics()
@@ -175,10 +193,112 @@ std::vector<size_t> Trainer::rank_share(const std::vector<size_t>& clips) const 
 }
 
 torch::Tensor Trainer::labels(const std::vector<size_t>& clips) const {
+  // A recipe that pairs neighbours reads no class at all: -1 everywhere (its
+  // training pairs come from pair_with_neighbours).
+  if (!neighbours_.empty()) return torch::full({static_cast<int64_t>(clips.size())}, -1, torch::kLong);
+  const std::vector<int>& from = pseudo_labels_.empty() ? data_.labels() : pseudo_labels_;
   std::vector<int64_t> y;
   y.reserve(clips.size());
-  for (size_t i : clips) y.push_back(data_.labels()[i]);
+  for (size_t i : clips) y.push_back(from[i]);
   return torch::tensor(y, torch::kLong);
+}
+
+void Trainer::find_neighbours(int64_t k) {
+  const auto& train = data_.train_indices();
+  const int64_t fi = model_options_.frames_in();
+  const int64_t size = std::max<int64_t>(1, model_options_.image_size() / 2);
+  std::vector<torch::Tensor> parts;
+  {
+    torch::NoGradGuard ng;
+    for_each_batch(train, [&](const torch::Tensor& x, int64_t, const torch::Tensor&) {
+      parts.push_back(motion_descriptors(x.narrow(1, 0, fi), size));
+    });
+  }
+  const auto nb = mutual_neighbours(torch::cat(parts, 0), k);
+  neighbours_.assign(data_.source().size(), {});
+  size_t with = 0, pairs = 0, same = 0, labelled = 0;
+  for (size_t r = 0; r < train.size(); ++r) {
+    for (int64_t j : nb[r]) {
+      const size_t a = train[r], b = train[static_cast<size_t>(j)];
+      neighbours_[a].push_back(b);
+      if (data_.labels()[a] >= 0 && data_.labels()[b] >= 0)
+        ++labelled, same += data_.labels()[a] == data_.labels()[b];
+    }
+    with += !nb[r].empty();
+    pairs += nb[r].size();
+  }
+  if (with == 0)
+    throw Error("recipe '" + opt_.recipe + "': no training clip of " + data_.description() +
+                " has a mutual neighbour by its motion (are the clips still?)");
+  if (!dp_.is_main()) return;
+  std::string msg = "neighbour positives: " + std::to_string(with) + " of the " +
+                    std::to_string(train.size()) + " training clips have mutual top-" + std::to_string(k) +
+                    " neighbours by their standardised " + "frame differences (" + std::to_string(size) +
+                    "², no labels read), " + std::to_string(pairs / 2) + " pairs";
+  if (labelled > 0)
+    msg += "; of one class in the dataset's labels (not used in training): " +
+           std::to_string(100.0 * static_cast<double>(same) / static_cast<double>(labelled)).substr(0, 4) +
+           " %";
+  log(msg);
+}
+
+torch::Tensor Trainer::pair_with_neighbours(Batch& batch) const {
+  const int64_t b = batch.size, half = b / 2;
+  std::vector<int64_t> y(static_cast<size_t>(b), -1);
+  const ClipSource& src = data_.source();
+  const size_t bytes = src.clip_bytes();
+  SplitMix64 rng(
+      mix_seed(mix_seed(opt_.seed, 0x6e65696768ULL), static_cast<uint64_t>(step_) * 1024 + dp_.rank()));
+  for (int64_t i = 0; i < half; ++i) {
+    const auto& nb = neighbours_[batch.indices[static_cast<size_t>(i)]];
+    if (nb.empty()) continue;  // the slot keeps the loader's clip, both unpaired
+    const size_t partner = nb[uniform_below(nb.size(), rng)];
+    src.read_into(partner, batch.rgb.data() + bytes * static_cast<size_t>(half + i));
+    batch.indices[static_cast<size_t>(half + i)] = partner;
+    y[static_cast<size_t>(i)] = y[static_cast<size_t>(half + i)] = i;
+  }
+  return torch::tensor(y, torch::kLong);
+}
+
+// Every rank computes the same clusters (the same clips, seed and CPU
+// arithmetic), so nothing is exchanged. The dataset's labels are read only to
+// say how far the clusters agree with them, in the log.
+void Trainer::find_pseudo_classes(int64_t k) {
+  const auto& train = data_.train_indices();
+  const int64_t fi = model_options_.frames_in();
+  const int64_t size = std::max<int64_t>(1, model_options_.image_size() / 2);
+  std::vector<torch::Tensor> parts;
+  {
+    torch::NoGradGuard ng;
+    for_each_batch(train, [&](const torch::Tensor& x, int64_t, const torch::Tensor&) {
+      parts.push_back(motion_descriptors(x.narrow(1, 0, fi), size));
+    });
+  }
+  const int64_t kk = std::min<int64_t>(k, static_cast<int64_t>(train.size()));
+  const torch::Tensor y = spherical_kmeans(torch::cat(parts, 0), kk, mix_seed(opt_.seed, 0x6b6d65616e73ULL));
+  pseudo_labels_.assign(data_.source().size(), -1);
+  std::map<int, std::map<int, int>> by_cluster;  // cluster → dataset class → clips (for the log only)
+  for (size_t r = 0; r < train.size(); ++r) {
+    pseudo_labels_[train[r]] = static_cast<int>(y[static_cast<int64_t>(r)].item<int64_t>());
+    if (data_.labels()[train[r]] >= 0) ++by_cluster[pseudo_labels_[train[r]]][data_.labels()[train[r]]];
+  }
+  if (!dp_.is_main()) return;
+  const torch::Tensor counts = torch::bincount(y, {}, kk);
+  std::string msg = "pseudo-classes: " + std::to_string(kk) + " clusters of the " +
+                    std::to_string(train.size()) + " training clips' standardised frame differences (" +
+                    std::to_string(size) + "², " + "no labels read), " +
+                    std::to_string(counts.min().item<int64_t>()) + "-" +
+                    std::to_string(counts.max().item<int64_t>()) + " clips each";
+  int agree = 0, labelled = 0;
+  for (const auto& [c, classes] : by_cluster) {
+    int most = 0;
+    for (const auto& [l, m] : classes) most = std::max(most, m), labelled += m;
+    agree += most;
+  }
+  if (labelled > 0)
+    msg += "; purity against the dataset's classes (not used in training) " +
+           std::to_string(100.0 * agree / labelled).substr(0, 4) + " %";
+  log(msg);
 }
 
 void Trainer::for_each_batch(
@@ -302,6 +422,15 @@ void Trainer::start_or_resume() {
                 "; preset '" + opt_.preset + "' needs " + std::to_string(need_frames) + " frames of " +
                 std::to_string(model_options_.image_size()) + "x" +
                 std::to_string(model_options_.image_size()));
+
+  if (recipe_->pseudo_classes() > 0) find_pseudo_classes(recipe_->pseudo_classes());
+  if (recipe_->neighbour_positives() > 0) {
+    if (opt_.batch < 2)
+      throw Error("recipe '" + opt_.recipe +
+                  "' pairs each clip with a neighbour and needs --batch >= 2, got " +
+                  std::to_string(opt_.batch));
+    find_neighbours(recipe_->neighbour_positives());
+  }
 
   // Only rank 0 looks at RUN_DIR (other ranks may run where it is not).
   std::optional<CheckpointFile> latest;
@@ -549,8 +678,8 @@ TrainSummary Trainer::run() {
     EPISODIC_CHECK(batch.step == step_, "loader at step " << batch.step << ", trainer at " << step_);
     epoch = batch.epoch;
     const double lr = learning_rate(opt_.optim, step_);
-    const RecipeOutput r =
-        train_step(batch_tensor(batch.rgb, batch.size, data_.source(), device_), labels(batch.indices), lr);
+    const torch::Tensor y = neighbours_.empty() ? labels(batch.indices) : pair_with_neighbours(batch);
+    const RecipeOutput r = train_step(batch_tensor(batch.rgb, batch.size, data_.source(), device_), y, lr);
     const double loss = r.loss.total.item<double>();
     window.loss += loss;
     window.recon += r.loss.recon.item<double>();

@@ -196,19 +196,22 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool diff_only = name == "motion-diff" || name == "motion-label";
+    const bool context = name == "motion-content" || name == "motion-neighbours";
+    const bool diff_only = name == "motion-diff" || name == "motion-label" || context;
     const bool norm = name == "motion-colour-norm" || name == "motion-contrast" || name == "motion-swap" ||
                       diff_only;
-    const bool colour = name == "motion-colour" || norm;
-    const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour;
+    const bool colour = (name == "motion-colour" || norm) && !context;
+    const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour ||
+                      context;
+    EXPECT_EQ(c.options.decoder_context(), context ? "last-frame" : "none") << name;
     EXPECT_EQ(c.options.input_norm(), norm ? "frame" : "none") << name;
     EXPECT_EQ(c.options.encoder_input(), diff_only ? "diff" : diff ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.coarse_grid(), colour ? kColourGrid : 0) << name;
     EXPECT_EQ(c.options.fc_units(), preset("tiny").fc_units()) << name;
     EXPECT_EQ(c.options.colour_units(), colour ? kColourUnits : 0) << name;
-    EXPECT_EQ(c.options.colour_weight(), diff_only ? kDiffColourWeight
-                                         : colour  ? kColourWeight
-                                                   : 1.0)
+    EXPECT_EQ(c.options.colour_weight(), !colour     ? 1.0
+                                         : diff_only ? kDiffColourWeight
+                                                     : kColourWeight)
         << name;
     EXPECT_EQ(c.options.latent_dim(), 2 * preset("tiny").fc_units() + (colour ? 2 * kColourUnits : 0))
         << name;
@@ -249,7 +252,8 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
 TEST_F(TrainerTest, ALabelRecipeOnUnlabelledClipsIsAnErrorNamingTheData) {
   EXPECT_TRUE(make_recipe("motion-label", OptimOptions{})->needs_labels());
   EXPECT_FALSE(make_recipe("motion-diff", OptimOptions{})->needs_labels());
-  const TrainingData unlabelled = testing::moving_square_data(12, frames_, size_, 5, opt_.data, /*labelled=*/false);
+  const TrainingData unlabelled = testing::moving_square_data(12, frames_, size_, 5, opt_.data,
+                                                              /*labelled=*/false);
   const fs::path d = fresh_dir("unlabelled");
   opt_.recipe = "motion-label";
   opt_.out = d;
@@ -272,6 +276,16 @@ TEST_F(TrainerTest, ALabelRecipeOnUnlabelledClipsIsAnErrorNamingTheData) {
   CompositeModel m(mo);
   EXPECT_THROW(recipe->run(m, torch::rand({2, mo.frames_in() + mo.frames_out(), 3, size_, size_})), Error);
   fs::remove_all(d);
+  // The label-free recipes that use a supervised term train on the same clips.
+  for (const char* name : {"motion-content", "motion-neighbours"}) {
+    const fs::path dn = fresh_dir(std::string("unlabelled_") + name);
+    opt_.recipe = name;
+    opt_.out = dn;
+    const TrainSummary s = train(opt_, unlabelled, hooks);
+    EXPECT_EQ(s.final_step, 2) << name;
+    EXPECT_TRUE(fs::exists(RunDir(dn).model_path())) << name;
+    fs::remove_all(dn);
+  }
 }
 
 TEST(Contrastive, SupervisedContrastIsTheMeanLogSoftmaxOfTheSameClassRows) {
