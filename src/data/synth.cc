@@ -817,7 +817,8 @@ json options_json(const SynthDatasetOptions& o, int val_per_class) {
 
 json truth_json(const ObjectTruth& t) {
   auto r2 = [](float v) { return std::round(v * 100) / 100; };
-  return json::array({r2(t.cx), r2(t.cy), r2(t.box.x0), r2(t.box.y0), r2(t.box.x1), r2(t.box.y1)});
+  return json::array({r2(t.cx), r2(t.cy), r2(t.box.x0), r2(t.box.y0), r2(t.box.x1), r2(t.box.y1), r2(t.scale),
+                      r2(t.angle_deg)});
 }
 
 }  // namespace
@@ -953,7 +954,8 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
     write_file_atomic(tmp / "something-something-v2-train.json", train.dump(1));
     write_file_atomic(tmp / "something-something-v2-validation.json", validation.dump(1));
     json meta = {{"options", options},
-                 {"truth_format", "objects[object][frame] = [cx, cy, x0, y0, x1, y1] in pixels"},
+                 {"truth_format", "objects[object][frame] = [cx, cy, x0, y0, x1, y1, radius, angle_deg]: pixels, "
+                                  "degrees clockwise on screen"},
                  {"clips", truths}};
     write_file_atomic(tmp / "episodic-synth.json", meta.dump());
     if (fs::exists(opt.out, ec)) fs::remove(opt.out);  // an empty folder
