@@ -19,7 +19,7 @@ void add_dataset_commands(CLI::App& app);  // dataset synth|inspect|preview|cach
 void add_model_commands(CLI::App& app);    // model info
 void add_eval_commands(CLI::App& app);     // eval retrieval|psnr, report
 void add_memory_commands(CLI::App& app);   // memorize, recall, memory, reconstruct, predict
-void add_robot_commands(CLI::App& app);    // act
+void add_robot_commands(CLI::App& app);    // act, eval act (after add_eval_commands)
 void add_train_commands(CLI::App& app);    // train, train report
 void add_serve_commands(CLI::App& app);    // serve
 void add_watch_commands(CLI::App& app);    // watch, eval watch, eval early (after add_eval_commands)

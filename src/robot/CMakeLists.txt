@@ -4,10 +4,14 @@
 #   episodic_robot      torch-free: util, video (frames), viz (the act picture), OpenCV.
 #   episodic_robot_act  the `act` pipeline (act.h): joins robot to the
 #                       memory's recall path; never links the training code.
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video tracking)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio video tracking features2d calib3d)
 
 add_library(episodic_robot STATIC
   object_trajectory.cc
+  camera_motion.cc
+  object_motion.cc
+  object_match.cc
+  act_eval.cc
   dmp.cc
   scene_object.cc
   motion_plan.cc
@@ -27,3 +31,10 @@ episodic_add_test(robot_plan_test SOURCES motion_plan_test.cc LIBS episodic_robo
 # 2 cores (a memory built by the CLI, then three recalls), so `ctest -L slow`.
 episodic_add_test(robot_act_test SOURCES act_test.cc RUNS_EPISODIC LABELS slow
                   LIBS episodic_robot_act episodic_model nlohmann_json::nlohmann_json)
+
+# The flow tracker, the camera motion and the appearance match on clips of
+# the synthetic generator (data/synth.h).
+episodic_add_test(robot_flow_test SOURCES object_motion_test.cc LIBS episodic_robot episodic_data)
+# `eval act` on a small synthetic dataset written by the generator.
+episodic_add_test(robot_act_eval_test SOURCES act_eval_test.cc LIBS episodic_robot episodic_data
+                  nlohmann_json::nlohmann_json)

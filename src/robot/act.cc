@@ -7,6 +7,7 @@
 #include "memory/recall.h"
 #include "video/frame_sequence.h"
 #include "robot/plan_output.h"
+#include "robot/object_match.h"
 #include "robot/scene_object.h"
 #include "util/error.h"
 
@@ -20,7 +21,8 @@ std::string fmt1(double v) {
   return b;
 }
 
-void locate_object(const ActRequest& req, const cv::Mat& scene, ActResult& r) {
+// The object given by the caller (point or box); false when none was given.
+bool given_object(const ActRequest& req, ActResult& r) {
   if (req.object) {
     r.object = *req.object;
     r.object_from = "given";
@@ -31,14 +33,12 @@ void locate_object(const ActRequest& req, const cv::Mat& scene, ActResult& r) {
     r.object = {b.x + b.width / 2, b.y + b.height / 2};
     r.object_from = "given box";
   } else {
-    const auto found = find_salient_object(scene);
-    if (!found)
-      throw Error("no object stands out in the scene '" + req.scene_path.string() +
-                  "'; give its position with --object x,y or --object-box x,y,w,h");
-    r.object = found->center;
-    r.object_box = found->box;
-    r.object_from = "salient blob";
+    return false;
   }
+  return true;
+}
+
+void check_inside(const ActRequest& req, const cv::Mat& scene, const ActResult& r) {
   if (r.object.x < 0 || r.object.y < 0 || r.object.x >= scene.cols || r.object.y >= scene.rows)
     throw Error("the object position (" + fmt1(r.object.x) + ", " + fmt1(r.object.y) +
                 ") lies outside the scene '" + req.scene_path.string() + "' (" + std::to_string(scene.cols) +
@@ -89,7 +89,8 @@ ActResult act(const ActRequest& req) {
 
   ActResult r;
   r.scene_size = scene.size();
-  locate_object(req, scene, r);
+  const bool given = given_object(req, r);
+  if (given) check_inside(req, scene, r);
 
   if (!req.episode.empty()) r.episode.source = req.episode.string();
   else r.episode = recall_episode(req);
@@ -107,7 +108,26 @@ ActResult act(const ActRequest& req) {
   po.duration = req.duration;
   po.dmp.basis_functions = req.basis;
   po.trajectory.progress = req.progress;
-  r.plan = plan_motion(seq, scene.size(), r.object, po);
+  po.trajectory.tracker = req.tracker;
+  po.camera = req.camera;
+  const ObjectTrajectory extracted = extract_object_trajectory(seq.frames, seq.fps, po.trajectory);
+  if (!extracted.found())
+    throw Error("the episode '" + r.episode.source + "' shows no moving object (" +
+                std::to_string(seq.frames.size()) + " frames): no trajectory to learn from");
+  if (!given) {
+    // The recalled object, found in the scene by its appearance in the episode.
+    const SceneObjectFound found = find_recalled_object(scene, seq.frames, extracted);
+    if (!found.found())
+      throw Error("the episode's object is not found in the scene '" + req.scene_path.string() +
+                  "' and nothing stands out in it; give its position with --object x,y or --object-box x,y,w,h");
+    r.object = found.center;
+    r.object_box = found.box;
+    r.object_from = found.from;
+    r.match = found.match;
+    r.match_episode_frame = found.episode_frame;
+    check_inside(req, scene, r);
+  }
+  r.plan = plan_motion(extracted, scene.size(), r.object, po);
 
   std::string caption = r.episode.id ? "recalled episode #" + std::to_string(*r.episode.id) : "episode";
   if (!r.episode.label.empty()) caption += " '" + r.episode.label + "'";
@@ -141,6 +161,13 @@ nlohmann::json act_json(const ActResult& r, const ActRequest& req) {
   js["width"] = r.scene_size.width;
   js["height"] = r.scene_size.height;
   js["object"] = {{"x", r.object.x}, {"y", r.object.y}, {"from", r.object_from}};
+  if (r.match)
+    js["object"]["match"] = {{"method", r.match->method},
+                             {"episode_frame", r.match_episode_frame},
+                             {"inliers", r.match->inliers},
+                             {"score", r.match->score},
+                             {"angle_deg", r.match->angle_deg},
+                             {"scale", r.match->scale}};
   if (r.object_box)
     js["object"]["box"] = {r.object_box->x, r.object_box->y, r.object_box->width, r.object_box->height};
   j["scene"] = js;

@@ -5,16 +5,20 @@
 //   episodic::robot::ActRequest req;
 //   req.memory = "robot.db";                 // or req.episode = "demo.webm"
 //   req.scene_path = "scene.png";            // read unless req.scene is set
-//   req.object_box = cv::Rect2d(40, 60, 20, 20);   // optional; else the salient blob
+//   req.object_box = cv::Rect2d(40, 60, 20, 20);   // optional; else found by appearance
 //   episodic::robot::ActResult r = episodic::robot::act(req);
 //   r.episode.label, r.plan.adapted (t, x, y in scene pixels), r.picture (BGR)
 //   nlohmann::json j = episodic::robot::act_json(r, req);   // what `act --json` prints
 //
-// Steps: the scene and the object in it (given point, given box, or the most
-// salient blob, robot/scene_object.h); the episode (the memory's best match
-// for the still scene, memory/recall.h, or the given video); every frame of
-// it (video/frame_sequence.h); the motion plan (robot/motion_plan.h); the
-// picture of the plan (robot/plan_output.h). Nothing is written to disk: the
+// Steps: the scene; the episode (the memory's best match for the still
+// scene, memory/recall.h, or the given video); every frame of it
+// (video/frame_sequence.h); the object's trajectory in it (with `tracker`,
+// robot/object_trajectory.h); the object in the scene: the given point or
+// box, else the episode's object found by its appearance
+// (robot/object_match.h: local features, then template matching), else the
+// scene's most salient blob (robot/scene_object.h) — `object_from` says
+// which; the motion plan, in metres when `camera.table_distance` is set
+// (robot/motion_plan.h); the picture of the plan (robot/plan_output.h). Nothing is written to disk: the
 // `act` command writes trajectory.csv, trajectory.json and act.png from the
 // result. This file is the one place where robot/ meets the memory (target
 // episodic_robot_act); the rest of robot/ is torch-free. It never links the
@@ -34,6 +38,7 @@
 #include <opencv2/core.hpp>
 
 #include "robot/motion_plan.h"
+#include "robot/object_match.h"
 
 namespace episodic::robot {
 
@@ -50,13 +55,18 @@ struct ActRequest {
   std::filesystem::path scene_path;
   cv::Mat scene;
   /// The object to move, in scene pixels: a point, or a box (its centre);
-  /// neither = the most salient blob of the scene.
+  /// neither = the episode's object found in the scene (see above).
   std::optional<cv::Point2d> object;
   std::optional<cv::Rect2d> object_box;
   /// Sample spacing and duration of the motion, s (0 = as demonstrated).
   double dt = 0, duration = 0;
   /// DMP basis functions per dimension.
   int basis = 40;
+  /// The tracker that follows the episode's object (`--tracker`).
+  Tracker tracker = Tracker::kFlow;
+  /// Intrinsics and table distance for a plan in metres (`--fx --fy --cx
+  /// --cy --table-distance`).
+  CameraModel camera;
   /// Progress bars on stderr while decoding and tracking.
   bool progress = false;
 };
@@ -75,10 +85,14 @@ struct ActEpisode {
 struct ActResult {
   ActEpisode episode;
   /// The object in the scene (pixels), how it was found ("given", "given
-  /// box", "salient blob") and its box when known.
+  /// box", "features", "template", "salient blob") and its box when known.
   cv::Point2d object;
   std::string object_from;
   std::optional<cv::Rect2d> object_box;
+  /// The appearance match, when the object was found by it, and the
+  /// episode frame its patch came from.
+  std::optional<ObjectMatch> match;
+  int match_episode_frame = -1;
   cv::Size scene_size;
   /// The plan; plan.adapted holds the trajectory points (t [T], (x, y) [T, 2]).
   MotionPlan plan;
@@ -88,7 +102,8 @@ struct ActResult {
 };
 
 /// Runs the pipeline. Throws episodic::Error naming the file and the problem:
-/// unreadable scene, object outside the scene, no salient object, an empty
+/// unreadable scene, object outside the scene, an object neither found by
+/// appearance nor standing out, an empty
 /// memory, a recalled episode whose source video is gone, an episode that
 /// shows no moving object.
 ActResult act(const ActRequest& request);

@@ -108,8 +108,10 @@ TEST_F(ActCli, RecallsTheEpisodeOfTheSceneAndMovesItsWay) {
     // The demonstrated pushes move 66 px sideways and 14 px vertically.
     EXPECT_GT(dir_x * dx, 50) << dx;
     EXPECT_LT(std::abs(dy), 25) << dy;
-    // It starts at the object in the scene (found as the salient blob).
-    EXPECT_EQ(j["scene"]["object"]["from"], "salient blob");
+    // It starts at the object in the scene, found by its appearance in the
+    // recalled episode.
+    const std::string from = j["scene"]["object"]["from"];
+    EXPECT_TRUE(from == "features" || from == "template") << from;
     const double ox = dir_x > 0 ? 30 : 96;
     EXPECT_NEAR(tr.front()["x"].get<double>(), ox, 3.0);
     // The files.
@@ -118,7 +120,7 @@ TEST_F(ActCli, RecallsTheEpisodeOfTheSceneAndMovesItsWay) {
     std::ifstream csv(*dir_ / out / "trajectory.csv");
     std::string header;
     std::getline(csv, header);
-    EXPECT_EQ(header, "t,x,y");
+    EXPECT_EQ(header, "t,x,y,z_rel,angle_deg");
     const nlohmann::json file = nlohmann::json::parse(std::ifstream(*dir_ / out / "trajectory.json"));
     EXPECT_EQ(file["trajectory"].size(), tr.size());
   }
@@ -134,7 +136,7 @@ TEST_F(ActCli, LibraryCallMatchesTheCommand) {
   req.scene_path = *dir_ / "push_right_scene.png";
   const ActResult r = episodic::robot::act(req);
   EXPECT_EQ(r.episode.label, "pushing right");
-  EXPECT_EQ(r.object_from, "salient blob");
+  EXPECT_NE(r.object_from, "salient blob");
   ASSERT_EQ(static_cast<size_t>(r.plan.adapted.size()), cli["trajectory"].size());
   EXPECT_DOUBLE_EQ(r.plan.adapted.t.back(), cli["trajectory"].back()["t"].get<double>());
   nlohmann::json j = act_json(r, req);
@@ -151,7 +153,7 @@ TEST_F(ActCli, LibraryCallMatchesTheCommand) {
 }
 
 TEST_F(ActCli, GivenObjectAndErrors) {
-  // The object is given: the motion starts there, not at the salient blob.
+  // The object is given: the motion starts there, not where it is found.
   const CliRun r = run_cli("act --memory " + (*dir_ / "m.db").string() + " --scene " +
                            (*dir_ / "push_right_scene.png").string() + " --object 20,100 --out " +
                            (*dir_ / "given_act").string());

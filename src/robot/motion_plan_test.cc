@@ -85,7 +85,7 @@ TEST(MotionPlan, StartsAtTheSceneObjectAndKeepsTheDemonstratedDisplacement) {
   std::istringstream in(csv);
   std::string line;
   std::getline(in, line);
-  EXPECT_EQ(line, "t,x,y");
+  EXPECT_EQ(line, "t,x,y,z_rel,angle_deg");
   int rows = 0;
   while (std::getline(in, line)) ++rows;
   EXPECT_EQ(rows, plan.adapted.size());
@@ -102,6 +102,45 @@ TEST(MotionPlan, StartsAtTheSceneObjectAndKeepsTheDemonstratedDisplacement) {
   cv::Scalar mean, sd;
   cv::meanStdDev(left, mean, sd);
   EXPECT_GT(sd[0] + sd[1] + sd[2], 1.0);
+}
+
+// The plan carries relative depth and angle (1 and 0 at the start), and
+// metres in the camera frame when a table distance is given.
+TEST(MotionPlan, DepthAngleAndMetres) {
+  testing::SceneSpec spec;
+  spec.action = testing::Action::kApproach;
+  const testing::Scene s = testing::make_scene(spec);
+  FrameSequence seq;
+  seq.frames = s.frames;
+  seq.fps = 24;
+  PlanOptions po;
+  po.camera.table_distance = 0.8;
+  po.camera.fx = 200;
+  const cv::Point2d object(50, 40);
+  const MotionPlan plan = plan_motion(seq, {128, 128}, object, po);
+  ASSERT_EQ(plan.adapted.dims, 4);
+  EXPECT_DOUBLE_EQ(plan.adapted.at(0, 2), 1.0);
+  EXPECT_DOUBLE_EQ(plan.adapted.at(0, 3), 0.0);
+  // Approaching the camera: the object grows, its depth falls.
+  EXPECT_LT(plan.depth_ratio, 0.7);
+  EXPECT_LT(plan.adapted.at(plan.adapted.size() - 1, 2), 0.75);
+  ASSERT_EQ(plan.metric.dims, 3);
+  ASSERT_EQ(plan.metric.size(), plan.adapted.size());
+  EXPECT_DOUBLE_EQ(plan.fy, 200);  // fy defaults to fx
+  EXPECT_DOUBLE_EQ(plan.cx, 63.5);
+  EXPECT_NEAR(plan.metric.at(0, 0), (50 - 63.5) * 0.8 / 200, 1e-12);
+  EXPECT_NEAR(plan.metric.at(0, 1), (40 - 63.5) * 0.8 / 200, 1e-12);
+  EXPECT_NEAR(plan.metric.at(0, 2), 0.8, 1e-12);
+  const std::string csv = trajectory_csv(plan.adapted, &plan.metric);
+  EXPECT_EQ(csv.substr(0, csv.find('\n')), "t,x,y,z_rel,angle_deg,X_m,Y_m,Z_m");
+  const nlohmann::json j = plan_json(plan);
+  EXPECT_DOUBLE_EQ(j["camera"]["table_distance_m"].get<double>(), 0.8);
+  EXPECT_TRUE(j["units"].contains("X_m, Y_m, Z_m"));
+  EXPECT_TRUE(j["trajectory"][0].contains("Z_m"));
+  // Without a table distance: no metres.
+  const MotionPlan px = plan_motion(seq, {128, 128}, object);
+  EXPECT_EQ(px.metric.dims, 0);
+  EXPECT_TRUE(plan_json(px)["camera"]["table_distance_m"].is_null());
 }
 
 TEST(MotionPlan, AStillEpisodeIsAnError) {

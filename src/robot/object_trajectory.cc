@@ -11,6 +11,7 @@
 
 #include "util/error.h"
 #include "util/progress.h"
+#include "robot/trajectory_frames.h"
 
 namespace episodic::robot {
 namespace {
@@ -19,7 +20,16 @@ struct Blob {
   cv::Point2d c;
   cv::Rect box;
   double area = 0;
+  bool arm = false;  // trimmed from a blob that touched the frame's edge
 };
+
+// detail::trim_arm (trajectory_frames.h) for a blob; the part keeps the
+// edge's penalty (`arm`): an arm passing alone leaves its palm.
+bool trim_arm_blob(const cv::Mat& label_mask, const cv::Rect& roi, cv::Size frame, double min_area, Blob& out) {
+  if (!detail::trim_arm(label_mask, roi, frame, min_area, out.c, out.box, out.area)) return false;
+  out.arm = true;
+  return true;
+}
 
 struct Track {
   std::vector<std::pair<int, int>> hits;  // (frame, blob index in that frame)
@@ -165,6 +175,13 @@ class Detector {
         b.area = a[k].n;
         b.c = {a[k].sx / a[k].n, a[k].sy / a[k].n};
         b.box = cv::Rect(a[k].x0, a[k].y0, a[k].x1 - a[k].x0 + 1, a[k].y1 - a[k].y0 + 1);
+        const bool edge = b.box.x == 0 || b.box.y == 0 || b.box.x + b.box.width == width_ ||
+                          b.box.y + b.box.height == height_;
+        if (edge && opt_.trim_arms) {
+          cv::Mat lm = (labels == k) & mask;
+          Blob t;
+          if (trim_arm_blob(lm, b.box, {width_, height_}, min_area_, t)) b = t;
+        }
         blobs[f].push_back(b);
       }
     }
@@ -308,7 +325,8 @@ class Detector {
       double inside = 0;
       for (auto [f, b] : t.hits) {
         const cv::Rect& r = blobs[f][b].box;
-        if (r.x > 0 && r.y > 0 && r.x + r.width < width_ && r.y + r.height < height_) inside += 1;
+        if (!blobs[f][b].arm && r.x > 0 && r.y > 0 && r.x + r.width < width_ && r.y + r.height < height_)
+          inside += 1;
       }
       const double score = n * (1.0 + spread / std::max(1.0, size)) * (0.02 + 0.98 * inside / n);
       if (score > best_score) {
@@ -566,9 +584,36 @@ cv::Point2d ObjectTrajectory::displacement() const {
   return points.back().center - points.front().center;
 }
 
-namespace {
+namespace detail {
 
-using Blobs = std::vector<std::vector<Blob>>;
+bool trim_arm(const cv::Mat& label_mask, const cv::Rect& roi, cv::Size frame, double min_area, cv::Point2d& centre,
+              cv::Rect& box, double& area) {
+  cv::Mat m;
+  cv::copyMakeBorder(label_mask(roi), m, 1, 1, 1, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
+  cv::Mat dt;
+  cv::distanceTransform(m, dt, cv::DIST_L2, 3);
+  double R = 0;
+  cv::minMaxLoc(dt, nullptr, &R);
+  if (R < 3) return false;
+  const double r = 0.6 * R;
+  cv::Mat core = dt >= r, grown;
+  const int k = 2 * static_cast<int>(std::ceil(r)) + 1;
+  cv::dilate(core, grown, cv::getStructuringElement(cv::MORPH_ELLIPSE, {k, k}));
+  grown &= m;
+  cv::Mat labels, stats, centroids;
+  const int n = cv::connectedComponentsWithStats(grown, labels, stats, centroids, 8, CV_32S);
+  int best = -1;
+  for (int i = 1; i < n; ++i)
+    if (best < 0 || stats.at<int>(i, cv::CC_STAT_AREA) > stats.at<int>(best, cv::CC_STAT_AREA)) best = i;
+  if (best < 0 || stats.at<int>(best, cv::CC_STAT_AREA) < min_area) return false;
+  const int x0 = stats.at<int>(best, cv::CC_STAT_LEFT) - 1 + roi.x, y0 = stats.at<int>(best, cv::CC_STAT_TOP) - 1 + roi.y;
+  const int w = stats.at<int>(best, cv::CC_STAT_WIDTH), h = stats.at<int>(best, cv::CC_STAT_HEIGHT);
+  if (x0 <= 0 || y0 <= 0 || x0 + w >= frame.width || y0 + h >= frame.height) return false;
+  area = stats.at<int>(best, cv::CC_STAT_AREA);
+  centre = {centroids.at<double>(best, 0) - 1 + roi.x, centroids.at<double>(best, 1) - 1 + roi.y};
+  box = cv::Rect(x0, y0, w, h);
+  return true;
+}
 
 // Step 1: the frames are non-empty, of one size and type.
 void check_input(const std::vector<cv::Mat>& input, double fps) {
@@ -609,6 +654,14 @@ std::vector<cv::Mat> processing_frames(const std::vector<cv::Mat>& input, const 
   }
   return frames;
 }
+
+}  // namespace detail
+
+namespace {
+
+using Blobs = std::vector<std::vector<Blob>>;
+using detail::check_input;
+using detail::processing_frames;
 
 // Step 3: the moving object's track over a median background, the
 // background then refined without the object (kept when the second pass
@@ -775,8 +828,22 @@ void to_input_pixels(std::vector<TrajectoryPoint>& pts, double scale, double fps
 
 }  // namespace
 
+const char* to_string(Tracker t) { return t == Tracker::kFlow ? "flow" : "blob"; }
+
+Tracker parse_tracker(const std::string& text) {
+  if (text == "flow") return Tracker::kFlow;
+  if (text == "blob") return Tracker::kBlob;
+  throw Error("unknown tracker '" + text + "': expected 'flow' or 'blob'");
+}
+
 ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, double fps,
                                            const TrajectoryOptions& opt) {
+  return opt.tracker == Tracker::kFlow ? extract_flow_trajectory(input, fps, opt)
+                                       : extract_blob_trajectory(input, fps, opt);
+}
+
+ObjectTrajectory extract_blob_trajectory(const std::vector<cv::Mat>& input, double fps,
+                                         const TrajectoryOptions& opt) {
   check_input(input, fps);
   double scale = 1.0;
   const std::vector<cv::Mat> frames = processing_frames(input, opt, scale);
@@ -806,6 +873,8 @@ ObjectTrajectory extract_object_trajectory(const std::vector<cv::Mat>& input, do
   fill_gaps(frames, det, opt, reliable, pts);
   if (bar) bar->finish();
   to_input_pixels(pts, scale, fps);
+  for (auto& p : pts) p.world = p.center;
+  out.tracker = Tracker::kBlob;
   out.points = std::move(pts);
   return out;
 }

@@ -10,35 +10,80 @@
 
 namespace episodic::robot {
 
-std::string trajectory_csv(const TimedPath& path) {
-  EPISODIC_CHECK(path.dims == 2, "trajectory_csv needs a 2-D path, got " << path.dims);
-  std::string s = "t,x,y\n";
-  char line[96];
+namespace {
+const char* const kNames4[] = {"x", "y", "z_rel", "angle_deg"};
+const char* const kMetric[] = {"X_m", "Y_m", "Z_m"};
+}  // namespace
+
+std::string trajectory_csv(const TimedPath& path, const TimedPath* metric) {
+  EPISODIC_CHECK(path.dims == 2 || path.dims == 4, "trajectory_csv needs a 2-D or 4-D path, got " << path.dims);
+  const bool m = metric && metric->dims == 3;
+  if (m) EPISODIC_CHECK(metric->size() == path.size(), "trajectory_csv: metric path of another length");
+  std::string s = "t";
+  for (int d = 0; d < path.dims; ++d) s += std::string(",") + kNames4[d];
+  if (m)
+    for (const char* n : kMetric) s += std::string(",") + n;
+  s += "\n";
+  char v[48];
   for (int k = 0; k < path.size(); ++k) {
-    std::snprintf(line, sizeof line, "%.6f,%.6f,%.6f\n", path.t[k], path.at(k, 0), path.at(k, 1));
-    s += line;
+    std::snprintf(v, sizeof v, "%.6f", path.t[k]);
+    s += v;
+    for (int d = 0; d < path.dims; ++d) {
+      std::snprintf(v, sizeof v, ",%.6f", path.at(k, d));
+      s += v;
+    }
+    if (m)
+      for (int d = 0; d < 3; ++d) {
+        std::snprintf(v, sizeof v, ",%.6f", metric->at(k, d));
+        s += v;
+      }
+    s += "\n";
   }
   return s;
 }
 
-nlohmann::json trajectory_json(const TimedPath& path) {
-  EPISODIC_CHECK(path.dims == 2, "trajectory_json needs a 2-D path, got " << path.dims);
+nlohmann::json trajectory_json(const TimedPath& path, const TimedPath* metric) {
+  EPISODIC_CHECK(path.dims == 2 || path.dims == 4, "trajectory_json needs a 2-D or 4-D path, got " << path.dims);
+  const bool m = metric && metric->dims == 3 && metric->size() == path.size();
   nlohmann::json a = nlohmann::json::array();
-  for (int k = 0; k < path.size(); ++k)
-    a.push_back({{"t", path.t[k]}, {"x", path.at(k, 0)}, {"y", path.at(k, 1)}});
+  for (int k = 0; k < path.size(); ++k) {
+    nlohmann::json p = {{"t", path.t[k]}};
+    for (int d = 0; d < path.dims; ++d) p[kNames4[d]] = path.at(k, d);
+    if (m)
+      for (int d = 0; d < 3; ++d) p[kMetric[d]] = metric->at(k, d);
+    a.push_back(p);
+  }
   return a;
 }
 
 nlohmann::json plan_json(const MotionPlan& plan) {
   auto pt = [](cv::Point2d p) { return nlohmann::json{{"x", p.x}, {"y", p.y}}; };
   nlohmann::json j;
-  j["units"] = "scene pixels (x right, y down), seconds";
+  const bool metric = plan.metric.dims == 3;
+  j["units"] = {
+      {"t", "seconds from the start of the motion"},
+      {"x, y", "scene pixels: origin at the top-left pixel's centre, x right, y down"},
+      {"z_rel", "depth relative to the object's at the start (1 = unchanged, < 1 = nearer the camera)"},
+      {"angle_deg",
+       "in-plane rotation from the start, degrees, positive = clockwise on screen (about the camera's "
+       "optical axis, pointing into the scene)"},
+  };
+  if (metric)
+    j["units"]["X_m, Y_m, Z_m"] =
+        "metres in the camera frame (OpenCV: X right, Y down, Z forward along the optical axis); Z at the "
+        "start = the table distance";
+  j["camera"] = {{"fx", plan.fx}, {"fy", plan.fy}, {"cx", plan.cx}, {"cy", plan.cy},
+                 {"table_distance_m", metric ? nlohmann::json(plan.table_distance) : nlohmann::json(nullptr)}};
   j["start"] = pt(plan.scene_start);
   j["goal"] = pt(plan.scene_goal);
+  j["start"]["z_rel"] = 1.0;
+  j["start"]["angle_deg"] = 0.0;
+  j["goal"]["z_rel"] = plan.depth_ratio;
+  j["goal"]["angle_deg"] = plan.angle_change_deg;
   j["displacement"] = pt(plan.scene_displacement);
   j["duration_s"] = plan.adapted.size() ? plan.adapted.t.back() : 0.0;
   j["dt_s"] = plan.adapted.size() > 1 ? plan.adapted.t[1] - plan.adapted.t[0] : 0.0;
-  j["trajectory"] = trajectory_json(plan.adapted);
+  j["trajectory"] = trajectory_json(plan.adapted, metric ? &plan.metric : nullptr);
   const ObjectTrajectory& e = plan.extracted;
   j["demonstration"] = {
       {"frames", e.points.size()},
@@ -46,6 +91,10 @@ nlohmann::json plan_json(const MotionPlan& plan) {
       {"height", e.height},
       {"fps", e.fps},
       {"detected_fraction", e.detected_fraction()},
+      {"tracker", to_string(e.tracker)},
+      {"pose_measured", e.has_pose},
+      {"camera_shift_px", e.camera_shift_px},
+      {"frame", "x, y: the first frame's view (camera motion removed), episode pixels"},
       {"samples", plan.demonstration.size()},
       {"first_frame", plan.first_frame},
       {"displacement", pt(plan.episode_displacement)},
@@ -58,6 +107,10 @@ nlohmann::json plan_json(const MotionPlan& plan) {
                   {"t", p.t},
                   {"x", p.center.x},
                   {"y", p.center.y},
+                  {"world_x", p.world.x},
+                  {"world_y", p.world.y},
+                  {"scale", p.scale},
+                  {"angle_deg", p.angle_deg},
                   {"box", {p.box.x, p.box.y, p.box.width, p.box.height}},
                   {"confidence", p.confidence},
                   {"source", to_string(p.source)}});

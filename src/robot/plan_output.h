@@ -7,10 +7,15 @@
 //   cv::Mat png = episodic::robot::render_plan(scene, episode_frame, plan, "#12 pushing cup");
 //
 // Formats (docs/robot.md):
-//  * CSV: a header line `t,x,y`, then one line per sample; t in seconds from
-//    the start of the motion, x and y in scene pixels (x right, y down).
-//  * JSON: plan_json() gives {"trajectory": [{"t","x","y"}...], "start",
-//    "goal", "displacement", "duration_s", "dt_s", "demonstration": {...},
+//  * CSV: a header line `t,x,y,z_rel,angle_deg` (a 2-D path: `t,x,y`), with
+//    `,X_m,Y_m,Z_m` when a metric path is given, then one line per sample;
+//    t in seconds from the start of the motion, x and y in scene pixels (x
+//    right, y down), z_rel the depth relative to the start, angle_deg the
+//    in-plane rotation from the start (clockwise on screen positive), X, Y,
+//    Z metres in the camera frame (x right, y down, z forward).
+//  * JSON: plan_json() gives {"units", "camera", "trajectory": [{"t","x",
+//    "y","z_rel","angle_deg"[,"X_m","Y_m","Z_m"]}...], "start", "goal",
+//    "displacement", "duration_s", "dt_s", "demonstration": {...},
 //    "dmp": {...}}; the `act` command adds the recalled episode and the paths.
 #pragma once
 
@@ -23,11 +28,12 @@
 
 namespace episodic::robot {
 
-/// `t,x,y` lines for a 2-D path (6 decimals). Throws for a path of another
-/// dimension count.
-std::string trajectory_csv(const TimedPath& path);
-/// [{"t": ..., "x": ..., "y": ...}, ...] for a 2-D path.
-nlohmann::json trajectory_json(const TimedPath& path);
+/// CSV lines for a 2-D (x, y) or 4-D (x, y, z_rel, angle_deg) path, 6
+/// decimals; `metric` (3-D, X, Y, Z metres, same length) adds three columns.
+/// Throws for a path of another dimension count.
+std::string trajectory_csv(const TimedPath& path, const TimedPath* metric = nullptr);
+/// [{"t": ..., "x": ..., "y": ..., ...}, ...], the CSV's columns as keys.
+nlohmann::json trajectory_json(const TimedPath& path, const TimedPath* metric = nullptr);
 /// The plan as JSON (see the header comment).
 nlohmann::json plan_json(const MotionPlan& plan);
 

@@ -1,0 +1,179 @@
+// The flow tracker (camera motion removed, pose by flow), the camera motion
+// estimate and the appearance match, on clips of the synthetic generator
+// (data/synth.h), whose object paths are known.
+#include <cmath>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "data/synth.h"
+#include "robot/camera_motion.h"
+#include "robot/object_match.h"
+#include "robot/object_trajectory.h"
+#include "util/error.h"
+
+namespace episodic::robot {
+namespace {
+
+struct Clip {
+  std::vector<cv::Mat> frames;  // BGR
+  SynthClip truth;
+};
+
+Clip render(int cls, uint64_t seed, const SynthNuisances& nz, int w = 160, int h = 120) {
+  SynthClipSpec spec;
+  spec.class_index = cls;
+  spec.seed = seed;
+  spec.split = "validation";
+  spec.nuisances = nz;
+  spec.width = w;
+  spec.height = h;
+  spec.min_frames = spec.max_frames = 36;
+  Clip c;
+  c.truth = render_synth_clip(spec);
+  for (int t = 0; t < c.truth.video.frames; ++t) {
+    cv::Mat rgb(h, w, CV_8UC3, c.truth.video.frame(t)), bgr;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    c.frames.push_back(bgr);
+  }
+  return c;
+}
+
+double mean_error(const ObjectTrajectory& tr, const Clip& c) {
+  double s = 0;
+  for (size_t t = 0; t < tr.points.size(); ++t)
+    s += std::hypot(tr.points[t].center.x - c.truth.objects[0][t].cx,
+                    tr.points[t].center.y - c.truth.objects[0][t].cy);
+  return s / tr.points.size();
+}
+
+// A hand-held, panning camera whose exposure drifts.
+SynthNuisances moving_camera() {
+  SynthNuisances nz;
+  nz.shake = 0.012;
+  nz.pan = 0.08;
+  nz.lighting = 0.3;
+  return nz;
+}
+
+TEST(CameraMotion, MeasuresAKnownShiftAndStabilises) {
+  cv::Mat tex(140, 180, CV_8UC1);
+  cv::randu(tex, 0, 255);
+  cv::GaussianBlur(tex, tex, {5, 5}, 1.5);
+  std::vector<cv::Mat> frames;
+  const std::vector<cv::Point2d> shift = {{0, 0}, {1.5, -0.5}, {3.0, -1.0}, {4.0, 0.5}, {6.5, 1.0}};
+  for (const auto& s : shift) {
+    cv::Mat f;
+    // Pixel p of frame t shows world point p + shift (frame 0 = the world).
+    const cv::Matx23d m(1, 0, s.x, 0, 1, s.y);
+    cv::warpAffine(tex, f, m, tex.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP, cv::BORDER_REFLECT);
+    frames.push_back(f(cv::Rect(10, 10, 160, 120)).clone());
+  }
+  const CameraMotion cam = estimate_camera_motion(frames);
+  ASSERT_EQ(cam.to_first.size(), frames.size());
+  EXPECT_TRUE(cam.moving());
+  for (size_t t = 0; t < frames.size(); ++t) {
+    EXPECT_TRUE(cam.reliable[t]);
+    const cv::Point2d p = apply(cam.to_first[t], {80, 60});
+    EXPECT_NEAR(p.x, 80 + shift[t].x, 0.1) << t;
+    EXPECT_NEAR(p.y, 60 + shift[t].y, 0.1) << t;
+  }
+  // A still camera stays exactly still.
+  const std::vector<cv::Mat> still(4, frames[0]);
+  const CameraMotion none = estimate_camera_motion(still);
+  EXPECT_FALSE(none.moving());
+  for (const auto& m : none.to_first) EXPECT_EQ(m, cv::Matx23d(1, 0, 0, 0, 1, 0));
+  EXPECT_THROW(estimate_camera_motion({frames[0], cv::Mat(10, 10, CV_8UC1)}), Error);
+}
+
+TEST(FlowTracker, FollowsAPushUnderAMovingCameraAndDriftingLight) {
+  const Clip c = render(0, 11, moving_camera());
+  TrajectoryOptions flow, blob;
+  blob.tracker = Tracker::kBlob;
+  const ObjectTrajectory f = extract_object_trajectory(c.frames, 12, flow);
+  const ObjectTrajectory b = extract_object_trajectory(c.frames, 12, blob);
+  ASSERT_TRUE(f.found());
+  EXPECT_EQ(f.tracker, Tracker::kFlow);
+  EXPECT_GT(f.camera_shift_px, 2.0);
+  const double ef = mean_error(f, c);
+  EXPECT_LT(ef, 3.0);
+  // The blob method takes the drifting exposure for motion.
+  if (b.found()) EXPECT_GT(mean_error(b, c), 2 * ef);
+  // `world` has the camera's motion removed: it differs from `center` by
+  // the camera's shift, and the push moves right in both.
+  EXPECT_GT(f.points.back().world.x - f.points.front().world.x, 40);
+}
+
+TEST(FlowTracker, MeasuresTurningAndApproaching) {
+  {
+    const Clip c = render(6, 5, {});  // Turning clockwise
+    const ObjectTrajectory f = extract_object_trajectory(c.frames, 12);
+    ASSERT_TRUE(f.found());
+    EXPECT_TRUE(f.has_pose);
+    const double want = c.truth.objects[0].back().angle_deg - c.truth.objects[0].front().angle_deg;
+    EXPECT_GT(want, 100);
+    // The turn's direction and most of its size (the 20 degree target of
+    // docs/robot.md is not met on every clip).
+    const double got = f.points.back().angle_deg - f.points.front().angle_deg;
+    EXPECT_GT(got, 0.6 * want);
+    EXPECT_LT(got, want + 20);
+  }
+  for (const auto& [cls, grows] : {std::pair{4, true}, std::pair{5, false}}) {  // closer, away
+    const Clip c = render(cls, 7, {});
+    const ObjectTrajectory f = extract_object_trajectory(c.frames, 12);
+    ASSERT_TRUE(f.found());
+    const double s = f.points.back().scale / f.points.front().scale;
+    if (grows) EXPECT_GT(s, 1.5) << cls;
+    else EXPECT_LT(s, 0.67) << cls;
+  }
+}
+
+TEST(ObjectMatch, FindsTheEpisodesObjectInAShiftedScene) {
+  SynthNuisances nz;
+  nz.photos = true;
+  const Clip c = render(0, 3, nz);
+  const ObjectTruth& o = c.truth.objects[0][0];
+  const cv::Rect2d box(o.box.x0, o.box.y0, o.box.x1 - o.box.x0, o.box.y1 - o.box.y0);
+  cv::Mat scene;
+  const cv::Matx23d shift(1, 0, 7, 0, 1, -5);
+  cv::warpAffine(c.frames[0], scene, shift, c.frames[0].size(), cv::INTER_LINEAR, cv::BORDER_REFLECT);
+  const auto m = match_object(scene, c.frames[0], box, {o.cx, o.cy});
+  ASSERT_TRUE(m.has_value());
+  EXPECT_NEAR(m->center.x, o.cx + 7, 1.5) << m->method;
+  EXPECT_NEAR(m->center.y, o.cy - 5, 1.5) << m->method;
+  // At another resolution (the scene twice the episode's size).
+  cv::Mat big;
+  cv::resize(scene, big, {}, 2, 2, cv::INTER_LINEAR);
+  const auto m2 = match_object(big, c.frames[0], box, {o.cx, o.cy});
+  ASSERT_TRUE(m2.has_value());
+  EXPECT_NEAR(m2->center.x, (o.cx + 7 + 0.5) * 2 - 0.5, 3) << m2->method;
+  EXPECT_NEAR(m2->center.y, (o.cy - 5 + 0.5) * 2 - 0.5, 3) << m2->method;
+  // A scene without it: nothing correlates.
+  const cv::Mat blank(120, 160, CV_8UC3, cv::Scalar(90, 90, 90));
+  EXPECT_FALSE(match_object(blank, c.frames[0], box, {o.cx, o.cy}).has_value());
+  EXPECT_THROW(match_object(scene, c.frames[0], cv::Rect2d(500, 500, 10, 10), {505, 505}), Error);
+}
+
+TEST(ObjectMatch, TheRecalledObjectBeforeTheSalientBlob) {
+  const Clip c = render(1, 9, moving_camera());
+  const ObjectTrajectory f = extract_object_trajectory(c.frames, 12);
+  ASSERT_TRUE(f.found());
+  const SceneObjectFound s = find_recalled_object(c.frames[0], c.frames, f);
+  ASSERT_TRUE(s.found());
+  EXPECT_NE(s.from, "salient blob");
+  EXPECT_LT(std::hypot(s.center.x - c.truth.objects[0][0].cx, s.center.y - c.truth.objects[0][0].cy), 4);
+  // Nothing moved: the salient blob is the fallback, and says so.
+  const SceneObjectFound none = find_recalled_object(c.frames[0], c.frames, ObjectTrajectory{});
+  if (none.found()) EXPECT_EQ(none.from, "salient blob");
+}
+
+TEST(Tracker, ParsesItsName) {
+  EXPECT_EQ(parse_tracker("flow"), Tracker::kFlow);
+  EXPECT_EQ(parse_tracker("blob"), Tracker::kBlob);
+  EXPECT_THROW(parse_tracker("csrt"), Error);
+  EXPECT_STREQ(to_string(Tracker::kBlob), "blob");
+}
+
+}  // namespace
+}  // namespace episodic::robot
