@@ -47,14 +47,30 @@ CameraMotion estimate_camera_motion(const std::vector<cv::Mat>& gray, const std:
     mask.setTo(255);
     if (!exclude.empty()) cv::rectangle(mask, exclude[t - 1], cv::Scalar(0), cv::FILLED);
     std::vector<cv::Point2f> p0, p1, back;
+    // The strongest corners, and points on a regular grid: a textured
+    // object would own most of the strongest corners, while the background
+    // covers most of the grid. The backward check drops the points on plain
+    // areas.
     cv::goodFeaturesToTrack(gray[t - 1], p0, opt.max_corners, opt.quality, opt.min_distance, mask);
+    const int spacing = std::max(4, std::min(size.width, size.height) / std::max(1, opt.grid));
+    // Only where there is texture to follow: Lucas-Kanade leaves a point on
+    // a plain area where it is, a vote for "no motion".
+    cv::Mat eig;
+    cv::cornerMinEigenVal(gray[t - 1], eig, 5, 3);
+    double eig_max = 0;
+    cv::minMaxLoc(eig, nullptr, &eig_max);
+    for (int y = spacing / 2; y < size.height; y += spacing)
+      for (int x = spacing / 2; x < size.width; x += spacing)
+        if (mask.at<uint8_t>(y, x) && eig.at<float>(y, x) >= opt.grid_texture * eig_max)
+          p0.emplace_back(static_cast<float>(x), static_cast<float>(y));
     cv::Matx23d step(1, 0, 0, 0, 1, 0);  // frame t -> frame t-1
     bool ok = false;
     if (p0.size() >= static_cast<size_t>(opt.min_inliers)) {
       std::vector<uchar> st, st_back;
       std::vector<float> err;
-      cv::calcOpticalFlowPyrLK(gray[t - 1], gray[t], p0, p1, st, err, {15, 15}, 2);
-      cv::calcOpticalFlowPyrLK(gray[t], gray[t - 1], p1, back, st_back, err, {15, 15}, 2);
+      const cv::TermCriteria stop(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 30, 0.01);
+      cv::calcOpticalFlowPyrLK(gray[t - 1], gray[t], p0, p1, st, err, {15, 15}, 2, stop);
+      cv::calcOpticalFlowPyrLK(gray[t], gray[t - 1], p1, back, st_back, err, {15, 15}, 2, stop);
       std::vector<cv::Point2f> a, b;  // a in frame t, b in frame t-1
       for (size_t k = 0; k < p0.size(); ++k) {
         if (!st[k] || !st_back[k]) continue;
@@ -66,16 +82,32 @@ CameraMotion estimate_camera_motion(const std::vector<cv::Mat>& gray, const std:
         std::vector<uchar> inl;
         cv::Mat m = cv::estimateAffinePartial2D(a, b, inl, cv::RANSAC, opt.ransac_px, 2000, 0.995, 10);
         const int n_in = static_cast<int>(std::count(inl.begin(), inl.end(), 1));
-        if (!m.empty() && n_in >= opt.min_inliers) {
+        // The agreeing points must spread over the view: many corners on a
+        // textured object over a plain table agree too, on its motion.
+        cv::Rect2f spread;
+        {
+          std::vector<cv::Point2f> in;
+          for (size_t k = 0; k < b.size(); ++k)
+            if (inl[k]) in.push_back(b[k]);
+          if (!in.empty()) spread = cv::boundingRect(in);
+        }
+        const bool spread_ok = spread.width >= opt.min_spread * size.width &&
+                               spread.height >= opt.min_spread * size.height;
+        if (!m.empty() && n_in >= opt.min_inliers && spread_ok) {
           step = cv::Matx23d(m.ptr<double>(0)[0], m.ptr<double>(0)[1], m.ptr<double>(0)[2],
                              m.ptr<double>(1)[0], m.ptr<double>(1)[1], m.ptr<double>(1)[2]);
           ok = true;
-          // A static camera stays exactly still: the median shift of the inliers is tiny.
+          // A static camera stays exactly still: the median shift of the
+          // inliers is tiny, or "no motion" explains nearly as many points
+          // as the fitted motion (the simpler model wins).
           std::vector<double> d;
-          for (size_t k = 0; k < a.size(); ++k)
+          int still = 0;
+          for (size_t k = 0; k < a.size(); ++k) {
             if (inl[k]) d.push_back(cv::norm(a[k] - b[k]));
+            if (cv::norm(a[k] - b[k]) < 2 * opt.still_px) ++still;
+          }
           std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-          if (d[d.size() / 2] < opt.still_px && std::abs(rotation_deg(step)) < 0.05)
+          if ((d[d.size() / 2] < opt.still_px && std::abs(rotation_deg(step)) < 0.05) || still >= 0.8 * n_in)
             step = cv::Matx23d(1, 0, 0, 0, 1, 0);
         }
       }
@@ -83,6 +115,11 @@ CameraMotion estimate_camera_motion(const std::vector<cv::Mat>& gray, const std:
     out.reliable[t] = ok;
     out.to_first[t] = compose(out.to_first[t - 1], step);
     out.max_shift_px = std::max(out.max_shift_px, cv::norm(apply(out.to_first[t], centre) - centre));
+  }
+  // Under a pixel in all: a static camera whose steps picked up noise.
+  if (out.max_shift_px < opt.min_shift_px) {
+    out.to_first.assign(gray.size(), cv::Matx23d(1, 0, 0, 0, 1, 0));
+    out.max_shift_px = 0;
   }
   return out;
 }
