@@ -38,3 +38,16 @@ episodic_add_test(robot_flow_test SOURCES object_motion_test.cc LIBS episodic_ro
 # `eval act` on a small synthetic dataset written by the generator.
 episodic_add_test(robot_act_eval_test SOURCES act_eval_test.cc LIBS episodic_robot episodic_data
                   nlohmann_json::nlohmann_json)
+# OpenCV's sample videos (opencv-doc, fetched by scripts/setup.sh into the
+# build tree) against the hand annotations in testdata/real_footage.csv;
+# skipped with a message where the videos are absent.
+episodic_add_test(robot_real_footage_test SOURCES real_footage_test.cc LIBS episodic_robot)
+target_compile_definitions(robot_real_footage_test PRIVATE
+  EPISODIC_OPENCV_DOC_DIR="${PROJECT_BINARY_DIR}/testdata/opencv-doc"
+  EPISODIC_REAL_FOOTAGE_CSV="${CMAKE_CURRENT_SOURCE_DIR}/testdata/real_footage.csv")
+# The same footage through the command-line tool: memorise 2-second
+# episodes, recall from a still, act; watch the 80-second vtest.avi. Slow.
+episodic_add_test(robot_real_footage_cli_test SOURCES real_footage_cli_test.cc RUNS_EPISODIC LABELS slow
+                  LIBS episodic_model episodic_memory_model nlohmann_json::nlohmann_json)
+target_compile_definitions(robot_real_footage_cli_test PRIVATE
+  EPISODIC_OPENCV_DOC_DIR="${PROJECT_BINARY_DIR}/testdata/opencv-doc")
