@@ -106,6 +106,10 @@ class Trainer {
   /// Recipe::neighbour_positives(): each training clip's mutual `k` nearest
   /// neighbours by the motion descriptor, into neighbours_.
   void find_neighbours(int64_t k);
+  /// The motion descriptors (train/pseudo_labels.h) of the training clips, in
+  /// train_indices() order, at descriptor_size()² (half the model's frames).
+  torch::Tensor train_descriptors() const;
+  int64_t descriptor_size() const;
   /// Fills the second half of `batch` with one neighbour of each clip of the
   /// first half (drawn from mix_seed(seed, step)) and returns the pair labels
   /// [size] int64: pair p's two clips are p, a clip without a neighbour -1.
@@ -203,18 +207,23 @@ torch::Tensor Trainer::labels(const std::vector<size_t>& clips) const {
   return torch::tensor(y, torch::kLong);
 }
 
+int64_t Trainer::descriptor_size() const { return std::max<int64_t>(1, model_options_.image_size() / 2); }
+
+torch::Tensor Trainer::train_descriptors() const {
+  const int64_t fi = model_options_.frames_in(), size = descriptor_size();
+  std::vector<torch::Tensor> parts;
+  torch::NoGradGuard ng;
+  for_each_batch(data_.train_indices(), [&](const torch::Tensor& x, int64_t, const torch::Tensor&) {
+    parts.push_back(motion_descriptors(x.narrow(1, 0, fi), size));
+  });
+  return torch::cat(parts, 0);
+}
+
 void Trainer::find_neighbours(int64_t k) {
   const auto& train = data_.train_indices();
-  const int64_t fi = model_options_.frames_in();
-  const int64_t size = std::max<int64_t>(1, model_options_.image_size() / 2);
-  std::vector<torch::Tensor> parts;
-  {
-    torch::NoGradGuard ng;
-    for_each_batch(train, [&](const torch::Tensor& x, int64_t, const torch::Tensor&) {
-      parts.push_back(motion_descriptors(x.narrow(1, 0, fi), size));
-    });
-  }
-  const auto nb = mutual_neighbours(torch::cat(parts, 0), k);
+  const int64_t size = descriptor_size();
+  const torch::Tensor descriptors = train_descriptors();
+  const auto nb = mutual_neighbours(descriptors, k);
   neighbours_.assign(data_.source().size(), {});
   size_t with = 0, pairs = 0, same = 0, labelled = 0;
   for (size_t r = 0; r < train.size(); ++r) {
@@ -233,12 +242,11 @@ void Trainer::find_neighbours(int64_t k) {
   if (!dp_.is_main()) return;
   std::string msg = "neighbour positives: " + std::to_string(with) + " of the " +
                     std::to_string(train.size()) + " training clips have mutual top-" + std::to_string(k) +
-                    " neighbours by their standardised " + "frame differences (" + std::to_string(size) +
+                    " neighbours by their standardised frame differences (" + std::to_string(size) +
                     "², no labels read), " + std::to_string(pairs / 2) + " pairs";
   if (labelled > 0)
     msg += "; of one class in the dataset's labels (not used in training): " +
-           std::to_string(100.0 * static_cast<double>(same) / static_cast<double>(labelled)).substr(0, 4) +
-           " %";
+           fmt("%.1f", 100.0 * static_cast<double>(same) / static_cast<double>(labelled)) + " %";
   log(msg);
 }
 
@@ -265,17 +273,10 @@ torch::Tensor Trainer::pair_with_neighbours(Batch& batch) const {
 // say how far the clusters agree with them, in the log.
 void Trainer::find_pseudo_classes(int64_t k) {
   const auto& train = data_.train_indices();
-  const int64_t fi = model_options_.frames_in();
-  const int64_t size = std::max<int64_t>(1, model_options_.image_size() / 2);
-  std::vector<torch::Tensor> parts;
-  {
-    torch::NoGradGuard ng;
-    for_each_batch(train, [&](const torch::Tensor& x, int64_t, const torch::Tensor&) {
-      parts.push_back(motion_descriptors(x.narrow(1, 0, fi), size));
-    });
-  }
+  const int64_t size = descriptor_size();
+  const torch::Tensor descriptors = train_descriptors();
   const int64_t kk = std::min<int64_t>(k, static_cast<int64_t>(train.size()));
-  const torch::Tensor y = spherical_kmeans(torch::cat(parts, 0), kk, mix_seed(opt_.seed, 0x6b6d65616e73ULL));
+  const torch::Tensor y = spherical_kmeans(descriptors, kk, mix_seed(opt_.seed, 0x6b6d65616e73ULL));
   pseudo_labels_.assign(data_.source().size(), -1);
   std::map<int, std::map<int, int>> by_cluster;  // cluster → dataset class → clips (for the log only)
   for (size_t r = 0; r < train.size(); ++r) {
@@ -297,7 +298,7 @@ void Trainer::find_pseudo_classes(int64_t k) {
   }
   if (labelled > 0)
     msg += "; purity against the dataset's classes (not used in training) " +
-           std::to_string(100.0 * agree / labelled).substr(0, 4) + " %";
+           fmt("%.1f", 100.0 * agree / labelled) + " %";
   log(msg);
 }
 
