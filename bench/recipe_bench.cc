@@ -13,7 +13,11 @@
 //
 // A candidate is RECIPE[@LR][:PRESET] (preset default --preset). A candidate
 // whose RUN_DIR (OUT/<candidate>) already holds model.pt is not retrained, so
-// an interrupted bench continues where it stopped. Writes OUT/recipes.md,
+// an interrupted bench continues where it stopped. The supervised peers
+// (--peers: standardised frame differences + LDA, a small 3-D CNN; see
+// eval/supervised_peers.h) learn the same training clips' labels for the
+// same minutes as the longest candidate trained (or --peer-minutes), on the
+// same threads, and stand in the table beside the recipes. Writes OUT/recipes.md,
 // OUT/recipes.csv, OUT/recipes.json and OUT/recipes.png.
 #include <CLI/CLI.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -33,6 +37,7 @@
 #include "eval/descriptor_baselines.h"
 #include "eval/model_eval.h"
 #include "eval/retrieval.h"
+#include "eval/supervised_peers.h"
 #include "model/checkpoint.h"
 #include "train/recipe.h"
 #include "train/trainer.h"
@@ -124,6 +129,8 @@ int main(int argc, char** argv) {
   int64_t batch = 16, steps = 0;
   std::string baseline_size = "160x120", baselines = "frame-diff,pixels,sift-fv,stip-fv";
   int threads = 0, folds = 5;
+  std::string peers = "lda,cnn3d";
+  double peer_minutes = 0;
   app.add_option("--data", data, "Dataset folder (its validation split is the test set)")->required();
   app.add_option("--cache", cache, "Clip cache folder (built from --data when missing)");
   app.add_option("--out", out, "Bench folder: one run folder per candidate and the tables");
@@ -137,6 +144,11 @@ int main(int argc, char** argv) {
                  "Frame size WxH of the baselines on the clips' own frames");
   app.add_option("--baselines", baselines,
                  "Comma list of descriptor baselines (frame-diff, pixels, mean-frame, sift-fv, stip-fv)");
+  app.add_option("--peers", peers,
+                 "Comma list of supervised peers trained on the training labels (lda, cnn3d; '' = none)");
+  app.add_option("--peer-minutes", peer_minutes,
+                 "Training minutes of the 3-D CNN peer (0 = as long as the longest candidate trained)")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--lr", lr, "Default learning rate")->check(CLI::PositiveNumber);
   app.add_option("--batch", batch, "Clips per step")->check(CLI::PositiveNumber);
   app.add_option("--folds", folds, "Retrieval folds")->check(CLI::PositiveNumber);
@@ -179,6 +191,8 @@ int main(int argc, char** argv) {
     std::vector<double> bar_p1;
     int eval_size = -1;
     std::unique_ptr<eval::ClipSet> baseline_clips;
+    fs::path baseline_cache;
+    double longest_minutes = 0;
 
     for (const Candidate& c : cands) {
       const fs::path run = fs::path(out) / c.label;
@@ -270,9 +284,11 @@ int main(int argc, char** argv) {
       bar_p1.push_back(100 * rows[0].precision_first[0].mean);
       bar_names.push_back(c.label + " cm-PCA");
       bar_p1.push_back(100 * rows[1].precision_first[0].mean);
+      longest_minutes = std::max(longest_minutes, mins);
       if (eval_size < 0 || size < eval_size) {
         eval_size = size;
         baseline_clips = std::move(split.set);
+        baseline_cache = opt.data.cache;
       }
     }
 
@@ -335,6 +351,54 @@ int main(int argc, char** argv) {
         if (m.name.rfind("frame differences", 0) == 0) {
           bar_names.push_back("target: " + m.name + " + 10");
           bar_p1.push_back(100 * rows[0].precision_first[0].mean + 10);
+        }
+      }
+      // The supervised peers: the training clips of the same cache, their labels.
+      if (!peers.empty()) {
+        SampleOptions peer_sample;
+        peer_sample.frames = 10;
+        peer_sample.height = peer_sample.width = eval_size;
+        auto train_split = eval::open_labelled_split(baseline_cache, "train", peer_sample, {});
+        eval::PeerOptions po;
+        po.minutes = peer_minutes > 0 ? peer_minutes : longest_minutes;
+        for (size_t a = 0, b; a <= peers.size(); a = b + 1) {
+          b = peers.find(',', a);
+          if (b == std::string::npos) b = peers.size();
+          const std::string name = peers.substr(a, b - a);
+          if (name.empty()) continue;
+          eval::Method m;
+          std::string mins = "-", steps_text = "-", seen_text = "-", rate = "-";
+          if (name == "lda") {
+            m = eval::lda_peer(*train_split.set, *baseline_clips, po);
+            mins = fmt(m.setup_seconds / 60.0, 1);
+          } else if (name == "cnn3d") {
+            std::fprintf(stderr, "\nrecipe_bench: training the 3-D CNN peer for %g minutes\n", po.minutes);
+            eval::PeerRun run = eval::cnn3d_peer(*train_split.set, *baseline_clips, po);
+            m = std::move(run.method);
+            mins = fmt(run.minutes, 1);
+            steps_text = std::to_string(run.steps);
+            seen_text = std::to_string(run.steps * po.batch);
+            rate = fmt(run.steps * po.batch / (run.minutes * 60.0), 1);
+          } else {
+            throw Error("--peers: unknown peer '" + name + "' (lda, cnn3d)");
+          }
+          m.name += model_label;
+          auto rows = eval::evaluate_method(m, labels, fold_list, ro);
+          table.rows.push_back({m.name, "-", "-", mins, steps_text, seen_text, rate,
+                                eval::format_percent(rows[0].precision_first[0]),
+                                eval::format_percent(rows[0].map[0]), "-", "-", "-", "-", "-"});
+          json pj;
+          pj["peer"] = name;
+          pj["method"] = m.name;
+          pj["note"] = m.note;
+          pj["minutes"] = mins;
+          pj["p1"] = rows[0].precision_first[0].mean;
+          pj["p1_std"] = rows[0].precision_first[0].std;
+          pj["map3"] = rows[0].map[0].mean;
+          doc["peers"].push_back(pj);
+          bar_names.push_back(m.name);
+          bar_p1.push_back(100 * rows[0].precision_first[0].mean);
+          std::fprintf(stderr, "recipe_bench: %s: %s\n", m.name.c_str(), m.note.c_str());
         }
       }
       const auto chance = eval::chance_level(labels, fold_list, ro);

@@ -2,7 +2,7 @@
 # The main job on the built-in default data, end to end:
 #   realistic synthetic action dataset -> inspect -> preview -> train (TRAIN_STEPS steps)
 #   -> memorise the validation split -> recall by clip and by still image
-#   -> evaluate (retrieval table with baselines, PSNR, early recall)
+#   -> evaluate (retrieval table with baselines, PSNR, early recall, still frames by object)
 #   -> watch two long videos (episodes cut by windows and by surprise) -> report -> robot act.
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
@@ -122,6 +122,9 @@ printf '{"title": "Prediction sheets", "order": 32, "markdown": "%s", "images": 
 
 step "8. early recall: queries cut to their first rho, and one still frame -> $RUN_DIR/report"
 "$EPISODIC" eval early --model "$MODEL" --data "$DATA" --split validation --out "$RUN_DIR/report"
+
+step "8b. still frames recalled by object (the robot's still-scene query) -> $RUN_DIR/report"
+"$EPISODIC" eval still --model "$MODEL" --data "$DATA" --split validation --out "$RUN_DIR/report"
 
 step "9. a stream: watch long videos of validation clips back to back, cut by windows and by surprise -> $RUN_DIR/stream"
 LONG="$RUN_DIR/stream/videos"

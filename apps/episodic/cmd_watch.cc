@@ -6,6 +6,7 @@
 #include <csignal>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <sstream>
 
 #include "apps/episodic/commands.h"
@@ -304,6 +305,85 @@ void add_eval_early(CLI::App& app) {
   });
 }
 
+void add_eval_still(CLI::App& app) {
+  CLI::App* ev = nullptr;
+  try {
+    ev = app.get_subcommand("eval");
+  } catch (const CLI::OptionNotFound&) {
+    return;
+  }
+  auto* c = ev->add_subcommand(
+      "still",
+      "Still frames recalled by object: the first frame of each query clip against the memorised clips, "
+      "a match when the recalled episode shows the same object; beside raw pixels and a colour histogram");
+  struct Args {
+    std::string model, data, split = "validation", format = "auto", out;
+    eval::StillRecallOptions opt;
+    bool json = false;
+  };
+  auto a = std::make_shared<Args>();
+  c->add_option("--model", a->model, "Model checkpoint")->required();
+  c->add_option("--data", a->data,
+                "Dataset root with object names (an episodic synthetic dataset, or 20BN-v2 with placeholders)")
+      ->required();
+  c->add_option("--split", a->split, "Split to evaluate (\"\" = every clip)");
+  c->add_option("--format", a->format, "Dataset layout");
+  c->add_option("--folds", a->opt.folds.folds, "Random memory/query splits (as eval retrieval)")
+      ->check(CLI::PositiveNumber);
+  c->add_option("--memory-fraction", a->opt.folds.memory_fraction, "Share of each fold stored as memory")
+      ->check(CLI::Range(0.01, 0.99));
+  c->add_option("--seed", a->opt.folds.seed, "Seed of the folds");
+  c->add_option("--top", a->opt.top, "Matches scored per query (n of mAP@n)")->check(CLI::PositiveNumber);
+  c->add_option("--pixel-size", a->opt.pixel_size, "Side of the raw-pixel baseline's frame")
+      ->check(CLI::PositiveNumber);
+  c->add_option("--batch", a->opt.batch, "Clips per forward pass")->check(CLI::PositiveNumber);
+  c->add_option("--out", a->out, "Folder for still.md/.csv/.json/.png (default runs/eval)");
+  c->add_flag("--json", a->json, "Print still.json instead of the table");
+  c->callback([a] {
+    if (std::filesystem::exists(std::filesystem::path(a->data) / "index.json"))
+      throw Error("--data '" + a->data +
+                  "' is a clip cache, which has no object names: give the dataset root");
+    std::string names_from;
+    const auto objects = eval::read_clip_objects(a->data, &names_from);
+    Checkpoint ck = load_checkpoint(a->model);
+    DatasetOptions d;
+    d.format = a->format;
+    const ClipList list = load_dataset(a->data, d);
+    std::map<std::string, int> object_index;
+    std::vector<ClipInfo> clips;
+    size_t unnamed = 0;
+    for (auto x : list.clips) {
+      if (!a->split.empty() && x.split != a->split) continue;
+      auto it = objects.find(x.id);
+      if (it == objects.end()) {
+        ++unnamed;
+        continue;
+      }
+      x.label_index = object_index.emplace(it->second, static_cast<int>(object_index.size())).first->second;
+      clips.push_back(x);
+    }
+    if (clips.empty())
+      throw Error("'" + a->data + "': no clip of split '" + a->split + "' has an object name in " + names_from);
+    if (unnamed)
+      std::fprintf(stderr, "episodic eval still: %zu clips without an object name left out\n", unnamed);
+    std::vector<std::string> skipped;
+    auto still = eval::read_early_clips(clips, static_cast<int>(ck.options.image_size()),
+                                        global_options().threads, &skipped);
+    for (const auto& s : skipped) std::fprintf(stderr, "episodic eval still: skipped %s\n", s.c_str());
+    eval::StillRecallResult r = eval::evaluate_still_recall(ck.model, still, a->opt);
+    r.description = list.format + " dataset '" + a->data + "', split " + (a->split.empty() ? "all" : a->split) +
+                    ": " + std::to_string(r.clips) + " clips, " + std::to_string(r.objects) +
+                    " objects (names from " + names_from + "); model " + ck.options.name() + " (" + a->model +
+                    ")";
+    const std::filesystem::path out = a->out.empty() ? std::filesystem::path("runs/eval")
+                                                     : std::filesystem::path(a->out);
+    eval::write_still_recall(r, a->opt, out);
+    if (a->json) std::cout << read_file(out / "still.json");
+    else std::cout << r.description << "\n\n" << eval::still_recall_markdown(r, a->opt);
+    std::fprintf(stderr, "results in %s (still.md, still.csv, still.json, still.png)\n", out.c_str());
+  });
+}
+
 }  // namespace
 
 void add_watch_commands(CLI::App& app) {
@@ -360,6 +440,7 @@ void add_watch_commands(CLI::App& app) {
   c->callback([a] { run_watch(*a); });
   add_eval_watch(app);
   add_eval_early(app);
+  add_eval_still(app);
 }
 
 }  // namespace episodic::cli

@@ -111,6 +111,12 @@ struct Appearance {
     return std::string(hue_word(hue)) + " " +
            (photo.empty() ? texture_word(texture) : photo_word + "-textured") + " " + shape_word(shape);
   }
+  // What makes two objects the same object: the shape and what covers it.
+  // A photograph's colour word is its crop's mean hue, which moves with the
+  // crop, so a photo-textured object is its photograph and its shape.
+  std::string identity() const {
+    return photo.empty() ? words() : photo_word + "-textured " + shape_word(shape);
+  }
 };
 
 cv::Vec3b hsv_to_rgb(double h, double s, double v) {
@@ -515,7 +521,10 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   const int bg_photo = nz.photos ? photo_rng.below(static_cast<int>(photos.size())) : -1;
   if (nz.photos)
     for (auto& a : look) texture_from_photo(photo_rng, a, photos, bg_photo);
-  for (const auto& a : look) out.placeholders.push_back(a.words());
+  for (const auto& a : look) {
+    out.placeholders.push_back(a.words());
+    out.object_names.push_back(a.identity());
+  }
 
   // Motion: timing profile (onset, end) and per-class path parameters.
   const double t_on = r.uniform(0.0, 0.2), t_off = r.uniform(0.8, 1.0);
@@ -932,6 +941,7 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
       truths[i] = {{"id", it.id},
                    {"class_index", it.cls},
                    {"frames", clip.video.frames},
+                   {"object_names", clip.object_names},
                    {"objects", objs},
                    {"distractor", clip.has_distractor ? truth_json(clip.distractor) : json()}};
       if (opt.nuisances.any()) {

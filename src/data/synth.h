@@ -134,6 +134,13 @@ struct SynthClip {
   std::string class_name, template_text;
   /// Words put in place of each [something], e.g. "red striped triangle".
   std::vector<std::string> placeholders;
+  /// The identity of each moving object, for scoring recall by object
+  /// (`eval still`): two clips show the same object when these are equal.
+  /// The placeholder words, except that a photo-textured object is its
+  /// photograph and shape ("ladybird-textured arrow": its colour word is the
+  /// crop's mean hue, which moves with the crop). In episodic-synth.json as
+  /// "object_names".
+  std::vector<std::string> object_names;
   /// [moving object][frame]: the path of each moving object.
   std::vector<std::vector<ObjectTruth>> objects;
   /// The static distractor, when there is one (its truth in frame 0).

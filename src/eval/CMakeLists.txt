@@ -4,7 +4,8 @@
 #                        (memory/pca.h), pixel / SIFT / STIP Fisher-vector
 #                        baselines, dataset splits, result files, reports.
 #   episodic_eval_torch  the composite-LSTM baseline (libtorch only).
-#   episodic_eval_model  latents and PSNR of a trained CompositeModel, and the
+#   episodic_eval_model  latents and PSNR of a trained CompositeModel, the
+#                        supervised peers of the recipe bench (LDA, 3-D CNN), and the
 #                        `eval retrieval|psnr` pipelines (evaluation.h).
 find_package(OpenCV REQUIRED COMPONENTS core imgproc features2d video ml)
 
@@ -22,7 +23,7 @@ target_link_libraries(episodic_eval
 add_library(episodic_eval_torch STATIC composite_lstm.cc)
 target_link_libraries(episodic_eval_torch PUBLIC episodic_eval ${TORCH_LIBRARIES})
 
-add_library(episodic_eval_model STATIC model_eval.cc evaluation.cc)
+add_library(episodic_eval_model STATIC model_eval.cc evaluation.cc supervised_peers.cc)
 target_link_libraries(episodic_eval_model PUBLIC episodic_eval_torch episodic_model ${TORCH_LIBRARIES})
 
 episodic_add_test(eval_test
@@ -36,7 +37,8 @@ episodic_add_test(eval_lstm_test SOURCES composite_lstm_test.cc LIBS episodic_ev
 # The command line end to end (runs the built `episodic` binary).
 episodic_add_test(eval_cli_test SOURCES cli_test.cc test_clips.cc RUNS_EPISODIC
   LIBS episodic_eval episodic_viz)
-episodic_add_test(eval_model_test SOURCES model_eval_test.cc test_clips.cc LIBS episodic_eval_model)
+episodic_add_test(eval_model_test SOURCES model_eval_test.cc supervised_peers_test.cc test_clips.cc
+  LIBS episodic_eval_model)
 
 # Early recall (`eval early`): retrieval from the first part of each clip.
 add_library(episodic_eval_early STATIC early_recall.cc)

@@ -1,12 +1,15 @@
 #include "eval/early_recall.h"
 
 #include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <mutex>
 #include <numeric>
+#include <set>
+#include <cstring>
 #include <sstream>
 
 #include "util/parallel_for.h"
@@ -18,6 +21,7 @@
 #include "video/frame_sequence.h"
 #include "util/file_util.h"
 #include "util/progress.h"
+#include "viz/image_grid.h"
 #include "viz/line_chart.h"
 
 namespace episodic::eval {
@@ -318,6 +322,234 @@ void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& op
                  "Values in %, mean ± std over folds.\n\n" +
                  early_recall_markdown(r, opt);
   sec.images = {{"early.png", "P@1 (solid) and mAP@" + std::to_string(opt.top) + " (dashed) against rho"}};
+  write_report_section(dir, sec);
+}
+
+// ---- Still frames, recalled by object ----
+
+std::map<std::string, std::string> read_clip_objects(const fs::path& root, std::string* source) {
+  std::map<std::string, std::string> out;
+  const fs::path synth = root / "episodic-synth.json";
+  if (fs::exists(synth)) {
+    const auto j = nlohmann::json::parse(read_file(synth), nullptr, false);
+    if (j.is_discarded()) throw Error("'" + synth.string() + "': not valid JSON");
+    for (const auto& c : j.value("clips", nlohmann::json::array()))
+      if (c.contains("object_names") && c["object_names"].is_array() && !c["object_names"].empty())
+        out[c.at("id").get<std::string>()] = c["object_names"][0].get<std::string>();
+    if (out.empty())
+      throw Error("'" + synth.string() +
+                  "' names no objects (written before object names were recorded): write the dataset again "
+                  "into a new folder with `episodic dataset synth`");
+    if (source) *source = synth.string() + " (object_names)";
+    return out;
+  }
+  bool any = false;
+  for (const char* split : {"train", "validation"}) {
+    const fs::path f = root / (std::string("something-something-v2-") + split + ".json");
+    if (!fs::exists(f)) continue;
+    any = true;
+    const auto j = nlohmann::json::parse(read_file(f), nullptr, false);
+    if (j.is_discarded() || !j.is_array()) throw Error("'" + f.string() + "': not a JSON array of clips");
+    for (const auto& c : j) {
+      if (!c.contains("placeholders") || !c["placeholders"].is_array() || c["placeholders"].empty()) continue;
+      std::string name = c["placeholders"][0].get<std::string>();
+      for (char& ch : name) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+      for (const char* article : {"a ", "an ", "the "})
+        if (name.rfind(article, 0) == 0) name = name.substr(std::strlen(article));
+      out[c.at("id").get<std::string>()] = name;
+    }
+  }
+  if (out.empty())
+    throw Error("'" + root.string() + "': no object names (" +
+                (any ? std::string("its something-something-v2-*.json have no \"placeholders\"")
+                     : std::string("neither episodic-synth.json nor something-something-v2-*.json")) +
+                "); still-frame recall scores a match by the object a clip shows");
+  if (source) *source = (root / "something-something-v2-*.json").string() + " (placeholders)";
+  return out;
+}
+
+namespace {
+
+// HSV histogram of an RGB frame, 8 × 4 × 4 bins, square-rooted, unit length.
+std::vector<float> colour_histogram(const Clip& c, int t) {
+  cv::Mat rgb(c.height, c.width, CV_8UC3, const_cast<uint8_t*>(c.frame(t))), hsv;
+  cv::cvtColor(rgb, hsv, cv::COLOR_RGB2HSV);
+  std::vector<float> h(8 * 4 * 4, 0.f);
+  for (int y = 0; y < hsv.rows; ++y)
+    for (int x = 0; x < hsv.cols; ++x) {
+      const cv::Vec3b v = hsv.at<cv::Vec3b>(y, x);
+      const int hb = std::min(7, v[0] * 8 / 180), sb = v[1] / 64, vb = v[2] / 64;
+      h[static_cast<size_t>((hb * 4 + sb) * 4 + vb)] += 1.f;
+    }
+  for (float& x : h) x = std::sqrt(x);
+  return unit(std::move(h));
+}
+
+}  // namespace
+
+StillRecallResult evaluate_still_recall(CompositeModel& model, const std::vector<EarlyClip>& clips,
+                                        const StillRecallOptions& opt) {
+  if (clips.size() < 2)
+    throw Error("still-frame recall needs at least 2 clips with object names, got " +
+                std::to_string(clips.size()));
+  model->eval();
+  const int fin = static_cast<int>(model->options().frames_in());
+  const int nf = static_cast<int>(model->options().frames_in() + model->options().frames_out());
+  const size_t n = clips.size();
+  auto encode = [&](const std::vector<Clip>& cs) {
+    std::vector<std::vector<float>> out;
+    torch::NoGradGuard ng;
+    for (size_t b = 0; b < cs.size(); b += static_cast<size_t>(opt.batch)) {
+      std::vector<torch::Tensor> in;
+      for (size_t i = b; i < std::min(cs.size(), b + opt.batch); ++i)
+        in.push_back(clip_to_tensor(cs[i]).slice(0, 0, fin));
+      torch::Tensor v = model->encode(torch::stack(in)).to(torch::kCPU, torch::kFloat32).contiguous();
+      for (int64_t k = 0; k < v.size(0); ++k)
+        out.push_back(unit(std::vector<float>(v[k].data_ptr<float>(), v[k].data_ptr<float>() + v.size(1))));
+    }
+    return out;
+  };
+  PixelOptions po;
+  po.size = opt.pixel_size;
+  po.frames_in = 1;
+  std::vector<Clip> stills, whole;
+  for (size_t i = 0; i < n; ++i) {
+    stills.push_back(still_of(clips[i].frames, nf));
+    whole.push_back(observed_prefix(clips[i].frames, 1.0, nf));
+  }
+  Progress bar("still recall", 3, "steps");
+  const auto q_model = encode(stills);
+  bar.advance(1);
+  const auto m_model = encode(whole);
+  bar.advance(1);
+  std::vector<std::vector<float>> q_pix(n), m_pix(n), q_hist(n), m_hist(n);
+  parallel_for(n, 0, [&](size_t i) {
+    q_pix[i] = unit(pixel_descriptor(stills[i], PixelDescriptor::kConcat, po));
+    m_pix[i] = unit(pixel_descriptor(whole[i], PixelDescriptor::kConcat, po));  // its first frame
+    q_hist[i] = colour_histogram(stills[i], 0);
+    m_hist[i] = colour_histogram(whole[i], 0);
+  });
+  bar.advance(1);
+  bar.finish();
+
+  std::vector<int> labels;
+  for (const auto& c : clips) labels.push_back(c.label);
+  const auto folds = make_folds(static_cast<int64_t>(n), opt.folds);
+  RetrievalOptions ro;
+  ro.top = opt.top;
+  StillRecallResult r;
+  r.chance = chance_level(labels, folds, ro);
+  r.clips = static_cast<int64_t>(n);
+  r.objects = static_cast<int64_t>(std::set<int>(labels.begin(), labels.end()).size());
+  struct M {
+    std::string name;
+    const std::vector<std::vector<float>>*q, *m;
+  };
+  const std::vector<M> methods = {
+      {"Deep Episodic Memory (latent of the still frame)", &q_model, &m_model},
+      {"raw pixels of the frame (" + std::to_string(opt.pixel_size) + "²)", &q_pix, &m_pix},
+      {"colour histogram of the frame (HSV 8×4×4)", &q_hist, &m_hist}};
+  for (const M& m : methods) {
+    std::vector<std::vector<std::vector<float>>> mem(n);
+    for (size_t i = 0; i < n; ++i) mem[i] = {(*m.m)[i]};
+    const Scores s = score_points({*m.q}, mem, labels, folds, opt.top);
+    r.rows.push_back({m.name, s.p1[0], s.map[0]});
+  }
+  // Examples from the first fold: each method's top match.
+  const Fold& f0 = folds.front();
+  for (size_t e = 0; e < std::min<size_t>(static_cast<size_t>(opt.examples), f0.query.size()); ++e) {
+    const int64_t q = f0.query[e * f0.query.size() / std::min<size_t>(opt.examples, f0.query.size())];
+    StillRecallResult::Example ex;
+    ex.query = viz::rgb_to_mat(stills[q].frame(0), stills[q].height, stills[q].width);
+    for (const M& m : methods) {
+      int64_t best = -1;
+      double best_s = -2;
+      for (int64_t k : f0.memory) {
+        const double d = dot((*m.q)[q], (*m.m)[k]);
+        if (d > best_s) best_s = d, best = k;
+      }
+      ex.matches.push_back(viz::rgb_to_mat(whole[best].frame(0), whole[best].height, whole[best].width));
+      ex.same.push_back(labels[best] == labels[q]);
+    }
+    r.examples.push_back(std::move(ex));
+  }
+  return r;
+}
+
+std::string still_recall_markdown(const StillRecallResult& r, const StillRecallOptions& opt) {
+  std::ostringstream os;
+  os << "| method | same object P@1 | mAP@" << opt.top << " |\n|---|--:|--:|\n";
+  for (const auto& row : r.rows)
+    os << "| " << row.method << " | " << format_percent(row.p1) << " | " << format_percent(row.map) << " |\n";
+  os << "| chance (object prior) | " << format_percent(r.chance.precision_first) << " | "
+     << format_percent(r.chance.map) << " |\n\n"
+     << r.clips << " clips, " << r.objects << " objects, " << opt.folds.folds << " folds of "
+     << static_cast<int>(std::lround(100 * opt.folds.memory_fraction)) << " % memory (seed " << opt.folds.seed
+     << ")\n";
+  return os.str();
+}
+
+void write_still_recall(const StillRecallResult& r, const StillRecallOptions& opt, const fs::path& dir) {
+  fs::create_directories(dir);
+  const std::string intro =
+      "Queries: the first frame of each query clip, alone (the scene before the action). Memory: whole "
+      "clips. A match counts when the recalled episode shows the same manipulated object. Values in %, "
+      "mean ± std over folds.\n\n";
+  write_file_atomic(dir / "still.md", "# Still frames, recalled by object\n\n" +
+                                          (r.description.empty() ? "" : r.description + "\n\n") + intro +
+                                          still_recall_markdown(r, opt));
+  std::ostringstream csv;
+  csv << "method,p1_mean,p1_std,map_mean,map_std\n";
+  nlohmann::json j;
+  j["description"] = r.description;
+  j["top"] = opt.top;
+  j["clips"] = r.clips;
+  j["objects"] = r.objects;
+  j["folds"] = {
+      {"folds", opt.folds.folds}, {"memory_fraction", opt.folds.memory_fraction}, {"seed", opt.folds.seed}};
+  j["chance"] = {{"p1", r.chance.precision_first.mean}, {"map", r.chance.map.mean}};
+  j["methods"] = nlohmann::json::array();
+  for (const auto& row : r.rows) {
+    char line[512];
+    std::snprintf(line, sizeof line, "\"%s\",%.6f,%.6f,%.6f,%.6f\n", row.method.c_str(), row.p1.mean,
+                  row.p1.std, row.map.mean, row.map.std);
+    csv << line;
+    j["methods"].push_back({{"method", row.method},
+                            {"p1", {{"mean", row.p1.mean}, {"std", row.p1.std}}},
+                            {"map", {{"mean", row.map.mean}, {"std", row.map.std}}}});
+  }
+  write_file_atomic(dir / "still.csv", csv.str());
+  write_file_atomic(dir / "still.json", j.dump(1) + "\n");
+  ReportSection sec;
+  sec.name = "still-recall";
+  sec.title = "Still frames, recalled by object";
+  sec.order = 31;
+  sec.markdown = (r.description.empty() ? "" : r.description + "\n\n") + intro + still_recall_markdown(r, opt);
+  if (!r.examples.empty()) {
+    // One row per example: the query frame, then each method's top match,
+    // framed green when it shows the same object and red when not.
+    std::vector<std::vector<cv::Mat>> rows;
+    viz::GridOptions go;
+    go.title = "still queries, top matches";
+    go.col_captions = {"query", "latent", "pixels", "histogram"};
+    go.cell_width = go.cell_height = 128;
+    for (const auto& ex : r.examples) {
+      std::vector<cv::Mat> cells = {ex.query};
+      for (size_t m = 0; m < ex.matches.size(); ++m) {
+        cv::Mat c;
+        cv::resize(ex.matches[m], c, cv::Size(128, 128 * ex.matches[m].rows / ex.matches[m].cols), 0, 0,
+                   cv::INTER_NEAREST);
+        cv::rectangle(c, {0, 0}, {c.cols - 1, c.rows - 1},
+                      ex.same[m] ? cv::Scalar(40, 170, 40) : cv::Scalar(40, 40, 210), 4);
+        cells.push_back(c);
+      }
+      cv::resize(cells[0], cells[0], cv::Size(128, 128 * cells[0].rows / cells[0].cols), 0, 0,
+                 cv::INTER_NEAREST);
+      rows.push_back(std::move(cells));
+    }
+    viz::save_image_grid(rows, go, dir / "still.png");
+    sec.images = {{"still.png", "still-frame queries and each method's top match (green: the same object)"}};
+  }
   write_report_section(dir, sec);
 }
 

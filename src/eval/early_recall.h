@@ -25,7 +25,10 @@
 // Torch is used for the model only; thread-safe per call.
 #pragma once
 
+#include <opencv2/core.hpp>
+
 #include <filesystem>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -86,6 +89,70 @@ std::string early_recall_markdown(const EarlyRecallResult& r, const EarlyRecallO
 /// report section sections/early-recall.json (eval/report.h), so that
 /// `episodic report DIR` shows the table and the curve beside the others.
 void write_early_recall(const EarlyRecallResult& r, const EarlyRecallOptions& opt,
+                        const std::filesystem::path& dir);
+
+// ---- Still frames, recalled by object (`eval still`) ----
+//
+// The paper's robot recalls from a still scene. A still frame holds no
+// motion, so it cannot say which action an episode shows; what it can say is
+// which objects are in the scene. Protocol: the folds above; every memory
+// entry is a whole clip (its latent as `memorize` stores it, sampled by the
+// training rule; for the pixel baselines its first frame); every query is the
+// first frame of a query clip (the scene before the action), repeated to fill
+// the encoder's input as `recall IMAGE` does. A match counts when the
+// recalled episode shows the same manipulated object as the query clip (the
+// first [something]), by the dataset's object names (read_clip_objects).
+// Methods, all compared by cosine:
+//   * the model's latent;
+//   * raw pixels of the frame (pixel_size² RGB, eval/pixel_baselines.h);
+//   * a colour histogram of the frame (HSV, 8 hue × 4 saturation × 4 value
+//     bins, square-rooted: the Hellinger kernel).
+// Every method sees the same frames (the model's input size).
+
+/// Object names of a dataset's clips, clip id → name. From an episodic
+/// synthetic dataset's truth (episodic-synth.json "object_names": the first,
+/// the manipulated object; Error when the file predates the names); otherwise
+/// from the 20BN-v2 annotation files (something-something-v2-{train,
+/// validation}.json, "placeholders"[0], lower case, a leading "a ", "an " or
+/// "the " dropped). `source` (optional) says which. Throws episodic::Error
+/// naming the folder when it has neither.
+std::map<std::string, std::string> read_clip_objects(const std::filesystem::path& root, std::string* source);
+
+struct StillRecallOptions {
+  FoldOptions folds;
+  int top = 3;
+  int batch = 16;
+  int pixel_size = 16;
+  int examples = 8;  ///< queries drawn in still.png
+};
+
+struct StillRecallRow {
+  std::string method;
+  MeanStd p1, map;
+};
+
+struct StillRecallResult {
+  std::vector<StillRecallRow> rows;
+  ChanceLevel chance;
+  int64_t clips = 0, objects = 0;
+  std::string description;
+  /// Example queries (the first fold): query frame, then per method the
+  /// first frame of its top match, and whether it is the same object.
+  struct Example {
+    cv::Mat query;
+    std::vector<cv::Mat> matches;
+    std::vector<bool> same;
+  };
+  std::vector<Example> examples;
+};
+
+/// `clips`: labels are object indices (read_clip_objects, any numbering).
+StillRecallResult evaluate_still_recall(CompositeModel& model, const std::vector<EarlyClip>& clips,
+                                        const StillRecallOptions& opt);
+std::string still_recall_markdown(const StillRecallResult& r, const StillRecallOptions& opt);
+/// still.md, still.csv, still.json, still.png (examples) and the report
+/// section "still-recall" in `dir`.
+void write_still_recall(const StillRecallResult& r, const StillRecallOptions& opt,
                         const std::filesystem::path& dir);
 
 }  // namespace episodic::eval
