@@ -9,7 +9,7 @@
 // and on the clips' own frames at --baseline-size (decoded from --data).
 //
 //   build/bench/recipe_bench --data runs/real --cache runs/real-cache-small-32 \
-//       --steps 1500 --minutes 20 --candidates motion-colour@1e-3,motion-contrast@1e-3 --out runs/recipe-bench
+//       --steps 1500 --minutes 20 --candidates motion-neighbours@1e-3,motion-label@1e-3 --out runs/recipe-bench
 //
 // A candidate is RECIPE[@LR][:PRESET] (preset default --preset). A candidate
 // whose RUN_DIR (OUT/<candidate>) already holds model.pt is not retrained, so

@@ -58,14 +58,14 @@ TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
   for (const auto& name : preset_names()) nets.emplace_back(name, preset(name));
   // The recipes' options change the first and last layers.
   nets.emplace_back(
-      "small-32 motion-targets",
+      "small-32 difference input and output",
       preset("small-32").encoder_input("frames+diff").decoder_output("frames+diff").diff_scale(5.0));
   nets.emplace_back("small-32 coarse path into the top LSTM", preset("small-32")
                                                                   .encoder_input("frames+diff")
                                                                   .decoder_output("frames+diff")
                                                                   .diff_scale(5.0)
                                                                   .coarse_grid(4));
-  nets.emplace_back("small-32 motion-colour", preset("small-32")
+  nets.emplace_back("small-32 colour path", preset("small-32")
                                                   .encoder_input("frames+diff")
                                                   .decoder_output("frames+diff")
                                                   .diff_scale(5.0)
@@ -73,7 +73,7 @@ TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
                                                   .colour_units(64)
                                                   .colour_weight(0.3));
   nets.emplace_back(
-      "small-32 motion-content",
+      "small-32 last-frame decoders",
       preset("small-32").encoder_input("diff").input_norm("frame").decoder_context("last-frame"));
   for (const auto& [name, o] : nets) {
     CompositeModel m(o);

@@ -3,7 +3,6 @@
 //
 // Usage:
 //   torch::Tensor d = episodic::motion_descriptors(clips);        // [N, D], unit rows
-//   torch::Tensor y = episodic::spherical_kmeans(d, 24, seed);    // [N] int64 in [0, 24)
 //   auto nb = episodic::mutual_neighbours(d, 3);                  // nb[i]: i's mutual top-3
 //
 // A robot's own recordings carry no class labels, yet the supervised
@@ -32,14 +31,6 @@ namespace episodic {
 /// flattened and scaled to unit length. → [N, (T−1)·C·size²] float32 on CPU.
 /// A clip without motion (a row of norm below 1e-4) gives a zero row.
 torch::Tensor motion_descriptors(const torch::Tensor& clips, int64_t size = 16);
-
-/// Spherical k-means of rows `x` [N, D] (compared by cosine; zero rows join
-/// the cluster of largest mean): k-means++ seeding (D² sampling on 1 − cos)
-/// from `seed`, then Lloyd iterations on unit-length centroids until no
-/// assignment changes or `max_iter` rounds; a cluster left empty is given the
-/// row farthest from its centroid. Returns the cluster of each row, [N] int64
-/// in [0, k). Throws Error for k < 1 or k > N.
-torch::Tensor spherical_kmeans(const torch::Tensor& x, int64_t k, uint64_t seed, int max_iter = 100);
 
 /// Mutual nearest neighbours of rows `x` [N, D] by cosine: for each row i the
 /// rows j ≠ i such that j is among i's k most similar rows and i among j's,

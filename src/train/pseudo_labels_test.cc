@@ -36,32 +36,6 @@ TEST(PseudoLabels, DescriptorIsTheUnitLengthStandardisedDifferenceOfAreaAveraged
   EXPECT_THROW(motion_descriptors(clips.narrow(1, 0, 1), 4), Error);  // one frame
 }
 
-TEST(PseudoLabels, SphericalKMeansFindsSeparatedDirectionsAndIsDeterministic) {
-  // 4 directions in 16-d, 30 noisy rows each, shuffled.
-  torch::manual_seed(5);
-  const torch::Tensor dirs = torch::randn({4, 16});
-  const torch::Tensor truth = torch::arange(4).repeat_interleave(30);
-  const torch::Tensor perm = torch::randperm(120);
-  const torch::Tensor y_true = truth.index_select(0, perm);
-  const torch::Tensor x = (dirs.index_select(0, y_true) + 0.15 * torch::randn({120, 16})) *
-                          (0.5 + torch::rand({120, 1}));  // lengths do not matter
-  const torch::Tensor y = spherical_kmeans(x, 4, 11);
-  ASSERT_EQ(y.sizes(), (std::vector<int64_t>{120}));
-  // Each found cluster is exactly one true direction.
-  for (int64_t c = 0; c < 4; ++c) {
-    std::set<int64_t> members;
-    for (int64_t i = 0; i < 120; ++i)
-      if (y[i].item<int64_t>() == c) members.insert(y_true[i].item<int64_t>());
-    EXPECT_EQ(members.size(), 1u) << "cluster " << c;
-  }
-  EXPECT_TRUE(torch::equal(spherical_kmeans(x, 4, 11), y));
-  // Every cluster is used, even when asked for more clusters than directions.
-  const torch::Tensor y8 = spherical_kmeans(x, 8, 2);
-  EXPECT_EQ(torch::bincount(y8, {}, 8).gt(0).sum().item<int64_t>(), 8);
-  EXPECT_THROW(spherical_kmeans(x, 0, 1), Error);
-  EXPECT_THROW(spherical_kmeans(x, 121, 1), Error);
-}
-
 TEST(PseudoLabels, MutualNeighboursAreTheRowsThatChooseEachOther) {
   // Five pairs of near twins, one row near a twin but not chosen back, one zero row.
   torch::manual_seed(9);
@@ -89,20 +63,15 @@ TEST(PseudoLabels, MutualNeighboursAreTheRowsThatChooseEachOther) {
   EXPECT_THROW(mutual_neighbours(x, 0), Error);
 }
 
-TEST(PseudoLabels, LabelFreeRecipesAskForPseudoClassesAndNeedNoLabels) {
+TEST(PseudoLabels, TheLabelFreeRecipeAsksForNeighboursAndNeedsNoLabels) {
   OptimOptions optim;
-  EXPECT_FALSE(make_recipe("motion-content", optim)->needs_labels());
-  EXPECT_EQ(make_recipe("motion-content", optim)->pseudo_classes(), kPseudoClasses);
   EXPECT_TRUE(make_recipe("motion-label", optim)->needs_labels());
-  EXPECT_EQ(make_recipe("motion-label", optim)->pseudo_classes(), 0);
-  EXPECT_EQ(make_recipe("motion-diff", optim)->pseudo_classes(), 0);
+  EXPECT_EQ(make_recipe("motion-label", optim)->neighbour_positives(), 0);
   EXPECT_FALSE(make_recipe("motion-neighbours", optim)->needs_labels());
   EXPECT_EQ(make_recipe("motion-neighbours", optim)->neighbour_positives(), kNeighbourPositives);
-  EXPECT_EQ(make_recipe("motion-neighbours", optim)->pseudo_classes(), 0);
-  EXPECT_EQ(make_recipe("motion-content", optim)->neighbour_positives(), 0);
 
-  // motion-content: decoders that read the last frame, scored on raw frames.
-  auto r = make_recipe("motion-content", optim);
+  // Decoders that read the last frame, scored on raw frames.
+  auto r = make_recipe("motion-neighbours", optim);
   ModelOptions o = preset("tiny");
   r->adapt(o);
   EXPECT_EQ(o.decoder_context(), "last-frame");
@@ -117,7 +86,21 @@ TEST(PseudoLabels, LabelFreeRecipesAskForPseudoClassesAndNeedNoLabels) {
   EXPECT_TRUE(torch::equal(out.target_future, clips.narrow(1, 5, 5)));  // raw, not standardised
   EXPECT_TRUE(std::isfinite(out.loss.total.item<double>()));
   out.loss.total.backward();
-  EXPECT_THROW(r->run(m, clips), Error);  // the pseudo-classes are required
+  EXPECT_THROW(r->run(m, clips), Error);  // the pairs' labels are required
+}
+
+TEST(PseudoLabels, RetiredRecipesNameTheirReplacement) {
+  for (const char* name : {"motion-content", "motion-diff", "fast", "motion-swap"}) {
+    try {
+      make_recipe(name, OptimOptions{});
+      FAIL() << name << " still registered";
+    } catch (const Error& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find("retired"), std::string::npos) << what;
+      EXPECT_NE(what.find("'motion-neighbours'"), std::string::npos) << what;
+    }
+  }
+  EXPECT_THROW(make_recipe("no-such-recipe", OptimOptions{}), Error);
 }
 
 }  // namespace

@@ -37,28 +37,21 @@ class PaperRecipe : public Recipe {
   double eta_;
 };
 
-// The short-budget recipes: the paper's network and targets, the latent
-// standardised before the decoders, optionally a two-speed optimiser, the
-// motion-weighted loss and the frame-difference encoder input.
+// What the recipes beside "paper" change, field by field (recipe.h says why).
 struct FastSpec {
-  bool weighted = false, diff_input = false;
-  EncoderSchedule schedule;
-  bool diff_output = false;              ///< decoders also emit differences (motion-targets)
-  bool coarse = false;                   ///< the coarse colour path (motion-colour)
-  bool norm = false;                     ///< per-frame standardised input and targets (motion-colour-norm)
-  double contrast = 0;                   ///< weight of the InfoNCE term (motion-contrast)
-  bool swap = false;                     ///< the positive view on another clip's background (motion-swap)
-  bool diff_only = false;                ///< the motion stack reads only the differences (motion-diff)
+  bool diff_input = false;               ///< the encoder reads the frames' temporal differences
+  bool diff_output = false;              ///< the decoders also emit the differences
+  bool coarse = false;                   ///< the coarse colour path in a colour state of its own
+  bool norm = false;                     ///< per-frame standardised input (and targets, without context)
+  double contrast = 0;                   ///< weight of the InfoNCE term
+  bool diff_only = false;                ///< the motion stack reads only the differences
   double colour_weight = kColourWeight;  ///< ModelOptions::colour_weight with the colour path
-  double label_contrast = 0;             ///< weight of the supervised contrastive term (motion-label)
-  /// The supervised term's classes are kPseudoClasses clusters of the training
-  /// clips' motion (train/pseudo_labels.h), not the dataset's labels (motion-content).
-  int64_t pseudo_classes = 0;
+  double label_contrast = 0;             ///< weight of the supervised contrastive term
   /// Decoders read the last observed frame and emit raw frames as it plus a
-  /// residual (ModelOptions::decoder_context; motion-content).
+  /// residual (ModelOptions::decoder_context).
   bool context = false;
   /// The supervised term's positives are mutual descriptor neighbours, paired
-  /// by the trainer (Recipe::neighbour_positives; motion-neighbours).
+  /// by the trainer (Recipe::neighbour_positives); 0 = the dataset's classes.
   int64_t neighbours = 0;
 };
 
@@ -92,8 +85,7 @@ class FastRecipe : public PaperRecipe {
       torch::Tensor view, reversed, shuffled;
       {
         torch::NoGradGuard ng;
-        view = contrastive_view(spec_.swap && r.target_in.size(0) > 1 ? background_swap(r.target_in)
-                                                                      : r.target_in);
+        view = contrastive_view(r.target_in);
         reversed = view.flip(1);
         // The even frames, then the odd ones: neither the order nor its reverse (T >= 3).
         const int64_t t = view.size(1);
@@ -128,21 +120,12 @@ class FastRecipe : public PaperRecipe {
       o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(spec_.colour_weight);
     if (spec_.context) o.decoder_context("last-frame").context_channels(kContextChannels);
   }
-  EncoderSchedule encoder_schedule() const override { return spec_.schedule; }
-  bool needs_labels() const override {
-    return spec_.label_contrast > 0 && spec_.pseudo_classes == 0 && spec_.neighbours == 0;
-  }
-  int64_t pseudo_classes() const override { return spec_.label_contrast > 0 ? spec_.pseudo_classes : 0; }
+  bool needs_labels() const override { return spec_.label_contrast > 0 && spec_.neighbours == 0; }
   int64_t neighbour_positives() const override { return spec_.label_contrast > 0 ? spec_.neighbours : 0; }
 
  protected:
   LossOptions loss_options(const torch::Tensor& clips, const ModelOptions& mo) const override {
-    LossOptions lo = PaperRecipe::loss_options(clips, mo).diff_weight(kMotionDiffWeight);
-    if (!spec_.weighted) return lo;
-    torch::NoGradGuard ng;
-    torch::Tensor w = motion_weights(clips.narrow(1, 0, mo.frames_in() + mo.frames_out()));
-    return lo.weight_recon(w.narrow(1, 0, mo.frames_in()))
-        .weight_pred(w.narrow(1, mo.frames_in(), mo.frames_out()));
+    return PaperRecipe::loss_options(clips, mo).diff_weight(kMotionDiffWeight);
   }
 
  private:
@@ -182,15 +165,6 @@ torch::Tensor contrastive_view(const torch::Tensor& frames) {
       F::GridSampleFuncOptions().mode(torch::kBilinear).padding_mode(torch::kBorder).align_corners(false));
   x = flat.reshape({b, t, c, h, w});
   return (x + 0.02 * torch::randn_like(x)).clamp(0, 1);
-}
-
-torch::Tensor background_swap(const torch::Tensor& frames) {
-  EPISODIC_CHECK(frames.dim() == 5 && frames.size(0) >= 2,
-                 "background swap needs frames [B >= 2, T, C, H, W], got " << frames.sizes());
-  const int64_t b = frames.size(0);
-  const torch::Tensor still = std::get<0>(frames.median(1, /*keepdim=*/true));  // [B,1,C,H,W]
-  const int64_t k = torch::randint(1, b, {1}, torch::kLong).item<int64_t>();
-  return (frames - still + still.roll(k, 0)).clamp(0, 1);
 }
 
 torch::Tensor info_nce(const torch::Tensor& anchor, const torch::Tensor& positive,
@@ -235,71 +209,53 @@ torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Ten
   return per_row.masked_select(anchors).mean();
 }
 
-torch::Tensor motion_weights(const torch::Tensor& clips, double lambda) {
-  EPISODIC_CHECK(clips.dim() == 5 && clips.size(1) >= 2,
-                 "motion weights need clips [B, T >= 2, C, H, W], got " << clips.sizes());
-  const int64_t b = clips.size(0), t = clips.size(1), h = clips.size(3), w = clips.size(4);
-  torch::Tensor d = (clips.narrow(1, 1, t - 1) - clips.narrow(1, 0, t - 1)).abs().amax(2);  // [B,T-1,H,W]
-  // Frame t is weighted by the change into it (t ≥ 1) and out of it (t ≤ T-2),
-  // so both the place an object leaves and the place it arrives count.
-  torch::Tensor into = torch::cat({d.narrow(1, 0, 1), d}, 1);
-  torch::Tensor out_of = torch::cat({d, d.narrow(1, t - 2, 1)}, 1);
-  torch::Tensor m = torch::maximum(into, out_of).reshape({b * t, 1, h, w});
-  m = torch::max_pool2d(m, 3, 1, 1).reshape({b, t, 1, h, w});
-  return 1.0 + lambda * m;
+namespace {
+
+// The registered recipes beside "paper", each spelled out field by field.
+FastSpec motion_label_spec() {
+  FastSpec s;
+  s.diff_input = s.diff_output = true;  // differences in and out: targets without the static scene
+  s.coarse = true;                      // the scene's colours in a colour state of their own...
+  s.colour_weight = kDiffColourWeight;  // ...that counts little in matching
+  s.norm = true;                        // per-frame standardised: no exposure drift
+  s.diff_only = true;                   // the motion stack reads only the differences
+  s.contrast = kContrastWeight;         // InfoNCE against its augmented copy, reversed and shuffled
+  s.label_contrast = kLabelContrastWeight;  // every clip of the same class a positive
+  return s;
 }
 
-// Every recipe but "paper", by name, in the order recipe_names() lists them.
-// Each is written as the recipe it extends plus what it changes (recipe.h
-// says why), so a reader never counts fields.
-static std::vector<std::pair<std::string, FastSpec>> make_fast_recipes() {
-  auto with = [](FastSpec s, auto&& change) {
-    change(s);
-    return s;
-  };
-  const FastSpec fast{};
-  const FastSpec motion_targets = with(fast, [](FastSpec& s) { s.diff_input = s.diff_output = true; });
-  const FastSpec motion_colour = with(motion_targets, [](FastSpec& s) { s.coarse = true; });
-  const FastSpec motion_colour_norm = with(motion_colour, [](FastSpec& s) { s.norm = true; });
-  const FastSpec motion_contrast = with(motion_colour_norm,
-                                        [](FastSpec& s) { s.contrast = kContrastWeight; });
-  const FastSpec motion_diff = with(motion_contrast, [](FastSpec& s) {
-    s.diff_only = true;
-    s.colour_weight = kDiffColourWeight;
-  });
-  const FastSpec motion_label = with(motion_diff,
-                                     [](FastSpec& s) { s.label_contrast = kLabelContrastWeight; });
-  const FastSpec motion_content = with(motion_label, [](FastSpec& s) {
-    s.pseudo_classes = kPseudoClasses;  // clusters of the descriptor, not the dataset's labels
-    s.diff_output = s.coarse = false;   // the scene comes from the last frame, not from V
-    s.context = true;
-  });
-  return {{"fast", fast},
-          {"fast-2speed", with(fast,
-                               [](FastSpec& s) {
-                                 s.schedule = {kFastEncoderWarmupSteps, kFastEncoderLrScale};
-                               })},
-          {"motion-loss", with(fast, [](FastSpec& s) { s.weighted = true; })},
-          {"diff-input", with(fast, [](FastSpec& s) { s.diff_input = true; })},
-          {"motion", with(fast, [](FastSpec& s) { s.weighted = s.diff_input = true; })},
-          {"motion-targets", motion_targets},
-          {"motion-colour", motion_colour},
-          {"motion-colour-norm", motion_colour_norm},
-          {"motion-contrast", motion_contrast},
-          {"motion-swap", with(motion_contrast, [](FastSpec& s) { s.swap = true; })},
-          {"motion-diff", motion_diff},
-          {"motion-label", motion_label},
-          {"motion-content", motion_content},
-          {"motion-neighbours", with(motion_content, [](FastSpec& s) {
-             s.pseudo_classes = 0;
-             s.neighbours = kNeighbourPositives;
-           })}};
+FastSpec motion_neighbours_spec() {
+  FastSpec s;
+  s.diff_input = true;                  // the motion stack reads only the differences...
+  s.diff_only = true;
+  s.norm = true;                        // ...of per-frame standardised frames
+  s.colour_weight = kDiffColourWeight;  // (no colour path: unused)
+  s.context = true;                     // decoders draw the last frame plus a residual
+  s.contrast = kContrastWeight;         // InfoNCE against its augmented copy, reversed and shuffled
+  s.label_contrast = kLabelContrastWeight;  // the supervised term, whose positives are...
+  s.neighbours = kNeighbourPositives;       // ...mutual neighbours by the motion descriptor: no labels
+  return s;
 }
 
-static const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
-  static const std::vector<std::pair<std::string, FastSpec>> r = make_fast_recipes();
+const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
+  static const std::vector<std::pair<std::string, FastSpec>> r = {
+      {"motion-neighbours", motion_neighbours_spec()}, {"motion-label", motion_label_spec()}};
   return r;
 }
+
+// Recipes that were registered once, with what replaces them; their last
+// figures are in docs/recipes.md ("Appendix: retired recipes").
+const char* retired_recipe_replacement(const std::string& name) {
+  static const char* const label_free[] = {"fast",           "fast-2speed",        "motion-loss",
+                                           "diff-input",     "motion",             "motion-targets",
+                                           "motion-colour",  "motion-colour-norm", "motion-contrast",
+                                           "motion-swap",    "motion-diff",        "motion-content"};
+  for (const char* n : label_free)
+    if (name == n) return "motion-neighbours";
+  return nullptr;
+}
+
+}  // namespace
 
 std::vector<std::string> recipe_names() {
   std::vector<std::string> names = {"paper"};
@@ -311,6 +267,9 @@ std::unique_ptr<Recipe> make_recipe(const std::string& name, const OptimOptions&
   if (name == "paper") return std::make_unique<PaperRecipe>(name, optim.eta);
   for (const auto& r : fast_recipes())
     if (r.first == name) return std::make_unique<FastRecipe>(name, optim.eta, r.second);
+  if (const char* instead = retired_recipe_replacement(name))
+    throw Error("recipe '" + name + "' was retired (its last figures: docs/recipes.md, appendix); use '" +
+                instead + "' (no labels) or 'motion-label' (with class labels)");
   std::string known;
   for (const auto& n : recipe_names()) known += (known.empty() ? "" : ", ") + n;
   throw Error("recipe '" + name + "' is unknown (known: " + known + ")");

@@ -96,13 +96,9 @@ class Trainer {
   void for_each_batch(
       const std::vector<size_t>& clips,
       const std::function<void(const torch::Tensor&, int64_t, const torch::Tensor&)>& fn) const;
-  /// The class labels of source clips `clips`: [n] int64, -1 where unlabelled;
-  /// the pseudo-classes instead when the recipe asks for them.
+  /// The class labels of source clips `clips`: [n] int64, -1 where unlabelled
+  /// (and everywhere when the recipe pairs neighbours).
   torch::Tensor labels(const std::vector<size_t>& clips) const;
-  /// Recipe::pseudo_classes(): clusters the training clips' motion into `k`
-  /// pseudo-classes (train/pseudo_labels.h), which labels() then gives in
-  /// place of the dataset's (every other clip: -1).
-  void find_pseudo_classes(int64_t k);
   /// Recipe::neighbour_positives(): each training clip's mutual `k` nearest
   /// neighbours by the motion descriptor, into neighbours_.
   void find_neighbours(int64_t k);
@@ -149,7 +145,6 @@ class Trainer {
   CompositeModel model_{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer_;
   std::unique_ptr<Recipe> recipe_;
-  std::vector<int> pseudo_labels_;  ///< per source clip, when the recipe trains on pseudo-classes
   std::vector<std::vector<size_t>> neighbours_;  ///< per source clip, when the recipe pairs neighbours
   std::unique_ptr<MetricsLog> metrics_;
   int64_t step_ = 0;
@@ -200,7 +195,7 @@ torch::Tensor Trainer::labels(const std::vector<size_t>& clips) const {
   // A recipe that pairs neighbours reads no class at all: -1 everywhere (its
   // training pairs come from pair_with_neighbours).
   if (!neighbours_.empty()) return torch::full({static_cast<int64_t>(clips.size())}, -1, torch::kLong);
-  const std::vector<int>& from = pseudo_labels_.empty() ? data_.labels() : pseudo_labels_;
+  const std::vector<int>& from = data_.labels();
   std::vector<int64_t> y;
   y.reserve(clips.size());
   for (size_t i : clips) y.push_back(from[i]);
@@ -266,40 +261,6 @@ torch::Tensor Trainer::pair_with_neighbours(Batch& batch) const {
     y[static_cast<size_t>(i)] = y[static_cast<size_t>(half + i)] = i;
   }
   return torch::tensor(y, torch::kLong);
-}
-
-// Every rank computes the same clusters (the same clips, seed and CPU
-// arithmetic), so nothing is exchanged. The dataset's labels are read only to
-// say how far the clusters agree with them, in the log.
-void Trainer::find_pseudo_classes(int64_t k) {
-  const auto& train = data_.train_indices();
-  const int64_t size = descriptor_size();
-  const torch::Tensor descriptors = train_descriptors();
-  const int64_t kk = std::min<int64_t>(k, static_cast<int64_t>(train.size()));
-  const torch::Tensor y = spherical_kmeans(descriptors, kk, mix_seed(opt_.seed, 0x6b6d65616e73ULL));
-  pseudo_labels_.assign(data_.source().size(), -1);
-  std::map<int, std::map<int, int>> by_cluster;  // cluster → dataset class → clips (for the log only)
-  for (size_t r = 0; r < train.size(); ++r) {
-    pseudo_labels_[train[r]] = static_cast<int>(y[static_cast<int64_t>(r)].item<int64_t>());
-    if (data_.labels()[train[r]] >= 0) ++by_cluster[pseudo_labels_[train[r]]][data_.labels()[train[r]]];
-  }
-  if (!dp_.is_main()) return;
-  const torch::Tensor counts = torch::bincount(y, {}, kk);
-  std::string msg = "pseudo-classes: " + std::to_string(kk) + " clusters of the " +
-                    std::to_string(train.size()) + " training clips' standardised frame differences (" +
-                    std::to_string(size) + "², " + "no labels read), " +
-                    std::to_string(counts.min().item<int64_t>()) + "-" +
-                    std::to_string(counts.max().item<int64_t>()) + " clips each";
-  int agree = 0, labelled = 0;
-  for (const auto& [c, classes] : by_cluster) {
-    int most = 0;
-    for (const auto& [l, m] : classes) most = std::max(most, m), labelled += m;
-    agree += most;
-  }
-  if (labelled > 0)
-    msg += "; purity against the dataset's classes (not used in training) " +
-           fmt("%.1f", 100.0 * agree / labelled) + " %";
-  log(msg);
 }
 
 void Trainer::for_each_batch(
@@ -387,17 +348,9 @@ void Trainer::write_checkpoint(int64_t step, int64_t epoch) {
   summary_.checkpoint = path;
 }
 
-// One parameter group (the paper), or two when the recipe trains the encoder
-// at its own rate: group 0 the decoders, group 1 the encoder.
+// One parameter group, as the paper trains.
 std::unique_ptr<torch::optim::Adam> Trainer::make_optimizer(const torch::optim::AdamOptions& adam) {
-  if (!recipe_->encoder_schedule().two_speed())
-    return std::make_unique<torch::optim::Adam>(model_->parameters(), adam);
-  std::vector<torch::Tensor> decoders = model_->decoder_recon->parameters();
-  for (const auto& p : model_->decoder_pred->parameters()) decoders.push_back(p);
-  std::vector<torch::optim::OptimizerParamGroup> groups;
-  groups.emplace_back(decoders, std::make_unique<torch::optim::AdamOptions>(adam));
-  groups.emplace_back(model_->encoder->parameters(), std::make_unique<torch::optim::AdamOptions>(adam));
-  return std::make_unique<torch::optim::Adam>(std::move(groups), adam);
+  return std::make_unique<torch::optim::Adam>(model_->parameters(), adam);
 }
 
 void Trainer::start_or_resume() {
@@ -409,7 +362,7 @@ void Trainer::start_or_resume() {
       throw Error("recipe '" + opt_.recipe + "' trains on class labels, but " + std::to_string(unlabelled) +
                   " of the " + std::to_string(data_.train_indices().size()) + " training clips of " +
                   data_.description() + " have none (label every training clip, or choose a recipe " +
-                  "without labels such as motion-diff)");
+                  "without labels such as motion-neighbours)");
   }
   model_options_ = training_model_options(opt_);
   EPISODIC_CHECK(model_options_.channels() == 3, "preset '" << opt_.preset << "' has "
@@ -424,7 +377,6 @@ void Trainer::start_or_resume() {
                 std::to_string(model_options_.image_size()) + "x" +
                 std::to_string(model_options_.image_size()));
 
-  if (recipe_->pseudo_classes() > 0) find_pseudo_classes(recipe_->pseudo_classes());
   if (recipe_->neighbour_positives() > 0) {
     if (opt_.batch < 2)
       throw Error("recipe '" + opt_.recipe +
@@ -548,10 +500,8 @@ int64_t Trainer::total_steps(const BatchLoader& loader) const {
 }
 
 RecipeOutput Trainer::train_step(const torch::Tensor& x, const torch::Tensor& y, double lr) {
-  const EncoderSchedule es = recipe_->encoder_schedule();
-  auto& groups = optimizer_->param_groups();
-  for (size_t g = 0; g < groups.size(); ++g)
-    static_cast<torch::optim::AdamOptions&>(groups[g].options()).lr(g == 1 ? es.encoder_lr(lr, step_) : lr);
+  for (auto& group : optimizer_->param_groups())
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
   torch::manual_seed(
       mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)), static_cast<uint64_t>(dp_.rank())));
   optimizer_->zero_grad();

@@ -160,7 +160,7 @@ TEST_F(TrainerTest, SavedModelStandardisesWithItsOwnEncodersStatistics) {
   // and variance of the final encoder's latents, not with running averages
   // of earlier batches (which came from earlier encoders, with dropout).
   const fs::path d = fresh_dir("latent_stats");
-  opt_.recipe = "fast";
+  opt_.recipe = "motion-label";
   run(d, 4, false);
   Checkpoint c = load_checkpoint(RunDir(d).model_path());
   ASSERT_TRUE(c.model->latent_norm);
@@ -196,13 +196,11 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool context = name == "motion-content" || name == "motion-neighbours";
-    const bool diff_only = name == "motion-diff" || name == "motion-label" || context;
-    const bool norm = name == "motion-colour-norm" || name == "motion-contrast" || name == "motion-swap" ||
-                      diff_only;
-    const bool colour = (name == "motion-colour" || norm) && !context;
-    const bool diff = name == "diff-input" || name == "motion" || name == "motion-targets" || colour ||
-                      context;
+    const bool context = name == "motion-neighbours";
+    const bool diff_only = name != "paper";
+    const bool norm = diff_only;
+    const bool colour = name == "motion-label";
+    const bool diff = diff_only;
     EXPECT_EQ(c.options.decoder_context(), context ? "last-frame" : "none") << name;
     EXPECT_EQ(c.options.input_norm(), norm ? "frame" : "none") << name;
     EXPECT_EQ(c.options.encoder_input(), diff_only ? "diff" : diff ? "frames+diff" : "frames") << name;
@@ -217,7 +215,7 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
         << name;
     EXPECT_EQ(c.model->encoder->named_parameters().contains("coarse.weight"), colour) << name;
     EXPECT_EQ(c.model->encoder->named_parameters().contains("colour_lstm.weight"), colour) << name;
-    const bool diff_out = name == "motion-targets" || colour;
+    const bool diff_out = colour;
     EXPECT_EQ(c.options.decoder_output(), diff_out ? "frames+diff" : "frames") << name;
     EXPECT_EQ(c.options.diff_scale(), diff_out ? kMotionDiffScale : 1.0) << name;
     // The stack reads the frames and their differences (6 channels), the
@@ -228,8 +226,7 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
       EXPECT_EQ(c.model->encoder->named_parameters().find("coarse.weight")->size(1),
                 (diff && !diff_only ? 6 : 3) * kColourGrid * kColourGrid)
           << name;
-    // Within the warm-up of a two-speed recipe only the decoders learn.
-    const EncoderSchedule es = make_recipe(name, OptimOptions{})->encoder_schedule();
+    // Encoder and decoders learn from the first step.
     Checkpoint first = load_checkpoint(RunDir(d).checkpoint_path(1));
     auto same = [](torch::nn::Module& a, torch::nn::Module& b) {
       auto pa = a.parameters(), pb = b.parameters();
@@ -237,7 +234,7 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
         if (!torch::equal(pa[i], pb[i])) return false;
       return true;
     };
-    EXPECT_EQ(same(*first.model->encoder, *c.model->encoder), es.warmup_steps >= 3) << name;
+    EXPECT_FALSE(same(*first.model->encoder, *c.model->encoder)) << name;
     EXPECT_FALSE(same(*first.model->decoder_recon, *c.model->decoder_recon)) << name;
     fs::remove_all(d);
   }
@@ -245,13 +242,13 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     make_recipe("flow", OptimOptions{});
     FAIL() << "unknown recipe accepted";
   } catch (const Error& e) {
-    EXPECT_NE(std::string(e.what()).find("motion-loss"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("motion-neighbours"), std::string::npos) << e.what();
   }
 }
 
 TEST_F(TrainerTest, ALabelRecipeOnUnlabelledClipsIsAnErrorNamingTheData) {
   EXPECT_TRUE(make_recipe("motion-label", OptimOptions{})->needs_labels());
-  EXPECT_FALSE(make_recipe("motion-diff", OptimOptions{})->needs_labels());
+  EXPECT_FALSE(make_recipe("motion-neighbours", OptimOptions{})->needs_labels());
   const TrainingData unlabelled = testing::moving_square_data(12, frames_, size_, 5, opt_.data,
                                                               /*labelled=*/false);
   const fs::path d = fresh_dir("unlabelled");
@@ -276,8 +273,8 @@ TEST_F(TrainerTest, ALabelRecipeOnUnlabelledClipsIsAnErrorNamingTheData) {
   CompositeModel m(mo);
   EXPECT_THROW(recipe->run(m, torch::rand({2, mo.frames_in() + mo.frames_out(), 3, size_, size_})), Error);
   fs::remove_all(d);
-  // The label-free recipes that use a supervised term train on the same clips.
-  for (const char* name : {"motion-content", "motion-neighbours"}) {
+  // The label-free recipe that uses a supervised term trains on the same clips.
+  for (const char* name : {"motion-neighbours"}) {
     const fs::path dn = fresh_dir(std::string("unlabelled_") + name);
     opt_.recipe = name;
     opt_.out = dn;
@@ -344,28 +341,6 @@ TEST(Contrastive, ViewKeepsShapeRangeAndTimeOrder) {
   }
 }
 
-TEST(Contrastive, BackgroundSwapKeepsTheMotionOnAnotherClipsScene) {
-  torch::manual_seed(6);
-  // Two clips: a still scene each (0.2 and 0.6) with a bright square moving
-  // right. After the swap each clip's square moves as before, on the other
-  // clip's scene.
-  torch::Tensor x = torch::empty({2, 5, 3, 16, 16});
-  x[0].fill_(0.2);
-  x[1].fill_(0.6);
-  using torch::indexing::Slice;
-  for (int t = 0; t < 5; ++t) x.index_put_({Slice(), t, Slice(), Slice(5, 8), Slice(2 * t, 2 * t + 3)}, 0.9);
-  const torch::Tensor s = background_swap(x);
-  EXPECT_EQ(s.sizes(), x.sizes());
-  EXPECT_NEAR(s[0][0][0][0][15].item<double>(), 0.6, 1e-6);  // clip 0 now on clip 1's scene
-  EXPECT_NEAR(s[1][0][0][0][15].item<double>(), 0.2, 1e-6);
-  for (int t = 0; t < 5; ++t) {
-    // The square's pixel keeps its difference from its own scene (clamped to [0, 1]).
-    EXPECT_NEAR(s[0][t][0][6][2 * t + 1].item<double>(), 1.0, 1e-6) << t;  // 0.9 − 0.2 + 0.6
-    EXPECT_NEAR(s[1][t][0][6][2 * t + 1].item<double>(), 0.9 - 0.6 + 0.2, 1e-6) << t;
-  }
-  EXPECT_THROW(background_swap(x.narrow(0, 0, 1)), Error);
-}
-
 TEST(Standardise, FramesTakeTheClipsAverageExposure) {
   torch::manual_seed(5);
   torch::Tensor base = torch::rand({1, 1, 3, 8, 8}).expand({1, 4, 3, 8, 8}).clone();
@@ -374,27 +349,6 @@ TEST(Standardise, FramesTakeTheClipsAverageExposure) {
   const torch::Tensor s = standardise_frames(drifted);
   for (int t = 1; t < 4; ++t) EXPECT_TRUE(torch::allclose(s[0][t], s[0][0], 1e-4, 1e-4)) << t;
   EXPECT_NEAR(s.mean().item<double>(), drifted.mean().item<double>(), 1e-4);
-}
-
-TEST(MotionWeights, OneUnlessAPixelChangesIntoOrOutOfTheFrame) {
-  // 4 frames of 6×6, 3 channels; one pixel (2, 3) of channel 1 changes by 0.5
-  // between frames 1 and 2.
-  torch::Tensor clips = torch::full({1, 4, 3, 6, 6}, 0.25);
-  clips.index_put_({0, torch::indexing::Slice(2), 1, 2, 3}, 0.75);
-  const double lambda = 10;
-  torch::Tensor w = motion_weights(clips, lambda);
-  ASSERT_EQ(w.sizes(), (std::vector<int64_t>{1, 4, 1, 6, 6}));
-  for (int64_t t = 0; t < 4; ++t)
-    for (int64_t y = 0; y < 6; ++y)
-      for (int64_t x = 0; x < 6; ++x) {
-        // The change is into frame 2 and out of frame 1, spread over 3×3.
-        const bool near = std::abs(y - 2) <= 1 && std::abs(x - 3) <= 1;
-        const double want = (t == 1 || t == 2) && near ? 1 + lambda * 0.5 : 1.0;
-        EXPECT_NEAR(w[0][t][0][y][x].item<double>(), want, 1e-6) << t << " " << y << " " << x;
-      }
-  // A still clip weighs every pixel 1: the motion loss is then the paper's.
-  EXPECT_TRUE(torch::allclose(motion_weights(torch::rand({2, 1, 3, 4, 4}).expand({2, 5, 3, 4, 4})),
-                              torch::ones({2, 5, 1, 4, 4})));
 }
 
 TEST_F(TrainerTest, RunFolderHoldsCheckpointsMetricsModelAndChart) {
