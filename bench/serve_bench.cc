@@ -2,12 +2,16 @@
 // CLI's `recall` started once per query on the same memory. Recall by latent,
 // by still image and by clip at 1, 8 and 32 concurrent clients (each a
 // bounded loop), then the server's RSS with a memory of --rss-episodes
-// episodes (random latents of the model's size, one key frame each).
+// episodes (random latents of the model's size, one key frame each), and on
+// that memory `index=hnsw` beside `index=exact`: the first hnsw request (the
+// graph built), then --hnsw-queries recalls by latent (a stored latent plus
+// noise) with both, their latency and how many of exact's matches hnsw finds.
 //
 //   build/bench/serve_bench [--preset small-32] [--clips 48] [--seconds 4] [--rss-episodes 100000]
+//                           [--hnsw-queries 200] [--skip-load]
 //
 // Prints one table: requests/s, p50 and p99 latency per query kind and
-// concurrency, and the CLI rows.
+// concurrency, and the CLI rows; then the hnsw lines.
 #include <httplib.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -186,7 +190,8 @@ int main(int argc, char** argv) {
   episodic::keep_freed_memory_for_reuse();  // as the episodic tool runs (util/memory_tuning.h)
   CLI::App app{"episodic serve under load beside the CLI recall"};
   std::string preset_name = "small-32";
-  int clips = 48, rss_episodes = 100000, cli_runs = 5, max_clients = 32;
+  int clips = 48, rss_episodes = 100000, cli_runs = 5, max_clients = 32, hnsw_queries = 200;
+  bool skip_load = false;
   double seconds = 4;
   app.add_option("--preset", preset_name, "Model preset (random weights: timing only)");
   app.add_option("--clips", clips, "Episodes in the load memory (synthetic clips)");
@@ -194,6 +199,8 @@ int main(int argc, char** argv) {
   app.add_option("--cli-runs", cli_runs, "CLI recall runs per query kind");
   app.add_option("--rss-episodes", rss_episodes, "Episodes in the RSS memory (0 = skip)");
   app.add_option("--max-clients", max_clients, "Largest concurrency (1, 8, 32)");
+  app.add_option("--hnsw-queries", hnsw_queries, "Recalls with index=hnsw and index=exact on the RSS memory");
+  app.add_flag("--skip-load", skip_load, "Only the large memory (no load rows, no CLI rows)");
   CLI11_PARSE(app, argc, argv);
 
   const testing::TempDir tmp;  // removed at the end
@@ -236,7 +243,7 @@ int main(int argc, char** argv) {
   std::vector<Row> rows;
   double ready_small = 0;
   long rss_small = 0;
-  {
+  if (!skip_load) {
     Served s(db, root / "serve.log");
     ready_small = s.ready_s;
     rss_small = s.rss_kib();
@@ -256,12 +263,16 @@ int main(int argc, char** argv) {
         return cl.Post("/v1/recall?top=3", clip_bytes, "video/webm");
       }));
   }
-  rows.push_back(cli_rows("CLI recall (one process per query): still image", db, still, cli_runs));
-  rows.push_back(cli_rows("CLI recall (one process per query): clip", db, clip, cli_runs));
+  if (!skip_load) {
+    rows.push_back(cli_rows("CLI recall (one process per query): still image", db, still, cli_runs));
+    rows.push_back(cli_rows("CLI recall (one process per query): clip", db, clip, cli_runs));
+  }
 
   // RSS with a large memory: random latents of the model's size.
   long rss_big = 0;
   double ready_big = 0;
+  std::string hnsw_report;
+  std::vector<std::vector<float>> kept;  // the first latents, for the hnsw queries
   if (rss_episodes > 0) {
     const fs::path big = root / "big.db";
     MemoryStore st = MemoryStore::create_or_open(big, enc.memory_header());
@@ -284,6 +295,7 @@ int main(int argc, char** argv) {
         e.label = "class-" + std::to_string(done % 50);
         e.latent.resize(static_cast<size_t>(enc.latent_dim()));
         for (float& x : e.latent) x = nd(rng);
+        if (static_cast<int>(kept.size()) < hnsw_queries) kept.push_back(e.latent);
         e.key_frames = {kf};
         batch.push_back(std::move(e));
       }
@@ -296,6 +308,48 @@ int main(int argc, char** argv) {
     httplib::Client c("127.0.0.1", s.port);
     c.Post("/v1/recall", latent_body, "application/json");  // builds the index
     rss_big = s.rss_kib();
+    if (hnsw_queries > 0) {
+      c.set_read_timeout(3600, 0);
+      auto ask = [&](const std::vector<float>& q, const std::string& index, double* ms) {
+        const auto t0 = std::chrono::steady_clock::now();
+        auto r = c.Post("/v1/recall", nlohmann::json({{"latent", q}, {"top", 10}, {"index", index}}).dump(),
+                        "application/json");
+        *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+        std::vector<int64_t> ids;
+        if (r && r->status == 200)
+          for (const auto& m : nlohmann::json::parse(r->body)["matches"]) ids.push_back(m["id"].get<int64_t>());
+        return ids;
+      };
+      double first_ms = 0, ms = 0;
+      ask(kept[0], "hnsw", &first_ms);  // the graph is built here
+      std::vector<double> t_exact, t_hnsw;
+      int64_t top1 = 0, overlap = 0, self = 0;
+      std::normal_distribution<float> noise(0.0f, 0.1f);
+      for (int i = 0; i < hnsw_queries; ++i) {
+        std::vector<float> q = kept[static_cast<size_t>(i)];
+        for (float& x : q) x += noise(rng);
+        const auto ex = ask(q, "exact", &ms);
+        t_exact.push_back(ms);
+        const auto hn = ask(q, "hnsw", &ms);
+        t_hnsw.push_back(ms);
+        if (!ex.empty() && !hn.empty() && ex[0] == hn[0]) ++top1;
+        if (!hn.empty() && hn[0] == i + 1) ++self;
+        for (int64_t id : hn) overlap += std::count(ex.begin(), ex.end(), id);
+      }
+      auto pct = [](std::vector<double> v, double p) {
+        std::sort(v.begin(), v.end());
+        return v[std::min(v.size() - 1, static_cast<size_t>(p * static_cast<double>(v.size())))];
+      };
+      char line[512];
+      std::snprintf(line, sizeof line,
+                    "index=hnsw on %d episodes: first request %.1f s (graph built); %d recalls by latent "
+                    "(top 10): hnsw p50 %.2f ms, p99 %.2f ms; exact p50 %.2f ms, p99 %.2f ms; hnsw's first "
+                    "match = exact's in %.1f %%, recall@10 %.1f %%, the noised episode first in %.1f %%\n",
+                    rss_episodes, first_ms / 1000.0, hnsw_queries, pct(t_hnsw, 0.5), pct(t_hnsw, 0.99),
+                    pct(t_exact, 0.5), pct(t_exact, 0.99), 100.0 * top1 / hnsw_queries,
+                    100.0 * overlap / (10.0 * hnsw_queries), 100.0 * self / hnsw_queries);
+      hnsw_report = line;
+    }
   }
 
   std::printf(
@@ -318,6 +372,6 @@ int main(int argc, char** argv) {
   if (rss_episodes > 0)
     std::printf("; %.1f MiB with %d episodes (ready after %.2f s, index built)", rss_big / 1024.0,
                 rss_episodes, ready_big);
-  std::printf("\n");
+  std::printf("\n%s", hnsw_report.c_str());
   return 0;
 }

@@ -9,6 +9,7 @@
 #include <memory>
 
 #include "apps/episodic/commands.h"
+#include "memory/episode_json.h"
 #include "memory/key_frames.h"
 #include "memory/memory.h"
 #include "memory/memory_copy.h"
@@ -143,18 +144,13 @@ void add_memory_group(CLI::App& app) {
         for (int64_t i = 0; i < t.size(); ++i) {
           auto it = by_id.find(t.ids[i]);
           nlohmann::json r;
-          r["row"] = i;
-          r["id"] = t.ids[i];
-          r["label"] = t.labels[i];
           if (it != by_id.end()) {
-            r["clip_id"] = it->second->clip_id;
-            r["source"] = it->second->source;
-            r["split"] = it->second->split;
-            r["start_s"] = it->second->start_s ? nlohmann::json(*it->second->start_s) : nullptr;
-            r["end_s"] = it->second->end_s ? nlohmann::json(*it->second->end_s) : nullptr;
-            r["created_at"] = it->second->created_at;
-            r["robot"] = it->second->robot;
+            r = episode_json(*it->second);
+          } else {
+            r["id"] = t.ids[i];
+            r["label"] = t.labels[i];
           }
+          r["row"] = i;
           j["episodes"].push_back(r);
         }
         write_file_atomic(a->meta, j.dump(1) + "\n");
@@ -219,24 +215,6 @@ void print_matches(const std::vector<Match>& m, Metric metric) {
                 x.source.c_str(), segment_text(x.start_s, x.end_s).c_str());
 }
 
-nlohmann::json matches_json(const std::vector<Match>& m) {
-  nlohmann::json a = nlohmann::json::array();
-  for (const Match& x : m) {
-    nlohmann::json r;
-    r["rank"] = x.rank;
-    r["id"] = x.id;
-    r["label"] = x.label;
-    r["clip_id"] = x.clip_id;
-    r["score"] = x.score;
-    r["source"] = x.source;
-    r["start_s"] = x.start_s ? nlohmann::json(*x.start_s) : nullptr;
-    r["end_s"] = x.end_s ? nlohmann::json(*x.end_s) : nullptr;
-    r["robot"] = x.robot;
-    a.push_back(r);
-  }
-  return a;
-}
-
 void add_memorize(CLI::App& app) {
   auto* c = app.add_subcommand("memorize", "Encode clips and store them as episodes in a memory");
   auto a = std::make_shared<MemorizeArgs>();
@@ -288,7 +266,7 @@ void add_recall(CLI::App& app) {
                 "latents fill 256 MiB, exact below)")
       ->check(CLI::IsMember({"exact", "ivf", "hnsw", "auto"}));
   c->add_option("--nprobe", a->opt.nprobe, "IVF cells searched per query (0 = default)");
-  c->add_option("--robot", a->opt.robot, "Only episodes recorded by this robot or site");
+  c->add_option("--robot", a->opt.filter.robot, "Only episodes recorded by this robot or site");
   c->add_flag("--json", a->json, "Print JSON for programs");
   c->add_option("--picture", a->picture, "Write the query beside each match's key frames (PNG)");
   c->callback([a] {
@@ -303,7 +281,7 @@ void add_recall(CLI::App& app) {
       j["query"] = a->query;
       j["memory"] = redact_locator(a->db);
       j["metric"] = a->metric;
-      j["robot"] = a->opt.robot;
+      j["robot"] = a->opt.filter.robot;
       j["pca"] = a->opt.pca;
       j["index"] = a->opt.index;
       j["matches"] = matches_json(m);

@@ -31,6 +31,10 @@ void add_serve_commands(CLI::App& app) {
       ->check(CLI::Range(1, 3600));
   c->add_option("--timeout", o.read_timeout_s, "Socket read and write timeout, s")
       ->check(CLI::Range(1, 3600));
+  c->add_option("--index", o.service.index,
+                "Index a recall searches unless it asks for another: exact, ivf, hnsw or auto (hnsw once "
+                "the latents fill 256 MiB)")
+      ->check(CLI::IsMember({"exact", "ivf", "hnsw", "auto"}));
   c->add_option("--poll-ms", o.service.poll_ms, "How often outside changes to the memory are looked for, ms")
       ->check(CLI::Range(10, 60000));
   c->add_option("--uploads-dir", o.service.uploads_dir,

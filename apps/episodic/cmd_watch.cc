@@ -13,6 +13,7 @@
 #include "eval/early_recall.h"
 #include "eval/report.h"
 #include "model/checkpoint.h"
+#include "memory/episode_json.h"
 #include "memory/memory.h"
 #include "stream/watch.h"
 #include "stream/watch_score.h"
@@ -33,7 +34,7 @@ void install_stop_handlers() {
   sigaction(SIGTERM, &sa, nullptr);
 }
 
-nlohmann::json episode_json(const WatchEpisode& e) {
+nlohmann::json watch_episode_json(const WatchEpisode& e) {
   nlohmann::json j;
   j["type"] = "episode";
   j["source"] = e.source;
@@ -45,17 +46,7 @@ nlohmann::json episode_json(const WatchEpisode& e) {
   j["end_frame"] = e.end_frame;
   j["stored"] = e.id >= 0;
   j["id"] = e.id >= 0 ? nlohmann::json(e.id) : nlohmann::json(nullptr);
-  nlohmann::json m = nlohmann::json::array();
-  for (const Match& x : e.matches)
-    m.push_back({{"rank", x.rank},
-                 {"id", x.id},
-                 {"label", x.label},
-                 {"clip_id", x.clip_id},
-                 {"score", x.score},
-                 {"source", x.source},
-                 {"start_s", x.start_s ? nlohmann::json(*x.start_s) : nlohmann::json(nullptr)},
-                 {"end_s", x.end_s ? nlohmann::json(*x.end_s) : nlohmann::json(nullptr)}});
-  j["matches"] = m;
+  j["matches"] = matches_json(e.matches);
   return j;
 }
 
@@ -72,7 +63,7 @@ void run_watch(WatchArgs& a) {
   a.opt.progress = true;
   a.opt.on_episode = [&a](const WatchEpisode& e) {
     if (a.json) {
-      std::cout << episode_json(e).dump() << "\n" << std::flush;
+      std::cout << watch_episode_json(e).dump() << "\n" << std::flush;
       return;
     }
     std::printf("episode %s  %.2f-%.2f s  frames %lld-%lld  %s\n",

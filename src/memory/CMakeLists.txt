@@ -26,13 +26,15 @@ add_library(episodic_memory STATIC
   pg_store.cc
   memory_copy.cc
   key_frames.cc
-  memory.cc)
+  searcher.cc
+  memory.cc
+  episode_json.cc)
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(episodic_memory SYSTEM PRIVATE ${HNSWLIB_INCLUDE_DIR})
 target_link_libraries(episodic_memory
-  PUBLIC episodic_util episodic_viz
+  PUBLIC episodic_util episodic_viz nlohmann_json::nlohmann_json
   PRIVATE Eigen3::Eigen faiss OpenMP::OpenMP_CXX BLAS::BLAS SQLite::SQLite3 PkgConfig::PQXX
-          nlohmann_json::nlohmann_json opencv_core opencv_imgproc opencv_imgcodecs)
+          opencv_core opencv_imgproc opencv_imgcodecs)
 
 episodic_add_test(pca_test SOURCES pca_test.cc LIBS episodic_memory)
 episodic_add_test(latent_index_test SOURCES latent_index_test.cc LIBS episodic_memory)
@@ -56,6 +58,7 @@ if(EPISODIC_BUILD_TESTS)
   set_tests_properties(memory_store_test.Postgres PROPERTIES LABELS fast TIMEOUT 300)
 endif()
 episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
+episodic_add_test(searcher_test SOURCES searcher_test.cc LIBS episodic_memory)
 
 add_library(episodic_memory_model STATIC episode_encoder.cc memorize.cc recall.cc
             frames_output.cc)

@@ -1,6 +1,7 @@
 #include "memory/episode_encoder.h"
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 
@@ -23,8 +24,15 @@ std::vector<double> psnr_per_frame(const torch::Tensor& output, const torch::Ten
   return out;
 }
 
+namespace {
+std::atomic<int64_t> g_loads{0};
+}  // namespace
+
+int64_t EpisodeEncoder::loads() { return g_loads.load(); }
+
 EpisodeEncoder EpisodeEncoder::load(const std::filesystem::path& checkpoint, const torch::Device& device) {
   Checkpoint c = load_checkpoint(checkpoint, device);
+  ++g_loads;
   std::error_code ec;
   auto abs = std::filesystem::absolute(checkpoint, ec);
   return EpisodeEncoder(c.model, ec ? checkpoint : abs, device);

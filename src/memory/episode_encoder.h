@@ -30,6 +30,9 @@ class EpisodeEncoder {
   /// Loads a checkpoint (Error naming the file when it cannot).
   static EpisodeEncoder load(const std::filesystem::path& checkpoint,
                              const torch::Device& device = torch::kCPU);
+  /// Checkpoints load() has read in this process so far (tests count the
+  /// model loads of a request with it).
+  static int64_t loads();
   /// Wraps a model in memory (tests, programs that trained it themselves).
   EpisodeEncoder(CompositeModel model, std::filesystem::path checkpoint,
                  const torch::Device& device = torch::kCPU);

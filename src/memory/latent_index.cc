@@ -59,9 +59,10 @@ __attribute__((target_clones("avx512f", "avx2,fma", "default"))) void dot_rows(c
 
 // Raw exhaustive search: for each query the k best database rows by inner
 // product (ip = true, larger is better) or squared L2 (smaller is better).
-// dist/labels: [nq, k]; labels are row positions, -1 padded.
+// dist/labels: [nq, k]; labels are row positions, -1 padded. mask: [nb],
+// rows with 0 are never ranked (nullptr: every row).
 void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, const float* q, int64_t nq,
-               int64_t k, bool ip, float* dist, int64_t* labels) {
+               int64_t k, bool ip, float* dist, int64_t* labels, const char* mask = nullptr) {
   using Entry = std::pair<float, int64_t>;  // key (larger is better), position
   struct Worse {
     bool operator()(const Entry& a, const Entry& b) const { return a.first > b.first; }
@@ -73,6 +74,7 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
   auto scan = [&](const MatF& s, int64_t r0, int64_t rn, int64_t i, Heap& h) {
     const float* si = s.data() + i * rn;
     for (int64_t j = 0; j < rn; ++j) {
+      if (mask && !mask[r0 + j]) continue;
       // Key: larger is better. L2: 2 q.x - |x|^2 (= |q|^2 - d^2).
       const float key = ip ? si[j] : 2.0f * si[j] - norms2[r0 + j];
       if (static_cast<int64_t>(h.size()) < k) {
@@ -204,6 +206,45 @@ Metric metric_from_string(const std::string& name) {
   throw Error("unknown metric '" + name + "', expected cosine or euclidean");
 }
 
+SearchResult LatentIndex::search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const {
+  check_k(k);
+  const int64_t total = size();
+  SearchResult out;
+  out.n = n;
+  out.k = k;
+  const float pad = metric() == Metric::kCosine ? -std::numeric_limits<float>::infinity()
+                                                : std::numeric_limits<float>::infinity();
+  out.scores.assign(static_cast<size_t>(n * k), pad);
+  out.ids.assign(static_cast<size_t>(n * k), -1);
+  // Each query searched for more until k of its answers are allowed or the
+  // whole index was asked for.
+  std::vector<int64_t> todo(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) todo[static_cast<size_t>(i)] = i;
+  int64_t wide = std::min(total, std::max<int64_t>(4 * k, 64));
+  while (!todo.empty() && wide > 0) {
+    std::vector<float> qs;
+    for (int64_t i : todo) qs.insert(qs.end(), q + i * dim(), q + (i + 1) * dim());
+    const SearchResult r = search(qs.data(), static_cast<int64_t>(todo.size()), wide);
+    std::vector<int64_t> again;
+    for (size_t t = 0; t < todo.size(); ++t) {
+      const int64_t i = todo[t];
+      int64_t got = 0;
+      for (int64_t j = 0; j < wide && got < k; ++j) {
+        const int64_t id = r.id(static_cast<int64_t>(t), j);
+        if (id < 0) break;
+        if (!filter.allows(id)) continue;
+        out.ids[static_cast<size_t>(i * k + got)] = id;
+        out.scores[static_cast<size_t>(i * k + got)] = r.score(static_cast<int64_t>(t), j);
+        ++got;
+      }
+      if (got < k && wide < total) again.push_back(i);
+    }
+    todo = std::move(again);
+    wide = std::min(total, wide * 4);
+  }
+  return out;
+}
+
 std::string to_string(Metric m) { return m == Metric::kCosine ? "cosine" : "euclidean"; }
 
 void normalize_rows(float* x, int64_t n, int64_t dim) {
@@ -245,6 +286,20 @@ SearchResult ExactIndex::search(const float* q, int64_t n, int64_t k) const {
   std::vector<int64_t> pos(static_cast<size_t>(n * k));
   gemm_topk(data_.data(), norms2_.data(), size(), dim_, qv.data(), n, k, metric_ == Metric::kCosine,
             dist.data(), pos.data());
+  for (auto& p : pos)
+    if (p >= 0) p = ids_[static_cast<size_t>(p)];
+  return from_faiss(n, k, metric_, dist, std::move(pos));
+}
+
+SearchResult ExactIndex::search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const {
+  check_k(k);
+  std::vector<char> mask(ids_.size());
+  for (size_t r = 0; r < ids_.size(); ++r) mask[r] = filter.allows(ids_[r]) ? 1 : 0;
+  std::vector<float> qv = prepared(q, n, dim_, metric_);
+  std::vector<float> dist(static_cast<size_t>(n * k));
+  std::vector<int64_t> pos(static_cast<size_t>(n * k));
+  gemm_topk(data_.data(), norms2_.data(), size(), dim_, qv.data(), n, k, metric_ == Metric::kCosine,
+            dist.data(), pos.data(), mask.data());
   for (auto& p : pos)
     if (p >= 0) p = ids_[static_cast<size_t>(p)];
   return from_faiss(n, k, metric_, dist, std::move(pos));
@@ -321,6 +376,45 @@ SearchResult IvfIndex::search(const float* q, int64_t n, int64_t k) const {
   }
   std::vector<float> qv = prepared(q, n, dim_, metric_);
   impl_->ivf->search(n, qv.data(), k, dist.data(), ids.data());
+  return from_faiss(n, k, metric_, dist, std::move(ids));
+}
+
+SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const {
+  check_k(k);
+  std::vector<float> dist(static_cast<size_t>(n * k));
+  std::vector<int64_t> ids(static_cast<size_t>(n * k), -1);
+  if (!impl_->ivf || size() == 0) {
+    std::fill(dist.begin(), dist.end(), 0.0f);
+    return from_faiss(n, k, metric_, dist, std::move(ids));
+  }
+  struct Selector final : faiss::IDSelector {
+    const IdFilter* f;
+    explicit Selector(const IdFilter* f) : f(f) {}
+    bool is_member(idx_t id) const override { return f->allows(id); }
+  } sel(&filter);
+  faiss::SearchParametersIVF params;
+  params.sel = &sel;
+  std::vector<float> qv = prepared(q, n, dim_, metric_);
+  // The allowed rows may be rare in the visited cells: a query that found
+  // fewer than k visits 4x the cells again, up to all of them.
+  std::vector<int64_t> todo(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) todo[static_cast<size_t>(i)] = i;
+  for (int64_t probe = nprobe();; probe = std::min(nlist(), probe * 4)) {
+    params.nprobe = static_cast<size_t>(probe);
+    std::vector<float> qs, d(todo.size() * static_cast<size_t>(k));
+    std::vector<int64_t> l(todo.size() * static_cast<size_t>(k));
+    for (int64_t i : todo) qs.insert(qs.end(), qv.begin() + i * dim_, qv.begin() + (i + 1) * dim_);
+    impl_->ivf->search(static_cast<int64_t>(todo.size()), qs.data(), k, d.data(), l.data(), &params);
+    std::vector<int64_t> again;
+    for (size_t t = 0; t < todo.size(); ++t) {
+      const size_t at = static_cast<size_t>(todo[t] * k);
+      std::copy(d.begin() + t * k, d.begin() + (t + 1) * k, dist.begin() + at);
+      std::copy(l.begin() + t * k, l.begin() + (t + 1) * k, ids.begin() + at);
+      if (l[(t + 1) * k - 1] < 0) again.push_back(todo[t]);
+    }
+    todo = std::move(again);
+    if (todo.empty() || probe >= nlist()) break;
+  }
   return from_faiss(n, k, metric_, dist, std::move(ids));
 }
 

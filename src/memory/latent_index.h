@@ -33,6 +33,19 @@
 //   by searches) and added at any time, so a memory updates its index from the
 //   change log instead of rebuilding it. save()/load() as for "ivf".
 //
+// Filtered search (search_filtered): only the ids an IdFilter allows are
+// returned, still the k best of them, padded as above. Where the filter acts:
+// * exact: inside the scan (rows the filter rejects are never ranked), so it
+//   is the exact top-k of the allowed rows;
+// * ivf: inside FAISS's scan of the visited cells (faiss::IDSelector through
+//   SearchParametersIVF), so it is IVF's usual approximation over the allowed
+//   rows; a query whose visited cells hold fewer than k allowed rows visits
+//   4x the cells again, up to every cell;
+// * hnsw: Debian's hnswlib 0.6.2 has no filter hook (BaseFilterFunctor came
+//   with 0.7), so the graph is searched for more candidates (4k, at least
+//   64, growing 4x up to every vector) and the rejected ones dropped;
+// * faiss-flat: as hnsw (the default of the interface).
+//
 // Thread-safety: search() is const and may run concurrently with other
 // search() calls; add()/train() need exclusive access.
 #pragma once
@@ -62,6 +75,15 @@ struct SearchResult {
   int64_t id(int64_t q, int64_t j) const { return ids[static_cast<size_t>(q * k + j)]; }
 };
 
+/// Which ids a filtered search may return. allows() is called from the
+/// search's threads at once: it must be safe to call concurrently and give
+/// the same answer for the same id during one search.
+class IdFilter {
+ public:
+  virtual ~IdFilter() = default;
+  virtual bool allows(int64_t id) const = 0;
+};
+
 class LatentIndex {
  public:
   virtual ~LatentIndex() = default;
@@ -81,6 +103,9 @@ class LatentIndex {
   virtual void add(const float* x, const int64_t* ids, int64_t n) = 0;
   /// q: [n, dim] row-major → [n, k]. k >= 1.
   virtual SearchResult search(const float* q, int64_t n, int64_t k) const = 0;
+  /// As search(), returning only ids `filter` allows (see above for where
+  /// each kind applies it). The default searches for more and drops.
+  virtual SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const;
 };
 
 class ExactIndex final : public LatentIndex {
@@ -94,6 +119,8 @@ class ExactIndex final : public LatentIndex {
   void reserve(int64_t n);
   void add(const float* x, const int64_t* ids, int64_t n) override;
   SearchResult search(const float* q, int64_t n, int64_t k) const override;
+  /// Rejected rows are skipped inside the scan.
+  SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const override;
 
  private:
   int64_t dim_;
@@ -130,6 +157,8 @@ class IvfIndex final : public LatentIndex {
   /// Trains on x first when not trained yet.
   void add(const float* x, const int64_t* ids, int64_t n) override;
   SearchResult search(const float* q, int64_t n, int64_t k) const override;
+  /// The filter is FAISS's IDSelector for this search.
+  SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const override;
 
   int64_t nlist() const;
   int64_t nprobe() const;

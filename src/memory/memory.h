@@ -6,11 +6,12 @@
 //   std::vector<episodic::Match> m = mem.recall(latent, opt);   // latent: [latent_dim]
 //   m[0].id, m[0].label, m[0].score, m[0].source, m[0].key_frames
 //
-// A Memory is a MemoryStore plus the search structures built from it: the
-// optional PCA transform (fitted on the memory's own latents, stored in the
-// database and refitted when the memory changes) and the index (exact; FAISS
-// IVF saved beside a SQLite file as `<db>.index/ivf-<metric>-<pca>-<stamp>.faiss`,
-// kept in memory only for a PostgreSQL memory; HNSW saved as
+// A Memory is a MemoryStore plus the Searcher (memory/searcher.h, the one
+// recall engine) built from a snapshot of it: the optional PCA transform
+// (fitted on the memory's own latents, stored in the database and refitted
+// when the memory changes) and the index (exact; FAISS IVF saved beside a
+// SQLite file as `<db>.index/ivf-<metric>-<pca>-<stamp>.faiss`, kept in
+// memory only for a PostgreSQL memory; HNSW saved as
 // `<index folder>/hnsw-<metric>-<pca>-rev<seq>.hnsw` (+ `.json`), where the
 // index folder is `<db>.index` for a SQLite file and
 // `$XDG_CACHE_HOME/episodic/index/<hash of server, memory>` (or
@@ -21,7 +22,9 @@
 // rebuilt: the episodes added and removed since it was saved (the change log,
 // MemoryStore::changes_since) are applied to it and it is saved again; a
 // saved graph that is damaged, of another memory, or whose log does not
-// reach back, is rebuilt from the episodes (never searched).
+// reach back, is rebuilt from the episodes (never searched). The filter
+// (RecallOptions::filter) runs inside the search over the whole memory's
+// index, so filtered recalls share the saved indexes.
 // Recalling by clip or still image (which needs the model) is in
 // memory/recall.h; this header is torch-free.
 // Thread-safety: one Memory per thread.
@@ -36,6 +39,7 @@
 #include "memory/latent_index.h"
 #include "memory/memory_store.h"
 #include "memory/pca.h"
+#include "memory/searcher.h"
 
 namespace episodic {
 
@@ -54,8 +58,8 @@ struct RecallOptions {
   int64_t nprobe = 0;
   /// Load each match's key frames.
   bool key_frames = true;
-  /// Only episodes recorded by this robot or site ("" = every episode).
-  std::string robot;
+  /// Which episodes may be recalled (`recall --robot` sets filter.robot).
+  RecallFilter filter;
 };
 
 struct Match {
@@ -65,30 +69,9 @@ struct Match {
   std::string label, clip_id, source;
   std::optional<double> start_s, end_s;
   std::string robot;  ///< the robot or site that recorded it ("" = unknown)
+  std::string split, created_at;
   std::vector<KeyFrame> key_frames;
 };
-
-/// A parsed --pca value.
-struct PcaSpec {
-  enum Kind { kNone, kPlain, kClassMean } kind = kNone;
-  int64_t components = 0;
-  /// Canonical text: "none", "pca:K", "class-mean:K".
-  std::string name() const;
-};
-/// Parses "none", "K", "pca:K" or "class-mean:K"; throws Error otherwise.
-PcaSpec parse_pca_spec(const std::string& text);
-
-/// `auto` switches from exact search to HNSW when the searched latents fill
-/// 256 MiB (33,554 episodes at 2000-d, 174,763 at 384-d). Below it an exact
-/// recall streams the latents once (about 12 ms at 256 MiB on a laptop's
-/// ~22 GB/s), less than encoding the query clip, and is exact; above it the
-/// exact cost grows with the memory while an HNSW query stays near 1 ms, and
-/// the graph's build (minutes at 1e5 × 2000-d on 2 cores) is paid once, then
-/// updated per episode. bench/index_bench measures both sides.
-constexpr double kAutoHnswMinBytes = 256.0 * 1024 * 1024;
-/// The kind `auto` (or an explicit kind, returned as is) resolves to for a
-/// memory of `episodes` latents of `dim` floats. Error for an unknown kind.
-std::string resolve_index_kind(const std::string& kind, int64_t episodes, int64_t dim);
 
 class Memory {
  public:
@@ -111,28 +94,23 @@ class Memory {
   /// stored when writable) otherwise. std::nullopt for "none".
   std::optional<Pca> transform(const PcaSpec& spec);
 
+  /// The searcher `opt` recalls with, for the memory's current content
+  /// (built, loaded or brought up to date first when needed). Valid until
+  /// the next call on this Memory.
+  const Searcher& searcher(const RecallOptions& opt);
+
   Memory(Memory&&) noexcept;
   Memory& operator=(Memory&&) noexcept;
   ~Memory();
 
  private:
-  struct Cache;
   Memory(std::unique_ptr<MemoryStore> store, bool writable);
-  void prepare(const RecallOptions& opt);
-  bool prepare_hnsw_update(const PcaSpec& spec, const RecallOptions& opt, const std::string& family,
-                           const std::string& stamp, int64_t seq);
-  void save_hnsw(const PcaSpec& spec, const RecallOptions& opt);
+  std::optional<Pca> transform(const PcaSpec& spec, const MemorySnapshot& snapshot);
 
   std::unique_ptr<MemoryStore> store_;
   bool writable_ = false;
-  std::unique_ptr<Cache> cache_;
+  std::string key_;  ///< what searcher_ was built for, content stamp included
+  std::unique_ptr<Searcher> searcher_;
 };
-
-/// The folder where a memory's approximate indexes are kept: "<db>.index".
-std::filesystem::path index_folder(const std::filesystem::path& db);
-/// Where the HNSW graph of `store` is kept: index_folder() for a file; for a
-/// PostgreSQL memory a folder of the user's cache (empty when neither
-/// XDG_CACHE_HOME nor HOME is set: kept in memory only).
-std::filesystem::path index_cache_folder(const MemoryStore& store);
 
 }  // namespace episodic

@@ -315,16 +315,16 @@ TYPED_TEST(StoreTest, ProvenanceIsStoredShownAndFilteredInRecall) {
   opt.top = 10;
   const std::vector<float> q = episode(5, 4).latent;  // arm-b's
   EXPECT_EQ(m.recall(q, opt).size(), 6u);
-  opt.robot = "arm-a";
+  opt.filter.robot = "arm-a";
   auto a = m.recall(q, opt);
   ASSERT_EQ(a.size(), 4u);
   for (const Match& x : a) EXPECT_EQ(x.robot, "arm-a");
-  opt.robot = "arm-b";
+  opt.filter.robot = "arm-b";
   auto b = m.recall(q, opt);
   ASSERT_EQ(b.size(), 2u);
   EXPECT_EQ(b[0].id, 6);
   EXPECT_EQ(b[0].robot, "arm-b");
-  opt.robot = "nobody";
+  opt.filter.robot = "nobody";
   EXPECT_TRUE(m.recall(q, opt).empty());
 }
 

@@ -4,6 +4,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include "memory/episode_json.h"
 #include "memory/recall.h"
 #include "video/frame_sequence.h"
 #include "robot/plan_output.h"
@@ -63,6 +64,9 @@ ActEpisode recall_episode(const ActRequest& req) {
   ep.id = m[0].id;
   ep.label = m[0].label;
   ep.clip_id = m[0].clip_id;
+  ep.robot = m[0].robot;
+  ep.split = m[0].split;
+  ep.created_at = m[0].created_at;
   ep.score = m[0].score;
   std::error_code ec;
   if (!fs::exists(ep.source, ec))
@@ -80,9 +84,10 @@ nlohmann::json optional_json(const std::optional<T>& v) {
 }  // namespace
 
 ActResult act(const ActRequest& req) {
-  if (req.memory.empty() == req.episode.empty())
+  const int sources = !req.memory.empty() + !req.episode.empty() + req.recalled.has_value();
+  if (sources != 1)
     throw Error("act: give either a memory to recall the episode from or an episode video, not " +
-                std::string(req.memory.empty() ? "neither" : "both"));
+                std::string(sources == 0 ? "neither" : "both"));
   const cv::Mat scene = req.scene.empty() ? cv::imread(req.scene_path.string(), cv::IMREAD_COLOR) : req.scene;
   if (scene.empty())
     throw Error("cannot read scene image '" + req.scene_path.string() + "': not a decodable image");
@@ -92,7 +97,8 @@ ActResult act(const ActRequest& req) {
   const bool given = given_object(req, r);
   if (given) check_inside(req, scene, r);
 
-  if (!req.episode.empty()) r.episode.source = req.episode.string();
+  if (req.recalled) r.episode = *req.recalled;
+  else if (!req.episode.empty()) r.episode.source = req.episode.string();
   else r.episode = recall_episode(req);
 
   ReadFramesOptions ro;
@@ -142,13 +148,17 @@ ActResult act(const ActRequest& req) {
 nlohmann::json act_json(const ActResult& r, const ActRequest& req) {
   nlohmann::json j = plan_json(r.plan);
   const ActEpisode& ep = r.episode;
-  nlohmann::json je;
-  je["source"] = ep.source;
-  je["start_s"] = optional_json(ep.start_s);
-  je["end_s"] = optional_json(ep.end_s);
+  Episode e;
+  e.source = ep.source;
+  e.start_s = ep.start_s;
+  e.end_s = ep.end_s;
+  e.label = ep.label;
+  e.clip_id = ep.clip_id;
+  e.robot = ep.robot;
+  e.split = ep.split;
+  e.created_at = ep.created_at;
+  nlohmann::json je = episode_json(e);
   je["id"] = optional_json(ep.id);
-  je["label"] = ep.label;
-  je["clip_id"] = ep.clip_id;
   je["score"] = optional_json(ep.score);
   je["frames_read"] = ep.frames_read;
   je["fps"] = ep.fps;

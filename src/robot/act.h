@@ -24,8 +24,8 @@
 // episodic_robot_act); the rest of robot/ is torch-free. It never links the
 // training code.
 //
-// Thread-safety: act() holds no shared state; each call opens the memory and
-// its model itself.
+// Thread-safety: act() holds no shared state; a call with `memory` opens the
+// memory and its model itself, one with `recalled` opens neither.
 #pragma once
 
 #include <cstdint>
@@ -42,11 +42,28 @@
 
 namespace episodic::robot {
 
+/// The episode the motion is learnt from.
+struct ActEpisode {
+  std::string source;                    ///< video file or frame folder
+  std::optional<double> start_s, end_s;  ///< its segment, when it has one
+  std::optional<int64_t> id;             ///< memory id (recalled episodes only)
+  std::string label, clip_id, robot;
+  std::string split, created_at;  ///< as the memory holds them (recalled episodes only)
+  std::optional<double> score;    ///< recall similarity
+  int frames_read = 0;            ///< frames decoded for tracking
+  double fps = 0;
+};
+
 struct ActRequest {
-  /// Memory to recall the episode from (with `model`, or the memory's own
-  /// checkpoint when empty) — or, instead, `episode`: a video file or frame
-  /// folder to imitate. Exactly one of `memory` and `episode` is set.
+  /// Where the episode comes from; exactly one is set:
+  /// * `memory`: recalled from it for the scene (with `model`, or the
+  ///   memory's own checkpoint when empty);
+  /// * `episode`: a video file or frame folder to imitate;
+  /// * `recalled`: an episode the caller has recalled already (the service,
+  ///   which holds the memory and the model): its source and segment are
+  ///   read as they are; nothing is opened or recalled again.
   std::filesystem::path memory, model, episode;
+  std::optional<ActEpisode> recalled;
   /// Recall with "none", "K" (plain PCA) or "class-mean:K" (memory/recall.h).
   std::string pca = "none";
   /// The still scene. `scene_path` is what recall reads and what errors and
@@ -69,17 +86,6 @@ struct ActRequest {
   CameraModel camera;
   /// Progress bars on stderr while decoding and tracking.
   bool progress = false;
-};
-
-/// The episode the motion is learnt from.
-struct ActEpisode {
-  std::string source;                    ///< video file or frame folder
-  std::optional<double> start_s, end_s;  ///< its segment, when it has one
-  std::optional<int64_t> id;             ///< memory id (recalled episodes only)
-  std::string label, clip_id;
-  std::optional<double> score;  ///< recall similarity
-  int frames_read = 0;          ///< frames decoded for tracking
-  double fps = 0;
 };
 
 struct ActResult {
@@ -109,8 +115,9 @@ struct ActResult {
 ActResult act(const ActRequest& request);
 
 /// The JSON document of `act --json` and trajectory.json, without its
-/// "files" member: plan_json() plus "episode", "scene" and (when recalled)
-/// "recall" (docs/robot.md).
+/// "files" member: plan_json() plus "episode" (memory/episode_json.h's
+/// fields, with score, frames_read and fps), "scene" and (when recalled from
+/// `memory`) "recall" (docs/robot.md).
 nlohmann::json act_json(const ActResult& result, const ActRequest& request);
 
 /// `picture` encoded as PNG bytes (for a caller that sends it rather than

@@ -17,6 +17,10 @@ target_link_libraries(episodic_service
   PRIVATE PkgConfig::HTTPLIB LibArchive::LibArchive episodic_video
           opencv_core opencv_imgproc opencv_imgcodecs Threads::Threads)
 
+# The service in process: one served act loads the model once.
+episodic_add_test(memory_service_test SOURCES memory_service_test.cc
+                  LIBS episodic_service episodic_data episodic_model opencv_imgcodecs opencv_imgproc)
+
 # The real server, started by the test on 127.0.0.1 (tiny model, tiny clips).
 if(EPISODIC_BUILD_TESTS)
   episodic_add_test(serve_test SOURCES serve_test.cc

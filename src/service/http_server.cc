@@ -18,6 +18,7 @@
 #include <set>
 #include <thread>
 
+#include "memory/episode_json.h"
 #include "util/error.h"
 
 namespace episodic::service {
@@ -271,9 +272,9 @@ class Params {
   std::map<std::string, std::vector<std::string>> values_;
 };
 
-const std::set<std::string> kRecallParams = {"top",    "metric", "pca",     "score_threshold",
-                                             "offset", "label",  "source",  "robot",
-                                             "since",  "until",  "group_by"};
+const std::set<std::string> kRecallParams = {"top",    "metric", "pca",    "score_threshold",
+                                             "offset", "label",  "source", "robot",
+                                             "since",  "until",  "group_by", "index"};
 const std::set<std::string> kListParams = {"offset", "limit", "label", "source", "robot", "since", "until"};
 
 RecallParams recall_params(const Params& q) {
@@ -286,6 +287,11 @@ RecallParams recall_params(const Params& q) {
     p.metric = *m;
   }
   if (auto v = q.one("pca")) p.pca = *v;
+  if (auto v = q.one("index")) {
+    if (*v != "exact" && *v != "ivf" && *v != "hnsw" && *v != "auto")
+      throw bad("index '" + v->substr(0, 64) + "': expected exact, ivf, hnsw or auto");
+    p.index = *v;
+  }
   p.score_threshold = q.number("score_threshold");
   p.label = q.all("label");
   if (auto v = q.one("source")) p.source_prefix = *v;
@@ -300,23 +306,15 @@ RecallParams recall_params(const Params& q) {
   return p;
 }
 
-json opt_num(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
-
+// An episode as memory/episode_json.h writes it, with its URL and key frames'.
 json episode_json(const Episode& e, int key_frames) {
   const std::string base = "/v1/episodes/" + std::to_string(e.id);
   json k = json::array();
   for (int i = 0; i < key_frames; ++i) k.push_back(base + "/frames/" + std::to_string(i) + ".png");
-  return {{"id", e.id},
-          {"label", e.label},
-          {"source", e.source},
-          {"clip_id", e.clip_id},
-          {"split", e.split},
-          {"start_s", opt_num(e.start_s)},
-          {"end_s", opt_num(e.end_s)},
-          {"created_at", e.created_at},
-          {"robot", e.robot},
-          {"url", base},
-          {"key_frames", k}};
+  json j = episodic::episode_json(e);
+  j["url"] = base;
+  j["key_frames"] = k;
+  return j;
 }
 
 json match_json(const RecallMatch& m) {

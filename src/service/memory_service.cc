@@ -24,6 +24,7 @@
 #include "memory/latent_index.h"
 #include "memory/memory.h"
 #include "memory/pca.h"
+#include "memory/searcher.h"
 #include "memory/recall.h"
 #include "robot/act.h"
 #include "robot/plan_output.h"
@@ -40,107 +41,31 @@ void check(const Cancelled& cancelled) {
   if (cancelled && cancelled()) throw ServiceError(499, "client_gone", "the client went away");
 }
 
-// An exact index (after an optional PCA) over one snapshot's latents.
-struct Searcher {
-  std::optional<Pca> pca;
-  std::unique_ptr<ExactIndex> index;
-  int64_t bytes = 0;
-};
-
-// The memory as one consistent read: published once, then immutable (the
-// searcher cache is filled lazily under its own mutex).
-struct Snapshot {
-  int64_t seq = 0;  // the memory's change_seq() it holds
-  std::string stamp;
-  std::vector<Episode> episodes;  // ascending id, no latents / key frames
-  std::unordered_map<int64_t, size_t> row;
-  LatentTable table;  // same rows as episodes
-
+// The memory as one consistent read (memory/searcher.h) plus the searchers
+// built from it on first use: published once, then immutable (the searcher
+// cache is filled lazily under its own mutex).
+struct Snapshot : MemorySnapshot {
   mutable std::mutex mu;
-  mutable std::map<std::string, std::shared_ptr<const Searcher>> searchers;
-
-  void index_rows() {
-    row.clear();
-    row.reserve(episodes.size());
-    for (size_t i = 0; i < episodes.size(); ++i) row[episodes[i].id] = i;
-  }
-
-  std::shared_ptr<const Searcher> searcher(const PcaSpec& spec, Metric metric,
-                                           const MemoryStore* blobs) const {
-    const std::string key = spec.name() + "|" + to_string(metric);
-    std::lock_guard<std::mutex> lk(mu);
-    if (auto it = searchers.find(key); it != searchers.end()) return it->second;
-    auto s = std::make_shared<Searcher>();
-    const int64_t n = table.size();
-    if (spec.kind != PcaSpec::kNone) {
-      // A transform the CLI stored for this very content is reused; else fitted here
-      // (never written: the service's one writer stores episodes only).
-      if (blobs) {
-        if (auto b = blobs->get_blob("pca/" + spec.name()); b && b->stamp == stamp)
-          s->pca = Pca::deserialize(b->bytes, "memory transform " + spec.name());
-      }
-      if (!s->pca) {
-        Matrix x(n, table.dim);
-        x.data = table.data;
-        if (spec.kind == PcaSpec::kPlain) {
-          if (n < 2)
-            throw ServiceError(
-                400, "bad_parameter",
-                "pca " + spec.name() + " needs at least 2 episodes; the memory holds " + std::to_string(n));
-          s->pca = Pca::fit(x, spec.components);
-        } else {
-          std::map<std::string, int> classes;
-          std::vector<int> labels;
-          for (const auto& l : table.labels) {
-            if (l.empty()) {
-              labels.push_back(-1);
-              continue;
-            }
-            labels.push_back(classes.emplace(l, static_cast<int>(classes.size())).first->second);
-          }
-          if (classes.size() < 2)
-            throw ServiceError(400, "bad_parameter",
-                               "pca class-mean needs labelled episodes of at least 2 classes; the "
-                               "memory has " +
-                                   std::to_string(classes.size()));
-          s->pca = Pca::fit_class_mean(x, labels, spec.components);
-        }
-      }
-    }
-    const int64_t dim = s->pca ? s->pca->components() : table.dim;
-    s->index = std::make_unique<ExactIndex>(dim, metric);
-    if (n > 0) {
-      if (s->pca) {
-        Matrix x(n, table.dim);
-        x.data = table.data;
-        const Matrix z = s->pca->transform(x);
-        s->index->add(z.data.data(), table.ids.data(), n);
-      } else {
-        s->index->add(table.data.data(), table.ids.data(), n);
-      }
-    }
-    s->bytes = n * dim * 4 + n * 12;
-    searchers[key] = s;
-    return s;
-  }
+  mutable std::map<std::string, std::unique_ptr<const Searcher>> searchers;
 
   int64_t bytes() const {
     int64_t b = static_cast<int64_t>(table.data.size()) * 4;
     std::lock_guard<std::mutex> lk(mu);
-    for (const auto& [k, s] : searchers) b += s->bytes;
+    for (const auto& [k, s] : searchers) b += s->bytes();
     return b;
   }
 };
 
-bool passes(const Episode& e, const std::vector<std::string>& label, const std::string& source_prefix,
-            const std::string& robot, const std::string& since, const std::string& until) {
-  if (!robot.empty() && e.robot != robot) return false;
-  if (!label.empty() && std::find(label.begin(), label.end(), e.label) == label.end()) return false;
-  if (!source_prefix.empty() && e.source.rfind(source_prefix, 0) != 0) return false;
-  if (!since.empty() && e.created_at < since) return false;
-  // until is inclusive of its prefix: "2026-12-16" keeps the whole day.
-  if (!until.empty() && e.created_at.compare(0, until.size(), until) > 0) return false;
-  return true;
+// A recall's filter as the engine takes it.
+RecallFilter filter_of(const std::vector<std::string>& label, const std::string& source_prefix,
+                       const std::string& robot, const std::string& since, const std::string& until) {
+  RecallFilter f;
+  f.labels = label;
+  f.source_prefix = source_prefix;
+  f.robot = robot;
+  f.since = since;
+  f.until = until;
+  return f;
 }
 
 class EncoderPool {
@@ -291,24 +216,10 @@ struct MemoryService::Impl {
 
   std::shared_ptr<Snapshot> load_snapshot() {
     auto poll_store = store.acquire();
-    for (int attempt = 0;; ++attempt) {
-      auto s = std::make_shared<Snapshot>();
-      // change_seq first: a batch committed during the reads is replayed
-      // by the next refresh (additions are applied by id, idempotently).
-      s->seq = poll_store->change_seq();
-      s->stamp = poll_store->content_stamp();
-      s->episodes = poll_store->list();
-      s->table = poll_store->latents();
-      bool same = poll_store->content_stamp() == s->stamp && s->episodes.size() == s->table.ids.size();
-      for (size_t i = 0; same && i < s->episodes.size(); ++i) same = s->episodes[i].id == s->table.ids[i];
-      if (!same) {
-        if (attempt > 20)
-          throw Error("memory '" + redact_locator(db.string()) + "' keeps changing while it is read");
-        continue;  // a writer committed between the reads: read again
-      }
-      s->index_rows();
-      return s;
-    }
+    std::shared_ptr<MemorySnapshot> m = MemorySnapshot::read(*poll_store.s);
+    auto s = std::make_shared<Snapshot>();
+    static_cast<MemorySnapshot&>(*s) = std::move(*m);
+    return s;
   }
 
   // The old snapshot plus the logged changes after it, without reading the
@@ -436,57 +347,61 @@ struct MemoryService::Impl {
     RecallResult res;
     res.stamp = s.stamp;
     res.searched = s.table.size();
-    const int64_t n = sr.index->size();
-    if (n == 0) return res;
-    std::vector<float> q = sr.pca ? sr.pca->transform(latent) : latent;
-    const bool filtered = !p.label.empty() || !p.source_prefix.empty() || !p.robot.empty() ||
-                          !p.since.empty() || !p.until.empty() || p.group_by_source;
-    const int64_t want = p.offset + p.top;
-    int64_t k = std::min(n, filtered ? std::max<int64_t>(want * 4, 64) : want);
-    const bool cosine = sr.index->metric() == Metric::kCosine;
-    for (;;) {
-      const SearchResult r = sr.index->search(q.data(), 1, k);
-      std::vector<RecallMatch> got;
-      std::set<std::string> sources;
-      bool below = false;
-      for (int64_t j = 0; j < k && static_cast<int64_t>(got.size()) < want; ++j) {
-        const int64_t id = r.id(0, j);
-        if (id < 0) break;
-        const float score = r.score(0, j);
-        if (p.score_threshold && (cosine ? score < *p.score_threshold : score > *p.score_threshold)) {
-          below = true;
-          break;
-        }
-        const Episode& e = s.episodes[s.row.at(id)];
-        if (!passes(e, p.label, p.source_prefix, p.robot, p.since, p.until)) continue;
-        if (p.group_by_source && !sources.insert(e.source).second) continue;
-        RecallMatch m;
-        m.score = score;
-        m.episode = e;
-        got.push_back(std::move(m));
-      }
-      if (static_cast<int64_t>(got.size()) >= want || below || k == n) {
-        for (size_t i = static_cast<size_t>(std::min<int64_t>(p.offset, got.size())); i < got.size(); ++i) {
-          got[i].rank = static_cast<int>(res.matches.size() + p.offset + 1);
-          res.matches.push_back(std::move(got[i]));
-        }
-        return res;
-      }
-      k = std::min(n, k * 4);
+    RecallFilter f = filter_of(p.label, p.source_prefix, p.robot, p.since, p.until);
+    f.min_score = p.score_threshold;
+    f.distinct_sources = p.group_by_source;
+    const std::vector<std::vector<Hit>> hits = sr.search(latent.data(), 1, p.top, f, p.offset);
+    for (const Hit& h : hits[0]) {
+      RecallMatch m;
+      m.rank = static_cast<int>(res.matches.size() + p.offset + 1);
+      m.score = h.score;
+      m.episode = *h.episode;
+      res.matches.push_back(std::move(m));
     }
+    return res;
   }
 
-  std::shared_ptr<const Searcher> searcher_for(const Snapshot& s, const RecallParams& p) {
-    PcaSpec spec;
-    Metric metric;
+  // The searcher of `p`'s PCA, metric and index over snapshot `s`, built on
+  // first use (a transform the CLI stored for this very content is reused,
+  // else fitted here and never written: the service's one writer stores
+  // episodes only). The pointer keeps the snapshot alive.
+  std::shared_ptr<const Searcher> searcher_for(const std::shared_ptr<const Snapshot>& s, const RecallParams& p) {
+    SearcherOptions so;
     try {
-      spec = parse_pca_spec(p.pca);
-      metric = metric_from_string(p.metric);
+      so.pca = parse_pca_spec(p.pca);
+      so.metric = metric_from_string(p.metric);
+      so.index = resolve_index_kind(p.index.empty() ? opt.index : p.index, s->size(),
+                                    so.pca.kind == PcaSpec::kNone ? s->table.dim
+                                                                  : std::min(so.pca.components, s->table.dim));
     } catch (const Error& e) {
       throw ServiceError(400, "bad_parameter", e.what());
     }
-    auto st = store.acquire();
-    return s.searcher(spec, metric, st.s);
+    const std::string key = so.pca.name() + "|" + to_string(so.metric) + "|" + so.index;
+    std::lock_guard<std::mutex> lk(s->mu);
+    auto it = s->searchers.find(key);
+    if (it == s->searchers.end()) {
+      std::optional<Pca> pca;
+      IndexFiles files;
+      {
+        auto st = store.acquire();
+        if (so.pca.kind != PcaSpec::kNone)
+          if (auto b = st->get_blob("pca/" + so.pca.name()); b && b->stamp == s->stamp)
+            pca = Pca::deserialize(b->bytes, "memory transform " + so.pca.name());
+        files = IndexFiles::of(*st.s, !read_only);
+      }
+      files.changes_since = [this](int64_t after) { return store.acquire()->changes_since(after); };
+      if (so.pca.kind != PcaSpec::kNone && !pca) {
+        try {
+          pca = fit_pca(s->table, so.pca, "the memory");
+        } catch (const Error& e) {
+          throw ServiceError(400, "bad_parameter", e.what());
+        }
+      }
+      // The searcher lives inside the snapshot: it holds it without owning it.
+      std::shared_ptr<const MemorySnapshot> view(std::shared_ptr<const MemorySnapshot>(), s.get());
+      it = s->searchers.emplace(key, open_searcher(std::move(view), so, std::move(pca), files)).first;
+    }
+    return std::shared_ptr<const Searcher>(s, it->second.get());
   }
 
   void fill_key_frames(std::vector<RecallMatch>& ms) {
@@ -709,7 +624,7 @@ std::vector<RecallResult> MemoryService::recall_batch(const std::vector<std::vec
   if (p.offset < 0) throw ServiceError(400, "bad_parameter", "offset must be >= 0");
   for (const auto& l : latents) impl_->check_latent(l);
   auto s = impl_->current();  // one snapshot for the whole batch
-  auto sr = impl_->searcher_for(*s, p);
+  auto sr = impl_->searcher_for(s, p);
   std::vector<RecallResult> out;
   for (const auto& l : latents) {
     check(cancelled);
@@ -723,10 +638,11 @@ EpisodePage MemoryService::list(const ListParams& p) const {
   if (p.offset < 0 || p.limit < 1 || p.limit > 1000)
     throw ServiceError(400, "bad_parameter", "expected offset >= 0 and limit 1..1000");
   auto s = impl_->current();
+  const RecallFilter keep = filter_of(p.label, p.source_prefix, p.robot, p.since, p.until);
   EpisodePage page;
   std::vector<RecallMatch> out;
   for (const Episode& e : s->episodes) {
-    if (!passes(e, p.label, p.source_prefix, p.robot, p.since, p.until)) continue;
+    if (!keep.passes(e)) continue;
     if (page.total >= p.offset && page.total < p.offset + p.limit) {
       RecallMatch m;
       m.rank = static_cast<int>(page.total + 1);
@@ -945,15 +861,18 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
                            "' no longer exists; the trajectory is extracted from the source video");
   check(cancelled);
   robot::ActRequest req;
-  const bool segmented = m.episode.start_s || m.episode.end_s;
-  if (segmented) {
-    // ActRequest's `episode` has no segment: let the pipeline recall it itself.
-    req.memory = d.db;
-    req.model = d.checkpoint;
-    req.pca = p.pca;
-  } else {
-    req.episode = video;
-  }
+  robot::ActEpisode ep;
+  ep.source = video;
+  ep.start_s = m.episode.start_s;
+  ep.end_s = m.episode.end_s;
+  ep.id = m.episode.id;
+  ep.label = m.episode.label;
+  ep.clip_id = m.episode.clip_id;
+  ep.robot = m.episode.robot;
+  ep.split = m.episode.split;
+  ep.created_at = m.episode.created_at;
+  ep.score = m.score;
+  req.recalled = ep;
   req.scene_path = scene_upload.path;
   req.scene = scene;
   if (p.object) req.object = cv::Point2d((*p.object)[0], (*p.object)[1]);
@@ -971,12 +890,6 @@ nlohmann::json MemoryService::act(const Upload& scene_upload, const ActParams& p
       msg.replace(at, scene_upload.path.string().size(),
                   scene_upload.filename.empty() ? "scene" : scene_upload.filename);
     throw ServiceError(422, "act_failed", msg);
-  }
-  if (!segmented) {
-    r.episode.id = m.episode.id;
-    r.episode.label = m.episode.label;
-    r.episode.clip_id = m.episode.clip_id;
-    r.episode.score = m.score;
   }
   nlohmann::json j = robot::act_json(r, req);
   j["episode"]["source"] = m.episode.source;

@@ -10,9 +10,10 @@
 //   auto r = svc->recall_upload(u, p, never_cancelled);        // clip, frames archive or image
 //   auto ids = svc->memorize({{u, "wave", "cam0/001", ...}}, never_cancelled);
 //
-// State: the service keeps a Snapshot of the memory (episode metadata, the
-// latents, and the exact indexes / PCA transforms built from them on first
-// use). A snapshot is immutable once published; a recall holds the snapshot
+// State: the service keeps a snapshot of the memory (episode metadata, the
+// latents, and the searchers — memory/searcher.h, the engine `Memory` uses
+// too — built from them on first use: PCA transform and exact, ivf or hnsw
+// index). A snapshot is immutable once published; a recall holds the snapshot
 // it started with, so it never sees a half-written batch. A background thread
 // polls MemoryStore::content_stamp() every `poll_ms` and publishes a new
 // snapshot when the database changed — batches that other processes
@@ -98,6 +99,12 @@ struct ServiceOptions {
   /// and act can read them later). Empty = "<db>.uploads" beside a SQLite
   /// file, "episodic-uploads" in the working folder for PostgreSQL.
   std::filesystem::path uploads_dir;
+  /// The index a recall searches unless it asks for another (RecallParams::
+  /// index): "exact", "ivf", "hnsw" or "auto" (memory/searcher.h). Built per
+  /// snapshot on the first recall that needs it; ivf and hnsw files are
+  /// read from and saved to the memory's index folder as the CLI does, and
+  /// an HNSW graph (no PCA) is brought up to date from the change log.
+  std::string index = "exact";
 };
 
 /// What a recall keeps and how it ranks (POST /v1/recall's options).
@@ -112,6 +119,7 @@ struct RecallParams {
   std::string robot;                      ///< keep only episodes this robot or site recorded
   std::string since, until;               ///< keep created_at in [since, until] (ISO 8601 prefixes)
   bool group_by_source = false;           ///< at most one match (the best) per source
+  std::string index;                      ///< exact | ivf | hnsw | auto; "" = ServiceOptions::index
 };
 
 struct RecallMatch {
@@ -228,6 +236,9 @@ class MemoryService {
 
   /// `episodic act` on a scene picture: recall, extract, adapt. Returns the
   /// plan JSON as the command writes it plus "picture" (data:image/png;base64).
+  /// The episode is this service's one recall (its snapshot, its loaded
+  /// model), handed to robot::act with its segment: nothing is reopened,
+  /// reloaded or recalled again.
   nlohmann::json act(const Upload& scene, const ActParams& p, const Cancelled& cancelled);
 
   /// Events with seq > after, waiting up to timeout_ms for one when there are

@@ -22,6 +22,8 @@ const char* kOpenApi = R"JSON({
       "since": {"name": "since", "in": "query", "description": "keep episodes memorised at or after this ISO 8601 time", "schema": {"type": "string"}},
       "until": {"name": "until", "in": "query", "description": "keep episodes memorised up to this ISO 8601 time (prefix)", "schema": {"type": "string"}},
       "group_by": {"name": "group_by", "in": "query", "schema": {"type": "string", "enum": ["none", "source"]}},
+      "robot": {"name": "robot", "in": "query", "description": "keep episodes this robot or site recorded", "schema": {"type": "string"}},
+      "index": {"name": "index", "in": "query", "description": "exact, ivf, hnsw or auto (default: serve --index)", "schema": {"type": "string", "enum": ["exact", "ivf", "hnsw", "auto"]}},
       "id": {"name": "id", "in": "path", "required": true, "schema": {"type": "integer"}},
       "format": {"name": "format", "in": "query", "schema": {"type": "string", "enum": ["png", "webm"], "default": "png"}}
     },
@@ -32,7 +34,7 @@ const char* kOpenApi = R"JSON({
         "id": {"type": "integer"}, "label": {"type": "string"}, "source": {"type": "string"},
         "clip_id": {"type": "string"}, "split": {"type": "string"},
         "start_s": {"type": "number", "nullable": true}, "end_s": {"type": "number", "nullable": true},
-        "created_at": {"type": "string"}, "url": {"type": "string"},
+        "created_at": {"type": "string"}, "robot": {"type": "string"}, "url": {"type": "string"},
         "key_frames": {"type": "array", "items": {"type": "string"}}}},
       "Match": {"allOf": [{"$ref": "#/components/schemas/Episode"},
         {"type": "object", "properties": {"rank": {"type": "integer"}, "score": {"type": "number"}}}]},
@@ -53,7 +55,7 @@ const char* kOpenApi = R"JSON({
     "/metrics": {"get": {"summary": "Prometheus text: requests and latency per endpoint, episodes, index size, model", "responses": {"200": {"description": "metrics"}}}},
     "/v1/memory": {"get": {"summary": "The memory's model, size and limits", "responses": {"200": {"description": "summary"}}}},
     "/v1/recall": {"post": {"summary": "Recall the episodes most like a clip, image or latent",
-      "parameters": [{"$ref": "#/components/parameters/top"}, {"$ref": "#/components/parameters/metric"}, {"$ref": "#/components/parameters/pca"}, {"$ref": "#/components/parameters/score_threshold"}, {"$ref": "#/components/parameters/offset"}, {"$ref": "#/components/parameters/label"}, {"$ref": "#/components/parameters/source"}, {"$ref": "#/components/parameters/since"}, {"$ref": "#/components/parameters/until"}, {"$ref": "#/components/parameters/group_by"}],
+      "parameters": [{"$ref": "#/components/parameters/top"}, {"$ref": "#/components/parameters/metric"}, {"$ref": "#/components/parameters/pca"}, {"$ref": "#/components/parameters/score_threshold"}, {"$ref": "#/components/parameters/offset"}, {"$ref": "#/components/parameters/label"}, {"$ref": "#/components/parameters/source"}, {"$ref": "#/components/parameters/since"}, {"$ref": "#/components/parameters/until"}, {"$ref": "#/components/parameters/group_by"}, {"$ref": "#/components/parameters/robot"}, {"$ref": "#/components/parameters/index"}],
       "requestBody": {"content": {
         "multipart/form-data": {"schema": {"$ref": "#/components/schemas/Upload"}},
         "application/json": {"schema": {"type": "object", "properties": {"latent": {"type": "array", "items": {"type": "number"}}}}},

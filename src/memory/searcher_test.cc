@@ -1,0 +1,198 @@
+// The recall engine: filters inside the search for every index kind, the
+// ranking options, and the one JSON form of episodes and matches.
+#include "memory/searcher.h"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <random>
+#include <set>
+
+#include "memory/episode_json.h"
+
+namespace episodic {
+namespace {
+
+// 300 episodes of 16-d latents: labels a/b/c, robots r0/r1, two sources
+// folders, created on three days.
+std::shared_ptr<MemorySnapshot> snapshot(int n = 300, int dim = 16) {
+  auto s = std::make_shared<MemorySnapshot>();
+  std::mt19937 rng(7);
+  std::normal_distribution<float> g;
+  s->table.dim = dim;
+  for (int i = 0; i < n; ++i) {
+    Episode e;
+    e.id = 10 + i;
+    e.label = std::string(1, static_cast<char>('a' + i % 3));
+    e.robot = i % 2 ? "r1" : "r0";
+    e.source = (i % 5 ? "/cam0/" : "/cam1/") + std::to_string(i / 4) + ".webm";  // 4 episodes a source
+    e.created_at = "2026-12-1" + std::to_string(4 + i % 3) + "T10:00:00Z";
+    s->episodes.push_back(e);
+    s->table.ids.push_back(e.id);
+    s->table.labels.push_back(e.label);
+    s->table.robots.push_back(e.robot);
+    for (int j = 0; j < dim; ++j) s->table.data.push_back(g(rng));
+  }
+  s->index_rows();
+  return s;
+}
+
+// The true ranking of the rows `f` keeps, by brute force.
+std::vector<int64_t> brute(const MemorySnapshot& s, const std::vector<float>& q, const RecallFilter& f,
+                           int64_t top) {
+  std::vector<std::pair<float, int64_t>> all;
+  const int64_t d = s.table.dim;
+  for (int64_t i = 0; i < s.size(); ++i) {
+    if (!f.passes(s.episodes[i])) continue;
+    double dot = 0, nq = 0, nx = 0;
+    for (int64_t j = 0; j < d; ++j) {
+      const float x = s.table.data[i * d + j];
+      dot += q[j] * x, nq += q[j] * q[j], nx += x * x;
+    }
+    all.push_back({static_cast<float>(dot / std::sqrt(nq * nx)), s.table.ids[i]});
+  }
+  std::sort(all.begin(), all.end(), [](auto& a, auto& b) { return a.first > b.first; });
+  std::vector<int64_t> ids;
+  for (size_t i = 0; i < all.size() && static_cast<int64_t>(i) < top; ++i) ids.push_back(all[i].second);
+  return ids;
+}
+
+std::vector<int64_t> ids_of(const std::vector<Hit>& h) {
+  std::vector<int64_t> v;
+  for (const Hit& x : h) v.push_back(x.id);
+  return v;
+}
+
+std::vector<RecallFilter> filters() {
+  std::vector<RecallFilter> fs(6);
+  fs[1].labels = {"a", "c"};
+  fs[2].robot = "r1";
+  fs[3].source_prefix = "/cam1/";
+  fs[4].since = "2026-12-15";
+  fs[4].until = "2026-12-15";  // the whole day
+  fs[5].robot = "r0";
+  fs[5].labels = {"b"};
+  return fs;
+}
+
+TEST(Searcher, ExactFilterIsTheTrueRankingOfTheKeptEpisodes) {
+  auto s = snapshot();
+  SearcherOptions o;
+  auto sr = Searcher::build(s, o, std::nullopt);
+  EXPECT_EQ(sr->kind(), "exact");
+  const std::vector<float> q(s->table.data.begin() + 16 * 7, s->table.data.begin() + 16 * 8);
+  for (const RecallFilter& f : filters()) {
+    const auto h = sr->search(q.data(), 1, 8, f)[0];
+    EXPECT_EQ(ids_of(h), brute(*s, q, f, 8));
+    for (const Hit& x : h) EXPECT_TRUE(f.passes(*x.episode));
+  }
+}
+
+TEST(Searcher, IvfAndHnswFilterInsideTheSearch) {
+  auto s = snapshot();
+  const std::vector<float> q(s->table.data.begin() + 16 * 3, s->table.data.begin() + 16 * 4);
+  for (const std::string kind : {"ivf", "hnsw"}) {
+    SearcherOptions o;
+    o.index = kind;
+    o.nprobe = 1000;  // every cell: IVF is exact
+    auto sr = Searcher::build(s, o, std::nullopt);
+    EXPECT_EQ(sr->kind(), kind);
+    for (const RecallFilter& f : filters()) {
+      const auto h = sr->search(q.data(), 1, 5, f)[0];
+      ASSERT_EQ(h.size(), 5u) << kind;  // never fewer while the memory holds enough
+      for (const Hit& x : h) EXPECT_TRUE(f.passes(*x.episode)) << kind;
+      EXPECT_EQ(ids_of(h), brute(*s, q, f, 5)) << kind;  // 300 points: HNSW finds the true ones
+    }
+  }
+}
+
+TEST(Searcher, ASelectiveFilterStillFillsTopFromAnApproximateIndex) {
+  auto s = snapshot(3000);
+  RecallFilter f;
+  f.source_prefix = "/cam1/1";  // a few dozen of 3000
+  const std::vector<float> q(s->table.data.begin(), s->table.data.begin() + 16);
+  const auto want = brute(*s, q, f, 10);
+  for (const std::string kind : {"exact", "ivf", "hnsw"}) {
+    SearcherOptions o;
+    o.index = kind;
+    auto sr = Searcher::build(s, o, std::nullopt);
+    const auto h = sr->search(q.data(), 1, 10, f)[0];
+    EXPECT_EQ(h.size(), want.size()) << kind;
+    for (const Hit& x : h) EXPECT_EQ(x.episode->source.rfind("/cam1/1", 0), 0u) << kind;
+  }
+}
+
+TEST(Searcher, MinScoreOffsetAndDistinctSources) {
+  auto s = snapshot();
+  auto sr = Searcher::build(s, {}, std::nullopt);
+  const std::vector<float> q(s->table.data.begin() + 16 * 9, s->table.data.begin() + 16 * 10);
+  RecallFilter none;
+  const auto all = sr->search(q.data(), 1, 20, none)[0];
+  ASSERT_EQ(all.size(), 20u);
+  EXPECT_EQ(all[0].id, 19);  // itself
+  const auto paged = sr->search(q.data(), 1, 5, none, 3)[0];
+  ASSERT_EQ(paged.size(), 5u);
+  EXPECT_EQ(paged[0].id, all[3].id);
+  RecallFilter cut;
+  cut.min_score = all[6].score;
+  EXPECT_EQ(sr->search(q.data(), 1, 20, cut)[0].size(), 7u);
+  RecallFilter one;
+  one.distinct_sources = true;
+  const auto d = sr->search(q.data(), 1, 10, one)[0];
+  ASSERT_EQ(d.size(), 10u);
+  std::set<std::string> sources;
+  for (const Hit& x : d) EXPECT_TRUE(sources.insert(x.episode->source).second);
+  EXPECT_EQ(d[0].id, 19);
+}
+
+TEST(Searcher, PcaIsFittedOnTheSnapshotAndAppliedToQueries) {
+  auto s = snapshot();
+  SearcherOptions o;
+  o.pca = parse_pca_spec("class-mean:2");
+  auto pca = fit_pca(s->table, o.pca, "test memory");
+  ASSERT_TRUE(pca);
+  auto sr = Searcher::build(s, o, std::move(pca));
+  EXPECT_EQ(sr->index().dim(), 2);
+  const std::vector<float> q(s->table.data.begin(), s->table.data.begin() + 16);
+  EXPECT_EQ(sr->search(q.data(), 1, 3, {})[0].size(), 3u);
+  LatentTable one = s->table;
+  for (auto& l : one.labels) l = "a";
+  EXPECT_THROW(fit_pca(one, o.pca, "test memory"), Error);
+  EXPECT_FALSE(fit_pca(one, parse_pca_spec("none"), "test memory"));
+}
+
+TEST(EpisodeJson, EveryFrontEndWritesTheSameFields) {
+  Episode e;
+  e.id = 4;
+  e.label = "wave";
+  e.clip_id = "c4";
+  e.source = "/v/4.webm";
+  e.split = "train";
+  e.start_s = 1.5;
+  e.created_at = "2026-12-16T10:00:00Z";
+  e.robot = "arm-2";
+  const nlohmann::json j = episode_json(e);
+  std::set<std::string> keys;
+  for (const auto& [k, v] : j.items()) keys.insert(k);
+  EXPECT_EQ(keys, (std::set<std::string>{"id", "label", "clip_id", "source", "split", "start_s", "end_s",
+                                          "created_at", "robot"}));
+  EXPECT_EQ(j["start_s"], 1.5);
+  EXPECT_TRUE(j["end_s"].is_null());
+  Match m;
+  m.rank = 2;
+  m.id = 4;
+  m.score = 0.5f;
+  m.label = e.label, m.clip_id = e.clip_id, m.source = e.source, m.split = e.split;
+  m.start_s = e.start_s, m.created_at = e.created_at, m.robot = e.robot;
+  nlohmann::json mj = match_json(m);
+  EXPECT_EQ(mj["rank"], 2);
+  EXPECT_EQ(mj["score"], 0.5f);
+  EXPECT_EQ(mj["robot"], "arm-2");
+  mj.erase("rank");
+  mj.erase("score");
+  EXPECT_EQ(mj, j);  // a match is its episode plus rank and score
+  EXPECT_EQ(match_json(e, 2, 0.5f), match_json(m));
+}
+
+}  // namespace
+}  // namespace episodic
