@@ -317,7 +317,8 @@ int main(int argc, char** argv) {
         *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
         std::vector<int64_t> ids;
         if (r && r->status == 200)
-          for (const auto& m : nlohmann::json::parse(r->body)["matches"]) ids.push_back(m["id"].get<int64_t>());
+          for (const auto& m : nlohmann::json::parse(r->body)["matches"])
+            ids.push_back(m["id"].get<int64_t>());
         return ids;
       };
       double first_ms = 0, ms = 0;

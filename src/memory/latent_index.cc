@@ -206,7 +206,8 @@ Metric metric_from_string(const std::string& name) {
   throw Error("unknown metric '" + name + "', expected cosine or euclidean");
 }
 
-SearchResult LatentIndex::search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const {
+SearchResult LatentIndex::search_filtered(const float* q, int64_t n, int64_t k,
+                                          const IdFilter& filter) const {
   check_k(k);
   const int64_t total = size();
   SearchResult out;

@@ -127,7 +127,7 @@ class ExactIndex final : public LatentIndex {
   Metric metric_;
   // On 2 MiB pages (util/memory_tuning.h): a query streams all of it.
   std::vector<float, HugePageAllocator<float>> data_;  ///< [size, dim], normalised for cosine
-  std::vector<float> norms2_;  ///< [size] squared norms (Euclidean)
+  std::vector<float> norms2_;                          ///< [size] squared norms (Euclidean)
   std::vector<int64_t> ids_;
 };
 

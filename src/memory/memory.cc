@@ -50,8 +50,8 @@ const Searcher& Memory::searcher(const RecallOptions& opt) {
   const int64_t out_dim = so.pca.kind == PcaSpec::kNone ? header().latent_dim
                                                         : std::min(so.pca.components, header().latent_dim);
   const std::string kind = resolve_index_kind(opt.index, store_->size(), out_dim);
-  const std::string key =
-      stamp + "|" + so.pca.name() + "|" + to_string(opt.metric) + "|" + kind + "|" + std::to_string(opt.nprobe);
+  const std::string key = stamp + "|" + so.pca.name() + "|" + to_string(opt.metric) + "|" + kind + "|" +
+                          std::to_string(opt.nprobe);
   if (searcher_ && key_ == key) return *searcher_;
   std::shared_ptr<const MemorySnapshot> snap = MemorySnapshot::read(*store_);
   std::optional<Pca> pca = transform(so.pca, *snap);

@@ -298,7 +298,10 @@ std::unique_ptr<HnswIndex> updated_hnsw(const MemorySnapshot& s, const SearcherO
 
 Searcher::Searcher(std::shared_ptr<const MemorySnapshot> snapshot, SearcherOptions options,
                    std::optional<Pca> pca, std::unique_ptr<LatentIndex> index)
-    : snapshot_(std::move(snapshot)), options_(std::move(options)), pca_(std::move(pca)), index_(std::move(index)) {
+    : snapshot_(std::move(snapshot)),
+      options_(std::move(options)),
+      pca_(std::move(pca)),
+      index_(std::move(index)) {
   EPISODIC_CHECK(snapshot_ && index_, "a searcher needs a snapshot and an index");
 }
 
@@ -315,8 +318,8 @@ int64_t Searcher::bytes() const {
   return index_->size() * (dim * 4 + 12);  // the vectors and their ids, roughly
 }
 
-std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_t top, const RecallFilter& filter,
-                                               int64_t offset) const {
+std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_t top,
+                                               const RecallFilter& filter, int64_t offset) const {
   if (top < 1) throw Error("--top must be >= 1, got " + std::to_string(top));
   std::vector<std::vector<Hit>> out(static_cast<size_t>(n));
   const int64_t size = index_->size();

@@ -71,8 +71,8 @@ std::optional<Pca> fit_pca(const LatentTable& table, const PcaSpec& spec, const 
 /// One consistent read of a memory: the metadata and latents of every
 /// episode, as one commit left them.
 struct MemorySnapshot {
-  int64_t seq = 0;    ///< the store's change_seq() when read (a later commit may show too)
-  std::string stamp;  ///< the store's content_stamp() of the rows below
+  int64_t seq = 0;                ///< the store's change_seq() when read (a later commit may show too)
+  std::string stamp;              ///< the store's content_stamp() of the rows below
   std::vector<Episode> episodes;  ///< ascending id, without latents and key frames
   LatentTable table;              ///< the same rows' latents
   std::unordered_map<int64_t, size_t> row;  ///< id -> row
@@ -189,7 +189,8 @@ struct IndexFiles {
 /// files.save.
 std::unique_ptr<Searcher> open_searcher(std::shared_ptr<const MemorySnapshot> snapshot,
                                         const SearcherOptions& options, std::optional<Pca> pca,
-                                        const IndexFiles& files, std::unique_ptr<Searcher> previous = nullptr);
+                                        const IndexFiles& files,
+                                        std::unique_ptr<Searcher> previous = nullptr);
 
 /// The folder where a memory's approximate indexes are kept: "<db>.index".
 std::filesystem::path index_folder(const std::filesystem::path& db);

@@ -175,7 +175,7 @@ TEST(EpisodeJson, EveryFrontEndWritesTheSameFields) {
   std::set<std::string> keys;
   for (const auto& [k, v] : j.items()) keys.insert(k);
   EXPECT_EQ(keys, (std::set<std::string>{"id", "label", "clip_id", "source", "split", "start_s", "end_s",
-                                          "created_at", "robot"}));
+                                         "created_at", "robot"}));
   EXPECT_EQ(j["start_s"], 1.5);
   EXPECT_TRUE(j["end_s"].is_null());
   Match m;

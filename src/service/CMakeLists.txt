@@ -8,6 +8,8 @@ find_package(LibArchive REQUIRED)
 add_library(episodic_service STATIC
   upload.cc
   memory_service.cc
+  metrics.cc
+  routes.cc
   http_server.cc
   openapi.cc
   web_page.cc)
@@ -20,6 +22,10 @@ target_link_libraries(episodic_service
 # The service in process: one served act loads the model once.
 episodic_add_test(memory_service_test SOURCES memory_service_test.cc
                   LIBS episodic_service episodic_data episodic_model opencv_imgcodecs opencv_imgproc)
+
+# The route table against /v1/openapi.json and docs/api.md, both ways.
+episodic_add_test(routes_test SOURCES routes_test.cc LIBS episodic_service nlohmann_json::nlohmann_json)
+target_compile_definitions(routes_test PRIVATE EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # The real server, started by the test on 127.0.0.1 (tiny model, tiny clips).
 if(EPISODIC_BUILD_TESTS)

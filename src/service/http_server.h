@@ -5,8 +5,10 @@
 //   episodic::service::serve(o, [](int port) { std::printf("listening on %d\n", port); });
 //   // blocks until SIGINT/SIGTERM (or stop_serving()), then returns
 //
-// The endpoints are documented in docs/api.md and described at /v1/openapi.json
-// (service/openapi.h); the web page is at /. Every limit of the HTTP library
+// The endpoints are one table of named handlers (service/routes.h),
+// documented in docs/api.md and described at /v1/openapi.json
+// (service/openapi.cc); routes_test keeps the three in step. The web page is
+// at /. Every limit of the HTTP library
 // (cpp-httplib) is set here from ServeOptions, never left to its defaults.
 //
 // Keys: with `api_key`, every /v1 endpoint and /metrics need a key

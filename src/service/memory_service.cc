@@ -365,14 +365,15 @@ struct MemoryService::Impl {
   // first use (a transform the CLI stored for this very content is reused,
   // else fitted here and never written: the service's one writer stores
   // episodes only). The pointer keeps the snapshot alive.
-  std::shared_ptr<const Searcher> searcher_for(const std::shared_ptr<const Snapshot>& s, const RecallParams& p) {
+  std::shared_ptr<const Searcher> searcher_for(const std::shared_ptr<const Snapshot>& s,
+                                               const RecallParams& p) {
     SearcherOptions so;
     try {
       so.pca = parse_pca_spec(p.pca);
       so.metric = metric_from_string(p.metric);
-      so.index = resolve_index_kind(p.index.empty() ? opt.index : p.index, s->size(),
-                                    so.pca.kind == PcaSpec::kNone ? s->table.dim
-                                                                  : std::min(so.pca.components, s->table.dim));
+      so.index = resolve_index_kind(
+          p.index.empty() ? opt.index : p.index, s->size(),
+          so.pca.kind == PcaSpec::kNone ? s->table.dim : std::min(so.pca.components, s->table.dim));
     } catch (const Error& e) {
       throw ServiceError(400, "bad_parameter", e.what());
     }

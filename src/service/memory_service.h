@@ -51,26 +51,14 @@
 #include <functional>
 #include <memory>
 #include <optional>
-#include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "memory/memory_store.h"
+#include "service/service_error.h"
 #include "service/upload.h"
 
 namespace episodic::service {
-
-/// An error with the HTTP status that says what is wrong (400 bad parameter,
-/// 404 unknown id, 413 too large, 415 not a video or image, 422 unreadable
-/// upload, 409 conflict, 499 client gone, 500 internal, 503 not ready or
-/// the memory's database unreachable — the last as MemoryUnavailable, which
-/// the HTTP layer answers as 503 `memory_unavailable`).
-struct ServiceError : std::runtime_error {
-  ServiceError(int status, std::string code, const std::string& message)
-      : std::runtime_error(message), status(status), code(std::move(code)) {}
-  int status;
-  std::string code;  ///< short machine-readable name, e.g. "bad_parameter"
-};
 
 /// True when the requester has gone away and the work should stop.
 using Cancelled = std::function<bool()>;

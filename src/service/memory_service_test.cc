@@ -71,8 +71,8 @@ TEST(MemoryServiceAct, OneServedActLoadsTheModelOnceAndActsOnTheRecalledSegment)
   std::vector<uchar> png;
   cv::imencode(".png", bgr, png);
   fs::create_directories(up.path() / "scene");
-  const service::Upload scene =
-      service::Upload::from_bytes(std::string(png.begin(), png.end()), "scene.png", up.path() / "scene");
+  const service::Upload scene = service::Upload::from_bytes(std::string(png.begin(), png.end()), "scene.png",
+                                                            up.path() / "scene");
   const nlohmann::json j = svc->act(scene, {}, never);
 
   EXPECT_EQ(EpisodeEncoder::loads() - before, 1) << "one served act request loads the model once";

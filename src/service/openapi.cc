@@ -50,6 +50,7 @@ const char* kOpenApi = R"JSON({
   },
   "security": [{}, {"bearer": []}, {"apiKey": []}],
   "paths": {
+    "/": {"get": {"summary": "The web page (docs/api.md, The web page)", "security": [], "responses": {"200": {"description": "HTML", "content": {"text/html": {}}}}}},
     "/health": {"get": {"summary": "The process answers", "security": [], "responses": {"200": {"description": "ok"}}}},
     "/ready": {"get": {"summary": "Model and memory loaded", "security": [], "responses": {"200": {"description": "ready"}, "503": {"description": "still loading"}}}},
     "/metrics": {"get": {"summary": "Prometheus text: requests and latency per endpoint, episodes, index size, model", "responses": {"200": {"description": "metrics"}}}},

@@ -7,7 +7,7 @@
 #include <cctype>
 #include <fstream>
 
-#include "service/memory_service.h"
+#include "service/service_error.h"
 #include "util/file_util.h"
 
 namespace episodic::service {
