@@ -316,9 +316,13 @@ int main(int argc, char** argv) {
                         "application/json");
         *ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
         std::vector<int64_t> ids;
-        if (r && r->status == 200)
-          for (const auto& m : nlohmann::json::parse(r->body)["matches"])
-            ids.push_back(m["id"].get<int64_t>());
+        if (!r || r->status != 200)
+          std::fprintf(stderr, "serve_bench: index=%s recall failed: %s\n", index.c_str(),
+                       r ? r->body.substr(0, 300).c_str() : "no answer");
+        if (r && r->status == 200) {
+          const nlohmann::json j = nlohmann::json::parse(r->body);
+          for (const auto& m : j["matches"]) ids.push_back(m["id"].get<int64_t>());
+        }
         return ids;
       };
       double first_ms = 0, ms = 0;
