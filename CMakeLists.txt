@@ -40,7 +40,8 @@ if(EPISODIC_BUILD_TESTS)
 endif()
 
 # episodic_add_test(NAME SOURCES... [LIBS ...] [LABELS ...] [RUNS_EPISODIC])
-# Every test is labelled; `ctest -LE slow` is the default run. Every test
+# Every test is labelled (fast, or slow: left out by `ctest -LE slow` for a
+# quick run; the README's test command runs both). Every test
 # links episodic_testing (src/testing); RUNS_EPISODIC: the test runs the
 # `episodic` binary (testing/episodic_cli.h), so it is built first.
 function(episodic_add_test name)
