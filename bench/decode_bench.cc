@@ -93,7 +93,8 @@ int main(int argc, char** argv) {
     else if (a == "--rounds") rounds = std::max(1, std::atoi(argv[i + 1]));
     else if (a == "--only") only = argv[i + 1];
     else {
-      std::fprintf(stderr, "usage: decode_bench [--clips N] [--threads T] [--rounds R] [--dir D] [--only TEXT]\n");
+      std::fprintf(stderr,
+                   "usage: decode_bench [--clips N] [--threads T] [--rounds R] [--dir D] [--only TEXT]\n");
       return 2;
     }
   }
@@ -201,8 +202,8 @@ int main(int argc, char** argv) {
   for (const auto& r : rows) {
     char vs[32] = "-";
     if (ref > 0) std::snprintf(vs, sizeof vs, "%.2fx", ref / r.seconds);
-    std::printf("%-48s %10.1f %14.0f %16s %14.1f\n", r.name.c_str(), clips / r.seconds, total_frames / r.seconds,
-                vs, 1000 * r.cpu / clips);
+    std::printf("%-48s %10.1f %14.0f %16s %14.1f\n", r.name.c_str(), clips / r.seconds,
+                total_frames / r.seconds, vs, 1000 * r.cpu / clips);
   }
   std::printf(
       "(best of %d rounds; %u hardware threads; ffmpeg and OpenCV pick their own decoder threads "

@@ -130,15 +130,16 @@ void run_act(const ActArgs& a) {
               plan.extracted.points.size(), fmt(ep.fps, 2).c_str(),
               fmt(100 * plan.extracted.detected_fraction(), 0).c_str(), plan.episode_displacement.x,
               plan.episode_displacement.y);
-  std::printf("adapted motion: %d samples over %s s from (%s, %s) to (%s, %s) px, depth x%s, turn %+.0f deg\n",
-              plan.adapted.size(), fmt(plan.adapted.t.back(), 3).c_str(), fmt(plan.scene_start.x).c_str(),
-              fmt(plan.scene_start.y).c_str(), fmt(plan.scene_goal.x).c_str(), fmt(plan.scene_goal.y).c_str(),
-              fmt(plan.depth_ratio, 2).c_str(), plan.angle_change_deg);
+  std::printf(
+      "adapted motion: %d samples over %s s from (%s, %s) to (%s, %s) px, depth x%s, turn %+.0f deg\n",
+      plan.adapted.size(), fmt(plan.adapted.t.back(), 3).c_str(), fmt(plan.scene_start.x).c_str(),
+      fmt(plan.scene_start.y).c_str(), fmt(plan.scene_goal.x).c_str(), fmt(plan.scene_goal.y).c_str(),
+      fmt(plan.depth_ratio, 2).c_str(), plan.angle_change_deg);
   if (plan.metric.dims == 3) {
     const int last = plan.metric.size() - 1;
-    std::printf("in metres (camera frame): from (%.3f, %.3f, %.3f) to (%.3f, %.3f, %.3f)\n", plan.metric.at(0, 0),
-                plan.metric.at(0, 1), plan.metric.at(0, 2), plan.metric.at(last, 0), plan.metric.at(last, 1),
-                plan.metric.at(last, 2));
+    std::printf("in metres (camera frame): from (%.3f, %.3f, %.3f) to (%.3f, %.3f, %.3f)\n",
+                plan.metric.at(0, 0), plan.metric.at(0, 1), plan.metric.at(0, 2), plan.metric.at(last, 0),
+                plan.metric.at(last, 1), plan.metric.at(last, 2));
   }
   std::printf("wrote %s\n      %s\n      %s\n", csv.c_str(), json_path.c_str(), png.c_str());
 }
@@ -190,7 +191,8 @@ void add_act_eval_command(CLI::App& app) {
   c->add_option("--split", a->split, "validation or train")->check(CLI::IsMember({"validation", "train"}));
   c->add_option("--tracker", a->tracker, "Comma list of trackers to evaluate: flow, blob");
   c->add_option("--limit", a->limit, "At most this many clips (0 = all)")->check(CLI::NonNegativeNumber);
-  c->add_option("--threads", a->threads, "Clips in parallel (0 = number of cores)")->check(CLI::NonNegativeNumber);
+  c->add_option("--threads", a->threads, "Clips in parallel (0 = number of cores)")
+      ->check(CLI::NonNegativeNumber);
   c->add_option("--found-px", a->found_px, "The scene object counts as found within this distance, pixels")
       ->check(CLI::PositiveNumber);
   c->add_option("--report", a->report, "Folder for act_eval.md and act_eval.json (per clip)");

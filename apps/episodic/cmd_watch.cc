@@ -314,8 +314,9 @@ void add_eval_still(CLI::App& app) {
   };
   auto a = std::make_shared<Args>();
   c->add_option("--model", a->model, "Model checkpoint")->required();
-  c->add_option("--data", a->data,
-                "Dataset root with object names (an episodic synthetic dataset, or 20BN-v2 with placeholders)")
+  c->add_option(
+       "--data", a->data,
+       "Dataset root with object names (an episodic synthetic dataset, or 20BN-v2 with placeholders)")
       ->required();
   c->add_option("--split", a->split, "Split to evaluate (\"\" = every clip)");
   c->add_option("--format", a->format, "Dataset layout");
@@ -354,7 +355,8 @@ void add_eval_still(CLI::App& app) {
       clips.push_back(x);
     }
     if (clips.empty())
-      throw Error("'" + a->data + "': no clip of split '" + a->split + "' has an object name in " + names_from);
+      throw Error("'" + a->data + "': no clip of split '" + a->split + "' has an object name in " +
+                  names_from);
     if (unnamed)
       std::fprintf(stderr, "episodic eval still: %zu clips without an object name left out\n", unnamed);
     std::vector<std::string> skipped;
@@ -362,10 +364,10 @@ void add_eval_still(CLI::App& app) {
                                         global_options().threads, &skipped);
     for (const auto& s : skipped) std::fprintf(stderr, "episodic eval still: skipped %s\n", s.c_str());
     eval::StillRecallResult r = eval::evaluate_still_recall(ck.model, still, a->opt);
-    r.description = list.format + " dataset '" + a->data + "', split " + (a->split.empty() ? "all" : a->split) +
-                    ": " + std::to_string(r.clips) + " clips, " + std::to_string(r.objects) +
-                    " objects (names from " + names_from + "); model " + ck.options.name() + " (" + a->model +
-                    ")";
+    r.description = list.format + " dataset '" + a->data + "', split " +
+                    (a->split.empty() ? "all" : a->split) + ": " + std::to_string(r.clips) + " clips, " +
+                    std::to_string(r.objects) + " objects (names from " + names_from + "); model " +
+                    ck.options.name() + " (" + a->model + ")";
     const std::filesystem::path out = a->out.empty() ? std::filesystem::path("runs/eval")
                                                      : std::filesystem::path(a->out);
     eval::write_still_recall(r, a->opt, out);

@@ -964,8 +964,9 @@ SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
     write_file_atomic(tmp / "something-something-v2-train.json", train.dump(1));
     write_file_atomic(tmp / "something-something-v2-validation.json", validation.dump(1));
     json meta = {{"options", options},
-                 {"truth_format", "objects[object][frame] = [cx, cy, x0, y0, x1, y1, radius, angle_deg]: pixels, "
-                                  "degrees clockwise on screen"},
+                 {"truth_format",
+                  "objects[object][frame] = [cx, cy, x0, y0, x1, y1, radius, angle_deg]: pixels, "
+                  "degrees clockwise on screen"},
                  {"clips", truths}};
     write_file_atomic(tmp / "episodic-synth.json", meta.dump());
     if (fs::exists(opt.out, ec)) fs::remove(opt.out);  // an empty folder

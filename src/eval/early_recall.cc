@@ -524,7 +524,8 @@ void write_still_recall(const StillRecallResult& r, const StillRecallOptions& op
   sec.name = "still-recall";
   sec.title = "Still frames, recalled by object";
   sec.order = 31;
-  sec.markdown = (r.description.empty() ? "" : r.description + "\n\n") + intro + still_recall_markdown(r, opt);
+  sec.markdown = (r.description.empty() ? "" : r.description + "\n\n") + intro +
+                 still_recall_markdown(r, opt);
   if (!r.examples.empty()) {
     // One row per example: the query frame, then each method's top match,
     // framed green when it shows the same object and red when not.

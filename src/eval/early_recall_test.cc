@@ -129,7 +129,8 @@ Clip coloured_square(int object, uint32_t seed) {
 
 TEST(StillRecall, AColourHistogramFindsTheSameObjectAndEverythingIsWritten) {
   std::vector<EarlyClip> clips;
-  for (int i = 0; i < 24; ++i) clips.push_back({"c" + std::to_string(i), i % 4, coloured_square(i % 4, 10 + i)});
+  for (int i = 0; i < 24; ++i)
+    clips.push_back({"c" + std::to_string(i), i % 4, coloured_square(i % 4, 10 + i)});
   torch::manual_seed(1);
   CompositeModel model(preset("tiny"));
   StillRecallOptions opt;
@@ -163,8 +164,9 @@ TEST(StillRecall, AColourHistogramFindsTheSameObjectAndEverythingIsWritten) {
 TEST(StillRecall, ObjectNamesFromTheSyntheticTruthOrThe20bnPlaceholders) {
   const episodic::testing::TempDir dir;
   // 20BN-v2 annotations: the first placeholder, lower case, without its article.
-  write_file_atomic(dir.path / "something-something-v2-validation.json",
-                    R"([{"id": "7", "label": "x", "template": "Pushing [something]", "placeholders": ["A Red Cup"]},
+  write_file_atomic(
+      dir.path / "something-something-v2-validation.json",
+      R"([{"id": "7", "label": "x", "template": "Pushing [something]", "placeholders": ["A Red Cup"]},
                         {"id": "8", "label": "y", "template": "Pushing [something]", "placeholders": ["the pen", "box"]},
                         {"id": "9", "label": "z", "template": "Pushing [something]"}])");
   std::string source;

@@ -78,8 +78,7 @@ struct Cnn3dImpl : torch::nn::Module {
     features = register_module(
         "features",
         nn::Sequential(nn::Conv3d(nn::Conv3dOptions(channels, 32, 3).padding(1).bias(false)),
-                       nn::BatchNorm3d(32), nn::ReLU(),
-                       nn::MaxPool3d(nn::MaxPool3dOptions({1, 2, 2})),
+                       nn::BatchNorm3d(32), nn::ReLU(), nn::MaxPool3d(nn::MaxPool3dOptions({1, 2, 2})),
                        nn::Conv3d(nn::Conv3dOptions(32, 64, 3).padding(1).bias(false)), nn::BatchNorm3d(64),
                        nn::ReLU(), nn::MaxPool3d(nn::MaxPool3dOptions({depth >= 2 ? 2 : 1, 2, 2})),
                        nn::Conv3d(nn::Conv3dOptions(64, 128, 3).padding(1).bias(false)), nn::BatchNorm3d(128),
@@ -102,10 +101,11 @@ torch::Tensor random_shift(const torch::Tensor& x, SplitMix64& rng) {
   using torch::indexing::Slice;
   for (int64_t b = 0; b < x.size(0); ++b) {
     const int64_t dy = rng.below(5) - 2, dx = rng.below(5) - 2;
-    out.index_put_({b, Slice(), Slice(), Slice(std::max<int64_t>(0, dy), H + std::min<int64_t>(0, dy)),
-                    Slice(std::max<int64_t>(0, dx), W + std::min<int64_t>(0, dx))},
-                   x.index({b, Slice(), Slice(), Slice(std::max<int64_t>(0, -dy), H - std::max<int64_t>(0, dy)),
-                            Slice(std::max<int64_t>(0, -dx), W - std::max<int64_t>(0, dx))}));
+    out.index_put_(
+        {b, Slice(), Slice(), Slice(std::max<int64_t>(0, dy), H + std::min<int64_t>(0, dy)),
+         Slice(std::max<int64_t>(0, dx), W + std::min<int64_t>(0, dx))},
+        x.index({b, Slice(), Slice(), Slice(std::max<int64_t>(0, -dy), H - std::max<int64_t>(0, dy)),
+                 Slice(std::max<int64_t>(0, -dx), W - std::max<int64_t>(0, dx))}));
   }
   return out;
 }
@@ -141,8 +141,8 @@ Method lda_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions& op
   m.name = "peer: LDA, standardised frame differences " + std::to_string(opt.size) + "²";
   m.describe = [desc](const Fold&, int) { return *desc; };
   m.setup_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  m.note = "fitted on the training labels: PCA " + std::to_string(dims) + " → LDA " + std::to_string(classes - 1) + ", " +
-           std::to_string(train.size()) + " training clips";
+  m.note = "fitted on the training labels: PCA " + std::to_string(dims) + " → LDA " +
+           std::to_string(classes - 1) + ", " + std::to_string(train.size()) + " training clips";
   return m;
 }
 
@@ -185,12 +185,11 @@ PeerRun cnn3d_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions&
       shuffle(order, rng);
       cursor = 0;
     }
-    const torch::Tensor idx =
-        torch::from_blob(order.data() + cursor, {batch}, torch::kLong).clone();
+    const torch::Tensor idx = torch::from_blob(order.data() + cursor, {batch}, torch::kLong).clone();
     cursor += static_cast<size_t>(batch);
     const torch::Tensor x = random_shift(xt.index_select(0, idx), rng);
-    const torch::Tensor loss = torch::nn::functional::cross_entropy(
-        net->classify->forward(net->embedding(x)), yt.index_select(0, idx));
+    const torch::Tensor loss = torch::nn::functional::cross_entropy(net->classify->forward(net->embedding(x)),
+                                                                    yt.index_select(0, idx));
     adam.zero_grad();
     loss.backward();
     adam.step();
@@ -218,7 +217,8 @@ PeerRun cnn3d_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions&
   run.method.name = "peer: 3-D CNN, standardised frame differences";
   run.method.describe = [desc](const Fold&, int) { return *desc; };
   char note[160];
-  std::snprintf(note, sizeof note, "supervised on the training labels: %lld steps in %.1f min, training accuracy %.1f %%",
+  std::snprintf(note, sizeof note,
+                "supervised on the training labels: %lld steps in %.1f min, training accuracy %.1f %%",
                 static_cast<long long>(run.steps), run.minutes, 100 * run.train_accuracy);
   run.method.note = note;
   run.method.setup_seconds = run.minutes * 60;

@@ -44,15 +44,15 @@
 namespace episodic::eval {
 
 struct PeerOptions {
-  int frames_in = 5;         ///< input frames both peers see
-  int size = 16;             ///< LDA: side of the downsampled frame of the descriptor
-  int lda_pca_dims = 256;    ///< LDA: at most this many PCA dimensions before the LDA
-  double minutes = 10;       ///< 3-D CNN: training wall-clock budget
-  int64_t max_steps = 0;     ///< 3-D CNN: step cap (0 = only the minutes)
-  int64_t batch = 32;        ///< 3-D CNN: clips per step
-  double lr = 1e-3;          ///< 3-D CNN: Adam learning rate
-  uint64_t seed = 1;         ///< 3-D CNN: initialisation, batch order, shifts
-  bool progress = true;      ///< 3-D CNN: a progress bar on stderr
+  int frames_in = 5;       ///< input frames both peers see
+  int size = 16;           ///< LDA: side of the downsampled frame of the descriptor
+  int lda_pca_dims = 256;  ///< LDA: at most this many PCA dimensions before the LDA
+  double minutes = 10;     ///< 3-D CNN: training wall-clock budget
+  int64_t max_steps = 0;   ///< 3-D CNN: step cap (0 = only the minutes)
+  int64_t batch = 32;      ///< 3-D CNN: clips per step
+  double lr = 1e-3;        ///< 3-D CNN: Adam learning rate
+  uint64_t seed = 1;       ///< 3-D CNN: initialisation, batch order, shifts
+  bool progress = true;    ///< 3-D CNN: a progress bar on stderr
 };
 
 /// Standardised frame differences + PCA + LDA fitted on `train`'s labels;
@@ -62,9 +62,9 @@ Method lda_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions& op
 /// A trained 3-D CNN peer: its method (describing `eval`) and what it cost.
 struct PeerRun {
   Method method;
-  double minutes = 0;            ///< training wall-clock time
-  int64_t steps = 0;             ///< optimiser steps taken
-  double train_accuracy = 0;     ///< on the training clips, eval mode, after training
+  double minutes = 0;         ///< training wall-clock time
+  int64_t steps = 0;          ///< optimiser steps taken
+  double train_accuracy = 0;  ///< on the training clips, eval mode, after training
 };
 
 PeerRun cnn3d_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions& opt);

@@ -16,7 +16,8 @@ double p1(const Method& m, const ClipSet& eval) {
   const std::vector<int> labels = eval.labels();
   RetrievalOptions ro;
   ro.top = 3;
-  const auto rows = evaluate_method(m, labels, make_folds(static_cast<int64_t>(labels.size()), {5, 0.8, 1}), ro);
+  const auto rows = evaluate_method(m, labels, make_folds(static_cast<int64_t>(labels.size()), {5, 0.8, 1}),
+                                    ro);
   return rows[0].precision_first[0].mean;
 }
 

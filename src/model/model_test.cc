@@ -66,12 +66,12 @@ TEST(ModelPresets, DescribeModelCountsMatchTheBuiltNetwork) {
                                                                   .diff_scale(5.0)
                                                                   .coarse_grid(4));
   nets.emplace_back("small-32 colour path", preset("small-32")
-                                                  .encoder_input("frames+diff")
-                                                  .decoder_output("frames+diff")
-                                                  .diff_scale(5.0)
-                                                  .coarse_grid(4)
-                                                  .colour_units(64)
-                                                  .colour_weight(0.3));
+                                                .encoder_input("frames+diff")
+                                                .decoder_output("frames+diff")
+                                                .diff_scale(5.0)
+                                                .coarse_grid(4)
+                                                .colour_units(64)
+                                                .colour_weight(0.3));
   nets.emplace_back(
       "small-32 last-frame decoders",
       preset("small-32").encoder_input("diff").input_norm("frame").decoder_context("last-frame"));

@@ -124,8 +124,9 @@ ActResult act(const ActRequest& req) {
     // The recalled object, found in the scene by its appearance in the episode.
     const SceneObjectFound found = find_recalled_object(scene, seq.frames, extracted);
     if (!found.found())
-      throw Error("the episode's object is not found in the scene '" + req.scene_path.string() +
-                  "' and nothing stands out in it; give its position with --object x,y or --object-box x,y,w,h");
+      throw Error(
+          "the episode's object is not found in the scene '" + req.scene_path.string() +
+          "' and nothing stands out in it; give its position with --object x,y or --object-box x,y,w,h");
     r.object = found.center;
     r.object_box = found.box;
     r.object_from = found.from;
@@ -172,12 +173,9 @@ nlohmann::json act_json(const ActResult& r, const ActRequest& req) {
   js["height"] = r.scene_size.height;
   js["object"] = {{"x", r.object.x}, {"y", r.object.y}, {"from", r.object_from}};
   if (r.match)
-    js["object"]["match"] = {{"method", r.match->method},
-                             {"episode_frame", r.match_episode_frame},
-                             {"inliers", r.match->inliers},
-                             {"score", r.match->score},
-                             {"angle_deg", r.match->angle_deg},
-                             {"scale", r.match->scale}};
+    js["object"]["match"] = {{"method", r.match->method},       {"episode_frame", r.match_episode_frame},
+                             {"inliers", r.match->inliers},     {"score", r.match->score},
+                             {"angle_deg", r.match->angle_deg}, {"scale", r.match->scale}};
   if (r.object_box)
     js["object"]["box"] = {r.object_box->x, r.object_box->y, r.object_box->width, r.object_box->height};
   j["scene"] = js;

@@ -24,8 +24,8 @@ MotionPlan plan_motion(const ObjectTrajectory& extracted, cv::Size scene_size, c
   MotionPlan plan;
   plan.extracted = extracted;
   if (!plan.extracted.found())
-    throw Error("the recalled episode shows no moving object (" + std::to_string(plan.extracted.points.size()) +
-                " frames): no trajectory to learn from");
+    throw Error("the recalled episode shows no moving object (" +
+                std::to_string(plan.extracted.points.size()) + " frames): no trajectory to learn from");
 
   // Reliable points.
   std::vector<const TrajectoryPoint*> pts;

@@ -25,7 +25,8 @@ struct Blob {
 
 // detail::trim_arm (trajectory_frames.h) for a blob; the part keeps the
 // edge's penalty (`arm`): an arm passing alone leaves its palm.
-bool trim_arm_blob(const cv::Mat& label_mask, const cv::Rect& roi, cv::Size frame, double min_area, Blob& out) {
+bool trim_arm_blob(const cv::Mat& label_mask, const cv::Rect& roi, cv::Size frame, double min_area,
+                   Blob& out) {
   if (!detail::trim_arm(label_mask, roi, frame, min_area, out.c, out.box, out.area)) return false;
   out.arm = true;
   return true;
@@ -586,8 +587,8 @@ cv::Point2d ObjectTrajectory::displacement() const {
 
 namespace detail {
 
-bool trim_arm(const cv::Mat& label_mask, const cv::Rect& roi, cv::Size frame, double min_area, cv::Point2d& centre,
-              cv::Rect& box, double& area) {
+bool trim_arm(const cv::Mat& label_mask, const cv::Rect& roi, cv::Size frame, double min_area,
+              cv::Point2d& centre, cv::Rect& box, double& area) {
   cv::Mat m;
   cv::copyMakeBorder(label_mask(roi), m, 1, 1, 1, 1, cv::BORDER_CONSTANT, cv::Scalar(0));
   cv::Mat dt;
@@ -606,7 +607,8 @@ bool trim_arm(const cv::Mat& label_mask, const cv::Rect& roi, cv::Size frame, do
   for (int i = 1; i < n; ++i)
     if (best < 0 || stats.at<int>(i, cv::CC_STAT_AREA) > stats.at<int>(best, cv::CC_STAT_AREA)) best = i;
   if (best < 0 || stats.at<int>(best, cv::CC_STAT_AREA) < min_area) return false;
-  const int x0 = stats.at<int>(best, cv::CC_STAT_LEFT) - 1 + roi.x, y0 = stats.at<int>(best, cv::CC_STAT_TOP) - 1 + roi.y;
+  const int x0 = stats.at<int>(best, cv::CC_STAT_LEFT) - 1 + roi.x,
+            y0 = stats.at<int>(best, cv::CC_STAT_TOP) - 1 + roi.y;
   const int w = stats.at<int>(best, cv::CC_STAT_WIDTH), h = stats.at<int>(best, cv::CC_STAT_HEIGHT);
   if (x0 <= 0 || y0 <= 0 || x0 + w >= frame.width || y0 + h >= frame.height) return false;
   area = stats.at<int>(best, cv::CC_STAT_AREA);

@@ -129,10 +129,10 @@ const char* to_string(PointSource s);
 
 /// The object in one frame.
 struct TrajectoryPoint {
-  int frame = 0;            ///< index into the frames
-  double t = 0.0;           ///< seconds since the first frame (frame / fps)
-  cv::Point2d center;       ///< centroid of the object's pixels (box centre if tracked)
-  cv::Rect2d box;           ///< bounding box
+  int frame = 0;       ///< index into the frames
+  double t = 0.0;      ///< seconds since the first frame (frame / fps)
+  cv::Point2d center;  ///< centroid of the object's pixels (box centre if tracked)
+  cv::Rect2d box;      ///< bounding box
   /// The centre with the camera's motion removed: pixels of the first
   /// frame's view (= center for a still camera and for kBlob).
   cv::Point2d world;
@@ -152,7 +152,7 @@ struct ObjectTrajectory {
   std::vector<TrajectoryPoint> points;  ///< size = number of frames (empty if no object)
   int width = 0, height = 0;            ///< size of the frames, pixels
   double fps = 0.0;
-  Tracker tracker = Tracker::kFlow;     ///< which algorithm made it
+  Tracker tracker = Tracker::kFlow;  ///< which algorithm made it
   /// kFlow: whether the pose (scale, angle) was measured, and the camera's
   /// largest shift from its first view (pixels of the frames).
   bool has_pose = false;

@@ -16,7 +16,8 @@ const char* const kMetric[] = {"X_m", "Y_m", "Z_m"};
 }  // namespace
 
 std::string trajectory_csv(const TimedPath& path, const TimedPath* metric) {
-  EPISODIC_CHECK(path.dims == 2 || path.dims == 4, "trajectory_csv needs a 2-D or 4-D path, got " << path.dims);
+  EPISODIC_CHECK(path.dims == 2 || path.dims == 4,
+                 "trajectory_csv needs a 2-D or 4-D path, got " << path.dims);
   const bool m = metric && metric->dims == 3;
   if (m) EPISODIC_CHECK(metric->size() == path.size(), "trajectory_csv: metric path of another length");
   std::string s = "t";
@@ -43,7 +44,8 @@ std::string trajectory_csv(const TimedPath& path, const TimedPath* metric) {
 }
 
 nlohmann::json trajectory_json(const TimedPath& path, const TimedPath* metric) {
-  EPISODIC_CHECK(path.dims == 2 || path.dims == 4, "trajectory_json needs a 2-D or 4-D path, got " << path.dims);
+  EPISODIC_CHECK(path.dims == 2 || path.dims == 4,
+                 "trajectory_json needs a 2-D or 4-D path, got " << path.dims);
   const bool m = metric && metric->dims == 3 && metric->size() == path.size();
   nlohmann::json a = nlohmann::json::array();
   for (int k = 0; k < path.size(); ++k) {
@@ -72,8 +74,12 @@ nlohmann::json plan_json(const MotionPlan& plan) {
     j["units"]["X_m, Y_m, Z_m"] =
         "metres in the camera frame (OpenCV: X right, Y down, Z forward along the optical axis); Z at the "
         "start = the table distance";
-  j["camera"] = {{"fx", plan.fx}, {"fy", plan.fy}, {"cx", plan.cx}, {"cy", plan.cy},
-                 {"table_distance_m", metric ? nlohmann::json(plan.table_distance) : nlohmann::json(nullptr)}};
+  j["camera"] = {
+      {"fx", plan.fx},
+      {"fy", plan.fy},
+      {"cx", plan.cx},
+      {"cy", plan.cy},
+      {"table_distance_m", metric ? nlohmann::json(plan.table_distance) : nlohmann::json(nullptr)}};
   j["start"] = pt(plan.scene_start);
   j["goal"] = pt(plan.scene_goal);
   j["start"]["z_rel"] = 1.0;

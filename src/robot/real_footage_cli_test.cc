@@ -42,7 +42,8 @@ class RealFootageCli : public ::testing::Test {
   void SetUp() override {
     for (const char* v : {"box.mp4", "cup.mp4", "vtest.avi"})
       if (!fs::exists(video_path(v)))
-        GTEST_SKIP() << video_path(v) << " is missing: run scripts/setup.sh (it extracts OpenCV's sample videos "
+        GTEST_SKIP() << video_path(v)
+                     << " is missing: run scripts/setup.sh (it extracts OpenCV's sample videos "
                      << "from Debian's opencv-doc into the build tree)";
   }
 };

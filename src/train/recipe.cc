@@ -214,24 +214,24 @@ namespace {
 // The registered recipes beside "paper", each spelled out field by field.
 FastSpec motion_label_spec() {
   FastSpec s;
-  s.diff_input = s.diff_output = true;  // differences in and out: targets without the static scene
-  s.coarse = true;                      // the scene's colours in a colour state of their own...
-  s.colour_weight = kDiffColourWeight;  // ...that counts little in matching
-  s.norm = true;                        // per-frame standardised: no exposure drift
-  s.diff_only = true;                   // the motion stack reads only the differences
-  s.contrast = kContrastWeight;         // InfoNCE against its augmented copy, reversed and shuffled
+  s.diff_input = s.diff_output = true;      // differences in and out: targets without the static scene
+  s.coarse = true;                          // the scene's colours in a colour state of their own...
+  s.colour_weight = kDiffColourWeight;      // ...that counts little in matching
+  s.norm = true;                            // per-frame standardised: no exposure drift
+  s.diff_only = true;                       // the motion stack reads only the differences
+  s.contrast = kContrastWeight;             // InfoNCE against its augmented copy, reversed and shuffled
   s.label_contrast = kLabelContrastWeight;  // every clip of the same class a positive
   return s;
 }
 
 FastSpec motion_neighbours_spec() {
   FastSpec s;
-  s.diff_input = true;                  // the motion stack reads only the differences...
+  s.diff_input = true;  // the motion stack reads only the differences...
   s.diff_only = true;
-  s.norm = true;                        // ...of per-frame standardised frames
-  s.colour_weight = kDiffColourWeight;  // (no colour path: unused)
-  s.context = true;                     // decoders draw the last frame plus a residual
-  s.contrast = kContrastWeight;         // InfoNCE against its augmented copy, reversed and shuffled
+  s.norm = true;                            // ...of per-frame standardised frames
+  s.colour_weight = kDiffColourWeight;      // (no colour path: unused)
+  s.context = true;                         // decoders draw the last frame plus a residual
+  s.contrast = kContrastWeight;             // InfoNCE against its augmented copy, reversed and shuffled
   s.label_contrast = kLabelContrastWeight;  // the supervised term, whose positives are...
   s.neighbours = kNeighbourPositives;       // ...mutual neighbours by the motion descriptor: no labels
   return s;
@@ -246,10 +246,10 @@ const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
 // Recipes that were registered once, with what replaces them; their last
 // figures are in docs/recipes.md ("Appendix: retired recipes").
 const char* retired_recipe_replacement(const std::string& name) {
-  static const char* const label_free[] = {"fast",           "fast-2speed",        "motion-loss",
-                                           "diff-input",     "motion",             "motion-targets",
-                                           "motion-colour",  "motion-colour-norm", "motion-contrast",
-                                           "motion-swap",    "motion-diff",        "motion-content"};
+  static const char* const label_free[] = {
+      "fast",           "fast-2speed",   "motion-loss",        "diff-input",      "motion",
+      "motion-targets", "motion-colour", "motion-colour-norm", "motion-contrast", "motion-swap",
+      "motion-diff",    "motion-content"};
   for (const char* n : label_free)
     if (name == n) return "motion-neighbours";
   return nullptr;

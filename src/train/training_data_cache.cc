@@ -51,7 +51,8 @@ TrainingData TrainingData::open(const TrainOptions& opt, int frames, int image_s
   }
   std::shared_ptr<const ClipSource> src(holder, &holder->source);
   TrainingData d = from_source(src, std::move(ids), std::move(splits), opt.data,
-                               "cache " + fs::absolute(cache_dir).lexically_normal().string(), std::move(labels));
+                               "cache " + fs::absolute(cache_dir).lexically_normal().string(),
+                               std::move(labels));
   d.owner_ = holder;
   return d;
 }

@@ -265,8 +265,8 @@ cv::Mat render_line_chart(const std::vector<Series>& series, const LineChartOpti
     const int top = L.plot.y + 8, bottom = L.plot.br().y - (bh + 8);
     cv::Rect box;
     int least = -1;
-    for (const cv::Point corner : {cv::Point(right, top), cv::Point(left, top), cv::Point(right, bottom),
-                                   cv::Point(left, bottom)}) {
+    for (const cv::Point corner :
+         {cv::Point(right, top), cv::Point(left, top), cv::Point(right, bottom), cv::Point(left, bottom)}) {
       const cv::Rect r = cv::Rect(corner.x, corner.y, bw, bh) & L.plot;
       if (r.area() == 0) continue;
       const int covered = cv::countNonZero(ink(r - L.plot.tl()));
