@@ -109,13 +109,28 @@ void run_watch(WatchArgs& a) {
   if (!st.error.empty()) throw Error("'" + st.source + "' ended early: " + st.error);
 }
 
-void add_eval_watch(CLI::App& app) {
-  CLI::App* ev = nullptr;
+// The `eval` command, when the tool has one (nullptr otherwise).
+CLI::App* eval_command(CLI::App& app) {
   try {
-    ev = app.get_subcommand("eval");
+    return app.get_subcommand("eval");
   } catch (const CLI::OptionNotFound&) {
-    return;
+    return nullptr;
   }
+}
+
+// The retrieval protocol's folds and n of mAP@n, as `eval retrieval` names them.
+void add_fold_options(CLI::App* c, eval::FoldOptions& folds, int& top) {
+  c->add_option("--folds", folds.folds, "Random memory/query splits (as eval retrieval)")
+      ->check(CLI::PositiveNumber);
+  c->add_option("--memory-fraction", folds.memory_fraction, "Share of each fold stored as memory")
+      ->check(CLI::Range(0.01, 0.99));
+  c->add_option("--seed", folds.seed, "Seed of the folds");
+  c->add_option("--top", top, "Matches scored per query (n of mAP@n)")->check(CLI::PositiveNumber);
+}
+
+void add_eval_watch(CLI::App& app) {
+  CLI::App* ev = eval_command(app);
+  if (!ev) return;
   auto* c = ev->add_subcommand("watch",
                                "Boundaries (precision, recall, F1 within ±tolerance) and top-recall class of "
                                "watched long videos, beside the offline clips");
@@ -225,12 +240,8 @@ std::vector<double> parse_ratios(const std::string& s, const std::string& what) 
 }
 
 void add_eval_early(CLI::App& app) {
-  CLI::App* ev = nullptr;
-  try {
-    ev = app.get_subcommand("eval");
-  } catch (const CLI::OptionNotFound&) {
-    return;
-  }
+  CLI::App* ev = eval_command(app);
+  if (!ev) return;
   auto* c = ev->add_subcommand(
       "early",
       "Early recall: the retrieval protocol with queries cut to their first rho "
@@ -248,12 +259,7 @@ void add_eval_early(CLI::App& app) {
       ->required();
   c->add_option("--split", a->split, "Labelled split to evaluate (\"\" = every clip)");
   c->add_option("--format", a->format, "Dataset layout");
-  c->add_option("--folds", a->opt.folds.folds, "Random memory/query splits (as eval retrieval)")
-      ->check(CLI::PositiveNumber);
-  c->add_option("--memory-fraction", a->opt.folds.memory_fraction, "Share of each fold stored as memory")
-      ->check(CLI::Range(0.01, 0.99));
-  c->add_option("--seed", a->opt.folds.seed, "Seed of the folds");
-  c->add_option("--top", a->opt.top, "Matches scored per query (n of mAP@n)")->check(CLI::PositiveNumber);
+  add_fold_options(c, a->opt.folds, a->opt.top);
   c->add_option("--ratios", a->ratios, "Observed shares rho, comma separated");
   c->add_option(
       "--memory-prefixes", a->prefixes,
@@ -297,12 +303,8 @@ void add_eval_early(CLI::App& app) {
 }
 
 void add_eval_still(CLI::App& app) {
-  CLI::App* ev = nullptr;
-  try {
-    ev = app.get_subcommand("eval");
-  } catch (const CLI::OptionNotFound&) {
-    return;
-  }
+  CLI::App* ev = eval_command(app);
+  if (!ev) return;
   auto* c = ev->add_subcommand(
       "still",
       "Still frames recalled by object: the first frame of each query clip against the memorised clips, "
@@ -320,12 +322,7 @@ void add_eval_still(CLI::App& app) {
       ->required();
   c->add_option("--split", a->split, "Split to evaluate (\"\" = every clip)");
   c->add_option("--format", a->format, "Dataset layout");
-  c->add_option("--folds", a->opt.folds.folds, "Random memory/query splits (as eval retrieval)")
-      ->check(CLI::PositiveNumber);
-  c->add_option("--memory-fraction", a->opt.folds.memory_fraction, "Share of each fold stored as memory")
-      ->check(CLI::Range(0.01, 0.99));
-  c->add_option("--seed", a->opt.folds.seed, "Seed of the folds");
-  c->add_option("--top", a->opt.top, "Matches scored per query (n of mAP@n)")->check(CLI::PositiveNumber);
+  add_fold_options(c, a->opt.folds, a->opt.top);
   c->add_option("--pixel-size", a->opt.pixel_size, "Side of the raw-pixel baseline's frame")
       ->check(CLI::PositiveNumber);
   c->add_option("--batch", a->opt.batch, "Clips per forward pass")->check(CLI::PositiveNumber);

@@ -100,6 +100,22 @@ std::vector<float> unit(std::vector<float> v) {
   return v;
 }
 
+// Unit-length latents of `clips` (their first frames_in frames), in batches.
+std::vector<std::vector<float>> unit_latents(CompositeModel& model, const std::vector<Clip>& clips,
+                                             int frames_in, int batch) {
+  std::vector<std::vector<float>> out;
+  torch::NoGradGuard ng;
+  for (size_t b = 0; b < clips.size(); b += static_cast<size_t>(batch)) {
+    std::vector<torch::Tensor> in;
+    for (size_t i = b; i < std::min(clips.size(), b + static_cast<size_t>(batch)); ++i)
+      in.push_back(clip_to_tensor(clips[i]).slice(0, 0, frames_in));
+    torch::Tensor v = model->encode(torch::stack(in)).to(torch::kCPU, torch::kFloat32).contiguous();
+    for (int64_t k = 0; k < v.size(0); ++k)
+      out.push_back(unit(std::vector<float>(v[k].data_ptr<float>(), v[k].data_ptr<float>() + v.size(1))));
+  }
+  return out;
+}
+
 double dot(const std::vector<float>& a, const std::vector<float>& b) {
   double s = 0;
   for (size_t i = 0; i < a.size(); ++i) s += static_cast<double>(a[i]) * b[i];
@@ -163,20 +179,7 @@ EarlyRecallResult evaluate_early_recall(CompositeModel& model, const std::vector
   auto query_clip = [&](size_t p, size_t i) {
     return opt.still && p == 0 ? still_of(clips[i].frames, nf) : observed_prefix(clips[i].frames, r.x[p], nf);
   };
-  // Latents of a list of clips, in batches.
-  auto encode = [&](const std::vector<Clip>& cs) {
-    std::vector<std::vector<float>> out;
-    torch::NoGradGuard ng;
-    for (size_t b = 0; b < cs.size(); b += static_cast<size_t>(opt.batch)) {
-      std::vector<torch::Tensor> in;
-      for (size_t i = b; i < std::min(cs.size(), b + opt.batch); ++i)
-        in.push_back(clip_to_tensor(cs[i]).slice(0, 0, fin));
-      torch::Tensor v = model->encode(torch::stack(in)).to(torch::kCPU, torch::kFloat32).contiguous();
-      for (int64_t k = 0; k < v.size(0); ++k)
-        out.push_back(unit(std::vector<float>(v[k].data_ptr<float>(), v[k].data_ptr<float>() + v.size(1))));
-    }
-    return out;
-  };
+  auto encode = [&](const std::vector<Clip>& cs) { return unit_latents(model, cs, fin, opt.batch); };
   PixelOptions po;
   po.size = opt.pixel_size;
   po.frames_in = fin;
@@ -396,19 +399,7 @@ StillRecallResult evaluate_still_recall(CompositeModel& model, const std::vector
   const int fin = static_cast<int>(model->options().frames_in());
   const int nf = static_cast<int>(model->options().frames_in() + model->options().frames_out());
   const size_t n = clips.size();
-  auto encode = [&](const std::vector<Clip>& cs) {
-    std::vector<std::vector<float>> out;
-    torch::NoGradGuard ng;
-    for (size_t b = 0; b < cs.size(); b += static_cast<size_t>(opt.batch)) {
-      std::vector<torch::Tensor> in;
-      for (size_t i = b; i < std::min(cs.size(), b + opt.batch); ++i)
-        in.push_back(clip_to_tensor(cs[i]).slice(0, 0, fin));
-      torch::Tensor v = model->encode(torch::stack(in)).to(torch::kCPU, torch::kFloat32).contiguous();
-      for (int64_t k = 0; k < v.size(0); ++k)
-        out.push_back(unit(std::vector<float>(v[k].data_ptr<float>(), v[k].data_ptr<float>() + v.size(1))));
-    }
-    return out;
-  };
+  auto encode = [&](const std::vector<Clip>& cs) { return unit_latents(model, cs, fin, opt.batch); };
   PixelOptions po;
   po.size = opt.pixel_size;
   po.frames_in = 1;

@@ -22,13 +22,14 @@
 namespace episodic::eval {
 namespace {
 
-int count_classes(const ClipSet& train) {
+// The classes of the training clips, in increasing order (at least two).
+std::vector<int> training_classes(const ClipSet& train) {
   std::set<int> seen;
   for (size_t i = 0; i < train.size(); ++i) seen.insert(train.label(i));
   if (seen.size() < 2)
     throw Error("a supervised peer needs at least two classes in the training clips, found " +
                 std::to_string(seen.size()));
-  return static_cast<int>(seen.size());
+  return {seen.begin(), seen.end()};
 }
 
 void check_frames(const Clip& clip, const ClipSet& set, size_t i, int frames_in) {
@@ -126,7 +127,7 @@ cv::Mat embeddings(Cnn3d& net, const torch::Tensor& volumes) {
 
 Method lda_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions& opt) {
   const auto t0 = std::chrono::steady_clock::now();
-  const int classes = count_classes(train);
+  const int classes = static_cast<int>(training_classes(train).size());
   const cv::Mat xt = norm_differences(train, opt), xe = norm_differences(eval, opt);
   const int dims = std::max(1, std::min({xt.rows - classes, xt.cols, opt.lda_pca_dims}));
   cv::PCA pca(xt, cv::noArray(), cv::PCA::DATA_AS_ROW, dims);
@@ -147,16 +148,11 @@ Method lda_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions& op
 }
 
 PeerRun cnn3d_peer(const ClipSet& train, const ClipSet& eval, const PeerOptions& opt) {
-  const int classes_n = count_classes(train);
   // Labels as dense indices (the set's labels may skip values).
-  std::vector<int> label_of;
-  {
-    std::set<int> seen;
-    for (size_t i = 0; i < train.size(); ++i) seen.insert(train.label(i));
-    label_of.assign(static_cast<size_t>(*seen.rbegin()) + 1, -1);
-    int k = 0;
-    for (int l : seen) label_of[static_cast<size_t>(l)] = k++;
-  }
+  const std::vector<int> classes = training_classes(train);
+  const int classes_n = static_cast<int>(classes.size());
+  std::vector<int> label_of(static_cast<size_t>(classes.back()) + 1, -1);
+  for (size_t k = 0; k < classes.size(); ++k) label_of[static_cast<size_t>(classes[k])] = static_cast<int>(k);
   torch::manual_seed(opt.seed);
   const torch::Tensor xt = difference_volume(input_frames(train, opt));
   const torch::Tensor xe = difference_volume(input_frames(eval, opt));
