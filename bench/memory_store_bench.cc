@@ -136,7 +136,7 @@ Row run(const std::string& name, const std::function<std::string()>& fresh, int6
       std::atomic<double> woke{0};
       std::atomic<bool> ready{false};
       std::thread f([&] {
-        MemoryStore fs = MemoryStore::open(loc, {true, 30000});
+        MemoryStore fs = MemoryStore::open(loc, MemoryStore::read_only());
         const int64_t seq = fs.change_seq();
         fs.wait_for_change(seq, 0);  // connection and LISTEN set up before the writer goes
         ready = true;
@@ -179,7 +179,7 @@ Row run(const std::string& name, const std::function<std::string()>& fresh, int6
       ok = ok && WIFEXITED(st) && WEXITSTATUS(st) == 0;
     }
     const double dt = now_s() - t0;
-    const int64_t stored = MemoryStore::open(loc, {true, 30000}).size();
+    const int64_t stored = MemoryStore::open(loc, MemoryStore::read_only()).size();
     if (!ok || stored != per * writers)
       std::fprintf(stderr, "%s: %d writers stored %lld of %lld\n", name.c_str(), writers,
                    static_cast<long long>(stored), static_cast<long long>(per * writers));

@@ -45,6 +45,7 @@
 #include "util/file_util.h"
 #include "viz/table.h"
 #include "util/memory_tuning.h"
+#include "util/strings.h"
 
 namespace fs = std::filesystem;
 using namespace episodic;
@@ -89,12 +90,7 @@ double mean_of(const std::vector<double>& v, size_t from, size_t n) {
   return n ? s / static_cast<double>(n) : NAN;
 }
 
-std::string fmt(double v, int digits = 2) {
-  if (!std::isfinite(v)) return "-";
-  char b[32];
-  std::snprintf(b, sizeof b, "%.*f", digits, v);
-  return b;
-}
+std::string fmt(double v, int digits = 2) { return std::isfinite(v) ? fixed(v, digits) : "-"; }
 
 // Horizontal bars, one per row, value written at the end of each bar.
 void write_bar_chart(const std::vector<std::string>& names, const std::vector<double>& values,

@@ -237,7 +237,7 @@ int main(int argc, char** argv) {
     cv::imwrite(still.string(), bgr);
   }
   const std::string clip_bytes = read_file(clip), still_bytes = read_file(still);
-  const std::vector<float> latent = MemoryStore::open(db, {true, 30000}).get(1, false)->latent;
+  const std::vector<float> latent = MemoryStore::open(db, MemoryStore::read_only()).get(1, false)->latent;
   const std::string latent_body = nlohmann::json({{"latent", latent}, {"top", 3}}).dump();
 
   std::vector<Row> rows;
@@ -361,7 +361,7 @@ int main(int argc, char** argv) {
       "\nserve_bench: preset %s (latent %lld floats, %dx%d input), memory of %lld episodes, "
       "loopback, %u cores\n\n",
       preset_name.c_str(), static_cast<long long>(enc.latent_dim()), size, size,
-      static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()),
+      static_cast<long long>(MemoryStore::open(db, MemoryStore::read_only()).size()),
       std::thread::hardware_concurrency());
   std::printf("| %-48s | %7s | %8s | %9s | %9s | %9s | %6s |\n", "query", "clients", "requests", "req/s",
               "p50 ms", "p99 ms", "errors");
@@ -373,7 +373,7 @@ int main(int argc, char** argv) {
                 static_cast<long long>(r.requests), static_cast<double>(r.requests) / r.seconds, r.p50_ms,
                 r.p99_ms, static_cast<long long>(r.errors));
   std::printf("\nserver RSS: %.1f MiB with %lld episodes (ready after %.2f s)", rss_small / 1024.0,
-              static_cast<long long>(MemoryStore::open(db, {true, 30000}).size()), ready_small);
+              static_cast<long long>(MemoryStore::open(db, MemoryStore::read_only()).size()), ready_small);
   if (rss_episodes > 0)
     std::printf("; %.1f MiB with %d episodes (ready after %.2f s, index built)", rss_big / 1024.0,
                 rss_episodes, ready_big);

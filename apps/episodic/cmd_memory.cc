@@ -83,7 +83,7 @@ void add_memory_group(CLI::App& app) {
     c->add_option("DB", a->db, "Memory: SQLite file or postgresql:// connection string")->required();
     c->add_flag("--check", a->check, "Also run a full integrity check of the file");
     c->callback([a] {
-      MemoryStore s = MemoryStore::open(a->db, {true, 30000});
+      MemoryStore s = MemoryStore::open(a->db, MemoryStore::read_only());
       const MemoryHeader& h = s.header();
       const auto episodes = s.list();
       std::map<std::string, int64_t> labels, robots;
@@ -128,7 +128,7 @@ void add_memory_group(CLI::App& app) {
     c->add_option("--out", a->out, "Latents file (.npy, float32 [n, latent_dim])")->required();
     c->add_option("--meta", a->meta, "Metadata file (.json): one record per row of --out");
     c->callback([a] {
-      MemoryStore s = MemoryStore::open(a->db, {true, 30000});
+      MemoryStore s = MemoryStore::open(a->db, MemoryStore::read_only());
       LatentTable t = s.latents();
       write_npy(a->out, t.data.data(), t.size(), t.dim);
       if (!a->meta.empty()) {
@@ -248,7 +248,7 @@ void add_memorize(CLI::App& app) {
     std::printf("%lld stored, %lld already in memory, %zu failed; memory %s now holds %lld episodes\n",
                 static_cast<long long>(st.stored), static_cast<long long>(st.skipped), st.failed.size(),
                 redact_locator(a->db).c_str(),
-                static_cast<long long>(MemoryStore::open(a->db, {true, 30000}).size()));
+                static_cast<long long>(MemoryStore::open(a->db, MemoryStore::read_only()).size()));
   });
 }
 
@@ -343,7 +343,7 @@ void add_reconstruct_predict(CLI::App& app) {
         input = c;
         caption = "reconstruction";
       } else {
-        MemoryStore s = MemoryStore::open(a->db, {true, 30000});
+        MemoryStore s = MemoryStore::open(a->db, MemoryStore::read_only());
         check_model_matches(s, enc);
         auto e = s.get(a->id, false);
         if (!e) throw Error("memory '" + s.path().string() + "' has no episode " + std::to_string(a->id));

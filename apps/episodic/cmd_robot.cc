@@ -20,6 +20,7 @@
 #include "robot/plan_output.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/strings.h"
 
 namespace episodic::cli {
 namespace {
@@ -67,11 +68,6 @@ std::vector<double> parse_numbers(const std::string& text, size_t want, const st
   return v;
 }
 
-std::string fmt(double v, int decimals = 1) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%.*f", decimals, v);
-  return b;
-}
 
 void run_act(const ActArgs& a) {
   robot::ActRequest req;
@@ -122,19 +118,19 @@ void run_act(const ActArgs& a) {
   }
   std::string who = ep.id ? "recalled episode #" + std::to_string(*ep.id) : "episode";
   if (!ep.label.empty()) who += " '" + ep.label + "'";
-  if (ep.score) who += " (score " + fmt(*ep.score, 4) + ")";
+  if (ep.score) who += " (score " + fixed(*ep.score, 4) + ")";
   std::printf("%s: %s\n", who.c_str(), ep.source.c_str());
-  std::printf("object in the scene: (%s, %s) px, %s\n", fmt(r.object.x).c_str(), fmt(r.object.y).c_str(),
-              r.object_from.c_str());
+  std::printf("object in the scene: (%s, %s) px, %s\n", fixed(r.object.x, 1).c_str(),
+              fixed(r.object.y, 1).c_str(), r.object_from.c_str());
   std::printf("extracted trajectory: %zu frames at %s fps, %s %% detected, displacement (%+.1f, %+.1f) px\n",
-              plan.extracted.points.size(), fmt(ep.fps, 2).c_str(),
-              fmt(100 * plan.extracted.detected_fraction(), 0).c_str(), plan.episode_displacement.x,
+              plan.extracted.points.size(), fixed(ep.fps, 2).c_str(),
+              fixed(100 * plan.extracted.detected_fraction(), 0).c_str(), plan.episode_displacement.x,
               plan.episode_displacement.y);
   std::printf(
       "adapted motion: %d samples over %s s from (%s, %s) to (%s, %s) px, depth x%s, turn %+.0f deg\n",
-      plan.adapted.size(), fmt(plan.adapted.t.back(), 3).c_str(), fmt(plan.scene_start.x).c_str(),
-      fmt(plan.scene_start.y).c_str(), fmt(plan.scene_goal.x).c_str(), fmt(plan.scene_goal.y).c_str(),
-      fmt(plan.depth_ratio, 2).c_str(), plan.angle_change_deg);
+      plan.adapted.size(), fixed(plan.adapted.t.back(), 3).c_str(), fixed(plan.scene_start.x, 1).c_str(),
+      fixed(plan.scene_start.y, 1).c_str(), fixed(plan.scene_goal.x, 1).c_str(),
+      fixed(plan.scene_goal.y, 1).c_str(), fixed(plan.depth_ratio, 2).c_str(), plan.angle_change_deg);
   if (plan.metric.dims == 3) {
     const int last = plan.metric.size() - 1;
     std::printf("in metres (camera frame): from (%.3f, %.3f, %.3f) to (%.3f, %.3f, %.3f)\n",

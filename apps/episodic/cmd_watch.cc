@@ -2,8 +2,6 @@
 // (its boundaries and recalls against the true ones). Design: docs/watch.md.
 #include <nlohmann/json.hpp>
 
-#include <atomic>
-#include <csignal>
 #include <cstdio>
 #include <iostream>
 #include <map>
@@ -20,20 +18,10 @@
 #include "stream/watch_score.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/stop_signal.h"
 
 namespace episodic::cli {
 namespace {
-
-std::atomic<bool> g_stop{false};
-void on_watch_stop_signal(int) { g_stop.store(true); }
-
-void install_stop_handlers() {
-  struct sigaction sa {};
-  sa.sa_handler = on_watch_stop_signal;
-  sigemptyset(&sa.sa_mask);
-  sigaction(SIGINT, &sa, nullptr);
-  sigaction(SIGTERM, &sa, nullptr);
-}
 
 nlohmann::json watch_episode_json(const WatchEpisode& e) {
   nlohmann::json j;
@@ -60,7 +48,8 @@ struct WatchArgs {
 void run_watch(WatchArgs& a) {
   a.opt.recall_options.metric = metric_from_string(a.metric);
   a.opt.recall_options.key_frames = false;
-  a.opt.stop = &g_stop;
+  StopSignal stop("\nstopping after this episode; signal again to quit now\n");
+  a.opt.stop = &stop.flag();
   a.opt.progress = true;
   a.opt.on_episode = [&a](const WatchEpisode& e) {
     if (a.json) {
@@ -76,7 +65,6 @@ void run_watch(WatchArgs& a) {
                   x.label.empty() ? "-" : x.label.c_str(), x.score, x.clip_id.c_str());
     std::fflush(stdout);
   };
-  install_stop_handlers();
   EpisodeEncoder enc = EpisodeEncoder::load(a.model);
   const WatchStats st = watch(a.source, enc, a.memory, a.opt);
   if (a.json) {

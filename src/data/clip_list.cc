@@ -10,6 +10,7 @@
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"
+#include "util/strings.h"
 #include "video/clip.h"
 #include "video/media_files.h"
 
@@ -36,7 +37,7 @@ bool starts_with_path_label(const fs::path& csv) {
   std::ifstream in(csv);
   std::string line;
   std::getline(in, line);
-  line = layouts::trim(line);
+  line = trim(line);
   return line.rfind("path,label", 0) == 0;
 }
 

@@ -9,6 +9,7 @@
 #include "data/layouts.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/strings.h"
 
 namespace episodic::layouts {
 namespace fs = std::filesystem;

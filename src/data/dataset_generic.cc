@@ -9,20 +9,13 @@
 #include "data/layouts.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/strings.h"
 #include "video/clip.h"
 #include "video/media_files.h"
 
 namespace episodic::layouts {
 namespace fs = std::filesystem;
 
-std::string trim(const std::string& s) {
-  size_t a = 0, b = s.size();
-  while (a < b && (s[a] == ' ' || s[a] == '\t' || s[a] == '\r' || s[a] == '\n')) ++a;
-  while (b > a && (s[b - 1] == ' ' || s[b - 1] == '\t' || s[b - 1] == '\r' || s[b - 1] == '\n')) --b;
-  // A UTF-8 byte order mark at the start of a file's first line.
-  if (b - a >= 3 && s.compare(a, 3, "\xEF\xBB\xBF") == 0) a += 3;
-  return s.substr(a, b - a);
-}
 
 fs::path find_index_file(const fs::path& root, const std::string& name) {
   std::error_code ec;

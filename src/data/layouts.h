@@ -33,8 +33,6 @@ std::unordered_map<std::string, std::filesystem::path> videos_by_stem(const std:
                                                                       int max_depth = 0);
 /// A folder that directly holds at least one image.
 bool is_frame_folder(const std::filesystem::path& p);
-/// Trims spaces, tabs and CR at both ends.
-std::string trim(const std::string& s);
 /// Sets label_index of every clip from `classes` (label "" → -1) and moves
 /// clips whose label is not among the classes to `unusable`.
 void assign_label_indices(ClipList& list);

@@ -4,24 +4,24 @@
 
 #include <algorithm>
 #include <cmath>
-#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <sstream>
 
-#include "util/parallel_for.h"
 #include "util/random.h"
 #include "util/error.h"
 #include "util/file_util.h"
-#include "util/progress.h"
-#include "video/video_writer.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
-using nlohmann::json;
+
+uint64_t synth_mix(uint64_t a, uint64_t b) {
+  return splitmix64(a ^ (b * 0x9e3779b97f4a7c15ull + 0x632be59bd9b4e019ull));
+}
 
 const std::vector<SynthClass>& synth_classes() {
   static const std::vector<SynthClass> k = [] {
@@ -58,9 +58,7 @@ constexpr double kPi = 3.14159265358979323846;
 // libraries; the dataset must not).
 using Rng = SplitMix64;
 
-uint64_t mix(uint64_t a, uint64_t b) {
-  return splitmix64(a ^ (b * 0x9e3779b97f4a7c15ull + 0x632be59bd9b4e019ull));
-}
+uint64_t mix(uint64_t a, uint64_t b) { return synth_mix(a, b); }
 
 // ---- appearance families (train and validation are disjoint)
 
@@ -475,7 +473,9 @@ const std::vector<std::string>& synth_photo_set(const std::string& split) {
 
 fs::path synth_photo_dir() { return "/usr/share/backgrounds/mate/nature"; }
 
-SynthClip render_synth_clip(const SynthClipSpec& spec) {
+namespace {
+
+void check_spec(const SynthClipSpec& spec) {
   const auto& classes = synth_classes();
   if (spec.class_index < 0 || spec.class_index >= static_cast<int>(classes.size()))
     throw Error("synthetic class " + std::to_string(spec.class_index) + " out of range 0.." +
@@ -488,7 +488,6 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
                 std::to_string(spec.max_frames) + "] is invalid (need 2 <= min <= max)");
   if (spec.split != "train" && spec.split != "validation" && spec.split != "test")
     throw Error("synthetic split must be 'train', 'validation' or 'test', got '" + spec.split + "'");
-  const int fam = family_of(spec.split);
   const SynthNuisances& nz = spec.nuisances;
   if (nz.lighting < 0 || nz.lighting > 0.9 || nz.noise < 0 || nz.noise > 64 || nz.shake < 0 ||
       nz.shake > 0.1 || nz.pan < 0 || nz.pan > 0.5 || nz.hand < 0 || nz.hand > 1 || nz.clutter < 0 ||
@@ -496,48 +495,19 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
     throw Error(
         "synthetic nuisances out of range (lighting 0..0.9, noise 0..64, shake 0..0.1, pan 0..0.5, "
         "hand 0..1, clutter 0..12)");
-  // The photographs of this split's set, before any drawing.
-  std::vector<const Photo*> photos;
-  if (nz.photos) {
-    const fs::path dir = spec.photo_dir.empty() ? synth_photo_dir() : spec.photo_dir;
-    for (const auto& name : synth_photo_set(spec.split)) photos.push_back(&load_photo(dir, name));
-  }
-  Rng r(mix(spec.seed, 0x5eed0000ull + static_cast<uint64_t>(spec.class_index)));
-  const int W = spec.width, H = spec.height,
-            T = spec.min_frames + r.below(spec.max_frames - spec.min_frames + 1);
-  const double S = std::min(W, H);
-  const int cls = spec.class_index;
-  const int n_moving = classes[cls].moving_objects;
+}
 
-  SynthClip out;
-  out.class_index = cls;
-  out.class_name = classes[cls].name;
-  out.template_text = classes[cls].template_text;
-  const cv::Mat background = make_background(r, fam, W, H);
-  std::vector<Appearance> look;
-  for (int i = 0; i < n_moving; ++i) look.push_back(draw_appearance(r, fam));
-  // Photos mode: the background and the objects' textures from photographs.
-  Rng photo_rng(mix(spec.seed, kPhotoStream + static_cast<uint64_t>(cls)));
-  const int bg_photo = nz.photos ? photo_rng.below(static_cast<int>(photos.size())) : -1;
-  if (nz.photos)
-    for (auto& a : look) texture_from_photo(photo_rng, a, photos, bg_photo);
-  for (const auto& a : look) {
-    out.placeholders.push_back(a.words());
-    out.object_names.push_back(a.identity());
-  }
+// The moving objects' path: a timing profile (onset, end) and the class's
+// path parameters, drawn from the clip's main stream.
+struct Motion {
+  int cls = 0, W = 0, H = 0;
+  double S = 0;
+  double t_on = 0, t_off = 1, base = 0, angle0 = 0;
+  double xa = 0, xb = 0, ya = 0, yb = 0;  // horizontal and vertical ends (fractions of W, H)
+  double lane = 0, lane2 = 0;             // the fixed coordinate
+  double turn = 0, cycles = 0, amp = 0, ring = 0, phase0 = 0, wobble = 0;
 
-  // Motion: timing profile (onset, end) and per-class path parameters.
-  const double t_on = r.uniform(0.0, 0.2), t_off = r.uniform(0.8, 1.0);
-  const double base = S * r.uniform(0.11, 0.17);  // object radius
-  const double angle0 = r.uniform(-25, 25);
-  const double xa = r.uniform(0.15, 0.3), xb = r.uniform(0.7, 0.85);     // horizontal ends (fraction of W)
-  const double ya = r.uniform(0.2, 0.32), yb = r.uniform(0.68, 0.8);     // vertical ends
-  const double lane = r.uniform(0.3, 0.7), lane2 = r.uniform(0.3, 0.7);  // fixed coordinate
-  const double turn = r.uniform(120, 220);
-  const double cycles = r.uniform(2.0, 3.0), amp = r.uniform(0.12, 0.18);
-  const double ring = r.uniform(0.18, 0.26), phase0 = r.uniform(0, 2 * kPi);
-  const double wobble = r.uniform(0.0, 0.015);
-  auto pose = [&](int obj, double tau) -> Pose {
+  Pose pose(int obj, double tau) const {
     const double e = smoothstep((tau - t_on) / (t_off - t_on));
     const double jx = wobble * S * std::sin(7.0 * tau + obj), jy = wobble * S * std::cos(5.0 * tau + obj);
     switch (cls) {
@@ -567,27 +537,351 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
         return {W * (0.5 + ring * std::cos(a)), H * (0.5 + ring * std::sin(a)), base, angle0};
       }
     }
-  };
-
-  // A static distractor, away from the moving object's path.
-  out.has_distractor = r.chance(0.5);
-  Appearance dlook;
-  Pose dpose{0, 0, 0, 0};
-  if (out.has_distractor) {
-    dlook = draw_appearance(r, fam);
-    dpose.radius = base * r.uniform(0.6, 0.9);
-    dpose.angle = r.uniform(0, 360);
-    double best = -1;
-    for (int k = 0; k < 16; ++k) {  // farthest of a few candidate spots from the path
-      double x = r.uniform(0.12, 0.88) * W, y = r.uniform(0.12, 0.88) * H, dmin = 1e9;
-      for (int o = 0; o < n_moving; ++o)
-        for (int i = 0; i <= 8; ++i) {
-          Pose p = pose(o, i / 8.0);
-          dmin = std::min(dmin, std::hypot(x - p.cx, y - p.cy) - p.radius);
-        }
-      if (dmin > best) best = dmin, dpose.cx = x, dpose.cy = y;
-    }
   }
+
+  // The least distance from (x, y) to the edge of a moving object, less
+  // `pad`, over nine points of the path.
+  double clearance(int n_moving, double x, double y, double pad) const {
+    double dmin = 1e9;
+    for (int o = 0; o < n_moving; ++o)
+      for (int i = 0; i <= 8; ++i) {
+        const Pose p = pose(o, i / 8.0);
+        dmin = std::min(dmin, std::hypot(x - p.cx, y - p.cy) - p.radius - pad);
+      }
+    return dmin;
+  }
+};
+
+Motion draw_motion(Rng& r, int cls, int W, int H) {
+  Motion m;
+  m.cls = cls;
+  m.W = W;
+  m.H = H;
+  m.S = std::min(W, H);
+  m.t_on = r.uniform(0.0, 0.2);
+  m.t_off = r.uniform(0.8, 1.0);
+  m.base = m.S * r.uniform(0.11, 0.17);  // object radius
+  m.angle0 = r.uniform(-25, 25);
+  m.xa = r.uniform(0.15, 0.3);
+  m.xb = r.uniform(0.7, 0.85);
+  m.ya = r.uniform(0.2, 0.32);
+  m.yb = r.uniform(0.68, 0.8);
+  m.lane = r.uniform(0.3, 0.7);
+  m.lane2 = r.uniform(0.3, 0.7);
+  m.turn = r.uniform(120, 220);
+  m.cycles = r.uniform(2.0, 3.0);
+  m.amp = r.uniform(0.12, 0.18);
+  m.ring = r.uniform(0.18, 0.26);
+  m.phase0 = r.uniform(0, 2 * kPi);
+  m.wobble = r.uniform(0.0, 0.015);
+  return m;
+}
+
+// An object that does not move: the clean data's distractor, or clutter.
+struct Static {
+  Appearance look;
+  Pose pose;
+};
+
+// The clean data's static distractor (half the clips), away from the path.
+std::optional<Static> draw_distractor(Rng& r, int fam, const Motion& m, int n_moving) {
+  if (!r.chance(0.5)) return std::nullopt;
+  Static d;
+  d.look = draw_appearance(r, fam);
+  d.pose = {0, 0, m.base * r.uniform(0.6, 0.9), 0};
+  d.pose.angle = r.uniform(0, 360);
+  double best = -1;
+  for (int k = 0; k < 16; ++k) {  // farthest of a few candidate spots from the path
+    const double x = r.uniform(0.12, 0.88) * m.W;
+    const double y = r.uniform(0.12, 0.88) * m.H;
+    const double dmin = m.clearance(n_moving, x, y, 0);
+    if (dmin > best) best = dmin, d.pose.cx = x, d.pose.cy = y;
+  }
+  return d;
+}
+
+// Clutter: 1..nz.clutter static objects away from the path and each other.
+std::vector<Static> draw_clutter(uint64_t seed, const SynthNuisances& nz, int fam,
+                                 const std::vector<const Photo*>& photos, int bg_photo, const Motion& m,
+                                 int n_moving) {
+  std::vector<Static> statics;
+  Rng cr(mix(seed, kClutterStream));
+  const int n = 1 + cr.below(nz.clutter);
+  for (int k = 0; k < n; ++k) {
+    Static st;
+    st.look = draw_appearance(cr, fam);
+    if (nz.photos) texture_from_photo(cr, st.look, photos, bg_photo);
+    st.pose.radius = m.base * cr.uniform(0.5, 1.0);
+    st.pose.angle = cr.uniform(0, 360);
+    double best = -1e9;
+    for (int c = 0; c < 16; ++c) {
+      const double x = cr.uniform(0.08, 0.92) * m.W, y = cr.uniform(0.08, 0.92) * m.H;
+      double dmin = m.clearance(n_moving, x, y, st.pose.radius);
+      for (const auto& other : statics)
+        dmin = std::min(
+            dmin, std::hypot(x - other.pose.cx, y - other.pose.cy) - other.pose.radius - st.pose.radius);
+      if (dmin > best) best = dmin, st.pose.cx = x, st.pose.cy = y;
+    }
+    statics.push_back(std::move(st));
+  }
+  return statics;
+}
+
+// Adds the clean data's sensor noise to frame t: uniform in ±amp, the same
+// offset on the three channels of a pixel, `lut` applied first.
+void add_uniform_noise(uint8_t* px, size_t bytes, Rng nr, int amp, const uint8_t (*lut)[256]) {
+  for (size_t i = 0; i < bytes; i += 3) {
+    const int d = static_cast<int>(nr.next() % (2 * amp + 1)) - amp;
+    for (int c = 0; c < 3; ++c)
+      px[i + c] = static_cast<uint8_t>(std::clamp((lut ? lut[c][px[i + c]] : px[i + c]) + d, 0, 255));
+  }
+}
+
+// The clean clips: the background, the distractor, the moving objects and
+// a little noise; no nuisance drawn.
+void render_clean(SynthClip& out, Rng& r, uint64_t seed, const cv::Mat& background,
+                  const std::optional<Static>& distractor, const std::vector<Appearance>& look,
+                  const Motion& m) {
+  const int T = out.video.frames, n_moving = static_cast<int>(look.size());
+  const int noise_amp = 3 + r.below(4);
+  for (int t = 0; t < T; ++t) {
+    cv::Mat img(out.video.height, out.video.width, CV_8UC3, out.video.frame(t));
+    background.copyTo(img);
+    if (distractor) {
+      const Pose& p = distractor->pose;
+      ObjectTruth d = draw_object(img, distractor->look, p.cx, p.cy, p.radius, p.angle);
+      if (t == 0) out.distractor = d, out.distractors.push_back(d);
+    }
+    const double tau = T > 1 ? t / double(T - 1) : 0;
+    for (int o = 0; o < n_moving; ++o) {
+      const Pose p = m.pose(o, tau);
+      out.objects[o][t] = draw_object(img, look[o], p.cx, p.cy, p.radius, p.angle);
+    }
+    // Sensor noise, deterministic per frame.
+    add_uniform_noise(out.video.frame(t), out.video.frame_bytes(), Rng(mix(seed, 0xa11ce000ull + t)),
+                      noise_amp, nullptr);
+    out.video.source_frame_index[t] = t;
+  }
+}
+
+// ---- realistic mode: every nuisance from its own stream.
+
+// The camera: a slow pan along a random direction and a hand-held shake (a
+// few incommensurate sinusoids of 0.5-3 Hz at 12 fps), in pixels of the frame.
+struct Camera {
+  int T = 1;
+  double pan_len = 0, pan_dir = 0, shake_amp = 0;
+  double f[3] = {}, phase_x[3] = {}, phase_y[3] = {};
+
+  cv::Point2d at(int t) const {
+    const double tau = T > 1 ? t / double(T - 1) : 0;
+    double x = pan_len * (tau - 0.5) * std::cos(pan_dir), y = pan_len * (tau - 0.5) * std::sin(pan_dir);
+    for (int k = 0; k < 3; ++k) {
+      const double wk = shake_amp * (k == 0 ? 0.6 : 0.25);
+      x += wk * std::sin(2 * kPi * f[k] * t + phase_x[k]);
+      y += wk * std::sin(2 * kPi * f[k] * 1.3 * t + phase_y[k]);
+    }
+    return cv::Point2d(x, y);
+  }
+  /// How far the world canvas reaches past the frame on each side.
+  int margin() const { return static_cast<int>(std::ceil(pan_len / 2 + shake_amp * 1.2)) + 2; }
+};
+
+Camera draw_camera(uint64_t seed, const SynthNuisances& nz, int W, double S, int T) {
+  Rng pan_rng(mix(seed, kPanStream)), shake_rng(mix(seed, kShakeStream));
+  Camera c;
+  c.T = T;
+  c.pan_len = nz.pan * W * pan_rng.uniform(0.5, 1.0);
+  c.pan_dir = pan_rng.uniform(0, 2 * kPi);
+  c.shake_amp = nz.shake * S * shake_rng.uniform(0.5, 1.0);
+  for (int k = 0; k < 3; ++k) {
+    c.f[k] = shake_rng.uniform(0.04, 0.25);
+    c.phase_x[k] = shake_rng.uniform(0, 2 * kPi);
+    c.phase_y[k] = shake_rng.uniform(0, 2 * kPi);
+  }
+  return c;
+}
+
+// The world the camera looks at, larger than the frame by the camera's reach.
+cv::Mat world_canvas(const Camera& cam, Rng& photo_rng, const Photo* photo, const cv::Mat& background) {
+  const int margin = cam.margin();
+  const int CW = background.cols + 2 * margin, CH = background.rows + 2 * margin;
+  cv::Mat canvas;
+  if (photo) canvas = photo_crop(photo_rng, photo->rgb, CW, CH, photo_rng.uniform(0.4, 0.9));
+  else if (margin > 2) cv::resize(background, canvas, cv::Size(CW, CH), 0, 0, cv::INTER_LINEAR);
+  else cv::copyMakeBorder(background, canvas, margin, margin, margin, margin, cv::BORDER_REFLECT);
+  return canvas;
+}
+
+// The arm: passes over the scene and back, or holds the (first) moving object.
+struct Hand {
+  bool present = false;
+  Arm arm;
+  bool holds = false;
+  double pass_on = 0, pass_len = 1;
+  cv::Point2d pass_target;
+
+  /// Where the fingertips are at tau, or nullopt while the arm is out of the scene.
+  std::optional<cv::Point2d> tip(const Motion& m, double tau) const {
+    if (holds) {  // the hand's fingertips on the object, from the arm's side
+      const Pose p = m.pose(0, tau);
+      const cv::Point2d c(p.cx, p.cy), d = arm.base - c;
+      return c + d * (0.6 * p.radius / std::max(1e-6, std::hypot(d.x, d.y)));
+    }
+    const double x = (tau - pass_on) / pass_len;  // reaches in, and back out
+    if (!(x > 0 && x < 1)) return std::nullopt;
+    const double reach = smoothstep(std::min(x, 1 - x) * 2.5);
+    return arm.base + (pass_target - arm.base) * reach;
+  }
+};
+
+Hand draw_hand(uint64_t seed, const SynthNuisances& nz, int W, int H, double S) {
+  Rng hr(mix(seed, kHandStream));
+  Hand hand;
+  hand.present = nz.hand > 0 && hr.chance(nz.hand);
+  if (!hand.present) return hand;
+  const double h = hr.uniform(5, 22), sat = hr.uniform(60, 150), v = hr.uniform(110, 235);
+  hand.arm.skin = hsv_to_rgb(h, sat, v);
+  hand.arm.shadow = hsv_to_rgb(h, std::min(255.0, sat + 30), v * 0.6);
+  hand.arm.width = S * hr.uniform(0.09, 0.14);
+  hand.holds = hr.chance(0.5);
+  // 0 bottom, 1 right, 2 left, 3 top (arms mostly come from below and the sides)
+  const int edge = hr.below(4);
+  const double along = hr.uniform(0.2, 0.8), out_by = hand.arm.width * 2;
+  hand.arm.base = edge == 0   ? cv::Point2d(W * along, H + out_by)
+                  : edge == 1 ? cv::Point2d(W + out_by, H * along)
+                  : edge == 2 ? cv::Point2d(-out_by, H * along)
+                              : cv::Point2d(W * along, -out_by);
+  hand.pass_on = hr.uniform(0.0, 0.5);
+  hand.pass_len = hr.uniform(0.35, 0.6);
+  const double tx = hr.uniform(0.25, 0.75);
+  hand.pass_target = {W * tx, H * hr.uniform(0.25, 0.75)};
+  return hand;
+}
+
+// Exposure: a gain ramp, a slow flicker, a white-balance drift and a gamma.
+struct Exposure {
+  double ramp = 0, flicker = 0, fl_f = 1, fl_p = 0, wb = 0, gamma = 1, gain0 = 1;
+
+  /// One look-up table per channel for the frame at tau.
+  void tables(double tau, uint8_t lut[3][256]) const {
+    const double g = std::max(0.3,
+                              gain0 + ramp * (2 * tau - 1) + flicker * std::sin(2 * kPi * fl_f * tau + fl_p));
+    const double ch_gain[3] = {g * (1 + wb * tau), g, g * (1 - wb * tau)};
+    for (int c = 0; c < 3; ++c)
+      for (int v = 0; v < 256; ++v)
+        lut[c][v] = static_cast<uint8_t>(
+            std::clamp(255.0 * std::pow(v / 255.0, gamma) * ch_gain[c] + 0.5, 0.0, 255.0));
+  }
+};
+
+Exposure draw_exposure(uint64_t seed, double L) {
+  Rng lr(mix(seed, kLightStream));
+  Exposure x;
+  x.ramp = L * lr.uniform(-1, 1);
+  x.flicker = L * lr.uniform(0, 0.3);
+  x.fl_f = lr.uniform(0.5, 2.0);
+  x.fl_p = lr.uniform(0, 2 * kPi);
+  x.wb = 0.5 * L * lr.uniform(-1, 1);
+  x.gamma = std::exp(L * lr.uniform(-0.8, 0.8));
+  x.gain0 = 1 + 0.5 * L * lr.uniform(-1, 1);
+  return x;
+}
+
+// Read noise plus shot noise of standard deviation growing with the level,
+// `lut` applied first.
+void add_sensor_noise(uint8_t* px, size_t bytes, Rng nr, double noise, const uint8_t (*lut)[256]) {
+  for (size_t i = 0; i < bytes; i += 3)
+    for (int c = 0; c < 3; ++c) {
+      const double v = lut[c][px[i + c]];
+      const double sd = noise * (0.6 + 0.6 * std::sqrt(v / 255.0));
+      px[i + c] = static_cast<uint8_t>(std::clamp(v + sd * gaussian(nr) + 0.5, 0.0, 255.0));
+    }
+}
+
+// The realistic clips: the world seen through the moving camera, the static
+// objects, the moving ones and the arm; then exposure and sensor noise.
+void render_realistic(SynthClip& out, const SynthClipSpec& spec, const Camera& camera, const cv::Mat& canvas,
+                      const std::vector<Static>& statics, const std::vector<Appearance>& look,
+                      const Motion& m, const Hand& hand, const Exposure& exposure, int clean_noise) {
+  const SynthNuisances& nz = spec.nuisances;
+  const int T = out.video.frames, W = out.video.width, H = out.video.height;
+  const int n_moving = static_cast<int>(look.size()), margin = camera.margin();
+  out.has_hand = hand.present;
+  out.hand_visible.assign(T, false);
+  for (int t = 0; t < T; ++t) {
+    const double tau = T > 1 ? t / double(T - 1) : 0;
+    const cv::Point2d cam = camera.at(t);
+    cv::Mat img(H, W, CV_8UC3, out.video.frame(t));
+    const cv::Matx23d view(1, 0, margin + cam.x, 0, 1, margin + cam.y);
+    cv::warpAffine(canvas, img, view, img.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
+                   cv::BORDER_REFLECT);
+    for (const Static& st : statics) {
+      ObjectTruth d = draw_object(img, st.look, st.pose.cx - cam.x, st.pose.cy - cam.y, st.pose.radius,
+                                  st.pose.angle);
+      if (t == 0) out.distractors.push_back(d);
+    }
+    for (int o = 0; o < n_moving; ++o) {
+      const Pose p = m.pose(o, tau);
+      out.objects[o][t] = draw_object(img, look[o], p.cx - cam.x, p.cy - cam.y, p.radius, p.angle);
+    }
+    if (hand.present)
+      if (const std::optional<cv::Point2d> tip = hand.tip(m, tau)) {
+        draw_arm(img, hand.arm, *tip, cam);
+        // In view when the hand is: its tip within the frame grown by the arm's width.
+        const cv::Point2d v = *tip - cam;
+        const double aw = hand.arm.width;
+        out.hand_visible[t] = v.x > -aw && v.x < W + aw && v.y > -aw && v.y < H + aw;
+      }
+    // Exposure then sensor noise, through one look-up table per channel.
+    uint8_t lut[3][256];
+    exposure.tables(tau, lut);
+    const Rng nr(mix(spec.seed, kNoiseStream + static_cast<uint64_t>(t)));
+    if (nz.noise > 0) add_sensor_noise(out.video.frame(t), out.video.frame_bytes(), nr, nz.noise, lut);
+    else add_uniform_noise(out.video.frame(t), out.video.frame_bytes(), nr, clean_noise, lut);
+    out.video.source_frame_index[t] = t;
+  }
+  if (!out.distractors.empty()) out.distractor = out.distractors.front();
+}
+
+}  // namespace
+
+SynthClip render_synth_clip(const SynthClipSpec& spec) {
+  check_spec(spec);
+  const auto& classes = synth_classes();
+  const int fam = family_of(spec.split);
+  const SynthNuisances& nz = spec.nuisances;
+  // The photographs of this split's set, before any drawing.
+  std::vector<const Photo*> photos;
+  if (nz.photos) {
+    const fs::path dir = spec.photo_dir.empty() ? synth_photo_dir() : spec.photo_dir;
+    for (const auto& name : synth_photo_set(spec.split)) photos.push_back(&load_photo(dir, name));
+  }
+  const int cls = spec.class_index;
+  Rng r(mix(spec.seed, 0x5eed0000ull + static_cast<uint64_t>(cls)));
+  const int W = spec.width, H = spec.height,
+            T = spec.min_frames + r.below(spec.max_frames - spec.min_frames + 1);
+  const int n_moving = classes[cls].moving_objects;
+
+  SynthClip out;
+  out.class_index = cls;
+  out.class_name = classes[cls].name;
+  out.template_text = classes[cls].template_text;
+  const cv::Mat background = make_background(r, fam, W, H);
+  std::vector<Appearance> look;
+  for (int i = 0; i < n_moving; ++i) look.push_back(draw_appearance(r, fam));
+  // Photos mode: the background and the objects' textures from photographs.
+  Rng photo_rng(mix(spec.seed, kPhotoStream + static_cast<uint64_t>(cls)));
+  const int bg_photo = nz.photos ? photo_rng.below(static_cast<int>(photos.size())) : -1;
+  if (nz.photos)
+    for (auto& a : look) texture_from_photo(photo_rng, a, photos, bg_photo);
+  for (const auto& a : look) {
+    out.placeholders.push_back(a.words());
+    out.object_names.push_back(a.identity());
+  }
+  const Motion motion = draw_motion(r, cls, W, H);
+  std::optional<Static> distractor = draw_distractor(r, fam, motion, n_moving);
+  out.has_distractor = distractor.has_value();
 
   out.video.frames = T;
   out.video.height = H;
@@ -596,387 +890,25 @@ SynthClip render_synth_clip(const SynthClipSpec& spec) {
   out.video.source_frame_index.resize(T);
   out.objects.assign(n_moving, std::vector<ObjectTruth>(T));
   if (!nz.any()) {
-    const int noise_amp = 3 + r.below(4);
-    for (int t = 0; t < T; ++t) {
-      cv::Mat img(H, W, CV_8UC3, out.video.frame(t));
-      background.copyTo(img);
-      if (out.has_distractor) {
-        ObjectTruth d = draw_object(img, dlook, dpose.cx, dpose.cy, dpose.radius, dpose.angle);
-        if (t == 0) out.distractor = d, out.distractors.push_back(d);
-      }
-      const double tau = T > 1 ? t / double(T - 1) : 0;
-      for (int o = 0; o < n_moving; ++o) {
-        Pose p = pose(o, tau);
-        out.objects[o][t] = draw_object(img, look[o], p.cx, p.cy, p.radius, p.angle);
-      }
-      // Sensor noise, deterministic per frame.
-      Rng nr(mix(spec.seed, 0xa11ce000ull + t));
-      uint8_t* px = out.video.frame(t);
-      for (size_t i = 0; i < out.video.frame_bytes(); i += 3) {
-        const int d = static_cast<int>(nr.next() % (2 * noise_amp + 1)) - noise_amp;
-        for (int c = 0; c < 3; ++c) px[i + c] = static_cast<uint8_t>(std::clamp(px[i + c] + d, 0, 255));
-      }
-      out.video.source_frame_index[t] = t;
-    }
+    render_clean(out, r, spec.seed, background, distractor, look, motion);
     return out;
   }
-
-  // ---- realistic mode: every nuisance from its own stream.
-  // Camera: a slow pan along a random direction and a hand-held shake (a few
-  // incommensurate sinusoids of 0.5-3 Hz at 12 fps), in pixels of the frame.
-  Rng pan_rng(mix(spec.seed, kPanStream)), shake_rng(mix(spec.seed, kShakeStream));
-  const double pan_len = nz.pan * W * pan_rng.uniform(0.5, 1.0), pan_dir = pan_rng.uniform(0, 2 * kPi);
-  const double shake_amp = nz.shake * S * shake_rng.uniform(0.5, 1.0);
-  double sh_f[3], sh_px[3], sh_py[3];
-  for (int k = 0; k < 3; ++k)
-    sh_f[k] = shake_rng.uniform(0.04, 0.25), sh_px[k] = shake_rng.uniform(0, 2 * kPi),
-    sh_py[k] = shake_rng.uniform(0, 2 * kPi);
-  auto camera = [&](int t) {
-    const double tau = T > 1 ? t / double(T - 1) : 0;
-    double x = pan_len * (tau - 0.5) * std::cos(pan_dir), y = pan_len * (tau - 0.5) * std::sin(pan_dir);
-    for (int k = 0; k < 3; ++k) {
-      const double wk = shake_amp * (k == 0 ? 0.6 : 0.25);
-      x += wk * std::sin(2 * kPi * sh_f[k] * t + sh_px[k]);
-      y += wk * std::sin(2 * kPi * sh_f[k] * 1.3 * t + sh_py[k]);
-    }
-    return cv::Point2d(x, y);
-  };
-  // The world is drawn on a canvas larger than the frame by the camera's reach.
-  const int margin = static_cast<int>(std::ceil(pan_len / 2 + shake_amp * 1.2)) + 2;
-  const int CW = W + 2 * margin, CH = H + 2 * margin;
-  cv::Mat canvas;
-  if (nz.photos) {
-    canvas = photo_crop(photo_rng, photos[static_cast<size_t>(bg_photo)]->rgb, CW, CH,
-                        photo_rng.uniform(0.4, 0.9));
-  } else if (margin > 2) {
-    cv::resize(background, canvas, cv::Size(CW, CH), 0, 0, cv::INTER_LINEAR);
-  } else {
-    cv::copyMakeBorder(background, canvas, margin, margin, margin, margin, cv::BORDER_REFLECT);
-  }
-
-  // Clutter: 1..clutter static objects away from the moving objects' paths
-  // (or the clean data's one distractor).
-  struct Static {
-    Appearance look;
-    Pose pose;
-  };
+  const Camera camera = draw_camera(spec.seed, nz, W, motion.S, T);
+  const cv::Mat canvas = world_canvas(
+      camera, photo_rng, nz.photos ? photos[static_cast<size_t>(bg_photo)] : nullptr, background);
   std::vector<Static> statics;
   if (nz.clutter > 0) {
-    Rng cr(mix(spec.seed, kClutterStream));
-    const int n = 1 + cr.below(nz.clutter);
-    for (int k = 0; k < n; ++k) {
-      Static st;
-      st.look = draw_appearance(cr, fam);
-      if (nz.photos) texture_from_photo(cr, st.look, photos, bg_photo);
-      st.pose.radius = base * cr.uniform(0.5, 1.0);
-      st.pose.angle = cr.uniform(0, 360);
-      double best = -1e9;
-      for (int c = 0; c < 16; ++c) {
-        const double x = cr.uniform(0.08, 0.92) * W, y = cr.uniform(0.08, 0.92) * H;
-        double dmin = 1e9;
-        for (int o = 0; o < n_moving; ++o)
-          for (int i = 0; i <= 8; ++i) {
-            Pose p = pose(o, i / 8.0);
-            dmin = std::min(dmin, std::hypot(x - p.cx, y - p.cy) - p.radius - st.pose.radius);
-          }
-        for (const auto& other : statics)
-          dmin = std::min(
-              dmin, std::hypot(x - other.pose.cx, y - other.pose.cy) - other.pose.radius - st.pose.radius);
-        if (dmin > best) best = dmin, st.pose.cx = x, st.pose.cy = y;
-      }
-      statics.push_back(std::move(st));
-    }
-  } else if (out.has_distractor) {
-    if (nz.photos) texture_from_photo(photo_rng, dlook, photos, bg_photo);
-    statics.push_back({dlook, dpose});
+    statics = draw_clutter(spec.seed, nz, fam, photos, bg_photo, motion, n_moving);
+  } else if (distractor) {  // the clean data's one distractor
+    if (nz.photos) texture_from_photo(photo_rng, distractor->look, photos, bg_photo);
+    statics.push_back(*distractor);
   }
   out.has_distractor = !statics.empty();
-
-  // The arm: passes over the scene and back, or holds the (first) moving object.
-  Rng hr(mix(spec.seed, kHandStream));
-  out.has_hand = nz.hand > 0 && hr.chance(nz.hand);
-  out.hand_visible.assign(T, false);
-  Arm arm;
-  bool holds = false;
-  double pass_on = 0, pass_len = 1;
-  cv::Point2d pass_target;
-  if (out.has_hand) {
-    const double h = hr.uniform(5, 22), sat = hr.uniform(60, 150), v = hr.uniform(110, 235);
-    arm.skin = hsv_to_rgb(h, sat, v);
-    arm.shadow = hsv_to_rgb(h, std::min(255.0, sat + 30), v * 0.6);
-    arm.width = S * hr.uniform(0.09, 0.14);
-    holds = hr.chance(0.5);
-    const int edge = hr.below(
-        4);  // 0 bottom, 1 right, 2 left, 3 top (arms mostly come from below and the sides)
-    const double along = hr.uniform(0.2, 0.8), out_by = arm.width * 2;
-    arm.base = edge == 0   ? cv::Point2d(W * along, H + out_by)
-               : edge == 1 ? cv::Point2d(W + out_by, H * along)
-               : edge == 2 ? cv::Point2d(-out_by, H * along)
-                           : cv::Point2d(W * along, -out_by);
-    pass_on = hr.uniform(0.0, 0.5);
-    pass_len = hr.uniform(0.35, 0.6);
-    pass_target = {W * hr.uniform(0.25, 0.75), H * hr.uniform(0.25, 0.75)};
-  }
-
-  // Exposure: a gain ramp, a slow flicker, a white-balance drift and a gamma.
-  Rng lr(mix(spec.seed, kLightStream));
-  const double L = nz.lighting;
-  const double ramp = L * lr.uniform(-1, 1), flicker = L * lr.uniform(0, 0.3), fl_f = lr.uniform(0.5, 2.0),
-               fl_p = lr.uniform(0, 2 * kPi), wb = 0.5 * L * lr.uniform(-1, 1),
-               gamma = std::exp(L * lr.uniform(-0.8, 0.8)), gain0 = 1 + 0.5 * L * lr.uniform(-1, 1);
-
+  const Hand hand = draw_hand(spec.seed, nz, W, H, motion.S);
+  const Exposure exposure = draw_exposure(spec.seed, nz.lighting);
   const int clean_noise = 3 + r.below(4);
-  for (int t = 0; t < T; ++t) {
-    const double tau = T > 1 ? t / double(T - 1) : 0;
-    const cv::Point2d cam = camera(t);
-    cv::Mat img(H, W, CV_8UC3, out.video.frame(t));
-    const cv::Matx23d view(1, 0, margin + cam.x, 0, 1, margin + cam.y);
-    cv::warpAffine(canvas, img, view, img.size(), cv::INTER_LINEAR | cv::WARP_INVERSE_MAP,
-                   cv::BORDER_REFLECT);
-    for (size_t k = 0; k < statics.size(); ++k) {
-      const Static& st = statics[k];
-      ObjectTruth d = draw_object(img, st.look, st.pose.cx - cam.x, st.pose.cy - cam.y, st.pose.radius,
-                                  st.pose.angle);
-      if (t == 0) out.distractors.push_back(d);
-    }
-    for (int o = 0; o < n_moving; ++o) {
-      Pose p = pose(o, tau);
-      out.objects[o][t] = draw_object(img, look[o], p.cx - cam.x, p.cy - cam.y, p.radius, p.angle);
-    }
-    if (out.has_hand) {
-      cv::Point2d tip;
-      bool on = true;
-      if (holds) {  // the hand's fingertips on the object, from the arm's side
-        const Pose p = pose(0, tau);
-        const cv::Point2d c(p.cx, p.cy), d = arm.base - c;
-        tip = c + d * (0.6 * p.radius / std::max(1e-6, std::hypot(d.x, d.y)));
-      } else {  // reaches in, and back out
-        const double x = (tau - pass_on) / pass_len;
-        on = x > 0 && x < 1;
-        const double reach = smoothstep(std::min(x, 1 - x) * 2.5);
-        tip = arm.base + (pass_target - arm.base) * reach;
-      }
-      if (on) {
-        draw_arm(img, arm, tip, cam);
-        // In view when the hand is: its tip within the frame grown by the arm's width.
-        const cv::Point2d v = tip - cam;
-        out.hand_visible[t] = v.x > -arm.width && v.x < W + arm.width && v.y > -arm.width &&
-                              v.y < H + arm.width;
-      }
-    }
-    // Exposure then sensor noise, through one look-up table per channel.
-    const double g = std::max(0.3,
-                              gain0 + ramp * (2 * tau - 1) + flicker * std::sin(2 * kPi * fl_f * tau + fl_p));
-    const double ch_gain[3] = {g * (1 + wb * tau), g, g * (1 - wb * tau)};
-    uint8_t lut[3][256];
-    for (int c = 0; c < 3; ++c)
-      for (int v = 0; v < 256; ++v)
-        lut[c][v] = static_cast<uint8_t>(
-            std::clamp(255.0 * std::pow(v / 255.0, gamma) * ch_gain[c] + 0.5, 0.0, 255.0));
-    Rng nr(mix(spec.seed, kNoiseStream + static_cast<uint64_t>(t)));
-    uint8_t* px = out.video.frame(t);
-    for (size_t i = 0; i < out.video.frame_bytes(); i += 3) {
-      if (nz.noise > 0) {
-        for (int c = 0; c < 3; ++c) {
-          const double v = lut[c][px[i + c]];
-          const double sd = nz.noise * (0.6 + 0.6 * std::sqrt(v / 255.0));  // read noise plus shot noise
-          px[i + c] = static_cast<uint8_t>(std::clamp(v + sd * gaussian(nr) + 0.5, 0.0, 255.0));
-        }
-      } else {
-        const int d = static_cast<int>(nr.next() % (2 * clean_noise + 1)) - clean_noise;
-        for (int c = 0; c < 3; ++c)
-          px[i + c] = static_cast<uint8_t>(std::clamp(lut[c][px[i + c]] + d, 0, 255));
-      }
-    }
-    out.video.source_frame_index[t] = t;
-  }
-  if (!out.distractors.empty()) out.distractor = out.distractors.front();
+  render_realistic(out, spec, camera, canvas, statics, look, motion, hand, exposure, clean_noise);
   return out;
-}
-
-// ------------------------------------------------------------------ dataset
-
-namespace {
-
-json options_json(const SynthDatasetOptions& o, int val_per_class) {
-  json j = {{"generator", "episodic synthetic actions"},
-            {"version", 1},
-            {"per_class", o.per_class},
-            {"val_per_class", val_per_class},
-            {"seed", o.seed},
-            {"width", o.width},
-            {"height", o.height},
-            {"min_frames", o.min_frames},
-            {"max_frames", o.max_frames},
-            {"fps", o.fps}};
-  // Only what differs from the clean data, so that clean folders made before stay up to date.
-  const SynthNuisances& n = o.nuisances;
-  if (n.any())
-    j["nuisances"] = {{"photos", n.photos},  {"lighting", n.lighting}, {"noise", n.noise},
-                      {"shake", n.shake},    {"pan", n.pan},           {"hand", n.hand},
-                      {"clutter", n.clutter}};
-  if (n.photos) {
-    json files = json::object();
-    for (const char* split : {"train", "validation", "test"}) files[split] = synth_photo_set(split);
-    j["photos"] = {{"package", "mate-backgrounds"}, {"files", files}};
-  }
-  if (o.validation_families != "validation") j["validation_families"] = o.validation_families;
-  return j;
-}
-
-json truth_json(const ObjectTruth& t) {
-  auto r2 = [](float v) { return std::round(v * 100) / 100; };
-  return json::array({r2(t.cx), r2(t.cy), r2(t.box.x0), r2(t.box.y0), r2(t.box.x1), r2(t.box.y1), r2(t.scale),
-                      r2(t.angle_deg)});
-}
-
-}  // namespace
-
-SynthDatasetSummary write_synth_dataset(const SynthDatasetOptions& opt) {
-  if (opt.out.empty()) throw Error("synthetic dataset needs an output folder");
-  if (opt.per_class < 1) throw Error("--per-class must be at least 1, got " + std::to_string(opt.per_class));
-  if (opt.validation_families != "validation" && opt.validation_families != "test")
-    throw Error("validation families must be 'validation' or 'test' (held out), got '" +
-                opt.validation_families + "'");
-  const int val_per_class = opt.val_per_class >= 0 ? opt.val_per_class : std::max(1, opt.per_class / 4);
-  const auto& classes = synth_classes();
-  const int n_classes = static_cast<int>(classes.size());
-  const json options = options_json(opt, val_per_class);
-  SynthDatasetSummary sum;
-  sum.train = opt.per_class * n_classes;
-  sum.validation = val_per_class * n_classes;
-
-  std::error_code ec;
-  const fs::path marker = opt.out / "episodic-synth.json";
-  if (fs::exists(marker, ec)) {
-    json old;
-    try {
-      old = json::parse(read_file(marker));
-    } catch (const json::exception& e) {
-      throw Error("'" + marker.string() + "' is corrupt: " + e.what());
-    }
-    if (old.value("options", json()) == options) {
-      sum.up_to_date = true;
-      return sum;
-    }
-    throw Error("'" + opt.out.string() + "' already holds a synthetic dataset made with other settings (" +
-                old.value("options", json()).dump() + "); use another --out folder or delete it");
-  }
-  if (fs::exists(opt.out, ec) && !(fs::is_directory(opt.out, ec) && fs::is_empty(opt.out, ec)))
-    throw Error("'" + opt.out.string() + "' exists and is not empty; refusing to write a dataset over it");
-  // Validate the clip options once before any work.
-  {
-    SynthClipSpec probe;
-    probe.width = opt.width, probe.height = opt.height;
-    probe.min_frames = opt.min_frames, probe.max_frames = opt.max_frames;
-    probe.nuisances = opt.nuisances;
-    probe.photo_dir = opt.photo_dir;
-    if (probe.min_frames < 2 || probe.max_frames < probe.min_frames)
-      throw Error("synthetic clip length range [" + std::to_string(opt.min_frames) + ", " +
-                  std::to_string(opt.max_frames) + "] is invalid (need 2 <= min <= max)");
-    probe.max_frames = probe.min_frames;  // the shortest clip is enough to check the size
-    for (const char* split :
-         {"train", opt.validation_families.c_str()}) {  // and that every photograph is there
-      probe.split = split;
-      render_synth_clip(probe);
-    }
-  }
-
-  struct Item {
-    std::string id, split;
-    int cls;
-    uint64_t seed;
-  };
-  std::vector<Item> items;
-  int next_id = 1;
-  // The held-out validation clips have seeds of their own as well as families.
-  const uint64_t split_stream = opt.validation_families == "test" ? 3 : 2;
-  for (const auto& [split, count] :
-       {std::pair<std::string, int>{"train", opt.per_class}, {"validation", val_per_class}})
-    for (int k = 0; k < count; ++k)
-      for (int c = 0; c < n_classes; ++c)  // classes interleaved, like the real id order
-        items.push_back(
-            {std::to_string(next_id++), split, c,
-             mix(mix(opt.seed, split == "train" ? 1 : split_stream), static_cast<uint64_t>(c) * 100003 + k)});
-
-  fs::path tmp = opt.out;
-  tmp += ".tmp-" + std::to_string(::getpid());
-  fs::remove_all(tmp, ec);
-  fs::create_directories(tmp / "20bn-something-something-v2");
-  try {
-    std::vector<json> records(items.size()), truths(items.size());
-    Progress bar("synth", static_cast<int64_t>(items.size()), "clips");
-    parallel_for(items.size(), opt.threads, [&](size_t i) {
-      const Item& it = items[i];
-      SynthClipSpec spec;
-      spec.class_index = it.cls;
-      spec.seed = it.seed;
-      spec.split = it.split == "train" ? "train" : opt.validation_families;
-      spec.nuisances = opt.nuisances;
-      spec.photo_dir = opt.photo_dir;
-      spec.width = opt.width, spec.height = opt.height;
-      spec.min_frames = opt.min_frames, spec.max_frames = opt.max_frames;
-      SynthClip clip = render_synth_clip(spec);
-      VideoWriteOptions wo;
-      wo.fps = opt.fps;
-      wo.crf = 24;
-      write_video(tmp / "20bn-something-something-v2" / (it.id + ".webm"), clip.video, wo);
-      // The label is the template filled with the placeholder words, lower case.
-      std::string label = classes[it.cls].template_text;
-      for (const auto& w : clip.placeholders) {
-        auto p = label.find("[something]");
-        if (p != std::string::npos) label.replace(p, 11, w);
-      }
-      label[0] = static_cast<char>(std::tolower(static_cast<unsigned char>(label[0])));
-      records[i] = {{"id", it.id},
-                    {"label", label},
-                    {"template", classes[it.cls].template_text},
-                    {"placeholders", clip.placeholders}};
-      json objs = json::array();
-      for (const auto& path : clip.objects) {
-        json frames = json::array();
-        for (const auto& t : path) frames.push_back(truth_json(t));
-        objs.push_back(frames);
-      }
-      truths[i] = {{"id", it.id},
-                   {"class_index", it.cls},
-                   {"frames", clip.video.frames},
-                   {"object_names", clip.object_names},
-                   {"objects", objs},
-                   {"distractor", clip.has_distractor ? truth_json(clip.distractor) : json()}};
-      if (opt.nuisances.any()) {
-        json ds = json::array();
-        for (const auto& d : clip.distractors) ds.push_back(truth_json(d));
-        truths[i]["distractors"] = ds;
-        json hand = json::array();
-        for (bool v : clip.hand_visible) hand.push_back(v ? 1 : 0);
-        truths[i]["hand_visible"] = hand;
-      }
-      bar.advance(1);
-    });
-    bar.finish();
-    json labels = json::object();
-    for (int c = 0; c < n_classes; ++c) labels[classes[c].name] = std::to_string(c);
-    json train = json::array(), validation = json::array();
-    for (size_t i = 0; i < items.size(); ++i)
-      (items[i].split == "train" ? train : validation).push_back(records[i]);
-    write_file_atomic(tmp / "something-something-v2-labels.json", labels.dump(1));
-    write_file_atomic(tmp / "something-something-v2-train.json", train.dump(1));
-    write_file_atomic(tmp / "something-something-v2-validation.json", validation.dump(1));
-    json meta = {{"options", options},
-                 {"truth_format",
-                  "objects[object][frame] = [cx, cy, x0, y0, x1, y1, radius, angle_deg]: pixels, "
-                  "degrees clockwise on screen"},
-                 {"clips", truths}};
-    write_file_atomic(tmp / "episodic-synth.json", meta.dump());
-    if (fs::exists(opt.out, ec)) fs::remove(opt.out);  // an empty folder
-    if (opt.out.has_parent_path()) fs::create_directories(opt.out.parent_path());
-    fs::rename(tmp, opt.out);
-  } catch (...) {
-    fs::remove_all(tmp, ec);
-    throw;
-  }
-  return sum;
 }
 
 }  // namespace episodic

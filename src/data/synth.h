@@ -158,6 +158,11 @@ struct SynthClip {
 /// a size under 16x16 or an invalid frame range.
 SynthClip render_synth_clip(const SynthClipSpec& spec);
 
+/// The generator's seed combiner: a clip's streams are seeded by it from the
+/// clip's seed, and a dataset's clip seeds from the dataset's. Changing it
+/// changes every synthetic clip.
+uint64_t synth_mix(uint64_t a, uint64_t b);
+
 struct SynthDatasetOptions {
   /// Output folder; must not exist or be empty (or hold a synthetic dataset
   /// made with the same options, which makes the call a no-op).

@@ -123,9 +123,7 @@ struct Methods {
 // when there are clips, else the classes are the memory's labels.
 void add_memory_method(const RetrievalEvalOptions& a, Methods& m) {
   const std::string mem = redact_locator(a.memory.string());
-  MemoryStore::Options so;
-  so.read_only = true;
-  MemoryStore store = MemoryStore::open(a.memory, so);
+  MemoryStore store = MemoryStore::open(a.memory, MemoryStore::read_only());
   const LatentTable t = store.latents();
   const auto episodes = store.list();
   std::map<int64_t, std::string> clip_of;

@@ -9,6 +9,7 @@
 #include "eval/report.h"
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/strings.h"
 #include "viz/heatmap.h"
 
 namespace episodic::eval {
@@ -27,11 +28,6 @@ std::string slug(const std::string& s) {
   return o.empty() ? "method" : o;
 }
 
-std::string fmt3(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.3f", v);
-  return b;
-}
 
 nlohmann::json ms(const MeanStd& m) { return {{"mean", m.mean}, {"std", m.std}}; }
 
@@ -88,11 +84,11 @@ RetrievalRunResult run_retrieval(const std::vector<Method>& methods, const std::
   res.table = retrieval_table(res.rows, res.chance, opt.retrieval);
   res.structure_table.header = {"method", "variant", "mean diagonal", "mean off-diagonal", "difference"};
   for (const auto& s : res.structure) {
-    res.structure_table.rows.push_back({s.method, "raw", fmt3(s.raw.mean_diagonal),
-                                        fmt3(s.raw.mean_off_diagonal), fmt3(s.raw.separation())});
+    res.structure_table.rows.push_back({s.method, "raw", fixed(s.raw.mean_diagonal, 3),
+                                        fixed(s.raw.mean_off_diagonal, 3), fixed(s.raw.separation(), 3)});
     res.structure_table.rows.push_back(
-        {s.method, "class-mean PCA (K=" + std::to_string(s.pca_components) + ")", fmt3(s.pca.mean_diagonal),
-         fmt3(s.pca.mean_off_diagonal), fmt3(s.pca.separation())});
+        {s.method, "class-mean PCA (K=" + std::to_string(s.pca_components) + ")",
+         fixed(s.pca.mean_diagonal, 3), fixed(s.pca.mean_off_diagonal, 3), fixed(s.pca.separation(), 3)});
   }
 
   if (!opt.out_dir.empty()) {

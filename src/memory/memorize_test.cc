@@ -196,7 +196,7 @@ TEST_F(Memorize, TwoRobotsIntoOnePostgresMemoryThroughTheCli) {
   }
   const std::string log_a = read_text(root / "arm-a.log"), log_b = read_text(root / "arm-b.log");
   EXPECT_NE(log_a.find("now holds " + std::to_string(clips) + " episodes"), std::string::npos) << log_a;
-  MemoryStore s = MemoryStore::open(url, {true, 30000});
+  MemoryStore s = MemoryStore::open(url, MemoryStore::read_only());
   ASSERT_EQ(s.size(), clips);
   std::set<std::string> sources;
   int64_t by_a = 0;
@@ -250,7 +250,7 @@ TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
                            data.string());
     ASSERT_EQ(first.code, 0) << first.out;
     std::map<int64_t, std::string> acked;
-    for (const Episode& e : MemoryStore::open(url, {true, 30000}).list()) acked[e.id] = e.source;
+    for (const Episode& e : MemoryStore::open(url, MemoryStore::read_only()).list()) acked[e.id] = e.source;
     ASSERT_GT(acked.size(), 0u);
     ASSERT_LT(static_cast<int64_t>(acked.size()), clips);
 
@@ -282,7 +282,7 @@ TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
          at = out.find("episodic memorize:", at + 1))
       std::printf("    %s\n", out.substr(at, out.find('\n', at) - at).c_str());
 
-    MemoryStore s = MemoryStore::open(url, {true, 30000});
+    MemoryStore s = MemoryStore::open(url, MemoryStore::read_only());
     EXPECT_EQ(s.size(), clips);
     std::set<std::string> sources;
     std::map<int64_t, std::string> now;

@@ -35,7 +35,7 @@ CopyStats copy_memory(const std::string& source, const std::string& dest, const 
   if (opt.batch_size < 1) throw Error("--batch must be >= 1");
   if (parse_memory_locator(source).text == parse_memory_locator(dest).text)
     throw Error("memory copy: source and destination are the same memory '" + redact_locator(source) + "'");
-  MemoryStore src = MemoryStore::open(source, {true, 30000});
+  MemoryStore src = MemoryStore::open(source, MemoryStore::read_only());
   // A snapshot of the source: what is copied and checked.
   const LatentTable snap = src.latents();
   MemoryStore dst = MemoryStore::create_or_open(dest, src.header());

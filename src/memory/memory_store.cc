@@ -8,14 +8,11 @@
 
 #include "memory/store_backend.h"
 #include "util/error.h"
+#include "util/strings.h"
 
 namespace episodic {
 namespace {
 
-std::string lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 // The URI scheme of `text` ("" when it has none): letters, digits, + - .
 // before the first ':', starting with a letter.
@@ -29,11 +26,6 @@ std::string uri_scheme(const std::string& text) {
   return "";
 }
 
-std::string fmt_double(double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof(buf), "%.6f", v);
-  return buf;
-}
 
 std::string describe_model(const MemoryHeader& h) {
   std::string s = "model";
@@ -46,7 +38,7 @@ std::string describe_model(const MemoryHeader& h) {
 }  // namespace
 
 std::string redact_locator(const std::string& text) {
-  const std::string scheme = lower(uri_scheme(text));
+  const std::string scheme = to_lower(uri_scheme(text));
   if (scheme != "postgresql" && scheme != "postgres") return text;
   std::string out = text;
   // URI user info: scheme://user:password@host
@@ -64,7 +56,7 @@ std::string redact_locator(const std::string& text) {
     const size_t key = q + 1;
     const size_t amp = out.find('&', key);
     const std::string param = out.substr(key, amp == std::string::npos ? std::string::npos : amp - key);
-    if (lower(param.substr(0, 9)) == "password=") {
+    if (to_lower(param.substr(0, 9)) == "password=") {
       out.replace(key + 9, param.size() - 9, "***");
       q = out.find('&', key);
     } else {
@@ -79,7 +71,7 @@ MemoryLocator parse_memory_locator(const std::string& text) {
   loc.text = text;
   loc.display = redact_locator(text);
   if (text.empty()) throw Error("no memory given (empty path)");
-  const std::string scheme = lower(uri_scheme(text));
+  const std::string scheme = to_lower(uri_scheme(text));
   const bool slashes = !scheme.empty() && text.compare(scheme.size(), 3, "://") == 0;
   if (scheme == "postgresql" || scheme == "postgres") {
     if (!slashes)
@@ -108,8 +100,8 @@ std::string source_key(const std::string& source, std::optional<double> start_s,
                        std::optional<double> end_s) {
   std::string k = source;
   if (start_s || end_s)
-    k += "#" + (start_s ? fmt_double(*start_s) : std::string()) + "-" +
-         (end_s ? fmt_double(*end_s) : std::string());
+    k += "#" + (start_s ? fixed(*start_s, 6) : std::string()) + "-" +
+         (end_s ? fixed(*end_s, 6) : std::string());
   return k;
 }
 

@@ -193,6 +193,13 @@ class MemoryStore {
     /// call that found it. Empty: silent.
     std::function<void(const std::string&)> on_reconnect;
   };
+  /// The options of a reader (recall, info, export, a test's check):
+  /// read_only, the other fields at their defaults.
+  static Options read_only() {
+    Options o;
+    o.read_only = true;
+    return o;
+  }
 
   /// Opens an existing memory at `path`, a locator (see parse_memory_locator;
   /// a connection string travels in the path unchanged). Throws Error naming

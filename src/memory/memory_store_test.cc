@@ -272,11 +272,8 @@ TYPED_TEST(StoreTest, NewerSchemaVersionIsRefused) {
   MemoryStore::create_or_open(db, header(4));
   this->backend.set_version(db, 7);
   expect_one_line_error([&] { MemoryStore::open(db); }, redact_locator(db), "schema version 7");
-  expect_one_line_error(
-      [&] {
-        MemoryStore::open(db, {true, 30000});
-      },
-      redact_locator(db), "this episodic reads versions 1 to 3");
+  expect_one_line_error([&] { MemoryStore::open(db, MemoryStore::read_only()); }, redact_locator(db),
+                        "this episodic reads versions 1 to 3");
 }
 
 TYPED_TEST(StoreTest, BlobsCarryTheirStamp) {
@@ -305,7 +302,7 @@ TYPED_TEST(StoreTest, ProvenanceIsStoredShownAndFilteredInRecall) {
     }
     s.insert_batch(b);
   }
-  MemoryStore s = MemoryStore::open(db, {true, 30000});
+  MemoryStore s = MemoryStore::open(db, MemoryStore::read_only());
   EXPECT_EQ(s.get(1, false)->robot, "arm-a");
   EXPECT_EQ(s.list().back().robot, "arm-b");
   EXPECT_EQ(s.latents().robots,
@@ -347,7 +344,7 @@ TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
                          "UPDATE meta SET value = '5' WHERE key = 'revision'");
   this->backend.ids_inserted(db);
   {
-    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
     EXPECT_EQ(r.schema_version(), 1);
     EXPECT_TRUE(r.migrations().empty());
     auto e = r.get(7, true);
@@ -359,7 +356,7 @@ TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
     EXPECT_TRUE(r.changes_since(4).reset);  // schema 1 has no change log
   }
   {  // still version 1: reading changed nothing
-    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
     EXPECT_EQ(r.schema_version(), 1);
   }
   MemoryStore w = MemoryStore::open(db);
@@ -383,14 +380,14 @@ TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
   MemoryChanges c = w.changes_since(5);
   ASSERT_EQ(c.changes.size(), 1u);
   EXPECT_EQ(c.changes[0].id, id);
-  EXPECT_EQ(MemoryStore::open(db, {true, 30000}).get(id, false)->robot, "arm-a");
+  EXPECT_EQ(MemoryStore::open(db, MemoryStore::read_only()).get(id, false)->robot, "arm-a");
   EXPECT_EQ(w.integrity_check(), "ok");
 }
 
 TYPED_TEST(StoreTest, ChangeLogAndFollowers) {
   const std::string db = this->backend.fresh();
   MemoryStore w = MemoryStore::create_or_open(db, header(4));
-  MemoryStore f = MemoryStore::open(db, {true, 30000});
+  MemoryStore f = MemoryStore::open(db, MemoryStore::read_only());
   const int64_t seq0 = f.change_seq();
   EXPECT_EQ(seq0, 0);
   EXPECT_FALSE(f.wait_for_change(seq0, 50));
@@ -411,7 +408,7 @@ TYPED_TEST(StoreTest, ChangeLogAndFollowers) {
   // A follower waiting in another thread is woken by a writer's commit.
   std::atomic<bool> woke{false};
   std::thread follower([&] {
-    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
     woke = r.wait_for_change(c.seq, 10000);
   });
   std::this_thread::sleep_for(std::chrono::milliseconds(150));
@@ -460,7 +457,7 @@ TYPED_TEST(StoreTest, ReadersWorkWhileAnotherProcessWrites) {
   }
   int64_t last = 0, reads = 0;
   for (int status = 0;;) {
-    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
     LatentTable t = r.latents();
     EXPECT_EQ(t.size() % 4, 0) << "a reader saw half a batch";
     EXPECT_GE(t.size(), last);
@@ -512,7 +509,7 @@ TYPED_TEST(StoreTest, FourWritersAtOnceLoseNothingAndStoreNothingTwice) {
   close(pipefd[1]);
   // Read while they write.
   {
-    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
     for (int i = 0; i < 200 && r.size() < kBatches * kPer; ++i) {
       EXPECT_EQ(r.latents().size() % kPer, 0) << "a reader saw half a batch";
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
@@ -654,7 +651,7 @@ TEST(SqliteStore, CheckedInVersion1FileIsReadUnchangedAndMigrated) {
   std::filesystem::copy_file(std::filesystem::path(EPISODIC_TESTDATA) / "memory_v1.db", db);
   const std::string before = read_bytes(db);
   {
-    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
     EXPECT_EQ(r.schema_version(), 1);
     EXPECT_EQ(r.size(), 3);
     EXPECT_EQ(r.content_stamp(), "rev2");
@@ -693,7 +690,7 @@ TEST(SqliteStore, CheckedInVersion2FileIsReadUnchangedAndMigratedToFrameRanges) 
   std::vector<Episode> old;
   std::vector<std::vector<float>> old_latents;
   {
-    MemoryStore r = MemoryStore::open(db, {true, 30000});
+    MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
     EXPECT_EQ(r.schema_version(), 2);
     old = r.list();
     ASSERT_EQ(old.size(), 2u);
@@ -867,7 +864,7 @@ TEST(PostgresStore, WriterReconnectsAcrossAServerRestart) {
     _exit(0);
   }
   close(pipefd[1]);
-  MemoryStore follower = MemoryStore::open(db, {true, 30000});
+  MemoryStore follower = MemoryStore::open(db, MemoryStore::read_only());
   int acked = 0;
   char c;
   while (acked < 10 && read(pipefd[0], &c, 1) == 1) ++acked;

@@ -137,27 +137,43 @@ std::vector<std::string> secrets_of(const std::string& text) {
   return out;
 }
 
-// An element of a PostgreSQL array literal: quoted, with " and \ escaped.
-std::string array_text(const std::string& v) {
-  std::string out = "\"";
-  for (char c : v) {
-    if (c == '"' || c == '\\') out += '\\';
-    out += c;
+// A PostgreSQL array literal, {e1,e2,...}, built an element at a time (one
+// query parameter carries a whole column of a batch). Text is quoted with "
+// and \ escaped; bytea is hex; an empty optional is NULL.
+class ArrayLiteral {
+ public:
+  ArrayLiteral& text(const std::string& v) {
+    std::string q = "\"";
+    for (char c : v) {
+      if (c == '"' || c == '\\') q += '\\';
+      q += c;
+    }
+    return element(q + "\"");
   }
-  return out + "\"";
-}
+  ArrayLiteral& bytea(const std::string& bytes) {
+    static const char* kHex = "0123456789abcdef";
+    std::string q = "\"\\\\x";
+    q.reserve(bytes.size() * 2 + 6);
+    for (unsigned char c : bytes) {
+      q += kHex[c >> 4];
+      q += kHex[c & 15];
+    }
+    return element(q + "\"");
+  }
+  ArrayLiteral& integer(std::optional<int64_t> v) { return element(v ? std::to_string(*v) : "NULL"); }
+  /// Exact to the last bit (exact_double), as the scalar columns are written.
+  ArrayLiteral& real(std::optional<double> v) { return element(v ? exact_double(*v) : "NULL"); }
+  /// The literal, closed.
+  std::string str() const { return s_ + "}"; }
 
-// A bytea element of an array literal, in hex: "\\x0a1b…".
-std::string array_bytea(const std::string& bytes) {
-  static const char* kHex = "0123456789abcdef";
-  std::string out = "\"\\\\x";
-  out.reserve(bytes.size() * 2 + 6);
-  for (unsigned char c : bytes) {
-    out += kHex[c >> 4];
-    out += kHex[c & 15];
+ private:
+  ArrayLiteral& element(const std::string& e) {
+    if (s_.size() > 1) s_ += ',';
+    s_ += e;
+    return *this;
   }
-  return out + "\"";
-}
+  std::string s_ = "{";
+};
 
 // Connecting failed (retried by PgStore::run until its deadline).
 struct ConnectError : Error {
@@ -392,118 +408,130 @@ class PgStore final : public MemoryStore::Impl {
               "RETURNING value, txid_current()");
           const int64_t seq = rev[0].as<int64_t>();
           const int64_t xid = rev[1].as<int64_t>();
-          std::vector<std::string> keys;
-          for (const NewEpisode& e : batch) keys.push_back(source_key(e.source, e.start_s, e.end_s));
-          std::string keys_a = "{";
-          for (size_t i = 0; i < keys.size(); ++i) keys_a += (i ? "," : "") + array_text(keys[i]);
-          std::set<std::string> stored;
-          for (const auto& r : w.exec_params(
-                   "SELECT source_key FROM episodes WHERE source_key = ANY($1::text[])", keys_a + "}"))
-            stored.insert(r[0].c_str());
-
-          // The new episodes, in batch order (a source twice in the batch: once).
-          std::vector<size_t> todo;
-          size_t implicit = 0;
-          for (size_t i = 0; i < batch.size(); ++i) {
-            if (!stored.insert(keys[i]).second) continue;
-            todo.push_back(i);
-            implicit += !batch[i].id;
+          const NewRows rows = new_rows(w, batch);
+          if (!rows.todo.empty()) {
+            insert_rows(w, batch, rows);
+            log_added(w, seq, rows);
           }
-          std::vector<int64_t> ids(batch.size(), -1);
-          std::vector<int64_t> fresh;
-          if (implicit > 0)
-            for (const auto& r : w.exec_params("SELECT nextval(pg_get_serial_sequence('episodes', 'id')) "
-                                               "FROM generate_series(1, $1)",
-                                               static_cast<int64_t>(implicit)))
-              fresh.push_back(r[0].as<int64_t>());
-          std::sort(fresh.begin(), fresh.end());
-          bool explicit_ids = false;
-          size_t next = 0;
-          for (size_t i : todo) {
-            explicit_ids = explicit_ids || batch[i].id.has_value();
-            ids[i] = batch[i].id ? *batch[i].id : fresh[next++];
-          }
-          if (todo.empty()) {
-            w.commit();
-            return ids;
-          }
-
-          const std::string now = utc_now_iso();
-          const size_t latent_bytes = static_cast<size_t>(header.latent_dim) * sizeof(float);
-          std::string latents;
-          latents.reserve(todo.size() * latent_bytes);
-          std::string id_a = "{", key_a = "{", src_a = "{", st_a = "{", en_a = "{", cid_a = "{", lab_a = "{",
-                      spl_a = "{", cat_a = "{", rob_a = "{", sf_a = "{", ef_a = "{", added = "{";
-          std::vector<std::pair<int64_t, const KeyFrame*>> frames;
-          for (size_t n = 0; n < todo.size(); ++n) {
-            const NewEpisode& e = batch[todo[n]];
-            const char* sep = n ? "," : "";
-            id_a += sep + std::to_string(ids[todo[n]]);
-            key_a += sep + array_text(keys[todo[n]]);
-            src_a += sep + array_text(e.source);
-            st_a += sep + (e.start_s ? exact_double(*e.start_s) : std::string("NULL"));
-            en_a += sep + (e.end_s ? exact_double(*e.end_s) : std::string("NULL"));
-            cid_a += sep + array_text(e.clip_id);
-            lab_a += sep + array_text(e.label);
-            spl_a += sep + array_text(e.split);
-            cat_a += sep + array_text(e.created_at.empty() ? now : e.created_at);
-            rob_a += sep + array_text(e.robot);
-            sf_a += sep + (e.start_frame ? std::to_string(*e.start_frame) : std::string("NULL"));
-            ef_a += sep + (e.end_frame ? std::to_string(*e.end_frame) : std::string("NULL"));
-            added += sep + std::to_string(ids[todo[n]]);
-            latents.append(reinterpret_cast<const char*>(e.latent.data()), latent_bytes);
-            for (const KeyFrame& f : e.key_frames) frames.push_back({ids[todo[n]], &f});
-          }
-          // The latents travel as one binary parameter, cut by row number.
-          const pqxx::binarystring latent_bin(latents.data(), latents.size());
-          const pqxx::result inserted = w.exec_params(
-              "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
-              "latent, model_fingerprint, created_at, robot, start_frame, end_frame) "
-              "SELECT u.id, u.sk, u.src, u.st, u.en, u.cid, u.lab, u.spl, "
-              "substring($11::bytea FROM ((u.ord - 1) * $12 + 1)::integer FOR $12::integer), $13, "
-              "u.cat, u.rob, u.sf, u.ef "
-              "FROM unnest($1::bigint[], $2::text[], $3::text[], $4::float8[], $5::float8[], "
-              "$6::text[], $7::text[], $8::text[], $9::text[], $10::text[], $14::bigint[], $15::bigint[]) "
-              "WITH ORDINALITY AS u(id, sk, src, st, en, cid, lab, spl, cat, rob, sf, ef, ord) ORDER BY "
-              "u.ord",
-              id_a + "}", key_a + "}", src_a + "}", st_a + "}", en_a + "}", cid_a + "}", lab_a + "}",
-              spl_a + "}", cat_a + "}", rob_a + "}", latent_bin, static_cast<int64_t>(latent_bytes),
-              header.model_fingerprint, sf_a + "}", ef_a + "}");
-          if (inserted.affected_rows() != todo.size())
-            throw Error(what() + ": stored " + std::to_string(inserted.affected_rows()) + " of " +
-                        std::to_string(todo.size()) + " new episodes");
-          if (!frames.empty()) {  // the batch's key frames in one statement
-            std::string ids_a = "{", idx_a = "{", fmt_a = "{", img_a = "{";
-            for (size_t i = 0; i < frames.size(); ++i) {
-              const char* sep = i ? "," : "";
-              ids_a += sep + std::to_string(frames[i].first);
-              idx_a += sep + std::to_string(frames[i].second->index);
-              fmt_a += sep + array_text(frames[i].second->format);
-              img_a += sep + array_bytea(frames[i].second->bytes);
-            }
-            w.exec_params(
-                "INSERT INTO key_frames(episode_id, frame_index, format, image) "
-                "SELECT * FROM unnest($1::bigint[], $2::integer[], $3::text[], $4::bytea[])",
-                ids_a + "}", idx_a + "}", fmt_a + "}", img_a + "}");
-          }
-          // The change log, the sequence past given ids (ids are never reused) and
-          // the followers' notification (sent at commit).
-          w.exec_params(
-              "WITH log AS (INSERT INTO changes(seq, episode_id, op) "
-              "SELECT $1, unnest($2::bigint[]), 'add') "
-              "SELECT pg_notify($3, $1::text)",
-              seq, added + "}", std::string(kChannel));
-          if (explicit_ids)
-            w.exec(
-                "SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
-                "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
-                "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
           in_doubt = xid;
-          in_doubt_ids = ids;
+          in_doubt_ids = rows.ids;
           w.commit();
-          return ids;
+          return rows.ids;
         },
         &in_doubt);
+  }
+
+  // The episodes of a batch that are not stored yet, and every episode's id.
+  struct NewRows {
+    std::vector<std::string> keys;  ///< source_key of each episode of the batch
+    std::vector<size_t> todo;       ///< the new ones, in batch order (a source twice: once)
+    std::vector<int64_t> ids;       ///< per episode of the batch; -1 where stored already
+    bool explicit_ids = false;      ///< some new episode brings its own id
+  };
+
+  NewRows new_rows(pqxx::work& w, const std::vector<NewEpisode>& batch) {
+    NewRows r;
+    ArrayLiteral keys_a;
+    for (const NewEpisode& e : batch) {
+      r.keys.push_back(source_key(e.source, e.start_s, e.end_s));
+      keys_a.text(r.keys.back());
+    }
+    std::set<std::string> stored;
+    for (const auto& row :
+         w.exec_params("SELECT source_key FROM episodes WHERE source_key = ANY($1::text[])", keys_a.str()))
+      stored.insert(row[0].c_str());
+    size_t implicit = 0;
+    for (size_t i = 0; i < batch.size(); ++i) {
+      if (!stored.insert(r.keys[i]).second) continue;
+      r.todo.push_back(i);
+      implicit += !batch[i].id;
+    }
+    std::vector<int64_t> fresh;
+    if (implicit > 0)
+      for (const auto& row : w.exec_params("SELECT nextval(pg_get_serial_sequence('episodes', 'id')) "
+                                           "FROM generate_series(1, $1)",
+                                           static_cast<int64_t>(implicit)))
+        fresh.push_back(row[0].as<int64_t>());
+    std::sort(fresh.begin(), fresh.end());
+    r.ids.assign(batch.size(), -1);
+    size_t next = 0;
+    for (size_t i : r.todo) {
+      r.explicit_ids = r.explicit_ids || batch[i].id.has_value();
+      r.ids[i] = batch[i].id ? *batch[i].id : fresh[next++];
+    }
+    return r;
+  }
+
+  // The new episodes and their key frames, one statement each: every column
+  // an array parameter, the latents one binary parameter cut by row number.
+  void insert_rows(pqxx::work& w, const std::vector<NewEpisode>& batch, const NewRows& rows) {
+    const std::string now = utc_now_iso();
+    const size_t latent_bytes = static_cast<size_t>(header.latent_dim) * sizeof(float);
+    std::string latents;
+    latents.reserve(rows.todo.size() * latent_bytes);
+    ArrayLiteral id_a, key_a, src_a, st_a, en_a, cid_a, lab_a, spl_a, cat_a, rob_a, sf_a, ef_a;
+    ArrayLiteral kf_id, kf_index, kf_format, kf_image;
+    for (size_t i : rows.todo) {
+      const NewEpisode& e = batch[i];
+      id_a.integer(rows.ids[i]);
+      key_a.text(rows.keys[i]);
+      src_a.text(e.source);
+      st_a.real(e.start_s);
+      en_a.real(e.end_s);
+      cid_a.text(e.clip_id);
+      lab_a.text(e.label);
+      spl_a.text(e.split);
+      cat_a.text(e.created_at.empty() ? now : e.created_at);
+      rob_a.text(e.robot);
+      sf_a.integer(e.start_frame);
+      ef_a.integer(e.end_frame);
+      latents.append(reinterpret_cast<const char*>(e.latent.data()), latent_bytes);
+      for (const KeyFrame& f : e.key_frames) {
+        kf_id.integer(rows.ids[i]);
+        kf_index.integer(f.index);
+        kf_format.text(f.format);
+        kf_image.bytea(f.bytes);
+      }
+    }
+    const pqxx::binarystring latent_bin(latents.data(), latents.size());
+    const pqxx::result inserted = w.exec_params(
+        "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
+        "latent, model_fingerprint, created_at, robot, start_frame, end_frame) "
+        "SELECT u.id, u.sk, u.src, u.st, u.en, u.cid, u.lab, u.spl, "
+        "substring($11::bytea FROM ((u.ord - 1) * $12 + 1)::integer FOR $12::integer), $13, "
+        "u.cat, u.rob, u.sf, u.ef "
+        "FROM unnest($1::bigint[], $2::text[], $3::text[], $4::float8[], $5::float8[], "
+        "$6::text[], $7::text[], $8::text[], $9::text[], $10::text[], $14::bigint[], $15::bigint[]) "
+        "WITH ORDINALITY AS u(id, sk, src, st, en, cid, lab, spl, cat, rob, sf, ef, ord) ORDER BY "
+        "u.ord",
+        id_a.str(), key_a.str(), src_a.str(), st_a.str(), en_a.str(), cid_a.str(), lab_a.str(), spl_a.str(),
+        cat_a.str(), rob_a.str(), latent_bin, static_cast<int64_t>(latent_bytes), header.model_fingerprint,
+        sf_a.str(), ef_a.str());
+    if (inserted.affected_rows() != rows.todo.size())
+      throw Error(what() + ": stored " + std::to_string(inserted.affected_rows()) + " of " +
+                  std::to_string(rows.todo.size()) + " new episodes");
+    if (kf_id.str() != "{}")
+      w.exec_params(
+          "INSERT INTO key_frames(episode_id, frame_index, format, image) "
+          "SELECT * FROM unnest($1::bigint[], $2::integer[], $3::text[], $4::bytea[])",
+          kf_id.str(), kf_index.str(), kf_format.str(), kf_image.str());
+  }
+
+  // The change log, the sequence past given ids (ids are never reused) and
+  // the followers' notification (sent at commit).
+  void log_added(pqxx::work& w, int64_t seq, const NewRows& rows) {
+    ArrayLiteral added;
+    for (size_t i : rows.todo) added.integer(rows.ids[i]);
+    w.exec_params(
+        "WITH log AS (INSERT INTO changes(seq, episode_id, op) "
+        "SELECT $1, unnest($2::bigint[]), 'add') "
+        "SELECT pg_notify($3, $1::text)",
+        seq, added.str(), std::string(kChannel));
+    if (rows.explicit_ids)
+      w.exec(
+          "SELECT setval(pg_get_serial_sequence('episodes', 'id'), "
+          "GREATEST((SELECT COALESCE(MAX(id), 1) FROM episodes), "
+          "nextval(pg_get_serial_sequence('episodes', 'id')) - 1))");
   }
 
   std::optional<Episode> get(int64_t id, bool with_key_frames) override {

@@ -33,10 +33,6 @@ struct Checkpoint {
   std::string train_state_json;  ///< RNG, data settings, recipe... (owned by train/)
 };
 
-/// Options ↔ JSON text (stable field names; unknown fields are an error).
-std::string options_to_json(const ModelOptions& o);
-ModelOptions options_from_json(const std::string& json, const std::string& context);
-
 /// Writes model + options (+ optimizer archive, step, train_state_json when
 /// given) atomically.
 void save_checkpoint(const std::filesystem::path& path, CompositeModel& model,

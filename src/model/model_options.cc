@@ -1,7 +1,10 @@
 #include "model/model_options.h"
 
+#include <nlohmann/json.hpp>
+
 #include <cmath>
 #include <map>
+#include <set>
 
 #include "util/error.h"
 
@@ -110,6 +113,114 @@ void validate_options(const ModelOptions& o) {
       fail("decoder_context 'last-frame' needs coarse_grid 0 (the colours come from the last frame), got " +
            std::to_string(o.coarse_grid()));
   }
+}
+
+namespace {
+
+const std::vector<std::string>& option_fields() {
+  static const std::vector<std::string> f = {
+      "name",           "channels",       "image_size",       "frames_in",       "frames_out",
+      "stage_channels", "stage_kernels",  "fc_units",         "encoder_dropout", "decoder_dropout",
+      "latent_noise",   "layer_norm_eps", "output_activation"};
+  return f;
+}
+
+}  // namespace
+
+std::string options_to_json(const ModelOptions& o) {
+  nlohmann::ordered_json j;
+  j["name"] = o.name();
+  j["channels"] = o.channels();
+  j["image_size"] = o.image_size();
+  j["frames_in"] = o.frames_in();
+  j["frames_out"] = o.frames_out();
+  j["stage_channels"] = o.stage_channels();
+  j["stage_kernels"] = o.stage_kernels();
+  j["fc_units"] = o.fc_units();
+  j["encoder_dropout"] = o.encoder_dropout();
+  j["decoder_dropout"] = o.decoder_dropout();
+  j["latent_noise"] = o.latent_noise();
+  j["layer_norm_eps"] = o.layer_norm_eps();
+  j["output_activation"] = o.output_activation();
+  // Written only when not the default, so the options text (and with it the
+  // fingerprint of every model trained before the field existed) is unchanged.
+  if (o.encoder_input() != "frames") j["encoder_input"] = o.encoder_input();
+  if (o.input_norm() != "none") j["input_norm"] = o.input_norm();
+  if (o.decoder_input_norm() != "none") j["decoder_input_norm"] = o.decoder_input_norm();
+  if (o.decoder_output() != "frames") j["decoder_output"] = o.decoder_output();
+  if (o.diff_scale() != 1.0) j["diff_scale"] = o.diff_scale();
+  if (o.coarse_grid() != 0) j["coarse_grid"] = o.coarse_grid();
+  if (o.colour_units() != 0) {
+    j["colour_units"] = o.colour_units();
+    j["colour_weight"] = o.colour_weight();
+  }
+  if (o.decoder_reads_context()) {
+    j["decoder_context"] = o.decoder_context();
+    j["context_channels"] = o.context_channels();
+  }
+  return j.dump();
+}
+
+ModelOptions options_from_json(const std::string& text, const std::string& context) {
+  nlohmann::json j;
+  try {
+    j = nlohmann::json::parse(text);
+  } catch (const std::exception& e) {
+    throw Error(context + ": model options are not valid JSON: " + e.what());
+  }
+  if (!j.is_object()) throw Error(context + ": model options must be a JSON object");
+  const auto& fields = option_fields();
+  std::set<std::string> known(fields.begin(), fields.end());
+  known.insert("encoder_input");       // optional, default "frames"
+  known.insert("input_norm");          // optional, default "none"
+  known.insert("decoder_input_norm");  // optional, default "none"
+  known.insert("decoder_output");      // optional, default "frames"
+  known.insert("diff_scale");          // optional, default 1
+  known.insert("coarse_grid");         // optional, default 0
+  known.insert("colour_units");        // optional, default 0
+  known.insert("colour_weight");       // optional, default 1
+  known.insert("decoder_context");     // optional, default "none"
+  known.insert("context_channels");    // optional, default 16
+  for (auto it = j.begin(); it != j.end(); ++it) {
+    if (!known.count(it.key())) throw Error(context + ": unknown model option '" + it.key() + "'");
+  }
+  for (const auto& f : fields) {
+    if (!j.contains(f)) throw Error(context + ": model option '" + f + "' is missing");
+  }
+  ModelOptions o;
+  try {
+    o.name(j.at("name").get<std::string>())
+        .channels(j.at("channels").get<int64_t>())
+        .image_size(j.at("image_size").get<int64_t>())
+        .frames_in(j.at("frames_in").get<int64_t>())
+        .frames_out(j.at("frames_out").get<int64_t>())
+        .stage_channels(j.at("stage_channels").get<std::vector<int64_t>>())
+        .stage_kernels(j.at("stage_kernels").get<std::vector<int64_t>>())
+        .fc_units(j.at("fc_units").get<int64_t>())
+        .encoder_dropout(j.at("encoder_dropout").get<double>())
+        .decoder_dropout(j.at("decoder_dropout").get<double>())
+        .latent_noise(j.at("latent_noise").get<double>())
+        .layer_norm_eps(j.at("layer_norm_eps").get<double>())
+        .output_activation(j.at("output_activation").get<std::string>())
+        .encoder_input(j.value("encoder_input", std::string("frames")))
+        .input_norm(j.value("input_norm", std::string("none")))
+        .decoder_input_norm(j.value("decoder_input_norm", std::string("none")))
+        .decoder_output(j.value("decoder_output", std::string("frames")))
+        .diff_scale(j.value("diff_scale", 1.0))
+        .coarse_grid(j.value("coarse_grid", int64_t{0}))
+        .colour_units(j.value("colour_units", int64_t{0}))
+        .colour_weight(j.value("colour_weight", 1.0))
+        .decoder_context(j.value("decoder_context", std::string("none")))
+        .context_channels(j.value("context_channels", int64_t{16}));
+  } catch (const nlohmann::json::exception& e) {
+    throw Error(context + ": model option of the wrong type: " + e.what());
+  }
+  try {
+    validate_options(o);
+  } catch (const Error& e) {
+    throw Error(context + ": " + e.what());
+  }
+  return o;
 }
 
 }  // namespace episodic

@@ -149,4 +149,11 @@ std::vector<std::string> preset_names();
 /// [0, 1), output_activation "sigmoid" or "relu".
 void validate_options(const ModelOptions& o);
 
+/// Options <-> JSON text, the form checkpoints and model summaries carry
+/// (stable field names; a field added later is written only when not its
+/// default, so older models keep their text and fingerprint; an unknown field
+/// is an error naming `context`).
+std::string options_to_json(const ModelOptions& o);
+ModelOptions options_from_json(const std::string& json, const std::string& context);
+
 }  // namespace episodic

@@ -11,16 +11,12 @@
 #include "robot/object_match.h"
 #include "robot/scene_object.h"
 #include "util/error.h"
+#include "util/strings.h"
 
 namespace episodic::robot {
 namespace {
 namespace fs = std::filesystem;
 
-std::string fmt1(double v) {
-  char b[64];
-  std::snprintf(b, sizeof b, "%.1f", v);
-  return b;
-}
 
 // The object given by the caller (point or box); false when none was given.
 bool given_object(const ActRequest& req, ActResult& r) {
@@ -41,7 +37,7 @@ bool given_object(const ActRequest& req, ActResult& r) {
 
 void check_inside(const ActRequest& req, const cv::Mat& scene, const ActResult& r) {
   if (r.object.x < 0 || r.object.y < 0 || r.object.x >= scene.cols || r.object.y >= scene.rows)
-    throw Error("the object position (" + fmt1(r.object.x) + ", " + fmt1(r.object.y) +
+    throw Error("the object position (" + fixed(r.object.x, 1) + ", " + fixed(r.object.y, 1) +
                 ") lies outside the scene '" + req.scene_path.string() + "' (" + std::to_string(scene.cols) +
                 "x" + std::to_string(scene.rows) + ")");
 }

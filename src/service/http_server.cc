@@ -20,6 +20,7 @@
 
 #include "service/routes.h"
 #include "util/error.h"
+#include "util/stop_signal.h"
 
 namespace episodic::service {
 namespace fs = std::filesystem;
@@ -165,12 +166,8 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
   if (o.threads < 1) throw Error("--threads must be >= 1");
   if (o.max_upload_mb < 1) throw Error("--max-upload-mb must be >= 1");
 
-  // SIGINT / SIGTERM are taken by one thread that stops the server.
-  sigset_t sigs;
-  sigemptyset(&sigs);
-  sigaddset(&sigs, SIGINT);
-  sigaddset(&sigs, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &sigs, nullptr);
+  // SIGINT / SIGTERM (or a failed load) stop the server, from one thread.
+  StopSignal stop("\nstopping the server; signal again to quit now\n");
   signal(SIGPIPE, SIG_IGN);
 
   httplib::Server svr;
@@ -227,18 +224,20 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
     } catch (const std::exception& e) {
       ctx.set_load_error(e.what());
       failed = true;
-      while (!svr.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(10));
-      svr.stop();
+      stop.request();
     }
   });
-  std::thread signals([&] {
-    int sig = 0;
-    sigwait(&sigs, &sig);
+  std::atomic<bool> listen_returned{false};
+  std::thread stopper([&] {
+    stop.wait();
+    while (!svr.is_running() && !listen_returned) std::this_thread::sleep_for(std::chrono::milliseconds(10));
     svr.stop();
   });
-  signals.detach();
   on_listening(port);
   svr.listen_after_bind();
+  listen_returned = true;
+  stop.request();
+  stopper.join();
   loader.join();
   std::error_code ec;
   fs::remove_all(temp, ec);

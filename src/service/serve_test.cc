@@ -680,7 +680,7 @@ TEST_F(Serve, PostgresMemoryRestartsAndCrashesUnderTheServer) {
   EXPECT_EQ(waitpid(s.pid, &st, WNOHANG), 0) << "the server exited";
   for (int64_t id : acked)
     EXPECT_EQ(c.Get(("/v1/episodes/" + std::to_string(id)).c_str())->status, 200) << id;
-  MemoryStore r = MemoryStore::open(url, {true, 30000});
+  MemoryStore r = MemoryStore::open(url, MemoryStore::read_only());
   EXPECT_EQ(r.size(), episodes);
   EXPECT_EQ(r.integrity_check(), "ok");
   const std::string log = read_file(s.log);
@@ -721,7 +721,7 @@ TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
   }
   ASSERT_FALSE(acked.empty());
   std::printf("kill -9: %zu acknowledged episodes before the kill\n", acked.size());
-  EXPECT_EQ(MemoryStore::open(mdb, {true, 30000}).integrity_check(), "ok");
+  EXPECT_EQ(MemoryStore::open(mdb, MemoryStore::read_only()).integrity_check(), "ok");
   Server again(mdb, root / "kill-again.log");
   auto c = again.client();
   for (int64_t id : acked)
@@ -761,7 +761,7 @@ std::string raw_request(int port, const std::string& bytes, bool half_close = tr
 
 TEST_F(Serve, FuzzedRequestsLeaveTheServerUpAndTheMemoryUnchanged) {
   const fs::path mdb = copy_db("fuzz.db");
-  const std::string stamp = MemoryStore::open(mdb, {true, 30000}).content_stamp();
+  const std::string stamp = MemoryStore::open(mdb, MemoryStore::read_only()).content_stamp();
   Server s(mdb, root / "fuzz.log", {"--max-upload-mb", "1", "--api-key", "k", "--read-key", "r"});
   std::mt19937 rng(7);
   auto pick = [&](const std::vector<std::string>& v) { return v[rng() % v.size()]; };
@@ -838,8 +838,8 @@ TEST_F(Serve, FuzzedRequestsLeaveTheServerUpAndTheMemoryUnchanged) {
   ASSERT_TRUE(h);
   EXPECT_EQ(h->status, 200);
   EXPECT_EQ(body(c.Get("/ready"))["episodes"], clips);
-  EXPECT_EQ(MemoryStore::open(mdb, {true, 30000}).content_stamp(), stamp);
-  EXPECT_EQ(MemoryStore::open(mdb, {true, 30000}).integrity_check(), "ok");
+  EXPECT_EQ(MemoryStore::open(mdb, MemoryStore::read_only()).content_stamp(), stamp);
+  EXPECT_EQ(MemoryStore::open(mdb, MemoryStore::read_only()).integrity_check(), "ok");
 }
 
 TEST_F(Serve, ARequestWhoseClientLeavesStops) {

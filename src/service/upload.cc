@@ -9,6 +9,7 @@
 
 #include "service/service_error.h"
 #include "util/file_util.h"
+#include "util/strings.h"
 
 namespace episodic::service {
 namespace fs = std::filesystem;
@@ -34,13 +35,9 @@ bool starts(const std::string& b, size_t at, const char* magic, size_t n) {
   return b.size() >= at + n && b.compare(at, n, magic, n) == 0;
 }
 
-std::string lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 bool is_frame_name(const std::string& name) {
-  const std::string e = lower(fs::path(name).extension().string());
+  const std::string e = to_lower(fs::path(name).extension().string());
   return e == ".jpg" || e == ".jpeg" || e == ".png" || e == ".bmp";
 }
 

@@ -13,6 +13,7 @@
 #include "model/clip_tensor.h"
 #include "util/error.h"
 #include "util/progress.h"
+#include "util/strings.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -40,11 +41,6 @@ std::vector<double> prediction_errors(EpisodeEncoder& encoder, const std::vector
 
 namespace {
 
-std::string fmt_s(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.2f", v);
-  return b;
-}
 
 // The stream's recent frames, by time.
 class History {
@@ -86,6 +82,284 @@ struct Job {
   int64_t first = 0, last = 0;
 };
 
+// One watch() run, its steps named: resume, the cut loop, the stream's end,
+// commit (encode and store what was cut) and recall.
+class Watcher {
+ public:
+  Watcher(const std::string& source, EpisodeEncoder& encoder, const fs::path& memory, const WatchOptions& opt)
+      : opt_(opt),
+        encoder_(encoder),
+        surprise_(opt.cut == "surprise"),
+        nframes_(static_cast<int>(encoder.options().frames_in() + encoder.options().frames_out())),
+        size_(static_cast<int>(encoder.options().image_size())),
+        half_(opt.window_s / 2),
+        store_(open_store(memory, encoder)) {
+    if (opt.recall) recall_memory_.emplace(Memory::open(memory));
+    so_ = opt.stream;
+    so_.width = so_.height = size_;
+    so_.center_crop = opt.center_crop;
+    resume(source);
+    src_.emplace(source, so_);
+    st_.source = src_->name();
+    origin_ = surprise_ ? st_.resumed_from_s : 0.0;
+    windows_.emplace(opt.window_s, opt.stride_s > 0 ? opt.stride_s : opt.window_s / 2, 0.0);
+    cutter_.emplace(opt.surprise, origin_);
+    bar_.emplace(
+        "watch",
+        src_->live() ? 0 : static_cast<int64_t>(std::llround(src_->stats().duration_s * src_->stats().fps)),
+        "frames", opt.progress ? 10.0 : 1e9);
+    wall0_ = wall_last_ = std::chrono::steady_clock::now();
+  }
+
+  WatchStats run() {
+    const bool ended = cut_loop();
+    const auto t_flush = std::chrono::steady_clock::now();
+    cut_rest(ended);
+    commit();
+    // The time the last episodes take counts; a live source's wait for a
+    // reconnection that never came does not.
+    wall_last_ += std::chrono::steady_clock::now() - t_flush;
+    const StreamStats ss = src_->stats();
+    st_.dropped = ss.dropped;
+    st_.reconnects = ss.reconnects;
+    st_.error = src_->error();
+    st_.stream_s = first_t_ >= 0 ? last_t_ - first_t_ + frame_step_ : 0;
+    st_.wall_s = std::chrono::duration<double>(wall_last_ - wall0_).count();
+    bar_->finish(status());
+    return st_;
+  }
+
+ private:
+  static MemoryStore open_store(const fs::path& memory, EpisodeEncoder& encoder) {
+    MemoryStore::Options mo;  // a PostgreSQL restart: each batch waits for it, and says so
+    mo.on_reconnect = [](const std::string& m) { std::fprintf(stderr, "episodic watch: %s\n", m.c_str()); };
+    return MemoryStore::create_or_open(memory, encoder.memory_header(), mo);
+  }
+
+  // Resume: a file or folder restarts after its last stored episode.
+  void resume(const std::string& source) {
+    const SourceKind kind = FrameSource::classify(source);
+    if ((kind != SourceKind::kFile && kind != SourceKind::kFolder) || so_.force_live) return;
+    std::error_code ec;
+    const std::string name = fs::absolute(source, ec).lexically_normal().string();
+    for (const Episode& e : store_.list())
+      if (e.source == name) {
+        ++own_before_;
+        if (e.end_s) st_.resumed_from_s = std::max(st_.resumed_from_s, *e.end_s);
+      }
+    if (st_.resumed_from_s > 0)
+      so_.skip_until_s = surprise_ ? st_.resumed_from_s : std::max(0.0, st_.resumed_from_s - opt_.window_s);
+  }
+
+  bool stop_requested() const { return opt_.stop && opt_.stop->load(); }
+
+  // The cut loop: frames until the stream ends (true) or a stop is asked
+  // (false); episodes are committed in batches as they are cut.
+  bool cut_loop() {
+    StreamFrame f;
+    int64_t since_status = 0;
+    std::string stat_text;
+    while (true) {
+      if (stop_requested()) {
+        st_.stopped = true;
+        return false;
+      }
+      const FrameSource::Next r = src_->next(f, 0.1);
+      if (r == FrameSource::Next::kTimeout) continue;
+      if (r == FrameSource::Next::kEnd) {
+        const bool ended = !stop_requested();
+        st_.stopped = !ended;
+        return ended;
+      }
+      ++st_.frames;
+      if (first_t_ < 0) {
+        first_t_ = f.t;
+        wall0_ = std::chrono::steady_clock::now();
+      }
+      if (st_.frames > 1) frame_step_ = f.t - last_t_;
+      last_t_ = f.t;
+      const double t = f.t;
+      history_.add(std::move(f));
+      if (surprise_) {
+        add_probes_until(t);
+        run_probes(false);
+        history_.drop_before(std::min(cutter_->last_cut(), probe_time(next_probe_) - half_));
+      } else {
+        for (const Segment& s : windows_->advance(t)) add_job(s);
+        history_.drop_before(windows_->next_start());
+      }
+      if (static_cast<int>(jobs_.size()) >= opt_.batch || (src_->live() && !jobs_.empty())) commit();
+      if (++since_status >= 25) {
+        since_status = 0;
+        stat_text = status();
+      }
+      wall_last_ = std::chrono::steady_clock::now();
+      bar_->advance(1, stat_text);
+    }
+  }
+
+  // The episodes the stream's end closes (one frame past the last one), or,
+  // after a stop, those the probes in hand already decided.
+  void cut_rest(bool ended) {
+    if (ended) {
+      const double fps = src_->stats().fps;
+      const double end_t = last_t_ + (frame_step_ > 0 ? frame_step_ : (fps > 0 ? 1.0 / fps : 0.0));
+      if (surprise_) {
+        add_probes_until(end_t);
+        run_probes(true);
+        for (const Segment& s : cutter_->finish(end_t)) add_job(s);
+      } else {
+        for (const Segment& s : windows_->finish(end_t)) add_job(s);
+      }
+    } else if (surprise_) {
+      run_probes(true);
+    }
+  }
+
+  std::string status() {
+    const StreamStats ss = src_->stats();
+    st_.wall_s = std::chrono::duration<double>(wall_last_ - wall0_).count();
+    char b[160];
+    std::snprintf(b, sizeof b, "t %.1f s, %lld episodes, %lld dropped, %.2fx real time", last_t_,
+                  static_cast<long long>(st_.stored + st_.skipped), static_cast<long long>(ss.dropped),
+                  st_.real_time_factor());
+    return std::string(b);
+  }
+
+  double probe_time(int64_t k) const { return origin_ + half_ + static_cast<double>(k) * opt_.probe_step_s; }
+
+  void add_job(const Segment& s) {
+    if (s.start_s < so_.skip_until_s - 1e-6) return;  // before the resume point: stored already
+    Job j;
+    j.seg = s;
+    auto c = history_.sample(s.start_s, s.end_s, nframes_, size_, size_, &j.first, &j.last);
+    if (!c) {
+      ++st_.too_short;
+      return;
+    }
+    j.clip = std::move(*c);
+    jobs_.push_back(std::move(j));
+  }
+
+  void run_probes(bool all) {
+    if (probes_.empty() || (!all && static_cast<int>(probes_.size()) < opt_.batch && !src_->live())) return;
+    std::vector<Clip> clips;
+    for (auto& p : probes_) clips.push_back(std::move(p.second));
+    const auto err = prediction_errors(encoder_, clips);
+    for (size_t i = 0; i < probes_.size(); ++i) {
+      ++st_.probes;
+      if (opt_.on_probe) opt_.on_probe(probes_[i].first, err[i]);
+      for (const Segment& s : cutter_->push(probes_[i].first, err[i])) add_job(s);
+    }
+    probes_.clear();
+  }
+
+  // Probes whose window [p − half, p + half) is complete by t.
+  void add_probes_until(double t) {
+    for (; probe_time(next_probe_) + half_ <= t + 1e-9; ++next_probe_) {
+      const double p = probe_time(next_probe_);
+      auto c = history_.sample(p - half_, p + half_, nframes_, size_, size_, nullptr, nullptr);
+      if (c) probes_.emplace_back(p, std::move(*c));
+    }
+  }
+
+  // Commit: the cut episodes not stored yet, encoded and stored in one
+  // batch; then recalled and announced (stored or not).
+  void commit() {
+    if (jobs_.empty()) return;
+    std::vector<NewEpisode> batch;
+    std::vector<WatchEpisode> events;
+    std::vector<Clip> clips;
+    const double off = src_->epoch_start_s();
+    const std::string stem = src_->live() ? st_.source : fs::path(st_.source).filename().string();
+    for (Job& j : jobs_) {
+      WatchEpisode ev;
+      ev.source = st_.source;
+      ev.segment = j.seg;
+      ev.start_s = off + j.seg.start_s;
+      ev.end_s = off + j.seg.end_s;
+      ev.start_frame = j.first;
+      ev.end_frame = j.last + 1;
+      if (store_.contains(source_key(st_.source, ev.start_s, ev.end_s))) {
+        ++st_.skipped;
+        if (opt_.on_episode) opt_.on_episode(ev);
+        continue;
+      }
+      NewEpisode e;
+      e.source = st_.source;
+      e.start_s = ev.start_s;
+      e.end_s = ev.end_s;
+      e.start_frame = ev.start_frame;
+      e.end_frame = ev.end_frame;
+      e.clip_id = stem + "@" + fixed(ev.start_s, 2) + "-" + fixed(ev.end_s, 2);
+      e.label = opt_.label;
+      e.robot = opt_.robot;
+      e.key_frames = make_key_frames(j.clip, opt_.key_frames);
+      batch.push_back(std::move(e));
+      events.push_back(ev);
+      clips.push_back(std::move(j.clip));
+    }
+    jobs_.clear();
+    if (batch.empty()) return;
+    auto latents = encoder_.encode(clips);
+    for (size_t i = 0; i < batch.size(); ++i) batch[i].latent = latents[i];
+    const auto ids = store_.insert_batch(batch);
+    for (size_t i = 0; i < ids.size(); ++i) {
+      events[i].id = ids[i];
+      if (ids[i] >= 0) {
+        ++st_.stored;
+        own_ids_.insert(ids[i]);
+      } else {
+        ++st_.skipped;
+      }
+    }
+    if (recall_memory_)
+      for (size_t i = 0; i < batch.size(); ++i) events[i].matches = recall(batch[i].latent);
+    if (opt_.on_episode)
+      for (const auto& ev : events) opt_.on_episode(ev);
+  }
+
+  // Recall: the top matches among other sources' episodes (a file), or those
+  // stored before this run (a live source).
+  std::vector<Match> recall(const std::vector<float>& latent) {
+    RecallOptions ro = opt_.recall_options;
+    const int64_t excluded = src_->live() ? static_cast<int64_t>(own_ids_.size())
+                                          : own_before_ + st_.stored + st_.skipped;
+    ro.top = opt_.recall_options.top + excluded;
+    std::vector<Match> kept;
+    for (Match& x : recall_memory_->recall(latent, ro)) {
+      const bool own = src_->live() ? own_ids_.count(x.id) > 0 : x.source == st_.source;
+      if (own || static_cast<int64_t>(kept.size()) >= opt_.recall_options.top) continue;
+      x.rank = static_cast<int>(kept.size()) + 1;
+      kept.push_back(std::move(x));
+    }
+    return kept;
+  }
+
+  const WatchOptions& opt_;
+  EpisodeEncoder& encoder_;
+  const bool surprise_;
+  const int nframes_, size_;
+  const double half_;
+  MemoryStore store_;
+  std::optional<Memory> recall_memory_;
+  StreamOptions so_;
+  WatchStats st_;
+  int64_t own_before_ = 0;  // episodes of this file stored before the run
+  std::optional<FrameSource> src_;
+  double origin_ = 0;
+  std::optional<WindowCutter> windows_;
+  std::optional<SurpriseCutter> cutter_;
+  std::optional<Progress> bar_;
+  int64_t next_probe_ = 0;  // probe k at origin + half + k·step
+  std::set<int64_t> own_ids_;
+  History history_;
+  std::vector<Job> jobs_;
+  std::vector<std::pair<double, Clip>> probes_;
+  std::chrono::steady_clock::time_point wall0_, wall_last_;
+  double first_t_ = -1, last_t_ = 0, frame_step_ = 0;
+};
+
 }  // namespace
 
 WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::path& memory,
@@ -95,241 +369,7 @@ WatchStats watch(const std::string& source, EpisodeEncoder& encoder, const fs::p
   if (!(opt.window_s > 0)) throw Error("--window must be > 0 s");
   if (opt.batch < 1) throw Error("--batch must be >= 1");
   if (opt.cut == "surprise" && !(opt.probe_step_s > 0)) throw Error("--probe-step must be > 0 s");
-  const bool surprise = opt.cut == "surprise";
-  const double stride = opt.stride_s > 0 ? opt.stride_s : opt.window_s / 2;
-  const int fin = static_cast<int>(encoder.options().frames_in());
-  const int nframes = static_cast<int>(encoder.options().frames_in() + encoder.options().frames_out());
-  const int size = static_cast<int>(encoder.options().image_size());
-
-  MemoryStore::Options mo;  // a PostgreSQL restart: each batch waits for it, and says so
-  mo.on_reconnect = [](const std::string& m) { std::fprintf(stderr, "episodic watch: %s\n", m.c_str()); };
-  MemoryStore store = MemoryStore::create_or_open(memory, encoder.memory_header(), mo);
-  std::optional<Memory> recall_memory;
-  if (opt.recall) recall_memory.emplace(Memory::open(memory));
-
-  StreamOptions so = opt.stream;
-  so.width = so.height = size;
-  so.center_crop = opt.center_crop;
-  WatchStats st;
-
-  // Resume a file or folder after its last stored episode.
-  const SourceKind kind = FrameSource::classify(source);
-  const bool maybe_file = (kind == SourceKind::kFile || kind == SourceKind::kFolder) && !so.force_live;
-  int64_t own_before = 0;
-  if (maybe_file) {
-    std::error_code ec;
-    const std::string name = fs::absolute(source, ec).lexically_normal().string();
-    for (const Episode& e : store.list())
-      if (e.source == name) {
-        ++own_before;
-        if (e.end_s) st.resumed_from_s = std::max(st.resumed_from_s, *e.end_s);
-      }
-    if (st.resumed_from_s > 0)
-      so.skip_until_s = surprise ? st.resumed_from_s : std::max(0.0, st.resumed_from_s - opt.window_s);
-  }
-  FrameSource src(source, so);
-  st.source = src.name();
-  const double origin = surprise ? st.resumed_from_s : 0.0;
-  WindowCutter windows(opt.window_s, stride, 0.0);
-  SurpriseCutter cutter(opt.surprise, origin);
-  const double half = opt.window_s / 2;
-  int64_t next_probe = 0;  // probe k at origin + half + k·step
-  auto probe_time = [&](int64_t k) { return origin + half + static_cast<double>(k) * opt.probe_step_s; };
-
-  std::set<int64_t> own_ids;
-  History history;
-  std::vector<Job> jobs;
-  std::vector<std::pair<double, Clip>> probes;
-  auto wall0 = std::chrono::steady_clock::now();
-  auto wall_last = wall0;
-  double first_t = -1, last_t = 0, frame_step = 0;
-  Progress bar("watch",
-               src.live() ? 0 : static_cast<int64_t>(std::llround(src.stats().duration_s * src.stats().fps)),
-               "frames", opt.progress ? 10.0 : 1e9);
-
-  auto status = [&] {
-    const StreamStats ss = src.stats();
-    st.wall_s = std::chrono::duration<double>(wall_last - wall0).count();
-    char b[160];
-    std::snprintf(b, sizeof b, "t %.1f s, %lld episodes, %lld dropped, %.2fx real time", last_t,
-                  static_cast<long long>(st.stored + st.skipped), static_cast<long long>(ss.dropped),
-                  st.real_time_factor());
-    return std::string(b);
-  };
-
-  auto run_jobs = [&] {
-    if (jobs.empty()) return;
-    std::vector<NewEpisode> batch;
-    std::vector<WatchEpisode> events;
-    std::vector<Clip> clips;
-    const double off = src.epoch_start_s();
-    const std::string stem = src.live() ? st.source : fs::path(st.source).filename().string();
-    for (Job& j : jobs) {
-      WatchEpisode ev;
-      ev.source = st.source;
-      ev.segment = j.seg;
-      ev.start_s = off + j.seg.start_s;
-      ev.end_s = off + j.seg.end_s;
-      ev.start_frame = j.first;
-      ev.end_frame = j.last + 1;
-      if (store.contains(source_key(st.source, ev.start_s, ev.end_s))) {
-        ++st.skipped;
-        if (opt.on_episode) opt.on_episode(ev);
-        continue;
-      }
-      NewEpisode e;
-      e.source = st.source;
-      e.start_s = ev.start_s;
-      e.end_s = ev.end_s;
-      e.start_frame = ev.start_frame;
-      e.end_frame = ev.end_frame;
-      e.clip_id = stem + "@" + fmt_s(ev.start_s) + "-" + fmt_s(ev.end_s);
-      e.label = opt.label;
-      e.robot = opt.robot;
-      e.key_frames = make_key_frames(j.clip, opt.key_frames);
-      batch.push_back(std::move(e));
-      events.push_back(ev);
-      clips.push_back(std::move(j.clip));
-    }
-    jobs.clear();
-    if (batch.empty()) return;
-    auto latents = encoder.encode(clips);
-    for (size_t i = 0; i < batch.size(); ++i) batch[i].latent = latents[i];
-    const auto ids = store.insert_batch(batch);
-    for (size_t i = 0; i < ids.size(); ++i) {
-      events[i].id = ids[i];
-      if (ids[i] >= 0) {
-        ++st.stored;
-        own_ids.insert(ids[i]);
-      } else {
-        ++st.skipped;
-      }
-    }
-    if (recall_memory) {
-      RecallOptions ro = opt.recall_options;
-      const int64_t excluded = src.live() ? static_cast<int64_t>(own_ids.size())
-                                          : own_before + st.stored + st.skipped;
-      ro.top = opt.recall_options.top + excluded;
-      for (size_t i = 0; i < batch.size(); ++i) {
-        std::vector<Match> m = recall_memory->recall(batch[i].latent, ro);
-        std::vector<Match> kept;
-        for (Match& x : m) {
-          const bool own = src.live() ? own_ids.count(x.id) > 0 : x.source == st.source;
-          if (own || static_cast<int64_t>(kept.size()) >= opt.recall_options.top) continue;
-          x.rank = static_cast<int>(kept.size()) + 1;
-          kept.push_back(std::move(x));
-        }
-        events[i].matches = std::move(kept);
-      }
-    }
-    if (opt.on_episode)
-      for (const auto& ev : events) opt.on_episode(ev);
-  };
-
-  auto add_job = [&](const Segment& s) {
-    if (s.start_s < so.skip_until_s - 1e-6) return;  // before the resume point: stored already
-    Job j;
-    j.seg = s;
-    auto c = history.sample(s.start_s, s.end_s, nframes, size, size, &j.first, &j.last);
-    if (!c) {
-      ++st.too_short;
-      return;
-    }
-    j.clip = std::move(*c);
-    jobs.push_back(std::move(j));
-  };
-
-  auto run_probes = [&](bool all) {
-    if (probes.empty() || (!all && static_cast<int>(probes.size()) < opt.batch && !src.live())) return;
-    std::vector<Clip> clips;
-    for (auto& p : probes) clips.push_back(std::move(p.second));
-    const auto err = prediction_errors(encoder, clips);
-    for (size_t i = 0; i < probes.size(); ++i) {
-      ++st.probes;
-      if (opt.on_probe) opt.on_probe(probes[i].first, err[i]);
-      for (const Segment& s : cutter.push(probes[i].first, err[i])) add_job(s);
-    }
-    probes.clear();
-  };
-
-  auto add_probes_until = [&](double t) {
-    // Probes whose window [p − half, p + half) is complete by t.
-    for (; probe_time(next_probe) + half <= t + 1e-9; ++next_probe) {
-      const double p = probe_time(next_probe);
-      auto c = history.sample(p - half, p + half, nframes, size, size, nullptr, nullptr);
-      if (c) probes.emplace_back(p, std::move(*c));
-    }
-  };
-
-  auto stop_requested = [&] { return opt.stop && opt.stop->load(); };
-  StreamFrame f;
-  int64_t since_status = 0;
-  std::string stat_text;
-  bool ended = false;
-  while (true) {
-    if (stop_requested()) {
-      st.stopped = true;
-      break;
-    }
-    const FrameSource::Next r = src.next(f, 0.1);
-    if (r == FrameSource::Next::kTimeout) continue;
-    if (r == FrameSource::Next::kEnd) {
-      ended = !stop_requested();
-      st.stopped = !ended;
-      break;
-    }
-    ++st.frames;
-    if (first_t < 0) {
-      first_t = f.t;
-      wall0 = std::chrono::steady_clock::now();
-    }
-    if (st.frames > 1) frame_step = f.t - last_t;
-    last_t = f.t;
-    const double t = f.t;
-    history.add(std::move(f));
-    if (surprise) {
-      add_probes_until(t);
-      run_probes(false);
-      history.drop_before(std::min(cutter.last_cut(), probe_time(next_probe) - half));
-    } else {
-      for (const Segment& s : windows.advance(t)) add_job(s);
-      history.drop_before(windows.next_start());
-    }
-    if (static_cast<int>(jobs.size()) >= opt.batch || (src.live() && !jobs.empty())) run_jobs();
-    if (++since_status >= 25) {
-      since_status = 0;
-      stat_text = status();
-    }
-    wall_last = std::chrono::steady_clock::now();
-    bar.advance(1, stat_text);
-  }
-  const auto t_flush = std::chrono::steady_clock::now();
-  if (ended) {
-    // The stream's end: one frame past the last one.
-    const double fps = src.stats().fps;
-    const double end_t = last_t + (frame_step > 0 ? frame_step : (fps > 0 ? 1.0 / fps : 0.0));
-    if (surprise) {
-      add_probes_until(end_t);
-      run_probes(true);
-      for (const Segment& s : cutter.finish(end_t)) add_job(s);
-    } else {
-      for (const Segment& s : windows.finish(end_t)) add_job(s);
-    }
-  } else if (surprise) {
-    run_probes(true);  // cuts already decided by the probes in hand
-  }
-  run_jobs();
-  // The time the last episodes take counts; a live source's wait for a
-  // reconnection that never came does not.
-  wall_last += std::chrono::steady_clock::now() - t_flush;
-  const StreamStats ss = src.stats();
-  st.dropped = ss.dropped;
-  st.reconnects = ss.reconnects;
-  st.error = src.error();
-  st.stream_s = first_t >= 0 ? last_t - first_t + frame_step : 0;
-  st.wall_s = std::chrono::duration<double>(wall_last - wall0).count();
-  bar.finish(status());
-  return st;
+  return Watcher(source, encoder, memory, opt).run();
 }
 
 }  // namespace episodic

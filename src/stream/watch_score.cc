@@ -69,7 +69,7 @@ struct MemoryView {
 };
 
 MemoryView read_memory(const fs::path& db, const std::string& memory_split) {
-  MemoryStore s = MemoryStore::open(db, {true, 30000});
+  MemoryStore s = MemoryStore::open(db, MemoryStore::read_only());
   MemoryView v;
   v.episodes = s.list();
   const LatentTable t = s.latents();

@@ -49,7 +49,8 @@ using testing::stored;
 
 std::set<std::pair<double, double>> segments(const fs::path& db) {
   std::set<std::pair<double, double>> s;
-  for (const auto& e : MemoryStore::open(db, {true, 30000}).list()) s.insert({*e.start_s, *e.end_s});
+  for (const auto& e : MemoryStore::open(db, MemoryStore::read_only()).list())
+    s.insert({*e.start_s, *e.end_s});
   return s;
 }
 
@@ -99,7 +100,7 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   EXPECT_EQ(st.skipped, 0);
   EXPECT_NEAR(st.stream_s, length, 2e-3);
   ASSERT_EQ(static_cast<int64_t>(seen.size()), want);
-  MemoryStore s = MemoryStore::open(db, {true, 30000});
+  MemoryStore s = MemoryStore::open(db, MemoryStore::read_only());
   EXPECT_EQ(s.size(), want);
   const auto e = s.get(seen[3].id, true);
   ASSERT_TRUE(e);
@@ -127,7 +128,7 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   const WatchStats again = watch(long_video.string(), enc, db, opt);
   EXPECT_EQ(again.stored, 0);
   EXPECT_GT(again.resumed_from_s, length - 2.5);
-  EXPECT_EQ(MemoryStore::open(db, {true, 30000}).size(), want);
+  EXPECT_EQ(MemoryStore::open(db, MemoryStore::read_only()).size(), want);
 }
 
 TEST_F(Watch, SurpriseEpisodesTileTheStreamWithinTheirLengths) {
@@ -193,7 +194,7 @@ TEST_F(Watch, SigtermAndSigkillThenResumeLoseNothingAndStoreNothingTwice) {
     } else if (rc == 128 + SIGKILL) {
       ++killed_mid_way;
     }
-    EXPECT_EQ(MemoryStore::open(db, {true, 30000}).integrity_check(), "ok");
+    EXPECT_EQ(MemoryStore::open(db, MemoryStore::read_only()).integrity_check(), "ok");
     // Whatever was stored is a subset of the reference: complete episodes only.
     for (const auto& s : segments(db)) EXPECT_TRUE(want.count(s)) << s.first << "-" << s.second;
   }

@@ -7,7 +7,6 @@ add_library(episodic_train STATIC
   batch_loader.cc
   clip_cache_source.cc
   metrics_log.cc
-  stop_signal.cc
   data_parallel.cc
   peer_watch.cc
   run_dir.cc

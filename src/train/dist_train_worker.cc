@@ -6,7 +6,6 @@
 #include <exception>
 
 #include "model/composite_model.h"
-#include "train/stop_signal.h"
 #include "train/test_clips.h"
 #include "train/trainer.h"
 

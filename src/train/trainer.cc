@@ -23,13 +23,14 @@
 #include "train/pseudo_labels.h"
 #include "train/recipe.h"
 #include "train/run_dir.h"
-#include "train/stop_signal.h"
+#include "util/stop_signal.h"
 #include "train/training_chart.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"
 #include "util/psnr.h"
 #include "util/random.h"
+#include "util/strings.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -51,12 +52,6 @@ int64_t count_parameters(torch::nn::Module& m) {
   int64_t n = 0;
   for (const auto& p : m.parameters()) n += p.numel();
   return n;
-}
-
-std::string fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
 }
 
 
@@ -241,7 +236,7 @@ void Trainer::find_neighbours(int64_t k) {
                     "², no labels read), " + std::to_string(pairs / 2) + " pairs";
   if (labelled > 0)
     msg += "; of one class in the dataset's labels (not used in training): " +
-           fmt("%.1f", 100.0 * static_cast<double>(same) / static_cast<double>(labelled)) + " %";
+           format("%.1f", 100.0 * static_cast<double>(same) / static_cast<double>(labelled)) + " %";
   log(msg);
 }
 
@@ -544,7 +539,7 @@ void Trainer::validate_and_log() {
   ValMetrics m = validate(step_);
   summary_.last_val = m;
   if (metrics_) metrics_->append(m.to_json());
-  log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) + ", PSNR recon [" +
+  log("step " + std::to_string(step_) + " validation: loss " + format("%.5f", m.loss) + ", PSNR recon [" +
       join_values(m.psnr_recon, 1) + "] pred [" + join_values(m.psnr_pred, 1) +
       "] dB, mean-colour baseline " + join_values(m.psnr_baseline, 1));
 }
@@ -565,7 +560,8 @@ TrainSummary Trainer::run() {
   std::unique_ptr<StopSignal> own_stop;
   StopSignal* stop = hooks_.stop;
   if (stop == nullptr) {
-    own_stop = std::make_unique<StopSignal>();
+    own_stop = std::make_unique<StopSignal>(
+        "\nstopping after this step (writing a checkpoint); signal again to quit now\n");
     stop = own_stop.get();
   }
   start_or_resume();
@@ -613,7 +609,7 @@ TrainSummary Trainer::run() {
       summary_.interrupted = stop->requested();
       summary_.time_capped = want_stop && !summary_.interrupted && stop_step > 0 && step_ < stop_step;
       if (summary_.time_capped) {
-        log("WARNING: the " + fmt("%g", opt_.schedule.minutes) + "-minute cap stopped training at step " +
+        log("WARNING: the " + format("%g", opt_.schedule.minutes) + "-minute cap stopped training at step " +
             std::to_string(step_) + " of " + std::to_string(stop_step) +
             "; the results are those of a shorter run (the machine was slower than planned)");
         if (metrics_)
@@ -639,8 +635,8 @@ TrainSummary Trainer::run() {
 
     if (step_ % opt_.schedule.log_every == 0) flush_train_window(window, epoch, lr, /*timed=*/true);
     if (bar) {
-      std::string status = "loss " + fmt("%.5f", loss) + "  lr " + fmt("%.3g", lr) + "  " +
-                           fmt("%.1f", bar->rate() * global_batch) + " clips/s";
+      std::string status = "loss " + format("%.5f", loss) + "  lr " + format("%.3g", lr) + "  " +
+                           format("%.1f", bar->rate() * global_batch) + " clips/s";
       if (limit_s > 0) status += "  left " + format_duration(limit_s - seconds_since(loop_start));
       bar->advance(1, status);
     }

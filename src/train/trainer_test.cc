@@ -16,7 +16,7 @@
 #include "train/metrics_log.h"
 #include "train/recipe.h"
 #include "train/run_dir.h"
-#include "train/stop_signal.h"
+#include "util/stop_signal.h"
 #include "train/test_clips.h"
 #include "util/error.h"
 #include "util/file_util.h"

@@ -1,11 +1,13 @@
 #include <gtest/gtest.h>
 
+#include <signal.h>
 #include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cstdlib>
 #include <cstring>
+#include <thread>
 #include <vector>
 #include <filesystem>
 
@@ -18,6 +20,7 @@
 #include "util/progress.h"
 #include "util/psnr.h"
 #include "util/random.h"
+#include "util/stop_signal.h"
 
 #include <atomic>
 #include <cmath>
@@ -214,4 +217,39 @@ TEST(MemoryTuning, StreamedArraysGetWholeAlignedHugePageBlocks) {
   EXPECT_EQ(big[123456], 123456.0f);
   EXPECT_EQ(big.back(), static_cast<float>((3 << 20) / 4 - 1));
   free_for_streaming(nullptr);  // nothing
+}
+
+TEST(StopSignal, ASignalSetsTheFlagAndWakesTheWaiter) {
+  StopSignal stop("");
+  EXPECT_FALSE(stop.requested());
+  std::atomic<bool> woke{false};
+  std::thread waiter([&] {
+    stop.wait();
+    woke = true;
+  });
+  ASSERT_EQ(::raise(SIGTERM), 0);
+  waiter.join();
+  EXPECT_TRUE(woke);
+  EXPECT_TRUE(stop.requested());
+  EXPECT_TRUE(stop.flag().load());
+  EXPECT_EQ(stop.signal_number(), SIGTERM);
+  stop.wait();  // returns at once once requested
+}
+
+TEST(StopSignal, RequestFromCodeAndOneAtATime) {
+  {
+    StopSignal stop("");
+    EXPECT_THROW(StopSignal second(""), Error);
+    std::thread waiter([&] { stop.wait(); });
+    stop.request();
+    waiter.join();
+    EXPECT_TRUE(stop.requested());
+    EXPECT_EQ(stop.signal_number(), 0);
+  }
+  // The destructor restored the previous handler and a new one starts clear.
+  struct sigaction now {};
+  sigaction(SIGINT, nullptr, &now);
+  EXPECT_EQ(now.sa_handler, SIG_DFL);
+  StopSignal again("");
+  EXPECT_FALSE(again.requested());
 }

@@ -21,6 +21,7 @@ extern "C" {
 #include <sstream>
 
 #include "util/error.h"
+#include "util/strings.h"
 #include "video/clip.h"
 #include "video/frame_sequence.h"
 #include "video/media_files.h"
@@ -30,12 +31,6 @@ namespace episodic {
 namespace fs = std::filesystem;
 
 namespace {
-
-
-std::string lower(std::string s) {
-  for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 
 cv::Mat fit(const cv::Mat& bgr, const SampleOptions& o) {
@@ -519,7 +514,7 @@ bool grab_frame(cv::VideoCapture& cap) {
 bool is_video_file(const fs::path& path) {
   static const std::set<std::string> kVideo = {".mp4", ".webm", ".avi",  ".mkv", ".mov",
                                                ".m4v", ".mpg",  ".mpeg", ".ogv", ".flv"};
-  return kVideo.count(lower(path.extension().string())) > 0;
+  return kVideo.count(to_lower(path.extension().string())) > 0;
 }
 
 std::vector<fs::path> list_frame_images(const fs::path& dir) {
@@ -559,7 +554,7 @@ std::vector<fs::path> list_frame_images(const fs::path& dir) {
 
 bool is_image_file(const fs::path& path) {
   static const std::set<std::string> kImage = {".jpg", ".jpeg", ".png", ".bmp"};
-  return kImage.count(lower(path.extension().string())) > 0;
+  return kImage.count(to_lower(path.extension().string())) > 0;
 }
 
 bool looks_like_clip(const fs::path& path) {

@@ -16,6 +16,7 @@ extern "C" {
 
 #include "util/error.h"
 #include "util/file_util.h"
+#include "util/strings.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -27,10 +28,6 @@ std::string ffmpeg_binary() {
 
 namespace {
 
-std::string lower(std::string s) {
-  for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 std::string av_error(int code) {
   char buf[AV_ERROR_MAX_STRING_SIZE] = {0};
@@ -77,7 +74,7 @@ void encode(const fs::path& tmp, const fs::path& shown, const Clip& clip, const 
     return Error("cannot write video '" + shown.string() + "': " + what +
                  (code < 0 ? ": " + av_error(code) : std::string()));
   };
-  const Codec codec = codec_for(lower(shown.extension().string()));
+  const Codec codec = codec_for(to_lower(shown.extension().string()));
   if (std::string(codec.encoder) == "libx264" && (clip.width % 2 || clip.height % 2))
     throw fail("H.264 needs an even width and height, got " + std::to_string(clip.width) + "x" +
                    std::to_string(clip.height) + " (use .webm)",
@@ -170,7 +167,7 @@ void write_video(const fs::path& path, const Clip& clip, const VideoWriteOptions
   // Encoder statistics (x264 prints them at the info level) stay off the terminal.
   static std::once_flag quiet;
   std::call_once(quiet, [] { av_log_set_level(AV_LOG_ERROR); });
-  codec_for(lower(path.extension().string()));  // reject an unknown extension before any file exists
+  codec_for(to_lower(path.extension().string()));  // reject an unknown extension before any file exists
   write_atomic_with(path, [&](const fs::path& tmp) { encode(tmp, path, clip, opt); });
 }
 

@@ -7,6 +7,7 @@
 #include <cstdio>
 
 #include "util/error.h"
+#include "util/strings.h"
 #include "viz/draw_util.h"
 
 namespace episodic::viz {
@@ -25,13 +26,7 @@ cv::Vec3b heatmap_colour(double v, double v_min, double v_max, int colourmap) {
   return c.at<cv::Vec3b>(0, 0);
 }
 
-namespace {
-std::string fmt(const std::string& f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f.c_str(), v);
-  return buf;
-}
-}  // namespace
+namespace {}  // namespace
 
 cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>& row_labels,
                        const std::vector<std::string>& col_labels, const HeatmapOptions& opt,
@@ -101,7 +96,8 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
   const int top = title_h + (opt.x_label.empty() ? 0 : axis_title) + col_label_h + 10;
   const int mw = cols * L.cell_px, mh = rows * L.cell_px;
   const int bar_w = 18, bar_gap = 16;
-  const std::string lo_t = fmt(opt.value_format, L.v_min), hi_t = fmt(opt.value_format, L.v_max);
+  const std::string lo_t = format(opt.value_format.c_str(), L.v_min),
+                    hi_t = format(opt.value_format.c_str(), L.v_max);
   const int bar_label_w = std::max(text_size(lo_t, tick_fs).width, text_size(hi_t, tick_fs).width);
   const int width = left + mw + bar_gap + bar_w + 8 + bar_label_w + 12;
   const int height = top + std::max(mh, 100) + 12;
@@ -140,7 +136,7 @@ cv::Mat render_heatmap(const cv::Mat& values_in, const std::vector<std::string>&
         if (!std::isfinite(values(r, c))) continue;
         const cv::Vec3b bg = coloured.at<cv::Vec3b>(r, c);
         const double lum = 0.114 * bg[0] + 0.587 * bg[1] + 0.299 * bg[2];
-        const std::string t = fit_text(fmt(opt.value_format, values(r, c)), afs, L.cell_px - 2);
+        const std::string t = fit_text(format(opt.value_format.c_str(), values(r, c)), afs, L.cell_px - 2);
         const cv::Size ts = text_size(t, afs);
         const cv::Point ctr = L.cell_center(r, c);
         draw_text(img, t, {ctr.x - ts.width / 2, ctr.y + ts.height / 2 - 3}, afs,

@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "util/error.h"
+#include "util/strings.h"
 
 namespace episodic::viz {
 
@@ -57,10 +58,6 @@ std::string md_escape(const std::string& s) {
   return o;
 }
 
-std::string trim(const std::string& s) {
-  size_t b = s.find_first_not_of(" \t\r"), e = s.find_last_not_of(" \t\r");
-  return b == std::string::npos ? std::string() : s.substr(b, e - b + 1);
-}
 
 std::vector<std::string> split_pipe_row(const std::string& line) {
   std::string l = trim(line);

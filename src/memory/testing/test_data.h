@@ -56,7 +56,7 @@ inline int64_t stored(const std::filesystem::path& db) {
   std::error_code ec;
   if (!std::filesystem::exists(db, ec)) return 0;
   try {
-    return MemoryStore::open(db, {true, 30000}).size();
+    return MemoryStore::open(db, MemoryStore::read_only()).size();
   } catch (const Error&) {
     return 0;
   }
