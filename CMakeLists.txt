@@ -39,9 +39,22 @@ if(EPISODIC_BUILD_TESTS)
   include(GoogleTest)
 endif()
 
+# episodic_cost_labels(TARGET BASE_LABELS): the tests gtest_discover_tests
+# found in TARGET get, beside BASE_LABELS, the cost labels of what they start
+# (postgres, server, browser, kill), by name: cmake/test_cost_labels.cmake.
+function(episodic_cost_labels target base_labels)
+  set(script "${CMAKE_CURRENT_BINARY_DIR}/${target}_cost_labels.cmake")
+  file(WRITE "${script}"
+       "set(EPISODIC_BASE_LABELS \"${base_labels}\")\n"
+       "set(EPISODIC_TESTS \${${target}_TESTS})\n"
+       "include(\"${PROJECT_SOURCE_DIR}/cmake/test_cost_labels.cmake\")\n")
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${script}")
+endfunction()
+
 # episodic_add_test(NAME SOURCES... [LIBS ...] [LABELS ...] [RUNS_EPISODIC])
 # Every test is labelled (fast, or slow: left out by `ctest -LE slow` for a
-# quick run; the README's test command runs both). Every test
+# quick run; the README's test command runs both), and by what it starts
+# (postgres, server, kill: cmake/test_cost_labels.cmake). Every test
 # links episodic_testing (src/testing); RUNS_EPISODIC: the test runs the
 # `episodic` binary (testing/episodic_cli.h), so it is built first.
 function(episodic_add_test name)
@@ -61,6 +74,7 @@ function(episodic_add_test name)
     WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
     PROPERTIES LABELS "${T_LABELS}"
     DISCOVERY_TIMEOUT 120)
+  episodic_cost_labels(${name} "${T_LABELS}")
 endfunction()
 
 add_subdirectory(src/util)

@@ -52,10 +52,11 @@ if(EPISODIC_BUILD_TESTS)
     WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}
     PROPERTIES LABELS fast
     DISCOVERY_TIMEOUT 120)
+  episodic_cost_labels(memory_store_test fast)
   add_test(NAME memory_store_test.Postgres
            COMMAND memory_store_test --gtest_filter=*Postgres*
            WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
-  set_tests_properties(memory_store_test.Postgres PROPERTIES LABELS fast TIMEOUT 300)
+  set_tests_properties(memory_store_test.Postgres PROPERTIES LABELS "fast;postgres" TIMEOUT 300)
 endif()
 episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
 episodic_add_test(searcher_test SOURCES searcher_test.cc LIBS episodic_memory)
