@@ -201,11 +201,9 @@ struct HnswOptions {
   int64_t m = 16;
   /// Candidates kept while inserting: higher builds a better graph, slower.
   int64_t ef_construction = 200;
-  /// Candidates kept while searching (at least k is used). 512: recall@1
-  /// 0.997 at 1e6 clustered 2000-d latents (the paper's size), 1.3–1.7 ms a
-  /// query on 2 cores, 75–185x faster than exact search; 128 gave 0.967
-  /// there and 256 0.987–0.988 (recall over 1000 queries,
-  /// bench/index_bench). At 384-d, 0.999 (128: 0.991–1.000).
+  /// Candidates kept while searching (at least k is used). 512 keeps
+  /// recall@1 near 1 at 1e6 latents of the paper's 2000-d, where 128 and 256
+  /// lose first matches (docs/index.md has the measurements).
   int64_t ef_search = 512;
   /// Seed of the level generator.
   uint64_t seed = 100;

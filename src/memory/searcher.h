@@ -53,11 +53,10 @@ PcaSpec parse_pca_spec(const std::string& text);
 
 /// `auto` switches from exact search to HNSW when the searched latents fill
 /// 256 MiB (33,554 episodes at 2000-d, 174,763 at 384-d). Below it an exact
-/// recall streams the latents once (about 12 ms at 256 MiB on a laptop's
-/// ~22 GB/s), less than encoding the query clip, and is exact; above it the
-/// exact cost grows with the memory while an HNSW query stays near 1 ms, and
-/// the graph's build (minutes at 1e5 × 2000-d on 2 cores) is paid once, then
-/// updated per episode. bench/index_bench measures both sides.
+/// recall streams the latents once, costs less than encoding the query clip
+/// and is exact; above it the exact cost grows with the memory while an HNSW
+/// query stays flat, and the graph's build is paid once, then updated per
+/// episode (docs/index.md: bench/index_bench's measurements of both sides).
 constexpr double kAutoHnswMinBytes = 256.0 * 1024 * 1024;
 /// The kind `auto` (or an explicit kind, returned as is) resolves to for a
 /// memory of `episodes` latents of `dim` floats. Error for an unknown kind.

@@ -51,8 +51,8 @@ struct KernelOptions {
   /// ConvLSTM gate convolution per step over [x_t ; h] with the whole weight
   /// (one convolution of C_in + C input channels) instead of the input half
   /// over all T·B frames at once plus the h half per step. On CPU the per-step
-  /// h half (C input channels, batch B) is oneDNN's least efficient shape;
-  /// the joint one reaches about 1.3× its FLOP rate at the paper's sizes.
+  /// h half (C input channels, batch B) is oneDNN's least efficient shape,
+  /// and the joint one runs at a higher FLOP rate (docs/model.md).
   /// Spatial cells in training mode, and in channels-last encoding (below),
   /// where a step's convolution over B frames keeps its output in the cache;
   /// vector cells, and NCHW eval mode, keep the all-steps input half.
@@ -66,7 +66,7 @@ struct KernelOptions {
   /// Only for networks whose first stage has at least
   /// kChannelsLastMinChannels channels: with fewer, a pixel's channels fill
   /// less than a vector register and the NCHW kernels are as fast or faster
-  /// (cpu-64's 16: level; small-32's 8: 18 % slower).
+  /// (cpu-64's 16 and small-32's 8: docs/model.md).
   TORCH_ARG(bool, channels_last) = true;
   /// In channels-last encoding, the 5×5 ConvLSTM gate convolutions by
   /// Winograd's F(4×4, 5×5) (fused_ops.h conv2d_winograd): 6.25× fewer

@@ -9,9 +9,9 @@
 // frame pool lives and dies with the decoder), and tensor work allocates and
 // frees blocks of megabytes at every step. With glibc's default settings,
 // freed blocks above a small threshold go back to the kernel, so the next
-// clip or step takes them again page by page: on a 2-core machine that was
-// a fifth of read_clip's CPU time (bench/decode_bench) and a third of the
-// paper network's encoding time (bench/model_bench). This serves blocks up
+// clip or step takes them again page by page, a large share of read_clip's
+// CPU time (bench/decode_bench) and of the paper network's encoding time
+// (bench/model_bench; docs/model.md). This serves blocks up
 // to 32 MiB from the heap (M_MMAP_THRESHOLD: glibc's own upper limit for its
 // adaptive threshold, fixed there from the start) and keeps up to 256 MiB of
 // free heap before trimming (M_TRIM_THRESHOLD), so freed memory is reused
@@ -33,8 +33,8 @@ bool keep_freed_memory_for_reuse();
 /// Memory for big arrays read end to end (an exact index's latents): a
 /// block of 2 MiB or more comes 2 MiB-aligned with transparent huge pages
 /// asked for (madvise: the kernel's default "madvise" mode grants them), so
-/// streaming it costs a TLB miss per 2 MiB instead of per 4 KiB (at 1e6 ×
-/// 2000-d an exact query took 100 ms instead of 140–150, bench/index_bench).
+/// streaming it costs a TLB miss per 2 MiB instead of per 4 KiB (about a
+/// third off an exact query at 1e6 × 2000-d: docs/index.md).
 /// Smaller blocks are plain malloc. Throws std::bad_alloc.
 void* allocate_for_streaming(size_t bytes);
 /// Frees what allocate_for_streaming returned (nullptr: nothing).
