@@ -55,6 +55,10 @@ const std::vector<OptionFlag>& option_flags() {
       {"--device", "device", "cpu or cuda[:N]"},
       {"--recipe", "recipe", ""},  // help: recipe_help()
       {"--no-dropout", "no_dropout", "Train without dropout and latent noise"},
+      {"--init-from", "init_from",
+       "Start a new run from this model's weights (a model.pt or checkpoint of the same network)"},
+      {"--freeze-encoder", "freeze_encoder",
+       "Train the decoders only; the encoder keeps the weights of --init-from"},
       {"--lr", "optim.lr", "Initial learning rate lr0", Check::kPositive},
       {"--lr-decay", "optim.lr_decay", "lr = lr0*exp(-decay*step)", Check::kNonNegative},
       {"--clip-grad-norm", "optim.clip_grad_norm",

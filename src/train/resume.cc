@@ -56,6 +56,7 @@ void check_resumable(const std::string& path, const std::string& state_text, con
   };
   differs("recipe", st.value("recipe", json()), json(opt.recipe));
   differs("seed", st.value("seed", json()), json(opt.seed));
+  differs("freeze_encoder", st.value("freeze_encoder", json(false)), json(opt.freeze_encoder));
   differs("global batch (batch x world size)", st.value("global_batch", json()),
           json(opt.batch * opt.distributed.world_size));
   const json have_data = st.value("data", json::object());

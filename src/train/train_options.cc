@@ -99,10 +99,11 @@ const Table<DistributedOptions>& distributed_table() {
 }
 const Table<TrainOptions>& train_table() {
   static const Table<TrainOptions> t = {
-      field("preset", &TrainOptions::preset), field("out", &TrainOptions::out),
-      field("recipe", &TrainOptions::recipe), field("batch", &TrainOptions::batch),
-      field("seed", &TrainOptions::seed),     field("device", &TrainOptions::device),
-      field("resume", &TrainOptions::resume), field("no_dropout", &TrainOptions::no_dropout)};
+      field("preset", &TrainOptions::preset),       field("out", &TrainOptions::out),
+      field("recipe", &TrainOptions::recipe),       field("batch", &TrainOptions::batch),
+      field("seed", &TrainOptions::seed),           field("device", &TrainOptions::device),
+      field("resume", &TrainOptions::resume),       field("no_dropout", &TrainOptions::no_dropout),
+      field("init_from", &TrainOptions::init_from), field("freeze_encoder", &TrainOptions::freeze_encoder)};
   return t;
 }
 
@@ -270,6 +271,10 @@ void validate(const TrainOptions& o) {
     throw Error("clip_grad_norm must be 0 (off) or positive, got " + std::to_string(o.optim.clip_grad_norm));
   if (!(o.data.val_fraction >= 0 && o.data.val_fraction < 1))
     throw Error("val_fraction must lie in [0, 1), got " + std::to_string(o.data.val_fraction));
+  if (o.freeze_encoder && o.init_from.empty())
+    throw Error(
+        "--freeze-encoder keeps the encoder's weights as they start: give the model to start from "
+        "with --init-from MODEL");
   if (o.data.loader_threads < 1 || o.data.prefetch_batches < 1)
     throw Error("loader_threads and prefetch_batches must be at least 1");
   const auto& d = o.distributed;

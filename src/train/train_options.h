@@ -106,6 +106,17 @@ struct TrainOptions {
   /// changed accordingly and recorded). Makes data-parallel runs comparable
   /// sample by sample with a single-process run.
   bool no_dropout = false;
+  /// A fresh run starts from these weights instead of random ones: a model
+  /// or checkpoint file whose network is the preset's (every parameter and
+  /// buffer by name and shape; dropout and noise may differ). Its optimiser
+  /// state and step are not taken. Empty = random initial weights.
+  std::filesystem::path init_from;
+  /// Trains the decoders only: the encoder's weights stay as they start
+  /// (those of init_from, which it then needs), and the optimiser never
+  /// sees them. The latents a frozen encoder gives do not change (it still
+  /// runs in training mode: its dropout and the latent noise stay on unless
+  /// no_dropout).
+  bool freeze_encoder = false;
   OptimOptions optim;
   DataOptions data;
   ScheduleOptions schedule;

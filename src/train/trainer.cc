@@ -78,6 +78,7 @@ class Trainer {
   void log(const std::string& line) const;
   void start_or_resume();
   std::unique_ptr<torch::optim::Adam> make_optimizer(const torch::optim::AdamOptions& adam);
+  void load_initial_weights();
   ValMetrics validate(int64_t step);
   void write_checkpoint(int64_t step, int64_t epoch);
   /// The checkpoint to resume, on every rank (rank 0 sends it; `latest` is
@@ -158,6 +159,7 @@ void Trainer::log(const std::string& line) const {
 json Trainer::train_state(int64_t step, int64_t epoch) const {
   return {{"train_state_version", kTrainStateVersion},
           {"recipe", opt_.recipe},
+          {"freeze_encoder", opt_.freeze_encoder},
           {"step", step},
           {"epoch", epoch},
           {"seed", opt_.seed},
@@ -343,9 +345,41 @@ void Trainer::write_checkpoint(int64_t step, int64_t epoch) {
   summary_.checkpoint = path;
 }
 
-// One parameter group, as the paper trains.
+// One parameter group, as the paper trains; without the encoder's
+// parameters when it is frozen (they then take no gradient either).
 std::unique_ptr<torch::optim::Adam> Trainer::make_optimizer(const torch::optim::AdamOptions& adam) {
-  return std::make_unique<torch::optim::Adam>(model_->parameters(), adam);
+  if (!opt_.freeze_encoder) return std::make_unique<torch::optim::Adam>(model_->parameters(), adam);
+  for (auto& p : model_->encoder->parameters()) p.set_requires_grad(false);
+  std::vector<torch::Tensor> trained;
+  for (const auto& p : model_->parameters())
+    if (p.requires_grad()) trained.push_back(p);
+  return std::make_unique<torch::optim::Adam>(trained, adam);
+}
+
+// The weights of opt_.init_from, copied into the fresh model: every
+// parameter and buffer, by name and shape.
+void Trainer::load_initial_weights() {
+  const std::string where = opt_.init_from.string();
+  Checkpoint c = load_checkpoint(opt_.init_from);
+  torch::NoGradGuard no_grad;
+  auto copy_all = [&](const torch::OrderedDict<std::string, torch::Tensor>& from,
+                      torch::OrderedDict<std::string, torch::Tensor> to, const char* what) {
+    if (from.size() != to.size())
+      throw Error("--init-from '" + where + "': its network has " + std::to_string(from.size()) + " " + what +
+                  ", preset '" + opt_.preset + "' has " + std::to_string(to.size()) +
+                  " (start from a model of the same preset)");
+    for (auto& item : to) {
+      const torch::Tensor* src = from.find(item.key());
+      if (src == nullptr || !src->sizes().equals(item.value().sizes()))
+        throw Error("--init-from '" + where + "': " + what + " '" + item.key() + "' " +
+                    (src ? "has another shape" : "is missing") + " in its network (preset '" + opt_.preset +
+                    "' needs " + c10::str(item.value().sizes()) + ")");
+      item.value().copy_(*src);
+    }
+  };
+  copy_all(c.model->named_parameters(true), model_->named_parameters(true), "parameters");
+  copy_all(c.model->named_buffers(true), model_->named_buffers(true), "buffers");
+  log("starting from the weights of " + where + (opt_.freeze_encoder ? " (encoder frozen)" : ""));
 }
 
 void Trainer::start_or_resume() {
@@ -415,6 +449,7 @@ void Trainer::start_or_resume() {
   } else {
     torch::manual_seed(opt_.seed);
     model_ = CompositeModel(model_options_);
+    if (!opt_.init_from.empty()) load_initial_weights();
     model_->to(device_);
     dp_.broadcast_parameters(*model_);
     optimizer_ = make_optimizer(adam_options);

@@ -155,6 +155,84 @@ TEST_F(TrainerTest, GradientClippingIsRecordedAndTrains) {
   fs::remove_all(d);
 }
 
+TEST_F(TrainerTest, InitFromStartsFromTheModelAndAFrozenEncoderKeepsItsWeights) {
+  const fs::path base = fresh_dir("init_base"), tuned = fresh_dir("init_frozen"),
+                 free = fresh_dir("init_free");
+  run(base, 3, false);
+  const fs::path start = RunDir(base).model_path();
+  Checkpoint b = load_checkpoint(start);
+
+  opt_.init_from = start;
+  opt_.freeze_encoder = true;
+  opt_.seed = 9;  // other data order and dropout: only the weights come from `start`
+  run(tuned, 3, false);
+  Checkpoint t = load_checkpoint(RunDir(tuned).model_path());
+  auto encoder_b = b.model->encoder->named_parameters(true);
+  for (const auto& p : t.model->encoder->named_parameters(true))
+    EXPECT_TRUE(torch::equal(p.value(), encoder_b[p.key()]))
+        << "frozen encoder parameter " << p.key() << " moved";
+  int64_t decoder_changed = 0, decoder_total = 0;
+  auto recon_b = b.model->decoder_recon->named_parameters(true);
+  for (const auto& p : t.model->decoder_recon->named_parameters(true)) {
+    ++decoder_total;
+    decoder_changed += !torch::equal(p.value(), recon_b[p.key()]);
+  }
+  EXPECT_GT(decoder_changed, decoder_total / 2) << "the decoder did not train";
+  // The run records both, so that a resume keeps them.
+  TrainOptions recorded;
+  apply_config_file(RunDir(tuned).options_path(), recorded);
+  EXPECT_EQ(recorded.init_from, start);
+  EXPECT_TRUE(recorded.freeze_encoder);
+
+  // Without the freeze the encoder trains too, from the same start.
+  opt_.freeze_encoder = false;
+  run(free, 3, false);
+  Checkpoint f = load_checkpoint(RunDir(free).model_path());
+  int64_t encoder_changed = 0;
+  for (const auto& p : f.model->encoder->named_parameters(true))
+    encoder_changed += !torch::equal(p.value(), encoder_b[p.key()]);
+  EXPECT_GT(encoder_changed, 0);
+  for (const auto& d : {base, tuned, free}) fs::remove_all(d);
+}
+
+TEST_F(TrainerTest, InitFromAnotherNetworkOrAFreezeWithoutItIsRefused) {
+  const fs::path base = fresh_dir("init_other"), d = fresh_dir("init_refused");
+  opt_.preset = "cpu-64";
+  opt_.data.val_fraction = 0.2;
+  const ModelOptions m = preset("cpu-64");
+  TrainingData other = testing::moving_square_data(10, static_cast<int>(m.frames_in() + m.frames_out()),
+                                                   static_cast<int>(m.image_size()), 3, opt_.data);
+  {
+    TrainOptions o = opt_;
+    o.out = base;
+    o.schedule.steps = 1;
+    TrainHooks h;
+    h.quiet = true;
+    train(o, other, h);
+  }
+  opt_.preset = "tiny";
+  opt_.init_from = RunDir(base).model_path();
+  try {
+    run(d, 1, false);
+    ADD_FAILURE() << "a cpu-64 model was accepted as the start of a tiny one";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(RunDir(base).model_path().string()), std::string::npos) << e.what();
+  }
+  TrainOptions o = opt_;
+  o.out = d;
+  o.schedule.steps = 1;
+  o.init_from.clear();
+  o.freeze_encoder = true;
+  try {
+    validate(o);
+    ADD_FAILURE() << "--freeze-encoder without --init-from was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--init-from"), std::string::npos) << e.what();
+  }
+  fs::remove_all(base);
+  fs::remove_all(d);
+}
+
 TEST_F(TrainerTest, SavedModelStandardisesWithItsOwnEncodersStatistics) {
   // decoder_input_norm "batch": eval mode must standardise V with the mean
   // and variance of the final encoder's latents, not with running averages
