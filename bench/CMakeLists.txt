@@ -35,3 +35,7 @@ endif()
 # memory: memorize (decode overlapped with encode) beside decode alone and encode alone.
 add_executable(memorize_bench memorize_bench.cc)
 target_link_libraries(memorize_bench PRIVATE episodic_memory_model)
+
+# memory: filtered recall through the recall engine, every index kind beside exact filtered search.
+add_executable(filter_bench filter_bench.cc)
+target_link_libraries(filter_bench PRIVATE episodic_memory OpenMP::OpenMP_CXX)

@@ -267,10 +267,20 @@ void add_recall(CLI::App& app) {
       ->check(CLI::IsMember({"exact", "ivf", "hnsw", "auto"}));
   c->add_option("--nprobe", a->opt.nprobe, "IVF cells searched per query (0 = default)");
   c->add_option("--robot", a->opt.filter.robot, "Only episodes recorded by this robot or site");
+  c->add_option("--label", a->opt.filter.labels, "Only episodes of this label (repeatable: any of them)");
+  c->add_option("--source", a->opt.filter.source_prefix, "Only episodes whose source starts with this");
+  c->add_option("--since", a->opt.filter.since,
+                "Only episodes recorded at or after this UTC time (ISO 8601 or a prefix: 2026-12-16)");
+  c->add_option(
+      "--until", a->opt.filter.until,
+      "Only episodes recorded up to this UTC time (a prefix keeps all of it: 2026-12-16 is the day)");
+  c->add_option("--min-score", a->opt.filter.min_score,
+                "Only matches with cosine similarity >= this (Euclidean: distance <= this)");
   c->add_flag("--json", a->json, "Print JSON for programs");
   c->add_option("--picture", a->picture, "Write the query beside each match's key frames (PNG)");
   c->callback([a] {
     a->opt.metric = metric_from_string(a->metric);
+    a->opt.filter.check_times("--since", "--until");
     parse_memory_locator(a->db);  // a bad locator fails before the model loads
     Recaller r = Recaller::open(
         a->db, a->ckpt.empty() ? std::nullopt : std::optional<std::filesystem::path>(a->ckpt));
@@ -282,6 +292,15 @@ void add_recall(CLI::App& app) {
       j["memory"] = redact_locator(a->db);
       j["metric"] = a->metric;
       j["robot"] = a->opt.filter.robot;
+      const RecallFilter& f = a->opt.filter;
+      nlohmann::json fj = nlohmann::json::object();
+      if (!f.labels.empty()) fj["labels"] = f.labels;
+      if (!f.robot.empty()) fj["robot"] = f.robot;
+      if (!f.source_prefix.empty()) fj["source"] = f.source_prefix;
+      if (!f.since.empty()) fj["since"] = f.since;
+      if (!f.until.empty()) fj["until"] = f.until;
+      if (f.min_score) fj["min_score"] = *f.min_score;
+      j["filter"] = fj;
       j["pca"] = a->opt.pca;
       j["index"] = a->opt.index;
       j["matches"] = matches_json(m);

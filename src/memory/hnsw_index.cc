@@ -214,6 +214,83 @@ SearchResult HnswIndex::search(const float* q, int64_t n, int64_t k) const {
   return r;
 }
 
+SearchResult HnswIndex::search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const {
+  if (k < 1) throw Error("search: k must be >= 1, got " + std::to_string(k));
+  SearchResult r;
+  r.n = n;
+  r.k = k;
+  const bool cosine = metric_ == Metric::kCosine;
+  r.scores.assign(static_cast<size_t>(n * k),
+                  cosine ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity());
+  r.ids.assign(static_cast<size_t>(n * k), -1);
+  const int64_t total = size();
+  if (total == 0 || n == 0) return r;
+  const auto& g = *impl_->graph;
+  // The allowed live rows, as the graph's internal ids: what an exact scan
+  // reads, and how selective the filter is.
+  std::vector<hnswlib::tableint> allowed;
+  if (const std::vector<int64_t>* ids = filter.allowed_ids()) {
+    allowed.reserve(ids->size());
+    for (int64_t id : *ids) {
+      auto it = g.label_lookup_.find(static_cast<hnswlib::labeltype>(id));
+      if (it != g.label_lookup_.end() && !g.isMarkedDeleted(it->second)) allowed.push_back(it->second);
+    }
+  } else {
+    for (const auto& [label, internal] : g.label_lookup_)
+      if (!g.isMarkedDeleted(internal) && filter.allows(static_cast<int64_t>(label)))
+        allowed.push_back(internal);
+    std::sort(allowed.begin(), allowed.end());  // the scan reads the storage in order
+  }
+  const auto a = static_cast<int64_t>(allowed.size());
+  if (a == 0) return r;
+  const double p = static_cast<double>(a) / static_cast<double>(total);
+  const int64_t start = std::min(total, std::max<int64_t>(64, static_cast<int64_t>(std::ceil(4.0 * k / p))));
+  auto to_score = [cosine](float d) { return cosine ? 1.0f - d : std::sqrt(std::max(0.0f, d)); };
+#pragma omp parallel if (n >= 2)
+  {
+    std::vector<float> v;
+    std::vector<std::pair<float, hnswlib::labeltype>> best;
+#pragma omp for schedule(dynamic, 1)
+    for (int64_t i = 0; i < n; ++i) {
+      v.assign(q + i * dim_, q + (i + 1) * dim_);
+      if (cosine) normalize_rows(v.data(), 1, dim_);
+      float* out_s = r.scores.data() + i * k;
+      int64_t* out_i = r.ids.data() + i * k;
+      for (int64_t wide = start;; wide = std::min(total, wide * 4)) {
+        const int64_t graph_work = std::max<int64_t>(options_.ef_search, wide);
+        if (a <= kHnswExactScanFactor * graph_work || wide >= total) {
+          // The exact top-k of the allowed rows.
+          best.clear();
+          best.reserve(allowed.size());
+          for (hnswlib::tableint t : allowed)
+            best.push_back({g.fstdistfunc_(v.data(), g.getDataByInternalId(t), g.dist_func_param_),
+                            g.getExternalLabel(t)});
+          const auto m = std::min<int64_t>(k, a);
+          std::partial_sort(best.begin(), best.begin() + m, best.end());
+          for (int64_t j = 0; j < m; ++j) {
+            out_s[j] = to_score(best[static_cast<size_t>(j)].first);
+            out_i[j] = static_cast<int64_t>(best[static_cast<size_t>(j)].second);
+          }
+          break;
+        }
+        auto found = g.searchKnn(v.data(),
+                                 static_cast<size_t>(wide));  // ef = max(ef_search, wide); worst on top
+        best.clear();
+        for (; !found.empty(); found.pop()) best.push_back(found.top());
+        int64_t got = 0;
+        for (auto it = best.rbegin(); it != best.rend() && got < k; ++it) {
+          if (!filter.allows(static_cast<int64_t>(it->second))) continue;
+          out_s[got] = to_score(it->first);
+          out_i[got] = static_cast<int64_t>(it->second);
+          ++got;
+        }
+        if (got >= std::min(k, a)) break;
+      }
+    }
+  }
+  return r;
+}
+
 void HnswIndex::save(const std::filesystem::path& path) const {
   write_atomic_with(path, [&](const std::filesystem::path& tmp) {
     try {

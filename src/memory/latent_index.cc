@@ -400,7 +400,15 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
   // fewer than k visits 4x the cells again, up to all of them.
   std::vector<int64_t> todo(static_cast<size_t>(n));
   for (int64_t i = 0; i < n; ++i) todo[static_cast<size_t>(i)] = i;
-  for (int64_t probe = nprobe();; probe = std::min(nlist(), probe * 4)) {
+  // A filter keeping a fraction p of the rows starts at nprobe / p cells, so
+  // the visited cells hold as many allowed rows as an unfiltered search sees.
+  int64_t first = nprobe();
+  if (const std::vector<int64_t>* allowed = filter.allowed_ids(); allowed && size() > 0) {
+    if (allowed->empty()) return from_faiss(n, k, metric_, dist, std::move(ids));
+    const double p = static_cast<double>(allowed->size()) / static_cast<double>(size());
+    first = std::min<int64_t>(nlist(), static_cast<int64_t>(std::ceil(static_cast<double>(first) / p)));
+  }
+  for (int64_t probe = first;; probe = std::min(nlist(), probe * 4)) {
     params.nprobe = static_cast<size_t>(probe);
     std::vector<float> qs, d(todo.size() * static_cast<size_t>(k));
     std::vector<int64_t> l(todo.size() * static_cast<size_t>(k));

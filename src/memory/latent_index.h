@@ -40,11 +40,36 @@
 // * ivf: inside FAISS's scan of the visited cells (faiss::IDSelector through
 //   SearchParametersIVF), so it is IVF's usual approximation over the allowed
 //   rows; a query whose visited cells hold fewer than k allowed rows visits
-//   4x the cells again, up to every cell;
+//   4x the cells again, up to every cell. When the
+//   filter knows how many rows it allows (IdFilter::allowed_ids), a filter
+//   keeping a fraction p of the rows starts at nprobe / p cells (capped at
+//   nlist), so the visited cells hold as many allowed rows as an unfiltered
+//   search sees: a filter keeping 1 % scans every cell, which with the
+//   selector costs one membership test per row and a distance per allowed
+//   row, and is exact;
 // * hnsw: Debian's hnswlib 0.6.2 has no filter hook (BaseFilterFunctor came
-//   with 0.7), so the graph is searched for more candidates (4k, at least
-//   64, growing 4x up to every vector) and the rejected ones dropped;
-// * faiss-flat: as hnsw (the default of the interface).
+//   with 0.7), and a graph walk that only drops rejected nodes at the end
+//   loses recall exactly when the filter is selective (the walk's ef best
+//   candidates may hold none of the allowed rows). So a planner picks, per
+//   query, the cheaper of two searches that cannot lose recall to the
+//   filter:
+//   - an exact scan of just the allowed rows (their vectors are read from
+//     the graph's own storage, deleted slots skipped), when their count A is
+//     at most kHnswExactScanFactor x the graph's expected work
+//     (max(ef_search, wide) candidates); it is exact, and at A = 1 % of 1e5
+//     or 1e6 it is also the faster;
+//   - otherwise the graph, asked for wide = max(4k / p, 64) candidates
+//     (ef widened to that) of which the rejected ones are dropped; a query
+//     that still finds fewer than k allowed (a filter correlated with the
+//     query: the allowed rows lie away from it) is asked again with 4x wide,
+//     and falls to the exact scan once that would cost less. A non-selective
+//     filter thus costs about what an unfiltered search does, a selective
+//     one about A distances, and either keeps HNSW's unfiltered recall.
+//   Without IdFilter::allowed_ids the allowed rows are counted by walking
+//   the graph's labels once per search() call.
+// * faiss-flat: the graph-free default of the interface: searched for more
+//   candidates (4k, at least 64, growing 4x up to every vector) and the
+//   rejected ones dropped.
 //
 // Thread-safety: search() is const and may run concurrently with other
 // search() calls; add()/train() need exclusive access.
@@ -82,7 +107,19 @@ class IdFilter {
  public:
   virtual ~IdFilter() = default;
   virtual bool allows(int64_t id) const = 0;
+  /// Every id allows() accepts, ascending, when the filter knows them
+  /// (the recall engine's filter does); nullptr when it does not. An index
+  /// uses the list to plan the search (how selective the filter is, and
+  /// which rows an exact scan of the allowed rows reads).
+  virtual const std::vector<int64_t>* allowed_ids() const { return nullptr; }
 };
+
+/// HNSW's planner (above): an exact scan of the A allowed rows is chosen
+/// while A <= this x the candidates the graph would keep. A graph search
+/// computes a distance for each neighbour of each expanded candidate (up to
+/// 2m = 32 on the bottom layer), so about 32 distances per candidate kept;
+/// a scan computes A, and streams them without the graph's random reads.
+constexpr int64_t kHnswExactScanFactor = 32;
 
 class LatentIndex {
  public:
@@ -225,6 +262,9 @@ class HnswIndex final : public LatentIndex {
   void add(const float* x, const int64_t* ids, int64_t n) override;
   /// Batches run one query per thread (OpenMP).
   SearchResult search(const float* q, int64_t n, int64_t k) const override;
+  /// The planner above: an exact scan of the allowed rows or the graph with
+  /// a widened ef, per query.
+  SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const override;
 
   /// Marks the ids deleted: searches skip them; their slots stay allocated
   /// until the index is rebuilt (deleted()). Returns how many were live.

@@ -333,6 +333,38 @@ TEST_F(Memorize, CliRecallReconstructPredict) {
   cv::Mat pic = cv::imread((root / "recall.png").string());
   EXPECT_EQ(pic.rows, 4 * (96 + 4) + 4);  // the query and 3 matches
 
+  // The filters of the one recall engine: only the kept episodes come back,
+  // as many as asked for while the memory holds them.
+  const std::string label = j["matches"][1]["label"];
+  const std::string other_label = [&] {
+    for (const Episode& e : MemoryStore::open(db).list())
+      if (e.label != label) return e.label;
+    return std::string();
+  }();
+  CliRun fl = run_cli("recall --memory " + db.string() + " " + video.string() + " --json --top 50 --label '" +
+                      label + "' --label '" + other_label + "' --since 2000 --until 2999-12-31 --index hnsw");
+  ASSERT_EQ(fl.code, 0) << fl.out;
+  auto jf = nlohmann::json::parse(fl.out);
+  int64_t kept = 0;
+  for (const Episode& e : MemoryStore::open(db).list()) kept += e.label == label || e.label == other_label;
+  EXPECT_EQ(static_cast<int64_t>(jf["matches"].size()), std::min<int64_t>(kept, 50));
+  for (const auto& x : jf["matches"]) EXPECT_TRUE(x["label"] == label || x["label"] == other_label) << x;
+  EXPECT_EQ(jf["filter"]["labels"].size(), 2u);
+  const double cut = j["matches"][1]["score"].get<double>();
+  CliRun ms = run_cli("recall --memory " + db.string() + " " + video.string() +
+                      " --json --top 50 --min-score " + std::to_string(cut - 1e-6) + " --source " +
+                      data.string());
+  ASSERT_EQ(ms.code, 0) << ms.out;
+  auto jm = nlohmann::json::parse(ms.out);
+  ASSERT_GE(jm["matches"].size(), 2u);
+  for (const auto& x : jm["matches"]) EXPECT_GE(x["score"].get<double>(), cut - 1e-5) << x;
+  CliRun future = run_cli("recall --memory " + db.string() + " " + video.string() + " --json --since 2999");
+  ASSERT_EQ(future.code, 0) << future.out;
+  EXPECT_TRUE(nlohmann::json::parse(future.out)["matches"].empty()) << future.out;
+  CliRun bad_time = run_cli("recall --memory " + db.string() + " " + video.string() + " --since yesterday");
+  EXPECT_EQ(bad_time.code, 1);
+  EXPECT_NE(bad_time.out.find("--since 'yesterday'"), std::string::npos) << bad_time.out;
+
   CliRun table = run_cli("recall --model " + model_a.string() + " --memory " + db.string() + " " +
                          video.string() + " --top 5 --metric euclidean --pca 4");
   ASSERT_EQ(table.code, 0) << table.out;

@@ -1,6 +1,7 @@
 #include "memory/searcher.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cstdlib>
 #include <map>
 #include <set>
@@ -134,23 +135,74 @@ bool RecallFilter::passes(const Episode& e) const {
   return true;
 }
 
+bool is_iso_time_prefix(const std::string& text) {
+  static const std::string form = "0000-00-00T00:00:00Z";
+  if (text.size() < 4 || text.size() > form.size()) return false;
+  for (size_t i = 0; i < text.size(); ++i) {
+    const bool digit = form[i] == '0';
+    if (digit ? !std::isdigit(static_cast<unsigned char>(text[i])) : text[i] != form[i]) return false;
+  }
+  // A prefix that stops on a separator ("2026-") is allowed; one that cuts
+  // a field ("2026-1") compares wrongly ("2026-1" < "2026-12" but keeps
+  // December): refused.
+  const size_t n = text.size();
+  return n == form.size() || form[n] != '0' || form[n - 1] != '0';
+}
+
+void RecallFilter::check_times(const std::string& since_what, const std::string& until_what) const {
+  auto check = [](const std::string& v, const std::string& what) {
+    if (!v.empty() && !is_iso_time_prefix(v))
+      throw Error(what + " '" + v.substr(0, 64) +
+                  "': expected an ISO 8601 UTC time or its prefix, e.g. 2026-12-16 or 2026-12-16T10:00:00Z");
+  };
+  check(since, since_what);
+  check(until, until_what);
+}
+
 namespace {
 
-// The filter as the index sees it: one flag per snapshot row, decided once
-// per search; ids outside the snapshot are never allowed.
+// The filter as the index sees it: decided once per search for every
+// snapshot row; ids outside the snapshot are never allowed. Episode ids are
+// mostly dense (SQLite rowids, PostgreSQL serials), so allows() is one
+// lookup in a flag per id of [min, max] when that range is at most 4x the
+// rows, a hash lookup otherwise.
 class RowFilter final : public IdFilter {
  public:
-  RowFilter(const MemorySnapshot& s, const RecallFilter& f) : s_(s), allowed_(s.episodes.size()) {
-    for (size_t i = 0; i < s.episodes.size(); ++i) allowed_[i] = f.passes(s.episodes[i]) ? 1 : 0;
+  RowFilter(const MemorySnapshot& s, const RecallFilter& f) : s_(s) {
+    const auto& ids = s.table.ids;
+    std::vector<char> pass(s.episodes.size());
+    for (size_t i = 0; i < s.episodes.size(); ++i) {
+      pass[i] = f.passes(s.episodes[i]) ? 1 : 0;
+      if (pass[i]) allowed_.push_back(s.episodes[i].id);
+    }
+    std::sort(allowed_.begin(), allowed_.end());
+    if (!ids.empty()) {
+      const auto [lo, hi] = std::minmax_element(ids.begin(), ids.end());
+      if (*hi - *lo < 4 * static_cast<int64_t>(ids.size()) + 64) {
+        lo_ = *lo;
+        dense_.assign(static_cast<size_t>(*hi - *lo + 1), 0);
+        for (int64_t id : allowed_) dense_[static_cast<size_t>(id - lo_)] = 1;
+      } else {
+        rows_ = std::move(pass);
+      }
+    }
   }
   bool allows(int64_t id) const override {
+    if (!dense_.empty()) {
+      const int64_t at = id - lo_;
+      return at >= 0 && at < static_cast<int64_t>(dense_.size()) && dense_[static_cast<size_t>(at)];
+    }
     auto it = s_.row.find(id);
-    return it != s_.row.end() && allowed_[it->second];
+    return it != s_.row.end() && rows_[it->second];
   }
+  const std::vector<int64_t>* allowed_ids() const override { return &allowed_; }
 
  private:
   const MemorySnapshot& s_;
-  std::vector<char> allowed_;
+  std::vector<int64_t> allowed_;  ///< ascending
+  int64_t lo_ = 0;
+  std::vector<char> dense_;  ///< allowed flag of id lo_ + i (dense ids)
+  std::vector<char> rows_;   ///< allowed flag of each snapshot row (sparse ids)
 };
 
 // The snapshot's latents after the transform: [n, dim].

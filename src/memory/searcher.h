@@ -20,9 +20,13 @@
 // a memory keeps (memory.h) for either.
 //
 // The filter runs inside the search where the index allows it (exact: the
-// rejected rows are masked in the scan; ivf: FAISS's IDSelector; hnsw: a
-// wider search, latent_index.h says why), so `top` allowed matches come back
-// whenever the memory holds that many. min_score, offset and
+// rejected rows are masked in the scan; ivf: FAISS's IDSelector over nprobe /
+// p cells for a filter keeping a fraction p; hnsw: a planner between an exact
+// scan of the allowed rows and a widened graph search, latent_index.h says
+// why), so `top` allowed matches come back whenever the memory holds that
+// many, and a selective filter loses no recall. The CLI (`recall --label
+// --robot --source --since --until --min-score`), the service and `watch`
+// all filter here. min_score, offset and
 // distinct_sources act on the ranked allowed matches.
 #pragma once
 
@@ -109,7 +113,17 @@ struct RecallFilter {
   bool selects_episodes() const;
   /// The metadata conditions (not min_score, not distinct_sources).
   bool passes(const Episode& e) const;
+  /// Throws Error naming `what` (e.g. "--since") unless since and until are
+  /// ISO 8601 UTC times or their prefixes, as episodes record them:
+  /// "2026", "2026-12", "2026-12-16", "2026-12-16T10", ... up to
+  /// "2026-12-16T10:00:00Z". A time in another form would compare as text
+  /// and silently keep the wrong episodes.
+  void check_times(const std::string& since_what = "since", const std::string& until_what = "until") const;
 };
+
+/// True when `text` is a prefix of the form "YYYY-MM-DDTHH:MM:SSZ" with
+/// digits where the form has them (at least the year).
+bool is_iso_time_prefix(const std::string& text);
 
 struct SearcherOptions {
   Metric metric = Metric::kCosine;

@@ -122,6 +122,75 @@ TEST(Searcher, ASelectiveFilterStillFillsTopFromAnApproximateIndex) {
   }
 }
 
+// 1e5 clustered 16-d latents recorded by 100 robots: a robot filter keeps
+// 1 % of the memory. Every index kind must rank the kept episodes as an
+// exact scan of just them does (HNSW: its planner scans the allowed rows;
+// IVF: nprobe / p cells), and a filter keeping half still fills top from
+// HNSW's graph.
+TEST(Searcher, AFilterKeepingOnePercentOf1e5LosesNoRecall) {
+  const int n = 100000, dim = 16, clusters = 64;
+  auto s = std::make_shared<MemorySnapshot>();
+  std::mt19937 rng(11);
+  std::normal_distribution<float> g;
+  std::vector<float> centre(static_cast<size_t>(clusters * dim));
+  for (auto& c : centre) c = g(rng);
+  s->table.dim = dim;
+  for (int i = 0; i < n; ++i) {
+    Episode e;
+    e.id = 1 + i;
+    e.robot = "r" + std::to_string(i % 100);
+    e.label = i % 2 ? "odd" : "even";
+    s->episodes.push_back(e);
+    s->table.ids.push_back(e.id);
+    s->table.labels.push_back(e.label);
+    s->table.robots.push_back(e.robot);
+    const int c = static_cast<int>(rng() % clusters);
+    for (int j = 0; j < dim; ++j) s->table.data.push_back(centre[c * dim + j] + 0.3f * g(rng));
+  }
+  s->index_rows();
+  RecallFilter one;
+  one.robot = "r7";
+  RecallFilter half;
+  half.labels = {"odd"};
+  const int queries = 100;
+  std::vector<float> q;
+  for (int i = 0; i < queries * dim; ++i)
+    q.push_back(s->table.data[static_cast<size_t>(i) * 997 % s->table.data.size()] + 0.1f * g(rng));
+  auto exact = Searcher::build(s, {}, std::nullopt);
+  const auto want = exact->search(q.data(), queries, 1, one);
+  for (const std::string kind : {"hnsw", "ivf"}) {
+    SearcherOptions o;
+    o.index = kind;
+    std::unique_ptr<Searcher> sr;
+    if (kind == "hnsw") {
+      // A quick graph (a few seconds on 2 cores): the planner's answer at
+      // 1 % does not depend on the graph's quality.
+      HnswOptions ho;
+      ho.m = 8;
+      ho.ef_construction = 32;
+      auto index = std::make_unique<HnswIndex>(dim, Metric::kCosine, ho);
+      index->add(s->table.data.data(), s->table.ids.data(), n);
+      sr = std::make_unique<Searcher>(s, o, std::nullopt, std::move(index));
+    } else {
+      sr = Searcher::build(s, o, std::nullopt);
+    }
+    const auto got = sr->search(q.data(), queries, 1, one);
+    int same = 0;
+    for (int i = 0; i < queries; ++i) {
+      ASSERT_EQ(got[i].size(), 1u) << kind;
+      EXPECT_EQ(got[i][0].episode->robot, "r7") << kind;
+      same += got[i][0].id == want[i][0].id;
+    }
+    EXPECT_EQ(same, queries) << kind << ": recall@1 against exact filtered search";
+    if (kind != "hnsw") continue;
+    const auto wide = sr->search(q.data(), queries, 5, half);
+    for (const auto& h : wide) {
+      ASSERT_EQ(h.size(), 5u);
+      for (const Hit& x : h) EXPECT_EQ(x.episode->label, "odd");
+    }
+  }
+}
+
 TEST(Searcher, MinScoreOffsetAndDistinctSources) {
   auto s = snapshot();
   auto sr = Searcher::build(s, {}, std::nullopt);
@@ -159,6 +228,25 @@ TEST(Searcher, PcaIsFittedOnTheSnapshotAndAppliedToQueries) {
   for (auto& l : one.labels) l = "a";
   EXPECT_THROW(fit_pca(one, o.pca, "test memory"), Error);
   EXPECT_FALSE(fit_pca(one, parse_pca_spec("none"), "test memory"));
+}
+
+TEST(RecallFilter, TimesAreIsoPrefixesOrRefused) {
+  for (const std::string ok : {"2026", "2026-", "2026-12", "2026-12-16", "2026-12-16T10", "2026-12-16T10:05",
+                               "2026-12-16T10:05:00", "2026-12-16T10:05:00Z"})
+    EXPECT_TRUE(is_iso_time_prefix(ok)) << ok;
+  for (const std::string bad : {"", "26", "2026-1", "2026/12/16", "yesterday", "2026-12-16 10:00",
+                                "2026-12-16T10:05:00+01:00", "2026-12-16T1"})
+    EXPECT_FALSE(is_iso_time_prefix(bad)) << bad;
+  RecallFilter f;
+  f.until = "16.12.2026";
+  try {
+    f.check_times("--since", "--until");
+    ADD_FAILURE() << "a time in another form was accepted";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("--until '16.12.2026'"), std::string::npos) << e.what();
+  }
+  f.until = "2026-12-16";
+  EXPECT_NO_THROW(f.check_times());
 }
 
 TEST(EpisodeJson, EveryFrontEndWritesTheSameFields) {

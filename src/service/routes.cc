@@ -8,6 +8,7 @@
 #include <set>
 
 #include "memory/episode_json.h"
+#include "memory/searcher.h"
 #include "util/error.h"
 
 namespace episodic::service {
@@ -29,6 +30,16 @@ namespace {
 // ---- request parameters ----------------------------------------------------
 
 ServiceError bad(const std::string& m) { return ServiceError(400, "bad_parameter", m); }
+
+// since / until: an ISO 8601 UTC time or its prefix (memory/searcher.h), so
+// that a time in another form is refused instead of keeping the wrong
+// episodes.
+const std::string& time_param(const std::string& name, const std::string& v) {
+  if (!is_iso_time_prefix(v))
+    throw bad("parameter '" + name + "' = '" + v.substr(0, 64) +
+              "': expected an ISO 8601 UTC time or its prefix, e.g. 2026-12-16 or 2026-12-16T10:00:00Z");
+  return v;
+}
 
 // The options of one request, from the query string, multipart fields and a
 // JSON body's keys; names outside `allowed` are a 400.
@@ -155,8 +166,8 @@ RecallParams recall_params(const Params& q) {
   p.label = q.all("label");
   if (auto v = q.one("source")) p.source_prefix = *v;
   if (auto v = q.one("robot")) p.robot = *v;
-  if (auto v = q.one("since")) p.since = *v;
-  if (auto v = q.one("until")) p.until = *v;
+  if (auto v = q.one("since")) p.since = time_param("since", *v);
+  if (auto v = q.one("until")) p.until = time_param("until", *v);
   if (auto g = q.one("group_by")) {
     if (*g != "source" && *g != "none")
       throw bad("group_by '" + g->substr(0, 64) + "': expected source or none");
@@ -379,8 +390,8 @@ void episodes_list(ServeContext& ctx, const RouteCall& c) {
   p.label = q.all("label");
   if (auto v = q.one("source")) p.source_prefix = *v;
   if (auto v = q.one("robot")) p.robot = *v;
-  if (auto v = q.one("since")) p.since = *v;
-  if (auto v = q.one("until")) p.until = *v;
+  if (auto v = q.one("since")) p.since = time_param("since", *v);
+  if (auto v = q.one("until")) p.until = time_param("until", *v);
   const EpisodePage page = ctx.service()->list(p);
   json a = json::array();
   for (const auto& m : page.episodes) a.push_back(episode_json(m.episode, m.key_frames));
