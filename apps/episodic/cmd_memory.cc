@@ -1,4 +1,4 @@
-// `episodic memorize | recall | memory info|export|remove|copy | reconstruct | predict`.
+// `episodic memorize | recall | memory info|export|remove|forget|copy | reconstruct | predict`.
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -10,6 +10,7 @@
 
 #include "apps/episodic/commands.h"
 #include "memory/episode_json.h"
+#include "memory/forget.h"
 #include "memory/key_frames.h"
 #include "memory/memory.h"
 #include "memory/memory_copy.h"
@@ -39,6 +40,18 @@ struct RemoveArgs {
   std::string db;
   std::vector<int64_t> ids;
 };
+
+struct ForgetArgs {
+  std::string db, per = "label";
+  ForgetOptions opt;
+  bool dry_run = false, vacuum = false;
+};
+
+std::string megabytes(int64_t bytes) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.1f MB", static_cast<double>(bytes) / 1e6);
+  return b;
+}
 
 struct CopyArgs {
   std::string src, dst;
@@ -170,6 +183,81 @@ void add_memory_group(CLI::App& app) {
         if (!s.remove(id))
           throw Error("memory '" + s.path().string() + "' has no episode " + std::to_string(id));
         std::printf("removed episode %lld\n", static_cast<long long>(id));
+      }
+    });
+  }
+  {
+    auto* c = mem->add_subcommand(
+        "forget", "Forget episodes by age, count per label or robot, or as duplicates; reclaim the space");
+    auto a = std::make_shared<ForgetArgs>();
+    c->add_option("DB", a->db, "Memory: SQLite file or postgresql:// connection string")->required();
+    c->add_option("--older-than", a->opt.older_than,
+                  "Forget episodes recorded before this: a duration back from now (90m, 12h, 30d, 8w) or an "
+                  "ISO 8601 UTC time (2026-12-01: before that day)");
+    c->add_option("--keep-last", a->opt.keep_last,
+                  "Keep the newest N episodes of each label (or robot, --per robot); with --older-than they "
+                  "survive however old")
+        ->check(CLI::NonNegativeNumber);
+    c->add_option("--per", a->per, "Groups of --keep-last: label or robot")
+        ->check(CLI::IsMember({"label", "robot"}));
+    c->add_option("--label", a->opt.scope.labels,
+                  "Only consider episodes of this label (repeatable); alone: forget them");
+    c->add_option("--robot", a->opt.scope.robot,
+                  "Only consider episodes of this robot or site; alone: forget them");
+    c->add_option("--source", a->opt.scope.source_prefix,
+                  "Only consider episodes whose source starts with this; alone: forget them");
+    c->add_option("--merge-duplicates", a->opt.merge_duplicates,
+                  "Episodes of one source whose latents have cosine similarity >= S with an earlier one are "
+                  "forgotten (the earliest stays)");
+    c->add_flag("--dry-run", a->dry_run, "List what would be forgotten; change nothing");
+    c->add_flag("--vacuum", a->vacuum,
+                "Then give the space back (SQLite VACUUM; PostgreSQL's autovacuum makes it reusable by the "
+                "server)");
+    c->callback([a] {
+      a->opt.keep_last_per = a->per == "robot" ? ForgetOptions::kPerRobot : ForgetOptions::kPerLabel;
+      const bool selects = !a->opt.older_than.empty() || a->opt.keep_last >= 0 || a->opt.merge_duplicates ||
+                           a->opt.scope.selects_episodes();
+      MemoryStore s = a->dry_run ? MemoryStore::open(a->db, {true, 30000}) : MemoryStore::open(a->db);
+      const std::string where = redact_locator(a->db);
+      if (selects || !a->vacuum) {
+        const int64_t before = s.size();
+        ForgetStats st = forget(s, a->opt, a->dry_run);
+        const ForgetPlan& p = st.plan;
+        if (a->dry_run) {
+          std::printf("%-6s  %-20s  %-12s  %-10s  %s\n", "id", "recorded", "label", "robot", "source");
+          std::map<int64_t, const Episode*> by_id;
+          const auto episodes = s.list();
+          for (const Episode& e : episodes) by_id[e.id] = &e;
+          for (int64_t id : p.ids)
+            if (auto it = by_id.find(id); it != by_id.end())
+              std::printf(
+                  "%-6lld  %-20s  %-12s  %-10s  %s%s\n", static_cast<long long>(id),
+                  it->second->created_at.c_str(), it->second->label.empty() ? "-" : it->second->label.c_str(),
+                  it->second->robot.empty() ? "-" : it->second->robot.c_str(), it->second->source.c_str(),
+                  segment_text(it->second->start_s, it->second->end_s).c_str());
+        }
+        std::printf(
+            "%s %zu of %lld episodes of %s (%lld considered: %lld by age or count, %lld duplicates%s)\n",
+            a->dry_run ? "would forget" : "forgot",
+            a->dry_run ? p.ids.size() : static_cast<size_t>(st.removed), static_cast<long long>(before),
+            where.c_str(), static_cast<long long>(p.considered), static_cast<long long>(p.retention),
+            static_cast<long long>(p.duplicates),
+            p.cut.empty() ? "" : (", recorded before " + p.cut).c_str());
+        if (a->dry_run) {
+          std::printf("dry run: nothing was removed\n");
+          return;
+        }
+        std::printf("episodes     %lld now\n", static_cast<long long>(st.episodes_after));
+      }
+      if (a->vacuum) {
+        const int64_t was = s.disk_bytes();
+        if (s.vacuum())
+          std::printf("vacuum       %s -> %s\n", megabytes(was).c_str(), megabytes(s.disk_bytes()).c_str());
+        else
+          std::printf(
+              "vacuum       %s: PostgreSQL's autovacuum makes the space reusable by the server; its "
+              "files shrink only with an administrator's VACUUM FULL\n",
+              megabytes(was).c_str());
       }
     });
   }

@@ -27,6 +27,7 @@ add_library(episodic_memory STATIC
   memory_copy.cc
   key_frames.cc
   searcher.cc
+  forget.cc
   memory.cc
   episode_json.cc)
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
@@ -59,6 +60,7 @@ if(EPISODIC_BUILD_TESTS)
 endif()
 episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
 episodic_add_test(searcher_test SOURCES searcher_test.cc LIBS episodic_memory)
+episodic_add_test(forget_test SOURCES forget_test.cc LIBS episodic_memory)
 
 add_library(episodic_memory_model STATIC episode_encoder.cc memorize.cc recall.cc
             frames_output.cc)

@@ -3,6 +3,7 @@
 
 #include <cstdio>
 #include <fstream>
+#include <set>
 
 #include "memory/memory_copy.h"
 #include "memory/memory_store.h"
@@ -73,6 +74,62 @@ TEST(MemoryCli, InfoExportRemove) {
       "print('ok' if ok else 'bad %r %r' % (a, m))\n",
       dir.path);
   EXPECT_EQ(out, "ok\n");
+}
+
+TEST(MemoryCli, ForgetDryRunRetentionVacuumAndBadInput) {
+  TempDir dir;
+  MemoryHeader h;
+  h.latent_dim = 64;
+  h.model_fingerprint = "0123456789abcdef";
+  h.model_name = "tiny";
+  const auto db = dir / "f.db";
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, h);
+    std::vector<NewEpisode> batch;
+    for (int i = 0; i < 10; ++i) {
+      NewEpisode e;
+      e.source = "/clips/" + std::to_string(i) + ".webm";
+      e.label = i % 2 ? "push" : "pull";
+      e.created_at = "2026-12-" + std::string(i < 9 ? "0" : "") + std::to_string(i + 1) + "T08:00:00Z";
+      for (int j = 0; j < 64; ++j) e.latent.push_back(static_cast<float>(i * 64 + j));
+      batch.push_back(e);
+    }
+    s.insert_batch(batch);
+  }
+  CliRun dry = run_cli("memory forget " + db.string() + " --older-than 2026-12-05 --dry-run");
+  ASSERT_EQ(dry.code, 0) << dry.out;
+  EXPECT_NE(dry.out.find("would forget 4 of 10 episodes"), std::string::npos) << dry.out;
+  EXPECT_NE(dry.out.find("/clips/3.webm"), std::string::npos) << dry.out;  // listed
+  EXPECT_EQ(dry.out.find("/clips/4.webm"), std::string::npos) << dry.out;
+  EXPECT_EQ(MemoryStore::open(db).size(), 10);
+
+  // Everything before the 9th, but the newest two of each label stay.
+  CliRun f = run_cli("memory forget " + db.string() + " --older-than 2026-12-09 --keep-last 2 --vacuum");
+  ASSERT_EQ(f.code, 0) << f.out;
+  EXPECT_NE(f.out.find("forgot 6 of 10 episodes"), std::string::npos) << f.out;
+  EXPECT_NE(f.out.find("vacuum "), std::string::npos) << f.out;
+  {
+    MemoryStore s = MemoryStore::open(db);
+    std::set<std::string> left;
+    for (const Episode& e : s.list()) left.insert(e.source);
+    EXPECT_EQ(left,
+              (std::set<std::string>{"/clips/6.webm", "/clips/7.webm", "/clips/8.webm", "/clips/9.webm"}));
+    EXPECT_EQ(s.integrity_check(), "ok");
+  }
+  CliRun scope = run_cli("memory forget " + db.string() + " --label push");
+  ASSERT_EQ(scope.code, 0) << scope.out;
+  EXPECT_EQ(MemoryStore::open(db).size(), 2);
+
+  CliRun bad = run_cli("memory forget " + db.string() + " --older-than soon");
+  EXPECT_EQ(bad.code, 1);
+  EXPECT_EQ(bad.out.rfind("episodic memory forget: error: --older-than 'soon'", 0), 0u) << bad.out;
+  CliRun nothing = run_cli("memory forget " + db.string());
+  EXPECT_EQ(nothing.code, 1);
+  EXPECT_NE(nothing.out.find("nothing selects what to forget"), std::string::npos) << nothing.out;
+  CliRun missing = run_cli("memory forget " + (dir / "none.db").string() + " --keep-last 3");
+  EXPECT_EQ(missing.code, 1);
+  EXPECT_NE(missing.out.find((dir / "none.db").string()), std::string::npos) << missing.out;
+  EXPECT_EQ(MemoryStore::open(db).size(), 2);
 }
 
 TEST(MemoryCli, BadFilesGiveOneLineErrors) {

@@ -1,6 +1,7 @@
 // MemoryStore: locator parsing and dispatch to a backend (store_backend.h).
 #include "memory/memory_store.h"
 
+#include <algorithm>
 #include <cctype>
 #include <cstdio>
 #include <cstring>
@@ -258,6 +259,22 @@ bool MemoryStore::remove(int64_t id) {
   if (impl_->read_only) throw Error(impl_->what() + " is open read-only");
   return impl_->remove(id);
 }
+
+int64_t MemoryStore::remove_batch(const std::vector<int64_t>& ids) {
+  if (impl_->read_only) throw Error(impl_->what() + " is open read-only");
+  std::vector<int64_t> sorted = ids;
+  std::sort(sorted.begin(), sorted.end());
+  sorted.erase(std::unique(sorted.begin(), sorted.end()), sorted.end());
+  if (sorted.empty()) return 0;
+  return impl_->remove_batch(sorted);
+}
+
+bool MemoryStore::vacuum() {
+  if (impl_->read_only) throw Error(impl_->what() + " is open read-only");
+  return impl_->vacuum();
+}
+
+int64_t MemoryStore::disk_bytes() const { return impl_->disk_bytes(); }
 
 std::string MemoryStore::content_stamp() const { return "rev" + std::to_string(impl_->revision()); }
 int64_t MemoryStore::change_seq() const { return impl_->revision(); }

@@ -30,7 +30,7 @@
 // meta as `migration/N`, see migrations()); opened read-only, it is read as it
 // is and left unchanged.
 //
-// Durability: each insert_batch()/remove() is one transaction (SQLite
+// Durability: each insert_batch()/remove()/remove_batch() is one transaction (SQLite
 // synchronous=FULL; PostgreSQL commit), so a process killed at any moment
 // keeps every batch that returned, and loses nothing else (a half-done batch
 // is rolled back). Batches are serialised (one writer at a time, others wait),
@@ -233,6 +233,24 @@ class MemoryStore {
   LatentTable latents() const;
   /// Removes the episode (and its key frames); false when the id is absent.
   bool remove(int64_t id);
+  /// Removes the episodes (and their key frames) in one transaction: all or
+  /// none (a process killed during it removes nothing), one change_seq()
+  /// step, and every removed id in the change log (so followers drop them).
+  /// Ids not stored are skipped. Returns how many were removed.
+  int64_t remove_batch(const std::vector<int64_t>& ids);
+  /// Gives the space of removed episodes back to the file system where the
+  /// store can: SQLite runs VACUUM, which rewrites the file (it needs free
+  /// disk as large as the file, waits up to busy_timeout_ms for other
+  /// connections' transactions, and keeps every episode, id and the change
+  /// log). PostgreSQL does nothing: its autovacuum makes the space of
+  /// deleted rows reusable by the server, and only an administrator's
+  /// VACUUM FULL (an exclusive lock on the fleet's tables) shrinks its files.
+  /// Returns true when the file was compacted now.
+  bool vacuum();
+  /// Bytes the memory takes on disk: the SQLite file and its WAL; for
+  /// PostgreSQL its tables with their indexes and TOAST
+  /// (pg_total_relation_size).
+  int64_t disk_bytes() const;
 
   /// A stamp that changes whenever episodes are added or removed
   /// (count, highest id, and a running change counter).

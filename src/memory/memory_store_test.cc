@@ -425,6 +425,45 @@ TYPED_TEST(StoreTest, ChangeLogAndFollowers) {
 }
 
 // Copying keeps ids; the next new episode still gets a fresh id.
+// memory forget's removal: one transaction, one change_seq() step, every id
+// in the change log; the space given back by SQLite's VACUUM (PostgreSQL
+// leaves it to autovacuum and says so by returning false).
+TYPED_TEST(StoreTest, RemoveBatchIsOneLoggedTransactionAndVacuumReclaims) {
+  const std::string db = this->backend.fresh();
+  MemoryStore s = MemoryStore::create_or_open(db, header(256));
+  for (int b = 0; b < 4; ++b) s.insert_batch(batch_of(1 + b * 100, 100, 256));
+  ASSERT_EQ(s.size(), 400);
+  const int64_t before_bytes = s.disk_bytes();
+  EXPECT_GT(before_bytes, 400 * 256 * 4);
+  const int64_t seq = s.change_seq();
+  std::vector<int64_t> ids;
+  for (int64_t id = 1; id <= 400; id += 2) ids.push_back(id);
+  ids.push_back(9999);  // not stored: skipped
+  ids.push_back(3);     // repeated: once
+  EXPECT_EQ(s.remove_batch(ids), 200);
+  EXPECT_EQ(s.size(), 200);
+  EXPECT_EQ(s.change_seq(), seq + 1);
+  const MemoryChanges c = s.changes_since(seq);
+  ASSERT_EQ(c.changes.size(), 200u);
+  std::set<int64_t> logged;
+  for (const MemoryChange& ch : c.changes) {
+    EXPECT_TRUE(ch.removed);
+    EXPECT_EQ(ch.seq, seq + 1);
+    logged.insert(ch.id);
+  }
+  EXPECT_EQ(logged, std::set<int64_t>(ids.begin(), ids.end() - 2));
+  for (int64_t id : ids) EXPECT_FALSE(s.get(id, true)) << id;
+  EXPECT_TRUE(s.get(2, true));
+  EXPECT_EQ(s.remove_batch({1, 3}), 0);  // already gone: nothing logged
+  EXPECT_EQ(s.change_seq(), seq + 1);
+  const bool compacted = s.vacuum();
+  EXPECT_EQ(compacted, s.locator().is_file());
+  if (compacted) EXPECT_LT(s.disk_bytes(), before_bytes);
+  EXPECT_EQ(s.size(), 200);
+  EXPECT_EQ(s.integrity_check(), "ok");
+  EXPECT_EQ(s.get(2, true)->latent, episode(2, 256).latent);
+}
+
 TYPED_TEST(StoreTest, GivenIdsAreKeptAndNeverReused) {
   MemoryStore s = MemoryStore::create_or_open(this->backend.fresh(), header(4));
   NewEpisode e = episode(1, 4);

@@ -575,6 +575,66 @@ class PgStore final : public MemoryStore::Impl {
         &in_doubt);
   }
 
+  int64_t remove_batch(const std::vector<int64_t>& ids) override {
+    std::optional<int64_t> in_doubt;
+    int64_t removed_count = 0;  // of the attempt whose commit may be in doubt
+    return run(
+        [&](pqxx::connection& c) -> int64_t {
+          if (in_doubt) {
+            if (committed(c, *in_doubt)) return removed_count;
+            in_doubt.reset();
+          }
+          pqxx::work w(c);
+          // Ids are integers: written into the statement, in chunks.
+          std::vector<int64_t> removed;
+          for (size_t at = 0; at < ids.size(); at += 10000) {
+            std::string list;
+            for (size_t i = at; i < std::min(ids.size(), at + 10000); ++i)
+              list += (i == at ? "" : ",") + std::to_string(ids[i]);
+            for (const auto& r : w.exec("DELETE FROM episodes WHERE id IN (" + list + ") RETURNING id"))
+              removed.push_back(r[0].as<int64_t>());
+          }
+          if (removed.empty()) return 0;  // nothing to log: the empty transaction is dropped
+          const pqxx::row rev = w.exec1(
+              "UPDATE meta SET value = (value::bigint + 1)::text WHERE key = 'revision' "
+              "RETURNING value, txid_current()");
+          const int64_t seq = rev[0].as<int64_t>();
+          std::sort(removed.begin(), removed.end());
+          for (size_t at = 0; at < removed.size(); at += 10000) {
+            std::string list;
+            for (size_t i = at; i < std::min(removed.size(), at + 10000); ++i)
+              list += (i == at ? "" : ",") + std::to_string(removed[i]);
+            w.exec_params(
+                "INSERT INTO changes(seq, episode_id, op) SELECT $1, id, 'remove' FROM unnest(ARRAY[" + list +
+                    "]::bigint[]) AS id",
+                seq);
+          }
+          w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), std::to_string(seq));
+          removed_count = static_cast<int64_t>(removed.size());
+          in_doubt = rev[1].as<int64_t>();
+          w.commit();
+          return removed_count;
+        },
+        &in_doubt);
+  }
+
+  // The server's autovacuum makes deleted rows' space reusable; shrinking
+  // the files (VACUUM FULL) locks the fleet's tables and is left to an
+  // administrator.
+  bool vacuum() override { return false; }
+
+  int64_t disk_bytes() override {
+    return run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      return w
+          .exec1(
+              "SELECT coalesce(sum(pg_total_relation_size(c.oid)), 0)::bigint FROM pg_class c "
+              "JOIN pg_namespace n ON n.oid = c.relnamespace WHERE c.relkind = 'r' AND n.nspname = "
+              "current_schema() AND c.relname IN ('episodes', 'key_frames', 'meta', 'changes', 'blobs')")[0]
+          .as<int64_t>();
+    });
+  }
+
   int64_t revision() override {
     const std::string v = run([&](pqxx::connection& c) {
       pqxx::read_transaction w(c);

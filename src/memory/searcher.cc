@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <map>
 #include <set>
+#include <unordered_set>
 
 #include "util/error.h"
 #include "util/file_util.h"
@@ -170,9 +171,16 @@ class RowFilter final : public IdFilter {
  public:
   RowFilter(const MemorySnapshot& s, const RecallFilter& f) : s_(s) {
     const auto& ids = s.table.ids;
+    // Many labels: one hash lookup per episode instead of a scan of the list.
+    RecallFilter rest = f;
+    std::unordered_set<std::string> labels;
+    if (f.labels.size() > 4) {
+      labels.insert(f.labels.begin(), f.labels.end());
+      rest.labels.clear();
+    }
     std::vector<char> pass(s.episodes.size());
     for (size_t i = 0; i < s.episodes.size(); ++i) {
-      pass[i] = f.passes(s.episodes[i]) ? 1 : 0;
+      pass[i] = (labels.empty() || labels.count(s.episodes[i].label)) && rest.passes(s.episodes[i]) ? 1 : 0;
       if (pass[i]) allowed_.push_back(s.episodes[i].id);
     }
     std::sort(allowed_.begin(), allowed_.end());

@@ -345,6 +345,41 @@ class SqliteStore final : public MemoryStore::Impl {
     });
   }
 
+  int64_t remove_batch(const std::vector<int64_t>& ids) override {
+    return transaction(true, [&] {
+      Stmt s(db, "DELETE FROM episodes WHERE id = ?", file);
+      std::vector<int64_t> removed;
+      for (int64_t id : ids) {
+        s.reset();
+        s.bind(1, id).step();
+        if (sqlite3_changes(db) > 0) removed.push_back(id);
+      }
+      if (removed.empty()) return int64_t{0};
+      const int64_t seq = bump_revision();
+      for (int64_t id : removed) log_change(seq, id, "remove");
+      return static_cast<int64_t>(removed.size());
+    });
+  }
+
+  bool vacuum() override {
+    // VACUUM runs outside any transaction; it takes the write lock (waiting
+    // busy_timeout) and rewrites the file through the WAL, so a reader never
+    // sees half of it. The checkpoint then folds the WAL back and truncates it.
+    exec("VACUUM");
+    exec("PRAGMA wal_checkpoint(TRUNCATE)");
+    return true;
+  }
+
+  int64_t disk_bytes() override {
+    std::error_code ec;
+    int64_t total = 0;
+    for (const std::string& f : {file, file + "-wal"}) {
+      const auto n = std::filesystem::file_size(f, ec);
+      if (!ec) total += static_cast<int64_t>(n);
+    }
+    return total;
+  }
+
   int64_t revision() override {
     const std::string v = meta("revision").value_or("0");
     try {

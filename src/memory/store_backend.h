@@ -34,6 +34,10 @@ struct MemoryStore::Impl {
   virtual std::vector<Episode> list() = 0;
   virtual LatentTable latents() = 0;
   virtual bool remove(int64_t id) = 0;
+  /// `ids` ascending, without repeats.
+  virtual int64_t remove_batch(const std::vector<int64_t>& ids) = 0;
+  virtual bool vacuum() = 0;
+  virtual int64_t disk_bytes() = 0;
   /// meta 'revision' (the change sequence).
   virtual int64_t revision() = 0;
   virtual MemoryChanges changes_since(int64_t seq) = 0;
