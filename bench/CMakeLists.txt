@@ -39,3 +39,7 @@ target_link_libraries(memorize_bench PRIVATE episodic_memory_model)
 # memory: filtered recall through the recall engine, every index kind beside exact filtered search.
 add_executable(filter_bench filter_bench.cc)
 target_link_libraries(filter_bench PRIVATE episodic_memory OpenMP::OpenMP_CXX)
+
+# memory: a long-lived memory's upkeep (forget and vacuum) on both stores.
+add_executable(lifecycle_bench lifecycle_bench.cc)
+target_link_libraries(lifecycle_bench PRIVATE episodic_memory CLI11::CLI11)

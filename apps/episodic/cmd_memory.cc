@@ -1,4 +1,4 @@
-// `episodic memorize | recall | memory info|export|remove|forget|copy | reconstruct | predict`.
+// `episodic memorize | recall | memory info|export|remove|forget|backup|restore|copy | reconstruct | predict`.
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -9,6 +9,7 @@
 #include <memory>
 
 #include "apps/episodic/commands.h"
+#include "memory/backup.h"
 #include "memory/episode_json.h"
 #include "memory/forget.h"
 #include "memory/key_frames.h"
@@ -52,6 +53,11 @@ std::string megabytes(int64_t bytes) {
   std::snprintf(b, sizeof b, "%.1f MB", static_cast<double>(bytes) / 1e6);
   return b;
 }
+
+struct BackupArgs {
+  std::string src, dst;
+  BackupOptions opt;
+};
 
 struct CopyArgs {
   std::string src, dst;
@@ -259,6 +265,39 @@ void add_memory_group(CLI::App& app) {
               "files shrink only with an administrator's VACUUM FULL\n",
               megabytes(was).c_str());
       }
+    });
+  }
+  {
+    auto* c = mem->add_subcommand(
+        "backup", "Back a memory up into one SQLite file, consistent while writers run, checked at the end");
+    auto a = std::make_shared<BackupArgs>();
+    c->add_option("SRC", a->src, "Memory: SQLite file or postgresql:// connection string")->required();
+    c->add_option("DST", a->dst, "Backup file (written under a temporary name, then renamed)")->required();
+    c->add_flag("--force", a->opt.force, "Replace DST when it exists");
+    c->callback([a] {
+      const BackupStats st = backup_memory(a->src, a->dst, a->opt);
+      std::printf("backed up %lld episodes of %s to %s\n", static_cast<long long>(st.episodes),
+                  redact_locator(a->src).c_str(), a->dst.c_str());
+      std::printf("checksum     %s (latents, FNV-1a 64; equal to the source's at the backup's moment)\n",
+                  st.checksum.c_str());
+      std::printf("schema       version %d, %s\n", st.schema_version, megabytes(st.bytes).c_str());
+    });
+  }
+  {
+    auto* c = mem->add_subcommand("restore",
+                                  "Restore a backup file to a memory (a file or PostgreSQL), checked");
+    auto a = std::make_shared<BackupArgs>();
+    c->add_option("BACKUP", a->src, "Backup file written by memory backup")->required();
+    c->add_option("DST", a->dst, "Memory to restore to: SQLite file or postgresql:// connection string")
+        ->required();
+    c->add_flag("--force", a->opt.force,
+                "Replace a memory at DST (stop the processes that have it open first)");
+    c->callback([a] {
+      const BackupStats st = restore_memory(a->src, a->dst, a->opt);
+      std::printf("restored %lld episodes from %s to %s\n", static_cast<long long>(st.episodes),
+                  a->src.c_str(), redact_locator(a->dst).c_str());
+      std::printf("checksum     %s (latents, FNV-1a 64; equal to the backup's)\n", st.checksum.c_str());
+      std::printf("schema       version %d\n", st.schema_version);
     });
   }
   {

@@ -25,6 +25,7 @@ add_library(episodic_memory STATIC
   sqlite_store.cc
   pg_store.cc
   memory_copy.cc
+  backup.cc
   key_frames.cc
   searcher.cc
   forget.cc

@@ -132,6 +132,35 @@ TEST(MemoryCli, ForgetDryRunRetentionVacuumAndBadInput) {
   EXPECT_EQ(MemoryStore::open(db).size(), 2);
 }
 
+TEST(MemoryCli, BackupAndRestore) {
+  TempDir dir;
+  const auto db = make_memory(dir);
+  CliRun b = run_cli("memory backup " + db.string() + " " + (dir / "b.db").string());
+  ASSERT_EQ(b.code, 0) << b.out;
+  EXPECT_NE(b.out.find("backed up 5 episodes"), std::string::npos) << b.out;
+  const std::string sum = latent_checksum(MemoryStore::open(db).latents());
+  EXPECT_NE(b.out.find(sum), std::string::npos) << b.out;
+  CliRun again = run_cli("memory backup " + db.string() + " " + (dir / "b.db").string());
+  EXPECT_EQ(again.code, 1);
+  EXPECT_NE(again.out.find("give --force"), std::string::npos) << again.out;
+  CliRun r = run_cli("memory restore " + (dir / "b.db").string() + " " + (dir / "r.db").string());
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find(sum), std::string::npos) << r.out;
+  CliRun over = run_cli("memory restore " + (dir / "b.db").string() + " " + db.string());
+  EXPECT_EQ(over.code, 1);
+  EXPECT_EQ(over.out.rfind(
+                "episodic memory restore: error: memory restore: '" + db.string() + "' already holds", 0),
+            0u)
+      << over.out;
+  CliRun forced = run_cli("memory restore " + (dir / "b.db").string() + " " + db.string() + " --force");
+  EXPECT_EQ(forced.code, 0) << forced.out;
+  std::ofstream(dir / "junk.db") << "not a memory";
+  CliRun junk = run_cli("memory restore " + (dir / "junk.db").string() + " " + (dir / "r2.db").string());
+  EXPECT_EQ(junk.code, 1);
+  EXPECT_NE(junk.out.find((dir / "junk.db").string()), std::string::npos) << junk.out;
+  EXPECT_FALSE(std::filesystem::exists(dir / "r2.db"));
+}
+
 TEST(MemoryCli, BadFilesGiveOneLineErrors) {
   TempDir dir;
   std::ofstream(dir / "junk.db") << "certainly not sqlite";

@@ -24,7 +24,9 @@
 #include <set>
 #include <thread>
 
+#include "memory/backup.h"
 #include "memory/memory.h"
+#include "memory/memory_copy.h"
 #include "memory/store_backend.h"
 #include "memory/testing/pg_server.h"
 #include "testing/temp_dir.h"
@@ -462,6 +464,166 @@ TYPED_TEST(StoreTest, RemoveBatchIsOneLoggedTransactionAndVacuumReclaims) {
   EXPECT_EQ(s.size(), 200);
   EXPECT_EQ(s.integrity_check(), "ok");
   EXPECT_EQ(s.get(2, true)->latent, episode(2, 256).latent);
+}
+
+// memory backup / restore on both stores: a backup file with the source's
+// count and checksum, restored to a new memory of either store, restore onto
+// an existing memory refused without --force, a damaged backup refused.
+TYPED_TEST(StoreTest, BackupAndRestoreAreCheckedAndRefuseToOverwrite) {
+  TempDir dir;
+  const std::string db = this->backend.fresh();
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, header(16));
+    s.insert_batch(batch_of(1, 30, 16));
+    s.remove(7);  // ids keep their gaps
+  }
+  const LatentTable src = MemoryStore::open(db).latents();
+  BackupOptions bo;
+  bo.progress = false;
+  const auto file = dir / "b.db";
+  const BackupStats b = backup_memory(db, file, bo);
+  EXPECT_EQ(b.episodes, 29);
+  EXPECT_EQ(b.checksum, latent_checksum(src));
+  EXPECT_EQ(b.schema_version, kMemorySchemaVersion);
+  EXPECT_EQ(MemoryStore::open(file).get(12, true)->key_frames.size(), 1u);
+  expect_one_line_error([&] { backup_memory(db, file, bo); }, file.string(), "--force");
+  bo.force = true;
+  EXPECT_EQ(backup_memory(db, file, bo).checksum, b.checksum);  // replaced
+  bo.force = false;
+
+  const std::string fresh = this->backend.fresh();
+  const BackupStats r = restore_memory(file, fresh, bo);
+  EXPECT_EQ(r.episodes, 29);
+  EXPECT_EQ(r.checksum, b.checksum);
+  {
+    MemoryStore m = MemoryStore::open(fresh);
+    EXPECT_EQ(m.get(12, false)->source, "/clips/clip12.webm");
+    EXPECT_FALSE(m.get(7, false));
+    EXPECT_FALSE(m.get_blob("backup"));  // a memory, not a backup
+  }
+  expect_one_line_error([&] { restore_memory(file, fresh, bo); }, redact_locator(fresh), "--force");
+  // With --force the memory is replaced by the backup's content.
+  MemoryStore(MemoryStore::open(fresh)).insert_batch(batch_of(100, 3, 16));
+  bo.force = true;
+  EXPECT_EQ(restore_memory(file, fresh, bo).episodes, 29);
+  EXPECT_EQ(MemoryStore::open(fresh).size(), 29);
+  bo.force = false;
+
+  // A backup changed after it was written is refused, naming it.
+  exec_sqlite(file, "DELETE FROM episodes WHERE id = 3");
+  expect_one_line_error([&] { restore_memory(file, this->backend.fresh(), bo); }, file.string(),
+                        "changed or damaged");
+}
+
+// A backup keeps an old memory's schema version (pages copied); restoring it
+// migrates the restored copy, never the backup. A backup of a newer version
+// is refused, naming the version.
+TEST(Backup, OtherSchemaVersionsAreMigratedOrRefusedNamingTheVersion) {
+  TempDir dir;
+  const auto old = dir / "v1.db";
+  create_sqlite(parse_memory_locator(old.string()), header(4), 1);
+  exec_sqlite(
+      old,
+      "INSERT INTO episodes(id, source_key, source, clip_id, label, split, latent, model_fingerprint, "
+      "created_at) VALUES (7, '/v1/a.webm', '/v1/a.webm', 'a', 'wave', 'train', "
+      "x'0000803f000000400000404000008040', '00000000000000aa', '2026-01-02T03:04:05Z')");
+  BackupOptions bo;
+  bo.progress = false;
+  const BackupStats b = backup_memory(old.string(), dir / "b.db", bo);
+  EXPECT_EQ(b.schema_version, 1);
+  EXPECT_EQ(MemoryStore::open(old, {true, 30000}).schema_version(), 1);  // the source untouched
+  const BackupStats r = restore_memory(dir / "b.db", (dir / "r.db").string(), bo);
+  EXPECT_EQ(r.schema_version, kMemorySchemaVersion);
+  EXPECT_EQ(r.checksum, b.checksum);
+  EXPECT_EQ(MemoryStore::open(dir / "b.db", {true, 30000}).schema_version(), 1);  // the backup untouched
+  exec_sqlite(dir / "b.db", "PRAGMA user_version = 99");
+  expect_one_line_error([&] { restore_memory(dir / "b.db", (dir / "r2.db").string(), bo); },
+                        (dir / "b.db").string(), "99");
+  EXPECT_FALSE(std::filesystem::exists(dir / "r2.db"));
+}
+
+// A backup taken while another process commits batches is one commit's
+// memory: whole batches only, checked against itself in the same snapshot.
+TEST(Backup, IsConsistentWhileAWriterCommits) {
+  TempDir dir;
+  const auto db = dir / "m.db";
+  const int64_t dim = 512, per = 10;
+  MemoryStore::create_or_open(db, header(dim)).insert_batch(batch_of(0, 200, dim));
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    MemoryStore w = MemoryStore::open(db);
+    for (int b = 0; b < 400; ++b) w.insert_batch(batch_of(1000 + b * per, per, dim));
+    _exit(0);
+  }
+  BackupOptions bo;
+  bo.progress = false;
+  bo.force = true;
+  std::set<int64_t> seen;
+  for (int i = 0; i < 5; ++i) {
+    const BackupStats b = backup_memory(db.string(), dir / "b.db", bo);
+    EXPECT_EQ((b.episodes - 200) % per, 0) << "half a batch in the backup";
+    MemoryStore c = MemoryStore::open(dir / "b.db", {true, 30000});
+    EXPECT_EQ(latent_checksum(c.latents()), b.checksum);
+    EXPECT_EQ(c.integrity_check(), "ok");
+    seen.insert(b.episodes);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  std::cout << "  backups saw " << seen.size() << " different sizes while the writer ran\n";
+}
+
+// kill -9 during a backup leaves the destination as it was: absent, or the
+// previous backup whole; the next backup removes the killed one's temporary
+// file.
+TEST(Backup, SigkillLeavesNoHalfFileAtTheDestination) {
+  TempDir dir;
+  const auto db = dir / "m.db";
+  const int64_t dim = 2000;
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, header(dim));
+    for (int b = 0; b < 20; ++b) s.insert_batch(batch_of(b * 100, 100, dim));
+  }
+  BackupOptions bo;
+  bo.progress = false;
+  const auto dest = dir / "b.db";
+  for (const bool previous : {false, true}) {
+    if (previous) backup_memory(db.string(), dest, bo);
+    const std::string before = previous ? read_bytes(dest) : "";
+    const pid_t child = fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) {
+      BackupOptions f = bo;
+      f.force = true;
+      try {
+        backup_memory(db.string(), dest, f);
+      } catch (...) {
+        _exit(3);
+      }
+      _exit(0);
+    }
+    // Killed once its temporary file has appeared (mid-copy).
+    bool started = false;
+    for (int i = 0; i < 4000 && !started; ++i) {
+      for (const auto& f : std::filesystem::directory_iterator(dir.path))
+        started = started || f.path().filename().string().rfind("b.tmp.", 0) == 0;
+      if (!started) std::this_thread::sleep_for(std::chrono::microseconds(500));
+    }
+    kill(child, SIGKILL);
+    int status = 0;
+    ASSERT_EQ(waitpid(child, &status, 0), child);
+    if (previous) {
+      EXPECT_EQ(read_bytes(dest), before) << "the previous backup was changed";
+    } else if (WIFSIGNALED(status)) {
+      EXPECT_FALSE(std::filesystem::exists(dest)) << "a half backup is at the destination";
+    }
+  }
+  bo.force = true;
+  const BackupStats b = backup_memory(db.string(), dest, bo);
+  EXPECT_EQ(b.episodes, 2000);
+  for (const auto& f : std::filesystem::directory_iterator(dir.path))
+    EXPECT_NE(f.path().filename().string().rfind("b.tmp.", 0), 0u) << "left behind: " << f.path();
 }
 
 TYPED_TEST(StoreTest, GivenIdsAreKeptAndNeverReused) {
