@@ -25,6 +25,7 @@
 #include <thread>
 
 #include "memory/backup.h"
+#include "memory/forget.h"
 #include "memory/memory.h"
 #include "memory/memory_copy.h"
 #include "memory/store_backend.h"
@@ -513,6 +514,46 @@ TYPED_TEST(StoreTest, BackupAndRestoreAreCheckedAndRefuseToOverwrite) {
   exec_sqlite(file, "DELETE FROM episodes WHERE id = 3");
   expect_one_line_error([&] { restore_memory(file, this->backend.fresh(), bo); }, file.string(),
                         "changed or damaged");
+}
+
+// kill -9 during memory forget: all of the plan or none of it is removed,
+// and the change log says exactly what went.
+TEST(Forget, SigkillRemovesAllOrNothing) {
+  TempDir dir;
+  const auto db = dir / "m.db";
+  const int64_t dim = 64;
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, header(dim));
+    for (int b = 0; b < 40; ++b) s.insert_batch(batch_of(b * 500, 500, dim));
+  }
+  const int64_t seq = MemoryStore::open(db).change_seq();
+  int killed = 0;
+  for (int delay_ms : {5, 20, 60, 150}) {
+    MemoryStore before = MemoryStore::open(db);
+    const int64_t n = before.size();
+    const pid_t child = fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) {
+      MemoryStore w = MemoryStore::open(db);
+      ForgetOptions o;
+      o.keep_last = n / 2;  // every episode is unlabelled: one group
+      forget(w, o);
+      _exit(0);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+    kill(child, SIGKILL);
+    int status = 0;
+    ASSERT_EQ(waitpid(child, &status, 0), child);
+    killed += WIFSIGNALED(status);
+    MemoryStore s = MemoryStore::open(db);
+    const int64_t left = s.size();
+    EXPECT_TRUE(left == n || left == n - (n - n / 2)) << "half a forget: " << left << " of " << n;
+    int64_t logged = 0;
+    for (const MemoryChange& c : s.changes_since(seq).changes) logged += c.removed;
+    EXPECT_EQ(logged, 20000 - left);
+    EXPECT_EQ(s.integrity_check(), "ok");
+  }
+  std::cout << "  " << killed << " of 4 forgets were killed before they finished\n";
 }
 
 // A backup keeps an old memory's schema version (pages copied); restoring it

@@ -328,6 +328,9 @@ TEST_F(Serve, BadInputGetsJsonErrorsWithTheRightStatus) {
   expect(c.Post("/v1/recall", "{\"latent\": [\"a\"]}", "application/json"), 400, "bad_latent");
   expect(c.Post("/v1/recall", "{\"latent\": [1], \"colour\": 3}", "application/json"), 400, "bad_parameter");
   expect(c.Post("/v1/recall?frobnicate=1", "xx", "video/webm"), 400, "bad_parameter");
+  // A time in another form than ISO 8601 would compare as text: refused.
+  expect(c.Post("/v1/recall?since=yesterday", "{\"latent\": [1]}", "application/json"), 400, "bad_parameter");
+  expect(c.Get("/v1/episodes?until=16.12.2026"), 400, "bad_parameter");
   expect(c.Post("/v1/recall?top=0", "{\"latent\": []}", "application/json"), 400, "bad_parameter");
   expect(c.Post("/v1/recall?pca=class-mean:x", read_file(videos[0]), "video/webm"), 400, "bad_parameter");
   expect(c.Post("/v1/recall", "this is plain text, not a video", "video/webm"), 415, "unsupported_media");
