@@ -1,4 +1,4 @@
-// `episodic memorize | recall | memory info|export|remove|forget|backup|restore|copy | reconstruct | predict`.
+// `episodic memorize | recall | memory info|export|remove|forget|reencode|backup|restore|copy | reconstruct | predict`.
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -22,6 +22,7 @@
 #include "memory/frames_output.h"
 #include "memory/memorize.h"
 #include "memory/recall.h"
+#include "memory/reencode.h"
 #include "model/clip_tensor.h"
 
 namespace episodic::cli {
@@ -53,6 +54,11 @@ std::string megabytes(int64_t bytes) {
   std::snprintf(b, sizeof b, "%.1f MB", static_cast<double>(bytes) / 1e6);
   return b;
 }
+
+struct ReencodeArgs {
+  std::string db, ckpt;
+  ReencodeOptions opt;
+};
 
 struct BackupArgs {
   std::string src, dst;
@@ -265,6 +271,43 @@ void add_memory_group(CLI::App& app) {
               "files shrink only with an administrator's VACUUM FULL\n",
               megabytes(was).c_str());
       }
+    });
+  }
+  {
+    auto* c = mem->add_subcommand("reencode",
+                                  "Encode every episode again from its source with a new model (resumable)");
+    auto a = std::make_shared<ReencodeArgs>();
+    c->add_option("DB", a->db, "Memory: SQLite file or postgresql:// connection string")->required();
+    c->add_option("--model", a->ckpt, "The new model checkpoint")->required();
+    c->add_option(
+        "--out", a->opt.out,
+        "The new memory (file or connection string); the memory itself is left as it is. Without it "
+        "(a SQLite file) the memory is replaced and the old one kept as DB.model-<fingerprint>.db");
+    c->add_flag("--drop-missing", a->opt.drop_missing,
+                "In place: do not keep the old memory (the episodes whose source is gone are then lost)");
+    c->add_option("--batch", a->opt.batch_size, "Episodes per batch (one transaction each)")
+        ->check(CLI::PositiveNumber);
+    c->callback([a] {
+      parse_memory_locator(a->db);  // a bad locator fails before the model loads
+      if (!a->opt.out.empty()) parse_memory_locator(a->opt.out);
+      EpisodeEncoder enc = EpisodeEncoder::load(a->ckpt);
+      const ReencodeStats st = reencode(a->db, enc, a->opt);
+      for (const ReencodeMissing& m : st.missing)
+        std::fprintf(stderr, "source gone: episode %lld (%s): %s\n", static_cast<long long>(m.id),
+                     m.source.c_str(), m.reason.c_str());
+      std::printf(
+          "re-encoded %lld of %lld episodes with %s into %s (%lld already there, %zu without a readable "
+          "source)\n",
+          static_cast<long long>(st.encoded + st.skipped), static_cast<long long>(st.episodes),
+          a->ckpt.c_str(), redact_locator(st.memory).c_str(), static_cast<long long>(st.skipped),
+          st.missing.size());
+      if (!st.missing.empty())
+        std::printf("kept         the %zu episodes without a source under the old model in %s\n",
+                    st.missing.size(),
+                    st.kept_old.empty()
+                        ? (a->opt.out.empty() ? "(dropped: --drop-missing)" : redact_locator(a->db).c_str())
+                        : st.kept_old.c_str());
+      else if (!st.kept_old.empty()) std::printf("kept         the old memory as %s\n", st.kept_old.c_str());
     });
   }
   {

@@ -22,6 +22,7 @@
 #include "data/synth.h"
 #include "memory/memorize.h"
 #include "memory/recall.h"
+#include "memory/reencode.h"
 #include "memory/testing/pg_server.h"
 #include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
@@ -295,6 +296,91 @@ TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
               0);
     EXPECT_EQ(s.integrity_check(), "ok");
   }
+}
+
+// memory reencode: every episode encoded again with another model into a
+// memory of that model only, its metadata kept; an episode whose source is
+// gone is reported and stays in the old memory; a rerun completes what an
+// interrupted one left; in place, the old memory is kept beside the new.
+TEST_F(Memorize, ReencodeWithANewModelKeepsMetadataAndReportsGoneSources) {
+  const fs::path db = root / "re.db";
+  EpisodeEncoder enc_a = EpisodeEncoder::load(model_a);
+  MemorizeOptions mo;
+  mo.progress = false;
+  mo.robot = "arm-a";
+  memorize({data}, enc_a, db, mo);
+  const fs::path gone = root / "gone.webm";
+  fs::copy_file(first_video(), gone, fs::copy_options::overwrite_existing);
+  memorize({gone}, enc_a, db, mo);
+  fs::remove(gone);
+  const std::vector<Episode> before = MemoryStore::open(db).list();
+  ASSERT_EQ(static_cast<int64_t>(before.size()), clips + 1);
+
+  EpisodeEncoder enc_b = EpisodeEncoder::load(model_b);
+  ReencodeOptions ro;
+  ro.progress = false;
+  ro.batch_size = 8;
+  ro.out = (root / "re-b.db").string();
+  ReencodeStats st = reencode(db.string(), enc_b, ro);
+  EXPECT_EQ(st.episodes, clips + 1);
+  EXPECT_EQ(st.encoded, clips);
+  ASSERT_EQ(st.missing.size(), 1u);
+  EXPECT_EQ(st.missing[0].source, fs::absolute(gone).lexically_normal().string());
+  {
+    MemoryStore b = MemoryStore::open(ro.out);
+    EXPECT_EQ(b.header().model_fingerprint, enc_b.fingerprint());
+    EXPECT_EQ(b.header().model_checkpoint, enc_b.checkpoint().string());
+    EXPECT_EQ(b.size(), clips);
+    for (const Episode& e : before) {
+      auto n = b.get(e.id, true);
+      if (e.source == st.missing[0].source) {
+        EXPECT_FALSE(n);
+        continue;
+      }
+      ASSERT_TRUE(n) << e.id;
+      EXPECT_EQ(n->source, e.source);
+      EXPECT_EQ(n->label, e.label);
+      EXPECT_EQ(n->robot, "arm-a");
+      EXPECT_EQ(n->created_at, e.created_at);
+      EXPECT_EQ(n->model_fingerprint, enc_b.fingerprint());
+      EXPECT_FALSE(n->key_frames.empty());
+    }
+    MemoryStore a = MemoryStore::open(db);  // left as it was
+    EXPECT_EQ(a.header().model_fingerprint, enc_a.fingerprint());
+    EXPECT_EQ(a.size(), clips + 1);
+  }
+  // The new memory recalls with the new model: a stored clip finds itself.
+  Recaller r = Recaller::open(ro.out);
+  RecallOptions q;
+  q.top = 1;
+  auto m = r.recall_source(first_video(), q);
+  ASSERT_EQ(m.size(), 1u);
+  EXPECT_EQ(m[0].source, fs::absolute(first_video()).lexically_normal().string());
+  EXPECT_NEAR(m[0].score, 1.0, 1e-4);
+
+  // An interrupted run (episodes missing from the output) is completed.
+  {
+    MemoryStore b = MemoryStore::open(ro.out);
+    b.remove_batch({1, 2, 3});
+  }
+  ReencodeStats again = reencode(db.string(), enc_b, ro);
+  EXPECT_EQ(again.encoded, 3);
+  EXPECT_EQ(again.skipped, clips - 3);
+  EXPECT_EQ(MemoryStore::open(ro.out).size(), clips);
+
+  // In place, through the CLI: the memory is now of model b, the old one kept.
+  CliRun c = run_cli("memory reencode " + db.string() + " --model " + model_b.string() + " --batch 8");
+  ASSERT_EQ(c.code, 0) << c.out;
+  EXPECT_NE(c.out.find("1 without a readable source"), std::string::npos) << c.out;
+  EXPECT_NE(c.out.find("source gone: episode"), std::string::npos) << c.out;
+  const fs::path kept = db.string() + ".model-" + enc_a.fingerprint() + ".db";
+  EXPECT_EQ(MemoryStore::open(db).header().model_fingerprint, enc_b.fingerprint());
+  EXPECT_EQ(MemoryStore::open(db).size(), clips);
+  EXPECT_EQ(MemoryStore::open(kept).size(), clips + 1);
+  EXPECT_EQ(MemoryStore::open(kept).header().model_fingerprint, enc_a.fingerprint());
+  CliRun twice = run_cli("memory reencode " + db.string() + " --model " + model_b.string());
+  EXPECT_EQ(twice.code, 1);
+  EXPECT_NE(twice.out.find("is already encoded with model"), std::string::npos) << twice.out;
 }
 
 TEST_F(Memorize, SplitKeepsOnlyThatSplitOfADataset) {
