@@ -1,5 +1,6 @@
 // lifecycle_bench — a long-lived memory's upkeep on both stores, in one
-// table: forgetting a share of it, and the space given back.
+// table: forgetting a share of it, the space given back, and a backup taken
+// while a writer commits.
 //
 //   lifecycle_bench [--episodes 100000] [--dim 384] [--forget 10] [--stores sqlite,postgresql]
 //
@@ -10,8 +11,16 @@
 // brought up to date). Rows: the fill, the forget (plan + removal in one
 // transaction), the database size before the forget, after it, and after
 // the vacuum (SQLite VACUUM; PostgreSQL leaves the space to autovacuum, so
-// its size is measured without one). PostgreSQL is a throw-away server
+// its size is measured without one). Then `memory backup` of what is left
+// into a file while a second process commits batches of 100 episodes into
+// the memory: the backup's time, its episodes and whether its latent checksum
+// equals the one read in the backup's snapshot (backup_memory checks it; the
+// bench checks the file again). PostgreSQL is a throw-away server
 // (memory/testing/pg_server.h) with fsync = on.
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
 
 #include <chrono>
@@ -19,9 +28,12 @@
 #include <cstdio>
 #include <functional>
 #include <string>
+#include <thread>
 #include <vector>
 
+#include "memory/backup.h"
 #include "memory/forget.h"
+#include "memory/memory_copy.h"
 #include "memory/memory_store.h"
 #include "memory/testing/pg_server.h"
 #include "testing/temp_dir.h"
@@ -87,9 +99,12 @@ int main(int argc, char** argv) {
   std::unique_ptr<testing::PgServer> server;
   std::printf("lifecycle_bench: %lld episodes of %lld-d latents + a 3 KB key frame, forget %lld %%\n\n",
               (long long)episodes, (long long)dim, (long long)percent);
-  std::printf("| store | fill s | forget s (%lld episodes) | size before | after forget | after vacuum |\n",
-              (long long)(episodes * percent / 100));
-  std::printf("|---|---|---|---|---|---|\n");
+  std::printf(
+      "| store | fill s | forget s (%lld episodes) | size before | after forget | after vacuum | backup "
+      "under a "
+      "writer |\n",
+      (long long)(episodes * percent / 100));
+  std::printf("|---|---|---|---|---|---|---|\n");
   for (const std::string store : {"sqlite", "postgresql"}) {
     if (stores.find(store) == std::string::npos) continue;
     std::string loc;
@@ -112,11 +127,44 @@ int main(int argc, char** argv) {
     const int64_t after = s.disk_bytes();
     const bool compacted = s.vacuum();
     const int64_t vacuumed = s.disk_bytes();
+    // A backup while another process writes.
+    const pid_t writer = fork();
+    if (writer == 0) {
+      MemoryStore w = MemoryStore::open(loc);
+      for (int64_t b = 0;; ++b) {
+        std::vector<NewEpisode> batch;
+        for (int64_t i = 0; i < 100; ++i) {
+          NewEpisode e;
+          e.source = "/live/" + std::to_string(b * 100 + i) + ".webm";
+          e.latent.assign(static_cast<size_t>(dim), static_cast<float>(i));
+          batch.push_back(std::move(e));
+        }
+        w.insert_batch(batch);
+      }
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    BackupOptions bo;
+    bo.force = true;
+    bo.progress = false;
+    const int64_t at_start = s.size();
+    t0 = now_s();
+    const BackupStats bs = backup_memory(loc, dir / ("backup-" + store + ".db"), bo);
+    const double backup_s = now_s() - t0;
+    kill(writer, SIGKILL);
+    waitpid(writer, nullptr, 0);
+    const int64_t at_end = s.size();
+    const bool equal = latent_checksum(
+                           MemoryStore::open(dir / ("backup-" + store + ".db"), {true, 30000}).latents()) ==
+                       bs.checksum;
+    char backup[160];
+    std::snprintf(backup, sizeof backup, "%.2f s, %lld episodes (writer: %lld -> %lld), checksums %s",
+                  backup_s, (long long)bs.episodes, (long long)at_start, (long long)at_end,
+                  equal ? "equal" : "DIFFER");
     char vac[64];
     if (compacted) std::snprintf(vac, sizeof vac, "%.1f MB", vacuumed / 1e6);
     else std::snprintf(vac, sizeof vac, "%.1f MB (autovacuum: reused in place)", vacuumed / 1e6);
-    std::printf("| %s | %.1f | %.2f (%lld removed) | %.1f MB | %.1f MB | %s |\n", store.c_str(), fill_s,
-                forget_s, (long long)st.removed, before / 1e6, after / 1e6, vac);
+    std::printf("| %s | %.1f | %.2f (%lld removed) | %.1f MB | %.1f MB | %s | %s |\n", store.c_str(), fill_s,
+                forget_s, (long long)st.removed, before / 1e6, after / 1e6, vac, backup);
     std::fflush(stdout);
   }
   return 0;

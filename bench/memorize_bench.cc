@@ -12,7 +12,9 @@
 //     costs without overlap);
 //   * memorize: the command's pipeline into a new SQLite memory (decoding on a
 //     thread while the model encodes the previous batch; key frames and the
-//     database writes included).
+//     database writes included);
+//   * memory reencode of that memory with a second model of the preset into
+//     a new memory (the same clips read again from their sources).
 // The ideal for the overlap is max(decode, encode); the table gives memorize's
 // time against it and against the sum.
 #include <chrono>
@@ -26,6 +28,7 @@
 #include "bench_clips.h"
 #include "memory/episode_encoder.h"
 #include "memory/memorize.h"
+#include "memory/reencode.h"
 #include "util/error.h"
 #include "video/clip.h"
 #include "video/video_writer.h"
@@ -85,6 +88,22 @@ int main(int argc, char** argv) {
     const double t_mem = now_s() - t2;
     if (st.stored != clips)
       throw Error("memorize stored " + std::to_string(st.stored) + " of " + std::to_string(clips) + " clips");
+    // memory reencode of that memory with another model of the preset: the
+    // same clips read again from their sources, into a new memory.
+    torch::manual_seed(2);
+    EpisodeEncoder enc2(CompositeModel(preset(preset_name)), dir / "untrained-2.pt");
+    const fs::path db2 = dir / "bench-2.db";
+    for (const char* side : {"", "-wal", "-shm"}) fs::remove(db2.string() + side);
+    ReencodeOptions ro;
+    ro.out = db2.string();
+    ro.batch_size = batch;
+    ro.progress = false;
+    const double t3 = now_s();
+    const ReencodeStats rs = reencode(db.string(), enc2, ro);
+    const double t_re = now_s() - t3;
+    if (rs.encoded != clips)
+      throw Error("reencode encoded " + std::to_string(rs.encoded) + " of " + std::to_string(clips) +
+                  " clips");
 
     std::printf("memorize_bench: %d WebM clips 426x240 VP9, preset %s, batch %d, %u hardware threads\n",
                 clips, preset_name.c_str(), batch, std::thread::hardware_concurrency());
@@ -103,6 +122,8 @@ int main(int argc, char** argv) {
     row("decode then encode (sum, no overlap)", sum);
     row("ideal overlap: max(decode, encode)", ideal);
     row("memorize (decode overlapped; key frames, SQLite)", t_mem);
+    row("memory reencode (same clips, another model)", t_re);
+    std::printf("\nreencode / memorize: %.2fx (target <= 1.1x)\n", t_re / t_mem);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "memorize_bench: error: %s\n", e.what());
     return 1;

@@ -395,19 +395,50 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
   } sel(&filter);
   faiss::SearchParametersIVF params;
   params.sel = &sel;
-  std::vector<float> qv = prepared(q, n, dim_, metric_);
-  // The allowed rows may be rare in the visited cells: a query that found
-  // fewer than k visits 4x the cells again, up to all of them.
   std::vector<int64_t> todo(static_cast<size_t>(n));
   for (int64_t i = 0; i < n; ++i) todo[static_cast<size_t>(i)] = i;
-  // A filter keeping a fraction p of the rows starts at nprobe / p cells, so
-  // the visited cells hold as many allowed rows as an unfiltered search sees.
-  int64_t first = nprobe();
-  if (const std::vector<int64_t>* allowed = filter.allowed_ids(); allowed && size() > 0) {
-    if (allowed->empty()) return from_faiss(n, k, metric_, dist, std::move(ids));
-    const double p = static_cast<double>(allowed->size()) / static_cast<double>(size());
-    first = std::min<int64_t>(nlist(), static_cast<int64_t>(std::ceil(static_cast<double>(first) / p)));
+  std::vector<float> qv = prepared(q, n, dim_, metric_);
+  if (const std::vector<int64_t>* allowed = filter.allowed_ids()) {
+    // The cells in the query's order that hold allowed rows, until they
+    // hold what an unfiltered search of the allowed rows alone would visit
+    // (nprobe / nlist of them, at least k) and at least nprobe cells: the
+    // filter's own IVF, whether or not it follows the clusters.
+    const auto* inv = impl_->ivf->invlists;
+    const int64_t cells = nlist();
+    std::vector<int64_t> allowed_in(static_cast<size_t>(cells), 0);
+    for (int64_t c = 0; c < cells; ++c) {
+      faiss::InvertedLists::ScopedIds list(inv, static_cast<size_t>(c));
+      const size_t len = inv->list_size(static_cast<size_t>(c));
+      for (size_t j = 0; j < len; ++j)
+        allowed_in[static_cast<size_t>(c)] += filter.allows(list.get()[j]) ? 1 : 0;
+    }
+    const double want = std::max<double>(
+        static_cast<double>(k),
+        static_cast<double>(nprobe()) * static_cast<double>(allowed->size()) / static_cast<double>(cells));
+    std::vector<float> cd(static_cast<size_t>(cells));
+    std::vector<int64_t> ca(static_cast<size_t>(cells));
+    for (int64_t i = 0; i < n; ++i) {
+      impl_->ivf->quantizer->search(1, qv.data() + i * dim_, cells, cd.data(), ca.data());
+      std::vector<int64_t> assign;
+      std::vector<float> assign_d;
+      double seen = 0;
+      for (int64_t j = 0; j < cells && ca[j] >= 0; ++j) {
+        if (allowed_in[static_cast<size_t>(ca[j])] == 0) continue;
+        assign.push_back(ca[j]);
+        assign_d.push_back(cd[j]);
+        seen += static_cast<double>(allowed_in[static_cast<size_t>(ca[j])]);
+        if (seen >= want && static_cast<int64_t>(assign.size()) >= nprobe()) break;
+      }
+      if (assign.empty()) continue;
+      params.nprobe = assign.size();
+      impl_->ivf->search_preassigned(1, qv.data() + i * dim_, k, assign.data(), assign_d.data(),
+                                     dist.data() + i * k, ids.data() + i * k, false, &params);
+    }
+    return from_faiss(n, k, metric_, dist, std::move(ids));
   }
+  // Without the allowed list: a query that found fewer than k allowed rows
+  // visits 4x the cells again, up to all of them.
+  const int64_t first = nprobe();
   for (int64_t probe = first;; probe = std::min(nlist(), probe * 4)) {
     params.nprobe = static_cast<size_t>(probe);
     std::vector<float> qs, d(todo.size() * static_cast<size_t>(k));
