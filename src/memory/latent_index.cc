@@ -399,10 +399,11 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
   for (int64_t i = 0; i < n; ++i) todo[static_cast<size_t>(i)] = i;
   std::vector<float> qv = prepared(q, n, dim_, metric_);
   if (const std::vector<int64_t>* allowed = filter.allowed_ids()) {
-    // The cells in the query's order that hold allowed rows, until they
-    // hold what an unfiltered search of the allowed rows alone would visit
-    // (nprobe / nlist of them, at least k) and at least nprobe cells: the
-    // filter's own IVF, whether or not it follows the clusters.
+    // nprobe / p cells (p: the share of rows allowed), as many as needed for
+    // the visited cells to hold as many allowed rows as an unfiltered search
+    // sees; and of them only cells that hold allowed rows, nearest the query
+    // first, so a filter that follows the clusters does not spend its visit
+    // on cells without one allowed row.
     const auto* inv = impl_->ivf->invlists;
     const int64_t cells = nlist();
     std::vector<int64_t> allowed_in(static_cast<size_t>(cells), 0);
@@ -412,9 +413,8 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
       for (size_t j = 0; j < len; ++j)
         allowed_in[static_cast<size_t>(c)] += filter.allows(list.get()[j]) ? 1 : 0;
     }
-    const double want = std::max<double>(
-        static_cast<double>(k),
-        static_cast<double>(nprobe()) * static_cast<double>(allowed->size()) / static_cast<double>(cells));
+    const double p = static_cast<double>(allowed->size()) / static_cast<double>(size());
+    const double visit = p > 0 ? std::ceil(static_cast<double>(nprobe()) / p) : static_cast<double>(cells);
     std::vector<float> cd(static_cast<size_t>(cells));
     std::vector<int64_t> ca(static_cast<size_t>(cells));
     for (int64_t i = 0; i < n; ++i) {
@@ -427,7 +427,7 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
         assign.push_back(ca[j]);
         assign_d.push_back(cd[j]);
         seen += static_cast<double>(allowed_in[static_cast<size_t>(ca[j])]);
-        if (seen >= want && static_cast<int64_t>(assign.size()) >= nprobe()) break;
+        if (seen >= static_cast<double>(k) && static_cast<double>(assign.size()) >= visit) break;
       }
       if (assign.empty()) continue;
       params.nprobe = assign.size();

@@ -40,14 +40,14 @@
 // * ivf: inside FAISS's scan of the visited cells (faiss::IDSelector through
 //   SearchParametersIVF), so it is IVF's usual approximation over the allowed
 //   rows. When the filter lists the rows it allows (IdFilter::allowed_ids),
-//   the cells visited are those nearest the query that hold allowed rows
-//   (counted per cell once per search), taken in the query's order until
-//   they hold nprobe / nlist of the allowed rows (at least k) and number at
-//   least nprobe: the visit an IVF of just the allowed rows would make,
-//   whether the filter is spread over every cluster or follows the
-//   clusters (then a plain nprobe / p would visit cells without one allowed
-//   row near the query). Without the list, a query whose visited cells hold
-//   fewer than k allowed rows visits 4x the cells again, up to every cell;
+//   a filter keeping a fraction p of the rows visits nprobe / p cells
+//   (capped at nlist), so that they hold as many allowed rows as an
+//   unfiltered search sees (1 % visits every cell, and is exact), and only
+//   cells that hold allowed rows (counted per cell once per search),
+//   nearest the query first: a filter that follows the clusters does not
+//   spend its visit on cells without one allowed row. Without the list, a
+//   query whose visited cells hold fewer than k allowed rows visits 4x the
+//   cells again, up to every cell;
 // * hnsw: Debian's hnswlib 0.6.2 has no filter hook (BaseFilterFunctor came
 //   with 0.7), and a graph walk that only drops rejected nodes at the end
 //   loses recall exactly when the filter is selective (the walk's ef best
