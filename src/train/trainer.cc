@@ -23,13 +23,14 @@
 #include "train/pseudo_labels.h"
 #include "train/recipe.h"
 #include "train/run_dir.h"
-#include "train/stop_signal.h"
+#include "util/stop_signal.h"
 #include "train/training_chart.h"
 #include "util/error.h"
 #include "util/file_util.h"
 #include "util/progress.h"
 #include "util/psnr.h"
 #include "util/random.h"
+#include "util/strings.h"
 
 namespace episodic {
 namespace fs = std::filesystem;
@@ -51,12 +52,6 @@ int64_t count_parameters(torch::nn::Module& m) {
   int64_t n = 0;
   for (const auto& p : m.parameters()) n += p.numel();
   return n;
-}
-
-std::string fmt(const char* f, double v) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, f, v);
-  return buf;
 }
 
 
@@ -83,6 +78,7 @@ class Trainer {
   void log(const std::string& line) const;
   void start_or_resume();
   std::unique_ptr<torch::optim::Adam> make_optimizer(const torch::optim::AdamOptions& adam);
+  void load_initial_weights();
   ValMetrics validate(int64_t step);
   void write_checkpoint(int64_t step, int64_t epoch);
   /// The checkpoint to resume, on every rank (rank 0 sends it; `latest` is
@@ -163,6 +159,7 @@ void Trainer::log(const std::string& line) const {
 json Trainer::train_state(int64_t step, int64_t epoch) const {
   return {{"train_state_version", kTrainStateVersion},
           {"recipe", opt_.recipe},
+          {"freeze_encoder", opt_.freeze_encoder},
           {"step", step},
           {"epoch", epoch},
           {"seed", opt_.seed},
@@ -241,7 +238,7 @@ void Trainer::find_neighbours(int64_t k) {
                     "², no labels read), " + std::to_string(pairs / 2) + " pairs";
   if (labelled > 0)
     msg += "; of one class in the dataset's labels (not used in training): " +
-           fmt("%.1f", 100.0 * static_cast<double>(same) / static_cast<double>(labelled)) + " %";
+           format("%.1f", 100.0 * static_cast<double>(same) / static_cast<double>(labelled)) + " %";
   log(msg);
 }
 
@@ -348,9 +345,41 @@ void Trainer::write_checkpoint(int64_t step, int64_t epoch) {
   summary_.checkpoint = path;
 }
 
-// One parameter group, as the paper trains.
+// One parameter group, as the paper trains; without the encoder's
+// parameters when it is frozen (they then take no gradient either).
 std::unique_ptr<torch::optim::Adam> Trainer::make_optimizer(const torch::optim::AdamOptions& adam) {
-  return std::make_unique<torch::optim::Adam>(model_->parameters(), adam);
+  if (!opt_.freeze_encoder) return std::make_unique<torch::optim::Adam>(model_->parameters(), adam);
+  for (auto& p : model_->encoder->parameters()) p.set_requires_grad(false);
+  std::vector<torch::Tensor> trained;
+  for (const auto& p : model_->parameters())
+    if (p.requires_grad()) trained.push_back(p);
+  return std::make_unique<torch::optim::Adam>(trained, adam);
+}
+
+// The weights of opt_.init_from, copied into the fresh model: every
+// parameter and buffer, by name and shape.
+void Trainer::load_initial_weights() {
+  const std::string where = opt_.init_from.string();
+  Checkpoint c = load_checkpoint(opt_.init_from);
+  torch::NoGradGuard no_grad;
+  auto copy_all = [&](const torch::OrderedDict<std::string, torch::Tensor>& from,
+                      torch::OrderedDict<std::string, torch::Tensor> to, const char* what) {
+    if (from.size() != to.size())
+      throw Error("--init-from '" + where + "': its network has " + std::to_string(from.size()) + " " + what +
+                  ", preset '" + opt_.preset + "' has " + std::to_string(to.size()) +
+                  " (start from a model of the same preset)");
+    for (auto& item : to) {
+      const torch::Tensor* src = from.find(item.key());
+      if (src == nullptr || !src->sizes().equals(item.value().sizes()))
+        throw Error("--init-from '" + where + "': " + what + " '" + item.key() + "' " +
+                    (src ? "has another shape" : "is missing") + " in its network (preset '" + opt_.preset +
+                    "' needs " + c10::str(item.value().sizes()) + ")");
+      item.value().copy_(*src);
+    }
+  };
+  copy_all(c.model->named_parameters(true), model_->named_parameters(true), "parameters");
+  copy_all(c.model->named_buffers(true), model_->named_buffers(true), "buffers");
+  log("starting from the weights of " + where + (opt_.freeze_encoder ? " (encoder frozen)" : ""));
 }
 
 void Trainer::start_or_resume() {
@@ -420,6 +449,7 @@ void Trainer::start_or_resume() {
   } else {
     torch::manual_seed(opt_.seed);
     model_ = CompositeModel(model_options_);
+    if (!opt_.init_from.empty()) load_initial_weights();
     model_->to(device_);
     dp_.broadcast_parameters(*model_);
     optimizer_ = make_optimizer(adam_options);
@@ -544,7 +574,7 @@ void Trainer::validate_and_log() {
   ValMetrics m = validate(step_);
   summary_.last_val = m;
   if (metrics_) metrics_->append(m.to_json());
-  log("step " + std::to_string(step_) + " validation: loss " + fmt("%.5f", m.loss) + ", PSNR recon [" +
+  log("step " + std::to_string(step_) + " validation: loss " + format("%.5f", m.loss) + ", PSNR recon [" +
       join_values(m.psnr_recon, 1) + "] pred [" + join_values(m.psnr_pred, 1) +
       "] dB, mean-colour baseline " + join_values(m.psnr_baseline, 1));
 }
@@ -565,7 +595,8 @@ TrainSummary Trainer::run() {
   std::unique_ptr<StopSignal> own_stop;
   StopSignal* stop = hooks_.stop;
   if (stop == nullptr) {
-    own_stop = std::make_unique<StopSignal>();
+    own_stop = std::make_unique<StopSignal>(
+        "\nstopping after this step (writing a checkpoint); signal again to quit now\n");
     stop = own_stop.get();
   }
   start_or_resume();
@@ -613,7 +644,7 @@ TrainSummary Trainer::run() {
       summary_.interrupted = stop->requested();
       summary_.time_capped = want_stop && !summary_.interrupted && stop_step > 0 && step_ < stop_step;
       if (summary_.time_capped) {
-        log("WARNING: the " + fmt("%g", opt_.schedule.minutes) + "-minute cap stopped training at step " +
+        log("WARNING: the " + format("%g", opt_.schedule.minutes) + "-minute cap stopped training at step " +
             std::to_string(step_) + " of " + std::to_string(stop_step) +
             "; the results are those of a shorter run (the machine was slower than planned)");
         if (metrics_)
@@ -639,8 +670,8 @@ TrainSummary Trainer::run() {
 
     if (step_ % opt_.schedule.log_every == 0) flush_train_window(window, epoch, lr, /*timed=*/true);
     if (bar) {
-      std::string status = "loss " + fmt("%.5f", loss) + "  lr " + fmt("%.3g", lr) + "  " +
-                           fmt("%.1f", bar->rate() * global_batch) + " clips/s";
+      std::string status = "loss " + format("%.5f", loss) + "  lr " + format("%.3g", lr) + "  " +
+                           format("%.1f", bar->rate() * global_batch) + " clips/s";
       if (limit_s > 0) status += "  left " + format_duration(limit_s - seconds_since(loop_start));
       bar->advance(1, status);
     }
