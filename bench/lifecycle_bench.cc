@@ -154,8 +154,8 @@ int main(int argc, char** argv) {
     waitpid(writer, nullptr, 0);
     const int64_t at_end = s.size();
     const bool equal = latent_checksum(
-                           MemoryStore::open(dir / ("backup-" + store + ".db"), {true, 30000}).latents()) ==
-                       bs.checksum;
+                           MemoryStore::open(dir / ("backup-" + store + ".db"), MemoryStore::read_only())
+                               .latents()) == bs.checksum;
     char backup[160];
     std::snprintf(backup, sizeof backup, "%.2f s, %lld episodes (writer: %lld -> %lld), checksums %s",
                   backup_s, (long long)bs.episodes, (long long)at_start, (long long)at_end,

@@ -229,7 +229,8 @@ void add_memory_group(CLI::App& app) {
       a->opt.keep_last_per = a->per == "robot" ? ForgetOptions::kPerRobot : ForgetOptions::kPerLabel;
       const bool selects = !a->opt.older_than.empty() || a->opt.keep_last >= 0 || a->opt.merge_duplicates ||
                            a->opt.scope.selects_episodes();
-      MemoryStore s = a->dry_run ? MemoryStore::open(a->db, {true, 30000}) : MemoryStore::open(a->db);
+      MemoryStore s = a->dry_run ? MemoryStore::open(a->db, MemoryStore::read_only())
+                                 : MemoryStore::open(a->db);
       const std::string where = redact_locator(a->db);
       if (selects || !a->vacuum) {
         const int64_t before = s.size();

@@ -149,7 +149,7 @@ BackupStats backup_memory(const std::string& source, const fs::path& dest, const
   refuse_existing(dst_loc, opt.force, "memory backup");
   // Opened through the store first: a file that is not a memory, is corrupt
   // or is of a newer schema is refused here, naming it.
-  MemoryStore src = MemoryStore::open(source, {true, 30000});
+  MemoryStore src = MemoryStore::open(source, MemoryStore::read_only());
   const int64_t dim = src.header().latent_dim;
   remove_stale_temps(dest);
   BackupStats st;
@@ -183,7 +183,7 @@ BackupStats backup_memory(const std::string& source, const fs::path& dest, const
     });
   }
   {
-    MemoryStore b = MemoryStore::open(dest, {true, 30000});
+    MemoryStore b = MemoryStore::open(dest, MemoryStore::read_only());
     st.schema_version = b.schema_version();
     st.bytes = b.disk_bytes();
   }
@@ -200,7 +200,7 @@ BackupStats restore_memory(const fs::path& backup, const std::string& dest, cons
   if (!fs::exists(backup, ec)) throw Error("memory restore: no backup file '" + backup.string() + "'");
   // Read-only: refuses what is not a memory, or a newer schema, naming it;
   // an older one is read as it is (migrated in the restored copy below).
-  MemoryStore b = MemoryStore::open(backup, {true, 30000});
+  MemoryStore b = MemoryStore::open(backup, MemoryStore::read_only());
   const int64_t dim = b.header().latent_dim;
   const auto rec = b.get_blob("backup");
   Sums have;
@@ -262,7 +262,7 @@ BackupStats restore_memory(const fs::path& backup, const std::string& dest, cons
     co.progress = opt.progress;
     copy_memory(backup.string(), dest, co);
   }
-  MemoryStore d = MemoryStore::open(dest, {true, 30000});
+  MemoryStore d = MemoryStore::open(dest, MemoryStore::read_only());
   const LatentTable t = d.latents();
   st.episodes = t.size();
   st.checksum = latent_checksum(t);

@@ -57,8 +57,8 @@
 //   - an exact scan of just the allowed rows (their vectors are read from
 //     the graph's own storage, deleted slots skipped), when their count A is
 //     at most kHnswExactScanFactor x the graph's expected work
-//     (max(ef_search, wide) candidates); it is exact, and at A = 1 % of 1e5
-//     or 1e6 it is also the faster;
+//     (max(ef_search, wide) candidates); it is exact, and for a selective
+//     filter also the faster (docs/index.md, "Filtered recall");
 //   - otherwise the graph, asked for wide = max(4k / p, 64) candidates
 //     (ef widened to that) of which the rejected ones are dropped; a query
 //     that still finds fewer than k allowed (a filter correlated with the

@@ -158,7 +158,7 @@ MemorizeStats memorize(const std::vector<std::filesystem::path>& inputs, Episode
 ReencodeStats reencode(const std::string& memory, EpisodeEncoder& encoder, const ReencodeOptions& opt) {
   if (opt.batch_size < 1) throw Error("--batch must be >= 1");
   const MemoryLocator loc = parse_memory_locator(memory);
-  MemoryStore old = MemoryStore::open(memory, {true, 30000});
+  MemoryStore old = MemoryStore::open(memory, MemoryStore::read_only());
   const MemoryHeader was = old.header();
   if (was.model_fingerprint == encoder.fingerprint())
     throw Error("memory '" + old.path().string() + "' is already encoded with model " +

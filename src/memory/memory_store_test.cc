@@ -569,11 +569,12 @@ TEST(Backup, OtherSchemaVersionsAreMigratedOrRefusedNamingTheVersion) {
   bo.progress = false;
   const BackupStats b = backup_memory(old.string(), dir / "b.db", bo);
   EXPECT_EQ(b.schema_version, 1);
-  EXPECT_EQ(MemoryStore::open(old, {true, 30000}).schema_version(), 1);  // the source untouched
+  EXPECT_EQ(MemoryStore::open(old, MemoryStore::read_only()).schema_version(), 1);  // the source untouched
   const BackupStats r = restore_memory(dir / "b.db", (dir / "r.db").string(), bo);
   EXPECT_EQ(r.schema_version, kMemorySchemaVersion);
   EXPECT_EQ(r.checksum, b.checksum);
-  EXPECT_EQ(MemoryStore::open(dir / "b.db", {true, 30000}).schema_version(), 1);  // the backup untouched
+  EXPECT_EQ(MemoryStore::open(dir / "b.db", MemoryStore::read_only()).schema_version(),
+            1);  // the backup untouched
   exec_sqlite(dir / "b.db", "PRAGMA user_version = 99");
   expect_one_line_error([&] { restore_memory(dir / "b.db", (dir / "r2.db").string(), bo); },
                         (dir / "b.db").string(), "99");
@@ -601,7 +602,7 @@ TEST(Backup, IsConsistentWhileAWriterCommits) {
   for (int i = 0; i < 5; ++i) {
     const BackupStats b = backup_memory(db.string(), dir / "b.db", bo);
     EXPECT_EQ((b.episodes - 200) % per, 0) << "half a batch in the backup";
-    MemoryStore c = MemoryStore::open(dir / "b.db", {true, 30000});
+    MemoryStore c = MemoryStore::open(dir / "b.db", MemoryStore::read_only());
     EXPECT_EQ(latent_checksum(c.latents()), b.checksum);
     EXPECT_EQ(c.integrity_check(), "ok");
     seen.insert(b.episodes);
