@@ -1,4 +1,4 @@
-// `episodic memorize | recall | memory info|export|remove|copy | reconstruct | predict`.
+// `episodic memorize | recall | memory info|export|remove|forget|reencode|backup|restore|copy | reconstruct | predict`.
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -9,7 +9,9 @@
 #include <memory>
 
 #include "apps/episodic/commands.h"
+#include "memory/backup.h"
 #include "memory/episode_json.h"
+#include "memory/forget.h"
 #include "memory/key_frames.h"
 #include "memory/memory.h"
 #include "memory/memory_copy.h"
@@ -20,6 +22,7 @@
 #include "memory/frames_output.h"
 #include "memory/memorize.h"
 #include "memory/recall.h"
+#include "memory/reencode.h"
 #include "model/clip_tensor.h"
 
 namespace episodic::cli {
@@ -38,6 +41,28 @@ struct ExportArgs {
 struct RemoveArgs {
   std::string db;
   std::vector<int64_t> ids;
+};
+
+struct ForgetArgs {
+  std::string db, per = "label";
+  ForgetOptions opt;
+  bool dry_run = false, vacuum = false;
+};
+
+std::string megabytes(int64_t bytes) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.1f MB", static_cast<double>(bytes) / 1e6);
+  return b;
+}
+
+struct ReencodeArgs {
+  std::string db, ckpt;
+  ReencodeOptions opt;
+};
+
+struct BackupArgs {
+  std::string src, dst;
+  BackupOptions opt;
 };
 
 struct CopyArgs {
@@ -175,6 +200,152 @@ void add_memory_group(CLI::App& app) {
   }
   {
     auto* c = mem->add_subcommand(
+        "forget", "Forget episodes by age, count per label or robot, or as duplicates; reclaim the space");
+    auto a = std::make_shared<ForgetArgs>();
+    c->add_option("DB", a->db, "Memory: SQLite file or postgresql:// connection string")->required();
+    c->add_option("--older-than", a->opt.older_than,
+                  "Forget episodes recorded before this: a duration back from now (90m, 12h, 30d, 8w) or an "
+                  "ISO 8601 UTC time (2026-12-01: before that day)");
+    c->add_option("--keep-last", a->opt.keep_last,
+                  "Keep the newest N episodes of each label (or robot, --per robot); with --older-than they "
+                  "survive however old")
+        ->check(CLI::NonNegativeNumber);
+    c->add_option("--per", a->per, "Groups of --keep-last: label or robot")
+        ->check(CLI::IsMember({"label", "robot"}));
+    c->add_option("--label", a->opt.scope.labels,
+                  "Only consider episodes of this label (repeatable); alone: forget them");
+    c->add_option("--robot", a->opt.scope.robot,
+                  "Only consider episodes of this robot or site; alone: forget them");
+    c->add_option("--source", a->opt.scope.source_prefix,
+                  "Only consider episodes whose source starts with this; alone: forget them");
+    c->add_option("--merge-duplicates", a->opt.merge_duplicates,
+                  "Episodes of one source whose latents have cosine similarity >= S with an earlier one are "
+                  "forgotten (the earliest stays)");
+    c->add_flag("--dry-run", a->dry_run, "List what would be forgotten; change nothing");
+    c->add_flag("--vacuum", a->vacuum,
+                "Then give the space back (SQLite VACUUM; PostgreSQL's autovacuum makes it reusable by the "
+                "server)");
+    c->callback([a] {
+      a->opt.keep_last_per = a->per == "robot" ? ForgetOptions::kPerRobot : ForgetOptions::kPerLabel;
+      const bool selects = !a->opt.older_than.empty() || a->opt.keep_last >= 0 || a->opt.merge_duplicates ||
+                           a->opt.scope.selects_episodes();
+      MemoryStore s = a->dry_run ? MemoryStore::open(a->db, MemoryStore::read_only())
+                                 : MemoryStore::open(a->db);
+      const std::string where = redact_locator(a->db);
+      if (selects || !a->vacuum) {
+        const int64_t before = s.size();
+        ForgetStats st = forget(s, a->opt, a->dry_run);
+        const ForgetPlan& p = st.plan;
+        if (a->dry_run) {
+          std::printf("%-6s  %-20s  %-12s  %-10s  %s\n", "id", "recorded", "label", "robot", "source");
+          std::map<int64_t, const Episode*> by_id;
+          const auto episodes = s.list();
+          for (const Episode& e : episodes) by_id[e.id] = &e;
+          for (int64_t id : p.ids)
+            if (auto it = by_id.find(id); it != by_id.end())
+              std::printf(
+                  "%-6lld  %-20s  %-12s  %-10s  %s%s\n", static_cast<long long>(id),
+                  it->second->created_at.c_str(), it->second->label.empty() ? "-" : it->second->label.c_str(),
+                  it->second->robot.empty() ? "-" : it->second->robot.c_str(), it->second->source.c_str(),
+                  segment_text(it->second->start_s, it->second->end_s).c_str());
+        }
+        std::printf(
+            "%s %zu of %lld episodes of %s (%lld considered: %lld by age or count, %lld duplicates%s)\n",
+            a->dry_run ? "would forget" : "forgot",
+            a->dry_run ? p.ids.size() : static_cast<size_t>(st.removed), static_cast<long long>(before),
+            where.c_str(), static_cast<long long>(p.considered), static_cast<long long>(p.retention),
+            static_cast<long long>(p.duplicates),
+            p.cut.empty() ? "" : (", recorded before " + p.cut).c_str());
+        if (a->dry_run) {
+          std::printf("dry run: nothing was removed\n");
+          return;
+        }
+        std::printf("episodes     %lld now\n", static_cast<long long>(st.episodes_after));
+      }
+      if (a->vacuum) {
+        const int64_t was = s.disk_bytes();
+        if (s.vacuum())
+          std::printf("vacuum       %s -> %s\n", megabytes(was).c_str(), megabytes(s.disk_bytes()).c_str());
+        else
+          std::printf(
+              "vacuum       %s: PostgreSQL's autovacuum makes the space reusable by the server; its "
+              "files shrink only with an administrator's VACUUM FULL\n",
+              megabytes(was).c_str());
+      }
+    });
+  }
+  {
+    auto* c = mem->add_subcommand("reencode",
+                                  "Encode every episode again from its source with a new model (resumable)");
+    auto a = std::make_shared<ReencodeArgs>();
+    c->add_option("DB", a->db, "Memory: SQLite file or postgresql:// connection string")->required();
+    c->add_option("--model", a->ckpt, "The new model checkpoint")->required();
+    c->add_option(
+        "--out", a->opt.out,
+        "The new memory (file or connection string); the memory itself is left as it is. Without it "
+        "(a SQLite file) the memory is replaced and the old one kept as DB.model-<fingerprint>.db");
+    c->add_flag("--drop-missing", a->opt.drop_missing,
+                "In place: do not keep the old memory (the episodes whose source is gone are then lost)");
+    c->add_option("--batch", a->opt.batch_size, "Episodes per batch (one transaction each)")
+        ->check(CLI::PositiveNumber);
+    c->callback([a] {
+      parse_memory_locator(a->db);  // a bad locator fails before the model loads
+      if (!a->opt.out.empty()) parse_memory_locator(a->opt.out);
+      EpisodeEncoder enc = EpisodeEncoder::load(a->ckpt);
+      const ReencodeStats st = reencode(a->db, enc, a->opt);
+      for (const ReencodeMissing& m : st.missing)
+        std::fprintf(stderr, "source gone: episode %lld (%s): %s\n", static_cast<long long>(m.id),
+                     m.source.c_str(), m.reason.c_str());
+      std::printf(
+          "re-encoded %lld of %lld episodes with %s into %s (%lld already there, %zu without a readable "
+          "source)\n",
+          static_cast<long long>(st.encoded + st.skipped), static_cast<long long>(st.episodes),
+          a->ckpt.c_str(), redact_locator(st.memory).c_str(), static_cast<long long>(st.skipped),
+          st.missing.size());
+      if (!st.missing.empty())
+        std::printf("kept         the %zu episodes without a source under the old model in %s\n",
+                    st.missing.size(),
+                    st.kept_old.empty()
+                        ? (a->opt.out.empty() ? "(dropped: --drop-missing)" : redact_locator(a->db).c_str())
+                        : st.kept_old.c_str());
+      else if (!st.kept_old.empty()) std::printf("kept         the old memory as %s\n", st.kept_old.c_str());
+    });
+  }
+  {
+    auto* c = mem->add_subcommand(
+        "backup", "Back a memory up into one SQLite file, consistent while writers run, checked at the end");
+    auto a = std::make_shared<BackupArgs>();
+    c->add_option("SRC", a->src, "Memory: SQLite file or postgresql:// connection string")->required();
+    c->add_option("DST", a->dst, "Backup file (written under a temporary name, then renamed)")->required();
+    c->add_flag("--force", a->opt.force, "Replace DST when it exists");
+    c->callback([a] {
+      const BackupStats st = backup_memory(a->src, a->dst, a->opt);
+      std::printf("backed up %lld episodes of %s to %s\n", static_cast<long long>(st.episodes),
+                  redact_locator(a->src).c_str(), a->dst.c_str());
+      std::printf("checksum     %s (latents, FNV-1a 64; equal to the source's at the backup's moment)\n",
+                  st.checksum.c_str());
+      std::printf("schema       version %d, %s\n", st.schema_version, megabytes(st.bytes).c_str());
+    });
+  }
+  {
+    auto* c = mem->add_subcommand("restore",
+                                  "Restore a backup file to a memory (a file or PostgreSQL), checked");
+    auto a = std::make_shared<BackupArgs>();
+    c->add_option("BACKUP", a->src, "Backup file written by memory backup")->required();
+    c->add_option("DST", a->dst, "Memory to restore to: SQLite file or postgresql:// connection string")
+        ->required();
+    c->add_flag("--force", a->opt.force,
+                "Replace a memory at DST (stop the processes that have it open first)");
+    c->callback([a] {
+      const BackupStats st = restore_memory(a->src, a->dst, a->opt);
+      std::printf("restored %lld episodes from %s to %s\n", static_cast<long long>(st.episodes),
+                  a->src.c_str(), redact_locator(a->dst).c_str());
+      std::printf("checksum     %s (latents, FNV-1a 64; equal to the backup's)\n", st.checksum.c_str());
+      std::printf("schema       version %d\n", st.schema_version);
+    });
+  }
+  {
+    auto* c = mem->add_subcommand(
         "copy", "Copy a memory between stores (SQLite file <-> PostgreSQL), checked at the end");
     auto a = std::make_shared<CopyArgs>();
     c->add_option("SRC", a->src, "Memory to copy: SQLite file or postgresql:// connection string")
@@ -267,10 +438,20 @@ void add_recall(CLI::App& app) {
       ->check(CLI::IsMember({"exact", "ivf", "hnsw", "auto"}));
   c->add_option("--nprobe", a->opt.nprobe, "IVF cells searched per query (0 = default)");
   c->add_option("--robot", a->opt.filter.robot, "Only episodes recorded by this robot or site");
+  c->add_option("--label", a->opt.filter.labels, "Only episodes of this label (repeatable: any of them)");
+  c->add_option("--source", a->opt.filter.source_prefix, "Only episodes whose source starts with this");
+  c->add_option("--since", a->opt.filter.since,
+                "Only episodes recorded at or after this UTC time (ISO 8601 or a prefix: 2026-12-16)");
+  c->add_option(
+      "--until", a->opt.filter.until,
+      "Only episodes recorded up to this UTC time (a prefix keeps all of it: 2026-12-16 is the day)");
+  c->add_option("--min-score", a->opt.filter.min_score,
+                "Only matches with cosine similarity >= this (Euclidean: distance <= this)");
   c->add_flag("--json", a->json, "Print JSON for programs");
   c->add_option("--picture", a->picture, "Write the query beside each match's key frames (PNG)");
   c->callback([a] {
     a->opt.metric = metric_from_string(a->metric);
+    a->opt.filter.check_times("--since", "--until");
     parse_memory_locator(a->db);  // a bad locator fails before the model loads
     Recaller r = Recaller::open(
         a->db, a->ckpt.empty() ? std::nullopt : std::optional<std::filesystem::path>(a->ckpt));
@@ -282,6 +463,15 @@ void add_recall(CLI::App& app) {
       j["memory"] = redact_locator(a->db);
       j["metric"] = a->metric;
       j["robot"] = a->opt.filter.robot;
+      const RecallFilter& f = a->opt.filter;
+      nlohmann::json fj = nlohmann::json::object();
+      if (!f.labels.empty()) fj["labels"] = f.labels;
+      if (!f.robot.empty()) fj["robot"] = f.robot;
+      if (!f.source_prefix.empty()) fj["source"] = f.source_prefix;
+      if (!f.since.empty()) fj["since"] = f.since;
+      if (!f.until.empty()) fj["until"] = f.until;
+      if (f.min_score) fj["min_score"] = *f.min_score;
+      j["filter"] = fj;
       j["pca"] = a->opt.pca;
       j["index"] = a->opt.index;
       j["matches"] = matches_json(m);

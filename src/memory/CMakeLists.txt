@@ -25,8 +25,10 @@ add_library(episodic_memory STATIC
   sqlite_store.cc
   pg_store.cc
   memory_copy.cc
+  backup.cc
   key_frames.cc
   searcher.cc
+  forget.cc
   memory.cc
   episode_json.cc)
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
@@ -60,6 +62,7 @@ if(EPISODIC_BUILD_TESTS)
 endif()
 episodic_add_test(memory_test SOURCES memory_test.cc LIBS episodic_memory opencv_imgcodecs)
 episodic_add_test(searcher_test SOURCES searcher_test.cc LIBS episodic_memory)
+episodic_add_test(forget_test SOURCES forget_test.cc LIBS episodic_memory)
 
 add_library(episodic_memory_model STATIC episode_encoder.cc memorize.cc recall.cc
             frames_output.cc)

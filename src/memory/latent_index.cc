@@ -395,12 +395,51 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
   } sel(&filter);
   faiss::SearchParametersIVF params;
   params.sel = &sel;
-  std::vector<float> qv = prepared(q, n, dim_, metric_);
-  // The allowed rows may be rare in the visited cells: a query that found
-  // fewer than k visits 4x the cells again, up to all of them.
   std::vector<int64_t> todo(static_cast<size_t>(n));
   for (int64_t i = 0; i < n; ++i) todo[static_cast<size_t>(i)] = i;
-  for (int64_t probe = nprobe();; probe = std::min(nlist(), probe * 4)) {
+  std::vector<float> qv = prepared(q, n, dim_, metric_);
+  if (const std::vector<int64_t>* allowed = filter.allowed_ids()) {
+    // nprobe / p cells (p: the share of rows allowed), as many as needed for
+    // the visited cells to hold as many allowed rows as an unfiltered search
+    // sees; and of them only cells that hold allowed rows, nearest the query
+    // first, so a filter that follows the clusters does not spend its visit
+    // on cells without one allowed row.
+    const auto* inv = impl_->ivf->invlists;
+    const int64_t cells = nlist();
+    std::vector<int64_t> allowed_in(static_cast<size_t>(cells), 0);
+    for (int64_t c = 0; c < cells; ++c) {
+      faiss::InvertedLists::ScopedIds list(inv, static_cast<size_t>(c));
+      const size_t len = inv->list_size(static_cast<size_t>(c));
+      for (size_t j = 0; j < len; ++j)
+        allowed_in[static_cast<size_t>(c)] += filter.allows(list.get()[j]) ? 1 : 0;
+    }
+    const double p = static_cast<double>(allowed->size()) / static_cast<double>(size());
+    const double visit = p > 0 ? std::ceil(static_cast<double>(nprobe()) / p) : static_cast<double>(cells);
+    std::vector<float> cd(static_cast<size_t>(cells));
+    std::vector<int64_t> ca(static_cast<size_t>(cells));
+    for (int64_t i = 0; i < n; ++i) {
+      impl_->ivf->quantizer->search(1, qv.data() + i * dim_, cells, cd.data(), ca.data());
+      std::vector<int64_t> assign;
+      std::vector<float> assign_d;
+      double seen = 0;
+      for (int64_t j = 0; j < cells && ca[j] >= 0; ++j) {
+        if (allowed_in[static_cast<size_t>(ca[j])] == 0) continue;
+        assign.push_back(ca[j]);
+        assign_d.push_back(cd[j]);
+        seen += static_cast<double>(allowed_in[static_cast<size_t>(ca[j])]);
+        if (seen >= static_cast<double>(k) && static_cast<double>(assign.size()) >= visit) break;
+      }
+      if (assign.empty()) continue;
+      params.nprobe = assign.size();
+      impl_->ivf->search_preassigned(1, qv.data() + i * dim_, k, assign.data(), assign_d.data(),
+                                     dist.data() + i * k, ids.data() + i * k, false, &params);
+    }
+    return from_faiss(n, k, metric_, dist, std::move(ids));
+  }
+  // Without the allowed list: a query that found fewer than k allowed rows
+  // visits 4x the cells again, up to all of them.
+  const int64_t first = nprobe();
+  for (int64_t probe = first;; probe = std::min(nlist(), probe * 4)) {
     params.nprobe = static_cast<size_t>(probe);
     std::vector<float> qs, d(todo.size() * static_cast<size_t>(k));
     std::vector<int64_t> l(todo.size() * static_cast<size_t>(k));

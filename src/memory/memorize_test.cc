@@ -22,6 +22,7 @@
 #include "data/synth.h"
 #include "memory/memorize.h"
 #include "memory/recall.h"
+#include "memory/reencode.h"
 #include "memory/testing/pg_server.h"
 #include "memory/testing/test_data.h"
 #include "model/checkpoint.h"
@@ -297,6 +298,91 @@ TEST_F(Memorize, IntoPostgresAcrossAServerCrashAndAFastRestart) {
   }
 }
 
+// memory reencode: every episode encoded again with another model into a
+// memory of that model only, its metadata kept; an episode whose source is
+// gone is reported and stays in the old memory; a rerun completes what an
+// interrupted one left; in place, the old memory is kept beside the new.
+TEST_F(Memorize, ReencodeWithANewModelKeepsMetadataAndReportsGoneSources) {
+  const fs::path db = root / "re.db";
+  EpisodeEncoder enc_a = EpisodeEncoder::load(model_a);
+  MemorizeOptions mo;
+  mo.progress = false;
+  mo.robot = "arm-a";
+  memorize({data}, enc_a, db, mo);
+  const fs::path gone = root / "gone.webm";
+  fs::copy_file(first_video(), gone, fs::copy_options::overwrite_existing);
+  memorize({gone}, enc_a, db, mo);
+  fs::remove(gone);
+  const std::vector<Episode> before = MemoryStore::open(db).list();
+  ASSERT_EQ(static_cast<int64_t>(before.size()), clips + 1);
+
+  EpisodeEncoder enc_b = EpisodeEncoder::load(model_b);
+  ReencodeOptions ro;
+  ro.progress = false;
+  ro.batch_size = 8;
+  ro.out = (root / "re-b.db").string();
+  ReencodeStats st = reencode(db.string(), enc_b, ro);
+  EXPECT_EQ(st.episodes, clips + 1);
+  EXPECT_EQ(st.encoded, clips);
+  ASSERT_EQ(st.missing.size(), 1u);
+  EXPECT_EQ(st.missing[0].source, fs::absolute(gone).lexically_normal().string());
+  {
+    MemoryStore b = MemoryStore::open(ro.out);
+    EXPECT_EQ(b.header().model_fingerprint, enc_b.fingerprint());
+    EXPECT_EQ(b.header().model_checkpoint, enc_b.checkpoint().string());
+    EXPECT_EQ(b.size(), clips);
+    for (const Episode& e : before) {
+      auto n = b.get(e.id, true);
+      if (e.source == st.missing[0].source) {
+        EXPECT_FALSE(n);
+        continue;
+      }
+      ASSERT_TRUE(n) << e.id;
+      EXPECT_EQ(n->source, e.source);
+      EXPECT_EQ(n->label, e.label);
+      EXPECT_EQ(n->robot, "arm-a");
+      EXPECT_EQ(n->created_at, e.created_at);
+      EXPECT_EQ(n->model_fingerprint, enc_b.fingerprint());
+      EXPECT_FALSE(n->key_frames.empty());
+    }
+    MemoryStore a = MemoryStore::open(db);  // left as it was
+    EXPECT_EQ(a.header().model_fingerprint, enc_a.fingerprint());
+    EXPECT_EQ(a.size(), clips + 1);
+  }
+  // The new memory recalls with the new model: a stored clip finds itself.
+  Recaller r = Recaller::open(ro.out);
+  RecallOptions q;
+  q.top = 1;
+  auto m = r.recall_source(first_video(), q);
+  ASSERT_EQ(m.size(), 1u);
+  EXPECT_EQ(m[0].source, fs::absolute(first_video()).lexically_normal().string());
+  EXPECT_NEAR(m[0].score, 1.0, 1e-4);
+
+  // An interrupted run (episodes missing from the output) is completed.
+  {
+    MemoryStore b = MemoryStore::open(ro.out);
+    b.remove_batch({1, 2, 3});
+  }
+  ReencodeStats again = reencode(db.string(), enc_b, ro);
+  EXPECT_EQ(again.encoded, 3);
+  EXPECT_EQ(again.skipped, clips - 3);
+  EXPECT_EQ(MemoryStore::open(ro.out).size(), clips);
+
+  // In place, through the CLI: the memory is now of model b, the old one kept.
+  CliRun c = run_cli("memory reencode " + db.string() + " --model " + model_b.string() + " --batch 8");
+  ASSERT_EQ(c.code, 0) << c.out;
+  EXPECT_NE(c.out.find("1 without a readable source"), std::string::npos) << c.out;
+  EXPECT_NE(c.out.find("source gone: episode"), std::string::npos) << c.out;
+  const fs::path kept = db.string() + ".model-" + enc_a.fingerprint() + ".db";
+  EXPECT_EQ(MemoryStore::open(db).header().model_fingerprint, enc_b.fingerprint());
+  EXPECT_EQ(MemoryStore::open(db).size(), clips);
+  EXPECT_EQ(MemoryStore::open(kept).size(), clips + 1);
+  EXPECT_EQ(MemoryStore::open(kept).header().model_fingerprint, enc_a.fingerprint());
+  CliRun twice = run_cli("memory reencode " + db.string() + " --model " + model_b.string());
+  EXPECT_EQ(twice.code, 1);
+  EXPECT_NE(twice.out.find("is already encoded with model"), std::string::npos) << twice.out;
+}
+
 TEST_F(Memorize, SplitKeepsOnlyThatSplitOfADataset) {
   const fs::path db = root / "split.db";
   EpisodeEncoder enc = EpisodeEncoder::load(model_a);
@@ -332,6 +418,38 @@ TEST_F(Memorize, CliRecallReconstructPredict) {
   EXPECT_NEAR(j["matches"][0]["score"].get<double>(), 1.0, 1e-4);
   cv::Mat pic = cv::imread((root / "recall.png").string());
   EXPECT_EQ(pic.rows, 4 * (96 + 4) + 4);  // the query and 3 matches
+
+  // The filters of the one recall engine: only the kept episodes come back,
+  // as many as asked for while the memory holds them.
+  const std::string label = j["matches"][1]["label"];
+  const std::string other_label = [&] {
+    for (const Episode& e : MemoryStore::open(db).list())
+      if (e.label != label) return e.label;
+    return std::string();
+  }();
+  CliRun fl = run_cli("recall --memory " + db.string() + " " + video.string() + " --json --top 50 --label '" +
+                      label + "' --label '" + other_label + "' --since 2000 --until 2999-12-31 --index hnsw");
+  ASSERT_EQ(fl.code, 0) << fl.out;
+  auto jf = nlohmann::json::parse(fl.out);
+  int64_t kept = 0;
+  for (const Episode& e : MemoryStore::open(db).list()) kept += e.label == label || e.label == other_label;
+  EXPECT_EQ(static_cast<int64_t>(jf["matches"].size()), std::min<int64_t>(kept, 50));
+  for (const auto& x : jf["matches"]) EXPECT_TRUE(x["label"] == label || x["label"] == other_label) << x;
+  EXPECT_EQ(jf["filter"]["labels"].size(), 2u);
+  const double cut = j["matches"][1]["score"].get<double>();
+  CliRun ms = run_cli("recall --memory " + db.string() + " " + video.string() +
+                      " --json --top 50 --min-score " + std::to_string(cut - 1e-6) + " --source " +
+                      data.string());
+  ASSERT_EQ(ms.code, 0) << ms.out;
+  auto jm = nlohmann::json::parse(ms.out);
+  ASSERT_GE(jm["matches"].size(), 2u);
+  for (const auto& x : jm["matches"]) EXPECT_GE(x["score"].get<double>(), cut - 1e-5) << x;
+  CliRun future = run_cli("recall --memory " + db.string() + " " + video.string() + " --json --since 2999");
+  ASSERT_EQ(future.code, 0) << future.out;
+  EXPECT_TRUE(nlohmann::json::parse(future.out)["matches"].empty()) << future.out;
+  CliRun bad_time = run_cli("recall --memory " + db.string() + " " + video.string() + " --since yesterday");
+  EXPECT_EQ(bad_time.code, 1);
+  EXPECT_NE(bad_time.out.find("--since 'yesterday'"), std::string::npos) << bad_time.out;
 
   CliRun table = run_cli("recall --model " + model_a.string() + " --memory " + db.string() + " " +
                          video.string() + " --top 5 --metric euclidean --pca 4");

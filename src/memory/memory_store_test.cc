@@ -24,7 +24,10 @@
 #include <set>
 #include <thread>
 
+#include "memory/backup.h"
+#include "memory/forget.h"
 #include "memory/memory.h"
+#include "memory/memory_copy.h"
 #include "memory/store_backend.h"
 #include "memory/testing/pg_server.h"
 #include "testing/temp_dir.h"
@@ -422,6 +425,246 @@ TYPED_TEST(StoreTest, ChangeLogAndFollowers) {
 }
 
 // Copying keeps ids; the next new episode still gets a fresh id.
+// memory forget's removal: one transaction, one change_seq() step, every id
+// in the change log; the space given back by SQLite's VACUUM (PostgreSQL
+// leaves it to autovacuum and says so by returning false).
+TYPED_TEST(StoreTest, RemoveBatchIsOneLoggedTransactionAndVacuumReclaims) {
+  const std::string db = this->backend.fresh();
+  MemoryStore s = MemoryStore::create_or_open(db, header(256));
+  for (int b = 0; b < 4; ++b) s.insert_batch(batch_of(1 + b * 100, 100, 256));
+  ASSERT_EQ(s.size(), 400);
+  const int64_t before_bytes = s.disk_bytes();
+  EXPECT_GT(before_bytes, 400 * 256 * 4);
+  const int64_t seq = s.change_seq();
+  std::vector<int64_t> ids;
+  for (int64_t id = 1; id <= 400; id += 2) ids.push_back(id);
+  ids.push_back(9999);  // not stored: skipped
+  ids.push_back(3);     // repeated: once
+  EXPECT_EQ(s.remove_batch(ids), 200);
+  EXPECT_EQ(s.size(), 200);
+  EXPECT_EQ(s.change_seq(), seq + 1);
+  const MemoryChanges c = s.changes_since(seq);
+  ASSERT_EQ(c.changes.size(), 200u);
+  std::set<int64_t> logged;
+  for (const MemoryChange& ch : c.changes) {
+    EXPECT_TRUE(ch.removed);
+    EXPECT_EQ(ch.seq, seq + 1);
+    logged.insert(ch.id);
+  }
+  EXPECT_EQ(logged, std::set<int64_t>(ids.begin(), ids.end() - 2));
+  for (int64_t id : ids) EXPECT_FALSE(s.get(id, true)) << id;
+  EXPECT_TRUE(s.get(2, true));
+  EXPECT_EQ(s.remove_batch({1, 3}), 0);  // already gone: nothing logged
+  EXPECT_EQ(s.change_seq(), seq + 1);
+  const bool compacted = s.vacuum();
+  EXPECT_EQ(compacted, s.locator().is_file());
+  if (compacted) EXPECT_LT(s.disk_bytes(), before_bytes);
+  EXPECT_EQ(s.size(), 200);
+  EXPECT_EQ(s.integrity_check(), "ok");
+  EXPECT_EQ(s.get(2, true)->latent, episode(2, 256).latent);
+}
+
+// memory backup / restore on both stores: a backup file with the source's
+// count and checksum, restored to a new memory of either store, restore onto
+// an existing memory refused without --force, a damaged backup refused.
+TYPED_TEST(StoreTest, BackupAndRestoreAreCheckedAndRefuseToOverwrite) {
+  TempDir dir;
+  const std::string db = this->backend.fresh();
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, header(16));
+    s.insert_batch(batch_of(1, 30, 16));
+    s.remove(7);  // ids keep their gaps
+  }
+  const LatentTable src = MemoryStore::open(db).latents();
+  BackupOptions bo;
+  bo.progress = false;
+  const auto file = dir / "b.db";
+  const BackupStats b = backup_memory(db, file, bo);
+  EXPECT_EQ(b.episodes, 29);
+  EXPECT_EQ(b.checksum, latent_checksum(src));
+  EXPECT_EQ(b.schema_version, kMemorySchemaVersion);
+  EXPECT_EQ(MemoryStore::open(file).get(12, true)->key_frames.size(), 1u);
+  expect_one_line_error([&] { backup_memory(db, file, bo); }, file.string(), "--force");
+  bo.force = true;
+  EXPECT_EQ(backup_memory(db, file, bo).checksum, b.checksum);  // replaced
+  bo.force = false;
+
+  const std::string fresh = this->backend.fresh();
+  const BackupStats r = restore_memory(file, fresh, bo);
+  EXPECT_EQ(r.episodes, 29);
+  EXPECT_EQ(r.checksum, b.checksum);
+  {
+    MemoryStore m = MemoryStore::open(fresh);
+    EXPECT_EQ(m.get(12, false)->source, "/clips/clip12.webm");
+    EXPECT_FALSE(m.get(7, false));
+    EXPECT_FALSE(m.get_blob("backup"));  // a memory, not a backup
+  }
+  expect_one_line_error([&] { restore_memory(file, fresh, bo); }, redact_locator(fresh), "--force");
+  // With --force the memory is replaced by the backup's content.
+  MemoryStore(MemoryStore::open(fresh)).insert_batch(batch_of(100, 3, 16));
+  bo.force = true;
+  EXPECT_EQ(restore_memory(file, fresh, bo).episodes, 29);
+  EXPECT_EQ(MemoryStore::open(fresh).size(), 29);
+  bo.force = false;
+
+  // A backup changed after it was written is refused, naming it.
+  exec_sqlite(file, "DELETE FROM episodes WHERE id = 3");
+  expect_one_line_error([&] { restore_memory(file, this->backend.fresh(), bo); }, file.string(),
+                        "changed or damaged");
+}
+
+// kill -9 during memory forget: all of the plan or none of it is removed,
+// and the change log says exactly what went.
+TEST(Forget, SigkillRemovesAllOrNothing) {
+  TempDir dir;
+  const auto db = dir / "m.db";
+  const int64_t dim = 64;
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, header(dim));
+    for (int b = 0; b < 40; ++b) s.insert_batch(batch_of(b * 500, 500, dim));
+  }
+  const int64_t seq = MemoryStore::open(db).change_seq();
+  int killed = 0;
+  for (int delay_ms : {5, 20, 60, 150}) {
+    MemoryStore before = MemoryStore::open(db);
+    const int64_t n = before.size();
+    const pid_t child = fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) {
+      MemoryStore w = MemoryStore::open(db);
+      ForgetOptions o;
+      o.keep_last = n / 2;  // every episode is unlabelled: one group
+      forget(w, o);
+      _exit(0);
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+    kill(child, SIGKILL);
+    int status = 0;
+    ASSERT_EQ(waitpid(child, &status, 0), child);
+    killed += WIFSIGNALED(status);
+    MemoryStore s = MemoryStore::open(db);
+    const int64_t left = s.size();
+    EXPECT_TRUE(left == n || left == n - (n - n / 2)) << "half a forget: " << left << " of " << n;
+    int64_t logged = 0;
+    for (const MemoryChange& c : s.changes_since(seq).changes) logged += c.removed;
+    EXPECT_EQ(logged, 20000 - left);
+    EXPECT_EQ(s.integrity_check(), "ok");
+  }
+  std::cout << "  " << killed << " of 4 forgets were killed before they finished\n";
+}
+
+// A backup keeps an old memory's schema version (pages copied); restoring it
+// migrates the restored copy, never the backup. A backup of a newer version
+// is refused, naming the version.
+TEST(Backup, OtherSchemaVersionsAreMigratedOrRefusedNamingTheVersion) {
+  TempDir dir;
+  const auto old = dir / "v1.db";
+  create_sqlite(parse_memory_locator(old.string()), header(4), 1);
+  exec_sqlite(
+      old,
+      "INSERT INTO episodes(id, source_key, source, clip_id, label, split, latent, model_fingerprint, "
+      "created_at) VALUES (7, '/v1/a.webm', '/v1/a.webm', 'a', 'wave', 'train', "
+      "x'0000803f000000400000404000008040', '00000000000000aa', '2026-01-02T03:04:05Z')");
+  BackupOptions bo;
+  bo.progress = false;
+  const BackupStats b = backup_memory(old.string(), dir / "b.db", bo);
+  EXPECT_EQ(b.schema_version, 1);
+  EXPECT_EQ(MemoryStore::open(old, MemoryStore::read_only()).schema_version(), 1);  // the source untouched
+  const BackupStats r = restore_memory(dir / "b.db", (dir / "r.db").string(), bo);
+  EXPECT_EQ(r.schema_version, kMemorySchemaVersion);
+  EXPECT_EQ(r.checksum, b.checksum);
+  EXPECT_EQ(MemoryStore::open(dir / "b.db", MemoryStore::read_only()).schema_version(),
+            1);  // the backup untouched
+  exec_sqlite(dir / "b.db", "PRAGMA user_version = 99");
+  expect_one_line_error([&] { restore_memory(dir / "b.db", (dir / "r2.db").string(), bo); },
+                        (dir / "b.db").string(), "99");
+  EXPECT_FALSE(std::filesystem::exists(dir / "r2.db"));
+}
+
+// A backup taken while another process commits batches is one commit's
+// memory: whole batches only, checked against itself in the same snapshot.
+TEST(Backup, IsConsistentWhileAWriterCommits) {
+  TempDir dir;
+  const auto db = dir / "m.db";
+  const int64_t dim = 512, per = 10;
+  MemoryStore::create_or_open(db, header(dim)).insert_batch(batch_of(0, 200, dim));
+  const pid_t child = fork();
+  ASSERT_GE(child, 0);
+  if (child == 0) {
+    MemoryStore w = MemoryStore::open(db);
+    for (int b = 0; b < 400; ++b) w.insert_batch(batch_of(1000 + b * per, per, dim));
+    _exit(0);
+  }
+  BackupOptions bo;
+  bo.progress = false;
+  bo.force = true;
+  std::set<int64_t> seen;
+  for (int i = 0; i < 5; ++i) {
+    const BackupStats b = backup_memory(db.string(), dir / "b.db", bo);
+    EXPECT_EQ((b.episodes - 200) % per, 0) << "half a batch in the backup";
+    MemoryStore c = MemoryStore::open(dir / "b.db", MemoryStore::read_only());
+    EXPECT_EQ(latent_checksum(c.latents()), b.checksum);
+    EXPECT_EQ(c.integrity_check(), "ok");
+    seen.insert(b.episodes);
+  }
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0);
+  std::cout << "  backups saw " << seen.size() << " different sizes while the writer ran\n";
+}
+
+// kill -9 during a backup leaves the destination as it was: absent, or the
+// previous backup whole; the next backup removes the killed one's temporary
+// file.
+TEST(Backup, SigkillLeavesNoHalfFileAtTheDestination) {
+  TempDir dir;
+  const auto db = dir / "m.db";
+  const int64_t dim = 2000;
+  {
+    MemoryStore s = MemoryStore::create_or_open(db, header(dim));
+    for (int b = 0; b < 20; ++b) s.insert_batch(batch_of(b * 100, 100, dim));
+  }
+  BackupOptions bo;
+  bo.progress = false;
+  const auto dest = dir / "b.db";
+  for (const bool previous : {false, true}) {
+    if (previous) backup_memory(db.string(), dest, bo);
+    const std::string before = previous ? read_bytes(dest) : "";
+    const pid_t child = fork();
+    ASSERT_GE(child, 0);
+    if (child == 0) {
+      BackupOptions f = bo;
+      f.force = true;
+      try {
+        backup_memory(db.string(), dest, f);
+      } catch (...) {
+        _exit(3);
+      }
+      _exit(0);
+    }
+    // Killed once its temporary file has appeared (mid-copy).
+    bool started = false;
+    for (int i = 0; i < 4000 && !started; ++i) {
+      for (const auto& f : std::filesystem::directory_iterator(dir.path))
+        started = started || f.path().filename().string().rfind("b.tmp.", 0) == 0;
+      if (!started) std::this_thread::sleep_for(std::chrono::microseconds(500));
+    }
+    kill(child, SIGKILL);
+    int status = 0;
+    ASSERT_EQ(waitpid(child, &status, 0), child);
+    if (previous) {
+      EXPECT_EQ(read_bytes(dest), before) << "the previous backup was changed";
+    } else if (WIFSIGNALED(status)) {
+      EXPECT_FALSE(std::filesystem::exists(dest)) << "a half backup is at the destination";
+    }
+  }
+  bo.force = true;
+  const BackupStats b = backup_memory(db.string(), dest, bo);
+  EXPECT_EQ(b.episodes, 2000);
+  for (const auto& f : std::filesystem::directory_iterator(dir.path))
+    EXPECT_NE(f.path().filename().string().rfind("b.tmp.", 0), 0u) << "left behind: " << f.path();
+}
+
 TYPED_TEST(StoreTest, GivenIdsAreKeptAndNeverReused) {
   MemoryStore s = MemoryStore::create_or_open(this->backend.fresh(), header(4));
   NewEpisode e = episode(1, 4);
