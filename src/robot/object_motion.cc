@@ -19,6 +19,11 @@ namespace {
 
 // Image motion below this (pixels per frame) is taken as standing still.
 constexpr double kStillPx = 0.35;
+// The object is followed in a disc of this fraction of its smaller side.
+constexpr double kDiscFrac = 0.4;
+// The candidate the tracker took before the contest (the blob track, else
+// the first flow seed) wins unless another scores this many times more.
+constexpr double kIncumbentPreference = 3.0;
 
 std::vector<cv::Mat> to_gray(const std::vector<cv::Mat>& frames) {
   std::vector<cv::Mat> g(frames.size());
@@ -115,7 +120,8 @@ void to_image(ObjectTrajectory& tr, const CameraMotion& cam) {
 // move are the table showing through the disc: left out, or the fit would
 // prefer "no motion" (an object at rest leaves too few: nullopt, no change).
 struct Step {
-  cv::Matx23d m;  // frame f pixel -> frame g pixel
+  cv::Matx23d m;         // frame f pixel -> frame g pixel
+  bool corners = false;  // fitted to tracked corners (else to the DIS flow)
 };
 std::optional<Step> object_step(const cv::Mat& f, const cv::Mat& g, cv::Point2d c, double r,
                                 cv::DISOpticalFlow& dis) {
@@ -136,7 +142,8 @@ std::optional<Step> object_step(const cv::Mat& f, const cv::Mat& g, cv::Point2d 
         b.push_back(p1[k]);
       }
   }
-  if (a.size() < 8) {
+  const bool corners = a.size() >= 8;
+  if (!corners) {
     a.clear();
     b.clear();
     cv::Mat flow;
@@ -165,7 +172,7 @@ std::optional<Step> object_step(const cv::Mat& f, const cv::Mat& g, cv::Point2d 
   const cv::Matx23d s(m.ptr<double>(0)[0], m.ptr<double>(0)[1], m.ptr<double>(0)[2], m.ptr<double>(1)[0],
                       m.ptr<double>(1)[1], m.ptr<double>(1)[2]);
   if (std::abs(rotation_deg(s)) > 30 || scale_of(s) < 0.8 || scale_of(s) > 1.25) return std::nullopt;
-  return Step{s};
+  return Step{s, corners};
 }
 
 // The object's rotation and scale in frame g against the seed frame, by
@@ -228,11 +235,12 @@ struct Seed {
   cv::Rect box;
 };
 std::optional<Seed> flow_seed(const std::vector<cv::Mat>& still_gray, double min_area,
-                              cv::DISOpticalFlow& dis) {
+                              cv::DISOpticalFlow& dis, int from = 0, int until = -1) {
   const int n = static_cast<int>(still_gray.size());
   const cv::Size size = still_gray[0].size();
   cv::Mat flow, ch[2], mag, moving, labels, stats, centroids;
-  for (int t = 0; t + 1 < n && t <= n / 2; ++t) {
+  if (until < 0) until = n / 2;
+  for (int t = from; t + 1 < n && t <= until; ++t) {
     const int u = std::min(n - 1, t + 3);
     dis.calc(still_gray[t], still_gray[u], flow);
     cv::split(flow, ch);
@@ -349,15 +357,24 @@ bool moves_with_camera(const ObjectTrajectory& tr, const CameraMotion& cam) {
   return w > 5 && i < 0.3 * w;
 }
 
-// Follows the object through the stabilised frames from a seed: its first
-// detection by the blob method. From frame to frame the object's similarity
+// Follows the object through the stabilised frames from a seed: `given` (a
+// flow seed), or the first detection of the blob method. From frame to frame the object's similarity
 // (object_step) moves its centre and changes its scale and angle; where the
 // blob method detected the object close to where it was carried (within a
 // quarter of its size) the centre is reset to the detection (no drift). The
 // points' world centre, box, scale, angle and source are rewritten; scale and
 // angle are relative to frame 0.
-void follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajectory& tr,
-                   const std::optional<Seed>& given) {
+//
+// Returns what the candidates are compared by (extract_flow_trajectory).
+struct FollowStats {
+  int seed_frame = -1;  // where the object was seeded; -1: no seed, nothing followed
+  double moved = 0;     // the path of the flow's steps, pixels (turn and scale at the rim included)
+  double extent = 0;    // extent of the result's path, turn and size change, pixels
+  int detected = 0;     // frames where a blob detection agreed with the followed position
+};
+FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajectory& tr,
+                          const std::optional<Seed>& given) {
+  FollowStats stats;
   const int n = static_cast<int>(still_gray.size());
   std::vector<TrajectoryPoint>& pts = tr.points;
   int seed = -1;
@@ -372,7 +389,8 @@ void follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajectory& tr,
     for (int t = 0; t < n && seed < 0; ++t)
       if (pts[t].source == PointSource::kDetected) seed = t;
   }
-  if (seed < 0) return;
+  if (seed < 0) return stats;
+  stats.seed_frame = seed;
   cv::Ptr<cv::DISOpticalFlow> dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_MEDIUM);
   const cv::Size2d size0(pts[seed].box.width, pts[seed].box.height);
   std::vector<cv::Point2d> c(n);
@@ -388,14 +406,14 @@ void follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajectory& tr,
   cv::Mat mask0(still_gray[seed].size(), CV_8U, cv::Scalar(0));
   cv::circle(mask0,
              cv::Point(static_cast<int>(std::lround(c[seed].x)), static_cast<int>(std::lround(c[seed].y))),
-             static_cast<int>(std::lround(std::max(3.0, 0.4 * std::min(size0.width, size0.height)))),
+             static_cast<int>(std::lround(std::max(3.0, kDiscFrac * std::min(size0.width, size0.height)))),
              cv::Scalar(255), cv::FILLED);
   auto run = [&](int from, int to, int dir) {
     int disagree = 0;
     for (int g = from; g != to; g += dir) {
       const int f = g - dir;
       const double k = std::exp(lsc[f]);
-      const double r = std::max(3.0, 0.4 * std::min(size0.width, size0.height) * k);
+      const double r = std::max(3.0, kDiscFrac * std::min(size0.width, size0.height) * k);
       cv::Point2d next = c[f];
       PointSource how = PointSource::kHeld;
       ang[g] = ang[f];
@@ -404,6 +422,11 @@ void follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajectory& tr,
         next = apply(st->m, c[f]);
         ang[g] = ang[f] + rotation_deg(st->m);
         lsc[g] = lsc[f] + std::log(scale_of(st->m));
+        // The DIS flow on a plain patch (a wall, the sky) is noise: only
+        // the motion of tracked corners counts in full.
+        stats.moved += (st->corners ? 1.0 : 0.2) *
+                       (cv::norm(next - c[f]) + r * (std::abs(rotation_deg(st->m)) * CV_PI / 180 +
+                                                     std::abs(std::log(scale_of(st->m)))));
         how = PointSource::kTracked;
         ++measured;
       } else if (src[f] != PointSource::kHeld) {
@@ -457,6 +480,22 @@ void follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajectory& tr,
     p.confidence = src[t] == PointSource::kDetected ? 1.0 : src[t] == PointSource::kTracked ? 0.5 : 0.0;
   }
   tr.has_pose = measured > 0;
+  // How far the object went: the extent of its centres, of its turn and of
+  // its change of size (at the rim: radius x radians, radius x log scale).
+  {
+    double x0 = 1e9, x1 = -1e9, y0 = 1e9, y1 = -1e9, a0 = 1e9, a1 = -1e9, l0 = 1e9, l1 = -1e9;
+    for (int t = 0; t < n; ++t) {
+      if (src[t] == PointSource::kHeld) continue;
+      x0 = std::min(x0, c[t].x), x1 = std::max(x1, c[t].x), y0 = std::min(y0, c[t].y),
+      y1 = std::max(y1, c[t].y);
+      a0 = std::min(a0, ang[t]), a1 = std::max(a1, ang[t]), l0 = std::min(l0, lsc[t]),
+      l1 = std::max(l1, lsc[t]);
+    }
+    const double r = 0.5 * std::min(size0.width, size0.height);
+    stats.extent = x1 < x0 ? 0.0 : std::hypot(x1 - x0, y1 - y0) + r * ((a1 - a0) * CV_PI / 180 + (l1 - l0));
+  }
+  for (int t = 0; t < n; ++t) stats.detected += src[t] == PointSource::kDetected;
+  return stats;
 }
 
 }  // namespace
@@ -487,14 +526,71 @@ ObjectTrajectory extract_flow_trajectory(const std::vector<cv::Mat>& input, doub
   out.tracker = Tracker::kFlow;
   out.camera_shift_px = cam.max_shift_px / scale;
   std::vector<cv::Mat> still_gray = to_gray(match_exposure(stabilise(frames, cam)));
-  // The blob method's track, unless it keeps to the frame's edge (the
-  // camera holder's body, an arm) or found nothing: then the flow's seed.
-  std::optional<Seed> seed;
-  if (!tr.found() || edge_share(tr, cam, frames[0].size()) >= 0.5 || moves_with_camera(tr, cam)) {
-    cv::Ptr<cv::DISOpticalFlow> dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_MEDIUM);
-    const double min_area = std::max(6.0, opt.min_area_frac * frames[0].total());
-    seed = flow_seed(still_gray, min_area, *dis);
-    if (!seed && cam.moving()) {
+  // The followed object back in each frame's own pixels, then in the
+  // input's (pixel centres at integer coordinates).
+  auto finish = [&](ObjectTrajectory& t) {
+    to_image(t, cam);
+    const double inv = 1.0 / scale;
+    auto up = [&](cv::Point2d p) { return (p + cv::Point2d(0.5, 0.5)) * inv - cv::Point2d(0.5, 0.5); };
+    for (auto& p : t.points) {
+      p.center = up(p.center);
+      p.world = up(p.world);
+      p.box = cv::Rect2d(p.box.x * inv, p.box.y * inv, p.box.width * inv, p.box.height * inv);
+      p.area *= inv * inv;
+    }
+    out.has_pose = t.has_pose;
+    out.points = std::move(t.points);
+    return out;
+  };
+
+  // Candidates for the object: the blob method's track, unless it keeps to
+  // the frame's edge (the camera holder's body, an arm) or moves with the
+  // camera; and seeds from the dense flow alone, looked for from the start
+  // and from a third and two thirds into the clip (what moves first may be
+  // an arm passing over, or a patch of texture the stabilisation left). Each
+  // is followed through the clip and scored (below); the best is kept.
+  const int n_frames = static_cast<int>(frames.size());
+  const double min_area = std::max(6.0, opt.min_area_frac * frames[0].total());
+  cv::Ptr<cv::DISOpticalFlow> dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_MEDIUM);
+  const double blob_edge = tr.found() ? edge_share(tr, cam, frames[0].size()) : 1.0;
+  const bool blob_ok = tr.found() && blob_edge < 0.5 && !moves_with_camera(tr, cam);
+  ObjectTrajectory best;
+  double best_score = -1;
+  auto consider = [&](ObjectTrajectory& cand, const FollowStats& st, bool incumbent) {
+    if (st.seed_frame < 0) return;
+    // The motion the flow measured (the path of its steps) or the extent of
+    // the result (which the blob method's detections can stretch by jumping
+    // between things), the smaller: a seed on the background (texture,
+    // clutter, the stabilised border) is found at rest and scores next to
+    // nothing. Less for a seed found late, which is followed back over more
+    // frames to the first (the scene the object is looked for in). The
+    // candidate taken before there was a contest (the blob track, else the
+    // first flow seed) is kept unless another shows clearly more motion:
+    // the contest is there to catch a seed on the wrong thing, not to trade
+    // one good seed for another.
+    const double score = std::min(st.extent, st.moved) * (1.0 - 0.6 * st.seed_frame / std::max(1, n_frames)) *
+                         (incumbent ? kIncumbentPreference : 1.0);
+    if (score > best_score) best_score = score, best = std::move(cand);
+  };
+  if (blob_ok) {
+    ObjectTrajectory cand = tr;
+    const FollowStats st = follow_object(still_gray, cand, std::nullopt);
+    // Seen by the blob method in nearly every frame, away from the edge
+    // (the drawn scenes it was made for): taken as it is.
+    if (st.seed_frame >= 0 && st.detected >= 0.9 * n_frames && blob_edge <= 0.1) return finish(cand);
+    consider(cand, st, true);
+  }
+  std::vector<Seed> seeds;
+  for (int from : {0, n_frames / 3, 2 * n_frames / 3}) {
+    const int until = from == 0 ? n_frames / 2 : std::min(n_frames - 2, from + n_frames / 3);
+    if (auto sd = flow_seed(still_gray, min_area, *dis, from, until)) {
+      bool dup = false;
+      for (const Seed& o : seeds)
+        dup |= o.frame == sd->frame ||
+               (std::abs(o.frame - sd->frame) < 3 && cv::norm(o.centre - sd->centre) < 3);
+      if (!dup) seeds.push_back(*sd);
+    }
+    if (from == 0 && seeds.empty() && !blob_ok && cam.moving()) {
       // A large object in the middle of the view may have pulled the
       // camera's fit: once more from the points of the outer band only.
       const cv::Size sz = frames[0].size();
@@ -502,39 +598,31 @@ ObjectTrajectory extract_flow_trajectory(const std::vector<cv::Mat>& input, doub
                                          cv::Rect(sz.width / 4, sz.height / 4, sz.width / 2, sz.height / 2));
       CameraMotion outer = estimate_camera_motion(gray, centre);
       std::vector<cv::Mat> outer_gray = to_gray(match_exposure(stabilise(frames, outer)));
-      seed = flow_seed(outer_gray, min_area, *dis);
-      if (seed) {
+      if (auto sd = flow_seed(outer_gray, min_area, *dis)) {
         cam = std::move(outer);
         still_gray = std::move(outer_gray);
         out.camera_shift_px = cam.max_shift_px / scale;
         // The blob method's points are in the old view: only the seed is kept.
         for (auto& p : tr.points) p.source = PointSource::kHeld;
-      }
-    }
-    if (seed && !tr.found()) {
-      tr.points.assign(frames.size(), TrajectoryPoint());
-      for (size_t t = 0; t < frames.size(); ++t) {
-        tr.points[t].frame = static_cast<int>(t);
-        tr.points[t].t = t / fps;
+        seeds.push_back(*sd);
+        break;
       }
     }
   }
-  if (!tr.found()) return out;
-  follow_object(still_gray, tr, seed);
-  to_image(tr, cam);
-
-  // Back to the input's pixels (pixel centres at integer coordinates).
-  const double inv = 1.0 / scale;
-  auto up = [&](cv::Point2d p) { return (p + cv::Point2d(0.5, 0.5)) * inv - cv::Point2d(0.5, 0.5); };
-  for (auto& p : tr.points) {
-    p.center = up(p.center);
-    p.world = up(p.world);
-    p.box = cv::Rect2d(p.box.x * inv, p.box.y * inv, p.box.width * inv, p.box.height * inv);
-    p.area *= inv * inv;
+  if (!tr.found() && !seeds.empty()) {
+    tr.points.assign(frames.size(), TrajectoryPoint());
+    for (size_t t = 0; t < frames.size(); ++t) {
+      tr.points[t].frame = static_cast<int>(t);
+      tr.points[t].t = t / fps;
+    }
   }
-  out.has_pose = tr.has_pose;
-  out.points = std::move(tr.points);
-  return out;
+  for (size_t k = 0; k < seeds.size(); ++k) {
+    ObjectTrajectory cand = tr;
+    const FollowStats st = follow_object(still_gray, cand, seeds[k]);
+    consider(cand, st, !blob_ok && k == 0 && seeds[k].frame <= n_frames / 2);
+  }
+  if (best_score < 0) return out;
+  return finish(best);
 }
 
 }  // namespace episodic::robot
