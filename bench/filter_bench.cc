@@ -24,38 +24,12 @@
 #include <string>
 #include <vector>
 
+#include "clustered_latents.h"
 #include "memory/searcher.h"
 
 using namespace episodic;
 
 namespace {
-
-constexpr int64_t kCentres = 1000;
-
-double now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-// Fast deterministic Gaussian-ish noise (sum of 4 uniforms, variance 1).
-struct Noise {
-  uint64_t s;
-  explicit Noise(uint64_t seed) : s(seed * 0x9E3779B97F4A7C15ull + 1) {}
-  float uniform() {
-    s ^= s << 13;
-    s ^= s >> 7;
-    s ^= s << 17;
-    return static_cast<float>(s >> 40) / static_cast<float>(1ull << 24);
-  }
-  float gauss() { return (uniform() + uniform() + uniform() + uniform() - 2.0f) * 1.7320508f; }
-};
-
-// Row i's latent (stream 1) or query i (stream 2) into out; returns its centre.
-int64_t row(const std::vector<float>& centres, int64_t dim, int64_t i, uint64_t stream, float* out) {
-  Noise n(stream * 0x100000000ull + static_cast<uint64_t>(i));
-  const int64_t c = static_cast<int64_t>(n.uniform() * kCentres) % kCentres;
-  for (int64_t j = 0; j < dim; ++j) out[j] = centres[static_cast<size_t>(c * dim + j)] + 0.6f * n.gauss();
-  return c;
-}
 
 std::vector<std::string> labels_below(int keep_percent, const std::string& prefix) {
   std::vector<std::string> l;
@@ -95,11 +69,7 @@ int main(int argc, char** argv) {
   }
   std::printf("filter_bench: %lld-d clustered latents, %lld single queries, %d threads\n", (long long)dim,
               (long long)queries, omp_get_max_threads());
-  std::vector<float> centres(static_cast<size_t>(kCentres * dim));
-  {
-    Noise n(7);
-    for (auto& v : centres) v = n.gauss();
-  }
+  const std::vector<float> centres = bench::cluster_centres(dim);
   std::printf(
       "\n| episodes | filter | keeps | index | recall@1 vs exact filtered | ms / query | build s |\n");
   std::printf("|---|---|---|---|---|---|---|\n");
@@ -109,7 +79,7 @@ int main(int argc, char** argv) {
     s->table.data.resize(static_cast<size_t>(n * dim));
     s->episodes.resize(static_cast<size_t>(n));
     for (int64_t i = 0; i < n; ++i) {
-      const int64_t c = row(centres, dim, i, 1, s->table.data.data() + i * dim);
+      const int64_t c = bench::clustered_row(centres, dim, i, 1, s->table.data.data() + i * dim);
       Episode& e = s->episodes[static_cast<size_t>(i)];
       e.id = i + 1;
       e.label = "r" + std::to_string(i % 100);
@@ -120,7 +90,7 @@ int main(int argc, char** argv) {
     }
     s->index_rows();
     std::vector<float> q(static_cast<size_t>(queries * dim));
-    for (int64_t i = 0; i < queries; ++i) row(centres, dim, i, 2, q.data() + i * dim);
+    for (int64_t i = 0; i < queries; ++i) bench::clustered_row(centres, dim, i, 2, q.data() + i * dim);
 
     std::vector<Case> cases;
     cases.push_back({"none", {}});
@@ -147,9 +117,9 @@ int main(int argc, char** argv) {
       if (indexes.find("," + kind + ",") == std::string::npos) continue;
       SearcherOptions o;
       o.index = kind;
-      const double t0 = now_s();
+      const double t0 = bench::now_s();
       std::unique_ptr<Searcher> sr = kind == "exact" ? nullptr : Searcher::build(s, o, std::nullopt);
-      const double build_s = now_s() - t0;
+      const double build_s = bench::now_s() - t0;
       for (const Case& c : cases) {
         const bool clustered = c.name == "cluster";
         const Searcher& truth = clustered ? *exact_c : *exact;
@@ -165,13 +135,13 @@ int main(int argc, char** argv) {
         }
         const auto want = truth.search(q.data(), queries, 1, c.filter);
         int64_t same = 0;
-        const double s0 = now_s();
+        const double s0 = bench::now_s();
         for (int64_t i = 0; i < queries; ++i) {
           const auto got = run->search(q.data() + i * dim, 1, 1, c.filter);
           same += !got[0].empty() && !want[static_cast<size_t>(i)].empty() &&
                   got[0][0].id == want[static_cast<size_t>(i)][0].id;
         }
-        const double ms = (now_s() - s0) * 1e3 / static_cast<double>(queries);
+        const double ms = (bench::now_s() - s0) * 1e3 / static_cast<double>(queries);
         if (view) sr = std::make_unique<Searcher>(s, o, std::nullopt, std::move(*view).take_index());
         const int64_t kept = static_cast<int64_t>(c.filter.labels.size());
         std::printf("| %lld | %s | %s | %s | %.3f | %.2f | %s |\n", (long long)n, c.name.c_str(),

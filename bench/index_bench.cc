@@ -31,6 +31,7 @@
 #include <string>
 #include <vector>
 
+#include "clustered_latents.h"
 #include "memory/latent_index.h"
 #include "util/memory_tuning.h"
 
@@ -38,41 +39,16 @@ using namespace episodic;
 
 namespace {
 
-constexpr int64_t kCentres = 1000;
 constexpr int64_t kChunk = 10000;
-
-double now_s() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
-
-// Fast deterministic Gaussian-ish noise (sum of 4 uniforms, variance 1).
-struct Noise {
-  uint64_t s;
-  explicit Noise(uint64_t seed) : s(seed * 0x9E3779B97F4A7C15ull + 1) {}
-  float uniform() {
-    s ^= s << 13;
-    s ^= s >> 7;
-    s ^= s << 17;
-    return static_cast<float>(s >> 40) / static_cast<float>(1ull << 24);
-  }
-  float gauss() { return (uniform() + uniform() + uniform() + uniform() - 2.0f) * 1.7320508f; }
-};
 
 struct Data {
   int64_t dim;
-  std::vector<float> centres;  // [kCentres, dim]
-  explicit Data(int64_t d) : dim(d), centres(static_cast<size_t>(kCentres * d)) {
-    Noise n(7);
-    for (auto& v : centres) v = n.gauss();
-  }
+  std::vector<float> centres;  // [kClusterCentres, dim]
+  explicit Data(int64_t d) : dim(d), centres(bench::cluster_centres(d)) {}
   // Rows [r0, r0 + count) of the memory (seeded by row), or queries.
   void rows(int64_t r0, int64_t count, uint64_t stream, float* out) const {
 #pragma omp parallel for schedule(static)
-    for (int64_t i = 0; i < count; ++i) {
-      Noise n(stream * 0x100000000ull + static_cast<uint64_t>(r0 + i));
-      const int64_t c = static_cast<int64_t>(n.uniform() * kCentres) % kCentres;
-      for (int64_t j = 0; j < dim; ++j) out[i * dim + j] = centres[c * dim + j] + 0.6f * n.gauss();
-    }
+    for (int64_t i = 0; i < count; ++i) bench::clustered_row(centres, dim, r0 + i, stream, out + i * dim);
   }
 };
 
@@ -127,9 +103,9 @@ void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim,
              SearchResult* batch_out, bool skip_batch = false) {
   std::vector<double> t;
   for (int64_t i = 0; i < 64; ++i) {
-    const double t0 = now_s();
+    const double t0 = bench::now_s();
     index.search(q.data() + i * dim, 1, 10);
-    t.push_back(now_s() - t0);
+    t.push_back(bench::now_s() - t0);
     double total = 0;
     for (double x : t) total += x;
     if (t.size() >= 3 && total > budget) break;
@@ -142,9 +118,9 @@ void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim,
   }
   double best = 1e30;
   for (int rep = 0; rep < 3; ++rep) {
-    const double t0 = now_s();
+    const double t0 = bench::now_s();
     SearchResult r = index.search(q.data(), 64, 10);
-    best = std::min(best, now_s() - t0);
+    best = std::min(best, bench::now_s() - t0);
     if (batch_out) *batch_out = std::move(r);
     if (best > budget) break;
   }
@@ -165,7 +141,7 @@ double measure_read_bandwidth() {
   for (size_t i = 0; i < n; ++i) buf.get()[i] = static_cast<float>(i & 7);
   double best = 0, sink = 0;
   for (int rep = 0; rep < 5; ++rep) {
-    const double t0 = now_s();
+    const double t0 = bench::now_s();
     double total = 0;
 #pragma omp parallel for schedule(static) reduction(+ : total)
     for (int64_t blk = 0; blk < static_cast<int64_t>(n >> 16); ++blk) {
@@ -182,7 +158,7 @@ double measure_read_bandwidth() {
       }
       total += s0 + s1 + s2 + s3;
     }
-    best = std::max(best, static_cast<double>(n) * 4 / (now_s() - t0) / 1e9);
+    best = std::max(best, static_cast<double>(n) * 4 / (bench::now_s() - t0) / 1e9);
     sink += total;
   }
   if (sink < 0) std::printf("%f\n", sink);  // keeps the sums
@@ -241,7 +217,7 @@ int main(int argc, char** argv) {
   }
   std::printf(
       "index_bench: dim %lld, %lld clustered centres, k = 10, %d OpenMP threads, recall over %lld queries\n",
-      (long long)dim, (long long)kCentres, omp_get_max_threads(), (long long)recall_queries);
+      (long long)dim, (long long)bench::kClusterCentres, omp_get_max_threads(), (long long)recall_queries);
   if (FILE* f = std::fopen("/proc/loadavg", "r")) {
     char buf[128] = {};
     if (std::fgets(buf, sizeof(buf), f)) std::printf("load average at start: %s", buf);
@@ -261,11 +237,11 @@ int main(int argc, char** argv) {
     {
       Row r{n, "exact (BLAS sgemm; streaming dot products below 8 queries)", ""};
       const double m0 = rss_mb();
-      double t0 = now_s();
+      double t0 = bench::now_s();
       ExactIndex index(dim, Metric::kCosine);
       index.reserve(n);
       fill(index, data, n);
-      r.build_s = now_s() - t0;
+      r.build_s = bench::now_s() - t0;
       r.rss_mb = rss_mb() - m0;
       // The bound's bandwidth is measured right before the timing: this
       // machine's throughput can drift between minutes.
@@ -277,10 +253,10 @@ int main(int argc, char** argv) {
     if (wanted("faiss")) {
       Row r{n, "faiss IndexFlatIP", ""};
       const double m0 = rss_mb();
-      double t0 = now_s();
+      double t0 = bench::now_s();
       FaissFlatIndex index(dim, Metric::kCosine);
       fill(index, data, n);
-      r.build_s = now_s() - t0;
+      r.build_s = bench::now_s() - t0;
       r.rss_mb = rss_mb() - m0;
       SearchResult got;
       // FAISS's batched flat search runs on the reference BLAS here: skip the
@@ -303,7 +279,7 @@ int main(int argc, char** argv) {
       o.nlist = std::max<int64_t>(1, static_cast<int64_t>(std::sqrt(static_cast<double>(n))));
       const double m0 = rss_mb();
       IvfIndex index(dim, Metric::kCosine, o);
-      double t0 = now_s();
+      double t0 = bench::now_s();
       // Train on the first rows (up to o.max_train), then add everything.
       const int64_t m = std::min(n, o.max_train);
       std::vector<float> sample(static_cast<size_t>(m * dim));
@@ -312,7 +288,7 @@ int main(int argc, char** argv) {
       sample = {};
       fill(index, data, n);
       Row r{n, "ivf (faiss IVFFlat)", ""};
-      r.build_s = now_s() - t0;
+      r.build_s = bench::now_s() - t0;
       r.rss_mb = rss_mb() - m0;
       r.note = "nlist " + std::to_string(index.nlist()) + ", nprobe " + std::to_string(index.nprobe());
       measure(index, q, dim, budget, r, nullptr);
@@ -327,9 +303,9 @@ int main(int argc, char** argv) {
       o.ef_construction = ef_construction;
       const double m0 = rss_mb();
       HnswIndex index(dim, Metric::kCosine, o);
-      double t0 = now_s();
+      double t0 = bench::now_s();
       fill(index, data, n);
-      const double build_s = now_s() - t0, mb = rss_mb() - m0;
+      const double build_s = bench::now_s() - t0, mb = rss_mb() - m0;
       for (int64_t ef : {int64_t{64}, int64_t{128}, int64_t{256}, int64_t{512}}) {
         index.set_ef_search(ef);
         Row r{n,
