@@ -17,6 +17,18 @@
 namespace episodic {
 namespace {
 
+// n × k empty slots (id -1, the worst score of the metric), k checked.
+SearchResult unfilled_result(int64_t n, int64_t k, bool cosine) {
+  if (k < 1) throw Error("search: k must be >= 1, got " + std::to_string(k));
+  SearchResult r;
+  r.n = n;
+  r.k = k;
+  r.scores.assign(static_cast<size_t>(n * k),
+                  cosine ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity());
+  r.ids.assign(static_cast<size_t>(n * k), -1);
+  return r;
+}
+
 // hnswlib picks its SIMD kernels at compile time (-mavx); the build is
 // portable (no -march), so the distances are compiled for several CPUs and
 // chosen when the program starts.
@@ -186,14 +198,8 @@ int64_t HnswIndex::remove(const int64_t* ids, int64_t n) {
 }
 
 SearchResult HnswIndex::search(const float* q, int64_t n, int64_t k) const {
-  if (k < 1) throw Error("search: k must be >= 1, got " + std::to_string(k));
-  SearchResult r;
-  r.n = n;
-  r.k = k;
   const bool cosine = metric_ == Metric::kCosine;
-  r.scores.assign(static_cast<size_t>(n * k),
-                  cosine ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity());
-  r.ids.assign(static_cast<size_t>(n * k), -1);
+  SearchResult r = unfilled_result(n, k, cosine);
   if (size() == 0) return r;
   const auto& g = *impl_->graph;
 #pragma omp parallel if (n >= 2)
@@ -215,14 +221,8 @@ SearchResult HnswIndex::search(const float* q, int64_t n, int64_t k) const {
 }
 
 SearchResult HnswIndex::search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const {
-  if (k < 1) throw Error("search: k must be >= 1, got " + std::to_string(k));
-  SearchResult r;
-  r.n = n;
-  r.k = k;
   const bool cosine = metric_ == Metric::kCosine;
-  r.scores.assign(static_cast<size_t>(n * k),
-                  cosine ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity());
-  r.ids.assign(static_cast<size_t>(n * k), -1);
+  SearchResult r = unfilled_result(n, k, cosine);
   const int64_t total = size();
   if (total == 0 || n == 0) return r;
   const auto& g = *impl_->graph;
