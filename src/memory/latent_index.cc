@@ -11,6 +11,8 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <memory>
+#include <mutex>
 #include <queue>
 
 #include "util/error.h"
@@ -145,9 +147,16 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
   }
 }
 
+double squared_norm(const float* x, int64_t d) {
+  double s = 0;
+  for (int64_t i = 0; i < d; ++i) s += static_cast<double>(x[i]) * x[i];
+  return s;
+}
+
 // FAISS flat index whose search is the GEMM above: FAISS's own exhaustive
 // search runs on the reference BLAS here, which makes IVF training (k-means
 // assignment) and adding slow. Stays an IndexFlat for FAISS's file format.
+
 struct GemmFlatIP : faiss::IndexFlatIP {
   using faiss::IndexFlatIP::IndexFlatIP;
   void search(idx_t n, const float* x, idx_t k, float* distances, idx_t* labels,
@@ -311,6 +320,47 @@ SearchResult ExactIndex::search_filtered(const float* q, int64_t n, int64_t k, c
 struct IvfIndex::Impl {
   std::unique_ptr<faiss::Index> quantizer;
   std::unique_ptr<faiss::IndexIVFFlat> ivf;
+
+  // Per cell: the largest distance of a member from its centroid, and the
+  // centroid's squared norm; computed on the first filtered search after
+  // the contents change (a removal leaves them a valid upper bound).
+  struct CellBounds {
+    std::vector<float> radius, centroid_norm2;
+  };
+  mutable std::mutex bounds_mu;
+  mutable std::shared_ptr<const CellBounds> bounds;
+  mutable int64_t bounds_ntotal = -1;
+
+  std::shared_ptr<const CellBounds> cell_bounds() const {
+    std::lock_guard<std::mutex> lk(bounds_mu);
+    if (bounds && bounds_ntotal == static_cast<int64_t>(ivf->ntotal)) return bounds;
+    auto b = std::make_shared<CellBounds>();
+    const size_t cells = ivf->nlist, d = static_cast<size_t>(ivf->d);
+    b->radius.assign(cells, 0.0f);
+    b->centroid_norm2.assign(cells, 0.0f);
+    std::vector<float> c(d);
+    for (size_t l = 0; l < cells; ++l) {
+      ivf->quantizer->reconstruct(static_cast<faiss::Index::idx_t>(l), c.data());
+      double n2 = 0;
+      for (float v : c) n2 += static_cast<double>(v) * v;
+      b->centroid_norm2[l] = static_cast<float>(n2);
+      faiss::InvertedLists::ScopedCodes codes(ivf->invlists, l);
+      const auto* x = reinterpret_cast<const float*>(codes.get());
+      double r2 = 0;
+      for (size_t j = 0, len = ivf->invlists->list_size(l); j < len; ++j) {
+        double s = 0;
+        for (size_t t = 0; t < d; ++t) {
+          const double e = static_cast<double>(x[j * d + t]) - c[t];
+          s += e * e;
+        }
+        r2 = std::max(r2, s);
+      }
+      b->radius[l] = static_cast<float>(std::sqrt(r2));
+    }
+    bounds = std::move(b);
+    bounds_ntotal = static_cast<int64_t>(ivf->ntotal);
+    return bounds;
+  }
 };
 
 IvfIndex::IvfIndex(int64_t dim, Metric metric, IvfOptions options)
@@ -380,6 +430,89 @@ SearchResult IvfIndex::search(const float* q, int64_t n, int64_t k) const {
   return from_faiss(n, k, metric_, dist, std::move(ids));
 }
 
+namespace {
+
+// The k best allowed rows of the IVF cells visited, scanned as dense
+// [rows, d] blocks (an IVF-flat cell stores its vectors contiguously), in
+// FAISS's distance convention (inner product, or squared L2).
+class CellScan {
+ public:
+  CellScan(const faiss::InvertedLists* inv, int64_t d, bool ip, const float* q, int64_t k, const IdFilter& f)
+      : inv_(inv), d_(d), ip_(ip), q_(q, d), k_(static_cast<size_t>(k)), filter_(f) {}
+
+  /// Scans a cell holding `allowed` allowed rows: as one block when they
+  /// are most of it, row by row (allowed ones only) when they are few.
+  void visit(size_t cell, int64_t allowed) {
+    ++visited;
+    const size_t len = inv_->list_size(cell);
+    if (len == 0) return;
+    faiss::InvertedLists::ScopedCodes codes(inv_, cell);
+    faiss::InvertedLists::ScopedIds ids(inv_, cell);
+    Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> x(
+        reinterpret_cast<const float*>(codes.get()), static_cast<Eigen::Index>(len), d_);
+    const bool block = 4 * allowed >= static_cast<int64_t>(len);
+    if (block)
+      scores_ = ip_ ? Eigen::VectorXf(x * q_.transpose())
+                    : Eigen::VectorXf((x.rowwise() - q_).rowwise().squaredNorm());
+    for (size_t r = 0; r < len; ++r) {
+      const int64_t id = ids.get()[r];
+      float s;
+      if (block) {
+        s = scores_[static_cast<Eigen::Index>(r)];
+        if (heap_.size() == k_ && !better(s, heap_.top().first)) continue;
+        if (!filter_.allows(id)) continue;
+      } else {
+        if (!filter_.allows(id)) continue;
+        const auto row = x.row(static_cast<Eigen::Index>(r));
+        s = ip_ ? row.dot(q_) : (row - q_).squaredNorm();
+        if (heap_.size() == k_ && !better(s, heap_.top().first)) continue;
+      }
+      heap_.emplace(s, id);
+      if (heap_.size() > k_) heap_.pop();
+    }
+  }
+
+  /// The k-th best row's distance between the prepared vectors; infinite
+  /// while fewer than k were found.
+  double kth_distance() const {
+    if (heap_.size() < k_) return std::numeric_limits<double>::infinity();
+    const double s = heap_.top().first;
+    return std::sqrt(std::max(0.0, ip_ ? 2.0 - 2.0 * s : s));
+  }
+
+  /// Best first into dist[k] / ids[k], padded with id -1.
+  void write(float* dist, int64_t* ids) {
+    for (size_t j = heap_.size(); j < k_; ++j) ids[j] = -1;
+    for (size_t j = heap_.size(); j-- > 0; heap_.pop()) {
+      dist[j] = heap_.top().first;
+      ids[j] = heap_.top().second;
+    }
+  }
+
+  int64_t visited = 0;
+
+ private:
+  bool better(float a, float b) const { return ip_ ? a > b : a < b; }
+  struct Worse {
+    bool ip;
+    bool operator()(const std::pair<float, int64_t>& a, const std::pair<float, int64_t>& b) const {
+      return ip ? a.first > b.first : a.first < b.first;  // the worst kept on top
+    }
+  };
+
+  const faiss::InvertedLists* inv_;
+  int64_t d_;
+  bool ip_;
+  Eigen::Map<const Eigen::RowVectorXf> q_;
+  size_t k_;
+  const IdFilter& filter_;
+  Eigen::VectorXf scores_;
+  std::priority_queue<std::pair<float, int64_t>, std::vector<std::pair<float, int64_t>>, Worse> heap_{
+      Worse{ip_}};
+};
+
+}  // namespace
+
 SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const {
   check_k(k);
   std::vector<float> dist(static_cast<size_t>(n * k));
@@ -403,7 +536,8 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
     // the visited cells to hold as many allowed rows as an unfiltered search
     // sees; and of them only cells that hold allowed rows, nearest the query
     // first, so a filter that follows the clusters does not spend its visit
-    // on cells without one allowed row.
+    // on cells without one allowed row. Then every further cell that could
+    // hold a better allowed row than the k-th found, by the cell's radius.
     const auto* inv = impl_->ivf->invlists;
     const int64_t cells = nlist();
     std::vector<int64_t> allowed_in(static_cast<size_t>(cells), 0);
@@ -415,24 +549,34 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
     }
     const double p = static_cast<double>(allowed->size()) / static_cast<double>(size());
     const double visit = p > 0 ? std::ceil(static_cast<double>(nprobe()) / p) : static_cast<double>(cells);
+    const bool ip = metric_ == Metric::kCosine;
+    const auto bounds = impl_->cell_bounds();
     std::vector<float> cd(static_cast<size_t>(cells));
     std::vector<int64_t> ca(static_cast<size_t>(cells));
     for (int64_t i = 0; i < n; ++i) {
-      impl_->ivf->quantizer->search(1, qv.data() + i * dim_, cells, cd.data(), ca.data());
-      std::vector<int64_t> assign;
-      std::vector<float> assign_d;
+      const float* qi = qv.data() + i * dim_;
+      impl_->ivf->quantizer->search(1, qi, cells, cd.data(), ca.data());
+      CellScan scan(inv, dim_, ip, qi, k, filter);
+      int64_t j = 0;
       double seen = 0;
-      for (int64_t j = 0; j < cells && ca[j] >= 0; ++j) {
-        if (allowed_in[static_cast<size_t>(ca[j])] == 0) continue;
-        assign.push_back(ca[j]);
-        assign_d.push_back(cd[j]);
-        seen += static_cast<double>(allowed_in[static_cast<size_t>(ca[j])]);
-        if (seen >= static_cast<double>(k) && static_cast<double>(assign.size()) >= visit) break;
+      for (; j < cells && ca[j] >= 0; ++j) {
+        const size_t c = static_cast<size_t>(ca[j]);
+        if (allowed_in[c] == 0) continue;
+        scan.visit(c, allowed_in[c]);
+        seen += static_cast<double>(allowed_in[c]);
+        if (seen >= static_cast<double>(k) && static_cast<double>(scan.visited) >= visit) break;
       }
-      if (assign.empty()) continue;
-      params.nprobe = assign.size();
-      impl_->ivf->search_preassigned(1, qv.data() + i * dim_, k, assign.data(), assign_d.data(),
-                                     dist.data() + i * k, ids.data() + i * k, false, &params);
+      // |q - x| >= |q - c| - r for every member x of the cell of centroid c
+      // and radius r (as distances between the prepared vectors).
+      const double q2 = ip ? 1.0 : squared_norm(qi, dim_);
+      for (++j; j < cells && ca[j] >= 0; ++j) {
+        const size_t c = static_cast<size_t>(ca[j]);
+        if (allowed_in[c] == 0) continue;
+        const double to_c = std::sqrt(
+            std::max(0.0, ip ? q2 + bounds->centroid_norm2[c] - 2.0 * cd[j] : cd[j]));
+        if (to_c - bounds->radius[c] < scan.kth_distance()) scan.visit(c, allowed_in[c]);
+      }
+      scan.write(dist.data() + i * k, ids.data() + i * k);
     }
     return from_faiss(n, k, metric_, dist, std::move(ids));
   }

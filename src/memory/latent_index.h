@@ -37,17 +37,28 @@
 // returned, still the k best of them, padded as above. Where the filter acts:
 // * exact: inside the scan (rows the filter rejects are never ranked), so it
 //   is the exact top-k of the allowed rows;
-// * ivf: inside FAISS's scan of the visited cells (faiss::IDSelector through
-//   SearchParametersIVF), so it is IVF's usual approximation over the allowed
+// * ivf: inside the scan of the visited cells, which holds only allowed
 //   rows. When the filter lists the rows it allows (IdFilter::allowed_ids),
-//   a filter keeping a fraction p of the rows visits nprobe / p cells
-//   (capped at nlist), so that they hold as many allowed rows as an
-//   unfiltered search sees (1 % visits every cell, and is exact), and only
-//   cells that hold allowed rows (counted per cell once per search),
-//   nearest the query first: a filter that follows the clusters does not
-//   spend its visit on cells without one allowed row. Without the list, a
-//   query whose visited cells hold fewer than k allowed rows visits 4x the
-//   cells again, up to every cell;
+//   the search is exact over them, and costs what IVF's visit does where
+//   the bound below prunes:
+//   - first nprobe / p cells (p: the share of rows allowed; capped at
+//     nlist), so that they hold as many allowed rows as an unfiltered
+//     search sees, of the cells that hold allowed rows only (counted per
+//     cell once per search), nearest the query first;
+//   - then every further cell holding allowed rows that could still hold a
+//     better one than the k-th found, by |q - x| >= |q - c| - r for the
+//     members x of the cell of centroid c and radius r (the radii are kept
+//     per cell, recomputed after the cells change). A query the filter
+//     cuts off from its own region, whose best allowed rows lie away from
+//     it where the order of the centroids says little, is thus not left
+//     with IVF's guess: its recall is the exact scan's. In high dimensions
+//     the bound prunes little, so a filter keeping half the rows costs
+//     about an exact scan (docs/index.md, "Filtered recall").
+//   A cell is scanned as one [rows, d] block when most of its rows are
+//   allowed, row by row otherwise. Without the list, FAISS's IDSelector
+//   filters inside its own scan, and a query whose visited cells hold
+//   fewer than k allowed rows visits 4x the cells again, up to every cell
+//   (IVF's usual approximation over the allowed rows);
 // * hnsw: Debian's hnswlib 0.6.2 has no filter hook (BaseFilterFunctor came
 //   with 0.7), and a graph walk that only drops rejected nodes at the end
 //   loses recall exactly when the filter is selective (the walk's ef best

@@ -191,6 +191,49 @@ TEST(Searcher, AFilterKeepingOnePercentOf1e5LosesNoRecall) {
   }
 }
 
+// A filter that follows the clusters: it keeps half of them, and every
+// query lies in a rejected one, so its best allowed rows lie away from it,
+// in cells the order of the centroids ranks poorly. IVF's visit continues
+// into every cell whose radius bound could still beat the k-th row found,
+// so it ranks as an exact scan of the allowed rows does.
+TEST(Searcher, IvfFollowsAFilterThatRejectsTheQuerysOwnCluster) {
+  const int n = 20000, dim = 64, clusters = 600;
+  auto s = std::make_shared<MemorySnapshot>();
+  std::mt19937 rng(5);
+  std::normal_distribution<float> g;
+  std::vector<float> centre(static_cast<size_t>(clusters * dim));
+  for (auto& c : centre) c = g(rng);
+  s->table.dim = dim;
+  std::vector<int> cluster_of;
+  for (int i = 0; i < n; ++i) {
+    const int c = static_cast<int>(rng() % clusters);
+    Episode e;
+    e.id = 1 + i;
+    e.label = c % 2 ? "odd" : "even";
+    s->episodes.push_back(e);
+    s->table.ids.push_back(e.id);
+    s->table.labels.push_back(e.label);
+    s->table.robots.push_back("r");
+    cluster_of.push_back(c);
+    for (int j = 0; j < dim; ++j) s->table.data.push_back(centre[c * dim + j] + 0.6f * g(rng));
+  }
+  s->index_rows();
+  RecallFilter odd;
+  odd.labels = {"odd"};
+  std::vector<float> q;
+  for (int i = 0; q.size() < 100u * dim; ++i)
+    if (cluster_of[i] % 2 == 0)
+      for (int j = 0; j < dim; ++j)
+        q.push_back(s->table.data[static_cast<size_t>(i) * dim + j] + 0.2f * g(rng));
+  auto exact = Searcher::build(s, {}, std::nullopt);
+  SearcherOptions o;
+  o.index = "ivf";
+  auto ivf = Searcher::build(s, o, std::nullopt);
+  const auto want = exact->search(q.data(), 100, 3, odd);
+  const auto got = ivf->search(q.data(), 100, 3, odd);
+  for (int i = 0; i < 100; ++i) EXPECT_EQ(ids_of(got[i]), ids_of(want[i])) << "query " << i;
+}
+
 TEST(Searcher, MinScoreOffsetAndDistinctSources) {
   auto s = snapshot();
   auto sr = Searcher::build(s, {}, std::nullopt);
