@@ -517,6 +517,57 @@ TEST_F(Memorize, SigkillMidRunLosesNoBatchAndRerunCompletes) {
   EXPECT_EQ(static_cast<int64_t>(sources.size()), clips) << "duplicates after resuming";
 }
 
+// kill -9 of an in-place reencode: the memory is only read until the final
+// rename, so it is left whole under the old model; the partial new memory
+// holds whole batches; the same command run again skips them and completes.
+TEST_F(Memorize, ReencodeSigkillLeavesTheMemoryWholeAndRerunCompletes) {
+  const fs::path db = root / "rekill.db";
+  {
+    EpisodeEncoder enc_a = EpisodeEncoder::load(model_a);
+    MemorizeOptions mo;
+    mo.progress = false;
+    memorize({data}, enc_a, db, mo);
+  }
+  const std::string fp_a = MemoryStore::open(db).header().model_fingerprint;
+  const std::string fp_b = EpisodeEncoder::load(model_b).fingerprint();
+  const fs::path partial = db.string() + ".reencode-" + fp_b + ".db";
+  pid_t child = spawn_cli({"memory", "reencode", db.string(), "--model", model_b.string(), "--batch", "1"},
+                          root / "rekill.log");
+  ASSERT_GT(child, 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  while (stored(partial) < 2 && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(120))
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_EQ(kill(child, SIGKILL), 0);
+  int status = 0;
+  ASSERT_EQ(waitpid(child, &status, 0), child);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "reencode ended before it was killed";
+  int64_t done = 0;
+  {
+    MemoryStore s = MemoryStore::open(db);
+    EXPECT_EQ(s.integrity_check(), "ok");
+    EXPECT_EQ(s.header().model_fingerprint, fp_a);
+    EXPECT_EQ(s.size(), clips);
+    MemoryStore p = MemoryStore::open(partial);
+    EXPECT_EQ(p.integrity_check(), "ok");
+    EXPECT_EQ(p.header().model_fingerprint, fp_b);
+    done = p.size();
+    EXPECT_GE(done, 2);
+    EXPECT_LT(done, clips);
+    for (const auto& e : p.list()) EXPECT_TRUE(p.get(e.id, true));  // each readable whole
+  }
+  CliRun again = run_cli("memory reencode " + db.string() + " --model " + model_b.string());
+  ASSERT_EQ(again.code, 0) << again.out;
+  EXPECT_NE(again.out.find("(" + std::to_string(done) + " already there"), std::string::npos) << again.out;
+  MemoryStore s = MemoryStore::open(db);
+  EXPECT_EQ(s.header().model_fingerprint, fp_b);
+  EXPECT_EQ(s.size(), clips);
+  std::set<int64_t> ids;
+  for (const auto& e : s.list()) ids.insert(e.id);
+  EXPECT_EQ(static_cast<int64_t>(ids.size()), clips);
+  EXPECT_EQ(MemoryStore::open(db.string() + ".model-" + fp_a + ".db").size(), clips);
+  EXPECT_FALSE(fs::exists(partial));
+}
+
 TEST_F(Memorize, RecallWhileAnotherProcessMemorizes) {
   const fs::path db = root / "concurrent.db";
   pid_t child = spawn_cli(

@@ -568,6 +568,52 @@ TEST_F(Serve, AWatchInAnotherProcessShowsOnTheEventsStream) {
   EXPECT_EQ(seen.size(), stored.size());  // and nothing else
 }
 
+// `memory reencode` in place records the new checkpoint in the memory: a
+// serve restarted on it (no --model) loads that model, names its
+// fingerprint, and a stored clip recalls itself under it; a watch restarted
+// with the old model is refused, naming the memory's model, and with the
+// new one it appends episodes of the new model.
+TEST_F(Serve, ARestartAfterAReencodeServesAndWatchesWithTheNewModel) {
+  const fs::path mdb = copy_db("reencode.db");
+  const fs::path model_b = testing::save_random_model(root / "tiny-b.pt", 2);
+  const std::string fp_a = MemoryStore::open(mdb).header().model_fingerprint;
+  const std::string fp_b = EpisodeEncoder::load(model_b).fingerprint();
+  ASSERT_NE(fp_a, fp_b);
+  {
+    Server s(mdb, root / "reencode-a.log");
+    EXPECT_EQ(body(s.client().Get("/v1/memory"))["model"]["fingerprint"], fp_a);
+  }
+  const testing::CliRun re = testing::run_episodic("memory reencode " + mdb.string() + " --model " +
+                                                   model_b.string());
+  ASSERT_EQ(re.code, 0) << re.out;
+  {
+    Server s(mdb, root / "reencode-b.log");
+    auto c = s.client();
+    const json m = body(c.Get("/v1/memory"));
+    EXPECT_EQ(m["model"]["fingerprint"], fp_b);
+    EXPECT_EQ(fs::path(m["model"]["checkpoint"].get<std::string>()).filename(), model_b.filename());
+    EXPECT_EQ(m["episodes"], clips);
+    const json e1 = body(c.Get("/v1/episodes/1"));
+    EXPECT_EQ(e1["model_fingerprint"], fp_b);
+    auto rv = c.Post("/v1/recall?top=1", file_part(fs::path(e1["source"].get<std::string>())));
+    ASSERT_EQ(rv->status, 200) << rv->body;
+    EXPECT_EQ(body(rv)["matches"][0]["id"], 1);
+    EXPECT_NEAR(body(rv)["matches"][0]["score"].get<double>(), 1.0, 1e-4);
+  }
+  const std::string watch = "watch " + videos.at(0).string() + " --memory " + mdb.string() +
+                            " --window 1 --stride 1 --batch 1 --model ";
+  const testing::CliRun old = testing::run_episodic(watch + model.string());
+  EXPECT_NE(old.code, 0) << old.out;
+  EXPECT_NE(old.out.find(fp_b), std::string::npos) << "the refusal should name the memory's model:\n"
+                                                   << old.out;
+  EXPECT_EQ(MemoryStore::open(mdb).size(), clips);
+  const testing::CliRun now = testing::run_episodic(watch + model_b.string());
+  ASSERT_EQ(now.code, 0) << now.out;
+  MemoryStore after = MemoryStore::open(mdb);
+  EXPECT_GT(after.size(), clips);
+  for (const Episode& e : after.list()) EXPECT_EQ(e.model_fingerprint, fp_b) << "episode " << e.id;
+}
+
 // A PostgreSQL memory whose server shuts down fast, and then crashes (an
 // immediate stop), under a running `episodic serve`, for 3 s each time. The
 // server keeps answering: /health at once, recalls from its snapshot or a 503
