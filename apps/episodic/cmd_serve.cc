@@ -21,7 +21,14 @@ void add_serve_commands(CLI::App& app) {
   c->add_option("--read-key", o.read_key, "Key for reads and recalls only (needs --api-key)");
   c->add_option("--max-upload-mb", o.max_upload_mb, "Largest request body, MiB (larger: 413)")
       ->check(CLI::Range(1, 4096));
-  c->add_option("--threads", o.threads, "Worker threads answering requests")->check(CLI::Range(1, 1024));
+  c->add_option("--threads", o.threads, "Worker threads answering requests (event streams hold none)")
+      ->check(CLI::Range(1, 1024));
+  c->add_option("--max-event-streams", o.max_event_streams,
+                "Open /v1/events streams at most (more: 503 too_many_streams)")
+      ->check(CLI::Range(1, 100000));
+  c->add_flag("!--thread-per-connection", o.fibers,
+              "Each connection holds a worker thread to its end, event streams included "
+              "(the way before streams were parked; for comparison)");
   c->add_option("--encoders", o.service.encoders,
                 "Model copies encoding at once (each holds the model's weights)")
       ->check(CLI::Range(1, 64));

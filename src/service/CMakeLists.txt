@@ -5,6 +5,11 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
 find_package(LibArchive REQUIRED)
 
+# cpp-httplib's task queue on fibers (no libtorch: its test links little).
+add_library(episodic_service_fibers STATIC fiber_task_queue.cc)
+target_include_directories(episodic_service_fibers PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(episodic_service_fibers PUBLIC PkgConfig::HTTPLIB Threads::Threads)
+
 add_library(episodic_service STATIC
   upload.cc
   memory_service.cc
@@ -15,9 +20,12 @@ add_library(episodic_service STATIC
   web_page.cc)
 target_include_directories(episodic_service PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(episodic_service
-  PUBLIC episodic_memory_model episodic_robot_act nlohmann_json::nlohmann_json
+  PUBLIC episodic_memory_model episodic_robot_act episodic_service_fibers nlohmann_json::nlohmann_json
   PRIVATE PkgConfig::HTTPLIB LibArchive::LibArchive episodic_video
           opencv_core opencv_imgproc opencv_imgcodecs Threads::Threads)
+
+# Many tasks on two workers: park and wake, deadlines, shutdown.
+episodic_add_test(fiber_task_queue_test SOURCES fiber_task_queue_test.cc LIBS episodic_service_fibers)
 
 # The service in process: one served act loads the model once.
 episodic_add_test(memory_service_test SOURCES memory_service_test.cc

@@ -18,6 +18,7 @@
 #include <set>
 #include <thread>
 
+#include "service/fiber_task_queue.h"
 #include "service/routes.h"
 #include "util/error.h"
 #include "util/stop_signal.h"
@@ -174,8 +175,14 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
   ServeContext ctx(o);
 
   // Limits, all explicit.
-  const int threads = o.threads;
-  svr.new_task_queue = [threads] { return new httplib::ThreadPool(static_cast<size_t>(threads)); };
+  const auto threads = static_cast<size_t>(o.threads);
+  if (o.fibers)
+    svr.new_task_queue = [threads] {
+      FiberTaskQueueOptions fo;
+      fo.threads = threads;
+      return new FiberTaskQueue(fo);
+    };
+  else svr.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
   svr.set_keep_alive_max_count(static_cast<size_t>(o.keep_alive_max));
   svr.set_keep_alive_timeout(o.keep_alive_timeout_s);
   svr.set_read_timeout(o.read_timeout_s, 0);
@@ -227,17 +234,32 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
       stop.request();
     }
   });
+  // The event log's seq, followed by one thread for every stream (they wait
+  // on ctx.event_seq, parked off the workers).
   std::atomic<bool> listen_returned{false};
+  std::thread news([&] {
+    int64_t last = 0;
+    while (!listen_returned) {
+      if (auto s = ctx.loaded()) {
+        s->wait_events(last, 200, &last);
+        ctx.event_seq.publish(last);
+      } else {
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+    }
+  });
   std::thread stopper([&] {
     stop.wait();
     while (!svr.is_running() && !listen_returned) std::this_thread::sleep_for(std::chrono::milliseconds(10));
     svr.stop();
+    ctx.event_seq.close();  // every stream ends
   });
   on_listening(port);
   svr.listen_after_bind();
   listen_returned = true;
   stop.request();
   stopper.join();
+  news.join();
   loader.join();
   std::error_code ec;
   fs::remove_all(temp, ec);

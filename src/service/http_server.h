@@ -38,8 +38,13 @@ struct ServeOptions {
   std::string read_key;
   /// Largest request body (uploads) in MiB; larger is 413.
   int max_upload_mb = 64;
-  /// Worker threads answering requests (each request one thread).
+  /// Worker threads answering requests. Each connection is a task on its
+  /// own stack (service/fiber_task_queue.h) that runs on one worker until it
+  /// ends, except that an event stream waiting for news holds none.
   int threads = 8;
+  /// false: each connection holds a worker thread to its end, event streams
+  /// included (cpp-httplib's own pool; the peer in bench/serve_bench).
+  bool fibers = true;
   /// Requests served on one keep-alive connection, and its idle timeout.
   int keep_alive_max = 100;
   int keep_alive_timeout_s = 5;
@@ -48,8 +53,9 @@ struct ServeOptions {
   int write_timeout_s = 30;
   /// Queries in one /v1/recall/batch, and episodes in one POST /v1/episodes.
   int max_batch = 256;
-  /// Open /v1/events streams (each holds a worker thread).
-  int max_event_streams = 4;
+  /// Open /v1/events streams; more are 503 `too_many_streams`. Each holds its
+  /// connection and its task's stack (the pages it touched), no worker.
+  int max_event_streams = 256;
   /// Connections the kernel queues before they are accepted.
   int listen_backlog = 256;
 };

@@ -512,6 +512,18 @@ void act(ServeContext& ctx, const RouteCall& c) {
   send_json(c.res, 200, j);
 }
 
+// The events after *last into *ev, waiting up to a second for one (parked off
+// the worker inside a fiber task: service/fiber_task_queue.h); false once the
+// server is stopping.
+bool next_events(const MemoryService& s, SeqNotifier& news, int64_t* last, std::vector<MemoryEvent>* ev) {
+  *ev = s.wait_events(*last, 0, last);
+  if (!ev->empty()) return true;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(1);
+  if (news.wait(*last, deadline) == SeqNotifier::Wake::kShutdown) return false;
+  *ev = s.wait_events(*last, 0, last);
+  return true;
+}
+
 void events(ServeContext& ctx, const RouteCall& c) {
   Params q(c.req, {"after"}, nullptr);
   auto s = ctx.service();
@@ -524,14 +536,16 @@ void events(ServeContext& ctx, const RouteCall& c) {
   if (after < 0) s->wait_events(INT64_MAX, 0, &after);  // only what happens from now on
   c.res.set_header("Cache-Control", "no-cache");
   std::atomic<int>* streams = &ctx.event_streams;
+  SeqNotifier* news = &ctx.event_seq;
   c.res.set_chunked_content_provider(
       "text/event-stream",
-      [s, after](size_t, httplib::DataSink& sink) mutable {
+      [s, news, after](size_t, httplib::DataSink& sink) mutable {
         int64_t last = after;
         const std::string hello = ": episodic events\n\n";
         if (!sink.write(hello.data(), hello.size())) return false;
         while (sink.is_writable()) {
-          auto ev = s->wait_events(last, 1000, &last);
+          std::vector<MemoryEvent> ev;
+          if (!next_events(*s, *news, &last, &ev)) return false;  // the server is stopping
           std::string out;
           for (const auto& e : ev) {
             const json d = {{"seq", e.seq}, {"type", e.type}, {"ids", e.ids}, {"episodes", e.episodes}};

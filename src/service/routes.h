@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "service/fiber_task_queue.h"
 #include "service/http_server.h"
 #include "service/memory_service.h"
 #include "service/metrics.h"
@@ -39,6 +40,9 @@ struct ServeContext {
   Metrics metrics;
   /// Open /v1/events streams.
   std::atomic<int> event_streams{0};
+  /// The event log's last seq, published by the server as the log grows
+  /// (streams wait on it); closed when the server stops.
+  SeqNotifier event_seq;
 
   /// The loaded service; ServiceError 503 `not_ready` while it loads.
   std::shared_ptr<MemoryService> service() const;

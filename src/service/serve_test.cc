@@ -7,6 +7,7 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/socket.h>
@@ -109,6 +110,94 @@ class EventsReader {
   std::string text_;
   std::atomic<bool> stop_{false};
   std::thread reader_;  // last: starts once the members above exist
+};
+
+// Many /v1/events streams of a running server as raw sockets, read by one
+// poll loop: what each has received, and the seqs and episode ids in it.
+class EventStreams {
+ public:
+  /// Opens `n` streams; each has its answer's first line ("HTTP/1.1 200 ...") when it returns.
+  EventStreams(int port, int n) : port_(port) {
+    for (int i = 0; i < n; ++i) open_one();
+    const auto t0 = Clock::now();
+    while (Clock::now() - t0 < std::chrono::seconds(30)) {
+      read_for(std::chrono::milliseconds(20));
+      bool all = true;
+      for (const auto& t : text_) all = all && t.find("\r\n\r\n") != std::string::npos;
+      if (all) return;
+    }
+  }
+  ~EventStreams() {
+    for (int fd : fd_)
+      if (fd >= 0) ::close(fd);
+  }
+  int size() const { return static_cast<int>(fd_.size()); }
+  /// Opens one more stream (index size() - 1).
+  void open_one() {
+    const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_port = htons(static_cast<uint16_t>(port_));
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) ADD_FAILURE() << "connect failed";
+    const std::string req = "GET /v1/events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
+    if (::send(fd, req.data(), req.size(), MSG_NOSIGNAL) != static_cast<ssize_t>(req.size()))
+      ADD_FAILURE() << "send failed";
+    fd_.push_back(fd);
+    text_.emplace_back();
+  }
+  /// Closes stream i (the client goes away).
+  void close(int i) {
+    ::close(fd_[i]);
+    fd_[i] = -1;
+  }
+  /// Reads whatever arrives on the open streams for `d`.
+  void read_for(std::chrono::milliseconds d) {
+    const auto end = Clock::now() + d;
+    for (;;) {
+      std::vector<pollfd> p;
+      for (int fd : fd_) p.push_back({fd, POLLIN, 0});
+      const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(end - Clock::now()).count();
+      if (left <= 0) return;
+      if (::poll(p.data(), p.size(), static_cast<int>(left)) <= 0) continue;
+      for (size_t i = 0; i < p.size(); ++i) {
+        if (fd_[i] < 0 || !(p[i].revents & (POLLIN | POLLHUP))) continue;
+        char buf[8192];
+        const ssize_t n = ::recv(fd_[i], buf, sizeof buf, MSG_DONTWAIT);
+        if (n > 0) text_[i].append(buf, static_cast<size_t>(n));
+        else if (n == 0) ended_.insert(static_cast<int>(i)), ::close(fd_[i]), fd_[i] = -1;
+      }
+    }
+  }
+  const std::string& text(int i) const { return text_[i]; }
+  int status(int i) const {
+    const auto& t = text_[i];
+    return t.rfind("HTTP/1.1 ", 0) == 0 && t.size() >= 12 ? std::stoi(t.substr(9, 3)) : 0;
+  }
+  bool ended(int i) const { return ended_.count(i) > 0; }
+  std::set<int64_t> seqs(int i) const { return numbers(text_[i], std::regex("\nid: (\\d+)\n")); }
+  std::set<int64_t> ids(int i) const {
+    std::set<int64_t> out;
+    static const std::regex list("\"ids\":\\[([0-9,]*)\\]");
+    const std::string& t = text_[i];
+    for (std::sregex_iterator m(t.begin(), t.end(), list), e; m != e; ++m) {
+      std::stringstream ss((*m)[1].str());
+      for (std::string v; std::getline(ss, v, ',');) out.insert(std::stoll(v));
+    }
+    return out;
+  }
+
+ private:
+  static std::set<int64_t> numbers(const std::string& t, const std::regex& re) {
+    std::set<int64_t> out;
+    for (std::sregex_iterator m(t.begin(), t.end(), re), e; m != e; ++m)
+      out.insert(std::stoll((*m)[1].str()));
+    return out;
+  }
+  int port_;
+  std::vector<int> fd_;
+  std::vector<std::string> text_;
+  std::set<int> ended_;
 };
 
 class Serve : public ::testing::Test {
@@ -877,6 +966,123 @@ TEST_F(Serve, ARequestWhoseClientLeavesStops) {
   EXPECT_NE(m.find("episodic_http_requests_total{endpoint=\"recall_batch\",status=\"499\"} 1"),
             std::string::npos)
       << m;
+}
+
+// 64 streams on two workers: they hold no worker, so requests are answered
+// while they are open, and four clients memorising at once reach every one.
+TEST_F(Serve, SixtyFourEventStreamsOnTwoWorkersSeeEveryMemorise) {
+  const fs::path mdb = copy_db("streams.db");
+  Server s(mdb, root / "streams.log", {"--threads", "2"});
+  EventStreams streams(s.port, 64);
+  for (int i = 0; i < streams.size(); ++i) ASSERT_EQ(streams.status(i), 200) << streams.text(i);
+
+  auto c = s.client();
+  c.set_read_timeout(20);
+  auto h = c.Get("/health");
+  ASSERT_TRUE(h);
+  EXPECT_EQ(h->status, 200);
+  auto rv = c.Post("/v1/recall?top=1", file_part(videos[0]));
+  ASSERT_TRUE(rv);
+  EXPECT_EQ(rv->status, 200) << rv->body;
+
+  // Four clients memorise three episodes each (distinct sources), while a
+  // fifth asks for /v1/health and the streams are read.
+  constexpr int kClients = 4, kEach = 3;
+  std::mutex mu;
+  std::set<int64_t> memorised;
+  std::atomic<int> failures{0}, writers_left{kClients}, health_ok{0}, health_failed{0};
+  std::vector<std::thread> writers;
+  for (int w = 0; w < kClients; ++w)
+    writers.emplace_back([&, w] {
+      auto wc = s.client();
+      wc.set_read_timeout(60);
+      for (int k = 0; k < kEach; ++k) {
+        // A clip of its own: two uploads of one file at once race where it is kept.
+        auto form = file_part(videos[static_cast<size_t>(w * kEach + k) % videos.size()]);
+        form.push_back({"source", "client-" + std::to_string(w) + "/take-" + std::to_string(k), "", ""});
+        auto r = wc.Post("/v1/episodes", form);
+        std::lock_guard<std::mutex> lk(mu);
+        if (!r || r->status != 201) {
+          ADD_FAILURE() << "memorise: " << (r ? std::to_string(r->status) + " " + r->body : "no answer");
+          ++failures;
+          continue;
+        }
+        memorised.insert(body(r)["episodes"][0]["id"].get<int64_t>());
+      }
+      --writers_left;
+    });
+  std::thread health([&] {
+    auto hc = s.client();
+    hc.set_read_timeout(20);
+    while (writers_left > 0) {
+      auto r = hc.Get("/health");
+      (r && r->status == 200 ? health_ok : health_failed)++;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  });
+  while (writers_left > 0) streams.read_for(std::chrono::milliseconds(50));
+  for (auto& t : writers) t.join();
+  health.join();
+  EXPECT_EQ(failures.load(), 0);
+  EXPECT_EQ(health_failed.load(), 0);
+  EXPECT_GT(health_ok.load(), 0);
+  ASSERT_EQ(memorised.size(), static_cast<size_t>(kClients * kEach));
+
+  // Every stream sees every memorised episode, and the same seqs.
+  auto covered = [&](int i) {
+    const std::set<int64_t> got = streams.ids(i);
+    return std::includes(got.begin(), got.end(), memorised.begin(), memorised.end());
+  };
+  const auto t0 = Clock::now();
+  for (bool all = false; !all && Clock::now() - t0 < std::chrono::seconds(20);) {
+    streams.read_for(std::chrono::milliseconds(100));
+    all = true;
+    for (int i = 0; i < streams.size(); ++i) all = all && covered(i);
+  }
+  const std::set<int64_t> seqs = streams.seqs(0);
+  EXPECT_FALSE(seqs.empty());
+  for (int i = 0; i < streams.size(); ++i) {
+    EXPECT_TRUE(covered(i)) << "stream " << i << ":\n" << streams.text(i);
+    EXPECT_EQ(streams.seqs(i), seqs) << "stream " << i;
+    EXPECT_FALSE(streams.ended(i)) << "stream " << i;
+  }
+
+  // SIGTERM with the 64 streams parked: the server ends them and exits.
+  ::kill(s.pid, SIGTERM);
+  int st = -1;
+  bool exited = false;
+  for (int i = 0; i < 200 && !exited; ++i) {
+    exited = waitpid(s.pid, &st, WNOHANG) == s.pid;
+    if (!exited) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(exited) << "serve did not stop within 10 s of SIGTERM with 64 streams open";
+  s.pid = -1;
+  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << st << "\n" << read_file(s.log);
+}
+
+// Above --max-event-streams a stream is 503; one whose client leaves frees its slot.
+TEST_F(Serve, AStreamWhoseClientLeavesFreesItsSlot) {
+  Server s(db, root / "slots.log", {"--threads", "2", "--max-event-streams", "8"});
+  EventStreams streams(s.port, 8);
+  for (int i = 0; i < 8; ++i) ASSERT_EQ(streams.status(i), 200) << streams.text(i);
+  auto c = s.client();
+  auto full = c.Get("/v1/events");
+  ASSERT_TRUE(full);
+  EXPECT_EQ(full->status, 503);
+  EXPECT_EQ(error_code(full), "too_many_streams");
+
+  streams.close(3);
+  bool served = false;
+  for (int i = 0; i < 50 && !served; ++i) {  // freed at its next keep-alive (about a second)
+    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    streams.open_one();
+    const int k = streams.size() - 1;
+    for (int j = 0; j < 50 && streams.status(k) == 0; ++j) streams.read_for(std::chrono::milliseconds(20));
+    served = streams.status(k) == 200;
+    if (!served) streams.close(k);
+  }
+  EXPECT_TRUE(served) << "no stream slot came free after a client left";
+  EXPECT_EQ(c.Get("/health")->status, 200);
 }
 
 }  // namespace

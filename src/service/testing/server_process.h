@@ -18,6 +18,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <regex>
@@ -37,7 +38,8 @@ inline pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
   return spawn_episodic(args, log, /*threads=*/1);
 }
 
-/// A running `episodic serve`, stopped (SIGTERM) at the end.
+/// A running `episodic serve` (--threads 8 unless `extra` names it), stopped
+/// (SIGTERM) at the end.
 struct Server {
   pid_t pid = -1;
   int port = 0;
@@ -45,8 +47,9 @@ struct Server {
 
   Server(const fs::path& db, const fs::path& log_file, const std::vector<std::string>& extra = {}) {
     log = log_file;
-    std::vector<std::string> args = {"serve",     "--memory", db.string(), "--port", "0",
-                                     "--threads", "8",        "--poll-ms", "100"};
+    std::vector<std::string> args = {"serve", "--memory", db.string(), "--port", "0", "--poll-ms", "100"};
+    if (std::find(extra.begin(), extra.end(), "--threads") == extra.end())
+      args.insert(args.end(), {"--threads", "8"});
     args.insert(args.end(), extra.begin(), extra.end());
     pid = spawn(args, log);
     EXPECT_GT(pid, 0);
