@@ -6,14 +6,24 @@
 // that memory `index=hnsw` beside `index=exact`: the first hnsw request (the
 // graph built), then --hnsw-queries recalls by latent (a stored latent plus
 // noise) with both, their latency and how many of exact's matches hnsw finds.
+// Last, --streams /v1/events streams open while --stream-writers clients
+// memorise and one asks /health: the server on a small pool (fibers,
+// --stream-threads) beside thread-per-connection with a thread for each
+// stream plus as many for requests.
 //
 //   build/bench/serve_bench [--preset small-32] [--clips 48] [--seconds 4] [--rss-episodes 100000]
-//                           [--hnsw-queries 200] [--skip-load]
+//                           [--hnsw-queries 200] [--skip-load] [--streams 64] [--stream-writers 4]
+//                           [--stream-each 6] [--stream-threads 4]
+//   build/bench/serve_bench --skip-load --rss-episodes 0      # the streams rows only
 //
 // Prints one table: requests/s, p50 and p99 latency per query kind and
-// concurrency, and the CLI rows; then the hnsw lines.
+// concurrency, and the CLI rows; then the hnsw lines; then the streams table:
+// events delivered of expected, delivery latency, /health latency meanwhile.
 #include <httplib.h>
+#include <netinet/in.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -27,9 +37,11 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <map>
 #include <mutex>
 #include <random>
 #include <regex>
+#include <sstream>
 #include <thread>
 
 #include "data/synth.h"
@@ -59,11 +71,14 @@ struct Served {
   pid_t pid = -1;
   int port = 0;
   double ready_s = 0;
-  Served(const fs::path& db, const fs::path& log) {
+  /// `serve_args` replace the defaults `--threads 40`.
+  Served(const fs::path& db, const fs::path& log, std::vector<std::string> serve_args = {"--threads", "40"}) {
     const auto t0 = Clock::now();
-    pid = spawn({"--threads", "1", "serve", "--memory", db.string(), "--port", "0", "--threads", "40",
-                 "--encoders", "2", "--keep-alive", "100000"},
-                log);
+    std::vector<std::string> args = {"--threads", "1", "serve",      "--memory", db.string(),
+                                     "--port",    "0", "--encoders", "2",        "--keep-alive",
+                                     "100000"};
+    args.insert(args.end(), serve_args.begin(), serve_args.end());
+    pid = spawn(args, log);
     const std::regex re("listening on http://127\\.0\\.0\\.1:(\\d+)/");
     for (int i = 0; i < 6000 && port == 0; ++i) {
       std::smatch m;
@@ -184,6 +199,180 @@ Row cli_rows(const std::string& what, const fs::path& db, const fs::path& query,
   return r;
 }
 
+// ---- event streams ---------------------------------------------------------------
+
+// One run of the streams rows: `streams` /v1/events streams open while
+// `writers` clients memorise `each` clips apiece and one client asks for
+// /health every 10 ms.
+struct StreamsRow {
+  std::string what;
+  int streams = 0, opened = 0;
+  int64_t expected = 0;                           // memorised episodes, per stream
+  int64_t delivered_min = 0;                      // fewest of them one stream received
+  int64_t delivered_total = 0;                    // over every stream
+  double deliver_p50_ms = 0, deliver_p99_ms = 0;  // stream receipt − the writer's answer
+  double health_p50_ms = 0, health_p99_ms = 0;
+  int64_t health_requests = 0, health_errors = 0, memorise_errors = 0;
+  double memorise_p50_ms = 0;
+};
+
+int connect_loopback(int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    ::close(fd);
+    return -1;
+  }
+  return fd;
+}
+
+StreamsRow streams_row(const std::string& what, int port, int streams, int writers, int each,
+                       const std::vector<fs::path>& videos) {
+  StreamsRow row;
+  row.what = what;
+  row.streams = streams;
+  struct Stream {
+    int fd = -1;
+    std::string text;
+    size_t scanned = 0;
+    bool ok = false;
+    std::map<int64_t, Clock::time_point> got;  // episode id → when it arrived
+  };
+  std::vector<Stream> ss(static_cast<size_t>(streams));
+  const std::string req = "GET /v1/events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
+  for (auto& st : ss) {
+    st.fd = connect_loopback(port);
+    if (st.fd >= 0) ::send(st.fd, req.data(), req.size(), MSG_NOSIGNAL);
+  }
+  std::atomic<bool> reading{true};
+  std::mutex mu;  // ss
+  auto read_once = [&](int timeout_ms) {
+    std::vector<pollfd> p;
+    for (auto& st : ss) p.push_back({st.fd, POLLIN, 0});
+    if (::poll(p.data(), p.size(), timeout_ms) <= 0) return;
+    const auto now = Clock::now();
+    static const std::regex ids("\"ids\":\\[([0-9,]*)\\]");
+    std::lock_guard<std::mutex> lk(mu);
+    for (size_t i = 0; i < p.size(); ++i) {
+      Stream& st = ss[i];
+      if (st.fd < 0 || !(p[i].revents & (POLLIN | POLLHUP))) continue;
+      char buf[16384];
+      const ssize_t n = ::recv(st.fd, buf, sizeof buf, MSG_DONTWAIT);
+      if (n <= 0) {
+        ::close(st.fd);
+        st.fd = -1;
+        continue;
+      }
+      st.text.append(buf, static_cast<size_t>(n));
+      if (!st.ok)
+        st.ok = st.text.rfind("HTTP/1.1 200", 0) == 0 &&
+                st.text.find(": episodic events") != std::string::npos;
+      auto from = st.text.cbegin() + static_cast<std::ptrdiff_t>(st.scanned);
+      for (std::sregex_iterator m(from, st.text.cend(), ids), e; m != e; ++m) {
+        std::stringstream list((*m)[1].str());
+        for (std::string v; std::getline(list, v, ',');) st.got.emplace(std::stoll(v), now);
+        st.scanned = static_cast<size_t>((*m)[0].second - st.text.cbegin());
+      }
+    }
+  };
+  // Until every stream has its answer's head (bounded).
+  for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(30);) {
+    read_once(20);
+    std::lock_guard<std::mutex> lk(mu);
+    int ok = 0;
+    for (auto& st : ss) ok += st.ok;
+    row.opened = ok;
+    if (ok == streams) break;
+  }
+  std::thread reader([&] {
+    while (reading) read_once(5);
+  });
+
+  std::mutex wmu;
+  std::map<int64_t, Clock::time_point> answered;
+  std::vector<double> memorise_ms;
+  std::atomic<int> left{writers};
+  std::atomic<int64_t> mem_errors{0};
+  std::vector<std::thread> ws;
+  for (int w = 0; w < writers; ++w)
+    ws.emplace_back([&, w] {
+      httplib::Client c("127.0.0.1", port);
+      c.set_read_timeout(120);
+      for (int k = 0; k < each; ++k) {
+        const fs::path& v = videos[static_cast<size_t>(w * each + k) % videos.size()];
+        httplib::MultipartFormDataItems form = {
+            {"file", read_file(v), v.filename().string(), "application/octet-stream"},
+            {"source", what + "/writer-" + std::to_string(w) + "/take-" + std::to_string(k), "", ""}};
+        const auto a = Clock::now();
+        auto r = c.Post("/v1/episodes", form);
+        const auto b = Clock::now();
+        if (!r || r->status != 201) {
+          ++mem_errors;
+          continue;
+        }
+        const int64_t id = nlohmann::json::parse(r->body)["episodes"][0]["id"].get<int64_t>();
+        std::lock_guard<std::mutex> lk(wmu);
+        answered[id] = b;
+        memorise_ms.push_back(std::chrono::duration<double, std::milli>(b - a).count());
+      }
+      --left;
+    });
+  std::vector<double> health_ms;
+  std::thread health([&] {
+    httplib::Client c("127.0.0.1", port);
+    c.set_read_timeout(120);
+    while (left > 0) {
+      const auto a = Clock::now();
+      auto r = c.Get("/health");
+      if (!r || r->status != 200) ++row.health_errors;
+      else health_ms.push_back(std::chrono::duration<double, std::milli>(Clock::now() - a).count());
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+  });
+  for (auto& t : ws) t.join();
+  health.join();
+  // Until every stream has every memorised episode, or 10 s.
+  for (auto t0 = Clock::now(); Clock::now() - t0 < std::chrono::seconds(10);) {
+    {
+      std::lock_guard<std::mutex> lk(mu);
+      bool all = true;
+      for (auto& st : ss)
+        for (const auto& a : answered) all = all && st.got.count(a.first);
+      if (all) break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  reading = false;
+  reader.join();
+
+  row.expected = static_cast<int64_t>(answered.size());
+  row.delivered_min = row.expected;
+  std::vector<double> lat;
+  for (auto& st : ss) {
+    int64_t n = 0;
+    for (const auto& a : answered) {
+      auto it = st.got.find(a.first);
+      if (it == st.got.end()) continue;
+      ++n;
+      lat.push_back(std::chrono::duration<double, std::milli>(it->second - a.second).count());
+    }
+    row.delivered_min = std::min(row.delivered_min, n);
+    row.delivered_total += n;
+    if (st.fd >= 0) ::close(st.fd);
+  }
+  row.deliver_p50_ms = pct(lat, 0.5);
+  row.deliver_p99_ms = pct(lat, 0.99);
+  row.health_p50_ms = pct(health_ms, 0.5);
+  row.health_p99_ms = pct(health_ms, 0.99);
+  row.health_requests = static_cast<int64_t>(health_ms.size());
+  row.memorise_errors = mem_errors;
+  row.memorise_p50_ms = pct(memorise_ms, 0.5);
+  return row;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -191,6 +380,7 @@ int main(int argc, char** argv) {
   CLI::App app{"episodic serve under load beside the CLI recall"};
   std::string preset_name = "small-32";
   int clips = 48, rss_episodes = 100000, cli_runs = 5, max_clients = 32, hnsw_queries = 200;
+  int streams = 64, stream_writers = 4, stream_each = 6, stream_threads = 4;
   bool skip_load = false;
   double seconds = 4;
   app.add_option("--preset", preset_name, "Model preset (random weights: timing only)");
@@ -201,6 +391,11 @@ int main(int argc, char** argv) {
   app.add_option("--max-clients", max_clients, "Largest concurrency (1, 8, 32)");
   app.add_option("--hnsw-queries", hnsw_queries, "Recalls with index=hnsw and index=exact on the RSS memory");
   app.add_flag("--skip-load", skip_load, "Only the large memory (no load rows, no CLI rows)");
+  app.add_option("--streams", streams, "Open /v1/events streams in the streams rows (0 = skip them)");
+  app.add_option("--stream-writers", stream_writers, "Clients memorising meanwhile");
+  app.add_option("--stream-each", stream_each, "Clips each of them memorises");
+  app.add_option("--stream-threads", stream_threads,
+                 "--threads of the fiber server; its peer (--thread-per-connection) gets streams + this");
   CLI11_PARSE(app, argc, argv);
 
   const testing::TempDir tmp;  // removed at the end
@@ -266,6 +461,28 @@ int main(int argc, char** argv) {
   if (!skip_load) {
     rows.push_back(cli_rows("CLI recall (one process per query): still image", db, still, cli_runs));
     rows.push_back(cli_rows("CLI recall (one process per query): clip", db, clip, cli_runs));
+  }
+
+  // Streams: the fiber server on a small pool beside thread-per-connection
+  // with a thread for every stream and as many again for requests.
+  std::vector<StreamsRow> srows;
+  if (streams > 0) {
+    const fs::path sdb = root / "streams.db";
+    fs::copy_file(db, sdb);
+    const int peer_threads = streams + stream_threads;
+    {
+      Served s(sdb, root / "serve-fibers.log",
+               {"--threads", std::to_string(stream_threads), "--max-event-streams", std::to_string(streams)});
+      srows.push_back(streams_row("fibers, --threads " + std::to_string(stream_threads), s.port, streams,
+                                  stream_writers, stream_each, videos));
+    }
+    {
+      Served s(sdb, root / "serve-threads.log",
+               {"--threads", std::to_string(peer_threads), "--max-event-streams", std::to_string(streams),
+                "--thread-per-connection"});
+      srows.push_back(streams_row("thread per connection, --threads " + std::to_string(peer_threads), s.port,
+                                  streams, stream_writers, stream_each, videos));
+    }
   }
 
   // RSS with a large memory: random latents of the model's size.
@@ -378,5 +595,28 @@ int main(int argc, char** argv) {
     std::printf("; %.1f MiB with %d episodes (ready after %.2f s, index built)", rss_big / 1024.0,
                 rss_episodes, ready_big);
   std::printf("\n%s", hnsw_report.c_str());
+  if (!srows.empty()) {
+    std::printf(
+        "\nevent streams: %d open while %d clients memorise %d clips each and one asks /health every 10 ms; "
+        "delivery = a stream's receipt minus the writer's answer (negative: the stream was first)\n\n",
+        streams, stream_writers, stream_each);
+    std::printf("| %-40s | %7s | %19s | %12s | %12s | %12s | %12s | %11s |\n", "server", "streams",
+                "delivered/expected", "deliver p50", "deliver p99", "/health p50", "/health p99",
+                "memorise p50");
+    std::printf("|%s|%s|%s|%s|%s|%s|%s|%s|\n", std::string(42, '-').c_str(), std::string(9, '-').c_str(),
+                std::string(21, '-').c_str(), std::string(14, '-').c_str(), std::string(14, '-').c_str(),
+                std::string(14, '-').c_str(), std::string(14, '-').c_str(), std::string(13, '-').c_str());
+    for (const StreamsRow& r : srows) {
+      char got[64];
+      std::snprintf(got, sizeof got, "%lld/%lld (min %lld)", static_cast<long long>(r.delivered_total),
+                    static_cast<long long>(r.expected * r.streams), static_cast<long long>(r.delivered_min));
+      std::printf("| %-40s | %3d/%3d | %19s | %9.2f ms | %9.2f ms | %9.2f ms | %9.2f ms | %8.1f ms |\n",
+                  r.what.c_str(), r.opened, r.streams, got, r.deliver_p50_ms, r.deliver_p99_ms,
+                  r.health_p50_ms, r.health_p99_ms, r.memorise_p50_ms);
+      if (r.health_errors || r.memorise_errors)
+        std::printf("  (%lld /health errors, %lld memorise errors)\n",
+                    static_cast<long long>(r.health_errors), static_cast<long long>(r.memorise_errors));
+    }
+  }
   return 0;
 }
