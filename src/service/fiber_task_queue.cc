@@ -143,9 +143,16 @@ void FiberTaskQueue::shutdown() {
   cv_.notify_all();
   for (auto& t : workers_)
     if (t.joinable()) t.join();
-  std::lock_guard<std::mutex> lk(sub_mu_);
-  for (SeqNotifier* n : subscribed_) n->unsubscribe(this);
-  subscribed_.clear();
+  {
+    std::lock_guard<std::mutex> lk(sub_mu_);
+    for (SeqNotifier* n : subscribed_) n->unsubscribe(this);
+    subscribed_.clear();
+  }
+  const size_t page = static_cast<size_t>(::sysconf(_SC_PAGESIZE));
+  const size_t bytes = (options_.stack_bytes + page - 1) / page * page + page;
+  std::lock_guard<std::mutex> lk(mu_);
+  for (void* m : free_stacks_) ::munmap(m, bytes);
+  free_stacks_.clear();
 }
 
 size_t FiberTaskQueue::live() const {
@@ -195,9 +202,23 @@ void FiberTaskQueue::run(Fiber* f) {
   if (f->state == Fiber::State::kNew) {
     const size_t page = static_cast<size_t>(::sysconf(_SC_PAGESIZE));
     const size_t stack = (options_.stack_bytes + page - 1) / page * page;
-    void* m = ::mmap(nullptr, stack + page, PROT_READ | PROT_WRITE,
-                     MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE | MAP_STACK, -1, 0);
-    if (m != MAP_FAILED && ::mprotect(m, page, PROT_NONE) == 0) {
+    void* m = MAP_FAILED;
+    {
+      std::lock_guard<std::mutex> lk(mu_);
+      if (!free_stacks_.empty()) {
+        m = free_stacks_.back();
+        free_stacks_.pop_back();
+      }
+    }
+    if (m == MAP_FAILED) {
+      m = ::mmap(nullptr, stack + page, PROT_READ | PROT_WRITE,
+                 MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE | MAP_STACK, -1, 0);
+      if (m != MAP_FAILED && ::mprotect(m, page, PROT_NONE) != 0) {
+        ::munmap(m, stack + page);
+        m = MAP_FAILED;
+      }
+    }
+    if (m != MAP_FAILED) {
       f->map = static_cast<char*>(m);
       f->map_bytes = stack + page;
       getcontext(&f->ctx);
@@ -210,7 +231,6 @@ void FiberTaskQueue::run(Fiber* f) {
     } else {
       // No address space for a stack: run the task to its end on this
       // worker, where wait() blocks the thread instead of parking.
-      if (m != MAP_FAILED) ::munmap(m, stack + page);
       try {
         f->fn();
       } catch (...) {
@@ -230,10 +250,20 @@ void FiberTaskQueue::run(Fiber* f) {
     park_done(f);
     return;
   }
-  if (f->map) ::munmap(f->map, f->map_bytes);
+  char* unused = f->map;
+  const size_t unused_bytes = f->map_bytes;
   delete f;
-  std::lock_guard<std::mutex> lk(mu_);
-  if (--live_ == 0 && stopping_) cv_.notify_all();
+  {
+    std::lock_guard<std::mutex> lk(mu_);
+    // Kept for the next task (a connection is a few requests; mapping and
+    // unmapping a stack for each costs more than answering /health).
+    if (unused && free_stacks_.size() < options_.threads) {
+      free_stacks_.push_back(unused);
+      unused = nullptr;
+    }
+    if (--live_ == 0 && stopping_) cv_.notify_all();
+  }
+  if (unused) ::munmap(unused, unused_bytes);
 }
 
 void FiberTaskQueue::park_done(Fiber* f) {

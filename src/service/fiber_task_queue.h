@@ -93,6 +93,7 @@ struct FiberTaskQueueOptions {
   /// it. Pages are committed only when touched, so 8 MiB — the stack a
   /// worker thread has — costs memory for what a task uses, and code that
   /// ran on a worker thread (video decoding, libtorch) cannot overflow here.
+  /// Up to `threads` stacks of ended tasks are kept for new ones.
   size_t stack_bytes = size_t{8} << 20;
 };
 
@@ -130,6 +131,7 @@ class FiberTaskQueue : public httplib::TaskQueue {
   std::condition_variable cv_;
   std::deque<Fiber*> ready_;  // new tasks and woken fibers, in order
   std::vector<Fiber*> parked_;
+  std::vector<void*> free_stacks_;  // stacks of ended tasks, at most `threads`
   size_t live_ = 0;
   bool stopping_ = false;
   std::mutex sub_mu_;  // before a notifier's mu_, never inside mu_
