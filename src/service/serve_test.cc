@@ -1085,5 +1085,25 @@ TEST_F(Serve, AStreamWhoseClientLeavesFreesItsSlot) {
   EXPECT_EQ(c.Get("/health")->status, 200);
 }
 
+// The old way, kept to compare: each stream holds a worker; a stop still ends them.
+TEST_F(Serve, ThreadPerConnectionStreamsEndWhenTheServerStops) {
+  Server s(db, root / "threads.log", {"--threads", "3", "--thread-per-connection"});
+  EventStreams streams(s.port, 2);
+  for (int i = 0; i < 2; ++i) ASSERT_EQ(streams.status(i), 200) << streams.text(i);
+  EXPECT_EQ(s.client().Get("/health")->status, 200);  // the third worker
+  ::kill(s.pid, SIGTERM);
+  int st = -1;
+  bool exited = false;
+  for (int i = 0; i < 200 && !exited; ++i) {
+    exited = waitpid(s.pid, &st, WNOHANG) == s.pid;
+    if (!exited) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  ASSERT_TRUE(exited) << "serve did not stop within 10 s of SIGTERM with 2 streams open";
+  s.pid = -1;
+  EXPECT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << st;
+  streams.read_for(std::chrono::milliseconds(100));
+  EXPECT_TRUE(streams.ended(0) && streams.ended(1));
+}
+
 }  // namespace
 }  // namespace episodic
