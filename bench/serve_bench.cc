@@ -13,7 +13,7 @@
 //
 //   build/bench/serve_bench [--preset small-32] [--clips 48] [--seconds 4] [--rss-episodes 100000]
 //                           [--hnsw-queries 200] [--skip-load] [--streams 64] [--stream-writers 4]
-//                           [--stream-each 6] [--stream-threads 4]
+//                           [--stream-each 6] [--stream-threads 8]
 //   build/bench/serve_bench --skip-load --rss-episodes 0      # the streams rows only
 //
 // Prints one table: requests/s, p50 and p99 latency per query kind and
@@ -380,7 +380,7 @@ int main(int argc, char** argv) {
   CLI::App app{"episodic serve under load beside the CLI recall"};
   std::string preset_name = "small-32";
   int clips = 48, rss_episodes = 100000, cli_runs = 5, max_clients = 32, hnsw_queries = 200;
-  int streams = 64, stream_writers = 4, stream_each = 6, stream_threads = 4;
+  int streams = 64, stream_writers = 4, stream_each = 6, stream_threads = 8;
   bool skip_load = false;
   double seconds = 4;
   app.add_option("--preset", preset_name, "Model preset (random weights: timing only)");
