@@ -472,14 +472,17 @@ struct MemoryService::Impl {
     return out;
   }
 
+  // Uploads are kept by content (their hash), written under a name of this
+  // request's own and renamed into place, so two requests keeping the same
+  // content at once both succeed and one copy stays.
   fs::path keep_upload(const Upload& u) {
+    static std::atomic<uint64_t> uploads_kept{0};
+    const std::string mine = std::to_string(++uploads_kept);
     fs::create_directories(uploads);
     if (u.kind == Upload::kFrames) {
       const fs::path dest = uploads / ("frames-" + u.hash);
       if (!fs::exists(dest)) {
-        const fs::path tmp = uploads /
-                             (".tmp-frames-" + u.hash + "-" +
-                              std::to_string(std::hash<std::thread::id>()(std::this_thread::get_id())));
+        const fs::path tmp = uploads / (".tmp-frames-" + u.hash + "-" + mine);
         fs::remove_all(tmp);
         fs::create_directories(tmp);
         for (const auto& f : fs::directory_iterator(u.path))
@@ -491,7 +494,16 @@ struct MemoryService::Impl {
       return dest;
     }
     const fs::path dest = uploads / (u.hash + "." + u.extension);
-    if (!fs::exists(dest)) write_file_atomic(dest, read_file(u.path));
+    if (!fs::exists(dest)) {
+      const fs::path tmp = uploads / (".tmp-" + u.hash + "-" + mine + "." + u.extension);
+      write_file_atomic(tmp, read_file(u.path));
+      std::error_code ec;
+      fs::rename(tmp, dest, ec);  // the same content: replacing another request's copy is harmless
+      if (ec) {
+        fs::remove(tmp, ec);
+        if (!fs::exists(dest)) throw Error("cannot keep the upload as '" + dest.string() + "'");
+      }
+    }
     return dest;
   }
 };

@@ -1,5 +1,6 @@
 // MemoryService in process: one served `act` on a segmented episode loads
-// the model once (the service's own), and recalls once.
+// the model once (the service's own), and recalls once; the same clip
+// memorised by several requests at once is kept and stored for each.
 #include "service/memory_service.h"
 
 #include <gtest/gtest.h>
@@ -10,6 +11,7 @@
 #include <algorithm>
 #include <fstream>
 #include <sstream>
+#include <thread>
 
 #include "memory/episode_encoder.h"
 #include "memory/testing/test_data.h"
@@ -84,6 +86,57 @@ TEST(MemoryServiceAct, OneServedActLoadsTheModelOnceAndActsOnTheRecalledSegment)
   EXPECT_TRUE(j["episode"].contains("robot"));
   EXPECT_FALSE(j.contains("recall") && j["recall"].contains("memory"));  // not reopened by the pipeline
   EXPECT_GT(j["trajectory"].size(), 2u);
+  svc.reset();
+  std::error_code ec;
+  fs::remove_all(root, ec);
+}
+
+TEST(MemoryServiceMemorise, TheSameClipFromSeveralRequestsAtOnceIsStoredForEach) {
+  const fs::path root = testing::temp_dir("service-same");
+  write_synth_dataset(testing::small_synth(root / "synth", 1, 0));
+  const fs::path model = testing::save_random_model(root / "tiny.pt", 1);
+  const fs::path db = root / "memory.db";
+  MemoryStore::create_or_open(db, EpisodeEncoder::load(model).memory_header());
+  fs::path video;
+  for (const auto& f : fs::directory_iterator(root / "synth" / "20bn-something-something-v2"))
+    if (video.empty() || f.path() < video) video = f.path();
+  service::ServiceOptions o;
+  o.memory = db;
+  o.model = model;
+  o.temp_dir = root / "tmp";
+  auto svc = service::MemoryService::open(o);
+  const service::Cancelled never = [] { return false; };
+  const std::string bytes = bytes_of(video);
+  const int requests = 6;
+  std::vector<std::string> errors(requests);
+  std::vector<size_t> stored(requests, 0);
+  std::vector<std::thread> clients;
+  for (int r = 0; r < requests; ++r)
+    clients.emplace_back([&, r] {
+      try {
+        const fs::path dir = root / "up" / std::to_string(r);
+        fs::create_directories(dir);
+        service::NewUpload u;
+        u.upload = service::Upload::from_bytes(bytes, video.filename().string(), dir);
+        u.source = "robot-" + std::to_string(r) + "/" + video.filename().string();  // one episode each
+        stored[static_cast<size_t>(r)] = svc->memorize({u}, never).size();
+      } catch (const std::exception& e) {
+        errors[static_cast<size_t>(r)] = e.what();
+      }
+    });
+  for (auto& t : clients) t.join();
+  for (int r = 0; r < requests; ++r) {
+    EXPECT_EQ(errors[static_cast<size_t>(r)], "") << "request " << r;
+    EXPECT_EQ(stored[static_cast<size_t>(r)], 1u) << "request " << r;
+  }
+  EXPECT_EQ(MemoryStore::open(db).size(), requests);
+  size_t kept = 0;
+  for (const auto& f : fs::recursive_directory_iterator(db.string() + ".uploads")) {
+    const std::string name = f.path().filename().string();
+    EXPECT_EQ(name.find(".tmp"), std::string::npos) << "left behind: " << f.path();
+    kept += f.is_regular_file() && f.path().extension() == video.extension();
+  }
+  EXPECT_EQ(kept, 1u) << "one kept copy of the clip";
   svc.reset();
   std::error_code ec;
   fs::remove_all(root, ec);
