@@ -30,7 +30,8 @@ add_library(episodic_memory STATIC
   searcher.cc
   forget.cc
   memory.cc
-  episode_json.cc)
+  episode_json.cc
+  alerts.cc)
 target_include_directories(episodic_memory PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_include_directories(episodic_memory SYSTEM PRIVATE ${HNSWLIB_INCLUDE_DIR})
 target_link_libraries(episodic_memory

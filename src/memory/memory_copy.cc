@@ -88,6 +88,9 @@ CopyStats copy_memory(const std::string& source, const std::string& dest, const 
     if (static_cast<int>(batch.size()) >= opt.batch_size) flush();
   }
   flush();
+  // Saved queries of the memory's model go along (a name already there is kept).
+  for (const Alert& a : src.alerts())
+    if (a.model_fingerprint == dst.header().model_fingerprint) dst.add_alert(a);
 
   const LatentTable out = dst.latents();
   st.dest_episodes = out.size();

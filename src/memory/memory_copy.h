@@ -10,7 +10,9 @@
 // must be of the same model and hold nothing but episodes of the source (a
 // copy interrupted earlier is completed: episodes already there are skipped).
 // Episodes keep their ids, creation times, labels, segments, provenance and
-// key frames; fitted transforms (blobs) are not copied (they are refitted).
+// key frames; saved alerts of the memory's model are copied (a name the
+// destination has already is left as it is); fitted transforms (blobs) are
+// not copied (they are refitted).
 // Episodes go in batches, one transaction each, with a progress bar. At the
 // end both sides' counts and latent checksums are compared; a difference is
 // an Error naming both memories.

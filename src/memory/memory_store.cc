@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <ctime>
@@ -283,6 +284,46 @@ void MemoryStore::put_blob(const std::string& name, const Blob& blob) {
   if (impl_->read_only) throw Error(impl_->what() + " is open read-only");
   impl_->put_blob(name, blob);
 }
+
+std::vector<Alert> MemoryStore::alerts() const {
+  if (impl_->version < 4) return {};
+  return impl_->alerts();
+}
+
+bool MemoryStore::add_alert(const Alert& alert) {
+  const std::string& w = impl_->what();
+  if (impl_->read_only) throw Error(w + " is open read-only");
+  EPISODIC_CHECK(impl_->version >= 4, "add_alert on schema " << impl_->version);
+  const std::string& name = alert.name;
+  if (name.empty() || name.size() > 128)
+    throw Error(w + ": an alert name must be 1 to 128 characters, got " + std::to_string(name.size()));
+  for (unsigned char c : name)
+    if (c < 0x20 || c == 0x7f || c == '/')
+      throw Error(w + ": alert name '" + name + "' holds a control character or '/'");
+  if (static_cast<int64_t>(alert.latent.size()) != impl_->header.latent_dim)
+    throw Error(w + ": alert '" + name + "' has a latent of " + std::to_string(alert.latent.size()) +
+                " floats, the memory holds " + std::to_string(impl_->header.latent_dim) + "-d latents");
+  for (float x : alert.latent)
+    if (!std::isfinite(x)) throw Error(w + ": alert '" + name + "' has a non-finite latent value");
+  if (!(alert.min_score >= -1.0 && alert.min_score <= 1.0))
+    throw Error(w + ": alert '" + name + "' min_score " + exact_double(alert.min_score) +
+                ": expected a cosine similarity in [-1, 1]");
+  if (alert.model_fingerprint != impl_->header.model_fingerprint)
+    throw Error(w + ": alert '" + name + "' was encoded by the model with fingerprint " +
+                alert.model_fingerprint + "; the memory's model has fingerprint " +
+                impl_->header.model_fingerprint);
+  Alert a = alert;
+  if (a.created_at.empty()) a.created_at = utc_now_iso();
+  return impl_->add_alert(a);
+}
+
+bool MemoryStore::remove_alert(const std::string& name) {
+  if (impl_->read_only) throw Error(impl_->what() + " is open read-only");
+  if (impl_->version < 4) return false;
+  return impl_->remove_alert(name);
+}
+
+int64_t MemoryStore::alerts_seq() const { return impl_->version < 4 ? 0 : impl_->alerts_revision(); }
 
 std::string MemoryStore::integrity_check() const { return impl_->integrity_check(); }
 std::optional<double> MemoryStore::unreachable_for_s() const { return impl_->unreachable_for_s(); }

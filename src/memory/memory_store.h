@@ -75,8 +75,9 @@ class MemoryUnavailable : public Error {
 constexpr int32_t kMemoryApplicationId = 0x4550494D;
 /// The schema version this build writes (and the newest it reads).
 /// 1: the first memory; 2: episodes.robot (provenance) and the change log;
-/// 3: episodes.start_frame / end_frame (the frame range of a segment).
-constexpr int kMemorySchemaVersion = 3;
+/// 3: episodes.start_frame / end_frame (the frame range of a segment);
+/// 4: alerts (saved queries) and meta 'alerts_revision'.
+constexpr int kMemorySchemaVersion = 4;
 
 /// Where a memory lives: a SQLite file or a PostgreSQL database.
 struct MemoryLocator {
@@ -146,6 +147,24 @@ struct Episode {
   std::string created_at;            ///< ISO 8601 UTC
   std::vector<KeyFrame> key_frames;  ///< empty unless asked for
   std::string robot;                 ///< robot or site that recorded it ("" = unknown)
+};
+
+/// A saved query ("tell me when this happens again", schema 4): every
+/// episode committed after it is scored against it (cosine similarity of the
+/// latents, memory/alerts.h) and announced when score >= min_score and the
+/// episode is in its scope. The latent is the query's as its model encoded
+/// it; it is only comparable with the latents of that model, so an alert
+/// whose fingerprint is not the memory's is kept but never checked.
+struct Alert {
+  std::string name;               ///< unique per memory; 1..128 printable characters
+  std::vector<float> latent;      ///< [latent_dim] the query's latent (not normalised)
+  std::string model_fingerprint;  ///< of the encoder that made `latent`
+  double min_score = 0;           ///< announce episodes with cosine >= this, in [-1, 1]
+  std::string label;              ///< scope: only episodes of this label ("" = any)
+  std::string robot;              ///< scope: only episodes this robot recorded ("" = any)
+  std::string source_prefix;      ///< scope: only sources starting with this ("" = any)
+  std::string query;              ///< what the query was, for people ("door.webm", "episode 12")
+  std::string created_at;         ///< ISO 8601 UTC; add_alert sets it when empty
 };
 
 /// All latents of a memory, for building an index or exporting.
@@ -287,6 +306,23 @@ class MemoryStore {
   /// changed. PostgreSQL: woken by LISTEN/NOTIFY at each commit (any writer,
   /// any machine). SQLite: polls the file's revision every 20 ms.
   bool wait_for_change(int64_t seq, int timeout_ms) const;
+
+  /// Saved queries (schema 4; an older memory opened read-only has none),
+  /// by name.
+  std::vector<Alert> alerts() const;
+  /// Saves `alert` in one transaction; false (nothing changed) when an alert
+  /// of that name exists. Throws Error for an empty or over-long name, a
+  /// latent of another size or with a non-finite value, min_score outside
+  /// [-1, 1], or a fingerprint other than the memory's (never mixed).
+  bool add_alert(const Alert& alert);
+  /// Removes the alert; false when there is none of that name.
+  bool remove_alert(const std::string& name);
+  /// A counter that grows by one with every add_alert()/remove_alert() that
+  /// changed something (meta 'alerts_revision'; 0 before schema 4). A
+  /// follower rereads alerts() when it moved. Kept apart from change_seq()
+  /// on purpose: alerts are not content, so saving one must not make the
+  /// content-stamped transforms and index files stale.
+  int64_t alerts_seq() const;
 
   /// Named blobs stored with the memory (fitted transforms), with the
   /// content_stamp() they were made for.

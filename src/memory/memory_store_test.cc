@@ -24,6 +24,7 @@
 #include <set>
 #include <thread>
 
+#include "memory/alerts.h"
 #include "memory/backup.h"
 #include "memory/forget.h"
 #include "memory/memory.h"
@@ -97,6 +98,17 @@ void expect_one_line_error(F&& f, const std::string& memory, const std::string& 
 std::string read_bytes(const std::filesystem::path& f) {
   std::ifstream in(f, std::ios::binary);
   return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+Alert alert(const std::string& name, std::vector<float> latent, double min_score,
+            const std::string& fp = "00000000000000aa") {
+  Alert a;
+  a.name = name;
+  a.latent = std::move(latent);
+  a.model_fingerprint = fp;
+  a.min_score = min_score;
+  a.query = name + ".webm";
+  return a;
 }
 
 // ---- the two backends ---------------------------------------------------------
@@ -276,7 +288,7 @@ TYPED_TEST(StoreTest, NewerSchemaVersionIsRefused) {
   this->backend.set_version(db, 7);
   expect_one_line_error([&] { MemoryStore::open(db); }, redact_locator(db), "schema version 7");
   expect_one_line_error([&] { MemoryStore::open(db, MemoryStore::read_only()); }, redact_locator(db),
-                        "this episodic reads versions 1 to 3");
+                        "this episodic reads versions 1 to " + std::to_string(kMemorySchemaVersion));
 }
 
 TYPED_TEST(StoreTest, BlobsCarryTheirStamp) {
@@ -387,6 +399,117 @@ TYPED_TEST(StoreTest, Version1IsReadAsItIsAndMigratedWhenWritten) {
   EXPECT_EQ(w.integrity_check(), "ok");
 }
 
+// Saved queries: stored whole, unique by name, validated, counted by
+// alerts_seq() (which leaves the episodes' change_seq() and stamp alone).
+TYPED_TEST(StoreTest, AlertsRoundTripAreUniqueAndCountedApartFromEpisodes) {
+  const std::string db = this->backend.fresh();
+  MemoryStore w = MemoryStore::create_or_open(db, header(4));
+  w.insert_batch(batch_of(0, 2, 4));
+  const int64_t seq = w.change_seq();
+  const std::string stamp = w.content_stamp();
+  EXPECT_EQ(w.alerts_seq(), 0);
+  EXPECT_TRUE(w.alerts().empty());
+  Alert a = alert("door opens", {0.5f, -1.25f, 3.0f, 1e-7f}, 0.875);
+  a.label = "door";
+  a.robot = "arm-a";
+  a.source_prefix = "/cams/";
+  a.created_at = "2026-12-24T01:02:03Z";
+  ASSERT_TRUE(w.add_alert(a));
+  EXPECT_FALSE(w.add_alert(alert("door opens", {1, 1, 1, 1}, 0.1)));  // the name is taken: unchanged
+  ASSERT_TRUE(w.add_alert(alert("arm", {1, 0, 0, 0}, -0.5)));
+  EXPECT_EQ(w.alerts_seq(), 2);
+  EXPECT_EQ(w.change_seq(), seq);
+  EXPECT_EQ(w.content_stamp(), stamp);  // transforms and index files stay valid
+
+  MemoryStore r = MemoryStore::open(db, MemoryStore::read_only());
+  const auto got = r.alerts();
+  ASSERT_EQ(got.size(), 2u);
+  EXPECT_EQ(got[0].name, "arm");  // by name
+  const Alert& d = got[1];
+  EXPECT_EQ(d.name, "door opens");
+  EXPECT_EQ(d.latent, a.latent);  // byte-exact
+  EXPECT_EQ(d.min_score, 0.875);
+  EXPECT_EQ(d.model_fingerprint, "00000000000000aa");
+  EXPECT_EQ(d.label, "door");
+  EXPECT_EQ(d.robot, "arm-a");
+  EXPECT_EQ(d.source_prefix, "/cams/");
+  EXPECT_EQ(d.query, "door opens.webm");
+  EXPECT_EQ(d.created_at, "2026-12-24T01:02:03Z");
+  EXPECT_FALSE(got[0].created_at.empty());  // set when not given
+  EXPECT_EQ(r.alerts_seq(), 2);
+
+  // Refused, naming the memory and what is wrong; nothing stored.
+  expect_one_line_error([&] { w.add_alert(alert("short", {1, 2}, 0.5)); }, redact_locator(db), "2 floats");
+  expect_one_line_error([&] { w.add_alert(alert("far", {1, 2, 3, 4}, 1.5)); }, redact_locator(db), "[-1, 1]");
+  expect_one_line_error([&] { w.add_alert(alert("", {1, 2, 3, 4}, 0.5)); }, redact_locator(db), "1 to 128");
+  expect_one_line_error(
+      [&] {
+        w.add_alert(alert("other", {1, 2, 3, 4}, 0.5, "00000000000000bb"));
+      },
+      redact_locator(db), "fingerprint 00000000000000bb");
+  expect_one_line_error(
+      [&] {
+        w.add_alert(alert("nan", {1, NAN, 3, 4}, 0.5));
+      },
+      redact_locator(db), "non-finite");
+  expect_one_line_error(
+      [&] {
+        r.add_alert(alert("ro", {1, 2, 3, 4}, 0.5));
+      },
+      redact_locator(db), "read-only");
+  EXPECT_EQ(w.alerts().size(), 2u);
+  EXPECT_EQ(w.alerts_seq(), 2);
+
+  EXPECT_TRUE(w.remove_alert("arm"));
+  EXPECT_FALSE(w.remove_alert("arm"));
+  EXPECT_EQ(w.alerts_seq(), 3);
+  ASSERT_EQ(r.alerts().size(), 1u);
+  EXPECT_EQ(r.alerts()[0].name, "door opens");
+  EXPECT_EQ(w.integrity_check(), "ok");
+}
+
+// A memory of the previous schema (3) keeps every episode, its segment and
+// the change log's reach when it is migrated to saved alerts in place; read
+// only, it is read as it is and has none.
+TYPED_TEST(StoreTest, Version3MigratesToAlertsInPlaceLosingNothing) {
+  const std::string db3 = this->backend.fresh();
+  this->backend.create_at(db3, header(4), 3);
+  const std::string lat = this->backend.bytes_literal("0000803f000000400000404000008040");  // 1 2 3 4
+  this->backend.exec(db3,
+                     "INSERT INTO episodes(id, source_key, source, start_s, end_s, clip_id, label, split, "
+                     "latent, model_fingerprint, created_at, robot, start_frame, end_frame) VALUES (4, "
+                     "'/s/a.webm#1.000000-2.000000', '/s/a.webm', 1, 2, 'a', 'wave', 'train', " +
+                         lat +
+                         ", '00000000000000aa', '2026-01-02T03:04:05Z', 'arm-a', 12, 24);"
+                         "INSERT INTO changes(seq, episode_id, op) VALUES (1, 4, 'add');"
+                         "UPDATE meta SET value = '1' WHERE key = 'revision'");
+  this->backend.ids_inserted(db3);
+  {
+    MemoryStore r = MemoryStore::open(db3, MemoryStore::read_only());
+    EXPECT_EQ(r.schema_version(), 3);
+    EXPECT_TRUE(r.alerts().empty());
+    EXPECT_EQ(r.alerts_seq(), 0);
+  }
+  EXPECT_EQ(MemoryStore::open(db3, MemoryStore::read_only()).schema_version(), 3);  // unchanged
+  MemoryStore w = MemoryStore::open(db3);
+  EXPECT_EQ(w.schema_version(), 4);
+  ASSERT_EQ(w.migrations().count("4"), 1u);
+  EXPECT_NE(w.migrations().at("4").find("from version 3"), std::string::npos);
+  auto e = w.get(4, false);
+  ASSERT_TRUE(e);
+  EXPECT_EQ(e->latent, (std::vector<float>{1, 2, 3, 4}));
+  EXPECT_EQ(e->robot, "arm-a");
+  EXPECT_EQ(e->start_frame, std::optional<int64_t>(12));
+  EXPECT_EQ(e->created_at, "2026-01-02T03:04:05Z");
+  EXPECT_EQ(w.change_seq(), 1);
+  EXPECT_FALSE(w.changes_since(0).reset);  // the log still reaches back
+  EXPECT_EQ(w.alerts_seq(), 0);
+  EXPECT_TRUE(w.add_alert(alert("wave", {1, 2, 3, 4}, 0.99)));
+  EXPECT_EQ(w.alerts_seq(), 1);
+  EXPECT_EQ(MemoryStore::open(db3, MemoryStore::read_only()).alerts().at(0).name, "wave");
+  EXPECT_EQ(w.integrity_check(), "ok");
+}
+
 TYPED_TEST(StoreTest, ChangeLogAndFollowers) {
   const std::string db = this->backend.fresh();
   MemoryStore w = MemoryStore::create_or_open(db, header(4));
@@ -474,6 +597,7 @@ TYPED_TEST(StoreTest, BackupAndRestoreAreCheckedAndRefuseToOverwrite) {
     MemoryStore s = MemoryStore::create_or_open(db, header(16));
     s.insert_batch(batch_of(1, 30, 16));
     s.remove(7);  // ids keep their gaps
+    ASSERT_TRUE(s.add_alert(alert("door", episode(3, 16).latent, 0.9)));
   }
   const LatentTable src = MemoryStore::open(db).latents();
   BackupOptions bo;
@@ -498,6 +622,10 @@ TYPED_TEST(StoreTest, BackupAndRestoreAreCheckedAndRefuseToOverwrite) {
     EXPECT_EQ(m.get(12, false)->source, "/clips/clip12.webm");
     EXPECT_FALSE(m.get(7, false));
     EXPECT_FALSE(m.get_blob("backup"));  // a memory, not a backup
+    const auto alerts = m.alerts();      // saved queries travel with the episodes
+    ASSERT_EQ(alerts.size(), 1u);
+    EXPECT_EQ(alerts[0].name, "door");
+    EXPECT_EQ(alerts[0].latent, episode(3, 16).latent);
   }
   expect_one_line_error([&] { restore_memory(file, fresh, bo); }, redact_locator(fresh), "--force");
   // With --force the memory is replaced by the backup's content.
@@ -846,6 +974,38 @@ TYPED_TEST(StoreTest, SigkillLosesNoCommittedBatchAndRerunCompletes) {
 
 // ---- locators -------------------------------------------------------------------
 
+// The check: cosine of the episode's latent and each query's, announced at
+// or above min_score, within the alert's scope; another model's alert never.
+TEST(AlertSet, ScoresAreCosinesWithinScopeAndOtherModelsAreSkipped) {
+  const MemoryHeader h = header(3);
+  Alert near = alert("near", {2, 0, 0}, 0.7);
+  Alert scoped = alert("scoped", {0, 1, 0}, 0.0);
+  scoped.label = "door";
+  scoped.source_prefix = "/cams/";
+  Alert stale = alert("stale", {1, 0, 0}, -1.0, "00000000000000bb");
+  const AlertSet set({near, scoped, stale}, h);
+  EXPECT_EQ(set.size(), 2u);
+  EXPECT_EQ(set.skipped(), std::vector<std::string>{"stale"});
+
+  const std::vector<float> e = {3, 4, 0};  // cos with x = 0.6, with y = 0.8
+  auto hits = set.check(e.data(), "door", "", "/cams/front.webm");
+  ASSERT_EQ(hits.size(), 1u);  // 0.6 < 0.7: near is not announced
+  EXPECT_EQ(hits[0].name, "scoped");
+  EXPECT_NEAR(hits[0].score, 0.8f, 1e-6);
+  EXPECT_TRUE(set.check(e.data(), "wave", "", "/cams/front.webm").empty());   // other label
+  EXPECT_TRUE(set.check(e.data(), "door", "", "/other/front.webm").empty());  // other source
+  const std::vector<float> x = {5, 1, 0};
+  hits = set.check(x.data(), "", "", "/x.webm");
+  ASSERT_EQ(hits.size(), 1u);
+  EXPECT_EQ(hits[0].name, "near");
+  EXPECT_NEAR(hits[0].score, 5 / std::sqrt(26.0), 1e-6);
+  EXPECT_EQ(hits[0].min_score, 0.7);
+  const std::vector<float> zero = {0, 0, 0};
+  EXPECT_TRUE(set.check(zero.data(), "door", "", "/cams/a").empty());
+  EXPECT_FALSE(alert_json(stale, h)["active"].get<bool>());
+  EXPECT_EQ(alert_json(scoped, h)["scope"]["label"], "door");
+}
+
 TEST(MemoryLocator, SchemesAndPasswords) {
   EXPECT_TRUE(parse_memory_locator("robot.db").is_file());
   EXPECT_TRUE(parse_memory_locator("/data/a:b.db").is_file());
@@ -945,7 +1105,7 @@ TEST(SqliteStore, CheckedInVersion2FileIsReadUnchangedAndMigratedToFrameRanges) 
   }
   EXPECT_EQ(read_bytes(db), before) << "a read-only open changed the file";
   MemoryStore w = MemoryStore::open(db);
-  EXPECT_EQ(w.schema_version(), 3);
+  EXPECT_EQ(w.schema_version(), kMemorySchemaVersion);
   ASSERT_EQ(w.migrations().count("3"), 1u);
   EXPECT_NE(w.migrations().at("3").find("from version 2"), std::string::npos);
   const auto now = w.list();

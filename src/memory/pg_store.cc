@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <functional>
 #include <optional>
 #include <set>
@@ -82,6 +83,20 @@ INSERT INTO meta(key, value) SELECT 'changes_from', value FROM meta WHERE key = 
     {3, R"sql(
 ALTER TABLE episodes ADD COLUMN start_frame BIGINT;
 ALTER TABLE episodes ADD COLUMN end_frame BIGINT;
+)sql"},
+    {4, R"sql(
+CREATE TABLE alerts (
+  name              TEXT PRIMARY KEY,
+  latent            BYTEA NOT NULL,
+  model_fingerprint TEXT NOT NULL,
+  min_score         DOUBLE PRECISION NOT NULL,
+  label             TEXT NOT NULL DEFAULT '',
+  robot             TEXT NOT NULL DEFAULT '',
+  source_prefix     TEXT NOT NULL DEFAULT '',
+  query             TEXT NOT NULL DEFAULT '',
+  created_at        TEXT NOT NULL
+);
+INSERT INTO meta(key, value) VALUES('alerts_revision', '0');
 )sql"},
 };
 
@@ -658,7 +673,8 @@ class PgStore final : public MemoryStore::Impl {
           .exec1(
               "SELECT coalesce(sum(pg_total_relation_size(c.oid)), 0)::bigint FROM pg_class c "
               "JOIN pg_namespace n ON n.oid = c.relnamespace WHERE c.relkind = 'r' AND n.nspname = "
-              "current_schema() AND c.relname IN ('episodes', 'key_frames', 'meta', 'changes', 'blobs')")[0]
+              "current_schema() AND c.relname IN ('episodes', 'key_frames', 'meta', 'changes', 'blobs', "
+              "'alerts')")[0]
           .as<int64_t>();
     });
   }
@@ -754,6 +770,91 @@ class PgStore final : public MemoryStore::Impl {
     });
   }
 
+  std::vector<Alert> alerts() override {
+    return run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      std::vector<Alert> out;
+      for (const auto& r : w.exec("SELECT name, latent, model_fingerprint, min_score, label, robot, "
+                                  "source_prefix, query, created_at FROM alerts ORDER BY name")) {
+        Alert a;
+        a.name = r[0].c_str();
+        const std::string b = bytes(r[1]);
+        a.latent.resize(b.size() / sizeof(float));
+        std::memcpy(a.latent.data(), b.data(), a.latent.size() * sizeof(float));
+        a.model_fingerprint = r[2].c_str();
+        a.min_score = r[3].as<double>();
+        a.label = r[4].c_str();
+        a.robot = r[5].c_str();
+        a.source_prefix = r[6].c_str();
+        a.query = r[7].c_str();
+        a.created_at = r[8].c_str();
+        out.push_back(std::move(a));
+      }
+      return out;
+    });
+  }
+
+  // One transaction each. An add run again after a dropped connection (its
+  // commit's answer may have been lost) that finds its own row (same latent and created_at) and reports it added; a
+  // retried remove finds the row gone and reports false (the alert is gone
+  // either way).
+  bool add_alert(const Alert& a) override {
+    int attempt = 0;
+    return run([&](pqxx::connection& c) {
+      ++attempt;
+      pqxx::work w(c);
+      const pqxx::binarystring latent(a.latent.data(), a.latent.size() * sizeof(float));
+      const bool added = w.exec_params(
+                              "INSERT INTO alerts(name, latent, model_fingerprint, min_score, label, "
+                              "robot, source_prefix, query, created_at) VALUES($1, $2, $3, $4, $5, "
+                              "$6, $7, $8, $9) ON CONFLICT (name) DO NOTHING",
+                              a.name, latent, a.model_fingerprint, exact_double(a.min_score), a.label,
+                              a.robot, a.source_prefix, a.query, a.created_at)
+                             .affected_rows() > 0;
+      if (!added) {
+        if (attempt == 1) return false;
+        const pqxx::row r = w.exec_params1("SELECT latent, created_at FROM alerts WHERE name = $1", a.name);
+        const std::string have = bytes(r[0]);
+        return have.size() == a.latent.size() * sizeof(float) &&
+               std::memcmp(have.data(), a.latent.data(), have.size()) == 0 && a.created_at == r[1].c_str();
+      }
+      bump_alerts_revision(w);
+      w.commit();
+      return true;
+    });
+  }
+
+  bool remove_alert(const std::string& name) override {
+    return run([&](pqxx::connection& c) {
+      pqxx::work w(c);
+      const bool removed = w.exec_params("DELETE FROM alerts WHERE name = $1", name).affected_rows() > 0;
+      if (removed) bump_alerts_revision(w);
+      w.commit();
+      return removed;
+    });
+  }
+
+  void bump_alerts_revision(pqxx::transaction_base& w) {
+    const std::string v = w.exec1(
+                               "UPDATE meta SET value = (value::bigint + 1)::text WHERE key = "
+                               "'alerts_revision' RETURNING value")[0]
+                              .c_str();
+    w.exec_params("SELECT pg_notify($1, $2)", std::string(kChannel), "alerts " + v);
+  }
+
+  int64_t alerts_revision() override {
+    const std::string v = run([&](pqxx::connection& c) {
+      pqxx::read_transaction w(c);
+      pqxx::result r = w.exec("SELECT value FROM meta WHERE key = 'alerts_revision'");
+      return r.empty() ? std::string("0") : std::string(r[0][0].c_str());
+    });
+    try {
+      return std::stoll(v);
+    } catch (const std::exception&) {
+      throw Error(what() + " is corrupt: meta 'alerts_revision' = '" + v + "' is not an integer");
+    }
+  }
+
   std::string integrity_check() override {
     return run([&](pqxx::connection& c) {
       pqxx::transaction<pqxx::repeatable_read, pqxx::read_only> w(c);
@@ -770,6 +871,13 @@ class PgStore final : public MemoryStore::Impl {
       const int64_t empty = w.exec1("SELECT COUNT(*) FROM key_frames WHERE length(image) = 0")[0]
                                 .as<int64_t>();
       if (empty > 0) problems.push_back(std::to_string(empty) + " empty key frames");
+      if (version >= 4)
+        for (const auto& r :
+             w.exec_params("SELECT name, length(latent) FROM alerts WHERE length(latent) <> $1 "
+                           "ORDER BY name",
+                           header.latent_dim * static_cast<int64_t>(sizeof(float))))
+          problems.push_back("alert '" + std::string(r[0].c_str()) + "' has a latent of " + r[1].c_str() +
+                             " bytes");
       const auto seq = w.exec1(
           "SELECT last_value, (SELECT COALESCE(MAX(id), 0) FROM episodes) "
           "FROM episodes_id_seq");

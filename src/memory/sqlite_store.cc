@@ -70,6 +70,20 @@ INSERT INTO meta(key, value) SELECT 'changes_from', value FROM meta WHERE key = 
 ALTER TABLE episodes ADD COLUMN start_frame INTEGER;
 ALTER TABLE episodes ADD COLUMN end_frame INTEGER;
 )sql"},
+    {4, R"sql(
+CREATE TABLE alerts (
+  name              TEXT PRIMARY KEY,
+  latent            BLOB NOT NULL,
+  model_fingerprint TEXT NOT NULL,
+  min_score         REAL NOT NULL,
+  label             TEXT NOT NULL DEFAULT '',
+  robot             TEXT NOT NULL DEFAULT '',
+  source_prefix     TEXT NOT NULL DEFAULT '',
+  query             TEXT NOT NULL DEFAULT '',
+  created_at        TEXT NOT NULL
+);
+INSERT INTO meta(key, value) VALUES('alerts_revision', '0');
+)sql"},
 };
 
 std::string sql_error(sqlite3* db) {
@@ -438,6 +452,75 @@ class SqliteStore final : public MemoryStore::Impl {
     s.step();
   }
 
+  std::vector<Alert> alerts() override {
+    Stmt s(db,
+           "SELECT name, latent, model_fingerprint, min_score, label, robot, source_prefix, query, "
+           "created_at FROM alerts ORDER BY name",
+           file);
+    std::vector<Alert> out;
+    while (s.step()) {
+      Alert a;
+      a.name = s.text(0);
+      const std::string b = s.blob(1);
+      a.latent.resize(b.size() / sizeof(float));
+      std::memcpy(a.latent.data(), b.data(), a.latent.size() * sizeof(float));
+      a.model_fingerprint = s.text(2);
+      a.min_score = s.real(3);
+      a.label = s.text(4);
+      a.robot = s.text(5);
+      a.source_prefix = s.text(6);
+      a.query = s.text(7);
+      a.created_at = s.text(8);
+      out.push_back(std::move(a));
+    }
+    return out;
+  }
+
+  bool add_alert(const Alert& a) override {
+    return transaction(true, [&] {
+      Stmt s(db,
+             "INSERT INTO alerts(name, latent, model_fingerprint, min_score, label, robot, source_prefix, "
+             "query, created_at) VALUES(?,?,?,?,?,?,?,?,?) ON CONFLICT(name) DO NOTHING",
+             file);
+      s.bind(1, a.name)
+          .bind_blob(2, a.latent.data(), a.latent.size() * sizeof(float))
+          .bind(3, a.model_fingerprint)
+          .bind(4, std::optional<double>(a.min_score))
+          .bind(5, a.label)
+          .bind(6, a.robot)
+          .bind(7, a.source_prefix)
+          .bind(8, a.query)
+          .bind(9, a.created_at);
+      s.step();
+      const bool added = sqlite3_changes(db) > 0;
+      if (added) bump_alerts_revision();
+      return added;
+    });
+  }
+
+  bool remove_alert(const std::string& name) override {
+    return transaction(true, [&] {
+      Stmt s(db, "DELETE FROM alerts WHERE name = ?", file);
+      s.bind(1, name).step();
+      const bool removed = sqlite3_changes(db) > 0;
+      if (removed) bump_alerts_revision();
+      return removed;
+    });
+  }
+
+  void bump_alerts_revision() {
+    exec("UPDATE meta SET value = CAST(CAST(value AS INTEGER) + 1 AS TEXT) WHERE key = 'alerts_revision'");
+  }
+
+  int64_t alerts_revision() override {
+    const std::string v = meta("alerts_revision").value_or("0");
+    try {
+      return std::stoll(v);
+    } catch (const std::exception&) {
+      throw Error(what() + " is corrupt: meta 'alerts_revision' = '" + v + "' is not an integer");
+    }
+  }
+
   std::string integrity_check() override {
     std::string out;
     {
@@ -465,6 +548,13 @@ class SqliteStore final : public MemoryStore::Impl {
       Stmt s(db, "SELECT COUNT(*) FROM key_frames WHERE length(image) = 0", file);
       s.step();
       if (s.i64(0) > 0) problems.push_back(std::to_string(s.i64(0)) + " empty key frames");
+    }
+    if (version >= 4) {
+      Stmt s(db, "SELECT name, length(latent) FROM alerts WHERE length(latent) <> ? ORDER BY name", file);
+      s.bind(1, header.latent_dim * static_cast<int64_t>(sizeof(float)));
+      while (s.step())
+        problems.push_back("alert '" + s.text(0) + "' has a latent of " + std::to_string(s.i64(1)) +
+                           " bytes");
     }
     for (const auto& p : problems) out = (out == "ok" ? "" : out + "; ") + p;
     return out;

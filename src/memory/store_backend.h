@@ -46,6 +46,12 @@ struct MemoryStore::Impl {
   virtual std::optional<MemoryStore::Blob> get_blob(const std::string& name) = 0;
   virtual void put_blob(const std::string& name, const MemoryStore::Blob& blob) = 0;
   virtual std::string integrity_check() = 0;
+  /// Alerts (schema >= 4; the facade checks version and arguments).
+  virtual std::vector<Alert> alerts() = 0;
+  /// `a` validated, created_at set; false when the name is taken.
+  virtual bool add_alert(const Alert& a) = 0;
+  virtual bool remove_alert(const std::string& name) = 0;
+  virtual int64_t alerts_revision() = 0;
   /// See MemoryStore::unreachable_for_s() / try_reconnect(); a file is always reachable.
   virtual std::optional<double> unreachable_for_s() { return std::nullopt; }
   virtual bool try_reconnect() { return true; }
