@@ -1,4 +1,5 @@
-// `episodic memorize | recall | memory info|export|remove|forget|reencode|backup|restore|copy | reconstruct | predict`.
+// `episodic memorize | recall | memory info|export|remove|forget|reencode|backup|restore|copy|watch-for |
+// reconstruct | predict`.
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
@@ -7,8 +8,10 @@
 #include <iostream>
 #include <map>
 #include <memory>
+#include <optional>
 
 #include "apps/episodic/commands.h"
+#include "memory/alerts.h"
 #include "memory/backup.h"
 #include "memory/episode_json.h"
 #include "memory/forget.h"
@@ -69,6 +72,80 @@ struct CopyArgs {
   std::string src, dst;
   CopyOptions opt;
 };
+
+struct WatchForArgs {
+  std::string db, name, query, ckpt, remove;
+  std::optional<int64_t> episode;
+  std::optional<double> min_score;
+  Alert scope;  // label, robot, source_prefix
+  bool list = false, json = false;
+};
+
+// `memory watch-for`: save, list or remove the memory's alerts.
+void run_watch_for(const WatchForArgs& a) {
+  const int modes = (a.list ? 1 : 0) + (a.remove.empty() ? 0 : 1) + (a.name.empty() ? 0 : 1);
+  if (modes != 1) throw Error("give NAME and a query to save an alert, or --list, or --remove NAME");
+  if (a.list) {
+    MemoryStore s = MemoryStore::open(a.db, MemoryStore::read_only());
+    const auto alerts = s.alerts();
+    if (a.json) {
+      nlohmann::json j = nlohmann::json::array();
+      for (const Alert& al : alerts) j.push_back(alert_json(al, s.header()));
+      std::cout << nlohmann::json{{"memory", s.path().string()}, {"alerts", j}}.dump(2) << "\n";
+      return;
+    }
+    if (alerts.empty()) std::printf("no alerts in %s\n", s.path().c_str());
+    for (const Alert& al : alerts) {
+      std::string scope;
+      if (!al.label.empty()) scope += "  label " + al.label;
+      if (!al.robot.empty()) scope += "  robot " + al.robot;
+      if (!al.source_prefix.empty()) scope += "  source " + al.source_prefix + "*";
+      const bool active = alert_json(al, s.header())["active"].get<bool>();
+      std::printf("%-24s min-score %.4f  query %s  since %s%s%s\n", al.name.c_str(), al.min_score,
+                  al.query.c_str(), al.created_at.c_str(), scope.c_str(),
+                  active ? "" : "  (inactive: another model's latent)");
+    }
+    return;
+  }
+  if (!a.remove.empty()) {
+    MemoryStore s = MemoryStore::open(a.db);
+    if (!s.remove_alert(a.remove))
+      throw Error("memory '" + s.path().string() + "' has no alert named '" + a.remove + "'");
+    std::printf("removed alert '%s'\n", a.remove.c_str());
+    return;
+  }
+  if (!a.min_score) throw Error("--min-score is required: the cosine similarity to announce at, in [-1, 1]");
+  if (a.query.empty() == !a.episode)
+    throw Error("give the query as QUERY (a clip or image) or --episode ID, one of them");
+  Alert al = a.scope;
+  al.name = a.name;
+  al.min_score = *a.min_score;
+  std::optional<MemoryStore> own;
+  std::optional<Recaller> rec;
+  MemoryStore* store;
+  if (a.episode) {  // the episode's stored latent: no model needed
+    own.emplace(MemoryStore::open(a.db));
+    store = &*own;
+    auto e = store->get(*a.episode, false);
+    if (!e)
+      throw Error("memory '" + store->path().string() + "' has no episode " + std::to_string(*a.episode));
+    al.latent = std::move(e->latent);
+    al.query = "episode " + std::to_string(*a.episode);
+  } else {                       // encoded as recall encodes its query
+    parse_memory_locator(a.db);  // a bad locator fails before the model loads
+    rec.emplace(
+        Recaller::open(a.db, a.ckpt.empty() ? std::nullopt : std::optional<std::filesystem::path>(a.ckpt)));
+    store = &rec->memory().store();
+    al.latent = rec->encoder().encode(rec->read_query(a.query));
+    al.query = a.query;
+  }
+  al.model_fingerprint = store->header().model_fingerprint;
+  if (!store->add_alert(al))
+    throw Error("memory '" + store->path().string() + "' has an alert named '" + al.name +
+                "' already; remove it first (--remove " + al.name + ")");
+  std::printf("saved alert '%s': episodes committed from now on with cosine >= %g to %s are announced\n",
+              al.name.c_str(), al.min_score, al.query.c_str());
+}
 
 struct MemorizeArgs {
   std::string ckpt, db;
@@ -139,6 +216,8 @@ void add_memory_group(CLI::App& app) {
         std::printf("robots       %zu\n", robots.size());
         for (const auto& [r, n] : robots) std::printf("  %-28s %lld\n", r.c_str(), static_cast<long long>(n));
       }
+      if (const auto alerts = s.alerts(); !alerts.empty())
+        std::printf("alerts       %zu (memory watch-for DB --list)\n", alerts.size());
       if (a->check) {
         const std::string r = s.integrity_check();
         std::printf("integrity    %s\n", r.c_str());
@@ -183,6 +262,27 @@ void add_memory_group(CLI::App& app) {
       std::printf("exported %lld latents of %lld floats to %s\n", static_cast<long long>(t.size()),
                   static_cast<long long>(t.dim), a->out.c_str());
     });
+  }
+  {
+    auto* c = mem->add_subcommand(
+        "watch-for",
+        "Save a query to announce every new episode like it (serve: 'alert' events; "
+        "watch --recall: alert lines); --list, --remove NAME");
+    auto a = std::make_shared<WatchForArgs>();
+    c->add_option("DB", a->db, "Memory: SQLite file or postgresql:// connection string")->required();
+    c->add_option("NAME", a->name, "The alert's name (unique in the memory)");
+    c->add_option("QUERY", a->query, "Video file, frame folder or a still image (encoded as recall does)");
+    c->add_option("--episode", a->episode, "Use this stored episode's latent as the query instead of QUERY");
+    c->add_option("--min-score", a->min_score,
+                  "Announce episodes with cosine similarity >= this, in [-1, 1]");
+    c->add_option("--label", a->scope.label, "Only episodes of this label");
+    c->add_option("--robot", a->scope.robot, "Only episodes recorded by this robot or site");
+    c->add_option("--source", a->scope.source_prefix, "Only episodes whose source starts with this");
+    c->add_option("--model", a->ckpt, "Model checkpoint (default: the one the memory was built with)");
+    c->add_flag("--list", a->list, "List the saved alerts");
+    c->add_flag("--json", a->json, "With --list: JSON for programs");
+    c->add_option("--remove", a->remove, "Remove the alert of this name");
+    c->callback([a] { run_watch_for(*a); });
   }
   {
     auto* c = mem->add_subcommand("remove", "Remove an episode (and its key frames)");

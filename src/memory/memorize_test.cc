@@ -13,6 +13,7 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <map>
@@ -484,6 +485,88 @@ TEST_F(Memorize, CliRecallReconstructPredict) {
   EXPECT_GT(fs::file_size(out2 / "prediction.webm"), 0u);
   cv::Mat strip = cv::imread((out2 / "prediction.png").string());
   EXPECT_EQ(strip.rows, 2 * (96 + 4) + 4);  // ground truth row + prediction row
+}
+
+// `memory watch-for`: an alert saved from a clip (encoded as recall encodes
+// its query, so the stored clip scores 1) or from a stored episode's latent;
+// listed, refused twice under one name, removed; bad input named.
+TEST_F(Memorize, WatchForSavesListsAndRemovesAlerts) {
+  const fs::path db = root / "watch-for.db";
+  const fs::path video = first_video();
+  CliRun m = run_cli("memorize --model " + model_a.string() + " --memory " + db.string() + " " +
+                     video.string());
+  ASSERT_EQ(m.code, 0) << m.out;
+  const std::string source = fs::absolute(video).lexically_normal().string();
+  int64_t video_id = -1;
+  for (const Episode& e : MemoryStore::open(db, MemoryStore::read_only()).list())
+    if (e.source == source) video_id = e.id;
+  ASSERT_GT(video_id, 0);
+
+  CliRun clip = run_cli("memory watch-for " + db.string() + " 'first clip' " + video.string() +
+                        " --min-score 0.95 --label wave");
+  ASSERT_EQ(clip.code, 0) << clip.out;
+  EXPECT_NE(clip.out.find("saved alert 'first clip'"), std::string::npos) << clip.out;
+  CliRun ep = run_cli("memory watch-for " + db.string() + " like-" + std::to_string(video_id) +
+                      " --episode " + std::to_string(video_id) + " --min-score 0.5");
+  ASSERT_EQ(ep.code, 0) << ep.out;
+  {
+    MemoryStore s = MemoryStore::open(db, MemoryStore::read_only());
+    const auto alerts = s.alerts();
+    ASSERT_EQ(alerts.size(), 2u);
+    EXPECT_EQ(alerts[0].name, "first clip");
+    EXPECT_EQ(alerts[0].label, "wave");
+    EXPECT_EQ(alerts[0].min_score, 0.95);
+    EXPECT_EQ(alerts[0].model_fingerprint, s.header().model_fingerprint);
+    const auto stored = s.get(video_id, false);
+    // The clip query is the stored clip's latent (the same sampling rule).
+    double dot = 0, na = 0, nb = 0;
+    for (size_t i = 0; i < stored->latent.size(); ++i) {
+      dot += alerts[0].latent[i] * stored->latent[i];
+      na += alerts[0].latent[i] * alerts[0].latent[i];
+      nb += stored->latent[i] * stored->latent[i];
+    }
+    EXPECT_NEAR(dot / std::sqrt(na * nb), 1.0, 1e-5);
+    EXPECT_EQ(alerts[1].latent, stored->latent);  // --episode: byte-exact
+    EXPECT_EQ(alerts[1].query, "episode " + std::to_string(video_id));
+  }
+
+  CliRun list = run_cli("memory watch-for " + db.string() + " --list");
+  ASSERT_EQ(list.code, 0) << list.out;
+  EXPECT_NE(list.out.find("first clip"), std::string::npos) << list.out;
+  EXPECT_NE(list.out.find("min-score 0.9500"), std::string::npos) << list.out;
+  EXPECT_NE(list.out.find("label wave"), std::string::npos) << list.out;
+  CliRun lj = run_cli("memory watch-for " + db.string() + " --list --json");
+  ASSERT_EQ(lj.code, 0) << lj.out;
+  const auto j = nlohmann::json::parse(lj.out);
+  ASSERT_EQ(j["alerts"].size(), 2u);
+  EXPECT_EQ(j["alerts"][1]["name"], "like-" + std::to_string(video_id));
+  EXPECT_TRUE(j["alerts"][1]["active"].get<bool>());
+  EXPECT_FALSE(j["alerts"][1].contains("latent"));
+  EXPECT_NE(run_cli("memory info " + db.string()).out.find("alerts       2"), std::string::npos);
+
+  CliRun twice = run_cli("memory watch-for " + db.string() + " 'first clip' --episode 1 --min-score 0.5");
+  EXPECT_EQ(twice.code, 1);
+  EXPECT_NE(twice.out.find("episodic memory watch-for: error: memory '" + db.string() +
+                           "' has an alert named 'first clip' already"),
+            std::string::npos)
+      << twice.out;
+  CliRun far = run_cli("memory watch-for " + db.string() + " far --episode 1 --min-score 1.5");
+  EXPECT_EQ(far.code, 1);
+  EXPECT_NE(far.out.find("min_score 1.5: expected a cosine similarity in [-1, 1]"), std::string::npos)
+      << far.out;
+  CliRun none = run_cli("memory watch-for " + db.string() + " none --episode 1");
+  EXPECT_EQ(none.code, 1);
+  EXPECT_NE(none.out.find("--min-score is required"), std::string::npos) << none.out;
+  CliRun gone = run_cli("memory watch-for " + db.string() + " gone --episode 99999 --min-score 0.5");
+  EXPECT_EQ(gone.code, 1);
+  EXPECT_NE(gone.out.find("has no episode 99999"), std::string::npos) << gone.out;
+
+  CliRun rm = run_cli("memory watch-for " + db.string() + " --remove 'first clip'");
+  ASSERT_EQ(rm.code, 0) << rm.out;
+  CliRun rm2 = run_cli("memory watch-for " + db.string() + " --remove 'first clip'");
+  EXPECT_EQ(rm2.code, 1);
+  EXPECT_NE(rm2.out.find("has no alert named 'first clip'"), std::string::npos) << rm2.out;
+  EXPECT_EQ(MemoryStore::open(db, MemoryStore::read_only()).alerts().size(), 1u);
 }
 
 TEST_F(Memorize, SigkillMidRunLosesNoBatchAndRerunCompletes) {
