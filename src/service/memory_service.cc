@@ -19,6 +19,7 @@
 
 #include <unistd.h>
 
+#include "memory/alerts.h"
 #include "memory/episode_encoder.h"
 #include "memory/key_frames.h"
 #include "memory/latent_index.h"
@@ -199,6 +200,12 @@ struct MemoryService::Impl {
   mutable std::mutex snap_mu;
   std::shared_ptr<const Snapshot> snap;
 
+  // The saved alerts as of store alerts_seq() `alerts_seq` (-1: not read yet).
+  mutable std::mutex alerts_mu;
+  std::shared_ptr<const AlertSet> alert_set = std::make_shared<AlertSet>();
+  std::vector<Alert> alert_list;
+  int64_t alerts_seq = -1;
+
   mutable std::mutex ev_mu;
   mutable std::condition_variable ev_cv;
   std::deque<MemoryEvent> events;
@@ -269,8 +276,32 @@ struct MemoryService::Impl {
     return s;
   }
 
+  // Rereads the alerts when the store's alerts_seq() moved (one meta read
+  // otherwise). Returns the set to check episodes against.
+  std::shared_ptr<const AlertSet> reload_alerts() {
+    int64_t seq;
+    std::vector<Alert> list;
+    {
+      auto st = store.acquire();
+      seq = st->alerts_seq();
+      {
+        std::lock_guard<std::mutex> lk(alerts_mu);
+        if (seq == alerts_seq) return alert_set;
+      }
+      list = st->alerts();
+    }
+    auto set = std::make_shared<const AlertSet>(list, header);
+    std::lock_guard<std::mutex> lk(alerts_mu);
+    if (seq < alerts_seq) return alert_set;  // a concurrent reload read a newer state
+    alert_set = set;
+    alert_list = std::move(list);
+    alerts_seq = seq;
+    return set;
+  }
+
   void refresh() {
     std::lock_guard<std::mutex> lk(refresh_mu);
+    const std::shared_ptr<const AlertSet> alerts = reload_alerts();
     auto old = current();
     std::shared_ptr<Snapshot> s;
     if (old) {
@@ -292,6 +323,24 @@ struct MemoryService::Impl {
                           s->table.ids.end(), std::back_inserter(removed));
     }
     const int64_t n = s->table.size();
+    // The new episodes against the saved alerts: one dot product each.
+    std::vector<MemoryEvent> hits;
+    for (int64_t id : added) {
+      const size_t row = s->row.at(id);
+      const Episode& e = s->episodes[row];
+      for (const AlertHit& h :
+           alerts->check(s->table.data.data() + row * s->table.dim, e.label, e.robot, e.source)) {
+        MemoryEvent ev;
+        ev.type = "alert";
+        ev.ids = {id};
+        ev.episodes = n;
+        ev.alert = h.name;
+        ev.score = h.score;
+        ev.min_score = h.min_score;
+        ev.episode = e;
+        hits.push_back(std::move(ev));
+      }
+    }
     {
       std::lock_guard<std::mutex> l2(snap_mu);
       snap = std::move(s);
@@ -306,8 +355,12 @@ struct MemoryService::Impl {
       e.ids = *v;
       e.episodes = n;
       events.push_back(std::move(e));
-      while (events.size() > 1000) events.pop_front();
     }
+    for (MemoryEvent& e : hits) {
+      e.seq = ++ev_seq;
+      events.push_back(std::move(e));
+    }
+    while (events.size() > 1000) events.pop_front();
     ev_cv.notify_all();
   }
 
@@ -823,6 +876,67 @@ EncodedFrames MemoryService::predict(std::optional<int64_t> id, const Upload* up
   const Clip c = enc->predict(latent, nullptr, input ? &*input : nullptr);
   check(cancelled);
   return impl_->encode_frames(c, format);
+}
+
+Alert MemoryService::add_alert(const NewAlert& a, const Cancelled& cancelled) {
+  Impl& d = *impl_;
+  if (a.name.empty() || a.name.size() > 128)
+    throw ServiceError(400, "bad_parameter", "'name' must be 1 to 128 characters");
+  for (unsigned char c : a.name)
+    if (c < 0x20 || c == 0x7f || c == '/')
+      throw ServiceError(400, "bad_parameter", "'name' must not hold control characters or '/'");
+  if (!(a.min_score >= -1.0 && a.min_score <= 1.0))
+    throw ServiceError(
+        400, "bad_parameter",
+        "'min_score' = " + std::to_string(a.min_score) + ": expected a cosine similarity in [-1, 1]");
+  if (a.episode.has_value() == (a.upload != nullptr))
+    throw ServiceError(400, "bad_parameter", "give the query as 'episode' (an id) or an upload, not both");
+  if (d.read_only)
+    throw ServiceError(409, "read_only",
+                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+  Alert al;
+  al.name = a.name;
+  al.min_score = a.min_score;
+  al.label = a.label;
+  al.robot = a.robot;
+  al.source_prefix = a.source_prefix;
+  al.model_fingerprint = d.fingerprint;
+  if (a.episode) {
+    al.latent = d.latent_of(*a.episode);
+    al.query = "episode " + std::to_string(*a.episode);
+  } else {
+    al.latent = encode_upload(*a.upload, cancelled);
+    al.query = a.upload->filename.empty() ? a.upload->kind_name() + " upload" : a.upload->filename;
+  }
+  check(cancelled);
+  al.created_at = utc_now_iso();
+  {
+    std::lock_guard<std::mutex> lk(d.write_mu);
+    if (!d.store.acquire()->add_alert(al))
+      throw ServiceError(409, "alert_exists",
+                         "an alert named '" + a.name + "' is saved already; remove it first");
+  }
+  d.reload_alerts();
+  return al;
+}
+
+std::vector<Alert> MemoryService::alerts() const {
+  std::lock_guard<std::mutex> lk(impl_->alerts_mu);
+  return impl_->alert_list;
+}
+
+bool MemoryService::remove_alert(const std::string& name) {
+  Impl& d = *impl_;
+  if (d.read_only)
+    throw ServiceError(409, "read_only",
+                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+  bool ok;
+  {
+    std::lock_guard<std::mutex> lk(d.write_mu);
+    ok = d.store.acquire()->remove_alert(name);
+  }
+  if (ok) d.reload_alerts();
+  return ok;
 }
 
 std::vector<MemoryEvent> MemoryService::wait_events(int64_t after, int timeout_ms, int64_t* last_seq) const {

@@ -151,12 +151,28 @@ struct MemorizeItem {
   std::string source;
 };
 
-/// A memorise or remove seen by the service (its own or another process').
+/// A memorise or remove seen by the service (its own or another process'),
+/// or a saved alert that a newly committed episode matched.
 struct MemoryEvent {
-  int64_t seq = 0;   ///< increasing from 1
-  std::string type;  ///< "memorised" or "removed"
-  std::vector<int64_t> ids;
-  int64_t episodes = 0;  ///< episodes in the memory afterwards
+  int64_t seq = 0;           ///< increasing from 1
+  std::string type;          ///< "memorised", "removed" or "alert"
+  std::vector<int64_t> ids;  ///< "alert": the one episode that matched
+  int64_t episodes = 0;      ///< episodes in the memory afterwards
+  // "alert" only (after the "memorised" event of the same episodes):
+  std::string alert;               ///< the alert's name
+  float score = 0;                 ///< cosine of the episode's latent and the alert's query
+  double min_score = 0;            ///< the alert's threshold
+  std::optional<Episode> episode;  ///< the episode, without latent and key frames
+};
+
+/// POST /v1/alerts' inputs: a name, a threshold, an optional scope, and the
+/// query as a stored episode or an upload (clip, frames archive or image).
+struct NewAlert {
+  std::string name;
+  double min_score = 0;
+  std::optional<int64_t> episode;  ///< the query is this episode's latent...
+  const Upload* upload = nullptr;  ///< ...or this upload's (exactly one of the two)
+  std::string label, robot, source_prefix;
 };
 
 /// A decoded sequence of frames, encoded for the answer.
@@ -228,6 +244,24 @@ class MemoryService {
   /// model), handed to robot::act with its segment: nothing is reopened,
   /// reloaded or recalled again.
   nlohmann::json act(const Upload& scene, const ActParams& p, const Cancelled& cancelled);
+
+  /// Saved alerts ("tell me when this happens again", memory/alerts.h): every
+  /// episode committed after an alert is saved (by this service or another
+  /// process) is scored against it, one dot product per alert, when the
+  /// service takes the episode in; a match (score >= min_score, in scope) is
+  /// an "alert" event after the episodes' "memorised" event. Alerts saved by
+  /// another process (`episodic memory watch-for`) are picked up within
+  /// poll_ms (MemoryStore::alerts_seq()).
+  ///
+  /// Encodes the query with the service's model and saves the alert.
+  /// ServiceError 400 `bad_parameter` naming the field (name, min_score,
+  /// episode/upload), 404 `unknown_episode`, 409 `alert_exists` for a name
+  /// already saved, 409 `read_only`, 422 `unreadable_upload`.
+  Alert add_alert(const NewAlert& a, const Cancelled& cancelled);
+  /// The saved alerts, by name (latents included).
+  std::vector<Alert> alerts() const;
+  /// False when no alert has this name.
+  bool remove_alert(const std::string& name);
 
   /// Events with seq > after, waiting up to timeout_ms for one when there are
   /// none. Returns the newest seq seen in *last_seq.

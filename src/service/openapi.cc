@@ -41,6 +41,12 @@ const char* kOpenApi = R"JSON({
       "RecallResult": {"type": "object", "properties": {
         "matches": {"type": "array", "items": {"$ref": "#/components/schemas/Match"}},
         "searched": {"type": "integer"}, "metric": {"type": "string"}, "pca": {"type": "string"}}},
+      "Alert": {"type": "object", "properties": {
+        "name": {"type": "string"}, "min_score": {"type": "number"}, "query": {"type": "string"},
+        "created_at": {"type": "string"}, "model_fingerprint": {"type": "string"},
+        "scope": {"type": "object", "properties": {"label": {"type": "string"}, "robot": {"type": "string"}, "source": {"type": "string"}}},
+        "active": {"type": "boolean", "description": "false: encoded by another model than the memory's, never checked"},
+        "url": {"type": "string"}}},
       "Upload": {"type": "object", "properties": {"file": {"type": "string", "format": "binary",
         "description": "video (webm, mp4, avi), still image (png, jpg, bmp) or frames archive (tar, tar.gz, zip)"}}}
     },
@@ -98,7 +104,26 @@ const char* kOpenApi = R"JSON({
       "parameters": [{"name": "object", "in": "query", "description": "x,y pixels", "schema": {"type": "string"}}, {"name": "object_box", "in": "query", "description": "x,y,w,h pixels", "schema": {"type": "string"}}, {"$ref": "#/components/parameters/pca"}],
       "requestBody": {"content": {"multipart/form-data": {"schema": {"$ref": "#/components/schemas/Upload"}}}},
       "responses": {"200": {"description": "plan JSON with 'picture' (data:image/png;base64)"}}}},
-    "/v1/events": {"get": {"summary": "Server-sent events: memorised and removed episodes",
+    "/v1/alerts": {
+      "post": {"summary": "Save an alert: announce (event 'alert') every newly committed episode whose cosine with the query is >= min_score",
+        "requestBody": {"content": {
+          "multipart/form-data": {"schema": {"type": "object", "required": ["name", "min_score", "file"], "properties": {
+            "file": {"type": "string", "format": "binary", "description": "the query: video, frames archive or still image"},
+            "name": {"type": "string"}, "min_score": {"type": "number", "minimum": -1, "maximum": 1},
+            "label": {"type": "string"}, "robot": {"type": "string"}, "source": {"type": "string", "description": "only sources starting with this"}}}},
+          "application/json": {"schema": {"type": "object", "required": ["name", "min_score", "episode"], "properties": {
+            "name": {"type": "string"}, "min_score": {"type": "number", "minimum": -1, "maximum": 1},
+            "episode": {"type": "integer", "description": "the query: a stored episode's latent"},
+            "label": {"type": "string"}, "robot": {"type": "string"}, "source": {"type": "string"}}}}}},
+        "responses": {"201": {"description": "saved", "content": {"application/json": {"schema": {"type": "object", "properties": {"alert": {"$ref": "#/components/schemas/Alert"}}}}}},
+                      "400": {"$ref": "#/components/responses/Error"}, "404": {"$ref": "#/components/responses/Error"},
+                      "409": {"$ref": "#/components/responses/Error"}, "422": {"$ref": "#/components/responses/Error"}}},
+      "get": {"summary": "The saved alerts",
+        "responses": {"200": {"description": "alerts", "content": {"application/json": {"schema": {"type": "object", "properties": {"alerts": {"type": "array", "items": {"$ref": "#/components/schemas/Alert"}}}}}}}}}},
+    "/v1/alerts/{name}": {"delete": {"summary": "Remove an alert",
+      "parameters": [{"name": "name", "in": "path", "required": true, "schema": {"type": "string"}}],
+      "responses": {"200": {"description": "removed"}, "404": {"$ref": "#/components/responses/Error"}}}},
+    "/v1/events": {"get": {"summary": "Server-sent events: memorised and removed episodes, and alerts matched by new episodes",
       "responses": {"200": {"description": "text/event-stream", "content": {"text/event-stream": {}}}}}},
     "/v1/openapi.json": {"get": {"summary": "This description", "security": [], "responses": {"200": {"description": "OpenAPI 3"}}}}
   }

@@ -7,6 +7,7 @@
 #include <optional>
 #include <set>
 
+#include "memory/alerts.h"
 #include "memory/episode_json.h"
 #include "memory/searcher.h"
 #include "util/error.h"
@@ -185,6 +186,18 @@ json episode_json(const Episode& e, int key_frames) {
   j["url"] = base;
   j["key_frames"] = k;
   return j;
+}
+
+// One event of GET /v1/events (its `data:` line).
+json event_json(const MemoryEvent& e) {
+  json d = {{"seq", e.seq}, {"type", e.type}, {"ids", e.ids}, {"episodes", e.episodes}};
+  if (e.type == "alert") {
+    d["alert"] = e.alert;
+    d["score"] = e.score;
+    d["min_score"] = e.min_score;
+    if (e.episode) d["episode"] = episode_json(*e.episode, 0);
+  }
+  return d;
 }
 
 json match_json(const RecallMatch& m) {
@@ -512,6 +525,58 @@ void act(ServeContext& ctx, const RouteCall& c) {
   send_json(c.res, 200, j);
 }
 
+// Alerts (docs/api.md): the query is an upload or a stored episode.
+void alerts_add(ServeContext& ctx, const RouteCall& c) {
+  auto s = ctx.service();
+  const std::set<std::string> allowed = {"name", "min_score", "episode", "label", "robot", "source"};
+  std::optional<json> body;
+  if (is_json(c.req)) body = parse_body(c.req);
+  const Params q(c.req, allowed, body ? &*body : nullptr);
+  NewAlert a;
+  a.name = q.one("name").value_or("");
+  if (a.name.empty()) throw bad("parameter 'name' is required: the alert's name");
+  const auto min_score = q.number("min_score");
+  if (!min_score)
+    throw bad("parameter 'min_score' is required: the cosine similarity to announce at, in [-1, 1]");
+  a.min_score = *min_score;
+  if (q.one("episode")) a.episode = q.integer("episode", 0, 0, INT64_MAX);
+  a.label = q.one("label").value_or("");
+  a.robot = q.one("robot").value_or("");
+  a.source_prefix = q.one("source").value_or("");
+  std::optional<Upload> u;
+  if (!a.episode) {
+    if (body) throw bad("give the query as 'episode' (an id), or upload a clip or image (multipart 'file')");
+    u = one_upload(c.req, c.tmp);
+    a.upload = &*u;
+  } else if (!file_parts(c.req, false).empty()) {
+    throw bad("give the query as 'episode' or an upload, not both");
+  }
+  const Alert al = s->add_alert(a, c.gone);
+  json j = alert_json(al, s->header());
+  j["url"] = "/v1/alerts/" + al.name;
+  send_json(c.res, 201, {{"alert", j}});
+}
+
+void alerts_list(ServeContext& ctx, const RouteCall& c) {
+  Params q(c.req, {}, nullptr);
+  auto s = ctx.service();
+  json a = json::array();
+  for (const Alert& al : s->alerts()) {
+    json j = alert_json(al, s->header());
+    j["url"] = "/v1/alerts/" + al.name;
+    a.push_back(j);
+  }
+  send_json(c.res, 200, {{"alerts", a}});
+}
+
+void alert_delete(ServeContext& ctx, const RouteCall& c) {
+  Params q(c.req, {}, nullptr);
+  const std::string name = c.req.matches[1].str();
+  if (!ctx.service()->remove_alert(name))
+    throw ServiceError(404, "unknown_alert", "no alert named '" + name.substr(0, 128) + "' in this memory");
+  send_json(c.res, 200, {{"removed", name}});
+}
+
 void events(ServeContext& ctx, const RouteCall& c) {
   Params q(c.req, {"after"}, nullptr);
   auto s = ctx.service();
@@ -534,7 +599,7 @@ void events(ServeContext& ctx, const RouteCall& c) {
           auto ev = s->wait_events(last, 1000, &last);
           std::string out;
           for (const auto& e : ev) {
-            const json d = {{"seq", e.seq}, {"type", e.type}, {"ids", e.ids}, {"episodes", e.episodes}};
+            const json d = event_json(e);
             out += "id: " + std::to_string(e.seq) + "\nevent: " + e.type + "\ndata: " + d.dump() + "\n\n";
           }
           if (out.empty()) out = ": keep-alive\n\n";
@@ -598,6 +663,9 @@ const std::vector<Route>& routes() {
        Access::kRead, reconstruct},
       {"POST", "/v1/predict", "/v1/predict", "predict", Access::kRead, predict},
       {"POST", "/v1/act", "/v1/act", "act", Access::kRead, act},
+      {"POST", "/v1/alerts", "/v1/alerts", "alerts_add", Access::kWrite, alerts_add},
+      {"GET", "/v1/alerts", "/v1/alerts", "alerts_list", Access::kRead, alerts_list},
+      {"DELETE", "/v1/alerts/{name}", R"(/v1/alerts/([^/]+))", "alert_delete", Access::kWrite, alert_delete},
       {"GET", "/v1/events", "/v1/events", "events", Access::kRead, events},
   };
   return table;

@@ -193,6 +193,12 @@ TEST_F(Serve, KeysGuardReadsAndWrites) {
   EXPECT_EQ(error_code(del), "forbidden");
   EXPECT_EQ(c.Delete("/v1/episodes/1")->status, 401);
   EXPECT_EQ(c.Post("/v1/episodes", key("read-key"), file_part(videos[0]))->status, 403);
+  EXPECT_EQ(c.Post("/v1/alerts", key("read-key"), R"({"name": "a", "min_score": 0.5, "episode": 1})",
+                   "application/json")
+                ->status,
+            403);
+  EXPECT_EQ(c.Delete("/v1/alerts/a", key("read-key"))->status, 403);
+  EXPECT_EQ(c.Get("/v1/alerts", key("read-key"))->status, 200);
   EXPECT_EQ(c.Get("/v1/episodes/1", key("read-key"))->status, 200);  // still there
   EXPECT_EQ(c.Delete("/v1/episodes/1", key("write-key"))->status, 200);
   EXPECT_EQ(c.Get("/v1/episodes/1", key("read-key"))->status, 404);
@@ -424,6 +430,128 @@ TEST_F(Serve, MemoriseBrowseReconstructPredictAndEvents) {
             std::string::npos)
       << stream;
   EXPECT_NE(stream.find("event: removed"), std::string::npos) << stream;
+}
+
+// Alerts: saved over HTTP (from a stored episode) and by `memory watch-for`
+// in another process while the server runs (picked up without a restart);
+// then two clips memorised, each matching one alert and not the other:
+// exactly one `alert` event each, after its `memorised` event, with the
+// alert's name, the new episode's id and its cosine score.
+TEST_F(Serve, AlertsSavedOverHttpAndByTheCliAreAnnouncedOnTheEventsStream) {
+  const fs::path mdb = copy_db("alerts.db");
+  Server s(mdb, root / "alerts.log");
+  auto c = s.client();
+  // Episodes of videos[0] and videos[1] and how alike they are.
+  int64_t id0 = -1, id1 = -1;
+  const json all = body(c.Get("/v1/episodes?limit=1000"));
+  for (const json& e : all["episodes"]) {
+    const fs::path source = e["source"].get<std::string>();
+    if (source.filename() == videos[0].filename()) id0 = e["id"];
+    if (source.filename() == videos[1].filename()) id1 = e["id"];
+  }
+  ASSERT_GT(id0, 0) << all.dump().substr(0, 600);
+  ASSERT_GT(id1, 0);
+  auto latent = [&](int64_t id) {
+    return body(c.Get(("/v1/episodes/" + std::to_string(id) + "?latent=true").c_str()))["latent"]
+        .get<std::vector<float>>();
+  };
+  const std::vector<float> a = latent(id0), b = latent(id1);
+  double dot = 0, na = 0, nb = 0;
+  for (size_t i = 0; i < a.size(); ++i) dot += a[i] * b[i], na += a[i] * a[i], nb += b[i] * b[i];
+  const double cos01 = dot / std::sqrt(na * nb);
+  ASSERT_LT(cos01, 1 - 1e-6) << "the tiny model gives two clips the same direction";
+  const double min_score = (1 + cos01) / 2;
+
+  // Bad requests name what is wrong.
+  auto post = [&](const json& j) { return c.Post("/v1/alerts", j.dump(), "application/json"); };
+  auto r = post({{"name", "x"}, {"min_score", 1.5}, {"episode", id0}});
+  EXPECT_EQ(r->status, 400);
+  EXPECT_NE(body(r)["error"]["message"].get<std::string>().find("min_score"), std::string::npos) << r->body;
+  r = post({{"name", "x"}, {"min_score", "high"}, {"episode", id0}});
+  EXPECT_EQ(r->status, 400);
+  EXPECT_NE(body(r)["error"]["message"].get<std::string>().find("min_score"), std::string::npos) << r->body;
+  r = post({{"min_score", 0.5}, {"episode", id0}});
+  EXPECT_EQ(r->status, 400);
+  EXPECT_NE(body(r)["error"]["message"].get<std::string>().find("'name'"), std::string::npos) << r->body;
+  EXPECT_EQ(error_code(post({{"name", "x"}, {"min_score", 0.5}, {"episode", 999999}})), "unknown_episode");
+  EXPECT_EQ(error_code(post({{"name", "x"}, {"min_score", 0.5}})), "bad_parameter");
+
+  EventsReader events(s);
+  r = post({{"name", "like-0"}, {"min_score", min_score}, {"episode", id0}});
+  ASSERT_EQ(r->status, 201) << r->body;
+  EXPECT_EQ(body(r)["alert"]["name"], "like-0");
+  EXPECT_EQ(body(r)["alert"]["query"], "episode " + std::to_string(id0));
+  EXPECT_TRUE(body(r)["alert"]["active"].get<bool>());
+  EXPECT_EQ(post({{"name", "like-0"}, {"min_score", 0.1}, {"episode", id1}})->status, 409);
+
+  // Another process saves one from a clip; the server picks it up.
+  char ms[32];
+  std::snprintf(ms, sizeof ms, "%.9f", min_score);
+  const pid_t p = spawn(
+      {"memory", "watch-for", mdb.string(), "like-1", videos[1].string(), "--min-score", ms},
+      root / "alerts-cli.log");
+  int st = 0;
+  waitpid(p, &st, 0);
+  ASSERT_EQ(WEXITSTATUS(st), 0) << read_file(root / "alerts-cli.log");
+  const auto t0 = Clock::now();
+  json listed;
+  while (Clock::now() - t0 < std::chrono::seconds(5)) {
+    listed = body(c.Get("/v1/alerts"));
+    if (listed["alerts"].size() == 2) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_EQ(listed["alerts"].size(), 2u) << listed.dump() << "\n" << read_file(s.log);
+  std::printf("alert saved by the CLI seen after %.3f s\n",
+              std::chrono::duration<double>(Clock::now() - t0).count());
+  EXPECT_EQ(listed["alerts"][1]["name"], "like-1");
+  EXPECT_EQ(listed["alerts"][1]["query"], videos[1].string());
+
+  // The two clips again under new sources: each matches its own alert only.
+  httplib::MultipartFormDataItems form = file_part(videos[0]);
+  form.push_back(file_part(videos[1])[0]);
+  form.push_back({"source", "again/0", "", ""});
+  form.push_back({"source", "again/1", "", ""});
+  r = c.Post("/v1/episodes", form);
+  ASSERT_EQ(r->status, 201) << r->body;
+  const int64_t new0 = body(r)["episodes"][0]["id"], new1 = body(r)["episodes"][1]["id"];
+  ASSERT_TRUE(events.wait_until([](const std::string& t) {
+    size_t n = 0;
+    for (size_t at = t.find("event: alert"); at != std::string::npos; at = t.find("event: alert", at + 1))
+      ++n;
+    return n >= 2;
+  })) << events.text();
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // no third one comes
+  events.stop();
+  std::vector<json> got;
+  int64_t memorised_seq = -1;
+  const std::string text = events.text();
+  std::istringstream in(text);
+  for (std::string l; std::getline(in, l);) {
+    if (l.rfind("data: ", 0) != 0) continue;
+    const json d = json::parse(l.substr(6));
+    if (d["type"] == "memorised") memorised_seq = d["seq"];
+    if (d["type"] == "alert") got.push_back(d);
+  }
+  ASSERT_EQ(got.size(), 2u) << text;
+  std::map<std::string, json> by_name;
+  for (const json& d : got) by_name[d["alert"]] = d;
+  ASSERT_EQ(by_name.count("like-0"), 1u) << text;
+  ASSERT_EQ(by_name.count("like-1"), 1u) << text;
+  EXPECT_EQ(by_name["like-0"]["ids"], json::array({new0}));
+  EXPECT_EQ(by_name["like-1"]["ids"], json::array({new1}));
+  for (const json& d : got) {
+    EXPECT_NEAR(d["score"].get<double>(), 1.0, 1e-4) << d.dump();
+    EXPECT_GE(d["score"].get<double>(), d["min_score"].get<double>());
+    EXPECT_GT(d["seq"].get<int64_t>(), memorised_seq);  // after the memorised event
+    EXPECT_EQ(d["episode"]["id"], d["ids"][0]);
+  }
+  EXPECT_EQ(by_name["like-1"]["episode"]["source"], "again/1");
+
+  // Removed over HTTP; the CLI sees the same alerts.
+  EXPECT_EQ(c.Delete("/v1/alerts/like-1")->status, 200);
+  EXPECT_EQ(error_code(c.Delete("/v1/alerts/like-1")), "unknown_alert");
+  EXPECT_EQ(body(c.Get("/v1/alerts"))["alerts"].size(), 1u);
+  EXPECT_EQ(MemoryStore::open(mdb, MemoryStore::read_only()).alerts().size(), 1u);
 }
 
 TEST_F(Serve, ActDrawsTheRecalledMotionOnAScene) {
