@@ -39,6 +39,14 @@ nlohmann::json watch_episode_json(const WatchEpisode& e) {
   return j;
 }
 
+// One `{"type":"alert",...}` line: a saved alert the new episode matched.
+nlohmann::json watch_alert_json(const WatchEpisode& e, const AlertHit& h) {
+  return {{"type", "alert"},          {"alert", h.name},  {"score", h.score},
+          {"min_score", h.min_score}, {"id", e.id},       {"source", e.source},
+          {"start_s", e.start_s},     {"end_s", e.end_s}, {"start_frame", e.start_frame},
+          {"end_frame", e.end_frame}};
+}
+
 struct WatchArgs {
   std::string source, model, memory, metric = "cosine";
   bool json = false;
@@ -53,7 +61,9 @@ void run_watch(WatchArgs& a) {
   a.opt.progress = true;
   a.opt.on_episode = [&a](const WatchEpisode& e) {
     if (a.json) {
-      std::cout << watch_episode_json(e).dump() << "\n" << std::flush;
+      std::cout << watch_episode_json(e).dump() << "\n";
+      for (const AlertHit& h : e.alerts) std::cout << watch_alert_json(e, h).dump() << "\n";
+      std::cout << std::flush;
       return;
     }
     std::printf("episode %s  %.2f-%.2f s  frames %lld-%lld  %s\n",
@@ -63,6 +73,8 @@ void run_watch(WatchArgs& a) {
     for (const Match& x : e.matches)
       std::printf("  #%d  id %lld  %s  %.4f  %s\n", x.rank, static_cast<long long>(x.id),
                   x.label.empty() ? "-" : x.label.c_str(), x.score, x.clip_id.c_str());
+    for (const AlertHit& h : e.alerts)
+      std::printf("  alert '%s'  score %.4f >= %.4f\n", h.name.c_str(), h.score, h.min_score);
     std::fflush(stdout);
   };
   EpisodeEncoder enc = EpisodeEncoder::load(a.model);

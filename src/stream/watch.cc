@@ -313,10 +313,26 @@ class Watcher {
         ++st_.skipped;
       }
     }
-    if (recall_memory_)
-      for (size_t i = 0; i < batch.size(); ++i) events[i].matches = recall(batch[i].latent);
+    if (recall_memory_) {
+      reload_alerts();
+      for (size_t i = 0; i < batch.size(); ++i) {
+        events[i].matches = recall(batch[i].latent);
+        if (ids[i] >= 0)
+          events[i].alerts = alerts_.check(batch[i].latent.data(), batch[i].label, batch[i].robot,
+                                           batch[i].source);
+      }
+    }
     if (opt_.on_episode)
       for (const auto& ev : events) opt_.on_episode(ev);
+  }
+
+  // The saved alerts, reread when the memory's alerts_seq() moved (one meta
+  // read per commit otherwise).
+  void reload_alerts() {
+    const int64_t seq = store_.alerts_seq();
+    if (seq == alerts_seq_) return;
+    alerts_ = AlertSet(store_.alerts(), store_.header());
+    alerts_seq_ = seq;
   }
 
   // Recall: the top matches among other sources' episodes (a file), or those
@@ -343,6 +359,8 @@ class Watcher {
   const double half_;
   MemoryStore store_;
   std::optional<Memory> recall_memory_;
+  AlertSet alerts_;
+  int64_t alerts_seq_ = -1;
   StreamOptions so_;
   WatchStats st_;
   int64_t own_before_ = 0;  // episodes of this file stored before the run

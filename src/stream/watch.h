@@ -32,7 +32,11 @@
 //
 // Recall (opt.recall): each new episode's top matches, from episodes of
 // other sources (for a file) or stored before this run (for a live source),
-// so that the stream's own last seconds are not the answer.
+// so that the stream's own last seconds are not the answer. With recall the
+// memory's saved alerts (memory/alerts.h; `memory watch-for`) are checked
+// too: each newly stored episode against every alert, one dot product each,
+// right after its batch commits; the matches are in WatchEpisode::alerts.
+// Alerts saved while watch runs are picked up at the next commit.
 // Thread-safety: one watch() per EpisodeEncoder; the model runs on the CPU.
 #pragma once
 
@@ -43,6 +47,7 @@
 #include <string>
 #include <vector>
 
+#include "memory/alerts.h"
 #include "memory/episode_encoder.h"
 #include "memory/key_frames.h"
 #include "memory/memory.h"
@@ -80,6 +85,7 @@ struct WatchEpisode {
   int64_t start_frame = 0, end_frame = 0;  ///< frames [start, end) of the source
   int64_t id = -1;                         ///< new episode id; -1 when it was already stored
   std::vector<Match> matches;              ///< with opt.recall
+  std::vector<AlertHit> alerts;            ///< with opt.recall: saved alerts this new episode matched
 };
 
 struct WatchStats {

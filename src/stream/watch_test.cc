@@ -14,6 +14,8 @@
 #include <fstream>
 #include <set>
 #include <sstream>
+#include <algorithm>
+#include <cstdio>
 #include <thread>
 
 #include "data/synth_long.h"
@@ -129,6 +131,75 @@ TEST_F(Watch, WindowsAreStoredAsMemorizeStoresSegmentsAndNeverTwice) {
   EXPECT_EQ(again.stored, 0);
   EXPECT_GT(again.resumed_from_s, length - 2.5);
   EXPECT_EQ(MemoryStore::open(db, MemoryStore::read_only()).size(), want);
+}
+
+// watch --recall --json announces a saved alert (memory watch-for) as a
+// {"type":"alert"} line right after the episode line of each new episode
+// that matches it, and for no other: a copy of the video under another name
+// matches in the segment the alert was saved from.
+TEST_F(Watch, RecallPrintsAnAlertLineForEachNewEpisodeThatMatches) {
+  EpisodeEncoder enc = EpisodeEncoder::load(model);
+  const fs::path db = root / "alerts.db";
+  WatchOptions opt;
+  opt.window_s = 2.0;
+  opt.progress = false;
+  watch(long_video.string(), enc, db, opt);
+  const LatentTable t = MemoryStore::open(db, MemoryStore::read_only()).latents();
+  int64_t query_id = -1;
+  for (const Episode& e : MemoryStore::open(db, MemoryStore::read_only()).list())
+    if (*e.start_s == 3.0) query_id = e.id;
+  ASSERT_GT(query_id, 0);
+  // The threshold: half-way between 1 and the best other window's cosine.
+  auto row = [&](int64_t id) {
+    const size_t i = std::find(t.ids.begin(), t.ids.end(), id) - t.ids.begin();
+    return std::vector<float>(t.data.begin() + i * t.dim, t.data.begin() + (i + 1) * t.dim);
+  };
+  auto cosine = [](const std::vector<float>& a, const std::vector<float>& b) {
+    double d = 0, na = 0, nb = 0;
+    for (size_t i = 0; i < a.size(); ++i) d += a[i] * b[i], na += a[i] * a[i], nb += b[i] * b[i];
+    return d / std::sqrt(na * nb);
+  };
+  const std::vector<float> q = row(query_id);
+  double best_other = -1;
+  for (int64_t id : t.ids)
+    if (id != query_id) best_other = std::max(best_other, cosine(q, row(id)));
+  ASSERT_LT(best_other, 1 - 1e-6) << "the tiny model gives two windows the same direction";
+  const double min_score = (1 + best_other) / 2;
+  char ms[32];
+  std::snprintf(ms, sizeof ms, "%.9f", min_score);
+  const testing::CliRun saved = testing::run_episodic("memory watch-for " + db.string() +
+                                                      " again --episode " + std::to_string(query_id) +
+                                                      " --min-score " + ms);
+  ASSERT_EQ(saved.code, 0) << saved.out;
+
+  const fs::path copy = root / ("again" + long_video.extension().string());
+  fs::copy_file(long_video, copy, fs::copy_options::overwrite_existing);
+  const pid_t w = spawn(watch_args({copy.string(), "--model", model.string(), "--memory", db.string(),
+                                    "--window", "2", "--json", "--recall", "--top", "1"}),
+                        root / "alerts.log");
+  ASSERT_EQ(wait_exit(w), 0) << slurp(root / "alerts.log.err");
+  std::vector<nlohmann::json> lines;
+  std::istringstream in(slurp(root / "alerts.log"));
+  for (std::string l; std::getline(in, l);)
+    if (!l.empty()) lines.push_back(nlohmann::json::parse(l));
+  int alerts = 0, episodes = 0;
+  for (size_t i = 0; i < lines.size(); ++i) {
+    if (lines[i]["type"] == "episode") ++episodes;
+    if (lines[i]["type"] != "alert") continue;
+    ++alerts;
+    const auto& a = lines[i];
+    EXPECT_EQ(a["alert"], "again");
+    EXPECT_NEAR(a["score"].get<double>(), 1.0, 1e-5) << a.dump();
+    EXPECT_GE(a["score"].get<double>(), a["min_score"].get<double>());
+    EXPECT_EQ(a["source"], fs::absolute(copy).lexically_normal().string());
+    EXPECT_DOUBLE_EQ(a["start_s"].get<double>(), 3.0);
+    ASSERT_GT(i, 0u);
+    EXPECT_EQ(lines[i - 1]["type"], "episode");  // right after its episode
+    EXPECT_EQ(lines[i - 1]["id"], a["id"]);
+    EXPECT_TRUE(lines[i - 1]["stored"].get<bool>());
+  }
+  EXPECT_EQ(alerts, 1) << slurp(root / "alerts.log");
+  EXPECT_EQ(episodes, static_cast<int>(t.size()));
 }
 
 TEST_F(Watch, SurpriseEpisodesTileTheStreamWithinTheirLengths) {
