@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include <algorithm>
+#include <cmath>
 #include <fstream>
 #include <sstream>
 
@@ -84,6 +85,99 @@ TEST(MemoryServiceAct, OneServedActLoadsTheModelOnceAndActsOnTheRecalledSegment)
   EXPECT_TRUE(j["episode"].contains("robot"));
   EXPECT_FALSE(j.contains("recall") && j["recall"].contains("memory"));  // not reopened by the pipeline
   EXPECT_GT(j["trajectory"].size(), 2u);
+  svc.reset();
+  std::error_code ec;
+  fs::remove_all(root, ec);
+}
+
+// Alerts against episodes another writer commits (the poller's path): one
+// event per (alert, new episode) match with the cosine score, none for an
+// episode out of the alert's scope or below its threshold; errors by code.
+TEST(MemoryServiceAlerts, EpisodesCommittedElsewhereAreCheckedOnceAgainstEachAlert) {
+  const fs::path root = testing::temp_dir("service-alerts");
+  const fs::path model = testing::save_random_model(root / "tiny.pt", 1);
+  const fs::path db = root / "memory.db";
+  const MemoryHeader h = EpisodeEncoder::load(model).memory_header();
+  MemoryStore other = MemoryStore::create_or_open(db, h);  // "another process"
+  const size_t dim = static_cast<size_t>(h.latent_dim);
+  auto axis = [&](size_t k, float rest = 0) {
+    std::vector<float> v(dim, rest);
+    v[k] = 1;
+    return v;
+  };
+  auto episode = [&](const std::string& source, std::vector<float> latent, const std::string& label) {
+    NewEpisode e;
+    e.source = source;
+    e.clip_id = source;
+    e.label = label;
+    e.latent = std::move(latent);
+    return e;
+  };
+  other.insert_batch({episode("/old/0", axis(0), "")});  // before any alert: never announced
+
+  service::ServiceOptions o;
+  o.memory = db;
+  o.model = model;
+  o.temp_dir = root / "tmp";
+  o.poll_ms = 50;
+  auto svc = service::MemoryService::open(o);
+  const service::Cancelled never = [] { return false; };
+  int64_t after = 0;
+  svc->wait_events(INT64_MAX, 0, &after);
+
+  service::NewAlert a;
+  a.name = "x-axis";
+  a.min_score = 0.9;
+  a.episode = 1;  // its latent is axis 0
+  EXPECT_EQ(svc->add_alert(a, never).query, "episode 1");
+  Alert scoped;
+  scoped.name = "door";
+  scoped.latent = axis(1);
+  scoped.model_fingerprint = h.model_fingerprint;
+  scoped.min_score = 0.5;
+  scoped.label = "door";
+  ASSERT_TRUE(other.add_alert(scoped));  // saved elsewhere while the service runs
+
+  std::vector<float> near_x = axis(0);
+  near_x[1] = 0.1f;  // cosine 1 / sqrt(1.01) with axis 0
+  const std::vector<int64_t> ids = other.insert_batch(
+      {episode("/new/near-x", near_x, ""), episode("/new/y-wave", axis(1), "wave"),
+       episode("/new/y-door", axis(1), "door"), episode("/new/z", axis(2), "door")});
+  svc->refresh();
+  std::vector<service::MemoryEvent> alerts;
+  for (const auto& e : svc->wait_events(after, 2000, nullptr))
+    if (e.type == "alert") alerts.push_back(e);
+  ASSERT_EQ(alerts.size(), 2u);
+  EXPECT_EQ(alerts[0].alert, "x-axis");
+  EXPECT_EQ(alerts[0].ids, std::vector<int64_t>{ids[0]});
+  EXPECT_NEAR(alerts[0].score, 1 / std::sqrt(1.01), 1e-6);
+  EXPECT_EQ(alerts[0].min_score, 0.9);
+  ASSERT_TRUE(alerts[0].episode);
+  EXPECT_EQ(alerts[0].episode->source, "/new/near-x");
+  EXPECT_EQ(alerts[1].alert, "door");
+  EXPECT_EQ(alerts[1].ids, std::vector<int64_t>{ids[2]});  // y-wave is out of scope, z is orthogonal
+  EXPECT_NEAR(alerts[1].score, 1.0, 1e-6);
+  EXPECT_EQ(svc->alerts().size(), 2u);
+
+  auto code_of = [&](const service::NewAlert& x) {
+    try {
+      svc->add_alert(x, never);
+    } catch (const service::ServiceError& e) {
+      return std::to_string(e.status) + " " + e.code;
+    }
+    return std::string("saved");
+  };
+  EXPECT_EQ(code_of(a), "409 alert_exists");
+  service::NewAlert bad = a;
+  bad.name = "far";
+  bad.min_score = -2;
+  EXPECT_EQ(code_of(bad), "400 bad_parameter");
+  bad.min_score = 0.5;
+  bad.episode = 999;
+  EXPECT_EQ(code_of(bad), "404 unknown_episode");
+  EXPECT_TRUE(svc->remove_alert("door"));
+  EXPECT_FALSE(svc->remove_alert("door"));
+  EXPECT_EQ(other.alerts().size(), 1u);
   svc.reset();
   std::error_code ec;
   fs::remove_all(root, ec);
