@@ -441,16 +441,12 @@ TEST_F(Serve, AlertsSavedOverHttpAndByTheCliAreAnnouncedOnTheEventsStream) {
   const fs::path mdb = copy_db("alerts.db");
   Server s(mdb, root / "alerts.log");
   auto c = s.client();
-  // Episodes of videos[0] and videos[1] and how alike they are.
-  int64_t id0 = -1, id1 = -1;
-  const json all = body(c.Get("/v1/episodes?limit=1000"));
-  for (const json& e : all["episodes"]) {
-    const fs::path source = e["source"].get<std::string>();
-    if (source.filename() == videos[0].filename()) id0 = e["id"];
-    if (source.filename() == videos[1].filename()) id1 = e["id"];
-  }
-  ASSERT_GT(id0, 0) << all.dump().substr(0, 600);
-  ASSERT_GT(id1, 0);
+  // Two stored episodes (clips of the dataset) and how alike they are.
+  const json all = body(c.Get("/v1/episodes?limit=2"));
+  ASSERT_EQ(all["episodes"].size(), 2u) << all.dump();
+  const int64_t id0 = all["episodes"][0]["id"], id1 = all["episodes"][1]["id"];
+  const fs::path clip0 = all["episodes"][0]["source"].get<std::string>();
+  const fs::path clip1 = all["episodes"][1]["source"].get<std::string>();
   auto latent = [&](int64_t id) {
     return body(c.Get(("/v1/episodes/" + std::to_string(id) + "?latent=true").c_str()))["latent"]
         .get<std::vector<float>>();
@@ -487,9 +483,8 @@ TEST_F(Serve, AlertsSavedOverHttpAndByTheCliAreAnnouncedOnTheEventsStream) {
   // Another process saves one from a clip; the server picks it up.
   char ms[32];
   std::snprintf(ms, sizeof ms, "%.9f", min_score);
-  const pid_t p = spawn(
-      {"memory", "watch-for", mdb.string(), "like-1", videos[1].string(), "--min-score", ms},
-      root / "alerts-cli.log");
+  const pid_t p = spawn({"memory", "watch-for", mdb.string(), "like-1", clip1.string(), "--min-score", ms},
+                        root / "alerts-cli.log");
   int st = 0;
   waitpid(p, &st, 0);
   ASSERT_EQ(WEXITSTATUS(st), 0) << read_file(root / "alerts-cli.log");
@@ -504,11 +499,11 @@ TEST_F(Serve, AlertsSavedOverHttpAndByTheCliAreAnnouncedOnTheEventsStream) {
   std::printf("alert saved by the CLI seen after %.3f s\n",
               std::chrono::duration<double>(Clock::now() - t0).count());
   EXPECT_EQ(listed["alerts"][1]["name"], "like-1");
-  EXPECT_EQ(listed["alerts"][1]["query"], videos[1].string());
+  EXPECT_EQ(listed["alerts"][1]["query"], clip1.string());
 
   // The two clips again under new sources: each matches its own alert only.
-  httplib::MultipartFormDataItems form = file_part(videos[0]);
-  form.push_back(file_part(videos[1])[0]);
+  httplib::MultipartFormDataItems form = file_part(clip0);
+  form.push_back(file_part(clip1)[0]);
   form.push_back({"source", "again/0", "", ""});
   form.push_back({"source", "again/1", "", ""});
   r = c.Post("/v1/episodes", form);
