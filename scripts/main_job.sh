@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
 # The main job on the built-in default data, end to end:
-#   realistic synthetic action dataset -> inspect -> preview -> train (TRAIN_STEPS steps)
+#   realistic synthetic action dataset -> inspect -> preview -> train (TRAIN_STEPS steps,
+#   then DECODER_STEPS of the decoders alone on three times the clips, the encoder frozen)
 #   -> memorise the validation split -> recall by clip and by still image
 #   -> evaluate (retrieval table with baselines, PSNR, early recall, still frames by object)
 #   -> watch two long videos (episodes cut by windows and by surprise) -> report -> robot act.
 # Everything lands under runs/main/ (or $RUN_DIR). Re-running reuses what is
 # already there (dataset, cache, memory) and trains a fresh model.
 #
-#   TRAIN_STEPS=3000 TRAIN_MINUTES=30 PRESET=small-32 RECIPE=motion-neighbours LR=1e-3 scripts/main_job.sh
+#   TRAIN_STEPS=8000 TRAIN_MINUTES=30 DECODER_STEPS=1500 PRESET=small-32 RECIPE=motion-neighbours LR=1e-3 \
+#     scripts/main_job.sh
 # BASELINES (default all) picks the descriptor baselines of the retrieval table
 # (e.g. BASELINES=frame-diff,frame-diff-norm for a quick run); LONG_CLIPS the
 # clips in each of the two long videos that step 9 watches.
@@ -18,6 +20,13 @@
 # job reports, comes from photographs, shapes and seeds that no recipe was
 # tuned on (the training split is the tuning dataset's). SYNTH_FLAGS="" runs
 # on the clean synthetic data instead.
+# Training has two stages (docs/recipes.md, Appendix B): the whole model for
+# TRAIN_STEPS on the dataset's 720 training clips, which gives the latent;
+# then, from those weights with the encoder frozen (the latent unchanged),
+# the decoders alone for DECODER_STEPS on 2,160 training clips of the same
+# generator (MORE_PER_CLASS per class; no label is read by either stage):
+# on 720 clips the decoders overfit and predict below copying the last
+# frame. DECODER_STEPS=0 skips the second stage.
 # Training stops at TRAIN_STEPS. TRAIN_MINUTES is only a safety cap: when it
 # stops training first, the job says so in a clear line, at the end, and in
 # the report (section "Training"), because the numbers are then those of a
@@ -27,7 +36,10 @@ cd "$(dirname "$0")/.."
 EPISODIC=${EPISODIC:-build/apps/episodic/episodic}
 RUN_DIR=${RUN_DIR:-runs/main}
 TRAIN_MINUTES=${TRAIN_MINUTES:-30}
-TRAIN_STEPS=${TRAIN_STEPS:-3000}
+TRAIN_STEPS=${TRAIN_STEPS:-8000}
+DECODER_STEPS=${DECODER_STEPS:-1500}
+DECODER_MINUTES=${DECODER_MINUTES:-10}
+MORE_PER_CLASS=${MORE_PER_CLASS:-180}
 PRESET=${PRESET:-small-32}
 RECIPE=${RECIPE:-motion-neighbours}
 LR=${LR:-1e-3}
@@ -37,11 +49,13 @@ SYNTH_FLAGS=${SYNTH_FLAGS---realistic --held-out}
 BASELINE_SIZE=${BASELINE_SIZE:-$([ -n "$SYNTH_FLAGS" ] && echo 160x120 || echo 128x128)}
 DATA="$RUN_DIR/synth${SYNTH_FLAGS:+-realistic}"
 CACHE="$RUN_DIR/cache-$PRESET${SYNTH_FLAGS:+-realistic}"
+DATA_MORE="$DATA-$MORE_PER_CLASS"
+CACHE_MORE="$CACHE-$MORE_PER_CLASS"
 mkdir -p "$RUN_DIR"
 step() { echo; echo "== $* =="; }
 t0=$(date +%s)
 
-echo "episodic main job: preset $PRESET, recipe $RECIPE, lr $LR, training for $TRAIN_STEPS steps (safety cap $TRAIN_MINUTES minutes), data flags '${SYNTH_FLAGS}'; output in $RUN_DIR"
+echo "episodic main job: preset $PRESET, recipe $RECIPE, lr $LR, training for $TRAIN_STEPS steps (safety cap $TRAIN_MINUTES minutes) then the decoders for $DECODER_STEPS, data flags '${SYNTH_FLAGS}'; output in $RUN_DIR"
 
 step "1. synthetic action dataset ($SYNTH_FLAGS) -> $DATA"
 # shellcheck disable=SC2086  # SYNTH_FLAGS is a list of flags
@@ -50,6 +64,12 @@ step "1. synthetic action dataset ($SYNTH_FLAGS) -> $DATA"
 # shellcheck disable=SC2086
 "$EPISODIC" dataset synth $SYNTH_FLAGS --out "$RUN_DIR/queries${SYNTH_FLAGS:+-realistic}" --per-class 1 --val-per-class 1 --seed 777
 QUERIES="$RUN_DIR/queries${SYNTH_FLAGS:+-realistic}"
+if [ "$DECODER_STEPS" -gt 0 ]; then
+  # The decoders' clips: the same generator and families, three times the
+  # training clips (the validation clips are the same).
+  # shellcheck disable=SC2086
+  "$EPISODIC" dataset synth $SYNTH_FLAGS --out "$DATA_MORE" --per-class "$MORE_PER_CLASS" --val-per-class 15
+fi
 
 step "2. inspect"
 "$EPISODIC" dataset inspect "$DATA"
@@ -60,7 +80,8 @@ step "3. preview -> $RUN_DIR/preview.png"
 step "4. train $PRESET (recipe $RECIPE) for $TRAIN_STEPS steps (cap $TRAIN_MINUTES minutes) -> $RUN_DIR/train"
 rm -rf "$RUN_DIR/train"
 "$EPISODIC" train --data "$DATA" --preset "$PRESET" --out "$RUN_DIR/train" \
-  --steps "$TRAIN_STEPS" --minutes "$TRAIN_MINUTES" --cache "$CACHE" --recipe "$RECIPE" --lr "$LR" --val-every 100
+  --steps "$TRAIN_STEPS" --minutes "$TRAIN_MINUTES" --cache "$CACHE" --recipe "$RECIPE" --lr "$LR" \
+  --val-every "$(( TRAIN_STEPS > 2000 ? TRAIN_STEPS / 2 : 100 ))"
 MODEL="$RUN_DIR/train/model.pt"
 # Did the minutes cap stop training before its steps? (a "stop" record in metrics.jsonl)
 CUT_SHORT=""
@@ -69,6 +90,20 @@ if stop=$(grep '"kind":"stop"' "$RUN_DIR/train/metrics.jsonl"); then
   CUT_SHORT="TRAINING CUT SHORT: the $TRAIN_MINUTES-minute safety cap stopped training at step $reached of $TRAIN_STEPS; every number below is that of a shorter run (the machine was slower than planned: rerun on an idle machine or raise TRAIN_MINUTES)"
   echo
   echo "!! $CUT_SHORT"
+fi
+if [ "$DECODER_STEPS" -gt 0 ]; then
+  step "4b. train the decoders alone (encoder frozen) for $DECODER_STEPS steps on $MORE_PER_CLASS clips per class -> $RUN_DIR/train-decoders"
+  rm -rf "$RUN_DIR/train-decoders"
+  "$EPISODIC" train --data "$DATA_MORE" --cache "$CACHE_MORE" --preset "$PRESET" --out "$RUN_DIR/train-decoders" \
+    --init-from "$MODEL" --freeze-encoder --steps "$DECODER_STEPS" --minutes "$DECODER_MINUTES" \
+    --recipe "$RECIPE" --lr "$LR" --val-every 500
+  if stop=$(grep '"kind":"stop"' "$RUN_DIR/train-decoders/metrics.jsonl"); then
+    reached=$(sed -n 's/.*"step":\([0-9]*\).*/\1/p' <<<"$stop")
+    CUT_SHORT="${CUT_SHORT:+$CUT_SHORT; }DECODERS CUT SHORT: the $DECODER_MINUTES-minute safety cap stopped the decoders at step $reached of $DECODER_STEPS"
+    echo
+    echo "!! $CUT_SHORT"
+  fi
+  MODEL="$RUN_DIR/train-decoders/model.pt"
 fi
 
 step "5. memorise the validation split -> $RUN_DIR/memory.db"
@@ -93,9 +128,16 @@ step "7. evaluate: retrieval (model and baselines, 5 folds) and PSNR -> $RUN_DIR
 steps_done=$(grep '"kind":"train"' "$RUN_DIR/train/metrics.jsonl" | tail -1 | sed -n 's/.*"step":\([0-9]*\).*/\1/p')
 mkdir -p "$RUN_DIR/report/sections"
 cp "$RUN_DIR/train/training.png" "$RUN_DIR/report/training.png"
-training_md="${CUT_SHORT:+**$CUT_SHORT**\n\n}| preset | recipe | lr | steps asked | steps trained | safety cap (min) | data |\n|---|---|--:|--:|--:|--:|---|\n| $PRESET | $RECIPE | $LR | $TRAIN_STEPS | $steps_done | $TRAIN_MINUTES | dataset synth $SYNTH_FLAGS |"
-printf '{"title": "Training", "order": 5, "markdown": "%s", "images": [{"path": "training.png", "caption": "training and validation curves"}]}\n' \
-  "$training_md" > "$RUN_DIR/report/sections/training.json"
+training_md="${CUT_SHORT:+**$CUT_SHORT**\n\n}| stage | preset | recipe | lr | steps asked | steps trained | safety cap (min) | data |\n|---|---|---|--:|--:|--:|--:|---|\n| the whole model | $PRESET | $RECIPE | $LR | $TRAIN_STEPS | $steps_done | $TRAIN_MINUTES | dataset synth $SYNTH_FLAGS |"
+training_images='{"path": "training.png", "caption": "training and validation curves"}'
+if [ "$DECODER_STEPS" -gt 0 ]; then
+  dec_done=$(grep '"kind":"train"' "$RUN_DIR/train-decoders/metrics.jsonl" | tail -1 | sed -n 's/.*"step":\([0-9]*\).*/\1/p')
+  cp "$RUN_DIR/train-decoders/training.png" "$RUN_DIR/report/training-decoders.png"
+  training_md="$training_md\n| the decoders alone, encoder frozen | $PRESET | $RECIPE | $LR | $DECODER_STEPS | $dec_done | $DECODER_MINUTES | dataset synth $SYNTH_FLAGS --per-class $MORE_PER_CLASS --val-per-class 15 |"
+  training_images="$training_images, {\"path\": \"training-decoders.png\", \"caption\": \"the decoders' stage\"}"
+fi
+printf '{"title": "Training", "order": 5, "markdown": "%s", "images": [%s]}\n' \
+  "$training_md" "$training_images" > "$RUN_DIR/report/sections/training.json"
 
 step "7b. prediction sheets: a held-out clip and real footage -> $RUN_DIR/predict-*"
 # The predictor against the two baselines on single clips: one validation
