@@ -277,14 +277,22 @@ SearchResult HnswIndex::search_filtered(const float* q, int64_t n, int64_t k, co
                                  static_cast<size_t>(wide));  // ef = max(ef_search, wide); worst on top
         best.clear();
         for (; !found.empty(); found.pop()) best.push_back(found.top());
-        int64_t got = 0;
-        for (auto it = best.rbegin(); it != best.rend() && got < k; ++it) {
+        int64_t got = 0, passed = 0;
+        for (auto it = best.rbegin(); it != best.rend(); ++it) {
           if (!filter.allows(static_cast<int64_t>(it->second))) continue;
+          ++passed;
+          if (got >= k) continue;
           out_s[got] = to_score(it->first);
           out_i[got] = static_cast<int64_t>(it->second);
           ++got;
         }
-        if (got >= std::min(k, a)) break;
+        // A neighbourhood holding far fewer allowed rows than the filter's
+        // share p promises is one the filter cuts the query off from: the
+        // allowed rows found are the nearest of a few, at its edge, not
+        // the best ones. Asked wider until the candidates reach past it.
+        const bool cut_off = static_cast<double>(passed) <
+                             kHnswCutOffShare * p * static_cast<double>(best.size());
+        if (got >= std::min(k, a) && !cut_off) break;
       }
     }
   }

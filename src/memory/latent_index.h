@@ -72,9 +72,12 @@
 //     filter also the faster (docs/index.md, "Filtered recall");
 //   - otherwise the graph, asked for wide = max(4k / p, 64) candidates
 //     (ef widened to that) of which the rejected ones are dropped; a query
-//     that still finds fewer than k allowed (a filter correlated with the
-//     query: the allowed rows lie away from it) is asked again with 4x wide,
-//     and falls to the exact scan once that would cost less. A non-selective
+//     that still finds fewer than k allowed, or whose candidates hold under
+//     kHnswCutOffShare x p allowed ones (a filter correlated with the
+//     query: it cuts the query off from its neighbourhood, and the allowed
+//     rows found are the nearest of a few at its edge, not the best), is
+//     asked again with 4x wide, and falls to the exact scan once that would
+//     cost less. A non-selective
 //     filter thus costs about what an unfiltered search does, a selective
 //     one about A distances, and either keeps HNSW's unfiltered recall.
 //   Without IdFilter::allowed_ids the allowed rows are counted by walking
@@ -132,6 +135,13 @@ class IdFilter {
 /// 2m = 32 on the bottom layer), so about 32 distances per candidate kept;
 /// a scan computes A, and streams them without the graph's random reads.
 constexpr int64_t kHnswExactScanFactor = 32;
+/// HNSW's planner (above): a graph search's candidates holding fewer allowed
+/// rows than this x the filter's share p are a neighbourhood the filter
+/// cuts the query off from, and the search is asked wider. An unrelated
+/// filter keeps about p of any neighbourhood: the first search's
+/// max(64, 4k / p) candidates hold p of that, at least 4k allowed rows on
+/// average, and falling to half of it is a shortfall chance rarely gives.
+constexpr double kHnswCutOffShare = 0.5;
 
 class LatentIndex {
  public:
