@@ -38,6 +38,7 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <set>
 #include <mutex>
 #include <random>
 #include <regex>
@@ -207,9 +208,11 @@ Row cli_rows(const std::string& what, const fs::path& db, const fs::path& query,
 struct StreamsRow {
   std::string what;
   int streams = 0, opened = 0;
-  int64_t expected = 0;                           // memorised episodes, per stream
-  int64_t delivered_min = 0;                      // fewest of them one stream received
-  int64_t delivered_total = 0;                    // over every stream
+  int64_t expected = 0;                      // memorised episodes, per stream
+  int64_t delivered_min = 0;                 // fewest of them one stream received
+  int64_t delivered_total = 0;               // over every stream
+  int64_t alerts_min = 0, alerts_total = 0;  // `alert` events, as delivered_* (one per episode)
+  bool alert_saved = false;
   double deliver_p50_ms = 0, deliver_p99_ms = 0;  // stream receipt − the writer's answer
   double health_p50_ms = 0, health_p99_ms = 0;
   int64_t health_requests = 0, health_errors = 0, memorise_errors = 0;
@@ -240,7 +243,22 @@ StreamsRow streams_row(const std::string& what, int port, int streams, int write
     size_t scanned = 0;
     bool ok = false;
     std::map<int64_t, Clock::time_point> got;  // episode id → when it arrived
+    std::set<int64_t> alerted;                 // episode ids of its `alert` events
   };
+  // A saved alert every episode matches (min_score -1): each memorise is
+  // then also an `alert` event on every stream.
+  const std::string alert_name = "every-episode";
+  {
+    httplib::Client c("127.0.0.1", port);
+    c.set_read_timeout(120);
+    const fs::path& v = videos.at(0);
+    httplib::MultipartFormDataItems form = {
+        {"file", read_file(v), v.filename().string(), "application/octet-stream"}};
+    auto r = c.Post(("/v1/alerts?name=" + alert_name + "&min_score=-1").c_str(), form);
+    row.alert_saved = r && r->status == 201;
+    if (!row.alert_saved)
+      std::fprintf(stderr, "serve_bench: saving the alert failed: %s\n", r ? r->body.c_str() : "no answer");
+  }
   std::vector<Stream> ss(static_cast<size_t>(streams));
   const std::string req = "GET /v1/events HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n";
   for (auto& st : ss) {
@@ -255,6 +273,7 @@ StreamsRow streams_row(const std::string& what, int port, int streams, int write
     if (::poll(p.data(), p.size(), timeout_ms) <= 0) return;
     const auto now = Clock::now();
     static const std::regex ids("\"ids\":\\[([0-9,]*)\\]");
+    static const std::regex alert("event: alert\ndata: \\{[^\\n]*?\"ids\":\\[([0-9]+)\\]");
     std::lock_guard<std::mutex> lk(mu);
     for (size_t i = 0; i < p.size(); ++i) {
       Stream& st = ss[i];
@@ -270,12 +289,18 @@ StreamsRow streams_row(const std::string& what, int port, int streams, int write
       if (!st.ok)
         st.ok = st.text.rfind("HTTP/1.1 200", 0) == 0 &&
                 st.text.find(": episodic events") != std::string::npos;
-      auto from = st.text.cbegin() + static_cast<std::ptrdiff_t>(st.scanned);
-      for (std::sregex_iterator m(from, st.text.cend(), ids), e; m != e; ++m) {
+      // Whole events only (they end in a blank line), each scanned once.
+      const size_t end = st.text.rfind("\n\n");
+      if (end == std::string::npos || end + 2 <= st.scanned) continue;
+      const auto from = st.text.cbegin() + static_cast<std::ptrdiff_t>(st.scanned);
+      const auto to = st.text.cbegin() + static_cast<std::ptrdiff_t>(end + 2);
+      for (std::sregex_iterator m(from, to, ids), e; m != e; ++m) {
         std::stringstream list((*m)[1].str());
         for (std::string v; std::getline(list, v, ',');) st.got.emplace(std::stoll(v), now);
-        st.scanned = static_cast<size_t>((*m)[0].second - st.text.cbegin());
       }
+      for (std::sregex_iterator m(from, to, alert), e; m != e; ++m)
+        st.alerted.insert(std::stoll((*m)[1].str()));
+      st.scanned = end + 2;
     }
   };
   // Until every stream has its answer's head (bounded).
@@ -340,7 +365,7 @@ StreamsRow streams_row(const std::string& what, int port, int streams, int write
       std::lock_guard<std::mutex> lk(mu);
       bool all = true;
       for (auto& st : ss)
-        for (const auto& a : answered) all = all && st.got.count(a.first);
+        for (const auto& a : answered) all = all && st.got.count(a.first) && st.alerted.count(a.first);
       if (all) break;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
@@ -350,9 +375,13 @@ StreamsRow streams_row(const std::string& what, int port, int streams, int write
 
   row.expected = static_cast<int64_t>(answered.size());
   row.delivered_min = row.expected;
+  row.alerts_min = row.expected;
   std::vector<double> lat;
   for (auto& st : ss) {
-    int64_t n = 0;
+    int64_t n = 0, alerts = 0;
+    for (const auto& a : answered) alerts += st.alerted.count(a.first);
+    row.alerts_min = std::min(row.alerts_min, alerts);
+    row.alerts_total += alerts;
     for (const auto& a : answered) {
       auto it = st.got.find(a.first);
       if (it == st.got.end()) continue;
@@ -370,6 +399,8 @@ StreamsRow streams_row(const std::string& what, int port, int streams, int write
   row.health_requests = static_cast<int64_t>(health_ms.size());
   row.memorise_errors = mem_errors;
   row.memorise_p50_ms = pct(memorise_ms, 0.5);
+  httplib::Client c("127.0.0.1", port);
+  c.Delete(("/v1/alerts/" + alert_name).c_str());
   return row;
 }
 
@@ -598,21 +629,29 @@ int main(int argc, char** argv) {
   if (!srows.empty()) {
     std::printf(
         "\nevent streams: %d open while %d clients memorise %d clips each and one asks /health every 10 ms; "
-        "delivery = a stream's receipt minus the writer's answer (negative: the stream was first)\n\n",
+        "a saved alert matches every episode, so each memorise is a `memorised` and an `alert` event on "
+        "every "
+        "stream; delivery = a stream's receipt of `memorised` minus the writer's answer (negative: the "
+        "stream "
+        "was first)\n\n",
         streams, stream_writers, stream_each);
-    std::printf("| %-40s | %7s | %19s | %12s | %12s | %12s | %12s | %11s |\n", "server", "streams",
-                "delivered/expected", "deliver p50", "deliver p99", "/health p50", "/health p99",
-                "memorise p50");
-    std::printf("|%s|%s|%s|%s|%s|%s|%s|%s|\n", std::string(42, '-').c_str(), std::string(9, '-').c_str(),
-                std::string(21, '-').c_str(), std::string(14, '-').c_str(), std::string(14, '-').c_str(),
-                std::string(14, '-').c_str(), std::string(14, '-').c_str(), std::string(13, '-').c_str());
+    std::printf("| %-40s | %7s | %19s | %19s | %12s | %12s | %12s | %12s | %11s |\n", "server", "streams",
+                "memorised/expected", "alerts/expected", "deliver p50", "deliver p99", "/health p50",
+                "/health p99", "memorise p50");
+    std::printf("|%s|%s|%s|%s|%s|%s|%s|%s|%s|\n", std::string(42, '-').c_str(), std::string(9, '-').c_str(),
+                std::string(21, '-').c_str(), std::string(21, '-').c_str(), std::string(14, '-').c_str(),
+                std::string(14, '-').c_str(), std::string(14, '-').c_str(), std::string(14, '-').c_str(),
+                std::string(13, '-').c_str());
     for (const StreamsRow& r : srows) {
-      char got[64];
+      char got[64], alerts[64];
       std::snprintf(got, sizeof got, "%lld/%lld (min %lld)", static_cast<long long>(r.delivered_total),
                     static_cast<long long>(r.expected * r.streams), static_cast<long long>(r.delivered_min));
-      std::printf("| %-40s | %3d/%3d | %19s | %9.2f ms | %9.2f ms | %9.2f ms | %9.2f ms | %8.1f ms |\n",
-                  r.what.c_str(), r.opened, r.streams, got, r.deliver_p50_ms, r.deliver_p99_ms,
-                  r.health_p50_ms, r.health_p99_ms, r.memorise_p50_ms);
+      std::snprintf(alerts, sizeof alerts, "%lld/%lld (min %lld)", static_cast<long long>(r.alerts_total),
+                    static_cast<long long>(r.expected * r.streams), static_cast<long long>(r.alerts_min));
+      std::printf(
+          "| %-40s | %3d/%3d | %19s | %19s | %9.2f ms | %9.2f ms | %9.2f ms | %9.2f ms | %8.1f ms |\n",
+          r.what.c_str(), r.opened, r.streams, got, r.alert_saved ? alerts : "(not saved)", r.deliver_p50_ms,
+          r.deliver_p99_ms, r.health_p50_ms, r.health_p99_ms, r.memorise_p50_ms);
       if (r.health_errors || r.memorise_errors)
         std::printf("  (%lld /health errors, %lld memorise errors)\n",
                     static_cast<long long>(r.health_errors), static_cast<long long>(r.memorise_errors));
