@@ -525,6 +525,13 @@ struct MemoryService::Impl {
     return out;
   }
 
+  // Writes (memorise, remove, alerts) refuse a memory opened read-only.
+  void require_writable() const {
+    if (read_only)
+      throw ServiceError(409, "read_only",
+                         "the memory '" + redact_locator(db.string()) + "' is open read-only");
+  }
+
   // Uploads are kept by content (their hash), written under a name of this
   // request's own and renamed into place, so two requests keeping the same
   // content at once both succeed and one copy stays.
@@ -803,9 +810,7 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
     }
   }
   check(cancelled);  // last point to stop: from here the batch is committed whole
-  if (d.read_only)
-    throw ServiceError(409, "read_only",
-                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+  d.require_writable();
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
     auto writer = d.store.acquire();
@@ -845,9 +850,7 @@ std::vector<MemorizeItem> MemoryService::memorize(const std::vector<NewUpload>& 
 
 bool MemoryService::remove(int64_t id) {
   Impl& d = *impl_;
-  if (d.read_only)
-    throw ServiceError(409, "read_only",
-                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+  d.require_writable();
   bool ok;
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
@@ -903,9 +906,7 @@ Alert MemoryService::add_alert(const NewAlert& a, const Cancelled& cancelled) {
         "'min_score' = " + std::to_string(a.min_score) + ": expected a cosine similarity in [-1, 1]");
   if (a.episode.has_value() == (a.upload != nullptr))
     throw ServiceError(400, "bad_parameter", "give the query as 'episode' (an id) or an upload, not both");
-  if (d.read_only)
-    throw ServiceError(409, "read_only",
-                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+  d.require_writable();
   Alert al;
   al.name = a.name;
   al.min_score = a.min_score;
@@ -939,9 +940,7 @@ std::vector<Alert> MemoryService::alerts() const {
 
 bool MemoryService::remove_alert(const std::string& name) {
   Impl& d = *impl_;
-  if (d.read_only)
-    throw ServiceError(409, "read_only",
-                       "the memory '" + redact_locator(d.db.string()) + "' is open read-only");
+  d.require_writable();
   bool ok;
   {
     std::lock_guard<std::mutex> lk(d.write_mu);
