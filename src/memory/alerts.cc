@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "memory/latent_index.h"
+
 namespace episodic {
 
 AlertSet::AlertSet(const std::vector<Alert>& alerts, const MemoryHeader& header) : dim_(header.latent_dim) {
@@ -11,11 +13,8 @@ AlertSet::AlertSet(const std::vector<Alert>& alerts, const MemoryHeader& header)
       skipped_.push_back(a.name);
       continue;
     }
-    double norm = 0;
-    for (float x : a.latent) norm += static_cast<double>(x) * x;
-    norm = std::sqrt(norm);
-    const float inv = norm > 0 ? static_cast<float>(1.0 / norm) : 0.0f;
-    for (float x : a.latent) unit_.push_back(x * inv);
+    unit_.insert(unit_.end(), a.latent.begin(), a.latent.end());
+    normalize_rows(unit_.data() + unit_.size() - dim, 1, dim_);
     entries_.push_back({a.name, a.label, a.robot, a.source_prefix, a.min_score});
   }
 }

@@ -147,16 +147,9 @@ void gemm_topk(const float* xb, const float* norms2, int64_t nb, int64_t d, cons
   }
 }
 
-double squared_norm(const float* x, int64_t d) {
-  double s = 0;
-  for (int64_t i = 0; i < d; ++i) s += static_cast<double>(x[i]) * x[i];
-  return s;
-}
-
 // FAISS flat index whose search is the GEMM above: FAISS's own exhaustive
 // search runs on the reference BLAS here, which makes IVF training (k-means
 // assignment) and adding slow. Stays an IndexFlat for FAISS's file format.
-
 struct GemmFlatIP : faiss::IndexFlatIP {
   using faiss::IndexFlatIP::IndexFlatIP;
   void search(idx_t n, const float* x, idx_t k, float* distances, idx_t* labels,
@@ -338,24 +331,18 @@ struct IvfIndex::Impl {
     const size_t cells = ivf->nlist, d = static_cast<size_t>(ivf->d);
     b->radius.assign(cells, 0.0f);
     b->centroid_norm2.assign(cells, 0.0f);
-    std::vector<float> c(d);
+    Eigen::RowVectorXf c(static_cast<Eigen::Index>(d));
     for (size_t l = 0; l < cells; ++l) {
       ivf->quantizer->reconstruct(static_cast<faiss::Index::idx_t>(l), c.data());
-      double n2 = 0;
-      for (float v : c) n2 += static_cast<double>(v) * v;
-      b->centroid_norm2[l] = static_cast<float>(n2);
+      b->centroid_norm2[l] = c.squaredNorm();
+      const size_t len = ivf->invlists->list_size(l);
+      if (len == 0) continue;
       faiss::InvertedLists::ScopedCodes codes(ivf->invlists, l);
-      const auto* x = reinterpret_cast<const float*>(codes.get());
-      double r2 = 0;
-      for (size_t j = 0, len = ivf->invlists->list_size(l); j < len; ++j) {
-        double s = 0;
-        for (size_t t = 0; t < d; ++t) {
-          const double e = static_cast<double>(x[j * d + t]) - c[t];
-          s += e * e;
-        }
-        r2 = std::max(r2, s);
-      }
-      b->radius[l] = static_cast<float>(std::sqrt(r2));
+      Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> x(
+          reinterpret_cast<const float*>(codes.get()), static_cast<Eigen::Index>(len),
+          static_cast<Eigen::Index>(d));
+      // Widened by float rounding's share, so that it stays an upper bound.
+      b->radius[l] = std::sqrt((x.rowwise() - c).rowwise().squaredNorm().maxCoeff()) * (1.0f + 1e-5f);
     }
     bounds = std::move(b);
     bounds_ntotal = static_cast<int64_t>(ivf->ntotal);
@@ -568,7 +555,7 @@ SearchResult IvfIndex::search_filtered(const float* q, int64_t n, int64_t k, con
       }
       // |q - x| >= |q - c| - r for every member x of the cell of centroid c
       // and radius r (as distances between the prepared vectors).
-      const double q2 = ip ? 1.0 : squared_norm(qi, dim_);
+      const double q2 = ip ? 1.0 : Eigen::Map<const Eigen::RowVectorXf>(qi, dim_).squaredNorm();
       for (++j; j < cells && ca[j] >= 0; ++j) {
         const size_t c = static_cast<size_t>(ca[j]);
         if (allowed_in[c] == 0) continue;

@@ -285,6 +285,15 @@ void MemoryStore::put_blob(const std::string& name, const Blob& blob) {
   impl_->put_blob(name, blob);
 }
 
+std::string alert_name_problem(const std::string& name) {
+  if (name.empty() || name.size() > 128)
+    return "an alert name must be 1 to 128 characters, got " + std::to_string(name.size());
+  for (unsigned char c : name)
+    if (c < 0x20 || c == 0x7f || c == '/')
+      return "alert name '" + name + "' holds a control character or '/'";
+  return "";
+}
+
 std::vector<Alert> MemoryStore::alerts() const {
   if (impl_->version < 4) return {};
   return impl_->alerts();
@@ -295,11 +304,7 @@ bool MemoryStore::add_alert(const Alert& alert) {
   if (impl_->read_only) throw Error(w + " is open read-only");
   EPISODIC_CHECK(impl_->version >= 4, "add_alert on schema " << impl_->version);
   const std::string& name = alert.name;
-  if (name.empty() || name.size() > 128)
-    throw Error(w + ": an alert name must be 1 to 128 characters, got " + std::to_string(name.size()));
-  for (unsigned char c : name)
-    if (c < 0x20 || c == 0x7f || c == '/')
-      throw Error(w + ": alert name '" + name + "' holds a control character or '/'");
+  if (const std::string why = alert_name_problem(name); !why.empty()) throw Error(w + ": " + why);
   if (static_cast<int64_t>(alert.latent.size()) != impl_->header.latent_dim)
     throw Error(w + ": alert '" + name + "' has a latent of " + std::to_string(alert.latent.size()) +
                 " floats, the memory holds " + std::to_string(impl_->header.latent_dim) + "-d latents");

@@ -167,6 +167,10 @@ struct Alert {
   std::string created_at;         ///< ISO 8601 UTC; add_alert sets it when empty
 };
 
+/// Why `name` cannot name an alert (it must be 1 to 128 characters, none a
+/// control character or '/', so it can stand in a URL path), or "" when it can.
+std::string alert_name_problem(const std::string& name);
+
 /// All latents of a memory, for building an index or exporting.
 struct LatentTable {
   int64_t dim = 0;

@@ -895,11 +895,8 @@ EncodedFrames MemoryService::predict(std::optional<int64_t> id, const Upload* up
 
 Alert MemoryService::add_alert(const NewAlert& a, const Cancelled& cancelled) {
   Impl& d = *impl_;
-  if (a.name.empty() || a.name.size() > 128)
-    throw ServiceError(400, "bad_parameter", "'name' must be 1 to 128 characters");
-  for (unsigned char c : a.name)
-    if (c < 0x20 || c == 0x7f || c == '/')
-      throw ServiceError(400, "bad_parameter", "'name' must not hold control characters or '/'");
+  if (const std::string why = alert_name_problem(a.name); !why.empty())
+    throw ServiceError(400, "bad_parameter", "'name': " + why);
   if (!(a.min_score >= -1.0 && a.min_score <= 1.0))
     throw ServiceError(
         400, "bad_parameter",

@@ -537,6 +537,13 @@ bool next_events(const MemoryService& s, SeqNotifier& news, int64_t* last, std::
   return true;
 }
 
+// An alert as /v1/alerts answers it: alert_json() and its url.
+json served_alert_json(const Alert& al, const MemoryHeader& h) {
+  json j = alert_json(al, h);
+  j["url"] = "/v1/alerts/" + al.name;
+  return j;
+}
+
 // Alerts (docs/api.md): the query is an upload or a stored episode.
 void alerts_add(ServeContext& ctx, const RouteCall& c) {
   auto s = ctx.service();
@@ -563,21 +570,14 @@ void alerts_add(ServeContext& ctx, const RouteCall& c) {
   } else if (!file_parts(c.req, false).empty()) {
     throw bad("give the query as 'episode' or an upload, not both");
   }
-  const Alert al = s->add_alert(a, c.gone);
-  json j = alert_json(al, s->header());
-  j["url"] = "/v1/alerts/" + al.name;
-  send_json(c.res, 201, {{"alert", j}});
+  send_json(c.res, 201, {{"alert", served_alert_json(s->add_alert(a, c.gone), s->header())}});
 }
 
 void alerts_list(ServeContext& ctx, const RouteCall& c) {
   Params q(c.req, {}, nullptr);
   auto s = ctx.service();
   json a = json::array();
-  for (const Alert& al : s->alerts()) {
-    json j = alert_json(al, s->header());
-    j["url"] = "/v1/alerts/" + al.name;
-    a.push_back(j);
-  }
+  for (const Alert& al : s->alerts()) a.push_back(served_alert_json(al, s->header()));
   send_json(c.res, 200, {{"alerts", a}});
 }
 
