@@ -9,6 +9,7 @@
 #include <ATen/Parallel.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
+#include <ATen/record_function.h>
 #include <torch/csrc/autograd/profiler_legacy.h>
 #include <torch/torch.h>
 
@@ -74,8 +75,31 @@ double conv_gflops() {
   return best;
 }
 
-// Self CPU time per op (ms) of what f runs, through libtorch's autograd
-// profiler; printed as the `top` heaviest ops.
+// The kind of work an op (a profiler range) does, by its name.
+std::string op_kind(const std::string& n) {
+  const auto has = [&](const char* w) { return n.find(w) != std::string::npos; };
+  if (has("autograd::engine") || has("AccumulateGrad")) return "autograd bookkeeping";
+  if (has("LstmGates") || has("sigmoid") || has("tanh")) return "LSTM gates";
+  if (has("conv") || has("Conv") || has("winograd") || has("Winograd")) return "convolution";
+  if (has("norm")) return "normalisation";
+  if (has("aten::mm") || has("addmm") || has("bmm") || has("matmul") || has("linear"))
+    return "matrix products";
+  if (has("bernoulli") || has("dropout") || has("rand") || has("normal_") || has("uniform_"))
+    return "dropout and noise";
+  static const char* const layout[] = {
+      "copy",      "aten::to",   "contiguous", "clone",  "cat",  "slice",     "narrow",  "reshape", "view",
+      "transpose", "as_strided", "empty",      "fill_",  "zero", "shuffle",   "index",   "permute", "expand",
+      "stack",     "split",      "chunk",      "select", "flip", "unsqueeze", "squeeze", "pad"};
+  for (const char* w : layout)
+    if (has(w)) return "copies, layout, fills";
+  if (has("aten::")) return "elementwise and reductions";
+  return "other";
+}
+
+// Self CPU time of what f runs, through libtorch's autograd profiler: the
+// `top` heaviest ops, then the same time by kind of work (op_kind) and by
+// phase of the step (the outermost "phase: ..." range f records; ops outside
+// one, or on another thread, are "(no phase)").
 template <class F>
 void print_profile(const char* title, int top, const F& f) {
   namespace prof = torch::autograd::profiler;
@@ -89,8 +113,9 @@ void print_profile(const char* title, int top, const F& f) {
     double self_ms = 0;
     int calls = 0;
   };
-  std::map<std::string, Agg> agg;
+  std::map<std::string, Agg> agg, by_kind, by_phase;
   double total = 0;
+  const std::string phase_prefix = "phase: ";
   for (auto& list : lists) {
     // Push / pop ranges nest per thread: self = elapsed - children.
     std::vector<std::pair<const prof::LegacyEvent*, double>> stack;
@@ -101,21 +126,54 @@ void print_profile(const char* title, int top, const F& f) {
         auto [start, child] = stack.back();
         stack.pop_back();
         const double ms = start->cpuElapsedUs(e) / 1000.0;
-        Agg& a = agg[start->name()];
-        a.self_ms += ms - child;
-        a.calls += 1;
-        total += ms - child;
+        const std::string name = start->name();
+        const double self = ms - child;
         if (!stack.empty()) stack.back().second += ms;
+        std::string phase = "(no phase)";
+        if (name.rfind(phase_prefix, 0) == 0) {
+          phase = name.substr(phase_prefix.size());
+        } else {
+          for (const auto& [ev, unused] : stack)
+            if (std::string(ev->name()).rfind(phase_prefix, 0) == 0) {
+              phase = std::string(ev->name()).substr(phase_prefix.size());
+              break;
+            }
+        }
+        by_phase[phase].self_ms += self;
+        if (name.rfind(phase_prefix, 0) == 0) {  // the phase's own time outside ops
+          total += self;
+          continue;
+        }
+        Agg& a = agg[name];
+        a.self_ms += self;
+        a.calls += 1;
+        Agg& k = by_kind[phase == "optimiser" ? "optimiser" : op_kind(name)];
+        k.self_ms += self;
+        k.calls += 1;
+        total += self;
       }
     }
   }
-  std::vector<std::pair<std::string, Agg>> rows(agg.begin(), agg.end());
-  std::sort(rows.begin(), rows.end(), [](auto& a, auto& b) { return a.second.self_ms > b.second.self_ms; });
+  const auto sorted = [](const std::map<std::string, Agg>& m) {
+    std::vector<std::pair<std::string, Agg>> rows(m.begin(), m.end());
+    std::sort(rows.begin(), rows.end(), [](auto& a, auto& b) { return a.second.self_ms > b.second.self_ms; });
+    return rows;
+  };
   std::printf("\n%s: %.2f s wall, %.2f s self CPU in ops\n%-44s %10s %7s %7s\n", title, wall, total / 1000.0,
               "op", "self ms", "%", "calls");
+  const auto rows = sorted(agg);
   for (int i = 0; i < top && i < static_cast<int>(rows.size()); ++i)
     std::printf("%-44s %10.1f %6.1f%% %7d\n", rows[i].first.c_str(), rows[i].second.self_ms,
                 100.0 * rows[i].second.self_ms / std::max(total, 1e-9), rows[i].second.calls);
+  std::printf("\n%s by kind of work:\n| kind | self ms | %% | ops |\n|---|--:|--:|--:|\n", title);
+  for (const auto& [k, a] : sorted(by_kind))
+    std::printf("| %s | %.1f | %.1f | %d |\n", k.c_str(), a.self_ms,
+                100.0 * a.self_ms / std::max(total, 1e-9), a.calls);
+  if (by_phase.size() > 1 || !by_phase.count("(no phase)")) {
+    std::printf("\n%s by phase:\n| phase | self ms | %% |\n|---|--:|--:|\n", title);
+    for (const auto& [k, a] : sorted(by_phase))
+      std::printf("| %s | %.1f | %.1f |\n", k.c_str(), a.self_ms, 100.0 * a.self_ms / std::max(total, 1e-9));
+  }
 }
 
 // The seeded model, its optimiser and one random clip, shared by the timed
@@ -138,19 +196,40 @@ struct BenchModel {
     tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
   }
   void step() {
-    opt.zero_grad();
-    episodic::LossParts l = episodic::composite_loss(m->forward(tin), tin, tfut, {});
-    l.total.backward();
-    opt.step();
+    {
+      RECORD_FUNCTION("phase: optimiser", std::vector<c10::IValue>());
+      opt.zero_grad();
+    }
+    episodic::ModelOutput out;
+    {
+      RECORD_FUNCTION("phase: forward", std::vector<c10::IValue>());
+      out = m->forward(tin);
+    }
+    episodic::LossParts l;
+    {
+      RECORD_FUNCTION("phase: loss", std::vector<c10::IValue>());
+      l = episodic::composite_loss(out, tin, tfut, {});
+    }
+    {
+      RECORD_FUNCTION("phase: backward", std::vector<c10::IValue>());
+      l.total.backward();
+    }
+    {
+      RECORD_FUNCTION("phase: optimiser", std::vector<c10::IValue>());
+      opt.step();
+    }
   }
 };
 
-// One profiled training step and one profiled encode (each after a warm-up).
-void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int top) {
+// `steps` profiled training steps and one profiled encode (each after a warm-up).
+void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int top,
+                 int steps) {
   BenchModel b(o, k, batch);
   b.m->train();
   b.step();
-  print_profile((o.name() + " training step").c_str(), top, [&] { b.step(); });
+  print_profile((o.name() + " training, " + std::to_string(steps) + " steps").c_str(), top, [&] {
+    for (int i = 0; i < steps; ++i) b.step();
+  });
   b.m->eval();
   torch::NoGradGuard ng;
   b.m->encode(b.tin);
@@ -226,8 +305,9 @@ int main(int argc, char** argv) {
   app.add_option("--nchw", nchw, "Also time the fused path with encoding in NCHW memory (not channels-last)")
       ->capture_default_str();
   app.add_option("--profile", profile,
-                 "Instead of timing: profile one training step and one encode of each preset "
-                 "(fused, then plain with --plain), printing this many heaviest ops")
+                 "Instead of timing: profile --train-steps training steps and one encode of each preset "
+                 "(fused, then plain with --plain), printing this many heaviest ops, then the time by "
+                 "kind of work and by phase of the step")
       ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   at::set_num_threads(threads);
@@ -236,10 +316,11 @@ int main(int argc, char** argv) {
     std::string name;
     while (std::getline(ps, name, ',')) {
       std::printf("== %s, c++ fused, batch %d, threads %d\n", name.c_str(), batch, threads);
-      profile_cpp(episodic::preset(name), episodic::KernelOptions(), batch, profile);
+      profile_cpp(episodic::preset(name), episodic::KernelOptions(), batch, profile, std::max(1, steps));
       if (plain) {
         std::printf("\n== %s, c++ plain ops\n", name.c_str());
-        profile_cpp(episodic::preset(name), episodic::KernelOptions::plain(), batch, profile);
+        profile_cpp(episodic::preset(name), episodic::KernelOptions::plain(), batch, profile,
+                    std::max(1, steps));
       }
     }
     return 0;
