@@ -144,7 +144,7 @@ void print_profile(const char* title, int top, const F& f) {
           total += self;
           continue;
         }
-        Agg& a = agg[name];
+        Agg& a = agg[name + " [" + phase + "]"];
         a.self_ms += self;
         a.calls += 1;
         Agg& k = by_kind[phase == "optimiser" ? "optimiser" : op_kind(name)];
@@ -160,7 +160,7 @@ void print_profile(const char* title, int top, const F& f) {
     return rows;
   };
   std::printf("\n%s: %.2f s wall, %.2f s self CPU in ops\n%-44s %10s %7s %7s\n", title, wall, total / 1000.0,
-              "op", "self ms", "%", "calls");
+              "op [phase]", "self ms", "%", "calls");
   const auto rows = sorted(agg);
   for (int i = 0; i < top && i < static_cast<int>(rows.size()); ++i)
     std::printf("%-44s %10.1f %6.1f%% %7d\n", rows[i].first.c_str(), rows[i].second.self_ms,
