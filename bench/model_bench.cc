@@ -6,6 +6,7 @@
 //   model_bench [--presets paper-128,cpu-64] [--batch 8] [--threads 2]
 //               [--train-steps 3] [--encode-reps 5] [--rounds 3]
 //               [--python /usr/bin/python3]
+//   model_bench --profile N [--train-steps 3]   # where the time goes: ops, kinds, phases
 #include <ATen/Parallel.h>
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -115,7 +116,11 @@ void print_profile(const char* title, int top, const F& f) {
   };
   std::map<std::string, Agg> agg, by_kind, by_phase;
   double total = 0;
-  const std::string phase_prefix = "phase: ";
+  // "forward" for a range named "phase: forward", "" for an op.
+  const auto phase_of = [](const std::string& range) {
+    static const std::string prefix = "phase: ";
+    return range.rfind(prefix, 0) == 0 ? range.substr(prefix.size()) : std::string();
+  };
   for (auto& list : lists) {
     // Push / pop ranges nest per thread: self = elapsed - children.
     std::vector<std::pair<const prof::LegacyEvent*, double>> stack;
@@ -129,18 +134,12 @@ void print_profile(const char* title, int top, const F& f) {
         const std::string name = start->name();
         const double self = ms - child;
         if (!stack.empty()) stack.back().second += ms;
-        std::string phase = "(no phase)";
-        if (name.rfind(phase_prefix, 0) == 0) {
-          phase = name.substr(phase_prefix.size());
-        } else {
-          for (const auto& [ev, unused] : stack)
-            if (std::string(ev->name()).rfind(phase_prefix, 0) == 0) {
-              phase = std::string(ev->name()).substr(phase_prefix.size());
-              break;
-            }
-        }
+        const std::string own = phase_of(name);
+        std::string phase = own;
+        for (size_t i = 0; phase.empty() && i < stack.size(); ++i) phase = phase_of(stack[i].first->name());
+        if (phase.empty()) phase = "(no phase)";
         by_phase[phase].self_ms += self;
-        if (name.rfind(phase_prefix, 0) == 0) {  // the phase's own time outside ops
+        if (!own.empty()) {  // the phase's own time outside ops
           total += self;
           continue;
         }
