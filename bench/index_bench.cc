@@ -28,6 +28,7 @@
 #include <functional>
 #include <memory>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -187,6 +188,7 @@ int main(int argc, char** argv) {
   const HnswOptions hnsw_defaults;
   std::vector<int64_t> hnsw_m = {hnsw_defaults.m};
   int64_t ef_construction = hnsw_defaults.ef_construction, recall_queries = 1000;
+  std::vector<HnswOptions::Storage> hnsw_storage{hnsw_defaults.storage};
   std::string indexes = ",exact,faiss,ivf,hnsw,";  // comma-framed, so names match whole
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
@@ -195,13 +197,20 @@ int main(int argc, char** argv) {
     else if (a == "--sizes" && i + 1 < argc) sizes = parse_sizes(argv[++i]);
     else if (a == "--hnsw-m" && i + 1 < argc) hnsw_m = parse_sizes(argv[++i]);
     else if (a == "--ef-construction" && i + 1 < argc) ef_construction = std::stoll(argv[++i]);
-    else if (a == "--recall-queries" && i + 1 < argc)
+    else if (a == "--hnsw-storage" && i + 1 < argc) {
+      hnsw_storage.clear();
+      std::stringstream ss(argv[++i]);
+      for (std::string item; std::getline(ss, item, ',');)
+        hnsw_storage.push_back(hnsw_storage_from_string(item));
+    } else if (a == "--recall-queries" && i + 1 < argc)
       recall_queries = std::max<int64_t>(64, std::stoll(argv[++i]));
     else if (a == "--indexes" && i + 1 < argc) indexes = std::string(",") + argv[++i] + ",";
     else {
-      std::fprintf(stderr,
-                   "usage: index_bench [--quick] [--dim D] [--sizes a,b,c] [--indexes exact,faiss,ivf,hnsw]\n"
-                   "                   [--hnsw-m a,b] [--ef-construction N] [--recall-queries N]\n");
+      std::fprintf(
+          stderr,
+          "usage: index_bench [--quick] [--dim D] [--sizes a,b,c] [--indexes exact,faiss,ivf,hnsw]\n"
+          "                   [--hnsw-m a,b] [--ef-construction N] [--hnsw-storage float32,float16]\n"
+          "                   [--recall-queries N]\n");
       return 2;
     }
   }
@@ -295,31 +304,34 @@ int main(int argc, char** argv) {
       score_recall(index, q, truth, r);
       rows.push_back(r);
     }
-    // HNSW (hnswlib graph), one per M, each searched at four ef_search: the
+    // HNSW (hnswlib graph), one per M and storage, each searched at four ef_search: the
     // recall a wider search buys, and what it costs per query.
-    for (int64_t m : wanted("hnsw") ? hnsw_m : std::vector<int64_t>{}) {
-      HnswOptions o;
-      o.m = m;
-      o.ef_construction = ef_construction;
-      const double m0 = rss_mb();
-      HnswIndex index(dim, Metric::kCosine, o);
-      double t0 = bench::now_s();
-      fill(index, data, n);
-      const double build_s = bench::now_s() - t0, mb = rss_mb() - m0;
-      for (int64_t ef : {int64_t{64}, int64_t{128}, int64_t{256}, int64_t{512}}) {
-        index.set_ef_search(ef);
-        Row r{n,
-              "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " + std::to_string(ef) +
-                  (ef == hnsw_defaults.ef_search ? ", the default" : "") + ")",
-              "ef_construction " + std::to_string(index.options().ef_construction)};
-        r.build_s = build_s;
-        r.rss_mb = mb;
-        measure(index, q, dim, budget, r, nullptr);
-        score_recall(index, q, truth, r);
-        rows.push_back(r);
+    for (int64_t m : wanted("hnsw") ? hnsw_m : std::vector<int64_t>{})
+      for (HnswOptions::Storage storage : hnsw_storage) {
+        HnswOptions o;
+        o.m = m;
+        o.ef_construction = ef_construction;
+        o.storage = storage;
+        const double m0 = rss_mb();
+        HnswIndex index(dim, Metric::kCosine, o);
+        double t0 = bench::now_s();
+        fill(index, data, n);
+        const double build_s = bench::now_s() - t0, mb = rss_mb() - m0;
+        for (int64_t ef : {int64_t{64}, int64_t{128}, int64_t{256}, int64_t{512}}) {
+          index.set_ef_search(ef);
+          Row r{n,
+                "hnsw (hnswlib, M " + std::to_string(index.options().m) + ", ef_search " +
+                    std::to_string(ef) + (ef == hnsw_defaults.ef_search ? ", the default" : "") + ")",
+                "ef_construction " + std::to_string(index.options().ef_construction) + ", " +
+                    to_string(index.options().storage)};
+          r.build_s = build_s;
+          r.rss_mb = mb;
+          measure(index, q, dim, budget, r, nullptr);
+          score_recall(index, q, truth, r);
+          rows.push_back(r);
+        }
+        std::fflush(stdout);
       }
-      std::fflush(stdout);
-    }
     std::fflush(stdout);
   }
 

@@ -9,6 +9,9 @@
 #include <fstream>
 #include <limits>
 #include <random>
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "memory/latent_index.h"
 #include "util/error.h"
@@ -54,13 +57,163 @@ float l2_distance(const void* a, const void* b, const void* dim) {
   return l2sq(static_cast<const float*>(a), static_cast<const float*>(b), *static_cast<const size_t*>(dim));
 }
 
-struct Space final : hnswlib::SpaceInterface<float> {
+// Half-precision storage (HnswOptions::Storage::kFloat16): IEEE binary16
+// bit patterns. The kernels convert with F16C / AVX-512 where the CPU has
+// them (checked when the index is made), else one value at a time.
+uint16_t to_half(float x) {
+  const _Float16 h = static_cast<_Float16>(x);  // round to nearest even
+  uint16_t b;
+  std::memcpy(&b, &h, sizeof b);
+  return b;
+}
+float from_half(uint16_t b) {
+  _Float16 h;
+  std::memcpy(&h, &b, sizeof h);
+  return static_cast<float>(h);
+}
+float dot_half_scalar(const uint16_t* a, const uint16_t* b, size_t n) {
+  float s = 0;
+  for (size_t i = 0; i < n; ++i) s += from_half(a[i]) * from_half(b[i]);
+  return s;
+}
+float l2sq_half_scalar(const uint16_t* a, const uint16_t* b, size_t n) {
+  float s = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const float d = from_half(a[i]) - from_half(b[i]);
+    s += d * d;
+  }
+  return s;
+}
+#if defined(__x86_64__)
+__attribute__((target("avx512f"))) inline __m512 load16(const uint16_t* p) {
+  return _mm512_cvtph_ps(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)));
+}
+__attribute__((target("avx512f"))) float dot_half_avx512(const uint16_t* a, const uint16_t* b, size_t n) {
+  __m512 s0 = _mm512_setzero_ps(), s1 = _mm512_setzero_ps();
+  size_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    s0 = _mm512_fmadd_ps(load16(a + i), load16(b + i), s0);
+    s1 = _mm512_fmadd_ps(load16(a + i + 16), load16(b + i + 16), s1);
+  }
+  for (; i + 16 <= n; i += 16) s0 = _mm512_fmadd_ps(load16(a + i), load16(b + i), s0);
+  float s = _mm512_reduce_add_ps(_mm512_add_ps(s0, s1));
+  for (; i < n; ++i) s += from_half(a[i]) * from_half(b[i]);
+  return s;
+}
+__attribute__((target("avx512f"))) float l2sq_half_avx512(const uint16_t* a, const uint16_t* b, size_t n) {
+  __m512 s0 = _mm512_setzero_ps(), s1 = _mm512_setzero_ps();
+  size_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    const __m512 d0 = _mm512_sub_ps(load16(a + i), load16(b + i));
+    const __m512 d1 = _mm512_sub_ps(load16(a + i + 16), load16(b + i + 16));
+    s0 = _mm512_fmadd_ps(d0, d0, s0);
+    s1 = _mm512_fmadd_ps(d1, d1, s1);
+  }
+  for (; i + 16 <= n; i += 16) {
+    const __m512 d = _mm512_sub_ps(load16(a + i), load16(b + i));
+    s0 = _mm512_fmadd_ps(d, d, s0);
+  }
+  float s = _mm512_reduce_add_ps(_mm512_add_ps(s0, s1));
+  for (; i < n; ++i) {
+    const float d = from_half(a[i]) - from_half(b[i]);
+    s += d * d;
+  }
+  return s;
+}
+__attribute__((target("avx2,fma,f16c"))) inline __m256 load8(const uint16_t* p) {
+  return _mm256_cvtph_ps(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
+}
+__attribute__((target("avx2,fma,f16c"))) float sum8(__m256 v) {
+  const __m128 h = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  const __m128 q = _mm_add_ps(h, _mm_movehl_ps(h, h));
+  return _mm_cvtss_f32(_mm_add_ss(q, _mm_shuffle_ps(q, q, 1)));
+}
+__attribute__((target("avx2,fma,f16c"))) float dot_half_avx2(const uint16_t* a, const uint16_t* b, size_t n) {
+  __m256 s0 = _mm256_setzero_ps(), s1 = _mm256_setzero_ps();
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    s0 = _mm256_fmadd_ps(load8(a + i), load8(b + i), s0);
+    s1 = _mm256_fmadd_ps(load8(a + i + 8), load8(b + i + 8), s1);
+  }
+  for (; i + 8 <= n; i += 8) s0 = _mm256_fmadd_ps(load8(a + i), load8(b + i), s0);
+  float s = sum8(_mm256_add_ps(s0, s1));
+  for (; i < n; ++i) s += from_half(a[i]) * from_half(b[i]);
+  return s;
+}
+__attribute__((target("avx2,fma,f16c"))) float l2sq_half_avx2(const uint16_t* a, const uint16_t* b,
+                                                              size_t n) {
+  __m256 s0 = _mm256_setzero_ps(), s1 = _mm256_setzero_ps();
+  size_t i = 0;
+  for (; i + 16 <= n; i += 16) {
+    const __m256 d0 = _mm256_sub_ps(load8(a + i), load8(b + i));
+    const __m256 d1 = _mm256_sub_ps(load8(a + i + 8), load8(b + i + 8));
+    s0 = _mm256_fmadd_ps(d0, d0, s0);
+    s1 = _mm256_fmadd_ps(d1, d1, s1);
+  }
+  for (; i + 8 <= n; i += 8) {
+    const __m256 d = _mm256_sub_ps(load8(a + i), load8(b + i));
+    s0 = _mm256_fmadd_ps(d, d, s0);
+  }
+  float s = sum8(_mm256_add_ps(s0, s1));
+  for (; i < n; ++i) {
+    const float d = from_half(a[i]) - from_half(b[i]);
+    s += d * d;
+  }
+  return s;
+}
+#endif
+
+using HalfKernel = float (*)(const uint16_t*, const uint16_t*, size_t);
+HalfKernel pick_half(bool ip) {
+#if defined(__x86_64__)
+  if (__builtin_cpu_supports("avx512f")) return ip ? dot_half_avx512 : l2sq_half_avx512;
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("f16c"))
+    return ip ? dot_half_avx2 : l2sq_half_avx2;
+#endif
+  return ip ? dot_half_scalar : l2sq_half_scalar;
+}
+
+// hnswlib's distance gets one parameter: the dimension and, for half
+// storage, the kernel.
+struct DistParam {
   size_t dim;
+  HalfKernel half;
+};
+float ip_distance_half(const void* a, const void* b, const void* p) {
+  const auto* d = static_cast<const DistParam*>(p);
+  return 1.0f - d->half(static_cast<const uint16_t*>(a), static_cast<const uint16_t*>(b), d->dim);
+}
+float l2_distance_half(const void* a, const void* b, const void* p) {
+  const auto* d = static_cast<const DistParam*>(p);
+  return d->half(static_cast<const uint16_t*>(a), static_cast<const uint16_t*>(b), d->dim);
+}
+
+struct Space final : hnswlib::SpaceInterface<float> {
+  DistParam param;
+  bool half;
   hnswlib::DISTFUNC<float> fn;
-  Space(size_t d, bool ip) : dim(d), fn(ip ? ip_distance : l2_distance) {}
-  size_t get_data_size() override { return dim * sizeof(float); }
+  Space(size_t d, bool ip, bool half_storage)
+      : param{d, half_storage ? pick_half(ip) : nullptr},
+        half(half_storage),
+        fn(half_storage ? (ip ? ip_distance_half : l2_distance_half) : (ip ? ip_distance : l2_distance)) {}
+  size_t get_data_size() override { return param.dim * (half ? sizeof(uint16_t) : sizeof(float)); }
   hnswlib::DISTFUNC<float> get_dist_func() override { return fn; }
-  void* get_dist_func_param() override { return &dim; }
+  // DistParam starts with the dimension: the float kernels read only that.
+  void* get_dist_func_param() override { return &param; }
+
+  /// A (normalised) vector in the storage's form, in `out` (bytes). Error
+  /// for a component beyond half's range (65504), which would be infinite.
+  const void* stored(const float* v, std::vector<uint16_t>& out) const {
+    if (!half) return v;
+    out.resize(param.dim);
+    for (size_t i = 0; i < param.dim; ++i) {
+      if (!(std::abs(v[i]) <= 65504.0f))
+        throw Error("hnsw index: component " + std::to_string(i) + " of a vector is " + std::to_string(v[i]) +
+                    ", beyond float16 storage's range (65504): store this index as float32");
+      out[i] = to_half(v[i]);
+    }
+    return out.data();
+  }
 };
 
 // A fast checksum of a file (64-bit words), so that a damaged graph is never
@@ -89,10 +242,46 @@ uint64_t file_checksum(const std::filesystem::path& path) {
 
 }  // namespace
 
+namespace detail {
+
+std::vector<std::string> hnsw_half_kernels() {
+  std::vector<std::string> k;
+#if defined(__x86_64__)
+  if (__builtin_cpu_supports("avx512f")) k.push_back("avx512f");
+  if (__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma") && __builtin_cpu_supports("f16c"))
+    k.push_back("avx2");
+#endif
+  k.push_back("scalar");
+  return k;
+}
+
+float hnsw_half_kernel(const std::string& name, bool ip, const uint16_t* a, const uint16_t* b, size_t n) {
+#if defined(__x86_64__)
+  if (name == "avx512f") return ip ? dot_half_avx512(a, b, n) : l2sq_half_avx512(a, b, n);
+  if (name == "avx2") return ip ? dot_half_avx2(a, b, n) : l2sq_half_avx2(a, b, n);
+#endif
+  if (name == "scalar") return ip ? dot_half_scalar(a, b, n) : l2sq_half_scalar(a, b, n);
+  throw Error("no half kernel '" + name + "' on this CPU");
+}
+
+uint16_t hnsw_to_half(float x) { return to_half(x); }
+
+}  // namespace detail
+
+const char* to_string(HnswOptions::Storage s) {
+  return s == HnswOptions::Storage::kFloat16 ? "float16" : "float32";
+}
+
+HnswOptions::Storage hnsw_storage_from_string(const std::string& s) {
+  if (s == "float32") return HnswOptions::Storage::kFloat32;
+  if (s == "float16") return HnswOptions::Storage::kFloat16;
+  throw Error("hnsw storage '" + s + "': expected float32 or float16");
+}
+
 struct HnswIndex::Impl {
   Space space;
   std::unique_ptr<hnswlib::HierarchicalNSW<float>> graph;
-  Impl(size_t d, bool ip) : space(d, ip) {}
+  Impl(size_t d, bool ip, bool half) : space(d, ip, half) {}
 };
 
 HnswIndex::HnswIndex(int64_t dim, Metric metric, HnswOptions options)
@@ -101,7 +290,8 @@ HnswIndex::HnswIndex(int64_t dim, Metric metric, HnswOptions options)
   EPISODIC_CHECK(options.m >= 2 && options.ef_construction >= 1 && options.ef_search >= 1,
                  "hnsw options m " << options.m << ", ef_construction " << options.ef_construction
                                    << ", ef_search " << options.ef_search);
-  impl_ = std::make_unique<Impl>(static_cast<size_t>(dim), metric == Metric::kCosine);
+  impl_ = std::make_unique<Impl>(static_cast<size_t>(dim), metric == Metric::kCosine,
+                                 options.storage == HnswOptions::Storage::kFloat16);
   impl_->graph = std::make_unique<hnswlib::HierarchicalNSW<float>>(
       &impl_->space, 1024, static_cast<size_t>(options.m), static_cast<size_t>(options.ef_construction),
       static_cast<size_t>(options.seed));
@@ -136,10 +326,10 @@ void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
     throw Error(std::string("hnsw index: cannot grow to ") + std::to_string(need) + " vectors: " + e.what());
   }
   const bool cosine = metric_ == Metric::kCosine;
-  auto insert = [&](int64_t i, int level, std::vector<float>& v) {
+  auto insert = [&](int64_t i, int level, std::vector<float>& v, std::vector<uint16_t>& h) {
     v.assign(x + i * dim_, x + (i + 1) * dim_);
     if (cosine) normalize_rows(v.data(), 1, dim_);
-    g.addPoint(v.data(), static_cast<hnswlib::labeltype>(ids[i]), level);
+    g.addPoint(impl_->space.stored(v.data(), h), static_cast<hnswlib::labeltype>(ids[i]), level);
   };
   // hnswlib draws each vector's top layer from one generator shared by all
   // threads without a lock (a data race). The layers are therefore drawn
@@ -157,10 +347,11 @@ void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
   try {
     std::vector<char> done(static_cast<size_t>(n), 0);
     std::vector<float> v;
+    std::vector<uint16_t> h;
     int top = g.cur_element_count == 0 ? -1 : g.maxlevel_;
     for (int64_t i = 0; i < n; ++i)
       if (level[i] > top) {
-        insert(i, level[i], v);
+        insert(i, level[i], v, h);
         top = level[i];
         done[i] = 1;
       }
@@ -168,11 +359,12 @@ void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
 #pragma omp parallel if (n >= 16)
     {
       std::vector<float> mine;
+      std::vector<uint16_t> mine_h;
 #pragma omp for schedule(dynamic, 8)
       for (int64_t i = 0; i < n; ++i) {
         if (done[i]) continue;
         try {
-          insert(i, level[i], mine);
+          insert(i, level[i], mine, mine_h);
         } catch (...) {
 #pragma omp critical
           if (!error) error = std::current_exception();
@@ -205,11 +397,12 @@ SearchResult HnswIndex::search(const float* q, int64_t n, int64_t k) const {
 #pragma omp parallel if (n >= 2)
   {
     std::vector<float> v;
+    std::vector<uint16_t> h;
 #pragma omp for schedule(dynamic, 1)
     for (int64_t i = 0; i < n; ++i) {
       v.assign(q + i * dim_, q + (i + 1) * dim_);
       if (cosine) normalize_rows(v.data(), 1, dim_);
-      auto found = g.searchKnn(v.data(), static_cast<size_t>(k));  // worst on top
+      auto found = g.searchKnn(impl_->space.stored(v.data(), h), static_cast<size_t>(k));  // worst on top
       for (auto j = static_cast<int64_t>(found.size()) - 1; j >= 0; --j, found.pop()) {
         const float d = found.top().first;
         r.scores[static_cast<size_t>(i * k + j)] = cosine ? 1.0f - d : std::sqrt(std::max(0.0f, d));
@@ -249,11 +442,13 @@ SearchResult HnswIndex::search_filtered(const float* q, int64_t n, int64_t k, co
 #pragma omp parallel if (n >= 2)
   {
     std::vector<float> v;
+    std::vector<uint16_t> h;
     std::vector<std::pair<float, hnswlib::labeltype>> best;
 #pragma omp for schedule(dynamic, 1)
     for (int64_t i = 0; i < n; ++i) {
       v.assign(q + i * dim_, q + (i + 1) * dim_);
       if (cosine) normalize_rows(v.data(), 1, dim_);
+      const void* query = impl_->space.stored(v.data(), h);
       float* out_s = r.scores.data() + i * k;
       int64_t* out_i = r.ids.data() + i * k;
       for (int64_t wide = start;; wide = std::min(total, wide * 4)) {
@@ -263,8 +458,8 @@ SearchResult HnswIndex::search_filtered(const float* q, int64_t n, int64_t k, co
           best.clear();
           best.reserve(allowed.size());
           for (hnswlib::tableint t : allowed)
-            best.push_back({g.fstdistfunc_(v.data(), g.getDataByInternalId(t), g.dist_func_param_),
-                            g.getExternalLabel(t)});
+            best.push_back(
+                {g.fstdistfunc_(query, g.getDataByInternalId(t), g.dist_func_param_), g.getExternalLabel(t)});
           const auto m = std::min<int64_t>(k, a);
           std::partial_sort(best.begin(), best.begin() + m, best.end());
           for (int64_t j = 0; j < m; ++j) {
@@ -273,7 +468,7 @@ SearchResult HnswIndex::search_filtered(const float* q, int64_t n, int64_t k, co
           }
           break;
         }
-        auto found = g.searchKnn(v.data(),
+        auto found = g.searchKnn(query,
                                  static_cast<size_t>(wide));  // ef = max(ef_search, wide); worst on top
         best.clear();
         for (; !found.empty(); found.pop()) best.push_back(found.top());
@@ -315,6 +510,7 @@ void HnswIndex::save(const std::filesystem::path& path) const {
                          {"m", options_.m},
                          {"ef_construction", options_.ef_construction},
                          {"ef_search", options_.ef_search},
+                         {"storage", to_string(options_.storage)},
                          {"size", size()},
                          {"bytes", std::filesystem::file_size(path)},
                          {"checksum", hex64(file_checksum(path))}};
@@ -349,6 +545,8 @@ std::unique_ptr<HnswIndex> HnswIndex::load(const std::filesystem::path& path, in
     o.m = meta.at("m").get<int64_t>();
     o.ef_construction = meta.at("ef_construction").get<int64_t>();
     o.ef_search = meta.at("ef_search").get<int64_t>();
+    // Indexes saved before half storage existed hold float32 vectors.
+    o.storage = hnsw_storage_from_string(meta.value("storage", std::string("float32")));
     auto out = std::make_unique<HnswIndex>(dim, metric, o);
     // hnswlib's loading constructor leaves the deletion count uninitialised:
     // an empty graph object is prepared here and loaded into.

@@ -165,6 +165,10 @@ class LatentIndex {
   /// As search(), returning only ids `filter` allows (see above for where
   /// each kind applies it). The default searches for more and drops.
   virtual SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const;
+  /// True when the scores come from rounded copies of the vectors (HNSW's
+  /// half storage): whoever holds the exact vectors re-scores the hits
+  /// (the searcher does).
+  virtual bool rounded_scores() const { return false; }
 };
 
 class ExactIndex final : public LatentIndex {
@@ -266,7 +270,31 @@ struct HnswOptions {
   int64_t ef_search = 512;
   /// Seed of the level generator.
   uint64_t seed = 100;
+  /// How the graph stores its vectors. kFloat16 (IEEE half, round to
+  /// nearest even) halves the bytes every distance reads, which is what
+  /// inserting waits on: at 1e6 x 384-d it built in 0.79x the time in 0.56x
+  /// the memory, recall@1 0.997 against float32's 0.999 (docs/index.md). The
+  /// query is rounded the same way, so a score is within 2 * 2^-11 of the
+  /// exact cosine (2^-11 (|q| + |x|) of a distance), and vectors closer than
+  /// that may swap. A component beyond 65504 is refused (Error). kFloat32
+  /// keeps the vectors as given. A saved graph keeps its storage.
+  enum class Storage { kFloat32, kFloat16 };
+  Storage storage = Storage::kFloat16;
 };
+
+/// "float32" / "float16"; Error naming the choices for another.
+const char* to_string(HnswOptions::Storage s);
+HnswOptions::Storage hnsw_storage_from_string(const std::string& s);
+
+namespace detail {
+/// The kernels of half storage this CPU runs ("avx512f", "avx2", "scalar"),
+/// and one of them by name: the dot product (`ip`) or the squared distance
+/// of two half vectors of n components. For tests.
+std::vector<std::string> hnsw_half_kernels();
+float hnsw_half_kernel(const std::string& name, bool ip, const uint16_t* a, const uint16_t* b, size_t n);
+/// A float rounded to half (nearest even), as the index stores it.
+uint16_t hnsw_to_half(float x);
+}  // namespace detail
 
 class HnswIndex final : public LatentIndex {
  public:
@@ -285,6 +313,7 @@ class HnswIndex final : public LatentIndex {
   /// The planner above: an exact scan of the allowed rows or the graph with
   /// a widened ef, per query.
   SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const override;
+  bool rounded_scores() const override { return options_.storage == HnswOptions::Storage::kFloat16; }
 
   /// Marks the ids deleted: searches skip them; their slots stay allocated
   /// until the index is rebuilt (deleted()). Returns how many were live.

@@ -2,6 +2,7 @@
 #include "memory/latent_index.h"
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include <algorithm>
 #include <cmath>
@@ -70,6 +71,7 @@ template <>
 std::unique_ptr<LatentIndex> make<HnswIndex>(int64_t d, Metric m) {
   HnswOptions o;
   o.ef_search = 1000;
+  o.storage = HnswOptions::Storage::kFloat32;  // exact scores; half storage is tested below
   return std::make_unique<HnswIndex>(d, m, o);
 }
 
@@ -278,7 +280,7 @@ TEST(HnswIndex, RemoveAndAddAgain) {
   EXPECT_TRUE(index.contains(ids[0]));
   r = index.search(y.data(), 1, 1);
   EXPECT_EQ(r.id(0, 0), ids[0]);
-  EXPECT_NEAR(r.score(0, 0), 1.0, 1e-5);
+  EXPECT_NEAR(r.score(0, 0), 1.0, 2 * std::ldexp(1.0, -11));  // half storage's rounding
 }
 
 TEST(HnswIndex, SaveLoadRoundTripAndCorruptFile) {
@@ -319,6 +321,137 @@ TEST(HnswIndex, SaveLoadRoundTripAndCorruptFile) {
   std::filesystem::remove(dir / "c.hnsw.json");
   EXPECT_THROW(HnswIndex::load(dir / "c.hnsw", d, Metric::kEuclidean), Error);
   EXPECT_THROW(HnswIndex::load(dir / "missing.hnsw", d, Metric::kEuclidean), Error);
+}
+
+// Half storage: every score within the rounding of two half vectors (each
+// component to 2^-11 of itself) of the exact one, for both metrics, at the
+// dimensions the kernels handle in blocks (16, 32) and with a remainder (37),
+// and the same first match as float storage on clustered data.
+TEST(HnswIndex, HalfStorageScoresWithinItsRoundingOfTheExactOnes) {
+  for (Metric metric : {Metric::kCosine, Metric::kEuclidean})
+    for (int64_t d : {int64_t{16}, int64_t{32}, int64_t{37}, int64_t{384}}) {
+      const int64_t n = 400, nq = 20, k = 5;
+      auto x = clustered(n, d, 71);
+      auto q = clustered(nq, d, 72);
+      std::vector<int64_t> ids(n);
+      std::iota(ids.begin(), ids.end(), 0);
+      HnswOptions o;
+      o.ef_search = 1000;  // the whole graph: only the storage differs
+      o.storage = HnswOptions::Storage::kFloat16;
+      HnswIndex half(d, metric, o);
+      half.add(x.data(), ids.data(), n);
+      ExactIndex exact(d, metric);
+      exact.add(x.data(), ids.data(), n);
+      const SearchResult h = half.search(q.data(), nq, k), e = exact.search(q.data(), nq, k);
+      int same_first = 0;
+      for (int64_t i = 0; i < nq; ++i) {
+        same_first += h.id(i, 0) == e.id(i, 0);
+        const float* qi = q.data() + i * d;
+        for (int64_t j = 0; j < k; ++j) {
+          const float* xj = x.data() + h.id(i, j) * d;
+          double qq = 0, xx = 0, qx = 0, dd = 0;
+          for (int64_t l = 0; l < d; ++l) {
+            qq += double(qi[l]) * qi[l];
+            xx += double(xj[l]) * xj[l];
+            qx += double(qi[l]) * xj[l];
+            dd += (double(qi[l]) - xj[l]) * (double(qi[l]) - xj[l]);
+          }
+          // Each component rounded to within 2^-11 of itself: a unit-vector
+          // dot product moves by at most 2 * 2^-11, a distance by at most
+          // 2^-11 (|q| + |x|) (Cauchy-Schwarz); 10 % for the float sums.
+          const double truth = metric == Metric::kCosine ? qx / std::sqrt(qq * xx) : std::sqrt(dd);
+          const double bound = 1.1 * std::ldexp(1.0, -11) *
+                               (metric == Metric::kCosine ? 2.0 : std::sqrt(qq) + std::sqrt(xx));
+          EXPECT_NEAR(h.score(i, j), truth, bound)
+              << to_string(metric) << " d " << d << " query " << i << " rank " << j;
+        }
+      }
+      EXPECT_GE(same_first, nq * 9 / 10) << to_string(metric) << " d " << d;
+    }
+  EXPECT_EQ(hnsw_storage_from_string("float16"), HnswOptions::Storage::kFloat16);
+  EXPECT_STREQ(to_string(HnswOptions::Storage::kFloat32), "float32");
+  EXPECT_THROW(hnsw_storage_from_string("int8"), Error);
+}
+
+// Every half kernel the CPU runs gives the double-precision result of the
+// same half values (their products are exact in float; only the sums round),
+// at lengths with and without a remainder after the SIMD blocks.
+TEST(HnswIndex, HalfKernelsAgreeWithDoublePrecision) {
+  std::mt19937 rng(91);
+  std::normal_distribution<float> g;
+  const auto kernels = detail::hnsw_half_kernels();
+  ASSERT_FALSE(kernels.empty());
+  EXPECT_EQ(kernels.back(), "scalar");
+  for (size_t n :
+       {size_t{1}, size_t{7}, size_t{8}, size_t{15}, size_t{16}, size_t{33}, size_t{384}, size_t{2000}}) {
+    std::vector<uint16_t> a(n), b(n);
+    double dot = 0, l2 = 0, mag = 0;
+    for (size_t i = 0; i < n; ++i) {
+      a[i] = detail::hnsw_to_half(g(rng));
+      b[i] = detail::hnsw_to_half(g(rng));
+    }
+    // The half values back in double, through a round trip the scalar
+    // kernel does not use: x * 1 as a dot product with a half one.
+    const uint16_t one = detail::hnsw_to_half(1.0f);
+    for (size_t i = 0; i < n; ++i) {
+      const double ai = detail::hnsw_half_kernel("scalar", true, &a[i], &one, 1);
+      const double bi = detail::hnsw_half_kernel("scalar", true, &b[i], &one, 1);
+      dot += ai * bi;
+      l2 += (ai - bi) * (ai - bi);
+      mag += std::abs(ai * bi) + (ai - bi) * (ai - bi);
+    }
+    for (const std::string& k : kernels) {
+      EXPECT_NEAR(detail::hnsw_half_kernel(k, true, a.data(), b.data(), n), dot, 1e-6 * mag + 1e-6)
+          << k << " n " << n;
+      EXPECT_NEAR(detail::hnsw_half_kernel(k, false, a.data(), b.data(), n), l2, 1e-6 * mag + 1e-6)
+          << k << " n " << n;
+    }
+  }
+  // Rounding to nearest even, and the half range.
+  EXPECT_EQ(detail::hnsw_to_half(1.0f), 0x3C00);
+  EXPECT_EQ(detail::hnsw_to_half(1.0f + std::ldexp(1.0f, -11)), 0x3C00);  // a tie: to the even 1.0
+  EXPECT_EQ(detail::hnsw_to_half(-2.0f), 0xC000);
+  EXPECT_EQ(detail::hnsw_to_half(1e6f), 0x7C00);  // beyond 65504: infinity
+}
+
+// The storage is part of the saved graph: a half index loads as one, and a
+// description without it (saved before half storage existed) is float32.
+TEST(HnswIndex, SavedStorageIsLoadedAndOlderDescriptionsAreFloat32) {
+  testing::TempDir dir;
+  const int64_t n = 300, d = 24;
+  auto x = clustered(n, d, 81);
+  std::vector<int64_t> ids(n);
+  std::iota(ids.begin(), ids.end(), 0);
+  HnswOptions o;
+  o.storage = HnswOptions::Storage::kFloat16;
+  HnswIndex half(d, Metric::kCosine, o);
+  half.add(x.data(), ids.data(), n);
+  half.save(dir / "h.hnsw");
+  auto loaded = HnswIndex::load(dir / "h.hnsw", d, Metric::kCosine);
+  EXPECT_EQ(loaded->options().storage, HnswOptions::Storage::kFloat16);
+  SearchResult a = half.search(x.data(), 4, 3), b = loaded->search(x.data(), 4, 3);
+  EXPECT_EQ(a.ids, b.ids);
+  EXPECT_EQ(a.scores, b.scores);
+
+  HnswOptions f;
+  f.storage = HnswOptions::Storage::kFloat32;
+  HnswIndex full(d, Metric::kCosine, f);
+  full.add(x.data(), ids.data(), n);
+  full.save(dir / "f.hnsw");
+  // The description as the previous version wrote it: no "storage".
+  const std::filesystem::path meta = dir / "f.hnsw.json";
+  nlohmann::json description;
+  {
+    std::ifstream in(meta);
+    description = nlohmann::json::parse(in);
+  }
+  ASSERT_EQ(description.erase("storage"), 1u);
+  std::ofstream(meta) << description.dump(1) << "\n";
+  auto old = HnswIndex::load(dir / "f.hnsw", d, Metric::kCosine);
+  EXPECT_EQ(old->options().storage, HnswOptions::Storage::kFloat32);
+  SearchResult c = full.search(x.data(), 4, 3), e = old->search(x.data(), 4, 3);
+  EXPECT_EQ(c.ids, e.ids);
+  EXPECT_EQ(c.scores, e.scores);
 }
 
 TEST(Metric, Names) {

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <cstdlib>
 #include <map>
 #include <set>
@@ -402,7 +403,8 @@ std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_
     // enough sources are found or everything was asked for.
     int64_t k = std::min(size, filter.distinct_sources ? std::max<int64_t>(want * 4, 64) : want);
     for (;;) {
-      const SearchResult r = rows ? index_->search_filtered(qi, 1, k, *rows) : index_->search(qi, 1, k);
+      SearchResult r = rows ? index_->search_filtered(qi, 1, k, *rows) : index_->search(qi, 1, k);
+      if (index_->rounded_scores()) rescore(qi, r);
       std::vector<Hit> got;
       std::set<std::string> sources;
       bool below = false;
@@ -430,6 +432,46 @@ std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_
     }
   }
   return out;
+}
+
+void Searcher::rescore(const float* q, SearchResult& r) const {
+  const int64_t d = snapshot_->table.dim, dim = index_->dim();
+  const bool cosine = options_.metric == Metric::kCosine;
+  std::vector<std::pair<float, int64_t>> hits;
+  std::vector<float> x;
+  for (int64_t j = 0; j < r.k; ++j) {
+    const int64_t id = r.id(0, j);
+    if (id < 0) break;
+    auto it = snapshot_->row.find(id);
+    if (it == snapshot_->row.end()) {
+      hits.push_back({r.score(0, j), id});  // not in this snapshot: dropped by the caller
+      continue;
+    }
+    const float* row = snapshot_->table.data.data() + it->second * static_cast<size_t>(d);
+    x.assign(row, row + d);
+    if (pca_) {
+      Matrix m(1, d);
+      m.data = std::move(x);
+      x = pca_->transform(m).data;
+    }
+    double qq = 0, xx = 0, qx = 0, dd = 0;
+    for (int64_t l = 0; l < dim; ++l) {
+      qq += double(q[l]) * q[l];
+      xx += double(x[static_cast<size_t>(l)]) * x[static_cast<size_t>(l)];
+      qx += double(q[l]) * x[static_cast<size_t>(l)];
+      const double e = double(q[l]) - x[static_cast<size_t>(l)];
+      dd += e * e;
+    }
+    const double s = cosine ? (qq > 0 && xx > 0 ? qx / std::sqrt(qq * xx) : 0.0) : std::sqrt(dd);
+    hits.push_back({static_cast<float>(s), id});
+  }
+  std::stable_sort(hits.begin(), hits.end(), [cosine](const auto& a, const auto& b) {
+    return cosine ? a.first > b.first : a.first < b.first;
+  });
+  for (size_t j = 0; j < hits.size(); ++j) {
+    r.scores[j] = hits[j].first;
+    r.ids[j] = hits[j].second;
+  }
 }
 
 // ---- index files --------------------------------------------------------------

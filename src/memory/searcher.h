@@ -170,6 +170,12 @@ class Searcher {
   std::unique_ptr<LatentIndex> take_index() && { return std::move(index_); }
 
  private:
+  /// The hits of one query `q` (in the index's space) scored again from the
+  /// snapshot's exact latents, and ranked by those scores: for an index that
+  /// scores rounded vectors (LatentIndex::rounded_scores), so that a recall
+  /// reports the same scores, whichever index found its hits.
+  void rescore(const float* q, SearchResult& r) const;
+
   std::shared_ptr<const MemorySnapshot> snapshot_;
   SearcherOptions options_;
   std::optional<Pca> pca_;

@@ -273,6 +273,31 @@ TEST(Searcher, PcaIsFittedOnTheSnapshotAndAppliedToQueries) {
   EXPECT_FALSE(fit_pca(one, parse_pca_spec("none"), "test memory"));
 }
 
+// HNSW stores half vectors; its hits are scored again from the snapshot's
+// latents, so a recall reports the exact index's scores for the same hits
+// (and the same ids at this size), with and without PCA.
+TEST(Searcher, HnswHitsCarryTheExactIndexsScores) {
+  auto s = snapshot();
+  for (const std::string pca_spec : {"none", "class-mean:4"}) {
+    SearcherOptions o;
+    o.pca = parse_pca_spec(pca_spec);
+    SearcherOptions e = o;
+    o.index = "hnsw";
+    e.index = "exact";
+    auto hnsw = Searcher::build(s, o, fit_pca(s->table, o.pca, "test memory"));
+    auto exact = Searcher::build(s, e, fit_pca(s->table, e.pca, "test memory"));
+    ASSERT_TRUE(hnsw->index().rounded_scores());
+    for (int row : {0, 7, 123}) {
+      const std::vector<float> q(s->table.data.begin() + 16 * row, s->table.data.begin() + 16 * (row + 1));
+      const auto a = hnsw->search(q.data(), 1, 6, {})[0], b = exact->search(q.data(), 1, 6, {})[0];
+      ASSERT_EQ(ids_of(a), ids_of(b)) << pca_spec << " row " << row;
+      for (size_t j = 0; j < a.size(); ++j)
+        EXPECT_NEAR(a[j].score, b[j].score, 1e-5) << pca_spec << " row " << row;
+      EXPECT_NEAR(a[0].score, 1.0, 1e-5) << pca_spec;  // the episode itself, not 1 +- half's rounding
+    }
+  }
+}
+
 TEST(RecallFilter, TimesAreIsoPrefixesOrRefused) {
   for (const std::string ok : {"2026", "2026-", "2026-12", "2026-12-16", "2026-12-16T10", "2026-12-16T10:05",
                                "2026-12-16T10:05:00", "2026-12-16T10:05:00Z"})
