@@ -7,12 +7,14 @@
 // cloned for AVX-512 / AVX2 / baseline and picked at load time.
 #include "model/fused_ops.h"
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <ATen/Parallel.h>
 #include <oneapi/dnnl/dnnl.hpp>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <mutex>
 #include <optional>
 #include <vector>
 
@@ -681,6 +683,36 @@ torch::Tensor conv2d_winograd(const torch::Tensor& x, const torch::Tensor& weigh
   if (!needs_grad) return winograd_forward(x, weight, bias, u);
   torch::Tensor b = bias.defined() ? bias : torch::empty({0}, weight.options());
   return WinogradConvFunction::apply(x, weight, b, u.defined() ? u.detach() : winograd_weight(weight))[0];
+}
+
+torch::Tensor dropout(const torch::Tensor& x, double p) {
+  EPISODIC_CHECK(p >= 0.0 && p < 1.0, "dropout probability " << p);
+  if (p == 0.0) return x;
+  if (!x.device().is_cpu() || x.scalar_type() != torch::kFloat) return torch::dropout(x, p, true);
+  uint64_t seed = 0;
+  {
+    at::Generator gen = at::detail::getDefaultCPUGenerator();
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    seed = gen.get<at::CPUGeneratorImpl>()->random64();
+  }
+  // Dense, in x's layout (channels-last stays channels-last): the mask is
+  // written over its storage in order.
+  torch::Tensor mask = torch::empty_like(x);
+  float* m = mask.data_ptr<float>();
+  const int64_t n = mask.numel();
+  const auto threshold = static_cast<uint32_t>(std::min(4294967295.0, std::ldexp(p, 32)));
+  const auto scale = static_cast<float>(1.0 / (1.0 - p));
+  at::parallel_for(0, (n + 1) / 2, 4096, [&](int64_t b, int64_t e) {
+    for (int64_t i = b; i < e; ++i) {
+      uint64_t z = seed + static_cast<uint64_t>(i) * 0x9E3779B97F4A7C15ull;
+      z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+      z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+      z ^= z >> 31;
+      m[2 * i] = static_cast<uint32_t>(z) >= threshold ? scale : 0.0f;
+      if (2 * i + 1 < n) m[2 * i + 1] = static_cast<uint32_t>(z >> 32) >= threshold ? scale : 0.0f;
+    }
+  });
+  return x * mask;
 }
 
 }  // namespace episodic

@@ -75,4 +75,15 @@ torch::Tensor conv2d_winograd(const torch::Tensor& x, const torch::Tensor& weigh
 torch::Tensor conv_transpose2d_stride2(const torch::Tensor& x, const torch::Tensor& weight,
                                        const torch::Tensor& bias);
 
+/// Inverted dropout in training, as torch::dropout(x, p, true): each element
+/// kept with probability 1 - p and scaled by 1 / (1 - p), else 0. On a CPU
+/// float tensor the mask is drawn in parallel from a counter-based hash
+/// (SplitMix64 of one 64-bit seed and the element's index, two elements per
+/// hash, compared with p in 32 bits), where libtorch draws it serially, one
+/// Mersenne-Twister number per element. The seed is taken from libtorch's
+/// default CPU generator, so torch::manual_seed repeats a run and every call
+/// draws a new mask. Differentiable in x (its gradient is the mask). Other
+/// devices and types: torch::dropout. p in [0, 1).
+torch::Tensor dropout(const torch::Tensor& x, double p);
+
 }  // namespace episodic

@@ -172,7 +172,7 @@ namespace {
 
 torch::Tensor maybe_dropout(const torch::Tensor& x, double p, bool training) {
   if (!training || p <= 0.0) return x;
-  return torch::dropout(x, p, true);
+  return episodic::dropout(x, p);  // fused_ops.h: the mask drawn in parallel
 }
 
 std::vector<int64_t> checked_stages(const ModelOptions& o) {

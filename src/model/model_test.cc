@@ -781,6 +781,40 @@ TEST(FusedOps, WinogradConvolutionMatchesTheDirectOneInValuesAndGradients) {
   EXPECT_THROW(conv2d_winograd(x, torch::randn({8, 32, 5, 5}), {}), Error);
 }
 
+// The parallel dropout: the kept share is 1 - p (within 5 standard
+// deviations of a binomial), kept values are x / (1 - p), the gradient is the
+// mask, a seed repeats the mask and the next call draws another, a
+// channels-last input keeps its layout, and neighbouring elements (two per
+// hash) are not correlated.
+TEST(FusedOps, DropoutKeepsOneMinusPScalesAndRepeatsWithTheSeed) {
+  for (double p : {0.1, 0.5, 0.9}) {
+    torch::Tensor x = (torch::rand({3, 7, 33, 17}) + 0.5).requires_grad_();
+    torch::manual_seed(21);
+    torch::Tensor y = episodic::dropout(x, p);
+    const double n = static_cast<double>(x.numel());
+    const torch::Tensor kept = y.ne(0);
+    const double share = kept.to(torch::kDouble).mean().item<double>();
+    EXPECT_NEAR(share, 1 - p, 5 * std::sqrt(p * (1 - p) / n)) << p;
+    EXPECT_TRUE(torch::allclose(y.masked_select(kept), (x / (1 - p)).masked_select(kept), 1e-6, 1e-7)) << p;
+    torch::Tensor g = torch::autograd::grad({y.sum()}, {x})[0];
+    EXPECT_TRUE(torch::allclose(g, kept.to(torch::kFloat) / (1 - p), 1e-6, 1e-7)) << p;
+    // Two elements come from each hash: their keep decisions independent.
+    const torch::Tensor k = kept.flatten().to(torch::kDouble);
+    const int64_t half = k.numel() / 2;
+    const torch::Tensor even = k.slice(0, 0, 2 * half, 2), odd = k.slice(0, 1, 2 * half, 2);
+    const double both = (even * odd).mean().item<double>();
+    EXPECT_NEAR(both, (1 - p) * (1 - p), 5 * std::sqrt((1 - p) * (1 - p) / half)) << p;
+    torch::manual_seed(21);
+    EXPECT_TRUE(torch::equal(episodic::dropout(x, p), y)) << p;
+    EXPECT_FALSE(torch::equal(episodic::dropout(x, p), y)) << p;
+  }
+  torch::Tensor c = torch::rand({2, 8, 5, 5}).contiguous(at::MemoryFormat::ChannelsLast);
+  torch::Tensor yc = episodic::dropout(c, 0.3);
+  EXPECT_TRUE(yc.is_contiguous(at::MemoryFormat::ChannelsLast));
+  EXPECT_TRUE(torch::equal(episodic::dropout(c, 0.0), c));
+  EXPECT_THROW(episodic::dropout(c, 1.0), Error);
+}
+
 TEST(FusedOps, StrideTwoTransposedConvEqualsAtenForOddKernels) {
   torch::manual_seed(6);
   for (int64_t k : {1, 3, 5, 7}) {
