@@ -8,6 +8,42 @@ namespace episodic {
 
 namespace {
 
+// y.narrow(dim, 1, n - 1) - y.narrow(dim, 0, n - 1), as one autograd node.
+// The two narrows' backward would each fill a zero tensor of y's size, copy
+// the gradient into it, and add the two (three passes over a loss-sized
+// tensor per direction, a fifth of a small-32 training step); this one
+// writes y's gradient once: -g_0, g_{i-1} - g_i, g_{n-2}.
+class ForwardDifference : public torch::autograd::Function<ForwardDifference> {
+ public:
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& y, int64_t dim) {
+    const int64_t n = y.size(dim);
+    ctx->saved_data["dim"] = dim;
+    ctx->saved_data["n"] = n;
+    return y.narrow(dim, 1, n - 1) - y.narrow(dim, 0, n - 1);
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const int64_t dim = ctx->saved_data["dim"].toInt(), n = ctx->saved_data["n"].toInt();
+    const torch::Tensor& g = grads[0];
+    std::vector<int64_t> sizes = g.sizes().vec();
+    sizes[static_cast<size_t>(dim)] = n;
+    torch::Tensor gy = torch::empty(sizes, g.options());
+    torch::Tensor first = gy.narrow(dim, 0, 1);
+    torch::neg_out(first, g.narrow(dim, 0, 1));
+    if (n > 2) {
+      torch::Tensor middle = gy.narrow(dim, 1, n - 2);
+      torch::sub_out(middle, g.narrow(dim, 0, n - 2), g.narrow(dim, 1, n - 2));
+    }
+    gy.narrow(dim, n - 1, 1).copy_(g.narrow(dim, n - 2, 1));
+    return {gy, torch::Tensor()};
+  }
+};
+
+torch::Tensor forward_difference(const torch::Tensor& y, int64_t dim) {
+  if (!y.requires_grad()) return y.narrow(dim, 1, y.size(dim) - 1) - y.narrow(dim, 0, y.size(dim) - 1);
+  return ForwardDifference::apply(y, dim);
+}
+
 // Per-frame loss [T] of y against x (both [B, T, C, H, W]); w optional weights.
 torch::Tensor frame_losses(const torch::Tensor& y, const torch::Tensor& x, const torch::Tensor& w,
                            const LossOptions& opt) {
@@ -28,13 +64,13 @@ torch::Tensor frame_losses(const torch::Tensor& y, const torch::Tensor& x, const
   };
   torch::Tensor gdl = torch::zeros_like(mse);
   if (h > 1) {
-    torch::Tensor dxv = x.narrow(3, 1, h - 1) - x.narrow(3, 0, h - 1);
-    torch::Tensor dyv = y.narrow(3, 1, h - 1) - y.narrow(3, 0, h - 1);
+    torch::Tensor dxv = forward_difference(x, 3);
+    torch::Tensor dyv = forward_difference(y, 3);
     gdl = gdl + gdl_term(dxv, dyv, 1, 0);
   }
   if (wd > 1) {
-    torch::Tensor dxh = x.narrow(4, 1, wd - 1) - x.narrow(4, 0, wd - 1);
-    torch::Tensor dyh = y.narrow(4, 1, wd - 1) - y.narrow(4, 0, wd - 1);
+    torch::Tensor dxh = forward_difference(x, 4);
+    torch::Tensor dyh = forward_difference(y, 4);
     gdl = gdl + gdl_term(dxh, dyh, 0, 1);
   }
   return (1.0 - opt.eta()) * mse + opt.eta() * 0.5 * gdl;

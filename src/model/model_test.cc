@@ -860,6 +860,50 @@ TEST(CompositeLoss, HandComputedValue) {
   EXPECT_NEAR(composite_loss(out, x, xf, {}).total.item<double>(), 0.0, 1e-12);
 }
 
+// The loss's image differences are one autograd node (composite_loss.cc,
+// ForwardDifference): its gradient must be the narrow-and-subtract one's.
+// The loss written here with narrows, in double, against composite_loss, at
+// both GDL exponents, with a weight map, and for sizes 2 (no middle) and 7.
+TEST(CompositeLoss, GradientEqualsTheNarrowFormulations) {
+  torch::manual_seed(3);
+  for (int64_t s : {2, 7})
+    for (double alpha : {1.0, 2.0}) {
+      const auto dbl = torch::TensorOptions().dtype(torch::kDouble);
+      torch::Tensor x = torch::rand({2, 3, 2, s, s + 1}, dbl), xf = torch::rand({2, 2, 2, s, s + 1}, dbl);
+      torch::Tensor w = torch::rand({2, 3, 1, s, s + 1}, dbl) + 0.5;
+      torch::Tensor yr = torch::rand_like(x).requires_grad_(), yp = torch::rand_like(xf).requires_grad_();
+      const LossOptions opt = LossOptions().gdl_alpha(alpha).weight_recon(w);
+      ModelOutput out;
+      out.recon = yr;
+      out.pred = yp;
+      const auto g = torch::autograd::grad({composite_loss(out, x, xf, opt).total}, {yr, yp});
+      // The same loss by hand, the differences as two narrows.
+      auto frame = [&](const torch::Tensor& y, const torch::Tensor& t, const torch::Tensor& wm) {
+        const std::vector<int64_t> dims = {0, 2, 3, 4};
+        auto wt = [&](torch::Tensor e, bool v, bool h) {
+          if (!wm.defined()) return e;
+          torch::Tensor c = wm;
+          if (v) c = c.narrow(3, 1, c.size(3) - 1);
+          if (h) c = c.narrow(4, 1, c.size(4) - 1);
+          return e * c;
+        };
+        auto term = [&](const torch::Tensor& gt, const torch::Tensor& gy, bool v, bool h) {
+          return wt((gt.abs() - gy.abs()).abs().pow(alpha), v, h).mean(dims);
+        };
+        auto diff = [](const torch::Tensor& a, int64_t d) {
+          return a.narrow(d, 1, a.size(d) - 1) - a.narrow(d, 0, a.size(d) - 1);
+        };
+        torch::Tensor gdl = term(diff(t, 3), diff(y, 3), true, false) +
+                            term(diff(t, 4), diff(y, 4), false, true);
+        return ((1 - opt.eta()) * wt((t - y).pow(2), false, false).mean(dims) + opt.eta() * 0.5 * gdl).sum();
+      };
+      const auto r = torch::autograd::grad({frame(yr, x, w) + frame(yp, xf, {})}, {yr, yp});
+      for (int i = 0; i < 2; ++i)
+        EXPECT_TRUE(torch::allclose(g[i], r[i], 1e-12, 1e-14))
+            << "size " << s << " alpha " << alpha << " " << i;
+    }
+}
+
 TEST(CompositeModel, TinyPresetOverfitsOneClip) {
   ModelOptions o = preset("tiny");
   torch::manual_seed(7);
