@@ -35,15 +35,15 @@ SearchResult unfilled_result(int64_t n, int64_t k, bool cosine) {
 // hnswlib picks its SIMD kernels at compile time (-mavx); the build is
 // portable (no -march), so the distances are compiled for several CPUs and
 // chosen when the program starts.
-__attribute__((target_clones("avx512f", "avx2,fma", "default"))) float dot(const float* a, const float* b,
-                                                                           size_t n) {
+__attribute__((target_clones("avx512f", "arch=haswell", "default"))) float dot(const float* a, const float* b,
+                                                                               size_t n) {
   float s = 0;
 #pragma omp simd reduction(+ : s)
   for (size_t i = 0; i < n; ++i) s += a[i] * b[i];
   return s;
 }
-__attribute__((target_clones("avx512f", "avx2,fma", "default"))) float l2sq(const float* a, const float* b,
-                                                                            size_t n) {
+__attribute__((target_clones("avx512f", "arch=haswell", "default"))) float l2sq(const float* a,
+                                                                                const float* b, size_t n) {
   float s = 0;
 #pragma omp simd reduction(+ : s)
   for (size_t i = 0; i < n; ++i) s += (a[i] - b[i]) * (a[i] - b[i]);

@@ -31,9 +31,10 @@ constexpr int64_t kChunkRows = 4096;
 // flight than one (at 384-d one stream per core reached about 46 GB/s
 // against a measured 68). Compiled for AVX-512, AVX2 + FMA and the baseline,
 // chosen when the program starts (the build itself is portable).
-__attribute__((target_clones("avx512f", "avx2,fma", "default"))) void dot_rows(const float* q, const float* x,
-                                                                               int64_t rows, int64_t d,
-                                                                               float* out) {
+__attribute__((target_clones("avx512f", "arch=haswell", "default"))) void dot_rows(const float* q,
+                                                                                   const float* x,
+                                                                                   int64_t rows, int64_t d,
+                                                                                   float* out) {
   const int64_t quarter = rows / 4;
   for (int64_t r = 0; r < quarter; ++r) {
     const float *x0 = x + r * d, *x1 = x0 + quarter * d, *x2 = x1 + quarter * d, *x3 = x2 + quarter * d;
