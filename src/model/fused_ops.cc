@@ -24,7 +24,7 @@ namespace episodic {
 namespace {
 
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define EPISODIC_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#define EPISODIC_CLONES __attribute__((target_clones("avx512f", "arch=haswell", "default")))
 #else
 #define EPISODIC_CLONES
 #endif
