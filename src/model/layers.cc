@@ -237,7 +237,7 @@ void EncoderImpl::set_kernels(const KernelOptions& k) {
 }
 
 bool EncoderImpl::channels_last_encoding() const {
-  return kernels_.channels_last() && kernels_.fused_lstm() && kernels_.fused_layer_norm() && !is_training() &&
+  return kernels_.channels_last() && kernels_.fused_lstm() && kernels_.fused_layer_norm() &&
          down_[0]->weight.size(0) >= kChannelsLastMinChannels;
 }
 

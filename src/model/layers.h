@@ -57,18 +57,22 @@ struct KernelOptions {
   /// where a step's convolution over B frames keeps its output in the cache;
   /// vector cells, and NCHW eval mode, keep the all-steps input half.
   TORCH_ARG(bool, joint_gate_conv) = true;
-  /// Encoding (eval mode, float32 CPU): the encoder's convolutional stack
-  /// runs in channels-last (NHWC) memory, where oneDNN's convolutions at the
-  /// paper's shapes reach a higher FLOP rate than in NCHW (docs/model.md has
-  /// the figures); the layer norms run over the NHWC view and the gates
-  /// through the fused kernel's per-pixel loop, so nothing is converted back
-  /// between layers. Needs fused_lstm and fused_layer_norm (ignored otherwise).
+  /// The encoder on float32 CPU tensors, in encoding and in training: its
+  /// convolutional stack runs in channels-last (NHWC) memory, where oneDNN's
+  /// convolutions at the paper's shapes reach a higher FLOP rate than in
+  /// NCHW (docs/model.md has the figures); the layer norms run over the NHWC
+  /// view and the gates through the fused kernel's per-pixel loop, so nothing
+  /// is converted back between layers. Every op there has its backward, so
+  /// training takes the same path (the Winograd gate convolutions below in
+  /// the forward pass, the direct one's gradient in the backward pass); the
+  /// decoders stay NCHW. Needs fused_lstm and fused_layer_norm (ignored
+  /// otherwise).
   /// Only for networks whose first stage has at least
   /// kChannelsLastMinChannels channels: with fewer, a pixel's channels fill
   /// less than a vector register and the NCHW kernels are as fast or faster
   /// (cpu-64's 16 and small-32's 8: docs/model.md).
   TORCH_ARG(bool, channels_last) = true;
-  /// In channels-last encoding, the 5×5 ConvLSTM gate convolutions by
+  /// In the channels-last encoder, the 5×5 ConvLSTM gate convolutions by
   /// Winograd's F(4×4, 5×5) (fused_ops.h conv2d_winograd): 6.25× fewer
   /// multiplications; the values agree with the direct convolution to about
   /// 1e-5 relative.
@@ -173,7 +177,7 @@ class EncoderImpl : public torch::nn::Module {
   torch::Tensor forward(const torch::Tensor& frames);
   void set_kernels(const KernelOptions& k);
   /// Whether forward() runs the stack channels-last on float32 CPU input now
-  /// (KernelOptions::channels_last, eval mode, enough channels).
+  /// (KernelOptions::channels_last, enough channels; eval or training).
   bool channels_last_encoding() const;
 
  private:

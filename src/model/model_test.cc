@@ -729,12 +729,42 @@ TEST(CompositeModel, ChannelsLastEncodingGivesTheNchwLatent) {
       nchw = want;
     }
     m->train();
-    EXPECT_FALSE(m->encoder->channels_last_encoding());  // training stays NCHW
+    EXPECT_TRUE(m->encoder->channels_last_encoding());  // training takes the same path
   }
   // Narrow stacks stay NCHW, where it is faster.
   CompositeModel narrow(preset("small-32"));
   narrow->eval();
   EXPECT_FALSE(narrow->encoder->channels_last_encoding());
+}
+
+// Training through the channels-last encoder (Winograd gate convolutions
+// forward, the direct convolution's gradient backward) against the NCHW
+// encoder with direct convolutions: the same outputs and parameter gradients
+// to expect_same_maths' tolerances (outputs 1e-4, gradients 1e-3 of their
+// largest magnitude). One thread, as above; no dropout, whose mask is drawn
+// over the tensor's memory order and so differs between the two layouts
+// (the latent noise is seeded and drawn in one layout).
+TEST(CompositeModel, TrainingThroughTheChannelsLastEncoderGivesTheNchwGradients) {
+  OneThread one_thread;
+  for (const char* input : {"frames", "diff"}) {
+    ModelOptions o = preset("small-32")
+                         .stage_channels({32, 32, 32})
+                         .encoder_input(input)
+                         .encoder_dropout(0)
+                         .decoder_dropout(0);
+    CompositeModel m(o);
+    m->train();
+    torch::Tensor clip = random_frames(o, 2, 10, 4);
+    std::vector<torch::Tensor> grads[2];
+    ModelOutput outs[2];
+    for (int v = 0; v < 2; ++v) {
+      const KernelOptions k = v == 0 ? KernelOptions() : KernelOptions().channels_last(false).winograd(false);
+      outs[v] = forward_and_grads(m, clip, k, grads[v], /*seed=*/3);
+      EXPECT_EQ(m->encoder->channels_last_encoding(), v == 0) << input;
+    }
+    expect_same_maths(outs, grads, std::string("small-32 ") + input);
+    EXPECT_FALSE(torch::equal(outs[0].latent, outs[1].latent)) << input;  // two paths, not one
+  }
 }
 
 TEST(FusedOps, WinogradConvolutionMatchesTheDirectOneInValuesAndGradients) {
