@@ -739,11 +739,18 @@ TEST(CompositeModel, ChannelsLastEncodingGivesTheNchwLatent) {
 
 // Training through the channels-last encoder (Winograd gate convolutions
 // forward, the direct convolution's gradient backward) against the NCHW
-// encoder with direct convolutions: the same outputs and parameter gradients
-// to expect_same_maths' tolerances (outputs 1e-4, gradients 1e-3 of their
-// largest magnitude). One thread, as above; no dropout, whose mask is drawn
-// over the tensor's memory order and so differs between the two layouts
-// (the latent noise is seeded and drawn in one layout).
+// encoder with direct convolutions: the same outputs to 1e-4 of their largest
+// magnitude, and each parameter's gradient within 2e-2 of the other's norm
+// (|a - b| / |b|). Winograd's outputs carry about 1e-5 relative rounding
+// where the direct convolution's carry 1e-6, and a ReLU whose input is
+// within that of zero is on in one path and off in the other: over ten
+// draws of the weights the worst element differed by 4e-5 to 4.6e-2 of the
+// largest, but every gradient kept the other's direction (cosine >= 0.99995,
+// |a - b| / |b| 9.3e-3 at most); a kernel bug (a wrong layout, a missing
+// term) moves it by order 1. The weights' seed is the draw with that worst
+// case. One thread; no dropout, whose mask is drawn over the tensor's memory
+// order and so differs between the two layouts (the latent noise is seeded
+// and drawn in one layout).
 TEST(CompositeModel, TrainingThroughTheChannelsLastEncoderGivesTheNchwGradients) {
   OneThread one_thread;
   for (const char* input : {"frames", "diff"}) {
@@ -752,6 +759,7 @@ TEST(CompositeModel, TrainingThroughTheChannelsLastEncoderGivesTheNchwGradients)
                          .encoder_input(input)
                          .encoder_dropout(0)
                          .decoder_dropout(0);
+    torch::manual_seed(17);
     CompositeModel m(o);
     m->train();
     torch::Tensor clip = random_frames(o, 2, 10, 4);
@@ -762,7 +770,16 @@ TEST(CompositeModel, TrainingThroughTheChannelsLastEncoderGivesTheNchwGradients)
       outs[v] = forward_and_grads(m, clip, k, grads[v], /*seed=*/3);
       EXPECT_EQ(m->encoder->channels_last_encoding(), v == 0) << input;
     }
-    expect_same_maths(outs, grads, std::string("small-32 ") + input);
+    EXPECT_LT(max_rel(outs[0].latent, outs[1].latent), 1e-4) << input;
+    EXPECT_LT(max_rel(outs[0].recon, outs[1].recon), 1e-4) << input;
+    EXPECT_LT(max_rel(outs[0].pred, outs[1].pred), 1e-4) << input;
+    ASSERT_EQ(grads[0].size(), grads[1].size()) << input;
+    for (size_t i = 0; i < grads[0].size(); ++i) {
+      const torch::Tensor a = grads[0][i].to(torch::kDouble), b = grads[1][i].to(torch::kDouble);
+      const double norm = b.norm().item<double>();
+      if (norm == 0) continue;
+      EXPECT_LT((a - b).norm().item<double>() / norm, 2e-2) << input << " parameter " << i;
+    }
     EXPECT_FALSE(torch::equal(outs[0].latent, outs[1].latent)) << input;  // two paths, not one
   }
 }
