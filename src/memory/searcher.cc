@@ -437,33 +437,37 @@ std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_
 void Searcher::rescore(const float* q, SearchResult& r) const {
   const int64_t d = snapshot_->table.dim, dim = index_->dim();
   const bool cosine = options_.metric == Metric::kCosine;
+  // The hits in this snapshot, their latents gathered and (with PCA)
+  // transformed in one call; a hit not in it keeps its score (the caller
+  // drops it).
+  std::vector<int64_t> ids;
+  for (int64_t j = 0; j < r.k && r.id(0, j) >= 0; ++j) ids.push_back(r.id(0, j));
+  Matrix x(0, d);
+  for (int64_t id : ids)
+    if (auto it = snapshot_->row.find(id); it != snapshot_->row.end()) {
+      ++x.rows;
+      const float* row = snapshot_->table.data.data() + it->second * static_cast<size_t>(d);
+      x.data.insert(x.data.end(), row, row + d);
+    }
+  if (pca_ && x.rows > 0) x = pca_->transform(x);
   std::vector<std::pair<float, int64_t>> hits;
-  std::vector<float> x;
-  for (int64_t j = 0; j < r.k; ++j) {
-    const int64_t id = r.id(0, j);
-    if (id < 0) break;
-    auto it = snapshot_->row.find(id);
-    if (it == snapshot_->row.end()) {
-      hits.push_back({r.score(0, j), id});  // not in this snapshot: dropped by the caller
+  size_t found = 0;
+  for (size_t j = 0; j < ids.size(); ++j) {
+    if (!snapshot_->row.count(ids[j])) {
+      hits.push_back({r.score(0, static_cast<int64_t>(j)), ids[j]});
       continue;
     }
-    const float* row = snapshot_->table.data.data() + it->second * static_cast<size_t>(d);
-    x.assign(row, row + d);
-    if (pca_) {
-      Matrix m(1, d);
-      m.data = std::move(x);
-      x = pca_->transform(m).data;
-    }
+    const float* xj = x.data.data() + found++ * static_cast<size_t>(dim);
     double qq = 0, xx = 0, qx = 0, dd = 0;
     for (int64_t l = 0; l < dim; ++l) {
       qq += double(q[l]) * q[l];
-      xx += double(x[static_cast<size_t>(l)]) * x[static_cast<size_t>(l)];
-      qx += double(q[l]) * x[static_cast<size_t>(l)];
-      const double e = double(q[l]) - x[static_cast<size_t>(l)];
+      xx += double(xj[l]) * xj[l];
+      qx += double(q[l]) * xj[l];
+      const double e = double(q[l]) - xj[l];
       dd += e * e;
     }
     const double s = cosine ? (qq > 0 && xx > 0 ? qx / std::sqrt(qq * xx) : 0.0) : std::sqrt(dd);
-    hits.push_back({static_cast<float>(s), id});
+    hits.push_back({static_cast<float>(s), ids[j]});
   }
   std::stable_sort(hits.begin(), hits.end(), [cosine](const auto& a, const auto& b) {
     return cosine ? a.first > b.first : a.first < b.first;

@@ -40,7 +40,6 @@ class ForwardDifference : public torch::autograd::Function<ForwardDifference> {
 };
 
 torch::Tensor forward_difference(const torch::Tensor& y, int64_t dim) {
-  if (!y.requires_grad()) return y.narrow(dim, 1, y.size(dim) - 1) - y.narrow(dim, 0, y.size(dim) - 1);
   return ForwardDifference::apply(y, dim);
 }
 
