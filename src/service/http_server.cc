@@ -5,17 +5,20 @@
 #include <pthread.h>
 #include <signal.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <netinet/in.h>
 #include <unistd.h>
 
 #include <array>
 #include <atomic>
 #include <chrono>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <map>
 #include <mutex>
 #include <set>
+#include <string_view>
 #include <thread>
 
 #include "service/fiber_task_queue.h"
@@ -159,6 +162,29 @@ httplib::Server::HandlerResponse library_error(const httplib::Request& req, http
   return httplib::Server::HandlerResponse::Handled;
 }
 
+// Request files of a server that did not stop (killed, crashed) stay in
+// its folder: each start removes the folders of servers that are gone,
+// "episodic-serve-<pid>" in `root`, owned by this user, whose pid names no
+// running process. A pid in use (another server, or a new process that got
+// the number) keeps its folder.
+void remove_stale_temp_dirs(const fs::path& root) {
+  constexpr std::string_view kPrefix = "episodic-serve-";
+  std::error_code ec;
+  for (fs::directory_iterator it(root, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.size() <= kPrefix.size() || name.compare(0, kPrefix.size(), kPrefix) != 0) continue;
+    const std::string digits = name.substr(kPrefix.size());
+    if (digits.size() > 9 || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    const pid_t pid = static_cast<pid_t>(std::stol(digits));
+    struct stat st {};
+    if (pid <= 0 || ::lstat(it->path().c_str(), &st) != 0 || !S_ISDIR(st.st_mode) || st.st_uid != ::geteuid())
+      continue;
+    if (::kill(pid, 0) == 0 || errno != ESRCH) continue;  // running (or not ours to ask about)
+    std::error_code rm;
+    fs::remove_all(it->path(), rm);
+  }
+}
+
 }  // namespace
 
 void serve(const ServeOptions& o, const std::function<void(int port)>& on_listening) {
@@ -191,6 +217,7 @@ void serve(const ServeOptions& o, const std::function<void(int port)>& on_listen
   svr.set_payload_max_length(static_cast<size_t>(o.max_upload_mb) << 20);
   svr.set_tcp_nodelay(true);
 
+  remove_stale_temp_dirs(fs::temp_directory_path());
   const fs::path temp = fs::temp_directory_path() / ("episodic-serve-" + std::to_string(::getpid()));
   std::atomic<uint64_t> request_no{0};
   for (const Route& r : routes()) {

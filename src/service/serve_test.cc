@@ -957,6 +957,7 @@ TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
   const fs::path mdb = copy_db("kill.db");
   std::vector<int64_t> acked;
   std::mutex mu;
+  pid_t killed = -1;
   {
     Server s(mdb, root / "kill.log");
     std::atomic<bool> stop{false};
@@ -976,6 +977,7 @@ TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
         }
       });
     std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+    killed = s.pid;
     s.kill9();
     stop = true;
     for (auto& u : uploaders) u.join();
@@ -988,6 +990,11 @@ TEST_F(Serve, KillNineDuringUploadsKeepsEveryAcknowledgedEpisode) {
   for (int64_t id : acked)
     EXPECT_EQ(c.Get(("/v1/episodes/" + std::to_string(id)).c_str())->status, 200) << id;
   EXPECT_GE(body(c.Get("/ready"))["episodes"].get<int64_t>(), clips + static_cast<int64_t>(acked.size()));
+  // The killed server's request files are gone once another server starts;
+  // the running one's folder stays.
+  EXPECT_FALSE(fs::exists(fs::temp_directory_path() / ("episodic-serve-" + std::to_string(killed))))
+      << "the killed server's temporary folder is still there";
+  EXPECT_TRUE(fs::exists(fs::temp_directory_path() / ("episodic-serve-" + std::to_string(again.pid))));
 }
 
 // Sends raw bytes on a fresh connection and reads what comes back (bounded).
