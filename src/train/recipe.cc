@@ -39,14 +39,11 @@ class PaperRecipe : public Recipe {
 
 // What the recipes beside "paper" change, field by field (recipe.h says why).
 struct FastSpec {
-  bool diff_input = false;               ///< the encoder reads the frames' temporal differences
-  bool diff_output = false;              ///< the decoders also emit the differences
-  bool coarse = false;                   ///< the coarse colour path in a colour state of its own
-  bool norm = false;                     ///< per-frame standardised input (and targets, without context)
-  double contrast = 0;                   ///< weight of the InfoNCE term
-  bool diff_only = false;                ///< the motion stack reads only the differences
-  double colour_weight = kColourWeight;  ///< ModelOptions::colour_weight with the colour path
-  double label_contrast = 0;             ///< weight of the supervised contrastive term
+  bool diff_input = false;    ///< the encoder reads the frames' temporal differences
+  bool norm = false;          ///< per-frame standardised input (and targets, without context)
+  double contrast = 0;        ///< weight of the InfoNCE term
+  bool diff_only = false;     ///< the motion stack reads only the differences
+  double label_contrast = 0;  ///< weight of the supervised contrastive term
   /// Decoders read the last observed frame and emit raw frames as it plus a
   /// residual (ModelOptions::decoder_context).
   bool context = false;
@@ -115,9 +112,6 @@ class FastRecipe : public PaperRecipe {
     o.decoder_input_norm("batch");
     if (spec_.norm) o.input_norm("frame");
     if (spec_.diff_input) o.encoder_input(spec_.diff_only ? "diff" : "frames+diff");
-    if (spec_.diff_output) o.decoder_output("frames+diff").diff_scale(kMotionDiffScale);
-    if (spec_.coarse)
-      o.coarse_grid(kColourGrid).colour_units(kColourUnits).colour_weight(spec_.colour_weight);
     if (spec_.context) o.decoder_context("last-frame").context_channels(kContextChannels);
   }
   bool needs_labels() const override { return spec_.label_contrast > 0 && spec_.neighbours == 0; }
@@ -212,28 +206,21 @@ torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Ten
 namespace {
 
 // The registered recipes beside "paper", each spelled out field by field.
-FastSpec motion_label_spec() {
-  FastSpec s;
-  s.diff_input = s.diff_output = true;      // differences in and out: targets without the static scene
-  s.coarse = true;                          // the scene's colours in a colour state of their own...
-  s.colour_weight = kDiffColourWeight;      // ...that counts little in matching
-  s.norm = true;                            // per-frame standardised: no exposure drift
-  s.diff_only = true;                       // the motion stack reads only the differences
-  s.contrast = kContrastWeight;             // InfoNCE against its augmented copy, reversed and shuffled
-  s.label_contrast = kLabelContrastWeight;  // every clip of the same class a positive
-  return s;
-}
-
 FastSpec motion_neighbours_spec() {
   FastSpec s;
   s.diff_input = true;  // the motion stack reads only the differences...
   s.diff_only = true;
   s.norm = true;                            // ...of per-frame standardised frames
-  s.colour_weight = kDiffColourWeight;      // (no colour path: unused)
   s.context = true;                         // decoders draw the last frame plus a residual
   s.contrast = kContrastWeight;             // InfoNCE against its augmented copy, reversed and shuffled
   s.label_contrast = kLabelContrastWeight;  // the supervised term, whose positives are...
   s.neighbours = kNeighbourPositives;       // ...mutual neighbours by the motion descriptor: no labels
+  return s;
+}
+
+FastSpec motion_label_spec() {
+  FastSpec s = motion_neighbours_spec();  // the label-free recipe's design...
+  s.neighbours = 0;                       // ...with every clip of the same class a positive
   return s;
 }
 

@@ -45,12 +45,11 @@
 //     half clips, half one neighbour of each. It reads no label.
 // "motion-label": the labelled recipe. As "motion-neighbours" but with the
 //   dataset's classes as the supervised term's positives (every clip of the
-//   same class; needs_labels()), and, in place of the last-frame decoders,
-//   decoders that also emit the temporal differences (decoder_output
-//   "frames+diff", scaled by kMotionDiffScale) and a coarse colour path in a
-//   colour state of its own (coarse_grid kColourGrid, colour_units
-//   kColourUnits, colour_weight kDiffColourWeight in V). Memorize, recall
-//   and eval use the model as any other, without labels.
+//   same class; needs_labels()) in place of the mined neighbours. Memorize,
+//   recall and eval use the model as any other, without labels. (Models of
+//   the recipe before this design, with a coarse colour path and decoders
+//   that also emit the differences, load and run as they were: their
+//   options are in the checkpoint.)
 #pragma once
 
 #include <torch/torch.h>
@@ -65,20 +64,9 @@
 
 namespace episodic {
 
-/// "motion-label": the scale of the temporal differences the network reads
-/// and emits (ModelOptions::diff_scale) and the weight of their loss terms
-/// (LossOptions::diff_weight).
-constexpr double kMotionDiffScale = 5.0;
+/// The weight of the loss terms on the temporal differences of the outputs
+/// (LossOptions::diff_weight) of the recipes beside "paper".
 constexpr double kMotionDiffWeight = 1.0;
-/// "motion-label": the grid of the coarse colour path (ModelOptions::coarse_grid).
-constexpr int64_t kColourGrid = 4;
-/// "motion-label": units of the colour LSTM (ModelOptions::colour_units).
-constexpr int64_t kColourUnits = 128;
-/// The colour state's factor in V (ModelOptions::colour_weight) by default.
-constexpr double kColourWeight = 0.3;
-/// "motion-label": the colour state's factor in V. Its motion state ignores the
-/// scene, so matching should not bring the scene back through the colours.
-constexpr double kDiffColourWeight = 0.1;
 
 /// Weight and temperature of the InfoNCE term.
 constexpr double kContrastWeight = 0.3;

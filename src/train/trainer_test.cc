@@ -274,36 +274,22 @@ TEST_F(TrainerTest, EveryRecipeTrainsAndRecordsWhatTheModelNeeds) {
     // The model options the recipe needs travel with the weights, so memorize
     // and recall build the same network without knowing the recipe.
     Checkpoint c = load_checkpoint(RunDir(d).model_path());
-    const bool context = name == "motion-neighbours";
-    const bool diff_only = name != "paper";
-    const bool norm = diff_only;
-    const bool colour = name == "motion-label";
-    const bool diff = diff_only;
-    EXPECT_EQ(c.options.decoder_context(), context ? "last-frame" : "none") << name;
-    EXPECT_EQ(c.options.input_norm(), norm ? "frame" : "none") << name;
-    EXPECT_EQ(c.options.encoder_input(), diff_only ? "diff" : diff ? "frames+diff" : "frames") << name;
-    EXPECT_EQ(c.options.coarse_grid(), colour ? kColourGrid : 0) << name;
+    // Both recipes beside "paper" read the standardised frames' differences
+    // and draw from the last frame; none has the colour path.
+    const bool fast = name != "paper";
+    EXPECT_EQ(c.options.decoder_context(), fast ? "last-frame" : "none") << name;
+    EXPECT_EQ(c.options.input_norm(), fast ? "frame" : "none") << name;
+    EXPECT_EQ(c.options.encoder_input(), fast ? "diff" : "frames") << name;
+    EXPECT_EQ(c.options.coarse_grid(), 0) << name;
     EXPECT_EQ(c.options.fc_units(), preset("tiny").fc_units()) << name;
-    EXPECT_EQ(c.options.colour_units(), colour ? kColourUnits : 0) << name;
-    EXPECT_EQ(c.options.colour_weight(), !colour     ? 1.0
-                                         : diff_only ? kDiffColourWeight
-                                                     : kColourWeight)
-        << name;
-    EXPECT_EQ(c.options.latent_dim(), 2 * preset("tiny").fc_units() + (colour ? 2 * kColourUnits : 0))
-        << name;
-    EXPECT_EQ(c.model->encoder->named_parameters().contains("coarse.weight"), colour) << name;
-    EXPECT_EQ(c.model->encoder->named_parameters().contains("colour_lstm.weight"), colour) << name;
-    const bool diff_out = colour;
-    EXPECT_EQ(c.options.decoder_output(), diff_out ? "frames+diff" : "frames") << name;
-    EXPECT_EQ(c.options.diff_scale(), diff_out ? kMotionDiffScale : 1.0) << name;
-    // The stack reads the frames and their differences (6 channels), the
-    // differences alone (3), or the frames alone (3); the colour path the frames.
-    EXPECT_EQ(c.model->encoder->named_parameters().find("down0.weight")->size(1), diff && !diff_only ? 6 : 3)
-        << name;
-    if (colour)
-      EXPECT_EQ(c.model->encoder->named_parameters().find("coarse.weight")->size(1),
-                (diff && !diff_only ? 6 : 3) * kColourGrid * kColourGrid)
-          << name;
+    EXPECT_EQ(c.options.colour_units(), 0) << name;
+    EXPECT_EQ(c.options.latent_dim(), 2 * preset("tiny").fc_units()) << name;
+    EXPECT_FALSE(c.model->encoder->named_parameters().contains("coarse.weight")) << name;
+    EXPECT_FALSE(c.model->encoder->named_parameters().contains("colour_lstm.weight")) << name;
+    EXPECT_EQ(c.options.decoder_output(), "frames") << name;
+    EXPECT_EQ(c.options.diff_scale(), 1.0) << name;
+    // The stack reads the differences alone (3 channels) or the frames alone (3).
+    EXPECT_EQ(c.model->encoder->named_parameters().find("down0.weight")->size(1), 3) << name;
     // Encoder and decoders learn from the first step.
     Checkpoint first = load_checkpoint(RunDir(d).checkpoint_path(1));
     auto same = [](torch::nn::Module& a, torch::nn::Module& b) {
