@@ -441,19 +441,22 @@ void Searcher::rescore(const float* q, SearchResult& r) const {
   // transformed in one call; a hit not in it keeps its score (the caller
   // drops it).
   std::vector<int64_t> ids;
+  std::vector<char> here;  // ids[j] is in this snapshot
   for (int64_t j = 0; j < r.k && r.id(0, j) >= 0; ++j) ids.push_back(r.id(0, j));
   Matrix x(0, d);
-  for (int64_t id : ids)
-    if (auto it = snapshot_->row.find(id); it != snapshot_->row.end()) {
-      ++x.rows;
-      const float* row = snapshot_->table.data.data() + it->second * static_cast<size_t>(d);
-      x.data.insert(x.data.end(), row, row + d);
-    }
+  for (int64_t id : ids) {
+    const auto it = snapshot_->row.find(id);
+    here.push_back(it != snapshot_->row.end());
+    if (!here.back()) continue;
+    ++x.rows;
+    const float* row = snapshot_->table.data.data() + it->second * static_cast<size_t>(d);
+    x.data.insert(x.data.end(), row, row + d);
+  }
   if (pca_ && x.rows > 0) x = pca_->transform(x);
   std::vector<std::pair<float, int64_t>> hits;
   size_t found = 0;
   for (size_t j = 0; j < ids.size(); ++j) {
-    if (!snapshot_->row.count(ids[j])) {
+    if (!here[j]) {
       hits.push_back({r.score(0, static_cast<int64_t>(j)), ids[j]});
       continue;
     }

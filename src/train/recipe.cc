@@ -37,85 +37,62 @@ class PaperRecipe : public Recipe {
   double eta_;
 };
 
-// What the recipes beside "paper" change, field by field (recipe.h says why).
-struct FastSpec {
-  bool diff_input = false;    ///< the encoder reads the frames' temporal differences
-  bool norm = false;          ///< per-frame standardised input (and targets, without context)
-  double contrast = 0;        ///< weight of the InfoNCE term
-  bool diff_only = false;     ///< the motion stack reads only the differences
-  double label_contrast = 0;  ///< weight of the supervised contrastive term
-  /// Decoders read the last observed frame and emit raw frames as it plus a
-  /// residual (ModelOptions::decoder_context).
-  bool context = false;
-  /// The supervised term's positives are mutual descriptor neighbours, paired
-  /// by the trainer (Recipe::neighbour_positives); 0 = the dataset's classes.
-  int64_t neighbours = 0;
-};
-
-class FastRecipe : public PaperRecipe {
+// The two recipes beside "paper" (recipe.h says why each part is there):
+// they differ only in where the supervised term's positives come from.
+class MotionRecipe : public PaperRecipe {
  public:
-  FastRecipe(std::string name, double eta, FastSpec spec) : PaperRecipe(std::move(name), eta), spec_(spec) {}
+  /// neighbours > 0: each clip's mutual top-k descriptor neighbours, paired
+  /// by the trainer (Recipe::neighbour_positives); 0: the dataset's classes.
+  MotionRecipe(std::string name, double eta, int64_t neighbours)
+      : PaperRecipe(std::move(name), eta), neighbours_(neighbours) {}
   RecipeOutput run(CompositeModel& model, const torch::Tensor& clips,
                    const torch::Tensor& labels = torch::Tensor()) const override {
-    if (!spec_.norm && spec_.contrast == 0) return PaperRecipe::run(model, clips);
-    if (spec_.label_contrast > 0)
-      EPISODIC_CHECK(labels.defined() && labels.dim() == 1 && labels.size(0) == clips.size(0),
-                     "recipe '" << name() << "' needs a class label per clip, got "
-                                << (labels.defined() ? labels.sizes() : torch::IntArrayRef{}) << " for "
-                                << clips.size(0) << " clips");
+    EPISODIC_CHECK(labels.defined() && labels.dim() == 1 && labels.size(0) == clips.size(0),
+                   "recipe '" << name() << "' needs a class label per clip, got "
+                              << (labels.defined() ? labels.sizes() : torch::IntArrayRef{}) << " for "
+                              << clips.size(0) << " clips");
     const ModelOptions& mo = model->options();
     check_clips(mo, clips);
-    const int64_t n = mo.frames_in() + mo.frames_out();
-    torch::Tensor x = clips.narrow(1, 0, n);
-    if (spec_.norm && !spec_.context) {
-      // Standardised targets; a decoder that starts from the last frame draws
-      // the raw frames instead (the encoder still reads standardised ones).
-      torch::NoGradGuard ng;
-      x = standardise_frames(x);
-    }
+    // Raw targets: the decoders start from the last frame (the encoder reads
+    // the standardised frames, ModelOptions::input_norm).
     RecipeOutput r;
-    r.target_in = x.narrow(1, 0, mo.frames_in());
-    r.target_future = x.narrow(1, mo.frames_in(), mo.frames_out());
+    r.target_in = clips.narrow(1, 0, mo.frames_in());
+    r.target_future = clips.narrow(1, mo.frames_in(), mo.frames_out());
     r.out = model->forward(r.target_in);
-    r.loss = composite_loss(r.out, r.target_in, r.target_future, loss_options(x, mo));
-    if (spec_.contrast > 0) {
-      torch::Tensor view, reversed, shuffled;
-      {
-        torch::NoGradGuard ng;
-        view = contrastive_view(r.target_in);
-        reversed = view.flip(1);
-        // The even frames, then the odd ones: neither the order nor its reverse (T >= 3).
-        const int64_t t = view.size(1);
-        std::vector<int64_t> perm;
-        for (int64_t i = 0; i < t; i += 2) perm.push_back(i);
-        for (int64_t i = 1; i < t; i += 2) perm.push_back(i);
-        shuffled = view.index_select(1, torch::tensor(perm, torch::kLong).to(view.device()));
-      }
-      // One encoder pass for the three views.
-      const int64_t b = view.size(0);
-      torch::Tensor z = model->encode(torch::cat({view, reversed, shuffled}, 0));
-      torch::Tensor nce = info_nce(r.out.latent, z.narrow(0, 0, b),
-                                   {z.narrow(0, b, b), z.narrow(0, 2 * b, b)}, kContrastTemperature);
-      r.loss.total = r.loss.total + spec_.contrast * nce;
-      if (spec_.label_contrast > 0) {
-        // The clips and their positive views, each with the clip's class.
-        const torch::Tensor y = labels.to(r.out.latent.device(), torch::kLong);
-        r.loss.total = r.loss.total +
-                       spec_.label_contrast *
-                           supervised_contrast(torch::cat({r.out.latent, z.narrow(0, 0, b)}, 0),
-                                               torch::cat({y, y}, 0), kContrastTemperature);
-      }
+    r.loss = composite_loss(r.out, r.target_in, r.target_future, loss_options(clips, mo));
+    torch::Tensor view, reversed, shuffled;
+    {
+      torch::NoGradGuard ng;
+      view = contrastive_view(r.target_in);
+      reversed = view.flip(1);
+      // The even frames, then the odd ones: neither the order nor its reverse (T >= 3).
+      const int64_t t = view.size(1);
+      std::vector<int64_t> perm;
+      for (int64_t i = 0; i < t; i += 2) perm.push_back(i);
+      for (int64_t i = 1; i < t; i += 2) perm.push_back(i);
+      shuffled = view.index_select(1, torch::tensor(perm, torch::kLong).to(view.device()));
     }
+    // One encoder pass for the three views.
+    const int64_t b = view.size(0);
+    torch::Tensor z = model->encode(torch::cat({view, reversed, shuffled}, 0));
+    torch::Tensor nce = info_nce(r.out.latent, z.narrow(0, 0, b), {z.narrow(0, b, b), z.narrow(0, 2 * b, b)},
+                                 kContrastTemperature);
+    // The clips and their positive views, each with the clip's class (or pair).
+    const torch::Tensor y = labels.to(r.out.latent.device(), torch::kLong);
+    r.loss.total = r.loss.total + kContrastWeight * nce +
+                   kLabelContrastWeight *
+                       supervised_contrast(torch::cat({r.out.latent, z.narrow(0, 0, b)}, 0),
+                                           torch::cat({y, y}, 0), kContrastTemperature);
     return r;
   }
   void adapt(ModelOptions& o) const override {
     o.decoder_input_norm("batch");
-    if (spec_.norm) o.input_norm("frame");
-    if (spec_.diff_input) o.encoder_input(spec_.diff_only ? "diff" : "frames+diff");
-    if (spec_.context) o.decoder_context("last-frame").context_channels(kContextChannels);
+    o.input_norm("frame");
+    o.encoder_input("diff");
+    o.decoder_context("last-frame").context_channels(kContextChannels);
   }
-  bool needs_labels() const override { return spec_.label_contrast > 0 && spec_.neighbours == 0; }
-  int64_t neighbour_positives() const override { return spec_.label_contrast > 0 ? spec_.neighbours : 0; }
+  bool needs_labels() const override { return neighbours_ == 0; }
+  int64_t neighbour_positives() const override { return neighbours_; }
 
  protected:
   LossOptions loss_options(const torch::Tensor& clips, const ModelOptions& mo) const override {
@@ -123,7 +100,7 @@ class FastRecipe : public PaperRecipe {
   }
 
  private:
-  FastSpec spec_;
+  int64_t neighbours_;
 };
 
 }  // namespace
@@ -205,28 +182,11 @@ torch::Tensor supervised_contrast(const torch::Tensor& latents, const torch::Ten
 
 namespace {
 
-// The registered recipes beside "paper", each spelled out field by field.
-FastSpec motion_neighbours_spec() {
-  FastSpec s;
-  s.diff_input = true;  // the motion stack reads only the differences...
-  s.diff_only = true;
-  s.norm = true;                            // ...of per-frame standardised frames
-  s.context = true;                         // decoders draw the last frame plus a residual
-  s.contrast = kContrastWeight;             // InfoNCE against its augmented copy, reversed and shuffled
-  s.label_contrast = kLabelContrastWeight;  // the supervised term, whose positives are...
-  s.neighbours = kNeighbourPositives;       // ...mutual neighbours by the motion descriptor: no labels
-  return s;
-}
-
-FastSpec motion_label_spec() {
-  FastSpec s = motion_neighbours_spec();  // the label-free recipe's design...
-  s.neighbours = 0;                       // ...with every clip of the same class a positive
-  return s;
-}
-
-const std::vector<std::pair<std::string, FastSpec>>& fast_recipes() {
-  static const std::vector<std::pair<std::string, FastSpec>> r = {
-      {"motion-neighbours", motion_neighbours_spec()}, {"motion-label", motion_label_spec()}};
+// The registered recipes beside "paper", with the source of their positives.
+const std::vector<std::pair<std::string, int64_t>>& motion_recipes() {
+  static const std::vector<std::pair<std::string, int64_t>> r = {
+      {"motion-neighbours", kNeighbourPositives},  // mutual descriptor neighbours: no labels
+      {"motion-label", 0}};                        // every clip of the same class
   return r;
 }
 
@@ -246,14 +206,14 @@ const char* retired_recipe_replacement(const std::string& name) {
 
 std::vector<std::string> recipe_names() {
   std::vector<std::string> names = {"paper"};
-  for (const auto& r : fast_recipes()) names.push_back(r.first);
+  for (const auto& r : motion_recipes()) names.push_back(r.first);
   return names;
 }
 
 std::unique_ptr<Recipe> make_recipe(const std::string& name, const OptimOptions& optim) {
   if (name == "paper") return std::make_unique<PaperRecipe>(name, optim.eta);
-  for (const auto& r : fast_recipes())
-    if (r.first == name) return std::make_unique<FastRecipe>(name, optim.eta, r.second);
+  for (const auto& r : motion_recipes())
+    if (r.first == name) return std::make_unique<MotionRecipe>(name, optim.eta, r.second);
   if (const char* instead = retired_recipe_replacement(name))
     throw Error("recipe '" + name + "' was retired (its last figures: docs/recipes.md, appendix); use '" +
                 instead + "' (no labels) or 'motion-label' (with class labels)");

@@ -8,7 +8,7 @@
 //
 // A recipe is chosen by name (`--recipe`, default "paper") and recorded in
 // every checkpoint; a run resumes only with the recipe it was started with.
-// New recipes are added as further Recipe subclasses (or FastSpec values)
+// New recipes are added as further Recipe subclasses (or motion_recipes() entries)
 // registered in make_recipe() — the trainer, the loader and the checkpoint
 // format stay as they are. A recipe stays registered only while it wins or
 // anchors a row of the recipe bench's table.
