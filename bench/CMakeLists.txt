@@ -6,7 +6,7 @@ target_link_libraries(decode_bench PRIVATE episodic_video episodic_data)
 
 # model: C++ network vs the Python PyTorch reference (bench/model_bench.py).
 add_executable(model_bench model_bench.cc)
-target_link_libraries(model_bench PRIVATE episodic_model CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(model_bench PRIVATE episodic_model episodic_train CLI11::CLI11 nlohmann_json::nlohmann_json)
 target_compile_definitions(model_bench PRIVATE EPISODIC_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 # Latent index: exact (Eigen GEMM) and IVF versus FAISS IndexFlatIP.

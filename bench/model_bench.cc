@@ -28,7 +28,9 @@
 #include "model/checkpoint.h"
 #include "model/composite_loss.h"
 #include "model/composite_model.h"
+#include "model/fused_ops.h"
 #include "model/model_info.h"
+#include "train/recipe.h"
 #include "util/file_util.h"
 #include "util/memory_tuning.h"
 
@@ -180,7 +182,9 @@ void print_profile(const char* title, int top, const F& f) {
 struct BenchModel {
   episodic::CompositeModel m;
   torch::optim::Adam opt;
-  torch::Tensor tin, tfut;
+  torch::Tensor clip, tin, tfut;
+  std::unique_ptr<episodic::Recipe> recipe = episodic::make_recipe("paper", episodic::OptimOptions());
+  int64_t parts = 1;  ///< > 1: the batch in parts on threads, as the trainer does (recipe.h)
 
   static episodic::CompositeModel seeded(const episodic::ModelOptions& o) {
     torch::manual_seed(0);
@@ -189,12 +193,18 @@ struct BenchModel {
   BenchModel(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch)
       : m(seeded(o)), opt(m->parameters(), torch::optim::AdamOptions(1e-4)) {
     m->set_kernels(k);
-    torch::Tensor clip = torch::rand(
-        {batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
+    clip = torch::rand({batch, o.frames_in() + o.frames_out(), o.channels(), o.image_size(), o.image_size()});
     tin = clip.narrow(1, 0, o.frames_in()).contiguous();
     tfut = clip.narrow(1, o.frames_in(), o.frames_out()).contiguous();
   }
   void step() {
+    if (parts > 1) {  // the trainer's step for this batch (Trainer::train_step)
+      episodic::ScopedIntraOpThreads one_thread(1);
+      opt.zero_grad();
+      episodic::run_in_parts(*recipe, m, clip, torch::Tensor(), parts);
+      opt.step();
+      return;
+    }
     {
       RECORD_FUNCTION("phase: optimiser", std::vector<c10::IValue>());
       opt.zero_grad();
@@ -235,9 +245,11 @@ void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions&
   print_profile((o.name() + " encode").c_str(), top, [&] { b.m->encode(b.tin); });
 }
 
+// parts < 0: as the trainer chooses (batch_parts at this thread count).
 Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int steps,
-                int reps) {
+                int reps, int64_t parts = -1) {
   BenchModel b(o, k, batch);
+  b.parts = parts < 0 ? episodic::batch_parts(*b.recipe, b.m, batch, at::get_num_threads()) : parts;
   Rates r;
   auto t0 = Clock::now();
   if (steps > 0) {  // 0: encoding only
@@ -297,6 +309,11 @@ int main(int argc, char** argv) {
   int rounds = 3;
   app.add_option("--rounds", rounds, "Interleaved rounds of every implementation; the best of each is shown")
       ->capture_default_str();
+  bool whole = true;
+  app.add_option("--whole-batch", whole,
+                 "Also time the fused path with the whole batch on the intra-op threads, where the trainer "
+                 "would run it in parts on threads (recipe.h: batch_parts)")
+      ->capture_default_str();
   bool direct = true;
   app.add_option("--direct", direct,
                  "Also time the fused path with the gate convolutions direct (not Winograd)")
@@ -342,6 +359,10 @@ int main(int argc, char** argv) {
   std::string name;
   const auto tmp = std::filesystem::temp_directory_path() / ("episodic_bench_" + std::to_string(::getpid()));
   std::filesystem::create_directories(tmp);
+  auto batch_parts_of = [&](const episodic::ModelOptions& o) {
+    BenchModel probe(o, episodic::KernelOptions(), batch);
+    return episodic::batch_parts(*probe.recipe, probe.m, batch, at::get_num_threads());
+  };
   while (std::getline(ss, name, ',')) {
     episodic::ModelOptions o = episodic::preset(name);
     const episodic::ModelInfo info = episodic::describe_model(o);
@@ -363,6 +384,9 @@ int main(int argc, char** argv) {
     }
     impls.push_back(
         {"c++ fused", [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps); }});
+    if (whole && batch_parts_of(o) > 1)
+      impls.push_back({"c++ fused whole batch",
+                       [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps, 1); }});
     if (direct)
       impls.push_back({"c++ fused direct", [&] {
                          return bench_cpp(o, episodic::KernelOptions().winograd(false), batch, steps, reps);

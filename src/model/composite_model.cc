@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "model/checkpoint.h"
+#include "model/fused_ops.h"
 #include "util/error.h"
 #include "util/file_util.h"
 
@@ -102,7 +103,11 @@ ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
   out.latent = encode(frames_in);
   torch::Tensor v = decoder_input(out.latent);
   if (is_training() && options_.latent_noise() > 0.0) {
-    v = v + torch::randn_like(v) * options_.latent_noise();
+    // On the CPU from model_generator(), so that parts of one batch on
+    // several threads draw reproducibly (fused_ops.h).
+    const torch::Tensor noise = v.is_cpu() ? at::randn(v.sizes(), model_generator(), v.options())
+                                           : torch::randn_like(v);
+    v = v + noise * options_.latent_noise();
   }
   const torch::Tensor context = context_frame(frames_in);
   torch::Tensor recon = decoder_recon->forward(v, options_.frames_in(), context);

@@ -10,6 +10,9 @@
 #include <ATen/CPUGeneratorImpl.h>
 #include <ATen/Parallel.h>
 #include <oneapi/dnnl/dnnl.hpp>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -685,13 +688,44 @@ torch::Tensor conv2d_winograd(const torch::Tensor& x, const torch::Tensor& weigh
   return WinogradConvFunction::apply(x, weight, b, u.defined() ? u.detach() : winograd_weight(weight))[0];
 }
 
+namespace {
+thread_local const at::Generator* g_thread_generator = nullptr;
+}  // namespace
+
+at::Generator model_generator() {
+  return g_thread_generator ? *g_thread_generator : at::detail::getDefaultCPUGenerator();
+}
+
+ScopedThreadGenerator::ScopedThreadGenerator(uint64_t seed)
+    : gen_(at::detail::createCPUGenerator(seed)), previous_(g_thread_generator) {
+  g_thread_generator = &gen_;
+}
+ScopedThreadGenerator::~ScopedThreadGenerator() { g_thread_generator = previous_; }
+
+ScopedIntraOpThreads::ScopedIntraOpThreads(int threads) {
+#ifdef _OPENMP
+  // ATen sets a thread's OpenMP count at its first parallel op there: that
+  // happens now, so that it does not undo this one later.
+  at::get_num_threads();
+  previous_ = omp_get_max_threads();
+  omp_set_num_threads(std::max(1, threads));
+#else
+  (void)threads;
+#endif
+}
+ScopedIntraOpThreads::~ScopedIntraOpThreads() {
+#ifdef _OPENMP
+  omp_set_num_threads(previous_);
+#endif
+}
+
 torch::Tensor dropout(const torch::Tensor& x, double p) {
   EPISODIC_CHECK(p >= 0.0 && p < 1.0, "dropout probability " << p);
   if (p == 0.0) return x;
   if (!x.device().is_cpu() || x.scalar_type() != torch::kFloat) return torch::dropout(x, p, true);
   uint64_t seed = 0;
   {
-    at::Generator gen = at::detail::getDefaultCPUGenerator();
+    at::Generator gen = model_generator();
     std::lock_guard<std::mutex> lock(gen.mutex());
     seed = gen.get<at::CPUGeneratorImpl>()->random64();
   }

@@ -75,13 +75,48 @@ torch::Tensor conv2d_winograd(const torch::Tensor& x, const torch::Tensor& weigh
 torch::Tensor conv_transpose2d_stride2(const torch::Tensor& x, const torch::Tensor& weight,
                                        const torch::Tensor& bias);
 
+/// The CPU generator the network's own random draws use on this thread
+/// (dropout masks, latent noise): libtorch's default CPU generator, unless a
+/// ScopedThreadGenerator is alive on this thread, then that one's.
+at::Generator model_generator();
+
+/// For its lifetime, this thread's model_generator() is a CPU generator of its
+/// own, seeded with `seed`: threads that each run a part of one batch then
+/// draw reproducibly, whatever order they run in. Nests; not copyable.
+class ScopedThreadGenerator {
+ public:
+  explicit ScopedThreadGenerator(uint64_t seed);
+  ~ScopedThreadGenerator();
+  ScopedThreadGenerator(const ScopedThreadGenerator&) = delete;
+  ScopedThreadGenerator& operator=(const ScopedThreadGenerator&) = delete;
+
+ private:
+  at::Generator gen_;
+  const at::Generator* previous_;
+};
+
+/// For its lifetime, this thread's intra-op parallel regions (ATen's and
+/// oneDNN's, both on OpenMP) use `threads` threads; other threads keep
+/// theirs (OpenMP's setting is per thread). Nests; not copyable. A build of
+/// libtorch without OpenMP: no effect.
+class ScopedIntraOpThreads {
+ public:
+  explicit ScopedIntraOpThreads(int threads);
+  ~ScopedIntraOpThreads();
+  ScopedIntraOpThreads(const ScopedIntraOpThreads&) = delete;
+  ScopedIntraOpThreads& operator=(const ScopedIntraOpThreads&) = delete;
+
+ private:
+  int previous_ = 0;
+};
+
 /// Inverted dropout in training, as torch::dropout(x, p, true): each element
 /// kept with probability 1 - p and scaled by 1 / (1 - p), else 0. On a CPU
 /// float tensor the mask is drawn in parallel from a counter-based hash
 /// (SplitMix64 of one 64-bit seed and the element's index, two elements per
 /// hash, compared with p in 32 bits), where libtorch draws it serially, one
-/// Mersenne-Twister number per element. The seed is taken from libtorch's
-/// default CPU generator, so torch::manual_seed repeats a run and every call
+/// Mersenne-Twister number per element. The seed is taken from
+/// model_generator(), so torch::manual_seed repeats a run and every call
 /// draws a new mask. Differentiable in x (its gradient is the mask). Other
 /// devices and types: torch::dropout. p in [0, 1).
 torch::Tensor dropout(const torch::Tensor& x, double p);

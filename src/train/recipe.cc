@@ -1,5 +1,13 @@
 #include "train/recipe.h"
 
+#include <condition_variable>
+#include <exception>
+#include <functional>
+#include <mutex>
+#include <thread>
+
+#include "model/fused_ops.h"
+#include "model/model_info.h"
 #include "util/error.h"
 
 namespace episodic {
@@ -17,6 +25,7 @@ class PaperRecipe : public Recipe {
  public:
   PaperRecipe(std::string name, double eta) : name_(std::move(name)), eta_(eta) {}
   std::string name() const override { return name_; }
+  bool per_clip_loss() const override { return true; }
   RecipeOutput run(CompositeModel& model, const torch::Tensor& clips,
                    const torch::Tensor& /*labels*/ = torch::Tensor()) const override {
     const ModelOptions& mo = model->options();
@@ -45,6 +54,7 @@ class MotionRecipe : public PaperRecipe {
   /// by the trainer (Recipe::neighbour_positives); 0: the dataset's classes.
   MotionRecipe(std::string name, double eta, int64_t neighbours)
       : PaperRecipe(std::move(name), eta), neighbours_(neighbours) {}
+  bool per_clip_loss() const override { return false; }  // the contrastive terms
   RecipeOutput run(CompositeModel& model, const torch::Tensor& clips,
                    const torch::Tensor& labels = torch::Tensor()) const override {
     EPISODIC_CHECK(labels.defined() && labels.dim() == 1 && labels.size(0) == clips.size(0),
@@ -208,6 +218,146 @@ std::vector<std::string> recipe_names() {
   std::vector<std::string> names = {"paper"};
   for (const auto& r : motion_recipes()) names.push_back(r.first);
   return names;
+}
+
+namespace {
+
+// Threads kept for run_in_parts: made on first use, never ended (a training
+// run uses them every step). Thread i runs the task given to it and waits.
+class PartThreads {
+ public:
+  static PartThreads& get() {
+    static PartThreads* pool = new PartThreads;  // outlives every static user
+    return *pool;
+  }
+  /// Runs tasks[i] on thread i (made on demand) and `here` on the calling
+  /// thread meanwhile; returns when all are done. One call at a time: a
+  /// second caller waits for the first's to end.
+  void run(const std::vector<std::function<void()>>& tasks, const std::function<void()>& here) {
+    std::lock_guard<std::mutex> one_at_a_time(run_mu_);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      while (workers_.size() < tasks.size()) {
+        workers_.push_back(std::make_unique<Slot>());
+        Slot* slot = workers_.back().get();
+        std::thread([this, slot] { loop(*slot); }).detach();
+      }
+      for (size_t i = 0; i < tasks.size(); ++i) {
+        workers_[i]->task = &tasks[i];
+        ++workers_[i]->generation;
+      }
+      pending_ = tasks.size();
+    }
+    wake_.notify_all();
+    here();
+    std::unique_lock<std::mutex> lock(mu_);
+    done_.wait(lock, [&] { return pending_ == 0; });
+  }
+
+ private:
+  struct Slot {
+    const std::function<void()>* task = nullptr;
+    uint64_t generation = 0;
+  };
+  void loop(Slot& slot) {
+    uint64_t seen = 0;
+    std::unique_lock<std::mutex> lock(mu_);
+    for (;;) {
+      wake_.wait(lock, [&] { return slot.generation != seen; });
+      seen = slot.generation;
+      const std::function<void()>* task = slot.task;
+      lock.unlock();
+      (*task)();  // catches its own errors (run_in_parts)
+      lock.lock();
+      if (--pending_ == 0) done_.notify_all();
+    }
+  }
+  std::mutex run_mu_, mu_;
+  std::condition_variable wake_, done_;
+  std::vector<std::unique_ptr<Slot>> workers_;
+  size_t pending_ = 0;
+};
+
+}  // namespace
+
+int64_t batch_parts(const Recipe& recipe, const CompositeModel& model, int64_t batch, int threads) {
+  const int64_t parts = std::min<int64_t>(threads, batch);
+  if (parts < 2 || !recipe.per_clip_loss() || model->options().decoder_input_norm() == "batch") return 1;
+  for (const auto& p : model->parameters())
+    if (!p.is_cpu()) return 1;
+  const double part_gflop = describe_model(model->options()).flops_train_per_clip / 1e9 *
+                            static_cast<double>((batch + parts - 1) / parts);
+  return part_gflop <= kMaxPartTrainGflop ? parts : 1;
+}
+
+RecipeOutput run_in_parts(const Recipe& recipe, CompositeModel& model, const torch::Tensor& clips,
+                          const torch::Tensor& labels, int64_t parts) {
+  const int64_t b = clips.size(0);
+  EPISODIC_CHECK(parts >= 1 && parts <= b, "batch of " << b << " clips in " << parts << " parts");
+  if (parts == 1) {
+    RecipeOutput r = recipe.run(model, clips, labels);
+    r.loss.total.backward();
+    return r;
+  }
+  std::vector<torch::Tensor> params;
+  for (const auto& p : model->parameters())
+    if (p.requires_grad()) params.push_back(p);
+  // Each part's seed from this thread's generator, in part order.
+  std::vector<uint64_t> seeds(static_cast<size_t>(parts));
+  {
+    at::Generator gen = model_generator();
+    std::lock_guard<std::mutex> lock(gen.mutex());
+    for (auto& s : seeds) s = gen.get<at::CPUGeneratorImpl>()->random64();
+  }
+  struct Part {
+    LossParts loss;
+    std::vector<torch::Tensor> grads;
+    std::exception_ptr error;
+  };
+  std::vector<Part> out(static_cast<size_t>(parts));
+  auto run_part = [&](int64_t i) {
+    Part& part = out[static_cast<size_t>(i)];
+    try {
+      const int64_t from = b * i / parts, n = b * (i + 1) / parts - from;
+      ScopedIntraOpThreads one(1);
+      ScopedThreadGenerator gen(seeds[static_cast<size_t>(i)]);
+      RecipeOutput r = recipe.run(model, clips.narrow(0, from, n),
+                                  labels.defined() ? labels.narrow(0, from, n) : torch::Tensor());
+      const double w = static_cast<double>(n) / static_cast<double>(b);
+      part.grads = torch::autograd::grad({r.loss.total * w}, params, /*grad_outputs=*/{},
+                                         /*retain_graph=*/false, /*create_graph=*/false,
+                                         /*allow_unused=*/true);
+      auto scaled = [&](const torch::Tensor& t) { return t.defined() ? (t.detach() * w) : t; };
+      part.loss = {scaled(r.loss.total), scaled(r.loss.recon), scaled(r.loss.pred), scaled(r.loss.recon_diff),
+                   scaled(r.loss.pred_diff)};
+    } catch (...) {
+      part.error = std::current_exception();
+    }
+  };
+  std::vector<std::function<void()>> others;
+  for (int64_t i = 1; i < parts; ++i) others.emplace_back([&run_part, i] { run_part(i); });
+  PartThreads::get().run(others, [&] { run_part(0); });
+  for (const Part& p : out)
+    if (p.error) std::rethrow_exception(p.error);
+  // The gradients, added in part order.
+  for (size_t k = 0; k < params.size(); ++k) {
+    torch::Tensor g;
+    for (const Part& p : out)
+      if (p.grads[k].defined()) g = g.defined() ? g + p.grads[k] : p.grads[k];
+    if (!g.defined()) continue;
+    torch::Tensor& grad = params[k].mutable_grad();
+    grad = grad.defined() ? grad + g : g;
+  }
+  RecipeOutput r;
+  auto sum = [&](torch::Tensor LossParts::*field) {
+    torch::Tensor t;
+    for (const Part& p : out)
+      if ((p.loss.*field).defined()) t = t.defined() ? t + p.loss.*field : p.loss.*field;
+    return t;
+  };
+  r.loss = {sum(&LossParts::total), sum(&LossParts::recon), sum(&LossParts::pred),
+            sum(&LossParts::recon_diff), sum(&LossParts::pred_diff)};
+  return r;
 }
 
 std::unique_ptr<Recipe> make_recipe(const std::string& name, const OptimOptions& optim) {

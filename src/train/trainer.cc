@@ -17,6 +17,7 @@
 #include "model/clip_tensor.h"
 #include "model/composite_model.h"
 #include "model/device.h"
+#include "model/fused_ops.h"
 #include "train/batch_loader.h"
 #include "train/data_parallel.h"
 #include "train/metrics_log.h"
@@ -535,10 +536,15 @@ RecipeOutput Trainer::train_step(const torch::Tensor& x, const torch::Tensor& y,
   torch::manual_seed(
       mix_seed(mix_seed(opt_.seed, static_cast<uint64_t>(step_)), static_cast<uint64_t>(dp_.rank())));
   optimizer_->zero_grad();
-  RecipeOutput r = recipe_->run(model_, x, y);
+  // A small network trains faster with the batch in parts, one thread each
+  // (recipe.h, batch_parts); the optimiser's step then stays on one thread
+  // too, so that no idle intra-op thread spins beside the parts' threads.
+  const int64_t parts = batch_parts(*recipe_, model_, x.size(0), at::get_num_threads());
+  std::optional<ScopedIntraOpThreads> one_thread;
+  if (parts > 1) one_thread.emplace(1);
+  RecipeOutput r = run_in_parts(*recipe_, model_, x, y, parts);
   const double loss = r.loss.total.item<double>();
   if (!std::isfinite(loss)) diverged("loss", loss);
-  r.loss.total.backward();
   dp_.average_gradients(*model_);
   if (opt_.optim.clip_grad_norm > 0) {
     // After the average, so every rank scales its (identical) gradients alike.

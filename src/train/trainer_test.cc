@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
+#include <functional>
 #include <optional>
 
 #include "model/checkpoint.h"
@@ -347,6 +348,85 @@ TEST_F(TrainerTest, ALabelRecipeOnUnlabelledClipsIsAnErrorNamingTheData) {
     EXPECT_TRUE(fs::exists(RunDir(dn).model_path())) << name;
     fs::remove_all(dn);
   }
+}
+
+// The gradients of every parameter after `run` (which runs a step's forward
+// and backward on m), from zero.
+std::vector<torch::Tensor> gradients_after(CompositeModel& m, const std::function<void()>& run) {
+  for (auto& p : m->parameters()) p.mutable_grad() = torch::Tensor();
+  run();
+  std::vector<torch::Tensor> g;
+  for (const auto& p : m->parameters()) g.push_back(p.grad().defined() ? p.grad().clone() : torch::Tensor());
+  return g;
+}
+
+TEST(BatchParts, APartedBatchHasTheWholeBatchsGradientAndRepeats) {
+  const auto recipe = make_recipe("paper", OptimOptions());
+  // Without dropout and latent noise a step is deterministic, so the parts'
+  // gradients must add up to the whole batch's, to float rounding (each
+  // within 1e-4 of the tensor's largest whole-batch gradient).
+  torch::manual_seed(1);
+  CompositeModel m(preset("tiny").encoder_dropout(0).decoder_dropout(0).latent_noise(0));
+  m->train();
+  const torch::Tensor clips = torch::rand({5, 10, 3, 16, 16});
+  double whole_loss = 0;
+  const auto whole = gradients_after(m, [&] {
+    RecipeOutput r = recipe->run(m, clips);
+    whole_loss = r.loss.total.item<double>();
+    r.loss.total.backward();
+  });
+  for (int64_t parts : {2, 3, 5}) {  // 2 + 3, 1 + 2 + 2, one clip each
+    double loss = 0;
+    const auto g = gradients_after(
+        m, [&] { loss = run_in_parts(*recipe, m, clips, torch::Tensor(), parts).loss.total.item<double>(); });
+    EXPECT_NEAR(loss, whole_loss, 1e-6 * whole_loss) << parts;
+    ASSERT_EQ(g.size(), whole.size());
+    for (size_t i = 0; i < g.size(); ++i) {
+      ASSERT_TRUE(g[i].defined()) << parts << " " << i;
+      const double scale = whole[i].abs().max().item<double>() + 1e-12;
+      EXPECT_LT((g[i] - whole[i]).abs().max().item<double>(), 1e-4 * scale) << parts << " parameter " << i;
+    }
+  }
+  // With dropout and noise (the preset's), a seeded parted step repeats
+  // exactly, whatever order its threads ran in.
+  torch::manual_seed(2);
+  CompositeModel d(preset("tiny"));
+  d->train();
+  auto seeded = [&] {
+    return gradients_after(d, [&] {
+      torch::manual_seed(9);
+      run_in_parts(*recipe, d, clips, torch::Tensor(), 2);
+    });
+  };
+  const auto a = seeded();
+  for (int rep = 0; rep < 3; ++rep) {
+    const auto b = seeded();
+    for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(torch::equal(a[i], b[i])) << rep << " parameter " << i;
+  }
+  // A part's error reaches the caller; so does a count of parts the batch
+  // cannot have.
+  EXPECT_THROW(run_in_parts(*recipe, m, torch::rand({4, 3, 3, 16, 16}), torch::Tensor(), 2), Error);
+  EXPECT_THROW(run_in_parts(*recipe, m, clips, torch::Tensor(), 6), Error);
+  EXPECT_THROW(run_in_parts(*recipe, m, clips, torch::Tensor(), 0), Error);
+}
+
+TEST(BatchParts, OnlySmallPerClipStepsAreParted) {
+  const auto paper = make_recipe("paper", OptimOptions());
+  const auto neighbours = make_recipe("motion-neighbours", OptimOptions());
+  CompositeModel tiny(preset("tiny"));
+  EXPECT_EQ(batch_parts(*paper, tiny, 4, 2), 2);
+  EXPECT_EQ(batch_parts(*paper, tiny, 1, 2), 1);  // one clip: one part
+  EXPECT_EQ(batch_parts(*paper, tiny, 4, 1), 1);  // one thread
+  EXPECT_EQ(batch_parts(*paper, tiny, 3, 8), 3);  // no more parts than clips
+  // A loss that compares the clips of a batch is never parted.
+  ModelOptions o = preset("tiny");
+  neighbours->adapt(o);
+  CompositeModel motion(o);
+  EXPECT_EQ(batch_parts(*neighbours, motion, 4, 2), 1);
+  // cpu-64: 7.2 train GFLOP a clip. 2 clips a part is small enough, 8 is not.
+  CompositeModel cpu64(preset("cpu-64"));
+  EXPECT_EQ(batch_parts(*paper, cpu64, 2, 2), 2);
+  EXPECT_EQ(batch_parts(*paper, cpu64, 16, 2), 1);
 }
 
 TEST(Contrastive, SupervisedContrastIsTheMeanLogSoftmaxOfTheSameClassRows) {
