@@ -365,26 +365,31 @@ TEST(BatchParts, APartedBatchHasTheWholeBatchsGradientAndRepeats) {
   // Without dropout and latent noise a step is deterministic, so the parts'
   // gradients must add up to the whole batch's, to float rounding (each
   // within 1e-4 of the tensor's largest whole-batch gradient).
-  torch::manual_seed(1);
-  CompositeModel m(preset("tiny").encoder_dropout(0).decoder_dropout(0).latent_noise(0));
-  m->train();
-  const torch::Tensor clips = torch::rand({5, 10, 3, 16, 16});
-  double whole_loss = 0;
-  const auto whole = gradients_after(m, [&] {
-    RecipeOutput r = recipe->run(m, clips);
-    whole_loss = r.loss.total.item<double>();
-    r.loss.total.backward();
-  });
-  for (int64_t parts : {2, 3, 5}) {  // 2 + 3, 1 + 2 + 2, one clip each
-    double loss = 0;
-    const auto g = gradients_after(
-        m, [&] { loss = run_in_parts(*recipe, m, clips, torch::Tensor(), parts).loss.total.item<double>(); });
-    EXPECT_NEAR(loss, whole_loss, 1e-6 * whole_loss) << parts;
-    ASSERT_EQ(g.size(), whole.size());
-    for (size_t i = 0; i < g.size(); ++i) {
-      ASSERT_TRUE(g[i].defined()) << parts << " " << i;
-      const double scale = whole[i].abs().max().item<double>() + 1e-12;
-      EXPECT_LT((g[i] - whole[i]).abs().max().item<double>(), 1e-4 * scale) << parts << " parameter " << i;
+  // tiny, and small-32 (the preset whose batches the trainer parts).
+  for (const char* name : {"tiny", "small-32"}) {
+    torch::manual_seed(1);
+    CompositeModel w(preset(name).encoder_dropout(0).decoder_dropout(0).latent_noise(0));
+    w->train();
+    const int64_t size = w->options().image_size();
+    const torch::Tensor x = torch::rand({5, 10, 3, size, size});
+    double whole_loss = 0;
+    const auto whole = gradients_after(w, [&] {
+      RecipeOutput r = recipe->run(w, x);
+      whole_loss = r.loss.total.item<double>();
+      r.loss.total.backward();
+    });
+    for (int64_t parts : {2, 3, 5}) {  // 2 + 3, 1 + 2 + 2, one clip each
+      double loss = 0;
+      const auto g = gradients_after(
+          w, [&] { loss = run_in_parts(*recipe, w, x, torch::Tensor(), parts).loss.total.item<double>(); });
+      EXPECT_NEAR(loss, whole_loss, 1e-6 * whole_loss) << name << " " << parts;
+      ASSERT_EQ(g.size(), whole.size());
+      for (size_t i = 0; i < g.size(); ++i) {
+        ASSERT_TRUE(g[i].defined()) << name << " " << parts << " " << i;
+        const double scale = whole[i].abs().max().item<double>() + 1e-12;
+        EXPECT_LT((g[i] - whole[i]).abs().max().item<double>(), 1e-4 * scale)
+            << name << " " << parts << " parameter " << i;
+      }
     }
   }
   // With dropout and noise (the preset's), a seeded parted step repeats
@@ -392,6 +397,7 @@ TEST(BatchParts, APartedBatchHasTheWholeBatchsGradientAndRepeats) {
   torch::manual_seed(2);
   CompositeModel d(preset("tiny"));
   d->train();
+  const torch::Tensor clips = torch::rand({5, 10, 3, 16, 16});
   auto seeded = [&] {
     return gradients_after(d, [&] {
       torch::manual_seed(9);
@@ -405,9 +411,9 @@ TEST(BatchParts, APartedBatchHasTheWholeBatchsGradientAndRepeats) {
   }
   // A part's error reaches the caller; so does a count of parts the batch
   // cannot have.
-  EXPECT_THROW(run_in_parts(*recipe, m, torch::rand({4, 3, 3, 16, 16}), torch::Tensor(), 2), Error);
-  EXPECT_THROW(run_in_parts(*recipe, m, clips, torch::Tensor(), 6), Error);
-  EXPECT_THROW(run_in_parts(*recipe, m, clips, torch::Tensor(), 0), Error);
+  EXPECT_THROW(run_in_parts(*recipe, d, torch::rand({4, 3, 3, 16, 16}), torch::Tensor(), 2), Error);
+  EXPECT_THROW(run_in_parts(*recipe, d, clips, torch::Tensor(), 6), Error);
+  EXPECT_THROW(run_in_parts(*recipe, d, clips, torch::Tensor(), 0), Error);
 }
 
 TEST(BatchParts, OnlySmallPerClipStepsAreParted) {
