@@ -201,7 +201,7 @@ struct BenchModel {
     if (parts > 1) {  // the trainer's step for this batch (Trainer::train_step)
       episodic::ScopedIntraOpThreads one_thread(1);
       opt.zero_grad();
-      episodic::run_in_parts(*recipe, m, clip, torch::Tensor(), parts);
+      recipe->run_in_parts(m, clip, torch::Tensor(), parts);
       opt.step();
       return;
     }

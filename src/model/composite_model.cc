@@ -98,18 +98,17 @@ torch::Tensor CompositeModelImpl::context_frame(const torch::Tensor& frames_in) 
   return frames_in.select(1, options_.frames_in() - 1);
 }
 
-ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
+torch::Tensor CompositeModelImpl::with_latent_noise(const torch::Tensor& v) {
+  if (!is_training() || options_.latent_noise() <= 0.0) return v;
+  // On the CPU from model_generator(), so that parts of one batch on
+  // several threads draw reproducibly (fused_ops.h).
+  const torch::Tensor noise = v.is_cpu() ? at::randn(v.sizes(), model_generator(), v.options())
+                                         : torch::randn_like(v);
+  return v + noise * options_.latent_noise();
+}
+
+ModelOutput CompositeModelImpl::decode(const torch::Tensor& v, const torch::Tensor& context) {
   ModelOutput out;
-  out.latent = encode(frames_in);
-  torch::Tensor v = decoder_input(out.latent);
-  if (is_training() && options_.latent_noise() > 0.0) {
-    // On the CPU from model_generator(), so that parts of one batch on
-    // several threads draw reproducibly (fused_ops.h).
-    const torch::Tensor noise = v.is_cpu() ? at::randn(v.sizes(), model_generator(), v.options())
-                                           : torch::randn_like(v);
-    v = v + noise * options_.latent_noise();
-  }
-  const torch::Tensor context = context_frame(frames_in);
   torch::Tensor recon = decoder_recon->forward(v, options_.frames_in(), context);
   torch::Tensor pred = decoder_pred->forward(v, options_.frames_out(), context);
   out.recon = frames_of(recon);
@@ -120,6 +119,13 @@ ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
     out.pred_diff = pred.narrow(2, c, c);
     out.diff_scale = options_.diff_scale();
   }
+  return out;
+}
+
+ModelOutput CompositeModelImpl::forward(const torch::Tensor& frames_in) {
+  const torch::Tensor latent = encode(frames_in);
+  ModelOutput out = decode(with_latent_noise(decoder_input(latent)), context_frame(frames_in));
+  out.latent = latent;
   return out;
 }
 

@@ -67,8 +67,19 @@ class CompositeModelImpl : public torch::nn::Module {
   /// reads context, an undefined tensor otherwise.
   torch::Tensor context_frame(const torch::Tensor& frames_in) const;
   /// Encoder, noise on V (training only), both decoders (given
-  /// context_frame(frames_in) when they read it).
+  /// context_frame(frames_in) when they read it): encode, then
+  /// decode(with_latent_noise(decoder_input(latent)), context_frame(...)).
   ModelOutput forward(const torch::Tensor& frames_in);
+  /// What the decoders read for latents [B, latent_dim]: V standardised
+  /// (decoder_input_norm "batch"; in training over the batch, which updates
+  /// the running statistics), or V itself (its colour state unweighted).
+  torch::Tensor decoder_input(const torch::Tensor& latent);
+  /// In training, decoder input `v` plus N(0, latent_noise²) (on the CPU
+  /// from model_generator()); else `v`.
+  torch::Tensor with_latent_noise(const torch::Tensor& v);
+  /// Both decoders from decoder input `v` [B, latent_dim] and `context` (as
+  /// for decode_reconstruction()): forward()'s outputs but the latent.
+  ModelOutput decode(const torch::Tensor& v, const torch::Tensor& context);
   /// The frame channels of a decoder's output (all of it for "frames").
   torch::Tensor frames_of(const torch::Tensor& decoded) const;
   /// decoder_input_norm "batch": the per-dimension mean and variance that
@@ -92,7 +103,6 @@ class CompositeModelImpl : public torch::nn::Module {
   Decoder decoder_pred{nullptr};   ///< D_p: predicts the future frames
 
  private:
-  torch::Tensor decoder_input(const torch::Tensor& latent);
   ModelOptions options_;
   KernelOptions kernels_;
 };

@@ -133,11 +133,34 @@ class Recipe {
   /// clip of the first half, and labels each pair with a number of its own
   /// (clips without a neighbour, and every validation clip: -1); 0: none.
   virtual int64_t neighbour_positives() const { return 0; }
-  /// Whether run()'s loss is the mean over the clips of a loss of each clip
-  /// alone (no term couples the clips of a batch), so that a batch may be
-  /// run in parts (run_in_parts). "paper": yes; the motion recipes: no
-  /// (their contrastive terms compare the clips of a batch).
-  virtual bool per_clip_loss() const { return false; }
+  /// Whether run_in_parts() can split this recipe's batches for `model`:
+  /// "paper" where its decoders do not standardise V over the batch
+  /// (decoder_input_norm "batch"); the motion recipes always.
+  virtual bool runs_in_parts(const CompositeModel& model) const;
+  /// run() and the backward of its loss, with the batch of `clips` (and
+  /// `labels`, undefined or [B]) in `parts` consecutive slices, sizes as
+  /// equal as they can be. Each part's work runs on a thread of its own
+  /// (the first on the calling thread) with one intra-op thread, and its
+  /// random draws come from a ScopedThreadGenerator seeded from the calling
+  /// thread's model_generator(), so a seeded run repeats. Accumulates into
+  /// every parameter's grad the gradient of the whole batch's loss: the
+  /// same as r.loss.total.backward() after run(), to float rounding, but
+  /// for the dropout masks and noise, which are drawn per part. How:
+  /// - "paper" (a loss that is the mean of each clip's): each part runs
+  ///   run() and its gradient, weighted by its share of the batch.
+  /// - the motion recipes: their contrastive terms and V's standardisation
+  ///   compare the clips of the batch, so the step is staged. The parts
+  ///   encode their clips and the three views (drawn for the whole batch on
+  ///   this thread first), this thread computes the coupled terms and
+  ///   standardises V over the whole batch, the parts decode and score their
+  ///   clips, this thread takes the coupled terms' gradient back to the
+  ///   latents, and the parts take it through their encoders.
+  /// Returns the whole batch's losses, detached (out and targets undefined).
+  /// parts 1: run() and backward() on this thread. An Error in a part is
+  /// rethrown here once all parts have finished. Needs 1 ≤ parts ≤ B, and
+  /// runs_in_parts(model) when parts > 1.
+  virtual RecipeOutput run_in_parts(CompositeModel& model, const torch::Tensor& clips,
+                                    const torch::Tensor& labels, int64_t parts) const;
   /// Changes the model's hyper-parameters the recipe needs (e.g. the
   /// encoder's input channels) before the network is built; they are stored
   /// in the checkpoint, so memorize / recall / eval need no recipe.
@@ -147,31 +170,14 @@ class Recipe {
 /// Training with a batch split over threads. A small network's training
 /// step is many small ops: split over intra-op threads, one thread mostly
 /// waits for the other (docs/model.md, "Batch parts on threads"). The
-/// batch is then cut into parts, each run forward and backward on a thread
-/// of its own with one intra-op thread, and the parts' gradients added.
+/// trainer then runs its batch with Recipe::run_in_parts.
 ///
 /// The number of parts for a step of `batch` clips with `threads` threads:
-/// min(threads, batch) where the recipe's loss is per clip
-/// (Recipe::per_clip_loss), the model's decoders do not standardise V over
-/// the batch (decoder_input_norm "batch"), the model is on the CPU, and a
-/// part's training work is at most kMaxPartTrainGflop; else 1.
+/// min(threads, batch) where the recipe runs_in_parts(model), the model is
+/// on the CPU, and a part's training work is at most kMaxPartTrainGflop;
+/// else 1.
 constexpr double kMaxPartTrainGflop = 8.0;
 int64_t batch_parts(const Recipe& recipe, const CompositeModel& model, int64_t batch, int threads);
-
-/// Runs `recipe` on `clips` (and `labels`, undefined or [B]) in `parts`
-/// consecutive slices of the batch, sizes as equal as they can be, the
-/// first on the calling thread, the others on threads kept for the purpose;
-/// each part with one intra-op thread and its random draws from a
-/// ScopedThreadGenerator seeded from the calling thread's model_generator()
-/// (so a seeded run repeats). Accumulates into every parameter's grad the
-/// gradient of the whole batch's loss, Σ (part size / B) · part loss: the
-/// same as r.loss.total.backward() on the whole batch, to float rounding,
-/// for a per-clip loss (the dropout masks and noise differ: they are drawn
-/// per part). Returns the whole batch's losses, detached (out and targets
-/// undefined). parts 1: run() and backward() on this thread. An Error in a
-/// part is rethrown here once all parts have finished. Needs 1 ≤ parts ≤ B.
-RecipeOutput run_in_parts(const Recipe& recipe, CompositeModel& model, const torch::Tensor& clips,
-                          const torch::Tensor& labels, int64_t parts);
 
 /// Throws Error listing recipe_names() for an unknown name, and one naming
 /// the replacement for a retired recipe.

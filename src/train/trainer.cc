@@ -542,7 +542,7 @@ RecipeOutput Trainer::train_step(const torch::Tensor& x, const torch::Tensor& y,
   const int64_t parts = batch_parts(*recipe_, model_, x.size(0), at::get_num_threads());
   std::optional<ScopedIntraOpThreads> one_thread;
   if (parts > 1) one_thread.emplace(1);
-  RecipeOutput r = run_in_parts(*recipe_, model_, x, y, parts);
+  RecipeOutput r = recipe_->run_in_parts(model_, x, y, parts);
   const double loss = r.loss.total.item<double>();
   if (!std::isfinite(loss)) diverged("loss", loss);
   dp_.average_gradients(*model_);

@@ -381,7 +381,7 @@ TEST(BatchParts, APartedBatchHasTheWholeBatchsGradientAndRepeats) {
     for (int64_t parts : {2, 3, 5}) {  // 2 + 3, 1 + 2 + 2, one clip each
       double loss = 0;
       const auto g = gradients_after(
-          w, [&] { loss = run_in_parts(*recipe, w, x, torch::Tensor(), parts).loss.total.item<double>(); });
+          w, [&] { loss = recipe->run_in_parts(w, x, torch::Tensor(), parts).loss.total.item<double>(); });
       EXPECT_NEAR(loss, whole_loss, 1e-6 * whole_loss) << name << " " << parts;
       ASSERT_EQ(g.size(), whole.size());
       for (size_t i = 0; i < g.size(); ++i) {
@@ -401,7 +401,7 @@ TEST(BatchParts, APartedBatchHasTheWholeBatchsGradientAndRepeats) {
   auto seeded = [&] {
     return gradients_after(d, [&] {
       torch::manual_seed(9);
-      run_in_parts(*recipe, d, clips, torch::Tensor(), 2);
+      recipe->run_in_parts(d, clips, torch::Tensor(), 2);
     });
   };
   const auto a = seeded();
@@ -411,12 +411,57 @@ TEST(BatchParts, APartedBatchHasTheWholeBatchsGradientAndRepeats) {
   }
   // A part's error reaches the caller; so does a count of parts the batch
   // cannot have.
-  EXPECT_THROW(run_in_parts(*recipe, d, torch::rand({4, 3, 3, 16, 16}), torch::Tensor(), 2), Error);
-  EXPECT_THROW(run_in_parts(*recipe, d, clips, torch::Tensor(), 6), Error);
-  EXPECT_THROW(run_in_parts(*recipe, d, clips, torch::Tensor(), 0), Error);
+  EXPECT_THROW(recipe->run_in_parts(d, torch::rand({4, 3, 3, 16, 16}), torch::Tensor(), 2), Error);
+  EXPECT_THROW(recipe->run_in_parts(d, clips, torch::Tensor(), 6), Error);
+  EXPECT_THROW(recipe->run_in_parts(d, clips, torch::Tensor(), 0), Error);
 }
 
-TEST(BatchParts, OnlySmallPerClipStepsAreParted) {
+TEST(BatchParts, TheStagedMotionStepHasTheWholeBatchsGradient) {
+  // motion-neighbours: its contrastive terms and V's standardisation compare
+  // the clips of the batch. Without dropout and noise the only draws are
+  // the views, which both ways draw first from the same seed.
+  for (const char* name : {"motion-neighbours", "motion-label"}) {
+    const auto recipe = make_recipe(name, OptimOptions());
+    ModelOptions o = preset("tiny").encoder_dropout(0).decoder_dropout(0).latent_noise(0);
+    recipe->adapt(o);
+    torch::manual_seed(3);
+    CompositeModel m(o);
+    m->train();
+    const torch::Tensor clips = torch::rand({6, 10, 3, 16, 16});
+    const torch::Tensor labels = torch::tensor({0, 1, 0, 1, 2, -1}, torch::kLong);
+    double whole_loss = 0;
+    const auto whole = gradients_after(m, [&] {
+      torch::manual_seed(11);
+      RecipeOutput r = recipe->run(m, clips, labels);
+      whole_loss = r.loss.total.item<double>();
+      r.loss.total.backward();
+    });
+    for (int64_t parts : {2, 4}) {  // 3 + 3, 1 + 2 + 1 + 2
+      double loss = 0;
+      const auto g = gradients_after(m, [&] {
+        torch::manual_seed(11);
+        loss = recipe->run_in_parts(m, clips, labels, parts).loss.total.item<double>();
+      });
+      EXPECT_NEAR(loss, whole_loss, 1e-5 * whole_loss) << name << " " << parts;
+      ASSERT_EQ(g.size(), whole.size());
+      for (size_t i = 0; i < g.size(); ++i) {
+        ASSERT_EQ(g[i].defined(), whole[i].defined()) << name << " " << parts << " " << i;
+        if (!whole[i].defined()) continue;
+        const double scale = whole[i].abs().max().item<double>() + 1e-12;
+        EXPECT_LT((g[i] - whole[i]).abs().max().item<double>(), 1e-4 * scale)
+            << name << " " << parts << " parameter " << i;
+      }
+    }
+    // A frozen encoder: only the decoders get gradients.
+    for (auto& p : m->encoder->parameters()) p.set_requires_grad(false);
+    const auto frozen = gradients_after(m, [&] { recipe->run_in_parts(m, clips, labels, 2); });
+    size_t k = 0;
+    for (const auto& p : m->named_parameters())
+      EXPECT_EQ(frozen[k++].defined(), p.value().requires_grad()) << name << " " << p.key();
+  }
+}
+
+TEST(BatchParts, OnlySmallStepsAreParted) {
   const auto paper = make_recipe("paper", OptimOptions());
   const auto neighbours = make_recipe("motion-neighbours", OptimOptions());
   CompositeModel tiny(preset("tiny"));
@@ -424,11 +469,13 @@ TEST(BatchParts, OnlySmallPerClipStepsAreParted) {
   EXPECT_EQ(batch_parts(*paper, tiny, 1, 2), 1);  // one clip: one part
   EXPECT_EQ(batch_parts(*paper, tiny, 4, 1), 1);  // one thread
   EXPECT_EQ(batch_parts(*paper, tiny, 3, 8), 3);  // no more parts than clips
-  // A loss that compares the clips of a batch is never parted.
+  // The motion recipes run in parts (staged); "paper" on a model that
+  // standardises V over the batch does not.
   ModelOptions o = preset("tiny");
   neighbours->adapt(o);
   CompositeModel motion(o);
-  EXPECT_EQ(batch_parts(*neighbours, motion, 4, 2), 1);
+  EXPECT_EQ(batch_parts(*neighbours, motion, 4, 2), 2);
+  EXPECT_EQ(batch_parts(*paper, motion, 4, 2), 1);
   // cpu-64: 7.2 train GFLOP a clip. 2 clips a part is small enough, 8 is not.
   CompositeModel cpu64(preset("cpu-64"));
   EXPECT_EQ(batch_parts(*paper, cpu64, 2, 2), 2);
