@@ -245,11 +245,11 @@ void profile_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions&
   print_profile((o.name() + " encode").c_str(), top, [&] { b.m->encode(b.tin); });
 }
 
-// parts < 0: as the trainer chooses (batch_parts at this thread count).
+// parts: the batch in that many parts (recipe.h: batch_parts), 1 = whole.
 Rates bench_cpp(const episodic::ModelOptions& o, const episodic::KernelOptions& k, int batch, int steps,
-                int reps, int64_t parts = -1) {
+                int reps, int64_t parts = 1) {
   BenchModel b(o, k, batch);
-  b.parts = parts < 0 ? episodic::batch_parts(*b.recipe, b.m, batch, at::get_num_threads()) : parts;
+  b.parts = parts;
   Rates r;
   auto t0 = Clock::now();
   if (steps > 0) {  // 0: encoding only
@@ -359,10 +359,6 @@ int main(int argc, char** argv) {
   std::string name;
   const auto tmp = std::filesystem::temp_directory_path() / ("episodic_bench_" + std::to_string(::getpid()));
   std::filesystem::create_directories(tmp);
-  auto batch_parts_of = [&](const episodic::ModelOptions& o) {
-    BenchModel probe(o, episodic::KernelOptions(), batch);
-    return episodic::batch_parts(*probe.recipe, probe.m, batch, at::get_num_threads());
-  };
   while (std::getline(ss, name, ',')) {
     episodic::ModelOptions o = episodic::preset(name);
     const episodic::ModelInfo info = episodic::describe_model(o);
@@ -382,9 +378,12 @@ int main(int argc, char** argv) {
                          return bench_python(python, opt_path, batch, steps, reps, threads);
                        }});
     }
+    // The trainer's way: in parts where it would part this batch.
+    const int64_t parts = episodic::batch_parts(*episodic::make_recipe("paper", episodic::OptimOptions()),
+                                                episodic::CompositeModel(o), batch, at::get_num_threads());
     impls.push_back(
-        {"c++ fused", [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps); }});
-    if (whole && batch_parts_of(o) > 1)
+        {"c++ fused", [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps, parts); }});
+    if (whole && parts > 1)
       impls.push_back({"c++ fused whole batch",
                        [&] { return bench_cpp(o, episodic::KernelOptions(), batch, steps, reps, 1); }});
     if (direct)

@@ -81,7 +81,6 @@ class PartThreads {
   size_t pending_ = 0;
 };
 
-
 // Seeds for n parts' generators, drawn from this thread's, in part order.
 std::vector<uint64_t> part_seeds(int64_t n) {
   std::vector<uint64_t> seeds(static_cast<size_t>(n));
@@ -170,7 +169,6 @@ LossParts sum_of(const std::vector<LossParts>& parts) {
           sum(&LossParts::pred_diff)};
 }
 
-
 void check_clips(const ModelOptions& mo, const torch::Tensor& clips) {
   EPISODIC_CHECK(
       clips.dim() == 5 && clips.size(1) >= mo.frames_in() + mo.frames_out(),
@@ -235,11 +233,9 @@ class MotionRecipe : public PaperRecipe {
     return r;
   }
   // The staged step recipe.h describes; each stage's comment says where it runs.
-  RecipeOutput run_in_parts(CompositeModel& model, const torch::Tensor& clips, const torch::Tensor& labels,
-                            int64_t parts) const override {
+  RecipeOutput parted_step(CompositeModel& model, const torch::Tensor& clips, const torch::Tensor& labels,
+                           int64_t parts) const override {
     const int64_t b = clips.size(0);
-    if (parts == 1) return Recipe::run_in_parts(model, clips, labels, 1);
-    EPISODIC_CHECK(parts >= 1 && parts <= b, "batch of " << b << " clips in " << parts << " parts");
     check_inputs(model, clips, labels);
     const ModelOptions& mo = model->options();
     const Parts split(b, parts);
@@ -496,8 +492,13 @@ RecipeOutput Recipe::run_in_parts(CompositeModel& model, const torch::Tensor& cl
     return r;
   }
   EPISODIC_CHECK(runs_in_parts(model), "recipe '" << name() << "' cannot run its batch in parts");
+  return parted_step(model, clips, labels, parts);
+}
+
+RecipeOutput Recipe::parted_step(CompositeModel& model, const torch::Tensor& clips,
+                                 const torch::Tensor& labels, int64_t parts) const {
   // A loss that is the mean of each clip's: each part's, weighted by its share.
-  const Parts split(b, parts);
+  const Parts split(clips.size(0), parts);
   const std::vector<torch::Tensor> params = trained_parameters(model);
   std::vector<LossParts> losses(static_cast<size_t>(parts));
   std::vector<std::vector<torch::Tensor>> grads(static_cast<size_t>(parts));

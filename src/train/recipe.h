@@ -159,12 +159,18 @@ class Recipe {
   /// parts 1: run() and backward() on this thread. An Error in a part is
   /// rethrown here once all parts have finished. Needs 1 ≤ parts ≤ B, and
   /// runs_in_parts(model) when parts > 1.
-  virtual RecipeOutput run_in_parts(CompositeModel& model, const torch::Tensor& clips,
-                                    const torch::Tensor& labels, int64_t parts) const;
+  RecipeOutput run_in_parts(CompositeModel& model, const torch::Tensor& clips, const torch::Tensor& labels,
+                            int64_t parts) const;
   /// Changes the model's hyper-parameters the recipe needs (e.g. the
   /// encoder's input channels) before the network is built; they are stored
   /// in the checkpoint, so memorize / recall / eval need no recipe.
   virtual void adapt(ModelOptions& /*options*/) const {}
+
+ protected:
+  /// run_in_parts() for 2 ≤ parts ≤ B, its arguments checked: the per-clip
+  /// way ("paper"); the motion recipes stage theirs.
+  virtual RecipeOutput parted_step(CompositeModel& model, const torch::Tensor& clips,
+                                   const torch::Tensor& labels, int64_t parts) const;
 };
 
 /// Training with a batch split over threads. A small network's training

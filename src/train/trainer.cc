@@ -142,6 +142,7 @@ class Trainer {
   CompositeModel model_{nullptr};
   std::unique_ptr<torch::optim::Adam> optimizer_;
   std::unique_ptr<Recipe> recipe_;
+  int64_t parts_for_batch_ = -1, parts_ = 1;     ///< batch_parts for batches of parts_for_batch_ clips
   std::vector<std::vector<size_t>> neighbours_;  ///< per source clip, when the recipe pairs neighbours
   std::unique_ptr<MetricsLog> metrics_;
   int64_t step_ = 0;
@@ -539,7 +540,11 @@ RecipeOutput Trainer::train_step(const torch::Tensor& x, const torch::Tensor& y,
   // A small network trains faster with the batch in parts, one thread each
   // (recipe.h, batch_parts); the optimiser's step then stays on one thread
   // too, so that no idle intra-op thread spins beside the parts' threads.
-  const int64_t parts = batch_parts(*recipe_, model_, x.size(0), at::get_num_threads());
+  if (x.size(0) != parts_for_batch_) {  // the rule reads the model's layer table: once per batch size
+    parts_for_batch_ = x.size(0);
+    parts_ = batch_parts(*recipe_, model_, x.size(0), at::get_num_threads());
+  }
+  const int64_t parts = parts_;
   std::optional<ScopedIntraOpThreads> one_thread;
   if (parts > 1) one_thread.emplace(1);
   RecipeOutput r = recipe_->run_in_parts(model_, x, y, parts);
