@@ -3,7 +3,7 @@
 //
 //   index_bench [--quick] [--dim 2000] [--sizes 1000,10000,100000,1000000]
 //               [--indexes exact,faiss,ivf,hnsw] [--hnsw-m 16] [--ef-construction 200]
-//               [--recall-queries 1000]
+//               [--hnsw-storage int8] [--recall-queries 1000]
 //
 // Vectors are random but clustered like latents of action classes: 1000
 // centres, each vector a centre plus Gaussian noise; queries come from the same
@@ -11,7 +11,10 @@
 // chunk, so only one index is in memory at a time: 1e6 x 2000 float32 is 8 GB).
 // Recall@1 / recall@10 of the approximate index are measured against the exact
 // index's answers over --recall-queries queries (timings use the first 64).
-// --hnsw-m takes a list: one graph per M, each searched at four ef_search.
+// --hnsw-m and --hnsw-storage take lists: one graph per M and storage, each
+// searched at four ef_search. A graph of rounded vectors is searched as a
+// recall searches it: its candidates(10) hits ranked again by the exact
+// vectors (kept apart, not counted in its memory), inside the timings.
 // The exact search's bound is the stored latents' size over the memory read
 // bandwidth the bench measures just before timing it (a parallel streaming
 // sum over 2 GiB). Threads: OpenMP default (OMP_NUM_THREADS). "RSS MB" is the
@@ -26,6 +29,7 @@
 #include <cstdio>
 #include <cstring>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <random>
 #include <sstream>
@@ -85,8 +89,47 @@ double rss_mb() {
   return kb / 1024.0;
 }
 
+// An index searched as a recall searches it (memory/searcher.cc): one whose
+// scores are rounded (HNSW's half and 8-bit storage) hands candidates(k)
+// hits, which are scored again from the exact rows (cosine) and ranked, the
+// best k kept. The timings include that re-rank.
+struct Searchable {
+  const LatentIndex& index;
+  const std::vector<float>* exact = nullptr;  ///< [size, dim] normalised rows, by id
+  Searchable(const LatentIndex& i, const std::vector<float>* x = nullptr) : index(i), exact(x) {}
+  SearchResult search(const float* q, int64_t n, int64_t k) const {
+    if (!exact || !index.rounded_scores()) return index.search(q, n, k);
+    const int64_t dim = index.dim(), ask = std::min(index.size(), index.candidates(k));
+    const SearchResult got = index.search(q, n, ask);
+    SearchResult out;
+    out.n = n;
+    out.k = k;
+    out.scores.assign(static_cast<size_t>(n * k), -std::numeric_limits<float>::infinity());
+    out.ids.assign(static_cast<size_t>(n * k), -1);
+    std::vector<float> qi(static_cast<size_t>(dim));
+    std::vector<std::pair<float, int64_t>> hits;
+    for (int64_t i = 0; i < n; ++i) {
+      qi.assign(q + i * dim, q + (i + 1) * dim);
+      normalize_rows(qi.data(), 1, dim);
+      hits.clear();
+      for (int64_t j = 0; j < ask && got.id(i, j) >= 0; ++j) {
+        const float* x = exact->data() + got.id(i, j) * dim;
+        float s = 0;
+        for (int64_t l = 0; l < dim; ++l) s += qi[static_cast<size_t>(l)] * x[l];
+        hits.push_back({-s, got.id(i, j)});
+      }
+      std::sort(hits.begin(), hits.end());
+      for (size_t j = 0; j < hits.size() && static_cast<int64_t>(j) < k; ++j) {
+        out.scores[static_cast<size_t>(i * k) + j] = -hits[j].first;
+        out.ids[static_cast<size_t>(i * k) + j] = hits[j].second;
+      }
+    }
+    return out;
+  }
+};
+
 // Recall of the index's answers to all the queries against the exact ones.
-void score_recall(const LatentIndex& index, const std::vector<float>& q, const SearchResult& truth, Row& r) {
+void score_recall(const Searchable& index, const std::vector<float>& q, const SearchResult& truth, Row& r) {
   const SearchResult got = index.search(q.data(), truth.n, 10);
   int64_t hit1 = 0, hit10 = 0;
   for (int64_t i = 0; i < truth.n; ++i) {
@@ -100,7 +143,7 @@ void score_recall(const LatentIndex& index, const std::vector<float>& q, const S
 
 // Median latency of single queries (at least 3, until ~budget seconds), and
 // the best of a few runs of one batch of 64.
-void measure(const LatentIndex& index, const std::vector<float>& q, int64_t dim, double budget, Row& row,
+void measure(const Searchable& index, const std::vector<float>& q, int64_t dim, double budget, Row& row,
              SearchResult* batch_out, bool skip_batch = false) {
   std::vector<double> t;
   for (int64_t i = 0; i < 64; ++i) {
@@ -209,7 +252,7 @@ int main(int argc, char** argv) {
       std::fprintf(
           stderr,
           "usage: index_bench [--quick] [--dim D] [--sizes a,b,c] [--indexes exact,faiss,ivf,hnsw]\n"
-          "                   [--hnsw-m a,b] [--ef-construction N] [--hnsw-storage float32,float16]\n"
+          "                   [--hnsw-m a,b] [--ef-construction N] [--hnsw-storage float32,float16,int8]\n"
           "                   [--recall-queries N]\n");
       return 2;
     }
@@ -304,6 +347,7 @@ int main(int argc, char** argv) {
       score_recall(index, q, truth, r);
       rows.push_back(r);
     }
+    std::vector<float> exact_rows;
     // HNSW (hnswlib graph), one per M and storage, each searched at four ef_search: the
     // recall a wider search buys, and what it costs per query.
     for (int64_t m : wanted("hnsw") ? hnsw_m : std::vector<int64_t>{})
@@ -315,8 +359,17 @@ int main(int argc, char** argv) {
         const double m0 = rss_mb();
         HnswIndex index(dim, Metric::kCosine, o);
         double t0 = bench::now_s();
+        index.reserve(n);  // as the searcher builds it
         fill(index, data, n);
         const double build_s = bench::now_s() - t0, mb = rss_mb() - m0;
+        // The exact rows the searcher re-ranks rounded hits from (not
+        // counted in the graph's memory, as the searcher's latents are not).
+        if (index.rounded_scores() && exact_rows.size() != static_cast<size_t>(n * dim)) {
+          exact_rows.resize(static_cast<size_t>(n * dim));
+          data.rows(0, n, 1, exact_rows.data());
+          normalize_rows(exact_rows.data(), n, dim);
+        }
+        const Searchable searched(index, &exact_rows);
         for (int64_t ef : {int64_t{64}, int64_t{128}, int64_t{256}, int64_t{512}}) {
           index.set_ef_search(ef);
           Row r{n,
@@ -326,8 +379,8 @@ int main(int argc, char** argv) {
                     to_string(index.options().storage)};
           r.build_s = build_s;
           r.rss_mb = mb;
-          measure(index, q, dim, budget, r, nullptr);
-          score_recall(index, q, truth, r);
+          measure(searched, q, dim, budget, r, nullptr);
+          score_recall(searched, q, truth, r);
           rows.push_back(r);
         }
         std::fflush(stdout);

@@ -173,12 +173,68 @@ HalfKernel pick_half(bool ip) {
   return ip ? dot_half_scalar : l2sq_half_scalar;
 }
 
-// hnswlib's distance gets one parameter: the dimension and, for half
-// storage, the kernel.
+// 8-bit storage (HnswOptions::Storage::kInt8): each vector as its step
+// max|v| / 127 and its decoded squared norm (two floats, first: the line
+// hnswlib prefetches), then the signed codes c = round(v / step). The codes'
+// dot product is an exact integer sum.
+int32_t dot_i8_scalar(const int8_t* a, const int8_t* b, size_t n) {
+  int32_t s = 0;
+  for (size_t i = 0; i < n; ++i) s += int32_t{a[i]} * int32_t{b[i]};
+  return s;
+}
+#if defined(__x86_64__)
+__attribute__((target("avx512f,avx512bw"))) int32_t dot_i8_avx512(const int8_t* a, const int8_t* b,
+                                                                  size_t n) {
+  __m512i s = _mm512_setzero_si512();
+  size_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    const __m512i x = _mm512_cvtepi8_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(a + i)));
+    const __m512i y = _mm512_cvtepi8_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(b + i)));
+    s = _mm512_add_epi32(s, _mm512_madd_epi16(x, y));
+  }
+  int32_t r = _mm512_reduce_add_epi32(s);
+  for (; i < n; ++i) r += int32_t{a[i]} * int32_t{b[i]};
+  return r;
+}
+__attribute__((target("avx2"))) inline __m256i load16_i8(const int8_t* p) {
+  return _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
+}
+__attribute__((target("avx2"))) int32_t dot_i8_avx2(const int8_t* a, const int8_t* b, size_t n) {
+  __m256i s0 = _mm256_setzero_si256(), s1 = _mm256_setzero_si256();
+  size_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    s0 = _mm256_add_epi32(s0, _mm256_madd_epi16(load16_i8(a + i), load16_i8(b + i)));
+    s1 = _mm256_add_epi32(s1, _mm256_madd_epi16(load16_i8(a + i + 16), load16_i8(b + i + 16)));
+  }
+  for (; i + 16 <= n; i += 16)
+    s0 = _mm256_add_epi32(s0, _mm256_madd_epi16(load16_i8(a + i), load16_i8(b + i)));
+  const __m256i t = _mm256_add_epi32(s0, s1);
+  __m128i h = _mm_add_epi32(_mm256_castsi256_si128(t), _mm256_extracti128_si256(t, 1));
+  h = _mm_add_epi32(h, _mm_shuffle_epi32(h, 0x4E));
+  h = _mm_add_epi32(h, _mm_shuffle_epi32(h, 0xB1));
+  int32_t r = _mm_cvtsi128_si32(h);
+  for (; i < n; ++i) r += int32_t{a[i]} * int32_t{b[i]};
+  return r;
+}
+#endif
+
+using Int8Kernel = int32_t (*)(const int8_t*, const int8_t*, size_t);
+Int8Kernel pick_int8() {
+#if defined(__x86_64__)
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw")) return dot_i8_avx512;
+  if (__builtin_cpu_supports("avx2")) return dot_i8_avx2;
+#endif
+  return dot_i8_scalar;
+}
+
+// hnswlib's distance gets one parameter: the dimension and the kernel of
+// half or 8-bit storage.
 struct DistParam {
   size_t dim;
-  HalfKernel half;
+  HalfKernel half = nullptr;
+  Int8Kernel int8 = nullptr;
 };
+constexpr size_t kInt8Header = 2 * sizeof(float);  // step, squared norm
 float ip_distance_half(const void* a, const void* b, const void* p) {
   const auto* d = static_cast<const DistParam*>(p);
   return 1.0f - d->half(static_cast<const uint16_t*>(a), static_cast<const uint16_t*>(b), d->dim);
@@ -187,31 +243,91 @@ float l2_distance_half(const void* a, const void* b, const void* p) {
   const auto* d = static_cast<const DistParam*>(p);
   return d->half(static_cast<const uint16_t*>(a), static_cast<const uint16_t*>(b), d->dim);
 }
+// The decoded vectors' dot product: steps times the codes' integer sum.
+inline float dot_int8(const void* a, const void* b, const DistParam* d) {
+  float sa, sb;
+  std::memcpy(&sa, a, sizeof sa);
+  std::memcpy(&sb, b, sizeof sb);
+  const auto* ca = static_cast<const int8_t*>(a) + kInt8Header;
+  const auto* cb = static_cast<const int8_t*>(b) + kInt8Header;
+  return sa * sb * static_cast<float>(d->int8(ca, cb, d->dim));
+}
+float ip_distance_int8(const void* a, const void* b, const void* p) {
+  return 1.0f - dot_int8(a, b, static_cast<const DistParam*>(p));
+}
+float l2_distance_int8(const void* a, const void* b, const void* p) {
+  const auto* d = static_cast<const DistParam*>(p);
+  float na, nb;
+  std::memcpy(&na, static_cast<const char*>(a) + sizeof(float), sizeof na);
+  std::memcpy(&nb, static_cast<const char*>(b) + sizeof(float), sizeof nb);
+  return std::max(0.0f, na + nb - 2.0f * dot_int8(a, b, d));
+}
 
 struct Space final : hnswlib::SpaceInterface<float> {
+  using Storage = HnswOptions::Storage;
   DistParam param;
-  bool half;
+  Storage storage;
   hnswlib::DISTFUNC<float> fn;
-  Space(size_t d, bool ip, bool half_storage)
-      : param{d, half_storage ? pick_half(ip) : nullptr},
-        half(half_storage),
-        fn(half_storage ? (ip ? ip_distance_half : l2_distance_half) : (ip ? ip_distance : l2_distance)) {}
-  size_t get_data_size() override { return param.dim * (half ? sizeof(uint16_t) : sizeof(float)); }
+  Space(size_t d, bool ip, Storage s) : param{d}, storage(s) {
+    switch (s) {
+      case Storage::kFloat32: fn = ip ? ip_distance : l2_distance; break;
+      case Storage::kFloat16:
+        param.half = pick_half(ip);
+        fn = ip ? ip_distance_half : l2_distance_half;
+        break;
+      case Storage::kInt8:
+        param.int8 = pick_int8();
+        fn = ip ? ip_distance_int8 : l2_distance_int8;
+        break;
+    }
+  }
+  size_t get_data_size() override {
+    switch (storage) {
+      case Storage::kFloat32: return param.dim * sizeof(float);
+      case Storage::kFloat16: return param.dim * sizeof(uint16_t);
+      case Storage::kInt8: break;
+    }
+    return kInt8Header + param.dim;
+  }
   hnswlib::DISTFUNC<float> get_dist_func() override { return fn; }
   // DistParam starts with the dimension: the float kernels read only that.
   void* get_dist_func_param() override { return &param; }
 
   /// A (normalised) vector in the storage's form, in `out` (bytes). Error
-  /// for a component beyond half's range (65504), which would be infinite.
+  /// for a component half cannot hold (beyond 65504, which would be
+  /// infinite) or 8-bit codes cannot (not finite).
   const void* stored(const float* v, std::vector<uint16_t>& out) const {
-    if (!half) return v;
-    out.resize(param.dim);
-    for (size_t i = 0; i < param.dim; ++i) {
-      if (!(std::abs(v[i]) <= 65504.0f))
-        throw Error("hnsw index: component " + std::to_string(i) + " of a vector is " + std::to_string(v[i]) +
-                    ", beyond float16 storage's range (65504): store this index as float32");
-      out[i] = to_half(v[i]);
+    const size_t dim = param.dim;
+    float top = 0;
+    auto refuse = [&](size_t i, const char* why) {
+      throw Error("hnsw index: component " + std::to_string(i) + " of a vector is " + std::to_string(v[i]) +
+                  why);
+    };
+    for (size_t i = 0; i < dim; ++i) {
+      if (storage == Storage::kFloat16 && !(std::abs(v[i]) <= 65504.0f))
+        refuse(i, ", beyond float16 storage's range (65504): store this index as float32");
+      if (storage == Storage::kInt8 && !std::isfinite(v[i]))
+        refuse(i, ": int8 storage codes finite values only");
+      top = std::max(top, std::abs(v[i]));
     }
+    if (storage == Storage::kFloat32) return v;
+    if (storage == Storage::kFloat16) {
+      out.resize(dim);
+      for (size_t i = 0; i < dim; ++i) out[i] = to_half(v[i]);
+      return out.data();
+    }
+    out.assign((kInt8Header + dim + 1) / 2, 0);
+    auto* bytes = reinterpret_cast<char*>(out.data());
+    auto* code = reinterpret_cast<int8_t*>(bytes + kInt8Header);
+    const float step = top / 127.0f;
+    float norm2 = 0;
+    for (size_t i = 0; i < dim && top > 0; ++i) {
+      const float c = std::clamp(std::nearbyint(v[i] / step), -127.0f, 127.0f);
+      code[i] = static_cast<int8_t>(c);
+      norm2 += (c * step) * (c * step);
+    }
+    std::memcpy(bytes, &step, sizeof step);
+    std::memcpy(bytes + sizeof(float), &norm2, sizeof norm2);
     return out.data();
   }
 };
@@ -266,22 +382,55 @@ float hnsw_half_kernel(const std::string& name, bool ip, const uint16_t* a, cons
 
 uint16_t hnsw_to_half(float x) { return to_half(x); }
 
+std::vector<std::string> hnsw_int8_kernels() {
+  std::vector<std::string> k;
+#if defined(__x86_64__)
+  if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw")) k.push_back("avx512bw");
+  if (__builtin_cpu_supports("avx2")) k.push_back("avx2");
+#endif
+  k.push_back("scalar");
+  return k;
+}
+
+int32_t hnsw_int8_kernel(const std::string& name, const int8_t* a, const int8_t* b, size_t n) {
+#if defined(__x86_64__)
+  if (name == "avx512bw") return dot_i8_avx512(a, b, n);
+  if (name == "avx2") return dot_i8_avx2(a, b, n);
+#endif
+  if (name == "scalar") return dot_i8_scalar(a, b, n);
+  throw Error("no 8-bit kernel '" + name + "' on this CPU");
+}
+
 }  // namespace detail
 
 const char* to_string(HnswOptions::Storage s) {
-  return s == HnswOptions::Storage::kFloat16 ? "float16" : "float32";
+  switch (s) {
+    case HnswOptions::Storage::kFloat32: return "float32";
+    case HnswOptions::Storage::kFloat16: return "float16";
+    case HnswOptions::Storage::kInt8: break;
+  }
+  return "int8";
 }
 
 HnswOptions::Storage hnsw_storage_from_string(const std::string& s) {
   if (s == "float32") return HnswOptions::Storage::kFloat32;
   if (s == "float16") return HnswOptions::Storage::kFloat16;
-  throw Error("hnsw storage '" + s + "': expected float32 or float16");
+  if (s == "int8") return HnswOptions::Storage::kInt8;
+  throw Error("hnsw storage '" + s + "': expected float32, float16 or int8");
 }
 
 struct HnswIndex::Impl {
   Space space;
   std::unique_ptr<hnswlib::HierarchicalNSW<float>> graph;
-  Impl(size_t d, bool ip, bool half) : space(d, ip, half) {}
+  Impl(size_t d, bool ip, HnswOptions::Storage storage) : space(d, ip, storage) {}
+
+  /// The graph's k best for a query in stored form, best first.
+  std::vector<std::pair<float, hnswlib::labeltype>> nearest(const void* query, size_t k) const {
+    auto found = graph->searchKnn(query, k);  // the worst on top
+    std::vector<std::pair<float, hnswlib::labeltype>> out(found.size());
+    for (auto it = out.rbegin(); it != out.rend(); ++it, found.pop()) *it = found.top();
+    return out;
+  }
 };
 
 HnswIndex::HnswIndex(int64_t dim, Metric metric, HnswOptions options)
@@ -290,8 +439,7 @@ HnswIndex::HnswIndex(int64_t dim, Metric metric, HnswOptions options)
   EPISODIC_CHECK(options.m >= 2 && options.ef_construction >= 1 && options.ef_search >= 1,
                  "hnsw options m " << options.m << ", ef_construction " << options.ef_construction
                                    << ", ef_search " << options.ef_search);
-  impl_ = std::make_unique<Impl>(static_cast<size_t>(dim), metric == Metric::kCosine,
-                                 options.storage == HnswOptions::Storage::kFloat16);
+  impl_ = std::make_unique<Impl>(static_cast<size_t>(dim), metric == Metric::kCosine, options.storage);
   impl_->graph = std::make_unique<hnswlib::HierarchicalNSW<float>>(
       &impl_->space, 1024, static_cast<size_t>(options.m), static_cast<size_t>(options.ef_construction),
       static_cast<size_t>(options.seed));
@@ -316,15 +464,21 @@ void HnswIndex::set_ef_search(int64_t ef) {
   impl_->graph->setEf(static_cast<size_t>(ef));
 }
 
+void HnswIndex::reserve(int64_t n) {
+  auto& g = *impl_->graph;
+  if (n <= static_cast<int64_t>(g.max_elements_)) return;
+  try {
+    g.resizeIndex(static_cast<size_t>(n));
+  } catch (const std::exception& e) {
+    throw Error(std::string("hnsw index: cannot grow to ") + std::to_string(n) + " vectors: " + e.what());
+  }
+}
+
 void HnswIndex::add(const float* x, const int64_t* ids, int64_t n) {
   if (n <= 0) return;
   auto& g = *impl_->graph;
   const size_t need = g.cur_element_count + static_cast<size_t>(n);
-  try {
-    if (need > g.max_elements_) g.resizeIndex(std::max(need, 2 * g.max_elements_));
-  } catch (const std::exception& e) {
-    throw Error(std::string("hnsw index: cannot grow to ") + std::to_string(need) + " vectors: " + e.what());
-  }
+  if (need > g.max_elements_) reserve(static_cast<int64_t>(std::max(need, 2 * g.max_elements_)));
   const bool cosine = metric_ == Metric::kCosine;
   auto insert = [&](int64_t i, int level, std::vector<float>& v, std::vector<uint16_t>& h) {
     v.assign(x + i * dim_, x + (i + 1) * dim_);
@@ -402,11 +556,11 @@ SearchResult HnswIndex::search(const float* q, int64_t n, int64_t k) const {
     for (int64_t i = 0; i < n; ++i) {
       v.assign(q + i * dim_, q + (i + 1) * dim_);
       if (cosine) normalize_rows(v.data(), 1, dim_);
-      auto found = g.searchKnn(impl_->space.stored(v.data(), h), static_cast<size_t>(k));  // worst on top
-      for (auto j = static_cast<int64_t>(found.size()) - 1; j >= 0; --j, found.pop()) {
-        const float d = found.top().first;
-        r.scores[static_cast<size_t>(i * k + j)] = cosine ? 1.0f - d : std::sqrt(std::max(0.0f, d));
-        r.ids[static_cast<size_t>(i * k + j)] = static_cast<int64_t>(found.top().second);
+      const auto found = impl_->nearest(impl_->space.stored(v.data(), h), static_cast<size_t>(k));
+      for (size_t j = 0; j < found.size(); ++j) {
+        const float d = found[j].first;
+        r.scores[static_cast<size_t>(i * k) + j] = cosine ? 1.0f - d : std::sqrt(std::max(0.0f, d));
+        r.ids[static_cast<size_t>(i * k) + j] = static_cast<int64_t>(found[j].second);
       }
     }
   }
@@ -468,12 +622,9 @@ SearchResult HnswIndex::search_filtered(const float* q, int64_t n, int64_t k, co
           }
           break;
         }
-        auto found = g.searchKnn(query,
-                                 static_cast<size_t>(wide));  // ef = max(ef_search, wide); worst on top
-        best.clear();
-        for (; !found.empty(); found.pop()) best.push_back(found.top());
+        best = impl_->nearest(query, static_cast<size_t>(wide));  // ef = max(ef_search, wide)
         int64_t got = 0, passed = 0;
-        for (auto it = best.rbegin(); it != best.rend(); ++it) {
+        for (auto it = best.begin(); it != best.end(); ++it) {
           if (!filter.allows(static_cast<int64_t>(it->second))) continue;
           ++passed;
           if (got >= k) continue;

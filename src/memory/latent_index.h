@@ -90,6 +90,7 @@
 // search() calls; add()/train() need exclusive access.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <filesystem>
 #include <memory>
@@ -166,9 +167,13 @@ class LatentIndex {
   /// each kind applies it). The default searches for more and drops.
   virtual SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const;
   /// True when the scores come from rounded copies of the vectors (HNSW's
-  /// half storage): whoever holds the exact vectors re-scores the hits
+  /// half and 8-bit storage): whoever holds the exact vectors re-scores the hits
   /// (the searcher does).
   virtual bool rounded_scores() const { return false; }
+  /// How many hits to ask for when the caller re-scores them from the exact
+  /// vectors and keeps the best k: more than k where the rounding is coarse
+  /// enough to push a true top-k hit just below the k-th (8-bit codes).
+  virtual int64_t candidates(int64_t k) const { return k; }
 };
 
 class ExactIndex final : public LatentIndex {
@@ -270,19 +275,33 @@ struct HnswOptions {
   int64_t ef_search = 512;
   /// Seed of the level generator.
   uint64_t seed = 100;
-  /// How the graph stores its vectors. kFloat16 (IEEE half, round to
-  /// nearest even) halves the bytes every distance reads, which is what
-  /// inserting waits on: at 1e6 x 384-d it built in 0.79x the time in 0.56x
-  /// the memory, recall@1 0.997 against float32's 0.999 (docs/index.md). The
-  /// query is rounded the same way, so a score is within 2 * 2^-11 of the
-  /// exact cosine (2^-11 (|q| + |x|) of a distance), and vectors closer than
-  /// that may swap. A component beyond 65504 is refused (Error). kFloat32
-  /// keeps the vectors as given. A saved graph keeps its storage.
-  enum class Storage { kFloat32, kFloat16 };
-  Storage storage = Storage::kFloat16;
+  /// How the graph stores its vectors. Every distance an insert computes
+  /// waits on the lines of the other vector, so fewer bytes build faster
+  /// (docs/index.md, "Half storage" and "8-bit codes", for the figures at
+  /// 1e6 x 384-d).
+  /// - kInt8 (the default): each vector (normalised for cosine) scaled by
+  ///   127 / its largest component and rounded, with that step and its
+  ///   squared norm: dim + 8 bytes. Each component is within half a step of
+  ///   itself, so a score is within sqrt(dim) / 2 (step_q + step_x +
+  ///   step_q step_x sqrt(dim) / 2) of the exact one, and vectors closer
+  ///   than that may swap: a caller holding the exact vectors asks for
+  ///   candidates(k) hits and ranks them again (the searcher does). Built in
+  ///   0.63x float32's time, 0.36x its memory, recall@1 0.998 after the
+  ///   re-rank against 0.999. A component that is not finite is refused.
+  /// - kFloat16: IEEE half, round to nearest even, the query rounded the
+  ///   same way: a score within 2 * 2^-11 of the exact cosine (2^-11 (|q| +
+  ///   |x|) of a distance). A component beyond 65504 is refused (Error).
+  ///   0.79x float32's build time, 0.56x its memory, recall@1 0.997.
+  /// - kFloat32: the vectors as given.
+  /// A saved graph keeps its storage.
+  enum class Storage { kFloat32, kFloat16, kInt8 };
+  Storage storage = Storage::kInt8;
 };
 
-/// "float32" / "float16"; Error naming the choices for another.
+/// Hits an 8-bit graph hands a re-ranking caller, at least (2k when more).
+inline constexpr size_t kHnswRerankCandidates = 32;
+
+/// "float32" / "float16" / "int8"; Error naming the choices for another.
 const char* to_string(HnswOptions::Storage s);
 HnswOptions::Storage hnsw_storage_from_string(const std::string& s);
 
@@ -294,6 +313,10 @@ std::vector<std::string> hnsw_half_kernels();
 float hnsw_half_kernel(const std::string& name, bool ip, const uint16_t* a, const uint16_t* b, size_t n);
 /// A float rounded to half (nearest even), as the index stores it.
 uint16_t hnsw_to_half(float x);
+/// The kernels of 8-bit storage this CPU runs ("avx512bw", "avx2",
+/// "scalar"), and one by name: the integer dot product of n codes.
+std::vector<std::string> hnsw_int8_kernels();
+int32_t hnsw_int8_kernel(const std::string& name, const int8_t* a, const int8_t* b, size_t n);
 }  // namespace detail
 
 class HnswIndex final : public LatentIndex {
@@ -305,6 +328,9 @@ class HnswIndex final : public LatentIndex {
   int64_t size() const override;
   Metric metric() const override { return metric_; }
   std::string kind() const override { return "hnsw"; }
+  /// Makes room for n vectors in all (optional): a graph added to in
+  /// batches otherwise grows by doubling, copying itself each time.
+  void reserve(int64_t n);
   /// Inserts in parallel (OpenMP threads). An id already in the index has its
   /// vector replaced (and is live again if it was removed).
   void add(const float* x, const int64_t* ids, int64_t n) override;
@@ -313,7 +339,12 @@ class HnswIndex final : public LatentIndex {
   /// The planner above: an exact scan of the allowed rows or the graph with
   /// a widened ef, per query.
   SearchResult search_filtered(const float* q, int64_t n, int64_t k, const IdFilter& filter) const override;
-  bool rounded_scores() const override { return options_.storage == HnswOptions::Storage::kFloat16; }
+  bool rounded_scores() const override { return options_.storage != HnswOptions::Storage::kFloat32; }
+  int64_t candidates(int64_t k) const override {
+    return options_.storage == HnswOptions::Storage::kInt8
+               ? std::max<int64_t>(2 * k, static_cast<int64_t>(kHnswRerankCandidates))
+               : k;
+  }
 
   /// Marks the ids deleted: searches skip them; their slots stay allocated
   /// until the index is rebuilt (deleted()). Returns how many were live.

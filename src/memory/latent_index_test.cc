@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <numeric>
 #include <random>
 
@@ -252,6 +253,24 @@ TEST(HnswIndex, ApproximateRecallOnClusteredData) {
   EXPECT_GE(hit10, nq * k * 8 / 10) << "recall@10 " << double(hit10) / (nq * k);
 }
 
+// Room made ahead is only room: a graph grows past it, a smaller reserve is
+// a no-op, and every vector added is found.
+TEST(HnswIndex, ReservedRoomGrowsAsNeeded) {
+  const int64_t n = 300, d = 16;
+  auto x = random_vectors(n, d, 53);
+  std::vector<int64_t> ids(n);
+  std::iota(ids.begin(), ids.end(), 0);
+  HnswIndex index(d, Metric::kCosine);
+  index.reserve(100);
+  for (int64_t r0 = 0; r0 < n; r0 += 100) {
+    index.add(x.data() + r0 * d, ids.data() + r0, 100);
+    index.reserve(10);
+  }
+  EXPECT_EQ(index.size(), n);
+  const SearchResult r = index.search(x.data(), n, 1);
+  for (int64_t i = 0; i < n; ++i) EXPECT_EQ(r.id(i, 0), i);
+}
+
 TEST(HnswIndex, RemoveAndAddAgain) {
   const int64_t n = 300, d = 16;
   auto x = random_vectors(n, d, 51);
@@ -280,7 +299,14 @@ TEST(HnswIndex, RemoveAndAddAgain) {
   EXPECT_TRUE(index.contains(ids[0]));
   r = index.search(y.data(), 1, 1);
   EXPECT_EQ(r.id(0, 0), ids[0]);
-  EXPECT_NEAR(r.score(0, 0), 1.0, 2 * std::ldexp(1.0, -11));  // half storage's rounding
+  // The default storage's rounding (8-bit codes, latent_index.h): each
+  // component of the normalised vector within half its step.
+  ASSERT_EQ(o.storage, HnswOptions::Storage::kInt8);
+  double nn = 0, top = 0;
+  for (int64_t l = 0; l < d; ++l) nn += double(y[l]) * y[l];
+  for (int64_t l = 0; l < d; ++l) top = std::max(top, std::abs(y[l]) / std::sqrt(nn));
+  const double e = std::sqrt(double(d)) * (top / 127.0) / 2;
+  EXPECT_NEAR(r.score(0, 0), 1.0, 1.1 * (2 * e + e * e));
 }
 
 TEST(HnswIndex, SaveLoadRoundTripAndCorruptFile) {
@@ -328,6 +354,7 @@ TEST(HnswIndex, SaveLoadRoundTripAndCorruptFile) {
 // dimensions the kernels handle in blocks (16, 32) and with a remainder (37),
 // and the same first match as float storage on clustered data.
 TEST(HnswIndex, HalfStorageScoresWithinItsRoundingOfTheExactOnes) {
+  const HnswOptions::Storage storage = HnswOptions::Storage::kFloat16;
   for (Metric metric : {Metric::kCosine, Metric::kEuclidean})
     for (int64_t d : {int64_t{16}, int64_t{32}, int64_t{37}, int64_t{384}}) {
       const int64_t n = 400, nq = 20, k = 5;
@@ -337,7 +364,7 @@ TEST(HnswIndex, HalfStorageScoresWithinItsRoundingOfTheExactOnes) {
       std::iota(ids.begin(), ids.end(), 0);
       HnswOptions o;
       o.ef_search = 1000;  // the whole graph: only the storage differs
-      o.storage = HnswOptions::Storage::kFloat16;
+      o.storage = storage;
       HnswIndex half(d, metric, o);
       half.add(x.data(), ids.data(), n);
       ExactIndex exact(d, metric);
@@ -362,15 +389,126 @@ TEST(HnswIndex, HalfStorageScoresWithinItsRoundingOfTheExactOnes) {
           const double truth = metric == Metric::kCosine ? qx / std::sqrt(qq * xx) : std::sqrt(dd);
           const double bound = 1.1 * std::ldexp(1.0, -11) *
                                (metric == Metric::kCosine ? 2.0 : std::sqrt(qq) + std::sqrt(xx));
-          EXPECT_NEAR(h.score(i, j), truth, bound)
-              << to_string(metric) << " d " << d << " query " << i << " rank " << j;
+          EXPECT_NEAR(h.score(i, j), truth, bound) << to_string(storage) << " " << to_string(metric) << " d "
+                                                   << d << " query " << i << " rank " << j;
         }
       }
-      EXPECT_GE(same_first, nq * 9 / 10) << to_string(metric) << " d " << d;
+      EXPECT_GE(same_first, nq * 9 / 10) << to_string(storage) << " " << to_string(metric) << " d " << d;
     }
   EXPECT_EQ(hnsw_storage_from_string("float16"), HnswOptions::Storage::kFloat16);
+  EXPECT_EQ(hnsw_storage_from_string("int8"), HnswOptions::Storage::kInt8);
   EXPECT_STREQ(to_string(HnswOptions::Storage::kFloat32), "float32");
-  EXPECT_THROW(hnsw_storage_from_string("int8"), Error);
+  EXPECT_STREQ(to_string(HnswOptions::Storage::kInt8), "int8");
+  EXPECT_THROW(hnsw_storage_from_string("int4"), Error);
+}
+
+// 8-bit storage: every score within the rounding of the codes (each
+// component of the stored, normalised for cosine, vector within half its
+// step max|v| / 127) of the exact one, for both metrics, at dimensions with
+// and without a remainder after the kernels' blocks. Its hits ranked again by
+// the exact vectors, as the searcher does with candidates(k) of them, find
+// the exact index's first match.
+TEST(HnswIndex, Int8StorageScoresWithinItsStepsAndReRankedFindsTheFirstMatch) {
+  for (Metric metric : {Metric::kCosine, Metric::kEuclidean})
+    for (int64_t d : {int64_t{16}, int64_t{37}, int64_t{384}}) {
+      const int64_t n = 400, nq = 20, k = 5;
+      auto x = clustered(n, d, 73);
+      auto q = clustered(nq, d, 74);
+      std::vector<int64_t> ids(n);
+      std::iota(ids.begin(), ids.end(), 0);
+      HnswOptions o;
+      o.ef_search = 1000;  // the whole graph: only the storage differs
+      o.storage = HnswOptions::Storage::kInt8;
+      HnswIndex codes(d, metric, o);
+      codes.add(x.data(), ids.data(), n);
+      ASSERT_TRUE(codes.rounded_scores());
+      const int64_t ask = codes.candidates(k);
+      EXPECT_GE(ask, 2 * k);
+      ExactIndex exact(d, metric);
+      exact.add(x.data(), ids.data(), n);
+      const SearchResult h = codes.search(q.data(), nq, ask), e = exact.search(q.data(), nq, 1);
+      const bool cosine = metric == Metric::kCosine;
+      // A vector as stored: normalised for cosine; its step.
+      auto as_stored = [&](const float* v, std::vector<double>& out) {
+        out.assign(v, v + d);
+        double nn = 0, top = 0;
+        for (double c : out) nn += c * c;
+        for (double& c : out) {
+          if (cosine) c /= std::sqrt(nn);
+          top = std::max(top, std::abs(c));
+        }
+        return top / 127.0;
+      };
+      int same_first = 0;
+      std::vector<double> qv, xv;
+      for (int64_t i = 0; i < nq; ++i) {
+        const double sq = as_stored(q.data() + i * d, qv);
+        std::vector<std::pair<double, int64_t>> ranked;
+        for (int64_t j = 0; j < ask; ++j) {
+          ASSERT_GE(h.id(i, j), 0);
+          const double sx = as_stored(x.data() + h.id(i, j) * d, xv);
+          double qx = 0, dd = 0, qq = 0, xx = 0;
+          for (int64_t l = 0; l < d; ++l) {
+            qx += qv[l] * xv[l];
+            dd += (qv[l] - xv[l]) * (qv[l] - xv[l]);
+            qq += qv[l] * qv[l];
+            xx += xv[l] * xv[l];
+          }
+          // Each stored vector moves by at most sqrt(d) step / 2: a dot
+          // product by |e_q||x| + |q||e_x| + |e_q||e_x|, a distance by
+          // |e_q| + |e_x| (triangle inequality); 10 % for the float sums.
+          const double eq = std::sqrt(double(d)) * sq / 2, ex = std::sqrt(double(d)) * sx / 2;
+          const double truth = cosine ? qx : std::sqrt(dd);
+          const double bound = 1.1 * (cosine ? eq * std::sqrt(xx) + ex * std::sqrt(qq) + eq * ex : eq + ex) +
+                               1e-5;
+          EXPECT_NEAR(h.score(i, j), truth, bound)
+              << to_string(metric) << " d " << d << " query " << i << " rank " << j;
+          ranked.push_back({cosine ? -truth : truth, h.id(i, j)});
+        }
+        std::sort(ranked.begin(), ranked.end());
+        same_first += ranked[0].second == e.id(i, 0);
+      }
+      EXPECT_GE(same_first, nq * 19 / 20) << to_string(metric) << " d " << d;
+    }
+  HnswOptions h;
+  h.storage = HnswOptions::Storage::kFloat16;
+  HnswIndex half(8, Metric::kCosine, h);
+  EXPECT_EQ(half.candidates(5), 5);  // half storage's rounding is fine enough
+  HnswOptions o;
+  o.storage = HnswOptions::Storage::kInt8;
+  HnswIndex codes(3, Metric::kCosine, o);
+  const float bad[] = {1.0f, std::numeric_limits<float>::quiet_NaN(), 0.0f};
+  const int64_t id = 0;
+  EXPECT_THROW(codes.add(bad, &id, 1), Error);
+}
+
+// Every 8-bit kernel the CPU runs gives the exact integer dot product, at
+// lengths with and without a remainder after the SIMD blocks, and at the
+// codes' extremes (no overflow of the pairwise 16-bit sums).
+TEST(HnswIndex, Int8KernelsGiveTheExactIntegerDotProduct) {
+  std::mt19937 rng(93);
+  std::uniform_int_distribution<int> code(-127, 127);
+  const auto kernels = detail::hnsw_int8_kernels();
+  ASSERT_FALSE(kernels.empty());
+  EXPECT_EQ(kernels.back(), "scalar");
+  for (size_t n :
+       {size_t{1}, size_t{15}, size_t{16}, size_t{31}, size_t{32}, size_t{33}, size_t{384}, size_t{2000}}) {
+    std::vector<int8_t> a(n), b(n), lo(n, -127), hi(n, 127);
+    int64_t dot = 0;
+    for (size_t i = 0; i < n; ++i) {
+      a[i] = static_cast<int8_t>(code(rng));
+      b[i] = static_cast<int8_t>(code(rng));
+      dot += int64_t{a[i]} * b[i];
+    }
+    for (const std::string& k : kernels) {
+      EXPECT_EQ(detail::hnsw_int8_kernel(k, a.data(), b.data(), n), dot) << k << " n " << n;
+      EXPECT_EQ(detail::hnsw_int8_kernel(k, lo.data(), lo.data(), n), int64_t{127 * 127} * int64_t(n))
+          << k << " n " << n;
+      EXPECT_EQ(detail::hnsw_int8_kernel(k, lo.data(), hi.data(), n), -int64_t{127 * 127} * int64_t(n))
+          << k << " n " << n;
+    }
+  }
+  EXPECT_THROW(detail::hnsw_int8_kernel("sse1", nullptr, nullptr, 0), Error);
 }
 
 // Every half kernel the CPU runs gives the double-precision result of the
@@ -423,15 +561,17 @@ TEST(HnswIndex, SavedStorageIsLoadedAndOlderDescriptionsAreFloat32) {
   std::vector<int64_t> ids(n);
   std::iota(ids.begin(), ids.end(), 0);
   HnswOptions o;
-  o.storage = HnswOptions::Storage::kFloat16;
-  HnswIndex half(d, Metric::kCosine, o);
-  half.add(x.data(), ids.data(), n);
-  half.save(dir / "h.hnsw");
-  auto loaded = HnswIndex::load(dir / "h.hnsw", d, Metric::kCosine);
-  EXPECT_EQ(loaded->options().storage, HnswOptions::Storage::kFloat16);
-  SearchResult a = half.search(x.data(), 4, 3), b = loaded->search(x.data(), 4, 3);
-  EXPECT_EQ(a.ids, b.ids);
-  EXPECT_EQ(a.scores, b.scores);
+  for (HnswOptions::Storage storage : {HnswOptions::Storage::kFloat16, HnswOptions::Storage::kInt8}) {
+    o.storage = storage;
+    HnswIndex half(d, Metric::kCosine, o);
+    half.add(x.data(), ids.data(), n);
+    half.save(dir / "h.hnsw");
+    auto loaded = HnswIndex::load(dir / "h.hnsw", d, Metric::kCosine);
+    EXPECT_EQ(loaded->options().storage, storage);
+    SearchResult a = half.search(x.data(), 4, 3), b = loaded->search(x.data(), 4, 3);
+    EXPECT_EQ(a.ids, b.ids) << to_string(storage);
+    EXPECT_EQ(a.scores, b.scores) << to_string(storage);
+  }
 
   HnswOptions f;
   f.storage = HnswOptions::Storage::kFloat32;

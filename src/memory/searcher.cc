@@ -235,6 +235,7 @@ std::unique_ptr<LatentIndex> build_index(const std::string& kind, const MemorySn
   }
   if (kind == "hnsw") {
     auto hnsw = std::make_unique<HnswIndex>(dim, o.metric);
+    hnsw->reserve(n);  // added in batches below, for the bar
     // Minutes for a large memory: shown (once; later changes are applied to
     // the saved graph).
     std::optional<Progress> bar;
@@ -403,7 +404,10 @@ std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_
     // enough sources are found or everything was asked for.
     int64_t k = std::min(size, filter.distinct_sources ? std::max<int64_t>(want * 4, 64) : want);
     for (;;) {
-      SearchResult r = rows ? index_->search_filtered(qi, 1, k, *rows) : index_->search(qi, 1, k);
+      // An index of coarse codes hands more than k hits: ranked again by
+      // the exact latents, its true k best are among them.
+      const int64_t ask = index_->rounded_scores() ? std::min(size, index_->candidates(k)) : k;
+      SearchResult r = rows ? index_->search_filtered(qi, 1, ask, *rows) : index_->search(qi, 1, ask);
       if (index_->rounded_scores()) rescore(qi, r);
       std::vector<Hit> got;
       std::set<std::string> sources;

@@ -273,9 +273,9 @@ TEST(Searcher, PcaIsFittedOnTheSnapshotAndAppliedToQueries) {
   EXPECT_FALSE(fit_pca(one, parse_pca_spec("none"), "test memory"));
 }
 
-// HNSW stores half vectors; its hits are scored again from the snapshot's
-// latents, so a recall reports the exact index's scores for the same hits
-// (and the same ids at this size), with and without PCA.
+// HNSW stores 8-bit codes; the searcher asks it for candidates(k) hits and
+// scores them again from the snapshot's latents, so a recall reports the
+// exact index's hits and scores (at this size), with and without PCA.
 TEST(Searcher, HnswHitsCarryTheExactIndexsScores) {
   auto s = snapshot();
   for (const std::string pca_spec : {"none", "class-mean:4"}) {
@@ -293,7 +293,7 @@ TEST(Searcher, HnswHitsCarryTheExactIndexsScores) {
       ASSERT_EQ(ids_of(a), ids_of(b)) << pca_spec << " row " << row;
       for (size_t j = 0; j < a.size(); ++j)
         EXPECT_NEAR(a[j].score, b[j].score, 1e-5) << pca_spec << " row " << row;
-      EXPECT_NEAR(a[0].score, 1.0, 1e-5) << pca_spec;  // the episode itself, not 1 +- half's rounding
+      EXPECT_NEAR(a[0].score, 1.0, 1e-5) << pca_spec;  // the episode itself, not 1 +- the codes' rounding
     }
   }
 }
