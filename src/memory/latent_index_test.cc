@@ -72,7 +72,7 @@ template <>
 std::unique_ptr<LatentIndex> make<HnswIndex>(int64_t d, Metric m) {
   HnswOptions o;
   o.ef_search = 1000;
-  o.storage = HnswOptions::Storage::kFloat32;  // exact scores; half storage is tested below
+  o.storage = HnswOptions::Storage::kFloat32;  // exact scores; the rounded storages are tested below
   return std::make_unique<HnswIndex>(d, m, o);
 }
 
