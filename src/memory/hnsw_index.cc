@@ -297,6 +297,7 @@ struct Space final : hnswlib::SpaceInterface<float> {
   /// for a component half cannot hold (beyond 65504, which would be
   /// infinite) or 8-bit codes cannot (not finite).
   const void* stored(const float* v, std::vector<uint16_t>& out) const {
+    if (storage == Storage::kFloat32) return v;
     const size_t dim = param.dim;
     float top = 0;
     auto refuse = [&](size_t i, const char* why) {
@@ -310,7 +311,6 @@ struct Space final : hnswlib::SpaceInterface<float> {
         refuse(i, ": int8 storage codes finite values only");
       top = std::max(top, std::abs(v[i]));
     }
-    if (storage == Storage::kFloat32) return v;
     if (storage == Storage::kFloat16) {
       out.resize(dim);
       for (size_t i = 0; i < dim; ++i) out[i] = to_half(v[i]);
