@@ -406,7 +406,7 @@ std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_
     for (;;) {
       // An index of coarse codes hands more than k hits: ranked again by
       // the exact latents, its true k best are among them.
-      const int64_t ask = index_->rounded_scores() ? std::min(size, index_->candidates(k)) : k;
+      const int64_t ask = std::min(size, index_->candidates(k));
       SearchResult r = rows ? index_->search_filtered(qi, 1, ask, *rows) : index_->search(qi, 1, ask);
       if (index_->rounded_scores()) rescore(qi, r);
       std::vector<Hit> got;
