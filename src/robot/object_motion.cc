@@ -222,6 +222,75 @@ std::optional<Pose> align_to_seed(const cv::Mat& seed_gray, const cv::Mat& mask,
   return best;
 }
 
+// The ring of radii 0.45 to 1.05 × `radius` around `c`, unwrapped into a
+// polar image (cv::warpPolar: a row per 2°, clockwise on screen), smoothed.
+constexpr int kRimRows = 180, kRimCols = 24;
+constexpr double kRimInner = 0.45, kRimOuter = 1.05, kRimChanged = 12;
+cv::Mat rim_polar(const cv::Mat& gray, cv::Point2d c, double radius) {
+  cv::Mat p;
+  cv::warpPolar(gray, p, {kRimCols, kRimRows}, c, kRimOuter * radius,
+                cv::INTER_LINEAR | cv::WARP_POLAR_LINEAR);
+  p.convertTo(p, CV_32F);
+  cv::GaussianBlur(p, p, {3, 3}, 0);
+  return p.colRange(static_cast<int>(std::ceil(kRimInner / kRimOuter * kRimCols)), kRimCols).clone();
+}
+
+// The pixels of the ring that differ between two polar images at no turn,
+// or nothing unless they go round the ring (40 % of its angles).
+std::vector<cv::Point> rim_changed(const cv::Mat& pf, const cv::Mat& pg) {
+  std::vector<cv::Point> changed;
+  int rows = 0;
+  for (int a = 0; a < pf.rows; ++a) {
+    bool any = false;
+    for (int r = 0; r < pf.cols; ++r)
+      if (std::abs(pg.at<float>(a, r) - pf.at<float>(a, r)) > kRimChanged)
+        changed.emplace_back(r, a), any = true;
+    rows += any;
+  }
+  if (rows * 10 < pf.rows * 4 || changed.size() < 40) changed.clear();
+  return changed;
+}
+
+// Mean difference over `changed` between pg and pf turned by `deg`.
+double rim_cost(const cv::Mat& pf, const cv::Mat& pg, const std::vector<cv::Point>& changed, double deg) {
+  const double rows = deg * kRimRows / 360.0;
+  const int lo = static_cast<int>(std::floor(rows));
+  const double w = rows - lo;
+  double sum = 0;
+  for (const cv::Point& p : changed) {
+    const int a0 = ((p.y - lo) % kRimRows + kRimRows) % kRimRows, a1 = (a0 + kRimRows - 1) % kRimRows;
+    const double v = (1 - w) * pf.at<float>(a0, p.x) + w * pf.at<float>(a1, p.x);
+    sum += std::abs(pg.at<float>(p.y, p.x) - v);
+  }
+  return sum / static_cast<double>(changed.size());
+}
+
+// The object's turn from frame f to frame g by its rim, where a hand that
+// holds it covers its middle: the frames around the centres `cf` and `cg`
+// unwrapped into polar images (cv::warpPolar, 2° rows) over radii 0.45 to
+// 1.05 × `radius`; the turn is the row shift that best explains the pixels
+// that changed (a turn moves the rim's texture and outline along the angle,
+// while a hand that holds the object stays where it is and does not change).
+// nullopt unless the change goes round the rim (at least 40 % of the angles:
+// an arm passing over one side is not a turn) and the best shift explains
+// it clearly better than no turn.
+std::optional<double> rim_turn_deg(const cv::Mat& f, const cv::Mat& g, cv::Point2d cf, cv::Point2d cg,
+                                   double radius) {
+  constexpr int kMaxShift = 15;  // rows: ±30°
+  if (radius < 4) return std::nullopt;
+  const cv::Mat pf = rim_polar(f, cf, radius), pg = rim_polar(g, cg, radius);
+  const std::vector<cv::Point> changed = rim_changed(pf, pg);
+  if (changed.empty()) return std::nullopt;
+  std::array<double, 2 * kMaxShift + 1> cost{};
+  for (int s = -kMaxShift; s <= kMaxShift; ++s)
+    cost[s + kMaxShift] = rim_cost(pf, pg, changed, s * 360.0 / kRimRows);
+  const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
+  if (best == 0 || best == 2 * kMaxShift || cost[best] > 0.6 * cost[kMaxShift]) return std::nullopt;
+  const double l = cost[best - 1], m = cost[best], h = cost[best + 1], den = l - 2 * m + h;
+  const double sub = den > 1e-9 ? 0.5 * (l - h) / den : 0.0;
+  return (best - kMaxShift + sub) * 360.0 / kRimRows;
+}
+
 // Where the object is first seen moving, from the dense flow alone: for the
 // first frames t in turn, the DIS flow from t to t + 3 of the stabilised
 // frames; pixels moving by more than 1 px form the moving region; an arm that
@@ -416,11 +485,18 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
       const double r = std::max(3.0, kDiscFrac * std::min(size0.width, size0.height) * k);
       cv::Point2d next = c[f];
       PointSource how = PointSource::kHeld;
+      bool rim_turned = false;
       ang[g] = ang[f];
       lsc[g] = lsc[f];
       if (const auto st = object_step(still_gray[f], still_gray[g], c[f], r, *dis)) {
         next = apply(st->m, c[f]);
         ang[g] = ang[f] + rotation_deg(st->m);
+        // The turn, where the ring tells it: corners on a hand that holds
+        // the object, and on the table at its rim, pull the fitted turn
+        // towards none.
+        if (const auto turn = rim_turn_deg(still_gray[f], still_gray[g], c[f], next,
+                                           0.5 * std::min(size0.width, size0.height) * k))
+          ang[g] = ang[f] + *turn;
         lsc[g] = lsc[f] + std::log(scale_of(st->m));
         // The DIS flow on a plain patch (a wall, the sky) is noise: only
         // the motion of tracked corners counts in full.
@@ -431,12 +507,35 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
         ++measured;
       } else if (src[f] != PointSource::kHeld) {
         how = PointSource::kTracked;  // at rest: carried unchanged
+        // ... or turning under a hand that holds its middle still.
+        const double rim = 0.5 * std::min(size0.width, size0.height) * k;
+        if (const auto turn = rim_turn_deg(still_gray[f], still_gray[g], c[f], c[f], rim)) {
+          ang[g] = ang[f] + *turn;
+          stats.moved += 0.2 * rim * std::abs(*turn) * CV_PI / 180;
+          rim_turned = true;
+          ++measured;
+        }
       }
-      if (how == PointSource::kTracked) {
+      if (how == PointSource::kTracked && !rim_turned) {
         const Pose guess{ang[g] - ang[seed], lsc[g] - lsc[seed]};
         if (const auto p = align_to_seed(still_gray[seed], mask0, c[seed], still_gray[g], next, guess)) {
-          ang[g] = ang[seed] + p->angle_deg;
-          lsc[g] = lsc[seed] + p->log_scale;
+          // The alignment can lock onto a hand that holds the object (the
+          // one thing in the disc that does not turn): its turn is kept
+          // only where it explains the ring's change no worse than the
+          // chained one.
+          bool keep = true;
+          if (std::abs(std::remainder(p->angle_deg - guess.angle_deg, 360.0)) > 5) {
+            const double r0 = 0.5 * std::min(size0.width, size0.height);
+            const cv::Mat ps = rim_polar(still_gray[seed], c[seed], r0),
+                          pg = rim_polar(still_gray[g], next, r0 * std::exp(p->log_scale));
+            const std::vector<cv::Point> changed = rim_changed(ps, pg);
+            if (!changed.empty())
+              keep = rim_cost(ps, pg, changed, p->angle_deg) <= rim_cost(ps, pg, changed, guess.angle_deg);
+          }
+          if (keep) {
+            ang[g] = ang[seed] + p->angle_deg;
+            lsc[g] = lsc[seed] + p->log_scale;
+          }
         }
       }
       const double size = std::min(size0.width, size0.height) * std::exp(lsc[g]);

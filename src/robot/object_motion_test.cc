@@ -1,7 +1,9 @@
 // The flow tracker (camera motion removed, pose by flow), the camera motion
 // estimate and the appearance match, on clips of the synthetic generator
 // (data/synth.h), whose object paths are known.
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -127,6 +129,37 @@ TEST(FlowTracker, MeasuresTurningAndApproaching) {
     if (grows) EXPECT_GT(s, 1.5) << cls;
     else EXPECT_LT(s, 0.67) << cls;
   }
+}
+
+// A hand that holds a turning object covers its middle and stays where it
+// is: the turn is measured by the object's rim (the ring's change), not lost
+// to the still hand. Clean scenes with a hand that holds the object from the
+// first frame to the last, turning both ways.
+TEST(FlowTracker, MeasuresATurnUnderAHandThatHoldsTheObject) {
+  SynthNuisances nz;
+  nz.hand = 1;
+  int held = 0, within = 0;
+  double error = 0;
+  for (uint64_t seed = 1; held < 6 && seed < 60; ++seed) {
+    const int cls = seed % 2 ? 6 : 7;  // clockwise, counterclockwise
+    const Clip c = render(cls, seed, nz);
+    if (std::count(c.truth.hand_visible.begin(), c.truth.hand_visible.end(), true) !=
+        static_cast<long>(c.truth.hand_visible.size()))
+      continue;  // the arm passes over: not held
+    ++held;
+    const ObjectTrajectory f = extract_object_trajectory(c.frames, 12);
+    ASSERT_TRUE(f.found()) << seed;
+    const double want = c.truth.objects[0].back().angle_deg - c.truth.objects[0].front().angle_deg;
+    const double got = f.points.back().angle_deg - f.points.front().angle_deg;
+    std::printf("held turn, seed %d: %.1f against %.1f degrees\n", static_cast<int>(seed), got, want);
+    within += std::abs(got - want) <= 30;
+    error += std::abs(got - want) / 6;
+  }
+  ASSERT_EQ(held, 6);
+  // Before the ring's turn: 2 of 6 within 30 degrees, 71 degrees off on
+  // average (a turn of 166 degrees measured as 4).
+  EXPECT_GE(within, 4);
+  EXPECT_LT(error, 40);
 }
 
 TEST(ObjectMatch, FindsTheEpisodesObjectInAShiftedScene) {
