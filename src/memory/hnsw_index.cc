@@ -458,6 +458,20 @@ bool HnswIndex::contains(int64_t id) const {
   return it != g.label_lookup_.end() && !g.isMarkedDeleted(it->second);
 }
 
+int64_t HnswIndex::memory_bytes() const {
+  const auto& g = *impl_->graph;
+  // Per reserved node: its block (links, vector, id), the pointer to its
+  // upper links and its level; per upper layer a node is on, its links.
+  int64_t b = static_cast<int64_t>(g.max_elements_) *
+              static_cast<int64_t>(g.size_data_per_element_ + sizeof(void*) + sizeof(int));
+  for (size_t i = 0; i < g.cur_element_count; ++i)
+    b += static_cast<int64_t>(g.element_levels_[i]) * static_cast<int64_t>(g.size_links_per_element_);
+  // The id map: a hash node (key, value, next pointer) and a bucket per id.
+  b += static_cast<int64_t>(g.label_lookup_.size()) *
+       static_cast<int64_t>(sizeof(hnswlib::labeltype) + sizeof(hnswlib::tableint) + 2 * sizeof(void*));
+  return b;
+}
+
 void HnswIndex::set_ef_search(int64_t ef) {
   EPISODIC_CHECK(ef >= 1, "hnsw ef_search " << ef);
   options_.ef_search = ef;

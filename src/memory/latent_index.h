@@ -174,6 +174,9 @@ class LatentIndex {
   /// vectors and keeps the best k: more than k where the rounding is coarse
   /// enough to push a true top-k hit just below the k-th (8-bit codes).
   virtual int64_t candidates(int64_t k) const { return k; }
+  /// Bytes the index holds: its vectors (in their stored form), ids and
+  /// links. The default counts 4-byte components and an 8-byte id a vector.
+  virtual int64_t memory_bytes() const { return size() * (dim() * 4 + 8); }
 };
 
 class ExactIndex final : public LatentIndex {
@@ -345,6 +348,10 @@ class HnswIndex final : public LatentIndex {
                ? std::max<int64_t>(2 * k, static_cast<int64_t>(kHnswRerankCandidates))
                : k;
   }
+
+  /// The graph's allocation: every reserved node (stored vector, layer-0
+  /// links, id), the upper layers' links and the id map.
+  int64_t memory_bytes() const override;
 
   /// Marks the ids deleted: searches skip them; their slots stay allocated
   /// until the index is rebuilt (deleted()). Returns how many were live.

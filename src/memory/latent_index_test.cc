@@ -8,6 +8,7 @@
 #include <cmath>
 #include <fstream>
 #include <limits>
+#include <map>
 #include <numeric>
 #include <random>
 
@@ -269,6 +270,36 @@ TEST(HnswIndex, ReservedRoomGrowsAsNeeded) {
   EXPECT_EQ(index.size(), n);
   const SearchResult r = index.search(x.data(), n, 1);
   for (int64_t i = 0; i < n; ++i) EXPECT_EQ(r.id(i, 0), i);
+}
+
+// The graph counts what it holds: 8-bit codes take a quarter of the float
+// components, so the 8-bit graph's bytes are well under half the float one's
+// and above its codes alone.
+TEST(HnswIndex, MemoryBytesFollowTheStorage) {
+  const int64_t n = 500, d = 384;
+  auto x = random_vectors(n, d, 57);
+  std::vector<int64_t> ids(n);
+  std::iota(ids.begin(), ids.end(), 0);
+  std::map<HnswOptions::Storage, int64_t> bytes;
+  for (auto storage :
+       {HnswOptions::Storage::kFloat32, HnswOptions::Storage::kFloat16, HnswOptions::Storage::kInt8}) {
+    HnswOptions o;
+    o.storage = storage;
+    HnswIndex index(d, Metric::kCosine, o);
+    index.reserve(n);
+    index.add(x.data(), ids.data(), n);
+    bytes[storage] = index.memory_bytes();
+  }
+  const int64_t f32 = bytes[HnswOptions::Storage::kFloat32], f16 = bytes[HnswOptions::Storage::kFloat16],
+                i8 = bytes[HnswOptions::Storage::kInt8];
+  EXPECT_GT(f32, n * d * 4);
+  EXPECT_GT(f16, n * d * 2);
+  EXPECT_LT(f16, f32 * 6 / 10);
+  EXPECT_GT(i8, n * d);
+  EXPECT_LT(i8, f32 * 4 / 10);
+  ExactIndex exact(d, Metric::kCosine);
+  exact.add(x.data(), ids.data(), n);
+  EXPECT_GE(exact.memory_bytes(), n * d * 4);
 }
 
 TEST(HnswIndex, RemoveAndAddAgain) {

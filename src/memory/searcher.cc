@@ -375,10 +375,7 @@ std::unique_ptr<Searcher> Searcher::build(std::shared_ptr<const MemorySnapshot> 
   return std::make_unique<Searcher>(std::move(snapshot), options, std::move(pca), std::move(index));
 }
 
-int64_t Searcher::bytes() const {
-  const int64_t dim = index_->dim();
-  return index_->size() * (dim * 4 + 12);  // the vectors and their ids, roughly
-}
+int64_t Searcher::bytes() const { return index_->memory_bytes(); }
 
 std::vector<std::vector<Hit>> Searcher::search(const float* q, int64_t n, int64_t top,
                                                const RecallFilter& filter, int64_t offset) const {

@@ -162,7 +162,8 @@ class Searcher {
   std::string kind() const { return index_->kind(); }
   const std::optional<Pca>& pca() const { return pca_; }
   const LatentIndex& index() const { return *index_; }
-  /// Approximate bytes held by the index (the snapshot not counted).
+  /// Bytes held by the index in its stored form (LatentIndex::memory_bytes;
+  /// the snapshot not counted).
   int64_t bytes() const;
 
   /// Consumes the searcher and hands back its index (to bring an HNSW graph
