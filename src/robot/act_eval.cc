@@ -145,12 +145,14 @@ ActEvalClip score_clip(const ClipItem& item, const ActEvalOptions& opt, std::vec
   return r;
 }
 
-std::string f1(double v) {
+std::string fixed(double v, int digits) {
   if (std::isnan(v)) return "—";
   char b[32];
-  std::snprintf(b, sizeof b, "%.1f", v);
+  std::snprintf(b, sizeof b, "%.*f", digits, v);
   return b;
 }
+std::string f1(double v) { return fixed(v, 1); }
+std::string f2(double v) { return fixed(v, 2); }
 
 }  // namespace
 
@@ -179,6 +181,7 @@ ActEvalSummary evaluate_act(const ActEvalOptions& opt) {
   int found = 0;
   double tracked = 0, frames = 0, angle_err = 0;
   int angle_ok = 0, depth_ok = 0;
+  std::vector<double> scale_off;
   for (size_t i = 0; i < items.size(); ++i) {
     const ActEvalClip& c = s.per_clip[i];
     all.insert(all.end(), errors[i].begin(), errors[i].end());
@@ -196,6 +199,7 @@ ActEvalSummary evaluate_act(const ActEvalOptions& opt) {
       // Depth is 1 / scale: it falls when the object grows.
       const double dt = 1 / c.scale_true - 1, de = 1 / c.scale_est - 1;
       if (std::abs(de) > 0.02 && (dt > 0) == (de > 0)) ++depth_ok;
+      scale_off.push_back(std::abs(std::log(c.scale_est / c.scale_true)));
     }
   }
   s.found_pct = 100.0 * found / s.clips;
@@ -210,20 +214,26 @@ ActEvalSummary evaluate_act(const ActEvalOptions& opt) {
   s.angle_error_deg = s.turning_clips ? angle_err / s.turning_clips : kNaN;
   s.angle_within_pct = s.turning_clips ? 100.0 * angle_ok / s.turning_clips : kNaN;
   s.depth_sign_pct = s.depth_clips ? 100.0 * depth_ok / s.depth_clips : kNaN;
+  s.scale_off = kNaN;
+  if (!scale_off.empty()) {
+    std::sort(scale_off.begin(), scale_off.end());
+    const size_t m = scale_off.size();
+    s.scale_off = std::exp(m % 2 ? scale_off[m / 2] : 0.5 * (scale_off[m / 2 - 1] + scale_off[m / 2]));
+  }
   return s;
 }
 
 std::string act_eval_table(const std::vector<ActEvalSummary>& rows) {
   std::string t =
       "| tracker | clips | size | scene object ≤ 10 px | mean px | p90 px | tracked | rotation error | "
-      "rotation ≤ 20° | depth sign |\n|---|---|---|---|---|---|---|---|---|---|\n";
+      "rotation ≤ 20° | depth sign | size change off by |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
   for (const auto& s : rows) {
     char b[512];
     std::snprintf(
-        b, sizeof b, "| %s | %d | %dx%d | %s %% | %s | %s | %s %% | %s° (%d) | %s %% | %s %% (%d) |\n",
+        b, sizeof b, "| %s | %d | %dx%d | %s %% | %s | %s | %s %% | %s° (%d) | %s %% | %s %% (%d) | ×%s |\n",
         to_string(s.tracker), s.clips, s.width, s.height, f1(s.found_pct).c_str(), f1(s.mean_px).c_str(),
         f1(s.p90_px).c_str(), f1(s.tracked_pct).c_str(), f1(s.angle_error_deg).c_str(), s.turning_clips,
-        f1(s.angle_within_pct).c_str(), f1(s.depth_sign_pct).c_str(), s.depth_clips);
+        f1(s.angle_within_pct).c_str(), f1(s.depth_sign_pct).c_str(), s.depth_clips, f2(s.scale_off).c_str());
     t += b;
   }
   return t;
@@ -260,6 +270,7 @@ json act_eval_json(const ActEvalSummary& s) {
           {"angle_within_20_pct", num(s.angle_within_pct)},
           {"depth_clips", s.depth_clips},
           {"depth_sign_pct", num(s.depth_sign_pct)},
+          {"scale_off_factor_median", num(s.scale_off)},
           {"per_clip", clips}};
 }
 

@@ -30,7 +30,10 @@
 //    true| change of the in-plane angle from the first to the last frame,
 //    degrees: mean, and % within 20°;
 //  * depth (Moving ... closer / away): % of clips whose relative depth
-//    changes with the sign of the truth (nearer = the radius grows).
+//    changes with the sign of the truth (nearer = the radius grows), and
+//    how far the measured change of size is off: exp(median over those
+//    clips of |ln(estimated / true scale change)|), a factor ≥ 1 (1 = right;
+//    2 = twice or half the true change).
 // Thread-safety: evaluate_act() uses `threads` worker threads of its own.
 #pragma once
 
@@ -88,6 +91,7 @@ struct ActEvalSummary {
   double angle_within_pct = 0;  ///< % of turning clips within 20 degrees
   int depth_clips = 0;
   double depth_sign_pct = 0;  ///< % of closer/away clips with the right sign
+  double scale_off = 0;       ///< median factor the measured size change is off by (≥ 1)
   std::vector<ActEvalClip> per_clip;
 };
 

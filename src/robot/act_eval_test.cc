@@ -4,6 +4,7 @@
 #include <cmath>
 #include <filesystem>
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -59,6 +60,14 @@ TEST_F(ActEval, ScoresEveryClipOfTheSplit) {
     if (c.class_index == 4) EXPECT_GT(c.scale_true, 1.5);  // closer: the object grows
   }
   EXPECT_DOUBLE_EQ(s.found_pct, 100.0 * found / 12);
+  // The size change's error: the median (here of two clips, their mean) of
+  // |ln(estimated / true)|, as a factor.
+  std::vector<double> off;
+  for (const auto& c : s.per_clip)
+    if (!std::isnan(c.scale_true)) off.push_back(std::abs(std::log(c.scale_est / c.scale_true)));
+  ASSERT_EQ(off.size(), 2u);
+  EXPECT_NEAR(s.scale_off, std::exp(0.5 * (off[0] + off[1])), 1e-9);
+  EXPECT_GE(s.scale_off, 1.0);
   EXPECT_LE(s.mean_px, s.p90_px + 1e-9);
   // The clean clips: the flow tracker is within a few pixels.
   EXPECT_LT(s.mean_px, 4.0);
@@ -69,6 +78,7 @@ TEST_F(ActEval, ScoresEveryClipOfTheSplit) {
   const nlohmann::json j = act_eval_json(s);
   EXPECT_EQ(j["per_clip"].size(), 12u);
   EXPECT_EQ(j["tracker"], "flow");
+  EXPECT_DOUBLE_EQ(j["scale_off_factor_median"].get<double>(), s.scale_off);
 
   o.tracker = Tracker::kBlob;
   o.limit = 3;
