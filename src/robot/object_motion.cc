@@ -477,6 +477,10 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
              cv::Point(static_cast<int>(std::lround(c[seed].x)), static_cast<int>(std::lround(c[seed].y))),
              static_cast<int>(std::lround(std::max(3.0, kDiscFrac * std::min(size0.width, size0.height)))),
              cv::Scalar(255), cv::FILLED);
+  // The ring the turn is read on (rim_turn_deg): half the seed's smaller
+  // side, times the scale; the seed's own ring for checking the alignment.
+  const double rim0 = 0.5 * std::min(size0.width, size0.height);
+  const cv::Mat seed_ring = rim_polar(still_gray[seed], c[seed], rim0);
   auto run = [&](int from, int to, int dir) {
     int disagree = 0;
     for (int g = from; g != to; g += dir) {
@@ -494,8 +498,7 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
         // The turn, where the ring tells it: corners on a hand that holds
         // the object, and on the table at its rim, pull the fitted turn
         // towards none.
-        if (const auto turn = rim_turn_deg(still_gray[f], still_gray[g], c[f], next,
-                                           0.5 * std::min(size0.width, size0.height) * k))
+        if (const auto turn = rim_turn_deg(still_gray[f], still_gray[g], c[f], next, rim0 * k))
           ang[g] = ang[f] + *turn;
         lsc[g] = lsc[f] + std::log(scale_of(st->m));
         // The DIS flow on a plain patch (a wall, the sky) is noise: only
@@ -508,7 +511,7 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
       } else if (src[f] != PointSource::kHeld) {
         how = PointSource::kTracked;  // at rest: carried unchanged
         // ... or turning under a hand that holds its middle still.
-        const double rim = 0.5 * std::min(size0.width, size0.height) * k;
+        const double rim = rim0 * k;
         if (const auto turn = rim_turn_deg(still_gray[f], still_gray[g], c[f], c[f], rim)) {
           ang[g] = ang[f] + *turn;
           stats.moved += 0.2 * rim * std::abs(*turn) * CV_PI / 180;
@@ -525,12 +528,11 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
           // chained one.
           bool keep = true;
           if (std::abs(std::remainder(p->angle_deg - guess.angle_deg, 360.0)) > 5) {
-            const double r0 = 0.5 * std::min(size0.width, size0.height);
-            const cv::Mat ps = rim_polar(still_gray[seed], c[seed], r0),
-                          pg = rim_polar(still_gray[g], next, r0 * std::exp(p->log_scale));
-            const std::vector<cv::Point> changed = rim_changed(ps, pg);
+            const cv::Mat pg = rim_polar(still_gray[g], next, rim0 * std::exp(p->log_scale));
+            const std::vector<cv::Point> changed = rim_changed(seed_ring, pg);
             if (!changed.empty())
-              keep = rim_cost(ps, pg, changed, p->angle_deg) <= rim_cost(ps, pg, changed, guess.angle_deg);
+              keep = rim_cost(seed_ring, pg, changed, p->angle_deg) <=
+                     rim_cost(seed_ring, pg, changed, guess.angle_deg);
           }
           if (keep) {
             ang[g] = ang[seed] + p->angle_deg;
