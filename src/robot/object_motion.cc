@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <optional>
 
 #include <opencv2/calib3d.hpp>
@@ -227,16 +228,25 @@ std::optional<Pose> align_to_seed(const cv::Mat& seed_gray, const cv::Mat& mask,
 constexpr int kRimRows = 180, kRimCols = 24;
 constexpr double kRimInner = 0.45, kRimOuter = 1.05, kRimChanged = 12;
 cv::Mat rim_polar(const cv::Mat& gray, cv::Point2d c, double radius) {
-  cv::Mat p;
-  cv::warpPolar(gray, p, {kRimCols, kRimRows}, c, kRimOuter * radius,
-                cv::INTER_LINEAR | cv::WARP_POLAR_LINEAR);
+  // Samples outside the frame: without WARP_FILL_OUTLIERS warpPolar leaves
+  // them unwritten (whatever the new matrix held); filled, they are black.
+  // Either way they are not the object: NaN, with the samples the blur
+  // mixed them into.
+  const int flags = cv::INTER_LINEAR | cv::WARP_POLAR_LINEAR | cv::WARP_FILL_OUTLIERS;
+  cv::Mat p, inside;
+  cv::warpPolar(gray, p, {kRimCols, kRimRows}, c, kRimOuter * radius, flags);
+  cv::warpPolar(cv::Mat(gray.size(), CV_8U, cv::Scalar(255)), inside, {kRimCols, kRimRows}, c,
+                kRimOuter * radius, flags);
   p.convertTo(p, CV_32F);
   cv::GaussianBlur(p, p, {3, 3}, 0);
+  cv::erode(inside == 255, inside, cv::Mat());
+  p.setTo(std::numeric_limits<float>::quiet_NaN(), inside == 0);
   return p.colRange(static_cast<int>(std::ceil(kRimInner / kRimOuter * kRimCols)), kRimCols).clone();
 }
 
-// The pixels of the ring that differ between two polar images at no turn,
-// or nothing unless they go round the ring (40 % of its angles).
+// The pixels of the ring that differ between two polar images at no turn
+// (samples outside the frame, NaN, never do), or nothing unless they go
+// round the ring (40 % of its angles).
 std::vector<cv::Point> rim_changed(const cv::Mat& pf, const cv::Mat& pg) {
   std::vector<cv::Point> changed;
   int rows = 0;
@@ -251,19 +261,28 @@ std::vector<cv::Point> rim_changed(const cv::Mat& pf, const cv::Mat& pg) {
   return changed;
 }
 
-// Mean difference over `changed` between pg and pf turned by `deg`.
+// Mean difference over `changed` between pg and pf turned by `deg`, over
+// the samples inside the frame in both (+inf where there are none).
 double rim_cost(const cv::Mat& pf, const cv::Mat& pg, const std::vector<cv::Point>& changed, double deg) {
   const double rows = deg * kRimRows / 360.0;
   const int lo = static_cast<int>(std::floor(rows));
   const double w = rows - lo;
   double sum = 0;
+  int n = 0;
   for (const cv::Point& p : changed) {
     const int a0 = ((p.y - lo) % kRimRows + kRimRows) % kRimRows, a1 = (a0 + kRimRows - 1) % kRimRows;
     const double v = (1 - w) * pf.at<float>(a0, p.x) + w * pf.at<float>(a1, p.x);
-    sum += std::abs(pg.at<float>(p.y, p.x) - v);
+    const double d = std::abs(pg.at<float>(p.y, p.x) - v);
+    if (std::isnan(d)) continue;
+    sum += d;
+    ++n;
   }
-  return sum / static_cast<double>(changed.size());
+  return n ? sum / n : std::numeric_limits<double>::infinity();
 }
+
+}  // namespace
+
+namespace detail {
 
 // The object's turn from frame f to frame g by its rim, where a hand that
 // holds it covers its middle: the frames around the centres `cf` and `cg`
@@ -287,9 +306,13 @@ std::optional<double> rim_turn_deg(const cv::Mat& f, const cv::Mat& g, cv::Point
   const int best = static_cast<int>(std::min_element(cost.begin(), cost.end()) - cost.begin());
   if (best == 0 || best == 2 * kMaxShift || cost[best] > 0.6 * cost[kMaxShift]) return std::nullopt;
   const double l = cost[best - 1], m = cost[best], h = cost[best + 1], den = l - 2 * m + h;
-  const double sub = den > 1e-9 ? 0.5 * (l - h) / den : 0.0;
+  const double sub = std::isfinite(den) && den > 1e-9 ? 0.5 * (l - h) / den : 0.0;
   return (best - kMaxShift + sub) * 360.0 / kRimRows;
 }
+
+}  // namespace detail
+
+namespace {
 
 // Where the object is first seen moving, from the dense flow alone: for the
 // first frames t in turn, the DIS flow from t to t + 3 of the stabilised
@@ -498,7 +521,7 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
         // The turn, where the ring tells it: corners on a hand that holds
         // the object, and on the table at its rim, pull the fitted turn
         // towards none.
-        if (const auto turn = rim_turn_deg(still_gray[f], still_gray[g], c[f], next, rim0 * k))
+        if (const auto turn = detail::rim_turn_deg(still_gray[f], still_gray[g], c[f], next, rim0 * k))
           ang[g] = ang[f] + *turn;
         lsc[g] = lsc[f] + std::log(scale_of(st->m));
         // The DIS flow on a plain patch (a wall, the sky) is noise: only
@@ -512,7 +535,7 @@ FollowStats follow_object(const std::vector<cv::Mat>& still_gray, ObjectTrajecto
         how = PointSource::kTracked;  // at rest: carried unchanged
         // ... or turning under a hand that holds its middle still.
         const double rim = rim0 * k;
-        if (const auto turn = rim_turn_deg(still_gray[f], still_gray[g], c[f], c[f], rim)) {
+        if (const auto turn = detail::rim_turn_deg(still_gray[f], still_gray[g], c[f], c[f], rim)) {
           ang[g] = ang[f] + *turn;
           stats.moved += 0.2 * rim * std::abs(*turn) * CV_PI / 180;
           rim_turned = true;

@@ -2,8 +2,10 @@
 // estimate and the appearance match, on clips of the synthetic generator
 // (data/synth.h), whose object paths are known.
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -13,6 +15,7 @@
 #include "robot/camera_motion.h"
 #include "robot/object_match.h"
 #include "robot/object_trajectory.h"
+#include "robot/trajectory_frames.h"
 #include "util/error.h"
 
 namespace episodic::robot {
@@ -160,6 +163,64 @@ TEST(FlowTracker, MeasuresATurnUnderAHandThatHoldsTheObject) {
   // average (a turn of 166 degrees measured as 4).
   EXPECT_GE(within, 4);
   EXPECT_LT(error, 40);
+}
+
+// OpenCV's matrices, allocated as usual and then filled with a byte that
+// changes from one matrix to the next (from `first` on): what a step reads
+// without having written it shows.
+class FillingAllocator : public cv::MatAllocator {
+ public:
+  explicit FillingAllocator(unsigned char first) : next_(first) {}
+  cv::UMatData* allocate(int dims, const int* sizes, int type, void* data, size_t* step, cv::AccessFlag flags,
+                         cv::UMatUsageFlags usage) const override {
+    cv::UMatData* u = base_->allocate(dims, sizes, type, data, step, flags, usage);
+    if (u && !data) std::memset(u->data, next_++ * 37, u->size);
+    return u;
+  }
+  bool allocate(cv::UMatData* u, cv::AccessFlag flags, cv::UMatUsageFlags usage) const override {
+    return base_->allocate(u, flags, usage);
+  }
+  void deallocate(cv::UMatData* u) const override { base_->deallocate(u); }
+
+ private:
+  const cv::MatAllocator* base_ = cv::Mat::getStdAllocator();
+  mutable std::atomic<unsigned char> next_;
+};
+
+// A textured disc turned by 12 degrees at the frame's left edge, its ring
+// partly outside the frame: the turn is read from the samples inside, and
+// comes out the same whatever the memory held (new matrices filled with
+// other bytes in each run: the polar images once left their samples outside
+// the frame unwritten, and eval act gave other results from run to run).
+TEST(RimTurn, ReadsATurnAtTheFramesEdgeFromTheSamplesInside) {
+  cv::RNG rng(5);
+  cv::Mat tex(160, 160, CV_8U);
+  rng.fill(tex, cv::RNG::UNIFORM, 0, 255);
+  cv::GaussianBlur(tex, tex, {5, 5}, 1.5);
+  const cv::Point2d c(10, 60);  // the disc's centre, 10 px from the edge
+  auto frame = [&](double deg) {
+    cv::Mat f(120, 160, CV_8U, cv::Scalar(128)), turned, disc(120, 160, CV_8U, cv::Scalar(0));
+    // Positive = clockwise on screen: OpenCV's angle is counterclockwise.
+    const cv::Matx23d m = cv::getRotationMatrix2D({80, 80}, -deg, 1.0);
+    cv::warpAffine(tex, turned, m, tex.size());
+    cv::circle(disc, c, 20, 255, cv::FILLED);
+    turned(cv::Rect(70, 20, 160 - 70, 120)).copyTo(f(cv::Rect(0, 0, 90, 120)), disc(cv::Rect(0, 0, 90, 120)));
+    return f;
+  };
+  const cv::Mat f = frame(0), g = frame(12);
+  cv::MatAllocator* const usual = cv::Mat::getDefaultAllocator();
+  std::vector<std::optional<double>> turns;
+  for (unsigned char first : {0, 100}) {
+    FillingAllocator fill(first);
+    cv::Mat::setDefaultAllocator(&fill);
+    turns.push_back(detail::rim_turn_deg(f, g, c, c, 20));
+    cv::Mat::setDefaultAllocator(usual);
+  }
+  ASSERT_TRUE(turns[0].has_value());
+  std::printf("a 12 degree turn at the edge, read on the rim: %.2f degrees\n", *turns[0]);
+  EXPECT_NEAR(*turns[0], 12, 2);
+  ASSERT_TRUE(turns[1].has_value());
+  EXPECT_EQ(*turns[0], *turns[1]) << "the turn depends on memory never written";
 }
 
 TEST(ObjectMatch, FindsTheEpisodesObjectInAShiftedScene) {
