@@ -40,7 +40,7 @@ struct ActArgs {
 };
 
 struct ActEvalArgs {
-  std::string data, split = "validation", report;
+  std::string data, split = "validation", report, sheets;
   std::string tracker = "flow,blob";
   int limit = 0, threads = 0;
   double found_px = 10;
@@ -152,6 +152,7 @@ void run_act_eval(const ActEvalArgs& a) {
     o.limit = a.limit;
     o.threads = a.threads;
     o.found_px = a.found_px;
+    o.sheets = a.sheets;
     o.progress = true;
     rows.push_back(robot::evaluate_act(o));
   }
@@ -192,6 +193,9 @@ void add_act_eval_command(CLI::App& app) {
   c->add_option("--found-px", a->found_px, "The scene object counts as found within this distance, pixels")
       ->check(CLI::PositiveNumber);
   c->add_option("--report", a->report, "Folder for act_eval.md and act_eval.json (per clip)");
+  c->add_option("--sheets", a->sheets,
+                "Folder for a picture per clip: every 4th frame with the truth (green), the trajectory (red) "
+                "and the scene object (cyan), named TRACKER-ID.png");
   c->callback([a] { run_act_eval(*a); });
 }
 

@@ -7,6 +7,9 @@
 #include <map>
 #include <memory>
 
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "robot/object_match.h"
 #include "util/error.h"
 #include "util/file_util.h"
@@ -23,6 +26,7 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 struct Truth {
   // [object][frame]
   std::vector<std::vector<cv::Point2d>> c;
+  std::vector<std::vector<cv::Rect2d>> box;
   std::vector<std::vector<double>> radius, angle;
 };
 
@@ -67,6 +71,7 @@ std::vector<ClipItem> read_items(const ActEvalOptions& opt) {
     item.class_index = c.at("class_index").get<int>();
     for (const auto& obj : c.at("objects")) {
       std::vector<cv::Point2d> pc;
+      std::vector<cv::Rect2d> pb;
       std::vector<double> pr, pa;
       for (const auto& f : obj) {
         if (f.size() < 8)
@@ -74,10 +79,13 @@ std::vector<ClipItem> read_items(const ActEvalOptions& opt) {
                       ": the truth has no radius and angle (" + std::to_string(f.size()) +
                       " numbers per frame, expected 8): write the dataset again with this version");
         pc.emplace_back(f[0].get<double>(), f[1].get<double>());
+        pb.emplace_back(cv::Point2d(f[2].get<double>(), f[3].get<double>()),
+                        cv::Point2d(f[4].get<double>(), f[5].get<double>()));
         pr.push_back(f[6].get<double>());
         pa.push_back(f[7].get<double>());
       }
       item.truth.c.push_back(pc);
+      item.truth.box.push_back(pb);
       item.truth.radius.push_back(pr);
       item.truth.angle.push_back(pa);
     }
@@ -86,6 +94,62 @@ std::vector<ClipItem> read_items(const ActEvalOptions& opt) {
   }
   if (items.empty()) throw Error("eval act: '" + list_path.string() + "' lists no clip");
   return items;
+}
+
+// The clip's contact sheet (act_eval.h): every 4th frame at twice its
+// size, truth in green, the trajectory in red, the scene object in cyan.
+void write_sheet(const fs::path& path, const std::vector<cv::Mat>& frames, const ObjectTrajectory& tr,
+                 const Truth& truth, size_t obj, const SceneObjectFound& scene, const ActEvalClip& r) {
+  constexpr int kZoom = 2, kEvery = 4, kPerRow = 4, kTitle = 18;
+  const cv::Scalar green(0, 200, 0), red(0, 0, 255), cyan(255, 255, 0), white(255, 255, 255);
+  auto z = [](cv::Point2d p) {
+    return cv::Point(cv::saturate_cast<int>((p.x + 0.5) * kZoom),
+                     cv::saturate_cast<int>((p.y + 0.5) * kZoom));
+  };
+  auto zr = [&](const cv::Rect2d& b) {
+    return cv::Rect(z(b.tl() - cv::Point2d(0.5, 0.5)), z(b.br() - cv::Point2d(0.5, 0.5)));
+  };
+  std::vector<cv::Mat> tiles;
+  const size_t n = std::min(frames.size(), truth.c[obj].size());
+  for (size_t t = 0; t < n; t += kEvery) {
+    cv::Mat tile;
+    cv::resize(frames[t], tile, {}, kZoom, kZoom, cv::INTER_NEAREST);
+    cv::rectangle(tile, zr(truth.box[obj][t]), green, 1);
+    cv::circle(tile, z(truth.c[obj][t]), 3, green, cv::FILLED);
+    if (tr.found()) {
+      const TrajectoryPoint& p = tr.points[t];
+      cv::rectangle(tile, zr(p.box), red, 1);
+      cv::circle(tile, z(p.center), 3, red, p.source == PointSource::kDetected ? cv::FILLED : 1);
+    }
+    if (t == 0 && scene.found()) cv::drawMarker(tile, z(scene.center), cyan, cv::MARKER_CROSS, 12, 2);
+    cv::putText(tile, std::to_string(t), {4, 14}, cv::FONT_HERSHEY_SIMPLEX, 0.45, white, 1, cv::LINE_AA);
+    tiles.push_back(tile);
+  }
+  while (tiles.size() % kPerRow) tiles.push_back(cv::Mat::zeros(tiles[0].size(), tiles[0].type()));
+  std::vector<cv::Mat> rows;
+  for (size_t i = 0; i < tiles.size(); i += kPerRow) {
+    cv::Mat row;
+    cv::hconcat(std::vector<cv::Mat>(tiles.begin() + static_cast<long>(i),
+                                     tiles.begin() + static_cast<long>(i) + kPerRow),
+                row);
+    rows.push_back(row);
+  }
+  cv::Mat body, sheet;
+  cv::vconcat(rows, body);
+  cv::copyMakeBorder(body, sheet, kTitle, 0, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(40, 40, 40));
+  char title[256];
+  std::snprintf(title, sizeof title, "clip %s, class %d: mean %.1f px, scene %.1f px (%s)%s", r.id.c_str(),
+                r.class_index, r.mean_error_px, r.scene_error_px,
+                r.scene_from.empty() ? "not found" : r.scene_from.c_str(),
+                !std::isnan(r.angle_true_deg)
+                    ? (", turn " + std::to_string(std::lround(r.angle_est_deg)) + " / " +
+                       std::to_string(std::lround(r.angle_true_deg)) + " deg")
+                          .c_str()
+                    : "");
+  cv::putText(sheet, title, {4, 13}, cv::FONT_HERSHEY_SIMPLEX, 0.4, white, 1, cv::LINE_AA);
+  write_atomic_with(path, [&](const fs::path& tmp) {
+    if (!cv::imwrite(tmp.string(), sheet)) throw Error("eval act: cannot write '" + tmp.string() + "'");
+  });
 }
 
 bool turning(int cls) { return cls == 6 || cls == 7; }
@@ -142,6 +206,9 @@ ActEvalClip score_clip(const ClipItem& item, const ActEvalOptions& opt, std::vec
     r.scale_true = item.truth.radius[obj][n - 1] / item.truth.radius[obj][0];
     r.scale_est = tr.found() ? tr.points[n - 1].scale / tr.points[0].scale : 1.0;
   }
+  if (!opt.sheets.empty())
+    write_sheet(opt.sheets / (std::string(to_string(opt.tracker)) + "-" + item.id + ".png"), seq.frames, tr,
+                item.truth, obj, so, r);
   return r;
 }
 
@@ -158,6 +225,7 @@ std::string f2(double v) { return fixed(v, 2); }
 
 ActEvalSummary evaluate_act(const ActEvalOptions& opt) {
   const std::vector<ClipItem> items = read_items(opt);
+  if (!opt.sheets.empty()) fs::create_directories(opt.sheets);
   ActEvalSummary s;
   s.tracker = opt.tracker;
   s.data = opt.data.string();

@@ -34,6 +34,11 @@
 //    how far the measured change of size is off: exp(median over those
 //    clips of |ln(estimated / true scale change)|), a factor ≥ 1 (1 = right;
 //    2 = twice or half the true change).
+// With `sheets`, every clip also gets a picture to look at where it goes
+// wrong: `<sheets>/<tracker>-<id>.png`, every 4th frame at twice its size
+// with the truth's box and centre (green), the trajectory's (red; a hollow
+// dot where it is not detected) and, in frame 0, the scene object (cyan
+// cross), over a title with the clip's class and errors.
 // Thread-safety: evaluate_act() uses `threads` worker threads of its own.
 #pragma once
 
@@ -59,6 +64,8 @@ struct ActEvalOptions {
   double found_px = 10.0;
   /// Worker threads (clips in parallel); 0 = number of cores.
   int threads = 0;
+  /// Folder for one contact sheet per clip (PNG, see above); empty = none.
+  std::filesystem::path sheets;
   bool progress = false;
 };
 

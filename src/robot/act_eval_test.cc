@@ -8,6 +8,7 @@
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "data/synth.h"
 #include "robot/act_eval.h"
@@ -42,7 +43,16 @@ TEST_F(ActEval, ScoresEveryClipOfTheSplit) {
   ActEvalOptions o;
   o.data = tmp_->path / "synth";
   o.threads = 2;
+  o.sheets = tmp_->path / "sheets";
   const ActEvalSummary s = evaluate_act(o);
+  // A sheet per clip: 6 of the 24 frames at twice their size, 4 to a row,
+  // under a title bar.
+  for (const auto& c : s.per_clip) {
+    const cv::Mat sheet = cv::imread((o.sheets / ("flow-" + c.id + ".png")).string());
+    ASSERT_FALSE(sheet.empty()) << c.id;
+    EXPECT_EQ(sheet.cols, 4 * 2 * 96) << c.id;
+    EXPECT_EQ(sheet.rows, 18 + 2 * 2 * 96) << c.id;
+  }
   EXPECT_EQ(s.clips, 12);  // one validation clip per class
   EXPECT_EQ(s.width, 96);
   EXPECT_EQ(s.height, 96);
