@@ -96,6 +96,15 @@ std::vector<ClipItem> read_items(const ActEvalOptions& opt) {
   return items;
 }
 
+std::string fixed(double v, int digits) {
+  if (std::isnan(v)) return "—";
+  char b[32];
+  std::snprintf(b, sizeof b, "%.*f", digits, v);
+  return b;
+}
+std::string f1(double v) { return fixed(v, 1); }
+std::string f2(double v) { return fixed(v, 2); }
+
 // The clip's contact sheet (act_eval.h): every 4th frame at twice its
 // size, truth in green, the trajectory in red, the scene object in cyan.
 void write_sheet(const fs::path& path, const std::vector<cv::Mat>& frames, const ObjectTrajectory& tr,
@@ -106,8 +115,8 @@ void write_sheet(const fs::path& path, const std::vector<cv::Mat>& frames, const
     return cv::Point(cv::saturate_cast<int>((p.x + 0.5) * kZoom),
                      cv::saturate_cast<int>((p.y + 0.5) * kZoom));
   };
-  auto zr = [&](const cv::Rect2d& b) {
-    return cv::Rect(z(b.tl() - cv::Point2d(0.5, 0.5)), z(b.br() - cv::Point2d(0.5, 0.5)));
+  auto zr = [](const cv::Rect2d& b) {
+    return cv::Rect(cv::Point(b.tl() * kZoom), cv::Point(b.br() * kZoom));
   };
   std::vector<cv::Mat> tiles;
   const size_t n = std::min(frames.size(), truth.c[obj].size());
@@ -137,15 +146,11 @@ void write_sheet(const fs::path& path, const std::vector<cv::Mat>& frames, const
   cv::Mat body, sheet;
   cv::vconcat(rows, body);
   cv::copyMakeBorder(body, sheet, kTitle, 0, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(40, 40, 40));
-  char title[256];
-  std::snprintf(title, sizeof title, "clip %s, class %d: mean %.1f px, scene %.1f px (%s)%s", r.id.c_str(),
-                r.class_index, r.mean_error_px, r.scene_error_px,
-                r.scene_from.empty() ? "not found" : r.scene_from.c_str(),
-                !std::isnan(r.angle_true_deg)
-                    ? (", turn " + std::to_string(std::lround(r.angle_est_deg)) + " / " +
-                       std::to_string(std::lround(r.angle_true_deg)) + " deg")
-                          .c_str()
-                    : "");
+  std::string title = "clip " + r.id + ", class " + std::to_string(r.class_index) + ": mean " +
+                      f1(r.mean_error_px) + " px, scene " + f1(r.scene_error_px) + " px (" +
+                      (r.scene_from.empty() ? "not found" : r.scene_from) + ")";
+  if (!std::isnan(r.angle_true_deg))
+    title += ", turn " + fixed(r.angle_est_deg, 0) + " / " + fixed(r.angle_true_deg, 0) + " deg";
   cv::putText(sheet, title, {4, 13}, cv::FONT_HERSHEY_SIMPLEX, 0.4, white, 1, cv::LINE_AA);
   write_atomic_with(path, [&](const fs::path& tmp) {
     if (!cv::imwrite(tmp.string(), sheet)) throw Error("eval act: cannot write '" + tmp.string() + "'");
@@ -212,14 +217,6 @@ ActEvalClip score_clip(const ClipItem& item, const ActEvalOptions& opt, std::vec
   return r;
 }
 
-std::string fixed(double v, int digits) {
-  if (std::isnan(v)) return "—";
-  char b[32];
-  std::snprintf(b, sizeof b, "%.*f", digits, v);
-  return b;
-}
-std::string f1(double v) { return fixed(v, 1); }
-std::string f2(double v) { return fixed(v, 2); }
 
 }  // namespace
 
